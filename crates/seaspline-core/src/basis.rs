@@ -1,0 +1,166 @@
+//! B-spline basis functions and their derivatives (NURBS Book A2.1 and A2.3).
+//!
+//! Everything works on fixed-size stack arrays sized by [`MAX_DEGREE`], so evaluating a
+//! basis allocates nothing.
+
+use crate::knots::MAX_DEGREE;
+
+/// Order (degree + 1) bound for the fixed-size arrays.
+pub const MAX_ORDER: usize = MAX_DEGREE + 1;
+
+/// `ders[k][j]`: k-th derivative (k = 0, 1, 2) of basis function `span - degree + j`.
+pub type BasisDers = [[f64; MAX_ORDER]; 3];
+
+/// Index of the knot span containing `u` (NURBS Book A2.1): `knots[s] <= u < knots[s+1]`,
+/// with the right end of the domain mapped to the last non-empty span. `u` outside the
+/// domain is clamped.
+#[inline]
+pub fn find_span(knots: &[f64], degree: usize, n_ctrl: usize, u: f64) -> usize {
+    let n = n_ctrl - 1;
+    if u >= knots[n + 1] {
+        // Last span with knots[s] < knots[s+1].
+        let mut s = n;
+        while s > degree && knots[s] >= knots[n + 1] {
+            s -= 1;
+        }
+        return s;
+    }
+    if u <= knots[degree] {
+        let mut s = degree;
+        while s < n && knots[s + 1] <= knots[degree] {
+            s += 1;
+        }
+        return s;
+    }
+    // Binary search over [degree, n + 1).
+    let (mut low, mut high) = (degree, n + 1);
+    while high - low > 1 {
+        let mid = (low + high) / 2;
+        if u < knots[mid] {
+            high = mid;
+        } else {
+            low = mid;
+        }
+    }
+    low
+}
+
+/// Non-zero basis functions and derivatives up to `n_der` (<= 2) at `u` in `span`
+/// (NURBS Book A2.3). Entries of `ders` past `degree` and past `n_der` are left untouched.
+#[inline]
+pub fn basis_ders(knots: &[f64], degree: usize, span: usize, u: f64, n_der: usize, ders: &mut BasisDers) {
+    let p = degree;
+    let mut ndu = [[0.0f64; MAX_ORDER]; MAX_ORDER];
+    let mut left = [0.0f64; MAX_ORDER];
+    let mut right = [0.0f64; MAX_ORDER];
+    ndu[0][0] = 1.0;
+    for j in 1..=p {
+        left[j] = u - knots[span + 1 - j];
+        right[j] = knots[span + j] - u;
+        let mut saved = 0.0;
+        for r in 0..j {
+            // Lower triangle holds knot differences, upper triangle the basis values.
+            ndu[j][r] = right[r + 1] + left[j - r];
+            let temp = ndu[r][j - 1] / ndu[j][r];
+            ndu[r][j] = saved + right[r + 1] * temp;
+            saved = left[j - r] * temp;
+        }
+        ndu[j][j] = saved;
+    }
+    for j in 0..=p {
+        ders[0][j] = ndu[j][p];
+    }
+    let n_der = n_der.min(p).min(2);
+    if n_der == 0 {
+        return;
+    }
+    let mut a = [[0.0f64; MAX_ORDER]; 2];
+    for r in 0..=p {
+        let (mut s1, mut s2) = (0usize, 1usize);
+        a[0][0] = 1.0;
+        for k in 1..=n_der {
+            let mut d = 0.0;
+            let rk = r as isize - k as isize;
+            let pk = p - k;
+            if r >= k {
+                a[s2][0] = a[s1][0] / ndu[pk + 1][rk as usize];
+                d = a[s2][0] * ndu[rk as usize][pk];
+            }
+            let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
+            let j2 = if (r as isize - 1) <= pk as isize { k - 1 } else { p - r };
+            for j in j1..=j2 {
+                let idx = (rk + j as isize) as usize;
+                a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
+                d += a[s2][j] * ndu[idx][pk];
+            }
+            if r <= pk {
+                a[s2][k] = -a[s1][k - 1] / ndu[pk + 1][r];
+                d += a[s2][k] * ndu[r][pk];
+            }
+            ders[k][r] = d;
+            std::mem::swap(&mut s1, &mut s2);
+        }
+    }
+    let mut factor = p as f64;
+    for k in 1..=n_der {
+        for value in ders[k].iter_mut().take(p + 1) {
+            *value *= factor;
+        }
+        factor *= (p - k) as f64;
+    }
+    // Derivatives beyond the degree are zero.
+    for row in ders.iter_mut().skip(n_der + 1) {
+        row.iter_mut().take(p + 1).for_each(|x| *x = 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::knots::clamped_uniform;
+
+    #[test]
+    fn partition_of_unity_and_derivatives_sum_to_zero() {
+        for p in 1..=MAX_DEGREE {
+            let k = clamped_uniform(p + 5, p).unwrap();
+            for i in 0..=100 {
+                let u = i as f64 / 100.0;
+                let span = find_span(&k, p, p + 5, u);
+                let mut d = [[0.0; MAX_ORDER]; 3];
+                basis_ders(&k, p, span, u, 2, &mut d);
+                let s0: f64 = d[0][..=p].iter().sum();
+                let s1: f64 = d[1][..=p].iter().sum();
+                let s2: f64 = d[2][..=p].iter().sum();
+                assert!((s0 - 1.0).abs() < 1e-13, "p={p} u={u} sum={s0}");
+                assert!(s1.abs() < 1e-9 && s2.abs() < 1e-7, "p={p} u={u} {s1} {s2}");
+            }
+        }
+    }
+
+    #[test]
+    fn first_derivative_matches_finite_difference() {
+        let p = 3;
+        let k = clamped_uniform(8, p).unwrap();
+        let h = 1e-6;
+        for &u in &[0.1, 0.33, 0.52, 0.9] {
+            let s = find_span(&k, p, 8, u);
+            let (mut d, mut dp, mut dm) = ([[0.0; MAX_ORDER]; 3], [[0.0; MAX_ORDER]; 3], [[0.0; MAX_ORDER]; 3]);
+            basis_ders(&k, p, s, u, 2, &mut d);
+            basis_ders(&k, p, s, u + h, 0, &mut dp);
+            basis_ders(&k, p, s, u - h, 0, &mut dm);
+            for j in 0..=p {
+                let fd = (dp[0][j] - dm[0][j]) / (2.0 * h);
+                assert!((fd - d[1][j]).abs() < 1e-6, "u={u} j={j}");
+            }
+        }
+    }
+
+    #[test]
+    fn span_at_domain_ends() {
+        let k = clamped_uniform(6, 3).unwrap();
+        assert_eq!(find_span(&k, 3, 6, 0.0), 3);
+        assert_eq!(find_span(&k, 3, 6, 1.0), 5);
+        assert_eq!(find_span(&k, 3, 6, 0.5), 4);
+        assert_eq!(find_span(&k, 3, 6, -3.0), 3);
+    }
+}

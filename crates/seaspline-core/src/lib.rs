@@ -1,0 +1,17 @@
+//! seaspline-core: the numerical core of seaspline.
+//!
+//! Tensor-product B-spline terrain surfaces ([`surface`]), their basis ([`basis`]) and knot
+//! vectors ([`knots`]), closest-point projection ([`project`], paper eqs. 10-14), ray
+//! intersection ([`intersect`]) and least-squares DEM fits ([`fit`]). Pure Rust, no Python.
+
+// Index loops mirror the NURBS Book algorithms they implement; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
+pub mod basis;
+pub mod fit;
+pub mod intersect;
+pub mod knots;
+pub mod project;
+pub mod surface;
+
+pub use surface::{SplineSurface, Vec3};

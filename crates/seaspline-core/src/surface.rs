@@ -1,0 +1,370 @@
+//! Tensor-product B-spline surface (paper eq. 1): evaluation, derivatives to second order,
+//! unit normals, and the local basis used by the Kalman filter's measurement row (eq. 4).
+//!
+//! Control points are stored with the u index fastest, `ctrl[i + nu * j]`, which is the
+//! paper's column-stacking `vec` of the control-point matrix `(P_{i,j})_d`.
+
+use std::fmt;
+
+use crate::basis::{basis_ders, find_span, BasisDers, MAX_ORDER};
+use crate::knots::{self, KnotError};
+
+/// A 3-D point or vector in the world frame (east, north, up), metres.
+pub type Vec3 = [f64; 3];
+
+/// What is wrong with a surface or with a query on it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SurfaceError {
+    /// The u or v knot vector is invalid.
+    Knots { direction: char, source: KnotError },
+    /// `nu * nv` does not match the number of control points given.
+    ControlPointCount { nu: usize, nv: usize, len: usize },
+    /// A control point coordinate is NaN or infinite.
+    NonFiniteControlPoint { i: usize, j: usize, value: f64 },
+    /// A parameter lies outside the surface's domain.
+    OutsideDomain { direction: char, value: f64, start: f64, end: f64 },
+    /// A query coordinate is NaN or infinite.
+    NonFiniteQuery { index: usize, value: f64 },
+}
+
+impl fmt::Display for SurfaceError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Knots { direction, source } => write!(f, "knots_{direction}: {source}"),
+            Self::ControlPointCount { nu, nv, len } => {
+                write!(f, "control points: expected nu * nv = {nu} * {nv} = {} points, got {len}", nu * nv)
+            }
+            Self::NonFiniteControlPoint { i, j, value } => {
+                write!(f, "control point ({i}, {j}) has a non-finite coordinate ({value})")
+            }
+            Self::OutsideDomain { direction, value, start, end } => {
+                write!(f, "{direction} = {value} is outside the surface domain [{start}, {end}]")
+            }
+            Self::NonFiniteQuery { index, value } => {
+                write!(f, "query {index} has a non-finite coordinate ({value})")
+            }
+        }
+    }
+}
+
+impl std::error::Error for SurfaceError {}
+
+/// Surface point and partial derivatives at one (u, v).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SurfaceDerivs {
+    pub s: Vec3,
+    pub su: Vec3,
+    pub sv: Vec3,
+    pub suu: Vec3,
+    pub suv: Vec3,
+    pub svv: Vec3,
+}
+
+/// The (degree + 1)^2 non-zero basis products at one (u, v): the row `C_i` of paper eq. 6.
+///
+/// Control point `(span_u - degree + a, span_v - degree + b)` has weight `bu[a] * bv[b]`.
+#[derive(Debug, Clone, Copy)]
+pub struct LocalBasis {
+    pub span_u: usize,
+    pub span_v: usize,
+    pub bu: [f64; MAX_ORDER],
+    pub bv: [f64; MAX_ORDER],
+}
+
+/// A tensor-product B-spline surface S(u, v) = sum_i sum_j N_i(u) N_j(v) P_ij (paper eq. 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SplineSurface {
+    degree: usize,
+    knots_u: Vec<f64>,
+    knots_v: Vec<f64>,
+    nu: usize,
+    nv: usize,
+    ctrl: Vec<Vec3>,
+}
+
+#[inline]
+pub(crate) fn dot(a: &Vec3, b: &Vec3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+pub(crate) fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+#[inline]
+pub(crate) fn sub(a: &Vec3, b: &Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline]
+pub(crate) fn norm(a: &Vec3) -> f64 {
+    dot(a, a).sqrt()
+}
+
+impl SplineSurface {
+    /// Build a surface from knot vectors and `nu * nv` control points (u index fastest).
+    pub fn new(
+        degree: usize,
+        knots_u: Vec<f64>,
+        knots_v: Vec<f64>,
+        nu: usize,
+        nv: usize,
+        ctrl: Vec<Vec3>,
+    ) -> Result<Self, SurfaceError> {
+        knots::validate(&knots_u, nu, degree).map_err(|source| SurfaceError::Knots { direction: 'u', source })?;
+        knots::validate(&knots_v, nv, degree).map_err(|source| SurfaceError::Knots { direction: 'v', source })?;
+        if ctrl.len() != nu * nv {
+            return Err(SurfaceError::ControlPointCount { nu, nv, len: ctrl.len() });
+        }
+        check_finite_ctrl(&ctrl, nu)?;
+        Ok(Self { degree, knots_u, knots_v, nu, nv, ctrl })
+    }
+
+    /// Clamped uniform knots on [0, 1] in both directions.
+    pub fn clamped_uniform(degree: usize, nu: usize, nv: usize, ctrl: Vec<Vec3>) -> Result<Self, SurfaceError> {
+        let ku = knots::clamped_uniform(nu, degree).map_err(|source| SurfaceError::Knots { direction: 'u', source })?;
+        let kv = knots::clamped_uniform(nv, degree).map_err(|source| SurfaceError::Knots { direction: 'v', source })?;
+        Self::new(degree, ku, kv, nu, nv, ctrl)
+    }
+
+    pub fn degree(&self) -> usize {
+        self.degree
+    }
+    pub fn knots_u(&self) -> &[f64] {
+        &self.knots_u
+    }
+    pub fn knots_v(&self) -> &[f64] {
+        &self.knots_v
+    }
+    pub fn nu(&self) -> usize {
+        self.nu
+    }
+    pub fn nv(&self) -> usize {
+        self.nv
+    }
+    /// Control points, `ctrl[i + nu * j]`, metres.
+    pub fn control_points(&self) -> &[Vec3] {
+        &self.ctrl
+    }
+
+    /// Replace all control points (same count), e.g. after a filter update.
+    pub fn set_control_points(&mut self, ctrl: &[Vec3]) -> Result<(), SurfaceError> {
+        if ctrl.len() != self.ctrl.len() {
+            return Err(SurfaceError::ControlPointCount { nu: self.nu, nv: self.nv, len: ctrl.len() });
+        }
+        check_finite_ctrl(ctrl, self.nu)?;
+        self.ctrl.copy_from_slice(ctrl);
+        Ok(())
+    }
+
+    /// Parameter domain in u: [t_p, t_{nu}].
+    pub fn domain_u(&self) -> (f64, f64) {
+        (self.knots_u[self.degree], self.knots_u[self.nu])
+    }
+    /// Parameter domain in v.
+    pub fn domain_v(&self) -> (f64, f64) {
+        (self.knots_v[self.degree], self.knots_v[self.nv])
+    }
+
+    /// Error unless (u, v) is finite and inside the domain.
+    pub fn check_uv(&self, index: usize, u: f64, v: f64) -> Result<(), SurfaceError> {
+        for (direction, value, (start, end)) in [('u', u, self.domain_u()), ('v', v, self.domain_v())] {
+            if !value.is_finite() {
+                return Err(SurfaceError::NonFiniteQuery { index, value });
+            }
+            if value < start || value > end {
+                return Err(SurfaceError::OutsideDomain { direction, value, start, end });
+            }
+        }
+        Ok(())
+    }
+
+    /// Clamp (u, v) into the domain.
+    #[inline]
+    pub fn clamp_uv(&self, u: f64, v: f64) -> (f64, f64) {
+        let (u0, u1) = self.domain_u();
+        let (v0, v1) = self.domain_v();
+        (u.clamp(u0, u1), v.clamp(v0, v1))
+    }
+
+    /// Basis values and derivatives in both directions at (u, v) (clamped to the domain).
+    #[inline]
+    fn bases(&self, u: f64, v: f64, n_der: usize) -> (usize, usize, BasisDers, BasisDers) {
+        let (u, v) = self.clamp_uv(u, v);
+        let p = self.degree;
+        let su = find_span(&self.knots_u, p, self.nu, u);
+        let sv = find_span(&self.knots_v, p, self.nv, v);
+        let mut du = [[0.0; MAX_ORDER]; 3];
+        let mut dv = [[0.0; MAX_ORDER]; 3];
+        basis_ders(&self.knots_u, p, su, u, n_der, &mut du);
+        basis_ders(&self.knots_v, p, sv, v, n_der, &mut dv);
+        (su, sv, du, dv)
+    }
+
+    /// The non-zero basis products at (u, v): the filter's measurement row (paper eq. 4).
+    #[inline]
+    pub fn local_basis(&self, u: f64, v: f64) -> LocalBasis {
+        let (span_u, span_v, du, dv) = self.bases(u, v, 0);
+        LocalBasis { span_u, span_v, bu: du[0], bv: dv[0] }
+    }
+
+    /// Surface point S(u, v), metres. (u, v) is clamped to the domain.
+    #[inline]
+    pub fn point(&self, u: f64, v: f64) -> Vec3 {
+        let (su, sv, du, dv) = self.bases(u, v, 0);
+        let p = self.degree;
+        let mut out = [0.0; 3];
+        for b in 0..=p {
+            let row = (sv - p + b) * self.nu + su - p;
+            let mut acc = [0.0; 3];
+            for a in 0..=p {
+                let c = &self.ctrl[row + a];
+                let w = du[0][a];
+                acc[0] += w * c[0];
+                acc[1] += w * c[1];
+                acc[2] += w * c[2];
+            }
+            let w = dv[0][b];
+            out[0] += w * acc[0];
+            out[1] += w * acc[1];
+            out[2] += w * acc[2];
+        }
+        out
+    }
+
+    /// S and its partial derivatives up to second order at (u, v) (clamped to the domain).
+    #[inline]
+    pub fn derivs(&self, u: f64, v: f64) -> SurfaceDerivs {
+        let (su, sv, du, dv) = self.bases(u, v, 2);
+        let p = self.degree;
+        // For each v-row b: tmp[k] = sum_a N_a^(k)(u) P_ab, k = 0..2; then combine with v.
+        let mut out = SurfaceDerivs::default();
+        for b in 0..=p {
+            let row = (sv - p + b) * self.nu + su - p;
+            let mut t = [[0.0f64; 3]; 3];
+            for a in 0..=p {
+                let c = &self.ctrl[row + a];
+                for (k, tk) in t.iter_mut().enumerate() {
+                    let w = du[k][a];
+                    tk[0] += w * c[0];
+                    tk[1] += w * c[1];
+                    tk[2] += w * c[2];
+                }
+            }
+            let (n0, n1, n2) = (dv[0][b], dv[1][b], dv[2][b]);
+            for d in 0..3 {
+                out.s[d] += n0 * t[0][d];
+                out.su[d] += n0 * t[1][d];
+                out.suu[d] += n0 * t[2][d];
+                out.sv[d] += n1 * t[0][d];
+                out.suv[d] += n1 * t[1][d];
+                out.svv[d] += n2 * t[0][d];
+            }
+        }
+        out
+    }
+
+    /// Unit normal Su x Sv / |Su x Sv| (paper eq. 14), flipped so its up component is >= 0.
+    /// `None` where the surface is degenerate (Su parallel to Sv).
+    #[inline]
+    pub fn normal_up(&self, u: f64, v: f64) -> Option<Vec3> {
+        let d = self.derivs(u, v);
+        normal_from(&d)
+    }
+}
+
+/// Unit upward normal from precomputed derivatives; `None` if Su x Sv vanishes.
+#[inline]
+pub fn normal_from(d: &SurfaceDerivs) -> Option<Vec3> {
+    let n = cross(&d.su, &d.sv);
+    let len = norm(&n);
+    if !(len > 1e-300 && len.is_finite()) {
+        return None;
+    }
+    let sign = if n[2] < 0.0 { -1.0 } else { 1.0 };
+    Some([sign * n[0] / len, sign * n[1] / len, sign * n[2] / len])
+}
+
+fn check_finite_ctrl(ctrl: &[Vec3], nu: usize) -> Result<(), SurfaceError> {
+    for (k, c) in ctrl.iter().enumerate() {
+        if let Some(&value) = c.iter().find(|x| !x.is_finite()) {
+            return Err(SurfaceError::NonFiniteControlPoint { i: k % nu, j: k / nu, value });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A height field z = f(x, y) on [0, w] x [0, h] with control points at the Greville
+    /// abscissae (so x, y are affine in u, v).
+    pub(crate) fn height_field(nu: usize, nv: usize, w: f64, h: f64, z: impl Fn(f64, f64) -> f64) -> SplineSurface {
+        let ku = knots::clamped_uniform(nu, 3).unwrap();
+        let kv = knots::clamped_uniform(nv, 3).unwrap();
+        let (gu, gv) = (knots::greville(&ku, 3), knots::greville(&kv, 3));
+        let mut ctrl = Vec::new();
+        for &v in &gv {
+            for &u in &gu {
+                ctrl.push([u * w, v * h, z(u * w, v * h)]);
+            }
+        }
+        SplineSurface::new(3, ku, kv, nu, nv, ctrl).unwrap()
+    }
+
+    #[test]
+    fn greville_control_points_reproduce_a_plane_exactly() {
+        let s = height_field(7, 5, 100.0, 50.0, |x, y| 0.2 * x - 0.1 * y + 3.0);
+        for &(u, v) in &[(0.0, 0.0), (0.3, 0.7), (1.0, 1.0), (0.55, 0.01)] {
+            let p = s.point(u, v);
+            assert!((p[0] - 100.0 * u).abs() < 1e-12);
+            assert!((p[1] - 50.0 * v).abs() < 1e-12);
+            assert!((p[2] - (0.2 * p[0] - 0.1 * p[1] + 3.0)).abs() < 1e-12);
+            let n = s.normal_up(u, v).unwrap();
+            let want = [-0.2, 0.1, 1.0];
+            let l = norm(&want);
+            for d in 0..3 {
+                assert!((n[d] - want[d] / l).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let s = height_field(8, 6, 80.0, 60.0, |x, y| (x / 9.0).sin() * 4.0 + (y / 7.0).cos() * 3.0);
+        let h = 1e-5;
+        for &(u, v) in &[(0.21, 0.37), (0.5, 0.5), (0.83, 0.12)] {
+            let d = s.derivs(u, v);
+            let du = s.derivs(u + h, v);
+            let dm = s.derivs(u - h, v);
+            let dvp = s.derivs(u, v + h);
+            let dvm = s.derivs(u, v - h);
+            for k in 0..3 {
+                assert!(((du.s[k] - dm.s[k]) / (2.0 * h) - d.su[k]).abs() < 1e-4);
+                assert!(((dvp.s[k] - dvm.s[k]) / (2.0 * h) - d.sv[k]).abs() < 1e-4);
+                assert!(((du.su[k] - dm.su[k]) / (2.0 * h) - d.suu[k]).abs() < 1e-3);
+                assert!(((dvp.su[k] - dvm.su[k]) / (2.0 * h) - d.suv[k]).abs() < 1e-3);
+                assert!(((dvp.sv[k] - dvm.sv[k]) / (2.0 * h) - d.svv[k]).abs() < 1e-3);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_input_is_named() {
+        let ctrl = vec![[0.0; 3]; 15];
+        assert!(matches!(
+            SplineSurface::clamped_uniform(3, 4, 4, ctrl.clone()),
+            Err(SurfaceError::ControlPointCount { nu: 4, nv: 4, len: 15 })
+        ));
+        let mut ctrl = vec![[0.0; 3]; 16];
+        ctrl[5][2] = f64::NAN;
+        assert!(matches!(
+            SplineSurface::clamped_uniform(3, 4, 4, ctrl),
+            Err(SurfaceError::NonFiniteControlPoint { i: 1, j: 1, .. })
+        ));
+        let s = height_field(4, 4, 1.0, 1.0, |_, _| 0.0);
+        assert!(matches!(s.check_uv(0, 1.5, 0.0), Err(SurfaceError::OutsideDomain { direction: 'u', .. })));
+    }
+}

@@ -1,0 +1,7 @@
+//! Thin PyO3 bindings: `seaspline._core`.
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+    Ok(())
+}
