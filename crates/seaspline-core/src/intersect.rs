@@ -60,7 +60,7 @@ pub fn intersect_ray(
     origin: &Vec3,
     direction: &Vec3,
     uv0: Option<[f64; 2]>,
-    candidates: &Candidates,
+    candidates: &mut Candidates,
     opts: &IntersectOptions,
 ) -> RayHit {
     let len = norm(direction);
@@ -158,10 +158,10 @@ mod tests {
     fn ray_hits_inclined_plane_exactly() {
         let s = height_field(6, 6, 100.0, 100.0, |x, y| 0.4 * x - 0.2 * y - 20.0);
         let opts = IntersectOptions::default();
-        let c = Candidates::new(&s, &opts.project);
+        let mut c = Candidates::new(&s, &opts.project);
         let o = [50.0, 50.0, 10.0];
         for d in [[0.0, 0.0, -1.0], [0.3, -0.2, -1.0], [-0.5, 0.5, -0.8]] {
-            let hit = intersect_ray(&s, &o, &d, None, &c, &opts);
+            let hit = intersect_ray(&s, &o, &d, None, &mut c, &opts);
             // Analytic: z(o + t dh) = o_z + t dz with unit d.
             let l = norm(&d);
             let du = [d[0] / l, d[1] / l, d[2] / l];
@@ -174,10 +174,10 @@ mod tests {
     fn ray_away_from_surface_misses() {
         let s = height_field(5, 5, 10.0, 10.0, |_, _| 0.0);
         let opts = IntersectOptions { max_range_m: 100.0, ..Default::default() };
-        let c = Candidates::new(&s, &opts.project);
-        assert!(intersect_ray(&s, &[5.0, 5.0, 3.0], &[0.0, 0.0, 1.0], None, &c, &opts).range_m.is_nan());
-        assert!(intersect_ray(&s, &[5.0, 5.0, 3.0], &[1.0, 0.0, -0.01], None, &c, &opts).range_m.is_nan());
+        let mut c = Candidates::new(&s, &opts.project);
+        assert!(intersect_ray(&s, &[5.0, 5.0, 3.0], &[0.0, 0.0, 1.0], None, &mut c, &opts).range_m.is_nan());
+        assert!(intersect_ray(&s, &[5.0, 5.0, 3.0], &[1.0, 0.0, -0.01], None, &mut c, &opts).range_m.is_nan());
         let short = IntersectOptions { max_range_m: 2.0, ..Default::default() };
-        assert!(intersect_ray(&s, &[5.0, 5.0, 3.0], &[0.0, 0.0, -1.0], None, &c, &short).range_m.is_nan());
+        assert!(intersect_ray(&s, &[5.0, 5.0, 3.0], &[0.0, 0.0, -1.0], None, &mut c, &short).range_m.is_nan());
     }
 }

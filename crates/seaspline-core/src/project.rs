@@ -27,8 +27,9 @@ pub struct ProjectOptions {
     pub candidates_per_span: usize,
     /// Cold start: at most this many candidates along each axis.
     pub max_candidates_per_axis: usize,
-    /// Cold start: Newton runs from this many of the closest candidates; the closest
-    /// converged result wins.
+    /// Cold start: Newton runs from this many distinct local minima of the candidate
+    /// distances (1..=8), plus the two nearest candidates and the nearest on each edge; the
+    /// closest converged result wins.
     pub cold_starts: usize,
 }
 
@@ -38,9 +39,9 @@ impl Default for ProjectOptions {
             tol_point_m: 1e-9,
             tol_cos: 1e-9,
             max_iter: 40,
-            candidates_per_span: 3,
+            candidates_per_span: 4,
             max_candidates_per_axis: 64,
-            cold_starts: 3,
+            cold_starts: 4,
         }
     }
 }
@@ -76,23 +77,41 @@ impl Projection {
     }
 }
 
-/// Candidate grid for cold starts: surface samples at a regular parameter grid.
+/// Candidate grid for cold starts: surface samples at a regular parameter grid, plus a
+/// distance buffer reused across queries (no allocation per point).
 #[derive(Debug, Clone)]
 pub struct Candidates {
+    mu: usize,
+    mv: usize,
     uv: Vec<[f64; 2]>,
     points: Vec<Vec3>,
+    dist2: Vec<f64>,
 }
 
 impl Candidates {
     /// Sample `surface` on a grid of `candidates_per_span` samples per knot span (capped).
     pub fn new(surface: &SplineSurface, opts: &ProjectOptions) -> Self {
-        let axis = |n_ctrl: usize, (a, b): (f64, f64)| {
-            let spans = n_ctrl - surface.degree();
-            let m = (opts.candidates_per_span.max(1) * spans + 1).clamp(2, opts.max_candidates_per_axis.max(2));
-            (0..m).map(move |i| a + (b - a) * i as f64 / (m - 1) as f64)
+        // Samples inside every knot span (so spans squeezed by non-uniform knots are not
+        // skipped); past the cap, uniform in the parameter.
+        let per = opts.candidates_per_span.max(1);
+        let cap = opts.max_candidates_per_axis.max(3);
+        let axis = |knots: &[f64], (a, b): (f64, f64)| {
+            let mut breaks: Vec<f64> = knots.iter().copied().filter(|&t| t >= a && t <= b).collect();
+            breaks.dedup();
+            let spans = breaks.len() - 1;
+            if spans * per < cap {
+                let mut xs: Vec<f64> = breaks
+                    .windows(2)
+                    .flat_map(|w| (0..per).map(move |i| w[0] + (w[1] - w[0]) * i as f64 / per as f64))
+                    .collect();
+                xs.push(b);
+                xs
+            } else {
+                (0..cap).map(|i| a + (b - a) * i as f64 / (cap - 1) as f64).collect()
+            }
         };
-        let us: Vec<f64> = axis(surface.nu(), surface.domain_u()).collect();
-        let vs: Vec<f64> = axis(surface.nv(), surface.domain_v()).collect();
+        let us = axis(surface.knots_u(), surface.domain_u());
+        let vs = axis(surface.knots_v(), surface.domain_v());
         let mut uv = Vec::with_capacity(us.len() * vs.len());
         let mut points = Vec::with_capacity(us.len() * vs.len());
         for &v in &vs {
@@ -101,31 +120,70 @@ impl Candidates {
                 points.push(surface.point(u, v));
             }
         }
-        Self { uv, points }
+        let dist2 = vec![0.0; points.len()];
+        Self { mu: us.len(), mv: vs.len(), uv, points, dist2 }
     }
 
-    /// The `k` candidates closest to `p`, closest first (k is small: insertion sort).
-    fn closest(&self, p: &Vec3, out: &mut [(f64, usize)]) -> usize {
-        let k = out.len();
-        let mut n = 0usize;
-        for (idx, c) in self.points.iter().enumerate() {
+    /// Newton start indices, best first: the discrete local minima of the distance to `p`
+    /// over the grid (distinct basins; the nearest samples alone cluster in one), the
+    /// nearest samples, and the nearest sample on each edge. Returns how many of `out` were
+    /// filled.
+    fn starts(&mut self, p: &Vec3, n_minima: usize, n_nearest: usize, out: &mut [usize]) -> usize {
+        for (d2, c) in self.dist2.iter_mut().zip(&self.points) {
             let r = sub(c, p);
-            let d2 = dot(&r, &r);
-            if n < k {
-                out[n] = (d2, idx);
-                n += 1;
-            } else if d2 < out[k - 1].0 {
-                out[k - 1] = (d2, idx);
-            } else {
-                continue;
+            *d2 = dot(&r, &r);
+        }
+        let (mu, mv) = (self.mu, self.mv);
+        let dist2 = &self.dist2;
+        let mut minima = [(f64::INFINITY, usize::MAX); 8];
+        let mut nearest = [(f64::INFINITY, usize::MAX); 8];
+        let (n_minima, n_nearest) = (n_minima.min(8), n_nearest.min(8));
+        for j in 0..mv {
+            for i in 0..mu {
+                let idx = i + mu * j;
+                let d2 = dist2[idx];
+                insert_best(&mut nearest[..n_nearest], d2, idx);
+                let is_min = (j.saturating_sub(1)..(j + 2).min(mv))
+                    .all(|jj| (i.saturating_sub(1)..(i + 2).min(mu)).all(|ii| dist2[ii + mu * jj] >= d2));
+                if is_min {
+                    insert_best(&mut minima[..n_minima], d2, idx);
+                }
             }
-            let mut j = n - 1;
-            while j > 0 && out[j].0 < out[j - 1].0 {
-                out.swap(j, j - 1);
-                j -= 1;
+        }
+        // The closest sample on each edge: a minimum on the boundary curve is often not a
+        // discrete minimum of the grid (its inner neighbour is closer).
+        let mut edges = [(f64::INFINITY, usize::MAX); 4];
+        for i in 0..mu {
+            insert_best(&mut edges[0..1], dist2[i], i);
+            insert_best(&mut edges[1..2], dist2[i + mu * (mv - 1)], i + mu * (mv - 1));
+        }
+        for j in 0..mv {
+            insert_best(&mut edges[2..3], dist2[mu * j], mu * j);
+            insert_best(&mut edges[3..4], dist2[mu - 1 + mu * j], mu - 1 + mu * j);
+        }
+        let mut n = 0;
+        for &(_, idx) in minima[..n_minima].iter().chain(&nearest[..n_nearest]).chain(&edges) {
+            if idx != usize::MAX && n < out.len() && !out[..n].contains(&idx) {
+                out[n] = idx;
+                n += 1;
             }
         }
         n
+    }
+}
+
+/// Keep `best` sorted ascending by distance with the smallest entries seen so far.
+#[inline]
+fn insert_best(best: &mut [(f64, usize)], d2: f64, idx: usize) {
+    let k = best.len();
+    if k == 0 || d2 >= best[k - 1].0 {
+        return;
+    }
+    best[k - 1] = (d2, idx);
+    let mut m = k - 1;
+    while m > 0 && best[m].0 < best[m - 1].0 {
+        best.swap(m, m - 1);
+        m -= 1;
     }
 }
 
@@ -161,7 +219,10 @@ pub fn project_from(surface: &SplineSurface, p: &Vec3, u0: f64, v0: f64, opts: &
         }
         iterations += 1;
         let (du, dv) = newton_step(&d, &r, f, g, lu2, lv2, free_u, free_v);
-        // Step control: halve until the distance does not grow.
+        // Step control: halve until the distance does not grow. The slack is the rounding
+        // error of |r|^2 (r = S - P carries the error of coordinates of size |P|), so Newton
+        // can finish where the true decrease is below what |r|^2 can resolve.
+        let slack = 64.0 * f64::EPSILON * dist * (norm(p) + dist);
         let mut t = 1.0;
         let mut accepted = None;
         for _ in 0..40 {
@@ -169,7 +230,13 @@ pub fn project_from(surface: &SplineSurface, p: &Vec3, u0: f64, v0: f64, opts: &
             let dn = surface.derivs(un, vn);
             let rn = sub(&dn.s, p);
             let d2n = dot(&rn, &rn);
-            if d2n <= dist2 {
+            // A step cut off by a bound must not overshoot a minimum inside: if the new
+            // gradient points back into the domain, the bound is not active there.
+            let cut_u = un != u + t * du && du != 0.0;
+            let cut_v = vn != v + t * dv && dv != 0.0;
+            let back_u = cut_u && ((un >= umax && dot(&rn, &dn.su) > 0.0) || (un <= umin && dot(&rn, &dn.su) < 0.0));
+            let back_v = cut_v && ((vn >= vmax && dot(&rn, &dn.sv) > 0.0) || (vn <= vmin && dot(&rn, &dn.sv) < 0.0));
+            if d2n <= dist2 + slack && !back_u && !back_v {
                 accepted = Some((un, vn, dn, rn, d2n));
                 break;
             }
@@ -177,7 +244,7 @@ pub fn project_from(surface: &SplineSurface, p: &Vec3, u0: f64, v0: f64, opts: &
         }
         let Some((un, vn, dn, rn, d2n)) = accepted else {
             // No decrease possible at machine precision: a stationary point to rounding.
-            converged = (!free_u || cos_ok(f, lu2 * 1e-6)) && (!free_v || cos_ok(g, lv2 * 1e-6));
+            converged = (!free_u || cos_ok(f, lu2 * 1e6)) && (!free_v || cos_ok(g, lv2 * 1e6));
             break;
         };
         let step = [
@@ -252,16 +319,21 @@ fn newton_step(
 }
 
 /// Cold-start projection: Newton from the closest candidates, keeping the best result.
-pub fn project_cold(surface: &SplineSurface, p: &Vec3, candidates: &Candidates, opts: &ProjectOptions) -> Projection {
+pub fn project_cold(
+    surface: &SplineSurface,
+    p: &Vec3,
+    candidates: &mut Candidates,
+    opts: &ProjectOptions,
+) -> Projection {
     if !p.iter().all(|x| x.is_finite()) {
         return Projection::failed();
     }
-    let mut starts = [(0.0, 0usize); 8];
-    let k = opts.cold_starts.clamp(1, starts.len());
-    let n = candidates.closest(p, &mut starts[..k]);
+    let mut starts = [0usize; 16];
+    let k = opts.cold_starts.clamp(1, 8);
+    let n = candidates.starts(p, k, 2, &mut starts);
     let mut best: Option<Projection> = None;
     let mut iterations = 0;
-    for &(_, idx) in &starts[..n] {
+    for &idx in &starts[..n] {
         let [u0, v0] = candidates.uv[idx];
         let pr = project_from(surface, p, u0, v0, opts);
         iterations += pr.iterations;
@@ -294,6 +366,7 @@ pub fn project_batch(
             Some(pr) if pr.converged || !p.iter().all(|x| x.is_finite()) => pr,
             _ => {
                 let c = candidates.get_or_insert_with(|| Candidates::new(surface, opts));
+                let c = &mut *c;
                 project_cold(surface, p, c, opts)
             }
         };
@@ -340,10 +413,10 @@ mod tests {
     fn projection_matches_brute_force_inside_and_at_edges() {
         let s = height_field(7, 6, 60.0, 50.0, |x, y| 5.0 * (x / 15.0).sin() + 0.05 * x * y / 10.0);
         let opts = ProjectOptions::default();
-        let cands = Candidates::new(&s, &opts);
+        let mut cands = Candidates::new(&s, &opts);
         let pts = [[30.0, 25.0, 8.0], [-10.0, 20.0, 3.0], [70.0, 60.0, -4.0], [12.0, -5.0, 10.0], [40.0, 10.0, -6.0]];
         for p in &pts {
-            let pr = project_cold(&s, p, &cands, &opts);
+            let pr = project_cold(&s, p, &mut cands, &opts);
             assert!(pr.converged, "{p:?}");
             let b = brute(&s, p);
             assert!(pr.distance_m <= b + 1e-6, "{p:?}: newton {} brute {}", pr.distance_m, b);
@@ -355,8 +428,8 @@ mod tests {
         let s = height_field(8, 8, 100.0, 100.0, |x, y| 0.3 * x + 0.1 * y);
         let opts = ProjectOptions::default();
         let p = [50.0, 50.0, 30.0];
-        let cands = Candidates::new(&s, &opts);
-        let cold = project_cold(&s, &p, &cands, &opts);
+        let mut cands = Candidates::new(&s, &opts);
+        let cold = project_cold(&s, &p, &mut cands, &opts);
         let warm = project_from(&s, &[50.1, 50.0, 30.0], cold.uv[0], cold.uv[1], &opts);
         assert!(warm.converged && warm.iterations <= 4, "{warm:?}");
         // On a plane the projection is exact: the residual is along the normal.

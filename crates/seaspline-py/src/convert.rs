@@ -1,0 +1,64 @@
+//! Array arguments: coercion to float64 and shape checks with the argument's name.
+
+use numpy::{AllowTypeChange, PyArrayLike, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use crate::error::invalid;
+
+/// An argument as a contiguous float64 buffer and its shape.
+pub struct F64Array {
+    pub data: Vec<f64>,
+    pub shape: Vec<usize>,
+}
+
+/// Coerce `obj` to float64 (lists and integer arrays are accepted).
+pub fn f64_array(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<F64Array> {
+    let arr: PyArrayLike<'_, f64, numpy::IxDyn, AllowTypeChange> =
+        obj.extract().map_err(|_| invalid(arg, format!("expected an array of numbers, got {}", type_name(obj))))?;
+    let shape = arr.shape().to_vec();
+    let data = arr.as_array().iter().copied().collect();
+    Ok(F64Array { data, shape })
+}
+
+fn type_name(obj: &Bound<'_, PyAny>) -> String {
+    obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+/// An (n, k) array; a single row (k,) is promoted to (1, k).
+pub fn rows(obj: &Bound<'_, PyAny>, arg: &str, k: usize) -> PyResult<F64Array> {
+    let mut a = f64_array(obj, arg)?;
+    if a.shape.len() == 1 && a.shape[0] == k {
+        a.shape = vec![1, k];
+    }
+    if a.shape.len() != 2 || a.shape[1] != k {
+        return Err(invalid(arg, format!("expected shape (n, {k}), got {:?}", a.shape)));
+    }
+    Ok(a)
+}
+
+/// A 1-D array.
+pub fn vector(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<Vec<f64>> {
+    let a = f64_array(obj, arg)?;
+    if a.shape.len() != 1 {
+        return Err(invalid(arg, format!("expected a 1-D array, got shape {:?}", a.shape)));
+    }
+    Ok(a.data)
+}
+
+/// Error naming the first non-finite entry.
+pub fn require_finite(data: &[f64], arg: &str, k: usize) -> PyResult<()> {
+    if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+        return Err(invalid(arg, format!("row {} has a non-finite value ({})", i / k, data[i])));
+    }
+    Ok(())
+}
+
+/// Rows of 3 as points.
+pub fn as_vec3(data: &[f64]) -> Vec<[f64; 3]> {
+    data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+/// Rows of 2 as (u, v) pairs.
+pub fn as_uv(data: &[f64]) -> Vec<[f64; 2]> {
+    data.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+}
