@@ -45,10 +45,10 @@ pub fn find_span(knots: &[f64], degree: usize, n_ctrl: usize, u: f64) -> usize {
     low
 }
 
-/// Non-zero basis functions and derivatives up to `n_der` (<= 2) at `u` in `span`
-/// (NURBS Book A2.3). Entries of `ders` past `degree` and past `n_der` are left untouched.
+/// Non-zero basis functions and derivatives up to `n_der` at `u` in `span` (NURBS Book
+/// A2.3); `n_der` is capped at `degree` and at `ders.len() - 1` (higher rows are zeroed).
 #[inline]
-pub fn basis_ders(knots: &[f64], degree: usize, span: usize, u: f64, n_der: usize, ders: &mut BasisDers) {
+pub fn basis_ders(knots: &[f64], degree: usize, span: usize, u: f64, n_der: usize, ders: &mut [[f64; MAX_ORDER]]) {
     let p = degree;
     let mut ndu = [[0.0f64; MAX_ORDER]; MAX_ORDER];
     let mut left = [0.0f64; MAX_ORDER];
@@ -70,7 +70,7 @@ pub fn basis_ders(knots: &[f64], degree: usize, span: usize, u: f64, n_der: usiz
     for j in 0..=p {
         ders[0][j] = ndu[j][p];
     }
-    let n_der = n_der.min(p).min(2);
+    let n_der = n_der.min(p).min(ders.len() - 1);
     if n_der == 0 {
         return;
     }
@@ -114,6 +114,106 @@ pub fn basis_ders(knots: &[f64], degree: usize, span: usize, u: f64, n_der: usiz
     }
 }
 
+/// The basis of one parameter direction, precomputed for fast evaluation.
+///
+/// On each knot span every non-zero basis function is a polynomial of degree p; its
+/// coefficients in the local variable x = (u - t_s) / h_s in [0, 1] are the scaled Taylor
+/// coefficients N^(k)(t_s) h_s^k / k! from A2.3. Evaluation is then (p + 1) Horner
+/// recurrences with no division, and uniform knots find their span without a search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisBasis {
+    degree: usize,
+    n_ctrl: usize,
+    knots: Vec<f64>,
+    /// Per span index s - degree: left knot, 1 / width, coefficients [function][power].
+    t0: Vec<f64>,
+    inv_h: Vec<f64>,
+    coef: Vec<[[f64; MAX_ORDER]; MAX_ORDER]>,
+    /// For uniform interior knots: (domain start, spans per unit parameter).
+    uniform: Option<(f64, f64)>,
+}
+
+impl AxisBasis {
+    /// Precompute from a validated knot vector.
+    pub fn new(knots: &[f64], degree: usize, n_ctrl: usize) -> Self {
+        let p = degree;
+        let n_spans = n_ctrl - p;
+        let mut t0 = vec![0.0; n_spans];
+        let mut inv_h = vec![0.0; n_spans];
+        let mut coef = vec![[[0.0; MAX_ORDER]; MAX_ORDER]; n_spans];
+        for k in 0..n_spans {
+            let s = k + p;
+            let (a, b) = (knots[s], knots[s + 1]);
+            if b <= a {
+                continue; // empty span: never returned by find_span
+            }
+            let h = b - a;
+            let mut d = [[0.0; MAX_ORDER]; MAX_ORDER];
+            basis_ders(knots, p, s, a, p, &mut d);
+            let mut scale = 1.0; // h^k / k!
+            for (order, row) in d.iter().enumerate().take(p + 1) {
+                for j in 0..=p {
+                    coef[k][j][order] = row[j] * scale;
+                }
+                scale *= h / (order + 1) as f64;
+            }
+            t0[k] = a;
+            inv_h[k] = 1.0 / h;
+        }
+        let (start, end) = (knots[p], knots[n_ctrl]);
+        let width = (end - start) / n_spans as f64;
+        let is_uniform =
+            (0..=n_spans).all(|k| (knots[p + k] - (start + k as f64 * width)).abs() <= 1e-14 * (end - start));
+        let uniform = is_uniform.then(|| (start, n_spans as f64 / (end - start)));
+        Self { degree, n_ctrl, knots: knots.to_vec(), t0, inv_h, coef, uniform }
+    }
+
+    /// Span index s with t_s <= u < t_{s+1} (u clamped to the domain).
+    #[inline]
+    pub fn span(&self, u: f64) -> usize {
+        if let Some((start, per)) = self.uniform {
+            let k = ((u - start) * per).floor();
+            let last = (self.n_ctrl - self.degree - 1) as f64;
+            return self.degree + k.clamp(0.0, last) as usize;
+        }
+        find_span(&self.knots, self.degree, self.n_ctrl, u)
+    }
+
+    /// Span of `u` and the non-zero basis values and derivatives up to `n_der` (<= 2):
+    /// `out[k][j]` is the k-th derivative of N_{span - p + j} at u.
+    #[inline]
+    pub fn eval(&self, u: f64, n_der: usize, out: &mut BasisDers) -> usize {
+        let s = self.span(u);
+        let k = s - self.degree;
+        let p = self.degree;
+        let ih = self.inv_h[k];
+        let x = (u - self.t0[k]) * ih;
+        let c = &self.coef[k];
+        for j in 0..=p {
+            let cj = &c[j];
+            // Horner for the value and its first two derivatives in x.
+            let (mut f0, mut f1, mut f2) = (cj[p], 0.0, 0.0);
+            for m in (0..p).rev() {
+                f2 = f2 * x + 2.0 * f1;
+                f1 = f1 * x + f0;
+                f0 = f0 * x + cj[m];
+            }
+            out[0][j] = f0;
+            if n_der >= 1 {
+                out[1][j] = f1 * ih;
+            }
+            if n_der >= 2 {
+                out[2][j] = f2 * ih * ih;
+            }
+        }
+        s
+    }
+
+    pub fn degree(&self) -> usize {
+        self.degree
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -151,6 +251,34 @@ mod tests {
             for j in 0..=p {
                 let fd = (dp[0][j] - dm[0][j]) / (2.0 * h);
                 assert!((fd - d[1][j]).abs() < 1e-6, "u={u} j={j}");
+            }
+        }
+    }
+
+    #[test]
+    fn polynomial_form_matches_cox_de_boor() {
+        for p in 1..=MAX_DEGREE {
+            let n = p + 6;
+            let mut k = clamped_uniform(n, p).unwrap();
+            // Also a non-uniform vector with a double knot.
+            let mut k2 = k.clone();
+            k2[p + 2] = k2[p + 1];
+            for knots in [&mut k, &mut k2] {
+                let axis = AxisBasis::new(knots, p, n);
+                for i in 0..=200 {
+                    let u = i as f64 / 200.0;
+                    let span = find_span(knots, p, n, u);
+                    let mut want = [[0.0; MAX_ORDER]; 3];
+                    basis_ders(knots, p, span, u, 2, &mut want);
+                    let mut got = [[0.0; MAX_ORDER]; 3];
+                    assert_eq!(axis.eval(u, 2, &mut got), span, "p={p} u={u}");
+                    for d in 0..3 {
+                        for j in 0..=p {
+                            let tol = 1e-11 * (1.0 + want[d][j].abs()) * (n as f64).powi(d as i32);
+                            assert!((got[d][j] - want[d][j]).abs() < tol, "p={p} u={u} d={d} j={j}");
+                        }
+                    }
+                }
             }
         }
     }

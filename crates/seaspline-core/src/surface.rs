@@ -6,7 +6,7 @@
 
 use std::fmt;
 
-use crate::basis::{basis_ders, find_span, BasisDers, MAX_ORDER};
+use crate::basis::{AxisBasis, BasisDers, MAX_ORDER};
 use crate::knots::{self, KnotError};
 
 /// A 3-D point or vector in the world frame (east, north, up), metres.
@@ -80,6 +80,8 @@ pub struct SplineSurface {
     nu: usize,
     nv: usize,
     ctrl: Vec<Vec3>,
+    basis_u: AxisBasis,
+    basis_v: AxisBasis,
 }
 
 #[inline]
@@ -118,7 +120,9 @@ impl SplineSurface {
             return Err(SurfaceError::ControlPointCount { nu, nv, len: ctrl.len() });
         }
         check_finite_ctrl(&ctrl, nu)?;
-        Ok(Self { degree, knots_u, knots_v, nu, nv, ctrl })
+        let basis_u = AxisBasis::new(&knots_u, degree, nu);
+        let basis_v = AxisBasis::new(&knots_v, degree, nv);
+        Ok(Self { degree, knots_u, knots_v, nu, nv, ctrl, basis_u, basis_v })
     }
 
     /// Clamped uniform knots on [0, 1] in both directions.
@@ -192,13 +196,10 @@ impl SplineSurface {
     #[inline]
     fn bases(&self, u: f64, v: f64, n_der: usize) -> (usize, usize, BasisDers, BasisDers) {
         let (u, v) = self.clamp_uv(u, v);
-        let p = self.degree;
-        let su = find_span(&self.knots_u, p, self.nu, u);
-        let sv = find_span(&self.knots_v, p, self.nv, v);
         let mut du = [[0.0; MAX_ORDER]; 3];
         let mut dv = [[0.0; MAX_ORDER]; 3];
-        basis_ders(&self.knots_u, p, su, u, n_der, &mut du);
-        basis_ders(&self.knots_v, p, sv, v, n_der, &mut dv);
+        let su = self.basis_u.eval(u, n_der, &mut du);
+        let sv = self.basis_v.eval(v, n_der, &mut dv);
         (su, sv, du, dv)
     }
 

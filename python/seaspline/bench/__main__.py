@@ -1,0 +1,19 @@
+"""``python -m seaspline.bench {surface}``: run a benchmark suite and print ratios."""
+
+from __future__ import annotations
+
+import argparse
+
+from seaspline.bench import surface
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m seaspline.bench", description=__doc__)
+    parser.add_argument("suite", choices=["surface"], help="which benchmark suite to run")
+    args = parser.parse_args()
+    if args.suite == "surface":
+        surface.main()
+
+
+if __name__ == "__main__":
+    main()
