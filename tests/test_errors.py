@@ -37,18 +37,14 @@ def test_wrong_control_point_shape() -> None:
 
 
 def test_wrong_dtype() -> None:
-    with pytest.raises(
-        seaspline.InvalidInputError, match="knots_u: expected an array of numbers, got str"
-    ):
+    with pytest.raises(seaspline.InvalidInputError, match="knots_u: expected an array of numbers, got str"):
         seaspline.SplineSurface("abc", T, CP)
 
 
 def test_nan_control_point() -> None:
     cp = CP.copy()
     cp[2, 3, 1] = np.nan
-    with pytest.raises(
-        seaspline.InvalidInputError, match=r"control point \(2, 3\) has a non-finite"
-    ):
+    with pytest.raises(seaspline.InvalidInputError, match=r"control point \(2, 3\) has a non-finite"):
         seaspline.SplineSurface(T, T, cp)
 
 
@@ -71,17 +67,11 @@ def test_too_few_control_points_and_bad_degree() -> None:
 
 def test_uv_outside_domain_and_nan() -> None:
     s = surface()
-    with pytest.raises(
-        seaspline.DomainError, match=r"uv: v = 1.5 is outside the surface domain \[0, 1\]"
-    ):
+    with pytest.raises(seaspline.DomainError, match=r"uv: v = 1.5 is outside the surface domain \[0, 1\]"):
         s.evaluate(np.array([[0.5, 1.5]]))
-    with pytest.raises(
-        seaspline.InvalidInputError, match="uv: query 0 has a non-finite coordinate"
-    ):
+    with pytest.raises(seaspline.InvalidInputError, match="uv: query 0 has a non-finite coordinate"):
         s.normals(np.array([[np.nan, 0.5]]))
-    with pytest.raises(
-        seaspline.InvalidInputError, match=r"uv: expected shape \(n, 2\), got \[4, 3\]"
-    ):
+    with pytest.raises(seaspline.InvalidInputError, match=r"uv: expected shape \(n, 2\), got \[4, 3\]"):
         s.evaluate(np.zeros((4, 3)))
 
 
@@ -95,9 +85,7 @@ def test_nan_points_for_projection_and_rays() -> None:
 
 def test_fit_errors() -> None:
     e = np.arange(10.0)
-    with pytest.raises(
-        seaspline.InvalidInputError, match=r"up_m: expected shape \(ny, nx\) = \(10, 10\)"
-    ):
+    with pytest.raises(seaspline.InvalidInputError, match=r"up_m: expected shape \(ny, nx\) = \(10, 10\)"):
         seaspline.SplineSurface.fit_dem(e, e, np.zeros((10, 9)), cp_per_km=100)
     with pytest.raises(seaspline.FitError, match="only 0 finite heights"):
         seaspline.SplineSurface.fit_dem(e, e, np.full((10, 10), np.nan), cp_per_km=100)

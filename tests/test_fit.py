@@ -97,9 +97,7 @@ def test_site_box_larger_than_dem_extrapolates_a_plane() -> None:
     north = np.linspace(100.0, 200.0, 51)
     ee, nn = np.meshgrid(east, north)
     up = 0.2 * ee - 0.1 * nn
-    s = seaspline.SplineSurface.fit_dem(
-        east, north, up, cp_per_km=80.0, site_box=[50, 50, 250, 250]
-    )
+    s = seaspline.SplineSurface.fit_dem(east, north, up, cp_per_km=80.0, site_box=[50, 50, 250, 250])
     p = s.evaluate(np.array([[0.0, 0.0], [1.0, 1.0], [0.5, 0.5]]))
     np.testing.assert_allclose(p[:, 2], 0.2 * p[:, 0] - 0.1 * p[:, 1], atol=1e-6)
 

@@ -35,9 +35,7 @@ def test_rays_hit_inclined_planes_analytically(rng: np.random.Generator) -> None
         res = s.intersect(o, d, max_range_m=1e4)
         np.testing.assert_allclose(res.range_m[inside], t[inside], atol=1e-6)
         assert np.isnan(res.range_m[~inside]).all()
-        np.testing.assert_allclose(
-            res.point[inside], o[inside] + t[inside, None] * d[inside], atol=1e-6
-        )
+        np.testing.assert_allclose(res.point[inside], o[inside] + t[inside, None] * d[inside], atol=1e-6)
 
 
 def brute_first_hit(

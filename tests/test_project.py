@@ -11,9 +11,7 @@ import seaspline
 from conftest import height_field_surface
 
 
-def brute_force(
-    s: seaspline.SplineSurface, p: np.ndarray, m: int = 161
-) -> tuple[float, np.ndarray]:
+def brute_force(s: seaspline.SplineSurface, p: np.ndarray, m: int = 161) -> tuple[float, np.ndarray]:
     """Dense parameter sampling, then bounded L-BFGS-B from the 4 best samples."""
     g = np.linspace(0, 1, m)
     uu, vv = np.meshgrid(g, g, indexing="ij")
@@ -57,9 +55,7 @@ def test_projection_matches_brute_force_above_below_and_beside(rng: np.random.Ge
             on_edge = np.isin(buv, (0.0, 1.0))
             if on_edge.any():
                 n_edge += 1
-                np.testing.assert_array_equal(
-                    uv[on_edge], buv[on_edge], err_msg=f"{p}: edge minimum"
-                )
+                np.testing.assert_array_equal(uv[on_edge], buv[on_edge], err_msg=f"{p}: edge minimum")
     assert n_conv / n_total >= 0.999
     assert n_edge > 30, "the sample should include many boundary minima"
 
@@ -80,17 +76,13 @@ def test_converged_fraction_within_50_m(rng: np.random.Generator) -> None:
     _, su, sv, *_ = s.derivatives(res.uv[inside])
     dist = res.distance_m[inside]
     for tangent in (su, sv):
-        cosine = np.abs(np.sum(r[inside] * tangent, axis=1)) / (
-            np.linalg.norm(tangent, axis=1) * dist
-        )
+        cosine = np.abs(np.sum(r[inside] * tangent, axis=1)) / (np.linalg.norm(tangent, axis=1) * dist)
         assert cosine.max() < 1e-6
 
 
 def test_warm_start_matches_cold_and_is_cheaper(rng: np.random.Generator) -> None:
     s = height_field_surface(rng, nu=10, nv=10, width_m=200.0, relief_m=5.0)
-    track = np.column_stack(
-        [np.linspace(20, 180, 500), np.linspace(30, 170, 500), np.full(500, 40.0)]
-    )
+    track = np.column_stack([np.linspace(20, 180, 500), np.linspace(30, 170, 500), np.full(500, 40.0)])
     cold = s.project(track)
     warm = s.project(track[1:], uv0=cold.uv[:-1])
     np.testing.assert_allclose(warm.distance_m, cold.distance_m[1:], atol=1e-9)

@@ -13,9 +13,7 @@ import seaspline
 from conftest import random_clamped_knots
 
 
-def random_surface(
-    rng: np.random.Generator, degree: int
-) -> tuple[seaspline.SplineSurface, NdBSpline]:
+def random_surface(rng: np.random.Generator, degree: int) -> tuple[seaspline.SplineSurface, NdBSpline]:
     nu, nv = rng.integers(degree + 1, degree + 9, size=2)
     tu = random_clamped_knots(rng, int(nu), degree)
     tv = random_clamped_knots(rng, int(nv), degree)

@@ -49,6 +49,4 @@ def get_site(name: str) -> Site:
     try:
         return SITES[name]
     except KeyError:
-        raise UnknownSiteError(
-            f"unknown site {name!r}; built-in sites: {', '.join(SITES)}"
-        ) from None
+        raise UnknownSiteError(f"unknown site {name!r}; built-in sites: {', '.join(SITES)}") from None

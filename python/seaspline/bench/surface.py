@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
@@ -147,32 +149,19 @@ def bench_fit(rng: np.random.Generator) -> list[str]:
     east = np.linspace(0.0, 1000.0, 1001)
     north = np.linspace(0.0, 1000.0, 1001)
     ee, nn = np.meshgrid(east, north)
-    up = (
-        -100
-        + 0.1 * ee
-        + 10 * np.sin(ee / 90) * np.cos(nn / 70)
-        + 0.2 * rng.standard_normal(ee.shape)
-    )
+    up = -100 + 0.1 * ee + 10 * np.sin(ee / 90) * np.cos(nn / 70) + 0.2 * rng.standard_normal(ee.shape)
     holed = up.copy()
     holed[rng.uniform(size=up.shape) < 0.2] = np.nan
+    fit = seaspline.SplineSurface.fit_dem
     for ncp in (50, 200):
         cpk = float(ncp)  # 1 km extent -> ncp control points per axis
-        t_ours = median_s(
-            lambda: seaspline.SplineSurface.fit_dem(east, north, up, cp_per_km=cpk), repeat=5
-        )
-        t_sep = median_s(lambda: separable_numpy_fit(east, north, up, ncp, ncp), repeat=5)
+        t_ours = median_s(partial(fit, east, north, up, cp_per_km=cpk), repeat=5)
+        t_sep = median_s(partial(separable_numpy_fit, east, north, up, ncp, ncp), repeat=5)
         out.append(row(f"fit 1001^2 grid -> {ncp}^2, complete", t_ours, "separable numpy", t_sep))
-        t_holed = median_s(
-            lambda: seaspline.SplineSurface.fit_dem(east, north, holed, cp_per_km=cpk), repeat=3
-        )
-        t_sp = median_s(
-            lambda: sparse_normal_equations_fit(east, north, holed, ncp, ncp),
-            repeat=1,
-            min_time_s=0,
-        )
-        out.append(
-            row(f"fit 1001^2 grid -> {ncp}^2, 20% NaN", t_holed, "scipy sparse normal eq", t_sp)
-        )
+        t_holed = median_s(partial(fit, east, north, holed, cp_per_km=cpk), repeat=3)
+        peer = partial(sparse_normal_equations_fit, east, north, holed, ncp, ncp)
+        t_sp = median_s(peer, repeat=1, min_time_s=0)
+        out.append(row(f"fit 1001^2 grid -> {ncp}^2, 20% NaN", t_holed, "scipy sparse normal eq", t_sp))
     return out
 
 
