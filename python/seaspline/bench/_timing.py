@@ -44,4 +44,5 @@ def machine() -> str:
 def row(name: str, ours_s: float, peer: str, peer_s: float, n: int | None = None) -> str:
     """A result line: times, throughput when ``n`` is given, and the speed ratio."""
     rate = f"  {n / ours_s / 1e6:8.2f} M/s vs {n / peer_s / 1e6:8.3f} M/s" if n else ""
-    return f"{name:<44} {ours_s * 1e3:10.3f} ms  {peer:<22} {peer_s * 1e3:10.3f} ms{rate}  x{peer_s / ours_s:7.1f}"
+    times = f"{ours_s * 1e3:10.3f} ms  {peer:<22} {peer_s * 1e3:10.3f} ms"
+    return f"{name:<44} {times}{rate}  x{peer_s / ours_s:7.1f}"

@@ -168,9 +168,7 @@ def bench_fit(rng: np.random.Generator) -> list[str]:
 def main() -> None:
     rng = np.random.default_rng(1)
     print(f"seaspline surface benchmarks, {machine()}")
-    print(
-        "name                                          seaspline     peer                         peer   throughput            ratio"
-    )
+    print(f"{'benchmark':<44} {'seaspline':>13}  {'peer':<22} {'peer time':>13}  throughput, ratio")
     for part in (bench_evaluation, bench_projection, bench_fit):
         for line in part(rng):
             print(line, flush=True)
