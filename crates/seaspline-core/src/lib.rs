@@ -8,6 +8,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod basis;
+pub mod command;
+pub mod filter;
 pub mod fit;
 pub mod intersect;
 pub mod knots;

@@ -210,6 +210,14 @@ impl SplineSurface {
         LocalBasis { span_u, span_v, bu: du[0], bv: dv[0] }
     }
 
+    /// Basis products and their first derivatives at (u, v): (basis, d/du basis, d/dv
+    /// basis), for linearising the normal with respect to the local control points.
+    #[inline]
+    pub fn local_basis_d1(&self, u: f64, v: f64) -> (LocalBasis, [f64; MAX_ORDER], [f64; MAX_ORDER]) {
+        let (span_u, span_v, du, dv) = self.bases(u, v, 1);
+        (LocalBasis { span_u, span_v, bu: du[0], bv: dv[0] }, du[1], dv[1])
+    }
+
     /// Surface point S(u, v), metres. (u, v) is clamped to the domain.
     #[inline]
     pub fn point(&self, u: f64, v: f64) -> Vec3 {
