@@ -5,7 +5,13 @@ file formats, the command line and benchmarks.
 """
 
 from seaspline._core import (
+    BEAM_PROJECTION_FAILED,
+    BEAM_REJECTED,
+    BEAM_SKIPPED,
+    BEAM_USED,
+    Command,
     DomainError,
+    FilterError,
     FitError,
     IntersectionResult,
     InvalidInputError,
@@ -13,14 +19,25 @@ from seaspline._core import (
     ProjectionResult,
     SeasplineError,
     SplineSurface,
+    SplineTerrainFilter,
+    UpdateReport,
     __version__,
     clamped_uniform_knots,
+    dvl_local_command,
+    fit_plane,
     greville_abscissae,
     n_ctrl_for_extent,
+    plane_spline,
 )
 
 __all__ = [
+    "BEAM_PROJECTION_FAILED",
+    "BEAM_REJECTED",
+    "BEAM_SKIPPED",
+    "BEAM_USED",
+    "Command",
     "DomainError",
+    "FilterError",
     "FitError",
     "IntersectionResult",
     "InvalidInputError",
@@ -28,8 +45,13 @@ __all__ = [
     "ProjectionResult",
     "SeasplineError",
     "SplineSurface",
+    "SplineTerrainFilter",
+    "UpdateReport",
     "__version__",
     "clamped_uniform_knots",
+    "dvl_local_command",
+    "fit_plane",
     "greville_abscissae",
     "n_ctrl_for_extent",
+    "plane_spline",
 ]

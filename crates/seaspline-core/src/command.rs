@@ -164,7 +164,11 @@ impl NormalLowPass {
         let out = match self.state {
             Some((t0, prev)) if t_s >= t0 && self.tau_s > 0.0 => {
                 let alpha = 1.0 - (-(t_s - t0) / self.tau_s).exp();
-                let m = [prev[0] + alpha * (n[0] - prev[0]), prev[1] + alpha * (n[1] - prev[1]), prev[2] + alpha * (n[2] - prev[2])];
+                let m = [
+                    prev[0] + alpha * (n[0] - prev[0]),
+                    prev[1] + alpha * (n[1] - prev[1]),
+                    prev[2] + alpha * (n[2] - prev[2]),
+                ];
                 let l = norm(&m);
                 if l > 0.0 {
                     [m[0] / l, m[1] / l, m[2] / l]

@@ -350,9 +350,8 @@ impl SplineTerrainFilter {
     fn refresh_surface(&mut self) {
         let b = self.bias();
         let n_cp = self.n_cp;
-        let ctrl: Vec<Vec3> = (0..n_cp)
-            .map(|k| [self.x[k] + b[0], self.x[n_cp + k] + b[1], self.x[2 * n_cp + k] + b[2]])
-            .collect();
+        let ctrl: Vec<Vec3> =
+            (0..n_cp).map(|k| [self.x[k] + b[0], self.x[n_cp + k] + b[1], self.x[2 * n_cp + k] + b[2]]).collect();
         // The state stays finite (inputs are checked), so this cannot fail.
         let _ = self.surface.set_control_points(&ctrl);
     }
@@ -387,7 +386,12 @@ impl SplineTerrainFilter {
     /// position, `directions` the beams' world-frame unit vectors, `ranges_m` the slant
     /// ranges (NaN, <= 0 or > max_range_m: skipped). Beams are processed in index order,
     /// each on the surface as the previous one left it.
-    pub fn update(&mut self, position: &Vec3, directions: &[Vec3], ranges_m: &[f64]) -> Result<Vec<BeamReport>, FilterError> {
+    pub fn update(
+        &mut self,
+        position: &Vec3,
+        directions: &[Vec3],
+        ranges_m: &[f64],
+    ) -> Result<Vec<BeamReport>, FilterError> {
         let mut reports = Vec::with_capacity(directions.len());
         self.update_into(position, directions, ranges_m, &mut reports)?;
         Ok(reports)

@@ -6,6 +6,8 @@
 
 // Index loops mirror the NURBS Book algorithms they implement; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
+// `!(x > 0.0)` is deliberate throughout: it is true for NaN, which must fail validation.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod basis;
 pub mod command;

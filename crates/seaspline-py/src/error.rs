@@ -6,6 +6,7 @@
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
+use seaspline_core::filter::FilterError;
 use seaspline_core::fit::FitError;
 use seaspline_core::knots::KnotError;
 use seaspline_core::surface::SurfaceError;
@@ -20,6 +21,12 @@ create_exception!(
 create_exception!(seaspline, KnotVectorError, SeasplineError, "A knot vector or degree is invalid.");
 create_exception!(seaspline, DomainError, SeasplineError, "A (u, v) parameter lies outside the surface domain.");
 create_exception!(seaspline, FitError_, SeasplineError, "A least-squares fit could not be computed.");
+create_exception!(
+    seaspline,
+    FilterError_,
+    SeasplineError,
+    "The Kalman filter was given an inconsistent state or input."
+);
 
 /// Register the exception classes on the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -29,6 +36,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("KnotVectorError", py.get_type::<KnotVectorError>())?;
     m.add("DomainError", py.get_type::<DomainError>())?;
     m.add("FitError", py.get_type::<FitError_>())?;
+    m.add("FilterError", py.get_type::<FilterError_>())?;
     Ok(())
 }
 
@@ -60,5 +68,15 @@ pub fn fit(e: FitError) -> PyErr {
         FitError::SiteBox { .. } => invalid("site_box", e),
         FitError::Smoothing { .. } => invalid("smoothing", e),
         _ => FitError_::new_err(e.to_string()),
+    }
+}
+
+pub fn filter(e: FilterError) -> PyErr {
+    match e {
+        FilterError::Config { name, .. } => invalid(name, e),
+        FilterError::NonFinite { name, .. } | FilterError::Size { name, .. } => invalid(name, e),
+        FilterError::Beams { .. } => invalid("ranges_m", e),
+        FilterError::TimeStep { .. } => invalid("dt_s", e),
+        FilterError::Covariance { .. } => FilterError_::new_err(e.to_string()),
     }
 }

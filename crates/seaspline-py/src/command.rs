@@ -1,0 +1,161 @@
+//! Orientation command records: the spline command, the DVL-local baseline, and the
+//! online-initialisation plane.
+
+use numpy::{IntoPyArray, PyArray1};
+use pyo3::prelude::*;
+use seaspline_core::command::{orientation_from_normal, plane_normal, plane_surface, Orientation, SplineCommand};
+
+use crate::convert::{as_vec3, require_finite, rows, vector};
+use crate::error::{self, invalid};
+use crate::surface::PySplineSurface;
+
+/// A camera orientation command at one sample (angles in degrees, world ENU frame).
+#[pyclass(name = "Command", module = "seaspline._core", frozen, get_all)]
+pub struct PyCommand {
+    /// Compass bearing of the camera axis' horizontal part (faces uphill), degrees [0, 360).
+    heading_deg: f64,
+    /// Depression of the camera axis below horizontal, degrees (90 = straight down).
+    tilt_deg: f64,
+    /// Terrain slope, degrees.
+    slope_deg: f64,
+    /// Upward unit normal (3,) (NaN when not valid).
+    normal: Py<PyArray1<f64>>,
+    /// Surface parameters (2,) of the projected point (NaN for the DVL-local command).
+    uv: Py<PyArray1<f64>>,
+    /// A command exists at this sample.
+    valid: bool,
+    /// Slope below min_slope_deg: the heading is the held one.
+    heading_held: bool,
+    /// The vehicle is beside the map (its closest point is on the boundary).
+    off_map: bool,
+    /// One-sigma heading and tilt uncertainty, degrees (NaN when unknown or held).
+    heading_sigma_deg: f64,
+    tilt_sigma_deg: f64,
+    /// Vehicle-to-surface distance, metres (NaN for the DVL-local command).
+    distance_m: f64,
+}
+
+#[pymethods]
+impl PyCommand {
+    fn __repr__(&self) -> String {
+        format!(
+            "Command(heading_deg={:.3}, tilt_deg={:.3}, slope_deg={:.3}, valid={}, heading_held={})",
+            self.heading_deg, self.tilt_deg, self.slope_deg, self.valid, self.heading_held
+        )
+    }
+}
+
+pub fn to_py(py: Python<'_>, c: &SplineCommand) -> PyCommand {
+    let o = &c.orientation;
+    PyCommand {
+        heading_deg: o.heading_rad.to_degrees(),
+        tilt_deg: o.tilt_rad.to_degrees(),
+        slope_deg: o.slope_rad.to_degrees(),
+        normal: c.normal.to_vec().into_pyarray(py).unbind(),
+        uv: c.uv.to_vec().into_pyarray(py).unbind(),
+        valid: c.valid,
+        heading_held: o.heading_held,
+        off_map: c.off_map,
+        heading_sigma_deg: c.heading_sigma_rad.to_degrees(),
+        tilt_sigma_deg: c.tilt_sigma_rad.to_degrees(),
+        distance_m: c.distance_m,
+    }
+}
+
+/// The DVL-local baseline: plane through the valid beam hits of one ping (>= 3; NaN, <= 0
+/// ranges are no bottom lock) -> its upward normal -> the same conversion as the spline
+/// command. `position` (3,) is the transducer's world position, `directions` (k, 3)
+/// world-frame beam vectors, `ranges_m` (k,) slant ranges. `valid` is False with fewer
+/// than 3 hits or collinear hits.
+#[pyfunction]
+#[pyo3(signature = (position, directions, ranges_m, min_slope_deg = 3.0, hold_heading_deg = 0.0))]
+pub fn dvl_local_command(
+    py: Python<'_>,
+    position: &Bound<'_, PyAny>,
+    directions: &Bound<'_, PyAny>,
+    ranges_m: &Bound<'_, PyAny>,
+    min_slope_deg: f64,
+    hold_heading_deg: f64,
+) -> PyResult<PyCommand> {
+    let p = vector(position, "position")?;
+    if p.len() != 3 {
+        return Err(invalid("position", format!("expected 3 values, got {}", p.len())));
+    }
+    require_finite(&p, "position", 3)?;
+    let d = rows(directions, "directions", 3)?;
+    require_finite(&d.data, "directions", 3)?;
+    let r = vector(ranges_m, "ranges_m")?;
+    if r.len() != d.shape[0] {
+        return Err(invalid("ranges_m", format!("expected {} ranges like directions, got {}", d.shape[0], r.len())));
+    }
+    let hits: Vec<[f64; 3]> = as_vec3(&d.data)
+        .iter()
+        .zip(&r)
+        .filter(|(_, &rng)| rng.is_finite() && rng > 0.0)
+        .map(|(dir, &rng)| {
+            let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+            [p[0] + rng * dir[0] / l, p[1] + rng * dir[1] / l, p[2] + rng * dir[2] / l]
+        })
+        .collect();
+    let nan = f64::NAN;
+    let mut cmd = SplineCommand {
+        orientation: Orientation { heading_rad: nan, tilt_rad: nan, slope_rad: nan, heading_held: false },
+        normal: [f64::NAN; 3],
+        uv: [f64::NAN; 2],
+        distance_m: f64::NAN,
+        valid: false,
+        off_map: false,
+        heading_sigma_rad: f64::NAN,
+        tilt_sigma_rad: f64::NAN,
+    };
+    if let Some((n, _)) = plane_normal(&hits) {
+        cmd.orientation = orientation_from_normal(&n, min_slope_deg.to_radians(), hold_heading_deg.to_radians());
+        cmd.normal = n;
+        cmd.valid = true;
+    }
+    Ok(to_py(py, &cmd))
+}
+
+type Vec3Pair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
+/// Least-squares plane through points (k, 3), k >= 3: (upward unit normal (3,), centroid (3,)).
+#[pyfunction]
+pub fn fit_plane<'py>(py: Python<'py>, points: &Bound<'py, PyAny>) -> PyResult<Vec3Pair<'py>> {
+    let a = rows(points, "points", 3)?;
+    require_finite(&a.data, "points", 3)?;
+    let (n, c) = plane_normal(&as_vec3(&a.data))
+        .ok_or_else(|| invalid("points", format!("need >= 3 non-collinear points, got {}", a.shape[0])))?;
+    Ok((n.to_vec().into_pyarray(py), c.to_vec().into_pyarray(py)))
+}
+
+/// Online initialisation plane (paper sec. 4.2): a spline over site_box [e0, n0, e1, n1] at
+/// cp_per_km whose surface is the plane with upward unit `normal` (3,) through `point` (3,).
+#[pyfunction]
+#[pyo3(signature = (site_box, cp_per_km, normal, point, degree = 3))]
+pub fn plane_spline(
+    site_box: &Bound<'_, PyAny>,
+    cp_per_km: f64,
+    normal: &Bound<'_, PyAny>,
+    point: &Bound<'_, PyAny>,
+    degree: usize,
+) -> PyResult<PySplineSurface> {
+    let b = vector(site_box, "site_box")?;
+    if b.len() != 4 || !b.iter().all(|v| v.is_finite()) || b[2] <= b[0] || b[3] <= b[1] {
+        return Err(invalid("site_box", format!("expected finite [e0, n0, e1, n1] with e1 > e0, n1 > n0, got {b:?}")));
+    }
+    let n = vector(normal, "normal")?;
+    let p = vector(point, "point")?;
+    if n.len() != 3 || p.len() != 3 {
+        return Err(invalid("normal", "normal and point must have 3 values each"));
+    }
+    require_finite(&n, "normal", 3)?;
+    require_finite(&p, "point", 3)?;
+    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    if !(l > 0.0) || n[2] <= 0.0 {
+        return Err(invalid("normal", format!("must point up (n_up > 0), got {n:?}")));
+    }
+    let nn = [n[0] / l, n[1] / l, n[2] / l];
+    let s =
+        plane_surface([b[0], b[1], b[2], b[3]], cp_per_km, degree, &nn, &[p[0], p[1], p[2]]).map_err(error::surface)?;
+    Ok(PySplineSurface { inner: s })
+}

@@ -1,0 +1,282 @@
+//! `SplineTerrainFilter`: the spline Kalman filter (paper eqs. 5-9) and its command.
+
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use seaspline_core::filter::{BeamReport, FilterConfig, MeasurementModel, SplineTerrainFilter};
+
+use crate::command::{to_py, PyCommand};
+use crate::convert::{as_vec3, f64_array, require_finite, rows, vector};
+use crate::error::{self, invalid};
+use crate::surface::PySplineSurface;
+
+/// Per-beam outcome of `SplineTerrainFilter.update`.
+#[pyclass(name = "UpdateReport", module = "seaspline._core", frozen, get_all)]
+pub struct PyUpdateReport {
+    /// (k,) int8: 0 used, 1 skipped (no lock / out of range), 2 rejected by the gate,
+    /// 3 projection failed.
+    status: Py<PyArray1<i8>>,
+    /// (k, 2) parameters of each beam's projected hit (NaN if skipped).
+    uv: Py<PyArray2<f64>>,
+    /// (k, 3) innovation R - S(u, v), metres (NaN if skipped).
+    innovation: Py<PyArray2<f64>>,
+    /// (k,) normal-innovation NIS, 1 dof (NaN if skipped).
+    nis: Py<PyArray1<f64>>,
+}
+
+/// The spline terrain Kalman filter: state [vec(Px); vec(Py); vec(Pz); B], N = 3 nu nv + 3.
+#[pyclass(name = "SplineTerrainFilter", module = "seaspline._core")]
+pub struct PyFilter {
+    inner: SplineTerrainFilter,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn config(
+    sigma_xy_m: f64,
+    sigma_z_m: f64,
+    sigma_bias_m: f64,
+    bias_walk_m_per_sqrt_s: f64,
+    range_sigma_m: f64,
+    position_sigma_m: f64,
+    gate_chi2: f64,
+    prior_correlation_spacings: f64,
+    max_range_m: f64,
+    model: &str,
+) -> PyResult<FilterConfig> {
+    let model = match model {
+        "normal" => MeasurementModel::Normal,
+        "point" | "paper" => MeasurementModel::Point,
+        other => return Err(invalid("model", format!("expected 'normal' or 'point', got {other:?}"))),
+    };
+    Ok(FilterConfig {
+        sigma_xy_m,
+        sigma_z_m,
+        sigma_bias_m,
+        bias_walk_m_per_sqrt_s,
+        range_sigma_m,
+        position_sigma_m,
+        gate_chi2,
+        prior_correlation_spacings,
+        max_range_m,
+        model,
+    })
+}
+
+fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport> {
+    let k = reps.len();
+    let status: Vec<i8> = reps.iter().map(|r| r.status as i8).collect();
+    let uv: Vec<f64> = reps.iter().flat_map(|r| r.uv).collect();
+    let inn: Vec<f64> = reps.iter().flat_map(|r| r.innovation).collect();
+    Ok(PyUpdateReport {
+        status: status.into_pyarray(py).unbind(),
+        uv: uv.into_pyarray(py).reshape([k, 2])?.unbind(),
+        innovation: inn.into_pyarray(py).reshape([k, 3])?.unbind(),
+        nis: reps.iter().map(|r| r.nis).collect::<Vec<_>>().into_pyarray(py).unbind(),
+    })
+}
+
+#[pymethods]
+impl PyFilter {
+    /// A filter whose prior mean is `surface` (bias zero).
+    ///
+    /// Sigmas in metres; `prior_correlation_spacings` is the squared-exponential prior
+    /// correlation length in control-point spacings (0 = diagonal); `model` is 'normal'
+    /// (default: the component of eq. 6 along the surface normal) or 'point' (the paper's
+    /// 3-D eq. 6 literally). `covariance` (N, N) replaces the built prior.
+    #[new]
+    #[pyo3(signature = (surface, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
+        bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
+        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", covariance = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        surface: &PySplineSurface,
+        sigma_xy_m: f64,
+        sigma_z_m: f64,
+        sigma_bias_m: f64,
+        bias_walk_m_per_sqrt_s: f64,
+        range_sigma_m: f64,
+        position_sigma_m: f64,
+        gate_chi2: f64,
+        prior_correlation_spacings: f64,
+        max_range_m: f64,
+        model: &str,
+        covariance: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let cfg = config(
+            sigma_xy_m,
+            sigma_z_m,
+            sigma_bias_m,
+            bias_walk_m_per_sqrt_s,
+            range_sigma_m,
+            position_sigma_m,
+            gate_chi2,
+            prior_correlation_spacings,
+            max_range_m,
+            model,
+        )?;
+        let mut inner = SplineTerrainFilter::new(surface.inner.clone(), cfg).map_err(error::filter)?;
+        if let Some(cov) = covariance {
+            let n = inner.n_states();
+            let c = f64_array(cov, "covariance")?;
+            if c.shape != [n, n] {
+                return Err(invalid("covariance", format!("expected shape ({n}, {n}), got {:?}", c.shape)));
+            }
+            inner = SplineTerrainFilter::from_state(surface.inner.clone(), cfg, inner.state().to_vec(), c.data)
+                .map_err(error::filter)?;
+        }
+        Ok(Self { inner })
+    }
+
+    /// Restore a filter from `state` (N,) and `covariance` (N, N); `surface` gives knots and
+    /// degree. Settings as in the constructor.
+    #[staticmethod]
+    #[pyo3(signature = (surface, state, covariance, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
+        bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
+        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal"))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_state(
+        surface: &PySplineSurface,
+        state: &Bound<'_, PyAny>,
+        covariance: &Bound<'_, PyAny>,
+        sigma_xy_m: f64,
+        sigma_z_m: f64,
+        sigma_bias_m: f64,
+        bias_walk_m_per_sqrt_s: f64,
+        range_sigma_m: f64,
+        position_sigma_m: f64,
+        gate_chi2: f64,
+        prior_correlation_spacings: f64,
+        max_range_m: f64,
+        model: &str,
+    ) -> PyResult<Self> {
+        let cfg = config(
+            sigma_xy_m,
+            sigma_z_m,
+            sigma_bias_m,
+            bias_walk_m_per_sqrt_s,
+            range_sigma_m,
+            position_sigma_m,
+            gate_chi2,
+            prior_correlation_spacings,
+            max_range_m,
+            model,
+        )?;
+        let x = vector(state, "state")?;
+        let c = f64_array(covariance, "covariance")?;
+        let n = x.len();
+        if c.shape != [n, n] {
+            return Err(invalid("covariance", format!("expected shape ({n}, {n}), got {:?}", c.shape)));
+        }
+        let inner = SplineTerrainFilter::from_state(surface.inner.clone(), cfg, x, c.data).map_err(error::filter)?;
+        Ok(Self { inner })
+    }
+
+    /// Time update over dt_s seconds: the bias random walk.
+    fn predict(&mut self, dt_s: f64) -> PyResult<()> {
+        self.inner.predict(dt_s).map_err(error::filter)
+    }
+
+    /// Measurement update with one ping: transducer `position` (3,) in world metres, beam
+    /// `directions` (k, 3) world-frame unit vectors, `ranges_m` (k,) slant ranges (NaN/<=0
+    /// = no bottom lock). Beams are used in index order.
+    fn update(
+        &mut self,
+        py: Python<'_>,
+        position: &Bound<'_, PyAny>,
+        directions: &Bound<'_, PyAny>,
+        ranges_m: &Bound<'_, PyAny>,
+    ) -> PyResult<PyUpdateReport> {
+        let p = vector(position, "position")?;
+        if p.len() != 3 {
+            return Err(invalid("position", format!("expected 3 values, got {}", p.len())));
+        }
+        require_finite(&p, "position", 3)?;
+        let d = rows(directions, "directions", 3)?;
+        require_finite(&d.data, "directions", 3)?;
+        let r = vector(ranges_m, "ranges_m")?;
+        let dirs = as_vec3(&d.data);
+        let pos = [p[0], p[1], p[2]];
+        let inner = &mut self.inner;
+        let reps = py.detach(|| inner.update(&pos, &dirs, &r)).map_err(error::filter)?;
+        reports(py, &reps)
+    }
+
+    /// Orientation command at the vehicle `position` (3,), metres; below `min_slope_deg`
+    /// the heading holds the previous command's (or `vehicle_heading_deg` at first).
+    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0))]
+    fn command(
+        &mut self,
+        py: Python<'_>,
+        position: &Bound<'_, PyAny>,
+        vehicle_heading_deg: f64,
+        min_slope_deg: f64,
+    ) -> PyResult<PyCommand> {
+        let p = vector(position, "position")?;
+        if p.len() != 3 {
+            return Err(invalid("position", format!("expected 3 values, got {}", p.len())));
+        }
+        require_finite(&p, "position", 3)?;
+        let c = self.inner.command(&[p[0], p[1], p[2]], vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
+        Ok(to_py(py, &c))
+    }
+
+    /// The effective surface (control points P + B), a copy.
+    #[getter]
+    fn surface(&self) -> PySplineSurface {
+        PySplineSurface { inner: self.inner.surface().clone() }
+    }
+
+    /// Bias B (3,), metres.
+    #[getter]
+    fn bias<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.bias().to_vec().into_pyarray(py)
+    }
+
+    /// Number of states N.
+    #[getter]
+    fn n_states(&self) -> usize {
+        self.inner.n_states()
+    }
+
+    /// State (N,), a copy.
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.state().to_vec().into_pyarray(py)
+    }
+
+    /// Covariance (N, N), a copy.
+    fn covariance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let n = self.inner.n_states();
+        self.inner.covariance().to_vec().into_pyarray(py).reshape([n, n])
+    }
+
+    /// Counters: used, skipped, rejected, projection_failed, diagonal_floored.
+    #[getter]
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.stats();
+        let d = PyDict::new(py);
+        d.set_item("used", s.used)?;
+        d.set_item("skipped", s.skipped)?;
+        d.set_item("rejected", s.rejected)?;
+        d.set_item("projection_failed", s.projection_failed)?;
+        d.set_item("diagonal_floored", s.diagonal_floored)?;
+        Ok(d)
+    }
+
+    /// The settings, as keyword arguments of the constructor.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.inner.config();
+        let d = PyDict::new(py);
+        d.set_item("sigma_xy_m", c.sigma_xy_m)?;
+        d.set_item("sigma_z_m", c.sigma_z_m)?;
+        d.set_item("sigma_bias_m", c.sigma_bias_m)?;
+        d.set_item("bias_walk_m_per_sqrt_s", c.bias_walk_m_per_sqrt_s)?;
+        d.set_item("range_sigma_m", c.range_sigma_m)?;
+        d.set_item("position_sigma_m", c.position_sigma_m)?;
+        d.set_item("gate_chi2", c.gate_chi2)?;
+        d.set_item("prior_correlation_spacings", c.prior_correlation_spacings)?;
+        d.set_item("max_range_m", c.max_range_m)?;
+        d.set_item("model", if c.model == MeasurementModel::Normal { "normal" } else { "point" })?;
+        Ok(d)
+    }
+}
