@@ -16,11 +16,9 @@ from seaspline.sites import DEFAULT_SITE, SITES
 
 EPILOG = """\
 examples:
-  seaspline sites                 list the built-in survey sites
-  python -m seaspline.bench surface   spline-surface benchmarks against scipy and geomdl
-
-The Kalman filter, simulator and replay pipeline (seaspline demo/simulate/run/report) are
-being built; see the README for status.
+  seaspline sites                                  list the built-in survey sites
+  seaspline simulate --site soquel-4 --out dive1   simulate a 30-minute survey
+  python -m seaspline.bench surface                benchmarks against scipy and geomdl
 """
 
 
@@ -30,6 +28,38 @@ def _cmd_sites(args: argparse.Namespace) -> int:
         mark = " (default)" if site.name == DEFAULT_SITE else ""
         print(f"{site.name:<{width}}  {site.summary}{mark}")
     return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from seaspline.progress import stage_progress
+    from seaspline.sim import SimConfig, simulate_dive
+
+    if args.site is None and args.terrain is None:
+        raise ValueError("give --site NAME or --terrain FILE")
+    site = args.site or DEFAULT_SITE
+    if args.site is not None:
+        from seaspline.sites import get_site
+
+        get_site(args.site)
+    if not args.duration_s > 0:
+        raise ValueError(f"--duration-s must be positive, got {args.duration_s}")
+    cfg = SimConfig(site=site, seed=args.seed, duration_s=args.duration_s)
+    with stage_progress("simulating") as report:
+        out = simulate_dive(cfg, args.out, terrain_file=args.terrain, progress=report)
+    print(f"dive written to {out}")
+    return 0
+
+
+def _sub(
+    sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_: str, example: str
+) -> argparse.ArgumentParser:
+    return sub.add_parser(
+        name,
+        help=help_,
+        description=help_[0].upper() + help_[1:] + ".",
+        epilog=f"example:\n  {example}\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,14 +72,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"seaspline {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    p_sites = sub.add_parser(
-        "sites",
-        help="list the built-in survey sites",
-        description="List the built-in survey sites, one line each.",
-        epilog="example:\n  seaspline sites",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p_sites = _sub(sub, "sites", "list the built-in survey sites, one line each", "seaspline sites")
     p_sites.set_defaults(func=_cmd_sites)
+    p_sim = _sub(
+        sub,
+        "simulate",
+        "simulate a pilot-driven survey over real or procedural terrain",
+        "seaspline simulate --site soquel-4 --out dive1 --seed 2 --duration-s 600",
+    )
+    src = p_sim.add_mutually_exclusive_group()
+    src.add_argument("--site", help=f"built-in site ({', '.join(SITES)})")
+    src.add_argument("--terrain", metavar="FILE", help="any GDAL-readable DEM to use as the truth terrain")
+    p_sim.add_argument("--out", required=True, metavar="DIR", help="dive folder to write")
+    p_sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p_sim.add_argument(
+        "--duration-s", type=float, default=1800.0, help="dive length in seconds (default 1800)"
+    )
+    p_sim.set_defaults(func=_cmd_simulate)
     return parser
 
 

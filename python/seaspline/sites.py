@@ -6,6 +6,8 @@ a-priori DEM from these settings.
 
 from typing import NamedTuple
 
+from seaspline._core import SeasplineError
+
 
 class Site(NamedTuple):
     """A built-in site recipe."""
@@ -40,7 +42,7 @@ SITES: dict[str, Site] = {
 DEFAULT_SITE = "soquel-4"
 
 
-class UnknownSiteError(KeyError):
+class UnknownSiteError(SeasplineError):
     """A site name that is not built in."""
 
 

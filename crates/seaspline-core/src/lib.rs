@@ -13,6 +13,7 @@ pub mod basis;
 pub mod command;
 pub mod filter;
 pub mod fit;
+pub mod grid;
 pub mod intersect;
 pub mod knots;
 pub mod project;

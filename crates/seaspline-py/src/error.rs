@@ -8,6 +8,7 @@ use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use seaspline_core::filter::FilterError;
 use seaspline_core::fit::FitError;
+use seaspline_core::grid::GridError;
 use seaspline_core::knots::KnotError;
 use seaspline_core::surface::SurfaceError;
 
@@ -79,4 +80,8 @@ pub fn filter(e: FilterError) -> PyErr {
         FilterError::TimeStep { .. } => invalid("dt_s", e),
         FilterError::Covariance { .. } => FilterError_::new_err(e.to_string()),
     }
+}
+
+pub fn grid(e: GridError) -> PyErr {
+    invalid("up_m", e)
 }

@@ -10,6 +10,7 @@ mod command;
 mod convert;
 mod error;
 mod filter;
+mod grid;
 mod knots;
 mod surface;
 
@@ -19,6 +20,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<surface::PySplineSurface>()?;
     m.add_class::<surface::PyProjection>()?;
     m.add_class::<surface::PyIntersection>()?;
+    m.add_class::<grid::PyHeightGrid>()?;
     m.add_class::<filter::PyFilter>()?;
     m.add_class::<filter::PyUpdateReport>()?;
     m.add_class::<command::PyCommand>()?;

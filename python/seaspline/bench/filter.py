@@ -88,19 +88,23 @@ def main() -> None:
         ours = statistics.median(samples)
         # Naive numpy eqs. 7-9 with dense C (3, N) for the same 4 beams (no projection).
         x, p = f.state(), f.covariance()
-        uvs = [f.surface.project(track[1] + r * d[None, :]).uv[0] for d, r in zip(dirs, ranges[1], strict=True)]
+        uvs = [
+            f.surface.project(track[1] + r * d[None, :]).uv[0] for d, r in zip(dirs, ranges[1], strict=True)
+        ]
         cs = [_dense_c(s, uv, n_cp) for uv in uvs]
         sig = 0.05**2 * np.eye(3) + 0.5**2 * np.eye(3)
         meas = [track[1] + r * d for d, r in zip(dirs, ranges[1], strict=True)]
 
-        def naive(x: F64 = x, p: F64 = p) -> None:
+        def naive(x: F64 = x, p: F64 = p, cs: list[F64] = cs, meas: list[F64] = meas, sig: F64 = sig) -> None:
             for c, r in zip(cs, meas, strict=True):
                 s_r = c @ p @ c.T + sig  # eq. 7
                 k_gain = p @ c.T @ np.linalg.inv(s_r)
                 x = x + k_gain @ (r - c @ x)  # eq. 8
                 p = p - k_gain @ c @ p  # eq. 9 as written: (K C) P is O(N^3)
 
-        def reordered(x: F64 = x, p: F64 = p) -> None:
+        def reordered(
+            x: F64 = x, p: F64 = p, cs: list[F64] = cs, meas: list[F64] = meas, sig: F64 = sig
+        ) -> None:
             for c, r in zip(cs, meas, strict=True):
                 pct = p @ c.T
                 k_gain = pct @ np.linalg.inv(c @ pct + sig)
@@ -116,7 +120,14 @@ def main() -> None:
 
                 kf = KalmanFilter(dim_x=n, dim_z=3)
 
-                def fp() -> None:
+                def fp(
+                    kf: KalmanFilter = kf,
+                    x: F64 = x,
+                    p: F64 = p,
+                    cs: list[F64] = cs,
+                    meas: list[F64] = meas,
+                    sig: F64 = sig,
+                ) -> None:
                     kf.x, kf.P, kf.R = x.copy(), p.copy(), sig
                     for c, r in zip(cs, meas, strict=True):
                         kf.update(r, H=c)

@@ -1,0 +1,80 @@
+//! `HeightGrid`: exact ray casting against a regular (bilinear) height grid.
+
+use numpy::{IntoPyArray, PyArray1};
+use pyo3::prelude::*;
+use seaspline_core::grid::HeightGrid;
+
+use crate::convert::{as_vec3, f64_array, require_finite, rows, vector};
+use crate::error::{self, invalid};
+
+/// A regular height grid `up_m[j, i]` at (`east_m[i]`, `north_m[j]`), metres, bilinear in
+/// between; both axes increasing and evenly spaced.
+#[pyclass(name = "HeightGrid", module = "seaspline._core", frozen)]
+pub struct PyHeightGrid {
+    inner: HeightGrid,
+}
+
+fn spacing(xs: &[f64], arg: &str) -> PyResult<f64> {
+    if xs.len() < 2 {
+        return Err(invalid(arg, format!("need at least 2 values, got {}", xs.len())));
+    }
+    let d = (xs[xs.len() - 1] - xs[0]) / (xs.len() - 1) as f64;
+    if !(d > 0.0) {
+        return Err(invalid(arg, "must increase"));
+    }
+    for (i, w) in xs.windows(2).enumerate() {
+        if ((w[1] - w[0]) - d).abs() > 1e-6 * d {
+            return Err(invalid(arg, format!("must be evenly spaced; step {} is {} (expected {d})", i, w[1] - w[0])));
+        }
+    }
+    Ok(d)
+}
+
+#[pymethods]
+impl PyHeightGrid {
+    #[new]
+    fn new(east_m: &Bound<'_, PyAny>, north_m: &Bound<'_, PyAny>, up_m: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let e = vector(east_m, "east_m")?;
+        let n = vector(north_m, "north_m")?;
+        let z = f64_array(up_m, "up_m")?;
+        if z.shape != [n.len(), e.len()] {
+            return Err(invalid(
+                "up_m",
+                format!("expected shape (ny, nx) = ({}, {}), got {:?}", n.len(), e.len(), z.shape),
+            ));
+        }
+        let (dx, dy) = (spacing(&e, "east_m")?, spacing(&n, "north_m")?);
+        let inner = HeightGrid::new(e[0], n[0], dx, dy, e.len(), n.len(), z.data).map_err(error::grid)?;
+        Ok(Self { inner })
+    }
+
+    /// First-hit ranges (n,) along unit `directions` (n, 3) from `origins` (n, 3), metres;
+    /// NaN where the ray leaves the grid or exceeds `max_range_m`.
+    #[pyo3(signature = (origins, directions, max_range_m = 1.0e4))]
+    fn ray_cast<'py>(
+        &self,
+        py: Python<'py>,
+        origins: &Bound<'py, PyAny>,
+        directions: &Bound<'py, PyAny>,
+        max_range_m: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let o = rows(origins, "origins", 3)?;
+        let d = rows(directions, "directions", 3)?;
+        require_finite(&o.data, "origins", 3)?;
+        require_finite(&d.data, "directions", 3)?;
+        if o.shape != d.shape {
+            return Err(invalid("directions", format!("shape {:?} differs from origins {:?}", d.shape, o.shape)));
+        }
+        let (os, ds) = (as_vec3(&o.data), as_vec3(&d.data));
+        let out: Vec<f64> =
+            py.detach(|| os.iter().zip(&ds).map(|(o, d)| self.inner.ray_cast(o, d, max_range_m)).collect());
+        Ok(out.into_pyarray(py))
+    }
+
+    /// Bilinear heights (n,) at points (n, 2) east/north; NaN outside.
+    fn height<'py>(&self, py: Python<'py>, points: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let p = rows(points, "points", 2)?;
+        let out: Vec<f64> = p.data.chunks_exact(2).map(|c| self.inner.height(c[0], c[1])).collect();
+        Ok(out.into_pyarray(py))
+    }
+}

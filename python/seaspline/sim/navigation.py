@@ -1,0 +1,63 @@
+"""Navigation as on the paper's ROV (sec. 4.1): USBL fixes (1 Hz, metres of noise,
+occasional gross outliers) fused with DVL bottom-track velocity by a complementary filter.
+Only east/north are fused; depth comes from the pressure sensor."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class NavConfig:
+    """USBL and fusion settings."""
+
+    usbl_rate_hz: float = 1.0
+    usbl_sigma_m: float = 3.0
+    usbl_outlier_prob: float = 0.02
+    usbl_outlier_m: float = 25.0
+    velocity_sigma_m_s: float = 0.01
+    #: Complementary-filter time constant: the DVL dead reckoning is trusted at periods
+    #: shorter than this, USBL at longer ones.
+    time_constant_s: float = 60.0
+    #: Fixes farther than this many USBL sigmas from the estimate are rejected.
+    gate_sigmas: float = 4.0
+
+
+def usbl_fixes(t_s: F64, true_en: F64, cfg: NavConfig, rng: np.random.Generator) -> tuple[F64, F64]:
+    """USBL fix times (m,) and east/north fixes (m, 2) with noise and gross outliers."""
+    period = 1.0 / cfg.usbl_rate_hz
+    t_fix = np.arange(t_s[0], t_s[-1], period)
+    en = np.column_stack([np.interp(t_fix, t_s, true_en[:, 0]), np.interp(t_fix, t_s, true_en[:, 1])])
+    en += cfg.usbl_sigma_m * rng.standard_normal(en.shape)
+    bad = rng.uniform(size=len(t_fix)) < cfg.usbl_outlier_prob
+    angle = rng.uniform(0, 2 * np.pi, bad.sum())
+    en[bad] += cfg.usbl_outlier_m * np.column_stack([np.cos(angle), np.sin(angle)])
+    return t_fix, en
+
+
+def complementary_filter(
+    t_s: F64, velocity_en: F64, t_fix: F64, fixes_en: F64, cfg: NavConfig, start_en: F64
+) -> F64:
+    """Fused east/north (n, 2): integrate velocity, pull toward each accepted fix with gain
+    dt_fix / tau (a first-order complementary filter)."""
+    out = np.empty((len(t_s), 2))
+    x = np.asarray(start_en, dtype=float).copy()
+    k_fix = 0
+    gain = min(1.0, (1.0 / cfg.usbl_rate_hz) / cfg.time_constant_s)
+    gate = cfg.gate_sigmas * cfg.usbl_sigma_m * np.sqrt(2.0)
+    out[0] = x
+    for i in range(1, len(t_s)):
+        dt = t_s[i] - t_s[i - 1]
+        x = x + 0.5 * (velocity_en[i - 1] + velocity_en[i]) * dt
+        while k_fix < len(t_fix) and t_fix[k_fix] <= t_s[i]:
+            innovation = fixes_en[k_fix] - x
+            if np.hypot(*innovation) <= gate:
+                x = x + gain * innovation
+            k_fix += 1
+        out[i] = x
+    return out

@@ -1,0 +1,110 @@
+"""Truth terrain on a fine grid: large-scale shape (procedural per site, or a user DEM
+refined bicubically) plus local relief (rocks 0.1-0.6 m high and roughness), so DVL-local
+normals are noisy as in paper fig. 1."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import RectBivariateSpline
+from scipy.ndimage import gaussian_filter
+
+from seaspline.dem import Dem
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class Terrain:
+    """Heights ``up_m[j, i]`` at (``east_m[i]``, ``north_m[j]``), both increasing; ``smooth_m``
+    is the large-scale shape without rocks (what the survey should follow)."""
+
+    east_m: F64
+    north_m: F64
+    up_m: F64
+    smooth_m: F64
+
+    @property
+    def spacing_m(self) -> float:
+        return float(self.east_m[1] - self.east_m[0])
+
+
+def _relu(x: F64) -> F64:
+    return np.maximum(x, 0.0)
+
+
+def large_scale(site: str, e: F64, n: F64) -> F64:
+    """The site's large-scale elevation (ny, nx), metres (negative below sea level)."""
+    ee, nn = np.meshgrid(e, n)
+    if site == "clam-field-south":
+        # Gentle non-planar slope: ~6 deg rising to the north-east with broad undulations.
+        return np.asarray(-95.0 + 0.07 * ee + 0.08 * nn + 3.0 * np.sin(ee / 45.0) * np.cos(nn / 60.0))
+    if site == "soquel-4":
+        # A slope with several sharp corners (fold lines where the slope direction changes).
+        z = -80.0 + 0.12 * nn
+        z += 0.35 * _relu(ee - 110.0) - 0.25 * _relu(ee - 170.0)
+        z -= 0.3 * _relu(nn - 150.0 - 0.3 * (ee - 100.0))
+        z += 0.25 * _relu(90.0 - ee)
+        return np.asarray(z)
+    raise ValueError(f"no procedural terrain for site {site!r}")
+
+
+def add_relief(
+    z: F64, spacing_m: float, rng: np.random.Generator, rocks_per_m2: float = 0.03, roughness_m: float = 0.03
+) -> F64:
+    """Add random rocks (Gaussian bumps, 0.1-0.6 m high, 0.2-0.8 m radius) and roughness."""
+    out = z.copy()
+    ny, nx = z.shape
+    area = nx * ny * spacing_m**2
+    n_rocks = rng.poisson(rocks_per_m2 * area)
+    jj, ii = rng.uniform(0, ny, n_rocks), rng.uniform(0, nx, n_rocks)
+    heights = rng.uniform(0.1, 0.6, n_rocks)
+    radii = rng.uniform(0.2, 0.8, n_rocks) / spacing_m
+    for j0, i0, h, r in zip(jj, ii, heights, radii, strict=True):
+        w = int(np.ceil(2.5 * r))
+        ja, jb = max(int(j0) - w, 0), min(int(j0) + w + 1, ny)
+        ia, ib = max(int(i0) - w, 0), min(int(i0) + w + 1, nx)
+        if ja >= jb or ia >= ib:
+            continue
+        yy, xx = np.mgrid[ja:jb, ia:ib]
+        bump = h * np.exp(-((yy - j0) ** 2 + (xx - i0) ** 2) / (2 * (0.6 * r) ** 2))
+        np.maximum(out[ja:jb, ia:ib], z[ja:jb, ia:ib] + bump, out=out[ja:jb, ia:ib])
+    noise = gaussian_filter(rng.standard_normal(z.shape), 2.0)
+    noise *= roughness_m / max(float(noise.std()), 1e-12)
+    return np.asarray(out + noise)
+
+
+def procedural_terrain(
+    site: str, extent_m: tuple[float, float, float, float], spacing_m: float, rng: np.random.Generator
+) -> Terrain:
+    """Truth terrain of a built-in site over ``extent_m`` (e0, n0, e1, n1)."""
+    e0, n0, e1, n1 = extent_m
+    e = np.arange(e0, e1 + spacing_m / 2, spacing_m)
+    n = np.arange(n0, n1 + spacing_m / 2, spacing_m)
+    smooth = large_scale(site, e, n)
+    # Corners are sharp at the metre scale but not infinitely: a 0.5 m blur.
+    smooth = gaussian_filter(smooth, 0.5 / spacing_m, mode="nearest")
+    return Terrain(e, n, add_relief(smooth, spacing_m, rng), smooth)
+
+
+def terrain_from_dem(dem: Dem, spacing_m: float, rng: np.random.Generator) -> Terrain:
+    """Refine a user DEM bicubically to ``spacing_m`` and add local relief. NaN cells are
+    filled from their neighbourhood first (a truth must be complete)."""
+    e, n, z = dem.east_m, dem.north_m, dem.up_m
+    if e[1] < e[0]:
+        e, z = e[::-1], z[:, ::-1]
+    if n[1] < n[0]:
+        n, z = n[::-1], z[::-1, :]
+    if not np.isfinite(z).all():
+        from scipy.interpolate import griddata
+
+        ee, nn = np.meshgrid(e, n)
+        ok = np.isfinite(z)
+        z = griddata((ee[ok], nn[ok]), z[ok], (ee, nn), method="nearest")
+    spline = RectBivariateSpline(n, e, z, kx=3, ky=3)
+    ef = np.arange(e[0], e[-1] + spacing_m / 2, spacing_m)
+    nf = np.arange(n[0], n[-1] + spacing_m / 2, spacing_m)
+    smooth = spline(nf, ef)
+    return Terrain(ef, nf, add_relief(smooth, spacing_m, rng), smooth)
