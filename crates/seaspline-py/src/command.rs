@@ -3,7 +3,9 @@
 
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
-use seaspline_core::command::{orientation_from_normal, plane_normal, plane_surface, Orientation, SplineCommand};
+use seaspline_core::command::{
+    orientation_from_normal, plane_normal, plane_surface, NormalLowPass, Orientation, SplineCommand,
+};
 
 use crate::convert::{as_vec3, require_finite, rows, vector};
 use crate::error::{self, invalid};
@@ -158,4 +160,38 @@ pub fn plane_spline(
     let s =
         plane_surface([b[0], b[1], b[2], b[3]], cp_per_km, degree, &nn, &[p[0], p[1], p[2]]).map_err(error::surface)?;
     Ok(PySplineSurface { inner: s })
+}
+
+/// First-order low-pass of a unit normal in time (paper fig. 2's temporally filtered
+/// DVL-local command), renormalised each step; `tau_s` = 0 passes through.
+#[pyclass(name = "NormalLowPass", module = "seaspline._core")]
+pub struct PyNormalLowPass {
+    inner: NormalLowPass,
+}
+
+#[pymethods]
+impl PyNormalLowPass {
+    #[new]
+    fn new(tau_s: f64) -> PyResult<Self> {
+        if !(tau_s >= 0.0 && tau_s.is_finite()) {
+            return Err(invalid("tau_s", format!("must be finite and >= 0, got {tau_s}")));
+        }
+        Ok(Self { inner: NormalLowPass::new(tau_s) })
+    }
+
+    /// Feed the unit normal (3,) observed at t_s; returns the filtered normal (3,).
+    /// Time going backwards restarts the filter at the new sample.
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        t_s: f64,
+        normal: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let n = vector(normal, "normal")?;
+        if n.len() != 3 {
+            return Err(invalid("normal", format!("expected 3 values, got {}", n.len())));
+        }
+        require_finite(&n, "normal", 3)?;
+        Ok(self.inner.update(t_s, &[n[0], n[1], n[2]]).to_vec().into_pyarray(py))
+    }
 }

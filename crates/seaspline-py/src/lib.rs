@@ -24,6 +24,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<filter::PyFilter>()?;
     m.add_class::<filter::PyUpdateReport>()?;
     m.add_class::<command::PyCommand>()?;
+    m.add_class::<command::PyNormalLowPass>()?;
     m.add_function(wrap_pyfunction!(command::dvl_local_command, m)?)?;
     m.add_function(wrap_pyfunction!(command::fit_plane, m)?)?;
     m.add_function(wrap_pyfunction!(command::plane_spline, m)?)?;
