@@ -16,8 +16,11 @@ from seaspline.sites import DEFAULT_SITE, SITES
 
 EPILOG = """\
 examples:
+  seaspline demo                                   simulate, run both initialisations, report
   seaspline sites                                  list the built-in survey sites
   seaspline simulate --site soquel-4 --out dive1   simulate a 30-minute survey
+  seaspline run dive1 --out result1                replay a dive causally
+  seaspline report result1                         figures and report.html
   python -m seaspline.bench surface                benchmarks against scipy and geomdl
 """
 
@@ -47,6 +50,113 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     with stage_progress("simulating") as report:
         out = simulate_dive(cfg, args.out, terrain_file=args.terrain, progress=report)
     print(f"dive written to {out}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from seaspline.dive import read_dive
+    from seaspline.pipeline import RunConfig, run_dive
+    from seaspline.progress import stage_progress
+    from seaspline.results import write_result
+
+    dive = read_dive(args.dive)
+    box = tuple(args.site_box) if args.site_box else None
+    cfg = RunConfig(
+        init=args.init, cp_per_km=args.cp_per_km or _site_cp_per_km(dive.meta.site), site_box_m=box
+    )
+    if not cfg.cp_per_km > 0:
+        raise ValueError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
+    if box is not None and not (box[2] > box[0] and box[3] > box[1]):
+        raise ValueError(f"--site-box must be E0 N0 E1 N1 with E1 > E0 and N1 > N0, got {args.site_box}")
+    with stage_progress(f"replaying {dive.path.name}") as report:
+        result = run_dive(dive, cfg, dem_path=Path(args.dem) if args.dem else None, progress=report)
+    metrics = write_result(Path(args.out), dive, result)
+    sm = metrics["smoothness"]
+    print(
+        f"{args.out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands; "
+        f"p95 heading change in 5 s: spline {sm['spline']['p95_change_5s_deg']:.1f} deg, "
+        f"DVL-local {sm['dvl']['p95_change_5s_deg']:.1f} deg"
+    )
+    return 0
+
+
+def _site_cp_per_km(site: str) -> float:
+    return SITES[site].cp_per_km if site in SITES else 50.0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from seaspline.report import write_report
+
+    path = write_report([Path(p) for p in args.results], Path(args.out) if args.out else None)
+    print(f"report written to {path}")
+    return 0
+
+
+def _fmt1(x: object) -> str:
+    return f"{x:.1f}" if isinstance(x, float) else "-"
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from seaspline.dive import read_dive
+    from seaspline.pipeline import RunConfig, run_dive
+    from seaspline.progress import stage_progress
+    from seaspline.report import write_report
+    from seaspline.results import write_result
+    from seaspline.sim import SimConfig, simulate_dive
+    from seaspline.sites import get_site
+
+    site = get_site(args.site)
+    out = Path(args.out)
+    with stage_progress(f"simulating {site.name}") as report:
+        dive_dir = simulate_dive(SimConfig(site=site.name, seed=site.seed), out / "dive", progress=report)
+    dive = read_dive(dive_dir)
+    metrics = {}
+    for init in ("dem", "online"):
+        with stage_progress(f"replaying ({init} init)") as report:
+            cfg = RunConfig(init="dem" if init == "dem" else "online", cp_per_km=site.cp_per_km)
+            res = run_dive(dive, cfg, progress=report)
+        metrics[init] = write_result(out / f"run_{init}", dive, res)
+    page = write_report([out / "run_dem", out / "run_online"], out)
+    table = Table(
+        title=f"seaspline demo: {site.name} ({len(dive.samples)} samples, {site.cp_per_km:g} cp/km)"
+    )
+    for col in (
+        "command",
+        "p95 |dheading| in 5 s",
+        "max |dheading| in 5 s",
+        "perp. 2 m median",
+        "perp. 10 m median",
+    ):
+        table.add_column(col, justify="right")
+    rows = [
+        ("spline, DEM init", metrics["dem"], "spline"),
+        ("spline, online init", metrics["online"], "spline"),
+        ("DVL-local", metrics["dem"], "dvl"),
+        ("DVL-local low-passed", metrics["dem"], "dvl_lowpass"),
+        ("pilot", metrics["dem"], "pilot"),
+    ]
+    for label, m, key in rows:
+        sm = m["smoothness"].get(key, {})
+        perp = m.get("truth", {}).get("perpendicularity_deg", {})
+        table.add_row(
+            label,
+            _fmt1(sm.get("p95_change_5s_deg")),
+            _fmt1(sm.get("max_change_5s_deg")),
+            _fmt1(perp.get("within_2m", {}).get(key, {}).get("median")),
+            _fmt1(perp.get("within_10m", {}).get(key, {}).get("median")),
+        )
+    Console().print(table)
+    print("(all angles in degrees)")
+    print(f"report: {page}")
     return 0
 
 
@@ -89,6 +199,47 @@ def build_parser() -> argparse.ArgumentParser:
         "--duration-s", type=float, default=1800.0, help="dive length in seconds (default 1800)"
     )
     p_sim.set_defaults(func=_cmd_simulate)
+    p_run = _sub(
+        sub,
+        "run",
+        "replay a dive causally and write commands, map and metrics",
+        "seaspline run dive1 --out result1 --init online --cp-per-km 50",
+    )
+    p_run.add_argument("dive", help="dive folder (dive.json + samples.csv)")
+    p_run.add_argument("--out", required=True, metavar="RESULT", help="result folder to write")
+    p_run.add_argument("--dem", metavar="FILE", help="a-priori DEM (default: dem.tif/dem.asc in the dive)")
+    p_run.add_argument("--cp-per-km", type=float, help="control points per km (default: the site's, else 50)")
+    p_run.add_argument(
+        "--init", choices=["dem", "online"], default="dem", help="initialisation (default dem)"
+    )
+    p_run.add_argument(
+        "--site-box",
+        type=float,
+        nargs=4,
+        metavar=("E0", "N0", "E1", "N1"),
+        help="spline extent in metres (default: dive.json, DEM extent, or 250 m around start)",
+    )
+    p_run.set_defaults(func=_cmd_run)
+    p_rep = _sub(
+        sub,
+        "report",
+        "figures (PNG) and a self-contained report.html for result folders",
+        "seaspline report result1 result2 --out report",
+    )
+    p_rep.add_argument("results", nargs="+", metavar="RESULT", help="result folders of the same dive")
+    p_rep.add_argument("--out", metavar="DIR", help="where to write (default: the first result folder)")
+    p_rep.set_defaults(func=_cmd_report)
+    p_demo = _sub(
+        sub,
+        "demo",
+        "simulate the default site, run both initialisations, write the report",
+        "seaspline demo --site clam-field-south --out demo-out",
+    )
+    p_demo.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_demo.add_argument(
+        "--out", default="seaspline-demo", metavar="DIR", help="output folder (default seaspline-demo)"
+    )
+    p_demo.set_defaults(func=_cmd_demo)
     return parser
 
 

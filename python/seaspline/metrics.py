@@ -35,7 +35,11 @@ def smoothness(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_]) -> dict[str,
     d = heading_changes(t_s, heading_deg, mask)
     if len(d) == 0:
         return {"max_change_5s_deg": float("nan"), "p95_change_5s_deg": float("nan"), "n": 0}
-    return {"max_change_5s_deg": float(d.max()), "p95_change_5s_deg": float(np.percentile(d, 95)), "n": int(len(d))}
+    return {
+        "max_change_5s_deg": float(d.max()),
+        "p95_change_5s_deg": float(np.percentile(d, 95)),
+        "n": int(len(d)),
+    }
 
 
 def camera_axis(heading_deg: F64, tilt_deg: F64) -> F64:
@@ -105,8 +109,12 @@ def prediction_errors(measured: F64, predicted: F64) -> dict[str, float | int]:
     if len(d) == 0:
         return {"rms_m": float("nan"), "median_abs_m": float("nan"), "p95_abs_m": float("nan"), "n": 0}
     a = np.abs(d)
-    return {"rms_m": float(np.sqrt(np.mean(d**2))), "median_abs_m": float(np.median(a)),
-            "p95_abs_m": float(np.percentile(a, 95)), "n": int(len(d))}
+    return {
+        "rms_m": float(np.sqrt(np.mean(d**2))),
+        "median_abs_m": float(np.median(a)),
+        "p95_abs_m": float(np.percentile(a, 95)),
+        "n": int(len(d)),
+    }
 
 
 def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]]) -> dict[str, Any]:
@@ -115,10 +123,16 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     t = result.t_s
     sp = columns["spline"]
     slope_mask = (sp["valid"] > 0) & (sp["slope_deg"] > 3.0)
-    m: dict[str, Any] = {"init": result.config.init, "cp_per_km": result.config.cp_per_km,
-                         "samples": int(len(t)), "init_time_s": result.init_time_s}
-    smooth = {name: smoothness(t, columns[name]["heading_deg"], slope_mask & (columns[name]["valid"] > 0))
-              for name in ("spline", "dvl", "dvl_lowpass")}
+    m: dict[str, Any] = {
+        "init": result.config.init,
+        "cp_per_km": result.config.cp_per_km,
+        "samples": int(len(t)),
+        "init_time_s": result.init_time_s,
+    }
+    smooth = {
+        name: smoothness(t, columns[name]["heading_deg"], slope_mask & (columns[name]["valid"] > 0))
+        for name in ("spline", "dvl", "dvl_lowpass")
+    }
     s = dive.samples
     if s.pilot_heading_deg is not None:
         smooth["pilot"] = smoothness(t, s.pilot_heading_deg, slope_mask)
@@ -137,8 +151,11 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "diagonal_floored": int(result.stats["diagonal_floored"]),
         "final_bias_m": [float(v) for v in result.bias_m],
     }
-    m["latency_ms"] = {"p50": float(np.percentile(lat, 50) * 1e3), "p99": float(np.percentile(lat, 99) * 1e3),
-                       "max": float(lat.max() * 1e3)}
+    m["latency_ms"] = {
+        "p50": float(np.percentile(lat, 50) * 1e3),
+        "p99": float(np.percentile(lat, 99) * 1e3),
+        "max": float(lat.max() * 1e3),
+    }
     meas = s.ranges_m
     m["prediction"] = {
         "spline": prediction_errors(meas, np.array(result.records.predicted_range_m)),
@@ -151,7 +168,9 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     return m
 
 
-def truth_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]], truth_dir: Path) -> dict[str, Any]:
+def truth_metrics(
+    dive: Dive, result: Any, columns: dict[str, dict[str, F64]], truth_dir: Path
+) -> dict[str, Any]:
     """Perpendicularity error, map error and bias against the simulated truth."""
     ts = read_truth_samples(truth_dir)
     en_true = np.column_stack([ts["east_m"], ts["north_m"]])
@@ -167,7 +186,8 @@ def truth_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]], t
         axes["pilot"] = camera_axis(s.pilot_heading_deg, s.pilot_tilt_deg)
     for r, nt in normals.items():
         out["perpendicularity_deg"][f"within_{r:g}m"] = {
-            name: summary(angle_deg(ax, -nt)) for name, ax in axes.items()}
+            name: summary(angle_deg(ax, -nt)) for name, ax in axes.items()
+        }
     z = np.load(truth_dir / "truth_terrain.npz")
     grid = HeightGrid(z["east_m"], z["north_m"], z["up_m"])
     smooth = HeightGrid(z["east_m"], z["north_m"], z["smooth_m"]) if "smooth_m" in z else grid
@@ -178,7 +198,9 @@ def truth_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]], t
     true_h = smooth.height(en_true[::5])
     err = heights - true_h
     out["map_rms_height_error_m"] = float(np.sqrt(np.nanmean(err**2)))
-    out["map_rms_height_error_vs_rocks_m"] = float(np.sqrt(np.nanmean((heights - grid.height(en_true[::5])) ** 2)))
+    out["map_rms_height_error_vs_rocks_m"] = float(
+        np.sqrt(np.nanmean((heights - grid.height(en_true[::5])) ** 2))
+    )
     nav_err = np.column_stack([s.east_m - ts["east_m"], s.north_m - ts["north_m"], s.up_m - ts["up_m"]])
     last = s.t_s >= s.t_s[-1] - 60.0
     out["nav_error_final_m"] = [float(v) for v in nav_err[last].mean(axis=0)]

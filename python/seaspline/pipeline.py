@@ -35,8 +35,19 @@ from seaspline.dive import Dive
 from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 
 F64 = NDArray[np.float64]
-COMMAND_COLUMNS = ("t_s", "heading_deg", "tilt_deg", "slope_deg", "normal_east", "normal_north", "normal_up",
-                   "valid", "heading_held", "heading_sigma_deg", "tilt_sigma_deg")
+COMMAND_COLUMNS = (
+    "t_s",
+    "heading_deg",
+    "tilt_deg",
+    "slope_deg",
+    "normal_east",
+    "normal_north",
+    "normal_up",
+    "valid",
+    "heading_held",
+    "heading_sigma_deg",
+    "tilt_sigma_deg",
+)
 
 
 class PipelineError(SeasplineError):
@@ -76,15 +87,19 @@ def resolve(cfg: RunConfig, dive: Dive) -> RunConfig:
     noise = dive.meta.noise
     dem = cfg.init == "dem"
     med = float(np.nanmedian(dive.samples.ranges_m)) if np.isfinite(dive.samples.ranges_m).any() else 5.0
-    return RunConfig(**{
-        **asdict(cfg),
-        "sigma_z_m": cfg.sigma_z_m if cfg.sigma_z_m is not None else (3.0 if dem else 10.0),
-        "sigma_bias_m": cfg.sigma_bias_m if cfg.sigma_bias_m is not None else (2.0 if dem else 0.05),
-        "bias_walk_m_per_sqrt_s": cfg.bias_walk_m_per_sqrt_s if cfg.bias_walk_m_per_sqrt_s is not None
-        else (0.002 if dem else 0.0),
-        "range_sigma_m": cfg.range_sigma_m if cfg.range_sigma_m is not None
-        else noise.dvl_range_m + noise.dvl_range_frac * med,
-    })
+    return RunConfig(
+        **{
+            **asdict(cfg),
+            "sigma_z_m": cfg.sigma_z_m if cfg.sigma_z_m is not None else (3.0 if dem else 10.0),
+            "sigma_bias_m": cfg.sigma_bias_m if cfg.sigma_bias_m is not None else (2.0 if dem else 0.05),
+            "bias_walk_m_per_sqrt_s": cfg.bias_walk_m_per_sqrt_s
+            if cfg.bias_walk_m_per_sqrt_s is not None
+            else (0.002 if dem else 0.0),
+            "range_sigma_m": cfg.range_sigma_m
+            if cfg.range_sigma_m is not None
+            else noise.dvl_range_m + noise.dvl_range_frac * med,
+        }
+    )
 
 
 @dataclass
@@ -136,14 +151,25 @@ def _make_filter(surface: SplineSurface, cfg: RunConfig) -> SplineTerrainFilter:
     assert cfg.sigma_z_m is not None and cfg.sigma_bias_m is not None
     assert cfg.bias_walk_m_per_sqrt_s is not None and cfg.range_sigma_m is not None
     return SplineTerrainFilter(
-        surface, sigma_xy_m=cfg.sigma_xy_m, sigma_z_m=cfg.sigma_z_m, sigma_bias_m=cfg.sigma_bias_m,
-        bias_walk_m_per_sqrt_s=cfg.bias_walk_m_per_sqrt_s, range_sigma_m=cfg.range_sigma_m,
-        position_sigma_m=cfg.position_sigma_m, gate_chi2=cfg.gate_chi2,
-        prior_correlation_spacings=cfg.prior_correlation_spacings, max_range_m=cfg.max_range_m)
+        surface,
+        sigma_xy_m=cfg.sigma_xy_m,
+        sigma_z_m=cfg.sigma_z_m,
+        sigma_bias_m=cfg.sigma_bias_m,
+        bias_walk_m_per_sqrt_s=cfg.bias_walk_m_per_sqrt_s,
+        range_sigma_m=cfg.range_sigma_m,
+        position_sigma_m=cfg.position_sigma_m,
+        gate_chi2=cfg.gate_chi2,
+        prior_correlation_spacings=cfg.prior_correlation_spacings,
+        max_range_m=cfg.max_range_m,
+    )
 
 
-def run_dive(dive: Dive, cfg: RunConfig, dem_path: Path | None = None,
-             progress: Callable[[str, float], None] | None = None) -> RunResult:
+def run_dive(
+    dive: Dive,
+    cfg: RunConfig,
+    dem_path: Path | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> RunResult:
     """Replay ``dive`` causally."""
     report = progress or (lambda stage, frac: None)
     cfg = resolve(cfg, dive)
@@ -159,14 +185,17 @@ def run_dive(dive: Dive, cfg: RunConfig, dem_path: Path | None = None,
     dem_file = dem_path or dive.dem_path
     if cfg.init == "dem":
         if dem_file is None:
-            raise PipelineError(f"{dive.path}: --init dem needs a DEM (dem.tif/dem.asc in the dive or --dem FILE)")
+            raise PipelineError(
+                f"{dive.path}: --init dem needs a DEM (dem.tif/dem.asc in the dive or --dem FILE)"
+            )
         dem = read_dem(dem_file)
     box = default_site_box(cfg, dive, dem)
     f: SplineTerrainFilter | None = None
     initial: SplineSurface | None = None
     if dem is not None:
-        initial = SplineSurface.fit_dem(dem.east_m, dem.north_m, dem.up_m, cfg.cp_per_km, site_box=list(box),
-                                        smoothing=cfg.dem_smoothing)
+        initial = SplineSurface.fit_dem(
+            dem.east_m, dem.north_m, dem.up_m, cfg.cp_per_km, site_box=list(box), smoothing=cfg.dem_smoothing
+        )
         f = _make_filter(initial, cfg)
     swath_normals: list[F64] = []
     swath_hits: list[F64] = []
@@ -184,8 +213,12 @@ def run_dive(dive: Dive, cfg: RunConfig, dem_path: Path | None = None,
         # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
         pred = np.full(k_beams, np.nan)
         if f is not None:
-            hit = f.surface.intersect(np.repeat(dvl_pos[None, :], k_beams, 0), dirs, max_range_m=cfg.max_range_m,
-                                      uv0=prev_hit_uv if prev_hit_uv is not None else None)
+            hit = f.surface.intersect(
+                np.repeat(dvl_pos[None, :], k_beams, 0),
+                dirs,
+                max_range_m=cfg.max_range_m,
+                uv0=prev_hit_uv if prev_hit_uv is not None else None,
+            )
             pred = hit.range_m
             if np.isfinite(hit.uv).all():
                 prev_hit_uv = hit.uv
@@ -234,8 +267,18 @@ def run_dive(dive: Dive, cfg: RunConfig, dem_path: Path | None = None,
         raise PipelineError(f"{dive.path}: online initialisation never completed (no valid DVL-local normal)")
     report("replay", 1.0)
     cov = f.covariance()
-    return RunResult(cfg, s.t_s.copy(), rec, f.surface, initial, f.bias.copy(), np.diag(cov).copy(),
-                     f.state(), init_time, dict(f.stats))
+    return RunResult(
+        cfg,
+        s.t_s.copy(),
+        rec,
+        f.surface,
+        initial,
+        f.bias.copy(),
+        np.diag(cov).copy(),
+        f.state(),
+        init_time,
+        dict(f.stats),
+    )
 
 
 _NO_COMMAND = dvl_local_command([0.0, 0.0, 0.0], np.zeros((0, 3)), np.zeros(0))
@@ -261,5 +304,12 @@ def _flat_prediction(altitude_m: F64 | None, i: int, dirs: F64) -> F64:
     return np.asarray(np.where(dz > 1e-6, altitude_m[i - 1] / np.where(dz > 1e-6, dz, 1.0), np.nan))
 
 
-__all__ = ["BEAM_PROJECTION_FAILED", "BEAM_REJECTED", "COMMAND_COLUMNS", "PipelineError", "RunConfig",
-           "RunResult", "run_dive"]
+__all__ = [
+    "BEAM_PROJECTION_FAILED",
+    "BEAM_REJECTED",
+    "COMMAND_COLUMNS",
+    "PipelineError",
+    "RunConfig",
+    "RunResult",
+    "run_dive",
+]

@@ -24,6 +24,7 @@ F64 = NDArray[np.float64]
 
 def command_columns(t_s: F64, cmds: list[Command]) -> dict[str, F64]:
     """Columns of a command CSV from per-sample commands (rows never dropped)."""
+
     def col(attr: str) -> F64:
         return np.array([getattr(c, attr) if c.valid else np.nan for c in cmds], dtype=float)
 
@@ -44,7 +45,9 @@ def command_columns(t_s: F64, cmds: list[Command]) -> dict[str, F64]:
     }
 
 
-def lowpass_columns(t_s: F64, rows: list[tuple[float, float, float, bool]], min_slope_deg: float) -> dict[str, F64]:
+def lowpass_columns(
+    t_s: F64, rows: list[tuple[float, float, float, bool]], min_slope_deg: float
+) -> dict[str, F64]:
     """Command columns from low-passed DVL normals (heading held below the slope threshold)."""
     n = np.array([r[:3] for r in rows], dtype=float).reshape(-1, 3)
     valid = np.array([r[3] for r in rows], dtype=bool)
@@ -59,10 +62,20 @@ def lowpass_columns(t_s: F64, rows: list[tuple[float, float, float, bool]], min_
         else:
             last = heading[i]
     nan = np.full(len(t_s), np.nan)
-    return {"t_s": t_s, "heading_deg": heading, "tilt_deg": np.degrees(np.arcsin(np.clip(n[:, 2], -1, 1))),
-            "slope_deg": slope, "normal_east": n[:, 0], "normal_north": n[:, 1], "normal_up": n[:, 2],
-            "valid": valid.astype(float), "heading_held": held.astype(float), "heading_sigma_deg": nan,
-            "tilt_sigma_deg": nan, "off_map": np.zeros(len(t_s))}
+    return {
+        "t_s": t_s,
+        "heading_deg": heading,
+        "tilt_deg": np.degrees(np.arcsin(np.clip(n[:, 2], -1, 1))),
+        "slope_deg": slope,
+        "normal_east": n[:, 0],
+        "normal_north": n[:, 1],
+        "normal_up": n[:, 2],
+        "valid": valid.astype(float),
+        "heading_held": held.astype(float),
+        "heading_sigma_deg": nan,
+        "tilt_sigma_deg": nan,
+        "off_map": np.zeros(len(t_s)),
+    }
 
 
 def _json_safe(x: Any) -> Any:
@@ -90,17 +103,33 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
     with atomic_path(out / "map.npz", suffix=".npz") as tmp:
         init = result.initial_surface
         np.savez_compressed(
-            tmp, format=np.array("seaspline-map/1"), knots_u=s.knots_u, knots_v=s.knots_v,
-            degree=np.array(s.degree), control_points=s.control_points, bias_m=result.bias_m,
-            covariance_diag=result.covariance_diag, state=result.state,
+            tmp,
+            format=np.array("seaspline-map/1"),
+            knots_u=s.knots_u,
+            knots_v=s.knots_v,
+            degree=np.array(s.degree),
+            control_points=s.control_points,
+            bias_m=result.bias_m,
+            covariance_diag=result.covariance_diag,
+            state=result.state,
             initial_control_points=init.control_points if init is not None else np.zeros((0, 0, 3)),
-            init=np.array(result.config.init))
+            init=np.array(result.config.init),
+        )
     metrics = _json_safe(compute_metrics(dive, result, cols))
     with atomic_open(out / "metrics.json") as f:
         json.dump(metrics, f, indent=2)
         f.write("\n")
     with atomic_open(out / "run.json") as f:
-        json.dump(_json_safe({"format": "seaspline-run/1", "dive": str(dive.path.resolve()),
-                              "config": asdict(result.config)}), f, indent=2)
+        json.dump(
+            _json_safe(
+                {
+                    "format": "seaspline-run/1",
+                    "dive": str(dive.path.resolve()),
+                    "config": asdict(result.config),
+                }
+            ),
+            f,
+            indent=2,
+        )
         f.write("\n")
     return metrics
