@@ -38,7 +38,7 @@ def smoothness(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_]) -> dict[str,
     return {
         "max_change_5s_deg": float(d.max()),
         "p95_change_5s_deg": float(np.percentile(d, 95)),
-        "n": int(len(d)),
+        "n": len(d),
     }
 
 
@@ -91,7 +91,7 @@ def summary(x: F64) -> dict[str, float]:
     x = x[np.isfinite(x)]
     if len(x) == 0:
         return {"median": float("nan"), "p95": float("nan"), "n": 0}
-    return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "n": int(len(x))}
+    return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "n": len(x)}
 
 
 def spline_heights(surface: SplineSurface, en: F64) -> F64:
@@ -113,7 +113,7 @@ def prediction_errors(measured: F64, predicted: F64) -> dict[str, float | int]:
         "rms_m": float(np.sqrt(np.mean(d**2))),
         "median_abs_m": float(np.median(a)),
         "p95_abs_m": float(np.percentile(a, 95)),
-        "n": int(len(d)),
+        "n": len(d),
     }
 
 
@@ -126,7 +126,7 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     m: dict[str, Any] = {
         "init": result.config.init,
         "cp_per_km": result.config.cp_per_km,
-        "samples": int(len(t)),
+        "samples": len(t),
         "init_time_s": result.init_time_s,
     }
     smooth = {

@@ -229,7 +229,8 @@ def metrics_table(results: list[LoadedResult]) -> str:
             )
     head = (
         "<tr><th>command</th><th>max |dheading| in 5 s</th><th>p95 |dheading| in 5 s</th>"
-        "<th>perp. 2 m median</th><th>perp. 2 m p95</th><th>perp. 10 m median</th><th>perp. 10 m p95</th></tr>"
+        "<th>perp. 2 m median</th><th>perp. 2 m p95</th>"
+        "<th>perp. 10 m median</th><th>perp. 10 m p95</th></tr>"
     )
     return f"<table>{head}{''.join(rows)}</table>"
 

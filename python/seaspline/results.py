@@ -115,7 +115,7 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
             initial_control_points=init.control_points if init is not None else np.zeros((0, 0, 3)),
             init=np.array(result.config.init),
         )
-    metrics = _json_safe(compute_metrics(dive, result, cols))
+    metrics: dict[str, Any] = _json_safe(compute_metrics(dive, result, cols))
     with atomic_open(out / "metrics.json") as f:
         json.dump(metrics, f, indent=2)
         f.write("\n")
