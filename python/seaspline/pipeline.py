@@ -86,7 +86,11 @@ def resolve(cfg: RunConfig, dive: Dive) -> RunConfig:
     there (DESIGN.md)."""
     noise = dive.meta.noise
     dem = cfg.init == "dem"
-    med = float(np.nanmedian(dive.samples.ranges_m)) if np.isfinite(dive.samples.ranges_m).any() else 5.0
+    # The range-proportional noise is taken at the first ping's ranges: a live system cannot
+    # know the dive's median range in advance.
+    r = dive.samples.ranges_m
+    first = next((row for row in r if np.isfinite(row).any()), np.array([5.0]))
+    med = float(np.nanmedian(first))
     return RunConfig(
         **{
             **asdict(cfg),

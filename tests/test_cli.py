@@ -1,0 +1,67 @@
+"""The command line: --help teaches, bad input is one line and exit 2, never a traceback."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from seaspline.cli import main
+
+
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "seaspline.cli", *args], capture_output=True, text=True, check=False
+    )
+
+
+@pytest.mark.parametrize("cmd", ["sites", "simulate", "run", "report", "demo"])
+def test_every_command_has_help_with_an_example(cmd: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        main([cmd, "--help"])
+    assert e.value.code == 0
+    assert "example:" in capsys.readouterr().out
+
+
+def test_sites_lists_both(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sites"]) == 0
+    out = capsys.readouterr().out
+    assert "clam-field-south" in out and "soquel-4" in out
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["run", "no/such/dive", "--out", "x"], "not a dive folder"),
+        (["simulate", "--site", "atlantis", "--out", "x"], "unknown site 'atlantis'"),
+        (["report", "no/such/result"], "not a result folder"),
+        (
+            ["simulate", "--site", "soquel-4", "--out", "x", "--duration-s", "-5"],
+            "--duration-s must be positive",
+        ),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path) -> None:
+    p = subprocess.run(
+        [sys.executable, "-m", "seaspline.cli", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=tmp_path,
+    )
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], p.stderr
+
+
+def test_simulate_run_report_end_to_end(tmp_path: Path) -> None:
+    assert (
+        main(["simulate", "--site", "clam-field-south", "--out", str(tmp_path / "d"), "--duration-s", "120"])
+        == 0
+    )
+    assert main(["run", str(tmp_path / "d"), "--out", str(tmp_path / "r"), "--init", "online"]) == 0
+    assert main(["report", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "report.html").exists()

@@ -1,0 +1,93 @@
+"""The causal replay pipeline and its result folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seaspline.atomic import atomic_open
+from seaspline.dive import Dive, read_dive
+from seaspline.pipeline import PipelineError, RunConfig, run_dive
+from seaspline.results import command_columns, write_result
+from seaspline.sim import SimConfig, simulate_dive
+
+
+@pytest.fixture(scope="module")
+def dive(tmp_path_factory: pytest.TempPathFactory) -> Dive:
+    out = tmp_path_factory.mktemp("pipe") / "dive"
+    simulate_dive(SimConfig(site="soquel-4", duration_s=240.0, seed=5), out)
+    return read_dive(out)
+
+
+def truncated(dive: Dive, n: int) -> Dive:
+    s = dive.samples
+    fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
+    cut = {k: (v[:n] if v is not None else None) for k, v in fields.items()}
+    return Dive(dive.path, dive.meta, type(s)(**cut), dive.dem_path)
+
+
+@pytest.mark.parametrize("init", ["dem", "online"])
+def test_no_step_looks_at_the_future(dive: Dive, init: str) -> None:
+    n = 400
+    cfg = RunConfig(init=init, cp_per_km=50.0)  # type: ignore[arg-type]
+    full = run_dive(dive, cfg)
+    part = run_dive(truncated(dive, n), cfg)
+    a = command_columns(full.t_s[:n], full.records.spline[:n])
+    b = command_columns(part.t_s, part.records.spline)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_online_init_has_no_command_before_the_first_swath(dive: Dive) -> None:
+    res = run_dive(dive, RunConfig(init="online", cp_per_km=50.0, online_swath_s=30.0))
+    valid = np.array([c.valid for c in res.records.spline])
+    t = res.t_s - res.t_s[0]
+    assert not valid[t < 30.0 - 1e-9].any()
+    assert valid[t > 31.0].mean() > 0.99
+    assert res.init_time_s == pytest.approx(res.t_s[0] + 30.0, abs=0.21)
+
+
+def test_result_folder_is_complete_and_atomic(dive: Dive, tmp_path: Path) -> None:
+    res = run_dive(dive, RunConfig(init="dem", cp_per_km=50.0))
+    out = tmp_path / "result"
+    m = write_result(out, dive, res)
+    for name in (
+        "commands.csv",
+        "dvl_commands.csv",
+        "dvl_lowpass_commands.csv",
+        "map.npz",
+        "metrics.json",
+        "run.json",
+    ):
+        assert (out / name).exists(), name
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    rows = (out / "commands.csv").read_text().splitlines()
+    assert len(rows) == len(dive.samples) + 1
+    assert rows[0].startswith(
+        "t_s,heading_deg,tilt_deg,slope_deg,normal_east,normal_north,normal_up,valid,heading_held"
+    )
+    assert json.loads((out / "metrics.json").read_text()) == m
+    sm = m["smoothness"]
+    # The paper's claim on simulated rocky terrain: the spline command is far smoother.
+    assert sm["spline"]["p95_change_5s_deg"] < 0.6 * sm["dvl"]["p95_change_5s_deg"]
+    assert m["filter"]["projections_not_converged"] == 0
+    assert set(m["prediction"]) == {"spline", "dvl_local", "flat"}
+    assert m["truth"]["map_rms_height_error_m"] < 1.0
+
+
+def test_dem_init_without_a_dem_is_a_clear_error(dive: Dive) -> None:
+    no_dem = Dive(dive.path, dive.meta, dive.samples, None)
+    with pytest.raises(PipelineError, match="--init dem needs a DEM"):
+        run_dive(no_dem, RunConfig(init="dem"))
+
+
+def test_interrupted_write_leaves_nothing(tmp_path: Path) -> None:
+    target = tmp_path / "out.csv"
+    with pytest.raises(RuntimeError), atomic_open(target) as f:
+        f.write("half a file")
+        raise RuntimeError("interrupted")
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,104 @@
+"""The report: self-contained HTML that renders in headless Chromium (Debian's package)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seaspline.dive import read_dive
+from seaspline.pipeline import RunConfig, run_dive
+from seaspline.report import write_report
+from seaspline.results import write_result
+from seaspline.sim import SimConfig, simulate_dive
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("report")
+    dive = read_dive(
+        simulate_dive(SimConfig(site="clam-field-south", duration_s=150.0, seed=2), root / "dive")
+    )
+    for init in ("dem", "online"):
+        write_result(root / init, dive, run_dive(dive, RunConfig(init=init, cp_per_km=30.0)))  # type: ignore[arg-type]
+    return write_report([root / "dem", root / "online"], root / "out")
+
+
+def test_report_is_self_contained(report: Path) -> None:
+    text = report.read_text()
+    assert not re.search(r"<script[^>]+src=[\"']https?:", text), "no CDN scripts"
+    assert text.count("data:image/png;base64,") >= 6
+    assert "plotly" in text and "surface3d" in text
+    for name in (
+        "fig7_trajectory.png",
+        "fig8_initial.png",
+        "fig9_updated.png",
+        "fig11_projection.png",
+        "fig12_heading.png",
+        "perpendicularity.png",
+    ):
+        assert (report.parent / name).stat().st_size > 10_000
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--virtual-time-budget=10000",
+]
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (.ci/run installs it)")
+def test_report_renders_in_headless_chromium(report: Path, tmp_path: Path) -> None:
+    assert CHROMIUM is not None
+    url = report.resolve().as_uri()
+    shot = tmp_path / "shot.png"
+    p = subprocess.run(
+        [
+            CHROMIUM,
+            *FLAGS,
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--window-size=1200,900",
+            f"--screenshot={shot}",
+            "--enable-logging=stderr",
+            "--v=0",
+            url,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    console = [line for line in p.stderr.splitlines() if "CONSOLE" in line]
+    errors = [line for line in console if re.search(r"error|uncaught", line, re.I)]
+    assert not errors, errors
+    dom = subprocess.run(
+        [CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile2'}", "--dump-dom", url],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    ).stdout
+    # plotly drew its WebGL scene into the 3-D div.
+    div = dom[dom.index('id="surface3d"') :]
+    assert "<canvas" in div[:200_000] and "gl-container" in div[:200_000]
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(shot)[..., :3]
+    assert img.std() > 0.05, "blank screenshot"
+    # The 3-D scene sits below the metrics table: its rows must hold many distinct colours.
+    lower = (img[450:, :, :] * 255).astype(int)
+    colours = np.unique(lower.reshape(-1, 3) // 4, axis=0)
+    assert len(colours) > 200, f"only {len(colours)} colours: the 3-D canvas looks blank"
