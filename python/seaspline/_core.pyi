@@ -1,6 +1,6 @@
 """Type stubs for the Rust extension ``seaspline._core`` (keep in sync with crates/seaspline-py)."""
 
-from typing import final
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -212,3 +212,5 @@ class HeightGrid:
 class NormalLowPass:
     def __init__(self, tau_s: float) -> None: ...
     def update(self, t_s: float, normal: ArrayLike) -> NDArray[np.float64]: ...
+
+def read_pd0(data: bytes) -> dict[str, Any]: ...

@@ -21,6 +21,7 @@ examples:
   seaspline simulate --site soquel-4 --out dive1   simulate a 30-minute survey
   seaspline run dive1 --out result1                replay a dive causally
   seaspline report result1                         figures and report.html
+  seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
   python -m seaspline.bench surface                benchmarks against scipy and geomdl
 """
 
@@ -93,6 +94,16 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     path = write_report([Path(p) for p in args.results], Path(args.out) if args.out else None)
     print(f"report written to {path}")
+    return 0
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from seaspline.pd0 import import_pd0
+
+    summary = import_pd0(args.file, args.out)
+    for line in summary.lines():
+        print(line)
+    print(f"dive written to {args.out}")
     return 0
 
 
@@ -220,6 +231,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="spline extent in metres (default: dive.json, DEM extent, or 250 m around start)",
     )
     p_run.set_defaults(func=_cmd_run)
+    p_imp = _sub(
+        sub,
+        "import",
+        "import a vendor log as a dive folder (format: pd0 = Teledyne RDI PD0)",
+        "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1",
+    )
+    p_imp.add_argument("format", choices=["pd0"], help="log format")
+    p_imp.add_argument("file", help="the log file")
+    p_imp.add_argument("--out", required=True, metavar="DIVE", help="dive folder to write")
+    p_imp.set_defaults(func=_cmd_import)
     p_rep = _sub(
         sub,
         "report",

@@ -16,6 +16,7 @@ pub mod fit;
 pub mod grid;
 pub mod intersect;
 pub mod knots;
+pub mod pd0;
 pub mod project;
 pub mod surface;
 

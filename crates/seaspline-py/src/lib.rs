@@ -12,6 +12,7 @@ mod error;
 mod filter;
 mod grid;
 mod knots;
+mod pd0;
 mod surface;
 
 #[pymodule]
@@ -32,6 +33,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("BEAM_SKIPPED", 1)?;
     m.add("BEAM_REJECTED", 2)?;
     m.add("BEAM_PROJECTION_FAILED", 3)?;
+    m.add_function(wrap_pyfunction!(pd0::read_pd0, m)?)?;
     m.add_function(wrap_pyfunction!(knots::clamped_uniform_knots, m)?)?;
     m.add_function(wrap_pyfunction!(knots::greville_abscissae, m)?)?;
     m.add_function(wrap_pyfunction!(knots::n_ctrl_for_extent, m)?)?;
