@@ -110,3 +110,12 @@ def test_read_only_copies_and_repr(rng: np.random.Generator) -> None:
     assert np.abs(ours.control_points).max() > 0  # the surface did not change
     assert ours.shape == cp.shape[:2]
     assert "SplineSurface(degree=3" in repr(ours)
+
+
+def test_fused_normals_match_separate_call(rng: np.random.Generator) -> None:
+    ours, _ = random_surface(rng, 3)
+    uv = rng.uniform(0, 1, size=(100, 2))
+    *ders, n = ours.derivatives(uv, normals=True)
+    np.testing.assert_array_equal(n, ours.normals(uv))
+    for a, b in zip(ders, ours.derivatives(uv), strict=True):
+        np.testing.assert_array_equal(a, b)

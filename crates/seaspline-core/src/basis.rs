@@ -183,29 +183,37 @@ impl AxisBasis {
     /// `out[k][j]` is the k-th derivative of N_{span - p + j} at u.
     #[inline]
     pub fn eval(&self, u: f64, n_der: usize, out: &mut BasisDers) -> usize {
+        match self.degree {
+            1 => self.eval_p::<1>(u, n_der, out),
+            2 => self.eval_p::<2>(u, n_der, out),
+            3 => self.eval_p::<3>(u, n_der, out),
+            4 => self.eval_p::<4>(u, n_der, out),
+            _ => self.eval_p::<5>(u, n_der, out),
+        }
+    }
+
+    /// [`Self::eval`] for a compile-time degree (the loops unroll).
+    #[inline(always)]
+    pub fn eval_p<const P: usize>(&self, u: f64, n_der: usize, out: &mut BasisDers) -> usize {
         let s = self.span(u);
-        let k = s - self.degree;
-        let p = self.degree;
+        let k = s - P;
         let ih = self.inv_h[k];
         let x = (u - self.t0[k]) * ih;
         let c = &self.coef[k];
-        for j in 0..=p {
+        for j in 0..=P {
             let cj = &c[j];
             // Horner for the value and its first two derivatives in x.
-            let (mut f0, mut f1, mut f2) = (cj[p], 0.0, 0.0);
-            for m in (0..p).rev() {
+            let (mut f0, mut f1, mut f2) = (cj[P], 0.0, 0.0);
+            for m in (0..P).rev() {
                 f2 = f2 * x + 2.0 * f1;
                 f1 = f1 * x + f0;
                 f0 = f0 * x + cj[m];
             }
             out[0][j] = f0;
-            if n_der >= 1 {
-                out[1][j] = f1 * ih;
-            }
-            if n_der >= 2 {
-                out[2][j] = f2 * ih * ih;
-            }
+            out[1][j] = f1 * ih;
+            out[2][j] = f2 * ih * ih;
         }
+        let _ = n_der;
         s
     }
 

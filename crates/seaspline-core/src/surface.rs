@@ -221,14 +221,29 @@ impl SplineSurface {
     /// Surface point S(u, v), metres. (u, v) is clamped to the domain.
     #[inline]
     pub fn point(&self, u: f64, v: f64) -> Vec3 {
-        let (su, sv, du, dv) = self.bases(u, v, 0);
-        let p = self.degree;
+        match self.degree {
+            1 => self.point_p::<1>(u, v),
+            2 => self.point_p::<2>(u, v),
+            3 => self.point_p::<3>(u, v),
+            4 => self.point_p::<4>(u, v),
+            _ => self.point_p::<5>(u, v),
+        }
+    }
+
+    #[inline(always)]
+    fn point_p<const P: usize>(&self, u: f64, v: f64) -> Vec3 {
+        let (u, v) = self.clamp_uv(u, v);
+        let mut du = [[0.0; MAX_ORDER]; 3];
+        let mut dv = [[0.0; MAX_ORDER]; 3];
+        let su = self.basis_u.eval_p::<P>(u, 0, &mut du);
+        let sv = self.basis_v.eval_p::<P>(v, 0, &mut dv);
         let mut out = [0.0; 3];
-        for b in 0..=p {
-            let row = (sv - p + b) * self.nu + su - p;
+        for b in 0..=P {
+            let row = (sv - P + b) * self.nu + su - P;
+            let cps = &self.ctrl[row..row + P + 1];
             let mut acc = [0.0; 3];
-            for a in 0..=p {
-                let c = &self.ctrl[row + a];
+            for a in 0..=P {
+                let c = &cps[a];
                 let w = du[0][a];
                 acc[0] += w * c[0];
                 acc[1] += w * c[1];
@@ -245,15 +260,30 @@ impl SplineSurface {
     /// S and its partial derivatives up to second order at (u, v) (clamped to the domain).
     #[inline]
     pub fn derivs(&self, u: f64, v: f64) -> SurfaceDerivs {
-        let (su, sv, du, dv) = self.bases(u, v, 2);
-        let p = self.degree;
-        // For each v-row b: tmp[k] = sum_a N_a^(k)(u) P_ab, k = 0..2; then combine with v.
+        match self.degree {
+            1 => self.derivs_p::<1>(u, v),
+            2 => self.derivs_p::<2>(u, v),
+            3 => self.derivs_p::<3>(u, v),
+            4 => self.derivs_p::<4>(u, v),
+            _ => self.derivs_p::<5>(u, v),
+        }
+    }
+
+    #[inline(always)]
+    fn derivs_p<const P: usize>(&self, u: f64, v: f64) -> SurfaceDerivs {
+        let (u, v) = self.clamp_uv(u, v);
+        let mut du = [[0.0; MAX_ORDER]; 3];
+        let mut dv = [[0.0; MAX_ORDER]; 3];
+        let su = self.basis_u.eval_p::<P>(u, 2, &mut du);
+        let sv = self.basis_v.eval_p::<P>(v, 2, &mut dv);
+        // For each v-row b: t[k] = sum_a N_a^(k)(u) P_ab, k = 0..2; then combine with v.
         let mut out = SurfaceDerivs::default();
-        for b in 0..=p {
-            let row = (sv - p + b) * self.nu + su - p;
+        for b in 0..=P {
+            let row = (sv - P + b) * self.nu + su - P;
+            let cps = &self.ctrl[row..row + P + 1];
             let mut t = [[0.0f64; 3]; 3];
-            for a in 0..=p {
-                let c = &self.ctrl[row + a];
+            for a in 0..=P {
+                let c = &cps[a];
                 for (k, tk) in t.iter_mut().enumerate() {
                     let w = du[k][a];
                     tk[0] += w * c[0];

@@ -173,22 +173,33 @@ impl PySplineSurface {
         mat2(py, out, 3)
     }
 
-    /// S, Su, Sv, Suu, Suv, Svv at uv (n, 2), each (n, 3) (metres per unit parameter^k).
-    #[allow(clippy::type_complexity)]
-    fn derivatives<'py>(&self, py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyArray2<f64>>>> {
+    /// S, Su, Sv, Suu, Suv, Svv at uv (n, 2), each (n, 3) (metres per unit parameter^k);
+    /// with `normals=True` also the upward unit normals (n, 3) from the same evaluation.
+    #[pyo3(signature = (uv, normals = false))]
+    fn derivatives<'py>(
+        &self,
+        py: Python<'py>,
+        uv: &Bound<'py, PyAny>,
+        normals: bool,
+    ) -> PyResult<Vec<Bound<'py, PyArray2<f64>>>> {
         let uv = self.uv_arg(uv, "uv")?;
         let n = uv.len();
         let outs = py.detach(|| {
-            let mut outs: [Vec<f64>; 6] = std::array::from_fn(|_| Vec::with_capacity(n * 3));
+            let mut outs: [Vec<f64>; 7] =
+                std::array::from_fn(|k| Vec::with_capacity(if k < 6 || normals { n * 3 } else { 0 }));
             for &[u, v] in &uv {
                 let d = self.inner.derivs(u, v);
                 for (o, x) in outs.iter_mut().zip([d.s, d.su, d.sv, d.suu, d.suv, d.svv]) {
                     o.extend_from_slice(&x);
                 }
+                if normals {
+                    outs[6].extend_from_slice(&normal_from(&d).unwrap_or([f64::NAN; 3]));
+                }
             }
             outs
         });
-        outs.into_iter().map(|o| mat2(py, o, 3)).collect()
+        let take = if normals { 7 } else { 6 };
+        outs.into_iter().take(take).map(|o| mat2(py, o, 3)).collect()
     }
 
     /// Upward unit normals (paper eq. 14) at uv (n, 2) -> (n, 3); NaN where degenerate.

@@ -60,8 +60,7 @@ def bench_evaluation(rng: np.random.Generator) -> list[str]:
     ]
 
     def ours_all() -> None:
-        s.derivatives(uv)
-        s.normals(uv)
+        s.derivatives(uv, normals=True)
 
     def scipy_all() -> None:
         for nu in [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]:
