@@ -115,6 +115,12 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
             initial_control_points=init.control_points if init is not None else np.zeros((0, 0, 3)),
             init=np.array(result.config.init),
         )
+    with atomic_path(out / "ranges.npz", suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp, t_s=result.t_s, measured_m=dive.samples.ranges_m,
+            spline_m=np.array(result.records.predicted_range_m),
+            dvl_local_m=np.array(result.records.dvl_predicted_range_m),
+            flat_m=np.array(result.records.flat_predicted_range_m))
     metrics: dict[str, Any] = _json_safe(compute_metrics(dive, result, cols))
     with atomic_open(out / "metrics.json") as f:
         json.dump(metrics, f, indent=2)
