@@ -179,8 +179,12 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
         z = np.load(r0.path / "ranges.npz")
         fig, axes = plt.subplots(1, 3, figsize=(12, 4), sharex=True, sharey=True)
         meas = z["measured_m"].ravel()
-        for ax, key, label in zip(axes, ("spline_m", "dvl_local_m", "flat_m"),
-                                  ("spline map", "previous DVL-local plane", "flat at last altitude"), strict=True):
+        for ax, key, label in zip(
+            axes,
+            ("spline_m", "dvl_local_m", "flat_m"),
+            ("spline map", "previous DVL-local plane", "flat at last altitude"),
+            strict=True,
+        ):
             pred = z[key].ravel()
             ok = np.isfinite(meas) & np.isfinite(pred)
             ax.plot(meas[ok], pred[ok], ".", ms=1, alpha=0.4)

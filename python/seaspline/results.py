@@ -117,10 +117,13 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
         )
     with atomic_path(out / "ranges.npz", suffix=".npz") as tmp:
         np.savez_compressed(
-            tmp, t_s=result.t_s, measured_m=dive.samples.ranges_m,
+            tmp,
+            t_s=result.t_s,
+            measured_m=dive.samples.ranges_m,
             spline_m=np.array(result.records.predicted_range_m),
             dvl_local_m=np.array(result.records.dvl_predicted_range_m),
-            flat_m=np.array(result.records.flat_predicted_range_m))
+            flat_m=np.array(result.records.flat_predicted_range_m),
+        )
     metrics: dict[str, Any] = _json_safe(compute_metrics(dive, result, cols))
     with atomic_open(out / "metrics.json") as f:
         json.dump(metrics, f, indent=2)
