@@ -65,7 +65,7 @@ class RunConfig:
     online_swath_s: float = 30.0
     min_slope_deg: float = 3.0
     dvl_lowpass_tau_s: float = 5.0
-    sigma_xy_m: float = 0.5
+    sigma_xy_m: float | None = None
     sigma_z_m: float | None = None
     sigma_bias_m: float | None = None
     bias_walk_m_per_sqrt_s: float | None = None
@@ -80,7 +80,8 @@ class RunConfig:
 
 def resolve(cfg: RunConfig, dive: Dive) -> RunConfig:
     """Fill the dive-dependent defaults (docs/decisions.md): DEM init gives the map's shape
-    sigma_z 3 m (a-priori DEMs miss features such as corners) and lets the bias absorb the
+    sigma_z 3 m and sigma_xy 2 m (a-priori DEMs miss and displace features such as corners by
+    metres) and lets the bias absorb the
     navigation-to-map offset (2 m, random walk 0.002 m/sqrt(s)); online init starts from a
     plane (sigma_z 10 m) and keeps B small and still, since B is not observable apart from P
     there (DESIGN.md)."""
@@ -94,7 +95,8 @@ def resolve(cfg: RunConfig, dive: Dive) -> RunConfig:
     return RunConfig(
         **{
             **asdict(cfg),
-            "sigma_z_m": cfg.sigma_z_m if cfg.sigma_z_m is not None else (3.0 if dem else 10.0),
+            "sigma_xy_m": cfg.sigma_xy_m if cfg.sigma_xy_m is not None else (2.0 if dem else 0.5),
+        "sigma_z_m": cfg.sigma_z_m if cfg.sigma_z_m is not None else (3.0 if dem else 10.0),
             "sigma_bias_m": cfg.sigma_bias_m if cfg.sigma_bias_m is not None else (2.0 if dem else 0.05),
             "bias_walk_m_per_sqrt_s": cfg.bias_walk_m_per_sqrt_s
             if cfg.bias_walk_m_per_sqrt_s is not None
@@ -152,7 +154,7 @@ def default_site_box(cfg: RunConfig, dive: Dive, dem: Dem | None) -> tuple[float
 
 
 def _make_filter(surface: SplineSurface, cfg: RunConfig) -> SplineTerrainFilter:
-    assert cfg.sigma_z_m is not None and cfg.sigma_bias_m is not None
+    assert cfg.sigma_xy_m is not None and cfg.sigma_z_m is not None and cfg.sigma_bias_m is not None
     assert cfg.bias_walk_m_per_sqrt_s is not None and cfg.range_sigma_m is not None
     return SplineTerrainFilter(
         surface,
