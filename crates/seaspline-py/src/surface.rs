@@ -3,6 +3,7 @@
 
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::prelude::*;
+use rayon::prelude::*;
 use seaspline_core::fit;
 use seaspline_core::intersect::{intersect_ray, IntersectOptions, RayHit};
 use seaspline_core::knots;
@@ -46,6 +47,19 @@ pub struct PyIntersection {
     uv: Py<PyArray2<f64>>,
     /// (n, 3) hit points, metres (NaN on a miss).
     point: Py<PyArray2<f64>>,
+}
+
+/// Batches at least this long are spread over rayon's thread pool (RAYON_NUM_THREADS);
+/// shorter ones run on the calling thread, where threading would cost more than it saves.
+const PARALLEL_MIN: usize = 4096;
+
+/// `f` over every item, in order; in parallel chunks for long batches.
+fn map_batch<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    if items.len() >= PARALLEL_MIN {
+        items.par_iter().with_min_len(1024).map(&f).collect()
+    } else {
+        items.iter().map(f).collect()
+    }
 }
 
 fn mat2<'py>(py: Python<'py>, data: Vec<f64>, k: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -163,13 +177,7 @@ impl PySplineSurface {
     /// S(u, v) for uv (n, 2) -> (n, 3), metres.
     fn evaluate<'py>(&self, py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let uv = self.uv_arg(uv, "uv")?;
-        let out = py.detach(|| {
-            let mut out = Vec::with_capacity(uv.len() * 3);
-            for &[u, v] in &uv {
-                out.extend_from_slice(&self.inner.point(u, v));
-            }
-            out
-        });
+        let out = py.detach(|| map_batch(&uv, |&[u, v]| self.inner.point(u, v)).concat());
         mat2(py, out, 3)
     }
 
@@ -185,15 +193,19 @@ impl PySplineSurface {
         let uv = self.uv_arg(uv, "uv")?;
         let n = uv.len();
         let outs = py.detach(|| {
+            let ders = map_batch(&uv, |&[u, v]| {
+                let d = self.inner.derivs(u, v);
+                let nrm = if normals { normal_from(&d).unwrap_or([f64::NAN; 3]) } else { [f64::NAN; 3] };
+                (d, nrm)
+            });
             let mut outs: [Vec<f64>; 7] =
                 std::array::from_fn(|k| Vec::with_capacity(if k < 6 || normals { n * 3 } else { 0 }));
-            for &[u, v] in &uv {
-                let d = self.inner.derivs(u, v);
+            for (d, nrm) in &ders {
                 for (o, x) in outs.iter_mut().zip([d.s, d.su, d.sv, d.suu, d.suv, d.svv]) {
                     o.extend_from_slice(&x);
                 }
                 if normals {
-                    outs[6].extend_from_slice(&normal_from(&d).unwrap_or([f64::NAN; 3]));
+                    outs[6].extend_from_slice(nrm);
                 }
             }
             outs
@@ -206,11 +218,7 @@ impl PySplineSurface {
     fn normals<'py>(&self, py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let uv = self.uv_arg(uv, "uv")?;
         let out = py.detach(|| {
-            let mut out = Vec::with_capacity(uv.len() * 3);
-            for &[u, v] in &uv {
-                out.extend_from_slice(&normal_from(&self.inner.derivs(u, v)).unwrap_or([f64::NAN; 3]));
-            }
-            out
+            map_batch(&uv, |&[u, v]| normal_from(&self.inner.derivs(u, v)).unwrap_or([f64::NAN; 3])).concat()
         });
         mat2(py, out, 3)
     }
@@ -243,17 +251,26 @@ impl PySplineSurface {
             None => None,
         };
         let opts = ProjectOptions { max_iter, ..Default::default() };
-        let res = py.detach(|| {
-            let mut out = vec![Projection::failed(); pts.len()];
-            match (&uv0, cold_fallback) {
-                (Some(uv), false) => {
-                    for ((o, p), [u, v]) in out.iter_mut().zip(&pts).zip(uv) {
-                        *o = project_from(&self.inner, p, *u, *v, &opts);
-                    }
-                }
-                _ => project_batch(&self.inner, &pts, uv0.as_deref(), &opts, &mut out),
+        let res = py.detach(|| match (&uv0, cold_fallback) {
+            (Some(uv), false) => {
+                let pairs: Vec<(&[f64; 3], &[f64; 2])> = pts.iter().zip(uv).collect();
+                map_batch(&pairs, |(p, [u, v])| project_from(&self.inner, p, *u, *v, &opts))
             }
-            out
+            _ => {
+                // Chunks keep one cold-start candidate grid per worker.
+                let chunk = if pts.len() >= PARALLEL_MIN { 2048 } else { pts.len().max(1) };
+                let idx: Vec<usize> = (0..pts.len()).step_by(chunk).collect();
+                let run = |&start: &usize| {
+                    let end = (start + chunk).min(pts.len());
+                    let mut out = vec![Projection::failed(); end - start];
+                    let uv = uv0.as_ref().map(|u| &u[start..end]);
+                    project_batch(&self.inner, &pts[start..end], uv, &opts, &mut out);
+                    out
+                };
+                let parts: Vec<Vec<Projection>> =
+                    if idx.len() > 1 { idx.par_iter().map(run).collect() } else { idx.iter().map(run).collect() };
+                parts.concat()
+            }
         });
         Ok(PyProjection {
             uv: mat2(py, res.iter().flat_map(|r| r.uv).collect(), 2)?.unbind(),

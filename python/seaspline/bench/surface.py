@@ -166,7 +166,10 @@ def bench_fit(rng: np.random.Generator) -> list[str]:
 
 def main() -> None:
     rng = np.random.default_rng(1)
-    print(f"seaspline surface benchmarks, {machine()}")
+    import os
+
+    threads = os.environ.get("RAYON_NUM_THREADS", f"all ({os.cpu_count()})")
+    print(f"seaspline surface benchmarks, {machine()}; seaspline batch threads: {threads}")
     print(f"{'benchmark':<44} {'seaspline':>13}  {'peer':<22} {'peer time':>13}  throughput, ratio")
     for part in (bench_evaluation, bench_projection, bench_fit):
         for line in part(rng):
