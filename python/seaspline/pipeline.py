@@ -96,7 +96,7 @@ def resolve(cfg: RunConfig, dive: Dive) -> RunConfig:
         **{
             **asdict(cfg),
             "sigma_xy_m": cfg.sigma_xy_m if cfg.sigma_xy_m is not None else (2.0 if dem else 0.5),
-        "sigma_z_m": cfg.sigma_z_m if cfg.sigma_z_m is not None else (3.0 if dem else 10.0),
+            "sigma_z_m": cfg.sigma_z_m if cfg.sigma_z_m is not None else (3.0 if dem else 10.0),
             "sigma_bias_m": cfg.sigma_bias_m if cfg.sigma_bias_m is not None else (2.0 if dem else 0.05),
             "bias_walk_m_per_sqrt_s": cfg.bias_walk_m_per_sqrt_s
             if cfg.bias_walk_m_per_sqrt_s is not None

@@ -7,7 +7,7 @@ use seaspline_core::command::{
     orientation_from_normal, plane_normal, plane_surface, NormalLowPass, Orientation, SplineCommand,
 };
 
-use crate::convert::{as_vec3, require_finite, rows, vector};
+use crate::convert::{as_vec3, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::surface::PySplineSurface;
 
@@ -79,11 +79,7 @@ pub fn dvl_local_command(
     min_slope_deg: f64,
     hold_heading_deg: f64,
 ) -> PyResult<PyCommand> {
-    let p = vector(position, "position")?;
-    if p.len() != 3 {
-        return Err(invalid("position", format!("expected 3 values, got {}", p.len())));
-    }
-    require_finite(&p, "position", 3)?;
+    let p = vec3_arg(position, "position")?;
     let d = rows(directions, "directions", 3)?;
     require_finite(&d.data, "directions", 3)?;
     let r = vector(ranges_m, "ranges_m")?;

@@ -62,3 +62,31 @@ pub fn as_vec3(data: &[f64]) -> Vec<[f64; 3]> {
 pub fn as_uv(data: &[f64]) -> Vec<[f64; 2]> {
     data.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
 }
+
+/// A finite 3-vector argument (e.g. a position), metres.
+pub fn vec3_arg(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<[f64; 3]> {
+    let p = vector(obj, arg)?;
+    if p.len() != 3 {
+        return Err(invalid(arg, format!("expected 3 values, got {}", p.len())));
+    }
+    require_finite(&p, arg, 3)?;
+    Ok([p[0], p[1], p[2]])
+}
+
+/// Ray origins and directions as point lists.
+pub type Rays = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+
+/// Ray origins and directions, both (n, 3), finite, same shape, no zero direction.
+pub fn ray_args(origins: &Bound<'_, PyAny>, directions: &Bound<'_, PyAny>) -> PyResult<Rays> {
+    let o = rows(origins, "origins", 3)?;
+    let d = rows(directions, "directions", 3)?;
+    require_finite(&o.data, "origins", 3)?;
+    require_finite(&d.data, "directions", 3)?;
+    if o.shape != d.shape {
+        return Err(invalid("directions", format!("shape {:?} differs from origins {:?}", d.shape, o.shape)));
+    }
+    if let Some(i) = d.data.chunks_exact(3).position(|c| c.iter().all(|&x| x == 0.0)) {
+        return Err(invalid("directions", format!("row {i} is the zero vector")));
+    }
+    Ok((as_vec3(&o.data), as_vec3(&d.data)))
+}

@@ -6,7 +6,7 @@ use pyo3::types::PyDict;
 use seaspline_core::filter::{BeamReport, FilterConfig, MeasurementModel, SplineTerrainFilter};
 
 use crate::command::{to_py, PyCommand};
-use crate::convert::{as_vec3, f64_array, require_finite, rows, vector};
+use crate::convert::{as_vec3, f64_array, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::surface::PySplineSurface;
 
@@ -186,16 +186,12 @@ impl PyFilter {
         directions: &Bound<'_, PyAny>,
         ranges_m: &Bound<'_, PyAny>,
     ) -> PyResult<PyUpdateReport> {
-        let p = vector(position, "position")?;
-        if p.len() != 3 {
-            return Err(invalid("position", format!("expected 3 values, got {}", p.len())));
-        }
-        require_finite(&p, "position", 3)?;
+        let p = vec3_arg(position, "position")?;
         let d = rows(directions, "directions", 3)?;
         require_finite(&d.data, "directions", 3)?;
         let r = vector(ranges_m, "ranges_m")?;
         let dirs = as_vec3(&d.data);
-        let pos = [p[0], p[1], p[2]];
+        let pos = p;
         let inner = &mut self.inner;
         let reps = py.detach(|| inner.update(&pos, &dirs, &r)).map_err(error::filter)?;
         reports(py, &reps)
@@ -211,12 +207,8 @@ impl PyFilter {
         vehicle_heading_deg: f64,
         min_slope_deg: f64,
     ) -> PyResult<PyCommand> {
-        let p = vector(position, "position")?;
-        if p.len() != 3 {
-            return Err(invalid("position", format!("expected 3 values, got {}", p.len())));
-        }
-        require_finite(&p, "position", 3)?;
-        let c = self.inner.command(&[p[0], p[1], p[2]], vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
+        let p = vec3_arg(position, "position")?;
+        let c = self.inner.command(&p, vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
         Ok(to_py(py, &c))
     }
 

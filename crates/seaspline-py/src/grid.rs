@@ -4,7 +4,7 @@ use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
 use seaspline_core::grid::HeightGrid;
 
-use crate::convert::{as_vec3, f64_array, require_finite, rows, vector};
+use crate::convert::{f64_array, ray_args, rows, vector};
 use crate::error::{self, invalid};
 
 /// A regular height grid `up_m[j, i]` at (`east_m[i]`, `north_m[j]`), metres, bilinear in
@@ -58,14 +58,7 @@ impl PyHeightGrid {
         directions: &Bound<'py, PyAny>,
         max_range_m: f64,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let o = rows(origins, "origins", 3)?;
-        let d = rows(directions, "directions", 3)?;
-        require_finite(&o.data, "origins", 3)?;
-        require_finite(&d.data, "directions", 3)?;
-        if o.shape != d.shape {
-            return Err(invalid("directions", format!("shape {:?} differs from origins {:?}", d.shape, o.shape)));
-        }
-        let (os, ds) = (as_vec3(&o.data), as_vec3(&d.data));
+        let (os, ds) = ray_args(origins, directions)?;
         let out: Vec<f64> =
             py.detach(|| os.iter().zip(&ds).map(|(o, d)| self.inner.ray_cast(o, d, max_range_m)).collect());
         Ok(out.into_pyarray(py))

@@ -10,7 +10,7 @@ use seaspline_core::knots;
 use seaspline_core::project::{project_batch, project_from, Candidates, ProjectOptions, Projection};
 use seaspline_core::surface::{normal_from, SplineSurface};
 
-use crate::convert::{as_uv, as_vec3, f64_array, require_finite, rows, vector};
+use crate::convert::{as_uv, as_vec3, f64_array, ray_args, require_finite, rows, vector};
 use crate::error::{self, invalid};
 
 /// A tensor-product B-spline surface S(u, v) (paper eq. 1) in the world frame (east, north,
@@ -49,13 +49,19 @@ pub struct PyIntersection {
     point: Py<PyArray2<f64>>,
 }
 
-/// Batches at least this long are spread over rayon's thread pool (RAYON_NUM_THREADS);
-/// shorter ones run on the calling thread, where threading would cost more than it saves.
+/// Projection batches at least this long are spread over rayon's thread pool
+/// (RAYON_NUM_THREADS); shorter ones, and the cheap evaluations (whose cost is packing the
+/// outputs), run on the calling thread.
 const PARALLEL_MIN: usize = 4096;
+
+/// Whether a batch of `n` items is worth spreading over the thread pool.
+fn parallel(n: usize) -> bool {
+    n >= PARALLEL_MIN && rayon::current_num_threads() > 1
+}
 
 /// `f` over every item, in order; in parallel chunks for long batches.
 fn map_batch<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    if items.len() >= PARALLEL_MIN {
+    if parallel(items.len()) {
         items.par_iter().with_min_len(1024).map(&f).collect()
     } else {
         items.iter().map(f).collect()
@@ -177,7 +183,13 @@ impl PySplineSurface {
     /// S(u, v) for uv (n, 2) -> (n, 3), metres.
     fn evaluate<'py>(&self, py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let uv = self.uv_arg(uv, "uv")?;
-        let out = py.detach(|| map_batch(&uv, |&[u, v]| self.inner.point(u, v)).concat());
+        let out = py.detach(|| {
+            let mut out = Vec::with_capacity(uv.len() * 3);
+            for &[u, v] in &uv {
+                out.extend_from_slice(&self.inner.point(u, v));
+            }
+            out
+        });
         mat2(py, out, 3)
     }
 
@@ -191,25 +203,23 @@ impl PySplineSurface {
         normals: bool,
     ) -> PyResult<Vec<Bound<'py, PyArray2<f64>>>> {
         let uv = self.uv_arg(uv, "uv")?;
-        let n = uv.len();
-        let outs = py.detach(|| {
-            let ders = map_batch(&uv, |&[u, v]| {
-                let d = self.inner.derivs(u, v);
-                let nrm = if normals { normal_from(&d).unwrap_or([f64::NAN; 3]) } else { [f64::NAN; 3] };
-                (d, nrm)
-            });
+        let pack = |uv: &[[f64; 2]]| {
+            let m = uv.len();
             let mut outs: [Vec<f64>; 7] =
-                std::array::from_fn(|k| Vec::with_capacity(if k < 6 || normals { n * 3 } else { 0 }));
-            for (d, nrm) in &ders {
+                std::array::from_fn(|k| Vec::with_capacity(if k < 6 || normals { m * 3 } else { 0 }));
+            for &[u, v] in uv {
+                let d = self.inner.derivs(u, v);
                 for (o, x) in outs.iter_mut().zip([d.s, d.su, d.sv, d.suu, d.suv, d.svv]) {
                     o.extend_from_slice(&x);
                 }
                 if normals {
-                    outs[6].extend_from_slice(nrm);
+                    outs[6].extend_from_slice(&normal_from(&d).unwrap_or([f64::NAN; 3]));
                 }
             }
             outs
-        });
+        };
+        // Evaluation is cheap next to packing the outputs: one thread (measured faster).
+        let outs = py.detach(|| pack(&uv));
         let take = if normals { 7 } else { 6 };
         outs.into_iter().take(take).map(|o| mat2(py, o, 3)).collect()
     }
@@ -218,7 +228,11 @@ impl PySplineSurface {
     fn normals<'py>(&self, py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let uv = self.uv_arg(uv, "uv")?;
         let out = py.detach(|| {
-            map_batch(&uv, |&[u, v]| normal_from(&self.inner.derivs(u, v)).unwrap_or([f64::NAN; 3])).concat()
+            let mut out = Vec::with_capacity(uv.len() * 3);
+            for &[u, v] in &uv {
+                out.extend_from_slice(&normal_from(&self.inner.derivs(u, v)).unwrap_or([f64::NAN; 3]));
+            }
+            out
         });
         mat2(py, out, 3)
     }
@@ -258,7 +272,7 @@ impl PySplineSurface {
             }
             _ => {
                 // Chunks keep one cold-start candidate grid per worker.
-                let chunk = if pts.len() >= PARALLEL_MIN { 2048 } else { pts.len().max(1) };
+                let chunk = if parallel(pts.len()) { 2048 } else { pts.len().max(1) };
                 let idx: Vec<usize> = (0..pts.len()).step_by(chunk).collect();
                 let run = |&start: &usize| {
                     let end = (start + chunk).min(pts.len());
@@ -294,16 +308,7 @@ impl PySplineSurface {
         max_range_m: f64,
         uv0: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyIntersection> {
-        let o = rows(origins, "origins", 3)?;
-        let d = rows(directions, "directions", 3)?;
-        require_finite(&o.data, "origins", 3)?;
-        require_finite(&d.data, "directions", 3)?;
-        if o.shape != d.shape {
-            return Err(invalid("directions", format!("shape {:?} differs from origins {:?}", d.shape, o.shape)));
-        }
-        if let Some(i) = d.data.chunks_exact(3).position(|c| c.iter().all(|&x| x == 0.0)) {
-            return Err(invalid("directions", format!("row {i} is the zero vector")));
-        }
+        let (os, ds) = ray_args(origins, directions)?;
         if max_range_m.is_nan() || max_range_m <= 0.0 {
             return Err(invalid("max_range_m", format!("must be positive, got {max_range_m}")));
         }
@@ -311,7 +316,6 @@ impl PySplineSurface {
             Some(obj) => Some(self.uv_arg(obj, "uv0")?),
             None => None,
         };
-        let (os, ds) = (as_vec3(&o.data), as_vec3(&d.data));
         let opts = IntersectOptions { max_range_m, ..Default::default() };
         let hits: Vec<RayHit> = py.detach(|| {
             let mut cands = Candidates::new(&self.inner, &opts.project);
