@@ -85,3 +85,28 @@ def test_dive_has_dem_truth_and_pilot_columns(sim_dive: Path) -> None:
     e_true = np.array([float(r["east_m"]) for r in rows])
     err = dive.samples.east_m - e_true
     assert 0.01 < np.sqrt(np.mean(err**2)) < 5.0
+
+
+def test_simulate_over_a_user_dem(tmp_path: Path) -> None:
+    from seaspline.dem import Dem, write_dem
+
+    e = np.arange(0.0, 120.0, 2.0)
+    n = np.arange(0.0, 100.0, 2.0)
+    z = -40 + 0.1 * e[None, :] + 2 * np.sin(n[:, None] / 15)
+    write_dem(Dem(e, n, z), tmp_path / "user.tif")
+    out = simulate_dive(
+        SimConfig(duration_s=60.0, seed=1), tmp_path / "dive", terrain_file=tmp_path / "user.tif"
+    )
+    dive = read_dive(out)
+    assert dive.meta.site == "user"
+    assert np.isfinite(dive.samples.ranges_m).mean() > 0.9
+    # The truth is the DEM refined bicubically (plus rocks): close to it under the track.
+    t = np.load(out / "truth" / "truth_terrain.npz")
+    assert t["east_m"][1] - t["east_m"][0] == pytest.approx(0.25)
+    mid = t["smooth_m"][len(t["north_m"]) // 2, len(t["east_m"]) // 2]
+    assert mid == pytest.approx(
+        -40
+        + 0.1 * t["east_m"][len(t["east_m"]) // 2]
+        + 2 * np.sin(t["north_m"][len(t["north_m"]) // 2] / 15),
+        abs=0.05,
+    )

@@ -5,17 +5,22 @@ from __future__ import annotations
 import argparse
 
 from seaspline.bench import filter as filter_bench
+from seaspline.bench import simulate as simulate_bench
 from seaspline.bench import surface
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m seaspline.bench", description=__doc__)
-    parser.add_argument("suite", choices=["surface", "filter"], help="which benchmark suite to run")
+    parser.add_argument(
+        "suite", choices=["surface", "filter", "simulate"], help="which benchmark suite to run"
+    )
     args = parser.parse_args()
     if args.suite == "surface":
         surface.main()
     elif args.suite == "filter":
         filter_bench.main()
+    elif args.suite == "simulate":
+        simulate_bench.main()
 
 
 if __name__ == "__main__":
