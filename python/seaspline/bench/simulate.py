@@ -40,9 +40,8 @@ def main() -> None:
             t0 = time.perf_counter()
             simulate_dive(SimConfig(site="soquel-4", seed=seed, duration_s=1800.0), Path(tmp) / "dive")
             times.append(time.perf_counter() - t0)
-    print(
-        f"simulate a 30-minute soquel-4 dive (9000 pings, 1001 x 1001 truth grid): median {statistics.median(times):.2f} s"
-    )
+    med = statistics.median(times)
+    print(f"simulate a 30-minute soquel-4 dive (9000 pings, 1001 x 1001 truth grid): median {med:.2f} s")
     rng = np.random.default_rng(0)
     h = 0.25
     e = np.arange(0, 250.0 + h / 2, h)
@@ -57,6 +56,5 @@ def main() -> None:
     m = 200
     t_np = median_s(lambda: numpy_march(z, h, o[:m], d[:m]), repeat=3, min_time_s=0.0)
     rate_core, rate_np = n / t_core, m / t_np
-    print(
-        f"ray casting: core {rate_core / 1e6:.2f} M rays/s, numpy 1 cm march {rate_np / 1e3:.2f} k rays/s, x{rate_core / rate_np:.0f}"
-    )
+    print(f"ray casting: core {rate_core / 1e6:.2f} M rays/s, numpy 1 cm march {rate_np / 1e3:.2f} k rays/s")
+    print(f"  ratio x{rate_core / rate_np:.0f}")
