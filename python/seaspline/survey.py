@@ -1,0 +1,174 @@
+"""Closed-loop survey (paper sec. 4.1, table 1, figs. 2 and 14): the heading loop tracks a
+command from the spline, the DVL-local plane (low-passed) or the pilot, while depth/altitude
+are held and the pilot slews the vehicle along a route. The DVL beams turn with the vehicle,
+so a command derived from them feeds back on itself.
+
+Scope: vehicle, heading loop, sensors and the three controllers, with heading-tracking,
+heading-rate, effort and camera-axis incidence metrics. Camera rendering and image capture
+(the rest of the closed-loop issue) are not implemented yet."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import gaussian_filter, map_coordinates
+
+from seaspline._core import HeightGrid, NormalLowPass, SplineSurface, SplineTerrainFilter, dvl_local_command
+from seaspline.control import HeadingPD, YawParams, YawState, step_yaw, wrap_deg
+from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector
+from seaspline.metrics import angle_deg
+from seaspline.sim.terrain import Terrain
+
+F64 = NDArray[np.float64]
+Controller = Literal["spline", "dvl", "pilot"]
+
+
+@dataclass
+class SurveyConfig:
+    """Closed-loop settings."""
+
+    controller: Controller = "spline"
+    seed: int = 1
+    duration_s: float = 600.0
+    rate_hz: float = 5.0
+    substeps: int = 10
+    speed_m_s: float = 0.2
+    altitude_m: float = 3.0
+    cp_per_km: float = 50.0
+    dvl_tau_s: float = 5.0
+    min_slope_deg: float = 3.0
+    range_noise_m: float = 0.02
+    nav_noise_m: float = 0.3
+    pilot_lag_s: float = 15.0
+    yaw: YawParams = field(default_factory=YawParams)
+
+
+def _sample(t: Terrain, z: F64, en: F64) -> F64:
+    fx = (en[:, 0] - t.east_m[0]) / t.spacing_m
+    fy = (en[:, 1] - t.north_m[0]) / t.spacing_m
+    return np.asarray(map_coordinates(z, [fy, fx], order=1, mode="nearest"))
+
+
+def _route(waypoints: list[tuple[float, float]], s_m: float) -> F64:
+    w = np.asarray(waypoints, dtype=float)
+    seg = np.diff(w, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    s = s_m % cum[-1]
+    k = min(int(np.searchsorted(cum, s, side="right") - 1), len(seg) - 1)
+    return np.asarray(w[k] + (s - cum[k]) / lengths[k] * seg[k])
+
+
+def run_survey(
+    cfg: SurveyConfig,
+    terrain: Terrain,
+    waypoints: list[tuple[float, float]],
+    prior: SplineSurface,
+    progress: Callable[[str, float], None] | None = None,
+) -> dict[str, Any]:
+    """Run the closed loop over ``terrain``; ``prior`` initialises the spline controller's map.
+    Returns per-step series and summary metrics."""
+    report = progress or (lambda stage, frac: None)
+    rng = np.random.default_rng(cfg.seed)
+    dt = 1.0 / cfg.rate_hz
+    n = int(cfg.duration_s * cfg.rate_hz)
+    grid = HeightGrid(terrain.east_m, terrain.north_m, terrain.up_m)
+    follow = gaussian_filter(terrain.smooth_m, 2.0 / terrain.spacing_m)
+    big = gaussian_filter(terrain.smooth_m, 5.0 / terrain.spacing_m)
+    gy, gx = np.gradient(big, terrain.spacing_m)
+    body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
+    pd = HeadingPD(params=cfg.yaw)
+    f = (
+        SplineTerrainFilter(
+            prior, sigma_xy_m=2.0, sigma_z_m=3.0, sigma_bias_m=0.05, range_sigma_m=0.03, position_sigma_m=0.3
+        )
+        if cfg.controller == "spline"
+        else None
+    )
+    lowpass = NormalLowPass(cfg.dvl_tau_s)
+    en0 = _route(waypoints, 0.0)
+    grad0 = [float(_sample(terrain, gx, en0[None])[0]), float(_sample(terrain, gy, en0[None])[0])]
+    state = YawState(float(heading_from_vector(grad0[0], grad0[1])))
+    pilot = state.heading_deg
+    nav_err = np.zeros(3)
+    a_nav = math.exp(-dt / 60.0)
+    held = state.heading_deg
+    rec: dict[str, list[float]] = {
+        k: []
+        for k in ("t_s", "command_deg", "heading_deg", "rate_deg_s", "torque_nm", "tilt_deg", "incidence_deg")
+    }
+    for i in range(n):
+        t = i * dt
+        en = _route(waypoints, cfg.speed_m_s * t)
+        up = float(_sample(terrain, follow, en[None])[0]) + cfg.altitude_m
+        pos = np.array([en[0], en[1], up])
+        pitch, roll = rng.normal(0, 0.5, 2)
+        dirs = beam_directions_world(state.heading_deg, pitch, roll, body)[0]
+        ranges = grid.ray_cast(
+            np.repeat(pos[None], 4, 0), dirs, 60.0
+        ) + cfg.range_noise_m * rng.standard_normal(4)
+        nav_err = a_nav * nav_err + math.sqrt(1 - a_nav**2) * cfg.nav_noise_m * rng.standard_normal(3)
+        nav_err[2] = 0.0
+        nav = pos + nav_err
+        grad = [float(_sample(terrain, gx, en[None])[0]), float(_sample(terrain, gy, en[None])[0])]
+        slope = math.degrees(math.atan(math.hypot(*grad)))
+        uphill = float(heading_from_vector(grad[0], grad[1]))
+        if cfg.controller == "spline":
+            assert f is not None
+            if i > 0:
+                f.predict(dt)
+            f.update(nav, dirs, ranges)
+            cmd = f.command(nav, state.heading_deg, cfg.min_slope_deg)
+            command, tilt = (cmd.heading_deg, cmd.tilt_deg) if cmd.valid else (held, 90.0 - slope)
+        elif cfg.controller == "dvl":
+            c = dvl_local_command(nav, dirs, ranges, cfg.min_slope_deg, held)
+            if c.valid:
+                nl = lowpass.update(t, c.normal)
+                s_lp = math.degrees(math.acos(min(1.0, float(nl[2]))))
+                command = float(heading_from_vector(-nl[0], -nl[1])) if s_lp >= cfg.min_slope_deg else held
+                tilt = math.degrees(math.asin(min(1.0, float(nl[2]))))
+            else:
+                command, tilt = held, 90.0
+        else:
+            target = uphill if slope > cfg.min_slope_deg else pilot
+            pilot = pilot + (1 - math.exp(-dt / cfg.pilot_lag_s)) * wrap_deg(target - pilot)
+            command, tilt = pilot % 360.0, 90.0 - slope
+        held = command
+        tau = 0.0
+        for _ in range(cfg.substeps):
+            tau = pd.torque(command, state)
+            state = step_yaw(state, tau, dt / cfg.substeps, cfg.yaw)
+        # Incidence: camera axis (actual heading, commanded tilt) vs the true terrain normal.
+        h, tl = math.radians(state.heading_deg), math.radians(tilt)
+        axis = np.array([[math.sin(h) * math.cos(tl), math.cos(h) * math.cos(tl), -math.sin(tl)]])
+        normal = np.array([[-grad[0], -grad[1], 1.0]])
+        rec["t_s"].append(t)
+        rec["command_deg"].append(command)
+        rec["heading_deg"].append(state.heading_deg)
+        rec["rate_deg_s"].append(state.rate_deg_s)
+        rec["torque_nm"].append(tau)
+        rec["tilt_deg"].append(tilt)
+        rec["incidence_deg"].append(float(angle_deg(axis, -normal)[0]))
+        if i % 100 == 0:
+            report("survey", i / n)
+    series = {k: np.asarray(v) for k, v in rec.items()}
+    err = np.array(
+        [wrap_deg(c - h) for c, h in zip(series["command_deg"], series["heading_deg"], strict=True)]
+    )
+    settle = series["t_s"] > 60.0  # the first minute is the initial turn
+    inc = series["incidence_deg"][settle]
+    metrics = {
+        "controller": cfg.controller,
+        "heading_error_rms_deg": float(np.sqrt(np.mean(err[settle] ** 2))),
+        "heading_rate_rms_deg_s": float(np.sqrt(np.mean(series["rate_deg_s"][settle] ** 2))),
+        "thruster_effort_rms_nm": float(np.sqrt(np.mean(series["torque_nm"][settle] ** 2))),
+        "incidence_deg_median": float(np.median(inc)),
+        "incidence_deg_p95": float(np.percentile(inc, 95)),
+    }
+    report("survey", 1.0)
+    return {"metrics": metrics, "series": series}

@@ -1,0 +1,54 @@
+"""Closed-loop survey: convergence on a planar slope, and the DVL-local feedback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from seaspline import SplineSurface
+from seaspline.sim.terrain import Terrain, procedural_terrain
+from seaspline.survey import SurveyConfig, run_survey
+
+
+def planar(azimuth_deg: float, slope_deg: float) -> Terrain:
+    e = np.arange(0.0, 120.0 + 0.125, 0.25)
+    ee, nn = np.meshgrid(e, e)
+    a, s = np.radians(azimuth_deg), np.tan(np.radians(slope_deg))
+    z = -50 + s * (np.sin(a) * ee + np.cos(a) * nn)
+    return Terrain(e, e, z, z)
+
+
+def prior_for(t: Terrain, cp_per_km: float = 50.0) -> SplineSurface:
+    return SplineSurface.fit_dem(t.east_m[::8], t.north_m[::8], t.smooth_m[::8, ::8], cp_per_km)
+
+
+@pytest.mark.parametrize("controller", ["spline", "dvl"])
+def test_planar_slope_loop_converges_to_the_analytic_heading_and_tilt(controller: str) -> None:
+    t = planar(60.0, 15.0)
+    # The a-priori map is wrong (a 10 deg slope facing 45 deg, 1 m high): the loop must learn.
+    wrong = planar(45.0, 10.0)
+    flat_prior = prior_for(Terrain(wrong.east_m, wrong.north_m, wrong.smooth_m + 1.0, wrong.smooth_m + 1.0))
+    cfg = SurveyConfig(controller=controller, duration_s=240.0)  # type: ignore[arg-type]
+    out = run_survey(cfg, t, [(30.0, 30.0), (90.0, 40.0), (90.0, 90.0)], flat_prior)
+    s = out["series"]
+    late = s["t_s"] > 150.0
+    heading_err = (s["heading_deg"][late] - 60.0 + 180) % 360 - 180
+    # Noisy sensors (0.3 m navigation error, 2 cm ranges): unbiased, and never far off.
+    assert abs(heading_err.mean()) < 1.0 and np.abs(heading_err).max() < 3.0
+    tilt_err = s["tilt_deg"][late] - 75.0
+    assert abs(tilt_err.mean()) < 1.0 and np.abs(tilt_err).max() < 3.0
+    assert out["metrics"]["incidence_deg_median"] < 1.0
+
+
+def test_dvl_local_loop_turns_more_than_the_spline_loop_on_rocky_corners() -> None:
+    rng = np.random.default_rng(4)
+    t = procedural_terrain("soquel-4", (0.0, 0.0, 250.0, 250.0), 0.25, rng)
+    prior = prior_for(t)
+    route = [(70, 80), (190, 90), (190, 120), (70, 130)]
+    m = {
+        c: run_survey(SurveyConfig(controller=c, duration_s=400.0, seed=2), t, route, prior)["metrics"]  # type: ignore[arg-type]
+        for c in ("spline", "dvl")
+    }
+    print(m)
+    assert m["spline"]["heading_rate_rms_deg_s"] < m["dvl"]["heading_rate_rms_deg_s"]
+    assert m["spline"]["thruster_effort_rms_nm"] < m["dvl"]["thruster_effort_rms_nm"]
