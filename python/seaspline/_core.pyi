@@ -208,6 +208,16 @@ class HeightGrid:
         self, origins: ArrayLike, directions: ArrayLike, max_range_m: float = 1.0e4
     ) -> NDArray[np.float64]: ...
     def height(self, points: ArrayLike) -> NDArray[np.float64]: ...
+    def render(
+        self,
+        origin: ArrayLike,
+        rotation: ArrayLike,
+        width: int,
+        height: int,
+        hfov_deg: float,
+        max_range_m: float = 50.0,
+        seed: int = 0,
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64]]: ...
 
 class NormalLowPass:
     def __init__(self, tau_s: float) -> None: ...

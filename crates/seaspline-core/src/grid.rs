@@ -78,6 +78,20 @@ impl HeightGrid {
             + a * b * z(i + 1, j + 1)
     }
 
+    /// Upward unit normal of the bilinear surface at (x, y) (clamped to the grid).
+    pub fn normal(&self, x: f64, y: f64) -> Vec3 {
+        let fx = ((x - self.x0) / self.dx).clamp(0.0, (self.nx - 1) as f64);
+        let fy = ((y - self.y0) / self.dy).clamp(0.0, (self.ny - 1) as f64);
+        let i = (fx.floor() as usize).min(self.nx - 2);
+        let j = (fy.floor() as usize).min(self.ny - 2);
+        let (a, b) = (fx - i as f64, fy - j as f64);
+        let z = |ii: usize, jj: usize| self.z[jj * self.nx + ii];
+        let gx = ((1.0 - b) * (z(i + 1, j) - z(i, j)) + b * (z(i + 1, j + 1) - z(i, j + 1))) / self.dx;
+        let gy = ((1.0 - a) * (z(i, j + 1) - z(i, j)) + a * (z(i + 1, j + 1) - z(i + 1, j))) / self.dy;
+        let l = (gx * gx + gy * gy + 1.0).sqrt();
+        [-gx / l, -gy / l, 1.0 / l]
+    }
+
     /// First t in [0, max_range_m] with origin + t * unit(direction) on the surface, or NaN.
     pub fn ray_cast(&self, origin: &Vec3, direction: &Vec3, max_range_m: f64) -> f64 {
         let len = (direction[0].powi(2) + direction[1].powi(2) + direction[2].powi(2)).sqrt();

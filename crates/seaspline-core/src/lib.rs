@@ -10,6 +10,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod basis;
+pub mod camera;
 pub mod command;
 pub mod filter;
 pub mod fit;

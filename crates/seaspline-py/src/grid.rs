@@ -1,11 +1,15 @@
 //! `HeightGrid`: exact ray casting against a regular (bilinear) height grid.
 
-use numpy::{IntoPyArray, PyArray1};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
+use seaspline_core::camera::{render, Pinhole};
 use seaspline_core::grid::HeightGrid;
 
-use crate::convert::{f64_array, ray_args, rows, vector};
+use crate::convert::{f64_array, ray_args, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
+
+/// A rendered image and its four corner hit points.
+type Rendered<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f64>>);
 
 /// A regular height grid `up_m[j, i]` at (`east_m[i]`, `north_m[j]`), metres, bilinear in
 /// between; both axes increasing and evenly spaced.
@@ -62,6 +66,43 @@ impl PyHeightGrid {
         let out: Vec<f64> =
             py.detach(|| os.iter().zip(&ds).map(|(o, d)| self.inner.ray_cast(o, d, max_range_m)).collect());
         Ok(out.into_pyarray(py))
+    }
+
+    /// Render a pinhole camera image: `origin` (3,) world metres, `rotation` (3, 3) camera to
+    /// world (columns: image right, image down, optical axis, in ENU), `width` x `height`
+    /// pixels, horizontal field of view `hfov_deg`. Lit from the camera; procedural seafloor
+    /// texture from `seed`. Returns (image (height, width) float32, NaN where a ray misses;
+    /// corners (4, 3): world hits of the top-left, top-right, bottom-right, bottom-left pixels).
+    #[pyo3(signature = (origin, rotation, width, height, hfov_deg, max_range_m = 50.0, seed = 0))]
+    #[allow(clippy::too_many_arguments)]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        origin: &Bound<'py, PyAny>,
+        rotation: &Bound<'py, PyAny>,
+        width: usize,
+        height: usize,
+        hfov_deg: f64,
+        max_range_m: f64,
+        seed: u64,
+    ) -> PyResult<Rendered<'py>> {
+        let o = vec3_arg(origin, "origin")?;
+        let r = f64_array(rotation, "rotation")?;
+        if r.shape != [3, 3] || !r.data.iter().all(|v| v.is_finite()) {
+            return Err(invalid("rotation", format!("expected a finite (3, 3) matrix, got shape {:?}", r.shape)));
+        }
+        if width < 2 || height < 2 || width * height > 16_000_000 {
+            return Err(invalid("width", format!("image must be between 2 x 2 and 16 Mpixel, got {width} x {height}")));
+        }
+        if !(hfov_deg > 0.0 && hfov_deg < 170.0) {
+            return Err(invalid("hfov_deg", format!("must be in (0, 170), got {hfov_deg}")));
+        }
+        let rot =
+            [[r.data[0], r.data[1], r.data[2]], [r.data[3], r.data[4], r.data[5]], [r.data[6], r.data[7], r.data[8]]];
+        let cam = Pinhole::from_fov(width, height, hfov_deg);
+        let (img, corners) = py.detach(|| render(&self.inner, &cam, &o, &rot, max_range_m, seed));
+        let c: Vec<f64> = corners.iter().flatten().copied().collect();
+        Ok((img.into_pyarray(py).reshape([height, width])?, c.into_pyarray(py).reshape([4, 3])?))
     }
 
     /// Bilinear heights (n,) at points (n, 2) east/north; NaN outside.
