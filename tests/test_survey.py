@@ -37,7 +37,7 @@ def test_planar_slope_loop_converges_to_the_analytic_heading_and_tilt(controller
     assert abs(heading_err.mean()) < 1.0 and np.abs(heading_err).max() < 3.0
     tilt_err = s["tilt_deg"][late] - 75.0
     assert abs(tilt_err.mean()) < 1.0 and np.abs(tilt_err).max() < 3.0
-    assert out["metrics"]["incidence_deg_median"] < 1.0
+    assert out["metrics"]["incidence_steps_deg_median"] < 1.0
 
 
 def test_dvl_local_loop_turns_more_than_the_spline_loop_on_rocky_corners() -> None:

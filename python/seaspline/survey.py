@@ -3,9 +3,9 @@ command from the spline, the DVL-local plane (low-passed) or the pilot, while de
 are held and the pilot slews the vehicle along a route. The DVL beams turn with the vehicle,
 so a command derived from them feeds back on itself.
 
-Scope: vehicle, heading loop, sensors and the three controllers, with heading-tracking,
-heading-rate, effort and camera-axis incidence metrics. Camera rendering and image capture
-(the rest of the closed-loop issue) are not implemented yet."""
+Per step the camera (on a tilt unit at the vehicle, tilt from the controller) renders the truth
+terrain; the capture trigger stores a new reference image whenever the tracked offset exceeds
+its threshold, with the metadata and per-image quality of ``seaspline.camera``."""
 
 from __future__ import annotations
 
@@ -19,6 +19,14 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter, map_coordinates
 
 from seaspline._core import HeightGrid, NormalLowPass, SplineSurface, SplineTerrainFilter, dvl_local_command
+from seaspline.camera import (
+    CameraConfig,
+    Capture,
+    CaptureTrigger,
+    camera_rotation,
+    coverage_m2,
+    footprint_quality,
+)
 from seaspline.control import HeadingPD, YawParams, YawState, step_yaw, wrap_deg
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector
 from seaspline.metrics import angle_deg
@@ -70,9 +78,11 @@ def run_survey(
     waypoints: list[tuple[float, float]],
     prior: SplineSurface,
     progress: Callable[[str, float], None] | None = None,
+    camera: CameraConfig | None = None,
 ) -> dict[str, Any]:
     """Run the closed loop over ``terrain``; ``prior`` initialises the spline controller's map.
-    Returns per-step series and summary metrics."""
+    With ``camera``, renders every step and captures images. Returns per-step series,
+    captures and summary metrics."""
     report = progress or (lambda stage, frac: None)
     rng = np.random.default_rng(cfg.seed)
     dt = 1.0 / cfg.rate_hz
@@ -98,6 +108,8 @@ def run_survey(
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)
     held = state.heading_deg
+    trigger = CaptureTrigger(camera) if camera is not None else None
+    captures: list[Capture] = []
     rec: dict[str, list[float]] = {
         k: []
         for k in ("t_s", "command_deg", "heading_deg", "rate_deg_s", "torque_nm", "tilt_deg", "incidence_deg")
@@ -147,6 +159,25 @@ def run_survey(
         h, tl = math.radians(state.heading_deg), math.radians(tilt)
         axis = np.array([[math.sin(h) * math.cos(tl), math.cos(h) * math.cos(tl), -math.sin(tl)]])
         normal = np.array([[-grad[0], -grad[1], 1.0]])
+        if trigger is not None and camera is not None:
+            rot = camera_rotation(state.heading_deg, tilt)
+            img, corners = grid.render(
+                pos, rot, camera.width, camera.height, camera.hfov_deg, 50.0, camera.seed
+            )
+            if trigger.offer(img):
+                q_inc, q_dist = footprint_quality(grid, corners, rot[:, 2])
+                captures.append(
+                    Capture(
+                        t,
+                        (float(pos[0]), float(pos[1]), float(pos[2])),
+                        state.heading_deg,
+                        tilt,
+                        corners,
+                        q_inc,
+                        q_dist,
+                        img,
+                    )
+                )
         rec["t_s"].append(t)
         rec["command_deg"].append(command)
         rec["heading_deg"].append(state.heading_deg)
@@ -162,13 +193,26 @@ def run_survey(
     )
     settle = series["t_s"] > 60.0  # the first minute is the initial turn
     inc = series["incidence_deg"][settle]
-    metrics = {
+    metrics: dict[str, Any] = {
         "controller": cfg.controller,
         "heading_error_rms_deg": float(np.sqrt(np.mean(err[settle] ** 2))),
         "heading_rate_rms_deg_s": float(np.sqrt(np.mean(series["rate_deg_s"][settle] ** 2))),
         "thruster_effort_rms_nm": float(np.sqrt(np.mean(series["torque_nm"][settle] ** 2))),
-        "incidence_deg_median": float(np.median(inc)),
-        "incidence_deg_p95": float(np.percentile(inc, 95)),
+        "incidence_steps_deg_median": float(np.median(inc)),
+        "incidence_steps_deg_p95": float(np.percentile(inc, 95)),
     }
+    if camera is not None:
+        img_inc = np.array([c.incidence_deg for c in captures])
+        img_inc = img_inc[np.isfinite(img_inc)]
+        dist = np.array([c.distortion for c in captures])
+        metrics.update(
+            {
+                "captured_images": len(captures),
+                "incidence_deg_median": float(np.median(img_inc)) if len(img_inc) else float("nan"),
+                "incidence_deg_p95": float(np.percentile(img_inc, 95)) if len(img_inc) else float("nan"),
+                "distortion_median": float(np.nanmedian(dist)) if len(dist) else float("nan"),
+                "coverage_m2": coverage_m2([c.footprint_m for c in captures]),
+            }
+        )
     report("survey", 1.0)
-    return {"metrics": metrics, "series": series}
+    return {"metrics": metrics, "series": series, "captures": captures}
