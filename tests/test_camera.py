@@ -61,4 +61,4 @@ def test_capture_trigger_fires_at_the_expected_spacing_on_a_straight_flat_run() 
 
 def test_coverage_of_unit_squares() -> None:
     sq = np.array([[0, 1, 0], [1, 1, 0], [1, 0, 0], [0, 0, 0]], dtype=float)
-    assert coverage_m2([sq, sq + [0.5, 0, 0]], cell_m=0.01) == pytest.approx(1.5, rel=0.03)
+    assert coverage_m2([sq, sq + np.array([0.5, 0.0, 0.0])], cell_m=0.01) == pytest.approx(1.5, rel=0.03)

@@ -17,7 +17,7 @@ def run(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-@pytest.mark.parametrize("cmd", ["sites", "simulate", "run", "report", "demo"])
+@pytest.mark.parametrize("cmd", ["sites", "simulate", "run", "report", "demo", "import", "survey"])
 def test_every_command_has_help_with_an_example(cmd: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as e:
         main([cmd, "--help"])
@@ -65,3 +65,36 @@ def test_simulate_run_report_end_to_end(tmp_path: Path) -> None:
     assert main(["run", str(tmp_path / "d"), "--out", str(tmp_path / "r"), "--init", "online"]) == 0
     assert main(["report", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "report.html").exists()
+
+
+def test_survey_writes_images_metrics_and_the_comparison(tmp_path: Path) -> None:
+    import json
+
+    assert (
+        main(
+            [
+                "survey",
+                "--site",
+                "clam-field-south",
+                "--controller",
+                "spline",
+                "--out",
+                str(tmp_path),
+                "--duration-s",
+                "20",
+            ]
+        )
+        == 0
+    )
+    m = json.loads((tmp_path / "spline" / "metrics.json").read_text())
+    for key in (
+        "captured_images",
+        "incidence_deg_median",
+        "incidence_deg_p95",
+        "heading_error_rms_deg",
+        "heading_rate_rms_deg_s",
+        "coverage_m2",
+    ):
+        assert key in m
+    assert m["captured_images"] == len(list((tmp_path / "spline" / "images").glob("*.png"))) > 0
+    assert (tmp_path / "survey.html").exists()

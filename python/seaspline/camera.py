@@ -46,7 +46,9 @@ def image_offset_px(reference: NDArray[np.float32], image: NDArray[np.float32]) 
         b = np.asarray(a, dtype=float)
         return np.where(np.isfinite(b), b, np.nanmean(b) if np.isfinite(b).any() else 0.0)
 
-    shift, _, _ = phase_cross_correlation(fill(reference), fill(image), upsample_factor=4, normalization=None)
+    shift, _, _ = phase_cross_correlation(  # type: ignore[no-untyped-call]
+        fill(reference), fill(image), upsample_factor=4, normalization=None
+    )
     return float(shift[0]), float(shift[1])
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from typing import cast
 
 from seaspline import __version__
 from seaspline._core import SeasplineError
@@ -22,6 +23,7 @@ examples:
   seaspline run dive1 --out result1                replay a dive causally
   seaspline report result1                         figures and report.html
   seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
+  seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
   python -m seaspline.bench surface                benchmarks against scipy and geomdl
 """
 
@@ -104,6 +106,64 @@ def _cmd_import(args: argparse.Namespace) -> int:
     for line in summary.lines():
         print(line)
     print(f"dive written to {args.out}")
+    return 0
+
+
+def _cmd_survey(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import numpy as np
+    from rich.console import Console
+    from rich.table import Table
+    from scipy.ndimage import gaussian_filter
+
+    from seaspline._core import SplineSurface
+    from seaspline.camera import CameraConfig
+    from seaspline.progress import stage_progress
+    from seaspline.sim.survey import SITE_LAYOUT
+    from seaspline.sim.terrain import procedural_terrain
+    from seaspline.sites import get_site
+    from seaspline.survey import Controller, SurveyConfig, run_survey
+    from seaspline.survey_report import METRIC_KEYS, write_comparison, write_controller
+
+    site = get_site(args.site)
+    if not args.duration_s > 0:
+        raise ValueError(f"--duration-s must be positive, got {args.duration_s}")
+    extent, waypoints = SITE_LAYOUT[site.name]
+    rng = np.random.default_rng(args.seed)
+    terrain = procedural_terrain(site.name, extent, 0.25, rng)
+    # The a-priori map: the large-scale terrain blurred (as the simulator's DEM), fitted.
+    blur_m = 12.0 if site.name == "soquel-4" else site.dem_resolution_m
+    low = gaussian_filter(terrain.smooth_m, blur_m / 0.25)[::8, ::8]
+    prior = SplineSurface.fit_dem(terrain.east_m[::8], terrain.north_m[::8], low, site.cp_per_km)
+    controllers = ["spline", "dvl", "pilot"] if args.controller == "all" else [args.controller]
+    out = Path(args.out)
+    metrics = {}
+    for c in controllers:
+        cfg = SurveyConfig(
+            controller=cast(Controller, c),
+            seed=args.seed,
+            duration_s=args.duration_s,
+            cp_per_km=site.cp_per_km,
+        )
+        with stage_progress(f"survey ({c})") as report:
+            result = run_survey(cfg, terrain, list(waypoints), prior, progress=report, camera=CameraConfig())
+        metrics[c] = write_controller(out / c, result)
+    page = write_comparison(out, metrics)
+    table = Table(title=f"closed-loop survey: {site.name}, {args.duration_s:g} s")
+    table.add_column("metric")
+    for c in controllers:
+        table.add_column(c, justify="right")
+    for k in METRIC_KEYS:
+        table.add_row(
+            k,
+            *[
+                _fmt1(metrics[c].get(k)) if isinstance(metrics[c].get(k), float) else str(metrics[c].get(k))
+                for c in controllers
+            ],
+        )
+    Console().print(table)
+    print(f"report: {page}")
     return 0
 
 
@@ -241,6 +301,25 @@ def build_parser() -> argparse.ArgumentParser:
     p_imp.add_argument("file", help="the log file")
     p_imp.add_argument("--out", required=True, metavar="DIVE", help="dive folder to write")
     p_imp.set_defaults(func=_cmd_import)
+    p_srv = _sub(
+        sub,
+        "survey",
+        "closed-loop survey: heading loop, camera and image capture on a built-in site",
+        "seaspline survey --site soquel-4 --controller all --out survey1 --duration-s 600",
+    )
+    p_srv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_srv.add_argument(
+        "--controller",
+        choices=["spline", "dvl", "pilot", "all"],
+        default="all",
+        help="heading command source (default: all three, side by side)",
+    )
+    p_srv.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p_srv.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p_srv.add_argument(
+        "--duration-s", type=float, default=600.0, help="survey length in seconds (default 600)"
+    )
+    p_srv.set_defaults(func=_cmd_survey)
     p_rep = _sub(
         sub,
         "report",

@@ -191,7 +191,8 @@ def run_survey(
     err = np.array(
         [wrap_deg(c - h) for c, h in zip(series["command_deg"], series["heading_deg"], strict=True)]
     )
-    settle = series["t_s"] > 60.0  # the first minute is the initial turn
+    # Skip the initial turn: the first minute, or the first third of a short run.
+    settle = series["t_s"] > min(60.0, cfg.duration_s / 3.0)
     inc = series["incidence_deg"][settle]
     metrics: dict[str, Any] = {
         "controller": cfg.controller,
