@@ -90,3 +90,21 @@ pub fn ray_args(origins: &Bound<'_, PyAny>, directions: &Bound<'_, PyAny>) -> Py
     }
     Ok((as_vec3(&o.data), as_vec3(&d.data)))
 }
+
+/// A regular grid's axes east_m (nx,), north_m (ny,) and heights up_m (ny, nx) (row-major).
+pub fn grid_args(
+    east_m: &Bound<'_, PyAny>,
+    north_m: &Bound<'_, PyAny>,
+    up_m: &Bound<'_, PyAny>,
+) -> PyResult<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+    let e = vector(east_m, "east_m")?;
+    let n = vector(north_m, "north_m")?;
+    let z = f64_array(up_m, "up_m")?;
+    if z.shape != [n.len(), e.len()] {
+        return Err(invalid(
+            "up_m",
+            format!("expected shape (ny, nx) = ({}, {}), got {:?}", n.len(), e.len(), z.shape),
+        ));
+    }
+    Ok((e, n, z.data))
+}

@@ -5,7 +5,7 @@ use pyo3::prelude::*;
 use seaspline_core::camera::{render, Pinhole};
 use seaspline_core::grid::HeightGrid;
 
-use crate::convert::{f64_array, ray_args, rows, vec3_arg, vector};
+use crate::convert::{f64_array, grid_args, ray_args, rows, vec3_arg};
 use crate::error::{self, invalid};
 
 /// A rendered image and its four corner hit points.
@@ -38,17 +38,9 @@ fn spacing(xs: &[f64], arg: &str) -> PyResult<f64> {
 impl PyHeightGrid {
     #[new]
     fn new(east_m: &Bound<'_, PyAny>, north_m: &Bound<'_, PyAny>, up_m: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let e = vector(east_m, "east_m")?;
-        let n = vector(north_m, "north_m")?;
-        let z = f64_array(up_m, "up_m")?;
-        if z.shape != [n.len(), e.len()] {
-            return Err(invalid(
-                "up_m",
-                format!("expected shape (ny, nx) = ({}, {}), got {:?}", n.len(), e.len(), z.shape),
-            ));
-        }
+        let (e, n, z) = grid_args(east_m, north_m, up_m)?;
         let (dx, dy) = (spacing(&e, "east_m")?, spacing(&n, "north_m")?);
-        let inner = HeightGrid::new(e[0], n[0], dx, dy, e.len(), n.len(), z.data).map_err(error::grid)?;
+        let inner = HeightGrid::new(e[0], n[0], dx, dy, e.len(), n.len(), z).map_err(error::grid)?;
         Ok(Self { inner })
     }
 

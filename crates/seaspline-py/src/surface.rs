@@ -10,7 +10,7 @@ use seaspline_core::knots;
 use seaspline_core::project::{project_batch, project_from, Candidates, ProjectOptions, Projection};
 use seaspline_core::surface::{normal_from, SplineSurface};
 
-use crate::convert::{as_uv, as_vec3, f64_array, ray_args, require_finite, rows, vector};
+use crate::convert::{as_uv, as_vec3, f64_array, grid_args, ray_args, require_finite, rows, vector};
 use crate::error::{self, invalid};
 
 /// A tensor-product B-spline surface S(u, v) (paper eq. 1) in the world frame (east, north,
@@ -361,15 +361,7 @@ impl PySplineSurface {
         smoothing: f64,
     ) -> PyResult<Self> {
         knots::check_degree(degree).map_err(|e| error::knot("degree", e))?;
-        let e = vector(east_m, "east_m")?;
-        let n = vector(north_m, "north_m")?;
-        let z = f64_array(up_m, "up_m")?;
-        if z.shape != [n.len(), e.len()] {
-            return Err(invalid(
-                "up_m",
-                format!("expected shape (ny, nx) = ({}, {}), got {:?}", n.len(), e.len(), z.shape),
-            ));
-        }
+        let (e, n, z) = grid_args(east_m, north_m, up_m)?;
         if e.len() < 2 || n.len() < 2 {
             return Err(invalid("east_m", "the grid needs at least 2 columns and 2 rows"));
         }
@@ -381,7 +373,7 @@ impl PySplineSurface {
         };
         let nu = n_ctrl(wx, cp_per_km, degree)?;
         let nv = n_ctrl(wy, cp_per_km, degree)?;
-        let inner = py.detach(|| fit::fit_grid(&e, &n, &z.data, sb, nu, nv, degree, smoothing)).map_err(error::fit)?;
+        let inner = py.detach(|| fit::fit_grid(&e, &n, &z, sb, nu, nv, degree, smoothing)).map_err(error::fit)?;
         Ok(Self { inner })
     }
 
