@@ -274,39 +274,8 @@ pub fn parse(bytes: &[u8]) -> Pd0Data {
 
 #[cfg(test)]
 mod tests {
+    use super::tests_support::ensemble;
     use super::*;
-
-    fn ensemble(number: u16, heading: u16, range_cm: u16) -> Vec<u8> {
-        let mut vl = vec![0u8; 65];
-        vl[0] = 0x80;
-        vl[2..4].copy_from_slice(&number.to_le_bytes());
-        vl[4..11].copy_from_slice(&[17, 5, 24, 12, 30, 15, 50]);
-        vl[14..16].copy_from_slice(&1500u16.to_le_bytes());
-        vl[16..18].copy_from_slice(&25u16.to_le_bytes());
-        vl[18..20].copy_from_slice(&heading.to_le_bytes());
-        vl[20..22].copy_from_slice(&(-250i16).to_le_bytes());
-        let mut bt = vec![0u8; 85];
-        bt[0] = 0x00;
-        bt[1] = 0x06;
-        for k in 0..4 {
-            bt[16 + 2 * k..18 + 2 * k].copy_from_slice(&(range_cm + k as u16).to_le_bytes());
-            bt[24 + 2 * k..26 + 2 * k].copy_from_slice(&i16::MIN.to_le_bytes());
-        }
-        bt[77] = 1; // beam 1 range gains 65536 cm
-        let header_len = 6 + 2 * 2;
-        let mut e = vec![0x7F, 0x7F, 0, 0, 0, 2];
-        let off_vl = header_len as u16;
-        let off_bt = (header_len + vl.len()) as u16;
-        e.extend_from_slice(&off_vl.to_le_bytes());
-        e.extend_from_slice(&off_bt.to_le_bytes());
-        e.extend_from_slice(&vl);
-        e.extend_from_slice(&bt);
-        let nbytes = e.len() as u16;
-        e[2..4].copy_from_slice(&nbytes.to_le_bytes());
-        let sum = e.iter().fold(0u16, |a, &x| a.wrapping_add(x as u16));
-        e.extend_from_slice(&sum.to_le_bytes());
-        e
-    }
 
     #[test]
     fn parses_synthetic_ensembles_and_skips_damage() {
@@ -382,18 +351,32 @@ mod fuzz {
 
 #[cfg(test)]
 pub(crate) mod tests_support {
-    /// A minimal valid ensemble (variable leader + bottom track).
+    /// A valid ensemble: variable leader (number, clock 2017-05-24 12:30:15.50, 1500 m/s,
+    /// 2.5 m depth, heading, pitch -2.5 deg) and bottom track (ranges range_cm + beam, with a
+    /// most-significant range byte of 1 on beam 1; velocities bad).
     pub fn ensemble(number: u16, heading: u16, range_cm: u16) -> Vec<u8> {
         let mut vl = vec![0u8; 65];
         vl[0] = 0x80;
         vl[2..4].copy_from_slice(&number.to_le_bytes());
+        vl[4..11].copy_from_slice(&[17, 5, 24, 12, 30, 15, 50]);
+        vl[14..16].copy_from_slice(&1500u16.to_le_bytes());
+        vl[16..18].copy_from_slice(&25u16.to_le_bytes());
         vl[18..20].copy_from_slice(&heading.to_le_bytes());
+        vl[20..22].copy_from_slice(&(-250i16).to_le_bytes());
         let mut bt = vec![0u8; 85];
+        bt[0] = 0x00;
         bt[1] = 0x06;
-        bt[16..18].copy_from_slice(&range_cm.to_le_bytes());
+        for k in 0..4 {
+            bt[16 + 2 * k..18 + 2 * k].copy_from_slice(&(range_cm + k as u16).to_le_bytes());
+            bt[24 + 2 * k..26 + 2 * k].copy_from_slice(&i16::MIN.to_le_bytes());
+        }
+        bt[77] = 1; // beam 1 range gains 65536 cm
+        let header_len = 6 + 2 * 2;
         let mut e = vec![0x7F, 0x7F, 0, 0, 0, 2];
-        e.extend_from_slice(&10u16.to_le_bytes());
-        e.extend_from_slice(&((10 + vl.len()) as u16).to_le_bytes());
+        let off_vl = header_len as u16;
+        let off_bt = (header_len + vl.len()) as u16;
+        e.extend_from_slice(&off_vl.to_le_bytes());
+        e.extend_from_slice(&off_bt.to_le_bytes());
         e.extend_from_slice(&vl);
         e.extend_from_slice(&bt);
         let nbytes = e.len() as u16;
