@@ -172,9 +172,10 @@ impl AxisBasis {
     #[inline]
     pub fn span(&self, u: f64) -> usize {
         if let Some((start, per)) = self.uniform {
-            let k = ((u - start) * per).floor();
-            let last = (self.n_ctrl - self.degree - 1) as f64;
-            return self.degree + k.clamp(0.0, last) as usize;
+            // A float-to-int cast truncates toward zero and saturates (NaN -> 0), so for the
+            // clamped-at-zero value it is floor without the libm call baseline x86-64 makes.
+            let k = ((u - start) * per).max(0.0) as usize;
+            return self.degree + k.min(self.n_ctrl - self.degree - 1);
         }
         find_span(&self.knots, self.degree, self.n_ctrl, u)
     }

@@ -68,8 +68,8 @@ impl HeightGrid {
         if !(fx >= 0.0 && fy >= 0.0 && fx <= (self.nx - 1) as f64 && fy <= (self.ny - 1) as f64) {
             return f64::NAN;
         }
-        let i = (fx.floor() as usize).min(self.nx - 2);
-        let j = (fy.floor() as usize).min(self.ny - 2);
+        let i = (fx as usize).min(self.nx - 2);
+        let j = (fy as usize).min(self.ny - 2);
         let (a, b) = (fx - i as f64, fy - j as f64);
         let z = |ii: usize, jj: usize| self.z[jj * self.nx + ii];
         (1.0 - a) * (1.0 - b) * z(i, j)
@@ -82,8 +82,8 @@ impl HeightGrid {
     pub fn normal(&self, x: f64, y: f64) -> Vec3 {
         let fx = ((x - self.x0) / self.dx).clamp(0.0, (self.nx - 1) as f64);
         let fy = ((y - self.y0) / self.dy).clamp(0.0, (self.ny - 1) as f64);
-        let i = (fx.floor() as usize).min(self.nx - 2);
-        let j = (fy.floor() as usize).min(self.ny - 2);
+        let i = (fx as usize).min(self.nx - 2);
+        let j = (fy as usize).min(self.ny - 2);
         let (a, b) = (fx - i as f64, fy - j as f64);
         let z = |ii: usize, jj: usize| self.z[jj * self.nx + ii];
         let gx = ((1.0 - b) * (z(i + 1, j) - z(i, j)) + b * (z(i + 1, j + 1) - z(i, j + 1))) / self.dx;
@@ -127,8 +127,9 @@ impl HeightGrid {
                 break;
             }
             let (px, py) = (ox + (t + eps) * vx, oy + (t + eps) * vy);
-            let i = (px.floor().max(0.0) as usize).min(self.nx - 2);
-            let j = (py.floor().max(0.0) as usize).min(self.ny - 2);
+            // Truncation of a non-negative value is floor (and avoids libm's software floor).
+            let i = (px.max(0.0) as usize).min(self.nx - 2);
+            let j = (py.max(0.0) as usize).min(self.ny - 2);
             // Exit of this cell along the ray.
             let exit = |o: f64, v: f64, lo: f64| {
                 if v > 0.0 {
