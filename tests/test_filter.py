@@ -277,3 +277,13 @@ def test_bad_input_is_named() -> None:
         f.update([1.0, 1.0, 0.0], beams(), np.ones(3))
     with pytest.raises(seaspline.InvalidInputError, match="dt_s"):
         f.predict(-0.1)
+
+
+def test_given_covariance_replaces_the_prior() -> None:
+    s = plane_map()
+    f = seaspline.SplineTerrainFilter(s, sigma_z_m=1.3)
+    g = seaspline.SplineTerrainFilter(s, sigma_z_m=1.3, covariance=2.0 * f.covariance())
+    np.testing.assert_array_equal(g.state(), f.state())
+    np.testing.assert_array_equal(g.covariance(), 2.0 * f.covariance())
+    with pytest.raises(seaspline.InvalidInputError, match=r"covariance: expected shape \(78, 78\)"):
+        seaspline.SplineTerrainFilter(s, covariance=np.eye(3))

@@ -121,7 +121,7 @@ def _cmd_survey(args: argparse.Namespace) -> int:
     from seaspline.camera import CameraConfig
     from seaspline.progress import stage_progress
     from seaspline.sim.survey import SITE_LAYOUT
-    from seaspline.sim.terrain import procedural_terrain
+    from seaspline.sim.terrain import apriori_blur_m, procedural_terrain
     from seaspline.sites import get_site
     from seaspline.survey import Controller, SurveyConfig, run_survey
     from seaspline.survey_report import METRIC_KEYS, write_comparison, write_controller
@@ -133,7 +133,7 @@ def _cmd_survey(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     terrain = procedural_terrain(site.name, extent, 0.25, rng)
     # The a-priori map: the large-scale terrain blurred (as the simulator's DEM), fitted.
-    blur_m = 12.0 if site.name == "soquel-4" else site.dem_resolution_m
+    blur_m = apriori_blur_m(site.name, site.dem_resolution_m)
     low = gaussian_filter(terrain.smooth_m, blur_m / 0.25)[::8, ::8]
     prior = SplineSurface.fit_dem(terrain.east_m[::8], terrain.north_m[::8], low, site.cp_per_km)
     controllers = ["spline", "dvl", "pilot"] if args.controller == "all" else [args.controller]

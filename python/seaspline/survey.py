@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter, map_coordinates
+from scipy.ndimage import gaussian_filter
 
 from seaspline._core import HeightGrid, NormalLowPass, SplineSurface, SplineTerrainFilter, dvl_local_command
 from seaspline.camera import (
@@ -54,12 +54,6 @@ class SurveyConfig:
     nav_noise_m: float = 0.3
     pilot_lag_s: float = 15.0
     yaw: YawParams = field(default_factory=YawParams)
-
-
-def _sample(t: Terrain, z: F64, en: F64) -> F64:
-    fx = (en[:, 0] - t.east_m[0]) / t.spacing_m
-    fy = (en[:, 1] - t.north_m[0]) / t.spacing_m
-    return np.asarray(map_coordinates(z, [fy, fx], order=1, mode="nearest"))
 
 
 def _route(waypoints: list[tuple[float, float]], s_m: float) -> F64:
@@ -102,7 +96,7 @@ def run_survey(
     )
     lowpass = NormalLowPass(cfg.dvl_tau_s)
     en0 = _route(waypoints, 0.0)
-    grad0 = [float(_sample(terrain, gx, en0[None])[0]), float(_sample(terrain, gy, en0[None])[0])]
+    grad0 = [float(terrain.sample(gx, en0[None])[0]), float(terrain.sample(gy, en0[None])[0])]
     state = YawState(float(heading_from_vector(grad0[0], grad0[1])))
     pilot = state.heading_deg
     nav_err = np.zeros(3)
@@ -117,7 +111,7 @@ def run_survey(
     for i in range(n):
         t = i * dt
         en = _route(waypoints, cfg.speed_m_s * t)
-        up = float(_sample(terrain, follow, en[None])[0]) + cfg.altitude_m
+        up = float(terrain.sample(follow, en[None])[0]) + cfg.altitude_m
         pos = np.array([en[0], en[1], up])
         pitch, roll = rng.normal(0, 0.5, 2)
         dirs = beam_directions_world(state.heading_deg, pitch, roll, body)[0]
@@ -127,7 +121,7 @@ def run_survey(
         nav_err = a_nav * nav_err + math.sqrt(1 - a_nav**2) * cfg.nav_noise_m * rng.standard_normal(3)
         nav_err[2] = 0.0
         nav = pos + nav_err
-        grad = [float(_sample(terrain, gx, en[None])[0]), float(_sample(terrain, gy, en[None])[0])]
+        grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
         slope = math.degrees(math.atan(math.hypot(*grad)))
         uphill = float(heading_from_vector(grad[0], grad[1]))
         if cfg.controller == "spline":

@@ -248,19 +248,25 @@ pub fn prior_covariance(nu: usize, nv: usize, config: &FilterConfig) -> Vec<f64>
     cov
 }
 
+/// Prior mean of the state: the surface's control points as P, bias zero.
+pub fn prior_state(surface: &SplineSurface) -> Vec<f64> {
+    let n_cp = surface.nu() * surface.nv();
+    let mut x = vec![0.0; 3 * n_cp + 3];
+    for (k, c) in surface.control_points().iter().enumerate() {
+        for d in 0..3 {
+            x[d * n_cp + k] = c[d];
+        }
+    }
+    x
+}
+
 impl SplineTerrainFilter {
     /// A filter whose prior mean is `surface` (bias zero) and prior covariance
     /// [`prior_covariance`] of `config`.
     pub fn new(surface: SplineSurface, config: FilterConfig) -> Result<Self, FilterError> {
         check_config(&config)?;
         let cov = prior_covariance(surface.nu(), surface.nv(), &config);
-        let n_cp = surface.nu() * surface.nv();
-        let mut x = vec![0.0; 3 * n_cp + 3];
-        for (k, c) in surface.control_points().iter().enumerate() {
-            for d in 0..3 {
-                x[d * n_cp + k] = c[d];
-            }
-        }
+        let x = prior_state(&surface);
         Self::from_state(surface, config, x, cov)
     }
 

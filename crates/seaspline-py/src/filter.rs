@@ -3,7 +3,7 @@
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use seaspline_core::filter::{BeamReport, FilterConfig, MeasurementModel, SplineTerrainFilter};
+use seaspline_core::filter::{prior_state, BeamReport, FilterConfig, MeasurementModel, SplineTerrainFilter};
 
 use crate::command::{to_py, PyCommand};
 use crate::convert::{as_vec3, f64_array, require_finite, rows, vec3_arg, vector};
@@ -114,16 +114,19 @@ impl PyFilter {
             max_range_m,
             model,
         )?;
-        let mut inner = SplineTerrainFilter::new(surface.inner.clone(), cfg).map_err(error::filter)?;
-        if let Some(cov) = covariance {
-            let n = inner.n_states();
-            let c = f64_array(cov, "covariance")?;
-            if c.shape != [n, n] {
-                return Err(invalid("covariance", format!("expected shape ({n}, {n}), got {:?}", c.shape)));
+        // A given covariance replaces the built prior (which is then never built).
+        let inner = match covariance {
+            None => SplineTerrainFilter::new(surface.inner.clone(), cfg),
+            Some(cov) => {
+                let n = 3 * surface.inner.nu() * surface.inner.nv() + 3;
+                let c = f64_array(cov, "covariance")?;
+                if c.shape != [n, n] {
+                    return Err(invalid("covariance", format!("expected shape ({n}, {n}), got {:?}", c.shape)));
+                }
+                SplineTerrainFilter::from_state(surface.inner.clone(), cfg, prior_state(&surface.inner), c.data)
             }
-            inner = SplineTerrainFilter::from_state(surface.inner.clone(), cfg, inner.state().to_vec(), c.data)
-                .map_err(error::filter)?;
         }
+        .map_err(error::filter)?;
         Ok(Self { inner })
     }
 

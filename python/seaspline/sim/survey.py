@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter, map_coordinates
+from scipy.ndimage import gaussian_filter
 
 from seaspline._core import HeightGrid
 from seaspline.atomic import atomic_open, atomic_path
@@ -19,7 +19,7 @@ from seaspline.dem import Dem, read_dem, write_dem
 from seaspline.dive import Beam, DiveMeta, Noise, Samples, write_columns, write_dive
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector, lever_arm_world
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
-from seaspline.sim.terrain import Terrain, procedural_terrain, terrain_from_dem
+from seaspline.sim.terrain import apriori_blur_m, procedural_terrain, terrain_from_dem
 from seaspline.sites import get_site
 
 F64 = NDArray[np.float64]
@@ -80,12 +80,6 @@ def _track(waypoints: list[tuple[float, float]], t_s: F64, speed: float) -> tupl
     return pos, seg[k] / seg_len[k][:, None]
 
 
-def _sample(terrain: Terrain, z: F64, en: F64) -> F64:
-    fx = (en[:, 0] - terrain.east_m[0]) / terrain.spacing_m
-    fy = (en[:, 1] - terrain.north_m[0]) / terrain.spacing_m
-    return np.asarray(map_coordinates(z, [fy, fx], order=1, mode="nearest"))
-
-
 def _lowpass(x: F64, dt: float, tau: float) -> F64:
     out = np.empty_like(x)
     a = 1.0 - np.exp(-dt / tau)
@@ -143,12 +137,12 @@ def simulate_dive(
     en += np.column_stack([_ar1(n, 0.3, 50 * cfg.rate_hz, rng), _ar1(n, 0.3, 50 * cfg.rate_hz, rng)])
     # Altitude hold follows the terrain smoothed over a few metres, with lag.
     follow = gaussian_filter(terrain.smooth_m, 2.0 / terrain.spacing_m)
-    ground = _sample(terrain, follow, en)
+    ground = terrain.sample(follow, en)
     up = _lowpass(ground, dt, 5.0) + cfg.altitude_m + _ar1(n, 0.1, 10 * cfg.rate_hz, rng)
     # Pilot: points the vehicle roughly uphill (smoothed terrain, lag, slowly varying error).
     big = gaussian_filter(terrain.smooth_m, 5.0 / terrain.spacing_m)
     gy, gx = np.gradient(big, terrain.spacing_m)
-    grad = np.column_stack([_sample(terrain, gx, en), _sample(terrain, gy, en)])
+    grad = np.column_stack([terrain.sample(gx, en), terrain.sample(gy, en)])
     uphill = np.unwrap(np.radians(heading_from_vector(grad[:, 0], grad[:, 1])))
     slope = np.degrees(np.arctan(np.hypot(grad[:, 0], grad[:, 1])))
     travel_hdg = np.unwrap(np.radians(heading_from_vector(travel[:, 0], travel[:, 1])))
@@ -192,7 +186,7 @@ def simulate_dive(
         pitch_deg=pitch_true + att * rng.standard_normal(n),
         roll_deg=roll_true + att * rng.standard_normal(n),
         ranges_m=ranges,
-        altitude_m=up - _sample(terrain, terrain.up_m, en) + 0.05 * rng.standard_normal(n),
+        altitude_m=up - terrain.sample(terrain.up_m, en) + 0.05 * rng.standard_normal(n),
         pilot_heading_deg=heading_true,
         pilot_tilt_deg=pilot_tilt,
     )
@@ -210,14 +204,14 @@ def simulate_dive(
 
     report("a-priori DEM", 0.8)
     # The a-priori DEM: large-scale terrain low-passed, resampled, shifted, noisy.
-    blur_m = dem_res if (site is None or site.name != "soquel-4") else 12.0
+    blur_m = apriori_blur_m(site.name if site is not None else "", dem_res)
     low = gaussian_filter(terrain.smooth_m, blur_m / terrain.spacing_m, mode="nearest")
     de = np.arange(terrain.east_m[0] + dem_res / 2, terrain.east_m[-1], dem_res)
     dn = np.arange(terrain.north_m[0] + dem_res / 2, terrain.north_m[-1], dem_res)
     dee, dnn = np.meshgrid(de, dn)
     off = np.asarray(cfg.dem_offset_m)
     pts = np.column_stack([(dee - off[0]).ravel(), (dnn - off[1]).ravel()])
-    dem_z = _sample(terrain, low, pts).reshape(dee.shape) + cfg.dem_noise_m * rng.standard_normal(dee.shape)
+    dem_z = terrain.sample(low, pts).reshape(dee.shape) + cfg.dem_noise_m * rng.standard_normal(dee.shape)
     write_dem(Dem(de, dn, dem_z), out_dir / "dem.tif")
 
     report("truth", 0.9)

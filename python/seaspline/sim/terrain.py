@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import RectBivariateSpline
-from scipy.ndimage import gaussian_filter
+from scipy.ndimage import gaussian_filter, map_coordinates
 
 from seaspline.dem import Dem
 
@@ -29,6 +29,12 @@ class Terrain:
     @property
     def spacing_m(self) -> float:
         return float(self.east_m[1] - self.east_m[0])
+
+    def sample(self, z: F64, en: F64) -> F64:
+        """Bilinear samples (n,) of a grid ``z`` shaped like ``up_m`` at points ``en`` (n, 2)."""
+        fx = (en[:, 0] - self.east_m[0]) / self.spacing_m
+        fy = (en[:, 1] - self.north_m[0]) / self.spacing_m
+        return np.asarray(map_coordinates(z, [fy, fx], order=1, mode="nearest"))
 
 
 def _relu(x: F64) -> F64:
@@ -108,3 +114,9 @@ def terrain_from_dem(dem: Dem, spacing_m: float, rng: np.random.Generator) -> Te
     nf = np.arange(n[0], n[-1] + spacing_m / 2, spacing_m)
     smooth = spline(nf, ef)
     return Terrain(ef, nf, add_relief(smooth, spacing_m, rng), smooth)
+
+
+def apriori_blur_m(site: str, dem_resolution_m: float) -> float:
+    """Low-pass width of a site's a-priori DEM: soquel-4's 1 m DEM smooths its corners away
+    (paper sec. 4.1), so it is blurred over 12 m; otherwise over one DEM cell."""
+    return 12.0 if site == "soquel-4" else dem_resolution_m
