@@ -28,12 +28,15 @@ def test_planar_slope_loop_converges_to_the_analytic_heading_and_tilt(controller
     # The a-priori map is wrong (a 10 deg slope facing 45 deg, 1 m high): the loop must learn.
     wrong = planar(45.0, 10.0)
     flat_prior = prior_for(Terrain(wrong.east_m, wrong.north_m, wrong.smooth_m + 1.0, wrong.smooth_m + 1.0))
-    cfg = SurveyConfig(controller=controller, duration_s=240.0)  # type: ignore[arg-type]
+    # That prior is metres off over the route, so the map's prior sigma says so (the default,
+    # 1 m, describes a good multibeam DEM).
+    cfg = SurveyConfig(controller=controller, duration_s=240.0, sigma_z_m=5.0)  # type: ignore[arg-type]
     out = run_survey(cfg, t, [(30.0, 30.0), (90.0, 40.0), (90.0, 90.0)], flat_prior)
     s = out["series"]
     late = s["t_s"] > 150.0
     heading_err = (s["heading_deg"][late] - 60.0 + 180) % 360 - 180
-    # Noisy sensors (0.3 m navigation error, 2 cm ranges): unbiased, and never far off.
+    # Noisy sensors (0.3 m navigation error, DVL noise, dropouts, fish, AHRS noise):
+    # unbiased, and never far off.
     assert abs(heading_err.mean()) < 1.0 and np.abs(heading_err).max() < 3.0
     tilt_err = s["tilt_deg"][late] - 75.0
     assert abs(tilt_err.mean()) < 1.0 and np.abs(tilt_err).max() < 3.0

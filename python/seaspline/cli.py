@@ -123,7 +123,7 @@ def _cmd_survey(args: argparse.Namespace) -> int:
     from seaspline.sim.survey import SITE_LAYOUT
     from seaspline.sim.terrain import apriori_blur_m, procedural_terrain
     from seaspline.sites import get_site
-    from seaspline.survey import Controller, SurveyConfig, run_survey
+    from seaspline.survey import CONTROLLERS, Controller, SurveyConfig, run_survey
     from seaspline.survey_report import METRIC_KEYS, write_comparison, write_controller
 
     site = get_site(args.site)
@@ -136,7 +136,7 @@ def _cmd_survey(args: argparse.Namespace) -> int:
     blur_m = apriori_blur_m(site.name, site.dem_resolution_m)
     low = gaussian_filter(terrain.smooth_m, blur_m / 0.25)[::8, ::8]
     prior = SplineSurface.fit_dem(terrain.east_m[::8], terrain.north_m[::8], low, site.cp_per_km)
-    controllers = ["spline", "dvl", "pilot"] if args.controller == "all" else [args.controller]
+    controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
     out = Path(args.out)
     metrics = {}
     for c in controllers:
@@ -310,9 +310,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_srv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
     p_srv.add_argument(
         "--controller",
-        choices=["spline", "dvl", "pilot", "all"],
+        choices=["spline", "dvl", "dvl-world", "pilot", "all"],
         default="all",
-        help="heading command source (default: all three, side by side)",
+        help="heading command source: spline (the paper's method), dvl (DVL-local plane of "
+        "low-passed beam ranges, the paper's fig. 2 baseline), dvl-world (DVL-local normal "
+        "low-passed in the world frame), pilot; default all, side by side",
     )
     p_srv.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p_srv.add_argument("--seed", type=int, default=1, help="random seed (default 1)")

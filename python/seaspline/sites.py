@@ -31,8 +31,8 @@ SITES: dict[str, Site] = {
         ),
         Site(
             "soquel-4",
-            "slope with several sharp corners the 1 m a-priori DEM smooths away; 50 cp per km",
-            cp_per_km=50.0,
+            "slope with several corners the 1 m a-priori DEM smooths away; 100 cp per km",
+            cp_per_km=100.0,
             dem_resolution_m=1.0,
             seed=4,
         ),

@@ -28,12 +28,21 @@ from seaspline.camera import (
     footprint_quality,
 )
 from seaspline.control import HeadingPD, YawParams, YawState, step_yaw, wrap_deg
+from seaspline.dvl_local import BeamRangeLowPass
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector
 from seaspline.metrics import angle_deg
+from seaspline.sim.dvl import DvlModel
 from seaspline.sim.terrain import Terrain
 
 F64 = NDArray[np.float64]
-Controller = Literal["spline", "dvl", "pilot"]
+Controller = Literal["spline", "dvl", "dvl-world", "pilot"]
+#: What each controller steers by.
+CONTROLLERS: dict[str, str] = {
+    "spline": "the spline map's normal at the vehicle's projection (the paper's method)",
+    "dvl": "the DVL-local plane of per-beam low-passed ranges (the paper's fig. 2 baseline; feeds back)",
+    "dvl-world": "the DVL-local plane's normal low-passed in the world frame (does not feed back)",
+    "pilot": "a pilot pointing uphill on the true terrain, with lag",
+}
 
 
 @dataclass
@@ -50,9 +59,18 @@ class SurveyConfig:
     cp_per_km: float = 50.0
     dvl_tau_s: float = 5.0
     min_slope_deg: float = 3.0
-    range_noise_m: float = 0.02
     nav_noise_m: float = 0.3
+    #: Vehicle pitch and roll: AR(1), this sigma and a 5 s correlation time (degrees).
+    attitude_motion_deg: float = 1.0
+    #: Attitude sensor noise (degrees, one sigma; the DVL plane inherits it directly).
+    attitude_noise_deg: float = 0.1
     pilot_lag_s: float = 15.0
+    dvl: DvlModel = field(default_factory=DvlModel)
+    #: The spline map's prior about the a-priori DEM (metres): a multibeam DEM is good to
+    #: about a metre vertically; corners it smooths away are displaced by metres.
+    sigma_xy_m: float = 2.0
+    sigma_z_m: float = 1.0
+    sigma_bias_m: float = 0.05
     yaw: YawParams = field(default_factory=YawParams)
 
 
@@ -87,14 +105,25 @@ def run_survey(
     gy, gx = np.gradient(big, terrain.spacing_m)
     body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
     pd = HeadingPD(params=cfg.yaw)
+    range_sigma_m = cfg.dvl.range_sigma_m + cfg.dvl.range_sigma_frac * cfg.altitude_m / math.cos(
+        math.radians(30)
+    )
     f = (
         SplineTerrainFilter(
-            prior, sigma_xy_m=2.0, sigma_z_m=3.0, sigma_bias_m=0.05, range_sigma_m=0.03, position_sigma_m=0.3
+            prior,
+            sigma_xy_m=cfg.sigma_xy_m,
+            sigma_z_m=cfg.sigma_z_m,
+            sigma_bias_m=cfg.sigma_bias_m,
+            range_sigma_m=range_sigma_m,
+            position_sigma_m=cfg.nav_noise_m,
         )
         if cfg.controller == "spline"
         else None
     )
     lowpass = NormalLowPass(cfg.dvl_tau_s)
+    beam_lowpass = BeamRangeLowPass(cfg.dvl_tau_s, 4)
+    a_att = math.exp(-dt / 5.0)
+    attitude = cfg.attitude_motion_deg * rng.standard_normal(2)
     en0 = _route(waypoints, 0.0)
     grad0 = [float(terrain.sample(gx, en0[None])[0]), float(terrain.sample(gy, en0[None])[0])]
     state = YawState(float(heading_from_vector(grad0[0], grad0[1])))
@@ -113,11 +142,17 @@ def run_survey(
         en = _route(waypoints, cfg.speed_m_s * t)
         up = float(terrain.sample(follow, en[None])[0]) + cfg.altitude_m
         pos = np.array([en[0], en[1], up])
-        pitch, roll = rng.normal(0, 0.5, 2)
-        dirs = beam_directions_world(state.heading_deg, pitch, roll, body)[0]
-        ranges = grid.ray_cast(
-            np.repeat(pos[None], 4, 0), dirs, 60.0
-        ) + cfg.range_noise_m * rng.standard_normal(4)
+        attitude = a_att * attitude + math.sqrt(1 - a_att**2) * cfg.attitude_motion_deg * rng.standard_normal(
+            2
+        )
+        pitch, roll = attitude
+        true_dirs = beam_directions_world(state.heading_deg, pitch, roll, body)
+        ranges = cfg.dvl.measure(grid, pos[None], true_dirs, rng)[0]
+        # What the vehicle believes: attitude from its AHRS.
+        h_m, p_m, r_m = np.array(
+            [state.heading_deg, pitch, roll]
+        ) + cfg.attitude_noise_deg * rng.standard_normal(3)
+        dirs = beam_directions_world(h_m, p_m, r_m, body)[0]
         nav_err = a_nav * nav_err + math.sqrt(1 - a_nav**2) * cfg.nav_noise_m * rng.standard_normal(3)
         nav_err[2] = 0.0
         nav = pos + nav_err
@@ -132,6 +167,9 @@ def run_survey(
             cmd = f.command(nav, state.heading_deg, cfg.min_slope_deg)
             command, tilt = (cmd.heading_deg, cmd.tilt_deg) if cmd.valid else (held, 90.0 - slope)
         elif cfg.controller == "dvl":
+            c = dvl_local_command(nav, dirs, beam_lowpass.update(t, ranges), cfg.min_slope_deg, held)
+            command, tilt = (c.heading_deg, c.tilt_deg) if c.valid else (held, 90.0)
+        elif cfg.controller == "dvl-world":
             c = dvl_local_command(nav, dirs, ranges, cfg.min_slope_deg, held)
             if c.valid:
                 nl = lowpass.update(t, c.normal)
@@ -140,10 +178,14 @@ def run_survey(
                 tilt = math.degrees(math.asin(min(1.0, float(nl[2]))))
             else:
                 command, tilt = held, 90.0
-        else:
+        elif cfg.controller == "pilot":
             target = uphill if slope > cfg.min_slope_deg else pilot
             pilot = pilot + (1 - math.exp(-dt / cfg.pilot_lag_s)) * wrap_deg(target - pilot)
             command, tilt = pilot % 360.0, 90.0 - slope
+        else:
+            raise ValueError(
+                f"unknown controller {cfg.controller!r}; expected one of {', '.join(CONTROLLERS)}"
+            )
         held = command
         tau = 0.0
         for _ in range(cfg.substeps):

@@ -18,6 +18,7 @@ from seaspline.atomic import atomic_open, atomic_path
 from seaspline.dem import Dem, read_dem, write_dem
 from seaspline.dive import Beam, DiveMeta, Noise, Samples, write_columns, write_dive
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector, lever_arm_world
+from seaspline.sim.dvl import DvlModel
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
 from seaspline.sim.terrain import apriori_blur_m, procedural_terrain, terrain_from_dem
 from seaspline.sites import get_site
@@ -159,16 +160,15 @@ def simulate_dive(
     grid = HeightGrid(terrain.east_m, terrain.north_m, terrain.up_m)
     body = beam_vectors_body([b.azimuth_deg for b in cfg.beams], [b.tilt_deg for b in cfg.beams])
     dirs = beam_directions_world(heading_true, pitch_true, roll_true, body)  # (n, k, 3)
-    k = len(cfg.beams)
     origin = pos_true + lever_arm_world(heading_true, pitch_true, roll_true, cfg.offset_body_m)
-    ranges_true = grid.ray_cast(
-        np.repeat(origin, k, axis=0), dirs.reshape(-1, 3), cfg.dvl_max_range_m
-    ).reshape(n, k)
-    sig = cfg.noise.dvl_range_m + cfg.noise.dvl_range_frac * np.nan_to_num(ranges_true)
-    ranges = ranges_true + sig * rng.standard_normal((n, k))
-    ranges[rng.uniform(size=(n, k)) < cfg.dvl_dropout_prob] = np.nan
-    fish = rng.uniform(size=(n, k)) < cfg.dvl_outlier_prob
-    ranges[fish] *= rng.uniform(0.3, 0.8, fish.sum())
+    dvl = DvlModel(
+        cfg.noise.dvl_range_m,
+        cfg.noise.dvl_range_frac,
+        cfg.dvl_dropout_prob,
+        cfg.dvl_outlier_prob,
+        max_range_m=cfg.dvl_max_range_m,
+    )
+    ranges = dvl.measure(grid, origin, dirs, rng)
 
     report("navigation", 0.7)
     vel = np.gradient(en, dt, axis=0)

@@ -1,6 +1,6 @@
 """Truth terrain on a fine grid: large-scale shape (procedural per site, or a user DEM
-refined bicubically) plus local relief (rocks 0.1-0.6 m high and roughness), so DVL-local
-normals are noisy as in paper fig. 1."""
+refined bicubically) plus local relief (a dense field of small rocks, scattered boulders and
+sediment roughness), so DVL-local normals are noisy as in paper fig. 1."""
 
 from __future__ import annotations
 
@@ -57,29 +57,66 @@ def large_scale(site: str, e: F64, n: F64) -> F64:
     raise ValueError(f"no procedural terrain for site {site!r}")
 
 
+@dataclass(frozen=True)
+class RockField:
+    """A population of rocks: Gaussian bumps with uniform heights and radii (metres)."""
+
+    per_m2: float
+    height_m: tuple[float, float]
+    radius_m: tuple[float, float]
+
+
+#: Paper fig. 1: small rocks strewn over smooth sediment (about one per 2 m^2, 5-30 cm), plus
+#: scattered boulders (one per 33 m^2, 0.1-0.6 m).
+DEFAULT_ROCKS = (
+    RockField(0.5, (0.05, 0.3), (0.1, 0.4)),
+    RockField(0.03, (0.1, 0.6), (0.2, 0.8)),
+)
+
+
+def _add_rocks(out: F64, base: F64, spacing_m: float, field: RockField, rng: np.random.Generator) -> None:
+    """Raise ``out`` to ``base`` + each rock's bump where that is higher (rocks sit on the
+    sediment; overlapping rocks do not stack). All rocks of a field at once: one window of the
+    largest radius per rock, scattered with ``np.maximum.at``."""
+    ny, nx = base.shape
+    n = rng.poisson(field.per_m2 * nx * ny * spacing_m**2)
+    j0, i0 = rng.uniform(0, ny, n), rng.uniform(0, nx, n)
+    h = rng.uniform(*field.height_m, n)
+    sigma_px = 0.6 * rng.uniform(*field.radius_m, n) / spacing_m
+    w = int(np.ceil(2.5 * field.radius_m[1] / spacing_m))
+    d = np.arange(-w, w + 1)
+    jj = (j0.astype(int)[:, None, None] + d[None, :, None]) + np.zeros((1, 1, d.size), dtype=int)
+    ii = (i0.astype(int)[:, None, None] + d[None, None, :]) + np.zeros((1, d.size, 1), dtype=int)
+    r2 = (jj - j0[:, None, None]) ** 2 + (ii - i0[:, None, None]) ** 2
+    bump = h[:, None, None] * np.exp(-r2 / (2 * sigma_px[:, None, None] ** 2))
+    inside = (jj >= 0) & (jj < ny) & (ii >= 0) & (ii < nx) & (bump > 1e-3)
+    jj, ii = jj[inside], ii[inside]
+    np.maximum.at(out, (jj, ii), base[jj, ii] + bump[inside])
+
+
 def add_relief(
-    z: F64, spacing_m: float, rng: np.random.Generator, rocks_per_m2: float = 0.03, roughness_m: float = 0.03
+    z: F64,
+    spacing_m: float,
+    rng: np.random.Generator,
+    rocks: tuple[RockField, ...] = DEFAULT_ROCKS,
+    roughness_m: float = 0.03,
 ) -> F64:
-    """Add random rocks (Gaussian bumps, 0.1-0.6 m high, 0.2-0.8 m radius) and roughness."""
+    """Add rock fields (Gaussian bumps) and sediment roughness (2-cell correlated noise of
+    ``roughness_m`` RMS) to the large-scale heights ``z``."""
     out = z.copy()
-    ny, nx = z.shape
-    area = nx * ny * spacing_m**2
-    n_rocks = rng.poisson(rocks_per_m2 * area)
-    jj, ii = rng.uniform(0, ny, n_rocks), rng.uniform(0, nx, n_rocks)
-    heights = rng.uniform(0.1, 0.6, n_rocks)
-    radii = rng.uniform(0.2, 0.8, n_rocks) / spacing_m
-    for j0, i0, h, r in zip(jj, ii, heights, radii, strict=True):
-        w = int(np.ceil(2.5 * r))
-        ja, jb = max(int(j0) - w, 0), min(int(j0) + w + 1, ny)
-        ia, ib = max(int(i0) - w, 0), min(int(i0) + w + 1, nx)
-        if ja >= jb or ia >= ib:
-            continue
-        yy, xx = np.mgrid[ja:jb, ia:ib]
-        bump = h * np.exp(-((yy - j0) ** 2 + (xx - i0) ** 2) / (2 * (0.6 * r) ** 2))
-        np.maximum(out[ja:jb, ia:ib], z[ja:jb, ia:ib] + bump, out=out[ja:jb, ia:ib])
+    for field in rocks:
+        _add_rocks(out, z, spacing_m, field, rng)
     noise = gaussian_filter(rng.standard_normal(z.shape), 2.0)
     noise *= roughness_m / max(float(noise.std()), 1e-12)
     return np.asarray(out + noise)
+
+
+def corner_rounding_m(site: str) -> float:
+    """Width (Gaussian sigma, m) over which a site's slope breaks are rounded. Soquel #4's
+    corners are ones that 50 control points per km (20 m knots) "better represent" (paper sec.
+    4.1), so they bend over metres, not centimetres: sediment drapes them over 8 m. Sharper
+    corners favour the DVL-local plane (docs/results.md, "regimes")."""
+    return 8.0 if site == "soquel-4" else 0.5
 
 
 def procedural_terrain(
@@ -90,8 +127,7 @@ def procedural_terrain(
     e = np.arange(e0, e1 + spacing_m / 2, spacing_m)
     n = np.arange(n0, n1 + spacing_m / 2, spacing_m)
     smooth = large_scale(site, e, n)
-    # Corners are sharp at the metre scale but not infinitely: a 0.5 m blur.
-    smooth = gaussian_filter(smooth, 0.5 / spacing_m, mode="nearest")
+    smooth = gaussian_filter(smooth, corner_rounding_m(site) / spacing_m, mode="nearest")
     return Terrain(e, n, add_relief(smooth, spacing_m, rng), smooth)
 
 
