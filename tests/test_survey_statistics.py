@@ -1,0 +1,49 @@
+"""The paper's claim in closed loop (issue 6): on soquel-4, images captured while the heading
+loop tracks the spline command meet the terrain more squarely than with the DVL-local
+command, over independent seeds (terrain rocks, sensor noise and navigation all redrawn)."""
+
+from __future__ import annotations
+
+import multiprocessing
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+from scipy.stats import binomtest
+
+SEEDS = (5, 6, 7, 8, 9)
+CONTROLLERS = ("spline", "dvl", "dvl-world")
+
+
+def captured_incidence(seed: int) -> dict[str, list[float]]:
+    """Per-image incidence (deg) of a 300 s soquel-4 survey for each controller."""
+    from seaspline import SplineSurface
+    from seaspline.camera import CameraConfig
+    from seaspline.sim.survey import SITE_LAYOUT
+    from seaspline.sim.terrain import apriori_blur_m, procedural_terrain
+    from seaspline.sites import get_site
+    from seaspline.survey import SurveyConfig, run_survey
+
+    site = get_site("soquel-4")
+    extent, route = SITE_LAYOUT[site.name]
+    terrain = procedural_terrain(site.name, extent, 0.25, np.random.default_rng(seed))
+    dem = gaussian_filter(terrain.smooth_m, apriori_blur_m(site.name, site.dem_resolution_m) / 0.25)
+    prior = SplineSurface.fit_dem(terrain.east_m[::8], terrain.north_m[::8], dem[::8, ::8], site.cp_per_km)
+    out = {}
+    for c in CONTROLLERS:
+        cfg = SurveyConfig(controller=c, seed=seed, duration_s=300.0)  # type: ignore[arg-type]
+        res = run_survey(cfg, terrain, list(route), prior, camera=CameraConfig(width=80, height=60))
+        out[c] = [k.incidence_deg for k in res["captures"] if np.isfinite(k.incidence_deg)]
+    return out
+
+
+def test_spline_images_meet_soquel_terrain_more_squarely_than_dvl_local_ones() -> None:
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        runs = pool.map(captured_incidence, SEEDS)
+    medians = {c: np.array([np.median(r[c]) for r in runs]) for c in CONTROLLERS}
+    print({c: m.round(2).tolist() for c, m in medians.items()})
+    for baseline in ("dvl", "dvl-world"):
+        wins = int((medians["spline"] < medians[baseline]).sum())
+        # One-sided sign test over independent seeds: a tie in truth wins each with p = 1/2.
+        assert binomtest(wins, len(SEEDS), 0.5, alternative="greater").pvalue < 0.05, (baseline, medians)
+        pooled = {c: np.median(np.concatenate([r[c] for r in runs])) for c in ("spline", baseline)}
+        assert pooled["spline"] < pooled[baseline], pooled
