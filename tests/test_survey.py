@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from seaspline import SplineSurface
+from seaspline.control import PdGains, body_frame_lowpass_critical_tau_s
+from seaspline.sim.dvl import DvlModel
 from seaspline.sim.terrain import Terrain, procedural_terrain
 from seaspline.survey import SurveyConfig, run_survey
 
@@ -55,3 +57,36 @@ def test_dvl_local_loop_turns_more_than_the_spline_loop_on_rocky_corners() -> No
     print(m)
     assert m["spline"]["heading_rate_rms_deg_s"] < m["dvl"]["heading_rate_rms_deg_s"]
     assert m["spline"]["thruster_effort_rms_nm"] < m["dvl"]["thruster_effort_rms_nm"]
+
+
+@pytest.mark.parametrize("tau_factor", [0.6, 1.6])
+def test_beam_frame_lowpass_loop_oscillates_beyond_the_routh_hurwitz_tau(tau_factor: float) -> None:
+    # Paper fig. 2 on a noiseless planar slope: a lightly damped heading PD (no derivative
+    # gain, zeta 0.33 from drag alone) settles on the DVL-local command filtered in the beam
+    # frame only when its time constant is below the analytic critical one; filtered in the
+    # world frame it settles for any.
+    gains = PdGains(kp_nm_per_deg=2.4, kd_nm_per_deg_s=0.0)
+    tau_c = body_frame_lowpass_critical_tau_s(gains)
+    assert 3.0 < tau_c < 5.0
+    t = planar(60.0, 15.0)
+    p2p = {}
+    for c in ("dvl", "dvl-world"):
+        cfg = SurveyConfig(
+            controller=c,  # type: ignore[arg-type]
+            duration_s=400.0,
+            gains=gains,
+            dvl_tau_s=tau_factor * tau_c,
+            dvl=DvlModel(0.0, 0.0, 0.0, 0.0),
+            attitude_motion_deg=0.0,
+            attitude_noise_deg=0.0,
+            nav_noise_m=0.0,
+            initial_heading_offset_deg=20.0,
+        )
+        s = run_survey(cfg, t, [(30.0, 30.0), (90.0, 40.0), (90.0, 90.0)], prior_for(t))["series"]
+        err = (s["heading_deg"] - 60.0 + 180.0) % 360.0 - 180.0
+        p2p[c] = float(np.ptp(err[s["t_s"] > 300.0]))
+    assert p2p["dvl-world"] < 0.01
+    if tau_factor < 1.0:
+        assert p2p["dvl"] < 0.2, p2p
+    else:
+        assert p2p["dvl"] > 5.0, p2p  # a sustained oscillation, bounded by drag and torque limit

@@ -119,6 +119,7 @@ def _cmd_survey(args: argparse.Namespace) -> int:
 
     from seaspline._core import SplineSurface
     from seaspline.camera import CameraConfig
+    from seaspline.control import PdGains
     from seaspline.progress import stage_progress
     from seaspline.sim.survey import SITE_LAYOUT
     from seaspline.sim.terrain import apriori_blur_m, procedural_terrain
@@ -137,6 +138,13 @@ def _cmd_survey(args: argparse.Namespace) -> int:
     low = gaussian_filter(terrain.smooth_m, blur_m / 0.25)[::8, ::8]
     prior = SplineSurface.fit_dem(terrain.east_m[::8], terrain.north_m[::8], low, site.cp_per_km)
     controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
+    default_gains = PdGains()
+    gains = PdGains(
+        args.kp if args.kp is not None else default_gains.kp_nm_per_deg,
+        args.kd if args.kd is not None else default_gains.kd_nm_per_deg_s,
+    )
+    if not (gains.kp_nm_per_deg > 0 and gains.kd_nm_per_deg_s >= 0 and args.dvl_tau_s > 0):
+        raise ValueError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {args.dvl_tau_s}")
     out = Path(args.out)
     metrics = {}
     for c in controllers:
@@ -145,6 +153,8 @@ def _cmd_survey(args: argparse.Namespace) -> int:
             seed=args.seed,
             duration_s=args.duration_s,
             cp_per_km=site.cp_per_km,
+            dvl_tau_s=args.dvl_tau_s,
+            gains=gains,
         )
         with stage_progress(f"survey ({c})") as report:
             result = run_survey(cfg, terrain, list(waypoints), prior, progress=report, camera=CameraConfig())
@@ -320,6 +330,19 @@ def build_parser() -> argparse.ArgumentParser:
     p_srv.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p_srv.add_argument(
         "--duration-s", type=float, default=600.0, help="survey length in seconds (default 600)"
+    )
+    p_srv.add_argument(
+        "--kp", type=float, default=None, help="heading PD proportional gain, N m per deg (default 2.4)"
+    )
+    p_srv.add_argument(
+        "--kd",
+        type=float,
+        default=None,
+        help="heading PD derivative gain, N m per deg/s (default 12; with --kd 0 the dvl loop "
+        "oscillates as in paper fig. 2)",
+    )
+    p_srv.add_argument(
+        "--dvl-tau-s", type=float, default=5.0, help="DVL-local low-pass time constant, s (default 5)"
     )
     p_srv.set_defaults(func=_cmd_survey)
     p_rep = _sub(

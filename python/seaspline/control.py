@@ -68,3 +68,22 @@ def step_yaw(state: YawState, torque_nm: float, dt_s: float, params: YawParams =
     r += (torque_nm - drag) / params.inertia_kg_m2 * dt_s
     rate = math.degrees(r)
     return YawState((state.heading_deg + rate * dt_s) % 360.0, rate)
+
+
+def body_frame_lowpass_critical_tau_s(gains: PdGains = PdGains(), params: YawParams = YawParams()) -> float:
+    """Low-pass time constant (s) above which a heading loop on a DVL-local command filtered in
+    the beam frame goes unstable (paper fig. 2); ``inf`` when it is stable for every one.
+
+    With the ranges low-passed per beam, the command is heading + LP(uphill - heading), so the
+    PD sees the lagged error x: tau x' = (uphill - heading) - x. Linearised (quadratic drag and
+    the torque limit dropped), (I s^2 + D s)(tau s + 1) + Kp = 0 with D = d1 + Kd; Routh-Hurwitz
+    gives stability iff D (I + D tau) > I Kp tau, i.e. tau < I D / (I Kp - D^2) when
+    D^2 < I Kp (a loop damped less than zeta = 0.5). A world-frame low-pass of the normal does
+    not depend on heading and adds no such loop.
+    """
+    per_rad = 180.0 / math.pi
+    kp = gains.kp_nm_per_deg * per_rad
+    d = params.damping_linear_nm_s + gains.kd_nm_per_deg_s * per_rad
+    i = params.inertia_kg_m2
+    margin = i * kp - d * d
+    return math.inf if margin <= 0 else i * d / margin

@@ -27,7 +27,7 @@ from seaspline.camera import (
     coverage_m2,
     footprint_quality,
 )
-from seaspline.control import HeadingPD, YawParams, YawState, step_yaw, wrap_deg
+from seaspline.control import HeadingPD, PdGains, YawParams, YawState, step_yaw, wrap_deg
 from seaspline.dvl_local import BeamRangeLowPass
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector
 from seaspline.metrics import angle_deg
@@ -72,6 +72,9 @@ class SurveyConfig:
     sigma_z_m: float = 1.0
     sigma_bias_m: float = 0.05
     yaw: YawParams = field(default_factory=YawParams)
+    gains: PdGains = field(default_factory=PdGains)
+    #: Start this far (deg) off the uphill heading (a step for the loop to settle).
+    initial_heading_offset_deg: float = 0.0
 
 
 def _route(waypoints: list[tuple[float, float]], s_m: float) -> F64:
@@ -104,7 +107,7 @@ def run_survey(
     big = gaussian_filter(terrain.smooth_m, 5.0 / terrain.spacing_m)
     gy, gx = np.gradient(big, terrain.spacing_m)
     body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
-    pd = HeadingPD(params=cfg.yaw)
+    pd = HeadingPD(cfg.gains, cfg.yaw)
     range_sigma_m = cfg.dvl.range_sigma_m + cfg.dvl.range_sigma_frac * cfg.altitude_m / math.cos(
         math.radians(30)
     )
@@ -126,7 +129,9 @@ def run_survey(
     attitude = cfg.attitude_motion_deg * rng.standard_normal(2)
     en0 = _route(waypoints, 0.0)
     grad0 = [float(terrain.sample(gx, en0[None])[0]), float(terrain.sample(gy, en0[None])[0])]
-    state = YawState(float(heading_from_vector(grad0[0], grad0[1])))
+    state = YawState(
+        (float(heading_from_vector(grad0[0], grad0[1])) + cfg.initial_heading_offset_deg) % 360.0
+    )
     pilot = state.heading_deg
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)

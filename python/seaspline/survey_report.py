@@ -90,8 +90,11 @@ def write_controller(out: Path, result: dict[str, Any]) -> dict[str, Any]:
     ax.autoscale()
     _png(fig, out / "image_strip.png")
     fig, ax = plt.subplots(figsize=(10, 3))
-    ax.plot(s["t_s"], s["command_deg"], "r-", lw=1, label="commanded heading")
-    ax.plot(s["t_s"], s["heading_deg"], "k-", lw=0.8, label="vehicle heading")
+    # Unwrapped (no 360 deg jumps through north); the command is unwrapped onto the heading.
+    heading = np.degrees(np.unwrap(np.radians(s["heading_deg"])))
+    command = heading + (s["command_deg"] - s["heading_deg"] + 180.0) % 360.0 - 180.0
+    ax.plot(s["t_s"], command, "r-", lw=1, label="commanded heading")
+    ax.plot(s["t_s"], heading, "k-", lw=0.8, label="vehicle heading")
     ax.set(
         xlabel="time (s)",
         ylabel="heading (deg)",
