@@ -108,9 +108,8 @@ def run_survey(
     gy, gx = np.gradient(big, terrain.spacing_m)
     body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
     pd = HeadingPD(cfg.gains, cfg.yaw)
-    range_sigma_m = cfg.dvl.range_sigma_m + cfg.dvl.range_sigma_frac * cfg.altitude_m / math.cos(
-        math.radians(30)
-    )
+    slant_m = cfg.altitude_m / math.cos(math.radians(30))
+    range_sigma_m = cfg.dvl.range_sigma_m + cfg.dvl.range_sigma_frac * slant_m
     f = (
         SplineTerrainFilter(
             prior,
