@@ -45,8 +45,10 @@ def beams(tilt_deg: float = 30.0) -> np.ndarray:
     return np.column_stack([np.sin(t) * np.sin(az), np.sin(t) * np.cos(az), -np.full(4, np.cos(t))])
 
 
-@pytest.mark.parametrize("model", ["point", "normal"])
-def test_matches_paper_equations_literally(model: str) -> None:
+@pytest.mark.parametrize(
+    ("model", "pv"), [("point", None), ("normal", None), ("normal", 0.04), ("point", 0.04)]
+)
+def test_matches_paper_equations_literally(model: str, pv: float | None) -> None:
     rng = np.random.default_rng(7)
     s = plane_map(relief=1.0)
     rs, ps = 0.05, 0.3
@@ -60,6 +62,7 @@ def test_matches_paper_equations_literally(model: str) -> None:
         gate_chi2=1e12,
         prior_correlation_spacings=1.2,
         model=model,
+        vertical_sigma_m=pv,
     )
     x, p = f.state(), f.covariance()
     for _ in range(200):
@@ -74,7 +77,7 @@ def test_matches_paper_equations_literally(model: str) -> None:
         uv = rep.uv[0]
         c = dense_c(before, uv)
         r = pos + rng_m * d
-        sig_eps = rs**2 * np.outer(d, d) + ps**2 * np.eye(3)
+        sig_eps = rs**2 * np.outer(d, d) + np.diag([ps, ps, ps if pv is None else pv]) ** 2
         if model == "normal":
             n = before.normals(uv[None, :])[0]
             c, r, sig_eps = n @ c, np.array([n @ r]), np.array([[n @ sig_eps @ n]])
@@ -95,11 +98,13 @@ def simulate_ping(
     rs: float,
     ps: float,
     rng: np.random.Generator,
+    pv: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact model noise: R = (p + ps n3) + (r + rs n1) d."""
+    """Exact model noise: R = (p + diag(ps, ps, pv) n3) + (r + rs n1) d."""
     hit = truth.intersect(np.repeat(pos[None, :], len(dirs), 0), dirs, max_range_m=100.0)
     ranges = hit.range_m + rs * rng.standard_normal(len(dirs))
-    return pos + ps * rng.standard_normal(3), ranges
+    sigma = np.array([ps, ps, ps if pv is None else pv])
+    return pos + sigma * rng.standard_normal(3), ranges
 
 
 def lawnmower(n: int, width_m: float, z: float) -> np.ndarray:
@@ -109,7 +114,10 @@ def lawnmower(n: int, width_m: float, z: float) -> np.ndarray:
     return np.column_stack([east, north, np.full(n, z)])
 
 
-def test_nees_and_nis_are_consistent() -> None:
+@pytest.mark.parametrize(("ps", "pv"), [(0.1, None), (0.3, 0.02)])
+def test_nees_and_nis_are_consistent(ps: float, pv: float | None) -> None:
+    # Isotropic position noise, and the usual vehicle case: metres of navigation error
+    # horizontally, centimetres of depth-sensor error vertically.
     rng = np.random.default_rng(11)
     prior = plane_map(n=6, width_m=60.0)
     cfg = dict(
@@ -117,7 +125,8 @@ def test_nees_and_nis_are_consistent() -> None:
         sigma_z_m=0.6,
         sigma_bias_m=0.4,
         range_sigma_m=0.05,
-        position_sigma_m=0.1,
+        position_sigma_m=ps,
+        vertical_sigma_m=pv,
         gate_chi2=1e9,
         prior_correlation_spacings=1.5,
     )
@@ -145,7 +154,7 @@ def test_nees_and_nis_are_consistent() -> None:
             # The model's position noise is independent per beam (a per-ping common error
             # would be correlated noise the filter does not model), so feed beams singly.
             for d in dirs:
-                pos_m, ranges = simulate_ping(truth, pos, d[None, :], 0.05, 0.1, rng)
+                pos_m, ranges = simulate_ping(truth, pos, d[None, :], 0.05, ps, rng, pv)
                 rep = f.update(pos_m, d[None, :], ranges)
                 nis.extend(rep.nis[rep.status == seaspline.BEAM_USED])
         e = x_true - f.state()

@@ -154,6 +154,7 @@ class SplineTerrainFilter:
         max_range_m: float = 200.0,
         model: str = "normal",
         covariance: ArrayLike | None = None,
+        vertical_sigma_m: float | None = None,
     ) -> None: ...
     @staticmethod
     def from_state(
@@ -170,6 +171,7 @@ class SplineTerrainFilter:
         prior_correlation_spacings: float = 1.0,
         max_range_m: float = 200.0,
         model: str = "normal",
+        vertical_sigma_m: float | None = None,
     ) -> SplineTerrainFilter: ...
     def predict(self, dt_s: float) -> None: ...
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport: ...

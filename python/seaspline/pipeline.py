@@ -71,6 +71,8 @@ class RunConfig:
     bias_walk_m_per_sqrt_s: float | None = None
     range_sigma_m: float | None = None
     position_sigma_m: float = 0.3
+    #: Vertical position noise plus relief finer than the knots (m); None = position_sigma_m.
+    vertical_sigma_m: float | None = None
     gate_chi2: float = 16.0
     prior_correlation_spacings: float = 1.0
     max_range_m: float = 200.0
@@ -164,6 +166,7 @@ def _make_filter(surface: SplineSurface, cfg: RunConfig) -> SplineTerrainFilter:
         bias_walk_m_per_sqrt_s=cfg.bias_walk_m_per_sqrt_s,
         range_sigma_m=cfg.range_sigma_m,
         position_sigma_m=cfg.position_sigma_m,
+        vertical_sigma_m=cfg.vertical_sigma_m,
         gate_chi2=cfg.gate_chi2,
         prior_correlation_spacings=cfg.prior_correlation_spacings,
         max_range_m=cfg.max_range_m,

@@ -71,6 +71,9 @@ class SurveyConfig:
     sigma_xy_m: float = 2.0
     sigma_z_m: float = 1.0
     sigma_bias_m: float = 0.05
+    #: The map's vertical position noise: depth sensor plus relief finer than the knots (m);
+    #: None = isotropic (``nav_noise_m``).
+    vertical_sigma_m: float | None = None
     yaw: YawParams = field(default_factory=YawParams)
     gains: PdGains = field(default_factory=PdGains)
     #: Start this far (deg) off the uphill heading (a step for the loop to settle).
@@ -118,6 +121,7 @@ def run_survey(
             sigma_bias_m=cfg.sigma_bias_m,
             range_sigma_m=range_sigma_m,
             position_sigma_m=cfg.nav_noise_m,
+            vertical_sigma_m=cfg.vertical_sigma_m,
         )
         if cfg.controller == "spline"
         else None

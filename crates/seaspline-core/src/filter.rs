@@ -47,8 +47,11 @@ pub struct FilterConfig {
     pub bias_walk_m_per_sqrt_s: f64,
     /// Range noise sigma along the beam, metres.
     pub range_sigma_m: f64,
-    /// Isotropic position noise sigma (navigation plus unmodelled relief), metres.
+    /// Horizontal (east, north) position noise sigma: navigation error, metres.
     pub position_sigma_m: f64,
+    /// Vertical position noise sigma: depth-sensor error plus terrain relief finer than the
+    /// knots (rocks), metres.
+    pub vertical_sigma_m: f64,
     /// Gate on the normal innovation's NIS (1 dof chi-square threshold).
     pub gate_chi2: f64,
     /// Prior correlation length in control-point spacings (0 = diagonal prior).
@@ -68,6 +71,7 @@ impl Default for FilterConfig {
             bias_walk_m_per_sqrt_s: 0.0,
             range_sigma_m: 0.05,
             position_sigma_m: 0.5,
+            vertical_sigma_m: 0.5,
             gate_chi2: 16.0,
             prior_correlation_spacings: 1.0,
             max_range_m: 200.0,
@@ -189,6 +193,7 @@ fn check_config(c: &FilterConfig) -> Result<(), FilterError> {
         ("bias_walk_m_per_sqrt_s", c.bias_walk_m_per_sqrt_s, true),
         ("range_sigma_m", c.range_sigma_m, true),
         ("position_sigma_m", c.position_sigma_m, true),
+        ("vertical_sigma_m", c.vertical_sigma_m, true),
         ("prior_correlation_spacings", c.prior_correlation_spacings, true),
     ];
     for (name, value, zero_ok) in checks {
@@ -202,7 +207,7 @@ fn check_config(c: &FilterConfig) -> Result<(), FilterError> {
     if !(c.max_range_m > 0.0) {
         return Err(FilterError::Config { name: "max_range_m", value: c.max_range_m });
     }
-    if c.range_sigma_m == 0.0 && c.position_sigma_m == 0.0 {
+    if c.range_sigma_m == 0.0 && c.position_sigma_m == 0.0 && c.vertical_sigma_m == 0.0 {
         return Err(FilterError::Config { name: "range_sigma_m", value: 0.0 });
     }
     Ok(())
@@ -481,9 +486,13 @@ impl SplineTerrainFilter {
         let nu = self.surface.nu();
         let (n, n_cp) = (self.n, self.n_cp);
         let rs2 = self.config.range_sigma_m.powi(2);
-        let ps2 = self.config.position_sigma_m.powi(2);
-        // Measurement noise Sigma_eps = rs^2 d d^T + ps^2 I.
-        let eps = |i: usize, j: usize| rs2 * d[i] * d[j] + if i == j { ps2 } else { 0.0 };
+        let ps2 = [
+            self.config.position_sigma_m.powi(2),
+            self.config.position_sigma_m.powi(2),
+            self.config.vertical_sigma_m.powi(2),
+        ];
+        // Measurement noise Sigma_eps = rs^2 d d^T + diag(ph^2, ph^2, pv^2).
+        let eps = |i: usize, j: usize| rs2 * d[i] * d[j] + if i == j { ps2[i] } else { 0.0 };
 
         // Rows of H as (state index, weight) pairs for each measurement component.
         let m = match self.config.model {

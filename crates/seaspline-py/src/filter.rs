@@ -38,6 +38,7 @@ fn config(
     bias_walk_m_per_sqrt_s: f64,
     range_sigma_m: f64,
     position_sigma_m: f64,
+    vertical_sigma_m: Option<f64>,
     gate_chi2: f64,
     prior_correlation_spacings: f64,
     max_range_m: f64,
@@ -55,6 +56,7 @@ fn config(
         bias_walk_m_per_sqrt_s,
         range_sigma_m,
         position_sigma_m,
+        vertical_sigma_m: vertical_sigma_m.unwrap_or(position_sigma_m),
         gate_chi2,
         prior_correlation_spacings,
         max_range_m,
@@ -79,14 +81,17 @@ fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport
 impl PyFilter {
     /// A filter whose prior mean is `surface` (bias zero).
     ///
-    /// Sigmas in metres; `prior_correlation_spacings` is the squared-exponential prior
+    /// Sigmas in metres; `position_sigma_m` is the horizontal navigation error and
+    /// `vertical_sigma_m` the vertical one plus relief finer than the knots (default: equal to
+    /// `position_sigma_m`, isotropic); `prior_correlation_spacings` is the squared-exponential prior
     /// correlation length in control-point spacings (0 = diagonal); `model` is 'normal'
     /// (default: the component of eq. 6 along the surface normal) or 'point' (the paper's
     /// 3-D eq. 6 literally). `covariance` (N, N) replaces the built prior.
     #[new]
     #[pyo3(signature = (surface, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
         bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
-        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", covariance = None))]
+        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", covariance = None,
+        vertical_sigma_m = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         surface: &PySplineSurface,
@@ -101,6 +106,7 @@ impl PyFilter {
         max_range_m: f64,
         model: &str,
         covariance: Option<&Bound<'_, PyAny>>,
+        vertical_sigma_m: Option<f64>,
     ) -> PyResult<Self> {
         let cfg = config(
             sigma_xy_m,
@@ -109,6 +115,7 @@ impl PyFilter {
             bias_walk_m_per_sqrt_s,
             range_sigma_m,
             position_sigma_m,
+            vertical_sigma_m,
             gate_chi2,
             prior_correlation_spacings,
             max_range_m,
@@ -135,7 +142,7 @@ impl PyFilter {
     #[staticmethod]
     #[pyo3(signature = (surface, state, covariance, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
         bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
-        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal"))]
+        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", vertical_sigma_m = None))]
     #[allow(clippy::too_many_arguments)]
     fn from_state(
         surface: &PySplineSurface,
@@ -151,6 +158,7 @@ impl PyFilter {
         prior_correlation_spacings: f64,
         max_range_m: f64,
         model: &str,
+        vertical_sigma_m: Option<f64>,
     ) -> PyResult<Self> {
         let cfg = config(
             sigma_xy_m,
@@ -159,6 +167,7 @@ impl PyFilter {
             bias_walk_m_per_sqrt_s,
             range_sigma_m,
             position_sigma_m,
+            vertical_sigma_m,
             gate_chi2,
             prior_correlation_spacings,
             max_range_m,
@@ -268,6 +277,7 @@ impl PyFilter {
         d.set_item("bias_walk_m_per_sqrt_s", c.bias_walk_m_per_sqrt_s)?;
         d.set_item("range_sigma_m", c.range_sigma_m)?;
         d.set_item("position_sigma_m", c.position_sigma_m)?;
+        d.set_item("vertical_sigma_m", c.vertical_sigma_m)?;
         d.set_item("gate_chi2", c.gate_chi2)?;
         d.set_item("prior_correlation_spacings", c.prior_correlation_spacings)?;
         d.set_item("max_range_m", c.max_range_m)?;
