@@ -296,3 +296,48 @@ def test_given_covariance_replaces_the_prior() -> None:
     np.testing.assert_array_equal(g.covariance(), 2.0 * f.covariance())
     with pytest.raises(seaspline.InvalidInputError, match=r"covariance: expected shape \(78, 78\)"):
         seaspline.SplineTerrainFilter(s, covariance=np.eye(3))
+
+
+@pytest.mark.parametrize("relock_pings", [0, 5])
+def test_a_map_metres_off_relearns_after_a_run_of_rejections(relock_pings: int) -> None:
+    # The prior says the bottom is 3 m lower than it is, and is sure of it (sigma_z 0.2 m):
+    # every beam fails the gate. Without relock the map never learns (gate lock-out, seen on
+    # the real river log); with it the map follows the DVL after a few pings.
+    rng = np.random.default_rng(2)
+    truth = plane_map(n=6, width_m=60.0)
+    prior = truth.with_control_points(truth.control_points - [0.0, 0.0, 3.0])
+    f = seaspline.SplineTerrainFilter(
+        prior,
+        sigma_xy_m=0.05,
+        sigma_z_m=0.2,
+        sigma_bias_m=0.01,
+        range_sigma_m=0.03,
+        position_sigma_m=0.05,
+        relock_pings=relock_pings,
+    )
+    track = lawnmower(200, 60.0, -15.0)
+    for pos in track:
+        pos_m, ranges = simulate_ping(truth, pos, beams(), 0.03, 0.05, rng)
+        f.update(pos_m, beams(), ranges)
+    under = track[50:, :2]
+    uv_map = f.surface.project(np.column_stack([under, np.full(len(under), -15.0)]))
+    uv_true = truth.project(np.column_stack([under, np.full(len(under), -15.0)]))
+    height_error = np.abs(uv_map.point[:, 2] - uv_true.point[:, 2])
+    stats = f.stats
+    if relock_pings == 0:
+        assert stats["used"] == 0 and np.median(height_error) > 2.9
+    else:
+        assert stats["relocks"] >= 1 and stats["used"] > 0.9 * stats["rejected"]
+        assert np.median(height_error) < 0.1, np.median(height_error)
+
+
+def test_sporadic_fish_never_trigger_a_relock() -> None:
+    rng = np.random.default_rng(4)
+    truth = plane_map(n=6, width_m=60.0, relief=1.0, seed=2)
+    f = seaspline.SplineTerrainFilter(truth, sigma_z_m=0.3, range_sigma_m=0.03, position_sigma_m=0.05)
+    for i, pos in enumerate(lawnmower(300, 60.0, -15.0)):
+        pos_m, ranges = simulate_ping(truth, pos, beams(), 0.03, 0.05, rng)
+        if i % 3 == 0:
+            ranges[i % 4] *= 0.5  # a fish in one beam of every third ping
+        f.update(pos_m, beams(), ranges)
+    assert f.stats["relocks"] == 0 and f.stats["rejected"] >= 95

@@ -155,6 +155,7 @@ class SplineTerrainFilter:
         model: str = "normal",
         covariance: ArrayLike | None = None,
         vertical_sigma_m: float | None = None,
+        relock_pings: int = 5,
     ) -> None: ...
     @staticmethod
     def from_state(
@@ -172,6 +173,7 @@ class SplineTerrainFilter:
         max_range_m: float = 200.0,
         model: str = "normal",
         vertical_sigma_m: float | None = None,
+        relock_pings: int = 5,
     ) -> SplineTerrainFilter: ...
     def predict(self, dt_s: float) -> None: ...
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport: ...
@@ -189,7 +191,7 @@ class SplineTerrainFilter:
     @property
     def stats(self) -> dict[str, int]: ...
     @property
-    def config(self) -> dict[str, float | str]: ...
+    def config(self) -> dict[str, float | int | str]: ...
 
 def dvl_local_command(
     position: ArrayLike,

@@ -74,6 +74,8 @@ class RunConfig:
     #: Vertical position noise plus relief finer than the knots (m); None = position_sigma_m.
     vertical_sigma_m: float | None = None
     gate_chi2: float = 16.0
+    #: Pings of mostly gated-out beams after which the map re-learns there (0 = never).
+    relock_pings: int = 5
     prior_correlation_spacings: float = 1.0
     max_range_m: float = 200.0
     dem_smoothing: float = 1e-4
@@ -168,6 +170,7 @@ def _make_filter(surface: SplineSurface, cfg: RunConfig) -> SplineTerrainFilter:
         position_sigma_m=cfg.position_sigma_m,
         vertical_sigma_m=cfg.vertical_sigma_m,
         gate_chi2=cfg.gate_chi2,
+        relock_pings=cfg.relock_pings,
         prior_correlation_spacings=cfg.prior_correlation_spacings,
         max_range_m=cfg.max_range_m,
     )

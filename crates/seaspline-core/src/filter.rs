@@ -60,6 +60,10 @@ pub struct FilterConfig {
     pub max_range_m: f64,
     /// Measurement model.
     pub model: MeasurementModel,
+    /// After this many consecutive pings in which the gate rejects most beams, the map (not
+    /// the DVL) is taken to be wrong there: the rejected beams' control points get their height
+    /// variance raised to explain the innovations, and the beams are used. 0 = never.
+    pub relock_pings: u32,
 }
 
 impl Default for FilterConfig {
@@ -76,6 +80,7 @@ impl Default for FilterConfig {
             prior_correlation_spacings: 1.0,
             max_range_m: 200.0,
             model: MeasurementModel::Normal,
+            relock_pings: 5,
         }
     }
 }
@@ -156,6 +161,8 @@ pub struct FilterStats {
     pub projection_failed: u64,
     /// Covariance diagonal entries floored to stay positive.
     pub diagonal_floored: u64,
+    /// Pings whose rejected beams were re-admitted after a run of rejections (`relock_pings`).
+    pub relocks: u64,
 }
 
 /// The spline terrain Kalman filter.
@@ -181,6 +188,8 @@ pub struct SplineTerrainFilter {
     // Scratch: pending downdate columns (n each), column-major, and per-beam work.
     pending: Vec<f64>,
     n_pending: usize,
+    /// Consecutive pings in which the gate rejected most beams.
+    rejected_run: u32,
     pht: Vec<f64>,
     pairs: Vec<(usize, f64)>,
 }
@@ -211,6 +220,22 @@ fn check_config(c: &FilterConfig) -> Result<(), FilterError> {
         return Err(FilterError::Config { name: "range_sigma_m", value: 0.0 });
     }
     Ok(())
+}
+
+/// True when every rejected beam of a ping is off the map on the same side: the map is too
+/// high or too low there (a depth change it has not followed), not tilted against the beams
+/// (an attitude error) or hit by a fish in one beam.
+fn rejected_agree(reports: &[BeamReport]) -> bool {
+    let mut sign = 0.0f64;
+    for r in reports.iter().filter(|r| r.status == BeamStatus::Rejected) {
+        let s = r.innovation[2].signum();
+        if sign == 0.0 {
+            sign = s;
+        } else if s != sign {
+            return false;
+        }
+    }
+    true
 }
 
 /// Prior covariance of the paper's state: per coordinate a squared-exponential kernel over
@@ -323,6 +348,7 @@ impl SplineTerrainFilter {
             last_heading_rad: None,
             pending: Vec::new(),
             n_pending: 0,
+            rejected_run: 0,
             pht: vec![0.0; 3 * n],
             pairs: Vec::with_capacity(64),
         };
@@ -451,7 +477,99 @@ impl SplineTerrainFilter {
             reports.push(rep);
         }
         self.apply_pending();
+        let rejected = reports.iter().filter(|r| r.status == BeamStatus::Rejected).count();
+        let used = reports.iter().filter(|r| r.status == BeamStatus::Used).count();
+        if rejected == 0 || rejected <= used {
+            self.rejected_run = 0;
+        } else {
+            self.rejected_run += 1;
+            if self.config.relock_pings > 0
+                && self.rejected_run >= self.config.relock_pings
+                && self.ping_is_coherent(position, directions, ranges_m)
+                && rejected_agree(reports)
+            {
+                self.relock(position, directions, ranges_m, reports);
+                self.rejected_run = 0;
+            }
+        }
         Ok(())
+    }
+
+    /// True when the ping's hits lie on one plane to within the measurement noise (at least
+    /// three beams with lock): the DVL sees a coherent bottom, so a disagreement with the map
+    /// is the map's. Fish, grazing beams and bad attitude do not pass.
+    fn ping_is_coherent(&self, position: &Vec3, directions: &[Vec3], ranges_m: &[f64]) -> bool {
+        let pts: Vec<Vec3> = directions
+            .iter()
+            .zip(ranges_m)
+            .filter(|(_, &r)| r.is_finite() && r > 0.0 && r <= self.config.max_range_m)
+            .map(|(d, &r)| {
+                let len = dot(d, d).sqrt();
+                [position[0] + r * d[0] / len, position[1] + r * d[1] / len, position[2] + r * d[2] / len]
+            })
+            .collect();
+        if pts.len() < 3 {
+            return false;
+        }
+        let Some((normal, centroid)) = crate::command::plane_normal(&pts) else { return false };
+        if pts.len() == 3 {
+            return true;
+        }
+        let ss: f64 = pts
+            .iter()
+            .map(|q| dot(&normal, &[q[0] - centroid[0], q[1] - centroid[1], q[2] - centroid[2]]).powi(2))
+            .sum();
+        let rms = (ss / (pts.len() - 3) as f64).sqrt();
+        let c = &self.config;
+        rms <= 3.0 * (c.range_sigma_m.powi(2) + c.vertical_sigma_m.powi(2)).sqrt()
+    }
+
+    /// Re-admit this ping's rejected beams: raise the height variance of the control points
+    /// under each so that its innovation becomes a one-sigma one, then update with it. Adding
+    /// a non-negative diagonal keeps P positive semi-definite.
+    fn relock(&mut self, position: &Vec3, directions: &[Vec3], ranges_m: &[f64], reports: &mut [BeamReport]) {
+        let n = self.n;
+        let p = self.surface.degree();
+        let nu = self.surface.nu();
+        for rep in reports.iter().filter(|r| r.status == BeamStatus::Rejected) {
+            let [u, v] = rep.uv;
+            let Some(nrm) = self.surface.normal_up(u, v) else { continue };
+            let yn = dot(&nrm, &rep.innovation);
+            let var_n = yn * yn / rep.nis;
+            let lb = self.surface.local_basis(u, v);
+            let mut w2 = 0.0;
+            for bj in 0..=p {
+                for ai in 0..=p {
+                    w2 += (lb.bu[ai] * lb.bv[bj]).powi(2);
+                }
+            }
+            let gain = w2 * nrm[2] * nrm[2];
+            if !(gain > 1e-6 && yn * yn > var_n) {
+                continue;
+            }
+            // Never looser than the prior: the map cannot know less than it did a priori.
+            let delta = ((yn * yn - var_n) / gain).min(self.config.sigma_z_m.powi(2));
+            for bj in 0..=p {
+                for ai in 0..=p {
+                    let k = 2 * self.n_cp + (lb.span_u - p + ai) + nu * (lb.span_v - p + bj);
+                    self.cov[k * n + k] += delta;
+                }
+            }
+        }
+        self.n_pending = 0;
+        for (b, rep) in reports.iter_mut().enumerate() {
+            if rep.status != BeamStatus::Rejected {
+                continue;
+            }
+            let again = self.update_beam(b, position, &directions[b], ranges_m[b]);
+            if again.status == BeamStatus::Used {
+                self.stats.rejected -= 1;
+                self.stats.used += 1;
+            }
+            *rep = again;
+        }
+        self.apply_pending();
+        self.stats.relocks += 1;
     }
 
     fn update_beam(&mut self, b: usize, position: &Vec3, dir: &Vec3, range: f64) -> BeamReport {

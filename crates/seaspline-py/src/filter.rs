@@ -39,6 +39,7 @@ fn config(
     range_sigma_m: f64,
     position_sigma_m: f64,
     vertical_sigma_m: Option<f64>,
+    relock_pings: u32,
     gate_chi2: f64,
     prior_correlation_spacings: f64,
     max_range_m: f64,
@@ -57,6 +58,7 @@ fn config(
         range_sigma_m,
         position_sigma_m,
         vertical_sigma_m: vertical_sigma_m.unwrap_or(position_sigma_m),
+        relock_pings,
         gate_chi2,
         prior_correlation_spacings,
         max_range_m,
@@ -83,7 +85,9 @@ impl PyFilter {
     ///
     /// Sigmas in metres; `position_sigma_m` is the horizontal navigation error and
     /// `vertical_sigma_m` the vertical one plus relief finer than the knots (default: equal to
-    /// `position_sigma_m`, isotropic); `prior_correlation_spacings` is the squared-exponential prior
+    /// `position_sigma_m`, isotropic); after `relock_pings` consecutive pings with most beams
+    /// gated out the map is taken to be wrong there and re-learns (0 = never);
+    /// `prior_correlation_spacings` is the squared-exponential prior
     /// correlation length in control-point spacings (0 = diagonal); `model` is 'normal'
     /// (default: the component of eq. 6 along the surface normal) or 'point' (the paper's
     /// 3-D eq. 6 literally). `covariance` (N, N) replaces the built prior.
@@ -91,7 +95,7 @@ impl PyFilter {
     #[pyo3(signature = (surface, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
         bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
         prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", covariance = None,
-        vertical_sigma_m = None))]
+        vertical_sigma_m = None, relock_pings = 5))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         surface: &PySplineSurface,
@@ -107,6 +111,7 @@ impl PyFilter {
         model: &str,
         covariance: Option<&Bound<'_, PyAny>>,
         vertical_sigma_m: Option<f64>,
+        relock_pings: u32,
     ) -> PyResult<Self> {
         let cfg = config(
             sigma_xy_m,
@@ -116,6 +121,7 @@ impl PyFilter {
             range_sigma_m,
             position_sigma_m,
             vertical_sigma_m,
+            relock_pings,
             gate_chi2,
             prior_correlation_spacings,
             max_range_m,
@@ -142,7 +148,8 @@ impl PyFilter {
     #[staticmethod]
     #[pyo3(signature = (surface, state, covariance, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
         bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
-        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", vertical_sigma_m = None))]
+        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", vertical_sigma_m = None,
+        relock_pings = 5))]
     #[allow(clippy::too_many_arguments)]
     fn from_state(
         surface: &PySplineSurface,
@@ -159,6 +166,7 @@ impl PyFilter {
         max_range_m: f64,
         model: &str,
         vertical_sigma_m: Option<f64>,
+        relock_pings: u32,
     ) -> PyResult<Self> {
         let cfg = config(
             sigma_xy_m,
@@ -168,6 +176,7 @@ impl PyFilter {
             range_sigma_m,
             position_sigma_m,
             vertical_sigma_m,
+            relock_pings,
             gate_chi2,
             prior_correlation_spacings,
             max_range_m,
@@ -253,7 +262,7 @@ impl PyFilter {
         self.inner.covariance().to_vec().into_pyarray(py).reshape([n, n])
     }
 
-    /// Counters: used, skipped, rejected, projection_failed, diagonal_floored.
+    /// Counters: used, skipped, rejected, projection_failed, diagonal_floored, relocks.
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.inner.stats();
@@ -263,6 +272,7 @@ impl PyFilter {
         d.set_item("rejected", s.rejected)?;
         d.set_item("projection_failed", s.projection_failed)?;
         d.set_item("diagonal_floored", s.diagonal_floored)?;
+        d.set_item("relocks", s.relocks)?;
         Ok(d)
     }
 
@@ -278,6 +288,7 @@ impl PyFilter {
         d.set_item("range_sigma_m", c.range_sigma_m)?;
         d.set_item("position_sigma_m", c.position_sigma_m)?;
         d.set_item("vertical_sigma_m", c.vertical_sigma_m)?;
+        d.set_item("relock_pings", c.relock_pings)?;
         d.set_item("gate_chi2", c.gate_chi2)?;
         d.set_item("prior_correlation_spacings", c.prior_correlation_spacings)?;
         d.set_item("max_range_m", c.max_range_m)?;
