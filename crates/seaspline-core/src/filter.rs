@@ -547,8 +547,8 @@ impl SplineTerrainFilter {
             if !(gain > 1e-6 && yn * yn > var_n) {
                 continue;
             }
-            // Never looser than the prior: the map cannot know less than it did a priori.
-            let delta = ((yn * yn - var_n) / gain).min(self.config.sigma_z_m.powi(2));
+            // Not capped at the prior variance: a lock-out means that prior was overconfident.
+            let delta = (yn * yn - var_n) / gain;
             for bj in 0..=p {
                 for ai in 0..=p {
                     let k = 2 * self.n_cp + (lb.span_u - p + ai) + nu * (lb.span_v - p + bj);
@@ -834,6 +834,57 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Four 30-degree Janus beams at a vehicle 15 m above a flat bottom at `bottom_z`.
+    fn janus_ping(x: f64, y: f64, bottom_z: f64, tilt_sign: [f64; 4]) -> (Vec3, Vec<Vec3>, Vec<f64>) {
+        let (s, c) = (30f64.to_radians().sin(), 30f64.to_radians().cos());
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let dirs: Vec<Vec3> = [[h, h], [h, -h], [-h, -h], [-h, h]].iter().map(|a| [s * a[0], s * a[1], -c]).collect();
+        let pos = [x, y, bottom_z + 15.0];
+        // tilt_sign moves each beam's hit up (+) or down (-) by 1 m: a tilted bottom if mixed.
+        let ranges = tilt_sign.iter().map(|t| (15.0 - t) / c).collect();
+        (pos, dirs, ranges)
+    }
+
+    #[test]
+    fn relock_ends_a_gate_lock_out_only_for_a_coherent_one_sided_miss() {
+        let prior = height_field(6, 6, 60.0, 60.0, |_, _| -30.0);
+        let cfg = FilterConfig {
+            sigma_z_m: 0.2,
+            sigma_xy_m: 0.05,
+            sigma_bias_m: 0.01,
+            position_sigma_m: 0.05,
+            vertical_sigma_m: 0.05,
+            ..Default::default()
+        };
+        // The bottom is 3 m above the prior everywhere: every beam is gated out at first.
+        let mut f = SplineTerrainFilter::new(prior.clone(), cfg).unwrap();
+        for i in 0..30 {
+            let (pos, dirs, r) = janus_ping(20.0 + 0.2 * i as f64, 30.0, -27.0, [0.0; 4]);
+            f.update(&pos, &dirs, &r).unwrap();
+        }
+        assert!(f.stats().relocks >= 1, "{:?}", f.stats());
+        // Under the last ping's four hits (8.66 m from the vehicle along the beam azimuths).
+        let off = 8.66 * std::f64::consts::FRAC_1_SQRT_2;
+        for (dx, dy) in [(off, off), (off, -off), (-off, -off), (-off, off)] {
+            let z = f.surface().point((25.8 + dx) / 60.0, (30.0 + dy) / 60.0)[2];
+            assert!((z + 27.0).abs() < 0.1, "{z} {:?}", f.stats());
+        }
+        // Without relock the map stays put.
+        let mut g = SplineTerrainFilter::new(prior.clone(), FilterConfig { relock_pings: 0, ..cfg }).unwrap();
+        for i in 0..30 {
+            let (pos, dirs, r) = janus_ping(20.0 + 0.2 * i as f64, 30.0, -27.0, [0.0; 4]);
+            g.update(&pos, &dirs, &r).unwrap();
+        }
+        assert_eq!(g.stats().used, 0);
+        // Misses on both sides of the map (a tilt, as from bad attitude): no relock.
+        let mut h = SplineTerrainFilter::new(prior, cfg).unwrap();
+        for i in 0..30 {
+            let (pos, dirs, r) = janus_ping(20.0 + 0.2 * i as f64, 30.0, -30.0, [2.0, 2.0, -2.0, -2.0]);
+            h.update(&pos, &dirs, &r).unwrap();
+        }
+        assert_eq!(h.stats().relocks, 0, "{:?}", h.stats());
     }
 
     #[test]
