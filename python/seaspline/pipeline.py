@@ -76,7 +76,8 @@ class RunConfig:
     gate_chi2: float = 16.0
     #: Pings of mostly gated-out beams after which the map re-learns there (0 = never).
     relock_pings: int = 5
-    prior_correlation_spacings: float = 1.0
+    #: Prior correlation length in control-point spacings; None = 1 (DEM init) or 2 (online).
+    prior_correlation_spacings: float | None = None
     max_range_m: float = 200.0
     dem_smoothing: float = 1e-4
     extra: dict[str, Any] = field(default_factory=dict)
@@ -105,6 +106,9 @@ def resolve(cfg: RunConfig, dive: Dive) -> RunConfig:
             "bias_walk_m_per_sqrt_s": cfg.bias_walk_m_per_sqrt_s
             if cfg.bias_walk_m_per_sqrt_s is not None
             else (0.002 if dem else 0.0),
+            "prior_correlation_spacings": cfg.prior_correlation_spacings
+            if cfg.prior_correlation_spacings is not None
+            else (1.0 if dem else 2.0),
             "range_sigma_m": cfg.range_sigma_m
             if cfg.range_sigma_m is not None
             else noise.dvl_range_m + noise.dvl_range_frac * med,
@@ -160,6 +164,7 @@ def default_site_box(cfg: RunConfig, dive: Dive, dem: Dem | None) -> tuple[float
 def _make_filter(surface: SplineSurface, cfg: RunConfig) -> SplineTerrainFilter:
     assert cfg.sigma_xy_m is not None and cfg.sigma_z_m is not None and cfg.sigma_bias_m is not None
     assert cfg.bias_walk_m_per_sqrt_s is not None and cfg.range_sigma_m is not None
+    assert cfg.prior_correlation_spacings is not None
     return SplineTerrainFilter(
         surface,
         sigma_xy_m=cfg.sigma_xy_m,
