@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -65,6 +66,17 @@ def test_simulate_run_report_end_to_end(tmp_path: Path) -> None:
     assert main(["run", str(tmp_path / "d"), "--out", str(tmp_path / "r"), "--init", "online"]) == 0
     assert main(["report", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "report.html").exists()
+    # Settings by name reach the filter (run.json records them); bad ones are refused.
+    d, r2 = str(tmp_path / "d"), str(tmp_path / "r2")
+    assert (
+        main(["run", d, "--out", r2, "--init", "online", "--set", "relock_pings=0", "--set", "sigma_z_m=4"])
+        == 0
+    )
+    config = json.loads((tmp_path / "r2" / "run.json").read_text())["config"]
+    assert config["relock_pings"] == 0 and config["sigma_z_m"] == 4.0
+    assert main(["run", d, "--out", r2, "--set", "sigma_z=4"]) == 2
+    assert main(["run", d, "--out", r2, "--set", "gate_chi2=-1"]) == 2
+    assert main(["run", d, "--out", r2, "--set", "relock_pings=2.5"]) == 2
 
 
 def test_survey_writes_images_metrics_and_the_comparison(tmp_path: Path) -> None:

@@ -60,14 +60,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from seaspline.dive import read_dive
-    from seaspline.pipeline import RunConfig, run_dive
+    from seaspline.pipeline import RunConfig, run_dive, with_settings
     from seaspline.progress import stage_progress
     from seaspline.results import write_result
 
     dive = read_dive(args.dive)
     box = tuple(args.site_box) if args.site_box else None
-    cfg = RunConfig(
-        init=args.init, cp_per_km=args.cp_per_km or _site_cp_per_km(dive.meta.site), site_box_m=box
+    cfg = with_settings(
+        RunConfig(
+            init=args.init, cp_per_km=args.cp_per_km or _site_cp_per_km(dive.meta.site), site_box_m=box
+        ),
+        args.set or [],
     )
     if not cfg.cp_per_km > 0:
         raise ValueError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
@@ -292,6 +295,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--cp-per-km", type=float, help="control points per km (default: the site's, else 50)")
     p_run.add_argument(
         "--init", choices=["dem", "online"], default="dem", help="initialisation (default dem)"
+    )
+    p_run.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="change a filter or pipeline setting, repeatable, e.g. --set sigma_z_m=1 "
+        "--set vertical_sigma_m=0.1 (names: docs/decisions.md, seaspline.pipeline.TUNABLE)",
     )
     p_run.add_argument(
         "--site-box",

@@ -7,6 +7,7 @@ DVL-local command (raw and low-passed) and, before the update, the map's predict
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -81,6 +82,46 @@ class RunConfig:
     max_range_m: float = 200.0
     dem_smoothing: float = 1e-4
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+#: RunConfig fields that ``seaspline run --set NAME=VALUE`` may change, and their types.
+TUNABLE: dict[str, type] = {
+    "sigma_xy_m": float,
+    "sigma_z_m": float,
+    "sigma_bias_m": float,
+    "bias_walk_m_per_sqrt_s": float,
+    "range_sigma_m": float,
+    "position_sigma_m": float,
+    "vertical_sigma_m": float,
+    "gate_chi2": float,
+    "relock_pings": int,
+    "prior_correlation_spacings": float,
+    "max_range_m": float,
+    "min_slope_deg": float,
+    "dvl_lowpass_tau_s": float,
+    "online_swath_s": float,
+    "dem_smoothing": float,
+}
+
+
+def with_settings(cfg: RunConfig, settings: list[str]) -> RunConfig:
+    """``cfg`` with ``NAME=VALUE`` settings applied (names in :data:`TUNABLE`); a bad name or
+    value raises :class:`PipelineError` naming it and the valid names."""
+    changes: dict[str, Any] = {}
+    for item in settings:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in TUNABLE:
+            raise PipelineError(f"--set {item!r}: expected NAME=VALUE with NAME one of {', '.join(TUNABLE)}")
+        kind = TUNABLE[name]
+        try:
+            value = kind(text)
+        except ValueError:
+            raise PipelineError(f"--set {item!r}: {text!r} is not a {kind.__name__}") from None
+        if not math.isfinite(value) or value < 0:
+            raise PipelineError(f"--set {item!r}: must be finite and non-negative")
+        changes[name] = value
+    return RunConfig(**{**asdict(cfg), **changes})
 
 
 def resolve(cfg: RunConfig, dive: Dive) -> RunConfig:
