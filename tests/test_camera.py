@@ -62,3 +62,23 @@ def test_capture_trigger_fires_at_the_expected_spacing_on_a_straight_flat_run() 
 def test_coverage_of_unit_squares() -> None:
     sq = np.array([[0, 1, 0], [1, 1, 0], [1, 0, 0], [0, 0, 0]], dtype=float)
     assert coverage_m2([sq, sq + np.array([0.5, 0.0, 0.0])], cell_m=0.01) == pytest.approx(1.5, rel=0.03)
+
+
+def test_tilt_for_heading_maximises_alignment_by_brute_force() -> None:
+    from seaspline.camera import tilt_for_heading_deg
+    from seaspline.metrics import angle_deg
+
+    rng = np.random.default_rng(5)
+    tilts = np.linspace(0.0, 180.0, 180001)
+    for _ in range(20):
+        n = rng.normal(size=3) * [0.4, 0.4, 0.0] + [0.0, 0.0, 1.0]
+        n /= np.linalg.norm(n)
+        heading = float(rng.uniform(0.0, 360.0))
+        h, t = np.radians(heading), np.radians(tilts)
+        axes = np.column_stack([np.sin(h) * np.cos(t), np.cos(h) * np.cos(t), -np.sin(t)])
+        best = tilts[np.argmin(angle_deg(axes, -np.repeat(n[None], len(tilts), 0)))]
+        assert abs(tilt_for_heading_deg(n, heading) - best) < 2e-3
+    # Facing uphill it is the terrain's elevation angle, 90 deg - slope.
+    slope = np.radians(20.0)
+    n = np.array([0.0, -np.sin(slope), np.cos(slope)])  # rises to the north
+    assert tilt_for_heading_deg(n, 0.0) == pytest.approx(70.0)

@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from seaspline._core import HeightGrid
 
@@ -35,6 +35,20 @@ def camera_rotation(heading_deg: float, tilt_deg: float) -> F64:
     right = np.array([math.cos(h), -math.sin(h), 0.0])
     down = np.cross(fwd, right)
     return np.column_stack([right, down, fwd])
+
+
+def tilt_for_heading_deg(normal: ArrayLike, heading_deg: float) -> float:
+    """Camera depression below horizontal (deg) that brings the axis of a camera facing
+    compass ``heading_deg`` closest to -``normal`` (ENU, upward unit normal).
+
+    The axis (sin h cos t, cos h cos t, -sin t) meets -n at the angle whose cosine is
+    A cos t + B sin t with A = -(n_e sin h + n_n cos h), B = n_z, largest at t = atan2(B, A):
+    90 deg - slope when facing uphill, steeper when the heading is off. In (0, 180) deg.
+    """
+    n = np.asarray(normal, dtype=float)
+    h = math.radians(heading_deg)
+    along = -(n[0] * math.sin(h) + n[1] * math.cos(h))
+    return math.degrees(math.atan2(float(n[2]), along))
 
 
 def image_offset_px(reference: NDArray[np.float32], image: NDArray[np.float32]) -> tuple[float, float]:

@@ -26,6 +26,7 @@ from seaspline.camera import (
     camera_rotation,
     coverage_m2,
     footprint_quality,
+    tilt_for_heading_deg,
 )
 from seaspline.control import HeadingPD, PdGains, YawParams, YawState, step_yaw, wrap_deg
 from seaspline.dvl_local import BeamRangeLowPass
@@ -76,6 +77,9 @@ class SurveyConfig:
     vertical_sigma_m: float | None = None
     yaw: YawParams = field(default_factory=YawParams)
     gains: PdGains = field(default_factory=PdGains)
+    #: Tilt the camera for the heading the vehicle has, not the one it was commanded (the
+    #: heading loop lags; the normal is known either way).
+    tilt_for_actual_heading: bool = True
     #: Start this far (deg) off the uphill heading (a step for the loop to settle).
     initial_heading_offset_deg: float = 0.0
 
@@ -139,6 +143,7 @@ def run_survey(
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)
     held = state.heading_deg
+    tilt = 90.0  # straight down until a controller has a normal
     trigger = CaptureTrigger(camera) if camera is not None else None
     captures: list[Capture] = []
     rec: dict[str, list[float]] = {
@@ -167,29 +172,32 @@ def run_survey(
         grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
         slope = math.degrees(math.atan(math.hypot(*grad)))
         uphill = float(heading_from_vector(grad[0], grad[1]))
+        normal: F64 | None  # the controller's estimate of the terrain normal (ENU, up)
         if cfg.controller == "spline":
             assert f is not None
             if i > 0:
                 f.predict(dt)
             f.update(nav, dirs, ranges)
             cmd = f.command(nav, state.heading_deg, cfg.min_slope_deg)
-            command, tilt = (cmd.heading_deg, cmd.tilt_deg) if cmd.valid else (held, 90.0 - slope)
+            command, normal = (cmd.heading_deg, cmd.normal) if cmd.valid else (held, None)
         elif cfg.controller == "dvl":
             c = dvl_local_command(nav, dirs, beam_lowpass.update(t, ranges), cfg.min_slope_deg, held)
-            command, tilt = (c.heading_deg, c.tilt_deg) if c.valid else (held, 90.0)
+            command, normal = (c.heading_deg, c.normal) if c.valid else (held, None)
         elif cfg.controller == "dvl-world":
             c = dvl_local_command(nav, dirs, ranges, cfg.min_slope_deg, held)
             if c.valid:
-                nl = lowpass.update(t, c.normal)
-                s_lp = math.degrees(math.acos(min(1.0, float(nl[2]))))
-                command = float(heading_from_vector(-nl[0], -nl[1])) if s_lp >= cfg.min_slope_deg else held
-                tilt = math.degrees(math.asin(min(1.0, float(nl[2]))))
+                normal = lowpass.update(t, c.normal)
+                s_lp = math.degrees(math.acos(min(1.0, float(normal[2]))))
+                command = (
+                    float(heading_from_vector(-normal[0], -normal[1])) if s_lp >= cfg.min_slope_deg else held
+                )
             else:
-                command, tilt = held, 90.0
+                command, normal = held, None
         elif cfg.controller == "pilot":
             target = uphill if slope > cfg.min_slope_deg else pilot
             pilot = pilot + (1 - math.exp(-dt / cfg.pilot_lag_s)) * wrap_deg(target - pilot)
-            command, tilt = pilot % 360.0, 90.0 - slope
+            command = pilot % 360.0
+            normal = np.array([-grad[0], -grad[1], 1.0]) / math.sqrt(1.0 + grad[0] ** 2 + grad[1] ** 2)
         else:
             raise ValueError(
                 f"unknown controller {cfg.controller!r}; expected one of {', '.join(CONTROLLERS)}"
@@ -199,10 +207,13 @@ def run_survey(
         for _ in range(cfg.substeps):
             tau = pd.torque(command, state)
             state = step_yaw(state, tau, dt / cfg.substeps, cfg.yaw)
+        if normal is not None:  # else the tilt unit holds
+            facing = state.heading_deg if cfg.tilt_for_actual_heading else command
+            tilt = tilt_for_heading_deg(normal, facing)
         # Incidence: camera axis (actual heading, commanded tilt) vs the true terrain normal.
         h, tl = math.radians(state.heading_deg), math.radians(tilt)
         axis = np.array([[math.sin(h) * math.cos(tl), math.cos(h) * math.cos(tl), -math.sin(tl)]])
-        normal = np.array([[-grad[0], -grad[1], 1.0]])
+        true_normal = np.array([[-grad[0], -grad[1], 1.0]])
         if trigger is not None and camera is not None:
             rot = camera_rotation(state.heading_deg, tilt)
             img, corners = grid.render(
@@ -228,7 +239,7 @@ def run_survey(
         rec["rate_deg_s"].append(state.rate_deg_s)
         rec["torque_nm"].append(tau)
         rec["tilt_deg"].append(tilt)
-        rec["incidence_deg"].append(float(angle_deg(axis, -normal)[0]))
+        rec["incidence_deg"].append(float(angle_deg(axis, -true_normal)[0]))
         if i % 100 == 0:
             report("survey", i / n)
     series = {k: np.asarray(v) for k, v in rec.items()}
