@@ -127,7 +127,8 @@ def _cmd_survey(args: argparse.Namespace) -> int:
     from seaspline.sim.survey import SITE_LAYOUT
     from seaspline.sim.terrain import apriori_blur_m, procedural_terrain
     from seaspline.sites import get_site
-    from seaspline.survey import CONTROLLERS, Controller, SurveyConfig, run_survey
+    from seaspline.survey import SurveyConfig, run_survey
+    from seaspline.survey_controllers import CONTROLLERS, Controller
     from seaspline.survey_report import METRIC_KEYS, write_comparison, write_controller
 
     site = get_site(args.site)

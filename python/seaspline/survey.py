@@ -12,13 +12,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter
 
-from seaspline._core import HeightGrid, NormalLowPass, SplineSurface, SplineTerrainFilter, dvl_local_command
+from seaspline._core import HeightGrid, SplineSurface
 from seaspline.camera import (
     CameraConfig,
     Capture,
@@ -29,21 +29,13 @@ from seaspline.camera import (
     tilt_for_heading_deg,
 )
 from seaspline.control import HeadingPD, PdGains, YawParams, YawState, step_yaw, wrap_deg
-from seaspline.dvl_local import BeamRangeLowPass
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector
 from seaspline.metrics import angle_deg
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.terrain import Terrain
+from seaspline.survey_controllers import Controller, Observation, make_source
 
 F64 = NDArray[np.float64]
-Controller = Literal["spline", "dvl", "dvl-world", "pilot"]
-#: What each controller steers by.
-CONTROLLERS: dict[str, str] = {
-    "spline": "the spline map's normal at the vehicle's projection (the paper's method)",
-    "dvl": "the DVL-local plane of per-beam low-passed ranges (the paper's fig. 2 baseline; feeds back)",
-    "dvl-world": "the DVL-local plane's normal low-passed in the world frame (does not feed back)",
-    "pilot": "a pilot pointing uphill on the true terrain, with lag",
-}
 
 
 @dataclass
@@ -117,21 +109,6 @@ def run_survey(
     pd = HeadingPD(cfg.gains, cfg.yaw)
     slant_m = cfg.altitude_m / math.cos(math.radians(30))
     range_sigma_m = cfg.dvl.range_sigma_m + cfg.dvl.range_sigma_frac * slant_m
-    f = (
-        SplineTerrainFilter(
-            prior,
-            sigma_xy_m=cfg.sigma_xy_m,
-            sigma_z_m=cfg.sigma_z_m,
-            sigma_bias_m=cfg.sigma_bias_m,
-            range_sigma_m=range_sigma_m,
-            position_sigma_m=cfg.nav_noise_m,
-            vertical_sigma_m=cfg.vertical_sigma_m,
-        )
-        if cfg.controller == "spline"
-        else None
-    )
-    lowpass = NormalLowPass(cfg.dvl_tau_s)
-    beam_lowpass = BeamRangeLowPass(cfg.dvl_tau_s, 4)
     a_att = math.exp(-dt / 5.0)
     attitude = cfg.attitude_motion_deg * rng.standard_normal(2)
     en0 = _route(waypoints, 0.0)
@@ -139,7 +116,22 @@ def run_survey(
     state = YawState(
         (float(heading_from_vector(grad0[0], grad0[1])) + cfg.initial_heading_offset_deg) % 360.0
     )
-    pilot = state.heading_deg
+    source = make_source(
+        cfg.controller,
+        prior,
+        {
+            "sigma_xy_m": cfg.sigma_xy_m,
+            "sigma_z_m": cfg.sigma_z_m,
+            "sigma_bias_m": cfg.sigma_bias_m,
+            "range_sigma_m": range_sigma_m,
+            "position_sigma_m": cfg.nav_noise_m,
+            "vertical_sigma_m": cfg.vertical_sigma_m,
+        },
+        cfg.dvl_tau_s,
+        cfg.min_slope_deg,
+        cfg.pilot_lag_s,
+        state.heading_deg,
+    )
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)
     held = state.heading_deg
@@ -170,38 +162,8 @@ def run_survey(
         nav_err[2] = 0.0
         nav = pos + nav_err
         grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
-        slope = math.degrees(math.atan(math.hypot(*grad)))
-        uphill = float(heading_from_vector(grad[0], grad[1]))
-        normal: F64 | None  # the controller's estimate of the terrain normal (ENU, up)
-        if cfg.controller == "spline":
-            assert f is not None
-            if i > 0:
-                f.predict(dt)
-            f.update(nav, dirs, ranges)
-            cmd = f.command(nav, state.heading_deg, cfg.min_slope_deg)
-            command, normal = (cmd.heading_deg, cmd.normal) if cmd.valid else (held, None)
-        elif cfg.controller == "dvl":
-            c = dvl_local_command(nav, dirs, beam_lowpass.update(t, ranges), cfg.min_slope_deg, held)
-            command, normal = (c.heading_deg, c.normal) if c.valid else (held, None)
-        elif cfg.controller == "dvl-world":
-            c = dvl_local_command(nav, dirs, ranges, cfg.min_slope_deg, held)
-            if c.valid:
-                normal = lowpass.update(t, c.normal)
-                s_lp = math.degrees(math.acos(min(1.0, float(normal[2]))))
-                command = (
-                    float(heading_from_vector(-normal[0], -normal[1])) if s_lp >= cfg.min_slope_deg else held
-                )
-            else:
-                command, normal = held, None
-        elif cfg.controller == "pilot":
-            target = uphill if slope > cfg.min_slope_deg else pilot
-            pilot = pilot + (1 - math.exp(-dt / cfg.pilot_lag_s)) * wrap_deg(target - pilot)
-            command = pilot % 360.0
-            normal = np.array([-grad[0], -grad[1], 1.0]) / math.sqrt(1.0 + grad[0] ** 2 + grad[1] ** 2)
-        else:
-            raise ValueError(
-                f"unknown controller {cfg.controller!r}; expected one of {', '.join(CONTROLLERS)}"
-            )
+        obs = Observation(t, nav, dirs, ranges, state.heading_deg, held, (grad[0], grad[1]))
+        command, normal = source.step(obs, dt)
         held = command
         tau = 0.0
         for _ in range(cfg.substeps):
