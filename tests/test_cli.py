@@ -110,3 +110,24 @@ def test_survey_writes_images_metrics_and_the_comparison(tmp_path: Path) -> None
         assert key in m
     assert m["captured_images"] == len(list((tmp_path / "spline" / "images").glob("*.png"))) > 0
     assert (tmp_path / "survey.html").exists()
+
+
+def test_replay_in_a_worker_process_equals_the_replay_here(tmp_path: Path) -> None:
+    # The demo replays the online initialisation in a spawned process: same bytes out.
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from seaspline.results import replay_to_folder
+
+    assert (
+        main(["simulate", "--site", "clam-field-south", "--out", str(tmp_path / "d"), "--duration-s", "60"])
+        == 0
+    )
+    args = (tmp_path / "d", "online", 30.0)
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        there = pool.submit(replay_to_folder, *args, tmp_path / "there").result()
+    here = replay_to_folder(*args, tmp_path / "here")
+    there.pop("latency_ms"), here.pop("latency_ms")
+    assert there == here
+    for name in ("commands.csv", "map.npz"):
+        assert (tmp_path / "there" / name).read_bytes() == (tmp_path / "here" / name).read_bytes()

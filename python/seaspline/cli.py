@@ -186,6 +186,9 @@ def _fmt1(x: object) -> str:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
     from pathlib import Path
 
     from rich.console import Console
@@ -195,7 +198,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from seaspline.pipeline import RunConfig, run_dive
     from seaspline.progress import stage_progress
     from seaspline.report import write_report
-    from seaspline.results import write_result
+    from seaspline.results import replay_to_folder, write_result
     from seaspline.sim import SimConfig, simulate_dive
     from seaspline.sites import get_site
 
@@ -205,11 +208,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         dive_dir = simulate_dive(SimConfig(site=site.name, seed=site.seed), out / "dive", progress=report)
     dive = read_dive(dive_dir)
     metrics = {}
-    for init in ("dem", "online"):
-        with stage_progress(f"replaying ({init} init)") as report:
-            cfg = RunConfig(init="dem" if init == "dem" else "online", cp_per_km=site.cp_per_km)
-            res = run_dive(dive, cfg, progress=report)
-        metrics[init] = write_result(out / f"run_{init}", dive, res)
+    # The online replay runs in a second process while this one replays with DEM init and
+    # shows its progress (both are single-threaded); in turn on a one-core machine.
+    online_args = (dive_dir, "online", site.cp_per_km, out / "run_online")
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
+        online = pool.submit(replay_to_folder, *online_args) if (os.cpu_count() or 1) > 1 else None
+        with stage_progress("replaying (dem init)") as report:
+            res = run_dive(dive, RunConfig(init="dem", cp_per_km=site.cp_per_km), progress=report)
+        metrics["dem"] = write_result(out / "run_dem", dive, res)
+        with stage_progress("replaying (online init)") as report:
+            metrics["online"] = online.result() if online is not None else replay_to_folder(*online_args)
     page = write_report([out / "run_dem", out / "run_online"], out)
     table = Table(
         title=f"seaspline demo: {site.name} ({len(dive.samples)} samples, {site.cp_per_km:g} cp/km)"

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -142,3 +143,16 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
         )
         f.write("\n")
     return metrics
+
+
+def replay_to_folder(
+    dive_dir: str | os.PathLike[str], init: str, cp_per_km: float, out: str | os.PathLike[str]
+) -> dict[str, Any]:
+    """Read a dive, replay it with ``init`` ("dem" or "online") at ``cp_per_km`` and write the
+    result folder ``out``; returns its metrics. Top-level so a worker process can run it."""
+    from seaspline.dive import read_dive
+    from seaspline.pipeline import RunConfig, run_dive
+
+    dive = read_dive(dive_dir)
+    cfg = RunConfig(init="dem" if init == "dem" else "online", cp_per_km=cp_per_km)
+    return write_result(Path(out), dive, run_dive(dive, cfg))
