@@ -28,6 +28,8 @@ def test_bad_input_is_refused() -> None:
     lp.update(5.0, [1.0, 1.0, 1.0, 1.0])
     with pytest.raises(OutOfOrderTimeError, match="before the previous"):
         lp.update(4.0, [1.0, 1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="t_s must be finite"):
+        lp.update(float("nan"), [1.0, 1.0, 1.0, 1.0])
     with pytest.raises(ValueError, match="expected 4 ranges"):
         lp.update(6.0, [1.0, 1.0])
     with pytest.raises(ValueError, match="tau_s must be positive"):

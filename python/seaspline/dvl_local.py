@@ -42,6 +42,8 @@ class BeamRangeLowPass:
         r = np.asarray(ranges_m, dtype=float)
         if r.shape != self.ranges_m.shape:
             raise ValueError(f"expected {self.ranges_m.size} ranges, got shape {r.shape}")
+        if not math.isfinite(t_s):
+            raise ValueError(f"t_s must be finite, got {t_s}")
         if self.t_s is not None and t_s < self.t_s:
             raise OutOfOrderTimeError(f"t_s {t_s} is before the previous sample {self.t_s}")
         a = 1.0 if self.t_s is None else 1.0 - math.exp(-(t_s - self.t_s) / self.tau_s)
