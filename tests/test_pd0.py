@@ -130,3 +130,29 @@ def test_dead_reckoning_import_and_replay(tmp_path: Path) -> None:
     for peer in ("spline", "dvl_local", "flat"):
         assert m["prediction"][peer]["n"] > 1000
     assert m["smoothness"]["spline"]["p95_change_5s_deg"] < m["smoothness"]["dvl"]["p95_change_5s_deg"]
+
+
+def test_attitude_convention_is_rdi_instrument_to_earth() -> None:
+    # Teledyne's instrument-to-earth rotation M = H(heading) P(pitch) R(roll), written out as
+    # in "ADCP Coordinate Transformation" (instrument X starboard, Y forward (beam 3), Z up
+    # for a down-looking head), must equal the pipeline's body-to-world rotation with the body
+    # axes [forward, starboard, down].
+    from seaspline.frames import body_to_world
+
+    rng = np.random.default_rng(3)
+    for h, p, r in zip(
+        rng.uniform(0, 360, 20), rng.uniform(-30, 30, 20), rng.uniform(-30, 30, 20), strict=True
+    ):
+        ch, sh = np.cos(np.radians(h)), np.sin(np.radians(h))
+        cp, sp = np.cos(np.radians(p)), np.sin(np.radians(p))
+        cr, sr = np.cos(np.radians(r)), np.sin(np.radians(r))
+        m = np.array(
+            [
+                [ch * cr + sh * sp * sr, sh * cp, ch * sr - sh * sp * cr],
+                [-sh * cr + ch * sp * sr, ch * cp, -sh * sr - ch * sp * cr],
+                [-cp * sr, sp, cp * cr],
+            ]
+        )
+        inst_to_body = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        ours = np.asarray(body_to_world(h, p, r)).reshape(3, 3) @ inst_to_body
+        np.testing.assert_allclose(ours, m, atol=1e-12)
