@@ -156,3 +156,41 @@ def test_attitude_convention_is_rdi_instrument_to_earth() -> None:
         inst_to_body = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
         ours = np.asarray(body_to_world(h, p, r)).reshape(3, 3) @ inst_to_body
         np.testing.assert_allclose(ours, m, atol=1e-12)
+
+
+def test_beam_and_instrument_coordinates_dead_reckon_like_earth_coordinates() -> None:
+    # Bottom-track velocities of one motion, expressed in each RDI frame with Teledyne's own
+    # matrices (instrument-to-beam: b1 = a x + b z, b2 = -a x + b z, b3 = -a y + b z,
+    # b4 = a y + b z with a = sin, b = cos of the beam angle), must integrate to one track.
+    from seaspline.frames import body_to_world
+    from seaspline.pd0 import INSTRUMENT_TO_BODY, _dead_reckoning, rdi_beam_to_instrument
+
+    rng = np.random.default_rng(8)
+    n, angle = 200, 20.0
+    t = np.arange(n) * 0.5
+    heading, pitch, roll = rng.uniform(0, 360, n), rng.uniform(-15, 15, n), rng.uniform(-15, 15, n)
+    vehicle_en = np.column_stack(
+        [0.5 + 0.1 * np.sin(t / 9), 0.2 * np.cos(t / 5), 0.02 * rng.standard_normal(n)]
+    )
+    bottom_earth = -vehicle_en  # bottom track reports the bottom's velocity relative to the DVL
+    rot = np.einsum("nij,jk->nik", body_to_world(heading, pitch, roll), INSTRUMENT_TO_BODY)
+    bottom_inst = np.einsum("nji,nj->ni", rot, bottom_earth)  # M^T: earth -> instrument
+    sa, ca = np.sin(np.radians(angle)), np.cos(np.radians(angle))
+    i2b = np.array([[sa, 0, ca], [-sa, 0, ca], [0, -sa, ca], [0, sa, ca]])
+    beam = bottom_inst @ i2b.T
+    beam[::7, 2] = np.nan  # one beam lost: RDI's 3-beam solution
+    np.testing.assert_allclose(rdi_beam_to_instrument(beam, angle), bottom_inst, atol=1e-12)
+    keep = np.ones(n, dtype=bool)
+    tracks = {}
+    for coords, v in (("earth", bottom_earth), ("instrument", bottom_inst), ("beam", beam)):
+        d = {
+            "bt_velocity_m_s": np.column_stack([v, np.zeros(n)]) if v.shape[1] == 3 else v,
+            "heading_deg": heading,
+            "pitch_deg": pitch,
+            "roll_deg": roll,
+        }
+        fixed = {"coordinate_system": coords, "beam_angle_deg": angle, "convex": True}
+        tracks[coords] = _dead_reckoning(d, keep, t, fixed)
+    np.testing.assert_allclose(tracks["instrument"], tracks["earth"], atol=1e-9)
+    np.testing.assert_allclose(tracks["beam"], tracks["earth"], atol=1e-9)
+    assert np.abs(tracks["earth"][-1]).max() > 10.0  # it went somewhere

@@ -100,20 +100,54 @@ def _times(rtc: NDArray[np.int64]) -> F64:
     return out
 
 
-def _dead_reckoning(d: dict[str, Any], keep: NDArray[np.bool_], t: F64, coords: str) -> F64:
+#: Instrument axes (X starboard, Y forward = beam 3, Z up, down-looking head) in the body frame
+#: [forward, starboard, down]; with it ``body_to_world`` equals RDI's instrument-to-earth
+#: rotation H P R (tests/test_pd0.py).
+INSTRUMENT_TO_BODY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def rdi_beam_to_instrument(v_beam: F64, beam_angle_deg: float, convex: bool = True) -> F64:
+    """Instrument-frame velocities (n, 3) from 4-beam velocities (n, 4) with RDI's matrix
+    (X = c a (b1 - b2), Y = c a (b4 - b3), Z = b (b1 + b2 + b3 + b4), a = 1 / (2 sin theta),
+    b = 1 / (4 cos theta)). With one beam missing, RDI's 3-beam solution: the missing beam is
+    the value that makes the error velocity d (b1 + b2 - b3 - b4) zero. Two or more missing: NaN."""
+    t = math.radians(beam_angle_deg)
+    a, b, c = 1.0 / (2.0 * math.sin(t)), 1.0 / (4.0 * math.cos(t)), 1.0 if convex else -1.0
+    v = np.array(v_beam, dtype=float)
+    missing = ~np.isfinite(v)
+    one = missing.sum(axis=1) == 1
+    # Error velocity zero: b1 + b2 = b3 + b4.
+    sign = np.array([1.0, 1.0, -1.0, -1.0])
+    for i in np.where(one)[0]:
+        k = int(np.where(missing[i])[0][0])
+        others = np.nansum(sign * np.nan_to_num(v[i]))
+        v[i, k] = -others / sign[k]
+    m = np.array([[c * a, -c * a, 0.0, 0.0], [0.0, 0.0, -c * a, c * a], [b, b, b, b]])
+    return np.asarray(v @ m.T)
+
+
+def _dead_reckoning(d: dict[str, Any], keep: NDArray[np.bool_], t: F64, fixed: dict[str, Any]) -> F64:
     """East/north by integrating the vehicle velocity (minus the bottom-track velocity)."""
+    coords = fixed["coordinate_system"]
     v = np.asarray(d["bt_velocity_m_s"])[keep]
+    heading = np.asarray(d["heading_deg"])[keep]
     if coords == "earth":
         en = -v[:, :2]
     elif coords == "ship":
-        # Ship frame: X starboard, Y forward; rotate by heading.
-        h = np.radians(np.asarray(d["heading_deg"])[keep])
+        # Ship frame: X starboard, Y forward, levelled; rotate by heading.
+        h = np.radians(heading)
         x, y = -v[:, 0], -v[:, 1]
         en = np.column_stack([x * np.cos(h) + y * np.sin(h), -x * np.sin(h) + y * np.cos(h)])
-    else:
-        raise Pd0Error(
-            f"dead reckoning needs bottom-track velocity in earth or ship coordinates, got {coords}"
+    elif coords in ("instrument", "beam"):
+        inst = (
+            v[:, :3]
+            if coords == "instrument"
+            else rdi_beam_to_instrument(v, float(fixed["beam_angle_deg"]), bool(fixed["convex"]))
         )
+        rot = body_to_world(heading, np.asarray(d["pitch_deg"])[keep], np.asarray(d["roll_deg"])[keep])
+        en = -np.einsum("nij,jk,nk->ni", rot, INSTRUMENT_TO_BODY, inst)[:, :2]
+    else:
+        raise Pd0Error(f"dead reckoning: unknown bottom-track coordinate system {coords!r}")
     # Gaps (no bottom lock) hold the last good velocity.
     for i in range(len(en)):
         if not np.isfinite(en[i]).all():
@@ -153,7 +187,7 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
         source = "GPS (GGA), linearly interpolated between fixes"
     else:
         coords = d["fixed"]["coordinate_system"] if d["fixed"] else "unknown"
-        en = _dead_reckoning(d, keep, t, coords)
+        en = _dead_reckoning(d, keep, t, d["fixed"])
         east, north = en[:, 0], en[:, 1]
         source = f"dead reckoning of bottom-track velocity ({coords} coordinates)"
     samples = Samples(
