@@ -156,7 +156,6 @@ def _cmd_survey(args: argparse.Namespace) -> int:
             controller=cast(Controller, c),
             seed=args.seed,
             duration_s=args.duration_s,
-            cp_per_km=site.cp_per_km,
             dvl_tau_s=args.dvl_tau_s,
             gains=gains,
         )

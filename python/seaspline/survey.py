@@ -1,6 +1,7 @@
 """Closed-loop survey (paper sec. 4.1, table 1, figs. 2 and 14): the heading loop tracks a
-command from the spline, the DVL-local plane (low-passed) or the pilot, while depth/altitude
-are held and the pilot slews the vehicle along a route. The DVL beams turn with the vehicle,
+command from one of ``survey_controllers`` (the spline, the DVL-local plane filtered in the
+beam or the world frame, or the pilot), while depth/altitude are held and the pilot slews the
+vehicle along a route. The DVL beams turn with the vehicle,
 so a command derived from them feeds back on itself.
 
 Per step the camera (on a tilt unit at the vehicle, tilt from the controller) renders the truth
@@ -40,7 +41,8 @@ F64 = NDArray[np.float64]
 
 @dataclass
 class SurveyConfig:
-    """Closed-loop settings."""
+    """Closed-loop settings. The spline map's knots (its control points per km) are those of
+    the ``prior`` surface given to :func:`run_survey`."""
 
     controller: Controller = "spline"
     seed: int = 1
@@ -49,7 +51,6 @@ class SurveyConfig:
     substeps: int = 10
     speed_m_s: float = 0.2
     altitude_m: float = 3.0
-    cp_per_km: float = 50.0
     dvl_tau_s: float = 5.0
     min_slope_deg: float = 3.0
     nav_noise_m: float = 0.3
