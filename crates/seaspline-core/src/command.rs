@@ -58,6 +58,20 @@ pub fn orientation_gradients(n: &Vec3) -> ([f64; 3], [f64; 3]) {
     (dh, dt)
 }
 
+/// World points hit by the beams: position + range * unit(direction) for each range that is
+/// finite, positive and at most `max_range_m` (others are left out).
+pub fn beam_hits(position: &Vec3, directions: &[Vec3], ranges_m: &[f64], max_range_m: f64) -> Vec<Vec3> {
+    directions
+        .iter()
+        .zip(ranges_m)
+        .filter(|(_, &r)| r.is_finite() && r > 0.0 && r <= max_range_m)
+        .map(|(d, &r)| {
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            [position[0] + r * d[0] / l, position[1] + r * d[1] / l, position[2] + r * d[2] / l]
+        })
+        .collect()
+}
+
 /// Unit normal (oriented up) of the least-squares plane through `points` (at least 3, not
 /// collinear); `None` otherwise. Uses the smallest eigenvector of the 3x3 scatter matrix.
 pub fn plane_normal(points: &[Vec3]) -> Option<(Vec3, Vec3)> {

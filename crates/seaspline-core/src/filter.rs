@@ -499,15 +499,7 @@ impl SplineTerrainFilter {
     /// three beams with lock): the DVL sees a coherent bottom, so a disagreement with the map
     /// is the map's. Fish, grazing beams and bad attitude do not pass.
     fn ping_is_coherent(&self, position: &Vec3, directions: &[Vec3], ranges_m: &[f64]) -> bool {
-        let pts: Vec<Vec3> = directions
-            .iter()
-            .zip(ranges_m)
-            .filter(|(_, &r)| r.is_finite() && r > 0.0 && r <= self.config.max_range_m)
-            .map(|(d, &r)| {
-                let len = dot(d, d).sqrt();
-                [position[0] + r * d[0] / len, position[1] + r * d[1] / len, position[2] + r * d[2] / len]
-            })
-            .collect();
+        let pts = crate::command::beam_hits(position, directions, ranges_m, self.config.max_range_m);
         if pts.len() < 3 {
             return false;
         }

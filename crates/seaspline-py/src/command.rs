@@ -4,7 +4,7 @@
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
 use seaspline_core::command::{
-    orientation_from_normal, plane_normal, plane_surface, NormalLowPass, Orientation, SplineCommand,
+    beam_hits, orientation_from_normal, plane_normal, plane_surface, NormalLowPass, Orientation, SplineCommand,
 };
 
 use crate::convert::{as_vec3, require_finite, rows, vec3_arg, vector};
@@ -86,15 +86,7 @@ pub fn dvl_local_command(
     if r.len() != d.shape[0] {
         return Err(invalid("ranges_m", format!("expected {} ranges like directions, got {}", d.shape[0], r.len())));
     }
-    let hits: Vec<[f64; 3]> = as_vec3(&d.data)
-        .iter()
-        .zip(&r)
-        .filter(|(_, &rng)| rng.is_finite() && rng > 0.0)
-        .map(|(dir, &rng)| {
-            let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
-            [p[0] + rng * dir[0] / l, p[1] + rng * dir[1] / l, p[2] + rng * dir[2] / l]
-        })
-        .collect();
+    let hits = beam_hits(&p, &as_vec3(&d.data), &r, f64::INFINITY);
     let nan = f64::NAN;
     let mut cmd = SplineCommand {
         orientation: Orientation { heading_rad: nan, tilt_rad: nan, slope_rad: nan, heading_held: false },
