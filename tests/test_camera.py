@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from seaspline import HeightGrid
-from seaspline.camera import CameraConfig, CaptureTrigger, camera_rotation, coverage_m2, image_offset_px
+from seaspline.closedloop.camera import (
+    CameraConfig,
+    CaptureTrigger,
+    camera_rotation,
+    coverage_m2,
+    image_offset_px,
+)
 
 
 def flat_grid() -> HeightGrid:
@@ -65,8 +71,8 @@ def test_coverage_of_unit_squares() -> None:
 
 
 def test_tilt_for_heading_maximises_alignment_by_brute_force() -> None:
-    from seaspline.camera import tilt_for_heading_deg
-    from seaspline.metrics import angle_deg
+    from seaspline.closedloop.camera import tilt_for_heading_deg
+    from seaspline.replay.metrics import angle_deg
 
     rng = np.random.default_rng(5)
     tilts = np.linspace(0.0, 180.0, 180001)

@@ -117,13 +117,15 @@ def test_replay_in_a_worker_process_equals_the_replay_here(tmp_path: Path) -> No
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from seaspline.results import replay_to_folder
+    from seaspline.demo import replay_to_folder
+    from seaspline.replay.config import Init
 
     assert (
         main(["simulate", "--site", "clam-field-south", "--out", str(tmp_path / "d"), "--duration-s", "60"])
         == 0
     )
-    args = (tmp_path / "d", "online", 30.0)
+    init: Init = "online"
+    args = (tmp_path / "d", init, 30.0)
     with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
         there = pool.submit(replay_to_folder, *args, tmp_path / "there").result()
     here = replay_to_folder(*args, tmp_path / "here")

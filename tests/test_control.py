@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seaspline.control import HeadingPD, YawState, step_yaw, wrap_deg
+from seaspline.closedloop.control import HeadingPD, YawState, step_yaw
+from seaspline.frames import wrap_deg
 
 
 def run(command: float, start: float, seconds: float = 60.0, dt: float = 0.02) -> np.ndarray:
@@ -41,7 +42,7 @@ def test_wrap_across_north_turns_the_short_way() -> None:
 
 
 def test_torque_saturates_and_nan_holds() -> None:
-    from seaspline.control import PdGains
+    from seaspline.closedloop.control import PdGains
 
     stiff = HeadingPD(PdGains(kp_nm_per_deg=20.0))
     assert stiff.torque(90.0, YawState(0.0)) == stiff.params.max_torque_nm

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seaspline.dem import Dem, DemError, read_dem, utm_crs_for, write_dem
+from seaspline.errors import DemError
+from seaspline.io.dem import Dem, read_dem, utm_crs_for, write_dem
 
 
 def dem() -> Dem:

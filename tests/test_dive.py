@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seaspline.dive import DiveFormatError, DiveMeta, Samples, read_dive, write_dive
+from seaspline.errors import DiveFormatError
+from seaspline.io.dive import DiveMeta, Samples, read_dive, write_dive
 
 
 def small_dive(tmp_path: Path, n: int = 20) -> Path:
     rng = np.random.default_rng(0)
-    t = np.arange(n) * 0.2
+    t = np.arange(n, dtype=np.float64) * 0.2
     ranges = rng.uniform(2, 5, (n, 4))
     ranges[3, 1] = np.nan
     s = Samples(

@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from seaspline.dvl_local import BeamRangeLowPass, OutOfOrderTimeError
+import seaspline
+from seaspline.closedloop.dvl_local import BeamRangeLowPass
+from seaspline.errors import OutOfOrderTimeError
 
 
 def test_first_order_response_and_dropout_hold() -> None:
@@ -28,9 +30,9 @@ def test_bad_input_is_refused() -> None:
     lp.update(5.0, [1.0, 1.0, 1.0, 1.0])
     with pytest.raises(OutOfOrderTimeError, match="before the previous"):
         lp.update(4.0, [1.0, 1.0, 1.0, 1.0])
-    with pytest.raises(ValueError, match="t_s must be finite"):
+    with pytest.raises(seaspline.InvalidInputError, match="t_s must be finite"):
         lp.update(float("nan"), [1.0, 1.0, 1.0, 1.0])
-    with pytest.raises(ValueError, match="expected 4 ranges"):
+    with pytest.raises(seaspline.InvalidInputError, match="expected 4 ranges"):
         lp.update(6.0, [1.0, 1.0])
-    with pytest.raises(ValueError, match="tau_s must be positive"):
+    with pytest.raises(seaspline.InvalidInputError, match="tau_s must be positive"):
         BeamRangeLowPass(tau_s=0.0, n_beams=4)

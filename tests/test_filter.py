@@ -9,7 +9,8 @@ from scipy.interpolate import BSpline
 from scipy.stats import chi2
 
 import seaspline
-from seaspline.filter_io import FilterFileError, load_filter, save_filter
+from seaspline.errors import FilterFileError
+from seaspline.io.filter_file import load_filter, save_filter
 
 
 def plane_map(

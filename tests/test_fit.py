@@ -12,7 +12,7 @@ import seaspline
 
 
 def design(x: np.ndarray, t: np.ndarray, k: int) -> np.ndarray:
-    return BSpline.design_matrix(x, t, k).toarray()
+    return np.asarray(BSpline.design_matrix(x, t, k).toarray())
 
 
 def divided_second_difference(g: np.ndarray) -> np.ndarray:
@@ -56,7 +56,7 @@ def dense_reference(
     a = np.vstack([np.array(rows), sqrt_p])
     rhs = np.concatenate([np.array(z), np.zeros(nu * nv)])
     c, *_ = np.linalg.lstsq(a, rhs, rcond=None)
-    return c.reshape(nv, nu).T
+    return np.asarray(c.reshape(nv, nu).T)
 
 
 @pytest.mark.parametrize("hole_fraction", [0.0, 0.2, 0.6])

@@ -40,7 +40,7 @@ def test_planes_at_angles(rng: np.random.Generator, a: float, b: float) -> None:
 
 def test_paraboloid_to_a_millimetre(rng: np.random.Generator) -> None:
     def f(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return -10.0 + 0.01 * ((x - 20) ** 2 + (y - 20) ** 2)
+        return np.asarray(-10.0 + 0.01 * ((x - 20) ** 2 + (y - 20) ** 2))
 
     g, _, _ = grid_of(f, spacing=0.05)
     n = 300

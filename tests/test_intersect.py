@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from tests.surfaces import height_field_surface
 
 import seaspline
-from conftest import height_field_surface
 
 
 def plane_surface(a: float, b: float, c: float, width_m: float = 200.0) -> seaspline.SplineSurface:

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seaspline.dive import read_dive
-from seaspline.pd0 import Pd0Error, import_pd0, read_pd0_file
+from seaspline.errors import Pd0Error
+from seaspline.io.dive import read_dive
+from seaspline.io.pd0 import import_pd0, read_pd0_file
 
 DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
 PD0 = DATA / "pd0"
@@ -120,8 +121,8 @@ def test_gps_import_track_matches_the_fixes(tmp_path: Path) -> None:
 
 @needs_data
 def test_dead_reckoning_import_and_replay(tmp_path: Path) -> None:
-    from seaspline.pipeline import RunConfig, run_dive
-    from seaspline.results import write_result
+    from seaspline.io.results import write_result
+    from seaspline.replay.pipeline import RunConfig, run_dive
 
     summary = import_pd0(PD0 / "RDI_withBT.000", tmp_path / "wh")
     assert summary.position_source.startswith("dead reckoning")
@@ -163,11 +164,11 @@ def test_beam_and_instrument_coordinates_dead_reckon_like_earth_coordinates() ->
     # matrices (instrument-to-beam: b1 = a x + b z, b2 = -a x + b z, b3 = -a y + b z,
     # b4 = a y + b z with a = sin, b = cos of the beam angle), must integrate to one track.
     from seaspline.frames import body_to_world
-    from seaspline.pd0 import INSTRUMENT_TO_BODY, _dead_reckoning, rdi_beam_to_instrument
+    from seaspline.io.pd0 import INSTRUMENT_TO_BODY, _dead_reckoning, rdi_beam_to_instrument
 
     rng = np.random.default_rng(8)
     n, angle = 200, 20.0
-    t = np.arange(n) * 0.5
+    t = np.arange(n, dtype=np.float64) * 0.5
     heading, pitch, roll = rng.uniform(0, 360, n), rng.uniform(-15, 15, n), rng.uniform(-15, 15, n)
     vehicle_en = np.column_stack(
         [0.5 + 0.1 * np.sin(t / 9), 0.2 * np.cos(t / 5), 0.02 * rng.standard_normal(n)]

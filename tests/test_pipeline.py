@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seaspline.atomic import atomic_open
-from seaspline.dive import Dive, read_dive
-from seaspline.pipeline import PipelineError, RunConfig, run_dive
-from seaspline.results import command_columns, write_result
+from seaspline.io.atomic import atomic_open
+from seaspline.io.dive import Dive, read_dive
+from seaspline.io.results import command_columns, write_result
+from seaspline.replay.pipeline import PipelineError, RunConfig, run_dive
 from seaspline.sim import SimConfig, simulate_dive
 
 
@@ -27,7 +27,7 @@ def truncated(dive: Dive, n: int) -> Dive:
     s = dive.samples
     fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
     cut = {k: (v[:n] if v is not None else None) for k, v in fields.items()}
-    return Dive(dive.path, dive.meta, type(s)(**cut), dive.dem_path)
+    return Dive(dive.path, dive.meta, type(s)(**cut), dive.dem_path)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("init", ["dem", "online"])

@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
+from tests.surfaces import height_field_surface
 
 import seaspline
-from conftest import height_field_surface
 
 
 def brute_force(s: seaspline.SplineSurface, p: np.ndarray, m: int = 161) -> tuple[float, np.ndarray]:

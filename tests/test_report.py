@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seaspline.dive import read_dive
-from seaspline.pipeline import RunConfig, run_dive
-from seaspline.report import write_report
-from seaspline.results import write_result
+from seaspline.io.dive import read_dive
+from seaspline.io.results import write_result
+from seaspline.replay.pipeline import RunConfig, run_dive
+from seaspline.report.html import write_report
 from seaspline.sim import SimConfig, simulate_dive
 
 
@@ -24,7 +24,7 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
         simulate_dive(SimConfig(site="clam-field-south", duration_s=150.0, seed=2), root / "dive")
     )
     for init in ("dem", "online"):
-        write_result(root / init, dive, run_dive(dive, RunConfig(init=init, cp_per_km=30.0)))  # type: ignore[arg-type]
+        write_result(root / init, dive, run_dive(dive, RunConfig(init=init, cp_per_km=30.0)))
     return write_report([root / "dem", root / "online"], root / "out")
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from seaspline import HeightGrid
-from seaspline.dive import read_dive
 from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
+from seaspline.io.dive import read_dive
 from seaspline.sim import SimConfig, simulate_dive
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
 
@@ -18,7 +18,7 @@ from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
 def test_complementary_filter_beats_dead_reckoning_and_usbl() -> None:
     rng = np.random.default_rng(2)
     dt, n = 0.2, 5 * 3600 * 2  # two hours at 5 Hz
-    t = np.arange(n) * dt
+    t = np.arange(n, dtype=np.float64) * dt
     heading = np.cumsum(rng.normal(0, 0.01, n))
     vel = 0.2 * np.column_stack([np.sin(heading), np.cos(heading)])
     en = np.cumsum(vel, axis=0) * dt
@@ -88,7 +88,7 @@ def test_dive_has_dem_truth_and_pilot_columns(sim_dive: Path) -> None:
 
 
 def test_simulate_over_a_user_dem(tmp_path: Path) -> None:
-    from seaspline.dem import Dem, write_dem
+    from seaspline.io.dem import Dem, write_dem
 
     e = np.arange(0.0, 120.0, 2.0)
     n = np.arange(0.0, 100.0, 2.0)

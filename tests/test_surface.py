@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import NdBSpline
+from tests.surfaces import random_clamped_knots
 
 import seaspline
-from conftest import random_clamped_knots
 
 
 def random_surface(rng: np.random.Generator, degree: int) -> tuple[seaspline.SplineSurface, NdBSpline]:
@@ -28,7 +28,7 @@ def test_evaluation_and_all_derivatives_match_scipy(rng: np.random.Generator, de
     for _ in range(5):
         ours, theirs = random_surface(rng, degree)
         uv = rng.uniform(0, 1, size=(500, 2))
-        uv[:5] = [[0, 0], [1, 1], [0, 1], [1, 0], [0.5, 1]]
+        uv[:5] = np.array([[0, 0], [1, 1], [0, 1], [1, 0], [0.5, 1]])
         s = ours.evaluate(uv)
         scale = np.abs(theirs(uv)).max()
         np.testing.assert_allclose(s, theirs(uv), rtol=0, atol=1e-10 * scale)
@@ -73,7 +73,10 @@ def test_normals_are_unit_upward_and_orthogonal_to_tangents(rng: np.random.Gener
     _, su, sv, *_ = ours.derivatives(uv)
     np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
     assert np.all(n[:, 2] >= 0)
-    unit = lambda a: a / np.linalg.norm(a, axis=1, keepdims=True)  # noqa: E731
+
+    def unit(a: np.ndarray) -> np.ndarray:
+        return np.asarray(a / np.linalg.norm(a, axis=1, keepdims=True))
+
     assert np.abs(np.sum(n * unit(su), axis=1)).max() < 1e-10
     assert np.abs(np.sum(n * unit(sv), axis=1)).max() < 1e-10
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from seaspline import SplineSurface
-from seaspline.control import PdGains, body_frame_lowpass_critical_tau_s
+from seaspline.closedloop.control import PdGains, body_frame_lowpass_critical_tau_s
+from seaspline.closedloop.loop import SurveyConfig, run_survey
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.terrain import Terrain, procedural_terrain
-from seaspline.survey import SurveyConfig, run_survey
 
 
 def planar(azimuth_deg: float, slope_deg: float) -> Terrain:
@@ -32,7 +32,11 @@ def test_planar_slope_loop_converges_to_the_analytic_heading_and_tilt(controller
     flat_prior = prior_for(Terrain(wrong.east_m, wrong.north_m, wrong.smooth_m + 1.0, wrong.smooth_m + 1.0))
     # That prior is metres off over the route, so the map's prior sigma says so (the default,
     # 1 m, describes a good multibeam DEM).
-    cfg = SurveyConfig(controller=controller, duration_s=240.0, sigma_z_m=5.0)  # type: ignore[arg-type]
+    cfg = SurveyConfig(
+        controller=controller,  # type: ignore[arg-type]
+        duration_s=240.0,
+        filter_overrides={"sigma_z_m": 5.0},
+    )
     out = run_survey(cfg, t, [(30.0, 30.0), (90.0, 40.0), (90.0, 90.0)], flat_prior)
     s = out["series"]
     late = s["t_s"] > 150.0
@@ -72,7 +76,7 @@ def test_beam_frame_lowpass_loop_oscillates_beyond_the_routh_hurwitz_tau(tau_fac
     p2p = {}
     for c in ("dvl", "dvl-world"):
         cfg = SurveyConfig(
-            controller=c,  # type: ignore[arg-type]
+            controller=c,
             duration_s=400.0,
             gains=gains,
             dvl_tau_s=tau_factor * tau_c,

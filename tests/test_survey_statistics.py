@@ -1,4 +1,4 @@
-"""The paper's claim in closed loop (issue 6): on soquel-4, images captured while the heading
+"""The paper's claim in closed loop: on soquel-4, images captured while the heading
 loop tracks the spline command meet the terrain more squarely than with the DVL-local
 command, over independent seeds (terrain rocks, sensor noise and navigation all redrawn)."""
 
@@ -7,7 +7,6 @@ from __future__ import annotations
 import multiprocessing
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 from scipy.stats import ttest_rel
 
 SEEDS = (5, 6, 7, 8, 9, 10)
@@ -16,22 +15,19 @@ CONTROLLERS = ("spline", "dvl", "dvl-world")
 
 def captured_incidence(seed: int) -> dict[str, list[float]]:
     """Per-image incidence (deg) of a 300 s soquel-4 survey for each controller."""
-    from seaspline import SplineSurface
-    from seaspline.camera import CameraConfig
-    from seaspline.sim.survey import SITE_LAYOUT
-    from seaspline.sim.terrain import apriori_blur_m, procedural_terrain
-    from seaspline.sites import get_site
-    from seaspline.survey import SurveyConfig, run_survey
+    from seaspline.closedloop.camera import CameraConfig
+    from seaspline.closedloop.loop import SurveyConfig, run_survey
+    from seaspline.sim.prior import apriori_blur_m, apriori_surface
+    from seaspline.sim.sites import get_site
+    from seaspline.sim.terrain import procedural_terrain
 
     site = get_site("soquel-4")
-    extent, route = SITE_LAYOUT[site.name]
-    terrain = procedural_terrain(site.name, extent, 0.25, np.random.default_rng(seed))
-    dem = gaussian_filter(terrain.smooth_m, apriori_blur_m(site.name, site.dem_resolution_m) / 0.25)
-    prior = SplineSurface.fit_dem(terrain.east_m[::8], terrain.north_m[::8], dem[::8, ::8], site.cp_per_km)
+    terrain = procedural_terrain(site.name, site.extent_m, 0.25, np.random.default_rng(seed))
+    prior = apriori_surface(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.cp_per_km)
     out = {}
     for c in CONTROLLERS:
         cfg = SurveyConfig(controller=c, seed=seed, duration_s=300.0)  # type: ignore[arg-type]
-        res = run_survey(cfg, terrain, list(route), prior, camera=CameraConfig(width=80, height=60))
+        res = run_survey(cfg, terrain, list(site.waypoints), prior, camera=CameraConfig(width=80, height=60))
         out[c] = [k.incidence_deg for k in res["captures"] if np.isfinite(k.incidence_deg)]
     return out
 

@@ -1,7 +1,14 @@
 """seaspline: keep a survey camera perpendicular to non-planar seafloor.
 
-The numerical core lives in Rust (``seaspline._core``); this package re-exports it and adds
-file formats, the command line and benchmarks.
+The numerical core is Rust (``seaspline._core``: spline surfaces, projection, the spline
+Kalman filter, the orientation command); this package re-exports it and adds file formats
+(:mod:`seaspline.io`), the causal replay (:mod:`seaspline.replay`), the closed-loop survey
+(:mod:`seaspline.closedloop`), the simulator (:mod:`seaspline.sim`), reports
+(:mod:`seaspline.report`) and the command line (:mod:`seaspline.cli`). docs/architecture.md
+walks from a DVL ping to a heading command.
+
+``BEAM_USED``, ``BEAM_SKIPPED``, ``BEAM_REJECTED`` and ``BEAM_PROJECTION_FAILED`` are the
+per-beam status codes of ``UpdateReport.status`` (0-3); ``__version__`` is the package version.
 """
 
 from seaspline._core import (
@@ -10,16 +17,10 @@ from seaspline._core import (
     BEAM_SKIPPED,
     BEAM_USED,
     Command,
-    DomainError,
-    FilterError,
-    FitError,
     HeightGrid,
     IntersectionResult,
-    InvalidInputError,
-    KnotVectorError,
     NormalLowPass,
     ProjectionResult,
-    SeasplineError,
     SplineSurface,
     SplineTerrainFilter,
     UpdateReport,
@@ -31,6 +32,30 @@ from seaspline._core import (
     n_ctrl_for_extent,
     plane_spline,
 )
+from seaspline.closedloop.loop import SurveyConfig, run_survey
+from seaspline.errors import (
+    DemError,
+    DiveFormatError,
+    DomainError,
+    FilterError,
+    FilterFileError,
+    FitError,
+    InvalidInputError,
+    KnotVectorError,
+    OutOfOrderTimeError,
+    Pd0Error,
+    PipelineError,
+    ReportError,
+    SeasplineError,
+    SettingsError,
+    UnknownSiteError,
+)
+from seaspline.io.dive import Dive, read_dive, write_dive
+from seaspline.io.filter_file import load_filter, save_filter
+from seaspline.replay.config import RunConfig
+from seaspline.replay.pipeline import RunResult, run_dive
+from seaspline.settings import FilterSettings
+from seaspline.sim.dive import SimConfig, simulate_dive
 
 __all__ = [
     "BEAM_PROJECTION_FAILED",
@@ -38,24 +63,46 @@ __all__ = [
     "BEAM_SKIPPED",
     "BEAM_USED",
     "Command",
+    "DemError",
+    "Dive",
+    "DiveFormatError",
     "DomainError",
     "FilterError",
+    "FilterFileError",
+    "FilterSettings",
     "FitError",
     "HeightGrid",
     "IntersectionResult",
     "InvalidInputError",
     "KnotVectorError",
     "NormalLowPass",
+    "OutOfOrderTimeError",
+    "Pd0Error",
+    "PipelineError",
     "ProjectionResult",
+    "ReportError",
+    "RunConfig",
+    "RunResult",
     "SeasplineError",
+    "SettingsError",
+    "SimConfig",
     "SplineSurface",
     "SplineTerrainFilter",
+    "SurveyConfig",
+    "UnknownSiteError",
     "UpdateReport",
     "__version__",
     "clamped_uniform_knots",
     "dvl_local_command",
     "fit_plane",
     "greville_abscissae",
+    "load_filter",
     "n_ctrl_for_extent",
     "plane_spline",
+    "read_dive",
+    "run_dive",
+    "run_survey",
+    "save_filter",
+    "simulate_dive",
+    "write_dive",
 ]

@@ -9,6 +9,9 @@ down. Angles are degrees at this boundary and radians inside the core.
 
 from __future__ import annotations
 
+import math
+from typing import Any, overload
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -61,8 +64,14 @@ def lever_arm_world(
     return np.asarray(np.einsum("nij,j->ni", rot, np.asarray(offset_body_m, dtype=float)))
 
 
-def wrap_deg(angle_deg: ArrayLike) -> F64:
-    """Wrap to [-180, 180) degrees."""
+@overload
+def wrap_deg(angle_deg: float) -> float: ...
+@overload
+def wrap_deg(angle_deg: NDArray[np.floating[Any]] | list[float]) -> F64: ...
+def wrap_deg(angle_deg: float | NDArray[np.floating[Any]] | list[float]) -> float | F64:
+    """Wrap to [-180, 180) degrees: a float for a scalar, an array for an array."""
+    if isinstance(angle_deg, int | float):
+        return (angle_deg + 180.0) % 360.0 - 180.0
     a = np.asarray(angle_deg, dtype=float)
     return np.asarray((a + 180.0) % 360.0 - 180.0)
 
@@ -70,3 +79,27 @@ def wrap_deg(angle_deg: ArrayLike) -> F64:
 def heading_from_vector(east: ArrayLike, north: ArrayLike) -> F64:
     """Compass bearing in [0, 360) degrees of a horizontal vector."""
     return np.asarray(np.degrees(np.arctan2(np.asarray(east, float), np.asarray(north, float))) % 360.0)
+
+
+def heading_from_normal(normal: ArrayLike) -> F64:
+    """Compass heading (deg, [0, 360)) that faces uphill on terrain with upward unit normal
+    ``normal`` (..., 3): the bearing of the camera axis -n's horizontal part. The Rust core's
+    ``orientation_from_normal`` uses the same convention."""
+    n = np.asarray(normal, dtype=float)
+    return heading_from_vector(-n[..., 0], -n[..., 1])
+
+
+@overload
+def camera_axis(heading_deg: float, tilt_deg: float) -> F64: ...
+@overload
+def camera_axis(heading_deg: NDArray[np.floating[Any]], tilt_deg: NDArray[np.floating[Any]]) -> F64: ...
+def camera_axis(
+    heading_deg: float | NDArray[np.floating[Any]], tilt_deg: float | NDArray[np.floating[Any]]
+) -> F64:
+    """Unit camera axis ENU of a camera facing compass ``heading_deg`` and depressed
+    ``tilt_deg`` below the horizontal: (3,) for scalars, (n, 3) for arrays (n,)."""
+    if isinstance(heading_deg, int | float) and isinstance(tilt_deg, int | float):
+        h, t = math.radians(heading_deg), math.radians(tilt_deg)
+        return np.array([math.sin(h) * math.cos(t), math.cos(h) * math.cos(t), -math.sin(t)])
+    hr, tr = np.radians(heading_deg), np.radians(tilt_deg)
+    return np.column_stack([np.sin(hr) * np.cos(tr), np.cos(hr) * np.cos(tr), -np.sin(tr)])

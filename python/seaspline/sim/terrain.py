@@ -11,7 +11,8 @@ from numpy.typing import NDArray
 from scipy.interpolate import RectBivariateSpline
 from scipy.ndimage import gaussian_filter, map_coordinates
 
-from seaspline.dem import Dem
+from seaspline.errors import UnknownSiteError
+from seaspline.io.dem import Dem
 
 F64 = NDArray[np.float64]
 
@@ -54,7 +55,7 @@ def large_scale(site: str, e: F64, n: F64) -> F64:
         z -= 0.3 * _relu(nn - 150.0 - 0.3 * (ee - 100.0))
         z += 0.25 * _relu(90.0 - ee)
         return np.asarray(z)
-    raise ValueError(f"no procedural terrain for site {site!r}")
+    raise UnknownSiteError(f"no procedural terrain for site {site!r}")
 
 
 @dataclass(frozen=True)
@@ -150,9 +151,3 @@ def terrain_from_dem(dem: Dem, spacing_m: float, rng: np.random.Generator) -> Te
     nf = np.arange(n[0], n[-1] + spacing_m / 2, spacing_m)
     smooth = spline(nf, ef)
     return Terrain(ef, nf, add_relief(smooth, spacing_m, rng), smooth)
-
-
-def apriori_blur_m(site: str, dem_resolution_m: float) -> float:
-    """Low-pass width of a site's a-priori DEM: soquel-4's 1 m DEM smooths its corners away
-    (paper sec. 4.1), so it is blurred over 12 m; otherwise over one DEM cell."""
-    return 12.0 if site == "soquel-4" else dem_resolution_m

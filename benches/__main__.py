@@ -1,0 +1,27 @@
+"""``python -m benches {surface}``: run a benchmark suite and print ratios."""
+
+from __future__ import annotations
+
+import argparse
+
+from benches import filter as filter_bench
+from benches import simulate as simulate_bench
+from benches import surface
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
+    parser.add_argument(
+        "suite", choices=["surface", "filter", "simulate"], help="which benchmark suite to run"
+    )
+    args = parser.parse_args()
+    if args.suite == "surface":
+        surface.main()
+    elif args.suite == "filter":
+        filter_bench.main()
+    elif args.suite == "simulate":
+        simulate_bench.main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,4 +1,0 @@
-"""Benchmarks (not tests): ``python -m seaspline.bench surface``.
-
-Each benchmark times seaspline and a peer in the same process and prints medians and ratios.
-"""

@@ -1,0 +1,187 @@
+"""The command line's commands: one typed function per subcommand, called by
+:mod:`seaspline.cli.parser` with the parsed arguments. Each validates its arguments, calls
+the library and prints a short summary; the work lives in the library. Bad input raises a
+:class:`~seaspline.errors.SeasplineError` (or ``OSError``), which the parser turns into one
+line on stderr and exit status 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, cast
+
+from seaspline.cli.progress import stage_progress
+from seaspline.errors import SettingsError
+from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
+
+
+def _fmt1(x: object) -> str:
+    return f"{x:.1f}" if isinstance(x, float) else "-"
+
+
+def sites() -> int:
+    """List the built-in sites, one line each."""
+    width = max(len(n) for n in SITES)
+    for site in SITES.values():
+        mark = " (default)" if site.name == DEFAULT_SITE else ""
+        print(f"{site.name:<{width}}  {site.summary}{mark}")
+    return 0
+
+
+def simulate(site: str | None, terrain: str | None, out: str, seed: int, duration_s: float) -> int:
+    """Simulate a pilot-driven survey into the dive folder ``out``."""
+    from seaspline.sim.dive import SimConfig, simulate_dive
+
+    if site is None and terrain is None:
+        raise SettingsError("give --site NAME or --terrain FILE")
+    if site is not None:
+        get_site(site)
+    if not duration_s > 0:
+        raise SettingsError(f"--duration-s must be positive, got {duration_s}")
+    cfg = SimConfig(site=site or DEFAULT_SITE, seed=seed, duration_s=duration_s)
+    with stage_progress("simulating") as report:
+        path = simulate_dive(cfg, out, terrain_file=terrain, progress=report)
+    print(f"dive written to {path}")
+    return 0
+
+
+def run(
+    dive: str,
+    out: str,
+    dem: str | None,
+    cp_per_km: float | None,
+    init: str,
+    set: list[str] | None,
+    site_box: list[float] | None,
+) -> int:
+    """Replay a dive causally and write the result folder ``out``."""
+    from seaspline.io.dive import read_dive
+    from seaspline.io.results import write_result
+    from seaspline.replay.config import Init, RunConfig, with_settings
+    from seaspline.replay.pipeline import run_dive
+
+    d = read_dive(dive)
+    box = (site_box[0], site_box[1], site_box[2], site_box[3]) if site_box else None
+    if box is not None and not (box[2] > box[0] and box[3] > box[1]):
+        raise SettingsError(f"--site-box must be E0 N0 E1 N1 with E1 > E0 and N1 > N0, got {site_box}")
+    site_cp = SITES[d.meta.site].cp_per_km if d.meta.site in SITES else 50.0
+    cfg = with_settings(
+        RunConfig(init=cast(Init, init), cp_per_km=cp_per_km or site_cp, site_box_m=box), set or []
+    )
+    if not cfg.cp_per_km > 0:
+        raise SettingsError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
+    with stage_progress(f"replaying {d.path.name}") as report:
+        result = run_dive(d, cfg, dem_path=Path(dem) if dem else None, progress=report)
+    metrics = write_result(Path(out), d, result)
+    sm = metrics["smoothness"]
+    print(
+        f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands; "
+        f"p95 heading change in 5 s: spline {sm['spline']['p95_change_5s_deg']:.1f} deg, "
+        f"DVL-local {sm['dvl']['p95_change_5s_deg']:.1f} deg"
+    )
+    return 0
+
+
+def report(results: list[str], out: str | None) -> int:
+    """Write figures and report.html for result folders of one dive."""
+    from seaspline.report.html import write_report
+
+    path = write_report([Path(p) for p in results], Path(out) if out else None)
+    print(f"report written to {path}")
+    return 0
+
+
+def import_log(format: str, file: str, out: str) -> int:
+    """Import a vendor log (``format`` "pd0") as the dive folder ``out``."""
+    from seaspline.io.pd0 import import_pd0
+
+    summary = import_pd0(file, out)
+    for line in summary.lines():
+        print(line)
+    print(f"dive written to {out}")
+    return 0
+
+
+def survey(
+    site: str,
+    controller: str,
+    out: str,
+    seed: int,
+    duration_s: float,
+    kp: float | None,
+    kd: float | None,
+    dvl_tau_s: float,
+) -> int:
+    """Fly the closed-loop survey on a built-in site and compare the controllers."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from seaspline.closedloop.camera import CameraConfig
+    from seaspline.closedloop.control import PdGains
+    from seaspline.closedloop.controllers import CONTROLLERS, Controller
+    from seaspline.closedloop.loop import SurveyConfig, survey_site
+    from seaspline.closedloop.outputs import METRIC_KEYS
+
+    s = get_site(site)
+    if not duration_s > 0:
+        raise SettingsError(f"--duration-s must be positive, got {duration_s}")
+    default_gains = PdGains()
+    gains = PdGains(
+        kp if kp is not None else default_gains.kp_nm_per_deg,
+        kd if kd is not None else default_gains.kd_nm_per_deg_s,
+    )
+    if not (gains.kp_nm_per_deg > 0 and gains.kd_nm_per_deg_s >= 0 and dvl_tau_s > 0):
+        raise SettingsError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {dvl_tau_s}")
+    controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
+    cfg = SurveyConfig(seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains)
+    done = survey_site(s.name, controllers, Path(out), cfg, CameraConfig(), progress=stage_progress)
+    table = Table(title=f"closed-loop survey: {s.name}, {duration_s:g} s")
+    table.add_column("metric")
+    for c in controllers:
+        table.add_column(c, justify="right")
+    for k in METRIC_KEYS:
+        values: list[Any] = [done.metrics[c].get(k) for c in controllers]
+        table.add_row(k, *[_fmt1(v) if isinstance(v, float) else str(v) for v in values])
+    Console().print(table)
+    print(f"report: {done.page}")
+    return 0
+
+
+def demo(site: str, out: str) -> int:
+    """Simulate the site, replay it with both initialisations, print the table, write the report."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from seaspline.demo import run_demo
+
+    s = get_site(site)
+    done = run_demo(s.name, Path(out), progress=stage_progress)
+    table = Table(title=f"seaspline demo: {s.name} ({done.samples} samples, {s.cp_per_km:g} cp/km)")
+    for col in (
+        "command",
+        "p95 |dheading| in 5 s",
+        "max |dheading| in 5 s",
+        "perp. 2 m median",
+        "perp. 10 m median",
+    ):
+        table.add_column(col, justify="right")
+    rows = [
+        ("spline, DEM init", done.metrics["dem"], "spline"),
+        ("spline, online init", done.metrics["online"], "spline"),
+        ("DVL-local", done.metrics["dem"], "dvl"),
+        ("DVL-local low-passed", done.metrics["dem"], "dvl_lowpass"),
+        ("pilot", done.metrics["dem"], "pilot"),
+    ]
+    for label, m, key in rows:
+        sm = m["smoothness"].get(key, {})
+        perp = m.get("truth", {}).get("perpendicularity_deg", {})
+        table.add_row(
+            label,
+            _fmt1(sm.get("p95_change_5s_deg")),
+            _fmt1(sm.get("max_change_5s_deg")),
+            _fmt1(perp.get("within_2m", {}).get(key, {}).get("median")),
+            _fmt1(perp.get("within_10m", {}).get(key, {}).get("median")),
+        )
+    Console().print(table)
+    print("(all angles in degrees)")
+    print(f"report: {done.page}")
+    return 0

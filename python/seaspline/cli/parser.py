@@ -1,0 +1,183 @@
+"""The ``seaspline`` argument parser: every subcommand with ``--help`` and an example. The
+commands themselves are the typed functions of :mod:`seaspline.cli.commands`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from seaspline import __version__
+from seaspline.cli import commands
+from seaspline.errors import SeasplineError
+from seaspline.sim.sites import DEFAULT_SITE, SITES
+
+EPILOG = """\
+examples:
+  seaspline demo                                   simulate, run both initialisations, report
+  seaspline sites                                  list the built-in survey sites
+  seaspline simulate --site soquel-4 --out dive1   simulate a 30-minute survey
+  seaspline run dive1 --out result1                replay a dive causally
+  seaspline report result1                         figures and report.html
+  seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
+  seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
+"""
+
+
+def _sub(
+    sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_: str, example: str
+) -> argparse.ArgumentParser:
+    return sub.add_parser(
+        name,
+        help=help_,
+        description=help_[0].upper() + help_[1:] + ".",
+        epilog=f"example:\n  {example}\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="seaspline",
+        description="Keep a survey camera perpendicular to non-planar seafloor "
+        "(B-spline terrain from DVL ranges).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"seaspline {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    p_sites = _sub(sub, "sites", "list the built-in survey sites, one line each", "seaspline sites")
+    p_sites.set_defaults(func=commands.sites)
+    p_sim = _sub(
+        sub,
+        "simulate",
+        "simulate a pilot-driven survey over real or procedural terrain",
+        "seaspline simulate --site soquel-4 --out dive1 --seed 2 --duration-s 600",
+    )
+    src = p_sim.add_mutually_exclusive_group()
+    src.add_argument("--site", help=f"built-in site ({', '.join(SITES)})")
+    src.add_argument("--terrain", metavar="FILE", help="any GDAL-readable DEM to use as the truth terrain")
+    p_sim.add_argument("--out", required=True, metavar="DIR", help="dive folder to write")
+    p_sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p_sim.add_argument(
+        "--duration-s", type=float, default=1800.0, help="dive length in seconds (default 1800)"
+    )
+    p_sim.set_defaults(func=commands.simulate)
+    p_run = _sub(
+        sub,
+        "run",
+        "replay a dive causally and write commands, map and metrics",
+        "seaspline run dive1 --out result1 --init online --cp-per-km 50",
+    )
+    p_run.add_argument("dive", help="dive folder (dive.json + samples.csv)")
+    p_run.add_argument("--out", required=True, metavar="RESULT", help="result folder to write")
+    p_run.add_argument("--dem", metavar="FILE", help="a-priori DEM (default: dem.tif/dem.asc in the dive)")
+    p_run.add_argument("--cp-per-km", type=float, help="control points per km (default: the site's, else 50)")
+    p_run.add_argument(
+        "--init", choices=["dem", "online"], default="dem", help="initialisation (default dem)"
+    )
+    p_run.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="change a filter or pipeline setting, repeatable, e.g. --set sigma_z_m=1 "
+        "--set vertical_sigma_m=0.1 (names: docs/decisions.md, seaspline.pipeline.TUNABLE)",
+    )
+    p_run.add_argument(
+        "--site-box",
+        type=float,
+        nargs=4,
+        metavar=("E0", "N0", "E1", "N1"),
+        help="spline extent in metres (default: dive.json, DEM extent, or 250 m around start)",
+    )
+    p_run.set_defaults(func=commands.run)
+    p_imp = _sub(
+        sub,
+        "import",
+        "import a vendor log as a dive folder (format: pd0 = Teledyne RDI PD0)",
+        "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1",
+    )
+    p_imp.add_argument("format", choices=["pd0"], help="log format")
+    p_imp.add_argument("file", help="the log file")
+    p_imp.add_argument("--out", required=True, metavar="DIVE", help="dive folder to write")
+    p_imp.set_defaults(func=commands.import_log)
+    p_srv = _sub(
+        sub,
+        "survey",
+        "closed-loop survey: heading loop, camera and image capture on a built-in site",
+        "seaspline survey --site soquel-4 --controller all --out survey1 --duration-s 600",
+    )
+    p_srv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_srv.add_argument(
+        "--controller",
+        choices=["spline", "dvl", "dvl-world", "pilot", "all"],
+        default="all",
+        help="heading command source: spline (the paper's method), dvl (DVL-local plane of "
+        "low-passed beam ranges, the paper's fig. 2 baseline), dvl-world (DVL-local normal "
+        "low-passed in the world frame), pilot; default all, side by side",
+    )
+    p_srv.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p_srv.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p_srv.add_argument(
+        "--duration-s", type=float, default=600.0, help="survey length in seconds (default 600)"
+    )
+    p_srv.add_argument(
+        "--kp", type=float, default=None, help="heading PD proportional gain, N m per deg (default 2.4)"
+    )
+    p_srv.add_argument(
+        "--kd",
+        type=float,
+        default=None,
+        help="heading PD derivative gain, N m per deg/s (default 12; with --kd 0 the dvl loop "
+        "oscillates as in paper fig. 2)",
+    )
+    p_srv.add_argument(
+        "--dvl-tau-s", type=float, default=5.0, help="DVL-local low-pass time constant, s (default 5)"
+    )
+    p_srv.set_defaults(func=commands.survey)
+    p_rep = _sub(
+        sub,
+        "report",
+        "figures (PNG) and a self-contained report.html for result folders",
+        "seaspline report result1 result2 --out report",
+    )
+    p_rep.add_argument("results", nargs="+", metavar="RESULT", help="result folders of the same dive")
+    p_rep.add_argument("--out", metavar="DIR", help="where to write (default: the first result folder)")
+    p_rep.set_defaults(func=commands.report)
+    p_demo = _sub(
+        sub,
+        "demo",
+        "simulate the default site, run both initialisations, write the report",
+        "seaspline demo --site clam-field-south --out demo-out",
+    )
+    p_demo.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_demo.add_argument(
+        "--out", default="seaspline-demo", metavar="DIR", help="output folder (default seaspline-demo)"
+    )
+    p_demo.set_defaults(func=commands.demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit status (0 ok, 2 bad input, 130 interrupted)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[..., int] | None = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 0
+    kwargs = {k: v for k, v in vars(args).items() if k not in ("func", "command")}
+    try:
+        return func(**kwargs)
+    except (SeasplineError, OSError) as exc:
+        # The project's own errors and file-system errors are the user's to fix; anything
+        # else is a bug and keeps its traceback.
+        print(f"seaspline {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"seaspline {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""The heading-command sources of the closed-loop survey (``--controller``), one class each.
+
+Every step a source sees what the vehicle knows (navigated position, beam directions from its
+AHRS, DVL ranges, its own heading) and returns the heading command and its estimate of the
+terrain normal, from which the camera tilt follows; ``None`` for the normal means the tilt
+unit holds. Only the pilot (an oracle, not a peer) sees the true terrain.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline._core import NormalLowPass, SplineSurface, SplineTerrainFilter, dvl_local_command
+from seaspline.closedloop.dvl_local import BeamRangeLowPass
+from seaspline.errors import SettingsError
+from seaspline.frames import heading_from_normal, heading_from_vector, wrap_deg
+from seaspline.settings import FilterSettings
+
+F64 = NDArray[np.float64]
+Controller = Literal["spline", "dvl", "dvl-world", "pilot"]
+#: What each controller steers by.
+CONTROLLERS: dict[str, str] = {
+    "spline": "the spline map's normal at the vehicle's projection (the paper's method)",
+    "dvl": "the DVL-local plane of per-beam low-passed ranges (the paper's fig. 2 baseline; feeds back)",
+    "dvl-world": "the DVL-local plane's normal low-passed in the world frame (does not feed back)",
+    "pilot": "a pilot pointing uphill on the true terrain, with lag",
+}
+
+
+@dataclass
+class Observation:
+    """One step's inputs: time (s), navigated DVL position (3,) ENU m, believed beam
+    directions (k, 3), ranges (k,) m, vehicle heading (deg), the previous command (deg), and
+    the true terrain gradient (d up / d east, d up / d north) for the pilot only."""
+
+    t_s: float
+    nav_m: F64
+    directions: F64
+    ranges_m: F64
+    heading_deg: float
+    held_deg: float
+    true_gradient: tuple[float, float]
+
+
+class CommandSource(Protocol):
+    def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
+        """(heading command deg, terrain normal estimate (3,) or None)."""
+        ...
+
+
+class SplineSource:
+    """The paper's method: the spline Kalman filter's map, projected at the vehicle."""
+
+    def __init__(self, f: SplineTerrainFilter, min_slope_deg: float) -> None:
+        self.f, self.min_slope_deg, self.started = f, min_slope_deg, False
+
+    def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
+        if self.started:
+            self.f.predict(dt_s)
+        self.started = True
+        self.f.update(obs.nav_m, obs.directions, obs.ranges_m)
+        cmd = self.f.command(obs.nav_m, obs.heading_deg, self.min_slope_deg)
+        return (cmd.heading_deg, cmd.normal) if cmd.valid else (obs.held_deg, None)
+
+
+class DvlBeamSource:
+    """The paper's baseline: ranges low-passed per beam, plane with the current beams."""
+
+    def __init__(self, tau_s: float, n_beams: int, min_slope_deg: float) -> None:
+        self.lowpass, self.min_slope_deg = BeamRangeLowPass(tau_s, n_beams), min_slope_deg
+
+    def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
+        ranges = self.lowpass.update(obs.t_s, obs.ranges_m)
+        c = dvl_local_command(obs.nav_m, obs.directions, ranges, self.min_slope_deg, obs.held_deg)
+        return (c.heading_deg, c.normal) if c.valid else (obs.held_deg, None)
+
+
+class DvlWorldSource:
+    """Each ping's DVL-local plane normal, low-passed in the world frame."""
+
+    def __init__(self, tau_s: float, min_slope_deg: float) -> None:
+        self.lowpass, self.min_slope_deg = NormalLowPass(tau_s), min_slope_deg
+
+    def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
+        c = dvl_local_command(obs.nav_m, obs.directions, obs.ranges_m, self.min_slope_deg, obs.held_deg)
+        if not c.valid:
+            return obs.held_deg, None
+        normal = self.lowpass.update(obs.t_s, c.normal)
+        slope_deg = math.degrees(math.acos(min(1.0, float(normal[2]))))
+        if slope_deg < self.min_slope_deg:
+            return obs.held_deg, normal
+        return float(heading_from_normal(normal)), normal
+
+
+class PilotSource:
+    """A pilot turning uphill on the true terrain with a first-order lag (travel heading held
+    on slopes below ``min_slope_deg``)."""
+
+    def __init__(self, start_heading_deg: float, lag_s: float, min_slope_deg: float) -> None:
+        self.heading_deg, self.lag_s, self.min_slope_deg = start_heading_deg, lag_s, min_slope_deg
+
+    def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
+        gx, gy = obs.true_gradient
+        slope_deg = math.degrees(math.atan(math.hypot(gx, gy)))
+        target = float(heading_from_vector(gx, gy)) if slope_deg > self.min_slope_deg else self.heading_deg
+        self.heading_deg += (1 - math.exp(-dt_s / self.lag_s)) * wrap_deg(target - self.heading_deg)
+        normal = np.array([-gx, -gy, 1.0]) / math.sqrt(1.0 + gx * gx + gy * gy)
+        return self.heading_deg % 360.0, normal
+
+
+def make_source(
+    controller: str,
+    prior: SplineSurface,
+    filter_settings: FilterSettings,
+    tau_s: float,
+    min_slope_deg: float,
+    pilot_lag_s: float,
+    start_heading_deg: float,
+) -> CommandSource:
+    """The command source named ``controller`` (a key of :data:`CONTROLLERS`)."""
+    if controller == "spline":
+        return SplineSource(SplineTerrainFilter(prior, **filter_settings.as_dict()), min_slope_deg)
+    if controller == "dvl":
+        return DvlBeamSource(tau_s, 4, min_slope_deg)
+    if controller == "dvl-world":
+        return DvlWorldSource(tau_s, min_slope_deg)
+    if controller == "pilot":
+        return PilotSource(start_heading_deg, pilot_lag_s, min_slope_deg)
+    raise SettingsError(f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}")

@@ -1,0 +1,292 @@
+"""Closed-loop survey (paper sec. 4.1, table 1, figs. 2 and 14): the heading loop tracks a
+command from one of ``survey_controllers`` (the spline, the DVL-local plane filtered in the
+beam or the world frame, or the pilot), while depth/altitude are held and the pilot slews the
+vehicle along a route. The DVL beams turn with the vehicle,
+so a command derived from them feeds back on itself.
+
+Per step the camera (on a tilt unit at the vehicle, tilt from the controller) renders the truth
+terrain; the capture trigger stores a new reference image whenever the tracked offset exceeds
+its threshold, with the metadata and per-image quality of ``seaspline.closedloop.camera``."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import gaussian_filter
+
+from seaspline._core import HeightGrid, SplineSurface
+from seaspline.closedloop.camera import (
+    CameraConfig,
+    Capture,
+    CaptureTrigger,
+    camera_rotation,
+    coverage_m2,
+    footprint_quality,
+    tilt_for_heading_deg,
+)
+from seaspline.closedloop.control import HeadingPD, PdGains, YawParams, YawState, step_yaw
+from seaspline.closedloop.controllers import Controller, Observation, make_source
+from seaspline.frames import (
+    beam_directions_world,
+    beam_vectors_body,
+    camera_axis,
+    heading_from_vector,
+    wrap_deg,
+)
+from seaspline.replay.metrics import angle_deg
+from seaspline.settings import FilterSettings
+from seaspline.sim.dvl import DvlModel
+from seaspline.sim.terrain import Terrain
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class SurveyConfig:
+    """Closed-loop settings. The spline map's knots (its control points per km) are those of
+    the ``prior`` surface given to :func:`run_survey`."""
+
+    controller: Controller = "spline"
+    seed: int = 1
+    duration_s: float = 600.0
+    rate_hz: float = 5.0
+    substeps: int = 10
+    speed_m_s: float = 0.2
+    altitude_m: float = 3.0
+    dvl_tau_s: float = 5.0
+    min_slope_deg: float = 3.0
+    nav_noise_m: float = 0.3
+    #: Vehicle pitch and roll: AR(1), this sigma and a 5 s correlation time (degrees).
+    attitude_motion_deg: float = 1.0
+    #: Attitude sensor noise (degrees, one sigma; the DVL plane inherits it directly).
+    attitude_noise_deg: float = 0.1
+    pilot_lag_s: float = 15.0
+    dvl: DvlModel = field(default_factory=DvlModel)
+    #: Filter settings changed from those :func:`survey_filter_settings` derives.
+    filter_overrides: dict[str, float | int | str | None] = field(default_factory=dict)
+    yaw: YawParams = field(default_factory=YawParams)
+    gains: PdGains = field(default_factory=PdGains)
+    #: Tilt the camera for the heading the vehicle has, not the one it was commanded (the
+    #: heading loop lags; the normal is known either way).
+    tilt_for_actual_heading: bool = True
+    #: Start this far (deg) off the uphill heading (a step for the loop to settle).
+    initial_heading_offset_deg: float = 0.0
+
+
+def survey_filter_settings(cfg: SurveyConfig) -> FilterSettings:
+    """The spline controller's filter settings: these, with ``cfg.filter_overrides`` applied.
+
+    The map's prior about the a-priori DEM: a multibeam DEM is good to about a metre
+    vertically (sigma_z 1 m); corners it smooths away are displaced by metres (sigma_xy 2 m);
+    the survey's navigation error is simulated explicitly, so the bias stays small (0.05 m).
+    The measurement noise is the simulated DVL's at the nominal 30-degree slant range and the
+    navigation noise, isotropic.
+    """
+    slant_m = cfg.altitude_m / math.cos(math.radians(30))
+    return FilterSettings(
+        sigma_xy_m=2.0,
+        sigma_z_m=1.0,
+        sigma_bias_m=0.05,
+        range_sigma_m=cfg.dvl.range_sigma_m + cfg.dvl.range_sigma_frac * slant_m,
+        position_sigma_m=cfg.nav_noise_m,
+    ).replace(**cfg.filter_overrides)
+
+
+def _route(waypoints: list[tuple[float, float]], s_m: float) -> F64:
+    w = np.asarray(waypoints, dtype=float)
+    seg = np.diff(w, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    s = s_m % cum[-1]
+    k = min(int(np.searchsorted(cum, s, side="right") - 1), len(seg) - 1)
+    return np.asarray(w[k] + (s - cum[k]) / lengths[k] * seg[k])
+
+
+def run_survey(
+    cfg: SurveyConfig,
+    terrain: Terrain,
+    waypoints: list[tuple[float, float]],
+    prior: SplineSurface,
+    progress: Callable[[str, float], None] | None = None,
+    camera: CameraConfig | None = None,
+) -> dict[str, Any]:
+    """Run the closed loop over ``terrain``; ``prior`` initialises the spline controller's map.
+    With ``camera``, renders every step and captures images. Returns per-step series,
+    captures and summary metrics."""
+    report = progress or (lambda stage, frac: None)
+    rng = np.random.default_rng(cfg.seed)
+    dt = 1.0 / cfg.rate_hz
+    n = int(cfg.duration_s * cfg.rate_hz)
+    grid = HeightGrid(terrain.east_m, terrain.north_m, terrain.up_m)
+    follow = gaussian_filter(terrain.smooth_m, 2.0 / terrain.spacing_m)
+    big = gaussian_filter(terrain.smooth_m, 5.0 / terrain.spacing_m)
+    gy, gx = np.gradient(big, terrain.spacing_m)
+    body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
+    pd = HeadingPD(cfg.gains, cfg.yaw)
+    a_att = math.exp(-dt / 5.0)
+    attitude = cfg.attitude_motion_deg * rng.standard_normal(2)
+    en0 = _route(waypoints, 0.0)
+    grad0 = [float(terrain.sample(gx, en0[None])[0]), float(terrain.sample(gy, en0[None])[0])]
+    state = YawState(
+        (float(heading_from_vector(grad0[0], grad0[1])) + cfg.initial_heading_offset_deg) % 360.0
+    )
+    source = make_source(
+        cfg.controller,
+        prior,
+        survey_filter_settings(cfg),
+        cfg.dvl_tau_s,
+        cfg.min_slope_deg,
+        cfg.pilot_lag_s,
+        state.heading_deg,
+    )
+    nav_err = np.zeros(3)
+    a_nav = math.exp(-dt / 60.0)
+    held = state.heading_deg
+    tilt = 90.0  # straight down until a controller has a normal
+    trigger = CaptureTrigger(camera) if camera is not None else None
+    captures: list[Capture] = []
+    rec: dict[str, list[float]] = {
+        k: []
+        for k in ("t_s", "command_deg", "heading_deg", "rate_deg_s", "torque_nm", "tilt_deg", "incidence_deg")
+    }
+    for i in range(n):
+        t = i * dt
+        en = _route(waypoints, cfg.speed_m_s * t)
+        up = float(terrain.sample(follow, en[None])[0]) + cfg.altitude_m
+        pos = np.array([en[0], en[1], up])
+        attitude = a_att * attitude + math.sqrt(1 - a_att**2) * cfg.attitude_motion_deg * rng.standard_normal(
+            2
+        )
+        pitch, roll = attitude
+        true_dirs = beam_directions_world(state.heading_deg, pitch, roll, body)
+        ranges = cfg.dvl.measure(grid, pos[None], true_dirs, rng)[0]
+        # What the vehicle believes: attitude from its AHRS.
+        h_m, p_m, r_m = np.array(
+            [state.heading_deg, pitch, roll]
+        ) + cfg.attitude_noise_deg * rng.standard_normal(3)
+        dirs = beam_directions_world(h_m, p_m, r_m, body)[0]
+        nav_err = a_nav * nav_err + math.sqrt(1 - a_nav**2) * cfg.nav_noise_m * rng.standard_normal(3)
+        nav_err[2] = 0.0
+        nav = pos + nav_err
+        grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
+        obs = Observation(t, nav, dirs, ranges, state.heading_deg, held, (grad[0], grad[1]))
+        command, normal = source.step(obs, dt)
+        held = command
+        tau = 0.0
+        for _ in range(cfg.substeps):
+            tau = pd.torque(command, state)
+            state = step_yaw(state, tau, dt / cfg.substeps, cfg.yaw)
+        if normal is not None:  # else the tilt unit holds
+            facing = state.heading_deg if cfg.tilt_for_actual_heading else command
+            tilt = tilt_for_heading_deg(normal, facing)
+        # Incidence: camera axis (actual heading, commanded tilt) vs the true terrain normal.
+        axis = camera_axis(state.heading_deg, tilt)[None]
+        true_normal = np.array([[-grad[0], -grad[1], 1.0]])
+        if trigger is not None and camera is not None:
+            rot = camera_rotation(state.heading_deg, tilt)
+            img, corners = grid.render(
+                pos, rot, camera.width, camera.height, camera.hfov_deg, 50.0, camera.seed
+            )
+            if trigger.offer(img):
+                q_inc, q_dist = footprint_quality(grid, corners, rot[:, 2])
+                captures.append(
+                    Capture(
+                        t,
+                        (float(pos[0]), float(pos[1]), float(pos[2])),
+                        state.heading_deg,
+                        tilt,
+                        corners,
+                        q_inc,
+                        q_dist,
+                        img,
+                    )
+                )
+        rec["t_s"].append(t)
+        rec["command_deg"].append(command)
+        rec["heading_deg"].append(state.heading_deg)
+        rec["rate_deg_s"].append(state.rate_deg_s)
+        rec["torque_nm"].append(tau)
+        rec["tilt_deg"].append(tilt)
+        rec["incidence_deg"].append(float(angle_deg(axis, -true_normal)[0]))
+        if i % 100 == 0:
+            report("survey", i / n)
+    series = {k: np.asarray(v) for k, v in rec.items()}
+    err = np.array(
+        [wrap_deg(c - h) for c, h in zip(series["command_deg"], series["heading_deg"], strict=True)]
+    )
+    # Skip the initial turn: the first minute, or the first third of a short run.
+    settle = series["t_s"] > min(60.0, cfg.duration_s / 3.0)
+    inc = series["incidence_deg"][settle]
+    metrics: dict[str, Any] = {
+        "controller": cfg.controller,
+        "heading_error_rms_deg": float(np.sqrt(np.mean(err[settle] ** 2))),
+        "heading_rate_rms_deg_s": float(np.sqrt(np.mean(series["rate_deg_s"][settle] ** 2))),
+        "thruster_effort_rms_nm": float(np.sqrt(np.mean(series["torque_nm"][settle] ** 2))),
+        "incidence_steps_deg_median": float(np.median(inc)),
+        "incidence_steps_deg_p95": float(np.percentile(inc, 95)),
+    }
+    if camera is not None:
+        img_inc = np.array([c.incidence_deg for c in captures])
+        img_inc = img_inc[np.isfinite(img_inc)]
+        dist = np.array([c.distortion for c in captures])
+        metrics.update(
+            {
+                "captured_images": len(captures),
+                "incidence_deg_median": float(np.median(img_inc)) if len(img_inc) else float("nan"),
+                "incidence_deg_p95": float(np.percentile(img_inc, 95)) if len(img_inc) else float("nan"),
+                "distortion_median": float(np.nanmedian(dist)) if len(dist) else float("nan"),
+                "coverage_m2": coverage_m2([c.footprint_m for c in captures]),
+            }
+        )
+    report("survey", 1.0)
+    return {"metrics": metrics, "series": series, "captures": captures}
+
+
+class SiteSurvey(NamedTuple):
+    """What :func:`survey_site` wrote: metrics per controller and the comparison page."""
+
+    metrics: dict[str, dict[str, Any]]
+    page: Path
+
+
+def survey_site(
+    site_name: str,
+    controllers: Sequence[Controller],
+    out: Path,
+    cfg: SurveyConfig | None = None,
+    camera: CameraConfig | None = None,
+    progress: Callable[[str], AbstractContextManager[Callable[[str, float], None]]] | None = None,
+) -> SiteSurvey:
+    """Fly each controller over a built-in site and write ``out/<controller>/`` and the
+    comparison page ``out/survey.html`` (:mod:`seaspline.closedloop.outputs`).
+
+    The truth terrain is the site's procedural terrain for ``cfg.seed`` (0.25 m grid) and the
+    spline controller's prior is :func:`seaspline.sim.prior.apriori_surface`. ``progress(title)``
+    gives a context manager yielding ``report(stage, fraction)`` per controller.
+    """
+    from seaspline.closedloop.outputs import write_comparison, write_controller
+    from seaspline.sim.prior import apriori_blur_m, apriori_surface
+    from seaspline.sim.sites import get_site
+    from seaspline.sim.terrain import procedural_terrain
+
+    base = cfg or SurveyConfig()
+    site = get_site(site_name)
+    rng = np.random.default_rng(base.seed)
+    terrain = procedural_terrain(site.name, site.extent_m, 0.25, rng)
+    prior = apriori_surface(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.cp_per_km)
+    metrics: dict[str, dict[str, Any]] = {}
+    for c in controllers:
+        run_cfg = dataclasses.replace(base, controller=c)
+        ctx = progress(f"survey ({c})") if progress is not None else nullcontext(None)
+        with ctx as report:
+            result = run_survey(run_cfg, terrain, list(site.waypoints), prior, progress=report, camera=camera)
+        metrics[c] = write_controller(out / c, result)
+    return SiteSurvey(metrics, write_comparison(out, metrics))

@@ -1,0 +1,86 @@
+"""Every seaspline exception, in one hierarchy under :class:`SeasplineError`.
+
+The Rust core raises the first group (mapped in ``crates/seaspline-py/src/error.rs``); the
+Python package raises the rest. The command line catches :class:`SeasplineError` (and
+``OSError`` for files) and prints one line; anything else is a bug and shows a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+
+from seaspline._core import (
+    DomainError,
+    FilterError,
+    FitError,
+    InvalidInputError,
+    KnotVectorError,
+    SeasplineError,
+)
+
+
+class SettingsError(SeasplineError, ValueError):
+    """An unknown setting name or a value of the wrong type (``--set``, a saved config)."""
+
+
+class DiveFormatError(SeasplineError):
+    """A dive file that is missing, malformed or inconsistent; the message says where
+    (``path:line column 'name'``)."""
+
+    def __init__(
+        self, path: str | os.PathLike[str], message: str, line: int | None = None, column: str | None = None
+    ) -> None:
+        where = str(path)
+        if line is not None:
+            where += f":{line}"
+        if column is not None:
+            where += f" column {column!r}"
+        super().__init__(f"{where}: {message}")
+        self.path, self.line, self.column = str(path), line, column
+
+
+class DemError(SeasplineError):
+    """A DEM raster that cannot be read or has no usable cells."""
+
+
+class Pd0Error(SeasplineError):
+    """A PD0 file that cannot be imported (no ensembles, no bottom track, bad header)."""
+
+
+class FilterFileError(SeasplineError):
+    """A filter file that is missing, truncated, or of an unknown format version."""
+
+
+class PipelineError(SeasplineError):
+    """The replay cannot run on this input (e.g. no DEM for ``--init dem``)."""
+
+
+class ReportError(SeasplineError):
+    """A report cannot be made from these result folders."""
+
+
+class UnknownSiteError(SeasplineError):
+    """A built-in site name that does not exist."""
+
+
+class OutOfOrderTimeError(SeasplineError, ValueError):
+    """A sample whose time is before the previous sample's."""
+
+
+__all__ = [
+    "DemError",
+    "DiveFormatError",
+    "DomainError",
+    "FilterError",
+    "FilterFileError",
+    "FitError",
+    "InvalidInputError",
+    "KnotVectorError",
+    "OutOfOrderTimeError",
+    "Pd0Error",
+    "PipelineError",
+    "ReportError",
+    "SeasplineError",
+    "SettingsError",
+    "UnknownSiteError",
+]

@@ -1,0 +1,156 @@
+"""A-priori DEMs: read any GDAL raster (GeoTIFF, ESRI ASCII grid, NetCDF/GMT grids GDAL
+reads) through rasterio, write GeoTIFF and ESRI ASCII. Elevation is up in metres; nodata
+becomes NaN; depth-positive grids are converted on request and flagged; geographic grids
+can be reprojected to their UTM zone (pyproj)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline.errors import DemError
+from seaspline.io.atomic import atomic_path
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class Dem:
+    """A regular elevation grid: ``up_m[j, i]`` at (``east_m[i]``, ``north_m[j]``), pixel centres."""
+
+    east_m: F64
+    north_m: F64
+    up_m: F64
+    crs: str | None = None
+    #: The file held depths (positive down) that were negated to elevations.
+    converted_from_depth: bool = False
+
+    @property
+    def resolution_m(self) -> float:
+        return float(abs(self.east_m[1] - self.east_m[0]))
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """(e0, n0, e1, n1) of the pixel centres."""
+        return (
+            float(self.east_m.min()),
+            float(self.north_m.min()),
+            float(self.east_m.max()),
+            float(self.north_m.max()),
+        )
+
+
+def utm_crs_for(lon_deg: float, lat_deg: float) -> str:
+    """EPSG code of the UTM zone containing (lon, lat)."""
+    zone = int((lon_deg + 180.0) // 6.0) % 60 + 1
+    return f"EPSG:{(32600 if lat_deg >= 0 else 32700) + zone}"
+
+
+def read_dem(path: str | os.PathLike[str], depth_positive: bool = False, to_utm: bool = False) -> Dem:
+    """Read a DEM. ``depth_positive`` negates values (depths) to elevations; ``to_utm``
+    reprojects a geographic grid to its UTM zone (bilinear)."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.warp import Resampling, calculate_default_transform, reproject
+
+    p = Path(path)
+    if not p.exists():
+        raise DemError(f"{p}: no such file")
+    try:
+        with rasterio.open(p) as src:
+            band = src.read(1, masked=True).astype(float)
+            z = np.ma.filled(band, np.nan)
+            transform, crs = src.transform, src.crs
+            if to_utm and crs is not None and crs.is_geographic:
+                cx = transform.c + transform.a * src.width / 2
+                cy = transform.f + transform.e * src.height / 2
+                dst_crs = utm_crs_for(cx, cy)
+                dst_t, w, h = calculate_default_transform(crs, dst_crs, src.width, src.height, *src.bounds)
+                out = np.full((h, w), np.nan)
+                reproject(
+                    z,
+                    out,
+                    src_transform=transform,
+                    src_crs=crs,
+                    dst_transform=dst_t,
+                    dst_crs=dst_crs,
+                    resampling=Resampling.bilinear,
+                    src_nodata=np.nan,
+                    dst_nodata=np.nan,
+                )
+                z, transform, crs = out, dst_t, rasterio.crs.CRS.from_string(dst_crs)
+    except RasterioIOError as exc:
+        raise DemError(f"{p}: cannot read raster ({exc})") from None
+    if transform.b != 0 or transform.d != 0:
+        raise DemError(f"{p}: rotated rasters are not supported")
+    ny, nx = z.shape
+    if nx < 2 or ny < 2:
+        raise DemError(f"{p}: a DEM needs at least 2 x 2 cells, got {nx} x {ny}")
+    east = transform.c + transform.a * (np.arange(nx) + 0.5)
+    north = transform.f + transform.e * (np.arange(ny) + 0.5)
+    if depth_positive:
+        z = -z
+    if not np.isfinite(z).any():
+        raise DemError(f"{p}: every cell is nodata")
+    return Dem(east, north, z, None if crs is None else crs.to_string(), depth_positive)
+
+
+def _transform(dem: Dem) -> object:
+    from rasterio.transform import from_origin
+
+    res_e = float(dem.east_m[1] - dem.east_m[0])
+    res_n = float(dem.north_m[1] - dem.north_m[0])
+    if not np.allclose(np.diff(dem.east_m), res_e) or not np.allclose(np.diff(dem.north_m), res_n):
+        raise DemError("DEM axes must be regularly spaced to write a raster")
+    # Rasters are stored north-up: first row is the northernmost.
+    west = float(dem.east_m.min()) - abs(res_e) / 2
+    north = float(dem.north_m.max()) + abs(res_n) / 2
+    return from_origin(west, north, abs(res_e), abs(res_n))
+
+
+def _north_up(dem: Dem) -> F64:
+    z = dem.up_m
+    if dem.east_m[1] < dem.east_m[0]:
+        z = z[:, ::-1]
+    if dem.north_m[1] > dem.north_m[0]:
+        z = z[::-1, :]
+    return np.ascontiguousarray(z)
+
+
+def write_dem(dem: Dem, path: str | os.PathLike[str]) -> None:
+    """Write ``dem`` atomically as GeoTIFF (``.tif``) or ESRI ASCII grid (``.asc``)."""
+    import rasterio
+
+    p = Path(path)
+    driver = {".tif": "GTiff", ".tiff": "GTiff", ".asc": "AAIGrid"}.get(p.suffix.lower())
+    if driver is None:
+        raise DemError(f"{p}: unknown DEM extension (use .tif or .asc)")
+    z = _north_up(dem)
+    nodata = -9999.0
+    data = np.where(np.isfinite(z), z, nodata)
+    profile = dict(
+        driver=driver,
+        height=z.shape[0],
+        width=z.shape[1],
+        count=1,
+        dtype="float64",
+        transform=_transform(dem),
+        nodata=nodata,
+    )
+    if dem.crs:
+        profile["crs"] = dem.crs
+    with atomic_path(p, suffix=p.suffix) as tmp:
+        with rasterio.open(tmp, "w", **profile) as dst:
+            dst.write(data, 1)
+        if driver == "AAIGrid":
+            # GDAL writes the CRS beside the grid (.prj); keep it with the final name.
+            prj = tmp.with_suffix(".prj")
+            if prj.exists():
+                os.replace(prj, p.with_suffix(".prj"))
+            aux = Path(str(tmp) + ".aux.xml")
+            if aux.exists():
+                aux.unlink()

@@ -1,0 +1,290 @@
+"""The dive folder (docs/formats.md): ``dive.json`` + ``samples.csv`` (+ optional
+``dem.tif``/``dem.asc``, + ``truth/`` for simulated dives). Reading validates everything and
+names the file, line and column of the first problem."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline.errors import DiveFormatError
+from seaspline.io.atomic import atomic_open
+
+F64 = NDArray[np.float64]
+FORMAT = "seaspline-dive/1"
+POSE_COLUMNS = ("t_s", "east_m", "north_m", "up_m", "heading_deg", "pitch_deg", "roll_deg")
+OPTIONAL_COLUMNS = ("altitude_m", "pilot_heading_deg", "pilot_tilt_deg")
+DEFAULT_BEAMS = ((45.0, 30.0), (135.0, 30.0), (225.0, 30.0), (315.0, 30.0))
+
+
+@dataclass(frozen=True)
+class Beam:
+    """One DVL beam: azimuth clockwise from body forward, tilt from body down (degrees)."""
+
+    azimuth_deg: float
+    tilt_deg: float
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Sensor noise settings (one sigma)."""
+
+    dvl_range_frac: float = 0.005
+    dvl_range_m: float = 0.02
+    position_m: float = 0.5
+    attitude_deg: float = 0.1
+
+
+@dataclass
+class DiveMeta:
+    """Contents of ``dive.json``."""
+
+    site: str
+    beams: tuple[Beam, ...] = tuple(Beam(a, t) for a, t in DEFAULT_BEAMS)
+    offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rate_hz: float | None = None
+    crs: str | None = None
+    noise: Noise = field(default_factory=Noise)
+    site_box_m: tuple[float, float, float, float] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Samples:
+    """Columns of ``samples.csv``; every array has n rows, ``ranges_m`` is (n, k)."""
+
+    t_s: F64
+    east_m: F64
+    north_m: F64
+    up_m: F64
+    heading_deg: F64
+    pitch_deg: F64
+    roll_deg: F64
+    ranges_m: F64
+    altitude_m: F64 | None = None
+    pilot_heading_deg: F64 | None = None
+    pilot_tilt_deg: F64 | None = None
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    @property
+    def position_m(self) -> F64:
+        """(n, 3) navigated positions east, north, up."""
+        return np.column_stack([self.east_m, self.north_m, self.up_m])
+
+
+@dataclass
+class Dive:
+    """A dive folder read from disk."""
+
+    path: Path
+    meta: DiveMeta
+    samples: Samples
+    dem_path: Path | None
+
+
+def _float(value: Any, path: Path, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise DiveFormatError(path, f"{key} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def read_meta(path: str | os.PathLike[str]) -> DiveMeta:
+    """Read and validate ``dive.json``."""
+    p = Path(path)
+    try:
+        raw = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DiveFormatError(p, "missing (a dive folder needs dive.json and samples.csv)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DiveFormatError(p, f"not valid JSON ({exc})") from None
+    if not isinstance(raw, dict):
+        raise DiveFormatError(p, "must hold a JSON object")
+    fmt = raw.get("format")
+    if fmt != FORMAT:
+        raise DiveFormatError(p, f"unknown format {fmt!r}; this version reads {FORMAT!r}")
+    dvl = raw.get("dvl", {})
+    if not isinstance(dvl, dict):
+        raise DiveFormatError(p, "dvl must be an object")
+    beams_raw = dvl.get("beams", [{"azimuth_deg": a, "tilt_deg": t} for a, t in DEFAULT_BEAMS])
+    if not isinstance(beams_raw, list) or len(beams_raw) < 3:
+        raise DiveFormatError(p, f"dvl.beams must list at least 3 beams, got {beams_raw!r}")
+    beams = []
+    for i, b in enumerate(beams_raw):
+        if not isinstance(b, dict) or "azimuth_deg" not in b or "tilt_deg" not in b:
+            raise DiveFormatError(p, f"dvl.beams[{i}] needs azimuth_deg and tilt_deg, got {b!r}")
+        tilt = _float(b["tilt_deg"], p, f"dvl.beams[{i}].tilt_deg")
+        if not 0.0 <= tilt < 90.0:
+            raise DiveFormatError(p, f"dvl.beams[{i}].tilt_deg must be in [0, 90), got {tilt}")
+        beams.append(Beam(_float(b["azimuth_deg"], p, f"dvl.beams[{i}].azimuth_deg"), tilt))
+    off = dvl.get("offset_body_m", [0.0, 0.0, 0.0])
+    if not isinstance(off, list) or len(off) != 3:
+        raise DiveFormatError(p, f"dvl.offset_body_m must be [forward, starboard, down], got {off!r}")
+    offset = tuple(_float(v, p, "dvl.offset_body_m") for v in off)
+    noise_raw = raw.get("noise", {}) or {}
+    noise = Noise(
+        **{k: _float(v, p, f"noise.{k}") for k, v in noise_raw.items() if k in Noise.__dataclass_fields__}
+    )
+    box = raw.get("site_box_m")
+    site_box = None
+    if box is not None:
+        if not isinstance(box, list) or len(box) != 4:
+            raise DiveFormatError(p, f"site_box_m must be [e0, n0, e1, n1], got {box!r}")
+        e0, n0, e1, n1 = (_float(v, p, "site_box_m") for v in box)
+        if not (e1 > e0 and n1 > n0):
+            raise DiveFormatError(p, f"site_box_m must have e1 > e0 and n1 > n0, got {box!r}")
+        site_box = (e0, n0, e1, n1)
+    rate = raw.get("rate_hz")
+    known = {"format", "site", "crs", "rate_hz", "dvl", "noise", "site_box_m"}
+    return DiveMeta(
+        site=str(raw.get("site", "")),
+        beams=tuple(beams),
+        offset_body_m=(offset[0], offset[1], offset[2]),
+        rate_hz=None if rate is None else _float(rate, p, "rate_hz"),
+        crs=None if raw.get("crs") is None else str(raw["crs"]),
+        noise=noise,
+        site_box_m=site_box,
+        extra={k: v for k, v in raw.items() if k not in known},
+    )
+
+
+def read_samples(path: str | os.PathLike[str], n_beams: int) -> Samples:
+    """Read and validate ``samples.csv`` for ``n_beams`` range columns."""
+    p = Path(path)
+    range_cols = tuple(f"range{i + 1}_m" for i in range(n_beams))
+    if not p.exists():
+        raise DiveFormatError(p, "missing")
+    with open(p, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DiveFormatError(p, "empty file (no header)", line=1) from None
+        for col in POSE_COLUMNS + range_cols:
+            if col not in header:
+                raise DiveFormatError(
+                    p, f"missing column (header has {', '.join(header)})", line=1, column=col
+                )
+        idx = {h: i for i, h in enumerate(header)}
+        wanted = POSE_COLUMNS + range_cols + tuple(c for c in OPTIONAL_COLUMNS if c in idx)
+        data: dict[str, list[float]] = {c: [] for c in wanted}
+        for line_no, row in enumerate(reader, start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            if len(row) != len(header):
+                hint = " (truncated line?)" if len(row) < len(header) else ""
+                raise DiveFormatError(p, f"expected {len(header)} fields, got {len(row)}{hint}", line=line_no)
+            for col in wanted:
+                text = row[idx[col]].strip()
+                try:
+                    value = float(text) if text else math.nan
+                except ValueError:
+                    raise DiveFormatError(p, f"not a number: {text!r}", line=line_no, column=col) from None
+                if col in POSE_COLUMNS and not math.isfinite(value):
+                    raise DiveFormatError(p, f"must be finite, got {text!r}", line=line_no, column=col)
+                data[col].append(value)
+            t = data["t_s"]
+            if len(t) > 1 and not t[-1] > t[-2]:
+                raise DiveFormatError(
+                    p, f"time must increase: {t[-1]} after {t[-2]}", line=line_no, column="t_s"
+                )
+    if not data["t_s"]:
+        raise DiveFormatError(p, "no samples", line=2)
+    arr = {k: np.asarray(v, dtype=float) for k, v in data.items()}
+    ranges = np.column_stack([arr[c] for c in range_cols])
+    return Samples(
+        t_s=arr["t_s"],
+        east_m=arr["east_m"],
+        north_m=arr["north_m"],
+        up_m=arr["up_m"],
+        heading_deg=arr["heading_deg"],
+        pitch_deg=arr["pitch_deg"],
+        roll_deg=arr["roll_deg"],
+        ranges_m=ranges,
+        altitude_m=arr.get("altitude_m"),
+        pilot_heading_deg=arr.get("pilot_heading_deg"),
+        pilot_tilt_deg=arr.get("pilot_tilt_deg"),
+    )
+
+
+def read_dive(folder: str | os.PathLike[str]) -> Dive:
+    """Read a dive folder."""
+    d = Path(folder)
+    if not d.is_dir():
+        raise DiveFormatError(d, "not a dive folder (expected a directory with dive.json and samples.csv)")
+    meta = read_meta(d / "dive.json")
+    samples = read_samples(d / "samples.csv", len(meta.beams))
+    dem = next((d / n for n in ("dem.tif", "dem.asc") if (d / n).exists()), None)
+    return Dive(d, meta, samples, dem)
+
+
+def write_meta(path: str | os.PathLike[str], meta: DiveMeta) -> None:
+    """Write ``dive.json`` atomically (unknown keys in ``meta.extra`` are kept)."""
+    out: dict[str, Any] = {"format": FORMAT, "site": meta.site}
+    if meta.crs is not None:
+        out["crs"] = meta.crs
+    if meta.rate_hz is not None:
+        out["rate_hz"] = meta.rate_hz
+    out["dvl"] = {
+        "beams": [{"azimuth_deg": b.azimuth_deg, "tilt_deg": b.tilt_deg} for b in meta.beams],
+        "offset_body_m": list(meta.offset_body_m),
+    }
+    out["noise"] = {k: getattr(meta.noise, k) for k in Noise.__dataclass_fields__}
+    if meta.site_box_m is not None:
+        out["site_box_m"] = list(meta.site_box_m)
+    out.update(meta.extra)
+    with atomic_open(path) as f:
+        json.dump(out, f, indent=2)
+        f.write("\n")
+
+
+def write_columns(path: str | os.PathLike[str], columns: dict[str, NDArray[Any]]) -> None:
+    """Write equal-length columns as CSV atomically (float64 round-trips exactly)."""
+    names = list(columns)
+    arrays = [np.asarray(columns[n]) for n in names]
+    with atomic_open(path) as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(names)
+        for row in zip(*arrays, strict=True):
+            w.writerow(
+                [
+                    ""
+                    if isinstance(v, float) and math.isnan(v)
+                    else repr(float(v))
+                    if isinstance(v, float | np.floating)
+                    else int(v)
+                    for v in row
+                ]
+            )
+
+
+def samples_columns(s: Samples) -> dict[str, F64]:
+    """The CSV columns of ``s`` in docs/formats.md order."""
+    cols: dict[str, F64] = {c: getattr(s, c) for c in POSE_COLUMNS}
+    for i in range(s.ranges_m.shape[1]):
+        cols[f"range{i + 1}_m"] = s.ranges_m[:, i]
+    for c in OPTIONAL_COLUMNS:
+        v = getattr(s, c)
+        if v is not None:
+            cols[c] = v
+    return cols
+
+
+def write_dive(folder: str | os.PathLike[str], meta: DiveMeta, samples: Samples) -> Path:
+    """Write ``dive.json`` and ``samples.csv`` into ``folder`` (created if needed)."""
+    d = Path(folder)
+    d.mkdir(parents=True, exist_ok=True)
+    if samples.ranges_m.shape[1] != len(meta.beams):
+        raise DiveFormatError(d, f"{samples.ranges_m.shape[1]} range columns for {len(meta.beams)} beams")
+    write_meta(d / "dive.json", meta)
+    write_columns(d / "samples.csv", samples_columns(samples))
+    return d

@@ -1,0 +1,237 @@
+"""Teledyne RDI PD0 logs: read (the parser is in the Rust core, fuzzed) and import as a
+dive folder.
+
+Beam geometry (RDI "ADCP Coordinate Transformation", P/N 951-6079, instrument coordinates):
+beam 3 points along +Y (forward when mounted beam-3-forward, which RDI's heading refers to),
+beam 4 along -Y; for a down-looking head beam 1 is +X (starboard) and beam 2 -X (port); an
+up-looking head mirrors X. Each beam is tilted by the beam angle from the instrument axis.
+RDI bottom-track range is reported along the instrument axis, so the slant range along the
+beam is range / cos(beam angle)."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline._core import read_pd0
+from seaspline.errors import Pd0Error
+from seaspline.frames import body_to_world
+from seaspline.io.dive import Beam, DiveMeta, Noise, Samples, write_dive
+
+F64 = NDArray[np.float64]
+
+
+def read_pd0_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Parse a PD0 file (see ``seaspline._core.read_pd0`` for the fields)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise Pd0Error(f"{p}: cannot read ({exc.strerror})") from None
+    d = read_pd0(data)
+    if len(d["number"]) == 0:
+        raise Pd0Error(f"{p}: no valid PD0 ensemble found ({len(data)} bytes)")
+    return d
+
+
+def janus_beams(fixed: dict[str, Any] | None) -> tuple[Beam, ...]:
+    """The four RDI beams in the body frame of docs/formats.md (beam 3 forward)."""
+    if fixed is None:
+        raise Pd0Error("no fixed leader: the beam angle is unknown")
+    angle = float(fixed["beam_angle_deg"])
+    if not math.isfinite(angle):
+        raise Pd0Error("the fixed leader does not give the beam angle")
+    if fixed["upward"]:
+        raise Pd0Error("up-looking ADCP: seaspline needs a down-looking (bottom-tracking) DVL")
+    return (Beam(90.0, angle), Beam(270.0, angle), Beam(0.0, angle), Beam(180.0, angle))
+
+
+@dataclass
+class ImportSummary:
+    """What an import found and skipped."""
+
+    ensembles: int
+    samples: int
+    dropped_time: int
+    bad_checksum: int
+    truncated: int
+    garbage_bytes: int
+    with_bottom_lock: int
+    gps_fixes: int
+    position_source: str
+    crs: str | None
+
+    def lines(self) -> list[str]:
+        return [
+            f"ensembles read: {self.ensembles} (bad checksum {self.bad_checksum}, "
+            f"truncated {self.truncated}, garbage bytes {self.garbage_bytes})",
+            f"samples written: {self.samples} (dropped {self.dropped_time} with non-increasing time)",
+            f"with bottom lock on >= 3 beams: {self.with_bottom_lock}",
+            f"GPS fixes: {self.gps_fixes}; position from {self.position_source}"
+            + (f" ({self.crs})" if self.crs else ""),
+        ]
+
+
+def _times(rtc: NDArray[np.int64]) -> F64:
+    import datetime as dt
+
+    def stamp(r: NDArray[np.int64]) -> dt.datetime:
+        y, mo, d, h, mi, s = (int(v) for v in r[:6])
+        return dt.datetime(y, mo, d, h, mi, s)
+
+    base = stamp(rtc[0])
+    out = np.empty(len(rtc))
+    for i, r in enumerate(rtc):
+        try:
+            t = stamp(r)
+        except ValueError:
+            out[i] = np.nan
+            continue
+        out[i] = (t - base).total_seconds() + r[6] / 100.0
+    return out
+
+
+#: Instrument axes (X starboard, Y forward = beam 3, Z up, down-looking head) in the body frame
+#: [forward, starboard, down]; with it ``body_to_world`` equals RDI's instrument-to-earth
+#: rotation H P R (tests/test_pd0.py).
+INSTRUMENT_TO_BODY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def rdi_beam_to_instrument(v_beam: F64, beam_angle_deg: float, convex: bool = True) -> F64:
+    """Instrument-frame velocities (n, 3) from 4-beam velocities (n, 4) with RDI's matrix
+    (X = c a (b1 - b2), Y = c a (b4 - b3), Z = b (b1 + b2 + b3 + b4), a = 1 / (2 sin theta),
+    b = 1 / (4 cos theta)). With one beam missing, RDI's 3-beam solution: the missing beam is
+    the value that makes the error velocity d (b1 + b2 - b3 - b4) zero. Two or more missing: NaN."""
+    t = math.radians(beam_angle_deg)
+    a, b, c = 1.0 / (2.0 * math.sin(t)), 1.0 / (4.0 * math.cos(t)), 1.0 if convex else -1.0
+    v = np.array(v_beam, dtype=float)
+    missing = ~np.isfinite(v)
+    one = missing.sum(axis=1) == 1
+    # Error velocity zero: b1 + b2 = b3 + b4.
+    sign = np.array([1.0, 1.0, -1.0, -1.0])
+    for i in np.where(one)[0]:
+        k = int(np.where(missing[i])[0][0])
+        others = np.nansum(sign * np.nan_to_num(v[i]))
+        v[i, k] = -others / sign[k]
+    m = np.array([[c * a, -c * a, 0.0, 0.0], [0.0, 0.0, -c * a, c * a], [b, b, b, b]])
+    return np.asarray(v @ m.T)
+
+
+def _dead_reckoning(d: dict[str, Any], keep: NDArray[np.bool_], t: F64, fixed: dict[str, Any]) -> F64:
+    """East/north by integrating the vehicle velocity (minus the bottom-track velocity)."""
+    coords = fixed["coordinate_system"]
+    v = np.asarray(d["bt_velocity_m_s"])[keep]
+    heading = np.asarray(d["heading_deg"])[keep]
+    if coords == "earth":
+        en = -v[:, :2]
+    elif coords == "ship":
+        # Ship frame: X starboard, Y forward, levelled; rotate by heading.
+        h = np.radians(heading)
+        x, y = -v[:, 0], -v[:, 1]
+        en = np.column_stack([x * np.cos(h) + y * np.sin(h), -x * np.sin(h) + y * np.cos(h)])
+    elif coords in ("instrument", "beam"):
+        inst = (
+            v[:, :3]
+            if coords == "instrument"
+            else rdi_beam_to_instrument(v, float(fixed["beam_angle_deg"]), bool(fixed["convex"]))
+        )
+        rot = body_to_world(heading, np.asarray(d["pitch_deg"])[keep], np.asarray(d["roll_deg"])[keep])
+        en = -np.einsum("nij,jk,nk->ni", rot, INSTRUMENT_TO_BODY, inst)[:, :2]
+    else:
+        raise Pd0Error(f"dead reckoning: unknown bottom-track coordinate system {coords!r}")
+    # Gaps (no bottom lock) hold the last good velocity.
+    for i in range(len(en)):
+        if not np.isfinite(en[i]).all():
+            en[i] = en[i - 1] if i > 0 else 0.0
+    dt = np.diff(t, prepend=t[0])
+    return np.cumsum(en * dt[:, None], axis=0)
+
+
+def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> ImportSummary:
+    """Write a dive folder from a PD0 log: position from GPS (lat/lon -> UTM with pyproj)
+    when present, else dead reckoning from bottom-track velocity; elevation from the
+    transducer depth (0 at the surface); one sample per ensemble."""
+    d = read_pd0_file(path)
+    beams = janus_beams(d["fixed"])
+    t_all = _times(np.asarray(d["rtc"]))
+    # Keep strictly increasing times (RDI clocks can repeat after a reset).
+    keep = np.zeros(len(t_all), dtype=bool)
+    last = -np.inf
+    for i, t in enumerate(t_all):
+        if np.isfinite(t) and t > last:
+            keep[i] = True
+            last = t
+    t = t_all[keep]
+    ranges = np.asarray(d["bt_range_m"])[keep] / math.cos(math.radians(beams[0].tilt_deg))
+    gga = np.asarray(d["gga_valid"])[keep]
+    crs: str | None = None
+    if gga.sum() >= max(2, 0.5 * len(t)):
+        from pyproj import Transformer
+
+        from seaspline.io.dem import utm_crs_for
+
+        lat, lon = np.asarray(d["latitude_deg"])[keep], np.asarray(d["longitude_deg"])[keep]
+        crs = utm_crs_for(float(np.nanmean(lon)), float(np.nanmean(lat)))
+        tr = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+        e, n = tr.transform(lon[gga], lat[gga])
+        east, north = np.interp(t, t[gga], e), np.interp(t, t[gga], n)
+        source = "GPS (GGA), linearly interpolated between fixes"
+    else:
+        coords = d["fixed"]["coordinate_system"] if d["fixed"] else "unknown"
+        en = _dead_reckoning(d, keep, t, d["fixed"])
+        east, north = en[:, 0], en[:, 1]
+        source = f"dead reckoning of bottom-track velocity ({coords} coordinates)"
+    samples = Samples(
+        t_s=t,
+        east_m=np.asarray(east, dtype=float),
+        north_m=np.asarray(north, dtype=float),
+        up_m=-np.asarray(d["depth_m"])[keep],
+        heading_deg=np.asarray(d["heading_deg"])[keep],
+        pitch_deg=np.asarray(d["pitch_deg"])[keep],
+        roll_deg=np.asarray(d["roll_deg"])[keep],
+        ranges_m=ranges,
+    )
+    # Altitude: vertical component of the mean slant range (for the flat-plane peer).
+    dirs = np.einsum(
+        "nij,j->ni", body_to_world(samples.heading_deg, samples.pitch_deg, samples.roll_deg), [0.0, 0.0, 1.0]
+    )
+    bt = np.asarray(d["bt_range_m"])[keep]
+    count = np.isfinite(bt).sum(axis=1)
+    mean_bt = np.where(count > 0, np.nansum(bt, axis=1) / np.maximum(count, 1), np.nan)
+    samples.altitude_m = mean_bt * np.abs(dirs[:, 2])
+    dt = np.diff(t)
+    meta = DiveMeta(
+        site=Path(path).stem,
+        beams=beams,
+        offset_body_m=(0.0, 0.0, 0.0),
+        rate_hz=float(1.0 / np.median(dt)) if len(dt) else None,
+        crs=crs,
+        noise=Noise(dvl_range_frac=0.01, dvl_range_m=0.02, position_m=1.0, attitude_deg=0.5),
+        extra={
+            "source": {
+                "format": "RDI PD0",
+                "file": Path(path).name,
+                "firmware": d["fixed"]["firmware"] if d["fixed"] else None,
+                "frequency_khz": d["fixed"]["frequency_khz"] if d["fixed"] else None,
+            }
+        },
+    )
+    write_dive(out, meta, samples)
+    return ImportSummary(
+        ensembles=len(t_all),
+        samples=len(t),
+        dropped_time=int((~keep).sum()),
+        bad_checksum=int(d["bad_checksum"]),
+        truncated=int(d["truncated"]),
+        garbage_bytes=int(d["garbage_bytes"]),
+        with_bottom_lock=int((np.isfinite(ranges).sum(axis=1) >= 3).sum()),
+        gps_fixes=int(gga.sum()),
+        position_source=source,
+        crs=crs,
+    )

@@ -1,0 +1,145 @@
+"""The result folder written by ``seaspline run`` (docs/formats.md): ``commands.csv``,
+``dvl_commands.csv`` (+ ``dvl_lowpass_commands.csv``), ``map.npz``, ``metrics.json``,
+``run.json``. Every file is written atomically."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline._core import Command
+from seaspline.frames import heading_from_normal
+from seaspline.io.atomic import atomic_open, atomic_path
+from seaspline.io.dive import Dive, write_columns
+from seaspline.replay.metrics import compute_metrics
+from seaspline.replay.pipeline import RunResult
+
+F64 = NDArray[np.float64]
+
+
+def command_columns(t_s: F64, cmds: list[Command]) -> dict[str, F64]:
+    """Columns of a command CSV from per-sample commands (rows never dropped)."""
+
+    def col(attr: str) -> F64:
+        return np.array([getattr(c, attr) if c.valid else np.nan for c in cmds], dtype=float)
+
+    normal = np.array([c.normal if c.valid else [np.nan] * 3 for c in cmds], dtype=float).reshape(-1, 3)
+    return {
+        "t_s": t_s,
+        "heading_deg": col("heading_deg"),
+        "tilt_deg": col("tilt_deg"),
+        "slope_deg": col("slope_deg"),
+        "normal_east": normal[:, 0],
+        "normal_north": normal[:, 1],
+        "normal_up": normal[:, 2],
+        "valid": np.array([int(c.valid) for c in cmds], dtype=float),
+        "heading_held": np.array([int(c.valid and c.heading_held) for c in cmds], dtype=float),
+        "heading_sigma_deg": col("heading_sigma_deg"),
+        "tilt_sigma_deg": col("tilt_sigma_deg"),
+        "off_map": np.array([int(c.off_map) for c in cmds], dtype=float),
+    }
+
+
+def lowpass_columns(
+    t_s: F64, rows: list[tuple[float, float, float, bool]], min_slope_deg: float
+) -> dict[str, F64]:
+    """Command columns from low-passed DVL normals (heading held below the slope threshold)."""
+    n = np.array([r[:3] for r in rows], dtype=float).reshape(-1, 3)
+    valid = np.array([r[3] for r in rows], dtype=bool)
+    slope = np.degrees(np.arccos(np.clip(n[:, 2], -1, 1)))
+    heading = heading_from_normal(n)
+    held = valid & (slope < min_slope_deg)
+    # Hold the last heading through flat stretches.
+    last = np.nan
+    for i in range(len(heading)):
+        if held[i] or not valid[i]:
+            heading[i] = last if valid[i] else np.nan
+        else:
+            last = heading[i]
+    nan = np.full(len(t_s), np.nan)
+    return {
+        "t_s": t_s,
+        "heading_deg": heading,
+        "tilt_deg": np.degrees(np.arcsin(np.clip(n[:, 2], -1, 1))),
+        "slope_deg": slope,
+        "normal_east": n[:, 0],
+        "normal_north": n[:, 1],
+        "normal_up": n[:, 2],
+        "valid": valid.astype(float),
+        "heading_held": held.astype(float),
+        "heading_sigma_deg": nan,
+        "tilt_sigma_deg": nan,
+        "off_map": np.zeros(len(t_s)),
+    }
+
+
+def _json_safe(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
+    """Write the result folder; returns the metrics."""
+    out.mkdir(parents=True, exist_ok=True)
+    cols = {
+        "spline": command_columns(result.t_s, result.records.spline),
+        "dvl": command_columns(result.t_s, result.records.dvl),
+        "dvl_lowpass": lowpass_columns(result.t_s, result.records.dvl_lowpass, result.config.min_slope_deg),
+    }
+    write_columns(out / "commands.csv", cols["spline"])
+    write_columns(out / "dvl_commands.csv", cols["dvl"])
+    write_columns(out / "dvl_lowpass_commands.csv", cols["dvl_lowpass"])
+    s = result.surface
+    with atomic_path(out / "map.npz", suffix=".npz") as tmp:
+        init = result.initial_surface
+        np.savez_compressed(
+            tmp,
+            format=np.array("seaspline-map/1"),
+            knots_u=s.knots_u,
+            knots_v=s.knots_v,
+            degree=np.array(s.degree),
+            control_points=s.control_points,
+            bias_m=result.bias_m,
+            covariance_diag=result.covariance_diag,
+            state=result.state,
+            initial_control_points=init.control_points if init is not None else np.zeros((0, 0, 3)),
+            init=np.array(result.config.init),
+        )
+    with atomic_path(out / "ranges.npz", suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            t_s=result.t_s,
+            measured_m=dive.samples.ranges_m,
+            spline_m=np.array(result.records.predicted_range_m),
+            dvl_local_m=np.array(result.records.dvl_predicted_range_m),
+            flat_m=np.array(result.records.flat_predicted_range_m),
+        )
+    metrics: dict[str, Any] = _json_safe(compute_metrics(dive, result, cols))
+    with atomic_open(out / "metrics.json") as f:
+        json.dump(metrics, f, indent=2)
+        f.write("\n")
+    with atomic_open(out / "run.json") as f:
+        json.dump(
+            _json_safe(
+                {
+                    "format": "seaspline-run/1",
+                    "dive": str(dive.path.resolve()),
+                    "config": asdict(result.config),
+                }
+            ),
+            f,
+            indent=2,
+        )
+        f.write("\n")
+    return metrics

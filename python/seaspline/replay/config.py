@@ -1,0 +1,115 @@
+"""Replay settings: :class:`RunConfig` for the pipeline, and the filter settings a replay uses,
+derived from the dive and the initialisation (:func:`replay_filter_settings`, reasons in
+docs/decisions.md "Replay filter defaults") with the user's changes on top."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from seaspline.errors import SettingsError
+from seaspline.io.dive import Dive
+from seaspline.settings import FilterSettings, parse_assignment, setting_types
+
+Init = Literal["dem", "online"]
+SettingValue = float | int | str | None
+
+
+@dataclass
+class RunConfig:
+    """Replay settings (distances in metres, times in seconds, angles in degrees).
+
+    ``filter_overrides`` changes named :class:`~seaspline.settings.FilterSettings` from the
+    values :func:`replay_filter_settings` derives from the dive.
+    """
+
+    init: Init = "dem"
+    cp_per_km: float = 50.0
+    #: Spline extent (east0, north0, east1, north1); None = dive.json, DEM extent, or a square
+    #: of ``site_half_width_m`` around the first position.
+    site_box_m: tuple[float, float, float, float] | None = None
+    site_half_width_m: float = 250.0
+    #: Online initialisation: seconds of DVL-local normals averaged into the first plane.
+    online_swath_s: float = 30.0
+    #: Below this terrain slope the heading command holds.
+    min_slope_deg: float = 3.0
+    #: Time constant of the low-passed DVL-local command.
+    dvl_lowpass_tau_s: float = 5.0
+    #: Smoothing of the DEM fit (``SplineSurface.fit_dem``).
+    dem_smoothing: float = 1e-4
+    filter_overrides: dict[str, SettingValue] = field(default_factory=dict)
+
+
+#: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).
+PIPELINE_TUNABLE: dict[str, type] = {
+    "min_slope_deg": float,
+    "dvl_lowpass_tau_s": float,
+    "online_swath_s": float,
+    "dem_smoothing": float,
+}
+
+
+def tunable_types() -> dict[str, type]:
+    """Every name ``--set`` accepts with its value type: the filter settings, then the replay's."""
+    return {**setting_types(), **PIPELINE_TUNABLE}
+
+
+def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
+    """``cfg`` with ``NAME=VALUE`` items applied (names in :func:`tunable_types`).
+
+    Filter settings are validated by the Rust core; the replay's must be finite and >= 0. A
+    bad name or value raises :class:`~seaspline.errors.SettingsError` naming it.
+    """
+    types = tunable_types()
+    pipeline: dict[str, float] = {}
+    overrides = dict(cfg.filter_overrides)
+    for item in items:
+        name, value = parse_assignment(item, types)
+        if name in PIPELINE_TUNABLE:
+            assert isinstance(value, float)
+            if not (math.isfinite(value) and value >= 0):
+                raise SettingsError(f"--set {item!r}: must be finite and non-negative")
+            pipeline[name] = value
+        else:
+            overrides[name] = value
+    # Validate the filter changes now, against the core defaults, so a bad one fails before a replay.
+    FilterSettings().replace(**overrides).validated()
+    out = dataclasses.replace(cfg, filter_overrides=overrides)
+    for name, value in pipeline.items():
+        setattr(out, name, value)
+    return out
+
+
+def replay_filter_settings(init: Init, dive: Dive) -> FilterSettings:
+    """The filter settings a replay starts from (docs/decisions.md "Replay filter defaults").
+
+    DEM init gives the map's shape sigma_z 3 m and sigma_xy 2 m (a-priori DEMs miss and
+    displace features such as corners by metres) and lets the bias absorb the
+    navigation-to-map offset (2 m, random walk 0.002 m/sqrt(s)); online init starts from a
+    plane (sigma_z 10 m) and keeps B small and still, since B is not observable apart from P
+    there. The range noise is the dive's DVL noise model at the first ping's median range (a
+    live system cannot know the dive's median range in advance).
+    """
+    noise = dive.meta.noise
+    dem = init == "dem"
+    first = next((row for row in dive.samples.ranges_m if np.isfinite(row).any()), np.array([5.0]))
+    median_range_m = float(np.nanmedian(first))
+    return FilterSettings(
+        sigma_xy_m=2.0 if dem else 0.5,
+        sigma_z_m=3.0 if dem else 10.0,
+        sigma_bias_m=2.0 if dem else 0.05,
+        bias_walk_m_per_sqrt_s=0.002 if dem else 0.0,
+        range_sigma_m=noise.dvl_range_m + noise.dvl_range_frac * median_range_m,
+        position_sigma_m=0.3,
+        prior_correlation_spacings=1.0 if dem else 2.0,
+    )
+
+
+def resolve_filter_settings(cfg: RunConfig, dive: Dive) -> FilterSettings:
+    """:func:`replay_filter_settings` with ``cfg.filter_overrides`` applied."""
+    return replay_filter_settings(cfg.init, dive).replace(**cfg.filter_overrides)

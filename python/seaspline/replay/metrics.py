@@ -1,0 +1,202 @@
+"""Metrics of a replay (``metrics.json``): heading smoothness, perpendicularity and map
+error against truth (simulated dives), bias against the true navigation error, filter
+health, latency, and the causal range-prediction error (real data, where no truth exists)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import fftconvolve
+
+from seaspline._core import BEAM_PROJECTION_FAILED, BEAM_REJECTED, BEAM_SKIPPED, HeightGrid, SplineSurface
+from seaspline.frames import camera_axis, wrap_deg
+from seaspline.io.dive import Dive
+
+F64 = NDArray[np.float64]
+WINDOW_S = 5.0
+
+
+def heading_changes(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_], window_s: float = WINDOW_S) -> F64:
+    """|heading(t + window) - heading(t)| (wrap-aware) for every t where both ends are in ``mask``."""
+    j = np.searchsorted(t_s, t_s + window_s)
+    ok = j < len(t_s)
+    i = np.flatnonzero(ok)
+    j = j[ok]
+    keep = mask[i] & mask[j] & np.isfinite(heading_deg[i]) & np.isfinite(heading_deg[j])
+    return np.asarray(np.abs(wrap_deg(heading_deg[j[keep]] - heading_deg[i[keep]])))
+
+
+def smoothness(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_]) -> dict[str, float | int]:
+    """Largest and 95th-percentile heading change over any 5 s window (paper sec. 4.3)."""
+    d = heading_changes(t_s, heading_deg, mask)
+    if len(d) == 0:
+        return {"max_change_5s_deg": float("nan"), "p95_change_5s_deg": float("nan"), "n": 0}
+    return {
+        "max_change_5s_deg": float(d.max()),
+        "p95_change_5s_deg": float(np.percentile(d, 95)),
+        "n": len(d),
+    }
+
+
+def truth_normals(truth_dir: Path, en: F64, radii_m: tuple[float, ...] = (2.0, 10.0)) -> dict[float, F64]:
+    """Normals (n, 3) of planes fitted to the true terrain within each radius of the points
+    ``en`` (n, 2). Least-squares slopes over a disk are convolutions, so one FFT per radius."""
+    z = np.load(truth_dir / "truth_terrain.npz")
+    e, n, up = z["east_m"], z["north_m"], z["up_m"]
+    h = float(e[1] - e[0])
+    out = {}
+    for r in radii_m:
+        k = int(np.ceil(r / h))
+        yy, xx = np.mgrid[-k : k + 1, -k : k + 1] * h
+        w = (xx**2 + yy**2 <= r * r).astype(float)
+        # Slope a = sum w x z / sum w x^2 over the disk (centred, symmetric weights).
+        kx = (w * xx)[::-1, ::-1] / np.sum(w * xx * xx)
+        ky = (w * yy)[::-1, ::-1] / np.sum(w * yy * yy)
+        gx = fftconvolve(up, kx, mode="same")
+        gy = fftconvolve(up, ky, mode="same")
+        fx = (en[:, 0] - e[0]) / h
+        fy = (en[:, 1] - n[0]) / h
+        from scipy.ndimage import map_coordinates
+
+        sx = map_coordinates(gx, [fy, fx], order=1, mode="nearest")
+        sy = map_coordinates(gy, [fy, fx], order=1, mode="nearest")
+        nrm = np.column_stack([-sx, -sy, np.ones_like(sx)])
+        out[r] = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    return out
+
+
+def angle_deg(a: F64, b: F64) -> F64:
+    """Angle (deg) between row vectors."""
+    c = np.sum(a * b, axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    return np.asarray(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def read_truth_samples(truth_dir: Path) -> dict[str, F64]:
+    with open(truth_dir / "truth_samples.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def summary(x: F64) -> dict[str, float]:
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return {"median": float("nan"), "p95": float("nan"), "n": 0}
+    return {"median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "n": len(x)}
+
+
+def spline_heights(surface: SplineSurface, en: F64) -> F64:
+    """Height of the spline straight below/above each point (vertical ray cast)."""
+    top = np.column_stack([en, np.full(len(en), 1e4)])
+    down = np.tile([0.0, 0.0, -1.0], (len(en), 1))
+    hit = surface.intersect(top, down, max_range_m=2e4)
+    return np.asarray(1e4 - hit.range_m)
+
+
+def prediction_errors(measured: F64, predicted: F64) -> dict[str, float | int]:
+    """RMS, median and p95 absolute error of predicted vs measured ranges (finite pairs)."""
+    ok = np.isfinite(measured) & np.isfinite(predicted) & (measured > 0)
+    d = predicted[ok] - measured[ok]
+    if len(d) == 0:
+        return {"rms_m": float("nan"), "median_abs_m": float("nan"), "p95_abs_m": float("nan"), "n": 0}
+    a = np.abs(d)
+    return {
+        "rms_m": float(np.sqrt(np.mean(d**2))),
+        "median_abs_m": float(np.median(a)),
+        "p95_abs_m": float(np.percentile(a, 95)),
+        "n": len(d),
+    }
+
+
+def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]]) -> dict[str, Any]:
+    """All metrics of one replay. ``columns`` maps 'spline', 'dvl', 'dvl_lowpass' to the
+    command columns written to CSV."""
+    t = result.t_s
+    sp = columns["spline"]
+    slope_mask = (sp["valid"] > 0) & (sp["slope_deg"] > 3.0)
+    m: dict[str, Any] = {
+        "init": result.config.init,
+        "cp_per_km": result.config.cp_per_km,
+        "samples": len(t),
+        "init_time_s": result.init_time_s,
+    }
+    smooth = {
+        name: smoothness(t, columns[name]["heading_deg"], slope_mask & (columns[name]["valid"] > 0))
+        for name in ("spline", "dvl", "dvl_lowpass")
+    }
+    s = dive.samples
+    if s.pilot_heading_deg is not None:
+        smooth["pilot"] = smoothness(t, s.pilot_heading_deg, slope_mask)
+    m["smoothness"] = smooth
+    status = np.array(result.records.beam_status)
+    lat = np.array(result.records.latency_s)
+    nis = np.array(result.records.nis)
+    m["filter"] = {
+        "nis_mean": float(nis.mean()) if len(nis) else float("nan"),
+        "beams_used": int(result.stats["used"]),
+        "beams_rejected": int((status == BEAM_REJECTED).sum()),
+        "beams_skipped": int((status == BEAM_SKIPPED).sum()),
+        "projections_not_converged": int((status == BEAM_PROJECTION_FAILED).sum()),
+        "commands_valid": int((sp["valid"] > 0).sum()),
+        "commands_off_map": int(np.sum(columns["spline"].get("off_map", np.zeros(len(t))) > 0)),
+        "diagonal_floored": int(result.stats["diagonal_floored"]),
+        "final_bias_m": [float(v) for v in result.bias_m],
+    }
+    m["latency_ms"] = {
+        "p50": float(np.percentile(lat, 50) * 1e3),
+        "p99": float(np.percentile(lat, 99) * 1e3),
+        "max": float(lat.max() * 1e3),
+    }
+    meas = s.ranges_m
+    m["prediction"] = {
+        "spline": prediction_errors(meas, np.array(result.records.predicted_range_m)),
+        "dvl_local": prediction_errors(meas, np.array(result.records.dvl_predicted_range_m)),
+        "flat": prediction_errors(meas, np.array(result.records.flat_predicted_range_m)),
+    }
+    truth_dir = dive.path / "truth"
+    if (truth_dir / "truth_terrain.npz").exists() and (truth_dir / "truth_samples.csv").exists():
+        m["truth"] = truth_metrics(dive, result, columns, truth_dir)
+    return m
+
+
+def truth_metrics(
+    dive: Dive, result: Any, columns: dict[str, dict[str, F64]], truth_dir: Path
+) -> dict[str, Any]:
+    """Perpendicularity error, map error and bias against the simulated truth."""
+    ts = read_truth_samples(truth_dir)
+    en_true = np.column_stack([ts["east_m"], ts["north_m"]])
+    normals = truth_normals(truth_dir, en_true)
+    out: dict[str, Any] = {"perpendicularity_deg": {}}
+    axes = {}
+    for name in ("spline", "dvl", "dvl_lowpass"):
+        c = columns[name]
+        n = np.column_stack([c["normal_east"], c["normal_north"], c["normal_up"]])
+        axes[name] = -n
+    s = dive.samples
+    if s.pilot_heading_deg is not None and s.pilot_tilt_deg is not None:
+        axes["pilot"] = camera_axis(s.pilot_heading_deg, s.pilot_tilt_deg)
+    for r, nt in normals.items():
+        out["perpendicularity_deg"][f"within_{r:g}m"] = {
+            name: summary(angle_deg(ax, -nt)) for name, ax in axes.items()
+        }
+    z = np.load(truth_dir / "truth_terrain.npz")
+    grid = HeightGrid(z["east_m"], z["north_m"], z["up_m"])
+    smooth = HeightGrid(z["east_m"], z["north_m"], z["smooth_m"]) if "smooth_m" in z else grid
+    # Surveyed area: ground under the track and the beams' footprints (every 5th sample).
+    # The map lives in the navigation frame; compare it where the vehicle believed it was.
+    en_nav = np.column_stack([s.east_m, s.north_m])[::5]
+    heights = spline_heights(result.surface, en_nav)
+    true_h = smooth.height(en_true[::5])
+    err = heights - true_h
+    out["map_rms_height_error_m"] = float(np.sqrt(np.nanmean(err**2)))
+    out["map_rms_height_error_vs_rocks_m"] = float(
+        np.sqrt(np.nanmean((heights - grid.height(en_true[::5])) ** 2))
+    )
+    nav_err = np.column_stack([s.east_m - ts["east_m"], s.north_m - ts["north_m"], s.up_m - ts["up_m"]])
+    last = s.t_s >= s.t_s[-1] - 60.0
+    out["nav_error_final_m"] = [float(v) for v in nav_err[last].mean(axis=0)]
+    out["bias_final_m"] = [float(v) for v in result.bias_m]
+    return out

@@ -1,0 +1,214 @@
+"""The causal replay pipeline: one step per sample, in time order, exactly as the real-time
+system would see it (paper secs. 4.2-4.4). No step looks at a future sample.
+
+Per sample: predict (dt) -> update with the ping -> project the vehicle -> command; also the
+DVL-local command (raw and low-passed) and, before the update, the map's predicted ranges
+(for the prediction-error metric on real data, where no truth exists)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline._core import (
+    BEAM_SKIPPED,
+    BEAM_USED,
+    Command,
+    NormalLowPass,
+    SplineSurface,
+    SplineTerrainFilter,
+    dvl_local_command,
+    fit_plane,
+    plane_spline,
+)
+from seaspline.errors import PipelineError
+from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
+from seaspline.io.dem import Dem, read_dem
+from seaspline.io.dive import Dive
+from seaspline.replay.config import RunConfig, resolve_filter_settings
+from seaspline.replay.predictors import flat_prediction, plane_prediction
+from seaspline.settings import FilterSettings
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class StepRecord:
+    """Per-sample outputs, as columns."""
+
+    spline: list[Command] = field(default_factory=list)
+    dvl: list[Command] = field(default_factory=list)
+    dvl_lowpass: list[tuple[float, float, float, bool]] = field(default_factory=list)
+    latency_s: list[float] = field(default_factory=list)
+    predicted_range_m: list[F64] = field(default_factory=list)
+    dvl_predicted_range_m: list[F64] = field(default_factory=list)
+    flat_predicted_range_m: list[F64] = field(default_factory=list)
+    nis: list[float] = field(default_factory=list)
+    beam_status: list[NDArray[np.int8]] = field(default_factory=list)
+
+
+@dataclass
+class RunResult:
+    """Everything a replay produced (written to a result folder by
+    :func:`seaspline.io.results.write_result`)."""
+
+    config: RunConfig
+    #: The filter settings the replay used (dive-derived defaults plus overrides).
+    filter: FilterSettings
+    t_s: F64
+    records: StepRecord
+    surface: SplineSurface
+    initial_surface: SplineSurface | None
+    bias_m: F64
+    covariance_diag: F64
+    state: F64
+    init_time_s: float
+    stats: dict[str, int]
+
+
+def default_site_box(cfg: RunConfig, dive: Dive, dem: Dem | None) -> tuple[float, float, float, float]:
+    """--site-box, else dive.json's site_box_m, else the DEM extent (DEM init), else a square
+    of site_half_width_m around the first position (online: the future track is unknown)."""
+    if cfg.site_box_m is not None:
+        return cfg.site_box_m
+    if dive.meta.site_box_m is not None:
+        return dive.meta.site_box_m
+    if cfg.init == "dem" and dem is not None:
+        return dem.extent_m
+    e, n = float(dive.samples.east_m[0]), float(dive.samples.north_m[0])
+    w = cfg.site_half_width_m
+    return (e - w, n - w, e + w, n + w)
+
+
+def _make_filter(surface: SplineSurface, settings: FilterSettings) -> SplineTerrainFilter:
+    return SplineTerrainFilter(surface, **settings.as_dict())
+
+
+def run_dive(
+    dive: Dive,
+    cfg: RunConfig,
+    dem_path: Path | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> RunResult:
+    """Replay ``dive`` causally with ``cfg``; ``dem_path`` overrides the dive's own DEM;
+    ``progress(stage, fraction)`` is called every 200 samples."""
+    report = progress or (lambda stage, frac: None)
+    settings = resolve_filter_settings(cfg, dive)
+    s = dive.samples
+    n = len(s)
+    meta = dive.meta
+    body = beam_vectors_body([b.azimuth_deg for b in meta.beams], [b.tilt_deg for b in meta.beams])
+    dirs_all = beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
+    lever = lever_arm_world(s.heading_deg, s.pitch_deg, s.roll_deg, meta.offset_body_m)
+    pos_all = s.position_m
+    dvl_pos_all = pos_all + lever
+    dem: Dem | None = None
+    dem_file = dem_path or dive.dem_path
+    if cfg.init == "dem":
+        if dem_file is None:
+            raise PipelineError(
+                f"{dive.path}: --init dem needs a DEM (dem.tif/dem.asc in the dive or --dem FILE)"
+            )
+        dem = read_dem(dem_file)
+    box = default_site_box(cfg, dive, dem)
+    f: SplineTerrainFilter | None = None
+    initial: SplineSurface | None = None
+    if dem is not None:
+        initial = SplineSurface.fit_dem(
+            dem.east_m, dem.north_m, dem.up_m, cfg.cp_per_km, site_box=list(box), smoothing=cfg.dem_smoothing
+        )
+        f = _make_filter(initial, settings)
+    swath_normals: list[F64] = []
+    swath_hits: list[F64] = []
+    rec = StepRecord()
+    lowpass = NormalLowPass(cfg.dvl_lowpass_tau_s)
+    prev_hit_uv: F64 | None = None
+    last_plane: tuple[F64, F64] | None = None  # previous ping's DVL-local (normal, centroid)
+    last_heading = float(s.heading_deg[0])
+    init_time = float(s.t_s[0]) if f is not None else float("nan")
+    k_beams = body.shape[0]
+    for i in range(n):
+        t0 = time.perf_counter()
+        t = float(s.t_s[i])
+        pos, dvl_pos, dirs, ranges = pos_all[i], dvl_pos_all[i], dirs_all[i], s.ranges_m[i]
+        # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
+        pred = np.full(k_beams, np.nan)
+        if f is not None:
+            hit = f.surface.intersect(
+                np.repeat(dvl_pos[None, :], k_beams, 0),
+                dirs,
+                max_range_m=settings.max_range_m,
+                uv0=prev_hit_uv if prev_hit_uv is not None else None,
+            )
+            pred = hit.range_m
+            if np.isfinite(hit.uv).all():
+                prev_hit_uv = hit.uv
+        rec.predicted_range_m.append(pred)
+        rec.dvl_predicted_range_m.append(plane_prediction(last_plane, dvl_pos, dirs))
+        rec.flat_predicted_range_m.append(flat_prediction(s.altitude_m, i, dirs))
+        if f is not None and i > 0:
+            f.predict(t - float(s.t_s[i - 1]))
+        dvl_cmd = dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, last_heading)
+        ok = np.isfinite(ranges) & (ranges > 0)
+        if dvl_cmd.valid:
+            last_plane = fit_plane(dvl_pos + ranges[ok, None] * dirs[ok])
+        if f is None:
+            # Online initialisation: collect the first swath's DVL-local normals and hits.
+            if dvl_cmd.valid:
+                swath_normals.append(dvl_cmd.normal)
+                swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
+            if t - float(s.t_s[0]) >= cfg.online_swath_s and swath_normals:
+                normal = np.mean(swath_normals, axis=0)
+                normal /= np.linalg.norm(normal)
+                centre = np.mean(swath_hits, axis=0)
+                initial = plane_spline(list(box), cfg.cp_per_km, normal, centre)
+                f = _make_filter(initial, settings)
+                init_time = t
+        if f is not None:
+            rep = f.update(dvl_pos, dirs, ranges)
+            rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
+            rec.beam_status.append(rep.status)
+            cmd = f.command(pos, float(s.heading_deg[i]), cfg.min_slope_deg)
+        else:
+            rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
+            cmd = None
+        rec.latency_s.append(time.perf_counter() - t0)
+        rec.spline.append(cmd if cmd is not None else _NO_COMMAND)
+        if cmd is not None and cmd.valid:
+            last_heading = cmd.heading_deg
+        rec.dvl.append(dvl_cmd)
+        if dvl_cmd.valid:
+            nl = lowpass.update(t, dvl_cmd.normal)
+            rec.dvl_lowpass.append((float(nl[0]), float(nl[1]), float(nl[2]), True))
+        else:
+            rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
+        if i % 200 == 0:
+            report("replay", i / n)
+    if f is None:
+        raise PipelineError(f"{dive.path}: online initialisation never completed (no valid DVL-local normal)")
+    report("replay", 1.0)
+    cov = f.covariance()
+    return RunResult(
+        cfg,
+        settings,
+        s.t_s.copy(),
+        rec,
+        f.surface,
+        initial,
+        f.bias.copy(),
+        np.diag(cov).copy(),
+        f.state(),
+        init_time,
+        dict(f.stats),
+    )
+
+
+_NO_COMMAND = dvl_local_command([0.0, 0.0, 0.0], np.zeros((0, 3)), np.zeros(0))
+
+
+__all__ = ["PipelineError", "RunConfig", "RunResult", "StepRecord", "run_dive"]

@@ -1,0 +1,318 @@
+"""Figures (matplotlib PNGs matching paper figs. 7-13) and one self-contained
+``report.html`` (figures embedded, an interactive plotly 3-D surface with the track, the
+metrics table; plotly.js is embedded, so it works offline)."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline._core import SplineSurface
+from seaspline.errors import ReportError
+from seaspline.io.atomic import atomic_open, atomic_path
+from seaspline.io.dem import read_dem
+from seaspline.io.dive import Dive, read_dive
+from seaspline.replay.metrics import angle_deg, read_truth_samples, truth_normals
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class LoadedResult:
+    path: Path
+    init: str
+    dive: Dive
+    commands: dict[str, dict[str, F64]]
+    surface: SplineSurface
+    initial: SplineSurface | None
+    metrics: dict[str, Any]
+
+
+def _read_csv(path: Path) -> dict[str, F64]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    return {h: np.array([float(r[i]) if r[i] else np.nan for r in body]) for i, h in enumerate(header)}
+
+
+def load_result(path: Path) -> LoadedResult:
+    """Read a result folder written by ``seaspline run``."""
+    need = ["commands.csv", "dvl_commands.csv", "map.npz", "metrics.json", "run.json"]
+    missing = [n for n in need if not (path / n).exists()]
+    if missing:
+        raise ReportError(
+            f"{path}: not a result folder (missing {', '.join(missing)}); run `seaspline run` first"
+        )
+    run = json.loads((path / "run.json").read_text())
+    dive = read_dive(run["dive"])
+    m = np.load(path / "map.npz")
+    surface = SplineSurface(m["knots_u"], m["knots_v"], m["control_points"], degree=int(m["degree"]))
+    icp = m["initial_control_points"]
+    initial = SplineSurface(m["knots_u"], m["knots_v"], icp, degree=int(m["degree"])) if icp.size else None
+    cmds = {"spline": _read_csv(path / "commands.csv"), "dvl": _read_csv(path / "dvl_commands.csv")}
+    if (path / "dvl_lowpass_commands.csv").exists():
+        cmds["dvl_lowpass"] = _read_csv(path / "dvl_lowpass_commands.csv")
+    return LoadedResult(
+        path, str(m["init"]), dive, cmds, surface, initial, json.loads((path / "metrics.json").read_text())
+    )
+
+
+def _grid(surface: SplineSurface, n: int = 80) -> tuple[F64, F64, F64]:
+    g = np.linspace(0, 1, n)
+    uu, vv = np.meshgrid(g, g, indexing="ij")
+    p = surface.evaluate(np.column_stack([uu.ravel(), vv.ravel()])).reshape(n, n, 3)
+    return p[..., 0], p[..., 1], p[..., 2]
+
+
+def _break_wraps(h: F64) -> F64:
+    """Headings with NaN inserted where they wrap through north, so lines do not jump."""
+    out = h.copy()
+    jump = np.abs(np.diff(h)) > 180.0
+    out[1:][jump] = np.nan
+    return out
+
+
+def _save(fig: Any, path: Path) -> Path:
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
+    """Write the PNG figures; returns (caption, path) pairs."""
+    figs: list[tuple[str, Path]] = []
+    r0 = results[0]
+    s = r0.dive.samples
+    # Fig. 7: trajectory over the a-priori DEM.
+    fig, ax = plt.subplots(figsize=(6, 5))
+    if r0.dive.dem_path is not None:
+        dem = read_dem(r0.dive.dem_path)
+        im = ax.pcolormesh(dem.east_m, dem.north_m, dem.up_m, shading="auto", cmap="viridis")
+        fig.colorbar(im, ax=ax, label="a-priori DEM elevation (m)")
+    ax.plot(s.east_m, s.north_m, "w-", lw=1.2, label="vehicle track (navigation)")
+    ax.set(xlabel="east (m)", ylabel="north (m)", title="Trajectory over the a-priori DEM (paper fig. 7)")
+    ax.set_aspect("equal")
+    ax.legend(loc="lower right")
+    figs.append(("Trajectory over the a-priori DEM (fig. 7)", _save(fig, out / "fig7_trajectory.png")))
+    # Fig. 8: initial splines; figs. 9-10: updated splines with the track.
+    for which, title, name in [
+        ("initial", "Initial spline", "fig8_initial"),
+        ("final", "Kalman-updated spline", "fig9_updated"),
+    ]:
+        fig = plt.figure(figsize=(5.5 * len(results), 4.5))
+        for k, r in enumerate(results):
+            surf = r.initial if which == "initial" else r.surface
+            if surf is None:
+                continue
+            ax3 = fig.add_subplot(1, len(results), k + 1, projection="3d")
+            x, y, z = _grid(surf)
+            ax3.plot_surface(x, y, z, cmap="terrain", linewidth=0, alpha=0.85)
+            if which == "final":
+                ax3.plot(s.east_m, s.north_m, s.up_m, "b-", lw=1)
+            ax3.set(xlabel="east (m)", ylabel="north (m)", zlabel="up (m)", title=f"{title}: {r.init} init")
+        figs.append(
+            (f"{title} (figs. {'8' if which == 'initial' else '9-10'})", _save(fig, out / f"{name}.png"))
+        )
+    # Fig. 11: vehicle positions projected onto the spline (profile along the track).
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    dist = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(s.east_m), np.diff(s.north_m)))])
+    step = max(1, len(dist) // 1500)
+    proj = r0.surface.project(s.position_m[::step])
+    ax.plot(dist[::step], s.up_m[::step], "b.", ms=2, label="vehicle")
+    ax.plot(dist[::step], proj.point[:, 2], "g.", ms=2, label="projected onto spline")
+    ax.set(
+        xlabel="distance along track (m)",
+        ylabel="up (m)",
+        title=f"Vehicle positions projected onto the spline (fig. 11, {r0.init} init)",
+    )
+    ax.legend()
+    figs.append(
+        ("Projection of the vehicle onto the spline (fig. 11)", _save(fig, out / "fig11_projection.png"))
+    )
+    # Figs. 12-13: heading commands.
+    fig, axes = plt.subplots(len(results), 1, figsize=(10, 3.2 * len(results)), squeeze=False)
+    for ax, r in zip(axes[:, 0], results, strict=True):
+        t = r.commands["spline"]["t_s"]
+        ax.plot(t, r.commands["dvl"]["heading_deg"], ".", color="0.6", ms=1.5, label="DVL-local")
+        if "dvl_lowpass" in r.commands:
+            ax.plot(
+                t,
+                _break_wraps(r.commands["dvl_lowpass"]["heading_deg"]),
+                "-",
+                color="orange",
+                lw=0.8,
+                label="DVL-local low-passed",
+            )
+        if r.dive.samples.pilot_heading_deg is not None:
+            ax.plot(t, _break_wraps(r.dive.samples.pilot_heading_deg), "k-", lw=0.8, label="pilot")
+        ax.plot(t, _break_wraps(r.commands["spline"]["heading_deg"]), "r-", lw=1.2, label="spline")
+        ax.set(
+            ylabel="heading (deg)",
+            title=f"Causal heading commands ({r.init} init; figs. 12-13)",
+            ylim=(0, 360),
+        )
+        ax.legend(loc="upper right", fontsize=7, ncol=4)
+    axes[-1, 0].set_xlabel("time (s)")
+    figs.append(
+        (
+            "Heading commands: spline vs DVL-local vs pilot (figs. 12-13)",
+            _save(fig, out / "fig12_heading.png"),
+        )
+    )
+    if (r0.path / "ranges.npz").exists():
+        z = np.load(r0.path / "ranges.npz")
+        fig, axes = plt.subplots(1, 3, figsize=(12, 4), sharex=True, sharey=True)
+        meas = z["measured_m"].ravel()
+        for ax, key, label in zip(
+            axes,
+            ("spline_m", "dvl_local_m", "flat_m"),
+            ("spline map", "previous DVL-local plane", "flat at last altitude"),
+            strict=True,
+        ):
+            pred = z[key].ravel()
+            ok = np.isfinite(meas) & np.isfinite(pred)
+            ax.plot(meas[ok], pred[ok], ".", ms=1, alpha=0.4)
+            hi = float(np.nanpercentile(meas, 99.5)) if ok.any() else 1.0
+            ax.plot([0, hi], [0, hi], "k-", lw=0.8)
+            rms = float(np.sqrt(np.mean((pred[ok] - meas[ok]) ** 2))) if ok.any() else float("nan")
+            ax.set(title=f"{label}: RMS {rms:.2f} m", xlabel="measured range (m)", xlim=(0, hi), ylim=(0, hi))
+        axes[0].set_ylabel("predicted before the ping (m)")
+        figs.append(("Causal range prediction vs measurement", _save(fig, out / "prediction.png")))
+    truth = r0.dive.path / "truth"
+    if (truth / "truth_terrain.npz").exists():
+        ts = read_truth_samples(truth)
+        nt = truth_normals(truth, np.column_stack([ts["east_m"], ts["north_m"]]), (2.0,))[2.0]
+        fig, ax = plt.subplots(figsize=(10, 3.2))
+        for r in results:
+            c = r.commands["spline"]
+            n = np.column_stack([c["normal_east"], c["normal_north"], c["normal_up"]])
+            ax.plot(c["t_s"], angle_deg(n, nt), lw=0.8, label=f"spline ({r.init})")
+        c = r0.commands["dvl"]
+        ax.plot(
+            c["t_s"],
+            angle_deg(np.column_stack([c["normal_east"], c["normal_north"], c["normal_up"]]), nt),
+            ".",
+            color="0.6",
+            ms=1,
+            label="DVL-local",
+        )
+        ax.set(xlabel="time (s)", ylabel="error (deg)", title="Perpendicularity error vs the true 2 m plane")
+        ax.legend(fontsize=7)
+        figs.append(("Perpendicularity error over time", _save(fig, out / "perpendicularity.png")))
+    return figs
+
+
+def _fmt(x: Any) -> str:
+    return "-" if x is None else f"{x:.2f}" if isinstance(x, float) else str(x)
+
+
+def metrics_table(results: list[LoadedResult]) -> str:
+    """HTML rows: spline (per init) vs DVL-local vs low-passed vs pilot."""
+    rows = []
+    names = [
+        ("spline", "spline"),
+        ("dvl", "DVL-local"),
+        ("dvl_lowpass", "DVL-local low-passed"),
+        ("pilot", "pilot"),
+    ]
+    for r in results:
+        m = r.metrics
+        for key, label in names:
+            if key != "spline" and r is not results[0]:
+                continue
+            sm = m["smoothness"].get(key, {})
+            perp = m.get("truth", {}).get("perpendicularity_deg", {})
+            p2 = perp.get("within_2m", {}).get(key, {})
+            p10 = perp.get("within_10m", {}).get(key, {})
+            lab = f"{label} ({r.init} init)" if key == "spline" else label
+            rows.append(
+                f"<tr><td>{html.escape(lab)}</td><td>{_fmt(sm.get('max_change_5s_deg'))}</td>"
+                f"<td>{_fmt(sm.get('p95_change_5s_deg'))}</td><td>{_fmt(p2.get('median'))}</td>"
+                f"<td>{_fmt(p2.get('p95'))}</td><td>{_fmt(p10.get('median'))}</td><td>{_fmt(p10.get('p95'))}</td></tr>"
+            )
+    head = (
+        "<tr><th>command</th><th>max |dheading| in 5 s</th><th>p95 |dheading| in 5 s</th>"
+        "<th>perp. 2 m median</th><th>perp. 2 m p95</th>"
+        "<th>perp. 10 m median</th><th>perp. 10 m p95</th></tr>"
+    )
+    return f"<table>{head}{''.join(rows)}</table>"
+
+
+def surface_html(r: LoadedResult) -> str:
+    """Interactive plotly 3-D surface with the track (plotly.js embedded)."""
+    import plotly.graph_objects as go
+
+    x, y, z = _grid(r.surface, 60)
+    s = r.dive.samples
+    step = max(1, len(s) // 2000)
+    fig = go.Figure(
+        [
+            go.Surface(x=x, y=y, z=z, colorscale="Earth", opacity=0.9, name="spline"),
+            go.Scatter3d(
+                x=s.east_m[::step],
+                y=s.north_m[::step],
+                z=s.up_m[::step],
+                mode="lines",
+                line={"color": "blue", "width": 3},
+                name="track",
+            ),
+        ]
+    )
+    fig.update_layout(
+        title=f"Updated spline and track ({r.init} init)",
+        height=600,
+        scene={"xaxis_title": "east (m)", "yaxis_title": "north (m)", "zaxis_title": "up (m)"},
+    )
+    return str(fig.to_html(full_html=False, include_plotlyjs=True, div_id="surface3d"))
+
+
+def write_report(result_dirs: list[Path], out: Path | None = None) -> Path:
+    """Figures and ``report.html`` for one or more result folders (same dive); written into
+    ``out`` (default: the first result folder)."""
+    results = [load_result(Path(p)) for p in result_dirs]
+    out = Path(out) if out is not None else Path(result_dirs[0])
+    out.mkdir(parents=True, exist_ok=True)
+    figs = figures(results, out)
+    imgs = []
+    for caption, path in figs:
+        b64 = base64.b64encode(path.read_bytes()).decode()
+        imgs.append(
+            f"<figure><img alt='{html.escape(caption)}' src='data:image/png;base64,{b64}'>"
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+        )
+    health = []
+    for r in results:
+        f = r.metrics["filter"]
+        lat = r.metrics["latency_ms"]
+        health.append(
+            f"<li>{html.escape(r.init)} init: NIS mean {_fmt(f['nis_mean'])}, beams used {f['beams_used']}, "
+            f"rejected {f['beams_rejected']}, skipped {f['beams_skipped']}, projections not converged "
+            f"{f['projections_not_converged']}; step latency p50 {_fmt(lat['p50'])} ms, p99 "
+            f"{_fmt(lat['p99'])} ms, max {_fmt(lat['max'])} ms</li>"
+        )
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>seaspline report</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}td:first-child{{text-align:left}}
+img{{max-width:100%}}</style></head><body>
+<h1>seaspline report: {html.escape(results[0].dive.meta.site or str(results[0].dive.path))}</h1>
+<p>Dive {html.escape(str(results[0].dive.path))}, {len(results[0].dive.samples)} samples.</p>
+<h2>Metrics</h2>{metrics_table(results)}<ul>{"".join(health)}</ul>
+<h2>3-D surface</h2>{surface_html(results[0])}
+<h2>Figures</h2>{"".join(imgs)}
+</body></html>"""
+    with atomic_open(out / "report.html") as f:
+        f.write(page)
+    return out / "report.html"

@@ -1,0 +1,119 @@
+"""The spline Kalman filter's settings, typed.
+
+Each setting is declared once in Rust (``crates/seaspline-core/src/filter/config.rs``: name,
+unit, default, validation, doc) and once here as a typed field; ``tests/test_settings.py``
+fails if the two differ in names, types or defaults. Every layer that builds a filter (the
+binding's constructors, ``load_filter``, the replay, the closed-loop survey, the CLI's
+``--set``) takes a :class:`FilterSettings`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from seaspline.errors import SettingsError
+
+MeasurementModelName = Literal["normal", "point"]
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """Settings of :class:`seaspline.SplineTerrainFilter`; distances in metres, time in seconds.
+
+    Values are validated by the Rust core when a filter is built (or by :meth:`validated`).
+    """
+
+    #: Prior sigma of control-point east/north, m.
+    sigma_xy_m: float = 0.5
+    #: Prior sigma of control-point height, m (must be > 0).
+    sigma_z_m: float = 2.0
+    #: Prior sigma of each bias component, m.
+    sigma_bias_m: float = 1.0
+    #: Bias random walk, m / sqrt(s).
+    bias_walk_m_per_sqrt_s: float = 0.0
+    #: Range noise sigma along the beam, m.
+    range_sigma_m: float = 0.05
+    #: Horizontal (east, north) position noise sigma: navigation error, m.
+    position_sigma_m: float = 0.5
+    #: Vertical position noise sigma (depth sensor plus relief finer than the knots), m;
+    #: None = ``position_sigma_m`` (isotropic).
+    vertical_sigma_m: float | None = None
+    #: Gate on the normal innovation's NIS (1-dof chi-square threshold).
+    gate_chi2: float = 16.0
+    #: Prior correlation length in control-point spacings (0 = diagonal prior).
+    prior_correlation_spacings: float = 1.0
+    #: Ranges above this are skipped, m.
+    max_range_m: float = 200.0
+    #: Measurement model: "normal" (eq. 6 along the surface normal) or "point" (eq. 6, 3-D).
+    model: MeasurementModelName = "normal"
+    #: Pings of mostly gated-out beams after which the map re-learns there (0 = never).
+    relock_pings: int = 5
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The setting names, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def as_dict(self) -> dict[str, float | int | str | None]:
+        """The settings as a plain mapping (JSON-ready)."""
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> FilterSettings:
+        """A copy with ``changes`` applied; an unknown name raises :class:`SettingsError`."""
+        unknown = sorted(set(changes) - set(self.names()))
+        if unknown:
+            raise SettingsError(
+                f"unknown filter setting(s) {', '.join(unknown)}; valid: {', '.join(self.names())}"
+            )
+        return dataclasses.replace(self, **changes)
+
+    def validated(self) -> FilterSettings:
+        """``self`` after the Rust core's validation (raises InvalidInputError naming the value)."""
+        from seaspline._core import validate_filter_settings
+
+        validate_filter_settings(self)
+        return self
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> FilterSettings:
+        """Settings from a mapping such as a saved ``config`` (unknown names are an error)."""
+        return cls().replace(**dict(values))
+
+
+def parse_assignment(item: str, types: Mapping[str, type]) -> tuple[str, float | int | str]:
+    """Parse one ``NAME=VALUE`` against ``types`` (name -> float, int or str).
+
+    Raises :class:`SettingsError` naming the item and the valid names.
+    """
+    name, sep, text = item.partition("=")
+    name = name.strip()
+    if not sep or name not in types:
+        raise SettingsError(f"--set {item!r}: expected NAME=VALUE with NAME one of {', '.join(types)}")
+    kind = types[name]
+    try:
+        value = kind(text.strip())
+    except ValueError:
+        raise SettingsError(f"--set {item!r}: {text!r} is not a {kind.__name__}") from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SettingsError(f"--set {item!r}: must be finite")
+    return name, value
+
+
+def setting_types() -> dict[str, type]:
+    """Each filter setting's value type for text parsing (float, int or str)."""
+    out: dict[str, type] = {}
+    for f in dataclasses.fields(FilterSettings):
+        text = str(f.type)
+        out[f.name] = int if text == "int" else str if "Literal" in text or "Name" in text else float
+    return out
+
+
+def apply_assignments(settings: FilterSettings, items: Iterable[str]) -> FilterSettings:
+    """``settings`` with ``NAME=VALUE`` items applied and validated by the core."""
+    types = setting_types()
+    changes = dict(parse_assignment(item, types) for item in items)
+    return settings.replace(**changes).validated()

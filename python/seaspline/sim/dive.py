@@ -1,0 +1,225 @@
+"""``simulate_dive``: a pilot-driven survey over truth terrain, written as a dive folder
+(docs/formats.md) with ``truth/``."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import gaussian_filter
+
+from seaspline._core import HeightGrid
+from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector, lever_arm_world
+from seaspline.io.atomic import atomic_open, atomic_path
+from seaspline.io.dem import read_dem, write_dem
+from seaspline.io.dive import Beam, DiveMeta, Noise, Samples, write_columns, write_dive
+from seaspline.sim.dvl import DvlModel
+from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
+from seaspline.sim.prior import apriori_blur_m, apriori_dem
+from seaspline.sim.sites import get_site
+from seaspline.sim.terrain import procedural_terrain, terrain_from_dem
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class SimConfig:
+    """Simulation settings; defaults follow the paper's sec. 4.1 setup."""
+
+    site: str = "soquel-4"
+    seed: int = 1
+    duration_s: float = 1800.0
+    rate_hz: float = 5.0
+    speed_m_s: float = 0.2
+    altitude_m: float = 3.0
+    grid_spacing_m: float = 0.25
+    dvl_max_range_m: float = 60.0
+    dvl_dropout_prob: float = 0.02
+    dvl_outlier_prob: float = 0.005
+    noise: Noise = field(
+        default_factory=lambda: Noise(
+            dvl_range_frac=0.005, dvl_range_m=0.02, position_m=0.5, attitude_deg=0.1
+        )
+    )
+    nav: NavConfig = field(default_factory=NavConfig)
+    pilot_lag_s: float = 15.0
+    pilot_error_deg: float = 8.0
+    dem_offset_m: tuple[float, float] = (1.5, -1.0)
+    dem_noise_m: float = 0.1
+    beams: tuple[Beam, ...] = tuple(Beam(a, 30.0) for a in (45.0, 135.0, 225.0, 315.0))
+    offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.3)
+
+
+def _track(waypoints: list[tuple[float, float]], t_s: F64, speed: float) -> tuple[F64, F64]:
+    """Positions (n, 2) along a polyline at constant speed (looping back if time remains),
+    and the unit direction of travel (n, 2)."""
+    w = np.asarray(waypoints, dtype=float)
+    w = np.vstack([w, w[::-1][1:]])  # out and back
+    seg = np.diff(w, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    s = (speed * (t_s - t_s[0])) % cum[-1]
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    frac = (s - cum[k]) / seg_len[k]
+    pos = w[k] + frac[:, None] * seg[k]
+    return pos, seg[k] / seg_len[k][:, None]
+
+
+def _lowpass(x: F64, dt: float, tau: float) -> F64:
+    out = np.empty_like(x)
+    a = 1.0 - np.exp(-dt / tau)
+    out[0] = x[0]
+    for i in range(1, len(x)):
+        out[i] = out[i - 1] + a * (x[i] - out[i - 1])
+    return out
+
+
+def _ar1(n: int, sigma: float, tau_samples: float, rng: np.random.Generator) -> F64:
+    a = np.exp(-1.0 / tau_samples)
+    e = rng.standard_normal(n) * sigma * np.sqrt(1 - a * a)
+    out = np.empty(n)
+    out[0] = sigma * rng.standard_normal()
+    for i in range(1, n):
+        out[i] = a * out[i - 1] + e[i]
+    return out
+
+
+def simulate_dive(
+    cfg: SimConfig,
+    out: str | os.PathLike[str],
+    terrain_file: str | os.PathLike[str] | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> Path:
+    """Simulate a survey and write the dive folder ``out`` (with ``dem.tif`` and ``truth/``).
+
+    ``terrain_file`` replaces the site's procedural terrain with any DEM (refined
+    bicubically to ``cfg.grid_spacing_m``); the site then only names the run.
+    """
+    report = progress or (lambda stage, frac: None)
+    rng = np.random.default_rng(cfg.seed)
+    out_dir = Path(out)
+    site = get_site(cfg.site) if terrain_file is None else None
+    report("terrain", 0.0)
+    if terrain_file is not None:
+        terrain = terrain_from_dem(read_dem(terrain_file), cfg.grid_spacing_m, rng)
+        e0, n0, e1, n1 = terrain.east_m[0], terrain.north_m[0], terrain.east_m[-1], terrain.north_m[-1]
+        w, h = e1 - e0, n1 - n0
+        waypoints = [
+            (e0 + w * a, n0 + h * b)
+            for a, b in [(0.25, 0.3), (0.75, 0.32), (0.75, 0.5), (0.25, 0.52), (0.25, 0.7), (0.75, 0.72)]
+        ]
+        dem_res, extent = max(5.0, terrain.spacing_m * 8), (e0, n0, e1, n1)
+    else:
+        assert site is not None
+        extent, waypoints = site.extent_m, list(site.waypoints)
+        terrain = procedural_terrain(site.name, extent, cfg.grid_spacing_m, rng)
+        dem_res = site.dem_resolution_m
+    report("vehicle", 0.3)
+    dt = 1.0 / cfg.rate_hz
+    t = np.arange(0.0, cfg.duration_s, dt)
+    n = len(t)
+    en, travel = _track(waypoints, t, cfg.speed_m_s)
+    en += np.column_stack([_ar1(n, 0.3, 50 * cfg.rate_hz, rng), _ar1(n, 0.3, 50 * cfg.rate_hz, rng)])
+    # Altitude hold follows the terrain smoothed over a few metres, with lag.
+    follow = gaussian_filter(terrain.smooth_m, 2.0 / terrain.spacing_m)
+    ground = terrain.sample(follow, en)
+    up = _lowpass(ground, dt, 5.0) + cfg.altitude_m + _ar1(n, 0.1, 10 * cfg.rate_hz, rng)
+    # Pilot: points the vehicle roughly uphill (smoothed terrain, lag, slowly varying error).
+    big = gaussian_filter(terrain.smooth_m, 5.0 / terrain.spacing_m)
+    gy, gx = np.gradient(big, terrain.spacing_m)
+    grad = np.column_stack([terrain.sample(gx, en), terrain.sample(gy, en)])
+    uphill = np.unwrap(np.radians(heading_from_vector(grad[:, 0], grad[:, 1])))
+    slope = np.degrees(np.arctan(np.hypot(grad[:, 0], grad[:, 1])))
+    travel_hdg = np.unwrap(np.radians(heading_from_vector(travel[:, 0], travel[:, 1])))
+    target = np.where(slope > 3.0, uphill, travel_hdg)
+    pilot = _lowpass(np.unwrap(target), dt, cfg.pilot_lag_s)
+    pilot += np.radians(_ar1(n, cfg.pilot_error_deg, 30 * cfg.rate_hz, rng))
+    heading_true = np.degrees(pilot) % 360.0
+    pilot_tilt = _lowpass(90.0 - slope, dt, cfg.pilot_lag_s)
+    pitch_true = _ar1(n, 1.0, 5 * cfg.rate_hz, rng)
+    roll_true = _ar1(n, 1.0, 5 * cfg.rate_hz, rng)
+    pos_true = np.column_stack([en, up])
+
+    report("dvl", 0.5)
+    grid = HeightGrid(terrain.east_m, terrain.north_m, terrain.up_m)
+    body = beam_vectors_body([b.azimuth_deg for b in cfg.beams], [b.tilt_deg for b in cfg.beams])
+    dirs = beam_directions_world(heading_true, pitch_true, roll_true, body)  # (n, k, 3)
+    origin = pos_true + lever_arm_world(heading_true, pitch_true, roll_true, cfg.offset_body_m)
+    dvl = DvlModel(
+        cfg.noise.dvl_range_m,
+        cfg.noise.dvl_range_frac,
+        cfg.dvl_dropout_prob,
+        cfg.dvl_outlier_prob,
+        max_range_m=cfg.dvl_max_range_m,
+    )
+    ranges = dvl.measure(grid, origin, dirs, rng)
+
+    report("navigation", 0.7)
+    vel = np.gradient(en, dt, axis=0)
+    vel_meas = vel + cfg.nav.velocity_sigma_m_s * rng.standard_normal(vel.shape)
+    t_fix, fixes = usbl_fixes(t, en, cfg.nav, rng)
+    start = en[0] + cfg.nav.usbl_sigma_m * rng.standard_normal(2)
+    fused = complementary_filter(t, vel_meas, t_fix, fixes, cfg.nav, start)
+    att = cfg.noise.attitude_deg
+    samples = Samples(
+        t_s=t,
+        east_m=fused[:, 0],
+        north_m=fused[:, 1],
+        up_m=up + 0.02 * rng.standard_normal(n),
+        heading_deg=(heading_true + att * rng.standard_normal(n)) % 360.0,
+        pitch_deg=pitch_true + att * rng.standard_normal(n),
+        roll_deg=roll_true + att * rng.standard_normal(n),
+        ranges_m=ranges,
+        altitude_m=up - terrain.sample(terrain.up_m, en) + 0.05 * rng.standard_normal(n),
+        pilot_heading_deg=heading_true,
+        pilot_tilt_deg=pilot_tilt,
+    )
+    box = extent
+    meta = DiveMeta(
+        site=cfg.site if terrain_file is None else Path(terrain_file).stem,
+        beams=cfg.beams,
+        offset_body_m=cfg.offset_body_m,
+        rate_hz=cfg.rate_hz,
+        crs=None,
+        noise=cfg.noise,
+        site_box_m=(float(box[0]), float(box[1]), float(box[2]), float(box[3])),
+    )
+    write_dive(out_dir, meta, samples)
+
+    report("a-priori DEM", 0.8)
+    blur_m = apriori_blur_m(site.name if site is not None else "", dem_res)
+    dem = apriori_dem(terrain, blur_m, dem_res, cfg.dem_offset_m, cfg.dem_noise_m, rng)
+    write_dem(dem, out_dir / "dem.tif")
+
+    report("truth", 0.9)
+    truth = out_dir / "truth"
+    truth.mkdir(exist_ok=True)
+    with atomic_path(truth / "truth_terrain.npz", suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp, east_m=terrain.east_m, north_m=terrain.north_m, up_m=terrain.up_m, smooth_m=terrain.smooth_m
+        )
+    write_columns(
+        truth / "truth_samples.csv",
+        {
+            "t_s": t,
+            "east_m": en[:, 0],
+            "north_m": en[:, 1],
+            "up_m": up,
+            "heading_deg": heading_true,
+            "pitch_deg": pitch_true,
+            "roll_deg": roll_true,
+        },
+    )
+    settings = asdict(cfg)
+    settings["terrain_file"] = None if terrain_file is None else str(terrain_file)
+    settings["usbl_fixes"] = len(t_fix)
+    with atomic_open(truth / "truth.json") as f:
+        json.dump(settings, f, indent=2, default=list)
+        f.write("\n")
+    report("done", 1.0)
+    return out_dir

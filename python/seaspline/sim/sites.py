@@ -1,0 +1,58 @@
+"""Built-in survey sites modelled on the paper's two Monterey Bay waypoints (sec. 4.1).
+
+A site is a recipe (seeded, not stored data): the simulator builds its truth terrain and its
+a-priori DEM from these settings.
+"""
+
+from typing import NamedTuple
+
+from seaspline.errors import UnknownSiteError
+
+
+class Site(NamedTuple):
+    """A built-in site recipe."""
+
+    name: str
+    summary: str
+    cp_per_km: float
+    dem_resolution_m: float
+    seed: int
+    #: Survey extent (east0, north0, east1, north1), metres.
+    extent_m: tuple[float, float, float, float]
+    #: The pilot's route (east, north), metres.
+    waypoints: tuple[tuple[float, float], ...]
+
+
+SITES: dict[str, Site] = {
+    s.name: s
+    for s in (
+        Site(
+            "clam-field-south",
+            "gentle non-planar slope; 5 m a-priori DEM; 30 control points per km",
+            cp_per_km=30.0,
+            dem_resolution_m=5.0,
+            seed=1,
+            extent_m=(0.0, 0.0, 300.0, 300.0),
+            waypoints=((80, 80), (220, 90), (220, 130), (80, 140), (80, 180), (220, 190), (220, 230)),
+        ),
+        Site(
+            "soquel-4",
+            "slope with several corners the 1 m a-priori DEM smooths away; 100 cp per km",
+            cp_per_km=100.0,
+            dem_resolution_m=1.0,
+            seed=4,
+            extent_m=(0.0, 0.0, 250.0, 250.0),
+            waypoints=((70, 80), (190, 90), (190, 120), (70, 130), (70, 160), (190, 170), (185, 200)),
+        ),
+    )
+}
+
+DEFAULT_SITE = "soquel-4"
+
+
+def get_site(name: str) -> Site:
+    """Look up a built-in site by name; the error lists the valid names."""
+    try:
+        return SITES[name]
+    except KeyError:
+        raise UnknownSiteError(f"unknown site {name!r}; built-in sites: {', '.join(SITES)}") from None

@@ -1,0 +1,38 @@
+"""The public API: everything in ``seaspline.__all__`` imports, and each class and function
+has a docstring (constants are explained in the package docstring)."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+
+import seaspline
+
+
+def test_everything_in_all_imports_and_is_documented() -> None:
+    assert len(seaspline.__all__) == len(set(seaspline.__all__))
+    undocumented = []
+    for name in seaspline.__all__:
+        obj = getattr(seaspline, name)  # raises if __all__ names something missing
+        if inspect.isclass(obj) or callable(obj):
+            doc = inspect.getdoc(obj)
+            if not doc or (inspect.isclass(obj) and doc == inspect.getdoc(object)):
+                undocumented.append(name)
+        else:
+            assert name in (seaspline.__doc__ or ""), (
+                f"constant {name} not explained in the package docstring"
+            )
+    assert not undocumented, undocumented
+
+
+def test_every_subpackage_imports_and_has_a_docstring() -> None:
+    for mod in ("io", "replay", "closedloop", "sim", "report", "cli", "errors", "frames", "settings", "demo"):
+        m = importlib.import_module(f"seaspline.{mod}")
+        assert m.__doc__, mod
+
+
+def test_every_exception_is_a_seaspline_error() -> None:
+    for name in seaspline.__all__:
+        obj = getattr(seaspline, name)
+        if inspect.isclass(obj) and issubclass(obj, BaseException):
+            assert issubclass(obj, seaspline.SeasplineError), name

@@ -1,0 +1,92 @@
+"""Every layer exposes the same filter settings: the Rust table (``_core.FILTER_SETTINGS``),
+the typed :class:`FilterSettings`, the filter's ``config``, the CLI's ``--set`` names, the
+replay and the survey, and a saved filter file. Adding a setting in one place and not the
+others fails here."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import seaspline
+from seaspline import _core
+from seaspline.closedloop.loop import SurveyConfig, survey_filter_settings
+from seaspline.io.filter_file import load_filter, save_filter
+from seaspline.replay.config import PIPELINE_TUNABLE, RunConfig, tunable_types, with_settings
+from seaspline.settings import FilterSettings, apply_assignments, setting_types
+
+TYPE_NAMES = {"float": float, "optional_float": float, "int": int, "str": str}
+
+
+def _surface() -> seaspline.SplineSurface:
+    east = np.linspace(0.0, 60.0, 13)
+    up = -20.0 + 0.1 * east[None, :] + 0.0 * east[:, None]
+    return seaspline.SplineSurface.fit_dem(east, east, up, cp_per_km=80.0)
+
+
+def test_the_rust_table_and_the_dataclass_declare_the_same_settings() -> None:
+    table = {row[0]: row for row in _core.FILTER_SETTINGS}
+    fields = {f.name: f for f in dataclasses.fields(FilterSettings)}
+    assert list(table) == list(fields)  # same names, same order
+    defaults = FilterSettings()
+    for name, kind, unit, default, doc in _core.FILTER_SETTINGS:
+        assert getattr(defaults, name) == default, name
+        assert setting_types()[name] is TYPE_NAMES[kind], name
+        assert (kind == "optional_float") == ("None" in str(fields[name].type)), name
+        assert doc and isinstance(unit, str), name
+        if name.endswith("_m"):
+            assert unit == "m", (name, unit)
+
+
+def test_a_filter_reports_back_every_setting_it_was_given() -> None:
+    settings = FilterSettings(sigma_z_m=1.5, vertical_sigma_m=0.1, relock_pings=0, model="point")
+    f = seaspline.SplineTerrainFilter(_surface(), settings)
+    assert set(f.config) == set(FilterSettings.names())
+    for name, value in settings.as_dict().items():
+        assert f.config[name] == value, name
+    # Keyword overrides take the same names, on top of the settings.
+    g = seaspline.SplineTerrainFilter(_surface(), settings, gate_chi2=9.0)
+    assert g.config["gate_chi2"] == 9.0 and g.config["sigma_z_m"] == 1.5
+    with pytest.raises(seaspline.InvalidInputError, match="no_such_setting"):
+        seaspline.SplineTerrainFilter(_surface(), no_such_setting=1.0)
+
+
+def test_the_cli_accepts_every_filter_setting_and_the_replay_ones() -> None:
+    names = set(tunable_types())
+    assert names == set(FilterSettings.names()) | set(PIPELINE_TUNABLE)
+    assert not set(PIPELINE_TUNABLE) & set(FilterSettings.names())
+    for f in dataclasses.fields(RunConfig):
+        assert f.name not in FilterSettings.names(), f"RunConfig repeats the filter setting {f.name}"
+    for f in dataclasses.fields(SurveyConfig):
+        assert f.name not in FilterSettings.names(), f"SurveyConfig repeats the filter setting {f.name}"
+
+
+def test_set_is_validated_by_the_core_with_the_offending_value() -> None:
+    cfg = with_settings(RunConfig(), ["sigma_z_m=4", "relock_pings=0", "min_slope_deg=2"])
+    assert cfg.filter_overrides == {"sigma_z_m": 4.0, "relock_pings": 0} and cfg.min_slope_deg == 2.0
+    with pytest.raises(seaspline.InvalidInputError, match="sigma_z_m"):
+        with_settings(RunConfig(), ["sigma_z_m=0"])
+    with pytest.raises(seaspline.SettingsError, match="relock_pings"):
+        with_settings(RunConfig(), ["relock_pings=2.5"])
+    with pytest.raises(seaspline.SettingsError, match=r"one of"):
+        apply_assignments(FilterSettings(), ["sigma_q=1"])
+
+
+def test_the_survey_passes_its_overrides_through() -> None:
+    s = survey_filter_settings(SurveyConfig(filter_overrides={"sigma_z_m": 5.0, "relock_pings": 2}))
+    assert s.sigma_z_m == 5.0 and s.relock_pings == 2 and s.sigma_xy_m == 2.0
+    with pytest.raises(seaspline.SettingsError):
+        survey_filter_settings(SurveyConfig(filter_overrides={"sigma_q": 1.0}))
+
+
+def test_a_saved_filter_restores_every_setting(tmp_path: Path) -> None:
+    settings = FilterSettings(sigma_xy_m=0.2, vertical_sigma_m=0.05, gate_chi2=9.0, relock_pings=3)
+    f = seaspline.SplineTerrainFilter(_surface(), settings)
+    save_filter(f, tmp_path / "f.npz")
+    g = load_filter(tmp_path / "f.npz")
+    assert g.config == f.config
+    np.testing.assert_array_equal(g.state(), f.state())
+    np.testing.assert_array_equal(g.covariance(), f.covariance())
