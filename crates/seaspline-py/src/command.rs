@@ -3,9 +3,8 @@
 
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
-use seaspline_core::command::{
-    beam_hits, orientation_from_normal, plane_normal, plane_surface, NormalLowPass, Orientation, SplineCommand,
-};
+use seaspline_core::geom::plane_normal;
+use seaspline_core::guidance::{dvl_local_command as dvl_local, plane_surface, NormalLowPass, SplineCommand};
 
 use crate::convert::{as_vec3, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
@@ -86,23 +85,7 @@ pub fn dvl_local_command(
     if r.len() != d.shape[0] {
         return Err(invalid("ranges_m", format!("expected {} ranges like directions, got {}", d.shape[0], r.len())));
     }
-    let hits = beam_hits(&p, &as_vec3(&d.data), &r, f64::INFINITY);
-    let nan = f64::NAN;
-    let mut cmd = SplineCommand {
-        orientation: Orientation { heading_rad: nan, tilt_rad: nan, slope_rad: nan, heading_held: false },
-        normal: [f64::NAN; 3],
-        uv: [f64::NAN; 2],
-        distance_m: f64::NAN,
-        valid: false,
-        off_map: false,
-        heading_sigma_rad: f64::NAN,
-        tilt_sigma_rad: f64::NAN,
-    };
-    if let Some((n, _)) = plane_normal(&hits) {
-        cmd.orientation = orientation_from_normal(&n, min_slope_deg.to_radians(), hold_heading_deg.to_radians());
-        cmd.normal = n;
-        cmd.valid = true;
-    }
+    let cmd = dvl_local(&p, &as_vec3(&d.data), &r, min_slope_deg.to_radians(), hold_heading_deg.to_radians());
     Ok(to_py(py, &cmd))
 }
 

@@ -7,10 +7,10 @@ use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use seaspline_core::filter::FilterError;
-use seaspline_core::fit::FitError;
-use seaspline_core::grid::GridError;
-use seaspline_core::knots::KnotError;
-use seaspline_core::surface::SurfaceError;
+use seaspline_core::sim::grid::GridError;
+use seaspline_core::spline::fit::FitError;
+use seaspline_core::spline::knots::KnotError;
+use seaspline_core::spline::SurfaceError;
 
 create_exception!(seaspline, SeasplineError, PyException, "Base class of every seaspline error.");
 create_exception!(
@@ -74,7 +74,10 @@ pub fn fit(e: FitError) -> PyErr {
 
 pub fn filter(e: FilterError) -> PyErr {
     match e {
-        FilterError::Config { name, .. } => invalid(name, e),
+        FilterError::Config { name, .. }
+        | FilterError::SettingType { name, .. }
+        | FilterError::SettingChoice { name, .. } => invalid(name, e),
+        FilterError::UnknownSetting { .. } => InvalidInputError::new_err(e.to_string()),
         FilterError::NonFinite { name, .. } | FilterError::Size { name, .. } => invalid(name, e),
         FilterError::Beams { .. } => invalid("ranges_m", e),
         FilterError::TimeStep { .. } => invalid("dt_s", e),

@@ -4,6 +4,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use seaspline_core::filter::{prior_state, BeamReport, FilterConfig, MeasurementModel, SplineTerrainFilter};
+use seaspline_core::guidance::SplineCommander;
 
 use crate::command::{to_py, PyCommand};
 use crate::convert::{as_vec3, f64_array, require_finite, rows, vec3_arg, vector};
@@ -28,6 +29,14 @@ pub struct PyUpdateReport {
 #[pyclass(name = "SplineTerrainFilter", module = "seaspline._core")]
 pub struct PyFilter {
     inner: SplineTerrainFilter,
+    commander: SplineCommander,
+}
+
+impl PyFilter {
+    fn wrap(inner: SplineTerrainFilter) -> Self {
+        let commander = SplineCommander::new(&inner);
+        Self { inner, commander }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -57,7 +66,7 @@ fn config(
         bias_walk_m_per_sqrt_s,
         range_sigma_m,
         position_sigma_m,
-        vertical_sigma_m: vertical_sigma_m.unwrap_or(position_sigma_m),
+        vertical_sigma_m,
         relock_pings,
         gate_chi2,
         prior_correlation_spacings,
@@ -140,7 +149,7 @@ impl PyFilter {
             }
         }
         .map_err(error::filter)?;
-        Ok(Self { inner })
+        Ok(Self::wrap(inner))
     }
 
     /// Restore a filter from `state` (N,) and `covariance` (N, N); `surface` gives knots and
@@ -189,7 +198,7 @@ impl PyFilter {
             return Err(invalid("covariance", format!("expected shape ({n}, {n}), got {:?}", c.shape)));
         }
         let inner = SplineTerrainFilter::from_state(surface.inner.clone(), cfg, x, c.data).map_err(error::filter)?;
-        Ok(Self { inner })
+        Ok(Self::wrap(inner))
     }
 
     /// Time update over dt_s seconds: the bias random walk.
@@ -229,7 +238,7 @@ impl PyFilter {
         min_slope_deg: f64,
     ) -> PyResult<PyCommand> {
         let p = vec3_arg(position, "position")?;
-        let c = self.inner.command(&p, vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
+        let c = self.commander.command(&self.inner, &p, vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
         Ok(to_py(py, &c))
     }
 
@@ -287,7 +296,7 @@ impl PyFilter {
         d.set_item("bias_walk_m_per_sqrt_s", c.bias_walk_m_per_sqrt_s)?;
         d.set_item("range_sigma_m", c.range_sigma_m)?;
         d.set_item("position_sigma_m", c.position_sigma_m)?;
-        d.set_item("vertical_sigma_m", c.vertical_sigma_m)?;
+        d.set_item("vertical_sigma_m", c.vertical_sigma())?;
         d.set_item("relock_pings", c.relock_pings)?;
         d.set_item("gate_chi2", c.gate_chi2)?;
         d.set_item("prior_correlation_spacings", c.prior_correlation_spacings)?;

@@ -2,8 +2,8 @@
 
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
-use seaspline_core::camera::{render, Pinhole};
-use seaspline_core::grid::HeightGrid;
+use seaspline_core::sim::grid::HeightGrid;
+use seaspline_core::sim::render::{render, Pinhole};
 
 use crate::convert::{f64_array, grid_args, ray_args, rows, vec3_arg};
 use crate::error::{self, invalid};

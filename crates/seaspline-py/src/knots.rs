@@ -2,7 +2,7 @@
 
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
-use seaspline_core::knots;
+use seaspline_core::spline::knots;
 
 use crate::convert::vector;
 use crate::error;

@@ -3,7 +3,7 @@
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
-use seaspline_core::pd0;
+use seaspline_core::io::pd0;
 
 /// Parse PD0 bytes. Returns a dict of arrays, one row per ensemble with a variable leader:
 /// `number` (n,), `rtc` (n, 7) [year, month, day, hour, minute, second, hundredths],

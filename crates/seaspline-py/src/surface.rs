@@ -4,11 +4,11 @@
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::prelude::*;
 use rayon::prelude::*;
-use seaspline_core::fit;
-use seaspline_core::intersect::{intersect_ray, IntersectOptions, RayHit};
-use seaspline_core::knots;
-use seaspline_core::project::{project_batch, project_from, Candidates, ProjectOptions, Projection};
-use seaspline_core::surface::{normal_from, SplineSurface};
+use seaspline_core::spline::fit;
+use seaspline_core::spline::intersect::{intersect_ray, IntersectOptions, RayHit};
+use seaspline_core::spline::knots;
+use seaspline_core::spline::project::{project_batch, project_from, Candidates, ProjectOptions, Projection};
+use seaspline_core::spline::surface::{normal_from, SplineSurface};
 
 use crate::convert::{as_uv, as_vec3, f64_array, grid_args, ray_args, require_finite, rows, vector};
 use crate::error::{self, invalid};

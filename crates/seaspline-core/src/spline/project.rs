@@ -12,7 +12,8 @@
 //!   step shorter than eps1 in space; an iteration cap bounds the work;
 //! - warm start from a given (u, v); cold start from the closest points of a candidate grid.
 
-use crate::surface::{dot, norm, normal_from, sub, SplineSurface, SurfaceDerivs, Vec3};
+use super::surface::{normal_from, SplineSurface, SurfaceDerivs};
+use crate::geom::{dot, norm, sub, Vec3};
 
 /// Tuning of the projection. Distances in metres.
 #[derive(Debug, Clone, Copy)]
@@ -376,7 +377,7 @@ pub fn project_batch(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surface::tests::height_field;
+    use crate::spline::surface::tests::height_field;
 
     /// Brute force: dense parameter sampling, then the best sample's neighbourhood refined.
     fn brute(s: &SplineSurface, p: &Vec3) -> f64 {

@@ -7,7 +7,7 @@
 
 use std::fmt;
 
-use crate::surface::Vec3;
+use crate::geom::Vec3;
 
 /// What is wrong with a grid.
 #[derive(Debug, Clone, PartialEq)]

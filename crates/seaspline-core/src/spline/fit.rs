@@ -22,9 +22,10 @@ use faer::linalg::solvers::Solve;
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
 
-use crate::basis::{basis_ders, find_span, MAX_ORDER};
-use crate::knots::{self, KnotError};
-use crate::surface::{SplineSurface, SurfaceError, Vec3};
+use super::basis::{basis_ders, find_span, MAX_ORDER};
+use super::knots::{self, KnotError};
+use super::surface::{SplineSurface, SurfaceError};
+use crate::geom::Vec3;
 
 /// Default dimensionless smoothing weight.
 pub const DEFAULT_SMOOTHING: f64 = 1e-4;

@@ -6,8 +6,9 @@
 //! skips the first hit (as long as the warm-started projection finds the closest point).
 //! Near the surface a 3x3 Newton solve of S(u, v) = o + t d makes the hit exact.
 
-use crate::project::{project_cold, project_from, Candidates, ProjectOptions};
-use crate::surface::{norm, SplineSurface, Vec3};
+use super::project::{project_cold, project_from, Candidates, ProjectOptions};
+use super::surface::SplineSurface;
+use crate::geom::{norm, Vec3};
 
 /// Tuning of the ray march.
 #[derive(Debug, Clone, Copy)]
@@ -152,7 +153,7 @@ fn newton_hit(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surface::tests::height_field;
+    use crate::spline::surface::tests::height_field;
 
     #[test]
     fn ray_hits_inclined_plane_exactly() {

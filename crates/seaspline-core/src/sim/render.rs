@@ -1,8 +1,8 @@
 //! A pinhole camera over a height grid: ray-cast rendering of the truth terrain with a
 //! procedural seafloor texture (sediment, shells, rock tone), lit from the vehicle.
 
-use crate::grid::HeightGrid;
-use crate::surface::Vec3;
+use super::grid::HeightGrid;
+use crate::geom::Vec3;
 
 /// Pinhole intrinsics (pixels) and image size.
 #[derive(Debug, Clone, Copy)]

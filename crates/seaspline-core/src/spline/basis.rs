@@ -3,7 +3,7 @@
 //! Everything works on fixed-size stack arrays sized by [`MAX_DEGREE`], so evaluating a
 //! basis allocates nothing.
 
-use crate::knots::MAX_DEGREE;
+use super::knots::MAX_DEGREE;
 
 /// Order (degree + 1) bound for the fixed-size arrays.
 pub const MAX_ORDER: usize = MAX_DEGREE + 1;
@@ -226,7 +226,7 @@ impl AxisBasis {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::knots::clamped_uniform;
+    use crate::spline::knots::clamped_uniform;
 
     #[test]
     fn partition_of_unity_and_derivatives_sum_to_zero() {

@@ -6,11 +6,9 @@
 
 use std::fmt;
 
-use crate::basis::{AxisBasis, BasisDers, MAX_ORDER};
-use crate::knots::{self, KnotError};
-
-/// A 3-D point or vector in the world frame (east, north, up), metres.
-pub type Vec3 = [f64; 3];
+use super::basis::{AxisBasis, BasisDers, MAX_ORDER};
+use super::knots::{self, KnotError};
+use crate::geom::{cross, norm, Vec3};
 
 /// What is wrong with a surface or with a query on it.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,26 +80,6 @@ pub struct SplineSurface {
     ctrl: Vec<Vec3>,
     basis_u: AxisBasis,
     basis_v: AxisBasis,
-}
-
-#[inline]
-pub(crate) fn dot(a: &Vec3, b: &Vec3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-#[inline]
-pub(crate) fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-#[inline]
-pub(crate) fn sub(a: &Vec3, b: &Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-#[inline]
-pub(crate) fn norm(a: &Vec3) -> f64 {
-    dot(a, a).sqrt()
 }
 
 impl SplineSurface {

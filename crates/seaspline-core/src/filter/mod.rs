@@ -1,0 +1,240 @@
+//! The spline Kalman filter (paper sec. 3.2, eqs. 5-9) with the vehicle-position bias.
+//!
+//! State `x = [vec(Px); vec(Py); vec(Pz); B]`, N = 3 nu nv + 3 (vec: u index fastest). The
+//! terrain in the navigation frame is the effective surface with control points P + B.
+//!
+//! - [`config`]: the settings, each declared once, and [`FilterError`];
+//! - [`prior`]: the prior mean and covariance built from the settings;
+//! - `update.rs`: the measurement update with one ping (eqs. 6-9);
+//! - `relock.rs`: re-learning the map where the gate has locked the beams out;
+//! - this file: the filter's state, its accessors and the time update.
+//!
+//! The orientation command lives in `guidance` and reads the filter through
+//! [`SplineTerrainFilter::surface`], [`SplineTerrainFilter::covariance_block`] and
+//! [`SplineTerrainFilter::index`]; nothing here depends on it.
+
+pub mod config;
+pub mod prior;
+mod relock;
+mod update;
+
+pub use config::{FilterConfig, FilterError, MeasurementModel, Rule, SettingKind, SettingSpec, SettingValue, SETTINGS};
+pub use prior::{prior_covariance, prior_state};
+
+use crate::geom::Vec3;
+use crate::spline::project::{Candidates, ProjectOptions};
+use crate::spline::SplineSurface;
+
+/// What happened to one beam.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BeamStatus {
+    /// Used in the update.
+    Used = 0,
+    /// Skipped: no bottom lock (NaN, <= 0) or beyond the maximum range.
+    Skipped = 1,
+    /// Rejected by the innovation gate.
+    Rejected = 2,
+    /// Skipped: the projection onto the surface did not converge.
+    ProjectionFailed = 3,
+}
+
+/// Per-beam outcome of an update.
+#[derive(Debug, Clone, Copy)]
+pub struct BeamReport {
+    pub status: BeamStatus,
+    /// Parameters of the projected beam hit (NaN if skipped).
+    pub uv: [f64; 2],
+    /// R - S(u, v), metres (NaN if skipped).
+    pub innovation: Vec3,
+    /// Normal innovation squared over its predicted variance (1 dof; NaN if skipped).
+    pub nis: f64,
+}
+
+impl BeamReport {
+    fn skipped(status: BeamStatus) -> Self {
+        Self { status, uv: [f64::NAN; 2], innovation: [f64::NAN; 3], nis: f64::NAN }
+    }
+}
+
+/// Counters over the filter's life.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FilterStats {
+    pub used: u64,
+    pub skipped: u64,
+    pub rejected: u64,
+    pub projection_failed: u64,
+    /// Covariance diagonal entries floored to stay positive.
+    pub diagonal_floored: u64,
+    /// Pings whose rejected beams were re-admitted after a run of rejections (`relock_pings`).
+    pub relocks: u64,
+}
+
+/// The spline terrain Kalman filter.
+#[derive(Debug, Clone)]
+pub struct SplineTerrainFilter {
+    config: FilterConfig,
+    /// Effective surface (control points P + B), kept in step with the state.
+    surface: SplineSurface,
+    n_cp: usize,
+    n: usize,
+    x: Vec<f64>,
+    /// Full symmetric storage, row-major n x n.
+    cov: Vec<f64>,
+    /// Diagonal floor per state (a tiny fraction of the prior variance).
+    floor: Vec<f64>,
+    beam_uv: Vec<Option<[f64; 2]>>,
+    /// Cold-start candidate grid, sampled from the surface the filter was built with.
+    candidates: Candidates,
+    project: ProjectOptions,
+    stats: FilterStats,
+    // Scratch: pending downdate columns (n each), column-major, and per-beam work.
+    pending: Vec<f64>,
+    n_pending: usize,
+    /// Consecutive pings in which the gate rejected most beams.
+    rejected_run: u32,
+    pht: Vec<f64>,
+    pairs: Vec<(usize, f64)>,
+}
+
+impl SplineTerrainFilter {
+    /// A filter whose prior mean is `surface` (bias zero) and prior covariance
+    /// [`prior_covariance`] of `config`.
+    pub fn new(surface: SplineSurface, config: FilterConfig) -> Result<Self, FilterError> {
+        config.validate()?;
+        let cov = prior_covariance(surface.nu(), surface.nv(), &config);
+        let x = prior_state(&surface);
+        Self::from_state(surface, config, x, cov)
+    }
+
+    /// A filter from a full state `x` (N,) and covariance `cov` (N * N, row-major); the
+    /// surface supplies knots and degree (its control points are replaced by P + B).
+    pub fn from_state(
+        surface: SplineSurface,
+        config: FilterConfig,
+        x: Vec<f64>,
+        cov: Vec<f64>,
+    ) -> Result<Self, FilterError> {
+        config.validate()?;
+        let n_cp = surface.nu() * surface.nv();
+        let n = 3 * n_cp + 3;
+        if x.len() != n {
+            return Err(FilterError::Size { name: "state", expected: n, got: x.len() });
+        }
+        if cov.len() != n * n {
+            return Err(FilterError::Size { name: "covariance", expected: n * n, got: cov.len() });
+        }
+        if let Some((index, &value)) = x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(FilterError::NonFinite { name: "state", index, value });
+        }
+        if let Some((index, &value)) = cov.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(FilterError::NonFinite { name: "covariance", index, value });
+        }
+        for i in 0..n {
+            let value = cov[i * n + i];
+            if value < 0.0 {
+                return Err(FilterError::Covariance { index: i, value });
+            }
+        }
+        let floor: Vec<f64> = (0..n).map(|i| 1e-12 * cov[i * n + i].max(1e-12)).collect();
+        let project = ProjectOptions::default();
+        let candidates = Candidates::new(&surface, &project);
+        let mut f = Self {
+            config,
+            surface,
+            n_cp,
+            n,
+            x,
+            cov,
+            floor,
+            beam_uv: Vec::new(),
+            candidates,
+            project,
+            stats: FilterStats::default(),
+            pending: Vec::new(),
+            n_pending: 0,
+            rejected_run: 0,
+            pht: vec![0.0; 3 * n],
+            pairs: Vec::with_capacity(64),
+        };
+        f.refresh_surface();
+        Ok(f)
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &FilterConfig {
+        &self.config
+    }
+    /// The effective surface (control points P + B) in the navigation frame.
+    pub fn surface(&self) -> &SplineSurface {
+        &self.surface
+    }
+    /// State (N,).
+    pub fn state(&self) -> &[f64] {
+        &self.x
+    }
+    /// Covariance, row-major N x N.
+    pub fn covariance(&self) -> &[f64] {
+        &self.cov
+    }
+    /// Number of states N = 3 nu nv + 3.
+    pub fn n_states(&self) -> usize {
+        self.n
+    }
+    /// Bias B, metres.
+    pub fn bias(&self) -> Vec3 {
+        let b = 3 * self.n_cp;
+        [self.x[b], self.x[b + 1], self.x[b + 2]]
+    }
+    /// Counters over the filter's life.
+    pub fn stats(&self) -> FilterStats {
+        self.stats
+    }
+
+    /// The cold-start candidate grid the beams are projected from when they have no warm
+    /// start: sampled once from the surface the filter was built with (before P + B is
+    /// written into it) and not refreshed as the map changes.
+    pub fn cold_start_candidates(&self) -> &Candidates {
+        &self.candidates
+    }
+
+    /// Rebuild the effective surface's control points P + B from the state.
+    fn refresh_surface(&mut self) {
+        let b = self.bias();
+        let n_cp = self.n_cp;
+        let ctrl: Vec<Vec3> =
+            (0..n_cp).map(|k| [self.x[k] + b[0], self.x[n_cp + k] + b[1], self.x[2 * n_cp + k] + b[2]]).collect();
+        // The state stays finite (inputs are checked), so this cannot fail.
+        let _ = self.surface.set_control_points(&ctrl);
+    }
+
+    /// Time update: bias random walk over `dt_s`; nothing else moves.
+    pub fn predict(&mut self, dt_s: f64) -> Result<(), FilterError> {
+        if !(dt_s.is_finite() && dt_s >= 0.0) {
+            return Err(FilterError::TimeStep { dt_s });
+        }
+        let q = self.config.bias_walk_m_per_sqrt_s.powi(2) * dt_s;
+        if q > 0.0 {
+            let n = self.n;
+            for d in 0..3 {
+                let b = 3 * self.n_cp + d;
+                self.cov[b * n + b] += q;
+            }
+        }
+        Ok(())
+    }
+
+    /// Covariance entries for the given state indices, row-major (len^2), into `out`.
+    pub fn covariance_block(&self, idx: &[usize], out: &mut Vec<f64>) {
+        out.clear();
+        for &i in idx {
+            for &j in idx {
+                out.push(self.cov[i * self.n + j]);
+            }
+        }
+    }
+
+    /// State index of coordinate `d` of control point `k` (u index fastest).
+    pub fn index(&self, d: usize, k: usize) -> usize {
+        d * self.n_cp + k
+    }
+}

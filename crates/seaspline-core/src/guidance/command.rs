@@ -1,0 +1,306 @@
+//! The spline orientation command (paper sec. 3.3): project the vehicle onto the filter's
+//! effective surface (eqs. 10-14), take the normal there and turn it into a heading and a
+//! camera tilt, with one-sigma uncertainties from the covariance of the control points that
+//! define that normal.
+//!
+//! Frames: world ENU metres; the camera axis is c = -n (toward the terrain). Heading is the
+//! compass bearing (0 = north, clockwise) of c's horizontal part, i.e. facing uphill; tilt
+//! is the depression of c below the horizontal (90 deg = straight down); slope is acos(n_up).
+//!
+//! [`SplineCommander`] owns the command's own state (warm start, held heading, cold-start
+//! candidates) and reads the filter only through its public methods, so the filter knows
+//! nothing about guidance.
+
+use crate::filter::SplineTerrainFilter;
+use crate::geom::{cross, dot, norm, Vec3};
+use crate::spline::project::{project_cold, project_from, Candidates, ProjectOptions};
+
+/// Heading, tilt and slope from an upward unit normal, in radians.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Orientation {
+    /// Compass bearing of the camera axis' horizontal part, radians in [0, 2 pi).
+    pub heading_rad: f64,
+    /// Depression of the camera axis below horizontal, radians (pi/2 = looking down).
+    pub tilt_rad: f64,
+    /// Terrain slope acos(n_up), radians.
+    pub slope_rad: f64,
+    /// The heading was held (slope below the threshold): no uphill direction exists.
+    pub heading_held: bool,
+}
+
+/// Convert an upward unit normal to an orientation. Below `min_slope_rad` the heading is
+/// `hold_heading_rad` and `heading_held` is set.
+pub fn orientation_from_normal(n: &Vec3, min_slope_rad: f64, hold_heading_rad: f64) -> Orientation {
+    let up = n[2].clamp(-1.0, 1.0);
+    let slope_rad = up.acos();
+    let tilt_rad = up.asin();
+    let held = slope_rad < min_slope_rad || (n[0] == 0.0 && n[1] == 0.0);
+    let heading_rad = if held { hold_heading_rad } else { wrap_2pi((-n[0]).atan2(-n[1])) };
+    Orientation { heading_rad, tilt_rad, slope_rad, heading_held: held }
+}
+
+/// Wrap an angle to [0, 2 pi).
+pub fn wrap_2pi(a: f64) -> f64 {
+    let w = a.rem_euclid(std::f64::consts::TAU);
+    if w >= std::f64::consts::TAU {
+        0.0
+    } else {
+        w
+    }
+}
+
+/// Gradients of (heading, tilt) with respect to the upward unit normal n (3,), for
+/// linearised uncertainty. Heading's gradient is zero where the normal is vertical.
+pub fn orientation_gradients(n: &Vec3) -> ([f64; 3], [f64; 3]) {
+    let h2 = n[0] * n[0] + n[1] * n[1];
+    if h2 <= 0.0 {
+        return ([0.0; 3], [0.0; 3]);
+    }
+    // heading = atan2(-n_e, -n_n); tilt = asin(n_up) with n_up = sqrt(1 - h2) on the sphere.
+    let dh = [-n[1] / h2, n[0] / h2, 0.0];
+    let dt = [0.0, 0.0, 1.0 / h2.sqrt()];
+    (dh, dt)
+}
+
+/// The spline command at one vehicle position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SplineCommand {
+    /// Heading, tilt, slope (NaN when not valid) and whether the heading was held.
+    pub orientation: Orientation,
+    /// Upward unit normal at the projected point (NaN when not valid).
+    pub normal: Vec3,
+    /// Parameters of the projected point.
+    pub uv: [f64; 2],
+    /// Vehicle-to-surface distance, metres.
+    pub distance_m: f64,
+    /// A command exists: the projection converged inside the map.
+    pub valid: bool,
+    /// The vehicle is beside the map: its closest surface point is on the boundary and the
+    /// offset is not along the normal.
+    pub off_map: bool,
+    /// One-sigma heading and tilt uncertainty from the local control-point covariance,
+    /// radians (heading sigma is NaN when the heading is held).
+    pub heading_sigma_rad: f64,
+    pub tilt_sigma_rad: f64,
+}
+
+impl SplineCommand {
+    /// A command that does not exist (no projection, beside the map, or no plane): every
+    /// angle, the normal and the sigmas NaN.
+    pub fn invalid(uv: [f64; 2], distance_m: f64, off_map: bool) -> Self {
+        Self {
+            orientation: Orientation {
+                heading_rad: f64::NAN,
+                tilt_rad: f64::NAN,
+                slope_rad: f64::NAN,
+                heading_held: false,
+            },
+            normal: [f64::NAN; 3],
+            uv,
+            distance_m,
+            valid: false,
+            off_map,
+            heading_sigma_rad: f64::NAN,
+            tilt_sigma_rad: f64::NAN,
+        }
+    }
+}
+
+/// The spline command's state across samples: the previous command's surface parameters
+/// (Newton warm start), the last heading (held on flat terrain) and its own cold-start
+/// candidate grid.
+#[derive(Debug, Clone)]
+pub struct SplineCommander {
+    /// The filter's cold-start grid, copied: sampled once from the surface the filter was
+    /// built with and never refreshed, so the command's cold starts are the beams' cold
+    /// starts whenever the commander is created.
+    candidates: Candidates,
+    project: ProjectOptions,
+    uv: Option<[f64; 2]>,
+    last_heading_rad: Option<f64>,
+    // Scratch for the orientation sigmas: state indices, weights, covariance block.
+    idx: Vec<usize>,
+    wh: Vec<f64>,
+    wt: Vec<f64>,
+    block: Vec<f64>,
+}
+
+impl SplineCommander {
+    /// A commander for `filter`, with no previous command.
+    pub fn new(filter: &SplineTerrainFilter) -> Self {
+        Self {
+            candidates: filter.cold_start_candidates().clone(),
+            project: ProjectOptions::default(),
+            uv: None,
+            last_heading_rad: None,
+            idx: Vec::new(),
+            wh: Vec::new(),
+            wt: Vec::new(),
+            block: Vec::new(),
+        }
+    }
+
+    /// Orientation command at the vehicle `position` (3,), metres (paper sec. 3.3): project
+    /// onto the filter's effective surface (warm start from the previous command), take the
+    /// normal there (eq. 14), convert. Below `min_slope_rad` the heading holds the previous
+    /// command's heading, or `vehicle_heading_rad` if there is none.
+    pub fn command(
+        &mut self,
+        filter: &SplineTerrainFilter,
+        position: &Vec3,
+        vehicle_heading_rad: f64,
+        min_slope_rad: f64,
+    ) -> SplineCommand {
+        let hold = self.last_heading_rad.unwrap_or(vehicle_heading_rad);
+        if !position.iter().all(|v| v.is_finite()) {
+            return SplineCommand::invalid([f64::NAN; 2], f64::NAN, false);
+        }
+        let surface = filter.surface();
+        let pr = match self.uv {
+            Some([u, v]) => {
+                let pr = project_from(surface, position, u, v, &self.project);
+                if pr.converged {
+                    pr
+                } else {
+                    project_cold(surface, position, &mut self.candidates, &self.project)
+                }
+            }
+            None => project_cold(surface, position, &mut self.candidates, &self.project),
+        };
+        if !pr.converged || !pr.normal[0].is_finite() {
+            return SplineCommand::invalid(pr.uv, pr.distance_m, false);
+        }
+        self.uv = Some(pr.uv);
+        let (u0, u1) = surface.domain_u();
+        let (v0, v1) = surface.domain_v();
+        let on_edge = pr.uv[0] <= u0 || pr.uv[0] >= u1 || pr.uv[1] <= v0 || pr.uv[1] >= v1;
+        if on_edge && pr.distance_m > 1e-6 {
+            let r = [position[0] - pr.point[0], position[1] - pr.point[1], position[2] - pr.point[2]];
+            if dot(&r, &pr.normal).abs() < 0.99 * pr.distance_m {
+                return SplineCommand::invalid(pr.uv, pr.distance_m, true);
+            }
+        }
+        let n = pr.normal;
+        let o = orientation_from_normal(&n, min_slope_rad, hold);
+        self.last_heading_rad = Some(o.heading_rad);
+        let (hs, ts) = self.orientation_sigmas(filter, pr.uv, &n);
+        SplineCommand {
+            orientation: o,
+            normal: n,
+            uv: pr.uv,
+            distance_m: pr.distance_m,
+            valid: true,
+            off_map: false,
+            heading_sigma_rad: if o.heading_held { f64::NAN } else { hs },
+            tilt_sigma_rad: ts,
+        }
+    }
+
+    /// Linearised one-sigma (heading, tilt) from the covariance of the (p+1)^2 control
+    /// points that define the normal at `uv`. The bias moves the surface rigidly and does
+    /// not change its normal.
+    fn orientation_sigmas(&mut self, filter: &SplineTerrainFilter, uv: [f64; 2], n: &Vec3) -> (f64, f64) {
+        let surface = filter.surface();
+        let d = surface.derivs(uv[0], uv[1]);
+        let m = cross(&d.su, &d.sv);
+        let lm = norm(&m);
+        let s = if m[2] < 0.0 { -1.0 } else { 1.0 };
+        let (gh, gt) = orientation_gradients(n);
+        // a^T = g^T (I - n n^T) s / |m| for each angle.
+        let proj = |g: &[f64; 3]| {
+            let gn = dot(g, n);
+            [(g[0] - gn * n[0]) * s / lm, (g[1] - gn * n[1]) * s / lm, (g[2] - gn * n[2]) * s / lm]
+        };
+        let (ah, at) = (proj(&gh), proj(&gt));
+        let (lb, dbu, dbv) = surface.local_basis_d1(uv[0], uv[1]);
+        let p = surface.degree();
+        let nu = surface.nu();
+        // dm = wu (dP x Sv) + wv (Su x dP): for a row vector a, a . dm = dP . (wu (Sv x a) + wv (a x Su)).
+        let (idx, wh, wt) = (&mut self.idx, &mut self.wh, &mut self.wt);
+        idx.clear();
+        wh.clear();
+        wt.clear();
+        let sv_a = |a: &[f64; 3]| cross(&d.sv, a);
+        let a_su = |a: &[f64; 3]| cross(a, &d.su);
+        let (svh, suh, svt, sut) = (sv_a(&ah), a_su(&ah), sv_a(&at), a_su(&at));
+        for bj in 0..=p {
+            for ai in 0..=p {
+                let k = (lb.span_u - p + ai) + nu * (lb.span_v - p + bj);
+                let wu = dbu[ai] * lb.bv[bj];
+                let wv = lb.bu[ai] * dbv[bj];
+                for dd in 0..3 {
+                    idx.push(filter.index(dd, k));
+                    wh.push(wu * svh[dd] + wv * suh[dd]);
+                    wt.push(wu * svt[dd] + wv * sut[dd]);
+                }
+            }
+        }
+        filter.covariance_block(idx, &mut self.block);
+        let m = idx.len();
+        let (mut vh, mut vt) = (0.0, 0.0);
+        for a in 0..m {
+            let row = &self.block[a * m..(a + 1) * m];
+            for (b, &c) in row.iter().enumerate() {
+                vh += wh[a] * c * wh[b];
+                vt += wt[a] * c * wt[b];
+            }
+        }
+        (vh.max(0.0).sqrt(), vt.max(0.0).sqrt())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn slope_rising_north_faces_north() {
+        let s: f64 = 0.3; // rise per metre to the north
+        let l = (1.0 + s * s).sqrt();
+        let n = [0.0, -s / l, 1.0 / l];
+        let o = orientation_from_normal(&n, 3f64.to_radians(), 1.0);
+        assert!(o.heading_rad.abs() < 1e-12 && !o.heading_held);
+        assert!((o.tilt_rad - (PI / 2.0 - s.atan())).abs() < 1e-12);
+        assert!((o.slope_rad - s.atan()).abs() < 1e-12);
+        // Rising to the east: heading 90 deg.
+        let o = orientation_from_normal(&[-s / l, 0.0, 1.0 / l], 0.0, 0.0);
+        assert!((o.heading_rad - PI / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn flat_holds_and_wall_gives_zero_tilt() {
+        let o = orientation_from_normal(&[0.0, 0.0, 1.0], 3f64.to_radians(), 2.5);
+        assert!(o.heading_held && o.heading_rad == 2.5 && (o.tilt_rad - PI / 2.0).abs() < 1e-12);
+        let o = orientation_from_normal(&[0.0, -1.0, 0.0], 3f64.to_radians(), 0.0);
+        assert!(o.tilt_rad.abs() < 1e-12 && o.heading_rad.abs() < 1e-12);
+    }
+
+    #[test]
+    fn commander_faces_uphill_and_its_cold_starts_do_not_depend_on_when_it_was_made() {
+        use crate::filter::{FilterConfig, SplineTerrainFilter};
+        use crate::spline::surface::tests::height_field;
+        // Rising 0.2 per metre to the east: heading 90 deg, slope atan(0.2).
+        let s = height_field(6, 6, 60.0, 60.0, |x, _| 0.2 * x - 30.0);
+        let mut f = SplineTerrainFilter::new(s, FilterConfig::default()).unwrap();
+        let mut early = SplineCommander::new(&f);
+        let c = early.command(&f, &[30.0, 30.0, -10.0], 0.0, 3f64.to_radians());
+        assert!(c.valid && !c.orientation.heading_held);
+        assert!((c.orientation.heading_rad - PI / 2.0).abs() < 1e-9);
+        assert!((c.orientation.slope_rad - 0.2f64.atan()).abs() < 1e-9);
+        assert!(c.heading_sigma_rad > 0.0 && c.tilt_sigma_rad > 0.0);
+        // Beside the map: no command.
+        let c = early.command(&f, &[-40.0, 30.0, -10.0], 0.0, 0.0);
+        assert!(!c.valid && c.off_map);
+        // The map moves; a commander made now and one made at the start, both cold, agree.
+        let down = [[0.0, 0.0, -1.0]];
+        for i in 0..10 {
+            f.update(&[20.0 + i as f64, 25.0, 0.0], &down, &[28.0 - 0.2 * i as f64]).unwrap();
+        }
+        let mut first = SplineCommander::new(&f);
+        let mut late = early.clone();
+        late.uv = None;
+        let p = [41.0, 17.0, -3.0];
+        assert_eq!(first.command(&f, &p, 0.0, 0.0), late.command(&f, &p, 0.0, 0.0));
+    }
+}
