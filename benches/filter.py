@@ -143,5 +143,6 @@ def main() -> None:
             flush=True,
         )
     print("seaspline folds the 4 beams' downdates into one pass over the covariance, so a ping")
-    print("moves 16 N^2 bytes once; 'bound/beam' is the issue's per-beam bound (16 N^2 / bandwidth),")
+    print("moves 16 N^2 bytes once; 'bound/beam' is the memory-bandwidth bound per beam")
+    print("(16 N^2 / bandwidth),")
     print("and a sequential 4-beam ping needs 4 of them. Peers time eqs. 7-9 only (no projection).")

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from seaspline import HeightGrid
 from benches._timing import machine, median_s
+from seaspline import HeightGrid
 from seaspline.sim import SimConfig, simulate_dive
 
 

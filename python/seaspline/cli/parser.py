@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from seaspline import __version__
 from seaspline.cli import commands
 from seaspline.errors import SeasplineError
+from seaspline.replay.config import tunable_types
 from seaspline.sim.sites import DEFAULT_SITE, SITES
 
 EPILOG = """\
@@ -80,8 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--set",
         action="append",
         metavar="NAME=VALUE",
-        help="change a filter or pipeline setting, repeatable, e.g. --set sigma_z_m=1 "
-        "--set vertical_sigma_m=0.1 (names: docs/decisions.md, seaspline.pipeline.TUNABLE)",
+        help="change a filter or replay setting, repeatable, e.g. --set sigma_z_m=1 "
+        f"--set vertical_sigma_m=0.1; names: {', '.join(tunable_types())} (units and meaning: "
+        'docs/formats.md "Settings")',
     )
     p_run.add_argument(
         "--site-box",

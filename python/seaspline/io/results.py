@@ -136,6 +136,7 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
                     "format": "seaspline-run/1",
                     "dive": str(dive.path.resolve()),
                     "config": asdict(result.config),
+                    "filter": result.filter.as_dict(),
                 }
             ),
             f,
