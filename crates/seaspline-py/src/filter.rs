@@ -1,15 +1,18 @@
-//! `SplineTerrainFilter`: the spline Kalman filter (paper eqs. 5-9) and its command.
+//! The filter group of the core: `SplineTerrainFilter` (the spline Kalman filter, paper
+//! eqs. 5-9) and its per-beam `UpdateReport`. The filter's orientation command is served by
+//! the guidance commander it holds beside the core filter; settings come from `config.rs`.
 
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use seaspline_core::filter::{prior_state, BeamReport, FilterConfig, MeasurementModel, SplineTerrainFilter};
+use seaspline_core::filter::{prior_state, BeamReport, SplineTerrainFilter};
 use seaspline_core::guidance::SplineCommander;
 
-use crate::command::{to_py, PyCommand};
+use crate::config::{config_dict, filter_config};
 use crate::convert::{as_vec3, f64_array, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
-use crate::surface::PySplineSurface;
+use crate::guidance::{to_py, PyCommand};
+use crate::spline::PySplineSurface;
 
 /// Per-beam outcome of `SplineTerrainFilter.update`.
 #[pyclass(name = "UpdateReport", module = "seaspline._core", frozen, get_all)]
@@ -29,50 +32,16 @@ pub struct PyUpdateReport {
 #[pyclass(name = "SplineTerrainFilter", module = "seaspline._core")]
 pub struct PyFilter {
     inner: SplineTerrainFilter,
+    /// The orientation command's state (warm start, held heading).
     commander: SplineCommander,
 }
 
 impl PyFilter {
+    /// The filter and a commander for it, with no previous command.
     fn wrap(inner: SplineTerrainFilter) -> Self {
         let commander = SplineCommander::new(&inner);
         Self { inner, commander }
     }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn config(
-    sigma_xy_m: f64,
-    sigma_z_m: f64,
-    sigma_bias_m: f64,
-    bias_walk_m_per_sqrt_s: f64,
-    range_sigma_m: f64,
-    position_sigma_m: f64,
-    vertical_sigma_m: Option<f64>,
-    relock_pings: u32,
-    gate_chi2: f64,
-    prior_correlation_spacings: f64,
-    max_range_m: f64,
-    model: &str,
-) -> PyResult<FilterConfig> {
-    let model = match model {
-        "normal" => MeasurementModel::Normal,
-        "point" | "paper" => MeasurementModel::Point,
-        other => return Err(invalid("model", format!("expected 'normal' or 'point', got {other:?}"))),
-    };
-    Ok(FilterConfig {
-        sigma_xy_m,
-        sigma_z_m,
-        sigma_bias_m,
-        bias_walk_m_per_sqrt_s,
-        range_sigma_m,
-        position_sigma_m,
-        vertical_sigma_m,
-        relock_pings,
-        gate_chi2,
-        prior_correlation_spacings,
-        max_range_m,
-        model,
-    })
 }
 
 fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport> {
@@ -92,50 +61,25 @@ fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport
 impl PyFilter {
     /// A filter whose prior mean is `surface` (bias zero).
     ///
-    /// Sigmas in metres; `position_sigma_m` is the horizontal navigation error and
-    /// `vertical_sigma_m` the vertical one plus relief finer than the knots (default: equal to
-    /// `position_sigma_m`, isotropic); after `relock_pings` consecutive pings with most beams
-    /// gated out the map is taken to be wrong there and re-learns (0 = never);
-    /// `prior_correlation_spacings` is the squared-exponential prior
-    /// correlation length in control-point spacings (0 = diagonal); `model` is 'normal'
-    /// (default: the component of eq. 6 along the surface normal) or 'point' (the paper's
-    /// 3-D eq. 6 literally). `covariance` (N, N) replaces the built prior.
+    /// `settings` is a `seaspline.settings.FilterSettings` (or a mapping of setting names);
+    /// keyword `overrides` take the same names (`FILTER_SETTINGS` lists them with units,
+    /// defaults and rules) and apply on top. Sigmas in metres; `position_sigma_m` is the
+    /// horizontal navigation error and `vertical_sigma_m` the vertical one plus relief finer
+    /// than the knots (None: equal to `position_sigma_m`, isotropic); after `relock_pings`
+    /// consecutive pings with most beams gated out the map is taken to be wrong there and
+    /// re-learns (0 = never); `prior_correlation_spacings` is the squared-exponential prior
+    /// correlation length in control-point spacings (0 = diagonal); `model` is 'normal' (the
+    /// component of eq. 6 along the surface normal) or 'point' (the paper's 3-D eq. 6
+    /// literally). `covariance` (N, N) replaces the built prior.
     #[new]
-    #[pyo3(signature = (surface, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
-        bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
-        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", covariance = None,
-        vertical_sigma_m = None, relock_pings = 5))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (surface, settings = None, *, covariance = None, **overrides))]
     fn new(
         surface: &PySplineSurface,
-        sigma_xy_m: f64,
-        sigma_z_m: f64,
-        sigma_bias_m: f64,
-        bias_walk_m_per_sqrt_s: f64,
-        range_sigma_m: f64,
-        position_sigma_m: f64,
-        gate_chi2: f64,
-        prior_correlation_spacings: f64,
-        max_range_m: f64,
-        model: &str,
+        settings: Option<&Bound<'_, PyAny>>,
         covariance: Option<&Bound<'_, PyAny>>,
-        vertical_sigma_m: Option<f64>,
-        relock_pings: u32,
+        overrides: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let cfg = config(
-            sigma_xy_m,
-            sigma_z_m,
-            sigma_bias_m,
-            bias_walk_m_per_sqrt_s,
-            range_sigma_m,
-            position_sigma_m,
-            vertical_sigma_m,
-            relock_pings,
-            gate_chi2,
-            prior_correlation_spacings,
-            max_range_m,
-            model,
-        )?;
+        let cfg = filter_config(settings, overrides)?;
         // A given covariance replaces the built prior (which is then never built).
         let inner = match covariance {
             None => SplineTerrainFilter::new(surface.inner.clone(), cfg),
@@ -155,42 +99,15 @@ impl PyFilter {
     /// Restore a filter from `state` (N,) and `covariance` (N, N); `surface` gives knots and
     /// degree. Settings as in the constructor.
     #[staticmethod]
-    #[pyo3(signature = (surface, state, covariance, sigma_xy_m = 0.5, sigma_z_m = 2.0, sigma_bias_m = 1.0,
-        bias_walk_m_per_sqrt_s = 0.0, range_sigma_m = 0.05, position_sigma_m = 0.5, gate_chi2 = 16.0,
-        prior_correlation_spacings = 1.0, max_range_m = 200.0, model = "normal", vertical_sigma_m = None,
-        relock_pings = 5))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (surface, state, covariance, settings = None, **overrides))]
     fn from_state(
         surface: &PySplineSurface,
         state: &Bound<'_, PyAny>,
         covariance: &Bound<'_, PyAny>,
-        sigma_xy_m: f64,
-        sigma_z_m: f64,
-        sigma_bias_m: f64,
-        bias_walk_m_per_sqrt_s: f64,
-        range_sigma_m: f64,
-        position_sigma_m: f64,
-        gate_chi2: f64,
-        prior_correlation_spacings: f64,
-        max_range_m: f64,
-        model: &str,
-        vertical_sigma_m: Option<f64>,
-        relock_pings: u32,
+        settings: Option<&Bound<'_, PyAny>>,
+        overrides: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let cfg = config(
-            sigma_xy_m,
-            sigma_z_m,
-            sigma_bias_m,
-            bias_walk_m_per_sqrt_s,
-            range_sigma_m,
-            position_sigma_m,
-            vertical_sigma_m,
-            relock_pings,
-            gate_chi2,
-            prior_correlation_spacings,
-            max_range_m,
-            model,
-        )?;
+        let cfg = filter_config(settings, overrides)?;
         let x = vector(state, "state")?;
         let c = f64_array(covariance, "covariance")?;
         let n = x.len();
@@ -285,23 +202,10 @@ impl PyFilter {
         Ok(d)
     }
 
-    /// The settings, as keyword arguments of the constructor.
+    /// The settings, as keyword arguments of the constructor (`vertical_sigma_m` resolved
+    /// to the value in use).
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let c = self.inner.config();
-        let d = PyDict::new(py);
-        d.set_item("sigma_xy_m", c.sigma_xy_m)?;
-        d.set_item("sigma_z_m", c.sigma_z_m)?;
-        d.set_item("sigma_bias_m", c.sigma_bias_m)?;
-        d.set_item("bias_walk_m_per_sqrt_s", c.bias_walk_m_per_sqrt_s)?;
-        d.set_item("range_sigma_m", c.range_sigma_m)?;
-        d.set_item("position_sigma_m", c.position_sigma_m)?;
-        d.set_item("vertical_sigma_m", c.vertical_sigma())?;
-        d.set_item("relock_pings", c.relock_pings)?;
-        d.set_item("gate_chi2", c.gate_chi2)?;
-        d.set_item("prior_correlation_spacings", c.prior_correlation_spacings)?;
-        d.set_item("max_range_m", c.max_range_m)?;
-        d.set_item("model", if c.model == MeasurementModel::Normal { "normal" } else { "point" })?;
-        Ok(d)
+        config_dict(py, self.inner.config())
     }
 }

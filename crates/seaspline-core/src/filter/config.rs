@@ -310,8 +310,7 @@ filter_settings! {
     /// Horizontal (east, north) position noise sigma: navigation error, metres.
     position_sigma_m: f64 = 0.5, unit = "m", rule = Rule::FiniteNonNegative;
     /// Vertical position noise sigma: depth-sensor error plus terrain relief finer than the
-    /// knots (rocks), metres; none = `position_sigma_m` (isotropic). See
-    /// [`FilterConfig::vertical_sigma`].
+    /// knots (rocks), metres; None = `position_sigma_m` (isotropic).
     vertical_sigma_m: Option<f64> = None, unit = "m", rule = Rule::FiniteNonNegative;
     /// Gate on the normal innovation's NIS (1 dof chi-square threshold).
     gate_chi2: f64 = 16.0, unit = "", rule = Rule::Positive;
@@ -385,7 +384,7 @@ impl fmt::Display for FilterError {
             Self::Config { name, value } => write!(f, "{name} = {value} is out of range"),
             Self::UnknownSetting { name } => {
                 let names: Vec<&str> = SETTINGS.iter().map(|s| s.name).collect();
-                write!(f, "unknown filter setting {name:?}; valid: {}", names.join(", "))
+                write!(f, "unknown filter setting '{name}'; valid: {}", names.join(", "))
             }
             Self::SettingType { expected, .. } => write!(f, "expected {}", expected.describe()),
             Self::SettingChoice { value, .. } => {

@@ -1,5 +1,6 @@
-//! Orientation command records: the spline command, the DVL-local baseline, and the
-//! online-initialisation plane.
+//! The guidance group of the core: the `Command` record (of the spline command and of the
+//! DVL-local baseline), `dvl_local_command`, `fit_plane`, `NormalLowPass` and the
+//! online-initialisation `plane_spline`.
 
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
@@ -8,7 +9,7 @@ use seaspline_core::guidance::{dvl_local_command as dvl_local, plane_surface, No
 
 use crate::convert::{as_vec3, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
-use crate::surface::PySplineSurface;
+use crate::spline::PySplineSurface;
 
 /// A camera orientation command at one sample (angles in degrees, world ENU frame).
 #[pyclass(name = "Command", module = "seaspline._core", frozen, get_all)]

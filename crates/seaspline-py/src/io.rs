@@ -1,4 +1,4 @@
-//! `read_pd0`: Teledyne RDI PD0 ensembles as NumPy arrays.
+//! The I/O group of the core: `read_pd0`, Teledyne RDI PD0 ensembles as NumPy arrays.
 
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::prelude::*;

@@ -1,4 +1,5 @@
-//! `HeightGrid`: exact ray casting against a regular (bilinear) height grid.
+//! The simulation group of the core: `HeightGrid`, exact ray casting against a regular
+//! (bilinear) height grid, and pinhole rendering of it.
 
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
