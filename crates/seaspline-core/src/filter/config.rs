@@ -1,5 +1,5 @@
 //! The filter's settings, each declared once: name, type, unit, default, validation rule and
-//! doc, in the single [`filter_settings!`] invocation below.
+//! doc, in the single `filter_settings!` invocation below.
 //!
 //! From that one declaration the macro generates the [`FilterConfig`] struct, its
 //! `Default`, [`FilterConfig::validate`], access by name ([`FilterConfig::get`] /

@@ -276,7 +276,7 @@ fn height_surface(
 /// Fit a height-field spline to a DEM grid.
 ///
 /// - `east_m` (nx,), `north_m` (ny,): strictly monotonic grid coordinates, metres.
-/// - `up_m` (ny * nx,), row-major `up_m[j * nx + i]` at (east_m[i], north_m[j]); NaN = no data.
+/// - `up_m` (ny * nx,), row-major `up_m[j * nx + i]` at `(east_m[i], north_m[j])`; NaN = no data.
 /// - `site_box` [e0, n0, e1, n1], metres; `None` = the grid's extent. Samples outside it
 ///   are ignored; control points beyond the data are extrapolated by the penalty.
 /// - `nu`, `nv`: control points along east and north; `smoothing` >= 0 dimensionless.

@@ -17,7 +17,7 @@ pub enum KnotError {
     Length { len: usize, expected: usize },
     /// A knot is NaN or infinite.
     NonFinite { index: usize, value: f64 },
-    /// knots[index] < knots[index - 1].
+    /// `knots[index] < knots[index - 1]`.
     Decreasing { index: usize, value: f64, previous: f64 },
     /// The parameter domain [t_p, t_{n+1}] is empty.
     EmptyDomain { start: f64, end: f64 },
