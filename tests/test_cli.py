@@ -72,8 +72,11 @@ def test_simulate_run_report_end_to_end(tmp_path: Path) -> None:
         main(["run", d, "--out", r2, "--init", "online", "--set", "relock_pings=0", "--set", "sigma_z_m=4"])
         == 0
     )
-    config = json.loads((tmp_path / "r2" / "run.json").read_text())["config"]
-    assert config["relock_pings"] == 0 and config["sigma_z_m"] == 4.0
+    run = json.loads((tmp_path / "r2" / "run.json").read_text())
+    assert run["config"]["filter_overrides"] == {"relock_pings": 0, "sigma_z_m": 4.0}
+    assert run["filter"]["relock_pings"] == 0 and run["filter"]["sigma_z_m"] == 4.0
+    # The other settings are the online initialisation's defaults.
+    assert run["filter"]["sigma_bias_m"] == 0.05 and run["filter"]["position_sigma_m"] == 0.3
     assert main(["run", d, "--out", r2, "--set", "sigma_z=4"]) == 2
     assert main(["run", d, "--out", r2, "--set", "gate_chi2=-1"]) == 2
     assert main(["run", d, "--out", r2, "--set", "relock_pings=2.5"]) == 2

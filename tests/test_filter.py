@@ -11,6 +11,7 @@ from scipy.stats import chi2
 import seaspline
 from seaspline.errors import FilterFileError
 from seaspline.io.filter_file import load_filter, save_filter
+from seaspline.settings import FilterSettings
 
 
 def plane_map(
@@ -121,7 +122,7 @@ def test_nees_and_nis_are_consistent(ps: float, pv: float | None) -> None:
     # horizontally, centimetres of depth-sensor error vertically.
     rng = np.random.default_rng(11)
     prior = plane_map(n=6, width_m=60.0)
-    cfg = dict(
+    cfg = FilterSettings(
         sigma_xy_m=0.2,
         sigma_z_m=0.6,
         sigma_bias_m=0.4,
@@ -131,7 +132,7 @@ def test_nees_and_nis_are_consistent(ps: float, pv: float | None) -> None:
         gate_chi2=1e9,
         prior_correlation_spacings=1.5,
     )
-    f0 = seaspline.SplineTerrainFilter(prior, **cfg)
+    f0 = seaspline.SplineTerrainFilter(prior, cfg)
     x0, p0 = f0.state(), f0.covariance()
     w, q = np.linalg.eigh(p0)
     root = q * np.sqrt(np.clip(w, 0, None))
@@ -143,7 +144,7 @@ def test_nees_and_nis_are_consistent(ps: float, pv: float | None) -> None:
     track = lawnmower(120, 60.0, -15.0)
     for run in range(runs):
         x_true = x0 + root @ rng.standard_normal(n_state)
-        f = seaspline.SplineTerrainFilter(prior, **cfg)
+        f = seaspline.SplineTerrainFilter(prior, cfg)
         n_cp = prior.shape[0] * prior.shape[1]
         b = x_true[3 * n_cp :]
         cp = np.stack([x_true[d * n_cp : (d + 1) * n_cp] + b[d] for d in range(3)], -1)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import multiprocessing
 
 import numpy as np
+import pytest
 from scipy.stats import ttest_rel
 
 SEEDS = (5, 6, 7, 8, 9, 10)
@@ -32,6 +33,7 @@ def captured_incidence(seed: int) -> dict[str, list[float]]:
     return out
 
 
+@pytest.mark.slow
 def test_spline_images_meet_soquel_terrain_more_squarely_than_dvl_local_ones() -> None:
     with multiprocessing.get_context("spawn").Pool(2) as pool:
         runs = pool.map(captured_incidence, SEEDS)

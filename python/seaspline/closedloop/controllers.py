@@ -124,7 +124,7 @@ def make_source(
 ) -> CommandSource:
     """The command source named ``controller`` (a key of :data:`CONTROLLERS`)."""
     if controller == "spline":
-        return SplineSource(SplineTerrainFilter(prior, **filter_settings.as_dict()), min_slope_deg)
+        return SplineSource(SplineTerrainFilter(prior, filter_settings), min_slope_deg)
     if controller == "dvl":
         return DvlBeamSource(tau_s, 4, min_slope_deg)
     if controller == "dvl-world":

@@ -86,7 +86,7 @@ def default_site_box(cfg: RunConfig, dive: Dive, dem: Dem | None) -> tuple[float
 
 
 def _make_filter(surface: SplineSurface, settings: FilterSettings) -> SplineTerrainFilter:
-    return SplineTerrainFilter(surface, **settings.as_dict())
+    return SplineTerrainFilter(surface, settings)
 
 
 def run_dive(
