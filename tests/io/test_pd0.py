@@ -18,7 +18,7 @@ from seaspline.errors import Pd0Error
 from seaspline.io.dive import read_dive
 from seaspline.io.pd0 import import_pd0, read_pd0_file
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
+DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
 PD0 = DATA / "pd0"
 needs_data = pytest.mark.skipif(
     not (PD0 / "RDI_withBT.000").exists(), reason=f"real PD0 logs not found in {PD0} (set SEASPLINE_DATA)"
