@@ -8,9 +8,12 @@
 //! - [`guidance`]: the orientation command from the filter's surface (sec. 3.3), the
 //!   DVL-local baseline and the online-initialisation plane;
 //! - [`sim`]: truth-terrain ray casting and camera rendering for the simulator;
+//! - [`map`]: the unbounded map: the filter on a window that follows the vehicle over a
+//!   tiled lattice of control points;
 //! - [`io`]: instrument log readers (PD0).
 //!
-//! Dependencies run one way: geom <- spline <- filter <- guidance; sim and io use geom only.
+//! Dependencies run one way: geom <- spline <- filter <- guidance <- map; sim and io use geom
+//! only.
 
 // Index loops mirror the NURBS Book algorithms they implement; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
@@ -21,10 +24,12 @@ pub mod filter;
 pub mod geom;
 pub mod guidance;
 pub mod io;
+pub mod map;
 pub mod sim;
 pub mod spline;
 
 pub use filter::{FilterConfig, FilterError, SplineTerrainFilter};
 pub use geom::Vec3;
 pub use guidance::{SplineCommand, SplineCommander};
+pub use map::{Lattice, SplineTerrainMap};
 pub use spline::{SplineSurface, SurfaceError};

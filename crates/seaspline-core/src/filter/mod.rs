@@ -57,7 +57,7 @@ impl BeamReport {
 }
 
 /// Counters over the filter's life.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FilterStats {
     pub used: u64,
     pub skipped: u64,
@@ -67,6 +67,18 @@ pub struct FilterStats {
     pub diagonal_floored: u64,
     /// Pings whose rejected beams were re-admitted after a run of rejections (`relock_pings`).
     pub relocks: u64,
+}
+
+/// A filter's between-ping bookkeeping (see [`SplineTerrainFilter::continuation`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FilterContinuation {
+    /// Per beam, the (u, v) of its last projected hit (Newton warm start).
+    pub beam_uv: Vec<Option<[f64; 2]>>,
+    /// Consecutive pings in which the gate rejected most beams.
+    pub rejected_run: u32,
+    /// Per state, the covariance diagonal floor.
+    pub floor: Vec<f64>,
+    pub stats: FilterStats,
 }
 
 /// The spline terrain Kalman filter.
@@ -231,6 +243,29 @@ impl SplineTerrainFilter {
                 out.push(self.cov[i * self.n + j]);
             }
         }
+    }
+
+    /// What the filter carries between pings besides its state and covariance: per-beam
+    /// warm starts, the relock counter, the diagonal floor and the counters. A filter rebuilt
+    /// with [`Self::from_state`] and given this back continues exactly as the original.
+    pub fn continuation(&self) -> FilterContinuation {
+        FilterContinuation {
+            beam_uv: self.beam_uv.clone(),
+            rejected_run: self.rejected_run,
+            floor: self.floor.clone(),
+            stats: self.stats,
+        }
+    }
+
+    /// Restore what [`Self::continuation`] returned; `floor` must have one entry per state
+    /// (else it is left as built).
+    pub fn set_continuation(&mut self, c: FilterContinuation) {
+        self.beam_uv = c.beam_uv;
+        self.rejected_run = c.rejected_run;
+        if c.floor.len() == self.n {
+            self.floor = c.floor;
+        }
+        self.stats = c.stats;
     }
 
     /// State index of coordinate `d` of control point `k` (u index fastest).

@@ -140,6 +140,23 @@ impl SplineCommander {
         }
     }
 
+    /// Take `filter`'s cold-start grid (a rebuilt filter, e.g. a moved map window over the
+    /// same parameterisation), keeping the warm start and the held heading.
+    pub fn rebase(&mut self, filter: &SplineTerrainFilter) {
+        self.candidates = filter.cold_start_candidates().clone();
+    }
+
+    /// The warm start (u, v) and the held heading (radians), for saving.
+    pub fn warm_state(&self) -> (Option<[f64; 2]>, Option<f64>) {
+        (self.uv, self.last_heading_rad)
+    }
+
+    /// Restore what [`Self::warm_state`] returned.
+    pub fn set_warm_state(&mut self, uv: Option<[f64; 2]>, last_heading_rad: Option<f64>) {
+        self.uv = uv;
+        self.last_heading_rad = last_heading_rad;
+    }
+
     /// Orientation command at the vehicle `position` (3,), metres (paper sec. 3.3): project
     /// onto the filter's effective surface (warm start from the previous command), take the
     /// normal there (eq. 14), convert. Below `min_slope_rad` the heading holds the previous

@@ -1,0 +1,809 @@
+//! The unbounded map: the spline Kalman filter on an active window of W x W control points
+//! that follows the vehicle over an unbounded, tiled control-point lattice.
+//!
+//! - [`lattice`]: uniform cubic knots at `spacing_m` anchored at an origin; parameters in
+//!   lattice units, shared by every window.
+//! - [`tiles`]: the control points outside the window (mean and marginal variances), in
+//!   32 x 32 tiles created on demand with prior heights from a [`prior::HeightPrior`].
+//! - This module: [`SplineTerrainMap`]. The window holds the paper's full state
+//!   [vec(Px); vec(Py); vec(Pz); B] with its dense covariance and is updated by the dense
+//!   [`SplineTerrainFilter`] exactly (eqs. 5-9, both measurement models, gating, relock).
+//!   When the vehicle, or a beam hit of the ping, nears the window's edge the window moves
+//!   so the vehicle is at its centre: control points that stay keep their state and every
+//!   covariance among themselves and with B; those leaving are written to their tile (mean
+//!   and marginal variances); those entering come from their tile with their marginal
+//!   variances, and entering points still at their prior get the prior's correlation among
+//!   themselves (docs/decisions.md "Unbounded map"). Cost per ping depends on W only.
+
+pub mod lattice;
+pub mod prior;
+pub mod tiles;
+
+use std::fmt;
+
+pub use lattice::{Lattice, LatticeError, DEGREE};
+pub use prior::{kernel, HeightPrior, PlanePrior};
+pub use tiles::{locate, CpSource, Tile, TileStore, TILE_CP};
+
+use crate::filter::{BeamReport, FilterConfig, FilterContinuation, FilterError, FilterStats, SplineTerrainFilter};
+use crate::geom::{beam_hits, Vec3};
+use crate::guidance::{SplineCommand, SplineCommander};
+use crate::spline::{SplineSurface, SurfaceError};
+
+/// What is wrong with a map's construction or input.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MapError {
+    Lattice(LatticeError),
+    Filter(FilterError),
+    Surface(SurfaceError),
+    /// The window must hold at least 6 x 6 control points (a 3 x 3-span domain).
+    Window {
+        window_cp: usize,
+    },
+    /// A saved window state or tile that does not fit the map.
+    Restore {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+}
+
+impl fmt::Display for MapError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Lattice(e) => write!(f, "{e}"),
+            Self::Filter(e) => write!(f, "{e}"),
+            Self::Surface(e) => write!(f, "{e}"),
+            Self::Window { window_cp } => write!(f, "window_cp must be at least 6, got {window_cp}"),
+            Self::Restore { what, expected, got } => {
+                write!(f, "{what} must have {expected} entries, got {got}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for MapError {}
+
+impl From<FilterError> for MapError {
+    fn from(e: FilterError) -> Self {
+        Self::Filter(e)
+    }
+}
+impl From<SurfaceError> for MapError {
+    fn from(e: SurfaceError) -> Self {
+        Self::Surface(e)
+    }
+}
+impl From<LatticeError> for MapError {
+    fn from(e: LatticeError) -> Self {
+        Self::Lattice(e)
+    }
+}
+
+/// Counters of the map's own work (the filter's are in [`SplineTerrainMap::stats`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MapStats {
+    /// Times the window moved.
+    pub window_moves: u64,
+    /// Tiles created (prior heights requested).
+    pub tiles_created: u64,
+    /// Beams whose hit lay outside the window even after a move (the window is too small
+    /// for the range); they are projected onto the window's edge and usually gated.
+    pub hits_outside_window: u64,
+}
+
+/// Everything needed to rebuild a map exactly (see [`SplineTerrainMap::snapshot`]).
+#[derive(Debug, Clone)]
+pub struct MapSnapshot {
+    pub lattice: Lattice,
+    pub config: FilterConfig,
+    pub window_cp: usize,
+    pub fallback: PlanePrior,
+    /// Window's first control point (global indices).
+    pub window_origin: [i64; 2],
+    /// Window state (3 W^2 + 3) and covariance ((3 W^2 + 3)^2, row-major).
+    pub state: Vec<f64>,
+    pub covariance: Vec<f64>,
+    /// Control points the window's filter was built on (its cold-start grid), W^2.
+    pub build_ctrl: Vec<Vec3>,
+    pub continuation: FilterContinuation,
+    pub command_uv: Option<[f64; 2]>,
+    pub command_heading_rad: Option<f64>,
+    pub stats: MapStats,
+    pub tiles: TileStore,
+}
+
+/// The spline terrain map over an unbounded lattice (see the module documentation).
+pub struct SplineTerrainMap {
+    lattice: Lattice,
+    config: FilterConfig,
+    window_cp: usize,
+    /// Window's first control point (global i, j).
+    i0: i64,
+    j0: i64,
+    filter: SplineTerrainFilter,
+    commander: SplineCommander,
+    build_ctrl: Vec<Vec3>,
+    tiles: TileStore,
+    prior: Box<dyn HeightPrior>,
+    /// Heights where `prior` has none, for the first window; later windows extrapolate their
+    /// own estimate instead (see [`assemble`]).
+    fallback: PlanePrior,
+    stats: MapStats,
+}
+
+impl fmt::Debug for SplineTerrainMap {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("SplineTerrainMap")
+            .field("lattice", &self.lattice)
+            .field("window_cp", &self.window_cp)
+            .field("window_origin", &[self.i0, self.j0])
+            .field("tiles", &self.tiles.len())
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+/// The window's first index so that lattice coordinate `f` is at its centre.
+#[inline]
+fn centred(f: f64, w: usize) -> i64 {
+    f.round() as i64 - ((w - 1) / 2) as i64
+}
+
+impl SplineTerrainMap {
+    /// A map on `lattice` whose window (W = `window_cp`) starts centred on `centre_en`
+    /// (east, north, metres); prior heights from `prior`, and from the plane `fallback` where
+    /// it has none (until the window's own estimate can be extrapolated there).
+    pub fn new(
+        lattice: Lattice,
+        config: FilterConfig,
+        window_cp: usize,
+        prior: Box<dyn HeightPrior>,
+        fallback: PlanePrior,
+        centre_en: [f64; 2],
+    ) -> Result<Self, MapError> {
+        config.validate()?;
+        if window_cp < 6 {
+            return Err(MapError::Window { window_cp });
+        }
+        if !(centre_en[0].is_finite() && centre_en[1].is_finite()) {
+            return Err(MapError::Filter(FilterError::NonFinite { name: "centre_en", index: 0, value: f64::NAN }));
+        }
+        let [fi, fj] = lattice.to_lattice(centre_en[0], centre_en[1]);
+        let (i0, j0) = (centred(fi, window_cp), centred(fj, window_cp));
+        let mut tiles = TileStore::default();
+        let mut prior = prior;
+        let mut stats = MapStats::default();
+        let (x, cov, floor) =
+            assemble(&lattice, &config, window_cp, (i0, j0), None, &mut tiles, prior.as_mut(), &fallback, &mut stats);
+        let (filter, build_ctrl) = build_filter(&lattice, config, window_cp, (i0, j0), x, cov)?;
+        let commander = SplineCommander::new(&filter);
+        let mut map =
+            Self { lattice, config, window_cp, i0, j0, filter, commander, build_ctrl, tiles, prior, fallback, stats };
+        let mut c = map.filter.continuation();
+        c.floor = floor;
+        map.filter.set_continuation(c);
+        Ok(map)
+    }
+
+    /// The lattice.
+    pub fn lattice(&self) -> &Lattice {
+        &self.lattice
+    }
+    /// The filter settings.
+    pub fn config(&self) -> &FilterConfig {
+        &self.config
+    }
+    /// Control points along each side of the window.
+    pub fn window_cp(&self) -> usize {
+        self.window_cp
+    }
+    /// Global index of the window's first control point.
+    pub fn window_origin(&self) -> [i64; 2] {
+        [self.i0, self.j0]
+    }
+    /// The window's filter (state, covariance, effective surface).
+    pub fn window(&self) -> &SplineTerrainFilter {
+        &self.filter
+    }
+    /// The stored tiles.
+    pub fn tiles(&self) -> &TileStore {
+        &self.tiles
+    }
+    /// Counters of the filter over the map's life.
+    pub fn stats(&self) -> FilterStats {
+        self.filter.stats()
+    }
+    /// Counters of the map's own work.
+    pub fn map_stats(&self) -> MapStats {
+        self.stats
+    }
+    /// Bias B, metres.
+    pub fn bias(&self) -> Vec3 {
+        self.filter.bias()
+    }
+    /// States in the window, 3 W^2 + 3.
+    pub fn n_window_states(&self) -> usize {
+        self.filter.n_states()
+    }
+    /// Control points stored (in tiles; the window's are also in their tiles).
+    pub fn n_control_points(&self) -> usize {
+        self.tiles.n_control_points()
+    }
+
+    /// Time update: the bias random walk over `dt_s`.
+    pub fn predict(&mut self, dt_s: f64) -> Result<(), MapError> {
+        Ok(self.filter.predict(dt_s)?)
+    }
+
+    /// True when lattice coordinates (fi, fj) lie in the window's inner part: within W / 4 of
+    /// its centre.
+    fn near_centre(&self, fi: f64, fj: f64) -> bool {
+        let w = self.window_cp as f64;
+        let (ci, cj) = (self.i0 as f64 + (w - 1.0) / 2.0, self.j0 as f64 + (w - 1.0) / 2.0);
+        (fi - ci).abs() <= w / 4.0 && (fj - cj).abs() <= w / 4.0
+    }
+
+    /// True when lattice coordinates lie inside the window's domain less one spacing.
+    fn inside_domain(&self, fi: f64, fj: f64) -> bool {
+        let w = self.window_cp as i64;
+        let (lo_i, hi_i) = ((self.i0 + 2) as f64, (self.i0 + w - 3) as f64);
+        let (lo_j, hi_j) = ((self.j0 + 2) as f64, (self.j0 + w - 3) as f64);
+        fi >= lo_i && fi <= hi_i && fj >= lo_j && fj <= hi_j
+    }
+
+    /// Move the window so that `position` is at its centre when it, or any of `hits`, is
+    /// outside the window's safe region. Returns whether it moved.
+    fn follow(&mut self, position: &Vec3, hits: &[Vec3]) -> Result<bool, MapError> {
+        let [fi, fj] = self.lattice.to_lattice(position[0], position[1]);
+        let hits_in = |m: &Self| {
+            hits.iter().all(|h| {
+                let [hi, hj] = m.lattice.to_lattice(h[0], h[1]);
+                m.inside_domain(hi, hj)
+            })
+        };
+        if self.near_centre(fi, fj) && hits_in(self) {
+            return Ok(false);
+        }
+        let (ni, nj) = (centred(fi, self.window_cp), centred(fj, self.window_cp));
+        let moved = (ni, nj) != (self.i0, self.j0);
+        if moved {
+            self.move_window(ni, nj)?;
+        }
+        if !hits_in(self) {
+            let out = hits
+                .iter()
+                .filter(|h| {
+                    let [hi, hj] = self.lattice.to_lattice(h[0], h[1]);
+                    !self.inside_domain(hi, hj)
+                })
+                .count();
+            self.stats.hits_outside_window += out as u64;
+        }
+        Ok(moved)
+    }
+
+    /// Rebuild the window with its first control point at global (ni, nj).
+    fn move_window(&mut self, ni: i64, nj: i64) -> Result<(), MapError> {
+        let old = Window { i0: self.i0, j0: self.j0, w: self.window_cp, filter: &self.filter };
+        let (x, cov, floor) = assemble(
+            &self.lattice,
+            &self.config,
+            self.window_cp,
+            (ni, nj),
+            Some(&old),
+            &mut self.tiles,
+            self.prior.as_mut(),
+            &self.fallback,
+            &mut self.stats,
+        );
+        let mut cont = self.filter.continuation();
+        let (filter, build_ctrl) = build_filter(&self.lattice, self.config, self.window_cp, (ni, nj), x, cov)?;
+        cont.floor = floor;
+        self.filter = filter;
+        self.filter.set_continuation(cont);
+        self.commander.rebase(&self.filter);
+        self.build_ctrl = build_ctrl;
+        self.i0 = ni;
+        self.j0 = nj;
+        self.stats.window_moves += 1;
+        Ok(())
+    }
+
+    /// Write the window's control points to their tiles (mean P and marginal variances), so
+    /// the tiles describe the whole map (before saving or exporting).
+    pub fn flush(&mut self) {
+        let w = self.window_cp;
+        let n_cp = w * w;
+        let n = self.filter.n_states();
+        let (x, cov) = (self.filter.state(), self.filter.covariance());
+        for k in 0..n_cp {
+            let (a, b) = ((k % w) as i64, (k / w) as i64);
+            let mean = [x[k], x[n_cp + k], x[2 * n_cp + k]];
+            let var = [0, 1, 2].map(|d| cov[(d * n_cp + k) * n + d * n_cp + k]);
+            self.tiles.set_estimate(self.i0 + a, self.j0 + b, mean, var);
+        }
+    }
+
+    /// Measurement update with one ping, as [`SplineTerrainFilter::update`]; the window
+    /// first follows the vehicle and the ping's beam hits.
+    pub fn update(
+        &mut self,
+        position: &Vec3,
+        directions: &[Vec3],
+        ranges_m: &[f64],
+    ) -> Result<Vec<BeamReport>, MapError> {
+        let mut reports = Vec::with_capacity(directions.len());
+        self.update_into(position, directions, ranges_m, &mut reports)?;
+        Ok(reports)
+    }
+
+    /// As [`Self::update`], into a caller-owned buffer.
+    pub fn update_into(
+        &mut self,
+        position: &Vec3,
+        directions: &[Vec3],
+        ranges_m: &[f64],
+        reports: &mut Vec<BeamReport>,
+    ) -> Result<(), MapError> {
+        if position.iter().all(|v| v.is_finite()) && directions.len() == ranges_m.len() {
+            let hits = beam_hits(position, directions, ranges_m, self.config.max_range_m);
+            self.follow(position, &hits)?;
+        }
+        Ok(self.filter.update_into(position, directions, ranges_m, reports)?)
+    }
+
+    /// Orientation command at the vehicle `position`, as [`SplineCommander::command`]; the
+    /// window first follows the vehicle.
+    pub fn command(
+        &mut self,
+        position: &Vec3,
+        vehicle_heading_rad: f64,
+        min_slope_rad: f64,
+    ) -> Result<SplineCommand, MapError> {
+        if position.iter().all(|v| v.is_finite()) {
+            self.follow(position, &[])?;
+        }
+        Ok(self.commander.command(&self.filter, position, vehicle_heading_rad, min_slope_rad))
+    }
+
+    /// Height (up, metres) of the map's effective surface (P + B) over `east_m`, `north_m`
+    /// and its one-sigma, metres: from the window's state and covariance where the point is
+    /// inside the window's domain, else from the tiles (their marginal variances, the bias
+    /// variance added). NaN where no tile exists.
+    pub fn height(&self, east_m: f64, north_m: f64) -> (f64, f64) {
+        let [fi, fj] = self.lattice.to_lattice(east_m, north_m);
+        if !(fi.is_finite() && fj.is_finite()) {
+            return (f64::NAN, f64::NAN);
+        }
+        let w = self.window_cp as i64;
+        let in_window = fi >= (self.i0 + 1) as f64
+            && fi <= (self.i0 + w - 2) as f64
+            && fj >= (self.j0 + 1) as f64
+            && fj <= (self.j0 + w - 2) as f64;
+        if in_window {
+            self.window_height(east_m, north_m, fi, fj)
+        } else {
+            self.tile_height(fi, fj)
+        }
+    }
+
+    fn window_height(&self, east_m: f64, north_m: f64, fi: f64, fj: f64) -> (f64, f64) {
+        let s = self.filter.surface();
+        // Newton on (S_e, S_n)(u, v) = (east, north): control points move horizontally.
+        let (mut u, mut v) = (fi, fj);
+        for _ in 0..20 {
+            let d = s.derivs(u, v);
+            let (re, rn) = (d.s[0] - east_m, d.s[1] - north_m);
+            let det = d.su[0] * d.sv[1] - d.sv[0] * d.su[1];
+            if !(det.abs() > 1e-300) {
+                break;
+            }
+            let du = (re * d.sv[1] - rn * d.sv[0]) / det;
+            let dv = (rn * d.su[0] - re * d.su[1]) / det;
+            let (nu, nv) = s.clamp_uv(u - du, v - dv);
+            let done = (nu - u).abs() < 1e-13 && (nv - v).abs() < 1e-13;
+            u = nu;
+            v = nv;
+            if done {
+                break;
+            }
+        }
+        let z = s.point(u, v)[2];
+        // Var(z) = w^T Cov(Pz + Bz) w over the (p + 1)^2 local control points.
+        let lb = s.local_basis(u, v);
+        let nu_w = s.nu();
+        let mut idx = Vec::with_capacity(17);
+        let mut wts = Vec::with_capacity(17);
+        for bj in 0..=DEGREE {
+            for ai in 0..=DEGREE {
+                let k = (lb.span_u - DEGREE + ai) + nu_w * (lb.span_v - DEGREE + bj);
+                idx.push(self.filter.index(2, k));
+                wts.push(lb.bu[ai] * lb.bv[bj]);
+            }
+        }
+        idx.push(self.filter.n_states() - 1);
+        wts.push(1.0);
+        let mut block = Vec::new();
+        self.filter.covariance_block(&idx, &mut block);
+        let m = idx.len();
+        let mut var = 0.0;
+        for a in 0..m {
+            for b in 0..m {
+                var += wts[a] * block[a * m + b] * wts[b];
+            }
+        }
+        (z, var.max(0.0).sqrt())
+    }
+
+    fn tile_height(&self, fi: f64, fj: f64) -> (f64, f64) {
+        // Uniform cubic B-spline weights of the four control points around fi.
+        let weights = |f: f64| {
+            let base = f.floor();
+            let t = f - base;
+            let w = [
+                (1.0 - t).powi(3) / 6.0,
+                (3.0 * t.powi(3) - 6.0 * t * t + 4.0) / 6.0,
+                (-3.0 * t.powi(3) + 3.0 * t * t + 3.0 * t + 1.0) / 6.0,
+                t.powi(3) / 6.0,
+            ];
+            (base as i64 - 1, w)
+        };
+        let (si, wi) = weights(fi);
+        let (sj, wj) = weights(fj);
+        let b = self.filter.bias();
+        let n = self.filter.n_states();
+        let var_bz = self.filter.covariance()[(n - 1) * n + n - 1];
+        let (mut z, mut var) = (b[2], var_bz);
+        for (bj, wb) in wj.iter().enumerate() {
+            for (ai, wa) in wi.iter().enumerate() {
+                let Some((mean, v, _)) = self.tiles.get(si + ai as i64, sj + bj as i64) else {
+                    return (f64::NAN, f64::NAN);
+                };
+                let w = wa * wb;
+                z += w * mean[2];
+                var += w * w * v[2];
+            }
+        }
+        (z, var.max(0.0).sqrt())
+    }
+
+    /// The effective surface (P + B) over control points i0 .. i0 + nu - 1, j0 .. j0 + nv - 1
+    /// (global indices): window points from the window's state, others from their tiles
+    /// (a missing tile gives the prior, created here).
+    pub fn surface(&mut self, i0: i64, j0: i64, nu: usize, nv: usize) -> Result<SplineSurface, MapError> {
+        let b = self.filter.bias();
+        let w = self.window_cp as i64;
+        let n_cp = self.window_cp * self.window_cp;
+        let mut ctrl = Vec::with_capacity(nu * nv);
+        for jj in 0..nv as i64 {
+            for ii in 0..nu as i64 {
+                let (i, j) = (i0 + ii, j0 + jj);
+                let (a, bb) = (i - self.i0, j - self.j0);
+                let p = if a >= 0 && a < w && bb >= 0 && bb < w {
+                    let k = (a + w * bb) as usize;
+                    let x = self.filter.state();
+                    [x[k], x[n_cp + k], x[2 * n_cp + k]]
+                } else {
+                    ensure_tile(
+                        &self.lattice,
+                        &self.config,
+                        i,
+                        j,
+                        &mut self.tiles,
+                        self.prior.as_mut(),
+                        &self.fallback,
+                        &mut self.stats,
+                    );
+                    self.tiles.get(i, j).map(|t| t.0).unwrap_or([f64::NAN; 3])
+                };
+                ctrl.push([p[0] + b[0], p[1] + b[1], p[2] + b[2]]);
+            }
+        }
+        Ok(self.lattice.surface(i0, j0, nu, nv, ctrl)?)
+    }
+
+    /// Everything needed to continue this map exactly elsewhere (tiles include the window's
+    /// points as of the last window move or [`Self::flush`]).
+    pub fn snapshot(&self) -> MapSnapshot {
+        let (command_uv, command_heading_rad) = self.commander.warm_state();
+        MapSnapshot {
+            lattice: self.lattice,
+            config: self.config,
+            window_cp: self.window_cp,
+            fallback: self.fallback,
+            window_origin: [self.i0, self.j0],
+            state: self.filter.state().to_vec(),
+            covariance: self.filter.covariance().to_vec(),
+            build_ctrl: self.build_ctrl.clone(),
+            continuation: self.filter.continuation(),
+            command_uv,
+            command_heading_rad,
+            stats: self.stats,
+            tiles: self.tiles.clone(),
+        }
+    }
+
+    /// A map from a [`MapSnapshot`], continuing exactly where it was taken; `prior` serves
+    /// tiles created from now on.
+    pub fn restore(snapshot: MapSnapshot, prior: Box<dyn HeightPrior>) -> Result<Self, MapError> {
+        let s = snapshot;
+        s.config.validate()?;
+        if s.window_cp < 6 {
+            return Err(MapError::Window { window_cp: s.window_cp });
+        }
+        let n_cp = s.window_cp * s.window_cp;
+        if s.build_ctrl.len() != n_cp {
+            return Err(MapError::Restore { what: "build_ctrl", expected: n_cp, got: s.build_ctrl.len() });
+        }
+        let [i0, j0] = s.window_origin;
+        let surface = s.lattice.surface(i0, j0, s.window_cp, s.window_cp, s.build_ctrl.clone())?;
+        let mut filter = SplineTerrainFilter::from_state(surface, s.config, s.state, s.covariance)?;
+        let n = filter.n_states();
+        if s.continuation.floor.len() != n {
+            return Err(MapError::Restore { what: "floor", expected: n, got: s.continuation.floor.len() });
+        }
+        filter.set_continuation(s.continuation);
+        let mut commander = SplineCommander::new(&filter);
+        commander.set_warm_state(s.command_uv, s.command_heading_rad);
+        Ok(Self {
+            lattice: s.lattice,
+            config: s.config,
+            window_cp: s.window_cp,
+            i0,
+            j0,
+            filter,
+            commander,
+            build_ctrl: s.build_ctrl,
+            tiles: s.tiles,
+            prior,
+            fallback: s.fallback,
+            stats: s.stats,
+        })
+    }
+}
+
+/// The old window, read while the new one is assembled.
+struct Window<'a> {
+    i0: i64,
+    j0: i64,
+    w: usize,
+    filter: &'a SplineTerrainFilter,
+}
+
+impl Window<'_> {
+    /// Window index of global (i, j), if inside.
+    fn index(&self, i: i64, j: i64) -> Option<usize> {
+        let (a, b) = (i - self.i0, j - self.j0);
+        let w = self.w as i64;
+        (a >= 0 && a < w && b >= 0 && b < w).then(|| (a + w * b) as usize)
+    }
+}
+
+/// Create the tile of global control point (i, j) from the prior if it does not exist.
+#[allow(clippy::too_many_arguments)]
+fn ensure_tile(
+    lattice: &Lattice,
+    config: &FilterConfig,
+    i: i64,
+    j: i64,
+    tiles: &mut TileStore,
+    prior: &mut dyn HeightPrior,
+    fallback: &PlanePrior,
+    stats: &mut MapStats,
+) {
+    let (key, _) = locate(i, j);
+    if tiles.tiles.contains_key(&key) {
+        return;
+    }
+    let t = TILE_CP as i64;
+    let n = TILE_CP * TILE_CP;
+    let (mut east, mut north) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for b in 0..t {
+        for a in 0..t {
+            let [e, nn] = lattice.to_world((key.0 * t + a) as f64, (key.1 * t + b) as f64);
+            east.push(e);
+            north.push(nn);
+        }
+    }
+    let mut up = vec![f64::NAN; n];
+    prior.heights(&east, &north, &mut up);
+    let mut plane = vec![0.0; n];
+    let mut fallback_plane = *fallback;
+    fallback_plane.heights(&east, &north, &mut plane);
+    let mut tile = Tile::new();
+    let (vxy, vz) = (config.sigma_xy_m.powi(2), config.sigma_z_m.powi(2));
+    for k in 0..n {
+        let (z, source) = if up[k].is_finite() { (up[k], CpSource::Prior) } else { (plane[k], CpSource::Fallback) };
+        tile.mean[k] = [east[k], north[k], z];
+        tile.var[k] = [vxy, vxy, vz];
+        tile.source[k] = source;
+    }
+    tiles.tiles.insert(key, tile);
+    stats.tiles_created += 1;
+}
+
+/// State, covariance and diagonal floor of the window starting at `origin`: carried over from
+/// `old` where it overlaps (the leaving points are written to their tiles first), else from
+/// the tiles (created from the prior as needed).
+#[allow(clippy::too_many_arguments)]
+fn assemble(
+    lattice: &Lattice,
+    config: &FilterConfig,
+    w: usize,
+    origin: (i64, i64),
+    old: Option<&Window<'_>>,
+    tiles: &mut TileStore,
+    prior: &mut dyn HeightPrior,
+    fallback: &PlanePrior,
+    stats: &mut MapStats,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n_cp = w * w;
+    let n = 3 * n_cp + 3;
+    let (i0, j0) = origin;
+    let new_index = |i: i64, j: i64| {
+        let (a, b) = (i - i0, j - j0);
+        let wi = w as i64;
+        (a >= 0 && a < wi && b >= 0 && b < wi).then(|| (a + wi * b) as usize)
+    };
+    // Leaving points go back to their tiles.
+    if let Some(o) = old {
+        let (ox, ocov) = (o.filter.state(), o.filter.covariance());
+        let (on_cp, on) = (o.w * o.w, o.filter.n_states());
+        for ok in 0..on_cp {
+            let (i, j) = (o.i0 + (ok % o.w) as i64, o.j0 + (ok / o.w) as i64);
+            if new_index(i, j).is_none() {
+                ensure_tile(lattice, config, i, j, tiles, prior, fallback, stats);
+                let mean = [ox[ok], ox[on_cp + ok], ox[2 * on_cp + ok]];
+                let var = [0, 1, 2].map(|d| ocov[(d * on_cp + ok) * on + d * on_cp + ok]);
+                tiles.set_estimate(i, j, mean, var);
+            }
+        }
+    }
+    let mut x = vec![0.0; n];
+    let mut cov = vec![0.0; n * n];
+    let mut floor = vec![0.0; n];
+    let mut retained: Vec<(usize, usize)> = Vec::new();
+    let mut fresh: Vec<usize> = Vec::new();
+    // Where no prior covers an entering point, the old window's estimate is continued: the
+    // inverse-variance weighted plane through its control-point heights.
+    let extrapolate = old.and_then(window_plane);
+    for k in 0..n_cp {
+        let (i, j) = (i0 + (k % w) as i64, j0 + (k / w) as i64);
+        if let Some(ok) = old.and_then(|o| o.index(i, j)) {
+            retained.push((k, ok));
+            continue;
+        }
+        ensure_tile(lattice, config, i, j, tiles, prior, fallback, stats);
+        let (mut mean, var, source) = tiles.get(i, j).expect("tile just ensured");
+        if let (CpSource::Fallback, Some([a, b, c])) = (source, extrapolate) {
+            mean[2] = a + b * i as f64 + c * j as f64;
+        }
+        for d in 0..3 {
+            let s = d * n_cp + k;
+            x[s] = mean[d];
+            cov[s * n + s] = var[d];
+            floor[s] = 1e-12 * var[d].max(1e-12);
+        }
+        if source != CpSource::Estimated {
+            fresh.push(k);
+        }
+    }
+    // Points still at their prior correlate as the prior says.
+    let corr = config.prior_correlation_spacings;
+    for (d, sig) in [config.sigma_xy_m, config.sigma_xy_m, config.sigma_z_m].iter().enumerate() {
+        let var = sig * sig;
+        if var == 0.0 {
+            continue;
+        }
+        for &k in &fresh {
+            let (a, b) = ((k % w) as f64, (k / w) as f64);
+            for &k2 in &fresh {
+                if k2 == k {
+                    continue;
+                }
+                let (a2, b2) = ((k2 % w) as f64, (k2 / w) as f64);
+                cov[(d * n_cp + k) * n + d * n_cp + k2] = var * kernel(a - a2, b - b2, corr);
+            }
+        }
+    }
+    let b0 = 3 * n_cp;
+    match old {
+        Some(o) => {
+            let (ox, ocov, ofloor) = (o.filter.state(), o.filter.covariance(), o.filter.continuation().floor);
+            let (on_cp, on) = (o.w * o.w, o.filter.n_states());
+            let ob0 = 3 * on_cp;
+            // New state index -> old state index, for the retained points and B.
+            let mut map_idx: Vec<(usize, usize)> = Vec::with_capacity(3 * retained.len() + 3);
+            for d in 0..3 {
+                for &(k, ok) in &retained {
+                    map_idx.push((d * n_cp + k, d * on_cp + ok));
+                }
+            }
+            for d in 0..3 {
+                map_idx.push((b0 + d, ob0 + d));
+            }
+            for &(s, os) in &map_idx {
+                x[s] = ox[os];
+                floor[s] = ofloor.get(os).copied().unwrap_or(1e-12 * ocov[os * on + os].max(1e-12));
+                let orow = &ocov[os * on..(os + 1) * on];
+                let row = &mut cov[s * n..(s + 1) * n];
+                for &(s2, os2) in &map_idx {
+                    row[s2] = orow[os2];
+                }
+            }
+        }
+        None => {
+            let vb = config.sigma_bias_m * config.sigma_bias_m;
+            for d in 0..3 {
+                let s = b0 + d;
+                cov[s * n + s] = vb;
+                floor[s] = 1e-12 * vb.max(1e-12);
+            }
+        }
+    }
+    (x, cov, floor)
+}
+
+/// Coefficients (a, b, c) of z = a + b i + c j (global lattice indices) fitted to the
+/// window's control-point heights P_z, weighted by the inverse of their variances; None when
+/// the fit is degenerate.
+fn window_plane(o: &Window<'_>) -> Option<[f64; 3]> {
+    let (x, cov) = (o.filter.state(), o.filter.covariance());
+    let (n_cp, n) = (o.w * o.w, o.filter.n_states());
+    let mut ata = [[0.0f64; 3]; 3];
+    let mut atb = [0.0f64; 3];
+    // Centred indices keep the normal equations well conditioned.
+    let c = (o.w as f64 - 1.0) / 2.0;
+    for k in 0..n_cp {
+        let s = 2 * n_cp + k;
+        let wt = 1.0 / cov[s * n + s].max(1e-12);
+        let row = [1.0, (k % o.w) as f64 - c, (k / o.w) as f64 - c];
+        for r in 0..3 {
+            atb[r] += wt * row[r] * x[s];
+            for q in 0..3 {
+                ata[r][q] += wt * row[r] * row[q];
+            }
+        }
+    }
+    let det3 = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let det = det3(&ata);
+    if !(det.abs() > 1e-300) {
+        return None;
+    }
+    // Cramer's rule.
+    let coef = |col: usize| {
+        let mut m = ata;
+        for r in 0..3 {
+            m[r][col] = atb[r];
+        }
+        det3(&m) / det
+    };
+    let (a, b, cc) = (coef(0), coef(1), coef(2));
+    // Back to global indices: z = a + b (i - i0 - c) + cc (j - j0 - c).
+    Some([a - b * (o.i0 as f64 + c) - cc * (o.j0 as f64 + c), b, cc])
+}
+
+/// The window's filter from its state and covariance, and the control points it was built
+/// on (P + B; its cold-start grid samples them).
+fn build_filter(
+    lattice: &Lattice,
+    config: FilterConfig,
+    w: usize,
+    origin: (i64, i64),
+    x: Vec<f64>,
+    cov: Vec<f64>,
+) -> Result<(SplineTerrainFilter, Vec<Vec3>), MapError> {
+    let n_cp = w * w;
+    let b = [x[3 * n_cp], x[3 * n_cp + 1], x[3 * n_cp + 2]];
+    let ctrl: Vec<Vec3> = (0..n_cp).map(|k| [x[k] + b[0], x[n_cp + k] + b[1], x[2 * n_cp + k] + b[2]]).collect();
+    let surface = lattice.surface(origin.0, origin.1, w, w, ctrl.clone())?;
+    let filter = SplineTerrainFilter::from_state(surface, config, x, cov)?;
+    Ok((filter, ctrl))
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,198 @@
+use super::*;
+use crate::filter::{BeamStatus, MeasurementModel};
+
+/// Truth terrain: a slope with smooth bumps, up metres at (east, north).
+fn truth(e: f64, n: f64) -> f64 {
+    -30.0 + 0.08 * e - 0.05 * n + 1.5 * (e / 23.0).sin() * (n / 31.0).cos()
+}
+
+/// Slant range along `d` from `p` to the truth (bisection on the height difference).
+fn range_to(p: &Vec3, d: &Vec3) -> f64 {
+    let f = |t: f64| p[2] + t * d[2] - truth(p[0] + t * d[0], p[1] + t * d[1]);
+    let (mut lo, mut hi) = (0.0, 1.0);
+    while f(hi) > 0.0 {
+        hi *= 2.0;
+    }
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+fn janus(heading: f64) -> Vec<Vec3> {
+    let (s, c) = (30f64.to_radians().sin(), 30f64.to_radians().cos());
+    [45.0f64, 135.0, 225.0, 315.0]
+        .iter()
+        .map(|a| {
+            let az = a.to_radians() + heading;
+            [s * az.sin(), s * az.cos(), -c]
+        })
+        .collect()
+}
+
+fn ping(e: f64, n: f64, altitude: f64, heading: f64, k: usize) -> (Vec3, Vec<Vec3>, Vec<f64>) {
+    let pos = [e, n, truth(e, n) + altitude];
+    let dirs = janus(heading);
+    // A little deterministic noise so the updates are not all alike.
+    let ranges =
+        dirs.iter().enumerate().map(|(b, d)| range_to(&pos, d) + 0.01 * ((k * 4 + b) as f64 * 0.7).sin()).collect();
+    (pos, dirs, ranges)
+}
+
+fn config(model: MeasurementModel) -> FilterConfig {
+    FilterConfig {
+        sigma_xy_m: 0.3,
+        sigma_z_m: 2.0,
+        sigma_bias_m: 0.5,
+        bias_walk_m_per_sqrt_s: 0.001,
+        range_sigma_m: 0.05,
+        position_sigma_m: 0.2,
+        prior_correlation_spacings: 1.0,
+        model,
+        ..Default::default()
+    }
+}
+
+/// No a-priori DEM: every tile starts from the fallback plane.
+struct NoPrior;
+impl HeightPrior for NoPrior {
+    fn heights(&mut self, _: &[f64], _: &[f64], _: &mut [f64]) {}
+}
+const FLAT: PlanePrior = PlanePrior { point: [0.0, 0.0, -30.0], normal: [0.0, 0.0, 1.0] };
+
+#[test]
+fn a_window_covering_the_track_equals_the_dense_filter() {
+    for model in [MeasurementModel::Normal, MeasurementModel::Point] {
+        let lat = Lattice::new(10.0, [1000.0, 2000.0]).unwrap();
+        let cfg = config(model);
+        let w = 12;
+        let centre = [1055.0, 2048.0];
+        let mut map = SplineTerrainMap::new(lat, cfg, w, Box::new(NoPrior), FLAT, centre).unwrap();
+        // The dense filter on the same knots and prior.
+        let [i0, j0] = map.window_origin();
+        let ctrl: Vec<Vec3> = (0..w * w)
+            .map(|k| {
+                let [e, n] = lat.to_world((i0 + (k % w) as i64) as f64, (j0 + (k / w) as i64) as f64);
+                [e, n, -30.0]
+            })
+            .collect();
+        let mut dense = SplineTerrainFilter::new(lat.surface(i0, j0, w, w, ctrl).unwrap(), cfg).unwrap();
+        let mut commander = SplineCommander::new(&dense);
+        for k in 0..500 {
+            let t = k as f64 * 0.05;
+            let (e, n) = (centre[0] + 15.0 * t.cos(), centre[1] + 12.0 * (1.3 * t).sin());
+            let (pos, dirs, r) = ping(e, n, 4.0, t, k);
+            map.predict(0.2).unwrap();
+            dense.predict(0.2).unwrap();
+            let a = map.update(&pos, &dirs, &r).unwrap();
+            let b = dense.update(&pos, &dirs, &r).unwrap();
+            assert_eq!(a.iter().map(|x| x.status).collect::<Vec<_>>(), b.iter().map(|x| x.status).collect::<Vec<_>>());
+            let ca = map.command(&pos, 0.0, 3f64.to_radians()).unwrap();
+            let cb = commander.command(&dense, &pos, 0.0, 3f64.to_radians());
+            assert!(ca.valid && cb.valid);
+            assert!((ca.orientation.heading_rad - cb.orientation.heading_rad).abs() < 1e-9);
+        }
+        assert_eq!(map.map_stats().window_moves, 0);
+        let (xa, xb) = (map.window().state(), dense.state());
+        let dx = xa.iter().zip(xb).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let (pa, pb) = (map.window().covariance(), dense.covariance());
+        let dp = pa.iter().zip(pb).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(dx < 1e-9 && dp < 1e-9, "{model:?}: state {dx:e}, covariance {dp:e}");
+        assert!(map.stats().used > 1900, "{:?}", map.stats());
+    }
+}
+
+/// A straight 3 km line then back along a parallel line 5 m over: the window follows, the
+/// map stays accurate, and on the way back the stored control points are used.
+#[test]
+fn the_window_follows_a_long_track_and_a_revisit_reads_the_stored_map() {
+    let lat = Lattice::new(10.0, [0.0, 0.0]).unwrap();
+    let cfg = config(MeasurementModel::Normal);
+    let mut map = SplineTerrainMap::new(lat, cfg, 10, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap();
+    let step = 0.5;
+    let n_out = (3000.0 / step) as usize;
+    let mut k = 0;
+    let mut err_out = Vec::new();
+    for leg in 0..2 {
+        for s in 0..n_out {
+            let along = if leg == 0 { s as f64 * step } else { 3000.0 - s as f64 * step };
+            let (e, n) = (along, if leg == 0 { 0.0 } else { 5.0 });
+            let (pos, dirs, r) = ping(e, n, 4.0, if leg == 0 { 1.57 } else { -1.57 }, k);
+            k += 1;
+            map.predict(0.2).unwrap();
+            let rep = map.update(&pos, &dirs, &r).unwrap();
+            let cmd = map.command(&pos, 0.0, 0.05).unwrap();
+            assert!(cmd.valid, "leg {leg} at {along}: {cmd:?}");
+            assert!(rep.iter().all(|b| b.status != BeamStatus::ProjectionFailed));
+            if leg == 1 && (1000.0..2000.0).contains(&along) {
+                // Before this ping's update the window was just refreshed from the tiles.
+                let (z, sigma) = map.height(e + 2.0, n);
+                err_out.push(((z - truth(e + 2.0, n)).abs(), sigma));
+            }
+        }
+    }
+    let ms = map.map_stats();
+    assert!(ms.window_moves > 100, "{ms:?}");
+    assert_eq!(ms.hits_outside_window, 0);
+    let median = {
+        let mut e: Vec<f64> = err_out.iter().map(|x| x.0).collect();
+        e.sort_by(f64::total_cmp);
+        e[e.len() / 2]
+    };
+    assert!(median < 0.1, "median height error on the return leg {median}");
+    // The return leg reads points the first leg estimated: sigma well below the prior's 2 m.
+    assert!(err_out.iter().all(|x| x.1 < 0.5), "{:?}", err_out.iter().map(|x| x.1).fold(0.0, f64::max));
+    // Memory grows with the area seen: a 3 km x 10 m strip is a handful of 320 m tiles.
+    assert!(map.tiles().len() <= 24, "{}", map.tiles().len());
+}
+
+#[test]
+fn a_restored_snapshot_continues_exactly() {
+    let lat = Lattice::new(8.0, [0.0, 0.0]).unwrap();
+    let cfg = config(MeasurementModel::Normal);
+    let run = |map: &mut SplineTerrainMap, range: std::ops::Range<usize>| {
+        let mut out = Vec::new();
+        for k in range {
+            let (e, n) = (k as f64 * 0.6, 20.0 * (k as f64 * 0.004).sin());
+            let (pos, dirs, r) = ping(e, n, 5.0, 1.2, k);
+            map.predict(0.2).unwrap();
+            map.update(&pos, &dirs, &r).unwrap();
+            out.push(map.command(&pos, 0.0, 0.05).unwrap());
+        }
+        out
+    };
+    let mut a = SplineTerrainMap::new(lat, cfg, 9, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap();
+    let mut b = SplineTerrainMap::new(lat, cfg, 9, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap();
+    run(&mut a, 0..700);
+    run(&mut b, 0..700);
+    let mut c = SplineTerrainMap::restore(b.snapshot(), Box::new(NoPrior)).unwrap();
+    let ra = run(&mut a, 700..1500);
+    let rc = run(&mut c, 700..1500);
+    assert!(a.map_stats().window_moves > 5);
+    for (i, (x, y)) in ra.iter().zip(&rc).enumerate() {
+        // Debug text compares NaN sigmas (held headings) as equal.
+        assert_eq!(format!("{x:?}"), format!("{y:?}"), "command {i} after the restore");
+    }
+    assert_eq!(a.window().state(), c.window().state());
+    assert_eq!(a.window().covariance(), c.window().covariance());
+}
+
+#[test]
+fn bad_construction_is_refused_with_the_value() {
+    let lat = Lattice::new(10.0, [0.0, 0.0]).unwrap();
+    let cfg = FilterConfig::default();
+    assert_eq!(
+        SplineTerrainMap::new(lat, cfg, 5, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap_err(),
+        MapError::Window { window_cp: 5 }
+    );
+    let bad = FilterConfig { sigma_z_m: 0.0, ..cfg };
+    assert!(matches!(
+        SplineTerrainMap::new(lat, bad, 8, Box::new(NoPrior), FLAT, [0.0, 0.0]),
+        Err(MapError::Filter(FilterError::Config { name: "sigma_z_m", .. }))
+    ));
+}
