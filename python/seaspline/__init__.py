@@ -23,6 +23,7 @@ from seaspline._core import (
     ProjectionResult,
     SplineSurface,
     SplineTerrainFilter,
+    SplineTerrainMap,
     UpdateReport,
     __version__,
     clamped_uniform_knots,
@@ -42,6 +43,7 @@ from seaspline.errors import (
     FitError,
     InvalidInputError,
     KnotVectorError,
+    MapStoreError,
     OutOfOrderTimeError,
     Pd0Error,
     PipelineError,
@@ -52,6 +54,7 @@ from seaspline.errors import (
 )
 from seaspline.io.dive import Dive, read_dive, write_dive
 from seaspline.io.filter_file import load_filter, save_filter
+from seaspline.io.map_store import load_map, save_map
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import RunResult, run_dive
 from seaspline.settings import FilterSettings
@@ -75,6 +78,7 @@ __all__ = [
     "IntersectionResult",
     "InvalidInputError",
     "KnotVectorError",
+    "MapStoreError",
     "NormalLowPass",
     "OutOfOrderTimeError",
     "Pd0Error",
@@ -88,6 +92,7 @@ __all__ = [
     "SimConfig",
     "SplineSurface",
     "SplineTerrainFilter",
+    "SplineTerrainMap",
     "SurveyConfig",
     "UnknownSiteError",
     "UpdateReport",
@@ -97,12 +102,14 @@ __all__ = [
     "fit_plane",
     "greville_abscissae",
     "load_filter",
+    "load_map",
     "n_ctrl_for_extent",
     "plane_spline",
     "read_dive",
     "run_dive",
     "run_survey",
     "save_filter",
+    "save_map",
     "simulate_dive",
     "write_dive",
 ]

@@ -8,7 +8,7 @@ name says ``_rad``; ``n`` is a batch size, ``k`` a number of beams, ``N`` the fi
 size ``3 * nu * nv + 3``.
 """
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, Final, Literal, Self, TypeAlias, final
 
 import numpy as np
@@ -35,6 +35,7 @@ __all__ = [
     "SeasplineError",
     "SplineSurface",
     "SplineTerrainFilter",
+    "SplineTerrainMap",
     "UpdateReport",
     "__version__",
     "clamped_uniform_knots",
@@ -334,6 +335,103 @@ class SplineTerrainFilter:
     @property
     def config(self) -> dict[str, float | int | str]:
         """Every setting by name (``vertical_sigma_m`` resolved to the value in use)."""
+
+@final
+class SplineTerrainMap:
+    """The unbounded map: the spline Kalman filter on a W x W window of control points that
+    follows the vehicle over an unbounded lattice (spacing ``spacing_m``, control point (0, 0)
+    at ``origin_en``), the rest in 32 x 32 tiles (docs/decisions.md "Unbounded map")."""
+
+    def __new__(
+        cls,
+        spacing_m: float,
+        origin_en: tuple[float, float],
+        window_cp: int = 12,
+        settings: FilterSettings | Mapping[str, _SettingValue] | None = None,
+        *,
+        prior: Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike] | None = None,
+        plane_point: ArrayLike | None = None,
+        plane_normal: ArrayLike | None = None,
+        centre_en: tuple[float, float] | None = None,
+        **overrides: _SettingValue,
+    ) -> Self:
+        """A map whose window (``window_cp`` >= 6 control points a side) starts centred on
+        ``centre_en`` (default ``origin_en``), m.
+
+        ``prior(east_m (n,), north_m (n,)) -> up_m (n,)`` gives prior control-point heights
+        for each new tile (NaN where it has none, e.g. outside the DEM); elsewhere the first
+        window uses the plane through ``plane_point`` (3,), m, with upward ``plane_normal``
+        (3,), and later windows continue their own estimate. Settings as for
+        ``SplineTerrainFilter``.
+        """
+    def predict(self, dt_s: float) -> None:
+        """Time update over ``dt_s`` seconds (>= 0): the bias random walk."""
+    def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
+        """Measurement update with one ping (as ``SplineTerrainFilter.update``); the window first
+        follows the vehicle ``position`` (3,), m, and the ping's beam hits."""
+    def command(
+        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
+    ) -> Command:
+        """Orientation command at the vehicle ``position`` (3,), m (as ``SplineTerrainFilter.command``)."""
+    def height(
+        self, east_m: ArrayLike, north_m: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Heights (up, m) of the effective surface over ``east_m``, ``north_m`` (n,) and their
+        one-sigma (m), from the window where inside it, else from the tiles; NaN where no tile."""
+    def surface(self, bbox: tuple[float, float, float, float]) -> SplineSurface:
+        """The effective surface over ``bbox`` (east0, north0, east1, north1), m."""
+    @property
+    def window_surface(self) -> SplineSurface:
+        """The window's effective surface (control points P + B), a copy."""
+    def flush(self) -> None:
+        """Write the window's control points to their tiles (before saving or exporting)."""
+    @property
+    def spacing_m(self) -> float:
+        """Control-point spacing, m."""
+    @property
+    def origin_en(self) -> tuple[float, float]:
+        """East, north of control point (0, 0), m."""
+    @property
+    def window_cp(self) -> int:
+        """Control points along each side of the window."""
+    @property
+    def window_origin(self) -> tuple[int, int]:
+        """Global lattice index (i, j) of the window's first control point."""
+    @property
+    def n_control_points(self) -> int:
+        """Control points stored in tiles."""
+    @property
+    def n_window_states(self) -> int:
+        """States in the window, 3 W^2 + 3."""
+    @property
+    def bias(self) -> NDArray[np.float64]:
+        """Bias B (3,), m."""
+    def state(self) -> NDArray[np.float64]:
+        """The window's state (3 W^2 + 3,), a copy."""
+    def covariance(self) -> NDArray[np.float64]:
+        """The window's covariance (N, N), a copy."""
+    @property
+    def stats(self) -> dict[str, int]:
+        """Filter counters over the map's life (as ``SplineTerrainFilter.stats``)."""
+    @property
+    def map_stats(self) -> dict[str, int]:
+        """The map's counters: window_moves, tiles_created, hits_outside_window."""
+    @property
+    def config(self) -> dict[str, float | int | str]:
+        """Every setting by name (``vertical_sigma_m`` resolved to the value in use)."""
+    def snapshot(self) -> dict[str, Any]:
+        """Everything needed to continue the map exactly: numbers, dicts and arrays (tiles as
+        ``tile_keys`` (T, 2) int64, ``tile_mean``/``tile_var`` (T, 32, 32, 3) m / m^2 and
+        ``tile_source`` (T, 32, 32) uint8: 0 fallback plane, 1 prior, 2 estimated)."""
+    @staticmethod
+    def from_snapshot(
+        snapshot: dict[str, Any],
+        prior: Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike] | None = None,
+    ) -> SplineTerrainMap:
+        """A map from ``snapshot()``'s dict, continuing exactly; ``prior`` serves new tiles."""
+    @property
+    def prior(self) -> Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike] | None:
+        """The prior callable given at construction."""
 
 def dvl_local_command(
     position: ArrayLike,

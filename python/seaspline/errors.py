@@ -51,6 +51,10 @@ class FilterFileError(SeasplineError):
     """A filter file that is missing, truncated, or of an unknown format version."""
 
 
+class MapStoreError(SeasplineError):
+    """A map store (``map.zarr``) that is missing, incomplete, or of an unknown format."""
+
+
 class PipelineError(SeasplineError):
     """The replay cannot run on this input (e.g. no DEM for ``--init dem``)."""
 
@@ -76,6 +80,7 @@ __all__ = [
     "FitError",
     "InvalidInputError",
     "KnotVectorError",
+    "MapStoreError",
     "OutOfOrderTimeError",
     "Pd0Error",
     "PipelineError",

@@ -7,6 +7,7 @@ use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use seaspline_core::filter::FilterError;
+use seaspline_core::map::{LatticeError, MapError};
 use seaspline_core::sim::grid::GridError;
 use seaspline_core::spline::fit::FitError;
 use seaspline_core::spline::knots::KnotError;
@@ -82,6 +83,17 @@ pub fn filter(e: FilterError) -> PyErr {
         FilterError::Beams { .. } => invalid("ranges_m", e),
         FilterError::TimeStep { .. } => invalid("dt_s", e),
         FilterError::Covariance { .. } => FilterError_::new_err(e.to_string()),
+    }
+}
+
+pub fn map(e: MapError) -> PyErr {
+    match e {
+        MapError::Filter(f) => filter(f),
+        MapError::Surface(s) => surface(s),
+        MapError::Lattice(LatticeError::Spacing { .. }) => invalid("spacing_m", e),
+        MapError::Lattice(LatticeError::Origin { .. }) => invalid("origin_en", e),
+        MapError::Window { .. } => invalid("window_cp", e),
+        MapError::Restore { what, .. } => invalid(what, e),
     }
 }
 

@@ -44,7 +44,7 @@ impl PyFilter {
     }
 }
 
-fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport> {
+pub fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport> {
     let k = reps.len();
     let status: Vec<i8> = reps.iter().map(|r| r.status as i8).collect();
     let uv: Vec<f64> = reps.iter().flat_map(|r| r.uv).collect();

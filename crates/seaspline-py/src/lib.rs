@@ -1,7 +1,8 @@
 //! Thin PyO3 bindings: the Python module `seaspline._core`.
 //!
 //! One file per group of core modules: `spline.rs` (surfaces, projection, intersection,
-//! knots), `filter.rs`, `guidance.rs` (commands, planes, the normal low-pass), `sim.rs`
+//! knots), `filter.rs`, `map.rs` (the unbounded map), `guidance.rs` (commands, planes, the
+//! normal low-pass), `sim.rs`
 //! (height grids, rendering), `io.rs` (PD0). `config.rs` is the single mapping between
 //! Python settings and the core's `FilterConfig`; `convert.rs` coerces array arguments;
 //! every Rust-error-to-Python-exception mapping is in `error.rs`.
@@ -18,6 +19,7 @@ mod error;
 mod filter;
 mod guidance;
 mod io;
+mod map;
 mod sim;
 mod spline;
 
@@ -30,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sim::PyHeightGrid>()?;
     m.add_class::<filter::PyFilter>()?;
     m.add_class::<filter::PyUpdateReport>()?;
+    m.add_class::<map::PyMap>()?;
     m.add_class::<guidance::PyCommand>()?;
     m.add_class::<guidance::PyNormalLowPass>()?;
     m.add_function(wrap_pyfunction!(guidance::dvl_local_command, m)?)?;

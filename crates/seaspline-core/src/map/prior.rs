@@ -5,7 +5,7 @@
 use crate::geom::Vec3;
 
 /// A source of prior control-point heights.
-pub trait HeightPrior: Send {
+pub trait HeightPrior: Send + Sync {
     /// Prior heights `up_m` (up, metres) of control points at `east_m`, `north_m` (metres,
     /// equal lengths). A point the source does not cover gets NaN; the map then continues
     /// the nearest covered height of the same tile, or `fallback_up_m` of the map.
@@ -14,7 +14,7 @@ pub trait HeightPrior: Send {
 
 impl<F> HeightPrior for F
 where
-    F: FnMut(&[f64], &[f64], &mut [f64]) + Send,
+    F: FnMut(&[f64], &[f64], &mut [f64]) + Send + Sync,
 {
     fn heights(&mut self, east_m: &[f64], north_m: &[f64], up_m: &mut [f64]) {
         self(east_m, north_m, up_m)

@@ -1,0 +1,108 @@
+"""The unbounded map on disk: a Zarr v3 group (``map.zarr``), format ``seaspline-map-store/1``.
+
+Layout (docs/formats.md "Map store"): group attributes hold the lattice (``spacing_m``,
+``origin_en``), ``window_cp``, ``window_origin``, the fallback plane, the filter ``config`` and
+the counters; ``window/`` holds the active window exactly (``state`` (N,), ``covariance``
+(N, N), ``build_ctrl`` (W^2, 3), ``beam_uv`` (k, 2), ``floor`` (N,), ``command`` (3,): warm
+start u, v and held heading in radians, NaN for none); ``tiles/`` holds every tile, one Zarr
+chunk per tile: ``keys`` (T, 2) int64 tile indices, ``mean`` (T, 32, 32, 3) metres (P without
+the bias, rows north), ``var`` (T, 32, 32, 3) m^2, ``source`` (T, 32, 32) uint8 (0 fallback
+plane, 1 prior, 2 estimated). The window's points are written to their tiles before saving,
+so ``tiles/`` alone is the whole map (readable by xarray or Dask). Saving is atomic.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+from numpy.typing import ArrayLike, NDArray
+
+from seaspline._core import SplineTerrainMap
+from seaspline.errors import MapStoreError
+from seaspline.io.atomic import atomic_dir
+
+FORMAT = "seaspline-map-store/1"
+Prior = Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike]
+
+_ATTRS = ("spacing_m", "window_cp", "rejected_run", "config", "stats", "map_stats")
+_LISTS = ("origin_en", "window_origin", "plane_point", "plane_normal")
+
+
+def save_map(m: SplineTerrainMap, path: str | os.PathLike[str]) -> Path:
+    """Write ``m`` (window flushed into its tiles first) to the Zarr folder ``path``, atomically."""
+    m.flush()
+    snap = m.snapshot()
+    target = Path(path)
+    with atomic_dir(target) as tmp:
+        root = zarr.open_group(str(tmp), mode="w", zarr_format=3)
+        root.attrs["format"] = FORMAT
+        for key in _ATTRS:
+            root.attrs[key] = snap[key]
+        for key in _LISTS:
+            root.attrs[key] = np.asarray(snap[key]).tolist()
+        window = root.create_group("window")
+        command = np.array([*snap["command_uv"], snap["command_heading_rad"]], dtype=float)
+        for key, value in (
+            ("state", snap["state"]),
+            ("covariance", snap["covariance"]),
+            ("build_ctrl", snap["build_ctrl"]),
+            ("beam_uv", snap["beam_uv"]),
+            ("floor", snap["floor"]),
+            ("command", command),
+        ):
+            window.create_array(key, data=np.ascontiguousarray(value))
+        tiles = root.create_group("tiles")
+        n_tiles = len(snap["tile_keys"])
+        tiles.create_array("keys", data=np.asarray(snap["tile_keys"], dtype=np.int64).reshape(n_tiles, 2))
+        for key in ("mean", "var", "source"):
+            data = np.asarray(snap[f"tile_{key}"])
+            tiles.create_array(key, data=data, chunks=(1, *data.shape[1:]) if n_tiles else "auto")
+    return target
+
+
+def _array(group: Any, key: str) -> NDArray[Any]:
+    """The Zarr array ``key`` of ``group`` read whole (a KeyError when it is missing)."""
+    a = group[key]
+    if not isinstance(a, zarr.Array):
+        raise KeyError(f"{key} is not an array")
+    return np.asarray(a[...])
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        root = zarr.open_group(str(path), mode="r")
+    except (FileNotFoundError, ValueError, KeyError, zarr.errors.GroupNotFoundError) as exc:
+        raise MapStoreError(f"{path}: not a seaspline map store ({exc})") from exc
+    fmt = root.attrs.get("format")
+    if fmt != FORMAT:
+        raise MapStoreError(f"{path}: unknown format {fmt!r}; this version reads {FORMAT!r}")
+    try:
+        snap: dict[str, Any] = {key: root.attrs[key] for key in _ATTRS}
+        for key in _LISTS:
+            snap[key] = np.asarray(root.attrs[key])
+        snap["origin_en"] = snap["origin_en"].astype(float)
+        snap["window_origin"] = snap["window_origin"].astype(np.int64)
+        w, t = root["window"], root["tiles"]
+        for key in ("state", "covariance", "build_ctrl", "beam_uv", "floor"):
+            snap[key] = _array(w, key)
+        command = _array(w, "command").astype(float)
+        snap["command_uv"], snap["command_heading_rad"] = command[:2], float(command[2])
+        snap["tile_keys"] = _array(t, "keys").astype(np.int64)
+        for key in ("mean", "var", "source"):
+            snap[f"tile_{key}"] = _array(t, key)
+        snap["tile_source"] = snap["tile_source"].astype(np.uint8)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise MapStoreError(f"{path}: incomplete map store ({exc})") from exc
+    return snap
+
+
+def load_map(path: str | os.PathLike[str], prior: Prior | None = None) -> SplineTerrainMap:
+    """Read a map written by :func:`save_map`; it continues exactly where it was saved.
+    ``prior`` (as for ``SplineTerrainMap``) serves tiles created from now on."""
+    p = Path(path)
+    return SplineTerrainMap.from_snapshot(_read(p), prior)
