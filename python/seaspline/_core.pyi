@@ -40,6 +40,7 @@ __all__ = [
     "__version__",
     "clamped_uniform_knots",
     "dvl_local_command",
+    "fit_lattice_heights",
     "fit_plane",
     "greville_abscissae",
     "n_ctrl_for_extent",
@@ -432,6 +433,21 @@ class SplineTerrainMap:
     @property
     def prior(self) -> Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike] | None:
         """The prior callable given at construction."""
+
+def fit_lattice_heights(
+    east_m: ArrayLike,
+    north_m: ArrayLike,
+    up_m: ArrayLike,
+    spacing_m: float,
+    origin_en: tuple[float, float],
+    block: tuple[int, int, int, int],
+    margin_cp: int = 4,
+    smoothing: float = 1e-4,
+) -> NDArray[np.float64]:
+    """Prior heights (nj, ni), m, of lattice control points ``block`` = (i0, j0, ni, nj) fitted
+    to the DEM grid ``east_m`` (nx,), ``north_m`` (ny,), ``up_m`` (ny, nx) (NaN: no data) on
+    the lattice ``spacing_m``, ``origin_en``, with ``margin_cp`` extra control points a side;
+    NaN where the DEM does not cover a control point."""
 
 def dvl_local_command(
     position: ArrayLike,

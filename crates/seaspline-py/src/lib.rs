@@ -33,6 +33,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<filter::PyFilter>()?;
     m.add_class::<filter::PyUpdateReport>()?;
     m.add_class::<map::PyMap>()?;
+    m.add_function(wrap_pyfunction!(map::fit_lattice_heights, m)?)?;
     m.add_class::<guidance::PyCommand>()?;
     m.add_class::<guidance::PyNormalLowPass>()?;
     m.add_function(wrap_pyfunction!(guidance::dvl_local_command, m)?)?;

@@ -10,12 +10,12 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use seaspline_core::filter::{FilterContinuation, FilterStats};
 use seaspline_core::map::{
-    CpSource, HeightPrior, Lattice, MapError, MapSnapshot, MapStats, PlanePrior, SplineTerrainMap, Tile, TileStore,
-    TILE_CP,
+    lattice_heights, CpSource, HeightPrior, Lattice, MapError, MapSnapshot, MapStats, PlanePrior, SplineTerrainMap,
+    Tile, TileStore, TILE_CP,
 };
 
 use crate::config::{config_dict, filter_config};
-use crate::convert::{as_vec3, f64_array, require_finite, rows, vec3_arg, vector};
+use crate::convert::{as_vec3, f64_array, grid_args, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::filter::{reports, PyUpdateReport};
 use crate::guidance::{to_py, PyCommand};
@@ -462,4 +462,35 @@ impl PyMap {
     fn prior(&self, py: Python<'_>) -> Option<Py<PyAny>> {
         self.prior.as_ref().map(|p| p.clone_ref(py))
     }
+}
+
+/// Prior heights (up, m) of lattice control points `block` = (i0, j0, ni, nj) (global
+/// indices; result (nj, ni)) fitted to a DEM grid `east_m` (nx,), `north_m` (ny,), `up_m`
+/// (ny, nx) (NaN = no data) on the lattice of `spacing_m`, `origin_en`, with `margin_cp`
+/// extra control points each side; NaN where the DEM does not cover a control point.
+#[pyfunction]
+#[pyo3(signature = (east_m, north_m, up_m, spacing_m, origin_en, block, margin_cp = 4, smoothing = 1e-4))]
+#[allow(clippy::too_many_arguments)]
+pub fn fit_lattice_heights<'py>(
+    py: Python<'py>,
+    east_m: &Bound<'py, PyAny>,
+    north_m: &Bound<'py, PyAny>,
+    up_m: &Bound<'py, PyAny>,
+    spacing_m: f64,
+    origin_en: (f64, f64),
+    block: (i64, i64, usize, usize),
+    margin_cp: usize,
+    smoothing: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let lattice = Lattice::new(spacing_m, [origin_en.0, origin_en.1]).map_err(|e| map_err(e.into()))?;
+    let (e, n, z) = grid_args(east_m, north_m, up_m)?;
+    if e.len() < 2 || n.len() < 2 {
+        return Err(invalid("east_m", "the grid needs at least 2 columns and 2 rows"));
+    }
+    let (ni, nj) = (block.2, block.3);
+    if ni == 0 || nj == 0 {
+        return Err(invalid("block", format!("needs ni, nj >= 1, got {block:?}")));
+    }
+    let out = py.detach(|| lattice_heights(&e, &n, &z, &lattice, block, margin_cp, smoothing)).map_err(error::fit)?;
+    out.into_pyarray(py).reshape([nj, ni])
 }

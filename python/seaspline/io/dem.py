@@ -99,6 +99,48 @@ def read_dem(path: str | os.PathLike[str], depth_positive: bool = False, to_utm:
     return Dem(east, north, z, None if crs is None else crs.to_string(), depth_positive)
 
 
+def read_dem_window(
+    path: str | os.PathLike[str], box_m: tuple[float, float, float, float], depth_positive: bool = False
+) -> Dem | None:
+    """The cells of a projected DEM within ``box_m`` (east0, north0, east1, north1), metres,
+    read with a windowed raster read (the file is never loaded whole), plus one cell around;
+    None when the box misses the raster or holds no valid cell."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.windows import Window, from_bounds
+
+    p = Path(path)
+    if not p.exists():
+        raise DemError(f"{p}: no such file")
+    e0, n0, e1, n1 = box_m
+    try:
+        with rasterio.open(p) as src:
+            if src.crs is not None and src.crs.is_geographic:
+                raise DemError(f"{p}: a geographic (lon/lat) DEM; reproject it to a projected CRS first")
+            t = src.transform
+            if t.b != 0 or t.d != 0:
+                raise DemError(f"{p}: rotated rasters are not supported")
+            win = from_bounds(e0, n0, e1, n1, t).round_offsets(op="floor").round_lengths(op="ceil")
+            col0, row0 = max(int(win.col_off) - 1, 0), max(int(win.row_off) - 1, 0)
+            col1 = min(int(win.col_off + win.width) + 1, src.width)
+            row1 = min(int(win.row_off + win.height) + 1, src.height)
+            if col1 - col0 < 2 or row1 - row0 < 2:
+                return None
+            window = Window(col0, row0, col1 - col0, row1 - row0)
+            band = src.read(1, window=window, masked=True).astype(float)
+            z = np.ma.filled(band, np.nan)
+            crs = src.crs
+    except RasterioIOError as exc:
+        raise DemError(f"{p}: cannot read raster ({exc})") from None
+    east = t.c + t.a * (np.arange(col0, col1) + 0.5)
+    north = t.f + t.e * (np.arange(row0, row1) + 0.5)
+    if depth_positive:
+        z = -z
+    if not np.isfinite(z).any():
+        return None
+    return Dem(east, north, z, None if crs is None else crs.to_string(), depth_positive)
+
+
 def _transform(dem: Dem) -> object:
     from rasterio.transform import from_origin
 

@@ -3,6 +3,7 @@
 //!
 //! - [`lattice`]: uniform cubic knots at `spacing_m` anchored at an origin; parameters in
 //!   lattice units, shared by every window.
+//! - [`fit`]: prior control-point heights from a DEM window, on the lattice's knots.
 //! - [`tiles`]: the control points outside the window (mean and marginal variances), in
 //!   32 x 32 tiles created on demand with prior heights from a [`prior::HeightPrior`].
 //! - This module: [`SplineTerrainMap`]. The window holds the paper's full state
@@ -15,12 +16,14 @@
 //!   variances, and entering points still at their prior get the prior's correlation among
 //!   themselves (docs/decisions.md "Unbounded map"). Cost per ping depends on W only.
 
+pub mod fit;
 pub mod lattice;
 pub mod prior;
 pub mod tiles;
 
 use std::fmt;
 
+pub use fit::lattice_heights;
 pub use lattice::{Lattice, LatticeError, DEGREE};
 pub use prior::{kernel, HeightPrior, PlanePrior};
 pub use tiles::{locate, CpSource, Tile, TileStore, TILE_CP};

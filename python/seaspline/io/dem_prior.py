@@ -1,0 +1,84 @@
+"""Prior heights for the unbounded map's new tiles from an a-priori DEM file, read window by
+window: for each block of lattice control points the DEM cells under the block plus a margin
+are read (:func:`seaspline.io.dem.read_dem_window`) and fitted on the lattice's own knots
+(``seaspline._core.fit_lattice_heights``), so a 10 km DEM is never loaded whole."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from seaspline._core import fit_lattice_heights
+from seaspline.io.dem import read_dem_window
+
+F64 = NDArray[np.float64]
+
+
+class DemPrior:
+    """``prior(east_m, north_m) -> up_m`` for ``SplineTerrainMap`` from the DEM at ``path``.
+
+    Parameters
+    ----------
+    path : path of any GDAL raster in a projected CRS (metres), elevation up (or depths with
+        ``depth_positive``).
+    spacing_m, origin_en : the map's lattice (control-point spacing, m; east, north of
+        control point (0, 0), m).
+    margin_cp : extra control points fitted on each side of a block (the fit's clamped ends
+        fall there).
+    smoothing : the fit's curvature penalty (as ``SplineSurface.fit_dem``).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        spacing_m: float,
+        origin_en: tuple[float, float],
+        margin_cp: int = 4,
+        smoothing: float = 1e-4,
+        depth_positive: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        self.spacing_m, self.origin_en = spacing_m, origin_en
+        self.margin_cp, self.smoothing, self.depth_positive = margin_cp, smoothing, depth_positive
+        #: Blocks fitted so far (for progress and tests).
+        self.blocks_read = 0
+
+    def __call__(self, east_m: ArrayLike, north_m: ArrayLike) -> F64:
+        """Prior heights (n,), m, of the lattice control points at ``east_m``, ``north_m``
+        (n,), m; NaN where the DEM has no data."""
+        e = np.asarray(east_m, dtype=float)
+        n = np.asarray(north_m, dtype=float)
+        out = np.full(e.shape, np.nan)
+        if e.size == 0:
+            return out
+        h = self.spacing_m
+        ii = np.rint((e - self.origin_en[0]) / h).astype(np.int64)
+        jj = np.rint((n - self.origin_en[1]) / h).astype(np.int64)
+        i0, j0 = int(ii.min()), int(jj.min())
+        ni, nj = int(ii.max()) - i0 + 1, int(jj.max()) - j0 + 1
+        pad = (self.margin_cp + 3) * h
+        box = (
+            self.origin_en[0] + i0 * h - pad,
+            self.origin_en[1] + j0 * h - pad,
+            self.origin_en[0] + (i0 + ni - 1) * h + pad,
+            self.origin_en[1] + (j0 + nj - 1) * h + pad,
+        )
+        dem = read_dem_window(self.path, box, self.depth_positive)
+        if dem is None:
+            return out
+        z = fit_lattice_heights(
+            dem.east_m,
+            dem.north_m,
+            dem.up_m,
+            h,
+            self.origin_en,
+            (i0, j0, ni, nj),
+            self.margin_cp,
+            self.smoothing,
+        )
+        self.blocks_read += 1
+        out[:] = z[jj - j0, ii - i0]
+        return out
