@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from seaspline.errors import DiveFormatError
 from seaspline.io.dive import DiveMeta, Samples, read_dive, write_dive
 
 
-def small_dive(tmp_path: Path, n: int = 20) -> Path:
+def small_dive(tmp_path: Path, n: int = 20, segment: NDArray[np.int64] | None = None) -> Path:
     rng = np.random.default_rng(0)
     t = np.arange(n, dtype=np.float64) * 0.2
     ranges = rng.uniform(2, 5, (n, 4))
@@ -27,6 +28,7 @@ def small_dive(tmp_path: Path, n: int = 20) -> Path:
         rng.normal(size=n),
         ranges,
         altitude_m=rng.uniform(2, 4, n),
+        segment=segment,
     )
     meta = DiveMeta(
         site="unit",
@@ -50,7 +52,11 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
     assert np.isnan(dive.samples.ranges_m[3, 1])
     assert dive.meta.extra == {"operator": "test"}
     assert dive.samples.pilot_heading_deg is None
+    assert dive.samples.segment is None and dive.meta.navigation is None
+    np.testing.assert_array_equal(dive.samples.segment_ids, np.zeros(20, dtype=np.int64))
     assert (d / "samples.csv").read_text() == (again / "samples.csv").read_text()
+    assert "segment" not in (d / "samples.csv").read_text().splitlines()[0]
+    assert "navigation" not in json.loads((d / "dive.json").read_text())
 
 
 def edit_csv(d: Path, line: int, col: str, value: str) -> None:
@@ -111,3 +117,76 @@ def test_bad_beams_and_format(tmp_path: Path) -> None:
         read_dive(d)
     with pytest.raises(DiveFormatError, match="not a dive folder"):
         read_dive(tmp_path / "nowhere")
+
+
+SEGMENTS = np.array([0] * 7 + [1] * 5 + [3] * 8, dtype=np.int64)
+
+
+def test_segment_column_round_trip(tmp_path: Path) -> None:
+    d = small_dive(tmp_path, segment=SEGMENTS)
+    header = (d / "samples.csv").read_text().splitlines()[0].split(",")
+    assert header[-1] == "segment"
+    rows = (d / "samples.csv").read_text().splitlines()[1:]
+    assert [r.split(",")[-1] for r in rows] == [str(v) for v in SEGMENTS]  # written as integers
+    dive = read_dive(d)
+    assert dive.samples.segment is not None and dive.samples.segment.dtype == np.int64
+    np.testing.assert_array_equal(dive.samples.segment, SEGMENTS)
+    np.testing.assert_array_equal(dive.samples.segment_ids, SEGMENTS)
+    again = write_dive(tmp_path / "again", dive.meta, dive.samples)
+    assert (d / "samples.csv").read_text() == (again / "samples.csv").read_text()
+
+
+def test_segment_column_accepts_integral_floats_and_a_start_above_zero(tmp_path: Path) -> None:
+    d = small_dive(tmp_path, segment=SEGMENTS + 2)
+    edit_csv(d, 2, "segment", "2.0")
+    edit_csv(d, 21, "segment", " 5 ")
+    seg = read_dive(d).samples.segment_ids
+    assert seg[0] == 2 and seg[-1] == 5 and seg.dtype == np.int64
+
+
+@pytest.mark.parametrize(
+    ("line", "value", "message"),
+    [
+        (5, "1.5", r"samples.csv:5 column 'segment': must be an integer >= 0, got '1.5'"),
+        (6, "nan", r"samples.csv:6 column 'segment': must be an integer >= 0, got 'nan'"),
+        (7, "", r"samples.csv:7 column 'segment': must be an integer >= 0, got ''"),
+        (3, "-1", r"samples.csv:3 column 'segment': must be an integer >= 0, got '-1'"),
+        (4, "one", r"samples.csv:4 column 'segment': must be an integer >= 0, got 'one'"),
+        (4, "inf", r"samples.csv:4 column 'segment': must be an integer >= 0, got 'inf'"),
+        # Lines 9-13 hold segment 1 and lines 14-21 segment 3.
+        (10, "0", r"samples.csv:10 column 'segment': segment must not decrease: 0 after 1"),
+        (14, "4", r"samples.csv:15 column 'segment': segment must not decrease: 3 after 4"),
+        (20, "2", r"samples.csv:20 column 'segment': segment must not decrease: 2 after 3"),
+    ],
+)
+def test_bad_segment_values(tmp_path: Path, line: int, value: str, message: str) -> None:
+    d = small_dive(tmp_path, segment=SEGMENTS)
+    read_dive(d)  # valid before the edit
+    edit_csv(d, line, "segment", value)
+    with pytest.raises(DiveFormatError, match=message):
+        read_dive(d)
+
+
+def test_write_rejects_bad_segments(tmp_path: Path) -> None:
+    with pytest.raises(DiveFormatError, match="non-decreasing"):
+        small_dive(tmp_path, segment=SEGMENTS[::-1].copy())
+    with pytest.raises(DiveFormatError, match="must be 20 integers"):
+        small_dive(tmp_path, segment=SEGMENTS[:5])
+
+
+def test_navigation_key_round_trip_and_validation(tmp_path: Path) -> None:
+    d = small_dive(tmp_path)
+    dive = read_dive(d)
+    for nav in ("absolute", "dead_reckoned"):
+        dive.meta.navigation = nav
+        again = write_dive(tmp_path / nav, dive.meta, dive.samples)
+        assert json.loads((again / "dive.json").read_text())["navigation"] == nav
+        back = read_dive(again).meta
+        assert back.navigation == nav and back.extra == {"operator": "test"}
+    raw = json.loads((d / "dive.json").read_text())
+    raw["navigation"] = "usbl"
+    (d / "dive.json").write_text(json.dumps(raw))
+    with pytest.raises(
+        DiveFormatError, match=r"dive.json: navigation must be one of absolute, dead_reckoned"
+    ):
+        read_dive(d)

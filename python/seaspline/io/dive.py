@@ -10,7 +10,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +23,12 @@ FORMAT = "seaspline-dive/1"
 POSE_COLUMNS = ("t_s", "east_m", "north_m", "up_m", "heading_deg", "pitch_deg", "roll_deg")
 OPTIONAL_COLUMNS = ("altitude_m", "pilot_heading_deg", "pilot_tilt_deg")
 DEFAULT_BEAMS = ((45.0, 30.0), (135.0, 30.0), (225.0, 30.0), (315.0, 30.0))
+#: The optional integer column: the navigation segment of each sample (0-based, non-decreasing).
+SEGMENT_COLUMN = "segment"
+#: How the positions of ``samples.csv`` were made (``dive.json`` ``navigation``): ``absolute``
+#: (tied to absolute fixes: GPS, USBL) or ``dead_reckoned`` (integrated velocity, so each
+#: navigation segment has its own frame).
+Navigation = Literal["absolute", "dead_reckoned"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,8 @@ class DiveMeta:
     crs: str | None = None
     noise: Noise = field(default_factory=Noise)
     site_box_m: tuple[float, float, float, float] | None = None
+    #: How the positions were made; None = not stated (dive.json without ``navigation``).
+    navigation: Navigation | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -72,9 +80,18 @@ class Samples:
     altitude_m: F64 | None = None
     pilot_heading_deg: F64 | None = None
     pilot_tilt_deg: F64 | None = None
+    #: (n,) navigation segment per sample (0-based, non-decreasing); None = column absent.
+    segment: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return len(self.t_s)
+
+    @property
+    def segment_ids(self) -> NDArray[np.int64]:
+        """(n,) navigation segment per sample; all zeros when the column is absent."""
+        if self.segment is None:
+            return np.zeros(len(self.t_s), dtype=np.int64)
+        return np.asarray(self.segment, dtype=np.int64)
 
     @property
     def position_m(self) -> F64:
@@ -144,7 +161,12 @@ def read_meta(path: str | os.PathLike[str]) -> DiveMeta:
             raise DiveFormatError(p, f"site_box_m must have e1 > e0 and n1 > n0, got {box!r}")
         site_box = (e0, n0, e1, n1)
     rate = raw.get("rate_hz")
-    known = {"format", "site", "crs", "rate_hz", "dvl", "noise", "site_box_m"}
+    nav = raw.get("navigation")
+    if nav is not None and nav not in get_args(Navigation):
+        raise DiveFormatError(
+            p, f"navigation must be one of {', '.join(get_args(Navigation))} or absent, got {nav!r}"
+        )
+    known = {"format", "site", "crs", "rate_hz", "dvl", "noise", "site_box_m", "navigation"}
     return DiveMeta(
         site=str(raw.get("site", "")),
         beams=tuple(beams),
@@ -153,6 +175,7 @@ def read_meta(path: str | os.PathLike[str]) -> DiveMeta:
         crs=None if raw.get("crs") is None else str(raw["crs"]),
         noise=noise,
         site_box_m=site_box,
+        navigation=nav,
         extra={k: v for k, v in raw.items() if k not in known},
     )
 
@@ -177,6 +200,7 @@ def read_samples(path: str | os.PathLike[str], n_beams: int) -> Samples:
         idx = {h: i for i, h in enumerate(header)}
         wanted = POSE_COLUMNS + range_cols + tuple(c for c in OPTIONAL_COLUMNS if c in idx)
         data: dict[str, list[float]] = {c: [] for c in wanted}
+        segment: list[int] | None = [] if SEGMENT_COLUMN in idx else None
         for line_no, row in enumerate(reader, start=2):
             if not row or all(not c.strip() for c in row):
                 continue
@@ -192,6 +216,8 @@ def read_samples(path: str | os.PathLike[str], n_beams: int) -> Samples:
                 if col in POSE_COLUMNS and not math.isfinite(value):
                     raise DiveFormatError(p, f"must be finite, got {text!r}", line=line_no, column=col)
                 data[col].append(value)
+            if segment is not None:
+                segment.append(_segment(row[idx[SEGMENT_COLUMN]], segment, p, line_no))
             t = data["t_s"]
             if len(t) > 1 and not t[-1] > t[-2]:
                 raise DiveFormatError(
@@ -213,7 +239,29 @@ def read_samples(path: str | os.PathLike[str], n_beams: int) -> Samples:
         altitude_m=arr.get("altitude_m"),
         pilot_heading_deg=arr.get("pilot_heading_deg"),
         pilot_tilt_deg=arr.get("pilot_tilt_deg"),
+        segment=None if segment is None else np.asarray(segment, dtype=np.int64),
     )
+
+
+def _segment(cell: str, previous: list[int], path: Path, line_no: int) -> int:
+    """One ``segment`` cell: an integer >= 0 (``2`` or ``2.0``), not below the previous row's."""
+    text = cell.strip()
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value == int(value) and value >= 0):
+        raise DiveFormatError(
+            path, f"must be an integer >= 0, got {text!r}", line=line_no, column=SEGMENT_COLUMN
+        )
+    if previous and int(value) < previous[-1]:
+        raise DiveFormatError(
+            path,
+            f"segment must not decrease: {int(value)} after {previous[-1]}",
+            line=line_no,
+            column=SEGMENT_COLUMN,
+        )
+    return int(value)
 
 
 def read_dive(folder: str | os.PathLike[str]) -> Dive:
@@ -241,6 +289,8 @@ def write_meta(path: str | os.PathLike[str], meta: DiveMeta) -> None:
     out["noise"] = {k: getattr(meta.noise, k) for k in Noise.__dataclass_fields__}
     if meta.site_box_m is not None:
         out["site_box_m"] = list(meta.site_box_m)
+    if meta.navigation is not None:
+        out["navigation"] = meta.navigation
     out.update(meta.extra)
     with atomic_open(path) as f:
         json.dump(out, f, indent=2)
@@ -267,15 +317,17 @@ def write_columns(path: str | os.PathLike[str], columns: dict[str, NDArray[Any]]
             )
 
 
-def samples_columns(s: Samples) -> dict[str, F64]:
-    """The CSV columns of ``s`` in docs/formats.md order."""
-    cols: dict[str, F64] = {c: getattr(s, c) for c in POSE_COLUMNS}
+def samples_columns(s: Samples) -> dict[str, NDArray[Any]]:
+    """The CSV columns of ``s`` in docs/formats.md order (``segment`` last, when present)."""
+    cols: dict[str, NDArray[Any]] = {c: getattr(s, c) for c in POSE_COLUMNS}
     for i in range(s.ranges_m.shape[1]):
         cols[f"range{i + 1}_m"] = s.ranges_m[:, i]
     for c in OPTIONAL_COLUMNS:
         v = getattr(s, c)
         if v is not None:
             cols[c] = v
+    if s.segment is not None:
+        cols[SEGMENT_COLUMN] = np.asarray(s.segment, dtype=np.int64)
     return cols
 
 
@@ -285,6 +337,12 @@ def write_dive(folder: str | os.PathLike[str], meta: DiveMeta, samples: Samples)
     d.mkdir(parents=True, exist_ok=True)
     if samples.ranges_m.shape[1] != len(meta.beams):
         raise DiveFormatError(d, f"{samples.ranges_m.shape[1]} range columns for {len(meta.beams)} beams")
+    if samples.segment is not None:
+        seg = np.asarray(samples.segment)
+        if seg.shape != (len(samples),) or not np.issubdtype(seg.dtype, np.integer):
+            raise DiveFormatError(d, f"segment must be {len(samples)} integers, got {seg.dtype} {seg.shape}")
+        if len(seg) and (seg.min() < 0 or np.any(np.diff(seg) < 0)):
+            raise DiveFormatError(d, "segment must be >= 0 and non-decreasing")
     write_meta(d / "dive.json", meta)
     write_columns(d / "samples.csv", samples_columns(samples))
     return d

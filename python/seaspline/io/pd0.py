@@ -6,7 +6,16 @@ beam 3 points along +Y (forward when mounted beam-3-forward, which RDI's heading
 beam 4 along -Y; for a down-looking head beam 1 is +X (starboard) and beam 2 -X (port); an
 up-looking head mirrors X. Each beam is tilted by the beam angle from the instrument axis.
 RDI bottom-track range is reported along the instrument axis, so the slant range along the
-beam is range / cos(beam angle)."""
+beam is range / cos(beam angle).
+
+Recording gaps: a time step between kept ensembles longer than
+max(:data:`GAP_MEDIAN_FACTOR` x the median ping interval, :data:`GAP_MIN_S`) is a gap, and each
+continuous stretch between gaps is a navigation segment (the ``segment`` column of
+``samples.csv``, 0-based). Dead reckoning never integrates across a gap: the first sample of
+a segment takes the previous segment's last position (a best guess; the motion during the gap
+is unknown) and velocities missing at a segment's start are taken as zero, not carried over
+from before the gap. GPS positions are absolute, so with GGA the segments share one frame and
+the column only records where the recording stopped."""
 
 from __future__ import annotations
 
@@ -22,9 +31,14 @@ from numpy.typing import NDArray
 from seaspline._core import read_pd0
 from seaspline.errors import Pd0Error
 from seaspline.frames import body_to_world
-from seaspline.io.dive import Beam, DiveMeta, Noise, Samples, write_dive
+from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
 
 F64 = NDArray[np.float64]
+
+#: A recording gap is a time step longer than this many median ping intervals ...
+GAP_MEDIAN_FACTOR = 10.0
+#: ... or longer than this many seconds, whichever is larger.
+GAP_MIN_S = 30.0
 
 
 def read_pd0_file(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -66,9 +80,20 @@ class ImportSummary:
     gps_fixes: int
     position_source: str
     crs: str | None
+    #: Navigation segments (continuous stretches between recording gaps).
+    segments: int
+    #: Recording gaps above this time step, s.
+    gap_threshold_s: float
+    #: Each gap as (start, duration): ``t_s`` of its last sample before the gap and the time
+    #: step, s.
+    gaps: tuple[tuple[float, float], ...]
+    #: Wall-clock start of each gap (the ensemble clock, ``YYYY-MM-DD hh:mm:ss.ss``).
+    gap_clock: tuple[str, ...]
+    #: ``absolute`` (GPS) or ``dead_reckoned``, as written to dive.json ``navigation``.
+    navigation: Navigation
 
     def lines(self) -> list[str]:
-        return [
+        out = [
             f"ensembles read: {self.ensembles} (bad checksum {self.bad_checksum}, "
             f"truncated {self.truncated}, garbage bytes {self.garbage_bytes})",
             f"samples written: {self.samples} (dropped {self.dropped_time} with non-increasing time)",
@@ -76,6 +101,37 @@ class ImportSummary:
             f"GPS fixes: {self.gps_fixes}; position from {self.position_source}"
             + (f" ({self.crs})" if self.crs else ""),
         ]
+        tie = (
+            "absolute positions tie them into one frame"
+            if self.navigation == "absolute"
+            else "dead reckoning restarts in each at the previous segment's last position"
+        )
+        out.append(
+            f"navigation segments: {self.segments}; recording gaps (time step > "
+            f"{self.gap_threshold_s:g} s): {len(self.gaps)}" + (f"; {tie}" if self.gaps else "")
+        )
+        for (start, duration), clock in zip(self.gaps, self.gap_clock, strict=True):
+            out.append(f"  gap at t = {start:.2f} s ({clock}) lasting {duration:.2f} s")
+        return out
+
+
+def gap_threshold_s(t: F64) -> float:
+    """The recording-gap threshold for sample times ``t`` (s, increasing):
+    max(GAP_MEDIAN_FACTOR x median time step, GAP_MIN_S), in s."""
+    dt = np.diff(np.asarray(t, dtype=float))
+    if len(dt) == 0:
+        return GAP_MIN_S
+    return max(GAP_MEDIAN_FACTOR * float(np.median(dt)), GAP_MIN_S)
+
+
+def navigation_segments(t: F64) -> NDArray[np.int64]:
+    """Navigation segment (0-based) of each sample time ``t`` (s, increasing, shape (n,)): the
+    number of recording gaps (time steps above :func:`gap_threshold_s`) before it."""
+    t = np.asarray(t, dtype=float)
+    seg = np.zeros(len(t), dtype=np.int64)
+    if len(t) > 1:
+        seg[1:] = np.cumsum(np.diff(t) > gap_threshold_s(t))
+    return seg
 
 
 def _times(rtc: NDArray[np.int64]) -> F64:
@@ -123,8 +179,20 @@ def rdi_beam_to_instrument(v_beam: F64, beam_angle_deg: float, convex: bool = Tr
     return np.asarray(v @ m.T)
 
 
-def _dead_reckoning(d: dict[str, Any], keep: NDArray[np.bool_], t: F64, fixed: dict[str, Any]) -> F64:
-    """East/north by integrating the vehicle velocity (minus the bottom-track velocity)."""
+def _dead_reckoning(
+    d: dict[str, Any],
+    keep: NDArray[np.bool_],
+    t: F64,
+    fixed: dict[str, Any],
+    segment: NDArray[np.int64] | None = None,
+) -> F64:
+    """East/north (n, 2), m, by integrating the vehicle velocity (minus the bottom-track
+    velocity) over the sample times ``t`` (s) within each navigation segment (``segment``
+    (n,), default :func:`navigation_segments` of ``t``). Sample i moves by its velocity times
+    t[i] - t[i-1]; the first sample of a segment does not move (the previous segment's last
+    position), and ensembles without bottom lock hold the segment's last good velocity (zero
+    before the first)."""
+    seg = navigation_segments(t) if segment is None else np.asarray(segment)
     coords = fixed["coordinate_system"]
     v = np.asarray(d["bt_velocity_m_s"])[keep]
     heading = np.asarray(d["heading_deg"])[keep]
@@ -145,18 +213,28 @@ def _dead_reckoning(d: dict[str, Any], keep: NDArray[np.bool_], t: F64, fixed: d
         en = -np.einsum("nij,jk,nk->ni", rot, INSTRUMENT_TO_BODY, inst)[:, :2]
     else:
         raise Pd0Error(f"dead reckoning: unknown bottom-track coordinate system {coords!r}")
-    # Gaps (no bottom lock) hold the last good velocity.
+    start = np.ones(len(en), dtype=bool)
+    start[1:] = seg[1:] != seg[:-1]
+    # No bottom lock: hold the segment's last good velocity.
     for i in range(len(en)):
         if not np.isfinite(en[i]).all():
-            en[i] = en[i - 1] if i > 0 else 0.0
+            en[i] = 0.0 if start[i] else en[i - 1]
     dt = np.diff(t, prepend=t[0])
+    dt[start] = 0.0  # no step spans a recording gap
     return np.cumsum(en * dt[:, None], axis=0)
+
+
+def _clock(rtc: NDArray[np.int64]) -> str:
+    y, mo, d, h, mi, s, cs = (int(v) for v in rtc[:7])
+    return f"{y:04d}-{mo:02d}-{d:02d} {h:02d}:{mi:02d}:{s:02d}.{cs:02d}"
 
 
 def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> ImportSummary:
     """Write a dive folder from a PD0 log: position from GPS (lat/lon -> UTM with pyproj)
-    when present, else dead reckoning from bottom-track velocity; elevation from the
-    transducer depth (0 at the surface); one sample per ensemble."""
+    when present (dive.json ``navigation`` ``absolute``), else dead reckoning from
+    bottom-track velocity, restarted in each navigation segment (``dead_reckoned``; see the
+    module docstring for the gap rule); elevation from the transducer depth (0 at the
+    surface); one sample per ensemble, with its ``segment``."""
     d = read_pd0_file(path)
     beams = janus_beams(d["fixed"])
     t_all = _times(np.asarray(d["rtc"]))
@@ -168,6 +246,7 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
             keep[i] = True
             last = t
     t = t_all[keep]
+    segment = navigation_segments(t)
     ranges = np.asarray(d["bt_range_m"])[keep] / math.cos(math.radians(beams[0].tilt_deg))
     gga = np.asarray(d["gga_valid"])[keep]
     crs: str | None = None
@@ -182,11 +261,13 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
         e, n = tr.transform(lon[gga], lat[gga])
         east, north = np.interp(t, t[gga], e), np.interp(t, t[gga], n)
         source = "GPS (GGA), linearly interpolated between fixes"
+        navigation: Navigation = "absolute"
     else:
         coords = d["fixed"]["coordinate_system"] if d["fixed"] else "unknown"
-        en = _dead_reckoning(d, keep, t, d["fixed"])
+        en = _dead_reckoning(d, keep, t, d["fixed"], segment)
         east, north = en[:, 0], en[:, 1]
         source = f"dead reckoning of bottom-track velocity ({coords} coordinates)"
+        navigation = "dead_reckoned"
     samples = Samples(
         t_s=t,
         east_m=np.asarray(east, dtype=float),
@@ -196,6 +277,7 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
         pitch_deg=np.asarray(d["pitch_deg"])[keep],
         roll_deg=np.asarray(d["roll_deg"])[keep],
         ranges_m=ranges,
+        segment=segment,
     )
     # Altitude: vertical component of the mean slant range (for the flat-plane peer).
     dirs = np.einsum(
@@ -213,6 +295,7 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
         rate_hz=float(1.0 / np.median(dt)) if len(dt) else None,
         crs=crs,
         noise=Noise(dvl_range_frac=0.01, dvl_range_m=0.02, position_m=1.0, attitude_deg=0.5),
+        navigation=navigation,
         extra={
             "source": {
                 "format": "RDI PD0",
@@ -223,6 +306,8 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
         },
     )
     write_dive(out, meta, samples)
+    gap_at = np.flatnonzero(np.diff(segment) > 0)  # last sample before each gap
+    rtc_kept = np.asarray(d["rtc"])[keep]
     return ImportSummary(
         ensembles=len(t_all),
         samples=len(t),
@@ -234,4 +319,9 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
         gps_fixes=int(gga.sum()),
         position_source=source,
         crs=crs,
+        segments=int(segment[-1]) + 1,
+        gap_threshold_s=gap_threshold_s(t),
+        gaps=tuple((float(t[i]), float(t[i + 1] - t[i])) for i in gap_at),
+        gap_clock=tuple(_clock(rtc_kept[i]) for i in gap_at),
+        navigation=navigation,
     )

@@ -3,7 +3,14 @@ system would see it (paper secs. 4.2-4.4). No step looks at a future sample.
 
 Per sample: predict (dt) -> update with the ping -> project the vehicle -> command; also the
 DVL-local command (raw and low-passed) and, before the update, the map's predicted ranges
-(for the prediction-error metric on real data, where no truth exists)."""
+(for the prediction-error metric on real data, where no truth exists).
+
+Navigation segments (the ``segment`` column of samples.csv): unless dive.json says the
+positions are ``absolute`` (fixes tie the segments into one frame), each segment is its own
+map frame. Where the segment number changes the map restarts as at the first sample: DEM
+initialisation from the same DEM prior, online initialisation by collecting a new swath (its
+default site box centred on the segment's first position); the projection warm start and the
+previous ping's DVL-local plane are dropped."""
 
 from __future__ import annotations
 
@@ -67,20 +74,27 @@ class RunResult:
     bias_m: F64
     covariance_diag: F64
     state: F64
+    #: When the first map started, s.
     init_time_s: float
+    #: The filter's counters summed over every map frame, plus ``segments`` (navigation
+    #: segments in the dive) and ``reinitialisations`` (map restarts at a segment change).
+    #: ``surface``, ``initial_surface`` and the state are the last map frame's.
     stats: dict[str, int]
 
 
-def default_site_box(cfg: RunConfig, dive: Dive, dem: Dem | None) -> tuple[float, float, float, float]:
+def default_site_box(
+    cfg: RunConfig, dive: Dive, dem: Dem | None, start: int = 0
+) -> tuple[float, float, float, float]:
     """--site-box, else dive.json's site_box_m, else the DEM extent (DEM init), else a square
-    of site_half_width_m around the first position (online: the future track is unknown)."""
+    of site_half_width_m around the position of sample ``start`` (the first of the map frame;
+    online: the future track is unknown)."""
     if cfg.site_box_m is not None:
         return cfg.site_box_m
     if dive.meta.site_box_m is not None:
         return dive.meta.site_box_m
     if cfg.init == "dem" and dem is not None:
         return dem.extent_m
-    e, n = float(dive.samples.east_m[0]), float(dive.samples.north_m[0])
+    e, n = float(dive.samples.east_m[start]), float(dive.samples.north_m[start])
     w = cfg.site_half_width_m
     return (e - w, n - w, e + w, n + w)
 
@@ -132,9 +146,27 @@ def run_dive(
     last_heading = float(s.heading_deg[0])
     init_time = float(s.t_s[0]) if f is not None else float("nan")
     k_beams = body.shape[0]
+    segment = s.segment_ids
+    untied = meta.navigation != "absolute"
+    frame_start = 0  # first sample of the current map frame
+    done_stats: dict[str, int] = {}  # counters of the map frames already closed
+    last_done: SplineTerrainFilter | None = None
+    reinitialisations = 0
     for i in range(n):
         t0 = time.perf_counter()
         t = float(s.t_s[i])
+        if untied and i > 0 and segment[i] != segment[i - 1]:
+            # A new dead-reckoned frame: restart the map as at the first sample.
+            if f is not None:
+                done_stats = {k: done_stats.get(k, 0) + int(v) for k, v in f.stats.items()}
+                last_done = f
+            reinitialisations += 1
+            frame_start = i
+            f = _make_filter(initial, settings) if dem is not None and initial is not None else None
+            if f is None:
+                box = default_site_box(cfg, dive, dem, start=i)
+            swath_normals, swath_hits = [], []
+            prev_hit_uv, last_plane = None, None
         pos, dvl_pos, dirs, ranges = pos_all[i], dvl_pos_all[i], dirs_all[i], s.ranges_m[i]
         # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
         pred = np.full(k_beams, np.nan)
@@ -151,7 +183,7 @@ def run_dive(
         rec.predicted_range_m.append(pred)
         rec.dvl_predicted_range_m.append(plane_prediction(last_plane, dvl_pos, dirs))
         rec.flat_predicted_range_m.append(flat_prediction(s.altitude_m, i, dirs))
-        if f is not None and i > 0:
+        if f is not None and i > frame_start:
             f.predict(t - float(s.t_s[i - 1]))
         dvl_cmd = dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, last_heading)
         ok = np.isfinite(ranges) & (ranges > 0)
@@ -162,13 +194,14 @@ def run_dive(
             if dvl_cmd.valid:
                 swath_normals.append(dvl_cmd.normal)
                 swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
-            if t - float(s.t_s[0]) >= cfg.online_swath_s and swath_normals:
+            if t - float(s.t_s[frame_start]) >= cfg.online_swath_s and swath_normals:
                 normal = np.mean(swath_normals, axis=0)
                 normal /= np.linalg.norm(normal)
                 centre = np.mean(swath_hits, axis=0)
                 initial = plane_spline(list(box), cfg.cp_per_km, normal, centre)
                 f = _make_filter(initial, settings)
-                init_time = t
+                if np.isnan(init_time):
+                    init_time = t
         if f is not None:
             rep = f.update(dvl_pos, dirs, ranges)
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
@@ -189,8 +222,16 @@ def run_dive(
             rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
         if i % 200 == 0:
             report("replay", i / n)
+    stats = dict(done_stats)
+    if f is not None:
+        stats = {k: stats.get(k, 0) + int(v) for k, v in f.stats.items()}
+    else:
+        # The last frame's online initialisation did not complete: report the last map.
+        f = last_done
     if f is None:
         raise PipelineError(f"{dive.path}: online initialisation never completed (no valid DVL-local normal)")
+    stats["segments"] = len(np.unique(segment))
+    stats["reinitialisations"] = reinitialisations
     report("replay", 1.0)
     cov = f.covariance()
     return RunResult(
@@ -204,7 +245,7 @@ def run_dive(
         np.diag(cov).copy(),
         f.state(),
         init_time,
-        dict(f.stats),
+        stats,
     )
 
 
