@@ -1,10 +1,11 @@
-"""``python -m benches {surface}``: run a benchmark suite and print ratios."""
+"""``python -m benches {surface,filter,simulate,map}``: run a benchmark suite and print ratios."""
 
 from __future__ import annotations
 
 import argparse
 
 from benches import filter as filter_bench
+from benches import map as map_bench
 from benches import simulate as simulate_bench
 from benches import surface
 
@@ -12,7 +13,7 @@ from benches import surface
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
     parser.add_argument(
-        "suite", choices=["surface", "filter", "simulate"], help="which benchmark suite to run"
+        "suite", choices=["surface", "filter", "simulate", "map"], help="which benchmark suite to run"
     )
     args = parser.parse_args()
     if args.suite == "surface":
@@ -21,6 +22,8 @@ def main() -> None:
         filter_bench.main()
     elif args.suite == "simulate":
         simulate_bench.main()
+    elif args.suite == "map":
+        map_bench.main()
 
 
 if __name__ == "__main__":
