@@ -422,7 +422,8 @@ class SplineTerrainMap:
         """Every setting by name (``vertical_sigma_m`` resolved to the value in use)."""
     def snapshot(self) -> dict[str, Any]:
         """Everything needed to continue the map exactly: numbers, dicts and arrays (tiles as
-        ``tile_keys`` (T, 2) int64, ``tile_mean``/``tile_var`` (T, 32, 32, 3) m / m^2 and
+        ``tile_keys`` (T, 2) int64, ``tile_mean``/``tile_var`` (T, 32, 32, 3) m / m^2,
+        ``tile_gain`` (T, 32, 32, 3, 3) (P = mean + gain B) and
         ``tile_source`` (T, 32, 32) uint8: 0 fallback plane, 1 prior, 2 estimated)."""
     @staticmethod
     def from_snapshot(

@@ -348,9 +348,11 @@ impl PyMap {
             Vec::<f64>::with_capacity(keys.len() * t2 * 3),
             Vec::<u8>::new(),
         );
+        let mut gain = Vec::<f64>::with_capacity(keys.len() * t2 * 9);
         for k in &keys {
             let t = &s.tiles.tiles[k];
             mean.extend(t.mean.iter().flatten());
+            gain.extend(t.gain.iter().flatten().flatten());
             var.extend(t.var.iter().flatten());
             source.extend(t.source.iter().map(|x| *x as u8));
         }
@@ -360,6 +362,7 @@ impl PyMap {
         // (tile, b, a, coordinate): rows north, columns east within a tile.
         d.set_item("tile_mean", mean.into_pyarray(py).reshape([nt, TILE_CP, TILE_CP, 3])?)?;
         d.set_item("tile_var", var.into_pyarray(py).reshape([nt, TILE_CP, TILE_CP, 3])?)?;
+        d.set_item("tile_gain", gain.into_pyarray(py).reshape([nt, TILE_CP, TILE_CP, 3, 3])?)?;
         d.set_item("tile_source", source.into_pyarray(py).reshape([nt, TILE_CP, TILE_CP])?)?;
         Ok(d)
     }
@@ -416,11 +419,16 @@ impl PyMap {
         let keys = keys.as_array();
         let mean = f64_array(&get(snapshot, "tile_mean")?, "tile_mean")?;
         let var = f64_array(&get(snapshot, "tile_var")?, "tile_var")?;
+        let gain = f64_array(&get(snapshot, "tile_gain")?, "tile_gain")?;
         let src: PyReadonlyArrayDyn<'_, u8> = get(snapshot, "tile_source")?.extract()?;
         let src = src.as_array();
         let nt = keys.shape().first().copied().unwrap_or(0);
         let t2 = TILE_CP * TILE_CP;
-        if mean.data.len() != nt * t2 * 3 || var.data.len() != nt * t2 * 3 || src.len() != nt * t2 {
+        if mean.data.len() != nt * t2 * 3
+            || var.data.len() != nt * t2 * 3
+            || gain.data.len() != nt * t2 * 9
+            || src.len() != nt * t2
+        {
             return Err(invalid("tile_mean", format!("expected {nt} tiles of {TILE_CP} x {TILE_CP} control points")));
         }
         let src: Vec<u8> = src.iter().copied().collect();
@@ -431,6 +439,8 @@ impl PyMap {
                 let o = (t * t2 + k) * 3;
                 tile.mean[k] = [mean.data[o], mean.data[o + 1], mean.data[o + 2]];
                 tile.var[k] = [var.data[o], var.data[o + 1], var.data[o + 2]];
+                let g = &gain.data[(t * t2 + k) * 9..(t * t2 + k + 1) * 9];
+                tile.gain[k] = [[g[0], g[1], g[2]], [g[3], g[4], g[5]], [g[6], g[7], g[8]]];
                 tile.source[k] = CpSource::from_code(src[t * t2 + k])
                     .ok_or_else(|| invalid("tile_source", format!("unknown code {}", src[t * t2 + k])))?;
             }

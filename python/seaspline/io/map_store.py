@@ -5,10 +5,11 @@ Layout (docs/formats.md "Map store"): group attributes hold the lattice (``spaci
 the counters; ``window/`` holds the active window exactly (``state`` (N,), ``covariance``
 (N, N), ``build_ctrl`` (W^2, 3), ``beam_uv`` (k, 2), ``floor`` (N,), ``command`` (3,): warm
 start u, v and held heading in radians, NaN for none); ``tiles/`` holds every tile, one Zarr
-chunk per tile: ``keys`` (T, 2) int64 tile indices, ``mean`` (T, 32, 32, 3) metres (P without
-the bias, rows north), ``var`` (T, 32, 32, 3) m^2, ``source`` (T, 32, 32) uint8 (0 fallback
-plane, 1 prior, 2 estimated). The window's points are written to their tiles before saving,
-so ``tiles/`` alone is the whole map (readable by xarray or Dask). Saving is atomic.
+chunk per tile: ``keys`` (T, 2) int64 tile indices; ``mean`` (T, 32, 32, 3), metres, and
+``gain`` (T, 32, 32, 3, 3), so that P = mean + gain B for the bias B (rows north); ``var``
+(T, 32, 32, 3), m^2, the variance given B; ``source`` (T, 32, 32) uint8 (0 fallback plane,
+1 prior, 2 estimated). The window's points are written to their tiles before saving, so
+``tiles/`` alone is the whole map (readable by xarray or Dask). Saving is atomic.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ def save_map(m: SplineTerrainMap, path: str | os.PathLike[str]) -> Path:
         tiles = root.create_group("tiles")
         n_tiles = len(snap["tile_keys"])
         tiles.create_array("keys", data=np.asarray(snap["tile_keys"], dtype=np.int64).reshape(n_tiles, 2))
-        for key in ("mean", "var", "source"):
+        for key in ("mean", "gain", "var", "source"):
             data = np.asarray(snap[f"tile_{key}"])
             tiles.create_array(key, data=data, chunks=(1, *data.shape[1:]) if n_tiles else "auto")
     return target
@@ -93,7 +94,7 @@ def _read(path: Path) -> dict[str, Any]:
         command = _array(w, "command").astype(float)
         snap["command_uv"], snap["command_heading_rad"] = command[:2], float(command[2])
         snap["tile_keys"] = _array(t, "keys").astype(np.int64)
-        for key in ("mean", "var", "source"):
+        for key in ("mean", "gain", "var", "source"):
             snap[f"tile_{key}"] = _array(t, key)
         snap["tile_source"] = snap["tile_source"].astype(np.uint8)
     except (KeyError, ValueError, TypeError) as exc:

@@ -125,6 +125,10 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
             dvl_local_m=np.array(result.records.dvl_predicted_range_m),
             flat_m=np.array(result.records.flat_predicted_range_m),
         )
+    if result.map is not None:
+        from seaspline.io.map_store import save_map
+
+        save_map(result.map, out / "map.zarr")
     metrics: dict[str, Any] = _json_safe(compute_metrics(dive, result, cols))
     with atomic_open(out / "metrics.json") as f:
         json.dump(metrics, f, indent=2)

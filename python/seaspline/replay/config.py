@@ -14,6 +14,7 @@ import numpy as np
 
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive
+from seaspline.replay.maps import MapKind
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
 Init = Literal["dem", "online"]
@@ -43,6 +44,12 @@ class RunConfig:
     #: Smoothing of the DEM fit (``SplineSurface.fit_dem``).
     dem_smoothing: float = 1e-4
     filter_overrides: dict[str, SettingValue] = field(default_factory=dict)
+    #: "unbounded" (a window of ``window_cp`` x ``window_cp`` control points following the
+    #: vehicle over a tiled lattice) or "dense" (one filter over the site box).
+    map: MapKind = "dense"
+    window_cp: int = 12
+    #: Lattice origin (east, north), m; None = the dive's first position rounded to the lattice.
+    map_origin_en: tuple[float, float] | None = None
 
 
 #: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).

@@ -28,16 +28,16 @@ from seaspline._core import (
     Command,
     NormalLowPass,
     SplineSurface,
-    SplineTerrainFilter,
+    SplineTerrainMap,
     dvl_local_command,
     fit_plane,
-    plane_spline,
 )
 from seaspline.errors import PipelineError
 from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
 from seaspline.replay.config import RunConfig, resolve_filter_settings
+from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, plane_map
 from seaspline.replay.predictors import flat_prediction, plane_prediction
 from seaspline.settings import FilterSettings
 
@@ -80,6 +80,8 @@ class RunResult:
     #: segments in the dive) and ``reinitialisations`` (map restarts at a segment change).
     #: ``surface``, ``initial_surface`` and the state are the last map frame's.
     stats: dict[str, int]
+    #: The unbounded map itself (None for the dense filter), saved as ``map.zarr``.
+    map: SplineTerrainMap | None = None
 
 
 def default_site_box(
@@ -97,10 +99,6 @@ def default_site_box(
     e, n = float(dive.samples.east_m[start]), float(dive.samples.north_m[start])
     w = cfg.site_half_width_m
     return (e - w, n - w, e + w, n + w)
-
-
-def _make_filter(surface: SplineSurface, settings: FilterSettings) -> SplineTerrainFilter:
-    return SplineTerrainFilter(surface, settings)
 
 
 def run_dive(
@@ -130,13 +128,26 @@ def run_dive(
             )
         dem = read_dem(dem_file)
     box = default_site_box(cfg, dive, dem)
-    f: SplineTerrainFilter | None = None
-    initial: SplineSurface | None = None
-    if dem is not None:
-        initial = SplineSurface.fit_dem(
-            dem.east_m, dem.north_m, dem.up_m, cfg.cp_per_km, site_box=list(box), smoothing=cfg.dem_smoothing
+
+    def start_en(i: int) -> tuple[float, float]:
+        return (float(s.east_m[i]), float(s.north_m[i]))
+
+    def dem_estimator(i: int) -> DenseMap | WindowedMap:
+        assert dem is not None and dem_file is not None
+        return dem_map(
+            cfg.map,
+            settings,
+            cfg.cp_per_km,
+            dem,
+            Path(dem_file),
+            box,
+            start_en(i),
+            cfg.window_cp,
+            cfg.dem_smoothing,
+            cfg.map_origin_en,
         )
-        f = _make_filter(initial, settings)
+
+    f: DenseMap | WindowedMap | None = dem_estimator(0) if dem is not None else None
     swath_normals: list[F64] = []
     swath_hits: list[F64] = []
     rec = StepRecord()
@@ -150,7 +161,7 @@ def run_dive(
     untied = meta.navigation != "absolute"
     frame_start = 0  # first sample of the current map frame
     done_stats: dict[str, int] = {}  # counters of the map frames already closed
-    last_done: SplineTerrainFilter | None = None
+    last_done: DenseMap | WindowedMap | None = None
     reinitialisations = 0
     for i in range(n):
         t0 = time.perf_counter()
@@ -162,7 +173,7 @@ def run_dive(
                 last_done = f
             reinitialisations += 1
             frame_start = i
-            f = _make_filter(initial, settings) if dem is not None and initial is not None else None
+            f = dem_estimator(i) if dem is not None else None
             if f is None:
                 box = default_site_box(cfg, dive, dem, start=i)
             swath_normals, swath_hits = [], []
@@ -171,7 +182,7 @@ def run_dive(
         # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
         pred = np.full(k_beams, np.nan)
         if f is not None:
-            hit = f.surface.intersect(
+            hit = f.local_surface.intersect(
                 np.repeat(dvl_pos[None, :], k_beams, 0),
                 dirs,
                 max_range_m=settings.max_range_m,
@@ -198,8 +209,17 @@ def run_dive(
                 normal = np.mean(swath_normals, axis=0)
                 normal /= np.linalg.norm(normal)
                 centre = np.mean(swath_hits, axis=0)
-                initial = plane_spline(list(box), cfg.cp_per_km, normal, centre)
-                f = _make_filter(initial, settings)
+                f = plane_map(
+                    cfg.map,
+                    settings,
+                    cfg.cp_per_km,
+                    normal,
+                    centre,
+                    box,
+                    start_en(i),
+                    cfg.window_cp,
+                    cfg.map_origin_en,
+                )
                 if np.isnan(init_time):
                     init_time = t
         if f is not None:
@@ -234,19 +254,36 @@ def run_dive(
     stats["reinitialisations"] = reinitialisations
     report("replay", 1.0)
     cov = f.covariance()
+    if isinstance(f, WindowedMap):
+        # The result covers the whole track (and the site box): the map has no edges.
+        out_box = _track_box(s.east_m, s.north_m, box, 3.0 * 1000.0 / cfg.cp_per_km)
+        surface, initial, windowed = f.final_surface(out_box), f.initial_surface(out_box), f.map
+        stats.update({f"map_{k}": int(v) for k, v in f.map.map_stats.items()})
+    else:
+        surface, initial, windowed = f.final_surface(box), f.initial, None
     return RunResult(
         cfg,
         settings,
         s.t_s.copy(),
         rec,
-        f.surface,
+        surface,
         initial,
         f.bias.copy(),
         np.diag(cov).copy(),
         f.state(),
         init_time,
         stats,
+        windowed,
     )
+
+
+def _track_box(east_m: F64, north_m: F64, site_box: Box, margin_m: float) -> Box:
+    """The bounding box of the track and ``site_box``, grown by ``margin_m``."""
+    e0 = min(float(np.nanmin(east_m)), site_box[0]) - margin_m
+    n0 = min(float(np.nanmin(north_m)), site_box[1]) - margin_m
+    e1 = max(float(np.nanmax(east_m)), site_box[2]) + margin_m
+    n1 = max(float(np.nanmax(north_m)), site_box[3]) + margin_m
+    return (e0, n0, e1, n1)
 
 
 _NO_COMMAND = dvl_local_command([0.0, 0.0, 0.0], np.zeros((0, 3)), np.zeros(0))

@@ -320,11 +320,14 @@ impl SplineTerrainMap {
         let n_cp = w * w;
         let n = self.filter.n_states();
         let (x, cov) = (self.filter.state(), self.filter.covariance());
+        let bias = self.filter.bias();
+        let inv_bb = bias_precision(cov, n, 3 * n_cp);
         for k in 0..n_cp {
             let (a, b) = ((k % w) as i64, (k / w) as i64);
             let mean = [x[k], x[n_cp + k], x[2 * n_cp + k]];
-            let var = [0, 1, 2].map(|d| cov[(d * n_cp + k) * n + d * n_cp + k]);
-            self.tiles.set_estimate(self.i0 + a, self.j0 + b, mean, var);
+            let gain = bias_gain(cov, n, n_cp, k, &inv_bb);
+            let var = conditional_var(cov, n, n_cp, k, &gain);
+            self.tiles.set_estimate(self.i0 + a, self.j0 + b, mean, gain, &bias, var);
         }
     }
 
@@ -456,16 +459,30 @@ impl SplineTerrainMap {
         let (sj, wj) = weights(fj);
         let b = self.filter.bias();
         let n = self.filter.n_states();
-        let var_bz = self.filter.covariance()[(n - 1) * n + n - 1];
-        let (mut z, mut var) = (b[2], var_bz);
+        let cov = self.filter.covariance();
+        let b0 = n - 3;
+        // z = B_z + sum w (mean_z + G_z B + e_z): Var = sum w^2 var_z + g Cov(B) g^T with
+        // g = e_up + sum w G_z.
+        let (mut z, mut var_e) = (b[2], 0.0);
+        let mut g = [0.0, 0.0, 1.0];
         for (bj, wb) in wj.iter().enumerate() {
             for (ai, wa) in wi.iter().enumerate() {
-                let Some((mean, v, _)) = self.tiles.get(si + ai as i64, sj + bj as i64) else {
+                let (i, j) = (si + ai as i64, sj + bj as i64);
+                let (Some((mean, v, _)), Some(gain)) = (self.tiles.get(i, j, &b), self.tiles.gain(i, j)) else {
                     return (f64::NAN, f64::NAN);
                 };
                 let w = wa * wb;
                 z += w * mean[2];
-                var += w * w * v[2];
+                var_e += w * w * v[2];
+                for e in 0..3 {
+                    g[e] += w * gain[2][e];
+                }
+            }
+        }
+        let mut var = var_e;
+        for e in 0..3 {
+            for f in 0..3 {
+                var += g[e] * cov[(b0 + e) * n + b0 + f] * g[f];
             }
         }
         (z, var.max(0.0).sqrt())
@@ -498,7 +515,7 @@ impl SplineTerrainMap {
                         &self.fallback,
                         &mut self.stats,
                     );
-                    self.tiles.get(i, j).map(|t| t.0).unwrap_or([f64::NAN; 3])
+                    self.tiles.get(i, j, &b).map(|t| t.0).unwrap_or([f64::NAN; 3])
                 };
                 ctrl.push([p[0] + b[0], p[1] + b[1], p[2] + b[2]]);
             }
@@ -653,21 +670,27 @@ fn assemble(
     if let Some(o) = old {
         let (ox, ocov) = (o.filter.state(), o.filter.covariance());
         let (on_cp, on) = (o.w * o.w, o.filter.n_states());
+        let bias = o.filter.bias();
+        let inv_bb = bias_precision(ocov, on, 3 * on_cp);
         for ok in 0..on_cp {
             let (i, j) = (o.i0 + (ok % o.w) as i64, o.j0 + (ok / o.w) as i64);
             if new_index(i, j).is_none() {
                 ensure_tile(lattice, config, i, j, tiles, prior, fallback, stats);
                 let mean = [ox[ok], ox[on_cp + ok], ox[2 * on_cp + ok]];
-                let var = [0, 1, 2].map(|d| ocov[(d * on_cp + ok) * on + d * on_cp + ok]);
-                tiles.set_estimate(i, j, mean, var);
+                let gain = bias_gain(ocov, on, on_cp, ok, &inv_bb);
+                let var = conditional_var(ocov, on, on_cp, ok, &gain);
+                tiles.set_estimate(i, j, mean, gain, &bias, var);
             }
         }
     }
+    let bias_now = old.map(|o| o.filter.bias()).unwrap_or([0.0; 3]);
     let mut x = vec![0.0; n];
     let mut cov = vec![0.0; n * n];
     let mut floor = vec![0.0; n];
     let mut retained: Vec<(usize, usize)> = Vec::new();
     let mut fresh: Vec<usize> = Vec::new();
+    // Entering points estimated earlier, with their gain on the bias.
+    let mut coupled: Vec<(usize, [[f64; 3]; 3])> = Vec::new();
     // Where no prior covers an entering point, the old window's estimate is continued: the
     // inverse-variance weighted plane through its control-point heights.
     let extrapolate = old.and_then(window_plane);
@@ -678,7 +701,10 @@ fn assemble(
             continue;
         }
         ensure_tile(lattice, config, i, j, tiles, prior, fallback, stats);
-        let (mut mean, var, source) = tiles.get(i, j).expect("tile just ensured");
+        let (mut mean, var, source) = tiles.get(i, j, &bias_now).expect("tile just ensured");
+        if source == CpSource::Estimated && old.is_some() {
+            coupled.push((k, tiles.gain(i, j).unwrap_or([[0.0; 3]; 3])));
+        }
         if let (CpSource::Fallback, Some([a, b, c])) = (source, extrapolate) {
             mean[2] = a + b * i as f64 + c * j as f64;
         }
@@ -745,7 +771,94 @@ fn assemble(
             }
         }
     }
+    couple_to_bias(&mut cov, n, n_cp, &coupled);
     (x, cov, floor)
+}
+
+/// Restore the bias coupling of entering points estimated earlier: their model is
+/// P = mean + G B + e with e independent of everything else (variance: the stored conditional
+/// variance, already on the diagonal), so Cov(P, s) = G Cov(B, s) for every other state s
+/// (B itself and the retained points) and Cov(P_k, P_l) = G_k Cov(B) G_l^T between them. The
+/// result is the covariance of that linear model, so it stays positive semi-definite.
+fn couple_to_bias(cov: &mut [f64], n: usize, n_cp: usize, coupled: &[(usize, [[f64; 3]; 3])]) {
+    if coupled.is_empty() {
+        return;
+    }
+    let b0 = 3 * n_cp;
+    let mut is_coupled = vec![false; n];
+    for &(k, _) in coupled {
+        for d in 0..3 {
+            is_coupled[d * n_cp + k] = true;
+        }
+    }
+    // Cov(s, B) of every state before the coupled rows are written (theirs are zero).
+    let cb: Vec<[f64; 3]> = (0..n).map(|r| [0, 1, 2].map(|e| cov[r * n + b0 + e])).collect();
+    let cbb = [cb[b0], cb[b0 + 1], cb[b0 + 2]];
+    for &(k, g) in coupled {
+        for d in 0..3 {
+            let s = d * n_cp + k;
+            for r in 0..n {
+                if is_coupled[r] {
+                    continue;
+                }
+                let v = g[d][0] * cb[r][0] + g[d][1] * cb[r][1] + g[d][2] * cb[r][2];
+                cov[s * n + r] = v;
+                cov[r * n + s] = v;
+            }
+        }
+    }
+    for &(k, gk) in coupled {
+        // G_k Cov(B), 3 x 3.
+        let gc: [[f64; 3]; 3] = [0, 1, 2].map(|d| [0, 1, 2].map(|e| (0..3).map(|f| gk[d][f] * cbb[f][e]).sum()));
+        for &(l, gl) in coupled {
+            for d in 0..3 {
+                for d2 in 0..3 {
+                    let v: f64 = (0..3).map(|e| gc[d][e] * gl[d2][e]).sum();
+                    let (s, s2) = (d * n_cp + k, d2 * n_cp + l);
+                    let extra = if s == s2 { cov[s * n + s] } else { 0.0 };
+                    cov[s * n + s2] = v + extra;
+                }
+            }
+        }
+    }
+}
+
+/// Variance of each coordinate of window point k given B: Var(P) - G Cov(B, P), floored at 0.
+fn conditional_var(cov: &[f64], n: usize, n_cp: usize, k: usize, g: &[[f64; 3]; 3]) -> [f64; 3] {
+    let b0 = 3 * n_cp;
+    [0, 1, 2].map(|d| {
+        let s = d * n_cp + k;
+        let explained: f64 = (0..3).map(|e| g[d][e] * cov[s * n + b0 + e]).sum();
+        (cov[s * n + s] - explained).max(0.0)
+    })
+}
+
+/// Cov(B)^-1 (3 x 3) from the covariance (n x n, row-major) with B at states b0 .. b0 + 2;
+/// zero when Cov(B) is singular (a bias held fixed).
+fn bias_precision(cov: &[f64], n: usize, b0: usize) -> [[f64; 3]; 3] {
+    let m: [[f64; 3]; 3] = [0, 1, 2].map(|r| [0, 1, 2].map(|c| cov[(b0 + r) * n + b0 + c]));
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    let scale = m[0][0].abs().max(m[1][1].abs()).max(m[2][2].abs());
+    if !(det.abs() > 1e-12 * scale.powi(3)) {
+        return [[0.0; 3]; 3];
+    }
+    let cof = |r: usize, c: usize| {
+        let (r1, r2) = ((r + 1) % 3, (r + 2) % 3);
+        let (c1, c2) = ((c + 1) % 3, (c + 2) % 3);
+        m[r1][c1] * m[r2][c2] - m[r1][c2] * m[r2][c1]
+    };
+    // Inverse = adjugate / det; adj[r][c] = cofactor[c][r].
+    [0, 1, 2].map(|r| [0, 1, 2].map(|c| cof(c, r) / det))
+}
+
+/// G = Cov(P_k, B) Cov(B)^-1 for window control point k (rows: east, north, up of P_k).
+fn bias_gain(cov: &[f64], n: usize, n_cp: usize, k: usize, inv_bb: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let b0 = 3 * n_cp;
+    [0, 1, 2].map(|d| {
+        let row = &cov[(d * n_cp + k) * n + b0..(d * n_cp + k) * n + b0 + 3];
+        [0, 1, 2].map(|c| row[0] * inv_bb[0][c] + row[1] * inv_bb[1][c] + row[2] * inv_bb[2][c])
+    })
 }
 
 /// Coefficients (a, b, c) of z = a + b i + c j (global lattice indices) fitted to the

@@ -2,8 +2,12 @@
 //! in square tiles of [`TILE_CP`] x [`TILE_CP`] created on demand.
 //!
 //! A stored control point keeps its mean P (east, north, up; without the bias B, which lives
-//! in the window) its marginal variances per coordinate and its source, 49 bytes. Its cross-covariances
-//! are dropped when it leaves the window (docs/decisions.md "Unbounded map").
+//! in the window) as an affine function of B, P = offset + G B, with G = Cov(P, B) Cov(B)^-1
+//! when it left the window: the dense filter would keep moving an observed point's P as B
+//! moves, through their correlation, and G carries that regression along (for a point the
+//! beams pinned down G is about -I: P + B stays where the beams saw it). Besides that, its
+//! variances given B and its source: 121 bytes. Its other cross-covariances are dropped when
+//! it leaves the window (docs/decisions.md "Unbounded map").
 
 use std::collections::HashMap;
 
@@ -38,9 +42,12 @@ impl CpSource {
 /// A tile's control points, u index fastest (`k = a + TILE_CP * b`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tile {
-    /// Mean P per control point (east, north, up), metres.
+    /// Mean P per control point at zero bias (east, north, up), metres: P = mean + gain B.
     pub mean: Vec<[f64; 3]>,
-    /// Marginal variance per coordinate, m^2.
+    /// Gain G of P on the bias (row d: coordinate d of P), dimensionless; zero for priors.
+    pub gain: Vec<[[f64; 3]; 3]>,
+    /// Variance per coordinate given B (the part of the marginal variance the bias does not
+    /// explain), m^2; for a prior point, its prior variance.
     pub var: Vec<[f64; 3]>,
     /// Where each mean comes from.
     pub source: Vec<CpSource>,
@@ -50,7 +57,12 @@ impl Tile {
     /// An empty tile (all means zero, not estimated) to be filled by the prior.
     pub fn new() -> Self {
         let n = TILE_CP * TILE_CP;
-        Self { mean: vec![[0.0; 3]; n], var: vec![[0.0; 3]; n], source: vec![CpSource::Fallback; n] }
+        Self {
+            mean: vec![[0.0; 3]; n],
+            gain: vec![[[0.0; 3]; 3]; n],
+            var: vec![[0.0; 3]; n],
+            source: vec![CpSource::Fallback; n],
+        }
     }
 }
 
@@ -81,17 +93,39 @@ impl TileStore {
         self.tiles.get(&key)
     }
 
-    /// Mean, variance and source of global control point (i, j), if its tile exists.
-    pub fn get(&self, i: i64, j: i64) -> Option<([f64; 3], [f64; 3], CpSource)> {
+    /// Mean P at bias `bias`, variance and source of global control point (i, j), if its tile
+    /// exists.
+    pub fn get(&self, i: i64, j: i64, bias: &[f64; 3]) -> Option<([f64; 3], [f64; 3], CpSource)> {
         let (key, k) = locate(i, j);
-        self.tiles.get(&key).map(|t| (t.mean[k], t.var[k], t.source[k]))
+        self.tiles.get(&key).map(|t| {
+            let (m, g) = (t.mean[k], t.gain[k]);
+            let p = [0, 1, 2].map(|d| m[d] + g[d][0] * bias[0] + g[d][1] * bias[1] + g[d][2] * bias[2]);
+            (p, t.var[k], t.source[k])
+        })
     }
 
-    /// Store an estimate for global control point (i, j); its tile must exist.
-    pub fn set_estimate(&mut self, i: i64, j: i64, mean: [f64; 3], var: [f64; 3]) {
+    /// The gain on the bias of global control point (i, j), if its tile exists.
+    pub fn gain(&self, i: i64, j: i64) -> Option<[[f64; 3]; 3]> {
+        let (key, k) = locate(i, j);
+        self.tiles.get(&key).map(|t| t.gain[k])
+    }
+
+    /// Store an estimate for global control point (i, j): P = `mean` at bias `bias`, with gain
+    /// `gain` on the bias; its tile must exist.
+    pub fn set_estimate(
+        &mut self,
+        i: i64,
+        j: i64,
+        mean: [f64; 3],
+        gain: [[f64; 3]; 3],
+        bias: &[f64; 3],
+        var: [f64; 3],
+    ) {
         let (key, k) = locate(i, j);
         if let Some(t) = self.tiles.get_mut(&key) {
-            t.mean[k] = mean;
+            t.mean[k] =
+                [0, 1, 2].map(|d| mean[d] - (gain[d][0] * bias[0] + gain[d][1] * bias[1] + gain[d][2] * bias[2]));
+            t.gain[k] = gain;
             t.var[k] = var;
             t.source[k] = CpSource::Estimated;
         }

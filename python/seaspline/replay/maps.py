@@ -1,0 +1,218 @@
+"""The terrain estimators a replay can run, behind one small interface: the unbounded
+:class:`~seaspline.SplineTerrainMap` (the default: a window that follows the vehicle over a
+tiled lattice, docs/decisions.md "Unbounded map") or the dense
+:class:`~seaspline.SplineTerrainFilter` over a site box (the paper's formulation, the
+reference for small maps).
+
+Both are built from the same inputs: the filter settings, the control-point density, and an
+initialisation, either the a-priori DEM or the online plane of the first swath.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from seaspline._core import (
+    Command,
+    SplineSurface,
+    SplineTerrainFilter,
+    SplineTerrainMap,
+    UpdateReport,
+    plane_spline,
+)
+from seaspline.io.dem import Dem
+from seaspline.io.dem_prior import DemPrior
+from seaspline.settings import FilterSettings
+
+F64 = NDArray[np.float64]
+MapKind = Literal["unbounded", "dense"]
+Box = tuple[float, float, float, float]
+
+
+class TerrainEstimator(Protocol):
+    """What the replay step needs from a terrain estimator."""
+
+    def predict(self, dt_s: float) -> None: ...
+    def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport: ...
+    def command(
+        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
+    ) -> Command: ...
+    @property
+    def stats(self) -> dict[str, int]: ...
+    @property
+    def bias(self) -> F64: ...
+    def state(self) -> F64: ...
+    def covariance(self) -> F64: ...
+    @property
+    def local_surface(self) -> SplineSurface:
+        """The surface around the vehicle (for range prediction before an update)."""
+        ...
+
+    def final_surface(self, box: Box) -> SplineSurface:
+        """The map over ``box`` (east0, north0, east1, north1), m, for the result folder."""
+        ...
+
+
+class DenseMap:
+    """The dense filter over a site box (its surface is the whole map)."""
+
+    def __init__(self, surface: SplineSurface, settings: FilterSettings) -> None:
+        self.filter = SplineTerrainFilter(surface, settings)
+        self.initial = surface
+
+    def predict(self, dt_s: float) -> None:
+        self.filter.predict(dt_s)
+
+    def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
+        return self.filter.update(position, directions, ranges_m)
+
+    def command(
+        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
+    ) -> Command:
+        return self.filter.command(position, vehicle_heading_deg, min_slope_deg)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        return self.filter.stats
+
+    @property
+    def bias(self) -> F64:
+        return self.filter.bias
+
+    def state(self) -> F64:
+        return self.filter.state()
+
+    def covariance(self) -> F64:
+        return self.filter.covariance()
+
+    @property
+    def local_surface(self) -> SplineSurface:
+        return self.filter.surface
+
+    def final_surface(self, box: Box) -> SplineSurface:
+        return self.filter.surface
+
+
+class WindowedMap:
+    """The unbounded map; ``make_prior()`` rebuilds its initialisation for the result's
+    initial surface."""
+
+    def __init__(self, make: _MapFactory) -> None:
+        self.make = make
+        self.map = make()
+
+    def predict(self, dt_s: float) -> None:
+        self.map.predict(dt_s)
+
+    def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
+        return self.map.update(position, directions, ranges_m)
+
+    def command(
+        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
+    ) -> Command:
+        return self.map.command(position, vehicle_heading_deg, min_slope_deg)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        return self.map.stats
+
+    @property
+    def bias(self) -> F64:
+        return self.map.bias
+
+    def state(self) -> F64:
+        return self.map.state()
+
+    def covariance(self) -> F64:
+        return self.map.covariance()
+
+    @property
+    def local_surface(self) -> SplineSurface:
+        return self.map.window_surface
+
+    def final_surface(self, box: Box) -> SplineSurface:
+        return self.map.surface(box)
+
+    def initial_surface(self, box: Box) -> SplineSurface:
+        """The initialisation alone over ``box`` (a fresh map, never updated)."""
+        return self.make().surface(box)
+
+
+class _MapFactory(Protocol):
+    def __call__(self) -> SplineTerrainMap: ...
+
+
+def lattice_origin(east_m: float, north_m: float, spacing_m: float) -> tuple[float, float]:
+    """The lattice origin for a dive starting at (east_m, north_m): the start rounded to the
+    lattice, so control points sit on round multiples of the spacing."""
+    return (round(east_m / spacing_m) * spacing_m, round(north_m / spacing_m) * spacing_m)
+
+
+def dem_map(
+    kind: MapKind,
+    settings: FilterSettings,
+    cp_per_km: float,
+    dem: Dem,
+    dem_file: Path,
+    box: Box,
+    start_en: tuple[float, float],
+    window_cp: int,
+    smoothing: float,
+    origin_en: tuple[float, float] | None = None,
+) -> DenseMap | WindowedMap:
+    """A map initialised from the a-priori DEM: the dense filter on the DEM fit over ``box``,
+    or the unbounded map whose tiles are fitted from windowed reads of ``dem_file`` (outside
+    the DEM: the plane at the DEM's median height, then the window's own extrapolation)."""
+    if kind == "dense":
+        surface = SplineSurface.fit_dem(
+            dem.east_m, dem.north_m, dem.up_m, cp_per_km, site_box=list(box), smoothing=smoothing
+        )
+        return DenseMap(surface, settings)
+    spacing = 1000.0 / cp_per_km
+    origin = origin_en or lattice_origin(*start_en, spacing)
+    prior = DemPrior(dem_file, spacing, origin, smoothing=smoothing, depth_positive=dem.converted_from_depth)
+    level = float(np.nanmedian(dem.up_m))
+
+    def make() -> SplineTerrainMap:
+        return SplineTerrainMap(
+            spacing,
+            origin,
+            window_cp,
+            settings,
+            prior=prior,
+            plane_point=[start_en[0], start_en[1], level],
+            centre_en=start_en,
+        )
+
+    return WindowedMap(make)
+
+
+def plane_map(
+    kind: MapKind,
+    settings: FilterSettings,
+    cp_per_km: float,
+    normal: F64,
+    centre: F64,
+    box: Box,
+    start_en: tuple[float, float],
+    window_cp: int,
+    origin_en: tuple[float, float] | None = None,
+) -> DenseMap | WindowedMap:
+    """A map initialised online from the plane with upward ``normal`` through ``centre``:
+    the dense filter on the plane spline over ``box``, or the unbounded map whose first window
+    is the plane (later windows extrapolate their own estimate)."""
+    if kind == "dense":
+        return DenseMap(plane_spline(list(box), cp_per_km, normal, centre), settings)
+    spacing = 1000.0 / cp_per_km
+    origin = origin_en or lattice_origin(*start_en, spacing)
+
+    def make() -> SplineTerrainMap:
+        return SplineTerrainMap(
+            spacing, origin, window_cp, settings, plane_point=centre, plane_normal=normal, centre_en=start_en
+        )
+
+    return WindowedMap(make)
