@@ -354,6 +354,7 @@ class SplineTerrainMap:
         plane_point: ArrayLike | None = None,
         plane_normal: ArrayLike | None = None,
         centre_en: tuple[float, float] | None = None,
+        seed: dict[str, Any] | None = None,
         **overrides: _SettingValue,
     ) -> Self:
         """A map whose window (``window_cp`` >= 6 control points a side) starts centred on
@@ -362,8 +363,10 @@ class SplineTerrainMap:
         ``prior(east_m (n,), north_m (n,)) -> up_m (n,)`` gives prior control-point heights
         for each new tile (NaN where it has none, e.g. outside the DEM); elsewhere the first
         window uses the plane through ``plane_point`` (3,), m, with upward ``plane_normal``
-        (3,), and later windows continue their own estimate. Settings as for
-        ``SplineTerrainFilter``.
+        (3,), and later windows continue their own estimate. ``seed`` (a ``snapshot()`` of a
+        map on the same lattice, e.g. an earlier dive's ``map.zarr``) supplies every tile it
+        has: its points at their final bias, with their marginal variances; this map's bias
+        starts at zero. Settings as for ``SplineTerrainFilter``.
         """
     def predict(self, dt_s: float) -> None:
         """Time update over ``dt_s`` seconds (>= 0): the bias random walk."""

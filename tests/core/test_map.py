@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 import seaspline
 from seaspline.errors import MapStoreError
 from seaspline.frames import beam_directions_world, beam_vectors_body
-from seaspline.io.map_store import load_map, save_map
+from seaspline.io.map_store import load_map, read_map_snapshot, save_map
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -166,3 +166,32 @@ def test_the_prior_callable_fills_new_tiles_and_height_reads_it() -> None:
     assert np.isnan(m.height([5000.0], [0.0])[0][0])  # no tile there yet
     s = m.surface((400.0, 0.0, 700.0, 50.0))  # creates tiles beyond the prior: the fallback plane
     assert np.isfinite(s.control_points).all()
+
+
+def test_a_seed_from_an_earlier_dive_gives_its_map_before_the_first_ping(tmp_path: Path) -> None:
+    grid = truth_grid(-100.0, 1200.0, -100.0, 100.0)
+    en, heading = _track(1500)
+    pos, dirs, ranges = pings(grid, en, heading, 5.0)
+    first = seaspline.SplineTerrainMap(10.0, (0.0, 0.0), 10, SETTINGS, plane_point=[0.0, 0.0, -40.0])
+    for k in range(1500):
+        first.predict(0.2)
+        first.update(pos[k], dirs[k], ranges[k])
+    save_map(first, tmp_path / "dive1.zarr")
+    snap = read_map_snapshot(tmp_path / "dive1.zarr")
+    b = first.bias
+    seeded = seaspline.SplineTerrainMap(
+        10.0, (0.0, 0.0), 10, SETTINGS, plane_point=[0.0, 0.0, -40.0], seed=snap
+    )
+    fresh = seaspline.SplineTerrainMap(10.0, (0.0, 0.0), 10, SETTINGS, plane_point=[0.0, 0.0, -40.0])
+    e = np.linspace(20.0, 700.0, 30)
+    n = np.zeros(30)
+    # Its bias starts at zero: it shows dive 1's world-frame map P, the terrain dive 1 saw
+    # moved back by dive 1's bias.
+    want = grid.height(np.column_stack([e + b[0], n + b[1]])) - b[2]
+    z, sigma = seeded.height(e, n)
+    assert np.max(np.abs(z - want)) < 0.2
+    assert np.all(sigma < 0.6)
+    zf, _ = fresh.height(e[:3], n[:3])
+    assert np.min(np.abs(zf - want[:3])) > 1.0  # the fallback plane alone is metres off
+    with pytest.raises(seaspline.InvalidInputError, match="lattice"):
+        seaspline.SplineTerrainMap(8.0, (0.0, 0.0), 10, SETTINGS, seed=snap)

@@ -10,8 +10,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use seaspline_core::filter::{FilterContinuation, FilterStats};
 use seaspline_core::map::{
-    lattice_heights, CpSource, HeightPrior, Lattice, MapError, MapSnapshot, MapStats, PlanePrior, SplineTerrainMap,
-    Tile, TileStore, TILE_CP,
+    bias_block, lattice_heights, seed_from, CpSource, HeightPrior, Lattice, MapError, MapSnapshot, MapStats,
+    PlanePrior, SplineTerrainMap, Tile, TileStore, TILE_CP,
 };
 
 use crate::config::{config_dict, filter_config};
@@ -121,6 +121,42 @@ fn get<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Bound<'py, PyAny>> {
     d.get_item(key)?.ok_or_else(|| invalid("snapshot", format!("missing {key:?}")))
 }
 
+/// The tiles of a `snapshot()` dict.
+fn tiles_from(snapshot: &Bound<'_, PyDict>) -> PyResult<TileStore> {
+    let keys: PyReadonlyArrayDyn<'_, i64> = get(snapshot, "tile_keys")?.extract()?;
+    let keys = keys.as_array();
+    let mean = f64_array(&get(snapshot, "tile_mean")?, "tile_mean")?;
+    let var = f64_array(&get(snapshot, "tile_var")?, "tile_var")?;
+    let gain = f64_array(&get(snapshot, "tile_gain")?, "tile_gain")?;
+    let src: PyReadonlyArrayDyn<'_, u8> = get(snapshot, "tile_source")?.extract()?;
+    let src = src.as_array();
+    let nt = keys.shape().first().copied().unwrap_or(0);
+    let t2 = TILE_CP * TILE_CP;
+    if mean.data.len() != nt * t2 * 3
+        || var.data.len() != nt * t2 * 3
+        || gain.data.len() != nt * t2 * 9
+        || src.len() != nt * t2
+    {
+        return Err(invalid("tile_mean", format!("expected {nt} tiles of {TILE_CP} x {TILE_CP} control points")));
+    }
+    let src: Vec<u8> = src.iter().copied().collect();
+    let mut tiles = TileStore::default();
+    for t in 0..nt {
+        let mut tile = Tile::new();
+        for k in 0..t2 {
+            let o = (t * t2 + k) * 3;
+            tile.mean[k] = [mean.data[o], mean.data[o + 1], mean.data[o + 2]];
+            tile.var[k] = [var.data[o], var.data[o + 1], var.data[o + 2]];
+            let g = &gain.data[(t * t2 + k) * 9..(t * t2 + k + 1) * 9];
+            tile.gain[k] = [[g[0], g[1], g[2]], [g[3], g[4], g[5]], [g[6], g[7], g[8]]];
+            tile.source[k] = CpSource::from_code(src[t * t2 + k])
+                .ok_or_else(|| invalid("tile_source", format!("unknown code {}", src[t * t2 + k])))?;
+        }
+        tiles.tiles.insert((keys[[t, 0]], keys[[t, 1]]), tile);
+    }
+    Ok(tiles)
+}
+
 fn opt_uv(v: &[f64]) -> Option<[f64; 2]> {
     (v.len() == 2 && v[0].is_finite() && v[1].is_finite()).then(|| [v[0], v[1]])
 }
@@ -129,7 +165,7 @@ fn opt_uv(v: &[f64]) -> Option<[f64; 2]> {
 impl PyMap {
     #[new]
     #[pyo3(signature = (spacing_m, origin_en, window_cp = 12, settings = None, *, prior = None,
-        plane_point = None, plane_normal = None, centre_en = None, **overrides))]
+        plane_point = None, plane_normal = None, centre_en = None, seed = None, **overrides))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -141,6 +177,7 @@ impl PyMap {
         plane_point: Option<&Bound<'_, PyAny>>,
         plane_normal: Option<&Bound<'_, PyAny>>,
         centre_en: Option<(f64, f64)>,
+        seed: Option<&Bound<'_, PyDict>>,
         overrides: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let cfg = filter_config(settings, overrides)?;
@@ -154,7 +191,34 @@ impl PyMap {
         }
         let error: ErrorSlot = Arc::new(Mutex::new(None));
         let boxed = Self::boxed_prior(&prior, py, &error);
-        let inner = SplineTerrainMap::new(lattice, cfg, window_cp, boxed, fallback, centre).map_err(map_err)?;
+        let seed_tiles = match seed {
+            None => TileStore::default(),
+            Some(snap) => {
+                let spacing: f64 = get(snap, "spacing_m")?.extract()?;
+                let origin = vector(&get(snap, "origin_en")?, "origin_en")?;
+                if spacing != spacing_m || origin.len() != 2 || origin[0] != origin_en.0 || origin[1] != origin_en.1 {
+                    return Err(invalid(
+                        "seed",
+                        format!(
+                            "the seed map's lattice ({spacing} m at {origin:?}) differs from this one ({spacing_m} m at {origin_en:?})"
+                        ),
+                    ));
+                }
+                let state = vector(&get(snap, "state")?, "state")?;
+                let cov = f64_array(&get(snap, "covariance")?, "covariance")?;
+                let n = state.len();
+                if n < 3 || cov.data.len() != n * n {
+                    return Err(invalid(
+                        "seed",
+                        format!("state of {n} entries with a covariance of {}", cov.data.len()),
+                    ));
+                }
+                let bias = [state[n - 3], state[n - 2], state[n - 1]];
+                seed_from(&tiles_from(snap)?, &bias, &bias_block(&cov.data, n))
+            }
+        };
+        let inner = SplineTerrainMap::new_seeded(lattice, cfg, window_cp, boxed, fallback, centre, seed_tiles)
+            .map_err(map_err)?;
         let map = Self { inner, prior, error };
         map.take_error()?;
         Ok(map)
@@ -415,37 +479,7 @@ impl PyMap {
             tiles_created: mst("tiles_created")?,
             hits_outside_window: mst("hits_outside_window")?,
         };
-        let keys: PyReadonlyArrayDyn<'_, i64> = get(snapshot, "tile_keys")?.extract()?;
-        let keys = keys.as_array();
-        let mean = f64_array(&get(snapshot, "tile_mean")?, "tile_mean")?;
-        let var = f64_array(&get(snapshot, "tile_var")?, "tile_var")?;
-        let gain = f64_array(&get(snapshot, "tile_gain")?, "tile_gain")?;
-        let src: PyReadonlyArrayDyn<'_, u8> = get(snapshot, "tile_source")?.extract()?;
-        let src = src.as_array();
-        let nt = keys.shape().first().copied().unwrap_or(0);
-        let t2 = TILE_CP * TILE_CP;
-        if mean.data.len() != nt * t2 * 3
-            || var.data.len() != nt * t2 * 3
-            || gain.data.len() != nt * t2 * 9
-            || src.len() != nt * t2
-        {
-            return Err(invalid("tile_mean", format!("expected {nt} tiles of {TILE_CP} x {TILE_CP} control points")));
-        }
-        let src: Vec<u8> = src.iter().copied().collect();
-        let mut tiles = TileStore::default();
-        for t in 0..nt {
-            let mut tile = Tile::new();
-            for k in 0..t2 {
-                let o = (t * t2 + k) * 3;
-                tile.mean[k] = [mean.data[o], mean.data[o + 1], mean.data[o + 2]];
-                tile.var[k] = [var.data[o], var.data[o + 1], var.data[o + 2]];
-                let g = &gain.data[(t * t2 + k) * 9..(t * t2 + k + 1) * 9];
-                tile.gain[k] = [[g[0], g[1], g[2]], [g[3], g[4], g[5]], [g[6], g[7], g[8]]];
-                tile.source[k] = CpSource::from_code(src[t * t2 + k])
-                    .ok_or_else(|| invalid("tile_source", format!("unknown code {}", src[t * t2 + k])))?;
-            }
-            tiles.tiles.insert((keys[[t, 0]], keys[[t, 1]]), tile);
-        }
+        let tiles = tiles_from(snapshot)?;
         let snap = MapSnapshot {
             lattice,
             config,

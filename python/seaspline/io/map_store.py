@@ -74,6 +74,12 @@ def _array(group: Any, key: str) -> NDArray[Any]:
     return np.asarray(a[...])
 
 
+def read_map_snapshot(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The ``snapshot()`` dict of the map stored at ``path`` (e.g. to seed a new dive's map:
+    ``SplineTerrainMap(..., seed=read_map_snapshot(path))``)."""
+    return _read(Path(path))
+
+
 def _read(path: Path) -> dict[str, Any]:
     try:
         root = zarr.open_group(str(path), mode="r")

@@ -165,6 +165,20 @@ impl SplineTerrainMap {
         fallback: PlanePrior,
         centre_en: [f64; 2],
     ) -> Result<Self, MapError> {
+        Self::new_seeded(lattice, config, window_cp, prior, fallback, centre_en, TileStore::default())
+    }
+
+    /// As [`Self::new`], starting from `seed`: the tiles of a map saved by an earlier dive on
+    /// the same lattice, as [`Self::seed_tiles`] returns them (the prior fills what they lack).
+    pub fn new_seeded(
+        lattice: Lattice,
+        config: FilterConfig,
+        window_cp: usize,
+        prior: Box<dyn HeightPrior>,
+        fallback: PlanePrior,
+        centre_en: [f64; 2],
+        seed: TileStore,
+    ) -> Result<Self, MapError> {
         config.validate()?;
         if window_cp < 6 {
             return Err(MapError::Window { window_cp });
@@ -174,7 +188,7 @@ impl SplineTerrainMap {
         }
         let [fi, fj] = lattice.to_lattice(centre_en[0], centre_en[1]);
         let (i0, j0) = (centred(fi, window_cp), centred(fj, window_cp));
-        let mut tiles = TileStore::default();
+        let mut tiles = seed;
         let mut prior = prior;
         let mut stats = MapStats::default();
         let (x, cov, floor) =
@@ -523,6 +537,14 @@ impl SplineTerrainMap {
         Ok(self.lattice.surface(i0, j0, nu, nv, ctrl)?)
     }
 
+    /// This map's tiles as the seed of another dive's map: the window flushed, each stored
+    /// point's P evaluated at this map's final bias, its variance the marginal one (given B
+    /// plus the part B explains), and no gain: the next dive's bias is its own.
+    pub fn seed_tiles(&mut self) -> TileStore {
+        self.flush();
+        seed_from(&self.tiles, &self.filter.bias(), &bias_block(self.filter.covariance(), self.filter.n_states()))
+    }
+
     /// Everything needed to continue this map exactly elsewhere (tiles include the window's
     /// points as of the last window move or [`Self::flush`]).
     pub fn snapshot(&self) -> MapSnapshot {
@@ -831,6 +853,35 @@ fn conditional_var(cov: &[f64], n: usize, n_cp: usize, k: usize, g: &[[f64; 3]; 
         let explained: f64 = (0..3).map(|e| g[d][e] * cov[s * n + b0 + e]).sum();
         (cov[s * n + s] - explained).max(0.0)
     })
+}
+
+/// Cov(B) (3 x 3) of an n x n covariance whose last three states are B.
+pub fn bias_block(cov: &[f64], n: usize) -> [[f64; 3]; 3] {
+    let b0 = n - 3;
+    [0, 1, 2].map(|r| [0, 1, 2].map(|c| cov[(b0 + r) * n + b0 + c]))
+}
+
+/// Tiles whose estimated points are evaluated at `bias` (with bias covariance `cov_bb`) and
+/// freed from it: P = mean + G B, variance += (G Cov(B) G^T) per coordinate, gain zero.
+pub fn seed_from(tiles: &TileStore, bias: &[f64; 3], cov_bb: &[[f64; 3]; 3]) -> TileStore {
+    let mut out = tiles.clone();
+    for t in out.tiles.values_mut() {
+        for k in 0..t.mean.len() {
+            let g = t.gain[k];
+            for d in 0..3 {
+                t.mean[k][d] += g[d][0] * bias[0] + g[d][1] * bias[1] + g[d][2] * bias[2];
+                let mut v = 0.0;
+                for e in 0..3 {
+                    for f in 0..3 {
+                        v += g[d][e] * cov_bb[e][f] * g[d][f];
+                    }
+                }
+                t.var[k][d] += v;
+            }
+            t.gain[k] = [[0.0; 3]; 3];
+        }
+    }
+    out
 }
 
 /// Cov(B)^-1 (3 x 3) from the covariance (n x n, row-major) with B at states b0 .. b0 + 2;

@@ -196,3 +196,33 @@ fn bad_construction_is_refused_with_the_value() {
         Err(MapError::Filter(FilterError::Config { name: "sigma_z_m", .. }))
     ));
 }
+
+#[test]
+fn a_seeded_map_starts_from_the_earlier_dive_where_it_saw_the_terrain() {
+    let lat = Lattice::new(10.0, [0.0, 0.0]).unwrap();
+    let cfg = config(MeasurementModel::Normal);
+    let drive = |map: &mut SplineTerrainMap, n: usize| {
+        for k in 0..n {
+            let (e, n_) = (k as f64 * 0.5, 0.0);
+            let (pos, dirs, r) = ping(e, n_, 4.0, 1.57, k);
+            map.predict(0.2).unwrap();
+            map.update(&pos, &dirs, &r).unwrap();
+        }
+    };
+    let mut first = SplineTerrainMap::new(lat, cfg, 10, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap();
+    drive(&mut first, 1200);
+    let b = first.bias();
+    let seed = first.seed_tiles();
+    let seeded = SplineTerrainMap::new_seeded(lat, cfg, 10, Box::new(NoPrior), FLAT, [0.0, 0.0], seed).unwrap();
+    // Before any ping of the second dive its bias is zero, so it shows the first dive's map
+    // P (world frame): the navigation-frame terrain the first dive saw, moved back by its
+    // bias, P(x) = truth(x + B_h) - B_z. Far from the track no tile exists (NaN).
+    let xs: Vec<f64> = (0..40).map(|i| 20.0 + i as f64 * 12.0).collect();
+    let err =
+        xs.iter().map(|&e| (seeded.height(e, 1.0).0 - (truth(e + b[0], 1.0 + b[1]) - b[2])).abs()).fold(0.0, f64::max);
+    assert!(err < 0.15, "seeded map vs the first dive's P: {err} (bias {b:?})");
+    assert!(seeded.height(2000.0, 0.0).0.is_nan());
+    // The flat fallback alone would be metres off there.
+    let fresh = SplineTerrainMap::new(lat, cfg, 10, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap();
+    assert!((fresh.height(20.0, 1.0).0 - truth(20.0, 1.0)).abs() > 2.0);
+}
