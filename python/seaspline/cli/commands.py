@@ -52,6 +52,9 @@ def run(
     init: str,
     set: list[str] | None,
     site_box: list[float] | None,
+    dense: bool = False,
+    window_cp: int = 12,
+    map: str | None = None,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
     from seaspline.io.dive import read_dive
@@ -64,8 +67,20 @@ def run(
     if box is not None and not (box[2] > box[0] and box[3] > box[1]):
         raise SettingsError(f"--site-box must be E0 N0 E1 N1 with E1 > E0 and N1 > N0, got {site_box}")
     site_cp = SITES[d.meta.site].cp_per_km if d.meta.site in SITES else 50.0
+    if dense and map is not None:
+        raise SettingsError("--map seeds the unbounded map; it cannot be used with --dense")
+    if window_cp < 6:
+        raise SettingsError(f"--window-cp must be at least 6, got {window_cp}")
     cfg = with_settings(
-        RunConfig(init=cast(Init, init), cp_per_km=cp_per_km or site_cp, site_box_m=box), set or []
+        RunConfig(
+            init=cast(Init, init),
+            cp_per_km=cp_per_km or site_cp,
+            site_box_m=box,
+            map="dense" if dense else "unbounded",
+            window_cp=window_cp,
+            prior_map=map,
+        ),
+        set or [],
     )
     if not cfg.cp_per_km > 0:
         raise SettingsError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
@@ -87,6 +102,14 @@ def report(results: list[str], out: str | None) -> int:
 
     path = write_report([Path(p) for p in results], Path(out) if out else None)
     print(f"report written to {path}")
+    return 0
+
+
+def export_map(result: str, out: str, resolution_m: float | None) -> int:
+    """Write a result's map as a two-band GeoTIFF (elevation, one-sigma)."""
+    from seaspline.io.map_export import export_geotiff
+
+    print(export_geotiff(Path(result), Path(out), resolution_m))
     return 0
 
 

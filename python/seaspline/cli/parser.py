@@ -21,6 +21,7 @@ examples:
   seaspline run dive1 --out result1                replay a dive causally
   seaspline report result1                         figures and report.html
   seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
+  seaspline export-map result1 --out map.tif       the map as a GeoTIFF (elevation, sigma)
   seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
 """
 
@@ -92,7 +93,40 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("E0", "N0", "E1", "N1"),
         help="spline extent in metres (default: dive.json, DEM extent, or 250 m around start)",
     )
+    p_run.add_argument(
+        "--dense",
+        action="store_true",
+        help="one dense filter over the site box (the paper's formulation) instead of the unbounded "
+        "map (a window that follows the vehicle over tiles)",
+    )
+    p_run.add_argument(
+        "--window-cp",
+        type=int,
+        default=12,
+        help="unbounded map: control points along the window's side (default 12)",
+    )
+    p_run.add_argument(
+        "--map",
+        metavar="PRIOR_MAP",
+        help="unbounded map: start from a map.zarr saved by an earlier dive at the same site (its lattice "
+        "is used; the DEM fills what it lacks)",
+    )
     p_run.set_defaults(func=commands.run)
+    p_exp = _sub(
+        sub,
+        "export-map",
+        "export a result's map as a GeoTIFF: elevation and one-sigma bands where the map has data",
+        "seaspline export-map result1 --out map.tif --resolution-m 1",
+    )
+    p_exp.add_argument("result", help="result folder of `seaspline run` (with map.zarr)")
+    p_exp.add_argument("--out", required=True, metavar="FILE", help="GeoTIFF to write (.tif)")
+    p_exp.add_argument(
+        "--resolution-m",
+        type=float,
+        default=None,
+        help="cell size in metres (default: the map's spacing / 4)",
+    )
+    p_exp.set_defaults(func=commands.export_map)
     p_imp = _sub(
         sub,
         "import",

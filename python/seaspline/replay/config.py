@@ -50,6 +50,9 @@ class RunConfig:
     window_cp: int = 12
     #: Lattice origin (east, north), m; None = the dive's first position rounded to the lattice.
     map_origin_en: tuple[float, float] | None = None
+    #: A ``map.zarr`` saved by an earlier dive at the site: the unbounded map starts from it
+    #: (on its lattice; the DEM or the online plane fills what it lacks).
+    prior_map: str | None = None
 
 
 #: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).

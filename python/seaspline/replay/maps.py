@@ -11,7 +11,7 @@ initialisation, either the a-priori DEM or the online plane of the first swath.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -152,6 +152,21 @@ def lattice_origin(east_m: float, north_m: float, spacing_m: float) -> tuple[flo
     return (round(east_m / spacing_m) * spacing_m, round(north_m / spacing_m) * spacing_m)
 
 
+def _lattice(
+    cp_per_km: float,
+    start_en: tuple[float, float],
+    origin_en: tuple[float, float] | None,
+    seed: dict[str, Any] | None,
+) -> tuple[float, tuple[float, float]]:
+    """Spacing and origin: a seed map's own, else 1000 / cp_per_km at ``origin_en`` or the
+    start rounded to the lattice."""
+    if seed is not None:
+        o = np.asarray(seed["origin_en"], dtype=float)
+        return float(seed["spacing_m"]), (float(o[0]), float(o[1]))
+    spacing = 1000.0 / cp_per_km
+    return spacing, origin_en or lattice_origin(*start_en, spacing)
+
+
 def dem_map(
     kind: MapKind,
     settings: FilterSettings,
@@ -163,6 +178,7 @@ def dem_map(
     window_cp: int,
     smoothing: float,
     origin_en: tuple[float, float] | None = None,
+    seed: dict[str, Any] | None = None,
 ) -> DenseMap | WindowedMap:
     """A map initialised from the a-priori DEM: the dense filter on the DEM fit over ``box``,
     or the unbounded map whose tiles are fitted from windowed reads of ``dem_file`` (outside
@@ -172,8 +188,7 @@ def dem_map(
             dem.east_m, dem.north_m, dem.up_m, cp_per_km, site_box=list(box), smoothing=smoothing
         )
         return DenseMap(surface, settings)
-    spacing = 1000.0 / cp_per_km
-    origin = origin_en or lattice_origin(*start_en, spacing)
+    spacing, origin = _lattice(cp_per_km, start_en, origin_en, seed)
     prior = DemPrior(dem_file, spacing, origin, smoothing=smoothing, depth_positive=dem.converted_from_depth)
     level = float(np.nanmedian(dem.up_m))
 
@@ -186,6 +201,7 @@ def dem_map(
             prior=prior,
             plane_point=[start_en[0], start_en[1], level],
             centre_en=start_en,
+            seed=seed,
         )
 
     return WindowedMap(make)
@@ -201,18 +217,25 @@ def plane_map(
     start_en: tuple[float, float],
     window_cp: int,
     origin_en: tuple[float, float] | None = None,
+    seed: dict[str, Any] | None = None,
 ) -> DenseMap | WindowedMap:
     """A map initialised online from the plane with upward ``normal`` through ``centre``:
     the dense filter on the plane spline over ``box``, or the unbounded map whose first window
     is the plane (later windows extrapolate their own estimate)."""
     if kind == "dense":
         return DenseMap(plane_spline(list(box), cp_per_km, normal, centre), settings)
-    spacing = 1000.0 / cp_per_km
-    origin = origin_en or lattice_origin(*start_en, spacing)
+    spacing, origin = _lattice(cp_per_km, start_en, origin_en, seed)
 
     def make() -> SplineTerrainMap:
         return SplineTerrainMap(
-            spacing, origin, window_cp, settings, plane_point=centre, plane_normal=normal, centre_en=start_en
+            spacing,
+            origin,
+            window_cp,
+            settings,
+            plane_point=centre,
+            plane_normal=normal,
+            centre_en=start_en,
+            seed=seed,
         )
 
     return WindowedMap(make)

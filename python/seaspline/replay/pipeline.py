@@ -36,6 +36,7 @@ from seaspline.errors import PipelineError
 from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
+from seaspline.io.map_store import read_map_snapshot
 from seaspline.replay.config import RunConfig, resolve_filter_settings
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, plane_map
 from seaspline.replay.predictors import flat_prediction, plane_prediction
@@ -128,6 +129,7 @@ def run_dive(
             )
         dem = read_dem(dem_file)
     box = default_site_box(cfg, dive, dem)
+    seed = read_map_snapshot(cfg.prior_map) if cfg.prior_map and cfg.map == "unbounded" else None
 
     def start_en(i: int) -> tuple[float, float]:
         return (float(s.east_m[i]), float(s.north_m[i]))
@@ -145,6 +147,7 @@ def run_dive(
             cfg.window_cp,
             cfg.dem_smoothing,
             cfg.map_origin_en,
+            seed,
         )
 
     f: DenseMap | WindowedMap | None = dem_estimator(0) if dem is not None else None
@@ -219,6 +222,7 @@ def run_dive(
                     start_en(i),
                     cfg.window_cp,
                     cfg.map_origin_en,
+                    seed,
                 )
                 if np.isnan(init_time):
                     init_time = t
