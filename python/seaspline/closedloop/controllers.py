@@ -15,7 +15,13 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline._core import NormalLowPass, SplineSurface, SplineTerrainFilter, dvl_local_command
+from seaspline._core import (
+    NormalLowPass,
+    SplineSurface,
+    SplineTerrainFilter,
+    SplineTerrainMap,
+    dvl_local_command,
+)
 from seaspline.closedloop.dvl_local import BeamRangeLowPass
 from seaspline.errors import SettingsError
 from seaspline.frames import heading_from_normal, heading_from_vector, wrap_deg
@@ -54,9 +60,10 @@ class CommandSource(Protocol):
 
 
 class SplineSource:
-    """The paper's method: the spline Kalman filter's map, projected at the vehicle."""
+    """The paper's method: the spline Kalman filter's map, projected at the vehicle (the
+    unbounded map or the dense filter over the prior's extent)."""
 
-    def __init__(self, f: SplineTerrainFilter, min_slope_deg: float) -> None:
+    def __init__(self, f: SplineTerrainFilter | SplineTerrainMap, min_slope_deg: float) -> None:
         self.f, self.min_slope_deg, self.started = f, min_slope_deg, False
 
     def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
@@ -113,6 +120,32 @@ class PilotSource:
         return self.heading_deg % 360.0, normal
 
 
+def unbounded_map(
+    prior: SplineSurface, settings: FilterSettings, start_en: tuple[float, float], window_cp: int
+) -> SplineTerrainMap:
+    """The unbounded map on the prior's control-point spacing, its tiles fitted from the prior
+    surface (:class:`~seaspline.io.dem_prior.SurfacePrior`), the window centred at the start."""
+    from seaspline.io.dem_prior import SurfacePrior
+    from seaspline.replay.maps import lattice_origin
+
+    (u0, u1), (v0, v1) = prior.domain
+    nu = prior.shape[0]
+    cp = prior.control_points
+    # The prior's own knot spacing (its east extent over its spans), so both maps resolve alike.
+    spacing = float(cp[-1, 0, 0] - cp[0, 0, 0]) / (nu - 3)
+    origin = lattice_origin(*start_en, spacing)
+    start_z = float(prior.evaluate(np.array([[0.5 * (u0 + u1), 0.5 * (v0 + v1)]]))[0, 2])
+    return SplineTerrainMap(
+        spacing,
+        origin,
+        window_cp,
+        settings,
+        prior=SurfacePrior(prior, spacing, origin),
+        plane_point=[start_en[0], start_en[1], start_z],
+        centre_en=start_en,
+    )
+
+
 def make_source(
     controller: str,
     prior: SplineSurface,
@@ -121,10 +154,15 @@ def make_source(
     min_slope_deg: float,
     pilot_lag_s: float,
     start_heading_deg: float,
+    map_kind: str = "unbounded",
+    start_en: tuple[float, float] = (0.0, 0.0),
+    window_cp: int = 12,
 ) -> CommandSource:
     """The command source named ``controller`` (a key of :data:`CONTROLLERS`)."""
     if controller == "spline":
-        return SplineSource(SplineTerrainFilter(prior, filter_settings), min_slope_deg)
+        if map_kind == "dense":
+            return SplineSource(SplineTerrainFilter(prior, filter_settings), min_slope_deg)
+        return SplineSource(unbounded_map(prior, filter_settings, start_en, window_cp), min_slope_deg)
     if controller == "dvl":
         return DvlBeamSource(tau_s, 4, min_slope_deg)
     if controller == "dvl-world":

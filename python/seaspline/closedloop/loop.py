@@ -41,6 +41,7 @@ from seaspline.frames import (
     heading_from_vector,
     wrap_deg,
 )
+from seaspline.replay.maps import MapKind
 from seaspline.replay.metrics import angle_deg
 from seaspline.settings import FilterSettings
 from seaspline.sim.dvl import DvlModel
@@ -70,6 +71,11 @@ class SurveyConfig:
     attitude_noise_deg: float = 0.1
     pilot_lag_s: float = 15.0
     dvl: DvlModel = field(default_factory=DvlModel)
+    #: The spline controller's map: "unbounded" (a window of ``window_cp`` x ``window_cp``
+    #: control points following the vehicle, tiles fitted from the prior) or "dense" (one
+    #: filter over the prior surface).
+    map: MapKind = "unbounded"
+    window_cp: int = 12
     #: Filter settings changed from those :func:`survey_filter_settings` derives.
     filter_overrides: dict[str, float | int | str | None] = field(default_factory=dict)
     yaw: YawParams = field(default_factory=YawParams)
@@ -146,6 +152,9 @@ def run_survey(
         cfg.min_slope_deg,
         cfg.pilot_lag_s,
         state.heading_deg,
+        cfg.map,
+        (float(en0[0]), float(en0[1])),
+        cfg.window_cp,
     )
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from seaspline._core import fit_lattice_heights
+from seaspline._core import SplineSurface, fit_lattice_heights
 from seaspline.io.dem import read_dem_window
 
 F64 = NDArray[np.float64]
@@ -80,5 +80,58 @@ class DemPrior:
             self.smoothing,
         )
         self.blocks_read += 1
+        out[:] = z[jj - j0, ii - i0]
+        return out
+
+
+class SurfacePrior:
+    """``prior(east_m, north_m) -> up_m`` for ``SplineTerrainMap`` from an existing height-field
+    spline (e.g. a DEM already fitted as a ``SplineSurface``): the surface is sampled at a
+    quarter of the lattice spacing over each block plus a margin and fitted on the lattice's
+    knots; NaN outside the surface's extent.
+
+    ``surface`` must be a height field whose east/north are affine in (u, v) (a
+    ``fit_dem``/``fit_points`` surface: control points at the Greville abscissae).
+    """
+
+    def __init__(
+        self, surface: SplineSurface, spacing_m: float, origin_en: tuple[float, float], margin_cp: int = 4
+    ) -> None:
+        self.surface, self.spacing_m, self.origin_en, self.margin_cp = (
+            surface,
+            spacing_m,
+            origin_en,
+            margin_cp,
+        )
+        cp = surface.control_points
+        (u0, u1), (v0, v1) = surface.domain
+        self.e0, self.e1 = float(cp[0, 0, 0]), float(cp[-1, 0, 0])
+        self.n0, self.n1 = float(cp[0, 0, 1]), float(cp[0, -1, 1])
+        self.u0, self.u1, self.v0, self.v1 = u0, u1, v0, v1
+
+    def __call__(self, east_m: ArrayLike, north_m: ArrayLike) -> F64:
+        """Prior heights (n,), m, at the lattice points ``east_m``, ``north_m`` (n,), m."""
+        e = np.asarray(east_m, dtype=float)
+        n = np.asarray(north_m, dtype=float)
+        out = np.full(e.shape, np.nan)
+        if e.size == 0:
+            return out
+        h = self.spacing_m
+        ii = np.rint((e - self.origin_en[0]) / h).astype(np.int64)
+        jj = np.rint((n - self.origin_en[1]) / h).astype(np.int64)
+        i0, j0 = int(ii.min()), int(jj.min())
+        ni, nj = int(ii.max()) - i0 + 1, int(jj.max()) - j0 + 1
+        pad = (self.margin_cp + 3) * h
+        xs = np.arange(self.origin_en[0] + i0 * h - pad, self.origin_en[0] + (i0 + ni - 1) * h + pad, h / 4)
+        ys = np.arange(self.origin_en[1] + j0 * h - pad, self.origin_en[1] + (j0 + nj - 1) * h + pad, h / 4)
+        xs = xs[(xs >= self.e0) & (xs <= self.e1)]
+        ys = ys[(ys >= self.n0) & (ys <= self.n1)]
+        if len(xs) < 2 or len(ys) < 2:
+            return out
+        uu = self.u0 + (xs - self.e0) / (self.e1 - self.e0) * (self.u1 - self.u0)
+        vv = self.v0 + (ys - self.n0) / (self.n1 - self.n0) * (self.v1 - self.v0)
+        gu, gv = np.meshgrid(uu, vv)
+        up = self.surface.evaluate(np.column_stack([gu.ravel(), gv.ravel()]))[:, 2].reshape(gu.shape)
+        z = fit_lattice_heights(xs, ys, up, h, self.origin_en, (i0, j0, ni, nj), self.margin_cp, 1e-6)
         out[:] = z[jj - j0, ii - i0]
         return out

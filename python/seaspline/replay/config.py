@@ -46,7 +46,7 @@ class RunConfig:
     filter_overrides: dict[str, SettingValue] = field(default_factory=dict)
     #: "unbounded" (a window of ``window_cp`` x ``window_cp`` control points following the
     #: vehicle over a tiled lattice) or "dense" (one filter over the site box).
-    map: MapKind = "dense"
+    map: MapKind = "unbounded"
     window_cp: int = 12
     #: Lattice origin (east, north), m; None = the dive's first position rounded to the lattice.
     map_origin_en: tuple[float, float] | None = None
