@@ -167,6 +167,17 @@ def _lattice(
     return spacing, origin_en or lattice_origin(*start_en, spacing)
 
 
+def _dem_plane(dem: Dem) -> tuple[F64, F64]:
+    """The least-squares plane of the DEM's valid cells: (point (3,), upward unit normal (3,))."""
+    ee, nn = np.meshgrid(dem.east_m, dem.north_m)
+    ok = np.isfinite(dem.up_m)
+    e, n, z = ee[ok], nn[ok], dem.up_m[ok]
+    c = np.array([e.mean(), n.mean(), z.mean()])
+    (ge, gn), *_ = np.linalg.lstsq(np.column_stack([e - c[0], n - c[1]]), z - c[2], rcond=None)
+    normal = np.array([-ge, -gn, 1.0])
+    return c, normal / np.linalg.norm(normal)
+
+
 def dem_map(
     kind: MapKind,
     settings: FilterSettings,
@@ -182,7 +193,7 @@ def dem_map(
 ) -> DenseMap | WindowedMap:
     """A map initialised from the a-priori DEM: the dense filter on the DEM fit over ``box``,
     or the unbounded map whose tiles are fitted from windowed reads of ``dem_file`` (outside
-    the DEM: the plane at the DEM's median height, then the window's own extrapolation)."""
+    the DEM: the DEM's least-squares plane, then the window's own extrapolation)."""
     if kind == "dense":
         surface = SplineSurface.fit_dem(
             dem.east_m, dem.north_m, dem.up_m, cp_per_km, site_box=list(box), smoothing=smoothing
@@ -190,7 +201,7 @@ def dem_map(
         return DenseMap(surface, settings)
     spacing, origin = _lattice(cp_per_km, start_en, origin_en, seed)
     prior = DemPrior(dem_file, spacing, origin, smoothing=smoothing, depth_positive=dem.converted_from_depth)
-    level = float(np.nanmedian(dem.up_m))
+    point, normal = _dem_plane(dem)
 
     def make() -> SplineTerrainMap:
         return SplineTerrainMap(
@@ -199,7 +210,8 @@ def dem_map(
             window_cp,
             settings,
             prior=prior,
-            plane_point=[start_en[0], start_en[1], level],
+            plane_point=point,
+            plane_normal=normal,
             centre_en=start_en,
             seed=seed,
         )

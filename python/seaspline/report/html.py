@@ -70,8 +70,10 @@ def load_result(path: Path) -> LoadedResult:
 
 
 def _grid(surface: SplineSurface, n: int = 80) -> tuple[F64, F64, F64]:
-    g = np.linspace(0, 1, n)
-    uu, vv = np.meshgrid(g, g, indexing="ij")
+    """The surface sampled on an n x n grid over its whole parameter domain (clamped maps use
+    [0, 1]; lattice maps their control-point indices)."""
+    (u0, u1), (v0, v1) = surface.domain
+    uu, vv = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
     p = surface.evaluate(np.column_stack([uu.ravel(), vv.ravel()])).reshape(n, n, 3)
     return p[..., 0], p[..., 1], p[..., 2]
 
