@@ -108,3 +108,17 @@ pub fn grid_args(
     }
     Ok((e, n, z.data))
 }
+
+/// One ping's arguments: transducer `position` (3,), beam `directions` (k, 3), finite, and
+/// `ranges_m` (k,) (NaN allowed: no lock), as the filter and the map take them.
+pub fn ping_args(
+    position: &Bound<'_, PyAny>,
+    directions: &Bound<'_, PyAny>,
+    ranges_m: &Bound<'_, PyAny>,
+) -> PyResult<([f64; 3], Vec<[f64; 3]>, Vec<f64>)> {
+    let p = vec3_arg(position, "position")?;
+    let d = rows(directions, "directions", 3)?;
+    require_finite(&d.data, "directions", 3)?;
+    let r = vector(ranges_m, "ranges_m")?;
+    Ok((p, as_vec3(&d.data), r))
+}

@@ -9,7 +9,7 @@ use seaspline_core::filter::{prior_state, BeamReport, SplineTerrainFilter};
 use seaspline_core::guidance::SplineCommander;
 
 use crate::config::{config_dict, filter_config};
-use crate::convert::{as_vec3, f64_array, require_finite, rows, vec3_arg, vector};
+use crate::convert::{f64_array, ping_args, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::guidance::{to_py, PyCommand};
 use crate::spline::PySplineSurface;
@@ -133,11 +133,7 @@ impl PyFilter {
         directions: &Bound<'_, PyAny>,
         ranges_m: &Bound<'_, PyAny>,
     ) -> PyResult<PyUpdateReport> {
-        let p = vec3_arg(position, "position")?;
-        let d = rows(directions, "directions", 3)?;
-        require_finite(&d.data, "directions", 3)?;
-        let r = vector(ranges_m, "ranges_m")?;
-        let dirs = as_vec3(&d.data);
+        let (p, dirs, r) = ping_args(position, directions, ranges_m)?;
         let pos = p;
         let inner = &mut self.inner;
         let reps = py.detach(|| inner.update(&pos, &dirs, &r)).map_err(error::filter)?;

@@ -15,7 +15,7 @@ use seaspline_core::map::{
 };
 
 use crate::config::{config_dict, filter_config};
-use crate::convert::{as_vec3, f64_array, grid_args, require_finite, rows, vec3_arg, vector};
+use crate::convert::{as_vec3, f64_array, grid_args, ping_args, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::filter::{reports, PyUpdateReport};
 use crate::guidance::{to_py, PyCommand};
@@ -238,11 +238,7 @@ impl PyMap {
         directions: &Bound<'_, PyAny>,
         ranges_m: &Bound<'_, PyAny>,
     ) -> PyResult<PyUpdateReport> {
-        let p = vec3_arg(position, "position")?;
-        let d = rows(directions, "directions", 3)?;
-        require_finite(&d.data, "directions", 3)?;
-        let r = vector(ranges_m, "ranges_m")?;
-        let dirs = as_vec3(&d.data);
+        let (p, dirs, r) = ping_args(position, directions, ranges_m)?;
         let reps = self.inner.update(&p, &dirs, &r).map_err(map_err)?;
         self.take_error()?;
         reports(py, &reps)

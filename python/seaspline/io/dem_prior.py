@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -15,6 +16,32 @@ from seaspline._core import SplineSurface, fit_lattice_heights
 from seaspline.io.dem import read_dem_window
 
 F64 = NDArray[np.float64]
+
+
+class LatticeBlock(NamedTuple):
+    """Lattice indices ``ii``, ``jj`` (n,) of requested points and their bounding block: first
+    index (i0, j0) and size (ni, nj)."""
+
+    ii: NDArray[np.int64]
+    jj: NDArray[np.int64]
+    i0: int
+    j0: int
+    ni: int
+    nj: int
+
+
+def lattice_block(
+    east_m: ArrayLike, north_m: ArrayLike, spacing_m: float, origin_en: tuple[float, float]
+) -> LatticeBlock:
+    """The lattice points at ``east_m``, ``north_m`` (n,), m, as indices and their block."""
+    e = np.asarray(east_m, dtype=float)
+    n = np.asarray(north_m, dtype=float)
+    ii = np.rint((e - origin_en[0]) / spacing_m).astype(np.int64)
+    jj = np.rint((n - origin_en[1]) / spacing_m).astype(np.int64)
+    if ii.size == 0:
+        return LatticeBlock(ii, jj, 0, 0, 0, 0)
+    i0, j0 = int(ii.min()), int(jj.min())
+    return LatticeBlock(ii, jj, i0, j0, int(ii.max()) - i0 + 1, int(jj.max()) - j0 + 1)
 
 
 class DemPrior:
@@ -49,16 +76,12 @@ class DemPrior:
     def __call__(self, east_m: ArrayLike, north_m: ArrayLike) -> F64:
         """Prior heights (n,), m, of the lattice control points at ``east_m``, ``north_m``
         (n,), m; NaN where the DEM has no data."""
-        e = np.asarray(east_m, dtype=float)
-        n = np.asarray(north_m, dtype=float)
-        out = np.full(e.shape, np.nan)
-        if e.size == 0:
+        block = lattice_block(east_m, north_m, self.spacing_m, self.origin_en)
+        out = np.full(block.ii.shape, np.nan)
+        if block.ii.size == 0:
             return out
         h = self.spacing_m
-        ii = np.rint((e - self.origin_en[0]) / h).astype(np.int64)
-        jj = np.rint((n - self.origin_en[1]) / h).astype(np.int64)
-        i0, j0 = int(ii.min()), int(jj.min())
-        ni, nj = int(ii.max()) - i0 + 1, int(jj.max()) - j0 + 1
+        ii, jj, i0, j0, ni, nj = block
         pad = (self.margin_cp + 3) * h
         box = (
             self.origin_en[0] + i0 * h - pad,
@@ -111,16 +134,12 @@ class SurfacePrior:
 
     def __call__(self, east_m: ArrayLike, north_m: ArrayLike) -> F64:
         """Prior heights (n,), m, at the lattice points ``east_m``, ``north_m`` (n,), m."""
-        e = np.asarray(east_m, dtype=float)
-        n = np.asarray(north_m, dtype=float)
-        out = np.full(e.shape, np.nan)
-        if e.size == 0:
+        block = lattice_block(east_m, north_m, self.spacing_m, self.origin_en)
+        out = np.full(block.ii.shape, np.nan)
+        if block.ii.size == 0:
             return out
         h = self.spacing_m
-        ii = np.rint((e - self.origin_en[0]) / h).astype(np.int64)
-        jj = np.rint((n - self.origin_en[1]) / h).astype(np.int64)
-        i0, j0 = int(ii.min()), int(jj.min())
-        ni, nj = int(ii.max()) - i0 + 1, int(jj.max()) - j0 + 1
+        ii, jj, i0, j0, ni, nj = block
         pad = (self.margin_cp + 3) * h
         xs = np.arange(self.origin_en[0] + i0 * h - pad, self.origin_en[0] + (i0 + ni - 1) * h + pad, h / 4)
         ys = np.arange(self.origin_en[1] + j0 * h - pad, self.origin_en[1] + (j0 + nj - 1) * h + pad, h / 4)

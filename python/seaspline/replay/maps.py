@@ -57,37 +57,44 @@ class TerrainEstimator(Protocol):
         ...
 
 
-class DenseMap:
-    """The dense filter over a site box (its surface is the whole map)."""
+class _Delegating:
+    """The calls both estimators answer the same way, passed to the wrapped core object."""
 
-    def __init__(self, surface: SplineSurface, settings: FilterSettings) -> None:
-        self.filter = SplineTerrainFilter(surface, settings)
-        self.initial = surface
+    core: SplineTerrainFilter | SplineTerrainMap
 
     def predict(self, dt_s: float) -> None:
-        self.filter.predict(dt_s)
+        self.core.predict(dt_s)
 
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
-        return self.filter.update(position, directions, ranges_m)
+        return self.core.update(position, directions, ranges_m)
 
     def command(
         self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
     ) -> Command:
-        return self.filter.command(position, vehicle_heading_deg, min_slope_deg)
+        return self.core.command(position, vehicle_heading_deg, min_slope_deg)
 
     @property
     def stats(self) -> dict[str, int]:
-        return self.filter.stats
+        return self.core.stats
 
     @property
     def bias(self) -> F64:
-        return self.filter.bias
+        return self.core.bias
 
     def state(self) -> F64:
-        return self.filter.state()
+        return self.core.state()
 
     def covariance(self) -> F64:
-        return self.filter.covariance()
+        return self.core.covariance()
+
+
+class DenseMap(_Delegating):
+    """The dense filter over a site box (its surface is the whole map)."""
+
+    def __init__(self, surface: SplineSurface, settings: FilterSettings) -> None:
+        self.filter = SplineTerrainFilter(surface, settings)
+        self.core = self.filter
+        self.initial = surface
 
     @property
     def local_surface(self) -> SplineSurface:
@@ -97,38 +104,14 @@ class DenseMap:
         return self.filter.surface
 
 
-class WindowedMap:
-    """The unbounded map; ``make_prior()`` rebuilds its initialisation for the result's
-    initial surface."""
+class WindowedMap(_Delegating):
+    """The unbounded map; ``make()`` rebuilds it as initialised, for the result's initial
+    surface."""
 
     def __init__(self, make: _MapFactory) -> None:
         self.make = make
         self.map = make()
-
-    def predict(self, dt_s: float) -> None:
-        self.map.predict(dt_s)
-
-    def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
-        return self.map.update(position, directions, ranges_m)
-
-    def command(
-        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
-    ) -> Command:
-        return self.map.command(position, vehicle_heading_deg, min_slope_deg)
-
-    @property
-    def stats(self) -> dict[str, int]:
-        return self.map.stats
-
-    @property
-    def bias(self) -> F64:
-        return self.map.bias
-
-    def state(self) -> F64:
-        return self.map.state()
-
-    def covariance(self) -> F64:
-        return self.map.covariance()
+        self.core = self.map
 
     @property
     def local_surface(self) -> SplineSurface:
