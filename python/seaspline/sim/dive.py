@@ -8,6 +8,7 @@ import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,6 +54,14 @@ class SimConfig:
     dem_noise_m: float = 0.1
     beams: tuple[Beam, ...] = tuple(Beam(a, 30.0) for a in (45.0, 135.0, 225.0, 315.0))
     offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.3)
+    #: The route (east, north), m, in place of the site's waypoints (or, with a terrain
+    #: file, the built-in layout over its extent); flown at ``speed_m_s``, back along itself
+    #: if ``duration_s`` outlasts it.
+    waypoints: tuple[tuple[float, float], ...] | None = None
+    #: "pilot": an ROV pilot turns the vehicle roughly uphill where the slope exceeds 3 deg
+    #: (else along the track); "track": the vehicle faces its direction of travel, as an AUV
+    #: does. Either way lagged by ``pilot_lag_s``, with ``pilot_error_deg`` of slow error.
+    heading_mode: Literal["pilot", "track"] = "pilot"
 
 
 def _track(waypoints: list[tuple[float, float]], t_s: F64, speed: float) -> tuple[F64, F64]:
@@ -99,6 +108,7 @@ def simulate_dive(
 
     ``terrain_file`` replaces the site's procedural terrain with any DEM (refined
     bicubically to ``cfg.grid_spacing_m``); the site then only names the run.
+    ``cfg.waypoints``, when given, replaces the route.
     """
     report = progress or (lambda stage, frac: None)
     rng = np.random.default_rng(cfg.seed)
@@ -119,6 +129,8 @@ def simulate_dive(
         extent, waypoints = site.extent_m, list(site.waypoints)
         terrain = procedural_terrain(site.name, extent, cfg.grid_spacing_m, rng)
         dem_res = site.dem_resolution_m
+    if cfg.waypoints is not None:
+        waypoints = [(float(e), float(n)) for e, n in cfg.waypoints]
     report("vehicle", 0.3)
     dt = 1.0 / cfg.rate_hz
     t = np.arange(0.0, cfg.duration_s, dt)
@@ -136,7 +148,7 @@ def simulate_dive(
     uphill = np.unwrap(np.radians(heading_from_vector(grad[:, 0], grad[:, 1])))
     slope = np.degrees(np.arctan(np.hypot(grad[:, 0], grad[:, 1])))
     travel_hdg = np.unwrap(np.radians(heading_from_vector(travel[:, 0], travel[:, 1])))
-    target = np.where(slope > 3.0, uphill, travel_hdg)
+    target = np.where(slope > 3.0, uphill, travel_hdg) if cfg.heading_mode == "pilot" else travel_hdg
     pilot = _lowpass(np.unwrap(target), dt, cfg.pilot_lag_s)
     pilot += np.radians(_ar1(n, cfg.pilot_error_deg, 30 * cfg.rate_hz, rng))
     heading_true = np.degrees(pilot) % 360.0

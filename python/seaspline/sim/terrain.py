@@ -1,6 +1,10 @@
 """Truth terrain on a fine grid: large-scale shape (procedural per site, or a user DEM
 refined bicubically) plus local relief (a dense field of small rocks, scattered boulders and
-sediment roughness), so DVL-local normals are noisy as in paper fig. 1."""
+sediment roughness), so DVL-local normals are noisy as in paper fig. 1.
+
+:func:`synthetic_bathymetry` makes survey-scale DEMs (kilometres at 0.5-1 m) that are
+statistically like real seafloor (a von Karman spectrum over a regional slope and ridges),
+to simulate over with ``seaspline simulate --terrain FILE``."""
 
 from __future__ import annotations
 
@@ -151,3 +155,116 @@ def terrain_from_dem(dem: Dem, spacing_m: float, rng: np.random.Generator) -> Te
     nf = np.arange(n[0], n[-1] + spacing_m / 2, spacing_m)
     smooth = spline(nf, ef)
     return Terrain(ef, nf, add_relief(smooth, spacing_m, rng), smooth)
+
+
+# --- Synthetic bathymetry: statistically like a real multibeam DEM --------------------------
+
+#: 1-D profile spectral exponent of seafloor relief (docstring of :func:`synthetic_bathymetry`).
+SEAFLOOR_BETA = 2.5
+
+
+@dataclass(frozen=True)
+class Ridge:
+    """A straight ridge (negative ``height_m``: a trough) with a Gaussian cross-section:
+    crest through ``at_en`` (east, north), m, striking ``strike_deg`` (compass, deg),
+    ``width_m`` the cross-section's sigma."""
+
+    at_en: tuple[float, float]
+    strike_deg: float
+    height_m: float
+    width_m: float
+
+    def height(self, ee: F64, nn: F64) -> F64:
+        s = np.radians(self.strike_deg)
+        # Distance across the strike (the strike's unit vector is (sin s, cos s) in (e, n)).
+        d = (ee - self.at_en[0]) * np.cos(s) - (nn - self.at_en[1]) * np.sin(s)
+        return np.asarray(self.height_m * np.exp(-0.5 * (d / self.width_m) ** 2))
+
+
+def spectral_field(
+    shape: tuple[int, int],
+    spacing_m: float,
+    rng: np.random.Generator,
+    beta: float = SEAFLOOR_BETA,
+    corner_wavelength_m: float = 400.0,
+) -> F64:
+    """A zero-mean, unit-RMS Gaussian random field (ny, nx) on a grid of ``spacing_m`` whose
+    isotropic 2-D power spectrum is the von Karman form
+    ``P(k) ~ (k0^2 + k^2)^-((beta + 1) / 2)``, ``k0 = 2 pi / corner_wavelength_m``: a
+    power law ``k^-(beta + 1)`` (1-D profiles ``k^-beta``) at wavelengths shorter than the
+    corner, flat (white) at longer ones. White noise shaped in the Fourier domain, on a grid
+    padded by half a corner wavelength a side (capped at 512 cells) so the FFT's periodicity
+    does not tie opposite edges together."""
+    from scipy import fft
+
+    ny, nx = shape
+    pad = min(512, int(np.ceil(0.5 * corner_wavelength_m / spacing_m)))
+    py, px = fft.next_fast_len(ny + 2 * pad), fft.next_fast_len(nx + 2 * pad)
+    ky = 2 * np.pi * fft.fftfreq(py, spacing_m)
+    kx = 2 * np.pi * fft.rfftfreq(px, spacing_m)
+    k0 = 2 * np.pi / corner_wavelength_m
+    amp = (k0**2 + ky[:, None] ** 2 + kx[None, :] ** 2) ** (-(beta + 1.0) / 4.0)
+    amp[0, 0] = 0.0
+    spec = fft.rfft2(rng.standard_normal((py, px)), workers=-1)
+    spec *= amp
+    z = fft.irfft2(spec, s=(py, px), workers=-1)[pad : pad + ny, pad : pad + nx]
+    z = z - z.mean()
+    return np.asarray(z / max(float(z.std()), 1e-300))
+
+
+def synthetic_bathymetry(
+    extent_m: tuple[float, float, float, float],
+    rng: np.random.Generator,
+    spacing_m: float = 1.0,
+    *,
+    depth_m: float = 120.0,
+    regional_slope: tuple[float, float] = (-0.012, 0.004),
+    ridges: tuple[Ridge, ...] | None = None,
+    relief_rms_m: float = 2.5,
+    beta: float = SEAFLOOR_BETA,
+    corner_wavelength_m: float = 400.0,
+    crs: str | None = None,
+) -> Dem:
+    """A bathymetric DEM over ``extent_m`` (e0, n0, e1, n1), m, at ``spacing_m`` (0.5-1 m, as
+    an AUV multibeam survey grids it) that looks like real seafloor statistically. It is
+    what the simulator's long-transect runs use in place of a real DEM: write it with
+    :func:`seaspline.io.dem.write_dem` and simulate over it (``seaspline simulate --terrain
+    FILE``, :func:`terrain_from_dem`).
+
+    Heights (up, m) = ``-depth_m`` at the extent's centre + a regional plane
+    (``regional_slope`` = (dz/de, dz/dn); defaults: 0.7 deg falling to the east) + ridges
+    (default: one 25 m high, sigma 150 m, across the extent's middle, striking 30 deg) + a
+    random relief of ``relief_rms_m`` RMS from :func:`spectral_field`. With the defaults the
+    relief's heights differ by 0.16 / 0.9 / 4 m RMS over 1 / 10 / 100 m (slopes: median 9 deg
+    cell to cell, 3 deg smoothed over 10 m): a moderately rough shelf or upper slope, a choice
+    rather than a measurement.
+
+    The relief's spectrum. Measured seafloor topography is a band-limited fractal: profile
+    (1-D) power spectra fall as a power law ``k^-beta`` with beta about 2-3 over wavelengths
+    from metres to kilometres, flattening beyond a corner wavelength of hundreds of metres
+    to kilometres. Sources: Fox & Hayes (1985), "Quantitative methods for analyzing the
+    roughness of the seafloor", Rev. Geophys. 23(1), 1-48 (profile spectra of ridge-flank
+    and abyssal topography, power laws with exponents about 2-3); Goff & Jordan (1988),
+    "Stochastic modeling of seafloor morphology: inversion of Sea Beam data for second-order
+    statistics", J. Geophys. Res. 93(B11), 13589-13608 (the von Karman model used here, 2-D
+    spectrum ``(1 + k^2 / k0^2)^-(nu + 1)``, Hurst number nu about 0.7-1, i.e. profile
+    exponent 2 nu + 1 about 2.4-3); at centimetre-to-metre scales Jackson & Richardson
+    (2007), "High-Frequency Seafloor Acoustics" (Springer), and the APL-UW high-frequency
+    handbook (APL-UW TR 9407, 1994), whose sediment roughness spectrum ``w2 / k^gamma2``
+    takes gamma2 = 3.25 in 2-D (profile exponent 2.25). The default beta = 2.5 (nu = 0.75)
+    sits in the middle of those ranges; ``tests/sim/test_long_transect.py`` checks that a
+    generated DEM's profile spectrum has that slope. The field is isotropic (real abyssal
+    hills are elongated along the spreading fabric; a transect test does not need that).
+    """
+    e0, n0, e1, n1 = extent_m
+    e = np.arange(e0, e1 + spacing_m / 2, spacing_m)
+    n = np.arange(n0, n1 + spacing_m / 2, spacing_m)
+    ee, nn = np.meshgrid(e, n)
+    ce, cn = 0.5 * (e0 + e1), 0.5 * (n0 + n1)
+    if ridges is None:
+        ridges = (Ridge((ce, cn), 30.0, 25.0, 150.0),)
+    z = -depth_m + regional_slope[0] * (ee - ce) + regional_slope[1] * (nn - cn)
+    for ridge in ridges:
+        z += ridge.height(ee, nn)
+    z += relief_rms_m * spectral_field(z.shape, spacing_m, rng, beta, corner_wavelength_m)
+    return Dem(e, n, np.asarray(z), crs)
