@@ -145,12 +145,8 @@ def test_the_dem_initialised_map_commands_the_transect(dive: Dive, dem_init: Run
     assert dem_init.stats["map_hits_outside_window"] == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEM init: the bias B runs away along the track (about -30 m east after 5 km; the "
-    "dense filter does the same, -15 m over the first 500 m) and the window is placed by the "
-    "navigated position's lattice coordinates, not by where the vehicle is on the effective "
-    "surface P + B, so the vehicle's foot reaches the window's edge (off map on ~1% of pings)",
-)
+# The bias runs away along this track (tens of metres east over 5 km; the dense filter drifts
+# the same way): the window follows the vehicle's place on the effective surface P + B, so the
+# drift cannot walk the vehicle off the window's edge.
 def test_no_ping_of_the_dem_initialised_map_is_off_map(dem_init: RunResult) -> None:
     assert not _off_map(dem_init).any()

@@ -253,6 +253,15 @@ impl SplineTerrainMap {
         Ok(self.filter.predict(dt_s)?)
     }
 
+    /// Lattice coordinates of the map point under a navigation-frame point: the effective
+    /// surface is P + B, so the control points near navigated (east, north) are those of
+    /// (east, north) - B in the map's own frame (B can grow to tens of metres on a long
+    /// dead-reckoned track).
+    fn map_lattice(&self, east_m: f64, north_m: f64) -> [f64; 2] {
+        let b = self.filter.bias();
+        self.lattice.to_lattice(east_m - b[0], north_m - b[1])
+    }
+
     /// True when lattice coordinates (fi, fj) lie in the window's inner part: within W / 4 of
     /// its centre.
     fn near_centre(&self, fi: f64, fj: f64) -> bool {
@@ -272,10 +281,10 @@ impl SplineTerrainMap {
     /// Move the window so that `position` is at its centre when it, or any of `hits`, is
     /// outside the window's safe region. Returns whether it moved.
     fn follow(&mut self, position: &Vec3, hits: &[Vec3]) -> Result<bool, MapError> {
-        let [fi, fj] = self.lattice.to_lattice(position[0], position[1]);
+        let [fi, fj] = self.map_lattice(position[0], position[1]);
         let hits_in = |m: &Self| {
             hits.iter().all(|h| {
-                let [hi, hj] = m.lattice.to_lattice(h[0], h[1]);
+                let [hi, hj] = m.map_lattice(h[0], h[1]);
                 m.inside_domain(hi, hj)
             })
         };
@@ -291,7 +300,7 @@ impl SplineTerrainMap {
             let out = hits
                 .iter()
                 .filter(|h| {
-                    let [hi, hj] = self.lattice.to_lattice(h[0], h[1]);
+                    let [hi, hj] = self.map_lattice(h[0], h[1]);
                     !self.inside_domain(hi, hj)
                 })
                 .count();
@@ -392,7 +401,7 @@ impl SplineTerrainMap {
     /// inside the window's domain, else from the tiles (their marginal variances, the bias
     /// variance added). NaN where no tile exists.
     pub fn height(&self, east_m: f64, north_m: f64) -> (f64, f64) {
-        let [fi, fj] = self.lattice.to_lattice(east_m, north_m);
+        let [fi, fj] = self.map_lattice(east_m, north_m);
         if !(fi.is_finite() && fj.is_finite()) {
             return (f64::NAN, f64::NAN);
         }
