@@ -16,6 +16,11 @@
 //! low-rank terms), so a ping streams the covariance once. M M^T is evaluated in the same
 //! order for (i, j) and (j, i), so the covariance stays exactly symmetric. Nothing is
 //! allocated per update once the scratch has grown to the ping's beam count.
+//!
+//! The O(N^2) loops (gain columns, downdate) apply up to four rank-one terms per sweep over a
+//! row and run in AVX-512 or AVX2 where the CPU has it (`sweep`); each entry still takes its
+//! terms one after the other, so the results are bit-identical to one term per sweep on any
+//! CPU.
 
 use super::relock::rejected_agree;
 use super::{BeamReport, BeamStatus, FilterError, MeasurementModel, SplineTerrainFilter};
@@ -23,16 +28,6 @@ use crate::geom::{dot, Vec3};
 use crate::spline::project::{project_cold, project_from};
 
 impl SplineTerrainFilter {
-    /// Covariance row `r` with the pending (not yet applied) downdates subtracted, into `out`.
-    #[inline]
-    fn add_row(&self, r: usize, weight: f64, out: &mut [f64]) {
-        let n = self.n;
-        let row = &self.cov[r * n..(r + 1) * n];
-        for (o, &c) in out.iter_mut().zip(row) {
-            *o += weight * c;
-        }
-    }
-
     /// Measurement update with one ping: `position` (3,) is the DVL transducer's world
     /// position, `directions` the beams' world-frame unit vectors, `ranges_m` the slant
     /// ranges (NaN, <= 0 or > max_range_m: skipped). Beams are processed in index order,
@@ -186,19 +181,18 @@ impl SplineTerrainFilter {
             }
             let col = &mut pht[c * n..(c + 1) * n];
             col.iter_mut().for_each(|v| *v = 0.0);
-            for &(r, w) in pairs.iter() {
-                self.add_row(r, w, col);
-            }
-            // Pending low-rank downdates: col -= sum_q M_q (M_q . h).
-            for q in 0..self.n_pending {
-                let mq = &self.pending[q * n..(q + 1) * n];
+            // col = sum over pairs of w * (covariance row r), in pair order.
+            let cov = &self.cov;
+            let terms = pairs.iter().map(|&(r, w)| (w, &cov[r * n..(r + 1) * n]));
+            axpy_terms(col, terms, false);
+            // Pending low-rank downdates: col -= sum_q M_q (M_q . h), in q order.
+            let pending = &self.pending;
+            let terms = (0..self.n_pending).filter_map(|q| {
+                let mq = &pending[q * n..(q + 1) * n];
                 let hm: f64 = pairs.iter().map(|&(r, w)| w * mq[r]).sum();
-                if hm != 0.0 {
-                    for (o, &v) in col.iter_mut().zip(mq) {
-                        *o -= hm * v;
-                    }
-                }
-            }
+                (hm != 0.0).then_some((hm, mq))
+            });
+            axpy_terms(col, terms, true);
             // S row c: H_c . PHt[:, c2] for c2 <= c, plus noise.
             y[c] = match self.config.model {
                 MeasurementModel::Point => innov[c],
@@ -295,6 +289,10 @@ impl SplineTerrainFilter {
     }
 
     /// Apply the pending rank-k downdate P -= sum_q M_q M_q^T in one pass over P.
+    ///
+    /// Row i subtracts M_q[i] M_q for every q with M_q[i] != 0, in q order; the terms of
+    /// up to four q are applied in one sweep over the row (the same roundings as one sweep
+    /// per q, since each entry still subtracts its products one after the other).
     pub(super) fn apply_pending(&mut self) {
         let n = self.n;
         let k = self.n_pending;
@@ -304,21 +302,106 @@ impl SplineTerrainFilter {
         let pending = &self.pending[..k * n];
         for i in 0..n {
             let row = &mut self.cov[i * n..(i + 1) * n];
-            for q in 0..k {
+            let terms = (0..k).filter_map(|q| {
                 let mq = &pending[q * n..(q + 1) * n];
                 let a = mq[i];
-                if a != 0.0 {
-                    for (o, &v) in row.iter_mut().zip(mq) {
-                        *o -= a * v;
-                    }
-                }
-            }
+                (a != 0.0).then_some((a, mq))
+            });
+            axpy_terms(row, terms, true);
             if row[i] < self.floor[i] {
                 row[i] = self.floor[i];
                 self.stats.diagonal_floored += 1;
             }
         }
         self.n_pending = 0;
+    }
+}
+
+/// `out[j] += w_t * x_t[j]` (or `-=` with `subtract`) for every term (w_t, x_t), in order.
+/// Up to four terms share one sweep over `out`; each entry still adds its products one after
+/// the other in term order, so the result is bit-identical to one sweep per term.
+#[inline]
+fn axpy_terms<'a>(out: &mut [f64], terms: impl Iterator<Item = (f64, &'a [f64])>, subtract: bool) {
+    let mut w = [0.0f64; 4];
+    let mut x: [&[f64]; 4] = [&[]; 4];
+    let mut k = 0;
+    for (wt, xt) in terms {
+        w[k] = wt;
+        x[k] = xt;
+        k += 1;
+        if k == 4 {
+            sweep(out, &w, &x, 4, subtract);
+            k = 0;
+        }
+    }
+    if k > 0 {
+        sweep(out, &w, &x, k, subtract);
+    }
+}
+
+/// One sweep of [`axpy_terms`] with the first `k` (1..=4) terms, in the widest SIMD the
+/// CPU has. Only element-wise multiplies and adds are vectorised (lane j is entry j) and Rust
+/// never fuses them into FMAs, so every instruction set gives the same bits.
+#[inline]
+fn sweep(out: &mut [f64], w: &[f64; 4], x: &[&[f64]; 4], k: usize, subtract: bool) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked just above).
+            unsafe { sweep_avx512(out, w, x, k, subtract) };
+            return;
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            unsafe { sweep_avx2(out, w, x, k, subtract) };
+            return;
+        }
+    }
+    sweep_generic(out, w, x, k, subtract);
+}
+
+/// [`sweep_generic`] compiled for AVX-512F (8 lanes).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn sweep_avx512(out: &mut [f64], w: &[f64; 4], x: &[&[f64]; 4], k: usize, subtract: bool) {
+    sweep_generic(out, w, x, k, subtract);
+}
+
+/// [`sweep_generic`] compiled for AVX2 (4 lanes; the baseline x86-64 build has SSE2's 2).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sweep_avx2(out: &mut [f64], w: &[f64; 4], x: &[&[f64]; 4], k: usize, subtract: bool) {
+    sweep_generic(out, w, x, k, subtract);
+}
+
+#[inline(always)]
+fn sweep_generic(out: &mut [f64], w: &[f64; 4], x: &[&[f64]; 4], k: usize, subtract: bool) {
+    match (k, subtract) {
+        (1, false) => sweep_k::<1, false>(out, w, x),
+        (2, false) => sweep_k::<2, false>(out, w, x),
+        (3, false) => sweep_k::<3, false>(out, w, x),
+        (_, false) => sweep_k::<4, false>(out, w, x),
+        (1, true) => sweep_k::<1, true>(out, w, x),
+        (2, true) => sweep_k::<2, true>(out, w, x),
+        (3, true) => sweep_k::<3, true>(out, w, x),
+        (_, true) => sweep_k::<4, true>(out, w, x),
+    }
+}
+
+#[inline(always)]
+fn sweep_k<const K: usize, const SUB: bool>(out: &mut [f64], w: &[f64; 4], x: &[&[f64]; 4]) {
+    let n = out.len();
+    let x: [&[f64]; K] = std::array::from_fn(|t| &x[t][..n]);
+    for j in 0..n {
+        let mut o = out[j];
+        for t in 0..K {
+            if SUB {
+                o -= w[t] * x[t][j];
+            } else {
+                o += w[t] * x[t][j];
+            }
+        }
+        out[j] = o;
     }
 }
 
@@ -355,6 +438,112 @@ mod tests {
                     assert_eq!(c[i * n + j], c[j * n + i]);
                 }
             }
+        }
+    }
+
+    /// Deterministic values in [-1, 1) with exact zeros of both signs mixed in.
+    fn values(seed: &mut u64, n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let r = (*seed >> 11) as f64 / (1u64 << 53) as f64;
+                match (*seed >> 3) % 11 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => 2.0 * r - 1.0,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn fused_sweeps_equal_one_sweep_per_term_bit_for_bit() {
+        let mut seed = 3;
+        for n in [0, 1, 5, 7, 8, 15, 16, 17, 31, 303] {
+            for k in 1..=4 {
+                for subtract in [false, true] {
+                    let w = values(&mut seed, 4);
+                    let xs: Vec<Vec<f64>> = (0..4).map(|_| values(&mut seed, n)).collect();
+                    let x: [&[f64]; 4] = std::array::from_fn(|t| xs[t].as_slice());
+                    let out0 = values(&mut seed, n);
+                    let mut want = out0.clone();
+                    for t in 0..k {
+                        for (o, &v) in want.iter_mut().zip(&xs[t]) {
+                            if subtract {
+                                *o -= w[t] * v;
+                            } else {
+                                *o += w[t] * v;
+                            }
+                        }
+                    }
+                    let wa: [f64; 4] = std::array::from_fn(|t| w[t]);
+                    let mut got: Vec<Vec<f64>> = vec![out0.clone(); 4];
+                    super::sweep(&mut got[0], &wa, &x, k, subtract);
+                    super::sweep_generic(&mut got[1], &wa, &x, k, subtract);
+                    #[cfg(target_arch = "x86_64")]
+                    {
+                        if std::arch::is_x86_feature_detected!("avx2") {
+                            unsafe { super::sweep_avx2(&mut got[2], &wa, &x, k, subtract) };
+                        } else {
+                            got[2] = want.clone();
+                        }
+                        if std::arch::is_x86_feature_detected!("avx512f") {
+                            unsafe { super::sweep_avx512(&mut got[3], &wa, &x, k, subtract) };
+                        } else {
+                            got[3] = want.clone();
+                        }
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
+                    {
+                        got[2] = want.clone();
+                        got[3] = want.clone();
+                    }
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    for g in &got {
+                        assert_eq!(bits(g), bits(&want), "n={n} k={k} subtract={subtract}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn downdate_equals_one_pass_per_column_bit_for_bit() {
+        // Pending columns with exact zeros (rows they skip) and a covariance that is not
+        // symmetric, against the one-column-at-a-time reference; 6 columns = one 4-term
+        // sweep and one 2-term sweep per row.
+        let mut f = filter(MeasurementModel::Point);
+        let n = f.n;
+        let mut seed = 11;
+        for k in [1, 3, 4, 6] {
+            f.cov = values(&mut seed, n * n);
+            for i in 0..n {
+                f.cov[i * n + i] = 1.0 + f.cov[i * n + i].abs();
+            }
+            f.pending = values(&mut seed, k * n);
+            f.n_pending = k;
+            let mut want = f.cov.clone();
+            let mut floored = f.stats.diagonal_floored;
+            for i in 0..n {
+                for q in 0..k {
+                    let mq = &f.pending[q * n..(q + 1) * n];
+                    let a = mq[i];
+                    if a != 0.0 {
+                        for (o, &v) in want[i * n..(i + 1) * n].iter_mut().zip(mq) {
+                            *o -= a * v;
+                        }
+                    }
+                }
+                if want[i * n + i] < f.floor[i] {
+                    want[i * n + i] = f.floor[i];
+                    floored += 1;
+                }
+            }
+            f.apply_pending();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&f.cov), bits(&want), "k={k}");
+            assert_eq!(f.stats.diagonal_floored, floored);
+            assert_eq!(f.n_pending, 0);
         }
     }
 

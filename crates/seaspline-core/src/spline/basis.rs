@@ -125,7 +125,9 @@ pub struct AxisBasis {
     degree: usize,
     n_ctrl: usize,
     knots: Vec<f64>,
-    /// Per span index s - degree: left knot, 1 / width, coefficients [function][power].
+    /// Per span index s - degree: left knot, 1 / width, coefficients [power][function]
+    /// (the p + 1 functions of one power side by side, so the Horner recurrences of all
+    /// functions run in SIMD lanes).
     t0: Vec<f64>,
     inv_h: Vec<f64>,
     coef: Vec<[[f64; MAX_ORDER]; MAX_ORDER]>,
@@ -153,7 +155,7 @@ impl AxisBasis {
             let mut scale = 1.0; // h^k / k!
             for (order, row) in d.iter().enumerate().take(p + 1) {
                 for j in 0..=p {
-                    coef[k][j][order] = row[j] * scale;
+                    coef[k][order][j] = row[j] * scale;
                 }
                 scale *= h / (order + 1) as f64;
             }
@@ -169,14 +171,22 @@ impl AxisBasis {
     }
 
     /// Span index s with t_s <= u < t_{s+1} (u clamped to the domain).
-    #[inline]
+    #[inline(always)]
     pub fn span(&self, u: f64) -> usize {
         if let Some((start, per)) = self.uniform {
             // A float-to-int cast truncates toward zero and saturates (NaN -> 0), so for the
             // clamped-at-zero value it is floor without the libm call baseline x86-64 makes.
-            let k = ((u - start) * per).max(0.0) as usize;
+            // Through i64 (one instruction on x86-64; usize has no direct conversion there):
+            // the value is >= 0, and above i64::MAX both casts clamp to the last span below.
+            let k = ((u - start) * per).max(0.0) as i64 as usize;
             return self.degree + k.min(self.n_ctrl - self.degree - 1);
         }
+        self.search_span(u)
+    }
+
+    /// [`find_span`] for non-uniform knots (kept out of line so the uniform case inlines).
+    #[inline(never)]
+    fn search_span(&self, u: f64) -> usize {
         find_span(&self.knots, self.degree, self.n_ctrl, u)
     }
 
@@ -193,7 +203,11 @@ impl AxisBasis {
         }
     }
 
-    /// [`Self::eval`] for a compile-time degree (the loops unroll).
+    /// [`Self::eval`] for a compile-time degree (the loops unroll). Rows of `out` above
+    /// `n_der` are zeroed.
+    ///
+    /// The Horner recurrences run over all p + 1 functions at once (lane j is function j),
+    /// each lane with the same operations in the same order as a scalar recurrence.
     #[inline(always)]
     pub fn eval_p<const P: usize>(&self, u: f64, n_der: usize, out: &mut BasisDers) -> usize {
         let s = self.span(u);
@@ -201,20 +215,85 @@ impl AxisBasis {
         let ih = self.inv_h[k];
         let x = (u - self.t0[k]) * ih;
         let c = &self.coef[k];
-        for j in 0..=P {
-            let cj = &c[j];
-            // Horner for the value and its first two derivatives in x.
-            let (mut f0, mut f1, mut f2) = (cj[P], 0.0, 0.0);
+        let mut f0 = [0.0f64; MAX_ORDER];
+        f0[..=P].copy_from_slice(&c[P][..=P]);
+        if n_der == 0 {
             for m in (0..P).rev() {
-                f2 = f2 * x + 2.0 * f1;
-                f1 = f1 * x + f0;
-                f0 = f0 * x + cj[m];
+                for j in 0..=P {
+                    f0[j] = f0[j] * x + c[m][j];
+                }
             }
-            out[0][j] = f0;
-            out[1][j] = f1 * ih;
-            out[2][j] = f2 * ih * ih;
+            out[0][..=P].copy_from_slice(&f0[..=P]);
+            out[1][..=P].fill(0.0);
+            out[2][..=P].fill(0.0);
+            return s;
         }
-        let _ = n_der;
+        // Value and its first two derivatives in x.
+        let mut f1 = [0.0f64; MAX_ORDER];
+        let mut f2 = [0.0f64; MAX_ORDER];
+        for m in (0..P).rev() {
+            for j in 0..=P {
+                f2[j] = f2[j] * x + 2.0 * f1[j];
+                f1[j] = f1[j] * x + f0[j];
+                f0[j] = f0[j] * x + c[m][j];
+            }
+        }
+        for j in 0..=P {
+            out[0][j] = f0[j];
+            out[1][j] = f1[j] * ih;
+            out[2][j] = if n_der >= 2 { f2[j] * ih * ih } else { 0.0 };
+        }
+        s
+    }
+
+    /// [`Self::eval_p`] for P <= 3 with AVX2: the p + 1 functions are the lanes of one
+    /// 4-lane vector (lanes above p carry zero coefficients). Every lane does exactly the
+    /// scalar recurrence's multiplies and adds in the same order, so the result is
+    /// bit-identical; rows of `out` above `n_der` are zeroed.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn eval_p_avx2<const P: usize>(&self, u: f64, n_der: usize, out: &mut BasisDers) -> usize {
+        use std::arch::x86_64::*;
+        const { assert!(P <= 3) };
+        let s = self.span(u);
+        let k = s - P;
+        let ih = self.inv_h[k];
+        let x = (u - self.t0[k]) * ih;
+        let c = &self.coef[k];
+        // SAFETY (all loads/stores): each row of `c` and `out` holds MAX_ORDER >= 4 values.
+        let load = |m: usize| unsafe { _mm256_loadu_pd(c[m].as_ptr()) };
+        let xv = _mm256_set1_pd(x);
+        let mut f0 = load(P);
+        if n_der == 0 {
+            for m in (0..P).rev() {
+                f0 = _mm256_add_pd(_mm256_mul_pd(f0, xv), load(m));
+            }
+            unsafe {
+                _mm256_storeu_pd(out[0].as_mut_ptr(), f0);
+                _mm256_storeu_pd(out[1].as_mut_ptr(), _mm256_setzero_pd());
+                _mm256_storeu_pd(out[2].as_mut_ptr(), _mm256_setzero_pd());
+            }
+            return s;
+        }
+        let two = _mm256_set1_pd(2.0);
+        let mut f1 = _mm256_setzero_pd();
+        let mut f2 = _mm256_setzero_pd();
+        for m in (0..P).rev() {
+            f2 = _mm256_add_pd(_mm256_mul_pd(f2, xv), _mm256_mul_pd(two, f1));
+            f1 = _mm256_add_pd(_mm256_mul_pd(f1, xv), f0);
+            f0 = _mm256_add_pd(_mm256_mul_pd(f0, xv), load(m));
+        }
+        let ihv = _mm256_set1_pd(ih);
+        let d2 = if n_der >= 2 { _mm256_mul_pd(_mm256_mul_pd(f2, ihv), ihv) } else { _mm256_setzero_pd() };
+        unsafe {
+            _mm256_storeu_pd(out[0].as_mut_ptr(), f0);
+            _mm256_storeu_pd(out[1].as_mut_ptr(), _mm256_mul_pd(f1, ihv));
+            _mm256_storeu_pd(out[2].as_mut_ptr(), d2);
+        }
         s
     }
 
@@ -286,6 +365,80 @@ mod tests {
                             let tol = 1e-11 * (1.0 + want[d][j].abs()) * (n as f64).powi(d as i32);
                             assert!((got[d][j] - want[d][j]).abs() < tol, "p={p} u={u} d={d} j={j}");
                         }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The per-function scalar Horner recurrences (the evaluation before the SIMD layout):
+    /// what every faster path must reproduce bit for bit.
+    fn scalar_horner(axis: &AxisBasis, u: f64) -> (usize, BasisDers) {
+        let p = axis.degree;
+        let s = axis.span(u);
+        let k = s - p;
+        let ih = axis.inv_h[k];
+        let x = (u - axis.t0[k]) * ih;
+        let c = &axis.coef[k];
+        let mut out = [[0.0; MAX_ORDER]; 3];
+        for j in 0..=p {
+            let (mut f0, mut f1, mut f2) = (c[p][j], 0.0, 0.0);
+            for m in (0..p).rev() {
+                f2 = f2 * x + 2.0 * f1;
+                f1 = f1 * x + f0;
+                f0 = f0 * x + c[m][j];
+            }
+            out[0][j] = f0;
+            out[1][j] = f1 * ih;
+            out[2][j] = f2 * ih * ih;
+        }
+        (s, out)
+    }
+
+    fn check_lanes<const P: usize>(axis: &AxisBasis, u: f64) {
+        let (span, want) = scalar_horner(axis, u);
+        let bits = |d: &BasisDers, rows: usize| -> Vec<u64> {
+            d[..rows].iter().flat_map(|r| r[..=P].iter().map(|x| x.to_bits())).collect()
+        };
+        for n_der in 0..=2 {
+            let mut got = [[0.0; MAX_ORDER]; 3];
+            assert_eq!(axis.eval_p::<P>(u, n_der, &mut got), span);
+            assert_eq!(bits(&got, n_der + 1), bits(&want, n_der + 1), "p={P} u={u} n_der={n_der}");
+            #[cfg(target_arch = "x86_64")]
+            if P <= 3 && std::arch::is_x86_feature_detected!("avx2") {
+                let mut lanes = [[0.0; MAX_ORDER]; 3];
+                // SAFETY: AVX2 is available (checked just above).
+                let s = unsafe {
+                    match P {
+                        1 => axis.eval_p_avx2::<1>(u, n_der, &mut lanes),
+                        2 => axis.eval_p_avx2::<2>(u, n_der, &mut lanes),
+                        _ => axis.eval_p_avx2::<3>(u, n_der, &mut lanes),
+                    }
+                };
+                assert_eq!(s, span);
+                assert_eq!(bits(&lanes, 3), bits(&got, 3), "avx2 p={P} u={u} n_der={n_der}");
+            }
+        }
+    }
+
+    #[test]
+    fn simd_layouts_reproduce_the_scalar_recurrences_bit_for_bit() {
+        for p in 1..=MAX_DEGREE {
+            let n = p + 9;
+            let k = clamped_uniform(n, p).unwrap();
+            let mut k2 = k.clone();
+            k2[p + 2] = k2[p + 1];
+            k2[p + 4] += 0.3 * (k2[p + 5] - k2[p + 4]);
+            for knots in [&k, &k2] {
+                let axis = AxisBasis::new(knots, p, n);
+                for i in 0..=997 {
+                    let u = i as f64 / 997.0;
+                    match p {
+                        1 => check_lanes::<1>(&axis, u),
+                        2 => check_lanes::<2>(&axis, u),
+                        3 => check_lanes::<3>(&axis, u),
+                        4 => check_lanes::<4>(&axis, u),
+                        _ => check_lanes::<5>(&axis, u),
                     }
                 }
             }

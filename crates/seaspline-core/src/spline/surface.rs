@@ -78,6 +78,9 @@ pub struct SplineSurface {
     nu: usize,
     nv: usize,
     ctrl: Vec<Vec3>,
+    /// `ctrl` padded to four lanes (x, y, z, 0), so the evaluation's sums over control
+    /// points run the three coordinates side by side in SIMD lanes.
+    ctrl4: Vec<[f64; 4]>,
     basis_u: AxisBasis,
     basis_v: AxisBasis,
 }
@@ -100,7 +103,8 @@ impl SplineSurface {
         check_finite_ctrl(&ctrl, nu)?;
         let basis_u = AxisBasis::new(&knots_u, degree, nu);
         let basis_v = AxisBasis::new(&knots_v, degree, nv);
-        Ok(Self { degree, knots_u, knots_v, nu, nv, ctrl, basis_u, basis_v })
+        let ctrl4 = ctrl.iter().map(pad4).collect();
+        Ok(Self { degree, knots_u, knots_v, nu, nv, ctrl, ctrl4, basis_u, basis_v })
     }
 
     /// Clamped uniform knots on [0, 1] in both directions.
@@ -137,6 +141,9 @@ impl SplineSurface {
         }
         check_finite_ctrl(ctrl, self.nu)?;
         self.ctrl.copy_from_slice(ctrl);
+        for (c4, c) in self.ctrl4.iter_mut().zip(ctrl) {
+            *c4 = pad4(c);
+        }
         Ok(())
     }
 
@@ -163,7 +170,7 @@ impl SplineSurface {
     }
 
     /// Clamp (u, v) into the domain.
-    #[inline]
+    #[inline(always)]
     pub fn clamp_uv(&self, u: f64, v: f64) -> (f64, f64) {
         let (u0, u1) = self.domain_u();
         let (v0, v1) = self.domain_v();
@@ -199,6 +206,30 @@ impl SplineSurface {
     /// Surface point S(u, v), metres. (u, v) is clamped to the domain.
     #[inline]
     pub fn point(&self, u: f64, v: f64) -> Vec3 {
+        #[cfg(target_arch = "x86_64")]
+        if simd::avx2() {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { self.point_avx2(u, v) };
+        }
+        self.point_any(u, v)
+    }
+
+    /// [`Self::point`] compiled for AVX2: the same operations in the same order (Rust
+    /// never fuses a multiply and an add), in wider lanes.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn point_avx2(&self, u: f64, v: f64) -> Vec3 {
+        match self.degree {
+            1 => simd::point::<1>(self, u, v),
+            2 => simd::point::<2>(self, u, v),
+            3 => simd::point::<3>(self, u, v),
+            4 => simd::point::<4>(self, u, v),
+            _ => simd::point::<5>(self, u, v),
+        }
+    }
+
+    #[inline(always)]
+    fn point_any(&self, u: f64, v: f64) -> Vec3 {
         match self.degree {
             1 => self.point_p::<1>(u, v),
             2 => self.point_p::<2>(u, v),
@@ -208,6 +239,8 @@ impl SplineSurface {
         }
     }
 
+    /// For each v-row b: acc = sum_a N_a(u) P_ab (a in order), then S += N_b(v) acc (b in
+    /// order); the three coordinates are lanes of one 4-lane sum.
     #[inline(always)]
     fn point_p<const P: usize>(&self, u: f64, v: f64) -> Vec3 {
         let (u, v) = self.clamp_uv(u, v);
@@ -215,29 +248,45 @@ impl SplineSurface {
         let mut dv = [[0.0; MAX_ORDER]; 3];
         let su = self.basis_u.eval_p::<P>(u, 0, &mut du);
         let sv = self.basis_v.eval_p::<P>(v, 0, &mut dv);
-        let mut out = [0.0; 3];
+        let mut out = [0.0; 4];
         for b in 0..=P {
             let row = (sv - P + b) * self.nu + su - P;
-            let cps = &self.ctrl[row..row + P + 1];
-            let mut acc = [0.0; 3];
+            let cps = &self.ctrl4[row..row + P + 1];
+            let mut acc = [0.0; 4];
             for a in 0..=P {
-                let c = &cps[a];
-                let w = du[0][a];
-                acc[0] += w * c[0];
-                acc[1] += w * c[1];
-                acc[2] += w * c[2];
+                madd(&mut acc, du[0][a], &cps[a]);
             }
-            let w = dv[0][b];
-            out[0] += w * acc[0];
-            out[1] += w * acc[1];
-            out[2] += w * acc[2];
+            madd(&mut out, dv[0][b], &acc);
         }
-        out
+        [out[0], out[1], out[2]]
     }
 
     /// S and its partial derivatives up to second order at (u, v) (clamped to the domain).
     #[inline]
     pub fn derivs(&self, u: f64, v: f64) -> SurfaceDerivs {
+        #[cfg(target_arch = "x86_64")]
+        if simd::avx2() {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { self.derivs_avx2(u, v) };
+        }
+        self.derivs_any(u, v)
+    }
+
+    /// [`Self::derivs`] compiled for AVX2 (same operations, same order, wider lanes).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn derivs_avx2(&self, u: f64, v: f64) -> SurfaceDerivs {
+        match self.degree {
+            1 => simd::derivs::<1>(self, u, v),
+            2 => simd::derivs::<2>(self, u, v),
+            3 => simd::derivs::<3>(self, u, v),
+            4 => simd::derivs::<4>(self, u, v),
+            _ => simd::derivs::<5>(self, u, v),
+        }
+    }
+
+    #[inline(always)]
+    fn derivs_any(&self, u: f64, v: f64) -> SurfaceDerivs {
         match self.degree {
             1 => self.derivs_p::<1>(u, v),
             2 => self.derivs_p::<2>(u, v),
@@ -247,6 +296,9 @@ impl SplineSurface {
         }
     }
 
+    /// The (p+1) x (p+1) block of control points is read once: for each v-row b,
+    /// t[k] = sum_a N_a^(k)(u) P_ab (k = 0..2, a in order), then each derivative
+    /// += N_b^(l)(v) t[k] (b in order). Coordinates are lanes of 4-lane sums.
     #[inline(always)]
     fn derivs_p<const P: usize>(&self, u: f64, v: f64) -> SurfaceDerivs {
         let (u, v) = self.clamp_uv(u, v);
@@ -254,32 +306,35 @@ impl SplineSurface {
         let mut dv = [[0.0; MAX_ORDER]; 3];
         let su = self.basis_u.eval_p::<P>(u, 2, &mut du);
         let sv = self.basis_v.eval_p::<P>(v, 2, &mut dv);
-        // For each v-row b: t[k] = sum_a N_a^(k)(u) P_ab, k = 0..2; then combine with v.
-        let mut out = SurfaceDerivs::default();
+        // s, su, suu, sv, suv, svv
+        let mut out = [[0.0f64; 4]; 6];
         for b in 0..=P {
             let row = (sv - P + b) * self.nu + su - P;
-            let cps = &self.ctrl[row..row + P + 1];
-            let mut t = [[0.0f64; 3]; 3];
+            let cps = &self.ctrl4[row..row + P + 1];
+            let mut t = [[0.0f64; 4]; 3];
             for a in 0..=P {
                 let c = &cps[a];
                 for (k, tk) in t.iter_mut().enumerate() {
-                    let w = du[k][a];
-                    tk[0] += w * c[0];
-                    tk[1] += w * c[1];
-                    tk[2] += w * c[2];
+                    madd(tk, du[k][a], c);
                 }
             }
             let (n0, n1, n2) = (dv[0][b], dv[1][b], dv[2][b]);
-            for d in 0..3 {
-                out.s[d] += n0 * t[0][d];
-                out.su[d] += n0 * t[1][d];
-                out.suu[d] += n0 * t[2][d];
-                out.sv[d] += n1 * t[0][d];
-                out.suv[d] += n1 * t[1][d];
-                out.svv[d] += n2 * t[0][d];
-            }
+            madd(&mut out[0], n0, &t[0]);
+            madd(&mut out[1], n0, &t[1]);
+            madd(&mut out[2], n0, &t[2]);
+            madd(&mut out[3], n1, &t[0]);
+            madd(&mut out[4], n1, &t[1]);
+            madd(&mut out[5], n2, &t[0]);
         }
-        out
+        let v3 = |x: &[f64; 4]| [x[0], x[1], x[2]];
+        SurfaceDerivs {
+            s: v3(&out[0]),
+            su: v3(&out[1]),
+            suu: v3(&out[2]),
+            sv: v3(&out[3]),
+            suv: v3(&out[4]),
+            svv: v3(&out[5]),
+        }
     }
 
     /// Unit normal Su x Sv / |Su x Sv| (paper eq. 14), flipped so its up component is >= 0.
@@ -301,6 +356,124 @@ pub fn normal_from(d: &SurfaceDerivs) -> Option<Vec3> {
     }
     let sign = if n[2] < 0.0 { -1.0 } else { 1.0 };
     Some([sign * n[0] / len, sign * n[1] / len, sign * n[2] / len])
+}
+
+/// `acc += w * x`, lane by lane.
+#[inline(always)]
+fn madd(acc: &mut [f64; 4], w: f64, x: &[f64; 4]) {
+    for d in 0..4 {
+        acc[d] += w * x[d];
+    }
+}
+
+#[inline]
+fn pad4(c: &Vec3) -> [f64; 4] {
+    [c[0], c[1], c[2], 0.0]
+}
+
+/// The evaluation's AVX2 kernels: the three coordinates of a control point are the lanes
+/// of one 4-lane vector (the fourth lane is zero padding), and for p <= 3 the basis's
+/// Horner recurrences run one function per lane. Each lane performs the multiplies and
+/// adds of [`SplineSurface::point_p`] / [`SplineSurface::derivs_p`] in the same order (no
+/// fused multiply-add), so the results are bit-identical to the portable code.
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    use super::{SplineSurface, SurfaceDerivs, MAX_ORDER};
+    use crate::geom::Vec3;
+    use crate::spline::basis::{AxisBasis, BasisDers};
+
+    /// Whether the CPU supports AVX2 (cached by the standard library after the first call).
+    #[inline]
+    pub fn avx2() -> bool {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn basis<const P: usize>(axis: &AxisBasis, t: f64, n_der: usize, out: &mut BasisDers) -> usize {
+        match P {
+            // SAFETY: this function is only compiled for, and called on, AVX2 CPUs.
+            1 => unsafe { axis.eval_p_avx2::<1>(t, n_der, out) },
+            2 => unsafe { axis.eval_p_avx2::<2>(t, n_der, out) },
+            3 => unsafe { axis.eval_p_avx2::<3>(t, n_der, out) },
+            _ => axis.eval_p::<P>(t, n_der, out),
+        }
+    }
+
+    /// acc + w * x (multiply, then add).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn madd(acc: __m256d, w: f64, x: __m256d) -> __m256d {
+        _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(w), x))
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn load(c: &[f64; 4]) -> __m256d {
+        // SAFETY: `c` holds four f64.
+        unsafe { _mm256_loadu_pd(c.as_ptr()) }
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn xyz(v: __m256d) -> Vec3 {
+        let mut a = [0.0f64; 4];
+        // SAFETY: `a` holds four f64.
+        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) };
+        [a[0], a[1], a[2]]
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub fn point<const P: usize>(s: &SplineSurface, u: f64, v: f64) -> Vec3 {
+        let (u, v) = s.clamp_uv(u, v);
+        let mut du = [[0.0; MAX_ORDER]; 3];
+        let mut dv = [[0.0; MAX_ORDER]; 3];
+        let su = basis::<P>(&s.basis_u, u, 0, &mut du);
+        let sv = basis::<P>(&s.basis_v, v, 0, &mut dv);
+        let mut out = _mm256_setzero_pd();
+        for b in 0..=P {
+            let row = (sv - P + b) * s.nu + su - P;
+            let cps = &s.ctrl4[row..row + P + 1];
+            let mut acc = _mm256_setzero_pd();
+            for a in 0..=P {
+                acc = madd(acc, du[0][a], load(&cps[a]));
+            }
+            out = madd(out, dv[0][b], acc);
+        }
+        xyz(out)
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub fn derivs<const P: usize>(s: &SplineSurface, u: f64, v: f64) -> SurfaceDerivs {
+        let (u, v) = s.clamp_uv(u, v);
+        let mut du = [[0.0; MAX_ORDER]; 3];
+        let mut dv = [[0.0; MAX_ORDER]; 3];
+        let su = basis::<P>(&s.basis_u, u, 2, &mut du);
+        let sv = basis::<P>(&s.basis_v, v, 2, &mut dv);
+        let z = _mm256_setzero_pd();
+        let (mut s0, mut s_u, mut s_uu, mut s_v, mut s_uv, mut s_vv) = (z, z, z, z, z, z);
+        for b in 0..=P {
+            let row = (sv - P + b) * s.nu + su - P;
+            let cps = &s.ctrl4[row..row + P + 1];
+            let (mut t0, mut t1, mut t2) = (z, z, z);
+            for a in 0..=P {
+                let c = load(&cps[a]);
+                t0 = madd(t0, du[0][a], c);
+                t1 = madd(t1, du[1][a], c);
+                t2 = madd(t2, du[2][a], c);
+            }
+            let (n0, n1, n2) = (dv[0][b], dv[1][b], dv[2][b]);
+            s0 = madd(s0, n0, t0);
+            s_u = madd(s_u, n0, t1);
+            s_uu = madd(s_uu, n0, t2);
+            s_v = madd(s_v, n1, t0);
+            s_uv = madd(s_uv, n1, t1);
+            s_vv = madd(s_vv, n2, t0);
+        }
+        SurfaceDerivs { s: xyz(s0), su: xyz(s_u), sv: xyz(s_v), suu: xyz(s_uu), suv: xyz(s_uv), svv: xyz(s_vv) }
+    }
 }
 
 fn check_finite_ctrl(ctrl: &[Vec3], nu: usize) -> Result<(), SurfaceError> {
@@ -364,6 +537,94 @@ pub(crate) mod tests {
                 assert!(((du.su[k] - dm.su[k]) / (2.0 * h) - d.suu[k]).abs() < 1e-3);
                 assert!(((dvp.su[k] - dvm.su[k]) / (2.0 * h) - d.suv[k]).abs() < 1e-3);
                 assert!(((dvp.sv[k] - dvm.sv[k]) / (2.0 * h) - d.svv[k]).abs() < 1e-3);
+            }
+        }
+    }
+
+    /// Surface point and derivatives as scalar sums over the stored 3-vectors, coordinate by
+    /// coordinate (the evaluation before the 4-lane layout): the SIMD and portable paths
+    /// must give these bits.
+    fn scalar_derivs(s: &SplineSurface, u: f64, v: f64) -> (Vec3, SurfaceDerivs) {
+        let p = s.degree;
+        let (u, v) = s.clamp_uv(u, v);
+        let mut du = [[0.0; MAX_ORDER]; 3];
+        let mut dv = [[0.0; MAX_ORDER]; 3];
+        let su = s.basis_u.eval(u, 2, &mut du);
+        let sv = s.basis_v.eval(v, 2, &mut dv);
+        let mut pt = [0.0; 3];
+        let mut out = SurfaceDerivs::default();
+        for b in 0..=p {
+            let row = (sv - p + b) * s.nu + su - p;
+            let cps = &s.ctrl[row..row + p + 1];
+            let mut acc = [0.0; 3];
+            let mut t = [[0.0f64; 3]; 3];
+            for a in 0..=p {
+                let c = &cps[a];
+                for d in 0..3 {
+                    acc[d] += du[0][a] * c[d];
+                }
+                for (k, tk) in t.iter_mut().enumerate() {
+                    let w = du[k][a];
+                    tk[0] += w * c[0];
+                    tk[1] += w * c[1];
+                    tk[2] += w * c[2];
+                }
+            }
+            for d in 0..3 {
+                pt[d] += dv[0][b] * acc[d];
+            }
+            let (n0, n1, n2) = (dv[0][b], dv[1][b], dv[2][b]);
+            for d in 0..3 {
+                out.s[d] += n0 * t[0][d];
+                out.su[d] += n0 * t[1][d];
+                out.suu[d] += n0 * t[2][d];
+                out.sv[d] += n1 * t[0][d];
+                out.suv[d] += n1 * t[1][d];
+                out.svv[d] += n2 * t[0][d];
+            }
+        }
+        (pt, out)
+    }
+
+    #[test]
+    fn simd_evaluation_equals_scalar_sums_bit_for_bit() {
+        let mut seed = 5u64;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for degree in 1..=5 {
+            for uniform in [true, false] {
+                let (nu, nv) = (degree + 7, degree + 5);
+                let mut ku = knots::clamped_uniform(nu, degree).unwrap();
+                let kv = knots::clamped_uniform(nv, degree).unwrap();
+                if !uniform {
+                    if degree > 1 {
+                        ku[degree + 2] = ku[degree + 1];
+                    }
+                    ku[degree + 3] += 0.2 * (ku[degree + 4] - ku[degree + 3]);
+                }
+                let ctrl: Vec<Vec3> =
+                    (0..nu * nv).map(|k| [k as f64 + rnd(), 3.0 * rnd() - 1.0, 4e5 * rnd() - 1e3 * k as f64]).collect();
+                let mut s = SplineSurface::new(degree, ku, kv, nu, nv, ctrl.clone()).unwrap();
+                // Control points replaced later (the filter's path) keep the padded copy in step.
+                let moved: Vec<Vec3> = ctrl.iter().map(|c| [c[0] - 0.5, -c[1], 1.5 * c[2]]).collect();
+                for round in 0..2 {
+                    if round == 1 {
+                        s.set_control_points(&moved).unwrap();
+                    }
+                    let mut uvs: Vec<(f64, f64)> = (0..400).map(|_| (rnd(), rnd())).collect();
+                    uvs.extend([(0.0, 0.0), (1.0, 1.0), (0.0, 1.0), (1.0, 0.37), (-0.5, 2.0)]);
+                    for (u, v) in uvs {
+                        let (pt, want) = scalar_derivs(&s, u, v);
+                        let b3 = |x: &Vec3| x.map(f64::to_bits);
+                        let b = |d: &SurfaceDerivs| [d.s, d.su, d.sv, d.suu, d.suv, d.svv].map(|x| b3(&x));
+                        assert_eq!(b(&s.derivs(u, v)), b(&want), "p={degree} ({u}, {v})");
+                        assert_eq!(b(&s.derivs_any(u, v)), b(&want), "portable p={degree} ({u}, {v})");
+                        assert_eq!(b3(&s.point(u, v)), b3(&pt), "point p={degree} ({u}, {v})");
+                        assert_eq!(b3(&s.point_any(u, v)), b3(&pt), "portable point p={degree}");
+                    }
+                }
             }
         }
     }
