@@ -90,20 +90,39 @@ def test_the_window_follows_a_long_track_and_the_return_reads_the_stored_map() -
     en, heading = _track(4000)
     pos, dirs, ranges = pings(grid, en, heading, 5.0)
     m = seaspline.SplineTerrainMap(10.0, (0.0, 0.0), 10, SETTINGS, plane_point=[0.0, 0.0, -40.0])
+    # Check points 3 m south of the first leg, between 500 and 1500 m along it.
+    ce = np.arange(500.0, 1500.0, 20.0)
+    cn = np.full(ce.shape, -3.0)
+    truth = grid.height(np.column_stack([ce, cn]))
     valid = 0
-    errors: list[float] = []
+    err_left: F64 | None = None
+    err_back = np.full(ce.shape, np.nan)
     for k in range(len(en)):
         m.predict(0.2)
         m.update(pos[k], dirs[k], ranges[k])
         valid += m.command(pos[k]).valid
-        if k >= 4000 and 500.0 < en[k, 0] < 1500.0 and k % 50 == 0:
-            # On the way back, 3 m south of the track: points the first leg estimated.
-            z, sigma = m.height([en[k, 0]], [en[k, 1] - 3.0])
-            errors.append(abs(float(z[0]) - float(grid.height([[en[k, 0], en[k, 1] - 3.0]])[0])))
-            assert sigma[0] < 0.5
+        if k == 3999:
+            # The first leg is over: those points left the window long ago (stored in tiles).
+            z, sigma = m.height(ce, cn)
+            err_left = np.abs(z - truth)
+            assert np.all(sigma < 0.5)
+        if k >= 4000:
+            # On the way back, each check point is read as soon as it is inside the window's
+            # domain again: read back from its tile, before the return leg's beams reach it
+            # (later updates move it as the dense filter would).
+            i0 = m.window_origin[0]
+            lattice_i = ce / 10.0
+            due = np.isnan(err_back) & (lattice_i >= i0 + 1) & (lattice_i <= i0 + m.window_cp - 2)
+            if due.any():
+                z, _ = m.height(ce[due], cn[due])
+                err_back[due] = np.abs(z - truth[due])
     assert valid == len(en)
     assert m.map_stats["window_moves"] > 50 and m.map_stats["hits_outside_window"] == 0
-    assert np.median(errors) < 0.15, np.median(errors)
+    assert err_left is not None
+    assert np.median(err_left) < 0.15, np.median(err_left)
+    # The revisit uses the stored map: no worse than 1.2 times its error when it was left.
+    assert np.isfinite(err_back).all()
+    assert np.nanmedian(err_back) <= 1.2 * np.median(err_left), (np.nanmedian(err_back), np.median(err_left))
 
 
 def test_save_load_continue_equals_an_uninterrupted_run(tmp_path: Path) -> None:
