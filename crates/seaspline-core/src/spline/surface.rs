@@ -337,6 +337,34 @@ impl SplineSurface {
         }
     }
 
+    /// [`Self::derivs`] (and [`normal_from`]) at every (u, v) of a batch, written straight
+    /// into caller-owned buffers: `out` receives S, Su, Sv, Suu, Suv, Svv, each as 3 values
+    /// per point (the C-order layout of an (n, 3) array), `normals` (if given) the upward
+    /// unit normals, NaN where degenerate. Every buffer needs at least `3 * uv.len()`
+    /// values. The values are bit-identical to the per-point calls; the batch only saves the
+    /// per-point call and copies (the evaluation loop is compiled with AVX2 where the CPU
+    /// has it).
+    pub fn derivs_batch(&self, uv: &[[f64; 2]], out: [&mut [f64]; 6], normals: Option<&mut [f64]>) {
+        #[cfg(target_arch = "x86_64")]
+        if simd::avx2() {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { self.derivs_batch_avx2(uv, out, normals) };
+        }
+        derivs_loop(uv, out, normals, |u, v| self.derivs_any(u, v));
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn derivs_batch_avx2(&self, uv: &[[f64; 2]], out: [&mut [f64]; 6], normals: Option<&mut [f64]>) {
+        match self.degree {
+            1 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<1>(self, u, v)),
+            2 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<2>(self, u, v)),
+            3 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<3>(self, u, v)),
+            4 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<4>(self, u, v)),
+            _ => derivs_loop(uv, out, normals, |u, v| simd::derivs::<5>(self, u, v)),
+        }
+    }
+
     /// Unit normal Su x Sv / |Su x Sv| (paper eq. 14), flipped so its up component is >= 0.
     /// `None` where the surface is degenerate (Su parallel to Sv).
     #[inline]
@@ -356,6 +384,32 @@ pub fn normal_from(d: &SurfaceDerivs) -> Option<Vec3> {
     }
     let sign = if n[2] < 0.0 { -1.0 } else { 1.0 };
     Some([sign * n[0] / len, sign * n[1] / len, sign * n[2] / len])
+}
+
+/// The loop of [`SplineSurface::derivs_batch`] around one evaluation function.
+#[inline(always)]
+fn derivs_loop(
+    uv: &[[f64; 2]],
+    out: [&mut [f64]; 6],
+    normals: Option<&mut [f64]>,
+    eval: impl Fn(f64, f64) -> SurfaceDerivs,
+) {
+    let m3 = 3 * uv.len();
+    let [o0, o1, o2, o3, o4, o5] = out.map(|o| &mut o[..m3]);
+    let mut normals = normals.map(|n| &mut n[..m3]);
+    for (i, &[u, v]) in uv.iter().enumerate() {
+        let d = eval(u, v);
+        let r = 3 * i..3 * i + 3;
+        o0[r.clone()].copy_from_slice(&d.s);
+        o1[r.clone()].copy_from_slice(&d.su);
+        o2[r.clone()].copy_from_slice(&d.sv);
+        o3[r.clone()].copy_from_slice(&d.suu);
+        o4[r.clone()].copy_from_slice(&d.suv);
+        o5[r.clone()].copy_from_slice(&d.svv);
+        if let Some(n) = normals.as_deref_mut() {
+            n[r].copy_from_slice(&normal_from(&d).unwrap_or([f64::NAN; 3]));
+        }
+    }
 }
 
 /// `acc += w * x`, lane by lane.
@@ -446,6 +500,7 @@ mod simd {
     }
 
     #[target_feature(enable = "avx2")]
+    #[inline]
     pub fn derivs<const P: usize>(s: &SplineSurface, u: f64, v: f64) -> SurfaceDerivs {
         let (u, v) = s.clamp_uv(u, v);
         let mut du = [[0.0; MAX_ORDER]; 3];
@@ -623,6 +678,50 @@ pub(crate) mod tests {
                         assert_eq!(b(&s.derivs_any(u, v)), b(&want), "portable p={degree} ({u}, {v})");
                         assert_eq!(b3(&s.point(u, v)), b3(&pt), "point p={degree} ({u}, {v})");
                         assert_eq!(b3(&s.point_any(u, v)), b3(&pt), "portable point p={degree}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn batch_derivatives_equal_the_per_point_calls_bit_for_bit() {
+        for degree in [1, 3, 5] {
+            let n = degree + 6;
+            let ku = knots::clamped_uniform(n, degree).unwrap();
+            let ctrl: Vec<Vec3> =
+                (0..n * n).map(|k| [(k % n) as f64, (k / n) as f64, ((k * 7919) % 13) as f64 - 6.0]).collect();
+            // A flat patch (zero control points) has a degenerate normal: NaN in the batch.
+            let mut flat = ctrl.clone();
+            flat.iter_mut().for_each(|c| *c = [0.0; 3]);
+            for cps in [ctrl, flat] {
+                let s = SplineSurface::new(degree, ku.clone(), ku.clone(), n, n, cps).unwrap();
+                let uv: Vec<[f64; 2]> =
+                    (0..257).map(|i| [(i as f64 * 0.618034) % 1.0, (i as f64 * 0.414214) % 1.0]).collect();
+                let m3 = 3 * uv.len();
+                let mut bufs: Vec<Vec<f64>> = vec![vec![0.0; m3]; 7];
+                {
+                    let (outs, nrm) = bufs.split_at_mut(6);
+                    let mut it = outs.iter_mut();
+                    let out: [&mut [f64]; 6] = std::array::from_fn(|_| it.next().unwrap().as_mut_slice());
+                    s.derivs_batch(&uv, out, Some(nrm[0].as_mut_slice()));
+                }
+                let mut portable: Vec<Vec<f64>> = vec![vec![0.0; m3]; 6];
+                {
+                    let mut it = portable.iter_mut();
+                    let out: [&mut [f64]; 6] = std::array::from_fn(|_| it.next().unwrap().as_mut_slice());
+                    derivs_loop(&uv, out, None, |u, v| s.derivs_any(u, v));
+                }
+                for (i, &[u, v]) in uv.iter().enumerate() {
+                    let d = s.derivs(u, v);
+                    let nrm = normal_from(&d).unwrap_or([f64::NAN; 3]);
+                    for (k, x) in [d.s, d.su, d.sv, d.suu, d.suv, d.svv, nrm].iter().enumerate() {
+                        for c in 0..3 {
+                            assert_eq!(bufs[k][3 * i + c].to_bits(), x[c].to_bits(), "p={degree} i={i} k={k}");
+                            if k < 6 {
+                                assert_eq!(portable[k][3 * i + c].to_bits(), x[c].to_bits());
+                            }
+                        }
                     }
                 }
             }
