@@ -78,7 +78,8 @@ def main() -> None:
         cov = f.covariance()
         dense = float(np.mean(cov != 0.0))
         samples = []
-        n_pings = 60 if n < 5000 else 20
+        # The track has 400 pings: 100 warm-up, then up to 300 timed.
+        n_pings = 300 if n < 2000 else 60 if n < 5000 else 20
         for k in range(100, 100 + n_pings):
             t0 = time.perf_counter()
             f.predict(0.2)
@@ -142,6 +143,11 @@ def main() -> None:
             f" {bound_beam * 1e3:>8.3f} ms {ours / (4 * bound_beam):>17.2f}",
             flush=True,
         )
+        if n == 303:
+            p90 = float(np.percentile(samples, 90))
+            verdict = "met" if ours <= 60e-6 else "not met"
+            med, p90_us = ours * 1e6, p90 * 1e6
+            print(f"  target N = 303 ping <= 60 us: median {med:.1f} us, p90 {p90_us:.1f} us ({verdict})")
     print("seaspline folds the 4 beams' downdates into one pass over the covariance, so a ping")
     print("moves 16 N^2 bytes once; 'bound/beam' is the memory-bandwidth bound per beam")
     print("(16 N^2 / bandwidth),")

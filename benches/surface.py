@@ -66,15 +66,11 @@ def bench_evaluation(rng: np.random.Generator) -> list[str]:
         for nu in [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)]:
             nd(uv, nu=nu)
 
-    out.append(
-        row(
-            "S + 5 derivatives + normals",
-            median_s(ours_all),
-            "scipy NdBSpline (6x)",
-            median_s(scipy_all),
-            n,
-        )
-    )
+    t_all, t_scipy_all = median_s(ours_all), median_s(scipy_all)
+    out.append(row("S + 5 derivatives + normals", t_all, "scipy NdBSpline (6x)", t_scipy_all, n))
+    ratio = t_scipy_all / t_all
+    verdict = "met" if ratio >= 10 else "not met"
+    out.append(f"  target S + 5 derivatives + normals >= 10x scipy NdBSpline: x{ratio:.1f} ({verdict})")
     try:
         from geomdl import BSpline as GBSpline
 
