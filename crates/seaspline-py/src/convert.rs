@@ -109,13 +109,16 @@ pub fn grid_args(
     Ok((e, n, z.data))
 }
 
+/// A ping as the filter and the map take it: position, beam directions, ranges.
+pub type Ping = ([f64; 3], Vec<[f64; 3]>, Vec<f64>);
+
 /// One ping's arguments: transducer `position` (3,), beam `directions` (k, 3), finite, and
 /// `ranges_m` (k,) (NaN allowed: no lock), as the filter and the map take them.
 pub fn ping_args(
     position: &Bound<'_, PyAny>,
     directions: &Bound<'_, PyAny>,
     ranges_m: &Bound<'_, PyAny>,
-) -> PyResult<([f64; 3], Vec<[f64; 3]>, Vec<f64>)> {
+) -> PyResult<Ping> {
     let p = vec3_arg(position, "position")?;
     let d = rows(directions, "directions", 3)?;
     require_finite(&d.data, "directions", 3)?;

@@ -205,23 +205,16 @@ impl PySplineSurface {
         normals: bool,
     ) -> PyResult<Vec<Bound<'py, PyArray2<f64>>>> {
         let uv = self.uv_arg(uv, "uv")?;
-        let pack = |uv: &[[f64; 2]]| {
+        // One batch call writes every output in place (no per-point packing); one thread
+        // (evaluation is cheap next to filling the outputs).
+        let outs = py.detach(|| {
             let m = uv.len();
-            let mut outs: [Vec<f64>; 7] =
-                std::array::from_fn(|k| Vec::with_capacity(if k < 6 || normals { m * 3 } else { 0 }));
-            for &[u, v] in uv {
-                let d = self.inner.derivs(u, v);
-                for (o, x) in outs.iter_mut().zip([d.s, d.su, d.sv, d.suu, d.suv, d.svv]) {
-                    o.extend_from_slice(&x);
-                }
-                if normals {
-                    outs[6].extend_from_slice(&normal_from(&d).unwrap_or([f64::NAN; 3]));
-                }
-            }
+            let mut outs: [Vec<f64>; 7] = std::array::from_fn(|k| vec![0.0; if k < 6 || normals { m * 3 } else { 0 }]);
+            let [s, su, sv, suu, suv, svv, nrm] = &mut outs;
+            let nrm = normals.then_some(nrm.as_mut_slice());
+            self.inner.derivs_batch(&uv, [s, su, sv, suu, suv, svv], nrm);
             outs
-        };
-        // Evaluation is cheap next to packing the outputs: one thread (measured faster).
-        let outs = py.detach(|| pack(&uv));
+        });
         let take = if normals { 7 } else { 6 };
         outs.into_iter().take(take).map(|o| mat2(py, o, 3)).collect()
     }
