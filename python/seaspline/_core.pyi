@@ -8,6 +8,7 @@ name says ``_rad``; ``n`` is a batch size, ``k`` a number of beams, ``N`` the fi
 size ``3 * nu * nv + 3``.
 """
 
+import os
 from collections.abc import Callable, Mapping
 from typing import Any, Final, Literal, Self, TypeAlias, final
 
@@ -434,6 +435,14 @@ class SplineTerrainMap:
         prior: Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike] | None = None,
     ) -> SplineTerrainMap:
         """A map from ``snapshot()``'s dict, continuing exactly; ``prior`` serves new tiles."""
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Save to the ``map.zarr`` folder ``path`` (atomic; the window flushed into its tiles first)."""
+    @staticmethod
+    def load(
+        path: str | os.PathLike[str],
+        prior: Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike] | None = None,
+    ) -> SplineTerrainMap:
+        """A map saved with ``save``, continuing exactly; ``prior`` serves new tiles."""
     @property
     def prior(self) -> Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike] | None:
         """The prior callable given at construction."""

@@ -145,8 +145,8 @@ def test_save_load_continue_equals_an_uninterrupted_run(tmp_path: Path) -> None:
     a, b = make(), make()
     run(a, range(1500))
     run(b, range(1500))
-    save_map(b, tmp_path / "map.zarr")
-    c = load_map(tmp_path / "map.zarr")
+    b.save(tmp_path / "map.zarr")  # the method and the module function are one
+    c = seaspline.SplineTerrainMap.load(tmp_path / "map.zarr")
     assert a.map_stats["window_moves"] > 5
     ra, rc = run(a, range(1500, 4000)), run(c, range(1500, 4000))
     np.testing.assert_array_equal(np.array(ra), np.array(rc))

@@ -497,6 +497,22 @@ impl PyMap {
         Ok(Self { inner, prior, error })
     }
 
+    /// Save the map to `path` (a `map.zarr` folder, written atomically; the window is flushed
+    /// into its tiles first): `seaspline.io.map_store.save_map`.
+    fn save(slf: &Bound<'_, Self>, path: &Bound<'_, PyAny>) -> PyResult<()> {
+        let py = slf.py();
+        py.import("seaspline.io.map_store")?.getattr("save_map")?.call1((slf, path))?;
+        Ok(())
+    }
+
+    /// A map saved with `save`, continuing exactly; `prior` serves new tiles:
+    /// `seaspline.io.map_store.load_map`.
+    #[staticmethod]
+    #[pyo3(signature = (path, prior = None))]
+    fn load<'py>(py: Python<'py>, path: &Bound<'py, PyAny>, prior: Option<Py<PyAny>>) -> PyResult<Bound<'py, PyAny>> {
+        py.import("seaspline.io.map_store")?.getattr("load_map")?.call1((path, prior))
+    }
+
     /// The prior callable given at construction (None: the fallback plane only).
     #[getter]
     fn prior(&self, py: Python<'_>) -> Option<Py<PyAny>> {
