@@ -5,7 +5,7 @@
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use seaspline_core::filter::{prior_state, BeamReport, SplineTerrainFilter};
+use seaspline_core::filter::{prior_state, BeamReport, FilterStats, SplineTerrainFilter};
 use seaspline_core::guidance::SplineCommander;
 
 use crate::config::{config_dict, filter_config};
@@ -42,6 +42,18 @@ impl PyFilter {
         let commander = SplineCommander::new(&inner);
         Self { inner, commander }
     }
+}
+
+/// The filter's counters as a dict (also the map's `stats`).
+pub fn stats_dict<'py>(py: Python<'py>, s: &FilterStats) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("used", s.used)?;
+    d.set_item("skipped", s.skipped)?;
+    d.set_item("rejected", s.rejected)?;
+    d.set_item("projection_failed", s.projection_failed)?;
+    d.set_item("diagonal_floored", s.diagonal_floored)?;
+    d.set_item("relocks", s.relocks)?;
+    Ok(d)
 }
 
 pub fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport> {
@@ -187,15 +199,7 @@ impl PyFilter {
     /// Counters: used, skipped, rejected, projection_failed, diagonal_floored, relocks.
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.inner.stats();
-        let d = PyDict::new(py);
-        d.set_item("used", s.used)?;
-        d.set_item("skipped", s.skipped)?;
-        d.set_item("rejected", s.rejected)?;
-        d.set_item("projection_failed", s.projection_failed)?;
-        d.set_item("diagonal_floored", s.diagonal_floored)?;
-        d.set_item("relocks", s.relocks)?;
-        Ok(d)
+        stats_dict(py, &self.inner.stats())
     }
 
     /// The settings, as keyword arguments of the constructor (`vertical_sigma_m` resolved

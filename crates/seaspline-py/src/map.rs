@@ -17,7 +17,7 @@ use seaspline_core::map::{
 use crate::config::{config_dict, filter_config};
 use crate::convert::{as_vec3, f64_array, grid_args, ping_args, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
-use crate::filter::{reports, PyUpdateReport};
+use crate::filter::{reports, stats_dict, PyUpdateReport};
 use crate::guidance::{to_py, PyCommand};
 use crate::spline::PySplineSurface;
 
@@ -96,17 +96,6 @@ fn plane(
         return Err(invalid("plane_normal", format!("must point up (n_up > 0), got {normal:?}")));
     }
     Ok(PlanePrior { point, normal: [normal[0] / len, normal[1] / len, normal[2] / len] })
-}
-
-fn stats_dict<'py>(py: Python<'py>, s: &FilterStats) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("used", s.used)?;
-    d.set_item("skipped", s.skipped)?;
-    d.set_item("rejected", s.rejected)?;
-    d.set_item("projection_failed", s.projection_failed)?;
-    d.set_item("diagonal_floored", s.diagonal_floored)?;
-    d.set_item("relocks", s.relocks)?;
-    Ok(d)
 }
 
 fn map_stats_dict<'py>(py: Python<'py>, s: &MapStats) -> PyResult<Bound<'py, PyDict>> {

@@ -29,6 +29,17 @@ class LatticeBlock(NamedTuple):
     ni: int
     nj: int
 
+    def box_m(
+        self, spacing_m: float, origin_en: tuple[float, float], pad_m: float
+    ) -> tuple[float, float, float, float]:
+        """(east0, north0, east1, north1), m: the block's control points plus ``pad_m`` around."""
+        return (
+            origin_en[0] + self.i0 * spacing_m - pad_m,
+            origin_en[1] + self.j0 * spacing_m - pad_m,
+            origin_en[0] + (self.i0 + self.ni - 1) * spacing_m + pad_m,
+            origin_en[1] + (self.j0 + self.nj - 1) * spacing_m + pad_m,
+        )
+
 
 def lattice_block(
     east_m: ArrayLike, north_m: ArrayLike, spacing_m: float, origin_en: tuple[float, float]
@@ -82,13 +93,7 @@ class DemPrior:
             return out
         h = self.spacing_m
         ii, jj, i0, j0, ni, nj = block
-        pad = (self.margin_cp + 3) * h
-        box = (
-            self.origin_en[0] + i0 * h - pad,
-            self.origin_en[1] + j0 * h - pad,
-            self.origin_en[0] + (i0 + ni - 1) * h + pad,
-            self.origin_en[1] + (j0 + nj - 1) * h + pad,
-        )
+        box = block.box_m(h, self.origin_en, (self.margin_cp + 3) * h)
         dem = read_dem_window(self.path, box, self.depth_positive)
         if dem is None:
             return out
@@ -140,9 +145,9 @@ class SurfacePrior:
             return out
         h = self.spacing_m
         ii, jj, i0, j0, ni, nj = block
-        pad = (self.margin_cp + 3) * h
-        xs = np.arange(self.origin_en[0] + i0 * h - pad, self.origin_en[0] + (i0 + ni - 1) * h + pad, h / 4)
-        ys = np.arange(self.origin_en[1] + j0 * h - pad, self.origin_en[1] + (j0 + nj - 1) * h + pad, h / 4)
+        e0, n0, e1, n1 = block.box_m(h, self.origin_en, (self.margin_cp + 3) * h)
+        xs = np.arange(e0, e1, h / 4)
+        ys = np.arange(n0, n1, h / 4)
         xs = xs[(xs >= self.e0) & (xs <= self.e1)]
         ys = ys[(ys >= self.n0) & (ys <= self.n1)]
         if len(xs) < 2 or len(ys) < 2:

@@ -1,4 +1,4 @@
-"""The terrain estimators a replay can run, behind one small interface: the unbounded
+"""The terrain estimators a replay can run, with the same calls: the unbounded
 :class:`~seaspline.SplineTerrainMap` (the default: a window that follows the vehicle over a
 tiled lattice, docs/decisions.md "Unbounded map") or the dense
 :class:`~seaspline.SplineTerrainFilter` over a site box (the paper's formulation, the
@@ -10,8 +10,9 @@ initialisation, either the a-priori DEM or the online plane of the first swath.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,30 +32,6 @@ from seaspline.settings import FilterSettings
 F64 = NDArray[np.float64]
 MapKind = Literal["unbounded", "dense"]
 Box = tuple[float, float, float, float]
-
-
-class TerrainEstimator(Protocol):
-    """What the replay step needs from a terrain estimator."""
-
-    def predict(self, dt_s: float) -> None: ...
-    def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport: ...
-    def command(
-        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
-    ) -> Command: ...
-    @property
-    def stats(self) -> dict[str, int]: ...
-    @property
-    def bias(self) -> F64: ...
-    def state(self) -> F64: ...
-    def covariance(self) -> F64: ...
-    @property
-    def local_surface(self) -> SplineSurface:
-        """The surface around the vehicle (for range prediction before an update)."""
-        ...
-
-    def final_surface(self, box: Box) -> SplineSurface:
-        """The map over ``box`` (east0, north0, east1, north1), m, for the result folder."""
-        ...
 
 
 class _Delegating:
@@ -108,7 +85,7 @@ class WindowedMap(_Delegating):
     """The unbounded map; ``make()`` rebuilds it as initialised, for the result's initial
     surface."""
 
-    def __init__(self, make: _MapFactory) -> None:
+    def __init__(self, make: Callable[[], SplineTerrainMap]) -> None:
         self.make = make
         self.map = make()
         self.core = self.map
@@ -123,10 +100,6 @@ class WindowedMap(_Delegating):
     def initial_surface(self, box: Box) -> SplineSurface:
         """The initialisation alone over ``box`` (a fresh map, never updated)."""
         return self.make().surface(box)
-
-
-class _MapFactory(Protocol):
-    def __call__(self) -> SplineTerrainMap: ...
 
 
 def lattice_origin(east_m: float, north_m: float, spacing_m: float) -> tuple[float, float]:

@@ -10,6 +10,20 @@ use super::basis::{AxisBasis, BasisDers, MAX_ORDER};
 use super::knots::{self, KnotError};
 use crate::geom::{cross, norm, Vec3};
 
+/// `match degree { 1 => body with P = 1, ..., _ => body with P = 5 }`: the degree as a const
+/// generic for the monomorphised evaluation paths (`$body` names it `P`).
+macro_rules! by_degree {
+    ($degree:expr, $($body:tt)+) => {
+        match $degree {
+            1 => { const P: usize = 1; $($body)+ }
+            2 => { const P: usize = 2; $($body)+ }
+            3 => { const P: usize = 3; $($body)+ }
+            4 => { const P: usize = 4; $($body)+ }
+            _ => { const P: usize = 5; $($body)+ }
+        }
+    };
+}
+
 /// What is wrong with a surface or with a query on it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SurfaceError {
@@ -219,24 +233,12 @@ impl SplineSurface {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn point_avx2(&self, u: f64, v: f64) -> Vec3 {
-        match self.degree {
-            1 => simd::point::<1>(self, u, v),
-            2 => simd::point::<2>(self, u, v),
-            3 => simd::point::<3>(self, u, v),
-            4 => simd::point::<4>(self, u, v),
-            _ => simd::point::<5>(self, u, v),
-        }
+        by_degree!(self.degree, simd::point::<P>(self, u, v))
     }
 
     #[inline(always)]
     fn point_any(&self, u: f64, v: f64) -> Vec3 {
-        match self.degree {
-            1 => self.point_p::<1>(u, v),
-            2 => self.point_p::<2>(u, v),
-            3 => self.point_p::<3>(u, v),
-            4 => self.point_p::<4>(u, v),
-            _ => self.point_p::<5>(u, v),
-        }
+        by_degree!(self.degree, self.point_p::<P>(u, v))
     }
 
     /// For each v-row b: acc = sum_a N_a(u) P_ab (a in order), then S += N_b(v) acc (b in
@@ -276,24 +278,12 @@ impl SplineSurface {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn derivs_avx2(&self, u: f64, v: f64) -> SurfaceDerivs {
-        match self.degree {
-            1 => simd::derivs::<1>(self, u, v),
-            2 => simd::derivs::<2>(self, u, v),
-            3 => simd::derivs::<3>(self, u, v),
-            4 => simd::derivs::<4>(self, u, v),
-            _ => simd::derivs::<5>(self, u, v),
-        }
+        by_degree!(self.degree, simd::derivs::<P>(self, u, v))
     }
 
     #[inline(always)]
     fn derivs_any(&self, u: f64, v: f64) -> SurfaceDerivs {
-        match self.degree {
-            1 => self.derivs_p::<1>(u, v),
-            2 => self.derivs_p::<2>(u, v),
-            3 => self.derivs_p::<3>(u, v),
-            4 => self.derivs_p::<4>(u, v),
-            _ => self.derivs_p::<5>(u, v),
-        }
+        by_degree!(self.degree, self.derivs_p::<P>(u, v))
     }
 
     /// The (p+1) x (p+1) block of control points is read once: for each v-row b,
@@ -356,13 +346,7 @@ impl SplineSurface {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn derivs_batch_avx2(&self, uv: &[[f64; 2]], out: [&mut [f64]; 6], normals: Option<&mut [f64]>) {
-        match self.degree {
-            1 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<1>(self, u, v)),
-            2 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<2>(self, u, v)),
-            3 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<3>(self, u, v)),
-            4 => derivs_loop(uv, out, normals, |u, v| simd::derivs::<4>(self, u, v)),
-            _ => derivs_loop(uv, out, normals, |u, v| simd::derivs::<5>(self, u, v)),
-        }
+        by_degree!(self.degree, derivs_loop(uv, out, normals, |u, v| simd::derivs::<P>(self, u, v)))
     }
 
     /// Unit normal Su x Sv / |Su x Sv| (paper eq. 14), flipped so its up component is >= 0.
