@@ -308,6 +308,9 @@ class SplineTerrainFilter:
     ) -> SplineTerrainFilter:
         """Restore a filter from ``state`` (N,) and ``covariance`` (N, N); ``surface`` gives knots
         and degree. Settings as in the constructor."""
+    def set_bias(self, bias: ArrayLike) -> None:
+        """Set the bias B (3,), m, and rebuild the effective surface; for a bias held out of
+        the estimate (``sigma_bias_m=0``, no random walk) and estimated elsewhere."""
     def predict(self, dt_s: float) -> None:
         """Time update over ``dt_s`` seconds (>= 0): the bias random walk."""
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
@@ -369,6 +372,9 @@ class SplineTerrainMap:
         has: its points at their final bias, with their marginal variances; this map's bias
         starts at zero. Settings as for ``SplineTerrainFilter``.
         """
+    def set_bias(self, bias: ArrayLike) -> None:
+        """Set the bias B (3,), m, and rebuild the effective surface; for a bias held out of
+        the estimate (``sigma_bias_m=0``, no random walk) and estimated elsewhere."""
     def predict(self, dt_s: float) -> None:
         """Time update over ``dt_s`` seconds (>= 0): the bias random walk."""
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:

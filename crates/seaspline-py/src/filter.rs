@@ -130,6 +130,14 @@ impl PyFilter {
         Ok(Self::wrap(inner))
     }
 
+    /// Set the bias B (3,), metres, and rebuild the effective surface. For a bias held out of
+    /// the estimate (``sigma_bias_m=0``, no random walk) and estimated elsewhere (the DEM
+    /// registration); the covariance is left as it is.
+    fn set_bias(&mut self, bias: &Bound<'_, PyAny>) -> PyResult<()> {
+        let b = vec3_arg(bias, "bias")?;
+        self.inner.set_bias(&b).map_err(error::filter)
+    }
+
     /// Time update over dt_s seconds: the bias random walk.
     fn predict(&mut self, dt_s: f64) -> PyResult<()> {
         self.inner.predict(dt_s).map_err(error::filter)

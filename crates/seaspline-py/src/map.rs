@@ -213,6 +213,13 @@ impl PyMap {
         Ok(map)
     }
 
+    /// Set the bias B (3,), metres (as ``SplineTerrainFilter.set_bias``): with a held bias
+    /// the stored control points do not depend on it and the whole map moves with it.
+    fn set_bias(&mut self, bias: &Bound<'_, PyAny>) -> PyResult<()> {
+        let b = vec3_arg(bias, "bias")?;
+        self.inner.set_bias(&b).map_err(map_err)
+    }
+
     /// Time update over dt_s seconds: the bias random walk.
     fn predict(&mut self, dt_s: f64) -> PyResult<()> {
         self.inner.predict(dt_s).map_err(map_err)

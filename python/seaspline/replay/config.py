@@ -53,6 +53,11 @@ class RunConfig:
     #: A ``map.zarr`` saved by an earlier dive at the site: the unbounded map starts from it
     #: (on its lattice; the DEM or the online plane fills what it lacks).
     prior_map: str | None = None
+    #: How the navigation-to-map offset B is estimated with a DEM: "registration" (against
+    #: the DEM at its own resolution, :mod:`seaspline.replay.registration`; the filter holds
+    #: B) or "filter" (jointly with the control points, the paper's eqs. 5-9). Online
+    #: initialisation has no DEM and always leaves B to the filter.
+    bias_estimator: Literal["registration", "filter"] = "registration"
 
 
 #: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).

@@ -42,6 +42,9 @@ class _Delegating:
     def predict(self, dt_s: float) -> None:
         self.core.predict(dt_s)
 
+    def set_bias(self, bias: ArrayLike) -> None:
+        self.core.set_bias(bias)
+
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
         return self.core.update(position, directions, ranges_m)
 

@@ -40,6 +40,7 @@ from seaspline.io.map_store import read_map_snapshot
 from seaspline.replay.config import RunConfig, resolve_filter_settings
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, plane_map
 from seaspline.replay.predictors import flat_prediction, plane_prediction
+from seaspline.replay.registration import DemRegistration, RegistrationSettings
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -58,6 +59,8 @@ class StepRecord:
     flat_predicted_range_m: list[F64] = field(default_factory=list)
     nis: list[float] = field(default_factory=list)
     beam_status: list[NDArray[np.int8]] = field(default_factory=list)
+    #: The map's bias B after the update, m (NaN before the map starts).
+    bias_m: list[F64] = field(default_factory=list)
 
 
 @dataclass
@@ -129,6 +132,24 @@ def run_dive(
             )
         dem = read_dem(dem_file)
     box = default_site_box(cfg, dive, dem)
+    registering = dem is not None and cfg.bias_estimator == "registration"
+    # With the DEM registration the filter holds B (zero prior, no walk) and is told it.
+    map_settings = settings.replace(sigma_bias_m=0.0, bias_walk_m_per_sqrt_s=0.0) if registering else settings
+
+    def new_registration() -> DemRegistration | None:
+        if not registering:
+            return None
+        assert dem is not None
+        return DemRegistration(
+            dem,
+            RegistrationSettings(
+                sigma_h_m=max(settings.sigma_bias_m, 0.1),
+                sigma_z_m=max(settings.sigma_bias_m, 0.1),
+                walk_m_per_sqrt_s=settings.bias_walk_m_per_sqrt_s,
+            ),
+        )
+
+    registration = new_registration()
     seed = read_map_snapshot(cfg.prior_map) if cfg.prior_map and cfg.map == "unbounded" else None
 
     def start_en(i: int) -> tuple[float, float]:
@@ -138,7 +159,7 @@ def run_dive(
         assert dem is not None and dem_file is not None
         return dem_map(
             cfg.map,
-            settings,
+            map_settings,
             cfg.cp_per_km,
             dem,
             Path(dem_file),
@@ -177,6 +198,7 @@ def run_dive(
             reinitialisations += 1
             frame_start = i
             f = dem_estimator(i) if dem is not None else None
+            registration = new_registration()
             if f is None:
                 box = default_site_box(cfg, dive, dem, start=i)
             swath_normals, swath_hits = [], []
@@ -226,12 +248,19 @@ def run_dive(
                 )
                 if np.isnan(init_time):
                     init_time = t
+        if f is not None and registration is not None:
+            if i > frame_start:
+                registration.predict(t - float(s.t_s[i - 1]))
+            registration.update(dvl_pos + ranges[:, None] * dirs, pos[:2])
+            f.set_bias(registration.estimate().bias_m)
         if f is not None:
             rep = f.update(dvl_pos, dirs, ranges)
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
             rec.beam_status.append(rep.status)
             cmd = f.command(pos, float(s.heading_deg[i]), cfg.min_slope_deg)
+            rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
         else:
+            rec.bias_m.append(np.full(3, np.nan))
             rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
             cmd = None
         rec.latency_s.append(time.perf_counter() - t0)

@@ -1,4 +1,5 @@
-"""Built-in survey sites modelled on the paper's two Monterey Bay waypoints (sec. 4.1).
+"""Built-in survey sites: two modelled on the paper's Monterey Bay waypoints (sec. 4.1) and
+three rough ones (a rocky reef, a canyon wall, a boulder-strewn sediment plain).
 
 A site is a recipe (seeded, not stored data): the simulator builds its truth terrain and its
 a-priori DEM from these settings.
@@ -41,6 +42,33 @@ SITES: dict[str, Site] = {
             cp_per_km=100.0,
             dem_resolution_m=1.0,
             seed=4,
+            extent_m=(0.0, 0.0, 250.0, 250.0),
+            waypoints=((70, 80), (190, 90), (190, 120), (70, 130), (70, 160), (190, 170), (185, 200)),
+        ),
+        Site(
+            "rocky-reef",
+            "reef on a 3 deg slope, 1-5 m of relief at 2-10 m scale; 2 m a-priori DEM; 50 cp/km",
+            cp_per_km=50.0,
+            dem_resolution_m=2.0,
+            seed=11,
+            extent_m=(0.0, 0.0, 250.0, 250.0),
+            waypoints=((70, 80), (190, 90), (190, 120), (70, 130), (70, 160), (190, 170), (185, 200)),
+        ),
+        Site(
+            "canyon-wall",
+            "canyon wall dipping 35 deg with gullies every 40 m; 5 m a-priori DEM; 50 cp/km",
+            cp_per_km=50.0,
+            dem_resolution_m=5.0,
+            seed=12,
+            extent_m=(0.0, 0.0, 250.0, 250.0),
+            waypoints=((70, 80), (190, 90), (190, 120), (70, 130), (70, 160), (190, 170), (185, 200)),
+        ),
+        Site(
+            "sediment-plain",
+            "sediment plain sloping 3.5 deg with sparse 0.5-2 m boulders; 5 m a-priori DEM; 30 cp/km",
+            cp_per_km=30.0,
+            dem_resolution_m=5.0,
+            seed=13,
             extent_m=(0.0, 0.0, 250.0, 250.0),
             waypoints=((70, 80), (190, 90), (190, 120), (70, 130), (70, 160), (190, 170), (185, 200)),
         ),

@@ -46,9 +46,15 @@ def _relu(x: F64) -> F64:
     return np.maximum(x, 0.0)
 
 
-def large_scale(site: str, e: F64, n: F64) -> F64:
-    """The site's large-scale elevation (ny, nx), metres (negative below sea level)."""
+def large_scale(site: str, e: F64, n: F64, rng: np.random.Generator | None = None) -> F64:
+    """The site's large-scale elevation (ny, nx), metres (negative below sea level). The
+    rough sites (``rocky-reef``, ``canyon-wall``, ``sediment-plain``) draw their random
+    relief from ``rng`` (required for them; the two paper sites are deterministic)."""
     ee, nn = np.meshgrid(e, n)
+    if site in ROUGH_SITES:
+        if rng is None:
+            raise ValueError(f"site {site!r} needs a random generator for its relief")
+        return _rough_site(site, ee, nn, float(e[1] - e[0]), rng)
     if site == "clam-field-south":
         # Gentle non-planar slope: ~6 deg rising to the north-east with broad undulations.
         return np.asarray(-95.0 + 0.07 * ee + 0.08 * nn + 3.0 * np.sin(ee / 45.0) * np.cos(nn / 60.0))
@@ -77,6 +83,42 @@ DEFAULT_ROCKS = (
     RockField(0.5, (0.05, 0.3), (0.1, 0.4)),
     RockField(0.03, (0.1, 0.6), (0.2, 0.8)),
 )
+
+#: The sediment plain's sparse boulders on top of the small rocks: one per 150 m^2,
+#: 0.5-2 m high, 1-3 m across (a glacial-erratic or rockfall field on mud).
+PLAIN_BOULDERS = RockField(1.0 / 150.0, (0.5, 2.0), (0.5, 1.5))
+
+#: Sites whose large-scale shape has random relief (generated from the dive's seed).
+ROUGH_SITES = ("rocky-reef", "canyon-wall", "sediment-plain")
+
+
+def site_rocks(site: str) -> tuple[RockField, ...]:
+    """The rock fields strewn over a site's large-scale shape."""
+    return (*DEFAULT_ROCKS, PLAIN_BOULDERS) if site == "sediment-plain" else DEFAULT_ROCKS
+
+
+def _rough_site(site: str, ee: F64, nn: F64, spacing_m: float, rng: np.random.Generator) -> F64:
+    """Large-scale heights of the rough sites (heights in metres; each site's recipe is in
+    its branch and in docs/results.md)."""
+    shape = ee.shape
+    if site == "rocky-reef":
+        # A reef on a 3 deg slope rising north: relief 1-5 m (peak to trough) at 2-10 m
+        # scale, patchy (a slowly varying envelope between 0.3 and 1.2 m RMS).
+        relief = spectral_field(shape, spacing_m, rng, beta=2.5, corner_wavelength_m=10.0)
+        envelope = 0.3 + 0.9 * (0.5 + 0.5 * np.tanh(spectral_field(shape, spacing_m, rng, 3.0, 80.0)))
+        return np.asarray(-40.0 + 0.052 * nn + envelope * relief)
+    if site == "canyon-wall":
+        # A canyon wall dipping 35 deg to the south (tan 35 = 0.70), cut by gullies running
+        # down it every ~40 m (3-6 m deep, meandering), with 0.4 m RMS relief at 5-50 m.
+        wander = 6.0 * spectral_field(shape, spacing_m, rng, beta=3.0, corner_wavelength_m=120.0)
+        depth = 4.5 + 1.5 * spectral_field(shape, spacing_m, rng, beta=3.0, corner_wavelength_m=150.0)
+        gully = -depth * np.cos(np.pi * (ee + wander) / 40.0) ** 8
+        relief = 0.4 * spectral_field(shape, spacing_m, rng, beta=2.5, corner_wavelength_m=50.0)
+        return np.asarray(-300.0 + 0.70 * nn + gully + relief)
+    # sediment-plain: a 3.5 deg slope rising east with broad 0.3 m undulations; the
+    # boulders are in its rock fields (:data:`PLAIN_BOULDERS`).
+    swell = 0.3 * spectral_field(shape, spacing_m, rng, beta=3.0, corner_wavelength_m=100.0)
+    return np.asarray(-600.0 + 0.061 * ee + swell)
 
 
 def _add_rocks(out: F64, base: F64, spacing_m: float, field: RockField, rng: np.random.Generator) -> None:
@@ -131,9 +173,9 @@ def procedural_terrain(
     e0, n0, e1, n1 = extent_m
     e = np.arange(e0, e1 + spacing_m / 2, spacing_m)
     n = np.arange(n0, n1 + spacing_m / 2, spacing_m)
-    smooth = large_scale(site, e, n)
+    smooth = large_scale(site, e, n, rng)
     smooth = gaussian_filter(smooth, corner_rounding_m(site) / spacing_m, mode="nearest")
-    return Terrain(e, n, add_relief(smooth, spacing_m, rng), smooth)
+    return Terrain(e, n, add_relief(smooth, spacing_m, rng, site_rocks(site)), smooth)
 
 
 def terrain_from_dem(dem: Dem, spacing_m: float, rng: np.random.Generator) -> Terrain:

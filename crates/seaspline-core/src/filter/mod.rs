@@ -219,6 +219,20 @@ impl SplineTerrainFilter {
         let _ = self.surface.set_control_points(&ctrl);
     }
 
+    /// Set the bias B (m) and rebuild the effective surface P + B. For a bias held out of
+    /// the estimate (its covariance rows zero: `sigma_bias_m` = 0 and no random walk) and
+    /// estimated elsewhere, such as the DEM registration of the replay; the covariance is
+    /// left as it is, so an estimated bias keeps its correlations with P.
+    pub fn set_bias(&mut self, bias: &Vec3) -> Result<(), FilterError> {
+        if let Some(index) = bias.iter().position(|v| !v.is_finite()) {
+            return Err(FilterError::NonFinite { name: "bias", index, value: bias[index] });
+        }
+        let b = 3 * self.n_cp;
+        self.x[b..b + 3].copy_from_slice(bias);
+        self.refresh_surface();
+        Ok(())
+    }
+
     /// Time update: bias random walk over `dt_s`; nothing else moves.
     pub fn predict(&mut self, dt_s: f64) -> Result<(), FilterError> {
         if !(dt_s.is_finite() && dt_s >= 0.0) {

@@ -248,6 +248,13 @@ impl SplineTerrainMap {
         self.tiles.n_control_points()
     }
 
+    /// Set the bias B (m): see [`SplineTerrainFilter::set_bias`]. A held bias has zero
+    /// covariance, so the stored control points do not depend on it (their gains are zero)
+    /// and the whole map moves with it.
+    pub fn set_bias(&mut self, bias: &Vec3) -> Result<(), MapError> {
+        Ok(self.filter.set_bias(bias)?)
+    }
+
     /// Time update: the bias random walk over `dt_s`.
     pub fn predict(&mut self, dt_s: f64) -> Result<(), MapError> {
         Ok(self.filter.predict(dt_s)?)

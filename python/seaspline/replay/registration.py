@@ -1,0 +1,252 @@
+"""The navigation-to-DEM offset B, estimated against the a-priori DEM at the DEM's own
+resolution: a point-mass (grid) terrain-relative-navigation filter over the horizontal
+offset, with the vertical offset marginalised exactly per grid cell (a Rao-Blackwellised
+point-mass filter; Bergman, Ljung & Gustafsson 1999, "Terrain navigation using Bayesian
+statistics", IEEE Control Systems 19(3)).
+
+Why it exists (docs/decisions.md "DEM registration"): in the paper's joint filter B and the
+control points share every innovation, and on terrain the knots cannot resolve, the
+unresolved relief pushes B along directions the map then follows (measured: B 10-28 m off
+on the rough sites with the map error unchanged). Here the spline map lives in the DEM's
+frame and the filter holds B fixed; B comes only from matching the beam hits with the DEM
+itself, where the DEM's features are sharpest.
+
+Per ping, for every horizontal offset b_h on a grid of ``step_m`` around the estimate, the
+beam hits q (navigation frame) give residuals r = q_z - DEM(q_h - b_h); with a common
+vertical offset b_z ~ N(m_c, v_c) per cell the residuals' marginal likelihood is Gaussian
+and m_c, v_c update by a scalar Kalman step. Three things keep it honest on real data:
+
+- correlated residuals: the same DEM cells are seen by many consecutive pings, so a ping's
+  likelihood is tempered by the distance moved since the previous ping over the residual's
+  correlation length (the DEM cell, at least 1 m): one independent look per cell crossed;
+- robust: a beam whose normalised residual in a cell exceeds ``gate_sigmas`` adds a fixed
+  penalty there instead of its Gaussian term and does not move m_c (fish, multipath);
+- adaptive noise: the residual sigma (DEM error plus relief finer than the DEM) is
+  re-estimated from the innovations at the estimate, bounded, starting from ``sigma_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import gaussian_filter
+
+from seaspline.io.dem import Dem
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RegistrationSettings:
+    """Settings of :class:`DemRegistration` (metres, seconds)."""
+
+    #: Prior sigma of the horizontal offset (each axis) and of the vertical one.
+    sigma_h_m: float = 2.0
+    sigma_z_m: float = 2.0
+    #: Random walk of the offset (navigation error drift), m / sqrt(s).
+    walk_m_per_sqrt_s: float = 0.02
+    #: Initial residual sigma (DEM error plus unresolved relief) and its bounds.
+    sigma_m: float = 0.3
+    sigma_bounds_m: tuple[float, float] = (0.03, 5.0)
+    #: Exponential forgetting of the residual-variance estimate, per used beam.
+    sigma_rate: float = 0.005
+    #: Normalised residual beyond which a beam counts as an outlier in a cell.
+    gate_sigmas: float = 4.0
+    #: Grid half width in prior sigmas, and the grid step (None: a quarter DEM cell, 0.25-1 m).
+    half_width_sigmas: float = 4.0
+    step_m: float | None = None
+
+
+@dataclass(frozen=True)
+class RegistrationEstimate:
+    """The offset B (3,), m, with its covariance (3, 3), m^2."""
+
+    bias_m: F64
+    covariance_m2: F64
+
+    @property
+    def sigma_h_m(self) -> float:
+        """Largest horizontal standard deviation, m."""
+        return float(np.sqrt(np.linalg.eigvalsh(self.covariance_m2[:2, :2])[-1]))
+
+
+class DemRegistration:
+    """Point-mass estimate of the navigation-to-DEM offset B = navigation - DEM frame.
+
+    Parameters
+    ----------
+    dem : Dem
+        The a-priori DEM (heights up, m; NaN cells are no-data).
+    settings : RegistrationSettings
+        Prior, drift, noise and grid.
+    """
+
+    def __init__(self, dem: Dem, settings: RegistrationSettings | None = None) -> None:
+        self.settings = s = settings or RegistrationSettings()
+        e, n, z = np.asarray(dem.east_m, float), np.asarray(dem.north_m, float), np.asarray(dem.up_m, float)
+        if e[1] < e[0]:
+            e, z = e[::-1], z[:, ::-1]
+        if n[1] < n[0]:
+            n, z = n[::-1], z[::-1, :]
+        self._e0, self._n0 = float(e[0]), float(n[0])
+        self._de, self._dn = float(e[1] - e[0]), float(n[1] - n[0])
+        self._z = np.ascontiguousarray(z)
+        cell_m = max(abs(self._de), abs(self._dn))
+        self.correlation_m = max(1.0, cell_m)
+        step = s.step_m if s.step_m is not None else float(np.clip(cell_m / 4.0, 0.25, 1.0))
+        half = max(1, int(np.ceil(s.half_width_sigmas * max(s.sigma_h_m, step) / step)))
+        self.step_m = step
+        offsets = np.arange(-half, half + 1) * step
+        self._oe, self._on = np.meshgrid(offsets, offsets)  # (g, g), east varies along axis 1
+        self._centre = np.zeros(2)
+        d2 = (self._oe**2 + self._on**2) / max(s.sigma_h_m, 1e-9) ** 2
+        self._logw = -0.5 * d2
+        self._mz = np.zeros_like(self._logw)
+        self._vz = np.full_like(self._logw, s.sigma_z_m**2)
+        self.sigma_m = s.sigma_m
+        self._pending_var = 0.0
+        self._last_en: F64 | None = None
+        #: Counters: pings used, beams used, beam-cell outliers at the estimate, grid shifts.
+        self.stats = {"pings": 0, "beams": 0, "outliers": 0, "recentred": 0, "off_dem": 0}
+
+    # --- DEM sampling ------------------------------------------------------------------
+    def _dem(self, east_m: F64, north_m: F64) -> F64:
+        """Bilinear DEM heights at arrays of points (NaN off the DEM or on no-data)."""
+        fx = (east_m - self._e0) / self._de
+        fy = (north_m - self._n0) / self._dn
+        ny, nx = self._z.shape
+        i = np.floor(fx).astype(np.int64)
+        j = np.floor(fy).astype(np.int64)
+        inside = (i >= 0) & (i < nx - 1) & (j >= 0) & (j < ny - 1)
+        i, j = np.clip(i, 0, nx - 2), np.clip(j, 0, ny - 2)
+        tx, ty = fx - i, fy - j
+        z = self._z
+        h = (z[j, i] * (1 - tx) + z[j, i + 1] * tx) * (1 - ty) + (
+            z[j + 1, i] * (1 - tx) + z[j + 1, i + 1] * tx
+        ) * ty
+        return np.where(inside, h, np.nan)
+
+    # --- filter ------------------------------------------------------------------------
+    def predict(self, dt_s: float) -> None:
+        """Drift over ``dt_s`` seconds: the vertical variance grows at once; the horizontal
+        spread is applied as a Gaussian blur of the grid once it reaches a third of a step."""
+        if not (np.isfinite(dt_s) and dt_s >= 0):
+            raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
+        q = self.settings.walk_m_per_sqrt_s**2 * dt_s
+        self._vz += q
+        self._pending_var += q
+        if self._pending_var >= (self.step_m / 3.0) ** 2:
+            sig = np.sqrt(self._pending_var) / self.step_m
+            w = np.exp(self._logw - self._logw.max())
+            wb = gaussian_filter(w, sig, mode="constant")
+            mzb = gaussian_filter(w * self._mz, sig, mode="constant")
+            ok = wb > 1e-300
+            self._mz = np.where(ok, mzb / np.where(ok, wb, 1.0), self._mz)
+            self._logw = np.log(np.maximum(wb, 1e-300))
+            self._pending_var = 0.0
+
+    def update(self, hits_m: ArrayLike, position_en_m: ArrayLike) -> bool:
+        """Use one ping: ``hits_m`` (k, 3) beam hits in the navigation frame, m (rows with
+        NaN are skipped); ``position_en_m`` (2,) the vehicle's navigated east/north, m, for
+        the tempering by distance moved. Returns whether the ping was used."""
+        q = np.asarray(hits_m, dtype=float).reshape(-1, 3)
+        q = q[np.isfinite(q).all(axis=1)]
+        pos = np.asarray(position_en_m, dtype=float)
+        if self._last_en is None:
+            alpha = 1.0
+        else:
+            alpha = min(1.0, float(np.hypot(*(pos - self._last_en))) / self.correlation_m)
+        self._last_en = pos.copy()
+        if len(q) == 0 or alpha <= 0.0:
+            return False
+        be = self._centre[0] + self._oe
+        bn = self._centre[1] + self._on
+        # DEM heights (k, g, g) at every hit for every offset.
+        d = self._dem(q[:, 0, None, None] - be[None], q[:, 1, None, None] - bn[None])
+        if not np.isfinite(d).any():
+            self.stats["off_dem"] += 1
+            return False
+        r = q[:, 2, None, None] - d
+        noise = self.sigma_m**2 / alpha
+        gate2 = self.settings.gate_sigmas**2
+        logw, mz, vz = self._logw.copy(), self._mz.copy(), self._vz.copy()
+        best = np.unravel_index(int(np.argmax(self._logw)), logw.shape)
+        innov_at_best: list[tuple[float, float]] = []
+        used = 0
+        for rk in r:
+            ok = np.isfinite(rk)
+            if not ok[best]:
+                continue
+            s = vz + noise
+            innov = rk - mz
+            z2 = np.where(ok, innov**2 / s, 0.0)
+            inlier = ok & (z2 <= gate2)
+            logw += np.where(inlier, -0.5 * (z2 + np.log(s)), -0.5 * (gate2 + np.log(s)))
+            gain = np.where(inlier, vz / s, 0.0)
+            mz = mz + gain * np.where(inlier, innov, 0.0)
+            vz = vz * (1.0 - gain)
+            if inlier[best]:
+                innov_at_best.append((float(innov[best]), float(s[best] - noise)))
+            else:
+                self.stats["outliers"] += 1
+            used += 1
+        if used == 0:
+            return False
+        self._logw, self._mz, self._vz = logw - logw.max(), mz, vz
+        # Residual variance at the estimate: E[innov^2] = v_c + sigma^2 (untempered sigma).
+        rate = self.settings.sigma_rate
+        lo, hi = self.settings.sigma_bounds_m
+        var = self.sigma_m**2
+        for innov, v_pred in innov_at_best:
+            var = (1 - rate) * var + rate * max(innov**2 - v_pred, 0.0)
+        self.sigma_m = float(np.clip(np.sqrt(var), lo, hi))
+        self.stats["pings"] += 1
+        self.stats["beams"] += used
+        self._recentre()
+        return True
+
+    def _recentre(self) -> None:
+        """Shift the grid by whole steps so its centre follows the estimate (new cells start
+        at the lowest weight, the mean vertical offset and the prior vertical variance)."""
+        est = self.estimate().bias_m[:2] - self._centre
+        shift = np.round(est / self.step_m).astype(int)
+        half = self._logw.shape[0] // 2
+        if np.all(np.abs(shift) <= half // 2):
+            return
+        floor = float(self._logw.min())
+        mz_fill = float(np.average(self._mz, weights=np.exp(self._logw)))
+        vz_fill = float(self.settings.sigma_z_m**2)
+        self._logw = _shift(self._logw, shift, floor)
+        self._mz = _shift(self._mz, shift, mz_fill)
+        self._vz = _shift(self._vz, shift, vz_fill)
+        self._centre = self._centre + shift * self.step_m
+        self.stats["recentred"] += 1
+
+    def estimate(self) -> RegistrationEstimate:
+        """The posterior mean and covariance of B = (east, north, up), m."""
+        w = np.exp(self._logw - self._logw.max())
+        w /= w.sum()
+        be = self._centre[0] + self._oe
+        bn = self._centre[1] + self._on
+        x = np.stack([be, bn, self._mz]).reshape(3, -1)
+        mean = x @ w.ravel()
+        dx = x - mean[:, None]
+        cov = (dx * w.ravel()) @ dx.T
+        cov[2, 2] += float(np.sum(w * self._vz))
+        return RegistrationEstimate(mean, cov)
+
+
+def _shift(a: F64, shift: NDArray[np.int_], fill: float) -> F64:
+    """``a`` moved by ``shift`` (east, north) cells toward negative indices (the grid
+    follows a positive offset), new cells set to ``fill``."""
+    out = np.full_like(a, fill)
+    se, sn = int(shift[0]), int(shift[1])
+    ny, nx = a.shape
+    src_j = slice(max(sn, 0), ny + min(sn, 0))
+    dst_j = slice(max(-sn, 0), ny + min(-sn, 0))
+    src_i = slice(max(se, 0), nx + min(se, 0))
+    dst_i = slice(max(-se, 0), nx + min(-se, 0))
+    out[dst_j, dst_i] = a[src_j, src_i]
+    return out
