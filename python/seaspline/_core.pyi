@@ -325,6 +325,9 @@ class SplineTerrainFilter:
     def surface(self) -> SplineSurface:
         """The effective surface (control points P + B), a copy."""
     @property
+    def relief_sigma_m(self) -> float:
+        """The relief sigma in use (the adaptive estimate, or ``relief_sigma_m``), m."""
+    @property
     def bias(self) -> NDArray[np.float64]:
         """Bias B (3,), m."""
     @property
@@ -414,6 +417,9 @@ class SplineTerrainMap:
     @property
     def n_window_states(self) -> int:
         """States in the window, 3 W^2 + 3."""
+    @property
+    def relief_sigma_m(self) -> float:
+        """The relief sigma in use (the adaptive estimate, or ``relief_sigma_m``), m."""
     @property
     def bias(self) -> NDArray[np.float64]:
         """Bias B (3,), m."""

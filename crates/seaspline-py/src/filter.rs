@@ -181,6 +181,12 @@ impl PyFilter {
         PySplineSurface { inner: self.inner.surface().clone() }
     }
 
+    /// The relief sigma in use (the adaptive estimate, or ``relief_sigma_m``), metres.
+    #[getter]
+    fn relief_sigma_m(&self) -> f64 {
+        self.inner.relief_sigma()
+    }
+
     /// Bias B (3,), metres.
     #[getter]
     fn bias<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {

@@ -340,6 +340,11 @@ impl PyMap {
     fn n_window_states(&self) -> usize {
         self.inner.n_window_states()
     }
+    /// The relief sigma in use (the adaptive estimate, or ``relief_sigma_m``), metres.
+    #[getter]
+    fn relief_sigma_m(&self) -> f64 {
+        self.inner.window().relief_sigma()
+    }
     /// Bias B (3,), metres.
     #[getter]
     fn bias<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
@@ -393,6 +398,8 @@ impl PyMap {
         d.set_item("rejected_run", c.rejected_run)?;
         d.set_item("floor", c.floor.clone().into_pyarray(py))?;
         d.set_item("stats", stats_dict(py, &c.stats)?)?;
+        d.set_item("relief_var_m2", c.relief_var_m2)?;
+        d.set_item("last_position", c.last_position.unwrap_or([f64::NAN; 3]).to_vec().into_pyarray(py))?;
         d.set_item("command_uv", s.command_uv.unwrap_or([f64::NAN; 2]).to_vec().into_pyarray(py))?;
         d.set_item("command_heading_rad", s.command_heading_rad.unwrap_or(f64::NAN))?;
         d.set_item("map_stats", map_stats_dict(py, &s.stats)?)?;
@@ -460,6 +467,18 @@ impl PyMap {
                 projection_failed: st("projection_failed")?,
                 diagonal_floored: st("diagonal_floored")?,
                 relocks: st("relocks")?,
+            },
+            // Snapshots written before the adaptive relief noise lack these two.
+            relief_var_m2: match snapshot.get_item("relief_var_m2")? {
+                Some(v) => v.extract()?,
+                None => config.relief_sigma_m.powi(2),
+            },
+            last_position: match snapshot.get_item("last_position")? {
+                Some(v) => {
+                    let p = vector(&v, "last_position")?;
+                    (p.len() == 3 && p.iter().all(|x| x.is_finite())).then(|| [p[0], p[1], p[2]])
+                }
+                None => None,
             },
         };
         let cuv = vector(&get(snapshot, "command_uv")?, "command_uv")?;

@@ -55,11 +55,12 @@ def run(
     dense: bool = False,
     window_cp: int = 12,
     map: str | None = None,
+    bias: str = "filter",
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
     from seaspline.io.dive import read_dive
     from seaspline.io.results import write_result
-    from seaspline.replay.config import Init, RunConfig, with_settings
+    from seaspline.replay.config import BiasEstimator, Init, RunConfig, with_settings
     from seaspline.replay.pipeline import run_dive
 
     d = read_dive(dive)
@@ -79,6 +80,7 @@ def run(
             map="dense" if dense else "unbounded",
             window_cp=window_cp,
             prior_map=map,
+            bias_estimator=cast(BiasEstimator, bias),
         ),
         set or [],
     )

@@ -111,6 +111,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="unbounded map: start from a map.zarr saved by an earlier dive at the same site (its lattice "
         "is used; the DEM fills what it lacks)",
     )
+    p_run.add_argument(
+        "--bias",
+        choices=("filter", "registration"),
+        default="filter",
+        help="DEM init: estimate the navigation-to-map offset B jointly with the map (filter, the "
+        "paper's) or by matching the beam hits with the DEM at its own resolution (registration: the "
+        "map then cannot slide on rough terrain; docs/decisions.md 'DEM registration')",
+    )
     p_run.set_defaults(func=commands.run)
     p_exp = _sub(
         sub,

@@ -1,15 +1,17 @@
 """The unbounded map on disk: a Zarr v3 group (``map.zarr``), format ``seaspline-map-store/1``.
 
 Layout (docs/formats.md "Map store"): group attributes hold the lattice (``spacing_m``,
-``origin_en``), ``window_cp``, ``window_origin``, the fallback plane, the filter ``config`` and
-the counters; ``window/`` holds the active window exactly (``state`` (N,), ``covariance``
-(N, N), ``build_ctrl`` (W^2, 3), ``beam_uv`` (k, 2), ``floor`` (N,), ``command`` (3,): warm
-start u, v and held heading in radians, NaN for none); ``tiles/`` holds every tile, one Zarr
-chunk per tile: ``keys`` (T, 2) int64 tile indices; ``mean`` (T, 32, 32, 3), metres, and
-``gain`` (T, 32, 32, 3, 3), so that P = mean + gain B for the bias B (rows north); ``var``
-(T, 32, 32, 3), m^2, the variance given B; ``source`` (T, 32, 32) uint8 (0 fallback plane,
-1 prior, 2 estimated). The window's points are written to their tiles before saving, so
-``tiles/`` alone is the whole map (readable by xarray or Dask). Saving is atomic.
+``origin_en``), ``window_cp``, ``window_origin``, the fallback plane, the filter ``config``
+and the counters and ``relief_var_m2`` (the adaptive relief variance, m^2); ``window/`` holds
+the active window exactly (``state`` (N,), ``covariance`` (N, N), ``build_ctrl`` (W^2, 3),
+``beam_uv`` (k, 2), ``floor`` (N,), ``command`` (3,): warm start u, v and held heading in
+radians, NaN for none; ``last_position`` (3,), m, NaN before the first update); ``tiles/``
+holds every tile, one Zarr chunk per tile: ``keys`` (T, 2) int64 tile indices; ``mean`` (T,
+32, 32, 3), metres, and ``gain`` (T, 32, 32, 3, 3), so that P = mean + gain B for the bias B
+(rows north); ``var`` (T, 32, 32, 3), m^2, the variance given B; ``source`` (T, 32, 32) uint8
+(0 fallback plane, 1 prior, 2 estimated). The window's points are written to their tiles
+before saving, so ``tiles/`` alone is the whole map (readable by xarray or Dask). Saving is
+atomic.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from seaspline.io.atomic import atomic_dir
 FORMAT = "seaspline-map-store/1"
 Prior = Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike]
 
-_ATTRS = ("spacing_m", "window_cp", "rejected_run", "config", "stats", "map_stats")
+_ATTRS = ("spacing_m", "window_cp", "rejected_run", "config", "stats", "map_stats", "relief_var_m2")
 _LISTS = ("origin_en", "window_origin", "plane_point", "plane_normal")
 
 
@@ -55,6 +57,7 @@ def save_map(m: SplineTerrainMap, path: str | os.PathLike[str]) -> Path:
             ("beam_uv", snap["beam_uv"]),
             ("floor", snap["floor"]),
             ("command", command),
+            ("last_position", np.asarray(snap["last_position"], dtype=float)),
         ):
             window.create_array(key, data=np.ascontiguousarray(value))
         tiles = root.create_group("tiles")
@@ -89,7 +92,9 @@ def _read(path: Path) -> dict[str, Any]:
     if fmt != FORMAT:
         raise MapStoreError(f"{path}: unknown format {fmt!r}; this version reads {FORMAT!r}")
     try:
-        snap: dict[str, Any] = {key: root.attrs[key] for key in _ATTRS}
+        # relief_var_m2 and window/last_position (the adaptive relief noise) are optional:
+        # stores written before them restore with the configured relief sigma.
+        snap: dict[str, Any] = {key: root.attrs[key] for key in _ATTRS if key in root.attrs}
         for key in _LISTS:
             snap[key] = np.asarray(root.attrs[key])
         snap["origin_en"] = snap["origin_en"].astype(float)
@@ -97,6 +102,8 @@ def _read(path: Path) -> dict[str, Any]:
         w, t = root["window"], root["tiles"]
         for key in ("state", "covariance", "build_ctrl", "beam_uv", "floor"):
             snap[key] = _array(w, key)
+        if "last_position" in w:  # type: ignore[operator]
+            snap["last_position"] = _array(w, "last_position").astype(float)
         command = _array(w, "command").astype(float)
         snap["command_uv"], snap["command_heading_rad"] = command[:2], float(command[2])
         snap["tile_keys"] = _array(t, "keys").astype(np.int64)

@@ -18,6 +18,7 @@ from seaspline.replay.maps import MapKind
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
 Init = Literal["dem", "online"]
+BiasEstimator = Literal["filter", "registration"]
 SettingValue = float | int | str | None
 
 
@@ -53,11 +54,12 @@ class RunConfig:
     #: A ``map.zarr`` saved by an earlier dive at the site: the unbounded map starts from it
     #: (on its lattice; the DEM or the online plane fills what it lacks).
     prior_map: str | None = None
-    #: How the navigation-to-map offset B is estimated with a DEM: "registration" (against
-    #: the DEM at its own resolution, :mod:`seaspline.replay.registration`; the filter holds
-    #: B) or "filter" (jointly with the control points, the paper's eqs. 5-9). Online
-    #: initialisation has no DEM and always leaves B to the filter.
-    bias_estimator: Literal["registration", "filter"] = "registration"
+    #: How the navigation-to-map offset B is estimated with a DEM: "filter" (jointly with the
+    #: control points, the paper's eqs. 5-9) or "registration" (against the DEM at its own
+    #: resolution, :mod:`seaspline.replay.registration`; the filter holds B). Online
+    #: initialisation has no DEM and always leaves B to the filter. docs/decisions.md "DEM
+    #: registration" has the comparison.
+    bias_estimator: BiasEstimator = "filter"
 
 
 #: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).
@@ -100,7 +102,7 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
     return out
 
 
-def replay_filter_settings(init: Init, dive: Dive) -> FilterSettings:
+def replay_filter_settings(init: Init, dive: Dive, cp_per_km: float = 50.0) -> FilterSettings:
     """The filter settings a replay starts from (docs/decisions.md "Replay filter defaults").
 
     DEM init gives the map's shape sigma_z 3 m and sigma_xy 2 m (a-priori DEMs miss and
@@ -112,6 +114,7 @@ def replay_filter_settings(init: Init, dive: Dive) -> FilterSettings:
     """
     noise = dive.meta.noise
     dem = init == "dem"
+    spacing_m = 1000.0 / cp_per_km
     first = next((row for row in dive.samples.ranges_m if np.isfinite(row).any()), np.array([5.0]))
     median_range_m = float(np.nanmedian(first))
     return FilterSettings(
@@ -122,9 +125,12 @@ def replay_filter_settings(init: Init, dive: Dive) -> FilterSettings:
         range_sigma_m=noise.dvl_range_m + noise.dvl_range_frac * median_range_m,
         position_sigma_m=0.3,
         prior_correlation_spacings=1.0 if dem else 2.0,
+        # The adaptive relief noise is off by default (docs/decisions.md "Adaptive relief
+        # noise"); its tempering length follows the knots for when it is switched on.
+        relief_correlation_m=0.25 * spacing_m,
     )
 
 
 def resolve_filter_settings(cfg: RunConfig, dive: Dive) -> FilterSettings:
     """:func:`replay_filter_settings` with ``cfg.filter_overrides`` applied."""
-    return replay_filter_settings(cfg.init, dive).replace(**cfg.filter_overrides)
+    return replay_filter_settings(cfg.init, dive, cfg.cp_per_km).replace(**cfg.filter_overrides)

@@ -61,6 +61,10 @@ class _Delegating:
     def bias(self) -> F64:
         return self.core.bias
 
+    @property
+    def relief_sigma_m(self) -> float:
+        return self.core.relief_sigma_m
+
     def state(self) -> F64:
         return self.core.state()
 

@@ -5,6 +5,7 @@ health, latency, and the causal range-prediction error (real data, where no trut
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from typing import Any
 
@@ -120,6 +121,7 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     m: dict[str, Any] = {
         "init": result.config.init,
         "cp_per_km": result.config.cp_per_km,
+        "bias_estimator": result.config.bias_estimator,
         "samples": len(t),
         "init_time_s": result.init_time_s,
     }
@@ -131,6 +133,15 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     if s.pilot_heading_deg is not None:
         smooth["pilot"] = smoothness(t, s.pilot_heading_deg, slope_mask)
     m["smoothness"] = smooth
+    relief = np.asarray(result.records.relief_sigma_m, dtype=float)
+    if relief.size and np.isfinite(relief).any():
+        m["relief_sigma_m"] = {
+            "final": float(relief[np.isfinite(relief)][-1]),
+            "median": float(np.nanmedian(relief)),
+            "p90": float(np.nanpercentile(relief, 90)),
+        }
+    if result.registration is not None:
+        m["registration"] = result.registration
     status = np.array(result.records.beam_status)
     lat = np.array(result.records.latency_s)
     nis = np.array(result.records.nis)
@@ -199,4 +210,22 @@ def truth_metrics(
     last = s.t_s >= s.t_s[-1] - 60.0
     out["nav_error_final_m"] = [float(v) for v in nav_err[last].mean(axis=0)]
     out["bias_final_m"] = [float(v) for v in result.bias_m]
+    # B's target over time: with a DEM, the navigation error minus the DEM's misregistration
+    # (the DEM shows the terrain that lies dem_offset_m away); online, B should stay at zero.
+    bias = np.asarray(result.records.bias_m, dtype=float)
+    if bias.shape == (len(s.t_s), 3):
+        offset = np.zeros(2)
+        truth_json = truth_dir / "truth.json"
+        if result.config.init == "dem" and truth_json.exists():
+            offset = np.asarray(json.loads(truth_json.read_text()).get("dem_offset_m", [0.0, 0.0]), float)
+        target = nav_err[:, :2] - offset if result.config.init == "dem" else np.zeros((len(s.t_s), 2))
+        err = np.linalg.norm(bias[:, :2] - target, axis=1)
+        ok = np.isfinite(err)
+        if ok.any():
+            out["bias_horizontal_error_m"] = {
+                "median": float(np.median(err[ok])),
+                "p95": float(np.percentile(err[ok], 95)),
+                "max": float(err[ok].max()),
+                "final": float(err[ok][-1]),
+            }
     return out

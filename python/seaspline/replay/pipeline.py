@@ -61,6 +61,8 @@ class StepRecord:
     beam_status: list[NDArray[np.int8]] = field(default_factory=list)
     #: The map's bias B after the update, m (NaN before the map starts).
     bias_m: list[F64] = field(default_factory=list)
+    #: The filter's relief sigma after the update, m (NaN before the map starts).
+    relief_sigma_m: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -86,6 +88,8 @@ class RunResult:
     stats: dict[str, int]
     #: The unbounded map itself (None for the dense filter), saved as ``map.zarr``.
     map: SplineTerrainMap | None = None
+    #: The DEM registration's final estimate and counters (None without it).
+    registration: dict[str, object] | None = None
 
 
 def default_site_box(
@@ -259,8 +263,10 @@ def run_dive(
             rec.beam_status.append(rep.status)
             cmd = f.command(pos, float(s.heading_deg[i]), cfg.min_slope_deg)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
+            rec.relief_sigma_m.append(f.relief_sigma_m)
         else:
             rec.bias_m.append(np.full(3, np.nan))
+            rec.relief_sigma_m.append(float("nan"))
             rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
             cmd = None
         rec.latency_s.append(time.perf_counter() - t0)
@@ -307,7 +313,22 @@ def run_dive(
         init_time,
         stats,
         windowed,
+        _registration_summary(registration),
     )
+
+
+def _registration_summary(reg: DemRegistration | None) -> dict[str, object] | None:
+    """The registration's final estimate, sigma, residual sigma and counters (metrics.json)."""
+    if reg is None:
+        return None
+    est = reg.estimate()
+    return {
+        "bias_m": [float(v) for v in est.bias_m],
+        "sigma_m": [float(v) for v in np.sqrt(np.diag(est.covariance_m2))],
+        "residual_sigma_m": reg.sigma_m,
+        "correlation_m": reg.correlation_m,
+        **reg.stats,
+    }
 
 
 def _track_box(east_m: F64, north_m: F64, site_box: Box, margin_m: float) -> Box:

@@ -57,6 +57,8 @@ class RegistrationSettings:
     #: Grid half width in prior sigmas, and the grid step (None: a quarter DEM cell, 0.25-1 m).
     half_width_sigmas: float = 4.0
     step_m: float | None = None
+    #: Correlation length of the residuals along the track (None: the DEM cell, >= 1 m).
+    correlation_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ class DemRegistration:
         self._de, self._dn = float(e[1] - e[0]), float(n[1] - n[0])
         self._z = np.ascontiguousarray(z)
         cell_m = max(abs(self._de), abs(self._dn))
-        self.correlation_m = max(1.0, cell_m)
+        self.correlation_m = s.correlation_m if s.correlation_m is not None else max(1.0, cell_m)
         step = s.step_m if s.step_m is not None else float(np.clip(cell_m / 4.0, 0.25, 1.0))
         half = max(1, int(np.ceil(s.half_width_sigmas * max(s.sigma_h_m, step) / step)))
         self.step_m = step

@@ -325,6 +325,19 @@ filter_settings! {
     /// the DVL) is taken to be wrong there: the rejected beams' control points get their
     /// height variance raised to explain the innovations, and the beams are used. 0 = never.
     relock_pings: u32 = 5, unit = "pings", rule = Rule::NonNegativeInt;
+    /// Sigma of the terrain relief finer than the knots, which the spline cannot represent
+    /// and which is noise to it (added along the surface normal), metres: the fixed value,
+    /// or the starting value of the adaptive estimate when `noise_adapt_rate` > 0.
+    relief_sigma_m: f64 = 0.0, unit = "m", rule = Rule::FiniteNonNegative;
+    /// Forgetting factor per beam of the adaptive relief estimate (covariance matching on the
+    /// normal innovations: relief^2 follows the mean of y^2 - H P H^T - R); 0 = fixed.
+    noise_adapt_rate: f64 = 0.0, unit = "per beam", rule = Rule::FiniteNonNegative;
+    /// Upper bound of the adaptive relief sigma, metres.
+    relief_sigma_max_m: f64 = 5.0, unit = "m", rule = Rule::FinitePositive;
+    /// Correlation length of the relief noise, metres: consecutive pings see the same rocks,
+    /// so each ping's relief variance is divided by min(1, distance moved / this length)
+    /// (one independent look per length travelled). 0 = white (no tempering).
+    relief_correlation_m: f64 = 0.0, unit = "m", rule = Rule::FiniteNonNegative;
 }
 
 impl FilterConfig {
@@ -344,10 +357,14 @@ impl FilterConfig {
         Self { vertical_sigma_m: Some(self.vertical_sigma()), ..*self }
     }
 
-    /// Every setting against its rule (in declaration order), then: the measurement noise
-    /// must not be zero (range, position and vertical sigma not all 0).
+    /// Every setting against its rule (in declaration order), then: `noise_adapt_rate` <= 1,
+    /// and the measurement noise must not be zero (range, position and vertical sigma not
+    /// all 0).
     pub fn validate(&self) -> Result<(), FilterError> {
         self.check_each()?;
+        if self.noise_adapt_rate > 1.0 {
+            return Err(FilterError::Config { name: "noise_adapt_rate", value: self.noise_adapt_rate });
+        }
         if self.range_sigma_m == 0.0 && self.position_sigma_m == 0.0 && self.vertical_sigma() == 0.0 {
             return Err(FilterError::Config { name: "range_sigma_m", value: 0.0 });
         }
@@ -428,6 +445,10 @@ mod tests {
                 "max_range_m",
                 "model",
                 "relock_pings",
+                "relief_sigma_m",
+                "noise_adapt_rate",
+                "relief_sigma_max_m",
+                "relief_correlation_m",
             ]
         );
         let d = FilterConfig::default();

@@ -79,6 +79,10 @@ pub struct FilterContinuation {
     /// Per state, the covariance diagonal floor.
     pub floor: Vec<f64>,
     pub stats: FilterStats,
+    /// The relief variance in use (adaptive or fixed), m^2.
+    pub relief_var_m2: f64,
+    /// The transducer position of the last update (for the relief noise's tempering), m.
+    pub last_position: Option<Vec3>,
 }
 
 /// The spline terrain Kalman filter.
@@ -106,6 +110,11 @@ pub struct SplineTerrainFilter {
     rejected_run: u32,
     pht: Vec<f64>,
     pairs: Vec<(usize, f64)>,
+    /// Relief variance (adaptive estimate or the fixed setting), m^2.
+    relief_var: f64,
+    /// This ping's tempering of the relief variance, in (0, 1].
+    relief_alpha: f64,
+    last_position: Option<Vec3>,
 }
 
 impl SplineTerrainFilter {
@@ -167,6 +176,9 @@ impl SplineTerrainFilter {
             rejected_run: 0,
             pht: vec![0.0; 3 * n],
             pairs: Vec::with_capacity(64),
+            relief_var: config.relief_sigma_m.min(config.relief_sigma_max_m).powi(2),
+            relief_alpha: 1.0,
+            last_position: None,
         };
         f.refresh_surface();
         Ok(f)
@@ -200,6 +212,10 @@ impl SplineTerrainFilter {
     /// Counters over the filter's life.
     pub fn stats(&self) -> FilterStats {
         self.stats
+    }
+    /// The relief sigma in use (the adaptive estimate, or `relief_sigma_m`), metres.
+    pub fn relief_sigma(&self) -> f64 {
+        self.relief_var.sqrt()
     }
 
     /// The cold-start candidate grid the beams are projected from when they have no warm
@@ -260,7 +276,8 @@ impl SplineTerrainFilter {
     }
 
     /// What the filter carries between pings besides its state and covariance: per-beam
-    /// warm starts, the relock counter, the diagonal floor and the counters. A filter rebuilt
+    /// warm starts, the relock counter, the diagonal floor, the counters, the relief variance
+    /// and the last position. A filter rebuilt
     /// with [`Self::from_state`] and given this back continues exactly as the original.
     pub fn continuation(&self) -> FilterContinuation {
         FilterContinuation {
@@ -268,6 +285,8 @@ impl SplineTerrainFilter {
             rejected_run: self.rejected_run,
             floor: self.floor.clone(),
             stats: self.stats,
+            relief_var_m2: self.relief_var,
+            last_position: self.last_position,
         }
     }
 
@@ -280,6 +299,10 @@ impl SplineTerrainFilter {
             self.floor = c.floor;
         }
         self.stats = c.stats;
+        if c.relief_var_m2.is_finite() && c.relief_var_m2 >= 0.0 {
+            self.relief_var = c.relief_var_m2;
+        }
+        self.last_position = c.last_position;
     }
 
     /// State index of coordinate `d` of control point `k` (u index fastest).

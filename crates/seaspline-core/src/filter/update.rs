@@ -27,6 +27,10 @@ use super::{BeamReport, BeamStatus, FilterError, MeasurementModel, SplineTerrain
 use crate::geom::{dot, Vec3};
 use crate::spline::project::{project_cold, project_from};
 
+/// Smallest tempering of the relief variance (a vehicle holding station: each ping is then
+/// worth a thousandth of an independent look).
+const MIN_RELIEF_ALPHA: f64 = 1e-3;
+
 impl SplineTerrainFilter {
     /// Measurement update with one ping: `position` (3,) is the DVL transducer's world
     /// position, `directions` the beams' world-frame unit vectors, `ranges_m` the slant
@@ -63,6 +67,14 @@ impl SplineTerrainFilter {
             }
         }
         reports.clear();
+        self.relief_alpha = match (self.last_position, self.config.relief_correlation_m) {
+            (Some(last), ell) if ell > 0.0 => {
+                let moved = ((position[0] - last[0]).powi(2) + (position[1] - last[1]).powi(2)).sqrt();
+                (moved / ell).clamp(MIN_RELIEF_ALPHA, 1.0)
+            }
+            _ => 1.0,
+        };
+        self.last_position = Some(*position);
         if self.beam_uv.len() < directions.len() {
             self.beam_uv.resize(directions.len(), None);
         }
@@ -141,8 +153,12 @@ impl SplineTerrainFilter {
             self.config.position_sigma_m.powi(2),
             self.config.vertical_sigma().powi(2),
         ];
-        // Measurement noise Sigma_eps = rs^2 d d^T + diag(ph^2, ph^2, pv^2).
-        let eps = |i: usize, j: usize| rs2 * d[i] * d[j] + if i == j { ps2[i] } else { 0.0 };
+        // Measurement noise Sigma_eps = rs^2 d d^T + diag(ph^2, ph^2, pv^2) + relief n n^T,
+        // the relief variance tempered by this ping's share of new ground (alpha).
+        let relief = self.relief_var;
+        let relief_t = relief / self.relief_alpha;
+        let eps =
+            |i: usize, j: usize| rs2 * d[i] * d[j] + if i == j { ps2[i] } else { 0.0 } + relief_t * nrm[i] * nrm[j];
 
         // Rows of H as (state index, weight) pairs for each measurement component.
         let m = match self.config.model {
@@ -231,7 +247,25 @@ impl SplineTerrainFilter {
                 (yn, v)
             }
         };
+        // Gate, NIS and the relief estimate use the untempered variance (what y^2 averages).
+        let var_n = if relief_t == relief { var_n } else { var_n - relief_t + relief };
         let nis = yn * yn / var_n;
+        if self.config.noise_adapt_rate > 0.0 {
+            let r_model = rs2 * dot(&nrm, &d).powi(2) + (0..3).map(|i| ps2[i] * nrm[i] * nrm[i]).sum::<f64>();
+            let hp_n = (var_n - r_model - relief).max(0.0);
+            let r_total = r_model + relief;
+            let var_n = hp_n + r_total;
+            // Residual-based adaptive estimate (Mohamed & Schwarz 1999): with the post-fit
+            // residual e = y R / S, E[e^2 + H P+ H^T] = R when R is right, and unlike
+            // y^2 - H P H^T it does not collapse where the prior variance is overstated. A
+            // gated beam counts with y^2 capped at the gate, so rough ground still raises it.
+            let y2 = (yn * yn).min(self.config.gate_chi2 * var_n);
+            let frac = r_total / var_n;
+            let sample = y2 * frac * frac + hp_n * frac - r_model;
+            let rate = self.config.noise_adapt_rate;
+            let max = self.config.relief_sigma_max_m.powi(2);
+            self.relief_var = ((1.0 - rate) * relief + rate * sample).clamp(0.0, max);
+        }
         let report = BeamReport { status: BeamStatus::Used, uv: pr.uv, innovation: innov, nis };
         if !(nis <= self.config.gate_chi2) {
             self.pht = pht;

@@ -1,0 +1,61 @@
+"""The filter's adaptive relief noise (settings ``noise_adapt_rate``, ``relief_sigma_m``,
+``relief_correlation_m``): over a flat floor with a known white relief under each beam hit
+and a known, modelled range noise, the estimate must recover the relief within 20%, and
+must stay near zero when there is no relief however large the (modelled) range noise is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from seaspline import InvalidInputError, SplineTerrainFilter, plane_spline
+
+
+def _relief_estimate(relief_m: float, range_sigma_m: float, seed: int, pings: int = 4000) -> float:
+    rng = np.random.default_rng(seed)
+    surface = plane_spline([0.0, 0.0, 400.0, 400.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
+    f = SplineTerrainFilter(
+        surface,
+        sigma_xy_m=0.0,
+        sigma_z_m=0.5,
+        sigma_bias_m=0.0,
+        range_sigma_m=range_sigma_m,
+        position_sigma_m=0.02,
+        noise_adapt_rate=0.002,
+        relief_sigma_m=0.05,
+        relief_correlation_m=0.0,
+        gate_chi2=1e9,
+    )
+    tilt = np.radians(30.0)
+    az = np.radians([45.0, 135.0, 225.0, 315.0])
+    dirs = np.column_stack([np.sin(tilt) * np.sin(az), np.sin(tilt) * np.cos(az), -np.full(4, np.cos(tilt))])
+    altitude = 3.0
+    for k in range(pings):
+        s = 0.2 * k
+        pos = np.array([50.0 + s % 300.0, 50.0 + 10.0 * (s // 300.0), -50.0 + altitude])
+        # Ground under each beam: the plane plus white relief; the range along the beam.
+        ground = -50.0 + relief_m * rng.standard_normal(4)
+        ranges = (pos[2] - ground) / np.cos(tilt) + range_sigma_m * rng.standard_normal(4)
+        f.update(pos, dirs, ranges)
+    return f.relief_sigma_m
+
+
+@pytest.mark.parametrize("relief_m", [0.15, 0.4])
+def test_recovers_a_known_relief_within_20_percent(relief_m: float) -> None:
+    est = _relief_estimate(relief_m, 0.03, seed=1)
+    assert abs(est - relief_m) <= 0.2 * relief_m, est
+
+
+def test_range_noise_is_not_mistaken_for_relief() -> None:
+    # 0.2 m of (modelled) range noise and no relief: the estimate stays small.
+    est = _relief_estimate(0.0, 0.2, seed=2)
+    assert est < 0.05, est
+
+
+def test_fixed_when_the_rate_is_zero() -> None:
+    surface = plane_spline([0.0, 0.0, 100.0, 100.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
+    f = SplineTerrainFilter(surface, relief_sigma_m=0.3)
+    f.update([50.0, 50.0, -47.0], [[0.0, 0.0, -1.0]], [3.5])
+    assert f.relief_sigma_m == pytest.approx(0.3)
+    with pytest.raises(InvalidInputError, match="noise_adapt_rate"):
+        SplineTerrainFilter(surface, noise_adapt_rate=1.5)

@@ -1,0 +1,83 @@
+"""The DEM registration (seaspline.replay.registration): it must find a known offset where the
+terrain has features, recover the residual noise level it was given, ignore fish, and stay
+put (with an honest sigma) where the terrain has no horizontal features."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline.io.dem import Dem
+from seaspline.replay.registration import DemRegistration, RegistrationSettings
+from seaspline.sim.terrain import spectral_field
+
+F64 = NDArray[np.float64]
+
+
+def _dem(featured: bool, rng: np.random.Generator) -> Dem:
+    e = np.arange(0.0, 300.0, 1.0)
+    n = np.arange(0.0, 300.0, 1.0)
+    ee, _ = np.meshgrid(e, n)
+    z = -50.0 + 0.05 * ee
+    if featured:
+        z = z + 1.5 * spectral_field(z.shape, 1.0, rng, beta=2.5, corner_wavelength_m=20.0)
+    return Dem(e, n, z)
+
+
+def _run(
+    dem: Dem,
+    offset: F64,
+    noise_m: float,
+    rng: np.random.Generator,
+    fish: float = 0.0,
+    pings: int = 3000,
+) -> DemRegistration:
+    """Fly a lawnmower at 0.5 m per ping over ``dem``; hits (4 per ping, 1.5 m apart) are
+    the DEM's heights in the DEM frame plus ``noise_m``, seen from navigation = DEM + offset."""
+    reg = DemRegistration(dem, RegistrationSettings(sigma_h_m=2.0, sigma_z_m=1.0, walk_m_per_sqrt_s=0.0))
+    spread = np.array([[1.5, 1.5], [1.5, -1.5], [-1.5, 1.5], [-1.5, -1.5]])
+    for k in range(pings):
+        s = 0.5 * k
+        leg, along = divmod(s, 200.0)
+        pos_true = np.array([50.0 + (along if leg % 2 == 0 else 200.0 - along), 50.0 + 10.0 * (leg % 20)])
+        en = pos_true + spread
+        z = reg._dem(en[:, 0], en[:, 1]) + noise_m * rng.standard_normal(4)
+        bad = rng.uniform(size=4) < fish
+        z[bad] += rng.uniform(0.5, 3.0, bad.sum())  # fish above the bottom
+        hits = np.column_stack([en + offset[:2], z + offset[2]])
+        reg.predict(0.2)
+        reg.update(hits, pos_true + offset[:2])
+    return reg
+
+
+def test_finds_a_known_offset_on_featured_terrain_and_its_noise_level() -> None:
+    rng = np.random.default_rng(3)
+    dem = _dem(True, rng)
+    offset = np.array([1.7, -1.2, 0.4])
+    reg = _run(dem, offset, 0.2, rng)
+    est = reg.estimate()
+    assert np.linalg.norm(est.bias_m[:2] - offset[:2]) < 0.3, est.bias_m
+    assert abs(est.bias_m[2] - offset[2]) < 0.1
+    assert est.sigma_h_m < 0.3
+    # The residual sigma it was given (0.2 m) is recovered within 20%.
+    assert abs(reg.sigma_m - 0.2) < 0.04, reg.sigma_m
+
+
+def test_fish_do_not_move_it() -> None:
+    rng = np.random.default_rng(4)
+    dem = _dem(True, rng)
+    offset = np.array([-1.0, 1.5, 0.0])
+    reg = _run(dem, offset, 0.1, rng, fish=0.05)
+    assert np.linalg.norm(reg.estimate().bias_m[:2] - offset[:2]) < 0.3
+    assert reg.stats["outliers"] > 0
+
+
+def test_on_a_plane_it_stays_with_the_prior_and_says_so() -> None:
+    rng = np.random.default_rng(5)
+    dem = _dem(False, rng)
+    # On a plane only the along-slope shift times the slope is seen (as a height offset):
+    # the horizontal offset must stay near the prior mean with a prior-sized sigma.
+    reg = _run(dem, np.array([0.0, 0.0, 0.0]), 0.1, rng, pings=1500)
+    est = reg.estimate()
+    assert np.linalg.norm(est.bias_m[:2]) < 1.0, est.bias_m
+    assert est.sigma_h_m > 1.0
