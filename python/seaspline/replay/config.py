@@ -125,8 +125,10 @@ def replay_filter_settings(init: Init, dive: Dive, cp_per_km: float = 50.0) -> F
         range_sigma_m=noise.dvl_range_m + noise.dvl_range_frac * median_range_m,
         position_sigma_m=0.3,
         prior_correlation_spacings=1.0 if dem else 2.0,
-        # The adaptive relief noise is off by default (docs/decisions.md "Adaptive relief
-        # noise"); its tempering length follows the knots for when it is switched on.
+        # Relief finer than the knots: adaptive, at least 0.1 m, tempered over a quarter knot
+        # spacing (docs/decisions.md "Adaptive relief noise").
+        relief_sigma_m=0.1,
+        noise_adapt_rate=0.002,
         relief_correlation_m=0.25 * spacing_m,
     )
 

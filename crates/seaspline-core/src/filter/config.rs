@@ -327,7 +327,7 @@ filter_settings! {
     relock_pings: u32 = 5, unit = "pings", rule = Rule::NonNegativeInt;
     /// Sigma of the terrain relief finer than the knots, which the spline cannot represent
     /// and which is noise to it (added along the surface normal), metres: the fixed value,
-    /// or the starting value of the adaptive estimate when `noise_adapt_rate` > 0.
+    /// or the start and lower bound of the adaptive estimate when `noise_adapt_rate` > 0.
     relief_sigma_m: f64 = 0.0, unit = "m", rule = Rule::FiniteNonNegative;
     /// Forgetting factor per beam of the adaptive relief estimate (covariance matching on the
     /// normal innovations: relief^2 follows the mean of y^2 - H P H^T - R); 0 = fixed.

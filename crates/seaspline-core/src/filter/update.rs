@@ -264,7 +264,8 @@ impl SplineTerrainFilter {
             let sample = y2 * frac * frac + hp_n * frac - r_model;
             let rate = self.config.noise_adapt_rate;
             let max = self.config.relief_sigma_max_m.powi(2);
-            self.relief_var = ((1.0 - rate) * relief + rate * sample).clamp(0.0, max);
+            let min = self.config.relief_sigma_m.min(self.config.relief_sigma_max_m).powi(2);
+            self.relief_var = ((1.0 - rate) * relief + rate * sample).clamp(min, max);
         }
         let report = BeamReport { status: BeamStatus::Used, uv: pr.uv, innovation: innov, nis };
         if !(nis <= self.config.gate_chi2) {
