@@ -11,7 +11,9 @@ import pytest
 from seaspline import InvalidInputError, SplineTerrainFilter, plane_spline
 
 
-def _relief_estimate(relief_m: float, range_sigma_m: float, seed: int, pings: int = 4000) -> float:
+def _relief_estimate(
+    relief_m: float, range_sigma_m: float, seed: int, pings: int = 4000, floor_m: float = 0.0
+) -> float:
     rng = np.random.default_rng(seed)
     surface = plane_spline([0.0, 0.0, 400.0, 400.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
     f = SplineTerrainFilter(
@@ -22,7 +24,7 @@ def _relief_estimate(relief_m: float, range_sigma_m: float, seed: int, pings: in
         range_sigma_m=range_sigma_m,
         position_sigma_m=0.02,
         noise_adapt_rate=0.002,
-        relief_sigma_m=0.05,
+        relief_sigma_m=floor_m,
         relief_correlation_m=0.0,
         gate_chi2=1e9,
     )
@@ -50,6 +52,8 @@ def test_range_noise_is_not_mistaken_for_relief() -> None:
     # 0.2 m of (modelled) range noise and no relief: the estimate stays small.
     est = _relief_estimate(0.0, 0.2, seed=2)
     assert est < 0.05, est
+    # relief_sigma_m is the adaptive estimate's lower bound.
+    assert _relief_estimate(0.0, 0.2, seed=2, pings=500, floor_m=0.1) == pytest.approx(0.1)
 
 
 def test_fixed_when_the_rate_is_zero() -> None:
