@@ -317,10 +317,16 @@ class SplineTerrainFilter:
         """Measurement update with one ping: transducer ``position`` (3,), m; beam ``directions``
         (k, 3) world-frame unit vectors; slant ``ranges_m`` (k,), m (NaN/<= 0: no bottom lock)."""
     def command(
-        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
+        self,
+        position: ArrayLike,
+        vehicle_heading_deg: float = 0.0,
+        min_slope_deg: float = 3.0,
+        footprint_radius_m: float = 0.0,
     ) -> Command:
         """Orientation command at the vehicle ``position`` (3,), m; below ``min_slope_deg`` the
-        heading holds the previous command's (or ``vehicle_heading_deg`` at first)."""
+        heading holds the previous command's (or ``vehicle_heading_deg`` at first). With
+        ``footprint_radius_m`` > 0 the normal is the terrain's over that disk (the camera
+        footprint) around the projected point, else the normal at the point."""
     @property
     def surface(self) -> SplineSurface:
         """The effective surface (control points P + B), a copy."""
@@ -384,9 +390,14 @@ class SplineTerrainMap:
         """Measurement update with one ping (as ``SplineTerrainFilter.update``); the window first
         follows the vehicle ``position`` (3,), m, and the ping's beam hits."""
     def command(
-        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
+        self,
+        position: ArrayLike,
+        vehicle_heading_deg: float = 0.0,
+        min_slope_deg: float = 3.0,
+        footprint_radius_m: float = 0.0,
     ) -> Command:
-        """Orientation command at the vehicle ``position`` (3,), m (as ``SplineTerrainFilter.command``)."""
+        """Orientation command at the vehicle ``position`` (3,), m (as ``SplineTerrainFilter.command``,
+        ``footprint_radius_m`` included)."""
     def height(
         self, east_m: ArrayLike, north_m: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -161,17 +161,24 @@ impl PyFilter {
     }
 
     /// Orientation command at the vehicle `position` (3,), metres; below `min_slope_deg`
-    /// the heading holds the previous command's (or `vehicle_heading_deg` at first).
-    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0))]
+    /// the heading holds the previous command's (or `vehicle_heading_deg` at first). With
+    /// `footprint_radius_m` > 0 the normal is the terrain's over that disk around the
+    /// projected point (the camera footprint), else the normal at the point.
+    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0, footprint_radius_m = 0.0))]
     fn command(
         &mut self,
         py: Python<'_>,
         position: &Bound<'_, PyAny>,
         vehicle_heading_deg: f64,
         min_slope_deg: f64,
+        footprint_radius_m: f64,
     ) -> PyResult<PyCommand> {
         let p = vec3_arg(position, "position")?;
-        let c = self.commander.command(&self.inner, &p, vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
+        if !(footprint_radius_m >= 0.0 && footprint_radius_m.is_finite()) {
+            return Err(invalid("footprint_radius_m", format!("must be finite and >= 0, got {footprint_radius_m}")));
+        }
+        let (h, s) = (vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
+        let c = self.commander.command_over(&self.inner, &p, h, s, footprint_radius_m);
         Ok(to_py(py, &c))
     }
 

@@ -241,18 +241,22 @@ impl PyMap {
     }
 
     /// Orientation command at the vehicle `position` (3,), metres (as
-    /// `SplineTerrainFilter.command`).
-    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0))]
+    /// `SplineTerrainFilter.command`, `footprint_radius_m` included).
+    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0, footprint_radius_m = 0.0))]
     fn command(
         &mut self,
         py: Python<'_>,
         position: &Bound<'_, PyAny>,
         vehicle_heading_deg: f64,
         min_slope_deg: f64,
+        footprint_radius_m: f64,
     ) -> PyResult<PyCommand> {
         let p = vec3_arg(position, "position")?;
-        let c =
-            self.inner.command(&p, vehicle_heading_deg.to_radians(), min_slope_deg.to_radians()).map_err(map_err)?;
+        if !(footprint_radius_m >= 0.0 && footprint_radius_m.is_finite()) {
+            return Err(invalid("footprint_radius_m", format!("must be finite and >= 0, got {footprint_radius_m}")));
+        }
+        let (h, s) = (vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
+        let c = self.inner.command_over(&p, h, s, footprint_radius_m).map_err(map_err)?;
         self.take_error()?;
         Ok(to_py(py, &c))
     }

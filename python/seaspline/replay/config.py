@@ -40,6 +40,10 @@ class RunConfig:
     online_swath_s: float = 30.0
     #: Below this terrain slope the heading command holds.
     min_slope_deg: float = 3.0
+    #: The spline command's normal is the map's over a disk of this radius around the point
+    #: below the vehicle (the camera footprint: altitude x tan(half the field of view)); 0 =
+    #: the normal at the point (the paper's).
+    footprint_radius_m: float = 0.0
     #: Time constant of the low-passed DVL-local command.
     dvl_lowpass_tau_s: float = 5.0
     #: Smoothing of the DEM fit (``SplineSurface.fit_dem``).
@@ -65,6 +69,7 @@ class RunConfig:
 #: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).
 PIPELINE_TUNABLE: dict[str, type] = {
     "min_slope_deg": float,
+    "footprint_radius_m": float,
     "dvl_lowpass_tau_s": float,
     "online_swath_s": float,
     "dem_smoothing": float,

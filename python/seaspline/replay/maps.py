@@ -49,9 +49,13 @@ class _Delegating:
         return self.core.update(position, directions, ranges_m)
 
     def command(
-        self, position: ArrayLike, vehicle_heading_deg: float = 0.0, min_slope_deg: float = 3.0
+        self,
+        position: ArrayLike,
+        vehicle_heading_deg: float = 0.0,
+        min_slope_deg: float = 3.0,
+        footprint_radius_m: float = 0.0,
     ) -> Command:
-        return self.core.command(position, vehicle_heading_deg, min_slope_deg)
+        return self.core.command(position, vehicle_heading_deg, min_slope_deg, footprint_radius_m)
 
     @property
     def stats(self) -> dict[str, int]:

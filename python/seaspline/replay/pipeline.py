@@ -261,7 +261,7 @@ def run_dive(
             rep = f.update(dvl_pos, dirs, ranges)
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
             rec.beam_status.append(rep.status)
-            cmd = f.command(pos, float(s.heading_deg[i]), cfg.min_slope_deg)
+            cmd = f.command(pos, float(s.heading_deg[i]), cfg.min_slope_deg, cfg.footprint_radius_m)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
             rec.relief_sigma_m.append(f.relief_sigma_m)
         else:

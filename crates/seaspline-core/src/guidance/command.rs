@@ -14,6 +14,80 @@
 use crate::filter::SplineTerrainFilter;
 use crate::geom::{cross, dot, norm, Vec3};
 use crate::spline::project::{project_cold, project_from, Candidates, ProjectOptions};
+use crate::spline::SplineSurface;
+
+/// Offsets (east, north) of the footprint samples as fractions of its radius, with their
+/// weights: the centre and rings at half and full radius (6 and 12 points), each weighted by
+/// the share of the disk's area nearest to it (radii 0-1/4, 1/4-3/4, 3/4-1).
+fn footprint_pattern() -> impl Iterator<Item = ([f64; 2], f64)> {
+    let ring = |n: usize, r: f64, area: f64| {
+        (0..n).map(move |k| {
+            let a = std::f64::consts::TAU * k as f64 / n as f64;
+            ([r * a.cos(), r * a.sin()], area / n as f64)
+        })
+    };
+    std::iter::once(([0.0, 0.0], 1.0 / 16.0)).chain(ring(6, 0.5, 0.5)).chain(ring(12, 1.0, 7.0 / 16.0))
+}
+
+/// The normal of the terrain over the camera footprint: the upward normal of the weighted
+/// least-squares plane z = a + b dx + c dy through `surface` at 19 points on a disk of
+/// `radius_m` (horizontal metres) around the point at `uv` (the plane the perpendicularity
+/// metric fits to the truth over the same disk). Metres become parameters through the
+/// horizontal part of the Jacobian [Su Sv] at `uv`; samples are clamped to the domain and the
+/// fit uses where they land. `None` when the Jacobian or the fit is singular.
+pub fn footprint_normal(surface: &SplineSurface, uv: [f64; 2], radius_m: f64) -> Option<Vec3> {
+    let d = surface.derivs(uv[0], uv[1]);
+    // (dx, dy) = J (du, dv) with J = [[Su_x, Sv_x], [Su_y, Sv_y]]; invert the 2 x 2.
+    let det = d.su[0] * d.sv[1] - d.sv[0] * d.su[1];
+    if !(det.abs() > 1e-12) {
+        return None;
+    }
+    let (u0, u1) = surface.domain_u();
+    let (v0, v1) = surface.domain_v();
+    let c = d.s;
+    // Normal equations of the weighted fit in (1, dx, dy).
+    let mut ata = [[0.0f64; 3]; 3];
+    let mut atz = [0.0f64; 3];
+    for ([fx, fy], w) in footprint_pattern() {
+        let (dx, dy) = (fx * radius_m, fy * radius_m);
+        let du = (d.sv[1] * dx - d.sv[0] * dy) / det;
+        let dv = (-d.su[1] * dx + d.su[0] * dy) / det;
+        let p = surface.point((uv[0] + du).clamp(u0, u1), (uv[1] + dv).clamp(v0, v1));
+        let row = [1.0, p[0] - c[0], p[1] - c[1]];
+        for i in 0..3 {
+            for j in 0..3 {
+                ata[i][j] += w * row[i] * row[j];
+            }
+            atz[i] += w * row[i] * (p[2] - c[2]);
+        }
+    }
+    let coef = solve3(&ata, &atz)?;
+    let n = [-coef[1], -coef[2], 1.0];
+    let len = norm(&n);
+    Some([n[0] / len, n[1] / len, n[2] / len])
+}
+
+/// Solve the 3 x 3 system `a x = b` by Cramer's rule; `None` when `a` is (nearly) singular.
+fn solve3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> Option<[f64; 3]> {
+    let det3 = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let det = det3(a);
+    let scale = a[0][0].abs().max(a[1][1].abs()).max(a[2][2].abs());
+    if !(det.abs() > 1e-12 * scale.powi(3)) {
+        return None;
+    }
+    let mut x = [0.0; 3];
+    for (k, xk) in x.iter_mut().enumerate() {
+        let mut m = *a;
+        for r in 0..3 {
+            m[r][k] = b[r];
+        }
+        *xk = det3(&m) / det;
+    }
+    Some(x)
+}
 
 /// Heading, tilt and slope from an upward unit normal, in radians.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,6 +242,21 @@ impl SplineCommander {
         vehicle_heading_rad: f64,
         min_slope_rad: f64,
     ) -> SplineCommand {
+        self.command_over(filter, position, vehicle_heading_rad, min_slope_rad, 0.0)
+    }
+
+    /// As [`Self::command`], with the normal taken over the camera footprint: a disk of
+    /// `footprint_radius_m` (altitude x tan(half the field of view)) around the projected
+    /// point, by [`footprint_normal`]; 0 = the normal at the point. The sigmas stay those of
+    /// the normal at the point (the footprint's mean normal is at most as uncertain).
+    pub fn command_over(
+        &mut self,
+        filter: &SplineTerrainFilter,
+        position: &Vec3,
+        vehicle_heading_rad: f64,
+        min_slope_rad: f64,
+        footprint_radius_m: f64,
+    ) -> SplineCommand {
         let hold = self.last_heading_rad.unwrap_or(vehicle_heading_rad);
         if !position.iter().all(|v| v.is_finite()) {
             return SplineCommand::invalid([f64::NAN; 2], f64::NAN, false);
@@ -197,7 +286,11 @@ impl SplineCommander {
                 return SplineCommand::invalid(pr.uv, pr.distance_m, true);
             }
         }
-        let n = pr.normal;
+        let n = if footprint_radius_m > 0.0 && footprint_radius_m.is_finite() {
+            footprint_normal(surface, pr.uv, footprint_radius_m).unwrap_or(pr.normal)
+        } else {
+            pr.normal
+        };
         let o = orientation_from_normal(&n, min_slope_rad, hold);
         self.last_heading_rad = Some(o.heading_rad);
         let (hs, ts) = self.orientation_sigmas(filter, pr.uv, &n);
