@@ -78,7 +78,9 @@ def wrap_deg(angle_deg: float | NDArray[np.floating[Any]] | list[float]) -> floa
 
 def heading_from_vector(east: ArrayLike, north: ArrayLike) -> F64:
     """Compass bearing in [0, 360) degrees of a horizontal vector."""
-    return np.asarray(np.degrees(np.arctan2(np.asarray(east, float), np.asarray(north, float))) % 360.0)
+    h = np.degrees(np.arctan2(np.asarray(east, float), np.asarray(north, float))) % 360.0
+    # A bearing a hair below 0 wraps to 360 - 1e-14, which rounds to 360.0 itself.
+    return np.asarray(np.where(h >= 360.0, 0.0, h))
 
 
 def heading_from_normal(normal: ArrayLike) -> F64:

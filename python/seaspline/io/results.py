@@ -17,23 +17,33 @@ from seaspline._core import Command
 from seaspline.frames import heading_from_normal
 from seaspline.io.atomic import atomic_open, atomic_path
 from seaspline.io.dive import Dive, write_columns
+from seaspline.replay.footprint import FootprintTilt
 from seaspline.replay.metrics import compute_metrics
 from seaspline.replay.pipeline import RunResult
 
 F64 = NDArray[np.float64]
 
 
-def command_columns(t_s: F64, cmds: list[Command]) -> dict[str, F64]:
-    """Columns of a command CSV from per-sample commands (rows never dropped)."""
+def command_columns(
+    t_s: F64, cmds: list[Command], footprint: list[FootprintTilt | None] | None = None
+) -> dict[str, F64]:
+    """Columns of a command CSV from per-sample commands (rows never dropped). With the
+    footprint blend, its tilt and normal replace the command's where it ran, and
+    ``footprint_weight`` says how far (0 = the map's, 1 = the DVL footprint's)."""
 
     def col(attr: str) -> F64:
         return np.array([getattr(c, attr) if c.valid else np.nan for c in cmds], dtype=float)
 
     normal = np.array([c.normal if c.valid else [np.nan] * 3 for c in cmds], dtype=float).reshape(-1, 3)
-    return {
+    tilt = col("tilt_deg")
+    weight = np.zeros(len(cmds))
+    for i, fp in enumerate(footprint or []):
+        if fp is not None and cmds[i].valid:
+            normal[i], tilt[i], weight[i] = fp.normal, fp.tilt_deg, fp.weight
+    cols = {
         "t_s": t_s,
         "heading_deg": col("heading_deg"),
-        "tilt_deg": col("tilt_deg"),
+        "tilt_deg": tilt,
         "slope_deg": col("slope_deg"),
         "normal_east": normal[:, 0],
         "normal_north": normal[:, 1],
@@ -44,6 +54,9 @@ def command_columns(t_s: F64, cmds: list[Command]) -> dict[str, F64]:
         "tilt_sigma_deg": col("tilt_sigma_deg"),
         "off_map": np.array([int(c.off_map) for c in cmds], dtype=float),
     }
+    if footprint is not None:
+        cols["footprint_weight"] = np.where(np.isfinite(tilt), weight, np.nan)
+    return cols
 
 
 def lowpass_columns(
@@ -93,7 +106,7 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
     """Write the result folder; returns the metrics."""
     out.mkdir(parents=True, exist_ok=True)
     cols = {
-        "spline": command_columns(result.t_s, result.records.spline),
+        "spline": command_columns(result.t_s, result.records.spline, result.records.footprint),
         "dvl": command_columns(result.t_s, result.records.dvl),
         "dvl_lowpass": lowpass_columns(result.t_s, result.records.dvl_lowpass, result.config.min_slope_deg),
     }

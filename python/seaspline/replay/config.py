@@ -44,6 +44,13 @@ class RunConfig:
     #: below the vehicle (the camera footprint: altitude x tan(half the field of view)); 0 =
     #: the normal at the point (the paper's).
     footprint_radius_m: float = 0.0
+    #: The camera tilt follows the footprint where the DVL-local plane predicts the ranges
+    #: better than the map (:mod:`seaspline.replay.footprint`); the heading stays the map's.
+    footprint_blend: bool = True
+    #: Low-pass of the DVL normal's deviation from the map's, and of the two predictors'
+    #: squared range errors, s.
+    footprint_tau_s: float = 2.0
+    footprint_error_tau_s: float = 20.0
     #: Time constant of the low-passed DVL-local command.
     dvl_lowpass_tau_s: float = 5.0
     #: Smoothing of the DEM fit (``SplineSurface.fit_dem``).
@@ -70,6 +77,8 @@ class RunConfig:
 PIPELINE_TUNABLE: dict[str, type] = {
     "min_slope_deg": float,
     "footprint_radius_m": float,
+    "footprint_tau_s": float,
+    "footprint_error_tau_s": float,
     "dvl_lowpass_tau_s": float,
     "online_swath_s": float,
     "dem_smoothing": float,

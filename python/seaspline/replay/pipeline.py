@@ -38,6 +38,7 @@ from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
 from seaspline.io.map_store import read_map_snapshot
 from seaspline.replay.config import RunConfig, resolve_filter_settings
+from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, plane_map
 from seaspline.replay.predictors import flat_prediction, plane_prediction
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
@@ -63,6 +64,8 @@ class StepRecord:
     bias_m: list[F64] = field(default_factory=list)
     #: The filter's relief sigma after the update, m (NaN before the map starts).
     relief_sigma_m: list[float] = field(default_factory=list)
+    #: The footprint blend per sample (None where it is off or there is no command).
+    footprint: list[FootprintTilt | None] = field(default_factory=list)
 
 
 @dataclass
@@ -179,6 +182,7 @@ def run_dive(
     swath_normals: list[F64] = []
     swath_hits: list[F64] = []
     rec = StepRecord()
+    blend = FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if cfg.footprint_blend else None
     lowpass = NormalLowPass(cfg.dvl_lowpass_tau_s)
     prev_hit_uv: F64 | None = None
     last_plane: tuple[F64, F64] | None = None  # previous ping's DVL-local (normal, centroid)
@@ -207,6 +211,8 @@ def run_dive(
                 box = default_site_box(cfg, dive, dem, start=i)
             swath_normals, swath_hits = [], []
             prev_hit_uv, last_plane = None, None
+            if blend is not None:
+                blend.reset()
         pos, dvl_pos, dirs, ranges = pos_all[i], dvl_pos_all[i], dirs_all[i], s.ranges_m[i]
         # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
         pred = np.full(k_beams, np.nan)
@@ -271,6 +277,21 @@ def run_dive(
             cmd = None
         rec.latency_s.append(time.perf_counter() - t0)
         rec.spline.append(cmd if cmd is not None else _NO_COMMAND)
+        if blend is not None and cmd is not None and cmd.valid:
+            dvl_now = rec.dvl_predicted_range_m[-1]
+            measured = np.where(ranges > 0, ranges, np.nan)
+            rec.footprint.append(
+                blend.update(
+                    t,
+                    cmd.normal,
+                    cmd.heading_deg,
+                    dvl_cmd.normal if dvl_cmd.valid else None,
+                    pred - measured,
+                    dvl_now - measured,
+                )
+            )
+        else:
+            rec.footprint.append(None)
         if cmd is not None and cmd.valid:
             last_heading = cmd.heading_deg
         rec.dvl.append(dvl_cmd)
