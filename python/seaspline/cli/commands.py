@@ -56,6 +56,7 @@ def run(
     window_cp: int = 12,
     map: str | None = None,
     bias: str = "filter",
+    footprint_blend: bool = True,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
     from seaspline.io.dive import read_dive
@@ -81,6 +82,7 @@ def run(
             window_cp=window_cp,
             prior_map=map,
             bias_estimator=cast(BiasEstimator, bias),
+            footprint_blend=footprint_blend,
         ),
         set or [],
     )

@@ -119,6 +119,13 @@ def build_parser() -> argparse.ArgumentParser:
         "paper's) or by matching the beam hits with the DEM at its own resolution (registration: the "
         "map then cannot slide on rough terrain; docs/decisions.md 'DEM registration')",
     )
+    p_run.add_argument(
+        "--no-footprint-blend",
+        dest="footprint_blend",
+        action="store_false",
+        help="keep the camera tilt on the map's normal everywhere (by default it follows the DVL-local "
+        "plane where that predicts the ranges better; docs/decisions.md 'Footprint blend')",
+    )
     p_run.set_defaults(func=commands.run)
     p_exp = _sub(
         sub,
