@@ -1,7 +1,8 @@
 """The filter's adaptive relief noise (settings ``noise_adapt_rate``, ``relief_sigma_m``,
 ``relief_correlation_m``): over a flat floor with a known white relief under each beam hit
-and a known, modelled range noise, the estimate must recover the relief within 20%, and
-must stay near zero when there is no relief however large the (modelled) range noise is."""
+and a known, modelled range noise, the estimate must recover the relief within 20%, must
+stay near zero when there is no relief however large the (modelled) range noise is, and
+must not be inflated by a tail of gross outliers (fish) the way matching the mean would."""
 
 from __future__ import annotations
 
@@ -12,7 +13,12 @@ from seaspline import InvalidInputError, SplineTerrainFilter, plane_spline
 
 
 def _relief_estimate(
-    relief_m: float, range_sigma_m: float, seed: int, pings: int = 4000, floor_m: float = 0.0
+    relief_m: float,
+    range_sigma_m: float,
+    seed: int,
+    pings: int = 4000,
+    floor_m: float = 0.0,
+    fish: float = 0.0,
 ) -> float:
     rng = np.random.default_rng(seed)
     surface = plane_spline([0.0, 0.0, 400.0, 400.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
@@ -38,6 +44,8 @@ def _relief_estimate(
         # Ground under each beam: the plane plus white relief; the range along the beam.
         ground = -50.0 + relief_m * rng.standard_normal(4)
         ranges = (pos[2] - ground) / np.cos(tilt) + range_sigma_m * rng.standard_normal(4)
+        short = rng.uniform(size=4) < fish
+        ranges[short] *= rng.uniform(0.2, 0.7, short.sum())  # echoes off fish
         f.update(pos, dirs, ranges)
     return f.relief_sigma_m
 
@@ -48,12 +56,19 @@ def test_recovers_a_known_relief_within_20_percent(relief_m: float) -> None:
     assert abs(est - relief_m) <= 0.2 * relief_m, est
 
 
+def test_a_tail_of_fish_does_not_inflate_it() -> None:
+    # 5% of the echoes from fish at 20-70% of the range: the median is unmoved by them.
+    est = _relief_estimate(0.15, 0.03, seed=3, fish=0.05)
+    assert abs(est - 0.15) <= 0.2 * 0.15, est
+
+
 def test_range_noise_is_not_mistaken_for_relief() -> None:
     # 0.2 m of (modelled) range noise and no relief: the estimate stays small.
     est = _relief_estimate(0.0, 0.2, seed=2)
     assert est < 0.05, est
     # relief_sigma_m is the adaptive estimate's lower bound.
-    assert _relief_estimate(0.0, 0.2, seed=2, pings=500, floor_m=0.1) == pytest.approx(0.1)
+    floored = _relief_estimate(0.0, 0.2, seed=2, pings=500, floor_m=0.1)
+    assert 0.1 <= floored < 0.12, floored
 
 
 def test_fixed_when_the_rate_is_zero() -> None:

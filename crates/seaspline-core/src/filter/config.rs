@@ -329,8 +329,9 @@ filter_settings! {
     /// and which is noise to it (added along the surface normal), metres: the fixed value,
     /// or the start and lower bound of the adaptive estimate when `noise_adapt_rate` > 0.
     relief_sigma_m: f64 = 0.0, unit = "m", rule = Rule::FiniteNonNegative;
-    /// Forgetting factor per beam of the adaptive relief estimate (covariance matching on the
-    /// normal innovations: relief^2 follows the mean of y^2 - H P H^T - R); 0 = fixed.
+    /// Step per beam of the adaptive relief estimate (robust covariance matching: the relief
+    /// sigma is multiplied by exp(+-rate) until the median normalised normal innovation
+    /// is that of a standard normal, 0.674); 0 = fixed.
     noise_adapt_rate: f64 = 0.0, unit = "per beam", rule = Rule::FiniteNonNegative;
     /// Upper bound of the adaptive relief sigma, metres.
     relief_sigma_max_m: f64 = 5.0, unit = "m", rule = Rule::FinitePositive;

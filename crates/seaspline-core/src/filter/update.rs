@@ -30,6 +30,10 @@ use crate::spline::project::{project_cold, project_from};
 /// Smallest tempering of the relief variance (a vehicle holding station: each ping is then
 /// worth a thousandth of an independent look).
 const MIN_RELIEF_ALPHA: f64 = 1e-3;
+/// Median of |N(0, 1)|.
+const HALF_NORMAL_MEDIAN: f64 = 0.674_489_750_196_081_7;
+/// Smallest relief sigma the adaptive estimate steps from (it moves by factors), metres.
+const MIN_RELIEF_SIGMA_M: f64 = 1e-3;
 
 impl SplineTerrainFilter {
     /// Measurement update with one ping: `position` (3,) is the DVL transducer's world
@@ -251,21 +255,17 @@ impl SplineTerrainFilter {
         let var_n = if relief_t == relief { var_n } else { var_n - relief_t + relief };
         let nis = yn * yn / var_n;
         if self.config.noise_adapt_rate > 0.0 {
-            let r_model = rs2 * dot(&nrm, &d).powi(2) + (0..3).map(|i| ps2[i] * nrm[i] * nrm[i]).sum::<f64>();
-            let hp_n = (var_n - r_model - relief).max(0.0);
-            let r_total = r_model + relief;
-            let var_n = hp_n + r_total;
-            // Residual-based adaptive estimate (Mohamed & Schwarz 1999): with the post-fit
-            // residual e = y R / S, E[e^2 + H P+ H^T] = R when R is right, and unlike
-            // y^2 - H P H^T it does not collapse where the prior variance is overstated. A
-            // gated beam counts with y^2 capped at the gate, so rough ground still raises it.
-            let y2 = (yn * yn).min(self.config.gate_chi2 * var_n);
-            let frac = r_total / var_n;
-            let sample = y2 * frac * frac + hp_n * frac - r_model;
+            // Robust covariance matching on the median: with the noise right, |y| / sqrt(S) is
+            // half-normal with median 0.6745, so the relief sigma steps up by a factor
+            // exp(rate) after a larger normalised innovation and down after a smaller one
+            // (a stochastic-approximation median tracker). Unlike matching the mean of y^2, a
+            // tail of large innovations (a map lagging a channel, fish) cannot inflate it.
             let rate = self.config.noise_adapt_rate;
-            let max = self.config.relief_sigma_max_m.powi(2);
-            let min = self.config.relief_sigma_m.min(self.config.relief_sigma_max_m).powi(2);
-            self.relief_var = ((1.0 - rate) * relief + rate * sample).clamp(min, max);
+            let lo = self.config.relief_sigma_m.min(self.config.relief_sigma_max_m).max(MIN_RELIEF_SIGMA_M);
+            let hi = self.config.relief_sigma_max_m;
+            let step = if yn.abs() > HALF_NORMAL_MEDIAN * var_n.sqrt() { rate } else { -rate };
+            let sigma = (relief.sqrt().max(lo) * step.exp()).clamp(lo, hi);
+            self.relief_var = sigma * sigma;
         }
         let report = BeamReport { status: BeamStatus::Used, uv: pr.uv, innovation: innov, nis };
         if !(nis <= self.config.gate_chi2) {
