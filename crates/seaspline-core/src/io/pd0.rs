@@ -272,10 +272,150 @@ pub fn parse(bytes: &[u8]) -> Pd0Data {
     out
 }
 
+/// The complete, checksum-valid ensemble starting at `i` of `b`: its length with the
+/// checksum; `None` when there is no header at `i`, it is cut short or its checksum fails.
+fn complete_at(b: &[u8], i: usize) -> Option<usize> {
+    if b.get(i)? != &0x7F || b.get(i + 1)? != &0x7F {
+        return None;
+    }
+    let nbytes = u16le(b, i + 2)? as usize;
+    let ndt = *b.get(i + 5)? as usize;
+    if nbytes < 6 + 2 * ndt || ndt == 0 || i + nbytes + 2 > b.len() {
+        return None;
+    }
+    let sum = b[i..i + nbytes].iter().fold(0u16, |a, &x| a.wrapping_add(x as u16));
+    (Some(sum) == u16le(b, i + nbytes)).then_some(nbytes + 2)
+}
+
+/// An incremental PD0 reader for a stream (TCP, serial, a file replayed at its own pace):
+/// [`Self::feed`] takes chunks of any size and returns the ensembles each one completes, in
+/// order; [`Self::finish`] ends the stream. Fed a file in any chunking it yields the same
+/// ensembles as [`parse`] of the whole file.
+///
+/// A header whose ensemble is not complete yet is waited for, unless a complete,
+/// checksum-valid ensemble starts after it within the bytes already received: then it was a
+/// false header (two 0x7F bytes in garbage or in a damaged ensemble) and is skipped, so a
+/// bad length field cannot hold the stream back by up to 64 KiB; the buffer then holds at
+/// most one maximal ensemble (65,537 bytes).
+#[derive(Debug, Clone, Default)]
+pub struct Pd0Stream {
+    buf: Vec<u8>,
+    /// The counters and the fixed leader so far (its `ensembles` stay empty).
+    pub stats: Pd0Data,
+}
+
+impl Pd0Stream {
+    /// An empty stream.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Bytes received but not yet part of a returned ensemble.
+    pub fn buffered(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Append `chunk`; return the ensembles (with a variable leader) it completes.
+    pub fn feed(&mut self, chunk: &[u8]) -> Vec<Ensemble> {
+        self.buf.extend_from_slice(chunk);
+        let mut out = Vec::new();
+        let n = self.buf.len();
+        let mut i = 0usize;
+        while i + 6 <= n {
+            if self.buf[i] != 0x7F || self.buf[i + 1] != 0x7F {
+                i += 1;
+                self.stats.garbage_bytes += 1;
+                continue;
+            }
+            let nbytes = u16le(&self.buf, i + 2).unwrap_or(0) as usize;
+            let ndt = self.buf[i + 5] as usize;
+            if nbytes < 6 + 2 * ndt || ndt == 0 {
+                i += 1;
+                self.stats.garbage_bytes += 1;
+                continue;
+            }
+            if i + nbytes + 2 > n {
+                // Incomplete: wait, unless a valid ensemble already follows this header.
+                match (i + 1..n.saturating_sub(5)).find(|&j| complete_at(&self.buf, j).is_some()) {
+                    Some(j) => {
+                        self.stats.truncated += 1;
+                        self.stats.garbage_bytes += (j - i) as u64;
+                        i = j;
+                        continue;
+                    }
+                    None => break,
+                }
+            }
+            let d = parse(&self.buf[i..i + nbytes + 2]);
+            if d.bad_checksum > 0 {
+                self.stats.bad_checksum += 1;
+                i += 1;
+                continue;
+            }
+            if self.stats.fixed.is_none() {
+                self.stats.fixed = d.fixed;
+            }
+            self.stats.unknown_blocks += d.unknown_blocks;
+            out.extend(d.ensembles);
+            i += nbytes + 2;
+        }
+        // Keep the header waited for (or the last bytes, too few to hold one).
+        self.buf.drain(..i.min(n));
+        out
+    }
+
+    /// End of the stream: what remains is parsed as [`parse`] would (a cut-off ensemble is
+    /// counted as truncated) and the buffer is emptied.
+    pub fn finish(&mut self) -> Vec<Ensemble> {
+        let d = parse(&self.buf);
+        self.buf.clear();
+        if self.stats.fixed.is_none() {
+            self.stats.fixed = d.fixed;
+        }
+        self.stats.bad_checksum += d.bad_checksum;
+        self.stats.truncated += d.truncated;
+        self.stats.garbage_bytes += d.garbage_bytes;
+        self.stats.unknown_blocks += d.unknown_blocks;
+        d.ensembles
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::tests_support::ensemble;
     use super::*;
+
+    #[test]
+    fn a_stream_in_any_chunking_yields_the_file_readers_ensembles() {
+        let mut file = ensemble(1, 12345, 300);
+        file.extend_from_slice(b"garbage!\x7f\x7f\xff\xff\x01\x01");
+        file.extend(ensemble(2, 9000, 410));
+        let mut bad = ensemble(3, 100, 500);
+        bad[30] ^= 0xFF;
+        file.extend(bad);
+        file.extend(ensemble(4, 200, 600));
+        let cut = ensemble(5, 300, 700);
+        file.extend_from_slice(&cut[..40]);
+        file.extend(ensemble(6, 400, 800));
+        let want: Vec<u32> = parse(&file).ensembles.iter().map(|e| e.number).collect();
+        assert_eq!(want, vec![1, 2, 4, 6]);
+        for chunk in [1usize, 2, 3, 7, 13, 64, 1000] {
+            let mut s = Pd0Stream::new();
+            let mut got: Vec<u32> = Vec::new();
+            for c in file.chunks(chunk) {
+                got.extend(s.feed(c).iter().map(|e| e.number));
+            }
+            got.extend(s.finish().iter().map(|e| e.number));
+            assert_eq!(got, want, "chunk {chunk}");
+            assert!(s.stats.bad_checksum >= 1 && s.stats.garbage_bytes >= 8);
+        }
+        // Ensembles come out as soon as they are complete, not at the end.
+        let mut s = Pd0Stream::new();
+        let one = ensemble(7, 1, 100);
+        assert!(s.feed(&one[..one.len() - 1]).is_empty());
+        assert_eq!(s.feed(&one[one.len() - 1..]).len(), 1);
+        assert_eq!(s.buffered(), 0);
+    }
 
     #[test]
     fn parses_synthetic_ensembles_and_skips_damage() {
