@@ -47,6 +47,7 @@ __all__ = [
     "n_ctrl_for_extent",
     "plane_spline",
     "read_pd0",
+    "Pd0Stream",
     "validate_filter_settings",
 ]
 
@@ -547,3 +548,17 @@ class NormalLowPass:
 
 def read_pd0(data: bytes) -> dict[str, Any]:
     """Parse Teledyne RDI PD0 bytes: a dict of per-ensemble arrays (n,) / (n, 4), ``fixed`` and counters."""
+
+@final
+class Pd0Stream:
+    """Incremental PD0 reader: ``feed`` chunks of any size, get the ensembles each completes."""
+
+    def __new__(cls) -> Self:
+        """An empty stream."""
+    def feed(self, data: bytes) -> dict[str, Any]:
+        """Append ``data``; the ensembles it completes (as ``read_pd0``; counters so far)."""
+    def finish(self) -> dict[str, Any]:
+        """End of the stream: the ensembles left in the buffer (a cut one counts as truncated)."""
+    @property
+    def buffered(self) -> int:
+        """Bytes received that are not yet part of a returned ensemble."""

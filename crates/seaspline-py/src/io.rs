@@ -1,4 +1,5 @@
-//! The I/O group of the core: `read_pd0`, Teledyne RDI PD0 ensembles as NumPy arrays.
+//! The I/O group of the core: `read_pd0` and `Pd0Stream`, Teledyne RDI PD0 ensembles as
+//! NumPy arrays.
 
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::prelude::*;
@@ -18,7 +19,11 @@ use seaspline_core::io::pd0;
 pub fn read_pd0<'py>(py: Python<'py>, data: &Bound<'py, PyBytes>) -> PyResult<Bound<'py, PyDict>> {
     let bytes = data.as_bytes();
     let d = py.detach(|| pd0::parse(bytes));
-    let e = &d.ensembles;
+    ensembles_dict(py, &d.ensembles, &d)
+}
+
+/// The dict of `read_pd0` for `e`, with the fixed leader and counters of `d`.
+fn ensembles_dict<'py>(py: Python<'py>, e: &[pd0::Ensemble], d: &pd0::Pd0Data) -> PyResult<Bound<'py, PyDict>> {
     let n = e.len();
     let out = PyDict::new(py);
     let col = |f: &dyn Fn(&pd0::Ensemble) -> f64| e.iter().map(f).collect::<Vec<f64>>();
@@ -75,4 +80,39 @@ pub fn read_pd0<'py>(py: Python<'py>, data: &Bound<'py, PyBytes>) -> PyResult<Bo
     out.set_item("garbage_bytes", d.garbage_bytes)?;
     out.set_item("unknown_blocks", d.unknown_blocks)?;
     Ok(out)
+}
+
+/// An incremental PD0 reader for a stream (TCP, serial, a file replayed at its own pace):
+/// `feed(data)` takes bytes in chunks of any size and returns the ensembles that chunk
+/// completes, as a dict like `read_pd0`'s (counters and `fixed` so far); `finish()` ends the
+/// stream. Any chunking of a file yields the ensembles `read_pd0` finds in it.
+#[pyclass(name = "Pd0Stream", module = "seaspline._core")]
+pub struct PyPd0Stream {
+    inner: pd0::Pd0Stream,
+}
+
+#[pymethods]
+impl PyPd0Stream {
+    #[new]
+    fn new() -> Self {
+        Self { inner: pd0::Pd0Stream::new() }
+    }
+
+    /// Append `data`; the ensembles it completes.
+    fn feed<'py>(&mut self, py: Python<'py>, data: &Bound<'py, PyBytes>) -> PyResult<Bound<'py, PyDict>> {
+        let e = self.inner.feed(data.as_bytes());
+        ensembles_dict(py, &e, &self.inner.stats)
+    }
+
+    /// End of the stream: what remains (a cut-off ensemble counts as truncated).
+    fn finish<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let e = self.inner.finish();
+        ensembles_dict(py, &e, &self.inner.stats)
+    }
+
+    /// Bytes received that are not yet part of a returned ensemble.
+    #[getter]
+    fn buffered(&self) -> usize {
+        self.inner.buffered()
+    }
 }

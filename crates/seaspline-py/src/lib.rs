@@ -44,6 +44,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("BEAM_REJECTED", BeamStatus::Rejected as i8)?;
     m.add("BEAM_PROJECTION_FAILED", BeamStatus::ProjectionFailed as i8)?;
     m.add_function(wrap_pyfunction!(io::read_pd0, m)?)?;
+    m.add_class::<io::PyPd0Stream>()?;
     m.add_function(wrap_pyfunction!(spline::clamped_uniform_knots, m)?)?;
     m.add_function(wrap_pyfunction!(spline::greville_abscissae, m)?)?;
     m.add_function(wrap_pyfunction!(spline::n_ctrl_for_extent, m)?)?;
