@@ -32,6 +32,7 @@ __all__ = [
     "InvalidInputError",
     "KnotVectorError",
     "NormalLowPass",
+    "Pd0Stream",
     "ProjectionResult",
     "SeasplineError",
     "SplineSurface",
@@ -47,7 +48,6 @@ __all__ = [
     "n_ctrl_for_extent",
     "plane_spline",
     "read_pd0",
-    "Pd0Stream",
     "validate_filter_settings",
 ]
 
