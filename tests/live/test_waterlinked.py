@@ -1,0 +1,208 @@
+"""The Water Linked DVL protocol and reader against the real A50 recordings in
+shared/data/waterlinked (raw TCP JSON lines in ``/dvl/json_data``, read with rosbags):
+every line parses, its ranges equal the ROS driver's ``/dvl/data`` message of the same
+report, the beam geometry is the one the data imply, and served byte for byte by a
+loopback TCP server that splits lines across reads, cuts one and drops the connection, the
+reader yields exactly the reports of parsing the lines directly, less the cut one."""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import os
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seaspline.frames import beam_vectors_body
+from seaspline.live.dvl_reader import Received, WaterLinkedReader
+from seaspline.live.waterlinked import (
+    A50_BEAMS,
+    DeadReckoningReport,
+    VelocityReport,
+    WaterLinkedFormatError,
+    parse_report,
+)
+
+DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
+BAGS = sorted((DATA / "waterlinked").glob("*.bag"))
+needs_bags = pytest.mark.skipif(
+    not BAGS, reason=f"Water Linked recordings not found in {DATA / 'waterlinked'}"
+)
+
+
+def _topic(bag: Path, topic: str) -> list[object]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as r:
+        cons = [c for c in r.connections if c.topic == topic]
+        return [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages(connections=cons)]
+
+
+def _json_lines(bag: Path) -> list[bytes]:
+    return [m.data.encode() for m in _topic(bag, "/dvl/json_data")]  # type: ignore[attr-defined]
+
+
+@needs_bags
+@pytest.mark.parametrize("bag", BAGS, ids=lambda p: p.name)
+def test_every_line_parses_and_matches_the_ros_driver(bag: Path) -> None:
+    reports = [parse_report(line) for line in _json_lines(bag)]
+    assert reports and all(isinstance(r, VelocityReport) and r.format == "json_v3" for r in reports)
+
+    # The same report on both topics: same time since the previous one and same velocity.
+    def key(t: float, vx: float) -> tuple[float, float]:
+        return (round(t, 5), round(vx, 7))
+
+    by_key = {key(r.time_ms, r.vx_m_s): r for r in reports if isinstance(r, VelocityReport)}
+    matched = 0
+    for msg in _topic(bag, "/dvl/data"):
+        r = by_key.get(key(msg.time, msg.velocity.x))  # type: ignore[attr-defined]
+        if r is None:
+            continue
+        matched += 1
+        driver = np.array([b.distance if b.valid and b.distance > 0 else np.nan for b in msg.beams])  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(r.ranges_m, driver)
+        assert r.velocity_valid == msg.velocity_valid  # type: ignore[attr-defined]
+    assert matched >= len(reports) - 1
+
+
+@needs_bags
+def test_beam_geometry_is_what_the_recordings_imply() -> None:
+    # Each transducer's velocity is the DVL velocity along its beam: regress to find the beam.
+    v, b = [], []
+    for bag in BAGS:
+        for r in map(parse_report, _json_lines(bag)):
+            if isinstance(r, VelocityReport) and r.velocity_valid and r.beam_valid.all():
+                v.append([r.vx_m_s, r.vy_m_s, r.vz_m_s])
+                b.append(r.beam_velocity_m_s)
+    fitted = np.linalg.lstsq(np.asarray(v), np.asarray(b), rcond=None)[0].T  # (4, 3)
+    fitted /= np.linalg.norm(fitted, axis=1)[:, None]
+    nominal = beam_vectors_body([x.azimuth_deg for x in A50_BEAMS], [x.tilt_deg for x in A50_BEAMS])
+    angles = np.degrees(np.arccos(np.clip(np.sum(fitted * nominal, axis=1), -1, 1)))
+    assert (angles < 3.0).all(), angles
+
+
+def test_versions_garbage_and_dead_reckoning() -> None:
+    v1 = {
+        "type": "velocity",
+        "vx": 0.1,
+        "vy": 0.0,
+        "vz": 0.0,
+        "fom": 0.002,
+        "altitude": 3.0,
+        "velocity_valid": True,
+        "status": 0,
+        "transducers": [
+            {"id": i, "velocity": 0.0, "distance": d, "rssi": -30.0, "nsd": -90.0, "beam_valid": ok}
+            for i, (d, ok) in enumerate([(3.2, True), (-1.0, False), (3.3, True), (3.1, False)])
+        ],
+    }
+    r = parse_report(json.dumps(v1))
+    assert isinstance(r, VelocityReport) and r.covariance is None and r.time_of_validity_us is None
+    np.testing.assert_array_equal(r.ranges_m, [3.2, np.nan, 3.3, np.nan])
+    assert r.valid_beams == 2 and r.format == "json_v1"
+    dr = parse_report(
+        '{"type":"position_local","ts":1.5,"x":1,"y":2,"z":3,"std":0.1,"roll":0,"pitch":1,"yaw":90,'
+        '"status":0,"format":"json_v3.2"}'
+    )
+    assert isinstance(dr, DeadReckoningReport) and dr.yaw_deg == 90.0
+    for bad in (b"not json", b"[1,2]", b'{"type":"velocity"}', b'{"type":"nope"}', b"\xff\xfe"):
+        with pytest.raises(WaterLinkedFormatError):
+            parse_report(bad)
+    broken = dict(v1, transducers=v1["transducers"][:3])  # type: ignore[index]
+    with pytest.raises(WaterLinkedFormatError, match="transducers"):
+        parse_report(json.dumps(broken))
+
+
+class _Server:
+    """A loopback DVL: serves ``lines`` in random chunks; after ``cut_at`` lines it sends
+    half of the next one and drops the connection, then accepts again and goes on after the
+    cut line. Answers get_config."""
+
+    def __init__(self, lines: list[bytes], cut_at: int, garbage: bytes = b"") -> None:
+        self.lines, self.cut_at, self.garbage = lines, cut_at, garbage
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.commands: list[bytes] = []
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _serve(self, conn: socket.socket, payload: bytes, rng: np.random.Generator) -> None:
+        conn.settimeout(0.5)
+        with contextlib.suppress(TimeoutError):
+            self.commands.append(conn.recv(4096))
+        reply = b'{"type":"response","response_to":"get_config","success":true,"error_message":"",'
+        reply += b'"result":{"speed_of_sound":1475,"range_mode":"auto"},"format":"json_v3"}\n'
+        payload = reply + payload
+        i = 0
+        while i < len(payload):
+            k = int(rng.integers(1, 400))
+            conn.sendall(payload[i : i + k])
+            i += k
+        conn.close()
+
+    def _run(self) -> None:
+        rng = np.random.default_rng(5)
+        first = b"\n".join(self.lines[: self.cut_at]) + b"\n" + self.garbage
+        cut = self.lines[self.cut_at]
+        conn, _ = self.sock.accept()
+        self._serve(conn, first + cut[: len(cut) // 2], rng)
+        conn, _ = self.sock.accept()
+        self._serve(conn, b"\n".join(self.lines[self.cut_at + 1 :]) + b"\n", rng)
+        time.sleep(0.5)
+        self.sock.close()
+
+
+@needs_bags
+def test_reader_over_a_dropping_loopback_server_yields_every_whole_line() -> None:
+    lines = _json_lines(BAGS[-1])
+    cut_at = len(lines) // 2
+    server = _Server(lines, cut_at, garbage=b"\x00garbage line\n")
+    want = [parse_report(line) for k, line in enumerate(lines) if k != cut_at]
+    reader = WaterLinkedReader("127.0.0.1", server.port, backoff_s=(0.05, 0.2))
+    got: list[Received] = []
+    deadline = time.monotonic() + 30.0
+    for rec in reader.reports(stop=lambda: len(got) >= len(want) or time.monotonic() > deadline):
+        got.append(rec)
+    reader.close()
+    assert len(got) == len(want)
+    for rec, ref in zip(got, want, strict=True):
+        assert isinstance(ref, VelocityReport) and isinstance(rec.report, VelocityReport)
+        np.testing.assert_array_equal(rec.report.ranges_m, ref.ranges_m)
+        assert rec.report.time_ms == ref.time_ms
+    times = [r.t_receive_s for r in got]
+    assert all(b >= a for a, b in itertools.pairwise(times))
+    assert reader.lines.stats.broken_lines == 1
+    assert reader.lines.stats.connects == 2
+    assert reader.bad_lines == 1 and "JSON" in reader.last_error
+    assert reader.config == {"speed_of_sound": 1475, "range_mode": "auto"}
+    assert all(b'"get_config"' in c for c in server.commands[:2])
+
+
+def test_an_endless_line_is_dropped_with_bounded_memory() -> None:
+    from seaspline.live.lines import TcpLineReader
+
+    srv = socket.create_server(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+
+    def serve() -> None:
+        conn, _ = srv.accept()
+        conn.sendall(b"x" * 3_000_000 + b"\nok line\n")
+        time.sleep(0.3)
+        conn.close()
+        srv.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    reader = TcpLineReader("127.0.0.1", port, max_line_bytes=100_000)
+    got: list[bytes] = []
+    deadline = time.monotonic() + 10.0
+    for _, line in reader.lines(stop=lambda: bool(got) or time.monotonic() > deadline):
+        got.append(line)
+    reader.close()
+    assert got == [b"ok line"]
+    assert reader.stats.oversized_lines == 1
