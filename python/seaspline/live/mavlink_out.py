@@ -1,0 +1,156 @@
+"""Commands to an ArduSub vehicle over MAVLink (pymavlink), by ArduSub's own rules
+(docs/live.md "MAVLink output"; ``ArduSub/GCS_MAVLink_Sub.cpp`` and ``mode_althold.cpp`` in
+``ArduPilot/ardupilot``):
+
+- heading: SET_ATTITUDE_TARGET with a yaw-only quaternion (roll = pitch = 0), the body rates
+  and the throttle ignored (type_mask bits 0-2 and 6: ArduSub takes an attitude target in
+  ALT_HOLD and SURFTRAK only with the throttle-ignore bit), at 2-5 Hz; ArduSub holds it 5 s,
+  so not sending is the release;
+- camera tilt: GIMBAL_MANAGER_SET_PITCHYAW (radians, yaw NaN: unchanged) or
+  MAV_CMD_DO_MOUNT_CONTROL (degrees), clamped to the mount's range;
+- status for the pilot's GCS: NAMED_VALUE_FLOAT (names of at most 10 characters) and
+  STATUSTEXT; HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from typing import Any, Literal
+
+# GIMBAL_MANAGER_SET_PITCHYAW is a MAVLink 2 message: pymavlink picks the v2 dialects when
+# this is set before a connection is made.
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+mavlink = mavutil.mavlink
+
+#: Ignore the three body rates and the throttle: the mask ArduSub requires (bit 6 = 64).
+YAW_ONLY_TYPE_MASK = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+)
+TiltMessage = Literal["gimbal-manager", "mount-control"]
+
+
+def yaw_quaternion(heading_deg: float) -> list[float]:
+    """The quaternion (w, x, y, z) of a pure yaw in NED: heading clockwise from north."""
+    half = math.radians(heading_deg) / 2.0
+    return [math.cos(half), 0.0, 0.0, math.sin(half)]
+
+
+class MavlinkCommander:
+    """A MAVLink endpoint that commands heading and camera tilt.
+
+    Parameters
+    ----------
+    connection : str
+        As pymavlink takes it: ``udpin:0.0.0.0:14550``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``.
+    source_system, source_component : int
+        This endpoint's ids (default component: MAV_COMP_ID_ONBOARD_COMPUTER).
+    target_system, target_component : int
+        The autopilot's.
+    tilt_range_deg : tuple of float
+        The mount's pitch range, degrees (the tilt is clamped to it).
+    """
+
+    def __init__(
+        self,
+        connection: str,
+        source_system: int = 1,
+        source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER,
+        target_system: int = 1,
+        target_component: int = 1,
+        tilt_range_deg: tuple[float, float] = (-90.0, 30.0),
+        tilt_message: TiltMessage = "gimbal-manager",
+    ) -> None:
+        self.link: Any = mavutil.mavlink_connection(
+            connection,
+            source_system=source_system,
+            source_component=source_component,
+            dialect="ardupilotmega",
+        )
+        self.target_system, self.target_component = target_system, target_component
+        self.tilt_range_deg = tilt_range_deg
+        self.tilt_message = tilt_message
+        self._t0 = time.monotonic()
+
+    def _boot_ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
+
+    def heartbeat(self) -> None:
+        """HEARTBEAT as an onboard controller (send at 1 Hz)."""
+        self.link.mav.heartbeat_send(
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+
+    def send_heading(self, heading_deg: float) -> None:
+        """SET_ATTITUDE_TARGET: the absolute heading, roll = pitch = 0, rates and throttle
+        ignored."""
+        if not math.isfinite(heading_deg):
+            raise ValueError(f"heading must be finite, got {heading_deg}")
+        self.link.mav.set_attitude_target_send(
+            self._boot_ms(),
+            self.target_system,
+            self.target_component,
+            YAW_ONLY_TYPE_MASK,
+            yaw_quaternion(heading_deg),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        )
+
+    def clamp_tilt(self, pitch_deg: float) -> float:
+        """The mount pitch within its range, degrees (negative: down)."""
+        lo, hi = self.tilt_range_deg
+        return max(lo, min(hi, pitch_deg))
+
+    def send_tilt(self, depression_deg: float) -> float:
+        """Point the camera ``depression_deg`` below the horizontal (90 = down); returns the
+        mount pitch sent, degrees (clamped to its range)."""
+        pitch = self.clamp_tilt(-depression_deg)
+        if self.tilt_message == "gimbal-manager":
+            self.link.mav.gimbal_manager_set_pitchyaw_send(
+                self.target_system,
+                self.target_component,
+                0,
+                0,
+                math.radians(pitch),
+                math.nan,
+                math.nan,
+                math.nan,
+            )
+        else:
+            self.link.mav.command_long_send(
+                self.target_system,
+                self.target_component,
+                mavlink.MAV_CMD_DO_MOUNT_CONTROL,
+                0,
+                pitch,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING,
+            )
+        return pitch
+
+    def named_float(self, name: str, value: float) -> None:
+        """NAMED_VALUE_FLOAT for the pilot's GCS (``name`` at most 10 characters)."""
+        if not 0 < len(name) <= 10:
+            raise ValueError(f"NAMED_VALUE_FLOAT names have 1-10 characters, got {name!r}")
+        self.link.mav.named_value_float_send(self._boot_ms(), name.encode(), float(value))
+
+    def status(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """STATUSTEXT (at most 50 characters are sent)."""
+        self.link.mav.statustext_send(severity, text[:50].encode())
+
+    def close(self) -> None:
+        """Close the connection."""
+        self.link.close()
