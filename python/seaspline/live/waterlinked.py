@@ -229,6 +229,20 @@ def parse_report(line: str | bytes) -> Report:
     raise WaterLinkedFormatError(f"unknown report type {kind!r}")
 
 
+def beam_directions_world(
+    heading_deg: float, pitch_deg: float, roll_deg: float, mounting_rotation_offset_deg: float = 0.0
+) -> F64:
+    """World (ENU) unit vectors (4, 3) of the A50's beams in transducer id order, for the
+    vehicle attitude given (degrees, :mod:`seaspline.frames` conventions) and the DVL's
+    ``mounting_rotation_offset`` (its X rotated this far clockwise from the vehicle's bow)."""
+    from seaspline.frames import beam_directions_world as to_world
+    from seaspline.frames import beam_vectors_body
+
+    az = [b.azimuth_deg + mounting_rotation_offset_deg for b in A50_BEAMS]
+    body = beam_vectors_body(az, [b.tilt_deg for b in A50_BEAMS])
+    return np.asarray(to_world(np.array([heading_deg]), np.array([pitch_deg]), np.array([roll_deg]), body)[0])
+
+
 def command_line(command: str, **parameters: Any) -> bytes:
     """A command as the DVL takes it: ``{"command": ..., "parameters": {...}}`` and a newline
     (``get_config``, ``reset_dead_reckoning``, ...). seaspline sends only ``get_config``

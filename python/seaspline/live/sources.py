@@ -1,0 +1,71 @@
+"""The live inputs as the command line names them (``--dvl``), parsed once with errors that
+say what was expected:
+
+- ``waterlinked:HOST[:PORT]`` (default port 16171);
+- ``pd0:tcp:HOST:PORT``, ``pd0:serial:DEVICE:BAUD``, ``pd0:file:PATH`` (a file replayed at
+  its own pace).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+from seaspline.errors import SeasplineError
+from seaspline.live.waterlinked import DEFAULT_PORT
+
+DvlKind = Literal["waterlinked", "pd0-tcp", "pd0-serial", "pd0-file"]
+
+
+class LiveConfigError(SeasplineError, ValueError):
+    """A live input or output named in a way seaspline cannot use."""
+
+
+class DvlSource(NamedTuple):
+    """Where the DVL's data come from."""
+
+    kind: DvlKind
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
+    path: str = ""
+
+
+def _port(text: str, spec: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise LiveConfigError(f"--dvl {spec!r}: port {text!r} is not a number") from None
+    if not 0 < port < 65536:
+        raise LiveConfigError(f"--dvl {spec!r}: port {port} is not in 1-65535")
+    return port
+
+
+def parse_dvl_source(spec: str) -> DvlSource:
+    """``spec`` as a :class:`DvlSource`; :class:`LiveConfigError` names what is wrong."""
+    usage = "waterlinked:HOST[:PORT], pd0:tcp:HOST:PORT, pd0:serial:DEVICE:BAUD or pd0:file:PATH"
+    kind, _, rest = spec.partition(":")
+    if kind == "waterlinked":
+        host, _, port = rest.partition(":")
+        if not host:
+            raise LiveConfigError(f"--dvl {spec!r}: no host; expected {usage}")
+        return DvlSource("waterlinked", host=host, port=_port(port, spec) if port else DEFAULT_PORT)
+    if kind == "pd0":
+        how, _, where = rest.partition(":")
+        if how == "tcp":
+            host, _, port = where.rpartition(":")
+            if not host or not port:
+                raise LiveConfigError(f"--dvl {spec!r}: expected pd0:tcp:HOST:PORT")
+            return DvlSource("pd0-tcp", host=host, port=_port(port, spec))
+        if how == "serial":
+            device, _, baud = where.rpartition(":")
+            if not device or not baud.isdigit() or int(baud) <= 0:
+                raise LiveConfigError(
+                    f"--dvl {spec!r}: expected pd0:serial:DEVICE:BAUD (e.g. /dev/ttyUSB0:115200)"
+                )
+            return DvlSource("pd0-serial", device=device, baud=int(baud))
+        if how == "file":
+            if not where:
+                raise LiveConfigError(f"--dvl {spec!r}: expected pd0:file:PATH")
+            return DvlSource("pd0-file", path=where)
+    raise LiveConfigError(f"--dvl {spec!r}: expected {usage}")

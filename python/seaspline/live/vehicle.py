@@ -1,0 +1,101 @@
+"""The vehicle as its MAVLink stream describes it: :class:`VehicleState` takes every message
+(pymavlink objects) with its receive time and keeps what the live loop and the safety gate
+need, converted once here into the project's frames (ENU metres, compass degrees;
+:mod:`seaspline.frames`).
+
+- HEARTBEAT from the autopilot (``autopilot_system``, component 1): armed
+  (MAV_MODE_FLAG_SAFETY_ARMED) and the custom mode (ArduSub: 2 ALT_HOLD, 21 SURFTRAK);
+- ATTITUDE: roll, pitch, yaw (NED, radians) as roll / pitch / compass heading in degrees;
+- LOCAL_POSITION_NED (x north, y east, z down, from the EKF origin) as east / north / up;
+- GLOBAL_POSITION_INT and GPS_GLOBAL_ORIGIN: latitude / longitude (1e-7 deg), heights (mm);
+- VFR_HUD: ``alt`` (m; below the surface, negative) as depth;
+- MANUAL_CONTROL from the GCS (``gcs_system``): the yaw axis ``r`` (-1000..1000) outside
+  ``yaw_deadband`` is pilot yaw input, which releases the command (docs/live.md "Safety").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+NAN = math.nan
+ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+
+
+@dataclass
+class VehicleState:
+    """The latest of each quantity and when it arrived (monotonic s; NaN = never)."""
+
+    autopilot_system: int = 1
+    gcs_system: int = 255
+    yaw_deadband: int = 100
+    heartbeat_t_s: float = NAN
+    armed: bool = False
+    custom_mode: int = -1
+    attitude_t_s: float = NAN
+    roll_deg: float = NAN
+    pitch_deg: float = NAN
+    heading_deg: float = NAN
+    position_t_s: float = NAN
+    east_m: float = NAN
+    north_m: float = NAN
+    up_m: float = NAN
+    global_t_s: float = NAN
+    latitude_deg: float = NAN
+    longitude_deg: float = NAN
+    origin_latitude_deg: float = NAN
+    origin_longitude_deg: float = NAN
+    origin_altitude_m: float = NAN
+    depth_t_s: float = NAN
+    depth_m: float = NAN
+    pilot_yaw_t_s: float = NAN
+    #: Messages seen per type, and those that could not be used (wrong fields, NaN).
+    counts: dict[str, int] | None = None
+    rejected: int = 0
+
+    def update(self, msg: Any, t_s: float) -> None:
+        """Take one pymavlink message received at ``t_s``."""
+        if self.counts is None:
+            self.counts = {}
+        kind = msg.get_type()
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        src = msg.get_srcSystem()
+        try:
+            if kind == "HEARTBEAT" and src == self.autopilot_system and msg.get_srcComponent() == 1:
+                self.heartbeat_t_s = t_s
+                self.armed = bool(msg.base_mode & ARMED_FLAG)
+                self.custom_mode = int(msg.custom_mode)
+            elif kind == "ATTITUDE" and src == self.autopilot_system:
+                r, p, y = float(msg.roll), float(msg.pitch), float(msg.yaw)
+                if not all(map(math.isfinite, (r, p, y))):
+                    self.rejected += 1
+                    return
+                self.roll_deg, self.pitch_deg = math.degrees(r), math.degrees(p)
+                self.heading_deg = math.degrees(y) % 360.0
+                self.attitude_t_s = t_s
+            elif kind == "LOCAL_POSITION_NED" and src == self.autopilot_system:
+                x, y, z = float(msg.x), float(msg.y), float(msg.z)
+                if not all(map(math.isfinite, (x, y, z))):
+                    self.rejected += 1
+                    return
+                self.east_m, self.north_m, self.up_m = y, x, -z
+                self.position_t_s = t_s
+            elif kind == "GLOBAL_POSITION_INT" and src == self.autopilot_system:
+                self.latitude_deg, self.longitude_deg = msg.lat * 1e-7, msg.lon * 1e-7
+                self.global_t_s = t_s
+            elif kind == "GPS_GLOBAL_ORIGIN":
+                self.origin_latitude_deg = msg.latitude * 1e-7
+                self.origin_longitude_deg = msg.longitude * 1e-7
+                self.origin_altitude_m = msg.altitude * 1e-3
+            elif kind == "VFR_HUD" and src == self.autopilot_system:
+                self.depth_m = -float(msg.alt)
+                self.depth_t_s = t_s
+            elif kind == "MANUAL_CONTROL" and src == self.gcs_system and abs(int(msg.r)) > self.yaw_deadband:
+                self.pilot_yaw_t_s = t_s
+        except (AttributeError, TypeError, ValueError):
+            self.rejected += 1
+
+    def pilot_yawed_since(self, t_s: float) -> bool:
+        """Pilot yaw input arrived at or after ``t_s``."""
+        return math.isfinite(self.pilot_yaw_t_s) and self.pilot_yaw_t_s >= t_s
