@@ -14,23 +14,17 @@ previous ping's DVL-local plane are dropped."""
 
 from __future__ import annotations
 
-import time
+import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from seaspline._core import (
-    BEAM_SKIPPED,
-    BEAM_USED,
-    Command,
-    NormalLowPass,
     SplineSurface,
     SplineTerrainMap,
-    dvl_local_command,
-    fit_plane,
 )
 from seaspline.errors import PipelineError
 from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
@@ -38,34 +32,12 @@ from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
 from seaspline.io.map_store import read_map_snapshot
 from seaspline.replay.config import RunConfig, resolve_filter_settings
-from seaspline.replay.footprint import FootprintBlend, FootprintTilt
-from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, plane_map
-from seaspline.replay.predictors import flat_prediction, plane_prediction
+from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
+from seaspline.replay.step import PingInput, ReplayStep, StepRecord
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
-
-
-@dataclass
-class StepRecord:
-    """Per-sample outputs, as columns."""
-
-    spline: list[Command] = field(default_factory=list)
-    dvl: list[Command] = field(default_factory=list)
-    dvl_lowpass: list[tuple[float, float, float, bool]] = field(default_factory=list)
-    latency_s: list[float] = field(default_factory=list)
-    predicted_range_m: list[F64] = field(default_factory=list)
-    dvl_predicted_range_m: list[F64] = field(default_factory=list)
-    flat_predicted_range_m: list[F64] = field(default_factory=list)
-    nis: list[float] = field(default_factory=list)
-    beam_status: list[NDArray[np.int8]] = field(default_factory=list)
-    #: The map's bias B after the update, m (NaN before the map starts).
-    bias_m: list[F64] = field(default_factory=list)
-    #: The filter's relief sigma after the update, m (NaN before the map starts).
-    relief_sigma_m: list[float] = field(default_factory=list)
-    #: The footprint blend per sample (None where it is off or there is no command).
-    footprint: list[FootprintTilt | None] = field(default_factory=list)
 
 
 @dataclass
@@ -96,18 +68,25 @@ class RunResult:
 
 
 def default_site_box(
-    cfg: RunConfig, dive: Dive, dem: Dem | None, start: int = 0
+    cfg: RunConfig,
+    dive: Dive,
+    dem: Dem | None,
+    start: int = 0,
+    position_en: tuple[float, float] | None = None,
 ) -> tuple[float, float, float, float]:
     """--site-box, else dive.json's site_box_m, else the DEM extent (DEM init), else a square
-    of site_half_width_m around the position of sample ``start`` (the first of the map frame;
-    online: the future track is unknown)."""
+    of site_half_width_m around ``position_en`` or the position of sample ``start`` (the
+    first of the map frame; online: the future track is unknown)."""
     if cfg.site_box_m is not None:
         return cfg.site_box_m
     if dive.meta.site_box_m is not None:
         return dive.meta.site_box_m
     if cfg.init == "dem" and dem is not None:
         return dem.extent_m
-    e, n = float(dive.samples.east_m[start]), float(dive.samples.north_m[start])
+    if position_en is not None:
+        e, n = position_en
+    else:
+        e, n = float(dive.samples.east_m[start]), float(dive.samples.north_m[start])
     w = cfg.site_half_width_m
     return (e - w, n - w, e + w, n + w)
 
@@ -156,13 +135,9 @@ def run_dive(
             ),
         )
 
-    registration = new_registration()
     seed = read_map_snapshot(cfg.prior_map) if cfg.prior_map and cfg.map == "unbounded" else None
 
-    def start_en(i: int) -> tuple[float, float]:
-        return (float(s.east_m[i]), float(s.north_m[i]))
-
-    def dem_estimator(i: int) -> DenseMap | WindowedMap:
+    def dem_estimator(start_en: tuple[float, float]) -> DenseMap | WindowedMap:
         assert dem is not None and dem_file is not None
         return dem_map(
             cfg.map,
@@ -171,137 +146,50 @@ def run_dive(
             dem,
             Path(dem_file),
             box,
-            start_en(i),
+            start_en,
             cfg.window_cp,
             cfg.dem_smoothing,
             cfg.map_origin_en,
             seed,
         )
 
-    f: DenseMap | WindowedMap | None = dem_estimator(0) if dem is not None else None
-    swath_normals: list[F64] = []
-    swath_hits: list[F64] = []
-    rec = StepRecord()
-    blend = FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if cfg.footprint_blend else None
-    lowpass = NormalLowPass(cfg.dvl_lowpass_tau_s)
-    prev_hit_uv: F64 | None = None
-    last_plane: tuple[F64, F64] | None = None  # previous ping's DVL-local (normal, centroid)
-    last_heading = float(s.heading_deg[0])
-    init_time = float(s.t_s[0]) if f is not None else float("nan")
-    k_beams = body.shape[0]
+    step = ReplayStep(
+        cfg,
+        settings,
+        body.shape[0],
+        dem_estimator=dem_estimator if dem is not None else None,
+        new_registration=new_registration,
+        online_box=lambda en: default_site_box(cfg, dive, dem, position_en=en),
+        seed=seed,
+        first_heading_deg=float(s.heading_deg[0]),
+        t0_s=float(s.t_s[0]),
+    )
+    step.box = box
     segment = s.segment_ids
     untied = meta.navigation != "absolute"
-    frame_start = 0  # first sample of the current map frame
-    done_stats: dict[str, int] = {}  # counters of the map frames already closed
-    last_done: DenseMap | WindowedMap | None = None
-    reinitialisations = 0
+    altitude = s.altitude_m
     for i in range(n):
-        t0 = time.perf_counter()
-        t = float(s.t_s[i])
-        if untied and i > 0 and segment[i] != segment[i - 1]:
-            # A new dead-reckoned frame: restart the map as at the first sample.
-            if f is not None:
-                done_stats = {k: done_stats.get(k, 0) + int(v) for k, v in f.stats.items()}
-                last_done = f
-            reinitialisations += 1
-            frame_start = i
-            f = dem_estimator(i) if dem is not None else None
-            registration = new_registration()
-            if f is None:
-                box = default_site_box(cfg, dive, dem, start=i)
-            swath_normals, swath_hits = [], []
-            prev_hit_uv, last_plane = None, None
-            if blend is not None:
-                blend.reset()
-        pos, dvl_pos, dirs, ranges = pos_all[i], dvl_pos_all[i], dirs_all[i], s.ranges_m[i]
-        # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
-        pred = np.full(k_beams, np.nan)
-        if f is not None:
-            hit = f.local_surface.intersect(
-                np.repeat(dvl_pos[None, :], k_beams, 0),
-                dirs,
-                max_range_m=settings.max_range_m,
-                uv0=prev_hit_uv if prev_hit_uv is not None else None,
+        step.step(
+            PingInput(
+                t_s=float(s.t_s[i]),
+                position_m=pos_all[i],
+                dvl_position_m=dvl_pos_all[i],
+                directions=dirs_all[i],
+                ranges_m=s.ranges_m[i],
+                heading_deg=float(s.heading_deg[i]),
+                previous_altitude_m=float(altitude[i - 1]) if altitude is not None and i > 0 else math.nan,
+                new_frame=untied and i > 0 and bool(segment[i] != segment[i - 1]),
             )
-            pred = hit.range_m
-            if np.isfinite(hit.uv).all():
-                prev_hit_uv = hit.uv
-        rec.predicted_range_m.append(pred)
-        rec.dvl_predicted_range_m.append(plane_prediction(last_plane, dvl_pos, dirs))
-        rec.flat_predicted_range_m.append(flat_prediction(s.altitude_m, i, dirs))
-        if f is not None and i > frame_start:
-            f.predict(t - float(s.t_s[i - 1]))
-        dvl_cmd = dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, last_heading)
-        ok = np.isfinite(ranges) & (ranges > 0)
-        if dvl_cmd.valid:
-            last_plane = fit_plane(dvl_pos + ranges[ok, None] * dirs[ok])
-        if f is None:
-            # Online initialisation: collect the first swath's DVL-local normals and hits.
-            if dvl_cmd.valid:
-                swath_normals.append(dvl_cmd.normal)
-                swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
-            if t - float(s.t_s[frame_start]) >= cfg.online_swath_s and swath_normals:
-                normal = np.mean(swath_normals, axis=0)
-                normal /= np.linalg.norm(normal)
-                centre = np.mean(swath_hits, axis=0)
-                f = plane_map(
-                    cfg.map,
-                    settings,
-                    cfg.cp_per_km,
-                    normal,
-                    centre,
-                    box,
-                    start_en(i),
-                    cfg.window_cp,
-                    cfg.map_origin_en,
-                    seed,
-                )
-                if np.isnan(init_time):
-                    init_time = t
-        if f is not None and registration is not None:
-            if i > frame_start:
-                registration.predict(t - float(s.t_s[i - 1]))
-            registration.update(dvl_pos + ranges[:, None] * dirs, pos[:2])
-            f.set_bias(registration.estimate().bias_m)
-        if f is not None:
-            rep = f.update(dvl_pos, dirs, ranges)
-            rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
-            rec.beam_status.append(rep.status)
-            cmd = f.command(pos, float(s.heading_deg[i]), cfg.min_slope_deg, cfg.footprint_radius_m)
-            rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
-            rec.relief_sigma_m.append(f.relief_sigma_m)
-        else:
-            rec.bias_m.append(np.full(3, np.nan))
-            rec.relief_sigma_m.append(float("nan"))
-            rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
-            cmd = None
-        rec.latency_s.append(time.perf_counter() - t0)
-        rec.spline.append(cmd if cmd is not None else _NO_COMMAND)
-        if blend is not None and cmd is not None and cmd.valid:
-            dvl_now = rec.dvl_predicted_range_m[-1]
-            measured = np.where(ranges > 0, ranges, np.nan)
-            rec.footprint.append(
-                blend.update(
-                    t,
-                    cmd.normal,
-                    cmd.heading_deg,
-                    dvl_cmd.normal if dvl_cmd.valid else None,
-                    pred - measured,
-                    dvl_now - measured,
-                )
-            )
-        else:
-            rec.footprint.append(None)
-        if cmd is not None and cmd.valid:
-            last_heading = cmd.heading_deg
-        rec.dvl.append(dvl_cmd)
-        if dvl_cmd.valid:
-            nl = lowpass.update(t, dvl_cmd.normal)
-            rec.dvl_lowpass.append((float(nl[0]), float(nl[1]), float(nl[2]), True))
-        else:
-            rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
+        )
         if i % 200 == 0:
             report("replay", i / n)
+    f, rec, box = step.f, step.rec, step.box
+    done_stats, last_done, reinitialisations, init_time = (
+        step.done_stats,
+        step.last_done,
+        step.reinitialisations,
+        step.init_time,
+    )
     stats = dict(done_stats)
     if f is not None:
         stats = {k: stats.get(k, 0) + int(v) for k, v in f.stats.items()}
@@ -334,7 +222,7 @@ def run_dive(
         init_time,
         stats,
         windowed,
-        _registration_summary(registration),
+        _registration_summary(step.registration),
     )
 
 
@@ -359,9 +247,6 @@ def _track_box(east_m: F64, north_m: F64, site_box: Box, margin_m: float) -> Box
     e1 = max(float(np.nanmax(east_m)), site_box[2]) + margin_m
     n1 = max(float(np.nanmax(north_m)), site_box[3]) + margin_m
     return (e0, n0, e1, n1)
-
-
-_NO_COMMAND = dvl_local_command([0.0, 0.0, 0.0], np.zeros((0, 3)), np.zeros(0))
 
 
 __all__ = ["PipelineError", "RunConfig", "RunResult", "StepRecord", "run_dive"]

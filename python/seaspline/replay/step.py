@@ -1,0 +1,276 @@
+"""One step of the causal pipeline, the same for a replay and for live operation: a ping
+(the vehicle's navigated position, the DVL's position and beams, its ranges) goes in; the
+map is predicted, scored on this ping's ranges before they are used, updated, and the
+spline command, the DVL-local command and the footprint blend come out, each appended to
+:class:`StepRecord`. :func:`seaspline.replay.pipeline.run_dive` feeds it a dive's samples;
+the live loop feeds it pings as they arrive, so a recording replays to the live commands.
+
+Per ping: (new map frame: restart) -> predict this ping's ranges (map, previous DVL plane,
+flat) -> time update -> DVL-local command -> online initialisation (first swath) or, with a
+DEM registration, its update -> map update -> command -> footprint blend -> low-passed
+DVL-local command.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline._core import BEAM_SKIPPED, BEAM_USED, Command, NormalLowPass, dvl_local_command, fit_plane
+from seaspline.replay.config import RunConfig
+from seaspline.replay.footprint import FootprintBlend, FootprintTilt
+from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
+from seaspline.replay.predictors import plane_prediction
+from seaspline.replay.registration import DemRegistration
+from seaspline.settings import FilterSettings
+
+F64 = NDArray[np.float64]
+Estimator = DenseMap | WindowedMap
+SeedMap = dict[str, object] | None
+
+
+@dataclass
+class StepRecord:
+    """Per-sample outputs, as columns."""
+
+    spline: list[Command] = field(default_factory=list)
+    dvl: list[Command] = field(default_factory=list)
+    dvl_lowpass: list[tuple[float, float, float, bool]] = field(default_factory=list)
+    latency_s: list[float] = field(default_factory=list)
+    predicted_range_m: list[F64] = field(default_factory=list)
+    dvl_predicted_range_m: list[F64] = field(default_factory=list)
+    flat_predicted_range_m: list[F64] = field(default_factory=list)
+    nis: list[float] = field(default_factory=list)
+    beam_status: list[NDArray[np.int8]] = field(default_factory=list)
+    #: The map's bias B after the update, m (NaN before the map starts).
+    bias_m: list[F64] = field(default_factory=list)
+    #: The filter's relief sigma after the update, m (NaN before the map starts).
+    relief_sigma_m: list[float] = field(default_factory=list)
+    #: The footprint blend per sample (None where it is off or there is no command).
+    footprint: list[FootprintTilt | None] = field(default_factory=list)
+
+
+class PingInput(NamedTuple):
+    """One ping in world ENU metres and degrees."""
+
+    t_s: float
+    #: The vehicle's navigated position (3,), m.
+    position_m: F64
+    #: The DVL transducer's position (3,), m.
+    dvl_position_m: F64
+    #: Beam unit vectors (k, 3), world frame.
+    directions: F64
+    #: Slant ranges (k,), m (NaN or <= 0: no bottom lock).
+    ranges_m: F64
+    heading_deg: float
+    #: The previous ping's altitude, m (NaN when unknown), for the flat-floor predictor.
+    previous_altitude_m: float
+    #: The navigation starts a new frame here (a dead-reckoned segment): restart the map.
+    new_frame: bool = False
+
+
+def _flat_prediction(previous_altitude_m: float, dirs: F64) -> F64:
+    """Ranges a flat floor at the previous ping's altitude predicts."""
+    if not math.isfinite(previous_altitude_m):
+        return np.full(len(dirs), np.nan)
+    dz = -dirs[:, 2]
+    return np.asarray(np.where(dz > 1e-6, previous_altitude_m / np.where(dz > 1e-6, dz, 1.0), np.nan))
+
+
+class ReplayStep:
+    """The pipeline's state between pings, and the step.
+
+    Parameters
+    ----------
+    cfg, settings : RunConfig, FilterSettings
+        The run's settings and the filter's (resolved).
+    k_beams : int
+        Beams per ping.
+    dem_estimator : callable, optional
+        Builds the DEM-initialised map at a start position (east, north); None: online.
+    new_registration : callable
+        A fresh DEM registration (None without one), for every map frame.
+    online_box : callable
+        The site box of an online initialisation around a position (east, north).
+    seed : dict, optional
+        A stored map to start from (``prior_map``).
+    first_heading_deg, t0_s : float
+        The vehicle's heading at the first ping (the DVL command's held heading) and its time.
+    """
+
+    def __init__(
+        self,
+        cfg: RunConfig,
+        settings: FilterSettings,
+        k_beams: int,
+        *,
+        dem_estimator: Callable[[tuple[float, float]], Estimator] | None,
+        new_registration: Callable[[], DemRegistration | None],
+        online_box: Callable[[tuple[float, float]], Box],
+        seed: SeedMap,
+        first_heading_deg: float,
+        t0_s: float,
+    ) -> None:
+        self.cfg, self.settings, self.k_beams = cfg, settings, k_beams
+        self.dem_estimator, self.new_registration, self.online_box = (
+            dem_estimator,
+            new_registration,
+            online_box,
+        )
+        self.seed = seed
+        self.f: Estimator | None = None
+        self.registration = new_registration()
+        self.box: Box = (math.nan, math.nan, math.nan, math.nan)
+        self.rec = StepRecord()
+        self.blend = (
+            FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if cfg.footprint_blend else None
+        )
+        self.lowpass = NormalLowPass(cfg.dvl_lowpass_tau_s)
+        self.swath_normals: list[F64] = []
+        self.swath_hits: list[F64] = []
+        self.prev_hit_uv: F64 | None = None
+        self.last_plane: tuple[F64, F64] | None = None  # previous ping's DVL-local (normal, centroid)
+        self.last_heading = first_heading_deg
+        self.init_time = math.nan
+        self.frame_start_t: float | None = None
+        self.last_t: float | None = None
+        self.done_stats: dict[str, int] = {}  # counters of the map frames already closed
+        self.last_done: Estimator | None = None
+        self.reinitialisations = 0
+        self._started = False
+        self._t0 = t0_s
+
+    def _start_frame(self, ping: PingInput) -> None:
+        en = (float(ping.position_m[0]), float(ping.position_m[1]))
+        self.frame_start_t = ping.t_s
+        self.f = self.dem_estimator(en) if self.dem_estimator is not None else None
+        if self.f is not None and math.isnan(self.init_time):
+            self.init_time = ping.t_s
+
+    def step(self, ping: PingInput) -> Command | None:
+        """One ping; returns the spline command (None before the map starts)."""
+        cfg, settings, rec, k_beams = self.cfg, self.settings, self.rec, self.k_beams
+        t0 = time.perf_counter()
+        t = ping.t_s
+        first = not self._started
+        if first:
+            self._started = True
+            self._start_frame(ping)
+        elif ping.new_frame:
+            # A new dead-reckoned frame: restart the map as at the first sample.
+            if self.f is not None:
+                self.done_stats = {k: self.done_stats.get(k, 0) + int(v) for k, v in self.f.stats.items()}
+                self.last_done = self.f
+            self.reinitialisations += 1
+            self._start_frame(ping)
+            self.registration = self.new_registration()
+            if self.f is None:
+                self.box = self.online_box((float(ping.position_m[0]), float(ping.position_m[1])))
+            self.swath_normals, self.swath_hits = [], []
+            self.prev_hit_uv, self.last_plane = None, None
+            if self.blend is not None:
+                self.blend.reset()
+        f = self.f
+        pos, dvl_pos, dirs, ranges = ping.position_m, ping.dvl_position_m, ping.directions, ping.ranges_m
+        in_frame = not first and not ping.new_frame
+        dt = t - self.last_t if self.last_t is not None else 0.0
+        # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
+        pred = np.full(k_beams, np.nan)
+        if f is not None:
+            hit = f.local_surface.intersect(
+                np.repeat(dvl_pos[None, :], k_beams, 0),
+                dirs,
+                max_range_m=settings.max_range_m,
+                uv0=self.prev_hit_uv if self.prev_hit_uv is not None else None,
+            )
+            pred = hit.range_m
+            if np.isfinite(hit.uv).all():
+                self.prev_hit_uv = hit.uv
+        rec.predicted_range_m.append(pred)
+        rec.dvl_predicted_range_m.append(plane_prediction(self.last_plane, dvl_pos, dirs))
+        rec.flat_predicted_range_m.append(_flat_prediction(ping.previous_altitude_m, dirs))
+        if f is not None and in_frame:
+            f.predict(dt)
+        dvl_cmd = dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, self.last_heading)
+        ok = np.isfinite(ranges) & (ranges > 0)
+        if dvl_cmd.valid:
+            self.last_plane = fit_plane(dvl_pos + ranges[ok, None] * dirs[ok])
+        if f is None:
+            # Online initialisation: collect the first swath's DVL-local normals and hits.
+            if dvl_cmd.valid:
+                self.swath_normals.append(dvl_cmd.normal)
+                self.swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
+            assert self.frame_start_t is not None
+            if t - self.frame_start_t >= cfg.online_swath_s and self.swath_normals:
+                normal = np.mean(self.swath_normals, axis=0)
+                normal /= np.linalg.norm(normal)
+                centre = np.mean(self.swath_hits, axis=0)
+                f = self.f = plane_map(
+                    cfg.map,
+                    settings,
+                    cfg.cp_per_km,
+                    normal,
+                    centre,
+                    self.box,
+                    (float(pos[0]), float(pos[1])),
+                    cfg.window_cp,
+                    cfg.map_origin_en,
+                    self.seed,
+                )
+                if np.isnan(self.init_time):
+                    self.init_time = t
+        if f is not None and self.registration is not None:
+            if in_frame:
+                self.registration.predict(dt)
+            self.registration.update(dvl_pos + ranges[:, None] * dirs, pos[:2])
+            f.set_bias(self.registration.estimate().bias_m)
+        cmd: Command | None
+        if f is not None:
+            rep = f.update(dvl_pos, dirs, ranges)
+            rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
+            rec.beam_status.append(rep.status)
+            cmd = f.command(pos, ping.heading_deg, cfg.min_slope_deg, cfg.footprint_radius_m)
+            rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
+            rec.relief_sigma_m.append(f.relief_sigma_m)
+        else:
+            rec.bias_m.append(np.full(3, np.nan))
+            rec.relief_sigma_m.append(float("nan"))
+            rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
+            cmd = None
+        rec.latency_s.append(time.perf_counter() - t0)
+        rec.spline.append(cmd if cmd is not None else NO_COMMAND)
+        if self.blend is not None and cmd is not None and cmd.valid:
+            dvl_now = rec.dvl_predicted_range_m[-1]
+            measured = np.where(ranges > 0, ranges, np.nan)
+            rec.footprint.append(
+                self.blend.update(
+                    t,
+                    cmd.normal,
+                    cmd.heading_deg,
+                    dvl_cmd.normal if dvl_cmd.valid else None,
+                    pred - measured,
+                    dvl_now - measured,
+                )
+            )
+        else:
+            rec.footprint.append(None)
+        if cmd is not None and cmd.valid:
+            self.last_heading = cmd.heading_deg
+        rec.dvl.append(dvl_cmd)
+        if dvl_cmd.valid:
+            nl = self.lowpass.update(t, dvl_cmd.normal)
+            rec.dvl_lowpass.append((float(nl[0]), float(nl[1]), float(nl[2]), True))
+        else:
+            rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
+        self.last_t = t
+        return cmd
+
+
+#: The command recorded where there is none (invalid).
+NO_COMMAND = dvl_local_command([0.0, 0.0, 0.0], np.zeros((0, 3)), np.zeros(0))
