@@ -39,7 +39,7 @@ def test_all_rules_holding_sends() -> None:
         ({"heartbeat_t_s": 97.0}, "heartbeat"),
         ({"heartbeat_t_s": math.nan}, "heartbeat"),
         ({"armed": False}, "disarmed"),
-        ({"custom_mode": 19}, "mode 19"),
+        ({"custom_mode": 19}, "mode is not"),
         ({"dvl_t_s": 98.9}, "DVL stale"),
         ({"dvl_good_t_s": 97.5}, "valid beams"),
         ({"nav_t_s": 98.0}, "navigation"),

@@ -212,3 +212,62 @@ def demo(site: str, out: str) -> int:
     print("(all angles in degrees)")
     print(f"report: {done.page}")
     return 0
+
+
+def live(
+    dvl: str,
+    mavlink: str,
+    command_mode: str,
+    record: str | None,
+    cp_per_km: float,
+    duration_s: float | None,
+) -> int:
+    """Run the live loop until Ctrl-C or the duration; print what it did."""
+    import signal
+    import threading
+
+    from seaspline.live.loop import CommandMode, LiveConfig, LiveLoop
+    from seaspline.live.sources import parse_dvl_source
+    from seaspline.replay.config import RunConfig
+
+    if not cp_per_km > 0:
+        raise SettingsError(f"--cp-per-km must be positive, got {cp_per_km}")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    cfg = LiveConfig(
+        dvl=parse_dvl_source(dvl),
+        mavlink=mavlink,
+        command=cast(CommandMode, command_mode),
+        record=Path(record) if record else None,
+        run=RunConfig(init="online", cp_per_km=cp_per_km),
+        duration_s=duration_s,
+    )
+    summary = LiveLoop(cfg).run(stop)
+    print(
+        f"live: {summary.pings} pings, {summary.recorded} recorded, {summary.commands_sent} commands sent, "
+        f"{summary.skipped_no_navigation} without navigation, {summary.skipped_time} with a bad time"
+    )
+    for reason, n in sorted(summary.not_sent.items(), key=lambda kv: -kv[1]):
+        print(f"  not sent {n:6d}: {reason}")
+    return 0
+
+
+def sim_vehicle(
+    site: str, seed: int, duration_s: float, speed: float, dvl_port: int, mavlink: str, out: str
+) -> int:
+    """Simulate a dive and serve it; print what the vehicle received."""
+    from seaspline.live.sim_vehicle import SimVehicle, simulate_for_vehicle
+
+    if not (duration_s > 0 and speed > 0):
+        raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")
+    get_site(site)
+    dive = simulate_for_vehicle(Path(out), site, seed, duration_s)
+    sim = SimVehicle(dive, speed=speed, dvl_port=dvl_port, mavlink=mavlink)
+    print(f"sim-vehicle: DVL on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}; waiting for a DVL client")
+    got = sim.run(wait_for_client_s=60.0)
+    print(
+        f"sim-vehicle: {len(got.attitude_targets)} heading targets, "
+        f"{len(got.gimbal_pitch_deg)} camera pitches, {len(got.status)} status texts received"
+    )
+    return 0

@@ -23,6 +23,8 @@ examples:
   seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
   seaspline export-map result1 --out map.tif       the map as a GeoTIFF (elevation, sigma)
   seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
+  seaspline sim-vehicle --site soquel-4            a simulated DVL + ArduSub on loopback
+  seaspline live --dvl waterlinked:127.0.0.1       the map and the command on a vehicle
 """
 
 
@@ -206,6 +208,56 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="seaspline-demo", metavar="DIR", help="output folder (default seaspline-demo)"
     )
     p_demo.set_defaults(func=commands.demo)
+    p_live = _sub(
+        sub,
+        "live",
+        "run on a vehicle: a Water Linked DVL in, ArduSub MAVLink out, through a safety gate (docs/live.md)",
+        "seaspline live --dvl waterlinked:127.0.0.1 --mavlink udpin:0.0.0.0:14550 --command heading+tilt "
+        "--record dive1",
+    )
+    p_live.add_argument(
+        "--dvl", required=True, help="waterlinked:HOST[:PORT] (the PD0 sources are parsed, not wired)"
+    )
+    p_live.add_argument(
+        "--mavlink",
+        default="udpin:0.0.0.0:14550",
+        help="pymavlink connection string (default udpin:0.0.0.0:14550)",
+    )
+    p_live.add_argument(
+        "--command",
+        dest="command_mode",
+        choices=("off", "heading", "heading+tilt"),
+        default="off",
+        help="what to send: off (default: advisory, compute and log only), heading, heading+tilt",
+    )
+    p_live.add_argument(
+        "--record", metavar="DIR", help="record a dive folder as it goes (continued if it exists)"
+    )
+    p_live.add_argument("--cp-per-km", type=float, default=50.0, help="control points per km (default 50)")
+    p_live.add_argument(
+        "--duration-s", type=float, help="stop after this many seconds (default: until Ctrl-C)"
+    )
+    p_live.set_defaults(func=commands.live)
+    p_simv = _sub(
+        sub,
+        "sim-vehicle",
+        "serve a simulated dive as a Water Linked DVL (TCP) and an ArduSub (MAVLink), the peer of `live`",
+        "seaspline sim-vehicle --site soquel-4 --duration-s 600 --speed 4",
+    )
+    p_simv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_simv.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
+    p_simv.add_argument(
+        "--duration-s", type=float, default=600.0, help="dive length, simulated s (default 600)"
+    )
+    p_simv.add_argument("--speed", type=float, default=1.0, help="times faster than real time (default 1)")
+    p_simv.add_argument("--dvl-port", type=int, default=16171, help="Water Linked TCP port (default 16171)")
+    p_simv.add_argument(
+        "--mavlink",
+        default="udpout:127.0.0.1:14550",
+        help="where to send MAVLink (default udpout:127.0.0.1:14550)",
+    )
+    p_simv.add_argument("--out", default="sim-vehicle-dive", metavar="DIR", help="the simulated dive folder")
+    p_simv.set_defaults(func=commands.sim_vehicle)
     return parser
 
 

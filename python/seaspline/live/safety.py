@@ -64,7 +64,8 @@ class LinkState(NamedTuple):
 
 
 class Decision(NamedTuple):
-    """Whether to send, and why not (empty when sending)."""
+    """Whether to send, and why not (empty when sending): one fixed phrase per rule, so the
+    reasons can be counted and STATUSTEXT is sent only when the rule that fails changes."""
 
     send: bool
     reason: str
@@ -97,7 +98,7 @@ class CommandGate:
         if not s.armed:
             return Decision(False, "vehicle disarmed")
         if s.custom_mode not in COMMANDED_MODES:
-            return Decision(False, f"mode {s.custom_mode} is not ALT_HOLD or SURFTRAK")
+            return Decision(False, "mode is not ALT_HOLD or SURFTRAK")
         if not _fresh(s.now_s, s.dvl_t_s, c.dvl_timeout_s):
             return Decision(False, "DVL stale")
         if not _fresh(s.now_s, s.dvl_good_t_s, c.beam_window_s):
@@ -109,7 +110,7 @@ class CommandGate:
         if s.heading_held:
             return Decision(False, "slope below the hold threshold")
         if not (s.heading_sigma_deg < c.max_heading_sigma_deg):
-            return Decision(False, f"heading sigma {s.heading_sigma_deg:.1f} deg above the limit")
+            return Decision(False, f"heading sigma above {c.max_heading_sigma_deg:g} deg")
         return Decision(True, "")
 
 

@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from seaspline.errors import SettingsError
-from seaspline.io.dive import Dive
+from seaspline.io.dive import Dive, Noise
 from seaspline.replay.maps import MapKind
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
@@ -126,11 +127,18 @@ def replay_filter_settings(init: Init, dive: Dive, cp_per_km: float = 50.0) -> F
     there. The range noise is the dive's DVL noise model at the first ping's median range (a
     live system cannot know the dive's median range in advance).
     """
-    noise = dive.meta.noise
+    first = next((row for row in dive.samples.ranges_m if np.isfinite(row).any()), np.array([5.0]))
+    return filter_settings_for(init, dive.meta.noise, first, cp_per_km)
+
+
+def filter_settings_for(
+    init: Init, noise: Noise, first_ranges_m: ArrayLike, cp_per_km: float
+) -> FilterSettings:
+    """:func:`replay_filter_settings` from its inputs: the DVL noise model and the first ping
+    with a range (the live loop calls it with the first ping it receives)."""
     dem = init == "dem"
     spacing_m = 1000.0 / cp_per_km
-    first = next((row for row in dive.samples.ranges_m if np.isfinite(row).any()), np.array([5.0]))
-    median_range_m = float(np.nanmedian(first))
+    median_range_m = float(np.nanmedian(np.asarray(first_ranges_m, dtype=float)))
     return FilterSettings(
         sigma_xy_m=2.0 if dem else 0.5,
         sigma_z_m=3.0 if dem else 10.0,

@@ -1,0 +1,152 @@
+"""A live recording as a dive folder that ``seaspline run`` reads (docs/formats.md), written
+as it goes: ``dive.json`` first (atomically), then ``samples.csv`` one row per ping, appended,
+flushed every row and fsynced at least every second, so a killed process leaves a valid dive
+missing at most its last second (a cut last row is the only damage, and the reader is told
+where). Beside it: ``raw/dvl.jsonl`` (the DVL's lines as received, with receive times) and
+``live_commands.csv`` (what was commanded, and why not).
+
+Restarting with the same folder continues it: the new rows carry the next ``segment``
+number (a new navigation frame, docs/formats.md), the old ones are kept.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import time
+from pathlib import Path
+from typing import TextIO
+
+from seaspline.io.dive import POSE_COLUMNS, SEGMENT_COLUMN, Beam, DiveMeta, Noise, write_meta
+
+EXTRA_COLUMNS = ("altitude_m", "t_receive_s", "t_sensor_s")
+
+
+def _f(v: float) -> str:
+    return "" if math.isnan(v) else repr(float(v))
+
+
+class DiveRecorder:
+    """Appends pings to a dive folder.
+
+    Parameters
+    ----------
+    folder : path
+        The dive folder (created; continued when it holds a recording).
+    beams : tuple of Beam
+        The DVL's beams, in range-column order.
+    rate_hz : float, optional
+        Nominal ping rate for dive.json.
+    """
+
+    def __init__(
+        self, folder: str | os.PathLike[str], beams: tuple[Beam, ...], rate_hz: float | None = None
+    ) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        (self.folder / "raw").mkdir(exist_ok=True)
+        self.n_beams = len(beams)
+        samples = self.folder / "samples.csv"
+        self.columns = [
+            *POSE_COLUMNS,
+            *(f"range{i + 1}_m" for i in range(self.n_beams)),
+            *EXTRA_COLUMNS,
+            SEGMENT_COLUMN,
+        ]
+        self.segment = 0
+        self.last_t_s = -math.inf
+        if samples.exists() and samples.stat().st_size > 0:
+            self.segment, self.last_t_s = self._continue(samples)
+        else:
+            meta = DiveMeta(
+                site="live",
+                beams=beams,
+                offset_body_m=(0.0, 0.0, 0.0),
+                rate_hz=rate_hz,
+                crs=None,
+                noise=Noise(),
+                navigation="dead_reckoned",
+            )
+            write_meta(self.folder / "dive.json", meta)
+        self._samples: TextIO = open(samples, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        if self._samples.tell() == 0:
+            self._write_row(self.columns)
+        self._raw: TextIO = open(self.folder / "raw" / "dvl.jsonl", "a", encoding="utf-8")  # noqa: SIM115
+        commands = self.folder / "live_commands.csv"
+        new_commands = not commands.exists()
+        self._commands: TextIO = open(commands, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        if new_commands:
+            self._commands.write("t_s,heading_deg,tilt_deg,sent,reason\n")
+        self._last_sync = time.monotonic()
+        self.rows = 0
+
+    def _continue(self, samples: Path) -> tuple[int, float]:
+        """The next segment number and the last time of an existing recording (a cut last
+        row, from a killed process, is completed by a newline and left for the reader)."""
+        text = samples.read_text(encoding="utf-8")
+        if not text.endswith("\n"):
+            with open(samples, "a", encoding="utf-8") as f:
+                f.write("\n")
+        rows = list(csv.reader(io.StringIO(text)))
+        header = rows[0]
+        seg_i, t_i = header.index(SEGMENT_COLUMN), header.index("t_s")
+        last_seg, last_t = -1, -math.inf
+        for row in rows[1:]:
+            if len(row) == len(header):
+                try:
+                    last_seg, last_t = int(row[seg_i]), float(row[t_i])
+                except ValueError:
+                    continue
+        return last_seg + 1, last_t
+
+    def _write_row(self, fields: list[str]) -> None:
+        self._samples.write(",".join(fields) + "\n")
+
+    def _sync(self) -> None:
+        for f in (self._samples, self._raw, self._commands):
+            f.flush()
+        now = time.monotonic()
+        if now - self._last_sync >= 1.0:
+            for f in (self._samples, self._raw, self._commands):
+                os.fsync(f.fileno())
+            self._last_sync = now
+
+    def raw_line(self, t_receive_s: float, line: bytes) -> None:
+        """The DVL's line as received."""
+        self._raw.write(f'{{"t_receive_s": {t_receive_s!r}, "line": {line.decode("utf-8", "replace")!r}}}\n')
+
+    def ping(
+        self,
+        t_s: float,
+        position_enu_m: tuple[float, float, float],
+        attitude_deg: tuple[float, float, float],
+        ranges_m: list[float],
+        altitude_m: float,
+        t_receive_s: float,
+        t_sensor_s: float,
+    ) -> bool:
+        """One ping (heading, pitch, roll in ``attitude_deg``); False (not written) when its
+        time does not increase (the dive format requires it)."""
+        if not t_s > self.last_t_s or len(ranges_m) != self.n_beams:
+            return False
+        fields = [_f(t_s), *map(_f, position_enu_m), *map(_f, attitude_deg), *map(_f, ranges_m)]
+        fields += [_f(altitude_m), _f(t_receive_s), _f(t_sensor_s), str(self.segment)]
+        self._write_row(fields)
+        self.last_t_s = t_s
+        self.rows += 1
+        self._sync()
+        return True
+
+    def command(self, t_s: float, heading_deg: float, tilt_deg: float, sent: bool, reason: str) -> None:
+        """What the loop commanded at ``t_s`` (or why it did not)."""
+        reason = reason.replace(",", ";")
+        self._commands.write(f"{_f(t_s)},{_f(heading_deg)},{_f(tilt_deg)},{int(sent)},{reason}\n")
+
+    def close(self) -> None:
+        """Flush, fsync and close."""
+        for f in (self._samples, self._raw, self._commands):
+            f.flush()
+            os.fsync(f.fileno())
+            f.close()
