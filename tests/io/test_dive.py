@@ -190,3 +190,18 @@ def test_navigation_key_round_trip_and_validation(tmp_path: Path) -> None:
         DiveFormatError, match=r"dive.json: navigation must be one of absolute, dead_reckoned"
     ):
         read_dive(d)
+
+
+def test_a_cut_last_row_is_dropped_with_a_warning(tmp_path: Path) -> None:
+    from seaspline.io.dive import CutRowWarning
+
+    d = small_dive(tmp_path, n=5)
+    text = (d / "samples.csv").read_text()
+    (d / "samples.csv").write_text(text + "123.0,1.0,2")  # a crash mid-row: no final newline
+    with pytest.warns(CutRowWarning, match="cut short"):
+        dive = read_dive(d)
+    assert len(dive.samples) == 5
+    # The same short row followed by a newline is damage, not a cut: an error.
+    (d / "samples.csv").write_text(text + "123.0,1.0,2\n")
+    with pytest.raises(DiveFormatError, match="truncated"):
+        read_dive(d)

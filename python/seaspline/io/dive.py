@@ -8,6 +8,7 @@ import csv
 import json
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -180,12 +181,28 @@ def read_meta(path: str | os.PathLike[str]) -> DiveMeta:
     )
 
 
+class CutRowWarning(UserWarning):
+    """samples.csv ended in an incomplete row (dropped)."""
+
+
 def read_samples(path: str | os.PathLike[str], n_beams: int) -> Samples:
     """Read and validate ``samples.csv`` for ``n_beams`` range columns."""
     p = Path(path)
     range_cols = tuple(f"range{i + 1}_m" for i in range(n_beams))
     if not p.exists():
         raise DiveFormatError(p, "missing")
+    # A file that does not end in a newline was cut mid-row (a recording stopped by a crash,
+    # docs/formats.md): its last row may be dropped, with a warning, if it is incomplete.
+    with open(p, "rb") as fb:
+        fb.seek(0, os.SEEK_END)
+        size = fb.tell()
+        if size:
+            fb.seek(size - 1)
+        cut_tail = size > 0 and fb.read(1) != b"\n"
+        n_lines = 0
+        if cut_tail:
+            fb.seek(0)
+            n_lines = sum(1 for _ in fb)  # the cut row is line n_lines
     with open(p, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
         try:
@@ -204,6 +221,14 @@ def read_samples(path: str | os.PathLike[str], n_beams: int) -> Samples:
         for line_no, row in enumerate(reader, start=2):
             if not row or all(not c.strip() for c in row):
                 continue
+            if len(row) < len(header) and cut_tail and line_no == n_lines:
+                warnings.warn(
+                    f"{p}:{line_no}: last row cut short ({len(row)} of {len(header)} fields, no final "
+                    "newline: a recording stopped mid-write); dropped",
+                    CutRowWarning,
+                    stacklevel=2,
+                )
+                break
             if len(row) != len(header):
                 hint = " (truncated line?)" if len(row) < len(header) else ""
                 raise DiveFormatError(p, f"expected {len(header)} fields, got {len(row)}{hint}", line=line_no)
