@@ -1,0 +1,76 @@
+"""Nothing lost: ``seaspline live --record`` killed with SIGKILL at random moments leaves a
+dive folder that ``read_dive`` accepts every time (a cut last row is dropped with a
+warning), and each restart continues it as the next navigation segment."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seaspline.io.dive import read_dive
+from seaspline.live.sim_vehicle import SimVehicle, simulate_for_vehicle
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+@pytest.mark.slow
+def test_kill_9_at_random_moments_leaves_a_valid_growing_dive(tmp_path: Path) -> None:
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=4, duration_s=240.0)
+    udp = _free_udp_port()
+    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
+    threading.Thread(target=sim.run, kwargs={"wait_for_client_s": 30.0}, daemon=True).start()
+    record = tmp_path / "rec"
+    rng = np.random.default_rng(11)
+    rows_before = 0
+    kills = 0
+    for _ in range(5):
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "seaspline.cli",
+                "live",
+                "--dvl",
+                f"waterlinked:127.0.0.1:{sim.dvl_port}",
+                "--mavlink",
+                f"udpin:127.0.0.1:{udp}",
+                "--record",
+                str(record),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        # Wait for the first recorded row of this run, then kill at a random moment.
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not (record / "samples.csv").exists():
+            time.sleep(0.05)
+        time.sleep(float(rng.uniform(1.0, 3.0)))
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        kills += 1
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            d = read_dive(record)
+        assert len(d.samples) >= rows_before
+        assert np.all(np.diff(d.samples.t_s) > 0)
+        rows_before = len(d.samples)
+    sim.close()
+    assert kills == 5 and rows_before > 50
+    segments = np.unique(d.samples.segment_ids)
+    assert len(segments) >= 3  # restarts continued the recording as new segments
