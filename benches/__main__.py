@@ -1,10 +1,11 @@
-"""``python -m benches {surface,filter,simulate,map}``: run a benchmark suite and print ratios."""
+"""``python -m benches {surface,filter,simulate,map,live}``: run a benchmark suite and print ratios."""
 
 from __future__ import annotations
 
 import argparse
 
 from benches import filter as filter_bench
+from benches import live as live_bench
 from benches import map as map_bench
 from benches import simulate as simulate_bench
 from benches import surface
@@ -13,7 +14,7 @@ from benches import surface
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
     parser.add_argument(
-        "suite", choices=["surface", "filter", "simulate", "map"], help="which benchmark suite to run"
+        "suite", choices=["surface", "filter", "simulate", "map", "live"], help="which benchmark suite to run"
     )
     args = parser.parse_args()
     if args.suite == "surface":
@@ -24,6 +25,8 @@ def main() -> None:
         simulate_bench.main()
     elif args.suite == "map":
         map_bench.main()
+    elif args.suite == "live":
+        live_bench.main()
 
 
 if __name__ == "__main__":

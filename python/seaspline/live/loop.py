@@ -68,6 +68,8 @@ class LiveSummary:
     skipped_time: int = 0
     commands_sent: int = 0
     not_sent: dict[str, int] = field(default_factory=dict)
+    #: Per stepped ping: from the DVL line's arrival to the end of the step, gate and send, s.
+    latency_s: list[float] = field(default_factory=list)
     step: ReplayStep | None = None
 
 
@@ -224,6 +226,7 @@ class LiveLoop:
                     self.link.named_float("SSTilt", tilt)
                     self.link.named_float("SSSlope", cmd.slope_deg)
                     last_status = now
+                self.summary.latency_s.append(time.monotonic() - now)
                 if recorder is not None:
                     recorder.command(t_s, heading_out, tilt, not math.isnan(heading_out), reason)
         finally:
