@@ -16,6 +16,7 @@ import pytest
 
 from seaspline.io.dive import read_dive
 from seaspline.live.loop import LiveConfig, LiveLoop
+from seaspline.live.safety import SafetySettings
 from seaspline.live.sim_vehicle import SimVehicle, simulate_for_vehicle
 from seaspline.live.sources import DvlSource
 from seaspline.replay.config import RunConfig
@@ -34,7 +35,7 @@ def _free_udp_port() -> int:
 def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=120.0)
     udp = _free_udp_port()
-    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
+    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=False)
     live = LiveLoop(
         LiveConfig(
             dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
@@ -74,3 +75,43 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
         if a.valid:
             assert abs(math.remainder(a.heading_deg - b.heading_deg, 360.0)) < 1e-9
             np.testing.assert_allclose(a.normal, b.normal, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_closed_loop_obeys_and_a_dvl_stop_releases_the_vehicle_to_the_pilot(tmp_path: Path) -> None:
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=200.0)
+    udp = _free_udp_port()
+    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=True)
+    pause_s = 140.0
+    sim.pause_dvl_at_s = pause_s
+    live = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
+            mavlink=f"udpin:127.0.0.1:{udp}",
+            command="heading",
+            run=RunConfig(init="online", cp_per_km=100.0),
+            safety=SafetySettings(max_heading_sigma_deg=45.0),
+        )
+    )
+    stop = threading.Event()
+
+    def serve() -> None:
+        sim.run()
+        stop.set()
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    summary = live.run(stop)
+    th.join(timeout=30.0)
+    targets = sim.received.attitude_targets
+    assert summary.commands_sent > 20 and targets
+    # Obeyed: while commanded the vehicle's heading left the pilot's.
+    log = np.asarray(sim.heading_log)  # (t, heading, pilot)
+    off = np.abs((log[:, 1] - log[:, 2] + 180.0) % 360.0 - 180.0)
+    commanded = (log[:, 0] > targets[0][0]) & (log[:, 0] < pause_s)
+    assert off[commanded].max() > 1.0
+    # DVL stopped: nothing is sent a second after it (the loop commands only on pings) ...
+    assert max(t for t, _, _ in targets) < pause_s + 1.0
+    # ... and ArduSub's 5 s hold runs out: the vehicle is back on the pilot's heading.
+    back = log[:, 0] > pause_s + 5.0 + off[log[:, 0] <= pause_s].max() / sim.yaw_rate_deg_s + 1.0
+    assert back.any() and off[back].max() < 1e-6

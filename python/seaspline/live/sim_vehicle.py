@@ -10,9 +10,13 @@ every test and demo of ``seaspline live`` (docs/live.md "sim-vehicle").
   GIMBAL_MANAGER_SET_PITCHYAW and STATUSTEXT it receives is kept (``received``), and a
   SET_ATTITUDE_TARGET counts as applied only with the throttle-ignore bit set, as ArduSub's.
 
-The dive is open loop here: the simulated vehicle flies the dive's own track and heading
-(the commands are recorded, not obeyed). ``speed`` runs it that many times faster than real
-time.
+Closed loop (``obey=True``, the default when the dive has ``truth/``): the vehicle flies the
+dive's track, and its heading is the pilot's (the dive's) unless a SET_ATTITUDE_TARGET with the
+throttle-ignore bit arrived within the last 5 s, as in ArduSub's ALT_HOLD; it turns toward the
+target heading at most ``yaw_rate_deg_s``, and back toward the pilot's the same way when the
+target goes stale. The DVL's ranges are then ray-cast on the truth terrain at the vehicle's
+actual attitude (the dive's DVL noise model). With ``obey=False`` the dive is served as
+recorded (open loop). ``speed`` runs it that many times faster than real time.
 """
 
 from __future__ import annotations
@@ -29,10 +33,14 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import numpy as np
 from pymavlink import mavutil
 
+from seaspline._core import HeightGrid
+from seaspline.frames import beam_directions_world, beam_vectors_body, wrap_deg
 from seaspline.io.dive import read_dive
 from seaspline.live.waterlinked import DEFAULT_PORT
+from seaspline.sim.dvl import DvlModel
 
 mav = mavutil.mavlink
 #: 2026-01-01T00:00:00Z, the simulated clock's epoch.
@@ -91,8 +99,25 @@ class SimVehicle:
         speed: float = 1.0,
         dvl_port: int = DEFAULT_PORT,
         mavlink: str = "udpout:127.0.0.1:14550",
+        obey: bool = True,
+        yaw_rate_deg_s: float = 30.0,
+        seed: int = 0,
     ) -> None:
         self.dive = read_dive(dive_dir)
+        truth = Path(dive_dir) / "truth" / "truth_terrain.npz"
+        self.obey = obey and truth.exists()
+        self.yaw_rate_deg_s = yaw_rate_deg_s
+        self._rng = np.random.default_rng(seed)
+        self._grid: HeightGrid | None = None
+        if self.obey:
+            z = np.load(truth)
+            self._grid = HeightGrid(z["east_m"], z["north_m"], z["up_m"])
+        #: (sim time, heading the vehicle had) per sample, and when the DVL output is paused.
+        self.heading_log: list[tuple[float, float, float]] = []
+        self.dvl_paused = threading.Event()
+        #: Stop sending DVL reports from this simulated time on (a DVL fault), s.
+        self.pause_dvl_at_s = math.inf
+        self._target: tuple[float, float] | None = None  # (sim time received, heading)
         if len(self.dive.meta.beams) != 4:
             raise ValueError(
                 f"{dive_dir}: a Water Linked DVL has 4 beams, the dive has {len(self.dive.meta.beams)}"
@@ -168,6 +193,7 @@ class SimVehicle:
                 w, _, _, z = m.q
                 yaw = math.degrees(2.0 * math.atan2(z, w)) % 360.0
                 self.received.attitude_targets.append((self._t_sim, yaw, int(m.type_mask)))
+                self._target = (self._t_sim, yaw)
             elif kind == "GIMBAL_MANAGER_SET_PITCHYAW":
                 self.received.gimbal_pitch_deg.append((self._t_sim, math.degrees(m.pitch)))
             elif kind == "STATUSTEXT":
@@ -186,9 +212,28 @@ class SimVehicle:
         time.sleep(0.2)  # let the get_config exchange happen
         wall0, t0 = time.monotonic(), float(s.t_s[0])
         last_beat = -math.inf
+        heading = float(s.heading_deg[0])
+        body = beam_vectors_body(
+            [b.azimuth_deg for b in self.dive.meta.beams], [b.tilt_deg for b in self.dive.meta.beams]
+        )
+        noise = self.dive.meta.noise
+        dvl = DvlModel(noise.dvl_range_m, noise.dvl_range_frac, 0.02, 0.005)
+        prev_t = 0.0
         for i in range(len(s)):
             t = float(s.t_s[i]) - t0
             self._t_sim = t
+            pilot = float(s.heading_deg[i])
+            if self.obey:
+                # ArduSub: a target with the throttle-ignore bit holds for 5 s, else the pilot's.
+                fresh = self._target is not None and t - self._target[0] < 5.0
+                goal = self._target[1] if fresh and self._target is not None else pilot
+                turn = float(wrap_deg(goal - heading))
+                step = self.yaw_rate_deg_s * (t - prev_t)
+                heading = (heading + max(-step, min(step, turn))) % 360.0
+            else:
+                heading = pilot
+            prev_t = t
+            self.heading_log.append((t, heading, pilot))
             delay = wall0 + t / self.speed - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
@@ -200,7 +245,7 @@ class SimVehicle:
                 boot_ms,
                 math.radians(float(s.roll_deg[i])),
                 math.radians(float(s.pitch_deg[i])),
-                math.radians(float(s.heading_deg[i])),
+                math.radians(heading),
                 0.0,
                 0.0,
                 0.0,
@@ -209,8 +254,19 @@ class SimVehicle:
                 boot_ms, float(s.north_m[i]), float(s.east_m[i]), -float(s.up_m[i]), 0.0, 0.0, 0.0
             )
             alt = float(s.altitude_m[i]) if s.altitude_m is not None else math.nan
+            ranges = [float(r) for r in s.ranges_m[i]]
+            if self._grid is not None:
+                dirs = beam_directions_world(
+                    np.array([heading]), s.pitch_deg[i : i + 1], s.roll_deg[i : i + 1], body
+                )
+                ranges = [
+                    float(r) for r in dvl.measure(self._grid, s.position_m[i : i + 1], dirs, self._rng)[0]
+                ]
             time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
-            self._send(velocity_line(t, [float(r) for r in s.ranges_m[i]], alt))
+            if t >= self.pause_dvl_at_s:
+                self.dvl_paused.set()
+            if not self.dvl_paused.is_set():
+                self._send(velocity_line(t, ranges, alt))
         time.sleep(0.5)
         self.close()
         return self.received
