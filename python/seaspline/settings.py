@@ -53,9 +53,9 @@ class FilterSettings:
     #: Pings of mostly gated-out beams after which the map re-learns there (0 = never).
     relock_pings: int = 5
     #: Sigma of the relief finer than the knots (noise to the spline), m: fixed, or the
-    #: adaptive estimate's start when ``noise_adapt_rate`` > 0.
+    #: adaptive estimate's start and floor when ``noise_adapt_rate`` > 0.
     relief_sigma_m: float = 0.0
-    #: Forgetting factor per beam of the adaptive relief estimate (0 = fixed).
+    #: Step per beam of the adaptive relief estimate (its sigma times exp(+-rate); 0 = fixed).
     noise_adapt_rate: float = 0.0
     #: Upper bound of the adaptive relief sigma, m.
     relief_sigma_max_m: float = 5.0
