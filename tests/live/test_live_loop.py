@@ -43,6 +43,7 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
             command="heading+tilt",
             record=tmp_path / "rec",
             run=RunConfig(init="online", cp_per_km=100.0),
+            safety=SafetySettings(max_heading_sigma_deg=45.0),
         )
     )
     stop = threading.Event()
@@ -60,7 +61,7 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
     assert summary.step is not None and summary.recorded > 0.9 * 600
     # The vehicle got heading targets with the throttle-ignore bit, and camera pitches.
     targets = received.attitude_targets  # type: ignore[attr-defined]
-    assert summary.commands_sent > 20 and len(targets) >= 0.8 * summary.commands_sent
+    assert summary.commands_sent > 100 and len(targets) >= 0.8 * summary.commands_sent
     assert all(mask & 64 for _, _, mask in targets)
     assert received.gimbal_pitch_deg  # type: ignore[attr-defined]
     assert any("commanding" in s for s in received.status)  # type: ignore[attr-defined]

@@ -208,12 +208,14 @@ class LiveLoop:
                     "advisory (--command off)" if decision.send and cfg.command == "off" else decision.reason
                 )
                 heading_out = math.nan
-                if send and cmd is not None and now - last_send >= 1.0 / cfg.command_rate_hz:
-                    heading_out = self.slew.step(now, cmd.heading_deg, heading)
+                # The command's rate and slew run on the ping's own time (the vehicle's clock, so
+                # a sped-up simulation commands as often per simulated second as a real dive).
+                if send and cmd is not None and t_s - last_send >= 1.0 / cfg.command_rate_hz:
+                    heading_out = self.slew.step(t_s, cmd.heading_deg, heading)
                     self.link.send_heading(heading_out)
                     if cfg.command == "heading+tilt" and math.isfinite(tilt):
                         self.link.send_tilt(tilt)
-                    last_send = now
+                    last_send = t_s
                     self.summary.commands_sent += 1
                 elif not send:
                     self.slew.reset()
