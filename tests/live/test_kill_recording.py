@@ -31,7 +31,7 @@ def _free_udp_port() -> int:
 
 @pytest.mark.slow
 def test_kill_9_at_random_moments_leaves_a_valid_growing_dive(tmp_path: Path) -> None:
-    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=4, duration_s=240.0)
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=4, duration_s=400.0)
     udp = _free_udp_port()
     sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
     threading.Thread(target=sim.run, kwargs={"wait_for_client_s": 30.0}, daemon=True).start()

@@ -52,6 +52,8 @@ class Received:
     """Messages the simulated vehicle got, with the simulated time they arrived."""
 
     attitude_targets: list[tuple[float, float, int]] = field(default_factory=list)
+    #: The monotonic wall time each attitude target arrived, s.
+    attitude_target_wall_s: list[float] = field(default_factory=list)
     gimbal_pitch_deg: list[tuple[float, float]] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
 
@@ -115,8 +117,10 @@ class SimVehicle:
         #: (sim time, heading the vehicle had) per sample, and when the DVL output is paused.
         self.heading_log: list[tuple[float, float, float]] = []
         self.dvl_paused = threading.Event()
-        #: Stop sending DVL reports from this simulated time on (a DVL fault), s.
+        #: Stop sending DVL reports from this simulated time on (a DVL fault), s; the
+        #: monotonic wall time it happened.
         self.pause_dvl_at_s = math.inf
+        self.paused_wall_s = math.nan
         self._target: tuple[float, float] | None = None  # (sim time received, heading)
         if len(self.dive.meta.beams) != 4:
             raise ValueError(
@@ -193,6 +197,7 @@ class SimVehicle:
                 w, _, _, z = m.q
                 yaw = math.degrees(2.0 * math.atan2(z, w)) % 360.0
                 self.received.attitude_targets.append((self._t_sim, yaw, int(m.type_mask)))
+                self.received.attitude_target_wall_s.append(time.monotonic())
                 self._target = (self._t_sim, yaw)
             elif kind == "GIMBAL_MANAGER_SET_PITCHYAW":
                 self.received.gimbal_pitch_deg.append((self._t_sim, math.degrees(m.pitch)))
@@ -263,7 +268,8 @@ class SimVehicle:
                     float(r) for r in dvl.measure(self._grid, s.position_m[i : i + 1], dirs, self._rng)[0]
                 ]
             time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
-            if t >= self.pause_dvl_at_s:
+            if t >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
+                self.paused_wall_s = time.monotonic()
                 self.dvl_paused.set()
             if not self.dvl_paused.is_set():
                 self._send(velocity_line(t, ranges, alt))
