@@ -21,10 +21,9 @@ def plane_prediction(plane: tuple[F64, F64] | None, origin: F64, dirs: F64) -> F
     return np.asarray(np.where(t > 0, t, np.nan))
 
 
-def flat_prediction(altitude_m: F64 | None, i: int, dirs: F64) -> F64:
-    """Ranges predicted by a flat seafloor at the previous sample's altitude."""
-    k = len(dirs)
-    if altitude_m is None or i == 0 or not np.isfinite(altitude_m[i - 1]):
-        return np.full(k, np.nan)
+def flat_prediction(previous_altitude_m: float, dirs: F64) -> F64:
+    """Ranges predicted by a flat seafloor at the previous ping's altitude (NaN: unknown)."""
+    if not np.isfinite(previous_altitude_m):
+        return np.full(len(dirs), np.nan)
     dz = -dirs[:, 2]
-    return np.asarray(np.where(dz > 1e-6, altitude_m[i - 1] / np.where(dz > 1e-6, dz, 1.0), np.nan))
+    return np.asarray(np.where(dz > 1e-6, previous_altitude_m / np.where(dz > 1e-6, dz, 1.0), np.nan))

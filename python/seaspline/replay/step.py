@@ -26,7 +26,7 @@ from seaspline._core import BEAM_SKIPPED, BEAM_USED, Command, NormalLowPass, dvl
 from seaspline.replay.config import RunConfig
 from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
-from seaspline.replay.predictors import plane_prediction
+from seaspline.replay.predictors import flat_prediction, plane_prediction
 from seaspline.replay.registration import DemRegistration
 from seaspline.settings import FilterSettings
 
@@ -73,14 +73,6 @@ class PingInput(NamedTuple):
     previous_altitude_m: float
     #: The navigation starts a new frame here (a dead-reckoned segment): restart the map.
     new_frame: bool = False
-
-
-def _flat_prediction(previous_altitude_m: float, dirs: F64) -> F64:
-    """Ranges a flat floor at the previous ping's altitude predicts."""
-    if not math.isfinite(previous_altitude_m):
-        return np.full(len(dirs), np.nan)
-    dz = -dirs[:, 2]
-    return np.asarray(np.where(dz > 1e-6, previous_altitude_m / np.where(dz > 1e-6, dz, 1.0), np.nan))
 
 
 class ReplayStep:
@@ -194,7 +186,7 @@ class ReplayStep:
                 self.prev_hit_uv = hit.uv
         rec.predicted_range_m.append(pred)
         rec.dvl_predicted_range_m.append(plane_prediction(self.last_plane, dvl_pos, dirs))
-        rec.flat_predicted_range_m.append(_flat_prediction(ping.previous_altitude_m, dirs))
+        rec.flat_predicted_range_m.append(flat_prediction(ping.previous_altitude_m, dirs))
         if f is not None and in_frame:
             f.predict(dt)
         dvl_cmd = dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, self.last_heading)
