@@ -5,7 +5,6 @@ alone, without sockets or recording), so the ratio is what live I/O adds."""
 
 from __future__ import annotations
 
-import socket
 import tempfile
 import threading
 from pathlib import Path
@@ -15,25 +14,17 @@ import numpy as np
 from seaspline.io.dive import read_dive
 from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.safety import SafetySettings
-from seaspline.live.sim_vehicle import SimVehicle, simulate_for_vehicle
+from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
 from seaspline.live.sources import DvlSource
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
 
 
 def main(duration_s: float = 240.0, speed: float = 2.0) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         dive = simulate_for_vehicle(root / "sim", "soquel-4", seed=5, duration_s=duration_s)
-        udp = _free_udp_port()
+        udp = free_udp_port()
         sim = SimVehicle(dive, speed=speed, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
         run = RunConfig(init="online", cp_per_km=100.0)
         live = LiveLoop(
@@ -49,13 +40,7 @@ def main(duration_s: float = 240.0, speed: float = 2.0) -> None:
             )
         )
         stop = threading.Event()
-
-        def serve() -> None:
-            sim.run()
-            stop.set()
-
-        th = threading.Thread(target=serve, daemon=True)
-        th.start()
+        th = sim.start(stop)
         summary = live.run(stop)
         th.join(timeout=30.0)
         lat = np.asarray(summary.latency_s) * 1e3

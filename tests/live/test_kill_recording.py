@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -18,23 +17,15 @@ import numpy as np
 import pytest
 
 from seaspline.io.dive import read_dive
-from seaspline.live.sim_vehicle import SimVehicle, simulate_for_vehicle
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
+from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
 
 
 @pytest.mark.slow
 def test_kill_9_at_random_moments_leaves_a_valid_growing_dive(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=4, duration_s=400.0)
-    udp = _free_udp_port()
+    udp = free_udp_port()
     sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
-    threading.Thread(target=sim.run, kwargs={"wait_for_client_s": 30.0}, daemon=True).start()
+    sim.start(threading.Event(), wait_for_client_s=30.0)
     record = tmp_path / "rec"
     rng = np.random.default_rng(11)
     rows_before = 0

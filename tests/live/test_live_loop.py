@@ -7,7 +7,6 @@ commands by ArduSub's rules."""
 from __future__ import annotations
 
 import math
-import socket
 import threading
 from pathlib import Path
 
@@ -17,24 +16,16 @@ import pytest
 from seaspline.io.dive import read_dive
 from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.safety import SafetySettings
-from seaspline.live.sim_vehicle import SimVehicle, simulate_for_vehicle
+from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
 from seaspline.live.sources import DvlSource
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
-
-
 @pytest.mark.slow
 def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=120.0)
-    udp = _free_udp_port()
+    udp = free_udp_port()
     sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=False)
     live = LiveLoop(
         LiveConfig(
@@ -47,24 +38,17 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
         )
     )
     stop = threading.Event()
-    result: dict[str, object] = {}
-
-    def serve() -> None:
-        result["received"] = sim.run()
-        stop.set()
-
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
+    th = sim.start(stop)
     summary = live.run(stop)
     th.join(timeout=30.0)
-    received = result["received"]
+    received = sim.received
     assert summary.step is not None and summary.recorded > 0.9 * 600
     # The vehicle got heading targets with the throttle-ignore bit, and camera pitches.
-    targets = received.attitude_targets  # type: ignore[attr-defined]
+    targets = received.attitude_targets
     assert summary.commands_sent > 100 and len(targets) >= 0.8 * summary.commands_sent
     assert all(mask & 64 for _, _, mask in targets)
-    assert received.gimbal_pitch_deg  # type: ignore[attr-defined]
-    assert any("commanding" in s for s in received.status)  # type: ignore[attr-defined]
+    assert received.gimbal_pitch_deg
+    assert any("commanding" in s for s in received.status)
     # The recording is a dive, and replaying it gives the live commands.
     rec = read_dive(tmp_path / "rec")
     assert len(rec.samples) == summary.recorded
@@ -81,7 +65,7 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
 @pytest.mark.slow
 def test_closed_loop_obeys_and_a_dvl_stop_releases_the_vehicle_to_the_pilot(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=200.0)
-    udp = _free_udp_port()
+    udp = free_udp_port()
     sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=True)
     pause_s = 140.0
     sim.pause_dvl_at_s = pause_s
@@ -95,13 +79,7 @@ def test_closed_loop_obeys_and_a_dvl_stop_releases_the_vehicle_to_the_pilot(tmp_
         )
     )
     stop = threading.Event()
-
-    def serve() -> None:
-        sim.run()
-        stop.set()
-
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
+    th = sim.start(stop)
     summary = live.run(stop)
     th.join(timeout=30.0)
     targets = sim.received.attitude_targets

@@ -6,13 +6,13 @@ controller, gimbal pitch in radians, names of at most 10 characters)."""
 from __future__ import annotations
 
 import math
-import socket
 
 import pytest
 from pymavlink import mavutil
 
 from seaspline.live.mavlink_out import YAW_ONLY_TYPE_MASK, MavlinkCommander, yaw_quaternion
 from seaspline.live.safety import ALT_HOLD, CommandGate, HeadingSlew, LinkState, SafetySettings
+from seaspline.live.sim_vehicle import free_udp_port
 
 GOOD = LinkState(
     now_s=100.0,
@@ -73,16 +73,8 @@ def test_heading_slew_rate_and_offset_limits() -> None:
     assert far.step(1.0, 170.0, 0.0) == pytest.approx(90.0)  # never 90+ deg from the vehicle
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
-
-
 def test_messages_decode_by_ardusub_rules_over_loopback() -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     vehicle = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="ardupilotmega")
     cmd = MavlinkCommander(f"udpout:127.0.0.1:{port}", target_system=1, target_component=1)
     try:

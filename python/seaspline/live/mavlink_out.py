@@ -26,6 +26,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 mavlink = mavutil.mavlink
+__all__ = ["YAW_ONLY_TYPE_MASK", "MavlinkCommander", "mavlink", "mavutil", "yaw_quaternion"]
 
 #: Ignore the three body rates and the throttle: the mask ArduSub requires (bit 6 = 64).
 YAW_ONLY_TYPE_MASK = (

@@ -31,14 +31,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
 import numpy as np
-from pymavlink import mavutil
 
 from seaspline._core import HeightGrid
 from seaspline.frames import beam_directions_world, beam_vectors_body, wrap_deg
 from seaspline.io.dive import read_dive
+from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
 from seaspline.live.waterlinked import DEFAULT_PORT
 from seaspline.sim.dvl import DvlModel
 
@@ -277,6 +275,19 @@ class SimVehicle:
         self.close()
         return self.received
 
+    def start(self, done: threading.Event, wait_for_client_s: float = 10.0) -> threading.Thread:
+        """Serve the dive in a thread (see :meth:`run`); ``done`` is set when it is over."""
+
+        def serve() -> None:
+            try:
+                self.run(wait_for_client_s)
+            finally:
+                done.set()
+
+        thread = threading.Thread(target=serve, daemon=True)
+        thread.start()
+        return thread
+
     def _heartbeat(self) -> None:
         base = mav.MAV_MODE_FLAG_SAFETY_ARMED | mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         self.link.mav.heartbeat_send(
@@ -289,6 +300,13 @@ class SimVehicle:
         if self._client is not None:
             self._client.close()
         self.server.close()
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 free at the time of asking (for a loopback MAVLink link)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def simulate_for_vehicle(out: Path, site: str, seed: int, duration_s: float) -> Path:
