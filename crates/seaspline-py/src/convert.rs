@@ -63,6 +63,15 @@ pub fn as_uv(data: &[f64]) -> Vec<[f64; 2]> {
     data.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
 }
 
+/// A number argument that must be finite and >= 0 (a radius, a time constant).
+pub fn finite_non_negative(value: f64, arg: &str) -> PyResult<f64> {
+    if value >= 0.0 && value.is_finite() {
+        Ok(value)
+    } else {
+        Err(invalid(arg, format!("must be finite and >= 0, got {value}")))
+    }
+}
+
 /// A finite 3-vector argument (e.g. a position), metres.
 pub fn vec3_arg(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<[f64; 3]> {
     let p = vector(obj, arg)?;

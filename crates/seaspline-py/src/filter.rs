@@ -9,7 +9,7 @@ use seaspline_core::filter::{prior_state, BeamReport, FilterStats, SplineTerrain
 use seaspline_core::guidance::SplineCommander;
 
 use crate::config::{config_dict, filter_config};
-use crate::convert::{f64_array, ping_args, vec3_arg, vector};
+use crate::convert::{f64_array, finite_non_negative, ping_args, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::guidance::{to_py, PyCommand};
 use crate::spline::PySplineSurface;
@@ -174,9 +174,7 @@ impl PyFilter {
         footprint_radius_m: f64,
     ) -> PyResult<PyCommand> {
         let p = vec3_arg(position, "position")?;
-        if !(footprint_radius_m >= 0.0 && footprint_radius_m.is_finite()) {
-            return Err(invalid("footprint_radius_m", format!("must be finite and >= 0, got {footprint_radius_m}")));
-        }
+        finite_non_negative(footprint_radius_m, "footprint_radius_m")?;
         let (h, s) = (vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
         let c = self.commander.command_over(&self.inner, &p, h, s, footprint_radius_m);
         Ok(to_py(py, &c))

@@ -15,7 +15,7 @@ use seaspline_core::map::{
 };
 
 use crate::config::{config_dict, filter_config};
-use crate::convert::{as_vec3, f64_array, grid_args, ping_args, rows, vec3_arg, vector};
+use crate::convert::{as_vec3, f64_array, finite_non_negative, grid_args, ping_args, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::filter::{reports, stats_dict, PyUpdateReport};
 use crate::guidance::{to_py, PyCommand};
@@ -252,9 +252,7 @@ impl PyMap {
         footprint_radius_m: f64,
     ) -> PyResult<PyCommand> {
         let p = vec3_arg(position, "position")?;
-        if !(footprint_radius_m >= 0.0 && footprint_radius_m.is_finite()) {
-            return Err(invalid("footprint_radius_m", format!("must be finite and >= 0, got {footprint_radius_m}")));
-        }
+        finite_non_negative(footprint_radius_m, "footprint_radius_m")?;
         let (h, s) = (vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
         let c = self.inner.command_over(&p, h, s, footprint_radius_m).map_err(map_err)?;
         self.take_error()?;
