@@ -385,10 +385,10 @@ mod tests {
     use super::tests_support::ensemble;
     use super::*;
 
-    #[test]
-    fn a_stream_in_any_chunking_yields_the_file_readers_ensembles() {
+    /// Ensembles 1 and 2 around `garbage`, 3 with a bad checksum, 4, and 5 cut after 40 bytes.
+    fn damaged_file(garbage: &[u8]) -> Vec<u8> {
         let mut file = ensemble(1, 12345, 300);
-        file.extend_from_slice(b"garbage!\x7f\x7f\xff\xff\x01\x01");
+        file.extend_from_slice(garbage);
         file.extend(ensemble(2, 9000, 410));
         let mut bad = ensemble(3, 100, 500);
         bad[30] ^= 0xFF;
@@ -396,6 +396,13 @@ mod tests {
         file.extend(ensemble(4, 200, 600));
         let cut = ensemble(5, 300, 700);
         file.extend_from_slice(&cut[..40]);
+        file
+    }
+
+    #[test]
+    fn a_stream_in_any_chunking_yields_the_file_readers_ensembles() {
+        // The garbage holds a false header with a long length field.
+        let mut file = damaged_file(b"garbage!\x7f\x7f\xff\xff\x01\x01");
         file.extend(ensemble(6, 400, 800));
         let want: Vec<u32> = parse(&file).ensembles.iter().map(|e| e.number).collect();
         assert_eq!(want, vec![1, 2, 4, 6]);
@@ -419,15 +426,7 @@ mod tests {
 
     #[test]
     fn parses_synthetic_ensembles_and_skips_damage() {
-        let mut file = ensemble(1, 12345, 300);
-        file.extend_from_slice(b"garbage!");
-        file.extend(ensemble(2, 9000, 410));
-        let mut bad = ensemble(3, 100, 500);
-        bad[30] ^= 0xFF;
-        file.extend(bad);
-        file.extend(ensemble(4, 200, 600));
-        let cut = ensemble(5, 300, 700);
-        file.extend_from_slice(&cut[..40]);
+        let file = damaged_file(b"garbage!");
         let d = parse(&file);
         assert_eq!(d.ensembles.iter().map(|e| e.number).collect::<Vec<_>>(), vec![1, 2, 4]);
         assert_eq!(d.bad_checksum, 1);
