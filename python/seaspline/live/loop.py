@@ -35,7 +35,7 @@ from seaspline.live.sources import DvlSource, LiveConfigError
 from seaspline.live.vehicle import VehicleState
 from seaspline.live.waterlinked import A50_BEAMS, VelocityReport, beam_directions_world
 from seaspline.replay.config import RunConfig, filter_settings_for
-from seaspline.replay.maps import Box
+from seaspline.replay.maps import Box, square_box
 from seaspline.replay.step import PingInput, ReplayStep
 
 log = logging.getLogger(__name__)
@@ -249,12 +249,12 @@ class LiveLoop:
         settings = filter_settings_for("online", Noise(), ranges, run.cp_per_km).replace(
             **run.filter_overrides
         )
-        w = run.site_half_width_m
 
         def online_box(en: tuple[float, float]) -> Box:
+            # As the replay's default_site_box for a recording (it has no site box of its own).
             if run.site_box_m is not None:
                 return run.site_box_m
-            return (en[0] - w, en[1] - w, en[0] + w, en[1] + w)
+            return square_box(en[0], en[1], run.site_half_width_m)
 
         step = ReplayStep(
             run,

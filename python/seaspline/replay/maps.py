@@ -113,6 +113,11 @@ class WindowedMap(_Delegating):
         return self.make().surface(box)
 
 
+def square_box(east_m: float, north_m: float, half_width_m: float) -> Box:
+    """The site box of an online initialisation: a square of ``half_width_m`` around a point."""
+    return (east_m - half_width_m, north_m - half_width_m, east_m + half_width_m, north_m + half_width_m)
+
+
 def lattice_origin(east_m: float, north_m: float, spacing_m: float) -> tuple[float, float]:
     """The lattice origin for a dive starting at (east_m, north_m): the start rounded to the
     lattice, so control points sit on round multiples of the spacing."""

@@ -32,7 +32,7 @@ from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
 from seaspline.io.map_store import read_map_snapshot
 from seaspline.replay.config import RunConfig, resolve_filter_settings
-from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map
+from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, square_box
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
 from seaspline.replay.step import PingInput, ReplayStep, StepRecord
 from seaspline.settings import FilterSettings
@@ -87,8 +87,7 @@ def default_site_box(
         e, n = position_en
     else:
         e, n = float(dive.samples.east_m[start]), float(dive.samples.north_m[start])
-    w = cfg.site_half_width_m
-    return (e - w, n - w, e + w, n + w)
+    return square_box(e, n, cfg.site_half_width_m)
 
 
 def run_dive(
