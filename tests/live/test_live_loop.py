@@ -6,6 +6,7 @@ commands by ArduSub's rules."""
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 from pathlib import Path
@@ -15,6 +16,7 @@ import pytest
 
 from seaspline.io.dive import read_dive
 from seaspline.live.loop import LiveConfig, LiveLoop
+from seaspline.live.mavlink_out import mavutil
 from seaspline.live.safety import SafetySettings
 from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
 from seaspline.live.sources import DvlSource
@@ -49,6 +51,15 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
     assert all(mask & 64 for _, _, mask in targets)
     assert received.gimbal_pitch_deg
     assert any("commanding" in s for s in received.status)
+    # The raw streams: every DVL line, and a tlog (read by pymavlink) of both directions.
+    raw_lines = (tmp_path / "rec" / "raw" / "dvl.jsonl").read_text().splitlines()
+    assert len(raw_lines) >= summary.pings and all(json.loads(x)["line"] for x in raw_lines)
+    tlog = mavutil.mavlink_connection(str(tmp_path / "rec" / "raw" / "mavlink.tlog"))
+    kinds: dict[str, int] = {}
+    while (m := tlog.recv_match()) is not None:
+        kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
+    assert kinds.get("SET_ATTITUDE_TARGET", 0) == summary.commands_sent
+    assert kinds.get("ATTITUDE", 0) > 0.9 * summary.pings
     # The recording is a dive, and replaying it gives the live commands.
     rec = read_dive(tmp_path / "rec")
     assert len(rec.samples) == summary.recorded

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from seaspline.io.dive import read_dive
-from seaspline.live.recorder import DiveRecorder
+from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.waterlinked import A50_BEAMS
 
 
@@ -25,7 +25,9 @@ def test_recording_is_a_dive_after_each_ping_and_continues_as_a_new_segment(tmp_
         d = read_dive(folder)  # valid while it is being written
         assert d.samples.t_s[-1] == t
     assert not _ping(rec, 10.4)  # time must increase
-    rec.raw_line(10.4, b'{"type":"velocity"}')
+    raw = RawRecorder(folder / "raw" / "dvl.jsonl")
+    raw.write(10.4, b'{"type":"velocity"}')
+    raw.close()
     rec.command(10.4, 91.0, 80.0, True, "")
     rec.close()
     again = DiveRecorder(folder, A50_BEAMS)

@@ -216,40 +216,67 @@ def demo(site: str, out: str) -> int:
 
 def live(
     dvl: str,
+    nav: str,
     mavlink: str,
     command_mode: str,
     record: str | None,
     cp_per_km: float,
     duration_s: float | None,
+    enable_button: int | None,
+    file_speed: float,
+    no_status: bool,
 ) -> int:
     """Run the live loop until Ctrl-C or the duration; print what it did."""
     import signal
+    import sys
     import threading
 
-    from seaspline.live.loop import CommandMode, LiveConfig, LiveLoop
+    import numpy as np
+
+    from seaspline.live.loop import CommandMode, LiveConfig, LiveLoop, NavSource
     from seaspline.live.sources import parse_dvl_source
     from seaspline.replay.config import RunConfig
 
     if not cp_per_km > 0:
         raise SettingsError(f"--cp-per-km must be positive, got {cp_per_km}")
+    if enable_button is not None and not 0 <= enable_button <= 15:
+        raise SettingsError(f"--enable-button must be a joystick button 0-15, got {enable_button}")
+    if not file_speed > 0:
+        raise SettingsError(f"--file-speed must be positive, got {file_speed}")
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     cfg = LiveConfig(
         dvl=parse_dvl_source(dvl),
         mavlink=mavlink,
         command=cast(CommandMode, command_mode),
+        nav=cast(NavSource, nav),
         record=Path(record) if record else None,
         run=RunConfig(init="online", cp_per_km=cp_per_km),
         duration_s=duration_s,
+        enable_button=enable_button,
+        file_speed=file_speed,
     )
-    summary = LiveLoop(cfg).run(stop)
+    loop = LiveLoop(cfg)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    signal.signal(signal.SIGUSR1, lambda *_: loop.enable())
+    if no_status or not sys.stdout.isatty():
+        summary = loop.run(stop)
+    else:
+        from seaspline.live.status_view import run_with_status_view
+
+        summary = run_with_status_view(loop, stop)
     print(
         f"live: {summary.pings} pings, {summary.recorded} recorded, {summary.commands_sent} commands sent, "
         f"{summary.skipped_no_navigation} without navigation, {summary.skipped_time} with a bad time"
     )
     for reason, n in sorted(summary.not_sent.items(), key=lambda kv: -kv[1]):
         print(f"  not sent {n:6d}: {reason}")
+    if summary.latency_s:
+        lat = np.asarray(summary.latency_s) * 1e3
+        p50, p99 = np.median(lat), np.percentile(lat, 99)
+        print(f"  latency DVL in -> command out: p50 {p50:.2f} ms, p99 {p99:.2f} ms")
+    if cfg.record is not None:
+        print(f"recording: {cfg.record} (seaspline run {cfg.record} --out RESULT replays it)")
     return 0
 
 

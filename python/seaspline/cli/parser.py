@@ -211,12 +211,22 @@ def build_parser() -> argparse.ArgumentParser:
     p_live = _sub(
         sub,
         "live",
-        "run on a vehicle: a Water Linked DVL in, ArduSub MAVLink out, through a safety gate (docs/live.md)",
+        "run on a vehicle: a Water Linked or RDI DVL in, ArduSub MAVLink out, through a safety gate "
+        "(docs/live.md)",
         "seaspline live --dvl waterlinked:127.0.0.1 --mavlink udpin:0.0.0.0:14550 --command heading+tilt "
-        "--record dive1",
+        "--record dive1\n  seaspline live --dvl pd0:serial:/dev/ttyUSB0:115200 --nav dvl --record dive2",
     )
     p_live.add_argument(
-        "--dvl", required=True, help="waterlinked:HOST[:PORT] (the PD0 sources are parsed, not wired)"
+        "--dvl",
+        required=True,
+        help="waterlinked:HOST[:PORT] (default port 16171), pd0:tcp:HOST:PORT, pd0:serial:DEVICE:BAUD "
+        "or pd0:file:PATH (a PD0 log replayed at its own pace)",
+    )
+    p_live.add_argument(
+        "--nav",
+        choices=("mavlink", "dvl"),
+        default="mavlink",
+        help="position and attitude from the vehicle's MAVLink (default) or the DVL's own dead reckoning",
     )
     p_live.add_argument(
         "--mavlink",
@@ -237,6 +247,17 @@ def build_parser() -> argparse.ArgumentParser:
     p_live.add_argument(
         "--duration-s", type=float, help="stop after this many seconds (default: until Ctrl-C)"
     )
+    p_live.add_argument(
+        "--enable-button",
+        type=int,
+        metavar="N",
+        help="joystick button (0-15) that re-enables commanding after a pilot yaw override "
+        "(SIGUSR1 does too: kill -USR1 PID)",
+    )
+    p_live.add_argument(
+        "--file-speed", type=float, default=1.0, help="pd0:file replays this many times faster (default 1)"
+    )
+    p_live.add_argument("--no-status", action="store_true", help="no status view (also when not a terminal)")
     p_live.set_defaults(func=commands.live)
     p_simv = _sub(
         sub,

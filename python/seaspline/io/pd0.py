@@ -179,6 +179,33 @@ def rdi_beam_to_instrument(v_beam: F64, beam_angle_deg: float, convex: bool = Tr
     return np.asarray(v @ m.T)
 
 
+def bottom_track_velocity_en(
+    d: dict[str, Any], keep: NDArray[np.bool_] | slice, fixed: dict[str, Any]
+) -> F64:
+    """The vehicle's velocity over the ground, east/north (n, 2), m/s, from the bottom-track
+    velocity (the bottom's velocity relative to the DVL, hence the sign) of the ensembles
+    ``keep`` selects, in whichever coordinate system the DVL reports it; NaN without lock."""
+    coords = fixed["coordinate_system"]
+    v = np.asarray(d["bt_velocity_m_s"])[keep]
+    heading = np.asarray(d["heading_deg"])[keep]
+    if coords == "earth":
+        return np.asarray(-v[:, :2])
+    if coords == "ship":
+        # Ship frame: X starboard, Y forward, levelled; rotate by heading.
+        h = np.radians(heading)
+        x, y = -v[:, 0], -v[:, 1]
+        return np.column_stack([x * np.cos(h) + y * np.sin(h), -x * np.sin(h) + y * np.cos(h)])
+    if coords in ("instrument", "beam"):
+        inst = (
+            v[:, :3]
+            if coords == "instrument"
+            else rdi_beam_to_instrument(v, float(fixed["beam_angle_deg"]), bool(fixed["convex"]))
+        )
+        rot = body_to_world(heading, np.asarray(d["pitch_deg"])[keep], np.asarray(d["roll_deg"])[keep])
+        return np.asarray(-np.einsum("nij,jk,nk->ni", rot, INSTRUMENT_TO_BODY, inst)[:, :2])
+    raise Pd0Error(f"dead reckoning: unknown bottom-track coordinate system {coords!r}")
+
+
 def _dead_reckoning(
     d: dict[str, Any],
     keep: NDArray[np.bool_],
@@ -186,33 +213,14 @@ def _dead_reckoning(
     fixed: dict[str, Any],
     segment: NDArray[np.int64] | None = None,
 ) -> F64:
-    """East/north (n, 2), m, by integrating the vehicle velocity (minus the bottom-track
-    velocity) over the sample times ``t`` (s) within each navigation segment (``segment``
-    (n,), default :func:`navigation_segments` of ``t``). Sample i moves by its velocity times
-    t[i] - t[i-1]; the first sample of a segment does not move (the previous segment's last
-    position), and ensembles without bottom lock hold the segment's last good velocity (zero
-    before the first)."""
+    """East/north (n, 2), m, by integrating the vehicle velocity
+    (:func:`bottom_track_velocity_en`) over the sample times ``t`` (s) within each navigation
+    segment (``segment`` (n,), default :func:`navigation_segments` of ``t``). Sample i moves
+    by its velocity times t[i] - t[i-1]; the first sample of a segment does not move (the
+    previous segment's last position), and ensembles without bottom lock hold the segment's
+    last good velocity (zero before the first)."""
     seg = navigation_segments(t) if segment is None else np.asarray(segment)
-    coords = fixed["coordinate_system"]
-    v = np.asarray(d["bt_velocity_m_s"])[keep]
-    heading = np.asarray(d["heading_deg"])[keep]
-    if coords == "earth":
-        en = -v[:, :2]
-    elif coords == "ship":
-        # Ship frame: X starboard, Y forward, levelled; rotate by heading.
-        h = np.radians(heading)
-        x, y = -v[:, 0], -v[:, 1]
-        en = np.column_stack([x * np.cos(h) + y * np.sin(h), -x * np.sin(h) + y * np.cos(h)])
-    elif coords in ("instrument", "beam"):
-        inst = (
-            v[:, :3]
-            if coords == "instrument"
-            else rdi_beam_to_instrument(v, float(fixed["beam_angle_deg"]), bool(fixed["convex"]))
-        )
-        rot = body_to_world(heading, np.asarray(d["pitch_deg"])[keep], np.asarray(d["roll_deg"])[keep])
-        en = -np.einsum("nij,jk,nk->ni", rot, INSTRUMENT_TO_BODY, inst)[:, :2]
-    else:
-        raise Pd0Error(f"dead reckoning: unknown bottom-track coordinate system {coords!r}")
+    en = bottom_track_velocity_en(d, keep, fixed)
     start = np.ones(len(en), dtype=bool)
     start[1:] = seg[1:] != seg[:-1]
     # No bottom lock: hold the segment's last good velocity.
@@ -222,6 +230,32 @@ def _dead_reckoning(
     dt = np.diff(t, prepend=t[0])
     dt[start] = 0.0  # no step spans a recording gap
     return np.cumsum(en * dt[:, None], axis=0)
+
+
+def vertical_altitude_m(bt_range_m: F64, heading_deg: F64, pitch_deg: F64, roll_deg: F64) -> F64:
+    """Altitude (n,), m: the mean bottom-track range (along the instrument axis) times the
+    vertical component of that axis (for the flat-plane peer); NaN without a range."""
+    dirs = np.einsum("nij,j->ni", body_to_world(heading_deg, pitch_deg, roll_deg), [0.0, 0.0, 1.0])
+    bt = np.asarray(bt_range_m, dtype=float)
+    count = np.isfinite(bt).sum(axis=1)
+    mean_bt = np.where(count > 0, np.nansum(bt, axis=1) / np.maximum(count, 1), np.nan)
+    return np.asarray(mean_bt * np.abs(dirs[:, 2]))
+
+
+def rtc_unix_s(rtc: NDArray[np.int64]) -> F64:
+    """The ensembles' real-time clocks (n, 7: year .. hundredths) as Unix seconds (n,),
+    taken as UTC (PD0 carries no zone); NaN for a clock that is not a date."""
+    import datetime as dt
+
+    out = np.full(len(rtc), np.nan)
+    for i, r in enumerate(np.asarray(rtc)):
+        try:
+            y, mo, d, h, mi, sec = (int(v) for v in r[:6])
+            stamp = dt.datetime(y, mo, d, h, mi, sec, tzinfo=dt.UTC)
+        except ValueError:
+            continue
+        out[i] = stamp.timestamp() + float(r[6]) / 100.0
+    return out
 
 
 def _clock(rtc: NDArray[np.int64]) -> str:
@@ -279,14 +313,9 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
         ranges_m=ranges,
         segment=segment,
     )
-    # Altitude: vertical component of the mean slant range (for the flat-plane peer).
-    dirs = np.einsum(
-        "nij,j->ni", body_to_world(samples.heading_deg, samples.pitch_deg, samples.roll_deg), [0.0, 0.0, 1.0]
+    samples.altitude_m = vertical_altitude_m(
+        np.asarray(d["bt_range_m"])[keep], samples.heading_deg, samples.pitch_deg, samples.roll_deg
     )
-    bt = np.asarray(d["bt_range_m"])[keep]
-    count = np.isfinite(bt).sum(axis=1)
-    mean_bt = np.where(count > 0, np.nansum(bt, axis=1) / np.maximum(count, 1), np.nan)
-    samples.altitude_m = mean_bt * np.abs(dirs[:, 2])
     dt = np.diff(t)
     meta = DiveMeta(
         site=Path(path).stem,

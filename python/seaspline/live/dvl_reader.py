@@ -35,8 +35,16 @@ class Received(NamedTuple):
 class WaterLinkedReader:
     """Reports from a Water Linked DVL-A50 / A125 at ``host:port`` (default 16171)."""
 
-    def __init__(self, host: str, port: int = DEFAULT_PORT, **tcp: Any) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int = DEFAULT_PORT,
+        raw: Callable[[float, bytes], None] | None = None,
+        **tcp: Any,
+    ) -> None:
         self.lines = TcpLineReader(host, port, on_connect=self._on_connect, **tcp)
+        #: Called with every line as received (the recording's raw stream).
+        self.raw = raw
         self.bad_lines = 0
         self.last_error = ""
         #: The reply to the last ``get_config`` (its ``result``), None until one arrives.
@@ -51,6 +59,8 @@ class WaterLinkedReader:
     def reports(self, stop: Callable[[], bool] = lambda: False) -> Iterator[Received]:
         """Velocity and dead-reckoning reports until ``stop()`` is true."""
         for t, line in self.lines.lines(stop):
+            if self.raw is not None:
+                self.raw(t, line)
             try:
                 report = parse_report(line)
             except WaterLinkedFormatError as exc:

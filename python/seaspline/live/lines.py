@@ -1,6 +1,7 @@
-"""Newline-delimited messages over TCP, as a sensor serves them: chunks of any size joined
-into lines, each stamped with its monotonic receive time; a dropped connection re-made with
-exponential backoff; nothing unbounded (a line longer than ``max_line_bytes`` is dropped).
+"""A sensor's TCP stream: :class:`TcpStream` yields the bytes as they arrive, each chunk
+stamped with its monotonic receive time, and re-makes a dropped connection with exponential
+backoff; :class:`TcpLineReader` joins the chunks into newline-delimited messages, nothing
+unbounded (a line longer than ``max_line_bytes`` is dropped).
 
 A line cut by a disconnect (bytes after the last newline when the connection ends) can be
 neither trusted nor completed, so it is dropped and counted in ``stats.broken_lines``.
@@ -13,6 +14,7 @@ import socket
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass
@@ -27,8 +29,8 @@ class LineStats:
     failed_connects: int = 0
 
 
-class TcpLineReader:
-    """Lines from a TCP server, reconnecting as needed.
+class TcpStream:
+    """Bytes from a TCP server, reconnecting as needed.
 
     Parameters
     ----------
@@ -38,8 +40,6 @@ class TcpLineReader:
         Socket timeouts, s; ``read_timeout_s`` is also how often ``stop`` is polled.
     backoff_s : tuple of float
         First and largest wait between failed connection attempts, s (doubling).
-    max_line_bytes : int
-        Longer lines are dropped (memory stays bounded whatever the server sends).
     on_connect : callable, optional
         Called with the new socket after each connection (e.g. to send ``get_config``).
     """
@@ -52,14 +52,12 @@ class TcpLineReader:
         connect_timeout_s: float = 2.0,
         read_timeout_s: float = 0.2,
         backoff_s: tuple[float, float] = (0.1, 5.0),
-        max_line_bytes: int = 1 << 20,
         on_connect: Callable[[socket.socket], None] | None = None,
     ) -> None:
         self.host, self.port = host, port
         self.connect_timeout_s = connect_timeout_s
         self.read_timeout_s = read_timeout_s
         self.backoff_s = backoff_s
-        self.max_line_bytes = max_line_bytes
         self.on_connect = on_connect
         self.stats = LineStats()
         self._sock: socket.socket | None = None
@@ -87,15 +85,12 @@ class TcpLineReader:
             with contextlib.suppress(OSError):
                 self._sock.sendall(data)
 
-    def lines(self, stop: Callable[[], bool] = lambda: False) -> Iterator[tuple[float, bytes]]:
-        """(monotonic receive time s, line without its newline) until ``stop()`` is true."""
-        buf = bytearray()
-        skipping = False  # inside an oversized line, dropping bytes up to its newline
+    def chunks(self, stop: Callable[[], bool] = lambda: False) -> Iterator[tuple[float, bytes]]:
+        """(monotonic receive time s, bytes) until ``stop()`` is true; an empty chunk marks
+        the end of a connection (the next chunk comes from a new one)."""
         while not stop():
             if self._sock is None:
                 self._sock = self._connect(stop)
-                buf.clear()
-                skipping = False
                 if self._sock is None:
                     return
             try:
@@ -106,13 +101,40 @@ class TcpLineReader:
                 chunk = b""
             t = time.monotonic()
             if not chunk:
+                self._sock.close()
+                self._sock = None
+            else:
+                self.stats.bytes += len(chunk)
+            yield t, chunk
+
+    def close(self) -> None:
+        """Close the connection."""
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+class TcpLineReader(TcpStream):
+    """Lines from a TCP server, reconnecting as needed (:class:`TcpStream`'s parameters, and
+    ``max_line_bytes``: longer lines are dropped, so memory stays bounded whatever the server
+    sends)."""
+
+    def __init__(self, host: str, port: int, *, max_line_bytes: int = 1 << 20, **tcp: Any) -> None:
+        super().__init__(host, port, **tcp)
+        self.max_line_bytes = max_line_bytes
+
+    def lines(self, stop: Callable[[], bool] = lambda: False) -> Iterator[tuple[float, bytes]]:
+        """(monotonic receive time s, line without its newline) until ``stop()`` is true."""
+        buf = bytearray()
+        skipping = False  # inside an oversized line, dropping bytes up to its newline
+        for t, chunk in self.chunks(stop):
+            if not chunk:
                 # Connection ended: the bytes after the last newline are a cut line.
                 if buf or skipping:
                     self.stats.broken_lines += 1
-                self._sock.close()
-                self._sock = None
+                buf.clear()
+                skipping = False
                 continue
-            self.stats.bytes += len(chunk)
             start = 0
             while True:
                 nl = chunk.find(b"\n", start)
@@ -134,9 +156,3 @@ class TcpLineReader:
                         self.stats.lines += 1
                         yield t, line
                 start = nl + 1
-
-    def close(self) -> None:
-        """Close the connection."""
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None

@@ -1,17 +1,23 @@
 """``seaspline live``: the pipeline's step on a vehicle (docs/live.md).
 
-Time: the map runs on the DVL's ``time_of_validity`` when the first ping carries one (the
-A50's clock may be unset, so it can be in a wrong year, but it increases), else on the
-receive time; a ping whose time does not increase is skipped and counted. Both times are
-recorded.
+Inputs: a DVL (:mod:`seaspline.live.dvl_input`: Water Linked TCP JSON, or RDI PD0 over TCP,
+serial or a file), the vehicle's navigation and attitude from MAVLink (``nav="mavlink"``) or
+the DVL's own (``nav="dvl"``: the Water Linked dead reckoning, or the RDI's attitude and
+integrated bottom-track velocity).
 
-Per DVL velocity report: the latest attitude and position from MAVLink make the ping (beams
-in the world frame by :func:`seaspline.live.waterlinked.beam_directions_world`), which is
-recorded first and then stepped by the same :class:`~seaspline.replay.step.ReplayStep` a
-replay uses, so ``seaspline run`` on the recording reproduces the live commands. The
-command is sent only when :class:`~seaspline.live.safety.CommandGate` allows, slew-limited,
-at most ``command_rate_hz``; HEARTBEAT and the NAMED_VALUE_FLOAT status at 1 Hz, STATUSTEXT
-whenever the reason for not sending changes. Nothing here changes the DVL's settings.
+Time: the map runs on the DVL's own time stamp when the first ping carries one (the A50's
+clock may be unset, so it can be in a wrong year, but it increases), else on the receive
+time; a ping whose time does not increase is skipped and counted. Both times are recorded.
+
+Per DVL ping: the latest pose makes the ping (beams in the world frame), which is recorded
+first and then stepped by the same :class:`~seaspline.replay.step.ReplayStep` a replay uses,
+so ``seaspline run`` on the recording reproduces the live commands. The command is sent only
+when :class:`~seaspline.live.safety.CommandGate` allows, slew-limited, at most
+``command_rate_hz``; HEARTBEAT and the NAMED_VALUE_FLOAT status at 1 Hz, STATUSTEXT whenever
+the reason for not sending changes. After a pilot override, commanding resumes only when the
+operator re-enables it: joystick button ``enable_button`` (MANUAL_CONTROL), or
+:meth:`LiveLoop.enable` (``seaspline live`` maps SIGUSR1 to it). Nothing here changes the
+DVL's settings.
 """
 
 from __future__ import annotations
@@ -26,20 +32,22 @@ from typing import Literal
 
 import numpy as np
 
+from seaspline.frames import beam_directions_world, beam_vectors_body
 from seaspline.io.dive import Noise
-from seaspline.live.dvl_reader import WaterLinkedReader
+from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.mavlink_out import MavlinkCommander
-from seaspline.live.recorder import DiveRecorder
+from seaspline.live.pd0_reader import open_pd0_source
+from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
 from seaspline.live.sources import DvlSource, LiveConfigError
 from seaspline.live.vehicle import VehicleState
-from seaspline.live.waterlinked import A50_BEAMS, VelocityReport, beam_directions_world
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import Box, square_box
 from seaspline.replay.step import PingInput, ReplayStep
 
 log = logging.getLogger(__name__)
 CommandMode = Literal["off", "heading", "heading+tilt"]
+NavSource = Literal["mavlink", "dvl"]
 
 
 @dataclass
@@ -49,12 +57,17 @@ class LiveConfig:
     dvl: DvlSource
     mavlink: str = "udpin:0.0.0.0:14550"
     command: CommandMode = "off"
+    nav: NavSource = "mavlink"
     record: Path | None = None
     run: RunConfig = field(default_factory=lambda: RunConfig(init="online"))
     safety: SafetySettings = field(default_factory=SafetySettings)
     command_rate_hz: float = 4.0
     #: Stop after this many seconds (None: until stopped).
     duration_s: float | None = None
+    #: Joystick button (MANUAL_CONTROL ``buttons`` bit) that re-enables after a pilot override.
+    enable_button: int | None = None
+    #: A ``pd0:file`` input replays at its own pace times this.
+    file_speed: float = 1.0
 
 
 @dataclass
@@ -68,54 +81,121 @@ class LiveSummary:
     skipped_time: int = 0
     commands_sent: int = 0
     not_sent: dict[str, int] = field(default_factory=dict)
-    #: Per stepped ping: from the DVL line's arrival to the end of the step, gate and send, s.
+    #: Per stepped ping: from the DVL message's arrival to the end of the step, gate and send, s.
     latency_s: list[float] = field(default_factory=list)
+    #: MAVLink messages that could not be decoded, and receive errors survived.
+    mavlink_bad: int = 0
     step: ReplayStep | None = None
+
+
+@dataclass
+class LiveStatus:
+    """The loop's latest state, for the operator's status view (read from another thread;
+    each field is replaced whole, never mutated in place)."""
+
+    started_s: float = math.nan
+    last_ping_s: float = math.nan
+    valid_beams: int = 0
+    nav_t_s: float = math.nan
+    heartbeat_t_s: float = math.nan
+    armed: bool = False
+    custom_mode: int = -1
+    heading_deg: float = math.nan
+    tilt_deg: float = math.nan
+    heading_sigma_deg: float = math.nan
+    sending: bool = False
+    reason: str = "waiting for the DVL"
+    map_states: int = 0
+    bad_input: int = 0
 
 
 class LiveLoop:
     """Runs until ``stop()`` or the duration; see the module docstring."""
 
     def __init__(self, cfg: LiveConfig) -> None:
-        if cfg.dvl.kind != "waterlinked":
-            raise LiveConfigError(
-                f"--dvl {cfg.dvl.kind}: only waterlinked:HOST[:PORT] is wired to the loop yet"
-            )
         if cfg.run.init != "online":
             raise LiveConfigError(
                 "live runs start from the online plane (--init online); a DEM prior is not wired yet"
             )
+        if cfg.nav not in ("mavlink", "dvl"):
+            raise LiveConfigError(f"--nav {cfg.nav!r}: expected mavlink or dvl")
         self.cfg = cfg
-        self.vehicle = VehicleState()
+        self.vehicle = VehicleState(enable_button=cfg.enable_button)
         self.lock = threading.Lock()
         self.link = MavlinkCommander(cfg.mavlink)
         self.gate = CommandGate(cfg.safety)
         self.slew = HeadingSlew(cfg.safety)
         self.summary = LiveSummary()
+        self.status = LiveStatus()
         self._stop = threading.Event()
+        self._enable = threading.Event()
+        self.recorder: DiveRecorder | None = None
+        self.raw: RawRecorder | None = None
+        self.dvl = self._open_dvl()
+        self._dvl_pose: DvlPose | None = None
+
+    def enable(self) -> None:
+        """Re-enable commanding after a pilot override (thread- and signal-safe)."""
+        self._enable.set()
+
+    def _open_dvl(self) -> DvlInput:
+        d = self.cfg.dvl
+        if d.kind == "waterlinked":
+            return WaterLinkedInput(d.host, d.port, raw=self._raw)
+        source = open_pd0_source(d.kind, host=d.host, port=d.port, device=d.device, baud=d.baud, path=d.path)
+        return Pd0Input(source, pace=d.kind == "pd0-file", speed=self.cfg.file_speed, raw=self._raw)
+
+    def _raw(self, t_s: float, data: bytes) -> None:
+        if self.raw is not None:
+            self.raw.write(t_s, data)
 
     def _receive(self) -> None:
         while not self._stop.is_set():
-            msg = self.link.link.recv_match(blocking=True, timeout=0.2)
-            if msg is not None and msg.get_type() != "BAD_DATA":
-                with self.lock:
-                    self.vehicle.update(msg, time.monotonic())
+            try:
+                msg = self.link.link.recv_match(blocking=True, timeout=0.2)
+            except Exception as exc:  # the receive thread must outlive any garbage on the link
+                self.summary.mavlink_bad += 1
+                log.debug("MAVLink receive error: %s", exc)
+                continue
+            if msg is None:
+                continue
+            if msg.get_type() == "BAD_DATA":
+                self.summary.mavlink_bad += 1
+                continue
+            self.link.log_message(msg)
+            with self.lock:
+                self.vehicle.update(msg, time.monotonic())
+
+    def _pose(self) -> tuple[tuple[float, ...], float]:
+        """(east, north, up, heading, pitch, roll) and when it arrived (monotonic s)."""
+        if self.cfg.nav == "dvl":
+            p = self._dvl_pose
+            if p is None:
+                return (math.nan,) * 6, math.nan
+            return (p.east_m, p.north_m, p.up_m, p.heading_deg, p.pitch_deg, p.roll_deg), p.t_receive_s
+        v = self.vehicle
+        pose = (v.east_m, v.north_m, v.up_m, v.heading_deg, v.pitch_deg, v.roll_deg)
+        return pose, min(v.attitude_t_s, v.position_t_s)
 
     def run(self, stop: threading.Event | None = None) -> LiveSummary:
         """Run the loop; returns what it did."""
         cfg = self.cfg
         stop = stop or threading.Event()
+        if cfg.record is not None:
+            (cfg.record / "raw").mkdir(parents=True, exist_ok=True)
+            self.link.record_tlog(cfg.record / "raw" / "mavlink.tlog")
+            self.raw = RawRecorder(cfg.record / "raw" / self.dvl.raw_name)
         receiver = threading.Thread(target=self._receive, daemon=True)
         receiver.start()
-        reader = WaterLinkedReader(cfg.dvl.host, cfg.dvl.port)
-        recorder = DiveRecorder(cfg.record, A50_BEAMS) if cfg.record is not None else None
         mono0, unix0 = time.monotonic(), time.time()
+        self.status.started_s = mono0
         t_end = mono0 + cfg.duration_s if cfg.duration_s is not None else math.inf
         step: ReplayStep | None = None
-        last_send = last_beat = last_status = -math.inf
+        body: np.ndarray | None = None
+        last_send = last_beat = last_status = last_tlog_sync = -math.inf
         last_reason = ""
         good_beams_t = math.nan
-        pilot_checked = mono0
+        pilot_checked = enable_checked = mono0
         prev_altitude = math.nan
         use_sensor_time: bool | None = None
         last_t_s = -math.inf
@@ -124,34 +204,50 @@ class LiveLoop:
             return stop.is_set() or time.monotonic() > t_end
 
         try:
-            for rec in reader.reports(stop=stopped):
-                now = rec.t_receive_s
+            for event in self.dvl.events(stopped):
+                now = event.t_receive_s
                 if now - last_beat >= 1.0:
                     self.link.heartbeat()
                     last_beat = now
-                report = rec.report
-                if not isinstance(report, VelocityReport):
+                if now - last_tlog_sync >= 1.0:
+                    self.link.sync_tlog(fsync=True)
+                    last_tlog_sync = now
+                if isinstance(event, DvlPose):
+                    self._dvl_pose = event
                     continue
+                ping: DvlPing = event
                 self.summary.pings += 1
-                if report.valid_beams >= cfg.safety.min_beams:
+                self.status.last_ping_s, self.status.valid_beams = now, ping.valid_beams
+                if ping.valid_beams >= cfg.safety.min_beams:
                     good_beams_t = now
+                beams = self.dvl.beams
+                if beams is None:
+                    continue
+                if body is None:
+                    body = beam_vectors_body([b.azimuth_deg for b in beams], [b.tilt_deg for b in beams])
                 with self.lock:
+                    pose, nav_t = self._pose()
                     v = self.vehicle
-                    pose = (v.east_m, v.north_m, v.up_m, v.heading_deg, v.pitch_deg, v.roll_deg)
-                    nav_t = min(v.attitude_t_s, v.position_t_s)
                     state = (v.heartbeat_t_s, v.armed, v.custom_mode)
                     pilot = v.pilot_yawed_since(pilot_checked)
-                pilot_checked = now
+                    enable = v.enable_pressed_since(enable_checked)
+                pilot_checked = enable_checked = now
+                if enable or self._enable.is_set():
+                    self._enable.clear()
+                    if self.gate.released_by_pilot:
+                        self.gate.enable()
+                        self.link.status("seaspline: re-enabled by the operator")
+                self.status.nav_t_s, self.status.heartbeat_t_s = nav_t, state[0]
+                self.status.armed, self.status.custom_mode = state[1], state[2]
                 if not all(map(math.isfinite, pose)):
                     self.summary.skipped_no_navigation += 1
                     continue
-                ranges = np.asarray(report.ranges_m, dtype=float)
+                ranges = np.asarray(ping.ranges_m, dtype=float)
                 if step is None and not np.isfinite(ranges).any():
                     continue
                 # The map runs on the DVL's own time when it has one (the first ping decides, for
                 # the whole run: time bases are never mixed), else on the receive time.
-                tov = report.time_of_validity_us
-                t_sensor = tov * 1e-6 if tov is not None else math.nan
+                t_sensor = ping.t_sensor_s
                 if use_sensor_time is None:
                     use_sensor_time = math.isfinite(t_sensor)
                 t_s = t_sensor if use_sensor_time else unix0 + (now - mono0)
@@ -160,32 +256,37 @@ class LiveLoop:
                     continue
                 last_t_s = t_s
                 east, north, up, heading, pitch, roll = pose
-                if recorder is not None:
-                    if not recorder.ping(
+                if self.recorder is None and cfg.record is not None:
+                    self.recorder = DiveRecorder(cfg.record, beams)
+                if self.recorder is not None:
+                    if not self.recorder.ping(
                         t_s,
                         (east, north, up),
                         (heading, pitch, roll),
                         list(ranges),
-                        report.altitude_m,
+                        ping.altitude_m,
                         now,
                         t_sensor,
                     ):
                         continue
                     self.summary.recorded += 1
                 if step is None:
-                    step = self._new_step(ranges, (east, north), heading, t_s)
+                    step = self._new_step(ranges, (east, north), heading, t_s, len(beams))
                 position = np.array([east, north, up])
-                ping = PingInput(
-                    t_s=t_s,
-                    position_m=position,
-                    dvl_position_m=position.copy(),
-                    directions=beam_directions_world(heading, pitch, roll),
-                    ranges_m=ranges,
-                    heading_deg=heading,
-                    previous_altitude_m=prev_altitude,
+                cmd = step.step(
+                    PingInput(
+                        t_s=t_s,
+                        position_m=position,
+                        dvl_position_m=position.copy(),
+                        directions=beam_directions_world(
+                            np.array([heading]), np.array([pitch]), np.array([roll]), body
+                        )[0],
+                        ranges_m=ranges,
+                        heading_deg=heading,
+                        previous_altitude_m=prev_altitude,
+                    )
                 )
-                prev_altitude = report.altitude_m
-                cmd = step.step(ping)
+                prev_altitude = ping.altitude_m
                 fp = step.rec.footprint[-1]
                 tilt = fp.tilt_deg if fp is not None else (cmd.tilt_deg if cmd is not None else math.nan)
                 decision = self.gate.decide(
@@ -227,22 +328,30 @@ class LiveLoop:
                     self.link.named_float("SSHdg", cmd.heading_deg)
                     self.link.named_float("SSTilt", tilt)
                     self.link.named_float("SSSlope", cmd.slope_deg)
+                    self.link.named_float("SSSigHdg", cmd.heading_sigma_deg)
                     last_status = now
                 self.summary.latency_s.append(time.monotonic() - now)
-                if recorder is not None:
-                    recorder.command(t_s, heading_out, tilt, not math.isnan(heading_out), reason)
+                st = self.status
+                st.heading_deg = cmd.heading_deg if cmd is not None and cmd.valid else math.nan
+                st.tilt_deg = tilt
+                st.heading_sigma_deg = cmd.heading_sigma_deg if cmd is not None else math.nan
+                st.sending, st.reason = send, reason or "commanding"
+                if self.recorder is not None:
+                    self.recorder.command(t_s, heading_out, tilt, not math.isnan(heading_out), reason)
         finally:
             self._stop.set()
             receiver.join(timeout=1.0)
-            reader.close()
+            self.dvl.close()
             self.link.close()
-            if recorder is not None:
-                recorder.close()
+            if self.recorder is not None:
+                self.recorder.close()
+            if self.raw is not None:
+                self.raw.close()
         self.summary.step = step
         return self.summary
 
     def _new_step(
-        self, ranges: np.ndarray, start_en: tuple[float, float], heading_deg: float, t_s: float
+        self, ranges: np.ndarray, start_en: tuple[float, float], heading_deg: float, t_s: float, n_beams: int
     ) -> ReplayStep:
         """The step, with the settings a replay of the recording derives (first ping's ranges)."""
         run = self.cfg.run
@@ -259,7 +368,7 @@ class LiveLoop:
         step = ReplayStep(
             run,
             settings,
-            len(A50_BEAMS),
+            n_beams,
             dem_estimator=None,
             new_registration=lambda: None,
             online_box=online_box,

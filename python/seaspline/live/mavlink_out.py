@@ -79,6 +79,36 @@ class MavlinkCommander:
         self.tilt_range_deg = tilt_range_deg
         self.tilt_message = tilt_message
         self._t0 = time.monotonic()
+        self._tlog: Any = None
+        self._tlog_lock: Any = None
+
+    def record_tlog(self, path: str | os.PathLike[str]) -> None:
+        """Log every message sent, and those handed to :meth:`log_message`, to ``path``
+        (appended) as a tlog: each a big-endian u64 of Unix microseconds and the message's
+        bytes, the format pymavlink's logs and ``mavlogdump.py`` read. (pymavlink's own
+        ``logfile`` misses what arrives on UDP links, so the receiver logs explicitly.)"""
+        import threading
+
+        self._tlog = open(path, "ab")  # noqa: SIM115 (closed in close())
+        self._tlog_lock = threading.Lock()
+        self.link.mav.set_send_callback(self.log_message)
+
+    def log_message(self, msg: Any) -> None:
+        """Append ``msg`` (sent or received) to the tlog when recording, stamped now."""
+        if self._tlog is not None:
+            import struct
+
+            data = struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf()
+            with self._tlog_lock:
+                self._tlog.write(data)
+
+    def sync_tlog(self, fsync: bool) -> None:
+        """Flush the tlog (and fsync it when asked)."""
+        if self._tlog is not None:
+            with self._tlog_lock:
+                self._tlog.flush()
+                if fsync:
+                    os.fsync(self._tlog.fileno())
 
     def _boot_ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
@@ -153,5 +183,9 @@ class MavlinkCommander:
         self.link.mav.statustext_send(severity, text[:50].encode())
 
     def close(self) -> None:
-        """Close the connection."""
+        """Close the connection (and the tlog)."""
         self.link.close()
+        if self._tlog is not None:
+            self.sync_tlog(fsync=True)
+            self._tlog.close()
+            self._tlog = None

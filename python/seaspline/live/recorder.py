@@ -2,8 +2,10 @@
 as it goes: ``dive.json`` first (atomically), then ``samples.csv`` one row per ping, appended,
 flushed every row and fsynced at least every second, so a killed process leaves a valid dive
 missing at most its last second (a cut last row is the only damage, and the reader is told
-where). Beside it: ``raw/dvl.jsonl`` (the DVL's lines as received, with receive times) and
-``live_commands.csv`` (what was commanded, and why not).
+where). Beside it: ``raw/dvl.jsonl`` (a Water Linked DVL's lines as received, with receive
+times) or ``raw/dvl.pd0`` (an RDI DVL's bytes as received), ``raw/mavlink.tlog`` (written by
+:meth:`seaspline.live.mavlink_out.MavlinkCommander.record_tlog`) and ``live_commands.csv``
+(what was commanded, and why not).
 
 Restarting with the same folder continues it: the new rows carry the next ``segment``
 number (a new navigation frame, docs/formats.md), the old ones are kept.
@@ -13,11 +15,12 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 import time
 from pathlib import Path
-from typing import TextIO
+from typing import IO, Any, TextIO
 
 from seaspline.io.dive import POSE_COLUMNS, SEGMENT_COLUMN, Beam, DiveMeta, Noise, write_meta
 
@@ -42,7 +45,10 @@ class DiveRecorder:
     """
 
     def __init__(
-        self, folder: str | os.PathLike[str], beams: tuple[Beam, ...], rate_hz: float | None = None
+        self,
+        folder: str | os.PathLike[str],
+        beams: tuple[Beam, ...],
+        rate_hz: float | None = None,
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -73,7 +79,6 @@ class DiveRecorder:
         self._samples: TextIO = open(samples, "a", newline="", encoding="utf-8")  # noqa: SIM115
         if self._samples.tell() == 0:
             self._write_row(self.columns)
-        self._raw: TextIO = open(self.folder / "raw" / "dvl.jsonl", "a", encoding="utf-8")  # noqa: SIM115
         commands = self.folder / "live_commands.csv"
         new_commands = not commands.exists()
         self._commands: TextIO = open(commands, "a", newline="", encoding="utf-8")  # noqa: SIM115
@@ -105,17 +110,13 @@ class DiveRecorder:
         self._samples.write(",".join(fields) + "\n")
 
     def _sync(self) -> None:
-        for f in (self._samples, self._raw, self._commands):
+        for f in (self._samples, self._commands):
             f.flush()
         now = time.monotonic()
         if now - self._last_sync >= 1.0:
-            for f in (self._samples, self._raw, self._commands):
+            for f in (self._samples, self._commands):
                 os.fsync(f.fileno())
             self._last_sync = now
-
-    def raw_line(self, t_receive_s: float, line: bytes) -> None:
-        """The DVL's line as received."""
-        self._raw.write(f'{{"t_receive_s": {t_receive_s!r}, "line": {line.decode("utf-8", "replace")!r}}}\n')
 
     def ping(
         self,
@@ -146,7 +147,43 @@ class DiveRecorder:
 
     def close(self) -> None:
         """Flush, fsync and close."""
-        for f in (self._samples, self._raw, self._commands):
+        for f in (self._samples, self._commands):
             f.flush()
             os.fsync(f.fileno())
             f.close()
+
+
+class RawRecorder:
+    """A DVL's stream as received, in ``raw/``: lines as JSON with their receive times
+    (``.jsonl``), any other stream (PD0) as the bytes, appended; flushed on every write and
+    fsynced at least every second, from the first byte (before a ping makes the dive)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lines = self.path.suffix == ".jsonl"
+        self._file: IO[Any] = (
+            open(self.path, "a", encoding="utf-8")  # noqa: SIM115 (closed in close())
+            if self._lines
+            else open(self.path, "ab")  # noqa: SIM115
+        )
+        self._last_sync = time.monotonic()
+
+    def write(self, t_receive_s: float, data: bytes) -> None:
+        """One line or chunk, received at ``t_receive_s`` (monotonic s)."""
+        if self._lines:
+            text = json.dumps({"t_receive_s": t_receive_s, "line": data.decode("utf-8", "replace")})
+            self._file.write(text + "\n")
+        else:
+            self._file.write(data)
+        self._file.flush()
+        now = time.monotonic()
+        if now - self._last_sync >= 1.0:
+            os.fsync(self._file.fileno())
+            self._last_sync = now
+
+    def close(self) -> None:
+        """Flush, fsync and close."""
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._file.close()

@@ -10,7 +10,8 @@ need, converted once here into the project's frames (ENU metres, compass degrees
 - GLOBAL_POSITION_INT and GPS_GLOBAL_ORIGIN: latitude / longitude (1e-7 deg), heights (mm);
 - VFR_HUD: ``alt`` (m; below the surface, negative) as depth;
 - MANUAL_CONTROL from the GCS (``gcs_system``): the yaw axis ``r`` (-1000..1000) outside
-  ``yaw_deadband`` is pilot yaw input, which releases the command (docs/live.md "Safety").
+  ``yaw_deadband`` is pilot yaw input, which releases the command (docs/live.md "Safety"),
+  and a press (rising edge) of joystick button ``enable_button`` re-enables it.
 """
 
 from __future__ import annotations
@@ -50,6 +51,10 @@ class VehicleState:
     depth_t_s: float = NAN
     depth_m: float = NAN
     pilot_yaw_t_s: float = NAN
+    #: The joystick button (MANUAL_CONTROL ``buttons`` bit) that re-enables commanding.
+    enable_button: int | None = None
+    enable_press_t_s: float = NAN
+    _buttons: int = 0
     #: Messages seen per type, and those that could not be used (wrong fields, NaN).
     counts: dict[str, int] | None = None
     rejected: int = 0
@@ -91,10 +96,21 @@ class VehicleState:
             elif kind == "VFR_HUD" and src == self.autopilot_system:
                 self.depth_m = -float(msg.alt)
                 self.depth_t_s = t_s
-            elif kind == "MANUAL_CONTROL" and src == self.gcs_system and abs(int(msg.r)) > self.yaw_deadband:
-                self.pilot_yaw_t_s = t_s
+            elif kind == "MANUAL_CONTROL" and src == self.gcs_system:
+                if abs(int(msg.r)) > self.yaw_deadband:
+                    self.pilot_yaw_t_s = t_s
+                buttons = int(msg.buttons)
+                if self.enable_button is not None:
+                    bit = 1 << self.enable_button
+                    if buttons & bit and not self._buttons & bit:
+                        self.enable_press_t_s = t_s
+                self._buttons = buttons
         except (AttributeError, TypeError, ValueError):
             self.rejected += 1
+
+    def enable_pressed_since(self, t_s: float) -> bool:
+        """The re-enable button was pressed at or after ``t_s``."""
+        return math.isfinite(self.enable_press_t_s) and self.enable_press_t_s >= t_s
 
     def pilot_yawed_since(self, t_s: float) -> bool:
         """Pilot yaw input arrived at or after ``t_s``."""
