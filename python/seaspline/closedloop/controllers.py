@@ -41,8 +41,9 @@ CONTROLLERS: dict[str, str] = {
 @dataclass
 class Observation:
     """One step's inputs: time (s), navigated DVL position (3,) ENU m, believed beam
-    directions (k, 3), ranges (k,) m, vehicle heading (deg), the previous command (deg), and
-    the true terrain gradient (d up / d east, d up / d north) for the pilot only."""
+    directions (k, 3), ranges (k,) m, vehicle heading (deg), the previous command (deg), the
+    true terrain gradient (d up / d east, d up / d north) for the pilot only, and the
+    attitude the AHRS reports (heading, pitch, roll deg; what a vehicle would send)."""
 
     t_s: float
     nav_m: F64
@@ -51,6 +52,7 @@ class Observation:
     heading_deg: float
     held_deg: float
     true_gradient: tuple[float, float]
+    believed_attitude_deg: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
 
 class CommandSource(Protocol):

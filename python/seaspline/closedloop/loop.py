@@ -33,7 +33,7 @@ from seaspline.closedloop.camera import (
     tilt_for_heading_deg,
 )
 from seaspline.closedloop.control import HeadingPD, PdGains, YawParams, YawState, step_yaw
-from seaspline.closedloop.controllers import Controller, Observation, make_source
+from seaspline.closedloop.controllers import CommandSource, Controller, Observation, make_source
 from seaspline.frames import (
     beam_directions_world,
     beam_vectors_body,
@@ -85,6 +85,8 @@ class SurveyConfig:
     tilt_for_actual_heading: bool = True
     #: Start this far (deg) off the uphill heading (a step for the loop to settle).
     initial_heading_offset_deg: float = 0.0
+    #: The DVL's beams (azimuth from forward toward starboard, tilt from down; degrees).
+    beams: tuple[tuple[float, float], ...] = ((45.0, 30.0), (135.0, 30.0), (225.0, 30.0), (315.0, 30.0))
 
 
 def survey_filter_settings(cfg: SurveyConfig) -> FilterSettings:
@@ -123,10 +125,17 @@ def run_survey(
     prior: SplineSurface,
     progress: Callable[[str, float], None] | None = None,
     camera: CameraConfig | None = None,
+    source: CommandSource | None = None,
+    tilt_command: Callable[[], float | None] | None = None,
 ) -> dict[str, Any]:
     """Run the closed loop over ``terrain``; ``prior`` initialises the spline controller's map.
     With ``camera``, renders every step and captures images. Returns per-step series,
-    captures and summary metrics."""
+    captures and summary metrics.
+
+    ``source`` replaces ``cfg.controller``'s command source (``seaspline sim-vehicle`` puts
+    the vehicle's MAVLink input there), and ``tilt_command``, when it returns a tilt (deg
+    below the horizontal), sets the camera tilt directly instead of from the source's normal.
+    """
     report = progress or (lambda stage, frac: None)
     rng = np.random.default_rng(cfg.seed)
     dt = 1.0 / cfg.rate_hz
@@ -135,7 +144,7 @@ def run_survey(
     follow = gaussian_filter(terrain.smooth_m, 2.0 / terrain.spacing_m)
     big = gaussian_filter(terrain.smooth_m, 5.0 / terrain.spacing_m)
     gy, gx = np.gradient(big, terrain.spacing_m)
-    body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
+    body = beam_vectors_body([az for az, _ in cfg.beams], [tilt for _, tilt in cfg.beams])
     pd = HeadingPD(cfg.gains, cfg.yaw)
     a_att = math.exp(-dt / 5.0)
     attitude = cfg.attitude_motion_deg * rng.standard_normal(2)
@@ -144,7 +153,7 @@ def run_survey(
     state = YawState(
         (float(heading_from_vector(grad0[0], grad0[1])) + cfg.initial_heading_offset_deg) % 360.0
     )
-    source = make_source(
+    source = source or make_source(
         cfg.controller,
         prior,
         survey_filter_settings(cfg),
@@ -186,14 +195,26 @@ def run_survey(
         nav_err[2] = 0.0
         nav = pos + nav_err
         grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
-        obs = Observation(t, nav, dirs, ranges, state.heading_deg, held, (grad[0], grad[1]))
+        obs = Observation(
+            t,
+            nav,
+            dirs,
+            ranges,
+            state.heading_deg,
+            held,
+            (grad[0], grad[1]),
+            (float(h_m), float(p_m), float(r_m)),
+        )
         command, normal = source.step(obs, dt)
         held = command
         tau = 0.0
         for _ in range(cfg.substeps):
             tau = pd.torque(command, state)
             state = step_yaw(state, tau, dt / cfg.substeps, cfg.yaw)
-        if normal is not None:  # else the tilt unit holds
+        commanded_tilt = tilt_command() if tilt_command is not None else None
+        if commanded_tilt is not None:
+            tilt = commanded_tilt
+        elif normal is not None:  # else the tilt unit holds
             facing = state.heading_deg if cfg.tilt_for_actual_heading else command
             tilt = tilt_for_heading_deg(normal, facing)
         # Incidence: camera axis (actual heading, commanded tilt) vs the true terrain normal.
@@ -266,6 +287,20 @@ class SiteSurvey(NamedTuple):
     page: Path
 
 
+def site_survey_setup(site_name: str, seed: int) -> tuple[Terrain, SplineSurface, list[tuple[float, float]]]:
+    """A built-in site's survey: the truth terrain (the site's procedural terrain for ``seed``,
+    0.25 m grid), the spline controller's prior (:func:`seaspline.sim.prior.apriori_surface`)
+    and the route's waypoints (ENU m)."""
+    from seaspline.sim.prior import apriori_blur_m, apriori_surface
+    from seaspline.sim.sites import get_site
+    from seaspline.sim.terrain import procedural_terrain
+
+    site = get_site(site_name)
+    terrain = procedural_terrain(site.name, site.extent_m, 0.25, np.random.default_rng(seed))
+    prior = apriori_surface(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.cp_per_km)
+    return terrain, prior, list(site.waypoints)
+
+
 def survey_site(
     site_name: str,
     controllers: Sequence[Controller],
@@ -282,20 +317,14 @@ def survey_site(
     gives a context manager yielding ``report(stage, fraction)`` per controller.
     """
     from seaspline.closedloop.outputs import write_comparison, write_controller
-    from seaspline.sim.prior import apriori_blur_m, apriori_surface
-    from seaspline.sim.sites import get_site
-    from seaspline.sim.terrain import procedural_terrain
 
     base = cfg or SurveyConfig()
-    site = get_site(site_name)
-    rng = np.random.default_rng(base.seed)
-    terrain = procedural_terrain(site.name, site.extent_m, 0.25, rng)
-    prior = apriori_surface(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.cp_per_km)
+    terrain, prior, waypoints = site_survey_setup(site_name, base.seed)
     metrics: dict[str, dict[str, Any]] = {}
     for c in controllers:
         run_cfg = dataclasses.replace(base, controller=c)
         ctx = progress(f"survey ({c})") if progress is not None else nullcontext(None)
         with ctx as report:
-            result = run_survey(run_cfg, terrain, list(site.waypoints), prior, progress=report, camera=camera)
+            result = run_survey(run_cfg, terrain, waypoints, prior, progress=report, camera=camera)
         metrics[c] = write_controller(out / c, result)
     return SiteSurvey(metrics, write_comparison(out, metrics))

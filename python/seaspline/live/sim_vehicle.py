@@ -5,18 +5,30 @@ every test and demo of ``seaspline live`` (docs/live.md "sim-vehicle").
   report per sample of the dive, the transducers' ``distance`` the simulated slant ranges
   (-1 and ``beam_valid`` false without a range), ``time_of_validity`` the simulated time in
   Unix microseconds, and answering ``get_config``;
-- ArduSub over MAVLink: HEARTBEAT (MAV_TYPE_SUBMARINE, armed, ALT_HOLD) at 1 Hz of simulated
-  time, ATTITUDE and LOCAL_POSITION_NED before each DVL report; every SET_ATTITUDE_TARGET,
-  GIMBAL_MANAGER_SET_PITCHYAW and STATUSTEXT it receives is kept (``received``), and a
-  SET_ATTITUDE_TARGET counts as applied only with the throttle-ignore bit set, as ArduSub's.
+- ArduSub over MAVLink: HEARTBEAT (MAV_TYPE_SUBMARINE, the simulated arming and mode, ALT_HOLD
+  at the start) at 1 Hz of simulated time, ATTITUDE and LOCAL_POSITION_NED before each DVL
+  report; every SET_ATTITUDE_TARGET, GIMBAL_MANAGER_SET_PITCHYAW (or MAV_CMD_DO_MOUNT_CONTROL)
+  and STATUSTEXT it receives is kept (``received``). As ArduSub: a SET_ATTITUDE_TARGET counts
+  only with the throttle-ignore bit, only armed in ALT_HOLD or SURFTRAK, and holds 5 s; mode
+  and arming change on request (SET_MODE, MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM).
+- The pilot's GCS (system 255): MANUAL_CONTROL every step, the yaw stick ``r`` and the
+  buttons as the scheduled :class:`SimEvent` s say (how a test moves the stick).
 
-Closed loop (``obey=True``, the default when the dive has ``truth/``): the vehicle flies the
-dive's track, and its heading is the pilot's (the dive's) unless a SET_ATTITUDE_TARGET with the
-throttle-ignore bit arrived within the last 5 s, as in ArduSub's ALT_HOLD; it turns toward the
-target heading at most ``yaw_rate_deg_s``, and back toward the pilot's the same way when the
-target goes stale. The DVL's ranges are then ray-cast on the truth terrain at the vehicle's
-actual attitude (the dive's DVL noise model). With ``obey=False`` the dive is served as
-recorded (open loop). ``speed`` runs it that many times faster than real time.
+Two ways to fly:
+
+- :meth:`SimVehicle.run_survey`: the closed-loop survey of ``seaspline survey`` (its vehicle,
+  heading loop, camera and metrics; :func:`seaspline.closedloop.loop.run_survey`) with the
+  heading command taken from MAVLink by ArduSub's rule and the pilot's (a lagging uphill
+  pilot, ``survey --controller pilot``) otherwise; the camera tilt is the last gimbal pitch
+  received. At the end it writes the survey's outputs (images, metrics.json, figures).
+- :meth:`SimVehicle.run`: a simulated dive folder. Closed loop (``obey=True``, the default
+  when the dive has ``truth/``): the vehicle flies the dive's track, its heading is the
+  pilot's (the dive's) unless a target holds, turning at most ``yaw_rate_deg_s``, and the
+  ranges are ray-cast on the truth at the actual attitude; ``obey=False`` serves the dive as
+  recorded (open loop).
+
+``speed`` runs either that many times faster than real time (the simulated clock is in the
+messages: ``time_of_validity``, ``time_boot_ms``).
 """
 
 from __future__ import annotations
@@ -29,20 +41,42 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from seaspline._core import HeightGrid
 from seaspline.frames import beam_directions_world, beam_vectors_body, wrap_deg
 from seaspline.io.dive import read_dive
 from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
-from seaspline.live.waterlinked import DEFAULT_PORT
+from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES
+from seaspline.live.waterlinked import A50_BEAMS, DEFAULT_PORT
 from seaspline.sim.dvl import DvlModel
 
+if TYPE_CHECKING:
+    from seaspline.closedloop.camera import CameraConfig
+    from seaspline.closedloop.controllers import Observation
+    from seaspline.closedloop.loop import SurveyConfig
+
 mav = mavutil.mavlink
+F64 = NDArray[np.float64]
 #: 2026-01-01T00:00:00Z, the simulated clock's epoch.
 EPOCH_S = 1767225600.0
+
+
+EventKind = Literal["mode", "armed", "pilot_yaw", "button", "nav_pause", "dvl_pause"]
+
+
+class SimEvent(NamedTuple):
+    """Something that happens at simulated time ``t_s``: ``mode`` (ArduSub custom mode number,
+    e.g. 19 MANUAL), ``armed`` (1 or 0), ``pilot_yaw`` (the yaw stick at ``r`` = 600 for
+    ``value`` s), ``button`` (joystick button ``value`` pressed for one step), ``nav_pause``
+    and ``dvl_pause`` (no navigation / no DVL messages for ``value`` s)."""
+
+    t_s: float
+    kind: EventKind
+    value: float
 
 
 @dataclass
@@ -90,11 +124,27 @@ def velocity_line(t_s: float, ranges_m: list[float], altitude_m: float) -> bytes
 
 
 class SimVehicle:
-    """Serves the dive in ``dive_dir`` (simulated with the A50's beams)."""
+    """A simulated ArduSub with a Water Linked DVL (see the module docstring).
+
+    Parameters
+    ----------
+    dive_dir : path, optional
+        A dive simulated with the A50's beams (:func:`simulate_for_vehicle`), for :meth:`run`.
+    speed : float
+        Times faster than real time.
+    dvl_port : int
+        The DVL's TCP port on 127.0.0.1 (0: any free one, see ``dvl_port`` after).
+    mavlink : str
+        Where the vehicle's MAVLink goes (pymavlink connection string).
+    obey : bool
+        :meth:`run` only: fly the commands (closed loop) when the dive has its truth terrain.
+    events : sequence of SimEvent
+        Mode changes, disarming, pilot stick and button, navigation and DVL outages.
+    """
 
     def __init__(
         self,
-        dive_dir: str | os.PathLike[str],
+        dive_dir: str | os.PathLike[str] | None = None,
         *,
         speed: float = 1.0,
         dvl_port: int = DEFAULT_PORT,
@@ -102,17 +152,18 @@ class SimVehicle:
         obey: bool = True,
         yaw_rate_deg_s: float = 30.0,
         seed: int = 0,
+        events: tuple[SimEvent, ...] = (),
     ) -> None:
-        self.dive = read_dive(dive_dir)
-        truth = Path(dive_dir) / "truth" / "truth_terrain.npz"
-        self.obey = obey and truth.exists()
+        self.dive = read_dive(dive_dir) if dive_dir is not None else None
+        truth = Path(dive_dir) / "truth" / "truth_terrain.npz" if dive_dir is not None else None
+        self.obey = obey and truth is not None and truth.exists()
         self.yaw_rate_deg_s = yaw_rate_deg_s
         self._rng = np.random.default_rng(seed)
         self._grid: HeightGrid | None = None
-        if self.obey:
+        if self.obey and truth is not None:
             z = np.load(truth)
             self._grid = HeightGrid(z["east_m"], z["north_m"], z["up_m"])
-        #: (sim time, heading the vehicle had) per sample, and when the DVL output is paused.
+        #: (sim time, heading the vehicle had, the pilot's) per step.
         self.heading_log: list[tuple[float, float, float]] = []
         self.dvl_paused = threading.Event()
         #: Stop sending DVL reports from this simulated time on (a DVL fault), s; the
@@ -120,11 +171,20 @@ class SimVehicle:
         self.pause_dvl_at_s = math.inf
         self.paused_wall_s = math.nan
         self._target: tuple[float, float] | None = None  # (sim time received, heading)
-        if len(self.dive.meta.beams) != 4:
+        self.tilt_deg: float | None = None  # the last gimbal pitch received, as depression
+        if self.dive is not None and len(self.dive.meta.beams) != 4:
             raise ValueError(
                 f"{dive_dir}: a Water Linked DVL has 4 beams, the dive has {len(self.dive.meta.beams)}"
             )
         self.speed = speed
+        self.events = sorted(events)
+        self._next_event = 0
+        self.custom_mode = ALT_HOLD
+        self.armed = True
+        self._yaw_until_s = -math.inf
+        self._buttons = 0
+        self._nav_until_s = -math.inf
+        self._dvl_until_s = -math.inf
         self.server = socket.create_server(("127.0.0.1", dvl_port))
         self.dvl_port = int(self.server.getsockname()[1])
         self.link: Any = mavutil.mavlink_connection(
@@ -134,7 +194,10 @@ class SimVehicle:
         self._client: socket.socket | None = None
         self._stop = threading.Event()
         self._t_sim = 0.0
+        self._wall0 = math.nan
+        self._last_beat = -math.inf
 
+    # -- the DVL's TCP side -------------------------------------------------------------
     def _accept(self) -> None:
         self.server.settimeout(0.2)
         while not self._stop.is_set():
@@ -185,9 +248,13 @@ class SimVehicle:
             except OSError:
                 self._client = None
 
+    # -- the autopilot's MAVLink side -----------------------------------------------------
     def _mavlink_in(self) -> None:
         while not self._stop.is_set():
-            m = self.link.recv_match(blocking=True, timeout=0.2)
+            try:
+                m = self.link.recv_match(blocking=True, timeout=0.2)
+            except Exception:  # garbage on the link never stops the simulated autopilot
+                continue
             if m is None:
                 continue
             kind = m.get_type()
@@ -196,25 +263,134 @@ class SimVehicle:
                 yaw = math.degrees(2.0 * math.atan2(z, w)) % 360.0
                 self.received.attitude_targets.append((self._t_sim, yaw, int(m.type_mask)))
                 self.received.attitude_target_wall_s.append(time.monotonic())
-                self._target = (self._t_sim, yaw)
+                # ArduSub takes the target only armed and in a mode that applies it.
+                if self.armed and self.custom_mode in COMMANDED_MODES:
+                    self._target = (self._t_sim, yaw)
             elif kind == "GIMBAL_MANAGER_SET_PITCHYAW":
                 self.received.gimbal_pitch_deg.append((self._t_sim, math.degrees(m.pitch)))
+                self.tilt_deg = -math.degrees(m.pitch)
+            elif kind == "COMMAND_LONG":
+                self._command_long(m)
+            elif kind == "SET_MODE" and m.target_system == 1:
+                self.custom_mode = int(m.custom_mode)
             elif kind == "STATUSTEXT":
                 self.received.status.append(str(m.text))
 
-    def run(self, wait_for_client_s: float = 10.0) -> Received:
-        """Serve the dive (after a DVL client connects, or ``wait_for_client_s``)."""
+    def _command_long(self, m: Any) -> None:
+        if m.command == mav.MAV_CMD_DO_MOUNT_CONTROL:
+            self.received.gimbal_pitch_deg.append((self._t_sim, float(m.param1)))
+            self.tilt_deg = -float(m.param1)
+        elif m.command == mav.MAV_CMD_DO_SET_MODE:
+            self.custom_mode = int(m.param2)
+        elif m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = bool(m.param1)
+
+    def _heartbeat(self) -> None:
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        self.link.mav.heartbeat_send(
+            mav.MAV_TYPE_SUBMARINE,
+            mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base,
+            self.custom_mode,
+            mav.MAV_STATE_ACTIVE,
+        )
+
+    def _manual_control(self, t_s: float) -> None:
+        """The pilot's GCS: MANUAL_CONTROL from system 255 (yaw stick, buttons)."""
+        r = 600 if t_s < self._yaw_until_s else 0
+        self.link.mav.srcSystem = 255
+        try:
+            self.link.mav.manual_control_send(1, 0, 0, 500, r, self._buttons)
+        finally:
+            self.link.mav.srcSystem = 1
+        self._buttons = 0
+
+    # -- one simulated step -----------------------------------------------------------------
+    def _apply_events(self, t_s: float) -> None:
+        while self._next_event < len(self.events) and self.events[self._next_event].t_s <= t_s:
+            e = self.events[self._next_event]
+            self._next_event += 1
+            if e.kind == "mode":
+                self.custom_mode = int(e.value)
+            elif e.kind == "armed":
+                self.armed = bool(e.value)
+            elif e.kind == "pilot_yaw":
+                self._yaw_until_s = e.t_s + e.value
+            elif e.kind == "button":
+                self._buttons = 1 << int(e.value)
+            elif e.kind == "nav_pause":
+                self._nav_until_s = e.t_s + e.value
+            elif e.kind == "dvl_pause":
+                self._dvl_until_s = e.t_s + e.value
+
+    def _start(self) -> None:
         threads = [threading.Thread(target=f, daemon=True) for f in (self._accept, self._mavlink_in)]
         for th in threads:
             th.start()
-        s = self.dive.samples
+
+    def _wait_for_client(self, wait_for_client_s: float) -> None:
         wait_end = time.monotonic() + wait_for_client_s
         while self._client is None and time.monotonic() < wait_end:
             self._heartbeat()
             time.sleep(0.05)
         time.sleep(0.2)  # let the get_config exchange happen
-        wall0, t0 = time.monotonic(), float(s.t_s[0])
-        last_beat = -math.inf
+
+    def goal_heading(self, t_s: float, pilot_deg: float) -> float:
+        """ArduSub's rule: a target with the throttle-ignore bit holds for 5 s (armed, in a
+        commanded mode), else the pilot's heading."""
+        fresh = (
+            self._target is not None
+            and t_s - self._target[0] < 5.0
+            and self.armed
+            and self.custom_mode in COMMANDED_MODES
+        )
+        return self._target[1] if fresh and self._target is not None else pilot_deg
+
+    def publish(
+        self,
+        t_s: float,
+        position_enu_m: tuple[float, float, float],
+        attitude_deg: tuple[float, float, float],
+        ranges_m: list[float],
+        altitude_m: float,
+    ) -> None:
+        """At simulated ``t_s`` (paced to ``speed``): events, HEARTBEAT at 1 Hz, the pilot's
+        MANUAL_CONTROL, ATTITUDE and LOCAL_POSITION_NED (unless paused), then the DVL report."""
+        self._t_sim = t_s
+        if not math.isfinite(self._wall0):
+            self._wall0 = time.monotonic() - t_s / self.speed
+        delay = self._wall0 + t_s / self.speed - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        self._apply_events(t_s)
+        if t_s - self._last_beat >= 1.0:
+            self._heartbeat()
+            self._last_beat = t_s
+        self._manual_control(t_s)
+        heading, pitch, roll = attitude_deg
+        boot_ms = int(t_s * 1000.0)
+        if t_s >= self._nav_until_s:
+            self.link.mav.attitude_send(
+                boot_ms, math.radians(roll), math.radians(pitch), math.radians(heading), 0.0, 0.0, 0.0
+            )
+            east, north, up = position_enu_m
+            self.link.mav.local_position_ned_send(boot_ms, north, east, -up, 0.0, 0.0, 0.0)
+        time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
+        if t_s >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
+            self.paused_wall_s = time.monotonic()
+            self.dvl_paused.set()
+        if not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
+            self._send(velocity_line(t_s, ranges_m, altitude_m))
+
+    # -- the two ways to fly --------------------------------------------------------------
+    def run(self, wait_for_client_s: float = 10.0) -> Received:
+        """Serve the dive (after a DVL client connects, or ``wait_for_client_s``)."""
+        if self.dive is None:
+            raise ValueError("SimVehicle.run serves a dive: give dive_dir (or use run_survey)")
+        self._start()
+        s = self.dive.samples
+        self._wait_for_client(wait_for_client_s)
+        t0 = float(s.t_s[0])
         heading = float(s.heading_deg[0])
         body = beam_vectors_body(
             [b.azimuth_deg for b in self.dive.meta.beams], [b.tilt_deg for b in self.dive.meta.beams]
@@ -224,38 +400,15 @@ class SimVehicle:
         prev_t = 0.0
         for i in range(len(s)):
             t = float(s.t_s[i]) - t0
-            self._t_sim = t
             pilot = float(s.heading_deg[i])
             if self.obey:
-                # ArduSub: a target with the throttle-ignore bit holds for 5 s, else the pilot's.
-                fresh = self._target is not None and t - self._target[0] < 5.0
-                goal = self._target[1] if fresh and self._target is not None else pilot
-                turn = float(wrap_deg(goal - heading))
+                turn = float(wrap_deg(self.goal_heading(t, pilot) - heading))
                 step = self.yaw_rate_deg_s * (t - prev_t)
                 heading = (heading + max(-step, min(step, turn))) % 360.0
             else:
                 heading = pilot
             prev_t = t
             self.heading_log.append((t, heading, pilot))
-            delay = wall0 + t / self.speed - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            if t - last_beat >= 1.0:
-                self._heartbeat()
-                last_beat = t
-            boot_ms = int(t * 1000.0)
-            self.link.mav.attitude_send(
-                boot_ms,
-                math.radians(float(s.roll_deg[i])),
-                math.radians(float(s.pitch_deg[i])),
-                math.radians(heading),
-                0.0,
-                0.0,
-                0.0,
-            )
-            self.link.mav.local_position_ned_send(
-                boot_ms, float(s.north_m[i]), float(s.east_m[i]), -float(s.up_m[i]), 0.0, 0.0, 0.0
-            )
             alt = float(s.altitude_m[i]) if s.altitude_m is not None else math.nan
             ranges = [float(r) for r in s.ranges_m[i]]
             if self._grid is not None:
@@ -265,15 +418,83 @@ class SimVehicle:
                 ranges = [
                     float(r) for r in dvl.measure(self._grid, s.position_m[i : i + 1], dirs, self._rng)[0]
                 ]
-            time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
-            if t >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
-                self.paused_wall_s = time.monotonic()
-                self.dvl_paused.set()
-            if not self.dvl_paused.is_set():
-                self._send(velocity_line(t, ranges, alt))
+            self.publish(
+                t,
+                (float(s.east_m[i]), float(s.north_m[i]), float(s.up_m[i])),
+                (heading, float(s.pitch_deg[i]), float(s.roll_deg[i])),
+                ranges,
+                alt,
+            )
         time.sleep(0.5)
         self.close()
         return self.received
+
+    def run_survey(
+        self,
+        site: str,
+        cfg: SurveyConfig,
+        camera: CameraConfig | None = None,
+        out: str | os.PathLike[str] | None = None,
+        wait_for_client_s: float = 10.0,
+    ) -> dict[str, Any]:
+        """Fly ``seaspline survey``'s closed loop over the built-in ``site`` with the heading
+        from MAVLink (see the module docstring); returns the survey's result (series,
+        captures, metrics) and writes its outputs to ``out`` when given."""
+        import dataclasses
+
+        from seaspline.closedloop.controllers import PilotSource
+        from seaspline.closedloop.loop import run_survey, site_survey_setup
+
+        cfg = dataclasses.replace(cfg, beams=tuple((b.azimuth_deg, b.tilt_deg) for b in A50_BEAMS))
+        terrain, prior, waypoints = site_survey_setup(site, cfg.seed)
+        self._start()
+        self._wait_for_client(wait_for_client_s)
+        sim = self
+        cos_tilt = math.cos(math.radians(A50_BEAMS[0].tilt_deg))
+
+        class _FromMavlink:
+            """The survey's command source: the vehicle's MAVLink input, else the pilot."""
+
+            pilot: PilotSource | None = None
+
+            def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
+                if self.pilot is None:
+                    self.pilot = PilotSource(obs.heading_deg, cfg.pilot_lag_s, cfg.min_slope_deg)
+                ranges = [float(r) for r in obs.ranges_m]
+                valid = [r for r in ranges if math.isfinite(r)]
+                altitude = cos_tilt * sum(valid) / len(valid) if valid else math.nan
+                e, n, u = (float(x) for x in obs.nav_m)
+                sim.publish(obs.t_s, (e, n, u), obs.believed_attitude_deg, ranges, altitude)
+                pilot_deg, pilot_normal = self.pilot.step(obs, dt_s)
+                goal = sim.goal_heading(obs.t_s, pilot_deg)
+                sim.heading_log.append((obs.t_s, obs.heading_deg, pilot_deg))
+                return goal, pilot_normal
+
+        try:
+            result = run_survey(
+                cfg,
+                terrain,
+                waypoints,
+                prior,
+                camera=camera,
+                source=_FromMavlink(),
+                tilt_command=lambda: sim.tilt_deg,
+            )
+        finally:
+            time.sleep(0.3)
+            self.close()
+        result["metrics"]["controller"] = "sim-vehicle (MAVLink)"
+        if out is not None:
+            from seaspline.closedloop.outputs import write_controller
+
+            write_controller(Path(out), result)
+            np.savez_compressed(
+                Path(out) / "truth_terrain.npz",
+                east_m=terrain.east_m,
+                north_m=terrain.north_m,
+                up_m=terrain.up_m,
+            )
+        return result
 
     def start(self, done: threading.Event, wait_for_client_s: float = 10.0) -> threading.Thread:
         """Serve the dive in a thread (see :meth:`run`); ``done`` is set when it is over."""
@@ -287,12 +508,6 @@ class SimVehicle:
         thread = threading.Thread(target=serve, daemon=True)
         thread.start()
         return thread
-
-    def _heartbeat(self) -> None:
-        base = mav.MAV_MODE_FLAG_SAFETY_ARMED | mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        self.link.mav.heartbeat_send(
-            mav.MAV_TYPE_SUBMARINE, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base, 2, mav.MAV_STATE_ACTIVE
-        )
 
     def close(self) -> None:
         """Stop serving."""
