@@ -45,7 +45,7 @@ def test_all_rules_holding_sends() -> None:
         ({"nav_t_s": 98.0}, "navigation"),
         ({"command_valid": False}, "no valid command"),
         ({"heading_held": True}, "slope"),
-        ({"heading_sigma_deg": 25.0}, "sigma"),
+        ({"heading_sigma_deg": 35.0}, "sigma"),
         ({"heading_sigma_deg": math.nan}, "sigma"),
     ],
 )

@@ -223,6 +223,8 @@ def live(
     cp_per_km: float,
     duration_s: float | None,
     enable_button: int | None,
+    dem: str | None,
+    dem_origin: str,
     file_speed: float,
     no_status: bool,
 ) -> int:
@@ -250,10 +252,12 @@ def live(
         command=cast(CommandMode, command_mode),
         nav=cast(NavSource, nav),
         record=Path(record) if record else None,
-        run=RunConfig(init="online", cp_per_km=cp_per_km),
+        run=RunConfig(init="dem" if dem else "online", cp_per_km=cp_per_km),
         duration_s=duration_s,
         enable_button=enable_button,
         file_speed=file_speed,
+        dem=Path(dem) if dem else None,
+        dem_origin=dem_origin,
     )
     loop = LiveLoop(cfg)
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -281,18 +285,42 @@ def live(
 
 
 def sim_vehicle(
-    site: str, seed: int, duration_s: float, speed: float, dvl_port: int, mavlink: str, out: str
+    site: str,
+    seed: int,
+    duration_s: float,
+    speed: float,
+    dvl_port: int,
+    mavlink: str,
+    out: str,
+    serve_dive: str | None,
 ) -> int:
-    """Simulate a dive and serve it; print what the vehicle received."""
-    from seaspline.live.sim_vehicle import SimVehicle, simulate_for_vehicle
+    """Fly the simulated vehicle (or serve a dive); print what it received and did."""
+    from seaspline.closedloop.camera import CameraConfig
+    from seaspline.closedloop.loop import SurveyConfig
+    from seaspline.live.sim_vehicle import SimVehicle
 
     if not (duration_s > 0 and speed > 0):
         raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")
     get_site(site)
-    dive = simulate_for_vehicle(Path(out), site, seed, duration_s)
-    sim = SimVehicle(dive, speed=speed, dvl_port=dvl_port, mavlink=mavlink)
-    print(f"sim-vehicle: DVL on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}; waiting for a DVL client")
-    got = sim.run(wait_for_client_s=60.0)
+    sim = SimVehicle(serve_dive, speed=speed, dvl_port=dvl_port, mavlink=mavlink)
+    where = f"DVL (Water Linked JSON) on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}"
+    if serve_dive is not None:
+        print(f"sim-vehicle: serving {serve_dive}; {where}; waiting for a DVL client")
+        got = sim.run(wait_for_client_s=60.0)
+    else:
+        print(
+            f"sim-vehicle: {site}, {duration_s:g} s at {speed:g}x; {where}; the site's DEM for "
+            f"`live --dem`: {Path(out) / 'dem.tif'}; waiting for a DVL client (60 s)"
+        )
+        result = sim.run_survey(
+            site, SurveyConfig(seed=seed, duration_s=duration_s), CameraConfig(), out, wait_for_client_s=60.0
+        )
+        got = sim.received
+        m = result["metrics"]
+        print(
+            f"sim-vehicle: image incidence median {m['incidence_deg_median']:.2f} deg, p95 "
+            f"{m['incidence_deg_p95']:.2f} deg over {m['captured_images']} images; outputs in {out}"
+        )
     print(
         f"sim-vehicle: {len(got.attitude_targets)} heading targets, "
         f"{len(got.gimbal_pitch_deg)} camera pitches, {len(got.status)} status texts received"

@@ -255,6 +255,17 @@ def build_parser() -> argparse.ArgumentParser:
         "(SIGUSR1 does too: kill -USR1 PID)",
     )
     p_live.add_argument(
+        "--dem",
+        metavar="FILE",
+        help="start the map from this a-priori DEM (any GDAL raster) instead of the online plane",
+    )
+    p_live.add_argument(
+        "--dem-origin",
+        default="auto",
+        help="where the vehicle's local frame lies in the DEM: auto (default: the EKF origin from "
+        "GPS_GLOBAL_ORIGIN when the DEM has a CRS, else the DEM is local), local, or E,N in the DEM's CRS",
+    )
+    p_live.add_argument(
         "--file-speed", type=float, default=1.0, help="pd0:file replays this many times faster (default 1)"
     )
     p_live.add_argument("--no-status", action="store_true", help="no status view (also when not a terminal)")
@@ -262,8 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_simv = _sub(
         sub,
         "sim-vehicle",
-        "serve a simulated dive as a Water Linked DVL (TCP) and an ArduSub (MAVLink), the peer of `live`",
-        "seaspline sim-vehicle --site soquel-4 --duration-s 600 --speed 4",
+        "a simulated ArduSub with a Water Linked DVL on loopback, flying `survey`'s closed loop with the "
+        "heading `live` sends over MAVLink (the peer of `live`; docs/live.md)",
+        "seaspline sim-vehicle --site soquel-4 --duration-s 600 --speed 4 --out simv1\n"
+        "  (then, in another terminal: seaspline live --dvl waterlinked:127.0.0.1 --command heading+tilt "
+        "--dem simv1/dem.tif --record dive1)",
     )
     p_simv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
     p_simv.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
@@ -277,7 +291,17 @@ def build_parser() -> argparse.ArgumentParser:
         default="udpout:127.0.0.1:14550",
         help="where to send MAVLink (default udpout:127.0.0.1:14550)",
     )
-    p_simv.add_argument("--out", default="sim-vehicle-dive", metavar="DIR", help="the simulated dive folder")
+    p_simv.add_argument(
+        "--out",
+        default="sim-vehicle-out",
+        metavar="DIR",
+        help="output folder: the site DEM (dem.tif, for live --dem) first; images, metrics, figures last",
+    )
+    p_simv.add_argument(
+        "--serve-dive",
+        metavar="DIVE",
+        help="instead: serve this simulated dive folder as recorded (open loop, A50 beams)",
+    )
     p_simv.set_defaults(func=commands.sim_vehicle)
     return parser
 

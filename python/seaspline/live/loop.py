@@ -33,6 +33,7 @@ from typing import Literal
 import numpy as np
 
 from seaspline.frames import beam_directions_world, beam_vectors_body
+from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.mavlink_out import MavlinkCommander
@@ -43,6 +44,7 @@ from seaspline.live.sources import DvlSource, LiveConfigError
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import Box, square_box
+from seaspline.replay.pipeline import dem_estimator_for
 from seaspline.replay.step import PingInput, ReplayStep
 
 log = logging.getLogger(__name__)
@@ -68,6 +70,13 @@ class LiveConfig:
     enable_button: int | None = None
     #: A ``pd0:file`` input replays at its own pace times this.
     file_speed: float = 1.0
+    #: An a-priori DEM to start the map from (``run.init`` must be "dem").
+    dem: Path | None = None
+    #: Where the vehicle's local frame lies in the DEM: "auto" (the EKF origin from
+    #: GPS_GLOBAL_ORIGIN projected into the DEM's CRS; the local frame itself when the DEM has
+    #: no CRS), "local" (the DEM is in the local frame), or "E,N" (the local origin's easting
+    #: and northing in the DEM's CRS, m).
+    dem_origin: str = "auto"
 
 
 @dataclass
@@ -113,13 +122,20 @@ class LiveLoop:
     """Runs until ``stop()`` or the duration; see the module docstring."""
 
     def __init__(self, cfg: LiveConfig) -> None:
-        if cfg.run.init != "online":
+        self.cfg = cfg
+        if (cfg.run.init == "dem") != (cfg.dem is not None):
             raise LiveConfigError(
-                "live runs start from the online plane (--init online); a DEM prior is not wired yet"
+                f"init {cfg.run.init!r} with DEM {cfg.dem}: a live run starts from a DEM (--dem FILE, "
+                "init dem) or from the online plane (no DEM, init online)"
             )
+        if cfg.run.bias_estimator != "filter":
+            raise LiveConfigError(
+                f"--bias {cfg.run.bias_estimator}: live runs estimate the bias in the filter"
+            )
+        self.dem: Dem | None = read_dem(cfg.dem) if cfg.dem is not None else None
         if cfg.nav not in ("mavlink", "dvl"):
             raise LiveConfigError(f"--nav {cfg.nav!r}: expected mavlink or dvl")
-        self.cfg = cfg
+        self._offset_en = self._fixed_dem_offset()
         self.vehicle = VehicleState(enable_button=cfg.enable_button)
         self.lock = threading.Lock()
         self.link = MavlinkCommander(cfg.mavlink)
@@ -133,6 +149,46 @@ class LiveLoop:
         self.raw: RawRecorder | None = None
         self.dvl = self._open_dvl()
         self._dvl_pose: DvlPose | None = None
+
+    def _fixed_dem_offset(self) -> tuple[float, float] | None:
+        """The local frame's origin in the DEM's coordinates, when known before the dive
+        (None: from the EKF origin, at the first ping)."""
+        origin = self.cfg.dem_origin
+        if self.dem is None or origin == "local" or (origin == "auto" and self.dem.crs is None):
+            return (0.0, 0.0)
+        if origin == "auto":
+            if self.cfg.nav != "mavlink":
+                raise LiveConfigError(
+                    "--dem-origin auto needs the vehicle's EKF origin (--nav mavlink); with --nav dvl "
+                    "give --dem-origin E,N (the local origin in the DEM's CRS) or local"
+                )
+            return None
+        try:
+            e, n = (float(x) for x in origin.split(","))
+        except ValueError:
+            raise LiveConfigError(f"--dem-origin {origin!r}: expected auto, local or E,N (metres)") from None
+        if not (math.isfinite(e) and math.isfinite(n)):
+            raise LiveConfigError(f"--dem-origin {origin!r}: not finite")
+        return (e, n)
+
+    def _origin_offset(self) -> tuple[float, float] | None:
+        """The EKF origin (GPS_GLOBAL_ORIGIN) projected into the DEM's CRS, once received."""
+        v = self.vehicle
+        if self.dem is None or not math.isfinite(v.origin_latitude_deg):
+            return None
+        from pyproj import Transformer
+
+        tr = Transformer.from_crs("EPSG:4326", self.dem.crs, always_xy=True)
+        e, n = tr.transform(v.origin_longitude_deg, v.origin_latitude_deg)
+        log.info(
+            "EKF origin %.7f, %.7f is %.2f E, %.2f N in %s",
+            v.origin_latitude_deg,
+            v.origin_longitude_deg,
+            e,
+            n,
+            self.dem.crs,
+        )
+        return (float(e), float(n))
 
     def enable(self) -> None:
         """Re-enable commanding after a pilot override (thread- and signal-safe)."""
@@ -242,6 +298,14 @@ class LiveLoop:
                 if not all(map(math.isfinite, pose)):
                     self.summary.skipped_no_navigation += 1
                     continue
+                if self._offset_en is None:
+                    with self.lock:
+                        self._offset_en = self._origin_offset()
+                    if self._offset_en is None:
+                        self.summary.skipped_no_navigation += 1
+                        self.status.reason = "waiting for GPS_GLOBAL_ORIGIN to place the DEM"
+                        continue
+                pose = (pose[0] + self._offset_en[0], pose[1] + self._offset_en[1], *pose[2:])
                 ranges = np.asarray(ping.ranges_m, dtype=float)
                 if step is None and not np.isfinite(ranges).any():
                     continue
@@ -257,7 +321,8 @@ class LiveLoop:
                 last_t_s = t_s
                 east, north, up, heading, pitch, roll = pose
                 if self.recorder is None and cfg.record is not None:
-                    self.recorder = DiveRecorder(cfg.record, beams)
+                    crs = self.dem.crs if self.dem is not None and self._offset_en != (0.0, 0.0) else None
+                    self.recorder = DiveRecorder(cfg.record, beams, crs=crs)
                 if self.recorder is not None:
                     if not self.recorder.ping(
                         t_s,
@@ -353,28 +418,35 @@ class LiveLoop:
     def _new_step(
         self, ranges: np.ndarray, start_en: tuple[float, float], heading_deg: float, t_s: float, n_beams: int
     ) -> ReplayStep:
-        """The step, with the settings a replay of the recording derives (first ping's ranges)."""
+        """The step, with the settings a replay of the recording derives (first ping's ranges;
+        with a DEM, as ``seaspline run REC --init dem --dem FILE``)."""
         run = self.cfg.run
-        settings = filter_settings_for("online", Noise(), ranges, run.cp_per_km).replace(
+        settings = filter_settings_for(run.init, Noise(), ranges, run.cp_per_km).replace(
             **run.filter_overrides
         )
+        dem, dem_file = self.dem, self.cfg.dem
 
         def online_box(en: tuple[float, float]) -> Box:
             # As the replay's default_site_box for a recording (it has no site box of its own).
             if run.site_box_m is not None:
                 return run.site_box_m
+            if dem is not None:
+                return dem.extent_m
             return square_box(en[0], en[1], run.site_half_width_m)
 
+        box = online_box(start_en)
         step = ReplayStep(
             run,
             settings,
             n_beams,
-            dem_estimator=None,
+            dem_estimator=dem_estimator_for(run, settings, dem, dem_file, box, None)
+            if dem is not None and dem_file is not None
+            else None,
             new_registration=lambda: None,
             online_box=online_box,
             seed=None,
             first_heading_deg=heading_deg,
             t0_s=t_s,
         )
-        step.box = online_box(start_en)
+        step.box = box
         return step

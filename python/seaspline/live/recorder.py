@@ -42,6 +42,8 @@ class DiveRecorder:
         The DVL's beams, in range-column order.
     rate_hz : float, optional
         Nominal ping rate for dive.json.
+    crs : str, optional
+        The positions' CRS (when the live loop places them in a DEM's CRS).
     """
 
     def __init__(
@@ -49,6 +51,7 @@ class DiveRecorder:
         folder: str | os.PathLike[str],
         beams: tuple[Beam, ...],
         rate_hz: float | None = None,
+        crs: str | None = None,
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -71,7 +74,7 @@ class DiveRecorder:
                 beams=beams,
                 offset_body_m=(0.0, 0.0, 0.0),
                 rate_hz=rate_hz,
-                crs=None,
+                crs=crs,
                 noise=Noise(),
                 navigation="dead_reckoned",
             )

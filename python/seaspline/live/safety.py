@@ -41,7 +41,7 @@ class SafetySettings:
     beam_window_s: float = 2.0
     min_beams: int = 3
     nav_timeout_s: float = 1.0
-    max_heading_sigma_deg: float = 10.0
+    max_heading_sigma_deg: float = 30.0
     slew_deg_s: float = 10.0
     max_offset_deg: float = 90.0
 

@@ -58,6 +58,7 @@ if TYPE_CHECKING:
     from seaspline.closedloop.camera import CameraConfig
     from seaspline.closedloop.controllers import Observation
     from seaspline.closedloop.loop import SurveyConfig
+    from seaspline.sim.terrain import Terrain
 
 mav = mavutil.mavlink
 F64 = NDArray[np.float64]
@@ -447,6 +448,8 @@ class SimVehicle:
 
         cfg = dataclasses.replace(cfg, beams=tuple((b.azimuth_deg, b.tilt_deg) for b in A50_BEAMS))
         terrain, prior, waypoints = site_survey_setup(site, cfg.seed)
+        if out is not None:
+            write_site_dem(site, terrain, Path(out) / "dem.tif")
         self._start()
         self._wait_for_client(wait_for_client_s)
         sim = self
@@ -515,6 +518,28 @@ class SimVehicle:
         if self._client is not None:
             self._client.close()
         self.server.close()
+
+
+def write_site_dem(site: str, terrain: Terrain, path: Path) -> Path:
+    """The a-priori DEM of a survey site as a team would have it for ``live --dem``: the
+    survey prior's low-pass of the truth at the site's DEM resolution, in the vehicle's local
+    frame (no CRS), written atomically as a GeoTIFF."""
+    from seaspline.io.dem import write_dem
+    from seaspline.sim.prior import apriori_blur_m, apriori_dem
+    from seaspline.sim.sites import get_site
+
+    s = get_site(site)
+    dem = apriori_dem(
+        terrain,
+        apriori_blur_m(s.name, s.dem_resolution_m),
+        s.dem_resolution_m,
+        (0.0, 0.0),
+        0.0,
+        np.random.default_rng(0),
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_dem(dem, path)
+    return path
 
 
 def free_udp_port() -> int:

@@ -18,6 +18,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,6 +91,36 @@ def default_site_box(
     return square_box(e, n, cfg.site_half_width_m)
 
 
+def dem_estimator_for(
+    cfg: RunConfig,
+    map_settings: FilterSettings,
+    dem: Dem,
+    dem_file: Path,
+    box: Box,
+    seed: dict[str, Any] | None,
+) -> Callable[[tuple[float, float]], DenseMap | WindowedMap]:
+    """The map a DEM-initialised step builds at its first ping's position (east, north m):
+    :func:`~seaspline.replay.maps.dem_map` with ``cfg``'s map kind, spacing and window (the
+    replay and the live loop both start their DEM maps here)."""
+
+    def build(start_en: tuple[float, float]) -> DenseMap | WindowedMap:
+        return dem_map(
+            cfg.map,
+            map_settings,
+            cfg.cp_per_km,
+            dem,
+            dem_file,
+            box,
+            start_en,
+            cfg.window_cp,
+            cfg.dem_smoothing,
+            cfg.map_origin_en,
+            seed,
+        )
+
+    return build
+
+
 def run_dive(
     dive: Dive,
     cfg: RunConfig,
@@ -136,27 +167,13 @@ def run_dive(
 
     seed = read_map_snapshot(cfg.prior_map) if cfg.prior_map and cfg.map == "unbounded" else None
 
-    def dem_estimator(start_en: tuple[float, float]) -> DenseMap | WindowedMap:
-        assert dem is not None and dem_file is not None
-        return dem_map(
-            cfg.map,
-            map_settings,
-            cfg.cp_per_km,
-            dem,
-            Path(dem_file),
-            box,
-            start_en,
-            cfg.window_cp,
-            cfg.dem_smoothing,
-            cfg.map_origin_en,
-            seed,
-        )
-
     step = ReplayStep(
         cfg,
         settings,
         body.shape[0],
-        dem_estimator=dem_estimator if dem is not None else None,
+        dem_estimator=dem_estimator_for(cfg, map_settings, dem, Path(dem_file), box, seed)
+        if dem is not None and dem_file is not None
+        else None,
         new_registration=new_registration,
         online_box=lambda en: default_site_box(cfg, dive, dem, position_en=en),
         seed=seed,
