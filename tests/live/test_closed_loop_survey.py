@@ -1,0 +1,92 @@
+"""The closed loop behind the real protocols: ``sim-vehicle`` flies ``seaspline survey``'s
+vehicle over soquel-4 at 4x real time, taking its heading from the SET_ATTITUDE_TARGETs the
+live loop sends over loopback MAVLink and its camera tilt from the gimbal commands; the live
+loop maps the Water Linked JSON it serves, from the site's DEM. The captured images must be as
+perpendicular as the in-process ``survey --controller spline`` (median incidence within
+0.15 deg; same site, seed, duration) and more so than the pilot-only run; the recording must
+replay to the live commands."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from seaspline.closedloop.camera import CameraConfig
+from seaspline.closedloop.loop import SurveyConfig, run_survey, site_survey_setup
+from seaspline.io.dive import read_dive
+from seaspline.live.loop import LiveConfig, LiveLoop
+from seaspline.live.sim_vehicle import SimVehicle, free_udp_port
+from seaspline.live.sources import DvlSource
+from seaspline.replay.config import RunConfig
+from seaspline.replay.pipeline import run_dive
+
+SITE, SEED, DURATION_S = "soquel-4", 1, 300.0
+
+
+@pytest.mark.slow
+def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tmp_path: Path) -> None:
+    cfg = SurveyConfig(seed=SEED, duration_s=DURATION_S)
+    udp = free_udp_port()
+    sim = SimVehicle(speed=4.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
+    out = tmp_path / "simv"
+    # The sim writes the site's DEM before it waits for a client; write it here first so the
+    # live loop can open it at construction.
+    from seaspline.live.sim_vehicle import write_site_dem
+
+    write_site_dem(SITE, site_survey_setup(SITE, SEED)[0], out / "dem.tif")
+    run = RunConfig(init="dem", cp_per_km=100.0)
+    live = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
+            mavlink=f"udpin:127.0.0.1:{udp}",
+            command="heading+tilt",
+            record=tmp_path / "rec",
+            run=run,
+            dem=out / "dem.tif",
+        )
+    )
+    stop = threading.Event()
+    got: dict[str, Any] = {}
+
+    def fly() -> None:
+        try:
+            got["result"] = sim.run_survey(SITE, cfg, CameraConfig(), out)
+        finally:
+            stop.set()
+
+    th = threading.Thread(target=fly)
+    th.start()
+    summary = live.run(stop)
+    th.join(timeout=60.0)
+    live_m = got["result"]["metrics"]
+    images = list((out / "images").glob("*.png"))
+    assert (out / "metrics.json").exists() and len(images) == live_m["captured_images"]
+    # The live loop commanded most of the dive, by ArduSub's rules.
+    assert summary.commands_sent > 0.3 * summary.pings
+    assert all(mask & 64 for _, _, mask in sim.received.attitude_targets)
+    # The same survey in process: the spline controller, and the pilot alone.
+    terrain, prior, waypoints = site_survey_setup(SITE, SEED)
+    camera = CameraConfig()
+    ref = {}
+    for c in ("spline", "pilot"):
+        run_c = dataclasses.replace(cfg, controller=c)
+        ref[c] = run_survey(run_c, terrain, waypoints, prior, camera=camera)["metrics"]
+    live_inc = live_m["incidence_deg_median"]
+    assert abs(live_inc - ref["spline"]["incidence_deg_median"]) < 0.15, (live_inc, ref)
+    assert live_inc < ref["pilot"]["incidence_deg_median"], (live_inc, ref)
+    # The recording replays to the live commands.
+    replay = run_dive(read_dive(tmp_path / "rec"), run, dem_path=out / "dem.tif")
+    assert summary.step is not None
+    live_cmds = summary.step.rec.spline
+    assert len(replay.records.spline) == len(live_cmds)
+    for a, b in zip(live_cmds, replay.records.spline, strict=True):
+        assert a.valid == b.valid
+        if a.valid:
+            assert abs(math.remainder(a.heading_deg - b.heading_deg, 360.0)) < 1e-9
+            np.testing.assert_allclose(a.normal, b.normal, atol=1e-9)

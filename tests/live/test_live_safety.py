@@ -1,0 +1,86 @@
+"""The safety rules through the whole loop, on loopback with ``sim-vehicle``: each scheduled
+event (the pilot's yaw stick, the re-enable button, mode MANUAL, disarming, navigation lost)
+stops the heading targets within one control period, and commanding resumes only when the
+rule holds again (after the stick: only when the operator presses the button); random bytes
+on the MAVLink link are counted and ignored."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seaspline.live.loop import LiveConfig, LiveLoop
+from seaspline.live.safety import SafetySettings
+from seaspline.live.sim_vehicle import SimEvent, SimVehicle, free_udp_port, simulate_for_vehicle
+from seaspline.live.sources import DvlSource
+from seaspline.replay.config import RunConfig
+
+#: (start, end) of each window in which nothing may be sent (simulated s), and what causes it.
+PILOT_YAW_S, BUTTON_S = 60.0, 85.0
+MANUAL = (100.0, 115.0)
+DISARMED = (130.0, 145.0)
+NAV_LOST = (160.0, 170.0)
+BUTTON = 3
+
+
+@pytest.mark.slow
+def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(tmp_path: Path) -> None:
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=200.0)
+    udp = free_udp_port()
+    events = (
+        SimEvent(PILOT_YAW_S, "pilot_yaw", 2.0),
+        SimEvent(BUTTON_S, "button", BUTTON),
+        SimEvent(MANUAL[0], "mode", 19),
+        SimEvent(MANUAL[1], "mode", 2),
+        SimEvent(DISARMED[0], "armed", 0),
+        SimEvent(DISARMED[1], "armed", 1),
+        SimEvent(NAV_LOST[0], "nav_pause", NAV_LOST[1] - NAV_LOST[0]),
+    )
+    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=True, events=events)
+    live = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
+            mavlink=f"udpin:127.0.0.1:{udp}",
+            command="heading",
+            run=RunConfig(init="online", cp_per_km=100.0),
+            # Freshness is judged on the wall clock: 0.1 s here is 0.8 s of the 8x simulation.
+            safety=SafetySettings(max_heading_sigma_deg=45.0, nav_timeout_s=0.1),
+            enable_button=BUTTON,
+        )
+    )
+    stop = threading.Event()
+    # Garbage on the link: random datagrams to the live loop's MAVLink port throughout.
+    rng = np.random.default_rng(9)
+
+    def garbage() -> None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            while not stop.is_set():
+                s.sendto(rng.bytes(int(rng.integers(1, 280))), ("127.0.0.1", udp))
+                time.sleep(0.05)
+
+    th = sim.start(stop)
+    threading.Thread(target=garbage, daemon=True).start()
+    summary = live.run(stop)
+    th.join(timeout=30.0)
+    t = np.array([t for t, _, _ in sim.received.attitude_targets])
+    assert summary.mavlink_bad > 20 and len(t) > 50
+    # One control period (the loop sends at most at 4 Hz on ping time, pings every 0.2 s) plus
+    # the loopback's latency in simulated time: 0.5 s.
+    slack = 0.5
+    # The pilot's stick released the vehicle until the button; nothing in between.
+    assert (t < PILOT_YAW_S).any()
+    assert not ((t > PILOT_YAW_S + slack) & (t < BUTTON_S)).any()
+    assert ((t > BUTTON_S) & (t < BUTTON_S + 5.0)).any()
+    for start, end, detect in ((*MANUAL, 0.0), (*DISARMED, 0.0), (*NAV_LOST, 0.1 * 8.0)):
+        assert not ((t > start + detect + slack) & (t < end)).any(), (start, end)
+        assert ((t > end) & (t < end + 5.0)).any(), f"no command resumed after {end} s"
+    reasons = summary.not_sent
+    assert any("pilot yaw" in r for r in reasons)
+    assert any("mode" in r for r in reasons) and any("disarmed" in r for r in reasons)
+    assert any("navigation stale" in r for r in reasons)
+    assert any("re-enabled" in s for s in sim.received.status)
