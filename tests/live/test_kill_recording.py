@@ -1,9 +1,11 @@
-"""Nothing lost: ``seaspline live --record`` killed with SIGKILL at random moments leaves a
-dive folder that ``read_dive`` accepts every time (a cut last row is dropped with a
-warning), and each restart continues it as the next navigation segment."""
+"""Nothing lost: ``seaspline live --record`` killed with SIGKILL at 20 random moments leaves
+a dive folder that ``read_dive`` accepts every time (a cut last row is dropped with a
+warning), with a raw DVL stream of whole JSON lines and a tlog pymavlink reads, and each
+restart continues it as the next navigation segment."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -17,12 +19,15 @@ import numpy as np
 import pytest
 
 from seaspline.io.dive import read_dive
+from seaspline.live.mavlink_out import mavutil
 from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
+
+KILLS = 20
 
 
 @pytest.mark.slow
 def test_kill_9_at_random_moments_leaves_a_valid_growing_dive(tmp_path: Path) -> None:
-    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=4, duration_s=400.0)
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=4, duration_s=1200.0)
     udp = free_udp_port()
     sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
     sim.start(threading.Event(), wait_for_client_s=30.0)
@@ -30,7 +35,7 @@ def test_kill_9_at_random_moments_leaves_a_valid_growing_dive(tmp_path: Path) ->
     rng = np.random.default_rng(11)
     rows_before = 0
     kills = 0
-    for _ in range(5):
+    for _ in range(KILLS):
         proc = subprocess.Popen(
             [
                 sys.executable,
@@ -61,7 +66,16 @@ def test_kill_9_at_random_moments_leaves_a_valid_growing_dive(tmp_path: Path) ->
         assert len(d.samples) >= rows_before
         assert np.all(np.diff(d.samples.t_s) > 0)
         rows_before = len(d.samples)
+        # The raw stream: whole JSON lines but perhaps a cut last one.
+        raw = (record / "raw" / "dvl.jsonl").read_text().splitlines()
+        for line in raw[:-1]:
+            json.loads(line)
+        tlog = mavutil.mavlink_connection(str(record / "raw" / "mavlink.tlog"))
+        n_msgs = 0
+        while tlog.recv_match() is not None:
+            n_msgs += 1
+        assert n_msgs > 0
     sim.close()
-    assert kills == 5 and rows_before > 50
+    assert kills == KILLS and rows_before > 50
     segments = np.unique(d.samples.segment_ids)
     assert len(segments) >= 3  # restarts continued the recording as new segments
