@@ -12,7 +12,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from seaspline.live.vehicle import VehicleState
+from seaspline.live.vehicle import VehicleState, camtilt_pitch_deg
 
 
 def _wire(msg: mav.MAVLink_message, system: int, component: int) -> mav.MAVLink_message:
@@ -48,3 +48,16 @@ def test_frames_modes_and_the_pilot_override() -> None:
     v.update(_wire(enc.attitude_encode(0, math.nan, 0, 0, 0, 0, 0), 1, 1), 16.0)
     assert v.rejected == 1 and v.attitude_t_s == 12.0
     assert v.counts is not None and v.counts["MANUAL_CONTROL"] == 3
+
+
+def test_camtilt_is_kept_and_means_the_mount_pitch_it_was_sent_for() -> None:
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    v = VehicleState()
+    for pitch in (-90.0, -45.0, 0.0, 30.0):
+        # ArduSub's formula (GCS_MAVLINK_Sub::send_info) for a servo spanning -90..30 deg.
+        n = 2.0 * (pitch + 90.0) / 120.0 - 1.0
+        msg = link.named_value_float_encode(0, b"CamTilt", 1.0 - (n / 2.0 + 0.5))
+        msg.pack(link)
+        v.update(mav.MAVLink(None).decode(msg.get_msgbuf()), 5.0)
+        assert camtilt_pitch_deg(v.camtilt, (-90.0, 30.0)) == pytest.approx(pitch, abs=1e-4)
+    assert v.camtilt_t_s == 5.0

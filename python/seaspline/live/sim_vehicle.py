@@ -366,6 +366,11 @@ class SimVehicle:
         self._apply_events(t_s)
         if t_s - self._last_beat >= 1.0:
             self._heartbeat()
+            if self.tilt_deg is not None:
+                # ArduSub's CamTilt: the tilt servo's output, normalised to 0..1, for a
+                # mount spanning -90..30 deg (the commander's default clamp).
+                n = 2.0 * (-self.tilt_deg + 90.0) / 120.0 - 1.0
+                self.link.mav.named_value_float_send(int(t_s * 1000.0), b"CamTilt", 1.0 - (n / 2.0 + 0.5))
             self._last_beat = t_s
         self._manual_control(t_s)
         heading, pitch, roll = attitude_deg

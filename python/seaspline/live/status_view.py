@@ -16,6 +16,7 @@ from rich.table import Table
 
 from seaspline.live.loop import LiveLoop, LiveSummary
 from seaspline.live.safety import COMMANDED_MODES
+from seaspline.live.vehicle import camtilt_pitch_deg
 
 #: ArduSub's custom modes by number (``ArduSub/mode.h``).
 ARDUSUB_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 7: "CIRCLE",
@@ -57,6 +58,15 @@ def status_table(loop: LiveLoop, now_s: float | None = None) -> Table:
     )
     sending = f"[green]sending ({loop.cfg.command})[/]" if st.sending else f"[yellow]not sent: {st.reason}[/]"
     t.add_row("output", f"{sending}; {sm.commands_sent} sent")
+    v = loop.vehicle
+    if math.isfinite(v.camtilt):
+        pitch = camtilt_pitch_deg(v.camtilt, loop.link.tilt_range_deg)
+        lo, hi = loop.link.tilt_range_deg
+        t.add_row(
+            "camera",
+            f"CamTilt {v.camtilt:.3f} ({_age(now, v.camtilt_t_s)}): pitch {pitch:.1f} deg for a "
+            f"{lo:g}..{hi:g} deg mount",
+        )
     if lat.size:
         t.add_row("latency", f"p50 {np.median(lat):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms (last 500)")
     t.add_row("bad input", f"{sm.mavlink_bad} MAVLink, {sm.skipped_time} pings with a bad time")

@@ -9,6 +9,10 @@ need, converted once here into the project's frames (ENU metres, compass degrees
 - LOCAL_POSITION_NED (x north, y east, z down, from the EKF origin) as east / north / up;
 - GLOBAL_POSITION_INT and GPS_GLOBAL_ORIGIN: latitude / longitude (1e-7 deg), heights (mm);
 - VFR_HUD: ``alt`` (m; below the surface, negative) as depth;
+- NAMED_VALUE_FLOAT ``CamTilt``: ArduSub's camera tilt servo output, normalised to 0..1
+  (``1 - (norm / 2 + 0.5)`` of the mount-tilt channel, ``GCS_MAVLINK_Sub::send_info`` in
+  ``ArduPilot/ardupilot`` at commit 000430d), kept as received (:func:`camtilt_pitch_deg`
+  turns it into a mount pitch for a known range);
 - MANUAL_CONTROL from the GCS (``gcs_system``): the yaw axis ``r`` (-1000..1000) outside
   ``yaw_deadband`` is pilot yaw input, which releases the command (docs/live.md "Safety"),
   and a press (rising edge) of joystick button ``enable_button`` re-enables it.
@@ -51,6 +55,8 @@ class VehicleState:
     depth_t_s: float = NAN
     depth_m: float = NAN
     pilot_yaw_t_s: float = NAN
+    camtilt: float = NAN
+    camtilt_t_s: float = NAN
     #: The joystick button (MANUAL_CONTROL ``buttons`` bit) that re-enables commanding.
     enable_button: int | None = None
     enable_press_t_s: float = NAN
@@ -96,6 +102,10 @@ class VehicleState:
             elif kind == "VFR_HUD" and src == self.autopilot_system:
                 self.depth_m = -float(msg.alt)
                 self.depth_t_s = t_s
+            elif kind == "NAMED_VALUE_FLOAT" and src == self.autopilot_system:
+                name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
+                if name.rstrip("\x00") == "CamTilt" and math.isfinite(float(msg.value)):
+                    self.camtilt, self.camtilt_t_s = float(msg.value), t_s
             elif kind == "MANUAL_CONTROL" and src == self.gcs_system:
                 if abs(int(msg.r)) > self.yaw_deadband:
                     self.pilot_yaw_t_s = t_s
@@ -115,3 +125,12 @@ class VehicleState:
     def pilot_yawed_since(self, t_s: float) -> bool:
         """Pilot yaw input arrived at or after ``t_s``."""
         return math.isfinite(self.pilot_yaw_t_s) and self.pilot_yaw_t_s >= t_s
+
+
+def camtilt_pitch_deg(camtilt: float, pitch_range_deg: tuple[float, float]) -> float:
+    """The mount pitch (degrees) that ArduSub's ``CamTilt`` value (0..1) means for a mount
+    whose servo spans ``pitch_range_deg`` (MNT1_PITCH_MIN, MNT1_PITCH_MAX) without reversal:
+    CamTilt = 1 - (n / 2 + 0.5) for the servo's normalised output n in [-1, 1]."""
+    n = 1.0 - 2.0 * camtilt
+    lo, hi = pitch_range_deg
+    return lo + (n + 1.0) / 2.0 * (hi - lo)
