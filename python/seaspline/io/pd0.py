@@ -8,14 +8,10 @@ up-looking head mirrors X. Each beam is tilted by the beam angle from the instru
 RDI bottom-track range is reported along the instrument axis, so the slant range along the
 beam is range / cos(beam angle).
 
-Recording gaps: a time step between kept ensembles longer than
-max(:data:`GAP_MEDIAN_FACTOR` x the median ping interval, :data:`GAP_MIN_S`) is a gap, and each
-continuous stretch between gaps is a navigation segment (the ``segment`` column of
-``samples.csv``, 0-based). Dead reckoning never integrates across a gap: the first sample of
-a segment takes the previous segment's last position (a best guess; the motion during the gap
-is unknown) and velocities missing at a segment's start are taken as zero, not carried over
-from before the gap. GPS positions are absolute, so with GGA the segments share one frame and
-the column only records where the recording stopped."""
+Recording gaps and navigation segments are those of :mod:`seaspline.io.dead_reckoning` (the
+``segment`` column of ``samples.csv``, 0-based), which also integrates the velocity. GPS
+positions are absolute, so with GGA the segments share one frame and the column only records
+where the recording stopped."""
 
 from __future__ import annotations
 
@@ -31,14 +27,10 @@ from numpy.typing import NDArray
 from seaspline._core import read_pd0
 from seaspline.errors import Pd0Error
 from seaspline.frames import body_to_world
+from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
 from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
 
 F64 = NDArray[np.float64]
-
-#: A recording gap is a time step longer than this many median ping intervals ...
-GAP_MEDIAN_FACTOR = 10.0
-#: ... or longer than this many seconds, whichever is larger.
-GAP_MIN_S = 30.0
 
 
 def read_pd0_file(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -113,25 +105,6 @@ class ImportSummary:
         for (start, duration), clock in zip(self.gaps, self.gap_clock, strict=True):
             out.append(f"  gap at t = {start:.2f} s ({clock}) lasting {duration:.2f} s")
         return out
-
-
-def gap_threshold_s(t: F64) -> float:
-    """The recording-gap threshold for sample times ``t`` (s, increasing):
-    max(GAP_MEDIAN_FACTOR x median time step, GAP_MIN_S), in s."""
-    dt = np.diff(np.asarray(t, dtype=float))
-    if len(dt) == 0:
-        return GAP_MIN_S
-    return max(GAP_MEDIAN_FACTOR * float(np.median(dt)), GAP_MIN_S)
-
-
-def navigation_segments(t: F64) -> NDArray[np.int64]:
-    """Navigation segment (0-based) of each sample time ``t`` (s, increasing, shape (n,)): the
-    number of recording gaps (time steps above :func:`gap_threshold_s`) before it."""
-    t = np.asarray(t, dtype=float)
-    seg = np.zeros(len(t), dtype=np.int64)
-    if len(t) > 1:
-        seg[1:] = np.cumsum(np.diff(t) > gap_threshold_s(t))
-    return seg
 
 
 def _times(rtc: NDArray[np.int64]) -> F64:
@@ -213,15 +186,7 @@ def _dead_reckoning(
         en = -np.einsum("nij,jk,nk->ni", rot, INSTRUMENT_TO_BODY, inst)[:, :2]
     else:
         raise Pd0Error(f"dead reckoning: unknown bottom-track coordinate system {coords!r}")
-    start = np.ones(len(en), dtype=bool)
-    start[1:] = seg[1:] != seg[:-1]
-    # No bottom lock: hold the segment's last good velocity.
-    for i in range(len(en)):
-        if not np.isfinite(en[i]).all():
-            en[i] = 0.0 if start[i] else en[i - 1]
-    dt = np.diff(t, prepend=t[0])
-    dt[start] = 0.0  # no step spans a recording gap
-    return np.cumsum(en * dt[:, None], axis=0)
+    return integrate_velocity(en, t, seg)
 
 
 def _clock(rtc: NDArray[np.int64]) -> str:
