@@ -47,6 +47,19 @@ class Pd0Error(SeasplineError):
     """A PD0 file that cannot be imported (no ensembles, no bottom track, bad header)."""
 
 
+class RosbagError(SeasplineError):
+    """A ROS bag that cannot be imported: unreadable or truncated, no usable DVL topic, a
+    topic that is not there or of the wrong type."""
+
+
+class NoHeadingError(RosbagError):
+    """A ROS bag with no orientation on any topic, imported without ``--assume-heading-deg``."""
+
+
+class McapExportError(SeasplineError):
+    """A result that cannot be exported as MCAP (no commands, no map, unknown dive)."""
+
+
 class FilterFileError(SeasplineError):
     """A filter file that is missing, truncated, or of an unknown format version."""
 
@@ -81,10 +94,13 @@ __all__ = [
     "InvalidInputError",
     "KnotVectorError",
     "MapStoreError",
+    "McapExportError",
+    "NoHeadingError",
     "OutOfOrderTimeError",
     "Pd0Error",
     "PipelineError",
     "ReportError",
+    "RosbagError",
     "SeasplineError",
     "SettingsError",
     "UnknownSiteError",

@@ -105,3 +105,88 @@ def camera_axis(
         return np.array([math.sin(h) * math.cos(t), math.cos(h) * math.cos(t), -math.sin(t)])
     hr, tr = np.radians(heading_deg), np.radians(tilt_deg)
     return np.column_stack([np.sin(hr) * np.cos(tr), np.cos(hr) * np.cos(tr), -np.sin(tr)])
+
+
+# --- ROS (REP-103 / REP-105) -------------------------------------------------------------
+# ROS world frames (``map``, ``odom``) are ENU like seaspline's; ROS body frames
+# (``base_link``) are FLU (x forward, y left, z up), seaspline's are forward-starboard-down
+# (FRD). Orientations are unit quaternions (x, y, z, w) rotating body vectors into the world.
+
+#: FLU <-> FRD body axis flip (its own inverse).
+FLU_TO_FRD: F64 = np.diag([1.0, -1.0, -1.0])
+
+
+def quaternion_to_matrix(q_xyzw: ArrayLike) -> F64:
+    """Rotation matrices (n, 3, 3) of quaternions (n, 4) or (4,) ordered x, y, z, w (ROS order;
+    normalised here, so a non-unit quaternion is accepted; an all-zero one gives NaN)."""
+    q = np.atleast_2d(np.asarray(q_xyzw, dtype=float))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    rot = np.empty((len(q), 3, 3))
+    rot[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    rot[:, 0, 1] = 2 * (x * y - z * w)
+    rot[:, 0, 2] = 2 * (x * z + y * w)
+    rot[:, 1, 0] = 2 * (x * y + z * w)
+    rot[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    rot[:, 1, 2] = 2 * (y * z - x * w)
+    rot[:, 2, 0] = 2 * (x * z - y * w)
+    rot[:, 2, 1] = 2 * (y * z + x * w)
+    rot[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return rot
+
+
+def matrix_to_quaternion(rot: ArrayLike) -> F64:
+    """Unit quaternions (n, 4), x, y, z, w with w >= 0, of rotation matrices (n, 3, 3)."""
+    r = np.asarray(rot, dtype=float).reshape(-1, 3, 3)
+    out = np.empty((len(r), 4))
+    for i, m in enumerate(r):
+        # Shepperd's method: divide by the largest of the four candidate terms.
+        tr = m[0, 0] + m[1, 1] + m[2, 2]
+        k = int(np.argmax([tr, m[0, 0], m[1, 1], m[2, 2]]))
+        if k == 0:
+            s = 2.0 * math.sqrt(1.0 + tr)
+            q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+        elif k == 1:
+            s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+            q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+        elif k == 2:
+            s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+            q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+        else:
+            s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+            q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
+        out[i] = q if q[3] >= 0 else [-v for v in q]
+    return out
+
+
+def attitude_from_matrix(rot_enu_frd: ArrayLike) -> tuple[F64, F64, F64]:
+    """Compass ``heading_deg`` [0, 360), ``pitch_deg`` (bow up +) and ``roll_deg`` (starboard
+    down +), each (n,), of body (FRD) -> ENU rotations (n, 3, 3): the inverse of
+    :func:`body_to_world`."""
+    r = np.einsum("ij,njk->nik", NED_TO_ENU, np.asarray(rot_enu_frd, dtype=float).reshape(-1, 3, 3))
+    heading = np.degrees(np.arctan2(r[:, 1, 0], r[:, 0, 0])) % 360.0
+    pitch = np.degrees(np.arcsin(np.clip(-r[:, 2, 0], -1.0, 1.0)))
+    roll = np.degrees(np.arctan2(r[:, 2, 1], r[:, 2, 2]))
+    return np.asarray(np.where(heading >= 360.0, 0.0, heading)), pitch, roll
+
+
+def attitude_from_ros_quaternion(q_xyzw: ArrayLike) -> tuple[F64, F64, F64]:
+    """``heading_deg``, ``pitch_deg``, ``roll_deg`` (n,) (this module's conventions) of REP-103
+    orientations (n, 4) x, y, z, w: FLU body in the ENU world. REP-103 yaw 0 faces east
+    (heading 90); its positive pitch is bow down (pitch_deg negative)."""
+    return attitude_from_matrix(np.einsum("nij,jk->nik", quaternion_to_matrix(q_xyzw), FLU_TO_FRD))
+
+
+def ros_quaternion_from_attitude(heading_deg: ArrayLike, pitch_deg: ArrayLike, roll_deg: ArrayLike) -> F64:
+    """REP-103 orientations (n, 4) x, y, z, w (FLU body in ENU) of compass attitudes (n,),
+    degrees: the inverse of :func:`attitude_from_ros_quaternion`."""
+    return matrix_to_quaternion(
+        np.einsum("nij,jk->nik", body_to_world(heading_deg, pitch_deg, roll_deg), FLU_TO_FRD)
+    )
+
+
+def flu_to_frd(v_flu: ArrayLike) -> F64:
+    """Body vectors (..., 3) from FLU (ROS ``base_link``) to FRD (this module's body frame);
+    the same flip takes FRD back to FLU."""
+    return np.asarray(np.asarray(v_flu, dtype=float) * np.array([1.0, -1.0, -1.0]))

@@ -117,12 +117,57 @@ def export_map(result: str, out: str, resolution_m: float | None) -> int:
     return 0
 
 
-def import_log(format: str, file: str, out: str) -> int:
-    """Import a vendor log (``format`` "pd0") as the dive folder ``out``."""
-    from seaspline.io.pd0 import import_pd0
+def _time_offsets(items: list[str] | None) -> dict[str, float]:
+    """``--time-offset TOPIC=SECONDS`` values as {topic: seconds}."""
+    out: dict[str, float] = {}
+    for item in items or []:
+        topic, sep, value = item.rpartition("=")
+        try:
+            seconds = float(value)
+        except ValueError:
+            seconds = float("nan")
+        if not sep or not topic or not seconds == seconds or abs(seconds) == float("inf"):
+            raise SettingsError(f"--time-offset must be TOPIC=SECONDS with finite seconds, got {item!r}")
+        out[topic] = seconds
+    return out
 
-    summary = import_pd0(file, out)
-    for line in summary.lines():
+
+def import_log(
+    format: str,
+    file: str,
+    out: str,
+    dvl_topic: str | None = None,
+    nav_topic: str | None = None,
+    imu_topic: str | None = None,
+    time_offset: list[str] | None = None,
+    assume_heading_deg: float | None = None,
+) -> int:
+    """Import a vendor log (``format`` "pd0") or a ROS bag ("rosbag") as the dive folder ``out``."""
+    ros_options = (dvl_topic, nav_topic, imu_topic, time_offset, assume_heading_deg)
+    if format == "pd0":
+        from seaspline.io.pd0 import import_pd0
+
+        if any(o is not None for o in ros_options):
+            raise SettingsError(
+                "--dvl-topic, --nav-topic, --imu-topic, --time-offset and "
+                "--assume-heading-deg are rosbag options"
+            )
+        lines = import_pd0(file, out).lines()
+    else:
+        from seaspline.io.rosbag_import import import_rosbag
+
+        if assume_heading_deg is not None and not abs(assume_heading_deg) < float("inf"):
+            raise SettingsError(f"--assume-heading-deg must be finite, got {assume_heading_deg}")
+        lines = import_rosbag(
+            file,
+            out,
+            dvl_topic=dvl_topic,
+            nav_topic=nav_topic,
+            imu_topic=imu_topic,
+            time_offsets_s=_time_offsets(time_offset),
+            assume_heading_deg=assume_heading_deg,
+        ).lines()
+    for line in lines:
         print(line)
     print(f"dive written to {out}")
     return 0

@@ -21,6 +21,7 @@ examples:
   seaspline run dive1 --out result1                replay a dive causally
   seaspline report result1                         figures and report.html
   seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
+  seaspline import rosbag DIVE.bag --out dive3     import a ROS 1 / ROS 2 / MCAP bag (no ROS needed)
   seaspline export-map result1 --out map.tif       the map as a GeoTIFF (elevation, sigma)
   seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
   seaspline sim-vehicle --site soquel-4            a simulated DVL + ArduSub on loopback
@@ -147,12 +148,40 @@ def build_parser() -> argparse.ArgumentParser:
     p_imp = _sub(
         sub,
         "import",
-        "import a vendor log as a dive folder (format: pd0 = Teledyne RDI PD0)",
-        "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1",
+        "import a vendor log or a ROS bag as a dive folder (format: pd0 = Teledyne RDI PD0; rosbag = "
+        "ROS 1 .bag, ROS 2 sqlite3 or MCAP bag, read without ROS)",
+        "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1\n"
+        "  seaspline import rosbag ../shared/data/waterlinked/dvl.bag --out a50 --assume-heading-deg 0\n"
+        "  seaspline import rosbag dive.mcap --out dive3 --dvl-topic /dvl/velocity_report "
+        "--nav-topic /odometry/filtered --time-offset /dvl/velocity_report=-0.05",
     )
-    p_imp.add_argument("format", choices=["pd0"], help="log format")
-    p_imp.add_argument("file", help="the log file")
+    p_imp.add_argument("format", choices=["pd0", "rosbag"], help="log format")
+    p_imp.add_argument("file", help="the log file (rosbag: a .bag, a ROS 2 bag folder, a .db3 or .mcap)")
     p_imp.add_argument("--out", required=True, metavar="DIVE", help="dive folder to write")
+    ros = p_imp.add_argument_group('rosbag options (docs/formats.md "ROS bags")')
+    ros.add_argument(
+        "--dvl-topic",
+        help="DVL topic (default: detected by type: marine_acoustic_msgs/Dvl, then "
+        "waterlinked_a50_ros_driver/DVL, then Water Linked JSON in std_msgs/String)",
+    )
+    ros.add_argument(
+        "--nav-topic",
+        help="position and orientation topic (default: the first nav_msgs/Odometry, "
+        "PoseWithCovarianceStamped or PoseStamped)",
+    )
+    ros.add_argument("--imu-topic", help="attitude topic, sensor_msgs/Imu (default: the first one)")
+    ros.add_argument(
+        "--time-offset",
+        action="append",
+        metavar="TOPIC=SECONDS",
+        help="add SECONDS to the times of TOPIC (repeatable), to align clocks",
+    )
+    ros.add_argument(
+        "--assume-heading-deg",
+        type=float,
+        help="compass heading to use (pitch and roll 0) when the bag has no orientation; without it "
+        "such a bag is refused",
+    )
     p_imp.set_defaults(func=commands.import_log)
     p_srv = _sub(
         sub,
