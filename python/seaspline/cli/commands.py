@@ -117,6 +117,14 @@ def export_map(result: str, out: str, resolution_m: float | None) -> int:
     return 0
 
 
+def export(format: str, result: str, dive: str | None, out: str) -> int:
+    """Write a result (and its dive) as an MCAP file (``format`` "mcap")."""
+    from seaspline.io.mcap_export import export_mcap
+
+    print(export_mcap(Path(result), Path(out), Path(dive) if dive else None).line())
+    return 0
+
+
 def _time_offsets(items: list[str] | None) -> dict[str, float]:
     """``--time-offset TOPIC=SECONDS`` values as {topic: seconds}."""
     out: dict[str, float] = {}

@@ -23,6 +23,7 @@ examples:
   seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
   seaspline import rosbag DIVE.bag --out dive3     import a ROS 1 / ROS 2 / MCAP bag (no ROS needed)
   seaspline export-map result1 --out map.tif       the map as a GeoTIFF (elevation, sigma)
+  seaspline export mcap result1 --out r1.mcap      the result for Foxglove / ros2 bag play
   seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
   seaspline sim-vehicle --site soquel-4            a simulated DVL + ArduSub on loopback
   seaspline live --dvl waterlinked:127.0.0.1       the map and the command on a vehicle
@@ -145,6 +146,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="cell size in metres (default: the map's spacing / 4)",
     )
     p_exp.set_defaults(func=commands.export_map)
+    p_mcap = _sub(
+        sub,
+        "export",
+        "export a result and its dive as MCAP for Foxglove and `ros2 bag play` (map mesh, pose, "
+        "transforms, command arrows, DVL beams, plottable commands; ROS 2 PoseStamped, Vector3Stamped, "
+        "marine_acoustic_msgs/Dvl; docs/ros.md)",
+        "seaspline export mcap result1 --out dive1.mcap   (open in Foxglove with docs/foxglove-layout.json)",
+    )
+    p_mcap.add_argument("format", choices=["mcap"], help="file format")
+    p_mcap.add_argument("result", help="result folder of `seaspline run` (with map.zarr)")
+    p_mcap.add_argument("--dive", metavar="DIVE", help="the dive folder (default: the one run.json names)")
+    p_mcap.add_argument("--out", required=True, metavar="FILE", help="MCAP file to write (.mcap)")
+    p_mcap.set_defaults(func=commands.export)
     p_imp = _sub(
         sub,
         "import",
