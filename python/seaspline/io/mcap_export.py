@@ -121,7 +121,8 @@ def map_mesh(result: Path, east_m: F64, north_m: F64, margin_m: float = 5.0) -> 
     m = load_map(store)
     e0, e1 = float(np.min(east_m)) - margin_m, float(np.max(east_m)) + margin_m
     n0, n1 = float(np.min(north_m)) - margin_m, float(np.max(north_m)) + margin_m
-    step = max(m.spacing_m / 2.0, (e1 - e0) / (MESH_MAX_SIDE - 1), (n1 - n0) / (MESH_MAX_SIDE - 1))
+    # A tenth of the lattice spacing (the surface is smooth between control points), capped.
+    step = max(m.spacing_m / 10.0, (e1 - e0) / (MESH_MAX_SIDE - 1), (n1 - n0) / (MESH_MAX_SIDE - 1))
     ee, nn = np.meshgrid(np.arange(e0, e1 + step / 2, step), np.arange(n0, n1 + step / 2, step))
     z, sigma = m.height(ee.ravel(), nn.ravel())
     return (
