@@ -175,15 +175,19 @@ def build_parser() -> argparse.ArgumentParser:
     ros = p_imp.add_argument_group('rosbag options (docs/formats.md "ROS bags")')
     ros.add_argument(
         "--dvl-topic",
-        help="DVL topic (default: detected by type: marine_acoustic_msgs/Dvl, then "
-        "waterlinked_a50_ros_driver/DVL, then Water Linked JSON in std_msgs/String)",
+        help="DVL topic (default: by type, marine_acoustic_msgs/Dvl, else waterlinked_a50_ros_driver/DVL, "
+        "else Water Linked JSON in std_msgs/String; of several of one type, the one with most messages)",
     )
     ros.add_argument(
         "--nav-topic",
-        help="position and orientation topic (default: the first nav_msgs/Odometry, "
-        "PoseWithCovarianceStamped or PoseStamped)",
+        help="position and orientation topic (default: by type, nav_msgs/Odometry, else "
+        "PoseWithCovarianceStamped, else PoseStamped; the one with most messages)",
     )
-    ros.add_argument("--imu-topic", help="attitude topic, sensor_msgs/Imu (default: the first one)")
+    ros.add_argument(
+        "--imu-topic",
+        help="attitude topic, sensor_msgs/Imu (default: the one with most messages); preferred over the "
+        "navigation topic's orientation",
+    )
     ros.add_argument(
         "--time-offset",
         action="append",

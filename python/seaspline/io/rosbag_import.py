@@ -335,7 +335,8 @@ def _pick(
     connections: list[Any], wanted: str | None, types: tuple[str, ...], role: str, option: str
 ) -> Any | None:
     """The connection for a role: the one named by ``wanted`` (which must have one of
-    ``types``), else the first of ``types`` in their preference order, else None."""
+    ``types``), else, of the first of ``types`` (preference order) present, the topic with the
+    most messages, else None."""
     if wanted is not None:
         named = [c for c in connections if c.topic == wanted]
         if not named:
