@@ -21,7 +21,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from scipy.spatial.transform import Rotation
 
 from seaspline.cli.parser import main
-from seaspline.errors import NoHeadingError, RosbagError
+from seaspline.errors import NoHeadingError, RosbagError, SeasplineError
 from seaspline.frames import attitude_from_ros_quaternion, ros_quaternion_from_attitude
 from seaspline.io import ros_msgs as rm
 from seaspline.io.dive import Dive, read_dive
@@ -343,3 +343,108 @@ def test_real_bag_imported_dive_replays(tmp_path: Path, capsys: pytest.CaptureFi
     metrics = write_result(tmp_path / "result", dive, run_dive(dive, RunConfig(init="online")))
     assert metrics["samples"] == len(dive.samples)
     assert metrics["filter"]["commands_valid"] > len(dive.samples) // 2
+
+
+# --- Water Linked ROS 2 driver, JSON in a ROS 2 bag, IMU preference, options ------------
+
+
+def test_waterlinked_ros2_driver_vectors_are_replaced_by_the_a50_geometry(tmp_path: Path) -> None:
+    from seaspline.io.rosbag_import import WL_ROS2_UNIT_VECTORS
+    from seaspline.live.waterlinked import A50_BEAMS
+
+    store = rm.typestore()
+    msgs = []
+    for i in range(20):
+        t_ns = T0_NS + i * 100_000_000
+        ranges = [1.0, np.nan, 1.2, 1.3]
+        msgs.append(
+            (
+                "/dvl/velocity_report",
+                rm.DVL_MARINE,
+                t_ns,
+                rm.dvl(store, t_ns, "dvl", ranges, WL_ROS2_UNIT_VECTORS),
+            )
+        )
+        msgs.append(("/imu", rm.IMU, t_ns, rm.imu(store, t_ns, "imu", (0.0, 0.0, 0.0, 1.0))))
+    summary = import_rosbag(_write_ros2(tmp_path / "wl2", msgs, StoragePlugin.SQLITE3), tmp_path / "out")
+    d = read_dive(tmp_path / "out")
+    assert d.meta.beams == A50_BEAMS
+    assert "replaced" in summary.beam_source and "replaced" in d.meta.extra["source"]["beams"]
+    assert np.isnan(d.samples.ranges_m[:, 1]).all()  # -1 ("not decoded") is no range
+
+
+def _string(store: Any, text: str) -> Any:
+    return store.types["std_msgs/msg/String"](data=text)
+
+
+def test_json_in_a_ros2_bag_is_detected_and_other_strings_are_not(tmp_path: Path) -> None:
+    store = rm.typestore()
+    line = json.dumps(
+        {
+            "type": "velocity",
+            "vx": 0.1,
+            "vy": 0.0,
+            "vz": 0.0,
+            "fom": 0.01,
+            "altitude": 2.0,
+            "velocity_valid": True,
+            "status": 0,
+            "format": "json_v3",
+            "transducers": [
+                {
+                    "id": k,
+                    "velocity": 0.0,
+                    "distance": 2.0 + 0.1 * k,
+                    "rssi": -30,
+                    "nsd": -90,
+                    "beam_valid": True,
+                }
+                for k in range(4)
+            ],
+        }
+    )
+    msgs = []
+    for i in range(30):
+        t_ns = T0_NS + i * 200_000_000
+        msgs.append(("/chatter", "std_msgs/msg/String", t_ns, _string(store, "hello")))
+        msgs.append(("/dvl/json", "std_msgs/msg/String", t_ns, _string(store, line)))
+    bag = _write_ros2(tmp_path / "json", msgs, StoragePlugin.MCAP)
+    summary = import_rosbag(bag, tmp_path / "out", assume_heading_deg=90.0)
+    assert summary.dvl_topic == "/dvl/json"
+    d = read_dive(tmp_path / "out")
+    np.testing.assert_allclose(d.samples.ranges_m, np.tile([2.0, 2.1, 2.2, 2.3], (30, 1)))
+    # Heading 90 (east), forward 0.1 m/s: due east.
+    np.testing.assert_allclose(d.samples.east_m, 0.1 * d.samples.t_s, atol=1e-6)
+    np.testing.assert_allclose(d.samples.north_m, 0.0, atol=1e-9)
+    with pytest.raises(SeasplineError, match="not JSON"):
+        import_rosbag(bag, tmp_path / "out2", dvl_topic="/chatter", assume_heading_deg=0.0)
+
+
+def test_imu_attitude_is_preferred_over_the_pose_orientation(sim_dive: Dive, tmp_path: Path) -> None:
+    store = rm.typestore()
+    msgs = _messages(sim_dive, store, nav="odometry")
+    s = sim_dive.samples
+    for i in range(len(s)):
+        t_ns = T0_NS + round(s.t_s[i] * 1e9)
+        msgs.append(("/imu", rm.IMU, t_ns, rm.imu(store, t_ns, "imu", _rep103_quaternion(10.0, 1.0, 2.0))))
+    summary = import_rosbag(_write_ros2(tmp_path / "imu", msgs, StoragePlugin.SQLITE3), tmp_path / "out")
+    g = read_dive(tmp_path / "out").samples
+    assert summary.imu_topic == "/imu" and summary.heading_source.startswith("/imu")
+    np.testing.assert_allclose(g.heading_deg, 10.0, atol=1e-9)
+    np.testing.assert_allclose(g.east_m, s.east_m, atol=1e-9)  # the position is still the odometry's
+
+
+@pytest.mark.parametrize("bad", ["/dvl", "/dvl=abc", "=1.0", "/dvl=inf"])
+def test_bad_time_offset_option_is_exit_2(
+    bad: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["import", "rosbag", str(tmp_path), "--out", str(tmp_path / "o"), "--time-offset", bad]) == 2
+    assert "--time-offset" in capsys.readouterr().err
+
+
+def test_rosbag_options_are_refused_for_pd0(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert (
+        main(["import", "pd0", str(tmp_path / "x.pd0"), "--out", str(tmp_path / "o"), "--dvl-topic", "/d"])
+        == 2
+    )
+    assert "rosbag options" in capsys.readouterr().err
