@@ -448,3 +448,14 @@ def test_rosbag_options_are_refused_for_pd0(tmp_path: Path, capsys: pytest.Captu
         == 2
     )
     assert "rosbag options" in capsys.readouterr().err
+
+
+def test_bag_garbled_in_the_middle_is_a_rosbag_error(sim_dive: Dive, tmp_path: Path) -> None:
+    bag = BAG_KINDS["ros1"](tmp_path, sim_dive)
+    data = bytearray(bag.read_bytes())
+    start, length = len(data) // 3, len(data) // 5
+    data[start : start + length] = np.random.default_rng(7).integers(0, 256, length, dtype=np.uint8).tobytes()
+    bag.write_bytes(bytes(data))
+    with pytest.raises(RosbagError):
+        import_rosbag(bag, tmp_path / "out")
+    assert not (tmp_path / "out").exists()

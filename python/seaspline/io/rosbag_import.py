@@ -156,26 +156,14 @@ class RosbagImportSummary:
         return out
 
 
-#: What ``rosbags`` and the storage libraries under it raise on a damaged bag.
-def _read_errors() -> tuple[type[BaseException], ...]:
+def _reader_errors() -> tuple[type[BaseException], ...]:
+    """What ``rosbags`` and the storage libraries under it raise on a damaged bag (a truncated
+    one of any of the three formats raises ``AnyReaderError`` on opening; tests)."""
     from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Reader1Error
     from rosbags.rosbag2 import ReaderError as Reader2Error
-    from rosbags.serde import SerdeError
 
-    return (
-        AnyReaderError,
-        Reader1Error,
-        Reader2Error,
-        SerdeError,
-        sqlite3.Error,
-        struct.error,
-        EOFError,
-        ValueError,
-        IndexError,
-        KeyError,
-        AssertionError,
-    )
+    return (AnyReaderError, Reader1Error, Reader2Error, sqlite3.Error, struct.error, EOFError, OverflowError)
 
 
 @contextmanager
@@ -183,11 +171,22 @@ def _bag_errors(path: Path) -> Iterator[None]:
     """Turn a damaged bag's reader errors into one :class:`RosbagError` line."""
     try:
         yield
-    except SeasplineError:
-        raise
-    except _read_errors() as exc:
+    except _reader_errors() as exc:
         what = " ".join(str(a) for a in exc.args) or type(exc).__name__
         raise RosbagError(f"{path}: cannot read the bag (truncated or damaged?): {what}") from None
+
+
+def _deserialize(reader: Any, raw: bytes, conn: Any) -> Any:
+    """One message of ``conn``; a message that does not decode as its type is a
+    :class:`RosbagError` naming the topic (garbage bytes raise any of these)."""
+    from rosbags.serde import SerdeError
+
+    try:
+        return reader.deserialize(raw, conn.msgtype)
+    except (SerdeError, struct.error, ValueError, IndexError, KeyError) as exc:
+        raise RosbagError(
+            f"topic {conn.topic}: a message does not decode as {conn.msgtype} (damaged bag?): {exc}"
+        ) from None
 
 
 def _stamp_s(msg: Any) -> float:
@@ -235,7 +234,7 @@ def _read_dvl(reader: Any, conn: Any, offset_s: float) -> DvlPings:
     not_velocity = 0
     first = True
     for _, t_ns, raw in reader.messages(connections=[conn]):
-        msg = reader.deserialize(raw, msgtype)
+        msg = _deserialize(reader, raw, conn)
         if msgtype == rm.DVL_JSON:
             report = parse_report(msg.data)
             if not isinstance(report, VelocityReport):
@@ -286,7 +285,7 @@ def _read_dvl(reader: Any, conn: Any, offset_s: float) -> DvlPings:
 def _read_nav(reader: Any, conn: Any, offset_s: float) -> NavTrack:
     t, pos, quat = [], [], []
     for _, _, raw in reader.messages(connections=[conn]):
-        msg = reader.deserialize(raw, conn.msgtype)
+        msg = _deserialize(reader, raw, conn)
         t.append(_stamp_s(msg))
         if conn.msgtype == rm.IMU:
             o = msg.orientation
@@ -440,7 +439,7 @@ def import_rosbag(
 
 def _first_is_json(reader: Any, conn: Any) -> bool:
     for _, _, raw in reader.messages(connections=[conn]):
-        return _is_waterlinked_json(reader.deserialize(raw, conn.msgtype).data)
+        return _is_waterlinked_json(_deserialize(reader, raw, conn).data)
     return False
 
 
