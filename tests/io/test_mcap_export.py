@@ -194,7 +194,59 @@ def test_mesh_heights_are_the_map_surface_and_colour_follows_sigma(exported: Exp
     assert colours[used, 0].max() - colours[used, 0].min() > 0.5
 
 
-def test_layout_names_only_exported_topics(exported: Exported) -> None:
+@pytest.fixture(scope="module")
+def with_images(
+    exported: Exported, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Path, list[bytes], list[float]]:
+    """The result with three survey images (a survey controller folder's layout) exported."""
+    import shutil
+
+    import matplotlib.pyplot as plt
+
+    root = tmp_path_factory.mktemp("images")
+    result = root / "result"
+    shutil.copytree(exported.result, result)
+    (result / "images").mkdir()
+    t_s = [float(exported.dive.samples.t_s[k]) for k in (10, 50, 90)]
+    for k in range(3):
+        plt.imsave(
+            result / "images" / f"img_{k:04d}.png",
+            np.full((8, 8), 0.2 * (k + 1)),
+            cmap="gray",
+            vmin=0,
+            vmax=1,
+        )
+    (result / "images.csv").write_text("t_s,east_m\n" + "".join(f"{t!r},0.0\n" for t in t_s))
+    out = root / "with_images.mcap"
+    assert main(["export", "mcap", str(result), "--dive", str(exported.dive.path), "--out", str(out)]) == 0
+    pngs = [(result / "images" / f"img_{k:04d}.png").read_bytes() for k in range(3)]
+    return out, pngs, t_s
+
+
+def _image_messages(path: Path) -> tuple[set[str], list[tuple[int, Any]]]:
+    topics: set[str] = set()
+    got = []
+    protobuf = DecoderFactory()
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            topics.add(channel.topic)
+            if channel.topic == "/camera/image":
+                assert schema is not None and schema.name == "foxglove.CompressedImage"
+                decoder = protobuf.decoder_for(channel.message_encoding, schema)
+                assert decoder is not None
+                got.append((message.log_time, decoder(message.data)))
+    return topics, got
+
+
+def test_survey_images_become_compressed_images(with_images: tuple[Path, list[bytes], list[float]]) -> None:
+    path, pngs, t_s = with_images
+    _, got = _image_messages(path)
+    assert [t for t, _ in got] == [round(t * 1e9) for t in t_s]
+    assert [m.data for _, m in got] == pngs
+    assert all(m.format == "png" and m.frame_id == "camera" for _, m in got)
+
+
+def test_layout_names_only_exported_topics(with_images: tuple[Path, list[bytes], list[float]]) -> None:
     layout = json.loads(LAYOUT.read_text())
     text = json.dumps(layout["configById"])
     topics = set(re.findall(r'"(/[a-z_/]+)(?:\.[a-z_]+)?"', text)) - {
@@ -202,7 +254,9 @@ def test_layout_names_only_exported_topics(exported: Exported) -> None:
         "/clicked_point",
         "/initialpose",
     }
-    assert topics and topics <= set(exported.schemas), topics - set(exported.schemas)
+    exported_topics, _ = _image_messages(with_images[0])
+    assert {"/map", "/command", "/camera/image"} <= topics
+    assert topics <= exported_topics, topics - exported_topics
 
 
 def test_mesh_renders_to_png_from_the_file_alone(exported: Exported, tmp_path: Path) -> None:

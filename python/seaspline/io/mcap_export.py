@@ -7,6 +7,9 @@ and ``camera`` (x along the commanded camera axis, y left of it, z up, i.e. the 
 heading = command heading, pitch = -command tilt, roll 0). Times: the dive's ``t_s`` plus
 dive.json ``source.t0_unix_s`` (imported bags) or 0.
 
+Survey images (``images.csv`` and ``images/*.png`` in the result folder, as a ``seaspline
+survey`` controller folder has them) go to ``/camera/image`` as ``foxglove.CompressedImage``.
+
 The map is the result's final ``map.zarr`` (a result keeps no earlier snapshot), published
 once at the first sample's time as a triangle mesh coloured by its one-sigma height.
 """
@@ -48,6 +51,9 @@ FOXGLOVE_CHANNELS = {
     "/dvl/beams": "foxglove.SceneUpdate",
     "/command": "seaspline.Command (JSON)",
 }
+#: Written when the result folder has survey images (``images.csv`` + ``images/img_NNNN.png``,
+#: the layout of a ``seaspline survey`` controller folder).
+IMAGE_CHANNEL = "/camera/image"
 ROS2_CHANNELS = {
     "/ros/vehicle/pose": rm.POSE_STAMPED,
     "/ros/command/camera_axis": rm.VECTOR3_STAMPED,
@@ -133,6 +139,22 @@ def map_mesh(result: Path, east_m: F64, north_m: F64, margin_m: float = 5.0) -> 
     )
 
 
+def survey_images(result: Path) -> list[tuple[float, Path]]:
+    """(t_s, PNG path) of each survey image of ``result`` (``images.csv`` rows in order with
+    ``images/*.png`` sorted by name); empty when there are none."""
+    table = result / "images.csv"
+    if not table.exists():
+        return []
+    t_s = _read_csv(table).get("t_s")
+    files = sorted((result / "images").glob("*.png"))
+    if t_s is None or len(t_s) != len(files):
+        raise McapExportError(
+            f"{table}: {0 if t_s is None else len(t_s)} rows with t_s for {len(files)} images "
+            f"in {result / 'images'}"
+        )
+    return [(float(t), f) for t, f in zip(t_s, files, strict=True)]
+
+
 def _sigma_colour(sigma: F64) -> F64:
     """RGBA (n, 4): blue at the smallest sigma to red at the largest."""
     lo, hi = float(np.nanmin(sigma)), float(np.nanmax(sigma))
@@ -147,7 +169,12 @@ def export_mcap(
     ``dive``); atomically. Returns the message count per channel."""
     import foxglove
     from foxglove import messages as fm
-    from foxglove.channels import FrameTransformChannel, PoseInFrameChannel, SceneUpdateChannel
+    from foxglove.channels import (
+        CompressedImageChannel,
+        FrameTransformChannel,
+        PoseInFrameChannel,
+        SceneUpdateChannel,
+    )
 
     res = Path(result)
     d = _dive_of(res, Path(dive) if dive is not None else None)
@@ -158,6 +185,7 @@ def export_mcap(
             f"{res}/commands.csv has {len(cmd['t_s'])} rows for {len(s)} samples: not this dive's result"
         )
     ee, nn, zz, sig = map_mesh(res, s.east_m, s.north_m)
+    images = survey_images(res)
     t0_s = (
         float(d.meta.extra.get("source", {}).get("t0_unix_s", 0.0))
         if isinstance(d.meta.extra.get("source"), dict)
@@ -373,6 +401,20 @@ def export_mcap(
                 )
                 ros_ch["/ros/dvl"].log(bytes(store.serialize_cdr(dv, rm.DVL_MARINE)), log_time=ti)
                 count("/ros/dvl")
+            if images:
+                image_ch = CompressedImageChannel(IMAGE_CHANNEL, context=ctx)
+                for t_img_s, png in images:
+                    ti = round((t0_s + t_img_s) * 1e9)
+                    image_ch.log(
+                        fm.CompressedImage(
+                            timestamp=fm.Timestamp(sec=ti // 1_000_000_000, nsec=ti % 1_000_000_000),
+                            frame_id="camera",
+                            data=png.read_bytes(),
+                            format="png",
+                        ),
+                        log_time=ti,
+                    )
+                    count(IMAGE_CHANNEL)
         finally:
             writer.close()
     return McapSummary(out_path, counts)
