@@ -126,6 +126,9 @@ def _messages(
             )
         elif nav == "pose":
             out.append(("/nav/pose", rm.POSE_STAMPED, t_ns, rm.pose_stamped(store, t_ns, "map", pos, q)))
+        elif nav == "posecov":
+            msg = rm.pose_with_covariance_stamped(store, t_ns, "map", pos, q)
+            out.append(("/usbl/pose", rm.POSE_COV_STAMPED, t_ns, msg))
     return out
 
 
@@ -172,6 +175,9 @@ BAG_KINDS: dict[str, Callable[[Path, Dive], Path]] = {
         root / "bag_mcap", _messages(d, rm.typestore(), "pose"), StoragePlugin.MCAP
     ),
     "ros1": lambda root, d: _write_ros1(root / "dive.bag", _ros1_store_messages(d)),
+    "ros2-sqlite3-posecov": lambda root, d: _write_ros2(
+        root / "bag_posecov", _messages(d, rm.typestore(), "posecov"), StoragePlugin.SQLITE3
+    ),
 }
 
 
@@ -193,8 +199,10 @@ def test_simulated_dive_round_trips_through_a_bag(kind: str, sim_dive: Dive, tmp
     for b, want in zip(got.meta.beams, sim_dive.meta.beams, strict=True):
         assert b.azimuth_deg == pytest.approx(want.azimuth_deg, abs=1e-9)
         assert b.tilt_deg == pytest.approx(want.tilt_deg, abs=1e-9)
-    assert (
-        summary.storage == {"ros2-sqlite3": "ROS 2 sqlite3", "ros2-mcap": "ROS 2 MCAP", "ros1": "ROS 1"}[kind]
+    want_storage = {"ros2-mcap": "ROS 2 MCAP", "ros1": "ROS 1"}.get(kind, "ROS 2 sqlite3")
+    assert summary.storage == want_storage
+    assert summary.nav_topic == {"ros2-mcap": "/nav/pose", "ros2-sqlite3-posecov": "/usbl/pose"}.get(
+        kind, "/odometry/filtered"
     )
     assert summary.beams_valid == tuple(int(v) for v in np.isfinite(s.ranges_m).sum(axis=0))
 

@@ -94,6 +94,16 @@ def pose_stamped(store: Typestore, t_ns: int, frame_id: str, position_enu_m: Vec
     )
 
 
+def pose_with_covariance_stamped(
+    store: Typestore, t_ns: int, frame_id: str, position_enu_m: Vec, q_xyzw: Vec
+) -> Any:
+    """A ``geometry_msgs/msg/PoseWithCovarianceStamped`` (covariance zero)."""
+    pwc = _t(store, "geometry_msgs/msg/PoseWithCovariance")(
+        pose=pose(store, position_enu_m, q_xyzw), covariance=np.zeros(36)
+    )
+    return _t(store, POSE_COV_STAMPED)(header=header(store, t_ns, frame_id), pose=pwc)
+
+
 def odometry(
     store: Typestore,
     t_ns: int,
