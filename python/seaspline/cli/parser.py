@@ -21,7 +21,9 @@ examples:
   seaspline run dive1 --out result1                replay a dive causally
   seaspline report result1                         figures and report.html
   seaspline import pd0 LOG.PD0 --out dive2         import a Teledyne RDI PD0 log
+  seaspline import rosbag DIVE.bag --out dive3     import a ROS 1 / ROS 2 / MCAP bag (no ROS needed)
   seaspline export-map result1 --out map.tif       the map as a GeoTIFF (elevation, sigma)
+  seaspline export mcap result1 --out r1.mcap      the result for Foxglove / ros2 bag play
   seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
   seaspline sim-vehicle --site soquel-4            a simulated DVL + ArduSub on loopback
   seaspline live --dvl waterlinked:127.0.0.1       the map and the command on a vehicle
@@ -144,15 +146,60 @@ def build_parser() -> argparse.ArgumentParser:
         help="cell size in metres (default: the map's spacing / 4)",
     )
     p_exp.set_defaults(func=commands.export_map)
+    p_mcap = _sub(
+        sub,
+        "export",
+        "export a result and its dive as MCAP for Foxglove and `ros2 bag play` (map mesh, pose, "
+        "transforms, command arrows, DVL beams, plottable commands; ROS 2 PoseStamped, Vector3Stamped, "
+        "marine_acoustic_msgs/Dvl; docs/ros.md)",
+        "seaspline export mcap result1 --out dive1.mcap   (open in Foxglove with docs/foxglove-layout.json)",
+    )
+    p_mcap.add_argument("format", choices=["mcap"], help="file format")
+    p_mcap.add_argument("result", help="result folder of `seaspline run` (with map.zarr)")
+    p_mcap.add_argument("--dive", metavar="DIVE", help="the dive folder (default: the one run.json names)")
+    p_mcap.add_argument("--out", required=True, metavar="FILE", help="MCAP file to write (.mcap)")
+    p_mcap.set_defaults(func=commands.export)
     p_imp = _sub(
         sub,
         "import",
-        "import a vendor log as a dive folder (format: pd0 = Teledyne RDI PD0)",
-        "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1",
+        "import a vendor log or a ROS bag as a dive folder (format: pd0 = Teledyne RDI PD0; rosbag = "
+        "ROS 1 .bag, ROS 2 sqlite3 or MCAP bag, read without ROS)",
+        "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1\n"
+        "  seaspline import rosbag ../shared/data/waterlinked/dvl.bag --out a50 --assume-heading-deg 0\n"
+        "  seaspline import rosbag dive.mcap --out dive3 --dvl-topic /dvl/velocity_report "
+        "--nav-topic /odometry/filtered --time-offset /dvl/velocity_report=-0.05",
     )
-    p_imp.add_argument("format", choices=["pd0"], help="log format")
-    p_imp.add_argument("file", help="the log file")
+    p_imp.add_argument("format", choices=["pd0", "rosbag"], help="log format")
+    p_imp.add_argument("file", help="the log file (rosbag: a .bag, a ROS 2 bag folder, a .db3 or .mcap)")
     p_imp.add_argument("--out", required=True, metavar="DIVE", help="dive folder to write")
+    ros = p_imp.add_argument_group('rosbag options (docs/formats.md "ROS bags")')
+    ros.add_argument(
+        "--dvl-topic",
+        help="DVL topic (default: by type, marine_acoustic_msgs/Dvl, else waterlinked_a50_ros_driver/DVL, "
+        "else Water Linked JSON in std_msgs/String; of several of one type, the one with most messages)",
+    )
+    ros.add_argument(
+        "--nav-topic",
+        help="position and orientation topic (default: by type, nav_msgs/Odometry, else "
+        "PoseWithCovarianceStamped, else PoseStamped; the one with most messages)",
+    )
+    ros.add_argument(
+        "--imu-topic",
+        help="attitude topic, sensor_msgs/Imu (default: the one with most messages); preferred over the "
+        "navigation topic's orientation",
+    )
+    ros.add_argument(
+        "--time-offset",
+        action="append",
+        metavar="TOPIC=SECONDS",
+        help="add SECONDS to the times of TOPIC (repeatable), to align clocks",
+    )
+    ros.add_argument(
+        "--assume-heading-deg",
+        type=float,
+        help="compass heading to use (pitch and roll 0) when the bag has no orientation; without it "
+        "such a bag is refused",
+    )
     p_imp.set_defaults(func=commands.import_log)
     p_srv = _sub(
         sub,

@@ -22,8 +22,9 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from seaspline.io.dead_reckoning import GAP_MEDIAN_FACTOR, GAP_MIN_S
 from seaspline.io.dive import Beam
-from seaspline.io.pd0 import GAP_MEDIAN_FACTOR, GAP_MIN_S, janus_beams, vertical_altitude_m
+from seaspline.io.pd0 import janus_beams, vertical_altitude_m
 from seaspline.live.dvl_reader import WaterLinkedReader
 from seaspline.live.pd0_reader import ByteSource, Pd0Ensemble, Pd0Reader
 from seaspline.live.waterlinked import A50_BEAMS, DeadReckoningReport, VelocityReport
