@@ -288,8 +288,8 @@ def live(
 
     import numpy as np
 
-    from seaspline.live.loop import CommandMode, LiveConfig, LiveLoop, NavSource
-    from seaspline.live.sources import parse_dvl_source
+    from seaspline.live.loop import CommandMode, LiveConfig, LiveLoop
+    from seaspline.live.sources import parse_dvl_source, parse_nav_source
     from seaspline.replay.config import RunConfig
 
     if not cp_per_km > 0:
@@ -299,11 +299,13 @@ def live(
     if not file_speed > 0:
         raise SettingsError(f"--file-speed must be positive, got {file_speed}")
     stop = threading.Event()
+    nav_input = parse_nav_source(nav)
     cfg = LiveConfig(
         dvl=parse_dvl_source(dvl),
+        usbl=nav_input if nav_input.kind == "usbl" else None,
         mavlink=mavlink,
         command=cast(CommandMode, command_mode),
-        nav=cast(NavSource, nav),
+        nav=nav_input.kind,
         record=Path(record) if record else None,
         run=RunConfig(init="dem" if dem else "online", cp_per_km=cp_per_km),
         duration_s=duration_s,

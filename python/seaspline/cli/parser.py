@@ -271,9 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_live.add_argument(
         "--nav",
-        choices=("mavlink", "dvl"),
         default="mavlink",
-        help="position and attitude from the vehicle's MAVLink (default) or the DVL's own dead reckoning",
+        help="position from the vehicle's MAVLink (default), the DVL's own dead reckoning (dvl), or "
+        "USBL NMEA GGA fixes fused with the DVL velocity: usbl:udp:[HOST:]PORT or usbl:tcp:HOST:PORT",
     )
     p_live.add_argument(
         "--mavlink",

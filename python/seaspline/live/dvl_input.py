@@ -41,6 +41,11 @@ class DvlPing(NamedTuple):
     t_sensor_s: float
     ranges_m: tuple[float, ...]
     altitude_m: float
+    #: The DVL's velocity over the bottom in its own frame (forward, starboard, down), m/s,
+    #: when it has one (Water Linked, bottom lock) ...
+    velocity_body_m_s: tuple[float, float, float] | None = None
+    #: ... or already east/north, m/s (RDI, from bottom track).
+    velocity_en_m_s: tuple[float, float] | None = None
 
     @property
     def valid_beams(self) -> int:
@@ -94,6 +99,7 @@ class WaterLinkedInput:
                     tov * 1e-6 if tov is not None else NAN,
                     tuple(float(x) for x in r.ranges_m),
                     r.altitude_m,
+                    (r.vx_m_s, r.vy_m_s, r.vz_m_s) if r.velocity_valid else None,
                 )
             elif isinstance(r, DeadReckoningReport):
                 yield DvlPose(
@@ -170,8 +176,13 @@ class Pd0Input:
             altitude = vertical_altitude_m(
                 bt, np.array([e.heading_deg]), np.array([e.pitch_deg]), np.array([e.roll_deg])
             )
+            v_en = e.velocity_en_m_s
             yield DvlPing(
-                e.t_receive_s, e.t_sensor_s, tuple(float(r) / cos_tilt for r in bt[0]), float(altitude[0])
+                e.t_receive_s,
+                e.t_sensor_s,
+                tuple(float(r) / cos_tilt for r in bt[0]),
+                float(altitude[0]),
+                velocity_en_m_s=v_en if all(map(math.isfinite, v_en)) else None,
             )
 
     def close(self) -> None:

@@ -28,11 +28,11 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from seaspline.frames import beam_directions_world, beam_vectors_body
+from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
@@ -40,16 +40,20 @@ from seaspline.live.mavlink_out import MavlinkCommander
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
-from seaspline.live.sources import DvlSource, LiveConfigError
+from seaspline.live.sources import DvlSource, LiveConfigError, NavInput
+from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import Box, square_box
 from seaspline.replay.pipeline import dem_estimator_for
 from seaspline.replay.step import PingInput, ReplayStep
+from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
 log = logging.getLogger(__name__)
 CommandMode = Literal["off", "heading", "heading+tilt"]
-NavSource = Literal["mavlink", "dvl"]
+NavSource = Literal["mavlink", "dvl", "usbl"]
+#: With ``--nav usbl``: the navigation is stale this long after the last fix, s.
+USBL_HOLD_S = 10.0
 
 
 @dataclass
@@ -60,6 +64,10 @@ class LiveConfig:
     mavlink: str = "udpin:0.0.0.0:14550"
     command: CommandMode = "off"
     nav: NavSource = "mavlink"
+    #: ``nav="usbl"``: where the NMEA GGA fixes come from.
+    usbl: NavInput | None = None
+    #: ``nav="usbl"``: the fusion's settings (fix rate, sigma, time constant, gate).
+    usbl_fusion: NavConfig = field(default_factory=NavConfig)
     record: Path | None = None
     run: RunConfig = field(default_factory=lambda: RunConfig(init="online"))
     safety: SafetySettings = field(default_factory=SafetySettings)
@@ -133,9 +141,25 @@ class LiveLoop:
                 f"--bias {cfg.run.bias_estimator}: live runs estimate the bias in the filter"
             )
         self.dem: Dem | None = read_dem(cfg.dem) if cfg.dem is not None else None
-        if cfg.nav not in ("mavlink", "dvl"):
-            raise LiveConfigError(f"--nav {cfg.nav!r}: expected mavlink or dvl")
+        if cfg.nav not in ("mavlink", "dvl", "usbl"):
+            raise LiveConfigError(f"--nav {cfg.nav!r}: expected mavlink, dvl or usbl:...")
+        if (cfg.nav == "usbl") != (cfg.usbl is not None):
+            raise LiveConfigError("--nav usbl needs its source (usbl:udp:[HOST:]PORT or usbl:tcp:HOST:PORT)")
         self._offset_en = self._fixed_dem_offset()
+        self.usbl: UsblReader | None = None
+        self._fusion: ComplementaryFilter | None = None
+        self._usbl_crs: str | None = None
+        self._to_crs: Any = None
+        self._last_fix_t = math.nan
+        self._dr_t = math.nan
+        self._velocity_en = np.zeros(2)
+        if cfg.usbl is not None:
+            if self.dem is not None and self.dem.crs is None:
+                raise LiveConfigError(
+                    f"--nav usbl places the vehicle on the earth: the DEM {cfg.dem} needs a CRS"
+                )
+            self._usbl_crs = self.dem.crs if self.dem is not None else None
+            self.usbl = UsblReader(cfg.usbl.transport, cfg.usbl.host, cfg.usbl.port)
         self.vehicle = VehicleState(enable_button=cfg.enable_button)
         self.lock = threading.Lock()
         self.link = MavlinkCommander(cfg.mavlink)
@@ -154,6 +178,8 @@ class LiveLoop:
         """The local frame's origin in the DEM's coordinates, when known before the dive
         (None: from the EKF origin, at the first ping)."""
         origin = self.cfg.dem_origin
+        if self.cfg.nav == "usbl":
+            return (0.0, 0.0)  # the fixes are projected into the DEM's CRS directly
         if self.dem is None or origin == "local" or (origin == "auto" and self.dem.crs is None):
             return (0.0, 0.0)
         if origin == "auto":
@@ -230,8 +256,46 @@ class LiveLoop:
                 return (math.nan,) * 6, math.nan
             return (p.east_m, p.north_m, p.up_m, p.heading_deg, p.pitch_deg, p.roll_deg), p.t_receive_s
         v = self.vehicle
+        if self.cfg.nav == "usbl":
+            if self._fusion is None:
+                return (math.nan,) * 6, math.nan
+            east, north = (float(x) for x in self._fusion.x)
+            up = v.up_m if math.isfinite(v.position_t_s) else -v.depth_m
+            fresh = time.monotonic() - self._last_fix_t < USBL_HOLD_S
+            nav_t = v.attitude_t_s if fresh else self._last_fix_t
+            return (east, north, up, v.heading_deg, v.pitch_deg, v.roll_deg), nav_t
         pose = (v.east_m, v.north_m, v.up_m, v.heading_deg, v.pitch_deg, v.roll_deg)
         return pose, min(v.attitude_t_s, v.position_t_s)
+
+    def _usbl_step(self, ping: DvlPing) -> None:
+        """Dead-reckon to this ping with the DVL's velocity, then take the fixes that arrived."""
+        assert self.usbl is not None
+        v = self.vehicle
+        if ping.velocity_en_m_s is not None:
+            self._velocity_en = np.asarray(ping.velocity_en_m_s, dtype=float)
+        elif ping.velocity_body_m_s is not None and math.isfinite(v.heading_deg):
+            rot = body_to_world(np.array([v.heading_deg]), np.array([v.pitch_deg]), np.array([v.roll_deg]))[0]
+            self._velocity_en = (rot @ np.asarray(ping.velocity_body_m_s, dtype=float))[:2]
+        # (without a velocity the last one is held, as the importers' dead reckoning does)
+        # On the DVL's own clock when it has one (a sped-up simulation, a late packet).
+        t = ping.t_sensor_s if math.isfinite(ping.t_sensor_s) else ping.t_receive_s
+        if self._fusion is not None and math.isfinite(self._dr_t):
+            self._fusion.advance(self._velocity_en, max(0.0, t - self._dr_t))
+        self._dr_t = t
+        for fix in self.usbl.take():
+            if self._to_crs is None:
+                from pyproj import Transformer
+
+                from seaspline.io.dem import utm_crs_for
+
+                self._usbl_crs = self._usbl_crs or utm_crs_for(fix.longitude_deg, fix.latitude_deg)
+                self._to_crs = Transformer.from_crs("EPSG:4326", self._usbl_crs, always_xy=True)
+            en = np.array(self._to_crs.transform(fix.longitude_deg, fix.latitude_deg), dtype=float)
+            if self._fusion is None:
+                self._fusion = ComplementaryFilter(self.cfg.usbl_fusion, en)
+            else:
+                self._fusion.fix(en)
+            self._last_fix_t = fix.t_receive_s
 
     def run(self, stop: threading.Event | None = None) -> LiveSummary:
         """Run the loop; returns what it did."""
@@ -276,6 +340,9 @@ class LiveLoop:
                 self.status.last_ping_s, self.status.valid_beams = now, ping.valid_beams
                 if ping.valid_beams >= cfg.safety.min_beams:
                     good_beams_t = now
+                if self.usbl is not None:
+                    with self.lock:
+                        self._usbl_step(ping)
                 beams = self.dvl.beams
                 if beams is None:
                     continue
@@ -321,8 +388,13 @@ class LiveLoop:
                 last_t_s = t_s
                 east, north, up, heading, pitch, roll = pose
                 if self.recorder is None and cfg.record is not None:
-                    crs = self.dem.crs if self.dem is not None and self._offset_en != (0.0, 0.0) else None
-                    self.recorder = DiveRecorder(cfg.record, beams, crs=crs)
+                    if self.usbl is not None:
+                        self.recorder = DiveRecorder(
+                            cfg.record, beams, crs=self._usbl_crs, navigation="absolute"
+                        )
+                    else:
+                        crs = self.dem.crs if self.dem is not None and self._offset_en != (0.0, 0.0) else None
+                        self.recorder = DiveRecorder(cfg.record, beams, crs=crs)
                 if self.recorder is not None:
                     if not self.recorder.ping(
                         t_s,
@@ -407,6 +479,8 @@ class LiveLoop:
             self._stop.set()
             receiver.join(timeout=1.0)
             self.dvl.close()
+            if self.usbl is not None:
+                self.usbl.close()
             self.link.close()
             if self.recorder is not None:
                 self.recorder.close()

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import IO, Any, TextIO
 
-from seaspline.io.dive import POSE_COLUMNS, SEGMENT_COLUMN, Beam, DiveMeta, Noise, write_meta
+from seaspline.io.dive import POSE_COLUMNS, SEGMENT_COLUMN, Beam, DiveMeta, Navigation, Noise, write_meta
 
 EXTRA_COLUMNS = ("altitude_m", "t_receive_s", "t_sensor_s")
 
@@ -44,6 +44,8 @@ class DiveRecorder:
         Nominal ping rate for dive.json.
     crs : str, optional
         The positions' CRS (when the live loop places them in a DEM's CRS).
+    navigation : str
+        dive.json's ``navigation``: "absolute" for positions tied to the earth (USBL).
     """
 
     def __init__(
@@ -52,6 +54,7 @@ class DiveRecorder:
         beams: tuple[Beam, ...],
         rate_hz: float | None = None,
         crs: str | None = None,
+        navigation: Navigation = "dead_reckoned",
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -76,7 +79,7 @@ class DiveRecorder:
                 rate_hz=rate_hz,
                 crs=crs,
                 noise=Noise(),
-                navigation="dead_reckoned",
+                navigation=navigation,
             )
             write_meta(self.folder / "dive.json", meta)
         self._samples: TextIO = open(samples, "a", newline="", encoding="utf-8")  # noqa: SIM115

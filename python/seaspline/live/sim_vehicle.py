@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline._core import HeightGrid
-from seaspline.frames import beam_directions_world, beam_vectors_body, wrap_deg
+from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, wrap_deg
 from seaspline.io.dive import read_dive
 from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
 from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES
@@ -91,8 +91,14 @@ class Received:
     status: list[str] = field(default_factory=list)
 
 
-def velocity_line(t_s: float, ranges_m: list[float], altitude_m: float) -> bytes:
-    """A ``json_v3`` velocity report with these slant ranges (NaN: no echo)."""
+def velocity_line(
+    t_s: float,
+    ranges_m: list[float],
+    altitude_m: float,
+    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> bytes:
+    """A ``json_v3`` velocity report with these slant ranges (NaN: no echo) and velocity over
+    the bottom in the DVL frame (X forward, Y right, Z down; valid with bottom lock)."""
     transducers = [
         {
             "id": i,
@@ -107,9 +113,9 @@ def velocity_line(t_s: float, ranges_m: list[float], altitude_m: float) -> bytes
     us = round((EPOCH_S + t_s) * 1e6)
     obj: dict[str, Any] = {
         "time": 200.0,
-        "vx": 0.0,
-        "vy": 0.0,
-        "vz": 0.0,
+        "vx": velocity_m_s[0],
+        "vy": velocity_m_s[1],
+        "vz": velocity_m_s[2],
         "fom": 0.002,
         "covariance": [[1e-6, 0.0, 0.0], [0.0, 1e-6, 0.0], [0.0, 0.0, 1e-6]],
         "altitude": altitude_m if math.isfinite(altitude_m) else -1.0,
@@ -197,6 +203,7 @@ class SimVehicle:
         self._t_sim = 0.0
         self._wall0 = math.nan
         self._last_beat = -math.inf
+        self._prev: tuple[float, np.ndarray] | None = None  # (t, position) of the last step
 
     # -- the DVL's TCP side -------------------------------------------------------------
     def _accept(self) -> None:
@@ -385,8 +392,17 @@ class SimVehicle:
         if t_s >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
             self.paused_wall_s = time.monotonic()
             self.dvl_paused.set()
+        # The DVL's velocity over the bottom: the step's displacement in the DVL (body) frame.
+        pos = np.array(position_enu_m, dtype=float)
+        velocity = (0.0, 0.0, 0.0)
+        if self._prev is not None and t_s > self._prev[0]:
+            v_world = (pos - self._prev[1]) / (t_s - self._prev[0])
+            rot = body_to_world(np.array([heading]), np.array([pitch]), np.array([roll]))[0]
+            vx, vy, vz = (float(x) for x in rot.T @ v_world)
+            velocity = (vx, vy, vz)
+        self._prev = (t_s, pos)
         if not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
-            self._send(velocity_line(t_s, ranges_m, altitude_m))
+            self._send(velocity_line(t_s, ranges_m, altitude_m, velocity))
 
     # -- the two ways to fly --------------------------------------------------------------
     def run(self, wait_for_client_s: float = 10.0) -> Received:

@@ -3,7 +3,10 @@ say what was expected:
 
 - ``waterlinked:HOST[:PORT]`` (default port 16171);
 - ``pd0:tcp:HOST:PORT``, ``pd0:serial:DEVICE:BAUD``, ``pd0:file:PATH`` (a file replayed at
-  its own pace).
+  its own pace);
+
+and the navigation (``--nav``): ``mavlink``, ``dvl``, or ``usbl:udp:[HOST:]PORT`` (listen)
+/ ``usbl:tcp:HOST:PORT`` (connect) for NMEA GGA.
 """
 
 from __future__ import annotations
@@ -35,9 +38,9 @@ def _port(text: str, spec: str) -> int:
     try:
         port = int(text)
     except ValueError:
-        raise LiveConfigError(f"--dvl {spec!r}: port {text!r} is not a number") from None
+        raise LiveConfigError(f"{spec!r}: port {text!r} is not a number") from None
     if not 0 < port < 65536:
-        raise LiveConfigError(f"--dvl {spec!r}: port {port} is not in 1-65535")
+        raise LiveConfigError(f"{spec!r}: port {port} is not in 1-65535")
     return port
 
 
@@ -69,3 +72,28 @@ def parse_dvl_source(spec: str) -> DvlSource:
                 raise LiveConfigError(f"--dvl {spec!r}: expected pd0:file:PATH")
             return DvlSource("pd0-file", path=where)
     raise LiveConfigError(f"--dvl {spec!r}: expected {usage}")
+
+
+class NavInput(NamedTuple):
+    """Where position comes from: ``mavlink``, ``dvl`` or ``usbl`` (with its transport)."""
+
+    kind: Literal["mavlink", "dvl", "usbl"]
+    transport: str = ""
+    host: str = ""
+    port: int = 0
+
+
+def parse_nav_source(spec: str) -> NavInput:
+    """``--nav`` as a :class:`NavInput`; :class:`LiveConfigError` names what is wrong."""
+    usage = "mavlink, dvl, usbl:udp:[HOST:]PORT or usbl:tcp:HOST:PORT"
+    if spec in ("mavlink", "dvl"):
+        return NavInput(spec)  # type: ignore[arg-type]
+    kind, _, rest = spec.partition(":")
+    if kind == "usbl":
+        transport, _, where = rest.partition(":")
+        host, _, port = where.rpartition(":")
+        if transport == "udp" and port:
+            return NavInput("usbl", "udp", host or "0.0.0.0", _port(port, spec))
+        if transport == "tcp" and host and port:
+            return NavInput("usbl", "tcp", host, _port(port, spec))
+    raise LiveConfigError(f"--nav {spec!r}: expected {usage}")

@@ -40,24 +40,47 @@ def usbl_fixes(t_s: F64, true_en: F64, cfg: NavConfig, rng: np.random.Generator)
     return t_fix, en
 
 
+class ComplementaryFilter:
+    """The causal east/north fusion of :func:`complementary_filter`, one step at a time (the
+    live loop's ``--nav usbl``): :meth:`advance` integrates a velocity, :meth:`fix` pulls
+    toward a fix within the gate with gain min(1, fix period / time constant)."""
+
+    def __init__(self, cfg: NavConfig, start_en: F64) -> None:
+        self.x = np.asarray(start_en, dtype=float).copy()
+        self.gain = min(1.0, (1.0 / cfg.usbl_rate_hz) / cfg.time_constant_s)
+        self.gate_m = cfg.gate_sigmas * cfg.usbl_sigma_m * np.sqrt(2.0)
+        self.accepted = 0
+        self.rejected = 0
+
+    def advance(self, velocity_en_m_s: F64, dt_s: float) -> F64:
+        """Move by ``velocity_en_m_s`` (2,) for ``dt_s`` s; the new estimate (2,), m."""
+        self.x = self.x + np.asarray(velocity_en_m_s) * dt_s
+        return self.x
+
+    def fix(self, fix_en_m: F64) -> bool:
+        """Take a fix (2,), m; False (and counted) when it is outside the gate."""
+        innovation = np.asarray(fix_en_m) - self.x
+        if np.hypot(*innovation) <= self.gate_m:
+            self.x = self.x + self.gain * innovation
+            self.accepted += 1
+            return True
+        self.rejected += 1
+        return False
+
+
 def complementary_filter(
     t_s: F64, velocity_en: F64, t_fix: F64, fixes_en: F64, cfg: NavConfig, start_en: F64
 ) -> F64:
-    """Fused east/north (n, 2): integrate velocity, pull toward each accepted fix with gain
-    dt_fix / tau (a first-order complementary filter)."""
+    """Fused east/north (n, 2): integrate velocity (trapezoidal between samples), pull toward
+    each accepted fix with gain dt_fix / tau (a first-order complementary filter)."""
     out = np.empty((len(t_s), 2))
-    x = np.asarray(start_en, dtype=float).copy()
+    f = ComplementaryFilter(cfg, start_en)
     k_fix = 0
-    gain = min(1.0, (1.0 / cfg.usbl_rate_hz) / cfg.time_constant_s)
-    gate = cfg.gate_sigmas * cfg.usbl_sigma_m * np.sqrt(2.0)
-    out[0] = x
+    out[0] = f.x
     for i in range(1, len(t_s)):
-        dt = t_s[i] - t_s[i - 1]
-        x = x + 0.5 * (velocity_en[i - 1] + velocity_en[i]) * dt
+        f.advance(0.5 * (velocity_en[i - 1] + velocity_en[i]), t_s[i] - t_s[i - 1])
         while k_fix < len(t_fix) and t_fix[k_fix] <= t_s[i]:
-            innovation = fixes_en[k_fix] - x
-            if np.hypot(*innovation) <= gate:
-                x = x + gain * innovation
+            f.fix(fixes_en[k_fix])
             k_fix += 1
-        out[i] = x
+        out[i] = f.x
     return out
