@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -90,3 +91,59 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
         if a.valid:
             assert abs(math.remainder(a.heading_deg - b.heading_deg, 360.0)) < 1e-9
             np.testing.assert_allclose(a.normal, b.normal, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_sim_vehicle_over_a_projected_dem_places_the_live_map_by_the_ekf_origin(tmp_path: Path) -> None:
+    from seaspline.io.dem import write_dem
+    from seaspline.sim.terrain import synthetic_bathymetry
+
+    # A 160 m square of synthetic bathymetry in UTM zone 10 (Monterey Bay), 2 m cells.
+    e0, n0 = 590_000.0, 4_090_000.0
+    dem = synthetic_bathymetry(
+        (e0, n0, e0 + 160.0, n0 + 160.0),
+        np.random.default_rng(4),
+        2.0,
+        regional_slope=(-0.15, 0.1),
+        crs="EPSG:32610",
+    )
+    write_dem(dem, tmp_path / "bathy.tif")
+    udp = free_udp_port()
+    sim = SimVehicle(speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
+    out = tmp_path / "simv"
+    stop = threading.Event()
+    got: dict[str, Any] = {}
+    cfg = SurveyConfig(seed=2, duration_s=120.0)
+
+    def fly() -> None:
+        try:
+            got["result"] = sim.run_survey("soquel-4", cfg, None, out, terrain_file=tmp_path / "bathy.tif")
+        finally:
+            stop.set()
+
+    th = threading.Thread(target=fly)
+    th.start()
+    # The sim writes its a-priori DEM (in the DEM's CRS) before it waits for the DVL client.
+    while not (out / "dem.tif").exists():
+        time.sleep(0.05)
+    live = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
+            mavlink=f"udpin:127.0.0.1:{udp}",
+            command="heading",
+            record=tmp_path / "rec",
+            run=RunConfig(init="dem", cp_per_km=100.0),
+            dem=out / "dem.tif",
+        )
+    )
+    summary = live.run(stop)
+    th.join(timeout=60.0)
+    rec = read_dive(tmp_path / "rec")
+    assert rec.meta.crs == "EPSG:32610"
+    # The recorded positions are the simulated vehicle's, in the DEM's CRS (the EKF origin,
+    # GPS_GLOBAL_ORIGIN at the DEM's centre, projected back into it).
+    s = got["result"]["series"]
+    assert summary.recorded > 0.8 * len(s["t_s"])
+    assert e0 < rec.samples.east_m.min() and rec.samples.east_m.max() < e0 + 160.0
+    assert n0 < rec.samples.north_m.min() and rec.samples.north_m.max() < n0 + 160.0
+    assert summary.commands_sent > 0

@@ -183,6 +183,7 @@ def import_log(
 
 def survey(
     site: str,
+    terrain: str | None,
     controller: str,
     out: str,
     seed: int,
@@ -213,8 +214,10 @@ def survey(
         raise SettingsError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {dvl_tau_s}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
     cfg = SurveyConfig(seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains)
-    done = survey_site(s.name, controllers, Path(out), cfg, CameraConfig(), progress=stage_progress)
-    table = Table(title=f"closed-loop survey: {s.name}, {duration_s:g} s")
+    done = survey_site(
+        s.name, controllers, Path(out), cfg, CameraConfig(), progress=stage_progress, terrain_file=terrain
+    )
+    table = Table(title=f"closed-loop survey: {terrain or s.name}, {duration_s:g} s")
     table.add_column("metric")
     for c in controllers:
         table.add_column(c, justify="right")
@@ -341,6 +344,7 @@ def live(
 
 def sim_vehicle(
     site: str,
+    terrain: str | None,
     seed: int,
     duration_s: float,
     speed: float,
@@ -364,11 +368,16 @@ def sim_vehicle(
         got = sim.run(wait_for_client_s=60.0)
     else:
         print(
-            f"sim-vehicle: {site}, {duration_s:g} s at {speed:g}x; {where}; the site's DEM for "
+            f"sim-vehicle: {terrain or site}, {duration_s:g} s at {speed:g}x; {where}; the site's DEM for "
             f"`live --dem`: {Path(out) / 'dem.tif'}; waiting for a DVL client (60 s)"
         )
         result = sim.run_survey(
-            site, SurveyConfig(seed=seed, duration_s=duration_s), CameraConfig(), out, wait_for_client_s=60.0
+            site,
+            SurveyConfig(seed=seed, duration_s=duration_s),
+            CameraConfig(),
+            out,
+            wait_for_client_s=60.0,
+            terrain_file=terrain,
         )
         got = sim.received
         m = result["metrics"]

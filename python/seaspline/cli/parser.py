@@ -204,10 +204,16 @@ def build_parser() -> argparse.ArgumentParser:
     p_srv = _sub(
         sub,
         "survey",
-        "closed-loop survey: heading loop, camera and image capture on a built-in site",
-        "seaspline survey --site soquel-4 --controller all --out survey1 --duration-s 600",
+        "closed-loop survey: heading loop, camera and image capture on a built-in site or any DEM",
+        "seaspline survey --site soquel-4 --controller all --out survey1 --duration-s 600\n"
+        "  seaspline survey --terrain my_bathymetry.tif --controller spline --out survey2",
     )
     p_srv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_srv.add_argument(
+        "--terrain",
+        metavar="FILE",
+        help="any GDAL-readable DEM as the truth terrain instead of the site (route across its middle)",
+    )
     p_srv.add_argument(
         "--controller",
         choices=["spline", "dvl", "dvl-world", "pilot", "all"],
@@ -327,6 +333,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--dem simv1/dem.tif --record dive1)",
     )
     p_simv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_simv.add_argument(
+        "--terrain",
+        metavar="FILE",
+        help="any GDAL-readable DEM as the truth terrain instead of the site (with a CRS, the vehicle "
+        "reports GPS_GLOBAL_ORIGIN at the DEM's centre)",
+    )
     p_simv.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
     p_simv.add_argument(
         "--duration-s", type=float, default=600.0, help="dive length, simulated s (default 600)"

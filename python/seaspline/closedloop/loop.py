@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
@@ -301,6 +302,25 @@ def site_survey_setup(site_name: str, seed: int) -> tuple[Terrain, SplineSurface
     return terrain, prior, list(site.waypoints)
 
 
+def terrain_survey_setup(
+    terrain_file: str | os.PathLike[str], seed: int, cp_per_km: float = 50.0, grid_spacing_m: float = 0.25
+) -> tuple[Terrain, SplineSurface, list[tuple[float, float]], float, str | None]:
+    """A survey over any DEM (``--terrain``): the truth terrain (the DEM refined to
+    ``grid_spacing_m`` with local relief, as ``seaspline simulate --terrain``), the spline
+    controller's prior at ``cp_per_km``, the route (:func:`seaspline.sim.dive.dem_route`), the
+    a-priori DEM's resolution (m) and the DEM's CRS."""
+    from seaspline.io.dem import read_dem
+    from seaspline.sim.dive import dem_resolution_for, dem_route
+    from seaspline.sim.prior import apriori_surface
+    from seaspline.sim.terrain import terrain_from_dem
+
+    dem = read_dem(terrain_file)
+    terrain = terrain_from_dem(dem, grid_spacing_m, np.random.default_rng(seed))
+    dem_res = dem_resolution_for(terrain)
+    prior = apriori_surface(terrain, dem_res, cp_per_km)
+    return terrain, prior, dem_route(terrain), dem_res, dem.crs
+
+
 def survey_site(
     site_name: str,
     controllers: Sequence[Controller],
@@ -308,9 +328,10 @@ def survey_site(
     cfg: SurveyConfig | None = None,
     camera: CameraConfig | None = None,
     progress: Callable[[str], AbstractContextManager[Callable[[str, float], None]]] | None = None,
+    terrain_file: str | Path | None = None,
 ) -> SiteSurvey:
-    """Fly each controller over a built-in site and write ``out/<controller>/`` and the
-    comparison page ``out/survey.html`` (:mod:`seaspline.closedloop.outputs`).
+    """Fly each controller over a built-in site (or the DEM ``terrain_file``) and write
+    ``out/<controller>/`` and the comparison page ``out/survey.html`` (:mod:`seaspline.closedloop.outputs`).
 
     The truth terrain is the site's procedural terrain for ``cfg.seed`` (0.25 m grid) and the
     spline controller's prior is :func:`seaspline.sim.prior.apriori_surface`. ``progress(title)``
@@ -319,7 +340,10 @@ def survey_site(
     from seaspline.closedloop.outputs import write_comparison, write_controller
 
     base = cfg or SurveyConfig()
-    terrain, prior, waypoints = site_survey_setup(site_name, base.seed)
+    if terrain_file is not None:
+        terrain, prior, waypoints, _, _ = terrain_survey_setup(terrain_file, base.seed)
+    else:
+        terrain, prior, waypoints = site_survey_setup(site_name, base.seed)
     metrics: dict[str, dict[str, Any]] = {}
     for c in controllers:
         run_cfg = dataclasses.replace(base, controller=c)

@@ -204,6 +204,10 @@ class SimVehicle:
         self._wall0 = math.nan
         self._last_beat = -math.inf
         self._prev: tuple[float, np.ndarray] | None = None  # (t, position) of the last step
+        #: The local frame's origin in the terrain's CRS (east, north m) and as WGS 84
+        #: (latitude, longitude deg), when the terrain has a CRS.
+        self.origin_en = (0.0, 0.0)
+        self.origin_ll: tuple[float, float] | None = None
 
     # -- the DVL's TCP side -------------------------------------------------------------
     def _accept(self) -> None:
@@ -293,6 +297,14 @@ class SimVehicle:
         elif m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = bool(m.param1)
 
+    def set_origin(self, crs: str, east_m: float, north_m: float) -> None:
+        """Centre the local frame (LOCAL_POSITION_NED) on ``east_m, north_m`` of ``crs`` and
+        report that point as GPS_GLOBAL_ORIGIN."""
+        from pyproj import Transformer
+
+        lon, lat = Transformer.from_crs(crs, "EPSG:4326", always_xy=True).transform(east_m, north_m)
+        self.origin_en, self.origin_ll = (east_m, north_m), (float(lat), float(lon))
+
     def _heartbeat(self) -> None:
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
         self.link.mav.heartbeat_send(
@@ -373,6 +385,9 @@ class SimVehicle:
         self._apply_events(t_s)
         if t_s - self._last_beat >= 1.0:
             self._heartbeat()
+            if self.origin_ll is not None:
+                lat, lon = self.origin_ll
+                self.link.mav.gps_global_origin_send(round(lat * 1e7), round(lon * 1e7), 0)
             if self.tilt_deg is not None:
                 # ArduSub's CamTilt: the tilt servo's output, normalised to 0..1, for a
                 # mount spanning -90..30 deg (the commander's default clamp).
@@ -387,6 +402,7 @@ class SimVehicle:
                 boot_ms, math.radians(roll), math.radians(pitch), math.radians(heading), 0.0, 0.0, 0.0
             )
             east, north, up = position_enu_m
+            east, north = east - self.origin_en[0], north - self.origin_en[1]
             self.link.mav.local_position_ned_send(boot_ms, north, east, -up, 0.0, 0.0, 0.0)
         time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
         if t_s >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
@@ -458,19 +474,33 @@ class SimVehicle:
         camera: CameraConfig | None = None,
         out: str | os.PathLike[str] | None = None,
         wait_for_client_s: float = 10.0,
+        terrain_file: str | os.PathLike[str] | None = None,
     ) -> dict[str, Any]:
-        """Fly ``seaspline survey``'s closed loop over the built-in ``site`` with the heading
-        from MAVLink (see the module docstring); returns the survey's result (series,
-        captures, metrics) and writes its outputs to ``out`` when given."""
+        """Fly ``seaspline survey``'s closed loop over the built-in ``site`` (or the DEM
+        ``terrain_file``) with the heading from MAVLink (see the module docstring); returns
+        the survey's result (series, captures, metrics) and writes its outputs to ``out`` when
+        given. Over a DEM with a CRS the local frame is centred on the DEM and the vehicle
+        reports that origin (GPS_GLOBAL_ORIGIN), as a vehicle with a surface fix would."""
         import dataclasses
 
         from seaspline.closedloop.controllers import PilotSource
-        from seaspline.closedloop.loop import run_survey, site_survey_setup
+        from seaspline.closedloop.loop import run_survey, site_survey_setup, terrain_survey_setup
 
         cfg = dataclasses.replace(cfg, beams=tuple((b.azimuth_deg, b.tilt_deg) for b in A50_BEAMS))
-        terrain, prior, waypoints = site_survey_setup(site, cfg.seed)
-        if out is not None:
-            write_site_dem(site, terrain, Path(out) / "dem.tif")
+        if terrain_file is not None:
+            terrain, prior, waypoints, dem_res, crs = terrain_survey_setup(terrain_file, cfg.seed)
+            if crs is not None:
+                self.set_origin(
+                    crs,
+                    0.5 * (terrain.east_m[0] + terrain.east_m[-1]),
+                    0.5 * (terrain.north_m[0] + terrain.north_m[-1]),
+                )
+            if out is not None:
+                write_survey_dem(terrain, dem_res, dem_res, crs, Path(out) / "dem.tif")
+        else:
+            terrain, prior, waypoints = site_survey_setup(site, cfg.seed)
+            if out is not None:
+                write_site_dem(site, terrain, Path(out) / "dem.tif")
         self._start()
         self._wait_for_client(wait_for_client_s)
         sim = self
@@ -542,24 +572,31 @@ class SimVehicle:
 
 
 def write_site_dem(site: str, terrain: Terrain, path: Path) -> Path:
-    """The a-priori DEM of a survey site as a team would have it for ``live --dem``: the
-    survey prior's low-pass of the truth at the site's DEM resolution, in the vehicle's local
-    frame (no CRS), written atomically as a GeoTIFF."""
-    from seaspline.io.dem import write_dem
-    from seaspline.sim.prior import apriori_blur_m, apriori_dem
+    """The a-priori DEM of a built-in survey site for ``live --dem``, in the vehicle's local
+    frame (no CRS): :func:`write_survey_dem` at the site's blur and DEM resolution."""
+    from seaspline.sim.prior import apriori_blur_m
     from seaspline.sim.sites import get_site
 
     s = get_site(site)
-    dem = apriori_dem(
-        terrain,
-        apriori_blur_m(s.name, s.dem_resolution_m),
-        s.dem_resolution_m,
-        (0.0, 0.0),
-        0.0,
-        np.random.default_rng(0),
+    return write_survey_dem(
+        terrain, apriori_blur_m(s.name, s.dem_resolution_m), s.dem_resolution_m, None, path
     )
+
+
+def write_survey_dem(
+    terrain: Terrain, blur_m: float, resolution_m: float, crs: str | None, path: Path
+) -> Path:
+    """The a-priori DEM a team would have of ``terrain``: the survey prior's low-pass of the
+    truth over ``blur_m`` at ``resolution_m``, in ``crs`` (None: the local frame), written
+    atomically as a GeoTIFF."""
+    import dataclasses
+
+    from seaspline.io.dem import write_dem
+    from seaspline.sim.prior import apriori_dem
+
+    dem = apriori_dem(terrain, blur_m, resolution_m, (0.0, 0.0), 0.0, np.random.default_rng(0))
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_dem(dem, path)
+    write_dem(dataclasses.replace(dem, crs=crs), path)
     return path
 
 

@@ -23,7 +23,7 @@ from seaspline.sim.dvl import DvlModel
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
 from seaspline.sim.prior import apriori_blur_m, apriori_dem
 from seaspline.sim.sites import get_site
-from seaspline.sim.terrain import procedural_terrain, terrain_from_dem
+from seaspline.sim.terrain import Terrain, procedural_terrain, terrain_from_dem
 
 F64 = NDArray[np.float64]
 
@@ -98,6 +98,22 @@ def _ar1(n: int, sigma: float, tau_samples: float, rng: np.random.Generator) -> 
     return out
 
 
+def dem_route(terrain: Terrain) -> list[tuple[float, float]]:
+    """The survey route over a user DEM's terrain (east, north m): three legs across its
+    middle half, 20% of its height apart."""
+    e0, n0, e1, n1 = terrain.east_m[0], terrain.north_m[0], terrain.east_m[-1], terrain.north_m[-1]
+    w, h = e1 - e0, n1 - n0
+    return [
+        (float(e0 + w * a), float(n0 + h * b))
+        for a, b in [(0.25, 0.3), (0.75, 0.32), (0.75, 0.5), (0.25, 0.52), (0.25, 0.7), (0.75, 0.72)]
+    ]
+
+
+def dem_resolution_for(terrain: Terrain) -> float:
+    """The a-priori DEM's cell size (m) for a user DEM's terrain: 8 grid cells, at least 5 m."""
+    return max(5.0, terrain.spacing_m * 8)
+
+
 def simulate_dive(
     cfg: SimConfig,
     out: str | os.PathLike[str],
@@ -118,12 +134,8 @@ def simulate_dive(
     if terrain_file is not None:
         terrain = terrain_from_dem(read_dem(terrain_file), cfg.grid_spacing_m, rng)
         e0, n0, e1, n1 = terrain.east_m[0], terrain.north_m[0], terrain.east_m[-1], terrain.north_m[-1]
-        w, h = e1 - e0, n1 - n0
-        waypoints = [
-            (e0 + w * a, n0 + h * b)
-            for a, b in [(0.25, 0.3), (0.75, 0.32), (0.75, 0.5), (0.25, 0.52), (0.25, 0.7), (0.75, 0.72)]
-        ]
-        dem_res, extent = max(5.0, terrain.spacing_m * 8), (e0, n0, e1, n1)
+        waypoints = dem_route(terrain)
+        dem_res, extent = dem_resolution_for(terrain), (e0, n0, e1, n1)
     else:
         assert site is not None
         extent, waypoints = site.extent_m, list(site.waypoints)
