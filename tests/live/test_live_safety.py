@@ -54,7 +54,8 @@ def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(t
         )
     )
     stop = threading.Event()
-    # Garbage on the link: random datagrams to the live loop's MAVLink port throughout.
+    # Garbage on the link: random datagrams to the live loop's MAVLink port throughout (a
+    # datagram that starts a false frame can swallow the next real message, as on a real link).
     rng = np.random.default_rng(9)
 
     def garbage() -> None:
@@ -76,7 +77,9 @@ def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(t
     assert (t < PILOT_YAW_S).any()
     assert not ((t > PILOT_YAW_S + slack) & (t < BUTTON_S)).any()
     assert ((t > BUTTON_S) & (t < BUTTON_S + 5.0)).any()
-    for start, end, detect in ((*MANUAL, 0.0), (*DISARMED, 0.0), (*NAV_LOST, 0.1 * 8.0)):
+    # A mode or arming change is seen with the next HEARTBEAT (1 Hz, as ArduSub's; the
+    # garbage may cost one, as it may on a real link); a navigation loss after the timeout.
+    for start, end, detect in ((*MANUAL, 2.0), (*DISARMED, 2.0), (*NAV_LOST, 0.1 * 8.0)):
         assert not ((t > start + detect + slack) & (t < end)).any(), (start, end)
         assert ((t > end) & (t < end + 5.0)).any(), f"no command resumed after {end} s"
     reasons = summary.not_sent

@@ -72,7 +72,7 @@ EventKind = Literal["mode", "armed", "pilot_yaw", "button", "nav_pause", "dvl_pa
 class SimEvent(NamedTuple):
     """Something that happens at simulated time ``t_s``: ``mode`` (ArduSub custom mode number,
     e.g. 19 MANUAL), ``armed`` (1 or 0), ``pilot_yaw`` (the yaw stick at ``r`` = 600 for
-    ``value`` s), ``button`` (joystick button ``value`` pressed for one step), ``nav_pause``
+    ``value`` s), ``button`` (joystick button ``value`` held for 1 s), ``nav_pause``
     and ``dvl_pause`` (no navigation / no DVL messages for ``value`` s)."""
 
     t_s: float
@@ -190,6 +190,7 @@ class SimVehicle:
         self.armed = True
         self._yaw_until_s = -math.inf
         self._buttons = 0
+        self._buttons_until_s = -math.inf
         self._nav_until_s = -math.inf
         self._dvl_until_s = -math.inf
         self.server = socket.create_server(("127.0.0.1", dvl_port))
@@ -318,12 +319,12 @@ class SimVehicle:
     def _manual_control(self, t_s: float) -> None:
         """The pilot's GCS: MANUAL_CONTROL from system 255 (yaw stick, buttons)."""
         r = 600 if t_s < self._yaw_until_s else 0
+        buttons = self._buttons if t_s < self._buttons_until_s else 0
         self.link.mav.srcSystem = 255
         try:
-            self.link.mav.manual_control_send(1, 0, 0, 500, r, self._buttons)
+            self.link.mav.manual_control_send(1, 0, 0, 500, r, buttons)
         finally:
             self.link.mav.srcSystem = 1
-        self._buttons = 0
 
     # -- one simulated step -----------------------------------------------------------------
     def _apply_events(self, t_s: float) -> None:
@@ -337,7 +338,9 @@ class SimVehicle:
             elif e.kind == "pilot_yaw":
                 self._yaw_until_s = e.t_s + e.value
             elif e.kind == "button":
+                # Held for a second, as a pilot presses a button (several MANUAL_CONTROLs).
                 self._buttons = 1 << int(e.value)
+                self._buttons_until_s = e.t_s + 1.0
             elif e.kind == "nav_pause":
                 self._nav_until_s = e.t_s + e.value
             elif e.kind == "dvl_pause":
