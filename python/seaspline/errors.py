@@ -60,6 +60,10 @@ class McapExportError(SeasplineError):
     """A result that cannot be exported as MCAP (no commands, no map, unknown dive)."""
 
 
+class FoxgloveLiveError(SeasplineError):
+    """The live Foxglove server cannot start (port in use, bad host)."""
+
+
 class FilterFileError(SeasplineError):
     """A filter file that is missing, truncated, or of an unknown format version."""
 
@@ -91,6 +95,7 @@ __all__ = [
     "FilterError",
     "FilterFileError",
     "FitError",
+    "FoxgloveLiveError",
     "InvalidInputError",
     "KnotVectorError",
     "MapStoreError",
