@@ -150,7 +150,8 @@ class FoxgloveLive:
         self.stats = FoxgloveLiveStats()
         # The latest ping's pose, for the command's frames and arrows.
         self._position = np.full(3, np.nan)
-        self._q_vehicle = np.array([0.0, 0.0, 0.0, 1.0])
+        self._attitude_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._q: F64 | None = None
         self._track_min = np.full(2, np.inf)
         self._track_max = np.full(2, -np.inf)
         self._last_map_t_s = -math.inf
@@ -164,6 +165,13 @@ class FoxgloveLive:
     def url(self) -> str:
         """``ws://host:port`` for Foxglove's "Open connection"."""
         return f"ws://{self.host}:{self.port}"
+
+    def _q_vehicle(self) -> F64:
+        """The last ping's orientation (x, y, z, w), computed once and only when published."""
+        if self._q is None:
+            h, pitch, roll = self._attitude_deg
+            self._q = np.asarray(ros_q([h], [pitch], [roll])[0], dtype=float)
+        return self._q
 
     def ping(
         self,
@@ -197,9 +205,7 @@ class FoxgloveLive:
             The DVL's altitude, m, for ``/ros/dvl``.
         """
         p = np.asarray(position_enu_m, dtype=float)
-        h, pitch, roll = attitude_deg
-        q = np.asarray(ros_q([h], [pitch], [roll])[0], dtype=float)
-        self._position, self._q_vehicle = p, q
+        self._position, self._attitude_deg, self._q = p, attitude_deg, None
         if np.isfinite(p[:2]).all():
             np.minimum(self._track_min, p[:2], out=self._track_min)
             np.maximum(self._track_max, p[:2], out=self._track_max)
@@ -207,15 +213,15 @@ class FoxgloveLive:
         t_ns = round(t_s * 1e9)
         ch = self.ch
         if ch.pose.has_sinks():
-            ch.pose.log(fx.pose_in_frame(t_ns, p, q), log_time=t_ns)
+            ch.pose.log(fx.pose_in_frame(t_ns, p, self._q_vehicle()), log_time=t_ns)
         if ch.tf.has_sinks():
-            ch.tf.log(fx.vehicle_transform(t_ns, p, q), log_time=t_ns)
+            ch.tf.log(fx.vehicle_transform(t_ns, p, self._q_vehicle()), log_time=t_ns)
         if ch.beams.has_sinks():
             dvl_p = p if dvl_position_m is None else dvl_position_m
             ch.beams.log(fx.beam_lines(t_ns, dvl_p, ranges_m, beam_directions_world), log_time=t_ns)
         ros_pose = ch.ros["/ros/vehicle/pose"]
         if ros_pose.has_sinks():
-            ros_pose.log(fx.ros_pose_cdr(ch, t_ns, p, q), log_time=t_ns)
+            ros_pose.log(fx.ros_pose_cdr(ch, t_ns, p, self._q_vehicle()), log_time=t_ns)
         ros_dvl = ch.ros["/ros/dvl"]
         if self.beams_body is not None and ros_dvl.has_sinks():
             ros_dvl.log(fx.ros_dvl_cdr(ch, t_ns, ranges_m, self.beams_body, altitude_m), log_time=t_ns)
@@ -265,7 +271,7 @@ class FoxgloveLive:
             return
         if ch.tf.has_sinks():
             q_camera = fx.camera_quaternion(heading_deg, tilt_deg)
-            ch.tf.log(fx.camera_transform(t_ns, self._q_vehicle, q_camera), log_time=t_ns)
+            ch.tf.log(fx.camera_transform(t_ns, self._q_vehicle(), q_camera), log_time=t_ns)
         axis_ch = ch.ros["/ros/command/camera_axis"]
         if ch.arrows.has_sinks() or axis_ch.has_sinks():
             axis = camera_axis(np.array([heading_deg]), np.array([tilt_deg]))[0]
