@@ -17,16 +17,16 @@ from typing import Any
 
 import numpy as np
 import pytest
+import websockets
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from websockets.typing import Subprotocol
 
 from seaspline._core import SplineTerrainMap
 from seaspline.errors import FoxgloveLiveError
 from seaspline.frames import ros_quaternion_from_attitude
 from seaspline.live.foxglove_live import FoxgloveLive
 
-websockets = pytest.importorskip("websockets")
-
-SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+SUBPROTOCOLS = [Subprotocol("foxglove.sdk.v1"), Subprotocol("foxglove.websocket.v1")]
 HEADING_DEG, PITCH_DEG, ROLL_DEG = 90.0, 5.0, -2.0
 
 
@@ -61,8 +61,9 @@ async def _hello(ws: Any) -> dict[str, dict[str, Any]]:
     return channels
 
 
-def _message_data(frame: bytes) -> tuple[int, int, bytes]:
+def _message_data(frame: bytes | str) -> tuple[int, int, bytes]:
     """A binary messageData frame: (subscription id, log time ns, payload)."""
+    assert isinstance(frame, bytes), f"a text frame where a binary one was expected: {frame!r}"
     assert frame[0] == 1, f"opcode {frame[0]}"
     sub, t_ns = struct.unpack_from("<IQ", frame, 1)
     return sub, t_ns, frame[13:]
@@ -248,3 +249,77 @@ def test_close_releases_the_port() -> None:
         assert again.port == port
     finally:
         again.close()
+
+
+@pytest.mark.slow
+def test_live_loop_serves_foxglove_while_it_commands_sim_vehicle(tmp_path: Path) -> None:
+    import threading
+
+    from seaspline.io.dive import read_dive
+    from seaspline.live.loop import LiveConfig, LiveLoop
+    from seaspline.live.safety import SafetySettings
+    from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
+    from seaspline.live.sources import DvlSource
+    from seaspline.replay.config import RunConfig
+
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=90.0)
+    udp = free_udp_port()
+    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=False)
+    live = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
+            mavlink=f"udpin:127.0.0.1:{udp}",
+            command="heading+tilt",
+            record=tmp_path / "rec",
+            run=RunConfig(init="online", cp_per_km=100.0),
+            safety=SafetySettings(max_heading_sigma_deg=45.0),
+            foxglove_port=0,
+        )
+    )
+    stop = threading.Event()
+    got: dict[str, Any] = {"poses": [], "commands": []}
+
+    async def client() -> None:
+        while live.foxglove is None:
+            await asyncio.sleep(0.01)
+        async with websockets.connect(live.foxglove.url, subprotocols=SUBPROTOCOLS) as ws:
+            adv = await _hello(ws)
+            pose_cls = _decoder(adv["/vehicle/pose"])
+            subs = [
+                {"id": 1, "channelId": adv["/vehicle/pose"]["id"]},
+                {"id": 2, "channelId": adv["/command"]["id"]},
+            ]
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            while not stop.is_set():
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, str):
+                    continue
+                sub, t_ns, payload = _message_data(frame)
+                if sub == 1:
+                    got["poses"].append((t_ns, pose_cls.FromString(payload)))
+                else:
+                    got["commands"].append(json.loads(payload))
+
+    th_client = threading.Thread(target=lambda: asyncio.run(client()), daemon=True)
+    th_client.start()
+    th = sim.start(stop)
+    summary = live.run(stop)
+    stop.set()
+    th.join(timeout=30.0)
+    th_client.join(timeout=10.0)
+    assert summary.commands_sent > 50
+    # The client saw the dive as the loop recorded it: poses at the recorded ping times and
+    # positions, and the commands with whether they were sent.
+    rec = read_dive(tmp_path / "rec").samples
+    by_t = {round(t * 1e9): i for i, t in enumerate(rec.t_s)}
+    assert len(got["poses"]) > 0.5 * len(rec)
+    for t_ns, m in got["poses"]:
+        i = by_t[t_ns]
+        pos = m.pose.position
+        np.testing.assert_allclose(
+            [pos.x, pos.y, pos.z], [rec.east_m[i], rec.north_m[i], rec.up_m[i]], atol=1e-9
+        )
+    assert any(c["sent"] for c in got["commands"]) and any(not c["sent"] for c in got["commands"])

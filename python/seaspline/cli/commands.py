@@ -283,6 +283,7 @@ def live(
     dem_origin: str,
     file_speed: float,
     no_status: bool,
+    foxglove: int | None,
 ) -> int:
     """Run the live loop until Ctrl-C or the duration; print what it did."""
     import signal
@@ -301,6 +302,8 @@ def live(
         raise SettingsError(f"--enable-button must be a joystick button 0-15, got {enable_button}")
     if not file_speed > 0:
         raise SettingsError(f"--file-speed must be positive, got {file_speed}")
+    if foxglove is not None and not 0 < foxglove < 65536:
+        raise SettingsError(f"--foxglove port must be 1-65535, got {foxglove}")
     stop = threading.Event()
     nav_input = parse_nav_source(nav)
     cfg = LiveConfig(
@@ -316,6 +319,7 @@ def live(
         file_speed=file_speed,
         dem=Path(dem) if dem else None,
         dem_origin=dem_origin,
+        foxglove_port=foxglove,
     )
     loop = LiveLoop(cfg)
     for sig in (signal.SIGINT, signal.SIGTERM):

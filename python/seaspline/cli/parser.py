@@ -322,6 +322,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--file-speed", type=float, default=1.0, help="pd0:file replays this many times faster (default 1)"
     )
     p_live.add_argument("--no-status", action="store_true", help="no status view (also when not a terminal)")
+    p_live.add_argument(
+        "--foxglove",
+        nargs="?",
+        type=int,
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the map, pose, beams and command to Foxglove (WebSocket on 127.0.0.1:PORT, default "
+        "8765; docs/live.md); a slow client drops messages, never delays a command",
+    )
     p_live.set_defaults(func=commands.live)
     p_simv = _sub(
         sub,

@@ -36,6 +36,7 @@ from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_w
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
+from seaspline.live.foxglove_live import FoxgloveLive
 from seaspline.live.mavlink_out import MavlinkCommander
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
@@ -78,6 +79,8 @@ class LiveConfig:
     enable_button: int | None = None
     #: A ``pd0:file`` input replays at its own pace times this.
     file_speed: float = 1.0
+    #: Serve the Foxglove WebSocket channels on 127.0.0.1 at this port (None: off).
+    foxglove_port: int | None = None
     #: An a-priori DEM to start the map from (``run.init`` must be "dem").
     dem: Path | None = None
     #: Where the vehicle's local frame lies in the DEM: "auto" (the EKF origin from
@@ -171,6 +174,7 @@ class LiveLoop:
         self._enable = threading.Event()
         self.recorder: DiveRecorder | None = None
         self.raw: RawRecorder | None = None
+        self.foxglove: FoxgloveLive | None = None
         self.dvl = self._open_dvl()
         self._dvl_pose: DvlPose | None = None
 
@@ -307,6 +311,9 @@ class LiveLoop:
             self.raw = RawRecorder(cfg.record / "raw" / self.dvl.raw_name)
         receiver = threading.Thread(target=self._receive, daemon=True)
         receiver.start()
+        fox: FoxgloveLive | None = None
+        if cfg.foxglove_port is not None:
+            fox = self.foxglove = FoxgloveLive(cfg.foxglove_port)
         mono0, unix0 = time.monotonic(), time.time()
         self.status.started_s = mono0
         t_end = mono0 + cfg.duration_s if cfg.duration_s is not None else math.inf
@@ -348,6 +355,8 @@ class LiveLoop:
                     continue
                 if body is None:
                     body = beam_vectors_body([b.azimuth_deg for b in beams], [b.tilt_deg for b in beams])
+                    if fox is not None:
+                        fox.beams_body = body
                 with self.lock:
                     pose, nav_t = self._pose()
                     v = self.vehicle
@@ -410,19 +419,27 @@ class LiveLoop:
                 if step is None:
                     step = self._new_step(ranges, (east, north), heading, t_s, len(beams))
                 position = np.array([east, north, up])
-                cmd = step.step(
-                    PingInput(
-                        t_s=t_s,
-                        position_m=position,
-                        dvl_position_m=position.copy(),
-                        directions=beam_directions_world(
-                            np.array([heading]), np.array([pitch]), np.array([roll]), body
-                        )[0],
-                        ranges_m=ranges,
-                        heading_deg=heading,
-                        previous_altitude_m=prev_altitude,
-                    )
+                ping_in = PingInput(
+                    t_s=t_s,
+                    position_m=position,
+                    dvl_position_m=position.copy(),
+                    directions=beam_directions_world(
+                        np.array([heading]), np.array([pitch]), np.array([roll]), body
+                    )[0],
+                    ranges_m=ranges,
+                    heading_deg=heading,
+                    previous_altitude_m=prev_altitude,
                 )
+                cmd = step.step(ping_in)
+                if fox is not None:
+                    fox.ping(
+                        t_s,
+                        position,
+                        (heading, pitch, roll),
+                        ping_in.directions,
+                        ranges,
+                        altitude_m=ping.altitude_m,
+                    )
                 prev_altitude = ping.altitude_m
                 fp = step.rec.footprint[-1]
                 tilt = fp.tilt_deg if fp is not None else (cmd.tilt_deg if cmd is not None else math.nan)
@@ -473,12 +490,27 @@ class LiveLoop:
                 st.tilt_deg = tilt
                 st.heading_sigma_deg = cmd.heading_sigma_deg if cmd is not None else math.nan
                 st.sending, st.reason = send, reason or "commanding"
+                if fox is not None:
+                    ok = cmd is not None and cmd.valid
+                    fox.command(
+                        t_s,
+                        cmd.heading_deg if cmd is not None and ok else math.nan,
+                        tilt if ok else math.nan,
+                        cmd.heading_sigma_deg if cmd is not None else math.nan,
+                        cmd.normal if cmd is not None and ok else None,
+                        not math.isnan(heading_out),
+                        reason,
+                        tilt_sigma_deg=cmd.tilt_sigma_deg if cmd is not None else math.nan,
+                    )
+                    fox.map_surface(t_s, step.f)
                 if self.recorder is not None:
                     self.recorder.command(t_s, heading_out, tilt, not math.isnan(heading_out), reason)
         finally:
             self._stop.set()
             receiver.join(timeout=1.0)
             self.dvl.close()
+            if fox is not None:
+                fox.close()
             if self.usbl is not None:
                 self.usbl.close()
             self.link.close()
