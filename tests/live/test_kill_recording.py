@@ -79,3 +79,51 @@ def test_kill_9_at_random_moments_leaves_a_valid_growing_dive(tmp_path: Path) ->
     assert kills == KILLS and rows_before > 50
     segments = np.unique(d.samples.segment_ids)
     assert len(segments) >= 3  # restarts continued the recording as new segments
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_and_sigint_stop_cleanly_with_a_complete_recording(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=5, duration_s=300.0)
+    udp = free_udp_port()
+    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
+    done = threading.Event()
+    sim.start(done, wait_for_client_s=30.0)
+    record = tmp_path / "rec"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "seaspline.cli",
+            "live",
+            "--dvl",
+            f"waterlinked:127.0.0.1:{sim.dvl_port}",
+            "--mavlink",
+            f"udpin:127.0.0.1:{udp}",
+            "--command",
+            "heading",
+            "--record",
+            str(record),
+            "--no-status",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and not (record / "samples.csv").exists():
+        time.sleep(0.05)
+    time.sleep(2.0)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=20)
+    sim.close()
+    assert proc.returncode == 0, err
+    assert out.startswith("live: ") and "recording:" in out and "Traceback" not in err
+    # Flushed and closed: the last row is whole, so reading it warns of nothing.
+    assert (record / "samples.csv").read_bytes().endswith(b"\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d = read_dive(record)
+    assert len(d.samples) > 10

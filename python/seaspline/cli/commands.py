@@ -284,6 +284,9 @@ def live(
     file_speed: float,
     no_status: bool,
     foxglove: int | None,
+    tilt_message: str,
+    tilt_range: str,
+    system_id: int,
 ) -> int:
     """Run the live loop until Ctrl-C or the duration; print what it did."""
     import signal
@@ -293,6 +296,7 @@ def live(
     import numpy as np
 
     from seaspline.live.loop import CommandMode, LiveConfig, LiveLoop
+    from seaspline.live.mavlink_out import TiltMessage
     from seaspline.live.sources import parse_dvl_source, parse_nav_source
     from seaspline.replay.config import RunConfig
 
@@ -304,6 +308,16 @@ def live(
         raise SettingsError(f"--file-speed must be positive, got {file_speed}")
     if foxglove is not None and not 0 < foxglove < 65536:
         raise SettingsError(f"--foxglove port must be 1-65535, got {foxglove}")
+    try:
+        lo, hi = (float(x) for x in tilt_range.split(","))
+    except ValueError:
+        raise SettingsError(
+            f"--tilt-range {tilt_range!r}: expected MIN,MAX in degrees, e.g. -90,30"
+        ) from None
+    if not (-180.0 <= lo < hi <= 180.0):
+        raise SettingsError(f"--tilt-range {tilt_range!r}: need -180 <= MIN < MAX <= 180")
+    if not 1 <= system_id <= 255:
+        raise SettingsError(f"--system-id must be 1-255, got {system_id}")
     stop = threading.Event()
     nav_input = parse_nav_source(nav)
     cfg = LiveConfig(
@@ -320,6 +334,9 @@ def live(
         dem=Path(dem) if dem else None,
         dem_origin=dem_origin,
         foxglove_port=foxglove,
+        source_system=system_id,
+        tilt_range_deg=(lo, hi),
+        tilt_message=cast(TiltMessage, tilt_message),
     )
     loop = LiveLoop(cfg)
     for sig in (signal.SIGINT, signal.SIGTERM):

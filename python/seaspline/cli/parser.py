@@ -323,6 +323,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_live.add_argument("--no-status", action="store_true", help="no status view (also when not a terminal)")
     p_live.add_argument(
+        "--tilt-message",
+        choices=("gimbal-manager", "mount-control"),
+        default="gimbal-manager",
+        help="camera tilt as GIMBAL_MANAGER_SET_PITCHYAW (default) or MAV_CMD_DO_MOUNT_CONTROL",
+    )
+    p_live.add_argument(
+        "--tilt-range",
+        default="-90,30",
+        metavar="MIN,MAX",
+        help="the mount's pitch range, deg (negative down; MNT1_PITCH_MIN,MNT1_PITCH_MAX; default -90,30)",
+    )
+    p_live.add_argument(
+        "--system-id", type=int, default=1, help="this endpoint's MAVLink system id (default 1)"
+    )
+    p_live.add_argument(
         "--foxglove",
         nargs="?",
         type=int,

@@ -37,7 +37,7 @@ from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.foxglove_live import FoxgloveLive
-from seaspline.live.mavlink_out import MavlinkCommander
+from seaspline.live.mavlink_out import MavlinkCommander, TiltMessage
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
@@ -79,6 +79,12 @@ class LiveConfig:
     enable_button: int | None = None
     #: A ``pd0:file`` input replays at its own pace times this.
     file_speed: float = 1.0
+    #: This endpoint's MAVLink system id (component: MAV_COMP_ID_ONBOARD_COMPUTER).
+    source_system: int = 1
+    #: The camera mount's pitch range (deg, negative down): the tilt is clamped to it.
+    tilt_range_deg: tuple[float, float] = (-90.0, 30.0)
+    #: GIMBAL_MANAGER_SET_PITCHYAW ("gimbal-manager") or MAV_CMD_DO_MOUNT_CONTROL.
+    tilt_message: TiltMessage = "gimbal-manager"
     #: Serve the Foxglove WebSocket channels on 127.0.0.1 at this port (None: off).
     foxglove_port: int | None = None
     #: An a-priori DEM to start the map from (``run.init`` must be "dem").
@@ -165,7 +171,12 @@ class LiveLoop:
             self.usbl = UsblReader(cfg.usbl.transport, cfg.usbl.host, cfg.usbl.port)
         self.vehicle = VehicleState(enable_button=cfg.enable_button)
         self.lock = threading.Lock()
-        self.link = MavlinkCommander(cfg.mavlink)
+        self.link = MavlinkCommander(
+            cfg.mavlink,
+            source_system=cfg.source_system,
+            tilt_range_deg=cfg.tilt_range_deg,
+            tilt_message=cfg.tilt_message,
+        )
         self.gate = CommandGate(cfg.safety)
         self.slew = HeadingSlew(cfg.safety)
         self.summary = LiveSummary()
