@@ -179,3 +179,45 @@ def test_live_pd0_with_dvl_navigation_records_the_imported_dive(tmp_path: Path) 
     np.testing.assert_allclose(rec.samples.ranges_m, imp.ranges_m[k], rtol=1e-12, equal_nan=True)
     assert (tmp_path / "rec" / "raw" / "dvl.pd0").read_bytes() == WORKHORSE.read_bytes()
     assert [b.tilt_deg for b in rec.meta.beams] == [20.0] * 4
+
+
+@needs_pd0
+def test_sim_vehicle_pd0_server_feeds_live_as_the_file_does(tmp_path: Path) -> None:
+    from seaspline.live.sim_vehicle import Pd0Server
+
+    server = Pd0Server(WORKHORSE, speed=1e4)
+    threading.Thread(target=server.serve, daemon=True).start()
+    runs = {}
+    for name, source in (
+        ("tcp", DvlSource("pd0-tcp", host="127.0.0.1", port=server.port)),
+        ("file", DvlSource("pd0-file", path=str(WORKHORSE))),
+    ):
+        live = LiveLoop(
+            LiveConfig(
+                dvl=source,
+                mavlink=f"udpin:127.0.0.1:{free_udp_port()}",
+                nav="dvl",
+                record=tmp_path / name,
+                file_speed=1e6,
+                duration_s=20.0 if name == "tcp" else None,
+            )
+        )
+        stop = threading.Event()
+        if name == "tcp":
+            # The server closes after the log: stop once every ensemble was sent and read.
+            def watch(loop: LiveLoop = live, ev: threading.Event = stop) -> None:
+                while server.sent_ensembles < len(server.parts) or loop.summary.pings < 1700:
+                    time.sleep(0.05)
+                time.sleep(0.5)
+                ev.set()
+
+            threading.Thread(target=watch, daemon=True).start()
+        live.run(stop)
+        runs[name] = read_dive(tmp_path / name).samples
+    server.close()
+    a, b = runs["tcp"], runs["file"]
+    assert len(a) == len(b) > 1000
+    np.testing.assert_allclose(a.t_s, b.t_s, atol=1e-9)
+    np.testing.assert_allclose(a.east_m, b.east_m, atol=1e-9)
+    np.testing.assert_allclose(a.ranges_m, b.ranges_m, rtol=1e-12, equal_nan=True)
+    assert (tmp_path / "tcp" / "raw" / "dvl.pd0").read_bytes() == WORKHORSE.read_bytes()

@@ -373,8 +373,10 @@ def sim_vehicle(
     mavlink: str,
     out: str,
     serve_dive: str | None,
+    serve_pd0: str | None,
+    pd0_port: int,
 ) -> int:
-    """Fly the simulated vehicle (or serve a dive); print what it received and did."""
+    """Fly the simulated vehicle (or serve a dive or a PD0 log); print what it received and did."""
     from seaspline.closedloop.camera import CameraConfig
     from seaspline.closedloop.loop import SurveyConfig
     from seaspline.live.sim_vehicle import SimVehicle
@@ -382,6 +384,20 @@ def sim_vehicle(
     if not (duration_s > 0 and speed > 0):
         raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")
     get_site(site)
+    if serve_pd0 is not None:
+        from seaspline.live.sim_vehicle import Pd0Server
+
+        server = Pd0Server(serve_pd0, port=pd0_port, speed=speed)
+        print(
+            f"sim-vehicle: {serve_pd0} ({len(server.parts)} ensembles) on 127.0.0.1:{server.port} "
+            f"at {speed:g}x; waiting for a client"
+        )
+        try:
+            server.serve(clients=1)
+        finally:
+            server.close()
+        print(f"sim-vehicle: {server.sent_ensembles} ensembles sent")
+        return 0
     sim = SimVehicle(serve_dive, speed=speed, dvl_port=dvl_port, mavlink=mavlink)
     where = f"DVL (Water Linked JSON) on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}"
     if serve_dive is not None:

@@ -382,6 +382,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="output folder: the site DEM (dem.tif, for live --dem) first; images, metrics, figures last",
     )
     p_simv.add_argument(
+        "--serve-pd0",
+        metavar="LOG",
+        help="instead: serve this PD0 log over TCP at its own pace (--speed), as an RDI DVL or a "
+        "serial-to-TCP server would, for live --dvl pd0:tcp:127.0.0.1:PORT --nav dvl",
+    )
+    p_simv.add_argument("--pd0-port", type=int, default=9002, help="PD0 TCP port (default 9002)")
+    p_simv.add_argument(
         "--serve-dive",
         metavar="DIVE",
         help="instead: serve this simulated dive folder as recorded (open loop, A50 beams)",
