@@ -76,6 +76,11 @@ class ReportError(SeasplineError):
     """A report cannot be made from these result folders."""
 
 
+class BatchError(SeasplineError):
+    """A batch that cannot start or a batch result folder that cannot be read (no dives in the
+    archive, a bad ``--set NAME=V1,V2``, results that cannot be merged)."""
+
+
 class UnknownSiteError(SeasplineError):
     """A built-in site name that does not exist."""
 
@@ -85,6 +90,7 @@ class OutOfOrderTimeError(SeasplineError, ValueError):
 
 
 __all__ = [
+    "BatchError",
     "DemError",
     "DiveFormatError",
     "DomainError",

@@ -60,37 +60,24 @@ def run(
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
     from seaspline.io.dive import read_dive
-    from seaspline.io.results import write_result
-    from seaspline.replay.config import BiasEstimator, Init, RunConfig, with_settings
-    from seaspline.replay.pipeline import run_dive
+    from seaspline.replay.runner import RunOptions, replay_to_folder, run_config
 
     d = read_dive(dive)
-    box = (site_box[0], site_box[1], site_box[2], site_box[3]) if site_box else None
-    if box is not None and not (box[2] > box[0] and box[3] > box[1]):
-        raise SettingsError(f"--site-box must be E0 N0 E1 N1 with E1 > E0 and N1 > N0, got {site_box}")
-    site_cp = SITES[d.meta.site].cp_per_km if d.meta.site in SITES else 50.0
-    if dense and map is not None:
-        raise SettingsError("--map seeds the unbounded map; it cannot be used with --dense")
-    if window_cp < 6:
-        raise SettingsError(f"--window-cp must be at least 6, got {window_cp}")
-    cfg = with_settings(
-        RunConfig(
-            init=cast(Init, init),
-            cp_per_km=cp_per_km or site_cp,
-            site_box_m=box,
-            map="dense" if dense else "unbounded",
-            window_cp=window_cp,
-            prior_map=map,
-            bias_estimator=cast(BiasEstimator, bias),
-            footprint_blend=footprint_blend,
-        ),
-        set or [],
+    opts = RunOptions(
+        dem=dem,
+        cp_per_km=cp_per_km,
+        init=init,
+        settings=tuple(set or []),
+        site_box_m=(site_box[0], site_box[1], site_box[2], site_box[3]) if site_box else None,
+        dense=dense,
+        window_cp=window_cp,
+        prior_map=map,
+        bias=bias,
+        footprint_blend=footprint_blend,
     )
-    if not cfg.cp_per_km > 0:
-        raise SettingsError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
+    run_config(d, opts)  # bad options fail before the progress bar
     with stage_progress(f"replaying {d.path.name}") as report:
-        result = run_dive(d, cfg, dem_path=Path(dem) if dem else None, progress=report)
-    metrics = write_result(Path(out), d, result)
+        metrics = replay_to_folder(d, Path(out), opts, progress=report)
     sm = metrics["smoothness"]
     print(
         f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands; "
@@ -178,6 +165,40 @@ def import_log(
     for line in lines:
         print(line)
     print(f"dive written to {out}")
+    return 0
+
+
+def batch_run(
+    archive: str, out: str, sweep: list[str] | None, scheduler: str | None, workers: int | None
+) -> int:
+    """Run every (dive, settings) task of ``archive`` not yet complete in ``out``; print the report."""
+    from seaspline.batch.run import run_batch
+
+    if workers is not None and workers < 1:
+        raise SettingsError(f"--workers must be at least 1, got {workers}")
+    if workers is not None and scheduler is not None:
+        raise SettingsError("--workers sizes the LocalCluster; a --scheduler has its own workers")
+    report = run_batch(archive, out, sweep, scheduler=scheduler, workers=workers)
+    for line in report.lines():
+        print(line)
+    print(f"report: {Path(out) / 'batch-report.json'}")
+    return 1 if report.count("failed") else 0
+
+
+def batch_summary(results: str, out: str) -> int:
+    """Write the metrics table of a batch's results and its sweep-plot page."""
+    from seaspline.batch.summary import write_summary
+
+    for line in write_summary(Path(results), Path(out)):
+        print(line)
+    return 0
+
+
+def batch_merge_maps(results: str, site: str, where: list[str] | None, out: str) -> int:
+    """Fuse the maps of a batch's results at ``site`` into the map store ``out``."""
+    from seaspline.batch.merge import merge_site_maps
+
+    print(merge_site_maps(Path(results), site, Path(out), where or []).line())
     return 0
 
 

@@ -24,6 +24,7 @@ examples:
   seaspline import rosbag DIVE.bag --out dive3     import a ROS 1 / ROS 2 / MCAP bag (no ROS needed)
   seaspline export-map result1 --out map.tif       the map as a GeoTIFF (elevation, sigma)
   seaspline export mcap result1 --out r1.mcap      the result for Foxglove / ros2 bag play
+  seaspline batch run archive/ --out sweep1        every dive x every --set value on Dask
   seaspline survey --site soquel-4 --out survey1   closed loop: spline vs DVL-local vs pilot
   seaspline sim-vehicle --site soquel-4            a simulated DVL + ArduSub on loopback
   seaspline live --dvl waterlinked:127.0.0.1       the map and the command on a vehicle
@@ -201,6 +202,72 @@ def build_parser() -> argparse.ArgumentParser:
         "such a bag is refused",
     )
     p_imp.set_defaults(func=commands.import_log)
+    p_batch = _sub(
+        sub,
+        "batch",
+        "run dive archives and settings sweeps on Dask, tabulate their metrics, merge a site's maps "
+        "(docs/batch.md)",
+        "seaspline batch run archive/ --out sweep1 --set sigma_z_m=1,2,3 --workers 2\n"
+        "  seaspline batch summary sweep1 --out sweep1.csv\n"
+        "  seaspline batch merge-maps sweep1 --site soquel-4 --where sigma_z_m=2 --out soquel-4.zarr",
+    )
+    bsub = p_batch.add_subparsers(dest="batch_action", metavar="ACTION", required=True)
+    p_brun = _sub(
+        bsub,
+        "run",
+        "replay every dive under ARCHIVE (dive folders; PD0 logs and ROS bags, imported on the worker) "
+        "with every combination of --set values, one Dask task each, skipping results already complete",
+        "seaspline batch run archive/ --out sweep1 --set sigma_z_m=1,2,3 --set relief_sigma_m=0.05,0.1",
+    )
+    p_brun.add_argument("archive", help="folder of dives (searched recursively) or one dive")
+    p_brun.add_argument("--out", required=True, metavar="RESULTS", help="batch output folder")
+    p_brun.add_argument(
+        "--set",
+        dest="sweep",
+        action="append",
+        metavar="NAME=V1,V2,...",
+        help="sweep a `seaspline run --set` setting over these values (repeatable: every combination runs)",
+    )
+    p_brun.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="a running Dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster of processes); "
+        "workers read ARCHIVE and write RESULTS by path: a shared file system",
+    )
+    p_brun.add_argument(
+        "--workers", type=int, metavar="N", help="LocalCluster worker processes (default: one per core)"
+    )
+    p_brun.set_defaults(func=commands.batch_run)
+    p_bsum = _sub(
+        bsub,
+        "summary",
+        "one table row per (dive, settings) with every metric, and an HTML page of sweep plots",
+        "seaspline batch summary sweep1 --out sweep1.parquet",
+    )
+    p_bsum.add_argument("results", metavar="RESULTS", help="output folder of `batch run`")
+    p_bsum.add_argument(
+        "--out",
+        required=True,
+        metavar="TABLE",
+        help="table to write: .csv or .parquet (the page: TABLE.html)",
+    )
+    p_bsum.set_defaults(func=commands.batch_summary)
+    p_bmerge = _sub(
+        bsub,
+        "merge-maps",
+        "fuse the maps of every result at a site (inverse-variance per control point) into one map store",
+        "seaspline batch merge-maps sweep1 --site soquel-4 --where sigma_z_m=2 --out soquel-4.zarr",
+    )
+    p_bmerge.add_argument("results", metavar="RESULTS", help="output folder of `batch run`")
+    p_bmerge.add_argument("--site", required=True, help="the dives' site (dive.json `site`)")
+    p_bmerge.add_argument(
+        "--where",
+        action="append",
+        metavar="NAME=VALUE",
+        help="only results run with this setting (repeatable); each dive may enter the merge once",
+    )
+    p_bmerge.add_argument("--out", required=True, metavar="STORE", help="map store to write (.zarr)")
+    p_bmerge.set_defaults(func=commands.batch_merge_maps)
     p_srv = _sub(
         sub,
         "survey",
@@ -361,7 +428,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 0
-    kwargs = {k: v for k, v in vars(args).items() if k not in ("func", "command")}
+    kwargs = {k: v for k, v in vars(args).items() if k not in ("func", "command", "batch_action")}
     try:
         return func(**kwargs)
     except (SeasplineError, OSError) as exc:

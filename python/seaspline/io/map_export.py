@@ -31,12 +31,23 @@ def _dive_crs(result: Path) -> str | None:
     return None if crs is None else str(crs)
 
 
+def _store_crs(store: Path) -> str | None:
+    """The CRS a merged map store names (attribute ``crs``), if any."""
+    import zarr
+
+    crs = zarr.open_group(str(store), mode="r").attrs.get("crs")
+    return None if crs is None else str(crs)
+
+
 def export_geotiff(result: Path, out: Path, resolution_m: float | None = None) -> str:
-    """Write ``out`` (GeoTIFF) from ``result``/map.zarr; returns a one-line summary."""
+    """Write ``out`` (GeoTIFF) from ``result``/map.zarr (or the map store ``result``); returns a
+    one-line summary."""
     import rasterio
     from rasterio.transform import from_origin
 
-    store = result / "map.zarr"
+    # A result folder, or a map store itself (e.g. one written by `seaspline batch merge-maps`).
+    direct = (result / "zarr.json").is_file() and (result / "tiles").is_dir()
+    store = result if direct else result / "map.zarr"
     if not store.exists():
         raise MapStoreError(
             f"{result}: no map.zarr (was it run with --dense? export needs the unbounded map)"
@@ -82,7 +93,7 @@ def export_geotiff(result: Path, out: Path, resolution_m: float | None = None) -
     bands = np.stack([np.where(mask, z, NODATA), np.where(mask, sigma, NODATA)]).reshape(
         2, len(rows), len(cols)
     )
-    crs = _dive_crs(result)
+    crs = _store_crs(store) if direct else _dive_crs(result)
     profile = dict(
         driver="GTiff",
         height=len(rows),

@@ -1,0 +1,119 @@
+"""One batch task, run on a Dask worker: import the dive if it is a log, replay it with one
+combination of settings exactly as ``seaspline run DIVE --out RESULT --set ...`` does
+(:func:`seaspline.replay.runner.replay_to_folder`), and write the result folder atomically
+with ``task.json`` last, so a folder that exists is complete (:func:`is_complete`). A task
+never raises: a failure comes back as a :class:`TaskOutcome` with its one-line error."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+from seaspline.batch.archive import DiveSource, Settings, dive_folder_name, settings_label
+from seaspline.io.atomic import atomic_dir, atomic_open
+
+TASK_FILE = "task.json"
+TASK_FORMAT = "seaspline-batch-task/1"
+#: Where logs imported on a worker go, under the batch's output folder.
+IMPORTED_DIR = "_imported"
+Status = Literal["done", "skipped", "failed"]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One (dive, settings) task: the dive, its ``NAME=VALUE`` settings, the result folder
+    and the batch's output folder (for imported logs)."""
+
+    dive: DiveSource
+    settings: Settings
+    result: Path
+    out: Path
+
+    @property
+    def key(self) -> str:
+        """The task's name in reports: ``DIVE [SETTINGS]``."""
+        return f"{self.dive.name} [{settings_label(self.settings)}]"
+
+
+class TaskOutcome(NamedTuple):
+    """What became of one task: ``status`` done (ran now), skipped (complete already) or
+    failed (``error``: one line, ``ExceptionType: message``); ``seconds`` on the worker."""
+
+    key: str
+    result: str
+    status: Status
+    error: str
+    seconds: float
+
+
+def is_complete(result: Path) -> bool:
+    """True when ``result`` is a complete task result (its ``task.json`` is written last,
+    inside the folder that is renamed into place)."""
+    return (result / TASK_FILE).is_file()
+
+
+def read_task(result: Path) -> dict[str, Any]:
+    """The ``task.json`` of a complete result (docs/formats.md "Batch results")."""
+    data: dict[str, Any] = json.loads((result / TASK_FILE).read_text(encoding="utf-8"))
+    return data
+
+
+def one_line(exc: BaseException) -> str:
+    """``ExceptionType: first line of the message``."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
+
+
+def dive_folder(spec: TaskSpec) -> Path:
+    """The dive folder the task replays: the archive's own, or the log imported (once, atomically)
+    into ``OUT/_imported/DIVE``."""
+    if spec.dive.kind == "dive":
+        return spec.dive.path
+    target = spec.out / IMPORTED_DIR / dive_folder_name(spec.dive.name)
+    if (target / "dive.json").is_file():
+        return target
+    with atomic_dir(target) as tmp:
+        if spec.dive.kind == "pd0":
+            from seaspline.io.pd0 import import_pd0
+
+            import_pd0(spec.dive.path, tmp)
+        else:
+            from seaspline.io.rosbag_import import import_rosbag
+
+            import_rosbag(spec.dive.path, tmp)
+    return target
+
+
+def run_task(spec: TaskSpec) -> TaskOutcome:
+    """Run one task (on a worker); skip it when its result is complete already."""
+    t0 = time.perf_counter()
+    if is_complete(spec.result):
+        return TaskOutcome(spec.key, str(spec.result), "skipped", "", 0.0)
+    try:
+        from seaspline.io.dive import read_dive
+        from seaspline.replay.runner import RunOptions, replay_to_folder
+
+        dive = read_dive(dive_folder(spec))
+        with atomic_dir(spec.result) as tmp:
+            replay_to_folder(dive, tmp, RunOptions(settings=spec.settings))
+            with atomic_open(tmp / TASK_FILE) as f:
+                json.dump(
+                    {
+                        "format": TASK_FORMAT,
+                        "dive": spec.dive.name,
+                        "source": str(spec.dive.path),
+                        "kind": spec.dive.kind,
+                        "site": dive.meta.site,
+                        "settings": list(spec.settings),
+                        "seconds": time.perf_counter() - t0,
+                    },
+                    f,
+                    indent=2,
+                )
+                f.write("\n")
+    except Exception as exc:  # a task never stops the batch: report it
+        return TaskOutcome(spec.key, str(spec.result), "failed", one_line(exc), time.perf_counter() - t0)
+    return TaskOutcome(spec.key, str(spec.result), "done", "", time.perf_counter() - t0)

@@ -1,0 +1,81 @@
+"""One replay as ``seaspline run`` does it: the command line's options turned into a
+:class:`~seaspline.replay.config.RunConfig` (:func:`run_config`) and a dive replayed into a
+result folder (:func:`replay_to_folder`). ``seaspline run`` and ``seaspline batch run`` both
+come through here, so the same options give byte-identical result files."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, cast
+
+from seaspline.errors import SettingsError
+from seaspline.io.dive import Dive
+from seaspline.replay.config import BiasEstimator, Init, RunConfig, with_settings
+from seaspline.sim.sites import SITES
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """The options of ``seaspline run`` (docs/formats.md "Settings" for ``settings``).
+
+    ``cp_per_km`` None = the dive's built-in site's density, else 50 per km; ``site_box_m``
+    (east0, north0, east1, north1), m; ``settings`` are ``NAME=VALUE`` items of ``--set``.
+    """
+
+    dem: str | None = None
+    cp_per_km: float | None = None
+    init: str = "dem"
+    settings: tuple[str, ...] = ()
+    site_box_m: tuple[float, float, float, float] | None = None
+    dense: bool = False
+    window_cp: int = 12
+    prior_map: str | None = None
+    bias: str = "filter"
+    footprint_blend: bool = True
+
+
+def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
+    """The replay settings ``opts`` give for ``dive``; a bad option raises
+    :class:`~seaspline.errors.SettingsError` naming it."""
+    box = opts.site_box_m
+    if box is not None and not (box[2] > box[0] and box[3] > box[1]):
+        raise SettingsError(f"--site-box must be E0 N0 E1 N1 with E1 > E0 and N1 > N0, got {list(box)}")
+    site_cp = SITES[dive.meta.site].cp_per_km if dive.meta.site in SITES else 50.0
+    if opts.dense and opts.prior_map is not None:
+        raise SettingsError("--map seeds the unbounded map; it cannot be used with --dense")
+    if opts.window_cp < 6:
+        raise SettingsError(f"--window-cp must be at least 6, got {opts.window_cp}")
+    cfg = with_settings(
+        RunConfig(
+            init=cast(Init, opts.init),
+            cp_per_km=opts.cp_per_km or site_cp,
+            site_box_m=box,
+            map="dense" if opts.dense else "unbounded",
+            window_cp=opts.window_cp,
+            prior_map=opts.prior_map,
+            bias_estimator=cast(BiasEstimator, opts.bias),
+            footprint_blend=opts.footprint_blend,
+        ),
+        opts.settings,
+    )
+    if not cfg.cp_per_km > 0:
+        raise SettingsError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
+    return cfg
+
+
+def replay_to_folder(
+    dive: Dive,
+    out: Path,
+    opts: RunOptions,
+    progress: Callable[[str, float], None] | None = None,
+) -> dict[str, Any]:
+    """Replay ``dive`` with ``opts`` and write the result folder ``out`` (docs/formats.md
+    "Result folder"); returns its metrics (metrics.json)."""
+    from seaspline.io.results import write_result
+    from seaspline.replay.pipeline import run_dive
+
+    cfg = run_config(dive, opts)
+    result = run_dive(dive, cfg, dem_path=Path(opts.dem) if opts.dem else None, progress=progress)
+    return write_result(out, dive, result)
