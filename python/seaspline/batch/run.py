@@ -64,13 +64,15 @@ class BatchReport:
 
 
 def plan(
-    archive: str | os.PathLike[str], out: str | os.PathLike[str], sweep: list[str] | None
+    archive: str | os.PathLike[str], out: str | os.PathLike[str], sweep: list[str] | None, init: str = "dem"
 ) -> list[TaskSpec]:
     """Every task of the batch: the archive's dives x the settings grid of ``sweep``
-    (``NAME=V1,V2,...`` items), in dive order."""
+    (``NAME=V1,V2,...`` items), in dive order, all with initialisation ``init``."""
     out_path = Path(out).resolve()
     grid = settings_grid(parse_sweep(sweep))
-    return [TaskSpec(d, s, result_dir(out_path, d, s), out_path) for d in find_dives(archive) for s in grid]
+    return [
+        TaskSpec(d, s, result_dir(out_path, d, s), out_path, init) for d in find_dives(archive) for s in grid
+    ]
 
 
 @contextmanager
@@ -126,12 +128,14 @@ def run_batch(
     sweep: list[str] | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
+    init: str = "dem",
 ) -> BatchReport:
     """Run every task of ``archive`` x ``sweep`` not complete yet in ``out``; failures are
     collected, never raised. ``scheduler`` (``tcp://HOST:8786``) uses a running Dask
-    scheduler; without it a ``LocalCluster`` of ``workers`` processes (default: one per core)."""
+    scheduler; without it a ``LocalCluster`` of ``workers`` processes (default: one per core).
+    ``init`` is ``seaspline run --init`` for every task (dem needs a DEM in each dive)."""
     t0 = time.perf_counter()
-    specs = plan(archive, out, sweep)
+    specs = plan(archive, out, sweep, init)
     out_path = Path(out).resolve()
     out_path.mkdir(parents=True, exist_ok=True)
     report = BatchReport()

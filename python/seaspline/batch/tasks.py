@@ -24,13 +24,14 @@ Status = Literal["done", "skipped", "failed"]
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """One (dive, settings) task: the dive, its ``NAME=VALUE`` settings, the result folder
-    and the batch's output folder (for imported logs)."""
+    """One (dive, settings) task: the dive, its ``NAME=VALUE`` settings, the result folder,
+    the batch's output folder (for imported logs) and the initialisation (``--init``)."""
 
     dive: DiveSource
     settings: Settings
     result: Path
     out: Path
+    init: str = "dem"
 
     @property
     def key(self) -> str:
@@ -98,7 +99,7 @@ def run_task(spec: TaskSpec) -> TaskOutcome:
 
         dive = read_dive(dive_folder(spec))
         with atomic_dir(spec.result) as tmp:
-            replay_to_folder(dive, tmp, RunOptions(settings=spec.settings))
+            replay_to_folder(dive, tmp, RunOptions(init=spec.init, settings=spec.settings))
             with atomic_open(tmp / TASK_FILE) as f:
                 json.dump(
                     {
@@ -108,6 +109,7 @@ def run_task(spec: TaskSpec) -> TaskOutcome:
                         "kind": spec.dive.kind,
                         "site": dive.meta.site,
                         "settings": list(spec.settings),
+                        "init": spec.init,
                         "seconds": time.perf_counter() - t0,
                     },
                     f,

@@ -169,7 +169,12 @@ def import_log(
 
 
 def batch_run(
-    archive: str, out: str, sweep: list[str] | None, scheduler: str | None, workers: int | None
+    archive: str,
+    out: str,
+    sweep: list[str] | None,
+    scheduler: str | None,
+    workers: int | None,
+    init: str = "dem",
 ) -> int:
     """Run every (dive, settings) task of ``archive`` not yet complete in ``out``; print the report."""
     from seaspline.batch.run import run_batch
@@ -178,7 +183,7 @@ def batch_run(
         raise SettingsError(f"--workers must be at least 1, got {workers}")
     if workers is not None and scheduler is not None:
         raise SettingsError("--workers sizes the LocalCluster; a --scheduler has its own workers")
-    report = run_batch(archive, out, sweep, scheduler=scheduler, workers=workers)
+    report = run_batch(archive, out, sweep, scheduler=scheduler, workers=workers, init=init)
     for line in report.lines():
         print(line)
     print(f"report: {Path(out) / 'batch-report.json'}")

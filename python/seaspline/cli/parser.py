@@ -229,6 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="sweep a `seaspline run --set` setting over these values (repeatable: every combination runs)",
     )
     p_brun.add_argument(
+        "--init",
+        choices=["dem", "online"],
+        default="dem",
+        help="initialisation of every task, as `seaspline run --init` (default dem: each dive needs its "
+        "DEM; PD0 logs and bags have none, use online)",
+    )
+    p_brun.add_argument(
         "--scheduler",
         metavar="ADDR",
         help="a running Dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster of processes); "

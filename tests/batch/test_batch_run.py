@@ -1,0 +1,154 @@
+"""``seaspline batch run`` on a LocalCluster: equal to ``seaspline run`` one by one, restartable
+after the client is killed, and a corrupt dive reported without stopping the others."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from seaspline.batch.archive import find_dives, parse_sweep, settings_grid
+from seaspline.batch.run import REPORT_FILE, run_batch
+from seaspline.batch.summary import complete_results
+from seaspline.batch.tasks import TaskSpec, run_task
+from seaspline.errors import BatchError
+
+SWEEP = ["sigma_z_m=2,3"]
+PD0_LOG = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pd0" / "RDI_withBT.000"
+
+
+def seaspline(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "seaspline.cli", *args], capture_output=True, text=True, check=False
+    )
+
+
+def test_grid_and_archive(archive6: Path, tmp_path: Path) -> None:
+    axes = parse_sweep(["sigma_z_m=1,2", "relief_sigma_m=0.05,0.1,0.2"])
+    grid = settings_grid(axes)
+    assert len(grid) == 6 and grid[0] == ("sigma_z_m=1", "relief_sigma_m=0.05")
+    assert settings_grid([]) == [()]
+    with pytest.raises(BatchError, match="no_such"):
+        parse_sweep(["no_such=1"])
+    with pytest.raises(BatchError, match="twice"):
+        parse_sweep(["sigma_z_m=1", "sigma_z_m=2"])
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    (tmp_path / "a" / "b" / "LOG.PD0").write_bytes(b"")
+    (tmp_path / "x.mcap").write_bytes(b"")
+    shutil.copytree(archive6 / "dive-1", tmp_path / "a" / "dive-1")
+    found = [(d.name, d.kind) for d in find_dives(tmp_path)]
+    assert found == [("a/b/LOG.PD0", "pd0"), ("a/dive-1", "dive"), ("x.mcap", "rosbag")]
+
+
+def test_local_cluster_equals_seaspline_run(archive6: Path, tmp_path: Path) -> None:
+    out = tmp_path / "batch"
+    report = run_batch(archive6, out, SWEEP, workers=2)
+    assert report.workers == 2
+    assert (report.count("done"), report.count("skipped"), report.count("failed")) == (12, 0, 0)
+    assert len(list(complete_results(out))) == 12
+    for dive in sorted(archive6.iterdir()):
+        for value in ("2", "3"):
+            single = tmp_path / "single" / f"{dive.name}-{value}"
+            p = seaspline("run", str(dive), "--out", str(single), "--set", f"sigma_z_m={value}")
+            assert p.returncode == 0, p.stderr
+            batch = out / dive.name / f"sigma_z_m={value}"
+            for name in ("commands.csv", "dvl_commands.csv", "dvl_lowpass_commands.csv"):
+                assert (batch / name).read_bytes() == (single / name).read_bytes(), (batch, name)
+            assert json.loads((batch / "run.json").read_text()) == json.loads(
+                (single / "run.json").read_text()
+            )
+
+
+def _complete(out: Path) -> int:
+    return len(list(complete_results(out))) if out.exists() else 0
+
+
+def test_kill_client_then_only_unfinished_tasks_run(archive6: Path, tmp_path: Path) -> None:
+    out = tmp_path / "batch"
+    cmd = [sys.executable, "-m", "seaspline.cli", "batch", "run", str(archive6), "--out", str(out)]
+    cmd += ["--set", SWEEP[0], "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while _complete(out) < 3 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the batch finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)  # the client (with its scheduler) dies mid-batch
+        proc.wait()
+    finally:
+        # The LocalCluster's worker processes are in the session we started: end them too, so
+        # no task finishes after the count below.
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    time.sleep(0.5)
+    finished = _complete(out)
+    assert 3 <= finished < 12
+    assert not (out / REPORT_FILE).exists()  # the killed client never wrote its report
+    p = seaspline("batch", "run", str(archive6), "--out", str(out), "--set", SWEEP[0], "--workers", "1")
+    assert p.returncode == 0, p.stderr
+    report = json.loads((out / REPORT_FILE).read_text())
+    assert (report["tasks"], report["done"], report["skipped"], report["failed"]) == (
+        12,
+        12 - finished,
+        finished,
+        0,
+    )
+    assert f"12 tasks: {12 - finished} run, {finished} already complete, 0 failed" in p.stdout
+    assert _complete(out) == 12
+
+
+def test_failed_task_reported_others_complete(archive6: Path, tmp_path: Path) -> None:
+    archive = tmp_path / "archive"
+    for name in ("dive-1", "dive-2"):
+        shutil.copytree(archive6 / name, archive / name)
+    shutil.copytree(archive6 / "dive-3", archive / "bad-json")
+    (archive / "bad-json" / "dive.json").write_text('{"format": "seaspline-dive/1", "dvl": ')
+    shutil.copytree(archive6 / "dive-4", archive / "bad-samples")
+    samples = archive / "bad-samples" / "samples.csv"
+    lines = samples.read_text().splitlines(keepends=True)
+    cells = lines[40].split(",")
+    cells[2] = "abc"
+    lines[40] = ",".join(cells)
+    samples.write_text("".join(lines))
+    out = tmp_path / "batch"
+    p = seaspline("batch", "run", str(archive), "--out", str(out), "--workers", "1")
+    assert p.returncode == 1, p.stderr
+    report = json.loads((out / REPORT_FILE).read_text())
+    status = {o["key"]: (o["status"], o["error"]) for o in report["outcomes"]}
+    assert status["dive-1 [default]"] == ("done", "")
+    assert status["dive-2 [default]"] == ("done", "")
+    assert status["bad-json [default]"][0] == "failed"
+    assert (
+        "DiveFormatError" in status["bad-json [default]"][1]
+        and "dive.json" in status["bad-json [default]"][1]
+    )
+    assert status["bad-samples [default]"][0] == "failed"
+    assert (
+        "samples.csv:41" in status["bad-samples [default]"][1]
+        and "not a number" in status["bad-samples [default]"][1]
+    )
+    assert "failed bad-json [default]: DiveFormatError" in p.stdout
+    assert sorted(r.parent.name for r in complete_results(out)) == ["dive-1", "dive-2"]
+    assert not (out / "bad-json").exists()
+
+
+@pytest.mark.skipif(not PD0_LOG.exists(), reason=f"{PD0_LOG} not found")
+def test_pd0_log_imported_by_the_task(tmp_path: Path) -> None:
+    shutil.copy(PD0_LOG, tmp_path / PD0_LOG.name)
+    (dive,) = find_dives(tmp_path)
+    out = tmp_path / "batch"
+    spec = TaskSpec(dive, (), out / "log" / "default", out, init="online")
+    outcome = run_task(spec)
+    assert outcome.status == "done", outcome.error
+    assert (out / "_imported" / PD0_LOG.name / "dive.json").is_file()
+    assert run_task(spec).status == "skipped"
+    failed = run_task(TaskSpec(dive, (), out / "log" / "dem", out, init="dem"))
+    assert failed.status == "failed" and "PipelineError" in failed.error
