@@ -1,9 +1,10 @@
-"""``python -m benches {surface,filter,simulate,map,live}``: run a benchmark suite and print ratios."""
+"""``python -m benches {surface,filter,simulate,map,live,batch}``: run a benchmark suite and print ratios."""
 
 from __future__ import annotations
 
 import argparse
 
+from benches import batch as batch_bench
 from benches import filter as filter_bench
 from benches import live as live_bench
 from benches import map as map_bench
@@ -14,7 +15,9 @@ from benches import surface
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
     parser.add_argument(
-        "suite", choices=["surface", "filter", "simulate", "map", "live"], help="which benchmark suite to run"
+        "suite",
+        choices=["surface", "filter", "simulate", "map", "live", "batch"],
+        help="which benchmark suite to run",
     )
     args = parser.parse_args()
     if args.suite == "surface":
@@ -27,6 +30,8 @@ def main() -> None:
         map_bench.main()
     elif args.suite == "live":
         live_bench.main()
+    elif args.suite == "batch":
+        batch_bench.main()
 
 
 if __name__ == "__main__":
