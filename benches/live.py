@@ -124,7 +124,7 @@ def main(duration_s: float = 240.0, speed: float = 2.0) -> None:
         root = Path(tmp)
         rows = {}
         for name, fox, stuck in (("plain", False, False), ("foxglove", True, False), ("stuck", True, True)):
-            rows[name] = _run_live(root, name, duration_s / 2.0, speed, fox, stuck)
+            rows[name] = _run_live(root, name, duration_s, 2.0 * speed, fox, stuck)
     base = np.percentile(rows["plain"][0], 99)
     for name, (lat_ms, sent) in rows.items():
         p99 = np.percentile(lat_ms, 99)

@@ -442,15 +442,6 @@ class LiveLoop:
                     previous_altitude_m=prev_altitude,
                 )
                 cmd = step.step(ping_in)
-                if fox is not None:
-                    fox.ping(
-                        t_s,
-                        position,
-                        (heading, pitch, roll),
-                        ping_in.directions,
-                        ranges,
-                        altitude_m=ping.altitude_m,
-                    )
                 prev_altitude = ping.altitude_m
                 fp = step.rec.footprint[-1]
                 tilt = fp.tilt_deg if fp is not None else (cmd.tilt_deg if cmd is not None else math.nan)
@@ -501,7 +492,18 @@ class LiveLoop:
                 st.tilt_deg = tilt
                 st.heading_sigma_deg = cmd.heading_sigma_deg if cmd is not None else math.nan
                 st.sending, st.reason = send, reason or "commanding"
+                if self.recorder is not None:
+                    self.recorder.command(t_s, heading_out, tilt, not math.isnan(heading_out), reason)
                 if fox is not None:
+                    # After the command is out (and its latency taken): a client never delays it.
+                    fox.ping(
+                        t_s,
+                        position,
+                        (heading, pitch, roll),
+                        ping_in.directions,
+                        ranges,
+                        altitude_m=ping.altitude_m,
+                    )
                     ok = cmd is not None and cmd.valid
                     fox.command(
                         t_s,
@@ -514,8 +516,6 @@ class LiveLoop:
                         tilt_sigma_deg=cmd.tilt_sigma_deg if cmd is not None else math.nan,
                     )
                     fox.map_surface(t_s, step.f)
-                if self.recorder is not None:
-                    self.recorder.command(t_s, heading_out, tilt, not math.isnan(heading_out), reason)
         finally:
             self._stop.set()
             receiver.join(timeout=1.0)
