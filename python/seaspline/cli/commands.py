@@ -11,6 +11,7 @@ from typing import Any, cast
 
 from seaspline.cli.progress import stage_progress
 from seaspline.errors import SettingsError
+from seaspline.io.atomic import atomic_dir
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
 
 
@@ -76,8 +77,10 @@ def run(
         footprint_blend=footprint_blend,
     )
     run_config(d, opts)  # bad options fail before the progress bar
-    with stage_progress(f"replaying {d.path.name}") as report:
-        metrics = replay_to_folder(d, Path(out), opts, progress=report)
+    # The result folder is replaced whole: a run killed or failing at any moment leaves the
+    # previous result (or none), never a mix (docs/reliability.md "Nothing lost").
+    with stage_progress(f"replaying {d.path.name}") as report, atomic_dir(out) as tmp:
+        metrics = replay_to_folder(d, tmp, opts, progress=report)
     sm = metrics["smoothness"]
     print(
         f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands; "
@@ -240,9 +243,11 @@ def survey(
         raise SettingsError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {dvl_tau_s}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
     cfg = SurveyConfig(seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains)
-    done = survey_site(
-        s.name, controllers, Path(out), cfg, CameraConfig(), progress=stage_progress, terrain_file=terrain
-    )
+    with atomic_dir(out) as tmp:
+        done = survey_site(
+            s.name, controllers, tmp, cfg, CameraConfig(), progress=stage_progress, terrain_file=terrain
+        )
+    page = Path(out) / done.page.relative_to(tmp)
     table = Table(title=f"closed-loop survey: {terrain or s.name}, {duration_s:g} s")
     table.add_column("metric")
     for c in controllers:
@@ -251,7 +256,7 @@ def survey(
         values: list[Any] = [done.metrics[c].get(k) for c in controllers]
         table.add_row(k, *[_fmt1(v) if isinstance(v, float) else str(v) for v in values])
     Console().print(table)
-    print(f"report: {done.page}")
+    print(f"report: {page}")
     return 0
 
 

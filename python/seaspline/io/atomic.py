@@ -41,11 +41,30 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[st
         yield f
 
 
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    renameat2 = getattr(libc, "renameat2", None)
+    if renameat2 is None:
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    rc = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
+    return bool(rc == 0)
+
+
 @contextmanager
 def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; on success it replaces ``path`` (an existing
-    folder there is moved aside first and removed after), so readers see the old folder or
-    the complete new one, never a half-written one."""
+    """Yield a temporary folder beside ``path``; on success it replaces ``path`` so that at
+    every moment ``path`` is the old folder or the complete new one, never a half-written one
+    and never missing: an existing folder is swapped with the new one in one step (Linux
+    ``renameat2(RENAME_EXCHANGE)``) and then removed; where that is not available it is moved
+    aside first (a kill between the two renames leaves it beside ``path`` as ``.NAME.*.old``)."""
     import shutil
 
     target = Path(path)
@@ -54,13 +73,16 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
     old: Path | None = None
     try:
         yield tmp
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
-            os.rmdir(old)
-            os.replace(target, old)
-        os.replace(tmp, target)
+        if target.exists() and _exchange(tmp, target):
+            old, tmp = tmp, target  # tmp now holds the old folder
+        else:
+            if target.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+                os.rmdir(old)
+                os.replace(target, old)
+            os.replace(tmp, target)
     finally:
-        if tmp.exists():
+        if tmp != target and tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
         if old is not None and old.exists():
             shutil.rmtree(old, ignore_errors=True)
