@@ -183,6 +183,8 @@ class LiveLoop:
         self.status = LiveStatus()
         self._stop = threading.Event()
         self._enable = threading.Event()
+        self._say_lock = threading.Lock()
+        self._last_reason = ""
         self.recorder: DiveRecorder | None = None
         self.raw: RawRecorder | None = None
         self.foxglove: FoxgloveLive | None = None
@@ -245,6 +247,30 @@ class LiveLoop:
     def _raw(self, t_s: float, data: bytes) -> None:
         if self.raw is not None:
             self.raw.write(t_s, data)
+
+    def _say(self, reason: str) -> None:
+        """STATUSTEXT when the reason for (not) commanding changes (from either thread)."""
+        with self._say_lock:
+            if reason == self._last_reason:
+                return
+            self._last_reason = reason
+        self.link.status(f"seaspline: {reason or 'commanding'}")
+
+    def _watchdog(self) -> None:
+        """HEARTBEAT at 1 Hz whatever the DVL does, and "DVL stale" said as soon as pings stop
+        (the ping loop, which decides everything else, runs only on pings)."""
+        last_beat = -math.inf
+        started = time.monotonic()
+        while not self._stop.wait(0.05):
+            now = time.monotonic()
+            if now - last_beat >= 1.0:
+                self.link.heartbeat()
+                last_beat = now
+            last_ping = self.status.last_ping_s
+            since = now - (last_ping if math.isfinite(last_ping) else started)
+            if since > self.cfg.safety.dvl_timeout_s:
+                self.status.sending, self.status.reason = False, "DVL stale"
+                self._say("DVL stale")
 
     def _receive(self) -> None:
         while not self._stop.is_set():
@@ -322,6 +348,8 @@ class LiveLoop:
             self.raw = RawRecorder(cfg.record / "raw" / self.dvl.raw_name)
         receiver = threading.Thread(target=self._receive, daemon=True)
         receiver.start()
+        watchdog = threading.Thread(target=self._watchdog, daemon=True)
+        watchdog.start()
         fox: FoxgloveLive | None = None
         if cfg.foxglove_port is not None:
             fox = self.foxglove = FoxgloveLive(cfg.foxglove_port)
@@ -330,8 +358,7 @@ class LiveLoop:
         t_end = mono0 + cfg.duration_s if cfg.duration_s is not None else math.inf
         step: ReplayStep | None = None
         body: np.ndarray | None = None
-        last_send = last_beat = last_status = last_tlog_sync = -math.inf
-        last_reason = ""
+        last_send = last_status = last_tlog_sync = -math.inf
         good_beams_t = math.nan
         pilot_checked = enable_checked = mono0
         prev_altitude = math.nan
@@ -344,9 +371,6 @@ class LiveLoop:
         try:
             for event in self.dvl.events(stopped):
                 now = event.t_receive_s
-                if now - last_beat >= 1.0:
-                    self.link.heartbeat()
-                    last_beat = now
                 if now - last_tlog_sync >= 1.0:
                     self.link.sync_tlog(fsync=True)
                     last_tlog_sync = now
@@ -477,9 +501,7 @@ class LiveLoop:
                 elif not send:
                     self.slew.reset()
                     self.summary.not_sent[reason] = self.summary.not_sent.get(reason, 0) + 1
-                if reason != last_reason:
-                    self.link.status(f"seaspline: {reason or 'commanding'}")
-                    last_reason = reason
+                self._say(reason)
                 if now - last_status >= 1.0 and cmd is not None and cmd.valid:
                     self.link.named_float("SSHdg", cmd.heading_deg)
                     self.link.named_float("SSTilt", tilt)
@@ -519,6 +541,7 @@ class LiveLoop:
         finally:
             self._stop.set()
             receiver.join(timeout=1.0)
+            watchdog.join(timeout=1.0)
             self.dvl.close()
             if fox is not None:
                 fox.close()

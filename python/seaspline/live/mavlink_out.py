@@ -81,6 +81,17 @@ class MavlinkCommander:
         self._t0 = time.monotonic()
         self._tlog: Any = None
         self._tlog_lock: Any = None
+        # The loop and its watchdog both send: one message at a time on the link (sequence
+        # numbers, and a TCP link's bytes, never interleave).
+        import threading
+
+        send, send_lock = self.link.mav.send, threading.Lock()
+
+        def locked_send(msg: Any, force_mavlink1: bool = False) -> None:
+            with send_lock:
+                send(msg, force_mavlink1=force_mavlink1)
+
+        self.link.mav.send = locked_send
 
     def record_tlog(self, path: str | os.PathLike[str]) -> None:
         """Log every message sent, and those handed to :meth:`log_message`, to ``path``

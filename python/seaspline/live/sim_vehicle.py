@@ -66,14 +66,29 @@ F64 = NDArray[np.float64]
 EPOCH_S = 1767225600.0
 
 
-EventKind = Literal["mode", "armed", "pilot_yaw", "button", "nav_pause", "dvl_pause"]
+EventKind = Literal[
+    "mode",
+    "armed",
+    "pilot_yaw",
+    "button",
+    "nav_pause",
+    "dvl_pause",
+    "dvl_drop",
+    "dvl_garbage",
+    "mavlink_pause",
+    "foreign_heartbeat",
+]
 
 
 class SimEvent(NamedTuple):
     """Something that happens at simulated time ``t_s``: ``mode`` (ArduSub custom mode number,
     e.g. 19 MANUAL), ``armed`` (1 or 0), ``pilot_yaw`` (the yaw stick at ``r`` = 600 for
     ``value`` s), ``button`` (joystick button ``value`` held for 1 s), ``nav_pause``
-    and ``dvl_pause`` (no navigation / no DVL messages for ``value`` s)."""
+    and ``dvl_pause`` (no navigation / no DVL messages for ``value`` s), ``dvl_drop`` (the
+    DVL closes its client's connection; the client may connect again), ``dvl_garbage``
+    (random bytes and broken JSON instead of reports for ``value`` s), ``mavlink_pause``
+    (nothing at all on MAVLink for ``value`` s) and ``foreign_heartbeat`` (a second vehicle,
+    system 2, disarmed in MANUAL, heartbeats for ``value`` s)."""
 
     t_s: float
     kind: EventKind
@@ -193,6 +208,11 @@ class SimVehicle:
         self._buttons_until_s = -math.inf
         self._nav_until_s = -math.inf
         self._dvl_until_s = -math.inf
+        self._garbage_until_s = -math.inf
+        self._mavlink_until_s = -math.inf
+        self._foreign_until_s = -math.inf
+        #: The DVL's clock is this far off (its ``time_of_validity``), s.
+        self.dvl_clock_offset_s = 0.0
         self.server = socket.create_server(("127.0.0.1", dvl_port))
         self.dvl_port = int(self.server.getsockname()[1])
         self.link: Any = mavutil.mavlink_connection(
@@ -345,6 +365,16 @@ class SimVehicle:
                 self._nav_until_s = e.t_s + e.value
             elif e.kind == "dvl_pause":
                 self._dvl_until_s = e.t_s + e.value
+            elif e.kind == "dvl_drop":
+                if self._client is not None:
+                    self._client.close()
+                    self._client = None
+            elif e.kind == "dvl_garbage":
+                self._garbage_until_s = e.t_s + e.value
+            elif e.kind == "mavlink_pause":
+                self._mavlink_until_s = e.t_s + e.value
+            elif e.kind == "foreign_heartbeat":
+                self._foreign_until_s = e.t_s + e.value
 
     def _start(self) -> None:
         threads = [threading.Thread(target=f, daemon=True) for f in (self._accept, self._mavlink_in)]
@@ -386,7 +416,21 @@ class SimVehicle:
         if delay > 0:
             time.sleep(delay)
         self._apply_events(t_s)
-        if t_s - self._last_beat >= 1.0:
+        mavlink_up = t_s >= self._mavlink_until_s
+        if t_s < self._foreign_until_s and t_s - self._last_beat >= 1.0:
+            # Another vehicle on the link: its HEARTBEATs must not be taken for ours.
+            self.link.mav.srcSystem = 2
+            try:
+                self.link.mav.heartbeat_send(
+                    mav.MAV_TYPE_SUBMARINE,
+                    mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    19,
+                    3,
+                )
+            finally:
+                self.link.mav.srcSystem = 1
+        if mavlink_up and t_s - self._last_beat >= 1.0:
             self._heartbeat()
             if self.origin_ll is not None:
                 lat, lon = self.origin_ll
@@ -397,10 +441,11 @@ class SimVehicle:
                 n = 2.0 * (-self.tilt_deg + 90.0) / 120.0 - 1.0
                 self.link.mav.named_value_float_send(int(t_s * 1000.0), b"CamTilt", 1.0 - (n / 2.0 + 0.5))
             self._last_beat = t_s
-        self._manual_control(t_s)
+        if mavlink_up:
+            self._manual_control(t_s)
         heading, pitch, roll = attitude_deg
         boot_ms = int(t_s * 1000.0)
-        if t_s >= self._nav_until_s:
+        if t_s >= self._nav_until_s and mavlink_up:
             self.link.mav.attitude_send(
                 boot_ms, math.radians(roll), math.radians(pitch), math.radians(heading), 0.0, 0.0, 0.0
             )
@@ -420,8 +465,11 @@ class SimVehicle:
             vx, vy, vz = (float(x) for x in rot.T @ v_world)
             velocity = (vx, vy, vz)
         self._prev = (t_s, pos)
-        if not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
-            self._send(velocity_line(t_s, ranges_m, altitude_m, velocity))
+        if t_s < self._garbage_until_s:
+            garbage = self._rng.bytes(int(self._rng.integers(1, 200))).replace(b"\n", b"")
+            self._send(garbage + b'\n{"type": "velocity", "vx": "not a number"}\n')
+        elif not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
+            self._send(velocity_line(t_s + self.dvl_clock_offset_s, ranges_m, altitude_m, velocity))
 
     # -- the two ways to fly --------------------------------------------------------------
     def run(self, wait_for_client_s: float = 10.0) -> Received:
