@@ -71,9 +71,14 @@ def test_the_loop_rides_out_link_faults_and_resumes(tmp_path: Path) -> None:
     for end in (DVL_DROP_S, GARBAGE[1], MAVLINK_LOST[1]):
         assert ((t > end) & (t < end + 8.0)).any(), f"no command within 8 s after {end} s"
     # ... and stopped while the DVL sent garbage or MAVLink was silent (each detected within
-    # its timeout: 1 s and 2 s simulated, plus a control period).
-    assert not ((t > GARBAGE[0] + 1.5) & (t < GARBAGE[1])).any()
-    assert not ((t > MAVLINK_LOST[0] + 2.5) & (t < MAVLINK_LOST[1])).any()
+    # its timeout: 1 s and 2 s simulated, plus a control period), judged on what the loop
+    # decided at each ping's own time (a loaded machine delays delivery, not that).
+    rows = np.genfromtxt(
+        tmp_path / "rec" / "live_commands.csv", delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    sent_t = rows["t_s"][rows["sent"] == 1] - EPOCH_S - THREE_YEARS_S
+    assert not ((sent_t > GARBAGE[0] + 1.5) & (sent_t < GARBAGE[1] - 1.0)).any()
+    assert not ((sent_t > MAVLINK_LOST[0] + 2.5) & (sent_t < MAVLINK_LOST[1] - 1.0)).any()
     # The second vehicle's heartbeats (disarmed, MANUAL) were not taken for ours.
     assert ((t > FOREIGN[0] + 3.0) & (t < FOREIGN[1])).sum() > 10
     said = " | ".join(sim.received.status)

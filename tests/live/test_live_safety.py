@@ -16,7 +16,7 @@ import pytest
 
 from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.safety import SafetySettings
-from seaspline.live.sim_vehicle import SimEvent, SimVehicle, free_udp_port, simulate_for_vehicle
+from seaspline.live.sim_vehicle import EPOCH_S, SimEvent, SimVehicle, free_udp_port, simulate_for_vehicle
 from seaspline.live.sources import DvlSource
 from seaspline.replay.config import RunConfig
 
@@ -50,6 +50,7 @@ def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(t
             run=RunConfig(init="online", cp_per_km=100.0),
             # Freshness is judged on the wall clock: 0.1 s here is 0.8 s of the 8x simulation.
             safety=SafetySettings(max_heading_sigma_deg=45.0, nav_timeout_s=0.1),
+            record=tmp_path / "rec",
             enable_button=BUTTON,
         )
     )
@@ -70,18 +71,30 @@ def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(t
     th.join(timeout=30.0)
     t = np.array([t for t, _, _ in sim.received.attitude_targets])
     assert summary.mavlink_bad > 20 and len(t) > 50
-    # One control period (the loop sends at most at 4 Hz on ping time, pings every 0.2 s) plus
-    # the loopback's latency in simulated time: 0.5 s.
-    slack = 0.5
+    # What the loop decided per ping, at the ping's own (simulated) time: a loaded machine can
+    # delay delivery, not the decision's basis.
+    rows = np.genfromtxt(
+        tmp_path / "rec" / "live_commands.csv", delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    sent_t = rows["t_s"][rows["sent"] == 1] - EPOCH_S
+    # One control period (4 Hz on ping time, pings every 0.2 s) and the link: 0.5 s; at a
+    # window's end a ping from just before it may be decided just after it: 1 s.
+    slack, late = 0.5, 1.0
+
+    def none_sent(start: float, end: float) -> bool:
+        return not ((sent_t > start + slack) & (sent_t < end - late)).any()
+
+    def resumed(end: float) -> bool:
+        return bool(((t > end) & (t < end + 5.0)).any())
+
     # The pilot's stick released the vehicle until the button; nothing in between.
-    assert (t < PILOT_YAW_S).any()
-    assert not ((t > PILOT_YAW_S + slack) & (t < BUTTON_S)).any()
-    assert ((t > BUTTON_S) & (t < BUTTON_S + 5.0)).any()
+    assert (sent_t < PILOT_YAW_S).any()
+    assert none_sent(PILOT_YAW_S, BUTTON_S) and resumed(BUTTON_S)
     # A mode or arming change is seen with the next HEARTBEAT (1 Hz, as ArduSub's; the
     # garbage may cost one, as it may on a real link); a navigation loss after the timeout.
     for start, end, detect in ((*MANUAL, 2.0), (*DISARMED, 2.0), (*NAV_LOST, 0.1 * 8.0)):
-        assert not ((t > start + detect + slack) & (t < end)).any(), (start, end)
-        assert ((t > end) & (t < end + 5.0)).any(), f"no command resumed after {end} s"
+        assert none_sent(start + detect, end), (start, end)
+        assert resumed(end), f"no command resumed after {end} s"
     reasons = summary.not_sent
     assert any("pilot yaw" in r for r in reasons)
     assert any("mode" in r for r in reasons) and any("disarmed" in r for r in reasons)
