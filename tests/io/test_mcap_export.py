@@ -111,8 +111,11 @@ def test_channels_schemas_and_counts(exported: Exported) -> None:
     }
     assert exported.schemas == want
     counts = {t: len(m) for t, m in exported.messages.items()}
+    with np.load(exported.result / "map_history.npz") as h:
+        snapshots = len(h["t_s"])
+    assert snapshots >= 2
     assert counts == {
-        "/map": 1,
+        "/map": snapshots + 1,
         "/vehicle/pose": n,
         "/tf": n + valid,
         "/command/arrows": valid,
@@ -172,8 +175,9 @@ def test_transforms_compose_to_the_commanded_camera_axis(exported: Exported) -> 
     )
 
 
-def _mesh(exported: Exported) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    ((_, update),) = exported.messages["/map"]
+def _mesh(exported: Exported, k: int = -1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``k``-th ``/map`` mesh in log-time order (default: the last, the final map)."""
+    _, update = sorted(exported.messages["/map"], key=lambda m: m[0])[k]
     (entity,) = update.entities
     (tri,) = entity.triangles
     pts = np.array([[p.x, p.y, p.z] for p in tri.points])
@@ -192,6 +196,25 @@ def test_mesh_heights_are_the_map_surface_and_colour_follows_sigma(exported: Exp
     assert np.all(np.diff(colours[used][order, 0]) >= -1e-12)
     assert np.all(np.diff(colours[used][order, 2]) <= 1e-12)
     assert colours[used, 0].max() - colours[used, 0].min() > 0.5
+
+
+def test_map_updates_over_time_are_the_history_snapshots(exported: Exported) -> None:
+    maps = sorted(exported.messages["/map"], key=lambda m: m[0])
+    with np.load(exported.result / "map_history.npz") as h:
+        t_s, up = h["t_s"], h["up_m"]
+        east, north = h["east_m"], h["north_m"]
+    times = [t for t, _ in maps]
+    assert times == sorted(times) and len(set(times)) == len(times)
+    # At most one per few seconds: the history's interval.
+    assert np.all(np.diff(t_s) >= 14.9)
+    for k in range(len(t_s)):
+        pts, tris, _ = _mesh(exported, k)
+        used = np.unique(tris)
+        np.testing.assert_allclose(pts[:, 0], east.ravel())
+        np.testing.assert_allclose(pts[:, 1], north.ravel())
+        np.testing.assert_allclose(pts[used, 2], up[k].ravel()[used], atol=1e-6)
+    # The map learned during the dive: its first and last snapshots differ.
+    assert np.nanmax(np.abs(up[-1] - up[0])) > 0.01
 
 
 @pytest.fixture(scope="module")

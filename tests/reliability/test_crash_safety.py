@@ -25,6 +25,7 @@ RESULT_FILES = {
     "dvl_lowpass_commands.csv",
     "map.npz",
     "map.zarr",
+    "map_history.npz",
     "metrics.json",
     "ranges.npz",
     "run.json",

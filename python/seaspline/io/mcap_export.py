@@ -10,8 +10,10 @@ dive.json ``source.t0_unix_s`` (imported bags) or 0.
 Survey images (``images.csv`` and ``images/*.png`` in the result folder, as a ``seaspline
 survey`` controller folder has them) go to ``/camera/image`` as ``foxglove.CompressedImage``.
 
-The map is the result's final ``map.zarr`` (a result keeps no earlier snapshot), published
-once at the first sample's time as a triangle mesh coloured by its one-sigma height.
+The map is published as a triangle mesh coloured by its one-sigma height: every snapshot of
+the result's ``map_history.npz`` (the unbounded map every 15 s of the dive, on a grid of at
+most 40 x 40 over the track) at its time, then the final ``map.zarr`` at the last sample's
+time (a result without a history: the final map once, at the first sample's time).
 """
 
 from __future__ import annotations
@@ -174,7 +176,24 @@ def export_mcap(
         writer = foxglove.open_mcap(str(tmp), allow_overwrite=True, context=ctx)
         try:
             ch = fx.open_channels(ctx)
-            ch.map.log(fx.map_scene(int(t_ns[0]), ee, nn, zz, sig), log_time=int(t_ns[0]))
+            history = res / "map_history.npz"
+            if history.exists():
+                with np.load(history) as h:
+                    for k, t in enumerate(h["t_s"]):
+                        th = round((t0_s + float(t)) * 1e9)
+                        scene = fx.map_scene(
+                            th,
+                            h["east_m"],
+                            h["north_m"],
+                            h["up_m"][k].astype(float),
+                            h["sigma_m"][k].astype(float),
+                        )
+                        ch.map.log(scene, log_time=th)
+                        count("/map")
+                t_final = int(t_ns[-1])
+            else:
+                t_final = int(t_ns[0])
+            ch.map.log(fx.map_scene(t_final, ee, nn, zz, sig), log_time=t_final)
             count("/map")
             for i in range(len(s)):
                 ti = int(t_ns[i])

@@ -113,6 +113,12 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
     write_columns(out / "commands.csv", cols["spline"])
     write_columns(out / "dvl_commands.csv", cols["dvl"])
     write_columns(out / "dvl_lowpass_commands.csv", cols["dvl_lowpass"])
+    h = result.map_history
+    if h is not None:
+        with atomic_path(out / "map_history.npz", suffix=".npz") as tmp:
+            np.savez_compressed(
+                tmp, t_s=h.t_s, east_m=h.east_m, north_m=h.north_m, up_m=h.up_m, sigma_m=h.sigma_m
+            )
     s = result.surface
     with atomic_path(out / "map.npz", suffix=".npz") as tmp:
         init = result.initial_surface

@@ -41,6 +41,36 @@ from seaspline.settings import FilterSettings
 F64 = NDArray[np.float64]
 
 
+#: The map's history for the MCAP export (docs/formats.md "Result folder"): a snapshot every
+#: this many seconds of dive time ...
+MAP_HISTORY_INTERVAL_S = 15.0
+#: ... on a grid of at most this many vertices a side over the dive's track plus a margin.
+MAP_HISTORY_SIDE = 40
+
+
+@dataclass
+class MapHistory:
+    """The unbounded map over time: heights and one-sigma (k, a, b), m (float32), at times
+    ``t_s`` (k,), s, on the grid ``east_m``, ``north_m`` (a, b), m."""
+
+    t_s: F64
+    east_m: F64
+    north_m: F64
+    up_m: NDArray[np.float32]
+    sigma_m: NDArray[np.float32]
+
+
+def map_history_grid(east_m: F64, north_m: F64, spacing_m: float, margin_m: float = 5.0) -> tuple[F64, F64]:
+    """The history's grid (a, b) over the track's box plus ``margin_m``: a tenth of the knot
+    ``spacing_m`` apart, at most :data:`MAP_HISTORY_SIDE` a side."""
+    e0, e1 = float(np.min(east_m)) - margin_m, float(np.max(east_m)) + margin_m
+    n0, n1 = float(np.min(north_m)) - margin_m, float(np.max(north_m)) + margin_m
+    side = MAP_HISTORY_SIDE - 1
+    step = max(spacing_m / 10.0, (e1 - e0) / side, (n1 - n0) / side)
+    ee, nn = np.meshgrid(np.arange(e0, e1 + step / 2, step), np.arange(n0, n1 + step / 2, step))
+    return ee, nn
+
+
 @dataclass
 class RunResult:
     """Everything a replay produced (written to a result folder by
@@ -66,6 +96,8 @@ class RunResult:
     map: SplineTerrainMap | None = None
     #: The DEM registration's final estimate and counters (None without it).
     registration: dict[str, object] | None = None
+    #: The unbounded map over time (None for the dense map), for the MCAP export.
+    map_history: MapHistory | None = None
 
 
 def default_site_box(
@@ -184,6 +216,11 @@ def run_dive(
     segment = s.segment_ids
     untied = meta.navigation != "absolute"
     altitude = s.altitude_m
+    hist_e, hist_n = map_history_grid(s.east_m, s.north_m, 1000.0 / cfg.cp_per_km)
+    hist_t: list[float] = []
+    hist_up: list[NDArray[np.float32]] = []
+    hist_sig: list[NDArray[np.float32]] = []
+    next_history_s = -math.inf
     for i in range(n):
         step.step(
             PingInput(
@@ -197,6 +234,13 @@ def run_dive(
                 new_frame=untied and i > 0 and bool(segment[i] != segment[i - 1]),
             )
         )
+        # The map's history (read only: the replay's results do not depend on it).
+        if float(s.t_s[i]) >= next_history_s and isinstance(step.f, WindowedMap):
+            up, sig = step.f.map.height(hist_e.ravel(), hist_n.ravel())
+            hist_t.append(float(s.t_s[i]))
+            hist_up.append(up.reshape(hist_e.shape).astype(np.float32))
+            hist_sig.append(sig.reshape(hist_e.shape).astype(np.float32))
+            next_history_s = float(s.t_s[i]) + MAP_HISTORY_INTERVAL_S
         if i % 200 == 0:
             report("replay", i / n)
     f, rec, box = step.f, step.rec, step.box
@@ -239,6 +283,9 @@ def run_dive(
         stats,
         windowed,
         _registration_summary(step.registration),
+        MapHistory(np.asarray(hist_t), hist_e, hist_n, np.asarray(hist_up), np.asarray(hist_sig))
+        if hist_t
+        else None,
     )
 
 
