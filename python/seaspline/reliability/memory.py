@@ -1,0 +1,91 @@
+"""Memory bound: a 2 GB sparse garbage file (made with ``truncate``, no disk used) must be
+rejected without being read whole. Each reader runs in a subprocess that reports its peak
+RSS (``resource.getrusage``)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+from seaspline.reliability.seeds import dive
+
+BIG_BYTES = 2 * 1024**3
+RSS_LIMIT_MB = 500.0
+
+_PROBE = """
+import json, resource, sys
+from pathlib import Path
+kind, path = sys.argv[1], Path(sys.argv[2])
+try:
+    if kind == "dive":
+        from seaspline.io.dive import read_dive; read_dive(path)
+    elif kind == "dem":
+        from seaspline.io.dem import read_dem; read_dem(path)
+    elif kind == "filter":
+        from seaspline.io.filter_file import load_filter; load_filter(path)
+    elif kind == "pd0":
+        from seaspline.io.pd0 import import_pd0; import_pd0(path, path.parent / "pd0-out")
+    elif kind == "rosbag":
+        from seaspline.io.rosbag_import import import_rosbag
+        import_rosbag(path, path.parent / "bag-out", assume_heading_deg=0.0)
+    result = "ok"
+except Exception as exc:
+    result = f"{type(exc).__name__}: {exc}"
+peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+print(json.dumps({"result": result, "peak_rss_mb": peak_mb}))
+"""
+
+
+class BigFileResult(NamedTuple):
+    """One reader on a 2 GB sparse file."""
+
+    kind: str
+    result: str
+    peak_rss_mb: float
+    seconds_limit_hit: bool
+
+
+def sparse_file(path: Path, head: bytes = b"", size_bytes: int = BIG_BYTES) -> Path:
+    """``head`` followed by zeros up to ``size_bytes`` (a sparse file: nothing is written)."""
+    with open(path, "wb") as f:
+        f.write(head)
+        f.truncate(size_bytes)
+    return path
+
+
+def big_inputs(folder: Path) -> dict[str, Path]:
+    """The 2 GB inputs: samples.csv (a valid header, then NULs), dem.tif, filter.npz, PD0, bag."""
+    d = dive(folder)
+    header = (d / "samples.csv").read_bytes().split(b"\n", 1)[0] + b"\n"
+    sparse_file(d / "samples.csv", header)
+    return {
+        "dive": d,
+        "dem": sparse_file(folder / "big.tif", b"II*\x00"),
+        "filter": sparse_file(folder / "big.npz", b"PK\x03\x04"),
+        "pd0": sparse_file(folder / "big.pd0", b"\x7f\x7f"),
+        "rosbag": sparse_file(folder / "big.bag", b"#ROSBAG V2.0\n"),
+    }
+
+
+def check_big(kind: str, path: Path, timeout_s: float = 60.0) -> BigFileResult:
+    """Run the ``kind`` reader on ``path`` in a subprocess; its result and peak RSS."""
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-c", _PROBE, kind, str(path)],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        return BigFileResult(kind, f"no result after {timeout_s} s", float("nan"), True)
+    try:
+        got = json.loads(proc.stdout.strip().splitlines()[-1])
+    except (IndexError, json.JSONDecodeError):
+        return BigFileResult(
+            kind, f"exit {proc.returncode}: {proc.stderr.strip()[-300:]}", float("nan"), False
+        )
+    return BigFileResult(kind, str(got["result"]), float(got["peak_rss_mb"]), False)
