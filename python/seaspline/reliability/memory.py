@@ -14,11 +14,16 @@ from seaspline.reliability.seeds import dive
 
 BIG_BYTES = 2 * 1024**3
 RSS_LIMIT_MB = 500.0
+#: The address-space cap of the probe process (MB): imports need about 1 GB of it.
+ADDRESS_SPACE_MB = 1800.0
 
 _PROBE = """
 import json, resource, sys
 from pathlib import Path
 kind, path = sys.argv[1], Path(sys.argv[2])
+# A reader that does read the file whole fails fast (MemoryError) instead of taking the machine.
+cap = int(float(sys.argv[3]) * 1024**2)
+resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
 try:
     if kind == "dive":
         from seaspline.io.dive import read_dive; read_dive(path)
@@ -32,7 +37,7 @@ try:
         from seaspline.io.rosbag_import import import_rosbag
         import_rosbag(path, path.parent / "bag-out", assume_heading_deg=0.0)
     result = "ok"
-except Exception as exc:
+except BaseException as exc:
     result = f"{type(exc).__name__}: {exc}"
 peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 print(json.dumps({"result": result, "peak_rss_mb": peak_mb}))
@@ -74,7 +79,7 @@ def check_big(kind: str, path: Path, timeout_s: float = 60.0) -> BigFileResult:
     """Run the ``kind`` reader on ``path`` in a subprocess; its result and peak RSS."""
     try:
         proc = subprocess.run(
-            [sys.executable, "-c", _PROBE, kind, str(path)],
+            [sys.executable, "-c", _PROBE, kind, str(path), str(ADDRESS_SPACE_MB)],
             capture_output=True,
             text=True,
             timeout=timeout_s,

@@ -106,10 +106,12 @@ def _read_pd0(path: Path, out: Path) -> object:
     i, n_stream = 0, 0
     while i < len(data):
         step = rng.randint(1, 4096)
-        n_stream += len(stream.feed(data[i : i + step]).get("t_s", ()) or ())
+        n_stream += len(stream.feed(data[i : i + step])["number"])
         i += step
-    n_stream += len(stream.finish().get("t_s", ()) or ())
-    return whole, n_stream
+    n_stream += len(stream.finish()["number"])
+    if n_stream != len(whole["number"]):
+        raise RuntimeError(f"Pd0Stream gave {n_stream} ensembles, read_pd0 {len(whole['number'])}")
+    return whole
 
 
 def _read_rosbag(path: Path, out: Path) -> object:
