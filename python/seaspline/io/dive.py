@@ -9,6 +9,7 @@ import json
 import math
 import os
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -26,6 +27,10 @@ OPTIONAL_COLUMNS = ("altitude_m", "pilot_heading_deg", "pilot_tilt_deg")
 DEFAULT_BEAMS = ((45.0, 30.0), (135.0, 30.0), (225.0, 30.0), (315.0, 30.0))
 #: The optional integer column: the navigation segment of each sample (0-based, non-decreasing).
 SEGMENT_COLUMN = "segment"
+#: The longest line of ``samples.csv`` read (a row of 20 beams is under 1000 characters).
+MAX_LINE_CHARS = 1 << 16
+#: The largest ``dive.json`` read (it holds a few hundred bytes of settings).
+MAX_META_BYTES = 1 << 20
 #: How the positions of ``samples.csv`` were made (``dive.json`` ``navigation``): ``absolute``
 #: (tied to absolute fixes: GPS, USBL) or ``dead_reckoned`` (integrated velocity, so each
 #: navigation segment has its own frame).
@@ -119,6 +124,8 @@ def _float(value: Any, path: Path, key: str) -> float:
 def read_meta(path: str | os.PathLike[str]) -> DiveMeta:
     """Read and validate ``dive.json``."""
     p = Path(path)
+    if p.is_file() and p.stat().st_size > MAX_META_BYTES:
+        raise DiveFormatError(p, f"{p.stat().st_size} bytes; a dive.json is under {MAX_META_BYTES} bytes")
     try:
         raw = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -199,55 +206,102 @@ def read_samples(path: str | os.PathLike[str], n_beams: int) -> Samples:
         if size:
             fb.seek(size - 1)
         cut_tail = size > 0 and fb.read(1) != b"\n"
-        n_lines = 0
-        if cut_tail:
-            fb.seek(0)
-            n_lines = sum(1 for _ in fb)  # the cut row is line n_lines
     with open(p, newline="", encoding="utf-8") as f:
-        reader = csv.reader(f)
+        reader = csv.reader(_bounded_lines(f, p))
         try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise DiveFormatError(p, "empty file (no header)", line=1) from None
-        for col in POSE_COLUMNS + range_cols:
-            if col not in header:
-                raise DiveFormatError(
-                    p, f"missing column (header has {', '.join(header)})", line=1, column=col
-                )
-        idx = {h: i for i, h in enumerate(header)}
-        wanted = POSE_COLUMNS + range_cols + tuple(c for c in OPTIONAL_COLUMNS if c in idx)
-        data: dict[str, list[float]] = {c: [] for c in wanted}
-        segment: list[int] | None = [] if SEGMENT_COLUMN in idx else None
-        for line_no, row in enumerate(reader, start=2):
-            if not row or all(not c.strip() for c in row):
-                continue
-            if len(row) < len(header) and cut_tail and line_no == n_lines:
-                warnings.warn(
-                    f"{p}:{line_no}: last row cut short ({len(row)} of {len(header)} fields, no final "
-                    "newline: a recording stopped mid-write); dropped",
-                    CutRowWarning,
-                    stacklevel=2,
-                )
-                break
-            if len(row) != len(header):
-                hint = " (truncated line?)" if len(row) < len(header) else ""
-                raise DiveFormatError(p, f"expected {len(header)} fields, got {len(row)}{hint}", line=line_no)
-            for col in wanted:
-                text = row[idx[col]].strip()
-                try:
-                    value = float(text) if text else math.nan
-                except ValueError:
-                    raise DiveFormatError(p, f"not a number: {text!r}", line=line_no, column=col) from None
-                if col in POSE_COLUMNS and not math.isfinite(value):
-                    raise DiveFormatError(p, f"must be finite, got {text!r}", line=line_no, column=col)
-                data[col].append(value)
-            if segment is not None:
-                segment.append(_segment(row[idx[SEGMENT_COLUMN]], segment, p, line_no))
-            t = data["t_s"]
-            if len(t) > 1 and not t[-1] > t[-2]:
-                raise DiveFormatError(
-                    p, f"time must increase: {t[-1]} after {t[-2]}", line=line_no, column="t_s"
-                )
+            return _parse_samples(p, reader, range_cols, cut_tail)
+        except csv.Error as exc:
+            raise DiveFormatError(p, f"not CSV ({exc})", line=reader.line_num) from None
+
+
+def _bounded_lines(f: Any, path: Path) -> Iterator[str]:
+    """The lines of the text file ``f``, each read with a bound (a garbage file without newlines
+    is never read whole); a line that is too long or not UTF-8 is a :class:`DiveFormatError`."""
+    line_no = 0
+    while True:
+        try:
+            line = f.readline(MAX_LINE_CHARS + 1)
+        except UnicodeDecodeError as exc:
+            # The text layer decodes ahead in blocks: find the line in the bytes.
+            bad_line, offset, bad = _first_bad_utf8(path)
+            raise DiveFormatError(
+                path, f"not UTF-8 text: byte {bad!r} at offset {offset} ({exc.reason})", line=bad_line
+            ) from None
+        if not line:
+            return
+        line_no += 1
+        if len(line) > MAX_LINE_CHARS and not line.endswith("\n"):
+            raise DiveFormatError(
+                path, f"line longer than {MAX_LINE_CHARS} characters, starting {line[:20]!r}", line=line_no
+            )
+        yield line
+
+
+def _first_bad_utf8(path: Path) -> tuple[int, int, bytes]:
+    """(line, byte offset in the file, the byte) of the first byte of ``path`` that is not
+    UTF-8, read line by line with the bound of :data:`MAX_LINE_CHARS` (4 bytes a character)."""
+    offset, line_no = 0, 1
+    with open(path, "rb") as fb:
+        while chunk := fb.readline(4 * MAX_LINE_CHARS + 4):
+            try:
+                chunk.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                return line_no, offset + exc.start, chunk[exc.start : exc.start + 1]
+            offset += len(chunk)
+            line_no += chunk.endswith(b"\n")
+    return line_no, offset, b""
+
+
+def _count_lines(path: Path) -> int:
+    """The number of lines of ``path`` (read in 1 MiB blocks)."""
+    n_newlines = 0
+    with open(path, "rb") as fb:
+        while block := fb.read(1 << 20):
+            n_newlines += block.count(b"\n")
+    return n_newlines + 1  # the last line has no newline (only called for a cut file)
+
+
+def _parse_samples(p: Path, reader: Any, range_cols: tuple[str, ...], cut_tail: bool) -> Samples:
+    """The rows of ``samples.csv`` (after the header) validated into :class:`Samples`."""
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise DiveFormatError(p, "empty file (no header)", line=1) from None
+    for col in POSE_COLUMNS + range_cols:
+        if col not in header:
+            raise DiveFormatError(p, f"missing column (header has {', '.join(header)})", line=1, column=col)
+    idx = {h: i for i, h in enumerate(header)}
+    wanted = POSE_COLUMNS + range_cols + tuple(c for c in OPTIONAL_COLUMNS if c in idx)
+    data: dict[str, list[float]] = {c: [] for c in wanted}
+    segment: list[int] | None = [] if SEGMENT_COLUMN in idx else None
+    for line_no, row in enumerate(reader, start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < len(header) and cut_tail and line_no == _count_lines(p):
+            warnings.warn(
+                f"{p}:{line_no}: last row cut short ({len(row)} of {len(header)} fields, no final "
+                "newline: a recording stopped mid-write); dropped",
+                CutRowWarning,
+                stacklevel=3,
+            )
+            break
+        if len(row) != len(header):
+            hint = " (truncated line?)" if len(row) < len(header) else ""
+            raise DiveFormatError(p, f"expected {len(header)} fields, got {len(row)}{hint}", line=line_no)
+        for col in wanted:
+            text = row[idx[col]].strip()
+            try:
+                value = float(text) if text else math.nan
+            except ValueError:
+                raise DiveFormatError(p, f"not a number: {text!r}", line=line_no, column=col) from None
+            if col in POSE_COLUMNS and not math.isfinite(value):
+                raise DiveFormatError(p, f"must be finite, got {text!r}", line=line_no, column=col)
+            data[col].append(value)
+        if segment is not None:
+            segment.append(_segment(row[idx[SEGMENT_COLUMN]], segment, p, line_no))
+        t = data["t_s"]
+        if len(t) > 1 and not t[-1] > t[-2]:
+            raise DiveFormatError(p, f"time must increase: {t[-1]} after {t[-2]}", line=line_no, column="t_s")
     if not data["t_s"]:
         raise DiveFormatError(p, "no samples", line=2)
     arr = {k: np.asarray(v, dtype=float) for k, v in data.items()}
