@@ -121,6 +121,13 @@ def _num(obj: dict[str, Any], key: str, default: float | None = None) -> float:
     return float(v)
 
 
+def _int(obj: dict[str, Any], key: str, default: float | None = None) -> int:
+    v = _num(obj, key, default)
+    if not math.isfinite(v):
+        raise WaterLinkedFormatError(f"field {key!r} is not an integer: {v!r}")
+    return int(v)
+
+
 def _opt_int(obj: dict[str, Any], key: str) -> int | None:
     v = obj.get(key)
     if v is None:
@@ -158,7 +165,10 @@ def _velocity(obj: dict[str, Any], kind: str) -> VelocityReport:
     cov = obj.get("covariance")
     covariance = None
     if cov is not None:
-        covariance = np.asarray(cov, dtype=float)
+        try:
+            covariance = np.asarray(cov, dtype=float)
+        except (ValueError, TypeError):
+            raise WaterLinkedFormatError(f"'covariance' must be 3 x 3 numbers, got {cov!r:.80}") from None
         if covariance.shape != (3, 3):
             raise WaterLinkedFormatError(f"'covariance' must be 3 x 3, got shape {covariance.shape}")
     vv = obj.get("velocity_valid")
@@ -171,7 +181,7 @@ def _velocity(obj: dict[str, Any], kind: str) -> VelocityReport:
         fom_m_s=_num(obj, "fom"),
         altitude_m=_num(obj, "altitude"),
         velocity_valid=vv,
-        status=int(_num(obj, "status", 0)),
+        status=_int(obj, "status", 0),
         ranges_m=ranges,
         beam_valid=valid,
         beam_velocity_m_s=vel,
@@ -215,7 +225,7 @@ def parse_report(line: str | bytes) -> Report:
             roll_deg=_num(obj, "roll"),
             pitch_deg=_num(obj, "pitch"),
             yaw_deg=_num(obj, "yaw"),
-            status=int(_num(obj, "status", 0)),
+            status=_int(obj, "status", 0),
             format=fmt,
         )
     if kind == "response":
