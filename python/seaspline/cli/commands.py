@@ -81,8 +81,8 @@ def run(
     sm = metrics["smoothness"]
     print(
         f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands; "
-        f"p95 heading change in 5 s: spline {sm['spline']['p95_change_5s_deg']:.1f} deg, "
-        f"DVL-local {sm['dvl']['p95_change_5s_deg']:.1f} deg"
+        f"p95 heading change in 5 s: spline {_fmt1(sm['spline']['p95_change_5s_deg'])} deg, "
+        f"DVL-local {_fmt1(sm['dvl']['p95_change_5s_deg'])} deg"
     )
     return 0
 

@@ -44,6 +44,10 @@ class Dem:
         )
 
 
+#: The largest elevation magnitude a DEM cell may hold, m (the deepest trench is 11 km).
+MAX_ABS_ELEVATION_M = 1.0e5
+
+
 def utm_crs_for(lon_deg: float, lat_deg: float) -> str:
     """EPSG code of the UTM zone containing (lon, lat)."""
     zone = int((lon_deg + 180.0) // 6.0) % 60 + 1
@@ -96,7 +100,21 @@ def read_dem(path: str | os.PathLike[str], depth_positive: bool = False, to_utm:
         z = -z
     if not np.isfinite(z).any():
         raise DemError(f"{p}: every cell is nodata")
+    _check_plausible(p, z)
     return Dem(east, north, z, None if crs is None else crs.to_string(), depth_positive)
+
+
+def _check_plausible(p: Path, z: F64) -> None:
+    """A :class:`DemError` naming the first cell (row, column) whose value is infinite or
+    beyond :data:`MAX_ABS_ELEVATION_M` (an undeclared nodata or a damaged file)."""
+    with np.errstate(invalid="ignore"):
+        bad = np.argwhere(np.isinf(z) | (np.abs(z) > MAX_ABS_ELEVATION_M))
+    if len(bad):
+        row, col = (int(v) for v in bad[0])
+        raise DemError(
+            f"{p}: row {row} column {col}: elevation {float(z[row, col])!r} m is not plausible "
+            f"(|z| > {MAX_ABS_ELEVATION_M:g} m; {len(bad)} such cells)"
+        )
 
 
 def read_dem_window(
@@ -138,6 +156,7 @@ def read_dem_window(
         z = -z
     if not np.isfinite(z).any():
         return None
+    _check_plausible(p, z)
     return Dem(east, north, z, None if crs is None else crs.to_string(), depth_positive)
 
 

@@ -26,7 +26,7 @@ import zarr
 from numpy.typing import ArrayLike, NDArray
 
 from seaspline._core import SplineTerrainMap
-from seaspline.errors import MapStoreError
+from seaspline.errors import MapStoreError, SeasplineError
 from seaspline.io.atomic import atomic_dir
 
 FORMAT = "seaspline-map-store/1"
@@ -112,6 +112,8 @@ def _read(path: Path) -> dict[str, Any]:
         snap["tile_source"] = snap["tile_source"].astype(np.uint8)
     except (KeyError, ValueError, TypeError) as exc:
         raise MapStoreError(f"{path}: incomplete map store ({exc})") from exc
+    except RuntimeError as exc:  # a damaged chunk (the codec's "Zstd decompression error")
+        raise MapStoreError(f"{path}: damaged map store ({exc})") from exc
     return snap
 
 
@@ -119,4 +121,8 @@ def load_map(path: str | os.PathLike[str], prior: Prior | None = None) -> Spline
     """Read a map written by :func:`save_map`; it continues exactly where it was saved.
     ``prior`` (as for ``SplineTerrainMap``) serves tiles created from now on."""
     p = Path(path)
-    return SplineTerrainMap.from_snapshot(_read(p), prior)
+    snap = _read(p)
+    try:
+        return SplineTerrainMap.from_snapshot(snap, prior)
+    except SeasplineError as exc:  # the core's check of the values (no file name)
+        raise MapStoreError(f"{p}: invalid map store ({exc})") from exc

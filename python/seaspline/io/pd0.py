@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline._core import read_pd0
+from seaspline._core import Pd0Stream, read_pd0
 from seaspline.errors import Pd0Error
 from seaspline.frames import body_to_world
 from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
@@ -33,11 +33,21 @@ from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_
 F64 = NDArray[np.float64]
 
 
+#: A PD0 file whose first 4 MiB hold no whole ensemble is rejected unread (an ensemble is under 64 KiB).
+HEAD_BYTES = 4 << 20
+
+
 def read_pd0_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Parse a PD0 file (see ``seaspline._core.read_pd0`` for the fields)."""
     p = Path(path)
     try:
-        data = p.read_bytes()
+        with open(p, "rb") as f:
+            head = f.read(HEAD_BYTES)
+            if len(head) == HEAD_BYTES and len(Pd0Stream().feed(head)["number"]) == 0:
+                # Garbage (or not PD0): rejected without reading the whole file.
+                size = os.fstat(f.fileno()).st_size
+                raise Pd0Error(f"{p}: no valid PD0 ensemble in the first {HEAD_BYTES} bytes ({size} bytes)")
+            data = head + f.read()
     except OSError as exc:
         raise Pd0Error(f"{p}: cannot read ({exc.strerror})") from None
     d = read_pd0(data)

@@ -158,12 +158,23 @@ class RosbagImportSummary:
 
 def _reader_errors() -> tuple[type[BaseException], ...]:
     """What ``rosbags`` and the storage libraries under it raise on a damaged bag (a truncated
-    one of any of the three formats raises ``AnyReaderError`` on opening; tests)."""
+    one of any of the three formats raises ``AnyReaderError`` on opening; tests). The ROS 1
+    reader checks its index with ``assert``: a damaged chunk header raises AssertionError
+    (found by ``python -m seaspline.reliability fuzz``)."""
     from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Reader1Error
     from rosbags.rosbag2 import ReaderError as Reader2Error
 
-    return (AnyReaderError, Reader1Error, Reader2Error, sqlite3.Error, struct.error, EOFError, OverflowError)
+    return (
+        AnyReaderError,
+        Reader1Error,
+        Reader2Error,
+        sqlite3.Error,
+        struct.error,
+        EOFError,
+        OverflowError,
+        AssertionError,
+    )
 
 
 @contextmanager

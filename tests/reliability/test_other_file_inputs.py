@@ -1,0 +1,71 @@
+"""Damaged DEM rasters, map stores, filter files, PD0 bytes and ROS bags: a valid result or a
+clear error naming the file, from the reader and from the command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tests.reliability.fuzz_helpers import broken, short_fuzz
+
+from seaspline.errors import DemError, MapStoreError
+from seaspline.io.dem import Dem, read_dem, write_dem
+from seaspline.io.map_store import load_map
+from seaspline.reliability.cli_check import check_cli
+from seaspline.reliability.memory import RSS_LIMIT_MB, big_inputs, check_big
+from seaspline.reliability.seeds import dem, dive, map_store
+
+
+@pytest.mark.parametrize(
+    ("target", "n_cases"), [("dem_tif", 30), ("dem_asc", 30), ("map", 30), ("filter", 30)]
+)
+def test_damaged_files_follow_the_outcome_rule(tmp_path: Path, target: str, n_cases: int) -> None:
+    t = short_fuzz(tmp_path, target, n_cases)
+    assert t.cases == n_cases
+    assert t.crash + t.hang + t.violation == 0, broken(t)
+
+
+@pytest.mark.parametrize(("target", "n_cases"), [("pd0", 40), ("rosbag", 10)])
+def test_damaged_logs_follow_the_outcome_rule(tmp_path: Path, target: str, n_cases: int) -> None:
+    t = short_fuzz(tmp_path, target, n_cases)
+    assert t.cases == n_cases and t.cli_cases == 1
+    assert t.crash + t.hang + t.violation == 0, broken(t)
+
+
+def test_an_absurd_dem_value_is_named_with_its_cell(tmp_path: Path) -> None:
+    z = np.full((4, 5), -50.0)
+    z[2, 3] = -9.5e61
+    write_dem(Dem(np.arange(5.0), np.arange(4.0), z, "EPSG:32610"), tmp_path / "d.tif")
+    with pytest.raises(DemError, match=r"d.tif: row 1 column 3: elevation -9.5e\+61 m is not plausible"):
+        read_dem(tmp_path / "d.tif")
+
+
+def test_a_corrupt_map_chunk_and_a_bad_value_name_the_store(tmp_path: Path) -> None:
+    m = map_store(tmp_path)
+    chunk = m / "window" / "state" / "c" / "0"
+    chunk.write_bytes(chunk.read_bytes()[:7] + b"garbage")
+    with pytest.raises(MapStoreError, match=r"map.zarr: damaged map store"):
+        load_map(m)
+    m = map_store(tmp_path / "b")
+    meta = json.loads((m / "zarr.json").read_text())
+    meta["attributes"]["plane_point"] = [0.0, 0.0, -1e400]
+    (m / "zarr.json").write_text(json.dumps(meta))
+    with pytest.raises(MapStoreError, match=r"map.zarr: invalid map store \(plane_point"):
+        load_map(m)
+
+
+def test_run_prints_its_summary_when_the_dive_is_too_short_for_smoothness(tmp_path: Path) -> None:
+    d = dive(tmp_path)
+    got = check_cli(
+        ["run", str(d), "--dem", str(dem(tmp_path, ".tif")), "--out", str(tmp_path / "r")], tmp_path / "r", ()
+    )
+    assert got.kind == "ok", got.detail
+
+
+@pytest.mark.parametrize("kind", ["dem", "filter", "pd0", "rosbag"])
+def test_a_2_gb_sparse_file_is_rejected_in_bounded_memory(tmp_path: Path, kind: str) -> None:
+    got = check_big(kind, big_inputs(tmp_path)[kind])
+    assert "Error" in got.result and str(tmp_path) in got.result
+    assert got.peak_rss_mb < RSS_LIMIT_MB
