@@ -69,3 +69,22 @@ def test_a_2_gb_sparse_file_is_rejected_in_bounded_memory(tmp_path: Path, kind: 
     got = check_big(kind, big_inputs(tmp_path)[kind])
     assert "Error" in got.result and str(tmp_path) in got.result
     assert got.peak_rss_mb < RSS_LIMIT_MB
+
+
+def test_a_cut_geotiff_gives_one_line_not_a_warning_and_an_error(tmp_path: Path) -> None:
+    d, tif = dive(tmp_path), dem(tmp_path, ".tif")
+    cut = tmp_path / "cut.tif"
+    cut.write_bytes(tif.read_bytes()[:250])  # rasterio warns NotGeoreferenced, then fails
+    got = check_cli(
+        ["run", str(d), "--dem", str(cut), "--out", str(tmp_path / "r")], tmp_path / "r", ("cut.tif",)
+    )
+    assert got.kind == "error", got.detail
+
+
+def test_a_map_store_without_a_counter_names_the_store(tmp_path: Path) -> None:
+    m = map_store(tmp_path)
+    meta = json.loads((m / "zarr.json").read_text())
+    del meta["attributes"]["stats"]["projection_failed"]
+    (m / "zarr.json").write_text(json.dumps(meta))
+    with pytest.raises(MapStoreError, match=r"map.zarr: invalid map store \(KeyError: 'projection_failed'\)"):
+        load_map(m)

@@ -6,6 +6,7 @@ can be reprojected to their UTM zone (pyproj)."""
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,13 +58,25 @@ def utm_crs_for(lon_deg: float, lat_deg: float) -> str:
 def read_dem(path: str | os.PathLike[str], depth_positive: bool = False, to_utm: bool = False) -> Dem:
     """Read a DEM. ``depth_positive`` negates values (depths) to elevations; ``to_utm``
     reprojects a geographic grid to its UTM zone (bilinear)."""
-    import rasterio
-    from rasterio.errors import RasterioIOError
-    from rasterio.warp import Resampling, calculate_default_transform, reproject
 
     p = Path(path)
     if not p.exists():
         raise DemError(f"{p}: no such file")
+    # Warnings (e.g. NotGeoreferencedWarning) are held back: a file that then fails gives one
+    # error line; one that reads gives its warnings.
+    with warnings.catch_warnings(record=True) as held:
+        warnings.simplefilter("always")
+        dem = _read_dem(p, depth_positive, to_utm)
+    for w in held:
+        warnings.warn(w.message, w.category, stacklevel=2)
+    return dem
+
+
+def _read_dem(p: Path, depth_positive: bool, to_utm: bool) -> Dem:
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.warp import Resampling, calculate_default_transform, reproject
+
     try:
         with rasterio.open(p) as src:
             band = src.read(1, masked=True).astype(float)

@@ -126,3 +126,5 @@ def load_map(path: str | os.PathLike[str], prior: Prior | None = None) -> Spline
         return SplineTerrainMap.from_snapshot(snap, prior)
     except SeasplineError as exc:  # the core's check of the values (no file name)
         raise MapStoreError(f"{p}: invalid map store ({exc})") from exc
+    except (KeyError, TypeError, ValueError) as exc:  # a missing or wrong-typed attribute
+        raise MapStoreError(f"{p}: invalid map store ({type(exc).__name__}: {exc})") from exc

@@ -1,6 +1,7 @@
 """Memory bound: a 2 GB sparse garbage file (made with ``truncate``, no disk used) must be
 rejected without being read whole. Each reader runs in a subprocess that reports its peak
-RSS (``resource.getrusage``)."""
+RSS (``VmHWM`` of ``/proc/self/status``; ``resource.getrusage`` where there is no /proc: it
+counts the parent's size at fork, an upper bound)."""
 
 from __future__ import annotations
 
@@ -39,7 +40,10 @@ try:
     result = "ok"
 except BaseException as exc:
     result = f"{type(exc).__name__}: {exc}"
-peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+# VmHWM is this program's own peak (ru_maxrss would include the parent's size at fork).
+hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM:")]
+kb = float(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+peak_mb = kb / 1024.0
 print(json.dumps({"result": result, "peak_rss_mb": peak_mb}))
 """
 
