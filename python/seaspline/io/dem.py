@@ -6,6 +6,7 @@ can be reprojected to their UTM zone (pyproj)."""
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +45,10 @@ class Dem:
         )
 
 
+#: The largest elevation magnitude a DEM cell may hold, m (the deepest trench is 11 km).
+MAX_ABS_ELEVATION_M = 1.0e5
+
+
 def utm_crs_for(lon_deg: float, lat_deg: float) -> str:
     """EPSG code of the UTM zone containing (lon, lat)."""
     zone = int((lon_deg + 180.0) // 6.0) % 60 + 1
@@ -53,13 +58,25 @@ def utm_crs_for(lon_deg: float, lat_deg: float) -> str:
 def read_dem(path: str | os.PathLike[str], depth_positive: bool = False, to_utm: bool = False) -> Dem:
     """Read a DEM. ``depth_positive`` negates values (depths) to elevations; ``to_utm``
     reprojects a geographic grid to its UTM zone (bilinear)."""
-    import rasterio
-    from rasterio.errors import RasterioIOError
-    from rasterio.warp import Resampling, calculate_default_transform, reproject
 
     p = Path(path)
     if not p.exists():
         raise DemError(f"{p}: no such file")
+    # Warnings (e.g. NotGeoreferencedWarning) are held back: a file that then fails gives one
+    # error line; one that reads gives its warnings.
+    with warnings.catch_warnings(record=True) as held:
+        warnings.simplefilter("always")
+        dem = _read_dem(p, depth_positive, to_utm)
+    for w in held:
+        warnings.warn(w.message, w.category, stacklevel=2)
+    return dem
+
+
+def _read_dem(p: Path, depth_positive: bool, to_utm: bool) -> Dem:
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.warp import Resampling, calculate_default_transform, reproject
+
     try:
         with rasterio.open(p) as src:
             band = src.read(1, masked=True).astype(float)
@@ -96,7 +113,21 @@ def read_dem(path: str | os.PathLike[str], depth_positive: bool = False, to_utm:
         z = -z
     if not np.isfinite(z).any():
         raise DemError(f"{p}: every cell is nodata")
+    _check_plausible(p, z)
     return Dem(east, north, z, None if crs is None else crs.to_string(), depth_positive)
+
+
+def _check_plausible(p: Path, z: F64) -> None:
+    """A :class:`DemError` naming the first cell (row, column) whose value is infinite or
+    beyond :data:`MAX_ABS_ELEVATION_M` (an undeclared nodata or a damaged file)."""
+    with np.errstate(invalid="ignore"):
+        bad = np.argwhere(np.isinf(z) | (np.abs(z) > MAX_ABS_ELEVATION_M))
+    if len(bad):
+        row, col = (int(v) for v in bad[0])
+        raise DemError(
+            f"{p}: row {row} column {col}: elevation {float(z[row, col])!r} m is not plausible "
+            f"(|z| > {MAX_ABS_ELEVATION_M:g} m; {len(bad)} such cells)"
+        )
 
 
 def read_dem_window(
@@ -138,6 +169,7 @@ def read_dem_window(
         z = -z
     if not np.isfinite(z).any():
         return None
+    _check_plausible(p, z)
     return Dem(east, north, z, None if crs is None else crs.to_string(), depth_positive)
 
 
