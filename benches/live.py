@@ -3,7 +3,7 @@ command written, over loopback with ``sim-vehicle`` (soquel-4, 100 cp/km, 5 Hz p
 at 2x real time). The peer in the same run: the replay of the same recording (the step
 alone, without sockets or recording), so the ratio is what live I/O adds. Then the same dive
 with ``--foxglove``: without a client, and with a client in another process that subscribes
-to every channel and never reads (issue 15: it must not raise the p99 by more than 10%)."""
+to every channel and never reads (the target: it raises the p99 by at most 10%)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Live link faults (issue 16), through the whole loop with ``sim-vehicle`` at 8x: the DVL's
+"""Live link faults, through the whole loop with ``sim-vehicle`` at 8x: the DVL's
 connection dropped and re-made, the DVL sending garbage for 10 s, MAVLink silent for 10 s, a
 second vehicle's heartbeats on the link, and a DVL clock 3 years off. The loop keeps running,
 stops commanding while a safety rule fails, resumes when the inputs are good again, and says
@@ -11,13 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.live.loopback import loopback_pair
 
 from seaspline.io.dive import read_dive
-from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.safety import SafetySettings
-from seaspline.live.sim_vehicle import EPOCH_S, SimEvent, SimVehicle, free_udp_port, simulate_for_vehicle
-from seaspline.live.sources import DvlSource
-from seaspline.replay.config import RunConfig
+from seaspline.live.sim_vehicle import EPOCH_S, SimEvent, simulate_for_vehicle
 
 SPEED = 8.0
 DVL_DROP_S = 50.0
@@ -30,31 +28,24 @@ THREE_YEARS_S = 3 * 365.25 * 86400.0
 @pytest.mark.slow
 def test_the_loop_rides_out_link_faults_and_resumes(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=190.0)
-    udp = free_udp_port()
     events = (
         SimEvent(DVL_DROP_S, "dvl_drop", 0.0),
         SimEvent(GARBAGE[0], "dvl_garbage", GARBAGE[1] - GARBAGE[0]),
         SimEvent(MAVLINK_LOST[0], "mavlink_pause", MAVLINK_LOST[1] - MAVLINK_LOST[0]),
         SimEvent(FOREIGN[0], "foreign_heartbeat", FOREIGN[1] - FOREIGN[0]),
     )
-    sim = SimVehicle(
-        dive, speed=SPEED, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=True, events=events
+    sim, live = loopback_pair(
+        dive,
+        obey=True,
+        events=events,
+        command="heading",
+        record=tmp_path / "rec",
+        # The timeouts are wall-clock: scaled to the 8x simulation (0.25 s is 2 s simulated).
+        safety=SafetySettings(
+            max_heading_sigma_deg=45.0, heartbeat_timeout_s=0.25, dvl_timeout_s=0.125, nav_timeout_s=0.125
+        ),
     )
     sim.dvl_clock_offset_s = THREE_YEARS_S
-    # The timeouts are wall-clock: scaled to the 8x simulation (0.25 s is 2 s simulated).
-    safety = SafetySettings(
-        max_heading_sigma_deg=45.0, heartbeat_timeout_s=0.25, dvl_timeout_s=0.125, nav_timeout_s=0.125
-    )
-    live = LiveLoop(
-        LiveConfig(
-            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
-            mavlink=f"udpin:127.0.0.1:{udp}",
-            command="heading",
-            record=tmp_path / "rec",
-            run=RunConfig(init="online", cp_per_km=100.0),
-            safety=safety,
-        )
-    )
     stop = threading.Event()
     th = sim.start(stop)
     summary = live.run(stop)

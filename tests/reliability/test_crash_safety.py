@@ -1,4 +1,4 @@
-"""Nothing lost (issue 16): ``seaspline run`` and ``seaspline survey`` killed with SIGKILL at
+"""Nothing lost: ``seaspline run`` and ``seaspline survey`` killed with SIGKILL at
 random moments leave at their ``--out`` either the previous complete result or the new
 complete one, never a mix and never nothing; a run that hits a full disk (a file-size limit)
 fails with one clear line, exit 2, and the previous result intact."""
