@@ -9,7 +9,6 @@ replay to the live commands."""
 from __future__ import annotations
 
 import dataclasses
-import math
 import threading
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from tests.live.loopback import assert_replay_equals_live
 
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.closedloop.loop import SurveyConfig, run_survey, site_survey_setup
@@ -84,13 +84,7 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
     # The recording replays to the live commands.
     replay = run_dive(read_dive(tmp_path / "rec"), run, dem_path=out / "dem.tif")
     assert summary.step is not None
-    live_cmds = summary.step.rec.spline
-    assert len(replay.records.spline) == len(live_cmds)
-    for a, b in zip(live_cmds, replay.records.spline, strict=True):
-        assert a.valid == b.valid
-        if a.valid:
-            assert abs(math.remainder(a.heading_deg - b.heading_deg, 360.0)) < 1e-9
-            np.testing.assert_allclose(a.normal, b.normal, atol=1e-9)
+    assert_replay_equals_live(summary.step.rec.spline, replay.records.spline)
 
 
 @pytest.mark.slow

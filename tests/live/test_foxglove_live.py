@@ -255,27 +255,13 @@ def test_close_releases_the_port() -> None:
 def test_live_loop_serves_foxglove_while_it_commands_sim_vehicle(tmp_path: Path) -> None:
     import threading
 
+    from tests.live.loopback import loopback_pair
+
     from seaspline.io.dive import read_dive
-    from seaspline.live.loop import LiveConfig, LiveLoop
-    from seaspline.live.safety import SafetySettings
-    from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
-    from seaspline.live.sources import DvlSource
-    from seaspline.replay.config import RunConfig
+    from seaspline.live.sim_vehicle import simulate_for_vehicle
 
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=90.0)
-    udp = free_udp_port()
-    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=False)
-    live = LiveLoop(
-        LiveConfig(
-            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
-            mavlink=f"udpin:127.0.0.1:{udp}",
-            command="heading+tilt",
-            record=tmp_path / "rec",
-            run=RunConfig(init="online", cp_per_km=100.0),
-            safety=SafetySettings(max_heading_sigma_deg=45.0),
-            foxglove_port=0,
-        )
-    )
+    sim, live = loopback_pair(dive, record=tmp_path / "rec", foxglove_port=0)
     stop = threading.Event()
     got: dict[str, Any] = {"poses": [], "commands": []}
 

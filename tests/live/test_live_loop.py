@@ -7,19 +7,16 @@ commands by ArduSub's rules."""
 from __future__ import annotations
 
 import json
-import math
 import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.live.loopback import assert_replay_equals_live, loopback_pair
 
 from seaspline.io.dive import read_dive
-from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.mavlink_out import mavutil
-from seaspline.live.safety import SafetySettings
-from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
-from seaspline.live.sources import DvlSource
+from seaspline.live.sim_vehicle import simulate_for_vehicle
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
 
@@ -27,18 +24,7 @@ from seaspline.replay.pipeline import run_dive
 @pytest.mark.slow
 def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=120.0)
-    udp = free_udp_port()
-    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=False)
-    live = LiveLoop(
-        LiveConfig(
-            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
-            mavlink=f"udpin:127.0.0.1:{udp}",
-            command="heading+tilt",
-            record=tmp_path / "rec",
-            run=RunConfig(init="online", cp_per_km=100.0),
-            safety=SafetySettings(max_heading_sigma_deg=45.0),
-        )
-    )
+    sim, live = loopback_pair(dive, record=tmp_path / "rec")
     stop = threading.Event()
     th = sim.start(stop)
     summary = live.run(stop)
@@ -64,31 +50,15 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
     rec = read_dive(tmp_path / "rec")
     assert len(rec.samples) == summary.recorded
     replay = run_dive(rec, RunConfig(init="online", cp_per_km=100.0))
-    live_cmds = summary.step.rec.spline
-    assert len(replay.records.spline) == len(live_cmds)
-    for a, b in zip(live_cmds, replay.records.spline, strict=True):
-        assert a.valid == b.valid
-        if a.valid:
-            assert abs(math.remainder(a.heading_deg - b.heading_deg, 360.0)) < 1e-9
-            np.testing.assert_allclose(a.normal, b.normal, atol=1e-9)
+    assert_replay_equals_live(summary.step.rec.spline, replay.records.spline)
 
 
 @pytest.mark.slow
 def test_closed_loop_obeys_and_a_dvl_stop_releases_the_vehicle_to_the_pilot(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=200.0)
-    udp = free_udp_port()
-    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=True)
+    sim, live = loopback_pair(dive, obey=True, command="heading")
     pause_s = 140.0
     sim.pause_dvl_at_s = pause_s
-    live = LiveLoop(
-        LiveConfig(
-            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
-            mavlink=f"udpin:127.0.0.1:{udp}",
-            command="heading",
-            run=RunConfig(init="online", cp_per_km=100.0),
-            safety=SafetySettings(max_heading_sigma_deg=45.0),
-        )
-    )
     stop = threading.Event()
     th = sim.start(stop)
     summary = live.run(stop)

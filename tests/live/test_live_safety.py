@@ -13,12 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.live.loopback import loopback_pair
 
-from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.safety import SafetySettings
-from seaspline.live.sim_vehicle import EPOCH_S, SimEvent, SimVehicle, free_udp_port, simulate_for_vehicle
-from seaspline.live.sources import DvlSource
-from seaspline.replay.config import RunConfig
+from seaspline.live.sim_vehicle import EPOCH_S, SimEvent, simulate_for_vehicle
 
 #: (start, end) of each window in which nothing may be sent (simulated s), and what causes it.
 PILOT_YAW_S, BUTTON_S = 60.0, 85.0
@@ -31,7 +29,6 @@ BUTTON = 3
 @pytest.mark.slow
 def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=200.0)
-    udp = free_udp_port()
     events = (
         SimEvent(PILOT_YAW_S, "pilot_yaw", 2.0),
         SimEvent(BUTTON_S, "button", BUTTON),
@@ -41,19 +38,17 @@ def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(t
         SimEvent(DISARMED[1], "armed", 1),
         SimEvent(NAV_LOST[0], "nav_pause", NAV_LOST[1] - NAV_LOST[0]),
     )
-    sim = SimVehicle(dive, speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}", obey=True, events=events)
-    live = LiveLoop(
-        LiveConfig(
-            dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),
-            mavlink=f"udpin:127.0.0.1:{udp}",
-            command="heading",
-            run=RunConfig(init="online", cp_per_km=100.0),
-            # Freshness is judged on the wall clock: 0.1 s here is 0.8 s of the 8x simulation.
-            safety=SafetySettings(max_heading_sigma_deg=45.0, nav_timeout_s=0.1),
-            record=tmp_path / "rec",
-            enable_button=BUTTON,
-        )
+    sim, live = loopback_pair(
+        dive,
+        obey=True,
+        events=events,
+        command="heading",
+        # Freshness is judged on the wall clock: 0.1 s here is 0.8 s of the 8x simulation.
+        safety=SafetySettings(max_heading_sigma_deg=45.0, nav_timeout_s=0.1),
+        record=tmp_path / "rec",
+        enable_button=BUTTON,
     )
+    udp = int(live.cfg.mavlink.rsplit(":", 1)[1])  # where the garbage goes
     stop = threading.Event()
     # Garbage on the link: random datagrams to the live loop's MAVLink port throughout (a
     # datagram that starts a false frame can swallow the next real message, as on a real link).
