@@ -232,14 +232,7 @@ class SimVehicle:
 
     # -- the DVL's TCP side -------------------------------------------------------------
     def _accept(self) -> None:
-        self.server.settimeout(0.2)
-        while not self._stop.is_set():
-            try:
-                conn, _ = self.server.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
+        while (conn := accept_client(self.server, self._stop)) is not None:
             conn.settimeout(0.2)
             self._client = conn
             threading.Thread(target=self._commands, args=(conn,), daemon=True).start()
@@ -651,6 +644,20 @@ def write_survey_dem(
     return path
 
 
+def accept_client(server: socket.socket, stop: threading.Event) -> socket.socket | None:
+    """The next client of ``server``, polling ``stop`` every 0.2 s (None once stopped or closed)."""
+    server.settimeout(0.2)
+    while not stop.is_set():
+        try:
+            conn, _ = server.accept()
+        except TimeoutError:
+            continue
+        except OSError:
+            return None
+        return conn
+    return None
+
+
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 free at the time of asking (for a loopback MAVLink link)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -708,15 +715,8 @@ class Pd0Server:
 
     def serve(self, clients: int = 1) -> None:
         """Serve the log to ``clients`` clients, one after the other."""
-        self.server.settimeout(0.2)
         served = 0
-        while served < clients and not self._stop.is_set():
-            try:
-                conn, _ = self.server.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
+        while served < clients and (conn := accept_client(self.server, self._stop)) is not None:
             with conn:
                 wall0, t0 = time.monotonic(), next((t for t, _ in self.parts if math.isfinite(t)), 0.0)
                 for t, chunk in self.parts:
