@@ -15,7 +15,7 @@ import seaspline
 from seaspline import _core
 from seaspline.closedloop.loop import SurveyConfig, survey_filter_settings
 from seaspline.io.filter_file import load_filter, save_filter
-from seaspline.replay.config import PIPELINE_TUNABLE, RunConfig, tunable_types, with_settings
+from seaspline.replay.config import PIPELINE_TUNABLE, RunConfig, screen_types, tunable_types, with_settings
 from seaspline.settings import FilterSettings, apply_assignments, setting_types
 
 TYPE_NAMES = {"float": float, "optional_float": float, "int": int, "str": str}
@@ -56,7 +56,7 @@ def test_a_filter_reports_back_every_setting_it_was_given() -> None:
 
 def test_the_cli_accepts_every_filter_setting_and_the_replay_ones() -> None:
     names = set(tunable_types())
-    assert names == set(FilterSettings.names()) | set(PIPELINE_TUNABLE)
+    assert names == set(FilterSettings.names()) | set(PIPELINE_TUNABLE) | set(screen_types())
     assert not set(PIPELINE_TUNABLE) & set(FilterSettings.names())
     for f in dataclasses.fields(RunConfig):
         assert f.name not in FilterSettings.names(), f"RunConfig repeats the filter setting {f.name}"
@@ -71,6 +71,14 @@ def test_set_is_validated_by_the_core_with_the_offending_value() -> None:
         with_settings(RunConfig(), ["sigma_z_m=0"])
     with pytest.raises(seaspline.SettingsError, match="relock_pings"):
         with_settings(RunConfig(), ["relock_pings=2.5"])
+    cfg = with_settings(RunConfig(), ["screen.nav_jump_m=5", "screen.spike_window=7"])
+    assert (
+        cfg.screen.nav_jump_m == 5.0 and cfg.screen.spike_window == 7 and RunConfig().screen.spike_window == 5
+    )
+    with pytest.raises(seaspline.SettingsError, match=r"screen\.spike_window"):
+        with_settings(RunConfig(), ["screen.spike_window=2.5"])
+    with pytest.raises(seaspline.SettingsError, match=r"screen\.gap_s"):
+        with_settings(RunConfig(), ["screen.gap_s=-1"])
     with pytest.raises(seaspline.SettingsError, match=r"one of"):
         apply_assignments(FilterSettings(), ["sigma_q=1"])
 

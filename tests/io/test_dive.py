@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -76,19 +77,24 @@ def test_missing_column(tmp_path: Path) -> None:
         read_dive(d)
 
 
-def test_time_not_increasing(tmp_path: Path) -> None:
+def test_time_not_increasing_and_nan_pose_are_read_as_data_faults(tmp_path: Path) -> None:
+    # The replay's input screen drops and counts them (tests/replay/test_screen.py).
     d = small_dive(tmp_path)
     edit_csv(d, 6, "t_s", "0.1")
-    with pytest.raises(
-        DiveFormatError, match=r"samples.csv:6 column 't_s': time must increase: 0.1 after 0.6"
-    ):
-        read_dive(d)
-
-
-def test_nan_position_and_bad_number(tmp_path: Path) -> None:
-    d = small_dive(tmp_path)
     edit_csv(d, 4, "north_m", "nan")
+    edit_csv(d, 5, "pitch_deg", "")
+    s = read_dive(d).samples
+    assert s.t_s[4] == 0.1 and math.isnan(s.north_m[2]) and math.isnan(s.pitch_deg[3])
+
+
+def test_infinite_position_missing_time_and_bad_number(tmp_path: Path) -> None:
+    d = small_dive(tmp_path)
+    edit_csv(d, 4, "north_m", "inf")
     with pytest.raises(DiveFormatError, match=r"samples.csv:4 column 'north_m': must be finite"):
+        read_dive(d)
+    d = small_dive(tmp_path / "t")
+    edit_csv(d, 4, "t_s", "nan")
+    with pytest.raises(DiveFormatError, match=r"samples.csv:4 column 't_s': must be finite"):
         read_dive(d)
     d = small_dive(tmp_path / "b")
     edit_csv(d, 7, "range2_m", "12,5")

@@ -294,14 +294,14 @@ def _parse_samples(p: Path, reader: Any, range_cols: tuple[str, ...], cut_tail: 
                 value = float(text) if text else math.nan
             except ValueError:
                 raise DiveFormatError(p, f"not a number: {text!r}", line=line_no, column=col) from None
-            if col in POSE_COLUMNS and not math.isfinite(value):
+            # A missing pose value (empty or nan: a sensor dropout) and a time that does not
+            # increase are data faults the replay's input screen drops and counts
+            # (seaspline.replay.screen); an infinite value or a missing time is a broken file.
+            if col in POSE_COLUMNS and (math.isinf(value) or (col == "t_s" and not math.isfinite(value))):
                 raise DiveFormatError(p, f"must be finite, got {text!r}", line=line_no, column=col)
             data[col].append(value)
         if segment is not None:
             segment.append(_segment(row[idx[SEGMENT_COLUMN]], segment, p, line_no))
-        t = data["t_s"]
-        if len(t) > 1 and not t[-1] > t[-2]:
-            raise DiveFormatError(p, f"time must increase: {t[-1]} after {t[-2]}", line=line_no, column="t_s")
     if not data["t_s"]:
         raise DiveFormatError(p, "no samples", line=2)
     arr = {k: np.asarray(v, dtype=float) for k, v in data.items()}

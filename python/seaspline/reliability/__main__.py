@@ -1,4 +1,5 @@
-"""``python -m seaspline.reliability fuzz --minutes N [--seed S] [--target NAME] --out DIR``."""
+"""``python -m seaspline.reliability fuzz --minutes N [--seed S] [--target NAME] --out DIR`` and
+``python -m seaspline.reliability faults (--site NAME | --dive DIR) [--fault NAME] --out DIR``."""
 
 from __future__ import annotations
 
@@ -8,7 +9,55 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from seaspline.reliability.faults import ALL_FAULTS, SINGLE_FAULTS
 from seaspline.reliability.targets import TARGETS
+
+
+def _faults(args: argparse.Namespace) -> int:
+    """The ``faults`` subcommand; exit 1 when a single fault breaks the goal."""
+    import dataclasses
+    import json
+
+    from seaspline.io.dive import read_dive
+    from seaspline.reliability.faults import compare, table
+    from seaspline.replay.runner import RunOptions, replay_to_folder
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.site:
+        from seaspline.sim.dive import SimConfig, simulate_dive
+
+        dive_dir = simulate_dive(
+            SimConfig(site=args.site, seed=args.seed, duration_s=60.0 * args.minutes), out / "dive"
+        )
+    else:
+        dive_dir = Path(args.dive)
+    opts = RunOptions(init=args.init)
+
+    def replay(dive: Path, result: Path) -> dict[str, object]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return replay_to_folder(read_dive(dive), result, opts)
+
+    faults = args.fault or [*SINGLE_FAULTS, ALL_FAULTS]
+    scores = compare(dive_dir, out, faults, replay, args.seed, lambda m: print(f"replay: {m}", flush=True))
+    text = table(scores)
+    print(text)
+    (out / "faults.md").write_text(text + "\n")
+    (out / "faults.json").write_text(json.dumps([dataclasses.asdict(s) for s in scores], indent=1))
+    clean = scores[0]
+    broken = [
+        s.fault
+        for s in scores[1:]
+        if s.fault != ALL_FAULTS
+        and (
+            s.perpendicularity_deg > 1.5 * clean.perpendicularity_deg
+            or s.max_heading_change_5s_deg > clean.max_heading_change_5s_deg
+        )
+    ]
+    if broken:
+        print(f"goal not met by: {', '.join(broken)}")
+    return 1 if broken else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -25,7 +74,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     fz.add_argument("--cli-every", type=int, default=10, help="run the command line every Nth case (10)")
     fz.add_argument("--big-file", action="store_true", help="also the 2 GB sparse-file memory check")
     fz.add_argument("--out", required=True, help="folder for summary.json and failures/ reproducers")
+    fl = sub.add_parser(
+        "faults",
+        help="faults injected into a dive: the command against the clean run",
+        description="Replay a dive clean and with each fault injected (one at a time, then all at "
+        "once) and print perpendicularity, deviation from the clean command and the largest "
+        "heading change per run. Example: python -m seaspline.reliability faults --site soquel-4 "
+        "--minutes 10 --out faults-soquel",
+    )
+    src = fl.add_mutually_exclusive_group(required=True)
+    src.add_argument("--site", help="simulate this built-in site (with truth)")
+    src.add_argument("--dive", help="an existing dive folder (e.g. an imported PD0 log)")
+    fl.add_argument("--minutes", type=float, default=10.0, help="simulated dive length (default 10)")
+    fl.add_argument("--seed", type=int, default=1, help="simulation and injection seed (default 1)")
+    fl.add_argument("--init", choices=("dem", "online"), default="dem", help="map initialisation (dem)")
+    fl.add_argument(
+        "--fault",
+        action="append",
+        choices=(*SINGLE_FAULTS, ALL_FAULTS),
+        help="only this fault (repeatable; default every single fault, then all)",
+    )
+    fl.add_argument("--out", required=True, help="work folder: dives, results, faults.md, faults.json")
     args = parser.parse_args(argv)
+    if args.command == "faults":
+        return _faults(args)
     from seaspline.reliability.fuzz import fuzz
 
     out = Path(args.out)

@@ -8,7 +8,7 @@ import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive, Noise
 from seaspline.replay.maps import MapKind
+from seaspline.replay.screen import ScreenSettings
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
 Init = Literal["dem", "online"]
@@ -72,6 +73,20 @@ class RunConfig:
     #: initialisation has no DEM and always leaves B to the filter. docs/decisions.md "DEM
     #: registration" has the comparison.
     bias_estimator: BiasEstimator = "filter"
+    #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
+    screen: ScreenSettings = field(default_factory=ScreenSettings)
+
+
+#: The prefix of the input screen's names for ``--set`` (``screen.nav_jump_m=5``).
+SCREEN_PREFIX = "screen."
+
+
+def screen_types() -> dict[str, type]:
+    """``screen.NAME`` -> value type for every :class:`ScreenSettings` field."""
+    return {
+        SCREEN_PREFIX + f.name: int if str(f.type) == "int" else float
+        for f in dataclasses.fields(ScreenSettings)
+    }
 
 
 #: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).
@@ -87,8 +102,9 @@ PIPELINE_TUNABLE: dict[str, type] = {
 
 
 def tunable_types() -> dict[str, type]:
-    """Every name ``--set`` accepts with its value type: the filter settings, then the replay's."""
-    return {**setting_types(), **PIPELINE_TUNABLE}
+    """Every name ``--set`` accepts with its value type: the filter settings, the replay's,
+    then the input screen's."""
+    return {**setting_types(), **PIPELINE_TUNABLE, **screen_types()}
 
 
 def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
@@ -99,10 +115,16 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
     """
     types = tunable_types()
     pipeline: dict[str, float] = {}
+    screen: dict[str, Any] = {}
     overrides = dict(cfg.filter_overrides)
     for item in items:
         name, value = parse_assignment(item, types)
-        if name in PIPELINE_TUNABLE:
+        if name.startswith(SCREEN_PREFIX):
+            assert isinstance(value, (float, int))
+            if not value >= 0:
+                raise SettingsError(f"--set {item!r}: must be finite and non-negative")
+            screen[name.removeprefix(SCREEN_PREFIX)] = value
+        elif name in PIPELINE_TUNABLE:
             assert isinstance(value, float)
             if not (math.isfinite(value) and value >= 0):
                 raise SettingsError(f"--set {item!r}: must be finite and non-negative")
@@ -111,7 +133,9 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
             overrides[name] = value
     # Validate the filter changes now, against the core defaults, so a bad one fails before a replay.
     FilterSettings().replace(**overrides).validated()
-    out = dataclasses.replace(cfg, filter_overrides=overrides)
+    out = dataclasses.replace(
+        cfg, filter_overrides=overrides, screen=dataclasses.replace(cfg.screen, **screen)
+    )
     for name, value in pipeline.items():
         setattr(out, name, value)
     return out

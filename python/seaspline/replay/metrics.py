@@ -22,11 +22,15 @@ WINDOW_S = 5.0
 
 
 def heading_changes(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_], window_s: float = WINDOW_S) -> F64:
-    """|heading(t + window) - heading(t)| (wrap-aware) for every t where both ends are in ``mask``."""
+    """|heading(t + window) - heading(t)| (wrap-aware) for every t where both ends are in
+    ``mask``. Pairs more than ``window_s`` + 1 s apart (across a gap in the pings) are left out:
+    the change over a gap is not a change in 5 s."""
     j = np.searchsorted(t_s, t_s + window_s)
     ok = j < len(t_s)
     i = np.flatnonzero(ok)
     j = j[ok]
+    near = t_s[j] - t_s[i] <= window_s + 1.0
+    i, j = i[near], j[near]
     keep = mask[i] & mask[j] & np.isfinite(heading_deg[i]) & np.isfinite(heading_deg[j])
     return np.asarray(np.abs(wrap_deg(heading_deg[j[keep]] - heading_deg[i[keep]])))
 
@@ -112,6 +116,24 @@ def prediction_errors(measured: F64, predicted: F64) -> dict[str, float | int]:
     }
 
 
+def faults_summary(result: Any, ranges_m: F64, status: NDArray[np.int8]) -> dict[str, Any]:
+    """``metrics.json`` ``faults``: what the input screen detected (per kind: count, first and
+    last time, handling; the first events in full), and the beams without a range (dropouts)
+    and those the innovation gate rejected (outliers)."""
+    out: dict[str, Any] = dict(result.faults or {"detected": {}, "events": [], "events_truncated": False})
+    out["beams"] = {
+        "no_range": {
+            "count": int(np.sum(~(np.isfinite(ranges_m) & (ranges_m > 0)))),
+            "handling": "beam not used",
+        },
+        "rejected_by_gate": {
+            "count": int((status == BEAM_REJECTED).sum()),
+            "handling": "beam not used (innovation beyond the gate)",
+        },
+    }
+    return out
+
+
 def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]]) -> dict[str, Any]:
     """All metrics of one replay. ``columns`` maps 'spline', 'dvl', 'dvl_lowpass' to the
     command columns written to CSV."""
@@ -156,6 +178,7 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "diagonal_floored": int(result.stats["diagonal_floored"]),
         "final_bias_m": [float(v) for v in result.bias_m],
     }
+    m["faults"] = faults_summary(result, s.ranges_m, status)
     m["latency_ms"] = {
         "p50": float(np.percentile(lat, 50) * 1e3),
         "p99": float(np.percentile(lat, 99) * 1e3),

@@ -63,8 +63,8 @@ class MapHistory:
 def map_history_grid(east_m: F64, north_m: F64, spacing_m: float, margin_m: float = 5.0) -> tuple[F64, F64]:
     """The history's grid (a, b) over the track's box plus ``margin_m``: a tenth of the knot
     ``spacing_m`` apart, at most :data:`MAP_HISTORY_SIDE` a side."""
-    e0, e1 = float(np.min(east_m)) - margin_m, float(np.max(east_m)) + margin_m
-    n0, n1 = float(np.min(north_m)) - margin_m, float(np.max(north_m)) + margin_m
+    e0, e1 = float(np.nanmin(east_m)) - margin_m, float(np.nanmax(east_m)) + margin_m
+    n0, n1 = float(np.nanmin(north_m)) - margin_m, float(np.nanmax(north_m)) + margin_m
     side = MAP_HISTORY_SIDE - 1
     step = max(spacing_m / 10.0, (e1 - e0) / side, (n1 - n0) / side)
     ee, nn = np.meshgrid(np.arange(e0, e1 + step / 2, step), np.arange(n0, n1 + step / 2, step))
@@ -98,6 +98,8 @@ class RunResult:
     registration: dict[str, object] | None = None
     #: The unbounded map over time (None for the dense map), for the MCAP export.
     map_history: MapHistory | None = None
+    #: What the input screen found (:meth:`seaspline.replay.screen.FaultLog.summary`).
+    faults: dict[str, object] | None = None
 
 
 def default_site_box(
@@ -119,7 +121,11 @@ def default_site_box(
     if position_en is not None:
         e, n = position_en
     else:
-        e, n = float(dive.samples.east_m[start]), float(dive.samples.north_m[start])
+        ok = np.flatnonzero(
+            np.isfinite(dive.samples.east_m[start:]) & np.isfinite(dive.samples.north_m[start:])
+        )
+        i = start + (int(ok[0]) if len(ok) else 0)
+        e, n = float(dive.samples.east_m[i]), float(dive.samples.north_m[i])
     return square_box(e, n, cfg.site_half_width_m)
 
 
@@ -209,7 +215,7 @@ def run_dive(
         new_registration=new_registration,
         online_box=lambda en: default_site_box(cfg, dive, dem, position_en=en),
         seed=seed,
-        first_heading_deg=float(s.heading_deg[0]),
+        first_heading_deg=_first_finite(s.heading_deg),
         t0_s=float(s.t_s[0]),
     )
     step.box = box
@@ -235,12 +241,13 @@ def run_dive(
             )
         )
         # The map's history (read only: the replay's results do not depend on it).
-        if float(s.t_s[i]) >= next_history_s and isinstance(step.f, WindowedMap):
+        t_now = step.rec.t_s[-1]  # on the input screen's clock
+        if t_now >= next_history_s and isinstance(step.f, WindowedMap):
             up, sig = step.f.map.height(hist_e.ravel(), hist_n.ravel())
-            hist_t.append(float(s.t_s[i]))
+            hist_t.append(t_now)
             hist_up.append(up.reshape(hist_e.shape).astype(np.float32))
             hist_sig.append(sig.reshape(hist_e.shape).astype(np.float32))
-            next_history_s = float(s.t_s[i]) + MAP_HISTORY_INTERVAL_S
+            next_history_s = t_now + MAP_HISTORY_INTERVAL_S
         if i % 200 == 0:
             report("replay", i / n)
     f, rec, box = step.f, step.rec, step.box
@@ -272,7 +279,7 @@ def run_dive(
     return RunResult(
         cfg,
         settings,
-        s.t_s.copy(),
+        np.asarray(rec.t_s, dtype=float),
         rec,
         surface,
         initial,
@@ -286,7 +293,14 @@ def run_dive(
         MapHistory(np.asarray(hist_t), hist_e, hist_n, np.asarray(hist_up), np.asarray(hist_sig))
         if hist_t
         else None,
+        step.screen.log.summary(),
     )
+
+
+def _first_finite(x: F64) -> float:
+    """The first finite value of ``x`` (0.0 if there is none)."""
+    ok = np.flatnonzero(np.isfinite(x))
+    return float(x[ok[0]]) if len(ok) else 0.0
 
 
 def _registration_summary(reg: DemRegistration | None) -> dict[str, object] | None:

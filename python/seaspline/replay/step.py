@@ -28,6 +28,7 @@ from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
 from seaspline.replay.predictors import flat_prediction, plane_prediction
 from seaspline.replay.registration import DemRegistration
+from seaspline.replay.screen import PingScreen
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -54,6 +55,8 @@ class StepRecord:
     relief_sigma_m: list[float] = field(default_factory=list)
     #: The footprint blend per sample (None where it is off or there is no command).
     footprint: list[FootprintTilt | None] = field(default_factory=list)
+    #: Each sample's time on the input screen's clock, s (a dropped ping: the last good time).
+    t_s: list[float] = field(default_factory=list)
 
 
 class PingInput(NamedTuple):
@@ -137,6 +140,9 @@ class ReplayStep:
         self.reinitialisations = 0
         self._started = False
         self._t0 = t0_s
+        # The input screen (cfg.screen's thresholds); what it found is in self.screen.log.
+        self.screen = PingScreen(cfg.screen)
+        self._pending_new_frame = False
 
     def _start_frame(self, ping: PingInput) -> None:
         en = (float(ping.position_m[0]), float(ping.position_m[1]))
@@ -146,10 +152,53 @@ class ReplayStep:
             self.init_time = ping.t_s
 
     def step(self, ping: PingInput) -> Command | None:
-        """One ping; returns the spline command (None before the map starts)."""
-        cfg, settings, rec, k_beams = self.cfg, self.settings, self.rec, self.k_beams
+        """One ping; returns the spline command (None before the map starts, or when the
+        input screen drops the ping)."""
         t0 = time.perf_counter()
+        if ping.new_frame and self._started:
+            # Motion before a new navigation frame says nothing about motion after it.
+            self.screen.reset()
+            self._pending_new_frame = True
+        attitude_ok = bool(np.isfinite(ping.directions).all() and np.isfinite(ping.dvl_position_m).all())
+        scr = self.screen.screen(ping.t_s, ping.position_m, ping.heading_deg, attitude_ok, ping.ranges_m)
+        if scr is None:
+            self._dropped(t0)
+            return None
+        if scr.after_gap:
+            self.prev_hit_uv = None
+        ping = ping._replace(
+            t_s=scr.t_s,
+            position_m=scr.position_m,
+            dvl_position_m=ping.dvl_position_m + scr.position_correction_m,
+            ranges_m=scr.ranges_m,
+            new_frame=self._pending_new_frame,
+        )
+        self._pending_new_frame = False
+        return self._step(ping, t0)
+
+    def _dropped(self, t0: float) -> None:
+        """The records of a ping the screen dropped: no command, no prediction, no update."""
+        rec, k = self.rec, self.k_beams
+        nan_k = np.full(k, np.nan)
+        rec.t_s.append(self.screen.last_t_s if self.screen.last_t_s is not None else math.nan)
+        rec.predicted_range_m.append(nan_k)
+        rec.dvl_predicted_range_m.append(nan_k)
+        rec.flat_predicted_range_m.append(nan_k)
+        rec.beam_status.append(np.full(k, BEAM_SKIPPED, dtype=np.int8))
+        rec.bias_m.append(
+            np.asarray(self.f.bias, dtype=float).copy() if self.f is not None else np.full(3, np.nan)
+        )
+        rec.relief_sigma_m.append(self.f.relief_sigma_m if self.f is not None else math.nan)
+        rec.spline.append(NO_COMMAND)
+        rec.dvl.append(NO_COMMAND)
+        rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
+        rec.footprint.append(None)
+        rec.latency_s.append(time.perf_counter() - t0)
+
+    def _step(self, ping: PingInput, t0: float) -> Command | None:
+        cfg, settings, rec, k_beams = self.cfg, self.settings, self.rec, self.k_beams
         t = ping.t_s
+        rec.t_s.append(t)
         first = not self._started
         if first:
             self._started = True

@@ -1,0 +1,345 @@
+"""The input screen: faults a ping can carry that the map must not read as terrain, caught
+before the filter sees the ping, each one handled and logged (``metrics.json`` ``faults``).
+
+Per ping, in this order (docs/reliability.md "Faults in the data" has the measured effect):
+
+- **time**: a time that does not increase drops the ping (``duplicate_ping`` when it repeats
+  the previous ping exactly, else ``time_backwards``); after :attr:`ScreenSettings.clock_reset_pings`
+  such pings in a row the clock is taken to have been reset and is re-based onto the last good
+  time (``clock_reset``); a jump forward beyond :attr:`ScreenSettings.clock_jump_s` is re-based
+  the same way (``clock_jump``); a pause beyond :attr:`ScreenSettings.gap_s` is logged (``gap``)
+  and the map's time update spans it;
+- **pose**: a non-finite position, heading or attitude drops the ping (``pose_nan``);
+- **navigation jumps**: a navigated position further than :attr:`ScreenSettings.nav_jump_m`
+  (plus :attr:`ScreenSettings.nav_speed_m_s` per second) from where the recent velocity puts it
+  is a jump (a USBL outlier taken in by the navigation, a reset): the position is held
+  continuous by a correction that then decays with :attr:`ScreenSettings.nav_correction_tau_s`,
+  so a jump that returns cancels and one that stays is handed to the bias slowly (``nav_jump``);
+- **heading jumps**: a heading further than :attr:`ScreenSettings.heading_jump_deg` from its
+  recent rate's prediction is logged (``heading_jump``) but used as it is: without a gyro a
+  compass step cannot be told from a fast turn (the real Workhorse log, pinging every 1.5 s,
+  turns by up to 141 deg between pings), and a 10 deg offset held for 60 s moves the command
+  by less than the clean run's own spread (docs/reliability.md "Faults in the data");
+- **stuck beams**: a beam whose range has not changed for :attr:`ScreenSettings.stuck_s` while
+  another beam's has is taken as frozen and not used until it changes (``stuck_beam``);
+- **short-range spikes**: a range shorter than ``1 - spike_fraction`` of the median of the
+  beam's last :attr:`ScreenSettings.spike_window` ranges is a fish or multipath return and is
+  not used (``range_spike``). Only short ones: what sits in a beam returns early, while a
+  range that grows suddenly is what a beam sees past an edge. The median includes the
+  rejected ranges, so a real step in the terrain is taken once it fills more than half
+  the window.
+
+The screen is the same object in a replay and in the live loop (it lives in the pipeline
+step), so a recording replays to the live commands.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline.frames import wrap_deg
+
+F64 = NDArray[np.float64]
+
+#: How many events of each kind are kept in full (every event is counted).
+MAX_EVENTS_PER_KIND = 20
+
+
+@dataclass(frozen=True)
+class ScreenSettings:
+    """Thresholds of :class:`PingScreen` (metres, seconds, degrees)."""
+
+    #: A pause longer than this is logged as a gap, s.
+    gap_s: float = 10.0
+    #: A forward time jump longer than this is a clock jump and is re-based, s.
+    clock_jump_s: float = 3600.0
+    #: This many pings in a row whose time went backwards: the clock was reset.
+    clock_reset_pings: int = 5
+    #: A navigated position this far from its prediction (plus ``nav_speed_m_s`` per second
+    #: since the last ping) is a navigation jump, m.
+    nav_jump_m: float = 3.0
+    nav_speed_m_s: float = 1.0
+    #: The jump correction decays with this time constant, s.
+    nav_correction_tau_s: float = 300.0
+    #: A heading this far from its prediction (plus ``heading_rate_deg_s`` per second) is a
+    #: heading jump, deg.
+    heading_jump_deg: float = 5.0
+    heading_rate_deg_s: float = 5.0
+    #: A beam unchanged (to ``stuck_tolerance_m``) this long and for at least
+    #: ``stuck_min_pings`` pings while another beam changed by more than
+    #: ``stuck_other_change_m`` is stuck, s. (A DVL reporting to the centimetre over flat
+    #: ground repeats a range for a few pings.)
+    stuck_s: float = 5.0
+    stuck_min_pings: int = 10
+    stuck_tolerance_m: float = 1e-6
+    stuck_other_change_m: float = 0.05
+    #: A range below (1 - spike_fraction) x the median of the beam's last spike_window
+    #: ranges is a spike.
+    spike_fraction: float = 0.25
+    spike_window: int = 5
+    #: Time constant of the velocity and heading-rate estimates the jumps are judged by, s.
+    rate_tau_s: float = 3.0
+
+
+class FaultEvent(NamedTuple):
+    """One detected fault: when (the ping's time, s), what, how it was handled, and the size."""
+
+    t_s: float
+    kind: str
+    handling: str
+    detail: str
+
+
+#: How each kind of fault is handled (``metrics.json`` ``faults.KIND.handling``).
+HANDLING: dict[str, str] = {
+    "time_backwards": "ping dropped",
+    "duplicate_ping": "ping dropped",
+    "clock_reset": "time re-based onto the last good time",
+    "clock_jump": "time re-based onto the last good time",
+    "gap": "map time update spans the gap; projection warm start dropped",
+    "pose_nan": "ping dropped",
+    "nav_jump": "position held continuous; the correction decays into the bias",
+    "heading_jump": "logged; heading used as navigated",
+    "stuck_beam": "beam not used until its range changes",
+    "range_spike": "beam not used (a short return: fish or multipath)",
+}
+
+
+@dataclass
+class FaultLog:
+    """Counts per kind (every event), the first and last time of each, and the first
+    :data:`MAX_EVENTS_PER_KIND` events of each kind in full."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    first_t_s: dict[str, float] = field(default_factory=dict)
+    last_t_s: dict[str, float] = field(default_factory=dict)
+    events: list[FaultEvent] = field(default_factory=list)
+
+    def add(self, t_s: float, kind: str, detail: str = "") -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        self.first_t_s.setdefault(kind, t_s)
+        self.last_t_s[kind] = t_s
+        if self.counts[kind] <= MAX_EVENTS_PER_KIND:
+            self.events.append(FaultEvent(t_s, kind, HANDLING[kind], detail))
+
+    def summary(self) -> dict[str, object]:
+        """``metrics.json`` ``faults`` (without the beam counts the metrics add)."""
+        return {
+            "detected": {
+                kind: {
+                    "count": n,
+                    "first_t_s": self.first_t_s[kind],
+                    "last_t_s": self.last_t_s[kind],
+                    "handling": HANDLING[kind],
+                }
+                for kind, n in sorted(self.counts.items())
+            },
+            "events": [e._asdict() for e in self.events],
+            "events_truncated": sum(self.counts.values()) > len(self.events),
+        }
+
+
+class Screened(NamedTuple):
+    """A ping after the screen: its time on the screen's clock, s; its position with any jump
+    correction applied; its heading; its ranges with stuck beams and spikes removed (NaN)."""
+
+    t_s: float
+    position_m: F64
+    heading_deg: float
+    ranges_m: F64
+    #: The position correction applied (3,), m (add it to the DVL position too).
+    position_correction_m: F64
+    #: This ping follows a gap (or a re-based clock): drop warm starts.
+    after_gap: bool
+
+
+class PingScreen:
+    """Screens pings in order (see the module docstring); ``log`` holds what it found."""
+
+    def __init__(self, settings: ScreenSettings | None = None) -> None:
+        self.s = settings or ScreenSettings()
+        self.log = FaultLog()
+        self.reset()
+        self._last_t: float | None = None
+        self._last_raw: F64 | None = None
+        self._clock_offset_s = 0.0
+        self._backwards_run = 0
+        self._dts: list[float] = []
+
+    def reset(self) -> None:
+        """Forget the motion state (a new navigation frame); the clock is kept."""
+        self._pos: F64 | None = None
+        self._vel = np.zeros(3)
+        self._heading: float | None = None
+        self._rate_deg_s = 0.0
+        self._pos_corr = np.zeros(3)
+        self._last_ranges: F64 | None = None
+        self._changed_at: F64 | None = None  # per beam: when its range last changed, s
+        self._same_pings = np.zeros(0, dtype=np.int64)  # per beam: pings since then
+        self._span_start: F64 | None = None  # per beam: its range when it last moved
+        self._moved_at: F64 | None = None  # per beam: when it last moved, s
+        self._stuck: NDArray[np.bool_] | None = None
+        self._recent: list[F64] = []  # the last spike_window pings' ranges (k,)
+
+    @property
+    def last_t_s(self) -> float | None:
+        """The time of the last accepted ping on the screen's clock, s."""
+        return self._last_t
+
+    def screen(
+        self, t_raw_s: float, position_m: F64, heading_deg: float, attitude_ok: bool, ranges_m: F64
+    ) -> Screened | None:
+        """One ping (its own time ``t_raw_s``, s; navigated position (3,), m; heading, deg;
+        whether its attitude and beam directions are finite; ranges (k,), m). Returns None
+        when the ping is dropped."""
+        s = self.s
+        if not math.isfinite(t_raw_s):
+            self.log.add(t_raw_s, "pose_nan", "time is not finite")
+            return None
+        t = t_raw_s + self._clock_offset_s
+        after_gap = False
+        if self._last_t is not None:
+            dt = t - self._last_t
+            if dt <= 0.0:
+                dup = (
+                    dt == 0.0
+                    and self._last_raw is not None
+                    and np.array_equal(ranges_m, self._last_raw, equal_nan=True)
+                )
+                if dup:
+                    self.log.add(t, "duplicate_ping", "same time and ranges as the previous ping")
+                    return None
+                self._backwards_run += 1
+                if self._backwards_run < s.clock_reset_pings:
+                    self.log.add(self._last_t, "time_backwards", f"{dt:+.3f} s (time {t_raw_s:.3f} s)")
+                    return None
+                step = self._median_dt()
+                self._clock_offset_s += self._last_t + step - t
+                self.log.add(
+                    self._last_t + step, "clock_reset", f"re-based by {self._last_t + step - t:+.3f} s"
+                )
+                t, dt, after_gap = self._last_t + step, step, True
+            elif dt > s.clock_jump_s:
+                step = self._median_dt()
+                self._clock_offset_s += self._last_t + step - t
+                self.log.add(self._last_t + step, "clock_jump", f"{dt:.1f} s forward, re-based")
+                t, dt, after_gap = self._last_t + step, step, True
+            elif dt > s.gap_s:
+                self.log.add(t, "gap", f"{dt:.1f} s without pings")
+                after_gap = True
+            self._backwards_run = 0
+        else:
+            dt = 0.0
+        if not (np.isfinite(position_m).all() and math.isfinite(heading_deg) and attitude_ok):
+            self.log.add(t, "pose_nan", "position, heading or attitude not finite")
+            return None
+        if dt > 0.0:
+            self._dts.append(dt)
+            if len(self._dts) > 50:
+                del self._dts[0]
+        if after_gap:
+            self._recent = []  # the ranges before a gap say little about those after it
+        position, heading = self._navigation(t, dt, np.asarray(position_m, dtype=float), float(heading_deg))
+        ranges = self._spikes(t, self._stuck_beams(t, np.asarray(ranges_m, dtype=float)))
+        self._last_t = t
+        self._last_raw = np.array(ranges_m, dtype=float)
+        return Screened(t, position, heading, ranges, self._pos_corr.copy(), after_gap)
+
+    def _median_dt(self) -> float:
+        return float(np.median(self._dts)) if self._dts else 0.2
+
+    def _navigation(self, t: float, dt: float, raw_pos: F64, raw_heading: float) -> tuple[F64, float]:
+        """Navigation jumps (corrected) and heading jumps (logged)."""
+        s = self.s
+        if dt > 0.0:
+            self._pos_corr *= math.exp(-dt / s.nav_correction_tau_s)
+        pos = raw_pos + self._pos_corr
+        if self._pos is not None and dt > 0.0:
+            predicted = self._pos + self._vel * dt
+            miss = pos - predicted
+            if float(np.linalg.norm(miss)) > s.nav_jump_m + s.nav_speed_m_s * dt:
+                self._pos_corr -= miss
+                pos = raw_pos + self._pos_corr
+                self.log.add(t, "nav_jump", f"{float(np.linalg.norm(miss)):.1f} m")
+            a = 1.0 - math.exp(-dt / s.rate_tau_s)
+            self._vel += a * ((pos - self._pos) / dt - self._vel)
+        self._pos = pos
+        heading = raw_heading
+        if self._heading is not None and dt > 0.0:
+            miss_deg = float(wrap_deg(np.asarray(heading - (self._heading + self._rate_deg_s * dt))))
+            if abs(miss_deg) > s.heading_jump_deg + s.heading_rate_deg_s * dt:
+                self.log.add(t, "heading_jump", f"{miss_deg:+.1f} deg")
+            a = 1.0 - math.exp(-dt / s.rate_tau_s)
+            turn = float(wrap_deg(np.asarray(heading - self._heading)))
+            self._rate_deg_s += a * (turn / dt - self._rate_deg_s)
+        self._heading = heading
+        return pos, heading
+
+    def _spikes(self, t: float, ranges: F64) -> F64:
+        """Short-range spikes against each beam's recent median are removed (NaN)."""
+        s = self.s
+        if self._recent and len(self._recent[0]) != len(ranges):
+            self._recent = []
+        out = ranges
+        if len(self._recent) >= s.spike_window // 2 + 1:
+            with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)  # a beam without a range lately
+                median = np.nanmedian(np.vstack(self._recent), axis=0)
+                spike = np.isfinite(ranges) & (ranges < (1.0 - s.spike_fraction) * median)
+            if spike.any():
+                out = ranges.copy()
+                for b in np.flatnonzero(spike):
+                    self.log.add(t, "range_spike", f"beam {b} {ranges[b]:.2f} m, median {median[b]:.2f} m")
+                out[spike] = np.nan
+        self._recent.append(ranges)
+        if len(self._recent) > s.spike_window:
+            del self._recent[0]
+        return out
+
+    def _stuck_beams(self, t: float, ranges: F64) -> F64:
+        """Beams frozen at one value while another beam moves are removed (NaN). A beam
+        without a range (NaN) neither starts nor ends a run of equal values."""
+        s = self.s
+        k = len(ranges)
+        finite = np.isfinite(ranges)
+        if self._last_ranges is None or len(self._last_ranges) != k:
+            self._last_ranges = ranges.copy()
+            self._changed_at = np.full(k, t)
+            self._same_pings = np.zeros(k, dtype=np.int64)
+            self._stuck = np.zeros(k, dtype=bool)
+            self._span_start = ranges.copy()
+            self._moved_at = np.full(k, -math.inf)
+            return ranges
+        assert self._changed_at is not None and self._stuck is not None
+        assert self._span_start is not None and self._moved_at is not None
+        last = self._last_ranges
+        changed = finite & ~(np.abs(ranges - last) <= s.stuck_tolerance_m)
+        self._changed_at = np.where(changed, t, self._changed_at)
+        self._same_pings = np.where(changed, 0, self._same_pings + finite)
+        self._last_ranges = np.where(finite, ranges, last)
+        # Another beam "moved" when its range left the value it had when it last moved by
+        # more than stuck_other_change_m (a hovering vehicle sees no change anywhere).
+        moved = finite & ~(np.abs(ranges - self._span_start) <= s.stuck_other_change_m)
+        self._span_start = np.where(moved, ranges, self._span_start)
+        self._moved_at = np.where(moved, t, self._moved_at)
+        out = ranges.copy()
+        for b in range(k):
+            long_run = bool(finite[b]) and t - float(self._changed_at[b]) >= s.stuck_s
+            long_run = long_run and self._same_pings[b] >= s.stuck_min_pings
+            others_moved = bool(np.any(np.delete(self._moved_at, b) > self._changed_at[b]))
+            stuck = long_run and others_moved
+            if stuck and not self._stuck[b]:
+                self.log.add(
+                    t, "stuck_beam", f"beam {b} at {ranges[b]:.3f} m since {self._changed_at[b]:.1f} s"
+                )
+            if finite[b]:
+                self._stuck[b] = stuck
+            if stuck:
+                out[b] = math.nan
+        return out

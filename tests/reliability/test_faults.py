@@ -1,0 +1,111 @@
+"""Faults injected into a simulated dive (seaspline.reliability.faults): each single fault is
+detected and counted in metrics.json ``faults``, and the command stays within the goal against
+the clean run: perpendicularity median < 1.5x clean, largest 5 s heading change no larger than
+the clean run's (within 5 %: the 5 m drift, which no rule can detect, adds 0.3 deg at the
+clean run's own largest turn, docs/reliability.md "Faults in the data")."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from seaspline.io.dive import read_dive
+from seaspline.reliability.faults import SINGLE_FAULTS, FaultScore, compare, inject, table
+from seaspline.replay.runner import RunOptions, replay_to_folder
+from seaspline.sim.dive import SimConfig, simulate_dive
+
+#: The screen's count each fault must raise (None: not detectable, measured only).
+EXPECTED: dict[str, str | None] = {
+    "dropouts_30pct": None,
+    "outliers_1pct": "range_spike",
+    "outliers_5pct": "range_spike",
+    "stuck_beam_60s": "stuck_beam",
+    "nav_jump_20m": "nav_jump",
+    "nav_drift_5m": None,
+    "heading_offset_10deg_60s": "heading_jump",
+    "time_backwards": "clock_reset",
+    "duplicate_ping": "duplicate_ping",
+    "gap_30s": "gap",
+    "attitude_nan": "pose_nan",
+}
+
+
+@pytest.fixture(scope="module")
+def dive(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("faults") / "dive"
+    return simulate_dive(SimConfig(site="soquel-4", seed=2, duration_s=360.0), out)
+
+
+def _replay(dive_dir: Path, out: Path) -> dict[str, Any]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return replay_to_folder(read_dive(dive_dir), out, RunOptions(init="dem"))
+
+
+@pytest.fixture(scope="module")
+def scores(dive: Path, tmp_path_factory: pytest.TempPathFactory) -> list[FaultScore]:
+    return compare(dive, tmp_path_factory.mktemp("work"), SINGLE_FAULTS, _replay, seed=3)
+
+
+def test_every_single_fault_is_detected_and_counted(scores: list[FaultScore]) -> None:
+    clean = scores[0]
+    by_name = {s.fault: s for s in scores[1:]}
+    assert set(by_name) == set(EXPECTED) == set(SINGLE_FAULTS)
+    for fault, kind in EXPECTED.items():
+        s = by_name[fault]
+        if kind is not None:
+            assert s.detected.get(kind, 0) > clean.detected.get(kind, 0), (fault, s.detected)
+    assert by_name["nav_jump_20m"].detected["nav_jump"] == 2
+    assert by_name["duplicate_ping"].detected["duplicate_ping"] == 10
+    assert by_name["gap_30s"].detected["gap"] == 1
+    # 5 % of the beams were cut short: at least 80 % of them caught.
+    spikes = by_name["outliers_5pct"].detected["range_spike"] - clean.detected.get("range_spike", 0)
+    assert spikes > 0.8 * 0.05 * 0.98 * 4 * 360 * 5
+
+
+def test_the_command_degrades_within_the_goal(scores: list[FaultScore]) -> None:
+    clean = scores[0]
+    print("\n" + table(scores))
+    for s in scores[1:]:
+        assert s.perpendicularity_deg < 1.5 * clean.perpendicularity_deg, s
+        assert s.max_heading_change_5s_deg <= 1.05 * clean.max_heading_change_5s_deg, s
+        assert s.valid_fraction > 0.95, s
+
+
+def test_without_the_screen_outliers_and_nav_jumps_break_the_goal(dive: Path, tmp_path: Path) -> None:
+    """The rules are what holds the goal: with them set so they never fire, 5 % outliers and
+    a 20 m jump move the command well beyond it."""
+    off = (
+        "spike_fraction=1.0",
+        "nav_jump_m=1e9",
+    )
+    opts = RunOptions(init="dem", settings=tuple(f"screen.{x}" for x in off))
+
+    def replay_without(dive_dir: Path, out: Path) -> dict[str, Any]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return replay_to_folder(read_dive(dive_dir), out, opts)
+
+    scores = compare(dive, tmp_path, ["outliers_5pct", "nav_jump_20m"], replay_without, seed=3)
+    clean, outliers, jump = scores
+    assert outliers.detected.get("range_spike", 0) == 0 and "nav_jump" not in jump.detected
+    for s in (outliers, jump):
+        assert (
+            s.perpendicularity_deg >= 1.5 * clean.perpendicularity_deg
+            or s.max_heading_change_5s_deg > 1.05 * clean.max_heading_change_5s_deg
+        ), s
+
+
+def test_injection_keeps_truth_rows_in_step(dive: Path, tmp_path: Path) -> None:
+    out = inject(dive, tmp_path / "gap", ["gap_30s"], seed=0)
+    kept = np.load(out / "faults_kept_rows.npy")
+    faulted = read_dive(out)
+    assert len(faulted.samples) == kept.sum() < len(read_dive(dive).samples)
+    truth_rows = (out / "truth" / "truth_samples.csv").read_text().splitlines()
+    assert len(truth_rows) - 1 == kept.sum()
+    gaps = np.diff(faulted.samples.t_s)
+    assert gaps.max() == pytest.approx(30.2, abs=0.3)
