@@ -50,6 +50,7 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
             record=tmp_path / "rec",
             run=run,
             dem=out / "dem.tif",
+            step_records=None,  # every ping's command, to compare with the replay
         )
     )
     stop = threading.Event()

@@ -24,7 +24,7 @@ from seaspline.replay.pipeline import run_dive
 @pytest.mark.slow
 def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp_path: Path) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=120.0)
-    sim, live = loopback_pair(dive, record=tmp_path / "rec")
+    sim, live = loopback_pair(dive, record=tmp_path / "rec", step_records=None)
     stop = threading.Event()
     th = sim.start(stop)
     summary = live.run(stop)

@@ -94,6 +94,13 @@ class LiveConfig:
     #: no CRS), "local" (the DEM is in the local frame), or "E,N" (the local origin's easting
     #: and northing in the DEM's CRS, m).
     dem_origin: str = "auto"
+    #: The pipeline step keeps this many pings' records (its memory stays flat over a long
+    #: dive; the recording keeps everything); None keeps all (tests comparing with a replay).
+    step_records: int | None = 1000
+
+
+#: The live summary keeps at least this many pings' latencies (memory flat over long dives).
+LATENCY_KEPT = 100_000
 
 
 @dataclass
@@ -107,7 +114,8 @@ class LiveSummary:
     skipped_time: int = 0
     commands_sent: int = 0
     not_sent: dict[str, int] = field(default_factory=dict)
-    #: Per stepped ping: from the DVL message's arrival to the end of the step, gate and send, s.
+    #: Per stepped ping: from the DVL message's arrival to the end of the step, gate and send, s
+    #: (the last :data:`LATENCY_KEPT` to :data:`LATENCY_KEPT` x 2 pings).
     latency_s: list[float] = field(default_factory=list)
     #: MAVLink messages that could not be decoded, and receive errors survived.
     mavlink_bad: int = 0
@@ -509,6 +517,8 @@ class LiveLoop:
                     self.link.named_float("SSSigHdg", cmd.heading_sigma_deg)
                     last_status = now
                 self.summary.latency_s.append(time.monotonic() - now)
+                if len(self.summary.latency_s) >= 2 * LATENCY_KEPT:
+                    del self.summary.latency_s[:LATENCY_KEPT]
                 st = self.status
                 st.heading_deg = cmd.heading_deg if cmd is not None and cmd.valid else math.nan
                 st.tilt_deg = tilt
@@ -587,6 +597,7 @@ class LiveLoop:
             seed=None,
             first_heading_deg=heading_deg,
             t0_s=t_s,
+            max_records=self.cfg.step_records,
         )
         step.box = box
         return step

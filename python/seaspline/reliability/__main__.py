@@ -1,5 +1,6 @@
 """``python -m seaspline.reliability fuzz --minutes N [--seed S] [--target NAME] --out DIR`` and
-``python -m seaspline.reliability faults (--site NAME | --dive DIR) [--fault NAME] --out DIR``."""
+``python -m seaspline.reliability faults (--site NAME | --dive DIR) [--fault NAME] --out DIR`` and
+``python -m seaspline.reliability soak --hours H --out DIR``."""
 
 from __future__ import annotations
 
@@ -11,6 +12,36 @@ from pathlib import Path
 
 from seaspline.reliability.faults import ALL_FAULTS, SINGLE_FAULTS
 from seaspline.reliability.targets import TARGETS
+
+
+def _soak(args: argparse.Namespace) -> int:
+    """The ``soak`` subcommand; exit 1 when a check fails (RSS growth >= 5 %, last hour's p99
+    beyond 1.1x the first's, an eigenvalue <= 0, a relative asymmetry above 1e-12, NaN)."""
+    import dataclasses
+    import json
+
+    from seaspline.reliability.soak import SoakSettings, markdown, soak
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def show(c: object) -> None:
+        print(c, flush=True)
+
+    report = soak(SoakSettings(hours=args.hours, check_every=args.check_every, seed=args.seed), show)
+    text = markdown(report)
+    print(text)
+    (out / "soak.md").write_text(text + "\n")
+    (out / "soak.json").write_text(json.dumps(dataclasses.asdict(report), indent=1))
+    v = report.verdict()
+    ok = (
+        v["rss_growth"] < 0.05
+        and (len(report.hours) < 2 or v["p99_last_over_first"] <= 1.1)
+        and v["min_eigenvalue"] > 0
+        and v["max_asymmetry"] <= 1e-12
+        and v["nan"] == 0
+    )
+    return 0 if ok else 1
 
 
 def _faults(args: argparse.Namespace) -> int:
@@ -95,9 +126,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="only this fault (repeatable; default every single fault, then all)",
     )
     fl.add_argument("--out", required=True, help="work folder: dives, results, faults.md, faults.json")
+    sk = sub.add_parser(
+        "soak",
+        help="a long simulated survey through the pipeline step: memory, latency, covariance",
+        description="Fly a lawnmower over synthetic bathymetry for HOURS of simulated time at the "
+        "full ping rate, as fast as the machine goes, and check RSS, the step's latency per hour, "
+        "the window covariance (symmetric, smallest eigenvalue) and NaN every --check-every pings. "
+        "Example: python -m seaspline.reliability soak --hours 24 --out soak-24h",
+    )
+    sk.add_argument("--hours", type=float, default=24.0, help="simulated hours (default 24)")
+    sk.add_argument("--check-every", type=int, default=10_000, help="pings between checks (10000)")
+    sk.add_argument("--seed", type=int, default=0, help="terrain and noise seed (default 0)")
+    sk.add_argument("--out", required=True, help="folder for soak.md and soak.json")
     args = parser.parse_args(argv)
     if args.command == "faults":
         return _faults(args)
+    if args.command == "soak":
+        return _soak(args)
     from seaspline.reliability.fuzz import fuzz
 
     out = Path(args.out)

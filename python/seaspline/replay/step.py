@@ -13,6 +13,7 @@ DVL-local command.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -97,6 +98,9 @@ class ReplayStep:
         A stored map to start from (``prior_map``).
     first_heading_deg, t0_s : float
         The vehicle's heading at the first ping (the DVL command's held heading) and its time.
+    max_records : int, optional
+        Keep only (about) the last this many pings in :attr:`rec` (the live loop: memory stays
+        flat however long it runs); None keeps every ping (a replay writes them all).
     """
 
     def __init__(
@@ -111,6 +115,7 @@ class ReplayStep:
         seed: SeedMap,
         first_heading_deg: float,
         t0_s: float,
+        max_records: int | None = None,
     ) -> None:
         self.cfg, self.settings, self.k_beams = cfg, settings, k_beams
         self.dem_estimator, self.new_registration, self.online_box = (
@@ -142,6 +147,7 @@ class ReplayStep:
         self._t0 = t0_s
         # The input screen (cfg.screen's thresholds); what it found is in self.screen.log.
         self.screen = PingScreen(cfg.screen)
+        self.max_records = max_records
         self._pending_new_frame = False
 
     def _start_frame(self, ping: PingInput) -> None:
@@ -194,6 +200,18 @@ class ReplayStep:
         rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
         rec.footprint.append(None)
         rec.latency_s.append(time.perf_counter() - t0)
+        self._trim()
+
+    def _trim(self) -> None:
+        """Drop the oldest records once there are twice ``max_records`` (amortised O(1))."""
+        keep = self.max_records
+        if keep is None or len(self.rec.t_s) < 2 * keep:
+            return
+        for f in dataclasses.fields(self.rec):
+            column = getattr(self.rec, f.name)
+            # The NIS is one value per used beam: keep the same share of it.
+            n = keep * self.k_beams if f.name == "nis" else keep
+            del column[: max(len(column) - n, 0)]
 
     def _step(self, ping: PingInput, t0: float) -> Command | None:
         cfg, settings, rec, k_beams = self.cfg, self.settings, self.rec, self.k_beams
@@ -310,6 +328,7 @@ class ReplayStep:
         else:
             rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
         self.last_t = t
+        self._trim()
         return cmd
 
 
