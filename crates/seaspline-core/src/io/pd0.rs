@@ -488,6 +488,204 @@ mod fuzz {
     }
 }
 
+/// The incremental reader against the batch reader on damaged valid streams.
+#[cfg(test)]
+mod stream_fuzz {
+    use super::tests_support::{assemble, ensemble};
+    use super::*;
+    use proptest::prelude::*;
+
+    /// What one synthetic ensemble holds besides its variable leader and bottom track.
+    #[derive(Debug, Clone)]
+    struct Spec {
+        number: u16,
+        heading: u16,
+        range_cm: u16,
+        fixed: bool,
+        /// GGA fix: seconds of the day, latitude and longitude (degrees).
+        gga: Option<(u32, f64, f64)>,
+        /// Bytes of an unknown data type (velocity, 0x0100).
+        unknown_len: Option<usize>,
+    }
+
+    fn spec() -> impl Strategy<Value = Spec> {
+        (
+            any::<u16>(),
+            0u16..36000,
+            1u16..20000,
+            any::<bool>(),
+            proptest::option::of((0u32..86400, -90.0f64..90.0, -180.0f64..180.0)),
+            proptest::option::of(2usize..200),
+        )
+            .prop_map(|(number, heading, range_cm, fixed, gga, unknown_len)| Spec {
+                number,
+                heading,
+                range_cm,
+                fixed,
+                gga,
+                unknown_len,
+            })
+    }
+
+    fn fixed_leader_block() -> Vec<u8> {
+        let mut b = vec![0u8; 59];
+        b[2] = 51; // firmware 51.40
+        b[3] = 40;
+        // 600 kHz, convex, down; 30 degree beams.
+        b[4..6].copy_from_slice(&0x420Bu16.to_le_bytes());
+        b[8] = 4;
+        b[9] = 30;
+        b[25] = 0b0001_1111; // earth coordinates
+        b[54..58].copy_from_slice(&12345u32.to_le_bytes());
+        b[58] = 30;
+        b
+    }
+
+    /// WinRiver II's binary GGA block (NMEA id 104).
+    fn gga_block(seconds: u32, lat_deg: f64, lon_deg: f64) -> Vec<u8> {
+        let mut b = vec![0u8; 59];
+        b[0..2].copy_from_slice(&0x2022u16.to_le_bytes());
+        b[2..4].copy_from_slice(&104u16.to_le_bytes());
+        b[4..6].copy_from_slice(&59u16.to_le_bytes());
+        b[14..20].copy_from_slice(b"$GPGGA");
+        let (h, m, sec) = (seconds / 3600, seconds / 60 % 60, seconds % 60);
+        b[21..30].copy_from_slice(format!("{h:02}{m:02}{sec:02}.50").as_bytes());
+        b[31..39].copy_from_slice(&lat_deg.abs().to_le_bytes());
+        b[39] = if lat_deg < 0.0 { b'S' } else { b'N' };
+        b[40..48].copy_from_slice(&lon_deg.abs().to_le_bytes());
+        b[48] = if lon_deg < 0.0 { b'W' } else { b'E' };
+        b[49] = 4;
+        b[50] = 12;
+        b[51..55].copy_from_slice(&0.9f32.to_le_bytes());
+        b[55..59].copy_from_slice(&12.5f32.to_le_bytes());
+        b
+    }
+
+    fn build(s: &Spec) -> Vec<u8> {
+        // The variable leader and bottom track blocks of the plain test ensemble.
+        let plain = ensemble(s.number, s.heading, s.range_cm);
+        let (vl, bt) = (plain[10..75].to_vec(), plain[75..160].to_vec());
+        let mut blocks = Vec::new();
+        if s.fixed {
+            blocks.push(fixed_leader_block());
+        }
+        blocks.push(vl);
+        blocks.push(bt);
+        if let Some((t, lat, lon)) = s.gga {
+            blocks.push(gga_block(t, lat, lon));
+        }
+        if let Some(n) = s.unknown_len {
+            let mut b = vec![0x5Au8; n];
+            b[0..2].copy_from_slice(&0x0100u16.to_le_bytes());
+            blocks.push(b);
+        }
+        assemble(&blocks)
+    }
+
+    /// One damage to a byte stream; positions are taken modulo the stream's length then.
+    #[derive(Debug, Clone)]
+    enum Damage {
+        Flip {
+            at: usize,
+            bit: u8,
+        },
+        Cut {
+            keep: usize,
+        },
+        Insert {
+            at: usize,
+            bytes: Vec<u8>,
+        },
+        /// The first `len` bytes of a valid ensemble: a header whose ensemble never completes.
+        InsertPrefix {
+            at: usize,
+            spec: Spec,
+            len: usize,
+        },
+    }
+
+    fn damage() -> impl Strategy<Value = Damage> {
+        let byte = prop_oneof![3 => any::<u8>(), 1 => Just(0x7Fu8)];
+        prop_oneof![
+            (any::<usize>(), 0u8..8).prop_map(|(at, bit)| Damage::Flip { at, bit }),
+            any::<usize>().prop_map(|keep| Damage::Cut { keep }),
+            (any::<usize>(), proptest::collection::vec(byte, 1..64))
+                .prop_map(|(at, bytes)| Damage::Insert { at, bytes }),
+            // A false header claiming a 64 KiB ensemble.
+            any::<usize>()
+                .prop_map(|at| Damage::Insert { at, bytes: vec![0x7F, 0x7F, 0xFF, 0xFF, 0x00, 0x02, 0x0A, 0x00] }),
+            (any::<usize>(), spec(), 1usize..400).prop_map(|(at, spec, len)| Damage::InsertPrefix { at, spec, len }),
+        ]
+    }
+
+    fn apply(data: &mut Vec<u8>, d: &Damage) {
+        let pos = |at: usize, len: usize| if len == 0 { 0 } else { at % (len + 1) };
+        match d {
+            Damage::Flip { at, bit } => {
+                if !data.is_empty() {
+                    let i = at % data.len();
+                    data[i] ^= 1 << bit;
+                }
+            }
+            Damage::Cut { keep } => {
+                let keep = pos(*keep, data.len());
+                data.truncate(keep);
+            }
+            Damage::Insert { at, bytes } => {
+                let i = pos(*at, data.len());
+                data.splice(i..i, bytes.iter().copied());
+            }
+            Damage::InsertPrefix { at, spec, len } => {
+                let e = build(spec);
+                let i = pos(*at, data.len());
+                data.splice(i..i, e[..(*len).min(e.len() - 1)].iter().copied());
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20000))]
+        /// A valid stream of ensembles with every data type read here (and one skipped),
+        /// damaged by bit flips, cuts and inserted bytes (false headers and cut ensembles
+        /// among them), fed to the stream reader in chunks of random sizes: it never panics,
+        /// never buffers more than one maximal ensemble, and yields exactly the batch reader's
+        /// ensembles and fixed leader. (They differ only when a checksum-valid ensemble holds
+        /// another one, as a false header whose checksum matches by chance, 1 in 65536, can:
+        /// the stream keeps the inner one if it completes first, the batch reader the outer.)
+        #[test]
+        fn damaged_streams_in_any_chunking_give_the_batch_readers_ensembles(
+            specs in proptest::collection::vec(spec(), 1..8),
+            damages in proptest::collection::vec(damage(), 0..4),
+            chunks in proptest::collection::vec(1usize..700, 1..12),
+        ) {
+            let mut data: Vec<u8> = specs.iter().flat_map(build).collect();
+            for d in &damages {
+                apply(&mut data, d);
+            }
+            let batch = parse(&data);
+            if damages.is_empty() {
+                prop_assert_eq!(batch.ensembles.len(), specs.len());
+                prop_assert_eq!(batch.garbage_bytes + u64::from(batch.bad_checksum + batch.truncated), 0);
+            }
+            let mut stream = Pd0Stream::new();
+            let mut got = Vec::new();
+            let (mut at, mut k) = (0usize, 0usize);
+            while at < data.len() {
+                let end = (at + chunks[k % chunks.len()]).min(data.len());
+                got.extend(stream.feed(&data[at..end]));
+                prop_assert!(stream.buffered() <= 65_537, "{} bytes buffered", stream.buffered());
+                at = end;
+                k += 1;
+            }
+            got.extend(stream.finish());
+            prop_assert_eq!(stream.buffered(), 0);
+            // Debug text compares the NaN fields (bad velocities) as equal.
+            prop_assert_eq!(format!("{:?}", got), format!("{:?}", batch.ensembles));
+            prop_assert_eq!(format!("{:?}", stream.stats.fixed), format!("{:?}", batch.fixed));
+        }
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests_support {
     /// A valid ensemble: variable leader (number, clock 2017-05-24 12:30:15.50, 1500 m/s,
@@ -518,6 +716,25 @@ pub(crate) mod tests_support {
         e.extend_from_slice(&off_bt.to_le_bytes());
         e.extend_from_slice(&vl);
         e.extend_from_slice(&bt);
+        let nbytes = e.len() as u16;
+        e[2..4].copy_from_slice(&nbytes.to_le_bytes());
+        let sum = e.iter().fold(0u16, |a, &x| a.wrapping_add(x as u16));
+        e.extend_from_slice(&sum.to_le_bytes());
+        e
+    }
+
+    /// A valid ensemble of `blocks` (each starting with its data type id) in this order.
+    pub fn assemble(blocks: &[Vec<u8>]) -> Vec<u8> {
+        let header_len = 6 + 2 * blocks.len();
+        let mut e = vec![0x7F, 0x7F, 0, 0, 0, blocks.len() as u8];
+        let mut off = header_len;
+        for b in blocks {
+            e.extend_from_slice(&(off as u16).to_le_bytes());
+            off += b.len();
+        }
+        for b in blocks {
+            e.extend_from_slice(b);
+        }
         let nbytes = e.len() as u16;
         e[2..4].copy_from_slice(&nbytes.to_le_bytes());
         let sum = e.iter().fold(0u16, |a, &x| a.wrapping_add(x as u16));
