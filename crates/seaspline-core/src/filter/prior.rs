@@ -11,7 +11,8 @@ pub fn prior_covariance(nu: usize, nv: usize, config: &FilterConfig) -> Vec<f64>
     let n_cp = nu * nv;
     let n = 3 * n_cp + 3;
     let mut cov = vec![0.0; n * n];
-    let corr = config.prior_correlation_spacings;
+    // A correlation length whose square underflows is a diagonal prior (0 / 0 is NaN).
+    let corr2 = config.prior_correlation_spacings * config.prior_correlation_spacings;
     let sig = [config.sigma_xy_m, config.sigma_xy_m, config.sigma_z_m];
     for (d, s) in sig.iter().enumerate() {
         let var = s * s;
@@ -21,9 +22,9 @@ pub fn prior_covariance(nu: usize, nv: usize, config: &FilterConfig) -> Vec<f64>
         for k in 0..n_cp {
             let (i, j) = ((k % nu) as f64, (k / nu) as f64);
             for k2 in 0..n_cp {
-                let rho = if corr > 0.0 {
+                let rho = if corr2 > 0.0 {
                     let (i2, j2) = ((k2 % nu) as f64, (k2 / nu) as f64);
-                    let r2 = ((i - i2).powi(2) + (j - j2).powi(2)) / (corr * corr);
+                    let r2 = ((i - i2).powi(2) + (j - j2).powi(2)) / corr2;
                     if r2 > 60.0 {
                         0.0
                     } else {
@@ -55,4 +56,18 @@ pub fn prior_state(surface: &SplineSurface) -> Vec<f64> {
         }
     }
     x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_correlation_length_whose_square_underflows_is_a_diagonal_prior() {
+        let tiny = FilterConfig { prior_correlation_spacings: 1e-200, ..Default::default() };
+        let diagonal = FilterConfig { prior_correlation_spacings: 0.0, ..Default::default() };
+        assert_eq!(prior_covariance(4, 3, &tiny), prior_covariance(4, 3, &diagonal));
+        assert_eq!(crate::map::kernel(0.0, 0.0, 1e-200), 1.0);
+        assert_eq!(crate::map::kernel(1.0, 0.0, 1e-200), 0.0);
+    }
 }

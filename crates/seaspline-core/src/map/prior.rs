@@ -44,8 +44,10 @@ impl HeightPrior for PlanePrior {
 /// filter's prior, so both build the same matrix).
 #[inline]
 pub fn kernel(di: f64, dj: f64, corr: f64) -> f64 {
-    if corr > 0.0 {
-        let r2 = (di * di + dj * dj) / (corr * corr);
+    // A correlation length whose square underflows is a diagonal prior (0 / 0 is NaN).
+    let corr2 = corr * corr;
+    if corr2 > 0.0 {
+        let r2 = (di * di + dj * dj) / corr2;
         if r2 > 60.0 {
             0.0
         } else {
