@@ -261,8 +261,9 @@ impl SplineTerrainFilter {
             // (a stochastic-approximation median tracker). Unlike matching the mean of y^2, a
             // tail of large innovations (a map lagging a channel, fish) cannot inflate it.
             let rate = self.config.noise_adapt_rate;
-            let lo = self.config.relief_sigma_m.min(self.config.relief_sigma_max_m).max(MIN_RELIEF_SIGMA_M);
             let hi = self.config.relief_sigma_max_m;
+            // An upper bound below the smallest step-from sigma wins (clamp needs lo <= hi).
+            let lo = self.config.relief_sigma_m.min(hi).max(MIN_RELIEF_SIGMA_M).min(hi);
             let step = if yn.abs() > HALF_NORMAL_MEDIAN * var_n.sqrt() { rate } else { -rate };
             let sigma = (relief.sqrt().max(lo) * step.exp()).clamp(lo, hi);
             self.relief_var = sigma * sigma;
@@ -591,5 +592,18 @@ mod tests {
         assert_eq!(f.stats().skipped, 4);
         assert!(f.update(&[f64::NAN, 0.0, 0.0], &d, &[1.0; 4]).is_err());
         assert!(f.predict(-1.0).is_err());
+    }
+
+    #[test]
+    fn an_adaptive_relief_bound_below_a_millimetre_holds() {
+        let s = height_field(6, 6, 60.0, 60.0, |x, y| 0.1 * x - 0.05 * y - 30.0);
+        let cfg = FilterConfig { noise_adapt_rate: 0.1, relief_sigma_max_m: 1e-4, ..Default::default() };
+        let mut f = SplineTerrainFilter::new(s, cfg).unwrap();
+        let p = [30.0, 30.0, -20.0];
+        for k in 0..10 {
+            let range = p[2] - (f.surface().point(0.5, 0.5)[2] - 0.1 * k as f64);
+            f.update(&p, &[[0.0, 0.0, -1.0]], &[range]).unwrap();
+        }
+        assert!(f.relief_sigma() <= 1e-4, "{}", f.relief_sigma());
     }
 }
