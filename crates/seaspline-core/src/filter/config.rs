@@ -492,3 +492,112 @@ mod tests {
         assert!(FilterConfig { vertical_sigma_m: Some(-0.1), ..Default::default() }.validate().is_err());
     }
 }
+
+/// Settings as they come from outside (a settings file, a Python dict) against the filter.
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use crate::filter::SplineTerrainFilter;
+    use crate::spline::surface::tests::height_field;
+    use proptest::prelude::*;
+
+    /// Numbers that break rules or arithmetic, ordinary ones, and any bit pattern.
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            2 => prop::sample::select(vec![
+                0.0,
+                -0.0,
+                -1.0,
+                5e-324,
+                1e-300,
+                1e6,
+                1e300,
+                f64::MAX,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NAN,
+            ]),
+            3 => 0.0f64..20.0,
+            1 => any::<f64>(),
+        ]
+    }
+
+    fn value() -> impl Strategy<Value = SettingValue> {
+        let names = vec!["normal", "point", "paper", "Normal", "", "plane"];
+        prop_oneof![
+            number().prop_map(SettingValue::Float),
+            proptest::option::of(number()).prop_map(SettingValue::OptionalFloat),
+            prop_oneof![-3i64..50, any::<i64>()].prop_map(SettingValue::Int),
+            prop_oneof![prop::sample::select(names).prop_map(String::from), ".{0,8}"].prop_map(SettingValue::Str),
+        ]
+    }
+
+    fn name() -> impl Strategy<Value = String> {
+        let names: Vec<&str> = SETTINGS.iter().map(|s| s.name).collect();
+        prop_oneof![9 => prop::sample::select(names).prop_map(String::from), 1 => "[a-z_]{0,12}"]
+    }
+
+    fn kind(v: &SettingValue) -> SettingKind {
+        match v {
+            SettingValue::Float(_) => SettingKind::Float,
+            SettingValue::OptionalFloat(_) => SettingKind::OptionalFloat,
+            SettingValue::Int(_) => SettingKind::Int,
+            SettingValue::Str(_) => SettingKind::Str,
+        }
+    }
+
+    /// Every number of the configuration is at most 1e6 in size or infinite (squares and
+    /// products of such settings stay finite).
+    fn moderate(c: &FilterConfig) -> bool {
+        SETTINGS.iter().all(|s| match c.get(s.name) {
+            Some(SettingValue::Float(v)) | Some(SettingValue::OptionalFloat(Some(v))) => {
+                v.abs() <= 1e6 || v == f64::INFINITY
+            }
+            _ => true,
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        /// Any name given any value is taken or refused with an error, never a panic; a taken
+        /// value reads back as its setting's kind. A configuration that validates builds a
+        /// filter and runs pings (ranges good, NaN, zero and huge) without a panic, and, when
+        /// its numbers are moderate, keeps the state and covariance finite.
+        #[test]
+        fn any_settings_are_refused_or_run(sets in proptest::collection::vec((name(), value()), 1..6)) {
+            let mut c = FilterConfig::default();
+            for (n, v) in &sets {
+                if c.set(n, v.clone()).is_ok() {
+                    let spec = FilterConfig::spec(n).expect("a taken name is a setting");
+                    prop_assert_eq!(kind(&c.get(n).unwrap()), spec.kind);
+                }
+            }
+            if c.validate().is_err() {
+                return Ok(());
+            }
+            let plane = |x: f64, y: f64| 0.1 * x - 0.05 * y - 30.0;
+            let built = SplineTerrainFilter::new(height_field(6, 6, 60.0, 60.0, plane), c);
+            let moderate = moderate(&c);
+            let mut f = match built {
+                Ok(f) => f,
+                Err(e) => {
+                    prop_assert!(!moderate, "{c:?} validates but builds no filter: {e}");
+                    return Ok(());
+                }
+            };
+            let dirs = [[0.35, 0.35, -0.87], [-0.35, 0.35, -0.87], [-0.35, -0.35, -0.87], [0.35, -0.35, -0.87]];
+            for k in 0..8usize {
+                let p = [20.0 + 2.0 * k as f64, 30.0, -22.0];
+                // The truth is the prior plane 1 m lower.
+                let mut r = dirs.map(|d| (plane(p[0], p[1]) - 1.0 - p[2]) / (d[2] - 0.1 * d[0] + 0.05 * d[1]));
+                r[k % 4] = [f64::NAN, 0.0, 1e9, r[0]][k / 2 % 4];
+                f.predict(0.5).unwrap();
+                prop_assert!(f.update(&p, &dirs, &r).is_ok());
+            }
+            if moderate {
+                prop_assert!(f.state().iter().all(|v| v.is_finite()), "{c:?}: non-finite state");
+                prop_assert!(f.covariance().iter().all(|v| v.is_finite()), "{c:?}: non-finite covariance");
+            }
+        }
+    }
+}
