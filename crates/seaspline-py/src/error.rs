@@ -94,6 +94,7 @@ pub fn map(e: MapError) -> PyErr {
         MapError::Lattice(LatticeError::Origin { .. }) => invalid("origin_en", e),
         MapError::Window { .. } => invalid("window_cp", e),
         MapError::Restore { what, .. } => invalid(what, e),
+        MapError::OutOfLattice { name, .. } => invalid(name, e),
     }
 }
 

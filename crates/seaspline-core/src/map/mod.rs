@@ -49,6 +49,12 @@ pub enum MapError {
         expected: usize,
         got: usize,
     },
+    /// A window centre or origin more than [`MAX_INDEX`] control points from the lattice's
+    /// origin (lattice units).
+    OutOfLattice {
+        name: &'static str,
+        value: f64,
+    },
 }
 
 impl fmt::Display for MapError {
@@ -60,6 +66,9 @@ impl fmt::Display for MapError {
             Self::Window { window_cp } => write!(f, "window_cp must be at least 6, got {window_cp}"),
             Self::Restore { what, expected, got } => {
                 write!(f, "{what} must have {expected} entries, got {got}")
+            }
+            Self::OutOfLattice { name, value } => {
+                write!(f, "{name} is {value} control points from the lattice origin, more than {MAX_INDEX}")
             }
         }
     }
@@ -147,10 +156,15 @@ impl fmt::Debug for SplineTerrainMap {
     }
 }
 
-/// The window's first index so that lattice coordinate `f` is at its centre.
+/// Largest |global control-point index| of a window (2^40): index arithmetic cannot overflow
+/// and lattice coordinates keep a fraction in f64.
+pub const MAX_INDEX: i64 = 1 << 40;
+
+/// The window's first index so that lattice coordinate `f` is at its centre; None beyond
+/// [`MAX_INDEX`] (or NaN).
 #[inline]
-fn centred(f: f64, w: usize) -> i64 {
-    f.round() as i64 - ((w - 1) / 2) as i64
+fn centred(f: f64, w: usize) -> Option<i64> {
+    (f.abs() <= MAX_INDEX as f64).then(|| f.round() as i64 - ((w - 1) / 2) as i64)
 }
 
 impl SplineTerrainMap {
@@ -187,7 +201,10 @@ impl SplineTerrainMap {
             return Err(MapError::Filter(FilterError::NonFinite { name: "centre_en", index: 0, value: f64::NAN }));
         }
         let [fi, fj] = lattice.to_lattice(centre_en[0], centre_en[1]);
-        let (i0, j0) = (centred(fi, window_cp), centred(fj, window_cp));
+        let (Some(i0), Some(j0)) = (centred(fi, window_cp), centred(fj, window_cp)) else {
+            let value = if fi.abs() > fj.abs() { fi } else { fj };
+            return Err(MapError::OutOfLattice { name: "centre_en", value });
+        };
         let mut tiles = seed;
         let mut prior = prior;
         let mut stats = MapStats::default();
@@ -298,9 +315,10 @@ impl SplineTerrainMap {
         if self.near_centre(fi, fj) && hits_in(self) {
             return Ok(false);
         }
-        let (ni, nj) = (centred(fi, self.window_cp), centred(fj, self.window_cp));
-        let moved = (ni, nj) != (self.i0, self.j0);
-        if moved {
+        // Beyond the lattice's range (a far position or bias) the window stays where it is.
+        let target = centred(fi, self.window_cp).zip(centred(fj, self.window_cp));
+        let moved = target.is_some_and(|t| t != (self.i0, self.j0));
+        if let (true, Some((ni, nj))) = (moved, target) {
             self.move_window(ni, nj)?;
         }
         if !hits_in(self) {
@@ -418,10 +436,11 @@ impl SplineTerrainMap {
     /// Height (up, metres) of the map's effective surface (P + B) over `east_m`, `north_m`
     /// and its one-sigma, metres: from the window's state and covariance where the point is
     /// inside the window's domain, else from the tiles (their marginal variances, the bias
-    /// variance added). NaN where no tile exists.
+    /// variance added). NaN where no tile exists (and beyond [`MAX_INDEX`]).
     pub fn height(&self, east_m: f64, north_m: f64) -> (f64, f64) {
         let [fi, fj] = self.map_lattice(east_m, north_m);
-        if !(fi.is_finite() && fj.is_finite()) {
+        let bound = MAX_INDEX as f64;
+        if !(fi.abs() <= bound && fj.abs() <= bound) {
             return (f64::NAN, f64::NAN);
         }
         let w = self.window_cp as i64;
@@ -602,11 +621,15 @@ impl SplineTerrainMap {
         if s.window_cp < 6 {
             return Err(MapError::Window { window_cp: s.window_cp });
         }
-        let n_cp = s.window_cp * s.window_cp;
+        // Saturating: a damaged window_cp must not overflow.
+        let n_cp = s.window_cp.saturating_mul(s.window_cp);
         if s.build_ctrl.len() != n_cp {
             return Err(MapError::Restore { what: "build_ctrl", expected: n_cp, got: s.build_ctrl.len() });
         }
         let [i0, j0] = s.window_origin;
+        if let Some(&o) = s.window_origin.iter().find(|o| o.unsigned_abs() > MAX_INDEX as u64) {
+            return Err(MapError::OutOfLattice { name: "window_origin", value: o as f64 });
+        }
         let surface = s.lattice.surface(i0, j0, s.window_cp, s.window_cp, s.build_ctrl.clone())?;
         let mut filter = SplineTerrainFilter::from_state(surface, s.config, s.state, s.covariance)?;
         let n = filter.n_states();

@@ -226,3 +226,34 @@ fn a_seeded_map_starts_from_the_earlier_dive_where_it_saw_the_terrain() {
     let fresh = SplineTerrainMap::new(lat, cfg, 10, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap();
     assert!((fresh.height(20.0, 1.0).0 - truth(20.0, 1.0)).abs() > 2.0);
 }
+
+#[test]
+fn far_positions_and_out_of_range_snapshots_are_refused_or_left_alone() {
+    let lat = Lattice::new(10.0, [0.0, 0.0]).unwrap();
+    let cfg = config(MeasurementModel::Normal);
+    let far = 1e300;
+    assert!(matches!(
+        SplineTerrainMap::new(lat, cfg, 8, Box::new(NoPrior), FLAT, [far, 0.0]),
+        Err(MapError::OutOfLattice { name: "centre_en", .. })
+    ));
+    let mut map = SplineTerrainMap::new(lat, cfg, 8, Box::new(NoPrior), FLAT, [0.0, 0.0]).unwrap();
+    let origin = map.window_origin();
+    // A position beyond the lattice's range leaves the window where it is.
+    let (_, dirs, r) = ping(0.0, 0.0, 4.0, 0.0, 0);
+    map.update(&[far, 0.0, -26.0], &dirs, &r).unwrap();
+    map.command(&[far, 0.0, -26.0], 0.0, 0.05).unwrap();
+    assert_eq!(map.window_origin(), origin);
+    assert!(map.height(far, 0.0).0.is_nan() && map.height(-far, far).0.is_nan());
+    let mut s = map.snapshot();
+    s.window_origin = [0, i64::MIN];
+    assert!(matches!(
+        SplineTerrainMap::restore(s.clone(), Box::new(NoPrior)),
+        Err(MapError::OutOfLattice { name: "window_origin", .. })
+    ));
+    s.window_origin = origin;
+    s.window_cp = 1 << 32;
+    assert!(matches!(
+        SplineTerrainMap::restore(s, Box::new(NoPrior)),
+        Err(MapError::Restore { what: "build_ctrl", expected: usize::MAX, .. })
+    ));
+}
