@@ -257,3 +257,166 @@ fn far_positions_and_out_of_range_snapshots_are_refused_or_left_alone() {
         Err(MapError::Restore { what: "build_ctrl", expected: usize::MAX, .. })
     ));
 }
+
+/// A saved map (map.zarr) read back with one field damaged.
+mod snapshot_fuzz {
+    use super::*;
+    use proptest::prelude::*;
+    use std::sync::OnceLock;
+
+    /// A map 400 pings into a line: the window has moved and tiles hold estimates.
+    fn saved() -> &'static MapSnapshot {
+        static SAVED: OnceLock<MapSnapshot> = OnceLock::new();
+        SAVED.get_or_init(|| {
+            let lat = Lattice::new(8.0, [0.0, 0.0]).unwrap();
+            let mut map =
+                SplineTerrainMap::new(lat, config(MeasurementModel::Normal), 9, Box::new(NoPrior), FLAT, [0.0, 0.0])
+                    .unwrap();
+            for k in 0..400 {
+                let (pos, dirs, r) = ping(k as f64 * 0.6, 3.0, 5.0, 1.5, k);
+                map.predict(0.2).unwrap();
+                map.update(&pos, &dirs, &r).unwrap();
+                map.command(&pos, 0.0, 0.05).unwrap();
+            }
+            map.flush();
+            assert!(map.map_stats().window_moves > 3);
+            map.snapshot()
+        })
+    }
+
+    /// One damaged field; indices are taken modulo the field's length.
+    #[derive(Debug, Clone)]
+    enum Damage {
+        WindowCp(usize),
+        WindowOrigin([i64; 2]),
+        StateLen(usize),
+        State(usize, f64),
+        CovarianceLen(usize),
+        Covariance(usize, f64),
+        BuildCtrlLen(usize),
+        BuildCtrl(usize, usize, f64),
+        FloorLen(usize),
+        Floor(usize, f64),
+        BeamUv(usize, [f64; 2]),
+        CommandUv([f64; 2]),
+        ReliefVar(f64),
+        LastPosition([f64; 3]),
+        /// A tile moved to another key.
+        TileKey(usize, [i64; 2]),
+        TileMean(usize, usize, f64),
+        TileVar(usize, usize, f64),
+        TileGain(usize, usize, f64),
+    }
+
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            prop::sample::select(vec![f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 0.0, 1e300, -1e300]),
+            any::<f64>(),
+        ]
+    }
+
+    fn index() -> impl Strategy<Value = i64> {
+        prop_oneof![-1000i64..1000, any::<i64>(), prop::sample::select(vec![i64::MIN, i64::MAX, i64::MAX - 8])]
+    }
+
+    fn damage() -> impl Strategy<Value = Damage> {
+        let len = || prop_oneof![0usize..400, any::<usize>()];
+        prop_oneof![
+            prop_oneof![0usize..20, any::<usize>()].prop_map(Damage::WindowCp),
+            [index(), index()].prop_map(Damage::WindowOrigin),
+            len().prop_map(Damage::StateLen),
+            (any::<usize>(), number()).prop_map(|(i, v)| Damage::State(i, v)),
+            len().prop_map(Damage::CovarianceLen),
+            (any::<usize>(), number()).prop_map(|(i, v)| Damage::Covariance(i, v)),
+            len().prop_map(Damage::BuildCtrlLen),
+            (any::<usize>(), 0usize..3, number()).prop_map(|(i, d, v)| Damage::BuildCtrl(i, d, v)),
+            len().prop_map(Damage::FloorLen),
+            (any::<usize>(), number()).prop_map(|(i, v)| Damage::Floor(i, v)),
+            (any::<usize>(), [number(), number()]).prop_map(|(i, uv)| Damage::BeamUv(i, uv)),
+            [number(), number()].prop_map(Damage::CommandUv),
+            number().prop_map(Damage::ReliefVar),
+            [number(), number(), number()].prop_map(Damage::LastPosition),
+            (any::<usize>(), [index(), index()]).prop_map(|(t, k)| Damage::TileKey(t, k)),
+            (any::<usize>(), any::<usize>(), number()).prop_map(|(t, i, v)| Damage::TileMean(t, i, v)),
+            (any::<usize>(), any::<usize>(), number()).prop_map(|(t, i, v)| Damage::TileVar(t, i, v)),
+            (any::<usize>(), any::<usize>(), number()).prop_map(|(t, i, v)| Damage::TileGain(t, i, v)),
+        ]
+    }
+
+    /// The new length of a field of `len` entries: within a few of it, or any.
+    fn resize<T: Clone>(v: &mut Vec<T>, new_len: usize, fill: T) {
+        v.resize(new_len % (v.len() * 2 + 8), fill);
+    }
+
+    fn apply(s: &mut MapSnapshot, d: &Damage) {
+        let mut keys: Vec<(i64, i64)> = s.tiles.tiles.keys().copied().collect();
+        keys.sort_unstable();
+        let key = |t: usize| keys[t % keys.len()];
+        // Entry i of tile t.
+        let k = |i: usize| i % (TILE_CP * TILE_CP);
+        match *d {
+            Damage::WindowCp(w) => s.window_cp = w,
+            Damage::WindowOrigin(o) => s.window_origin = o,
+            Damage::StateLen(n) => resize(&mut s.state, n, 0.0),
+            Damage::State(i, v) => {
+                let n = s.state.len();
+                s.state[i % n] = v;
+            }
+            Damage::CovarianceLen(n) => resize(&mut s.covariance, n, 0.0),
+            Damage::Covariance(i, v) => {
+                let n = s.covariance.len();
+                s.covariance[i % n] = v;
+            }
+            Damage::BuildCtrlLen(n) => resize(&mut s.build_ctrl, n, [0.0; 3]),
+            Damage::BuildCtrl(i, d, v) => {
+                let n = s.build_ctrl.len();
+                s.build_ctrl[i % n][d] = v;
+            }
+            Damage::FloorLen(n) => resize(&mut s.continuation.floor, n, 0.0),
+            Damage::Floor(i, v) => {
+                let n = s.continuation.floor.len();
+                s.continuation.floor[i % n] = v;
+            }
+            Damage::BeamUv(i, uv) => {
+                let n = s.continuation.beam_uv.len().max(1);
+                s.continuation.beam_uv.resize(n, None);
+                s.continuation.beam_uv[i % n] = Some(uv);
+            }
+            Damage::CommandUv(uv) => s.command_uv = Some(uv),
+            Damage::ReliefVar(v) => s.continuation.relief_var_m2 = v,
+            Damage::LastPosition(p) => s.continuation.last_position = Some(p),
+            Damage::TileKey(t, [i, j]) => {
+                let moved = s.tiles.tiles.remove(&key(t)).unwrap();
+                s.tiles.tiles.insert((i, j), moved);
+            }
+            Damage::TileMean(t, i, v) => s.tiles.tiles.get_mut(&key(t)).unwrap().mean[k(i)][i % 3] = v,
+            Damage::TileVar(t, i, v) => s.tiles.tiles.get_mut(&key(t)).unwrap().var[k(i)][i % 3] = v,
+            Damage::TileGain(t, i, v) => s.tiles.tiles.get_mut(&key(t)).unwrap().gain[k(i)][i % 3][i / 3 % 3] = v,
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(1000))]
+        /// Restoring is refused with an error or gives a map that takes pings, commands,
+        /// height queries, a flush and a snapshot without a panic.
+        #[test]
+        fn a_damaged_snapshot_is_refused_or_runs(damages in proptest::collection::vec(damage(), 1..3)) {
+            let mut s = saved().clone();
+            for d in &damages {
+                apply(&mut s, d);
+            }
+            let Ok(mut map) = SplineTerrainMap::restore(s, Box::new(NoPrior)) else {
+                return Ok(());
+            };
+            for k in 400..430 {
+                let (pos, dirs, r) = ping(k as f64 * 0.6, 3.0, 5.0, 1.5, k);
+                let _ = map.predict(0.2);
+                let _ = map.update(&pos, &dirs, &r);
+                let _ = map.command(&pos, 0.0, 0.05);
+                let _ = map.height(pos[0], pos[1]);
+            }
+            map.flush();
+            let _ = map.snapshot();
+        }
+    }
+}
