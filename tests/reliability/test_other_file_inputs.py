@@ -88,3 +88,19 @@ def test_a_map_store_without_a_counter_names_the_store(tmp_path: Path) -> None:
     (m / "zarr.json").write_text(json.dumps(meta))
     with pytest.raises(MapStoreError, match=r"map.zarr: invalid map store \(KeyError: 'projection_failed'\)"):
         load_map(m)
+
+
+def test_a_filter_file_naming_an_unknown_compression_is_a_clear_error(tmp_path: Path) -> None:
+    # Found by the coverage-guided fuzzer (zipfile raises NotImplementedError for it).
+    from seaspline.errors import FilterFileError
+    from seaspline.io.filter_file import load_filter
+    from seaspline.reliability.seeds import filter_file
+
+    path = filter_file(tmp_path)
+    data = bytearray(path.read_bytes())
+    central = data.find(b"PK\x01\x02")
+    assert central > 0
+    data[central + 10 : central + 12] = (99).to_bytes(2, "little")  # compression method 99
+    path.write_bytes(bytes(data))
+    with pytest.raises(FilterFileError, match=rf"{path.name}: cannot read filter file"):
+        load_filter(path)

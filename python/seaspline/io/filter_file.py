@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -55,5 +56,14 @@ def load_filter(path: str | os.PathLike[str]) -> SplineTerrainFilter:
             surface = SplineSurface(z["knots_u"], z["knots_v"], cp, degree=degree)
             config = json.loads(str(z["config"]))
             return SplineTerrainFilter.from_state(surface, state, z["covariance"], **config)
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (
+        OSError,
+        KeyError,
+        ValueError,
+        EOFError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+    ) as exc:
+        # NotImplementedError: a damaged zip entry naming a compression method zipfile lacks.
         raise FilterFileError(f"{p}: cannot read filter file ({exc})") from exc

@@ -1,6 +1,7 @@
 """``python -m seaspline.reliability fuzz --minutes N [--seed S] [--target NAME] --out DIR`` and
 ``python -m seaspline.reliability faults (--site NAME | --dive DIR) [--fault NAME] --out DIR`` and
-``python -m seaspline.reliability soak --hours H --out DIR``."""
+``python -m seaspline.reliability soak --hours H --out DIR`` and
+``python -m seaspline.reliability coverage [--target NAME] --runs N --out DIR`` (atheris)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,22 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from seaspline.reliability.coverage_fuzz import FILE_OF
 from seaspline.reliability.faults import ALL_FAULTS, SINGLE_FAULTS
 from seaspline.reliability.targets import TARGETS
+
+
+def _coverage(args: argparse.Namespace) -> int:
+    """The ``coverage`` subcommand; exit 1 when any input broke the rule."""
+    from seaspline.reliability.coverage_fuzz import run
+
+    bad = 0
+    for target in args.target or sorted(FILE_OF):
+        r = run(target, args.runs, Path(args.out) / target, args.seed)
+        crashes = ", ".join(r.crash_files) or "none"
+        print(f"{target:<12} rc {r.returncode:<3} {r.last_status}  crashes: {crashes}")
+        bad += r.returncode != 0 or bool(r.crash_files)
+    return 1 if bad else 0
 
 
 def _soak(args: argparse.Namespace) -> int:
@@ -138,7 +153,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     sk.add_argument("--check-every", type=int, default=10_000, help="pings between checks (10000)")
     sk.add_argument("--seed", type=int, default=0, help="terrain and noise seed (default 0)")
     sk.add_argument("--out", required=True, help="folder for soak.md and soak.json")
+    cv = sub.add_parser(
+        "coverage",
+        help="coverage-guided fuzzing of the file readers with atheris",
+        description="libFuzzer (atheris) mutates each target's seed file, keeping inputs that reach "
+        "new branches of the instrumented seaspline code; every input is judged by the outcome "
+        "rule. Example: python -m seaspline.reliability coverage --runs 100000 --out cov",
+    )
+    cv.add_argument("--target", action="append", choices=sorted(FILE_OF), help="only this target")
+    cv.add_argument("--runs", type=int, default=10_000, help="inputs per target (default 10000)")
+    cv.add_argument("--seed", type=int, default=1, help="libFuzzer seed (default 1)")
+    cv.add_argument("--out", required=True, help="folder for corpora, logs and crash inputs")
     args = parser.parse_args(argv)
+    if args.command == "coverage":
+        return _coverage(args)
     if args.command == "faults":
         return _faults(args)
     if args.command == "soak":

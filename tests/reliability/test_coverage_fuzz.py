@@ -1,0 +1,24 @@
+"""Coverage-guided fuzzing (atheris) of the file readers, the CI-sized run: every input judged
+by the outcome rule, none may break it, and the instrumentation must see the readers' code
+(coverage grows past the seed's)."""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+from seaspline.reliability.coverage_fuzz import FILE_OF, run
+
+if sys.platform != "linux":
+    pytest.skip("atheris ships Linux wheels only", allow_module_level=True)
+
+
+@pytest.mark.parametrize("target", sorted(FILE_OF))
+def test_coverage_guided_inputs_follow_the_outcome_rule(tmp_path: Path, target: str) -> None:
+    r = run(target, 1500, tmp_path, seed=7)
+    assert r.returncode == 0 and not r.crash_files, (tmp_path / f"{target}.log").read_text()[-3000:]
+    m = re.search(r"cov: (\d+)", r.last_status)
+    assert r.last_status.startswith("#1500") and m is not None and int(m.group(1)) >= 15, r.last_status
