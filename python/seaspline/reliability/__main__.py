@@ -30,8 +30,9 @@ def _coverage(args: argparse.Namespace) -> int:
 
 
 def _soak(args: argparse.Namespace) -> int:
-    """The ``soak`` subcommand; exit 1 when a check fails (RSS growth >= 5 %, last hour's p99
-    beyond 1.1x the first's, an eigenvalue <= 0, a relative asymmetry above 1e-12, NaN)."""
+    """The ``soak`` subcommand; exit 1 when a check fails (RSS growth >= 5 %, the last hour's
+    process-CPU p99 beyond 1.1x the first's (wall time shows the machine's load too), an
+    eigenvalue <= 0, a relative asymmetry above 1e-12, NaN)."""
     import dataclasses
     import json
 
@@ -51,7 +52,7 @@ def _soak(args: argparse.Namespace) -> int:
     v = report.verdict()
     ok = (
         v["rss_growth"] < 0.05
-        and (len(report.hours) < 2 or v["p99_last_over_first"] <= 1.1)
+        and (len(report.hours) < 2 or v["cpu_p99_last_over_first"] <= 1.1)
         and v["min_eigenvalue"] > 0
         and v["max_asymmetry"] <= 1e-12
         and v["nan"] == 0

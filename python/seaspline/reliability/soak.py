@@ -74,12 +74,15 @@ class SoakCheck:
 
 @dataclass
 class SoakHour:
-    """Step latency over one simulated hour, ms."""
+    """Step latency over one simulated hour, ms: wall time, and this process's CPU time over
+    all its threads (what the step costs, whatever else the machine runs)."""
 
     hour: int
     pings: int
     p50_ms: float
     p99_ms: float
+    cpu_p50_ms: float
+    cpu_p99_ms: float
 
 
 @dataclass
@@ -99,10 +102,12 @@ class SoakReport:
         warm = [c for c in self.checks if c.hours >= 1.0] or self.checks
         rss0, rss1 = warm[0].rss_mb, self.checks[-1].rss_mb
         p99_first, p99_last = self.hours[0].p99_ms, self.hours[-1].p99_ms
+        cpu_first, cpu_last = self.hours[0].cpu_p99_ms, self.hours[-1].cpu_p99_ms
         min_eig = min(c.min_eigenvalue for c in self.checks)
         return {
             "rss_growth": rss1 / rss0 - 1.0,
             "p99_last_over_first": p99_last / p99_first,
+            "cpu_p99_last_over_first": cpu_last / cpu_first,
             "min_eigenvalue": min_eig,
             "max_asymmetry": max(c.max_asymmetry for c in self.checks),
             "nan": sum(c.nan for c in self.checks),
@@ -200,6 +205,7 @@ def _soak(
     report = SoakReport(s)
     step: ReplayStep | None = None
     lat_hour: list[float] = []
+    cpu_hour: list[float] = []
     nan_since = 0
     wall0 = time.perf_counter()
     prev_alt = math.nan
@@ -229,7 +235,7 @@ def _soak(
                     max_records=s.step_records,
                 )
                 step.box = dem.extent_m
-            c0 = time.perf_counter()
+            c0, u0 = time.perf_counter(), time.process_time()
             cmd = step.step(
                 PingInput(
                     t_s=float(t[j]),
@@ -242,6 +248,7 @@ def _soak(
                 )
             )
             lat_hour.append(time.perf_counter() - c0)
+            cpu_hour.append(time.process_time() - u0)
             prev_alt = s.altitude_m
             if cmd is not None and cmd.valid:
                 report.commands_valid += 1
@@ -249,13 +256,18 @@ def _soak(
             report.pings += 1
             n = int(i) + 1
             if n % per_hour == 0 or n == n_total:
-                lat = np.asarray(lat_hour) * 1e3
+                lat, cpu = np.asarray(lat_hour) * 1e3, np.asarray(cpu_hour) * 1e3
                 report.hours.append(
                     SoakHour(
-                        len(report.hours), len(lat), float(np.median(lat)), float(np.percentile(lat, 99))
+                        len(report.hours),
+                        len(lat),
+                        float(np.median(lat)),
+                        float(np.percentile(lat, 99)),
+                        float(np.median(cpu)),
+                        float(np.percentile(cpu, 99)),
                     )
                 )
-                lat_hour = []
+                lat_hour, cpu_hour = [], []
             if n % s.check_every == 0 or n == n_total:
                 assert step.f is not None
                 cov = np.asarray(step.f.covariance())
@@ -293,15 +305,20 @@ def markdown(report: SoakReport) -> str:
         f"{s.area_m:g} m, {s.cp_per_km:g} cp/km, DEM init",
         "",
         f"- RSS growth after the first hour: {100 * v['rss_growth']:+.1f} %",
-        f"- p99 last hour / first hour: {v['p99_last_over_first']:.2f}",
+        f"- p99 last hour / first hour: {v['p99_last_over_first']:.2f} wall, "
+        f"{v['cpu_p99_last_over_first']:.2f} process CPU",
         f"- smallest covariance eigenvalue: {v['min_eigenvalue']:.3e}; largest asymmetry "
         f"{v['max_asymmetry']:.1e}",
         f"- NaN: {v['nan']}; valid commands {100 * v['valid_fraction']:.1f} %",
         "",
-        "| hour | pings | p50 ms | p99 ms |",
-        "|---:|---:|---:|---:|",
+        "| hour | pings | p50 ms | p99 ms | CPU p50 ms | CPU p99 ms |",
+        "|---:|---:|---:|---:|---:|---:|",
     ]
-    lines += [f"| {h.hour} | {h.pings} | {h.p50_ms:.3f} | {h.p99_ms:.3f} |" for h in report.hours]
+    lines += [
+        f"| {h.hour} | {h.pings} | {h.p50_ms:.3f} | {h.p99_ms:.3f} | {h.cpu_p50_ms:.3f} | "
+        f"{h.cpu_p99_ms:.3f} |"
+        for h in report.hours
+    ]
     lines += ["", "| pings | hours | RSS MB | min eigenvalue | asymmetry | NaN | map tiles |"]
     lines += ["|---:|---:|---:|---:|---:|---:|---:|"]
     every = max(len(report.checks) // 12, 1)
