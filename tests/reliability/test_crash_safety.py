@@ -1,21 +1,30 @@
 """Nothing lost: ``seaspline run`` and ``seaspline survey`` killed with SIGKILL at
 random moments leave at their ``--out`` either the previous complete result or the new
 complete one, never a mix and never nothing; a run that hits a full disk (a file-size limit)
-fails with one clear line, exit 2, and the previous result intact."""
+fails with one clear line, exit 2, and the previous result intact.
+
+Kills per test: ``SEASPLINE_KILLS`` (default 10; tests/reliability/kill_harness.py)."""
 
 from __future__ import annotations
 
 import json
-import os
-import resource
-import signal
+import shutil
 import subprocess
-import sys
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.reliability.kill_harness import (
+    SEASPLINE,
+    alternate_and_kill,
+    digest,
+    error_lines,
+    exactly_one_of,
+    kill_count,
+    litter,
+    run_disk_full,
+)
 
 from seaspline.io.dive import read_dive
 
@@ -30,25 +39,18 @@ RESULT_FILES = {
     "ranges.npz",
     "run.json",
 }
-KILLS = 10
 
 
-def _run(dive: Path, out: Path, sigma_z_m: float) -> subprocess.Popen[bytes]:
-    return subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "seaspline.cli",
-            "run",
-            str(dive),
-            "--out",
-            str(out),
-            "--set",
-            f"sigma_z_m={sigma_z_m}",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
+def _run_argv(dive: Path, out: Path, sigma_z_m: float) -> list[str]:
+    return [*SEASPLINE, "run", str(dive), "--out", str(out), "--set", f"sigma_z_m={sigma_z_m}"]
+
+
+def _run_command(dive: Path, sigma_z_m: float) -> Callable[[Path], list[str]]:
+    return lambda out: _run_argv(dive, out, sigma_z_m)
+
+
+def _run(dive: Path, out: Path, sigma_z_m: float) -> None:
+    subprocess.run(_run_argv(dive, out, sigma_z_m), check=True, capture_output=True, timeout=120)
 
 
 def _complete_sigma(out: Path) -> float:
@@ -78,7 +80,7 @@ def dive(tmp_path_factory: pytest.TempPathFactory) -> Path:
         str(root / "dive"),
     ]
     subprocess.run(
-        [sys.executable, "-m", "seaspline.cli", *args],
+        [*SEASPLINE, *args],
         check=True,
         stdout=subprocess.DEVNULL,
     )
@@ -91,53 +93,62 @@ def test_run_killed_at_random_moments_leaves_the_old_or_the_new_complete_result(
     dive: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "result"
-    first = _run(dive, out, 3.0)
-    assert first.wait(timeout=120) == 0
-    t0 = time.monotonic()
-    assert _complete_sigma(out) == 3.0
-    rng = np.random.default_rng(16)
-    current = 3.0
-    # How long a run takes here, to kill within it.
-    probe = _run(dive, out, 2.5)
-    assert probe.wait(timeout=120) == 0
-    run_s = time.monotonic() - t0
-    current = 2.5
-    outcomes = {"old": 0, "new": 0}
-    for k in range(KILLS):
-        sigma = 1.0 + 0.1 * k
-        proc = _run(dive, out, sigma)
-        time.sleep(float(rng.uniform(0.2, 1.1 * run_s)))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-        got = _complete_sigma(out)
-        assert got in (current, sigma), (got, current, sigma)
-        outcomes["new" if got == sigma else "old"] += 1
-        current = got
-    assert outcomes["old"] > 0  # the kills did land mid-run
+    sigmas_m = (3.0, 2.5)
+    _run(dive, out, sigmas_m[0])
+
+    def identify(path: Path) -> int:
+        return sigmas_m.index(_complete_sigma(path))
+
+    commands = [_run_command(dive, s) for s in sigmas_m]
+    tally = alternate_and_kill("run", commands, out, identify, kill_count(), seed=16)
+    print(tally.line())
+    assert not tally.lost, tally.lost
+    assert tally.old > 0  # the kills did land mid-run
+
+
+@pytest.mark.slow
+def test_survey_killed_at_random_moments_leaves_the_old_or_the_new_complete_survey(tmp_path: Path) -> None:
+    def survey(seed: int) -> Callable[[Path], list[str]]:
+        return lambda out: [
+            *SEASPLINE,
+            "survey",
+            "--site",
+            "soquel-4",
+            "--controller",
+            "spline",
+            "--duration-s",
+            "30",
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+        ]
+
+    commands = [survey(1), survey(2)]
+    refs = []
+    for i, command in enumerate(commands):
+        subprocess.run(command(tmp_path / f"ref-{i}"), check=True, stdout=subprocess.DEVNULL)
+        refs.append(digest(tmp_path / f"ref-{i}"))
+    assert refs[0] != refs[1] and "survey_metrics.json" in refs[0] and "survey.html" in refs[0]
+    out = tmp_path / "survey"
+    shutil.copytree(tmp_path / "ref-0", out)
+    tally = alternate_and_kill("survey", commands, out, exactly_one_of(refs), kill_count(), seed=17)
+    print(tally.line())
+    assert not tally.lost, tally.lost
+    assert tally.old > 0
 
 
 @pytest.mark.slow
 def test_a_full_disk_fails_with_one_line_and_keeps_the_previous_result(dive: Path, tmp_path: Path) -> None:
     out = tmp_path / "result"
-    assert _run(dive, out, 3.0).wait(timeout=120) == 0
+    _run(dive, out, 3.0)
 
-    def limit_file_size() -> None:
-        # A disk that fills up: any file beyond 200 kB fails to grow (EFBIG, not a signal).
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
-
-    proc = subprocess.run(
-        [sys.executable, "-m", "seaspline.cli", "run", str(dive), "--out", str(out), "--set", "sigma_z_m=2"],
-        preexec_fn=limit_file_size,
-        capture_output=True,
-        text=True,
-        env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"},
-        timeout=120,
-    )
+    # A disk that fills up: any file beyond 200 kB fails to grow.
+    proc = run_disk_full(_run_argv(dive, out, 2.0), 200_000, timeout_s=120)
     assert proc.returncode == 2, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.strip() and "replaying" not in line]
+    lines = error_lines(proc.stderr, progress=("replaying",))
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "File too large" in lines[0] or "No space" in lines[0], lines[0]
     assert _complete_sigma(out) == 3.0
     # Nothing half-written is left beside it either.
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".result.")]
+    assert not litter(out)
