@@ -1,0 +1,45 @@
+"""The atomic writers: the final file or folder has the mode a plain write would give it, and
+a write that fails leaves the previous one and nothing beside it."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from seaspline.io.atomic import atomic_dir, atomic_path
+
+
+def _mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_the_final_file_and_folder_have_the_umask_mode(tmp_path: Path) -> None:
+    umask = os.umask(0o022)
+    try:
+        with atomic_path(tmp_path / "f.txt") as tmp:
+            tmp.write_text("x")
+        with atomic_dir(tmp_path / "d") as tmp:
+            (tmp / "a.txt").write_text("x")
+        (tmp_path / "plain").mkdir()
+    finally:
+        os.umask(umask)
+    assert _mode(tmp_path / "f.txt") == 0o644
+    assert _mode(tmp_path / "d") == _mode(tmp_path / "plain") == 0o755
+
+
+def test_a_failed_folder_write_keeps_the_previous_folder_and_leaves_nothing_beside(tmp_path: Path) -> None:
+    target = tmp_path / "d"
+    with atomic_dir(target) as tmp:
+        (tmp / "a.txt").write_text("old")
+    with pytest.raises(RuntimeError, match="interrupted"), atomic_dir(target) as tmp:
+        (tmp / "a.txt").write_text("new")
+        raise RuntimeError("interrupted")
+    assert (target / "a.txt").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]
+    with atomic_dir(target) as tmp:
+        (tmp / "b.txt").write_text("new")
+    assert sorted(p.name for p in target.iterdir()) == ["b.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]
