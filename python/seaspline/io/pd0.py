@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from seaspline._core import Pd0Stream, read_pd0
 from seaspline.errors import Pd0Error
 from seaspline.frames import body_to_world
+from seaspline.io.atomic import atomic_dir
 from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
 from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
 
@@ -238,11 +239,12 @@ def _clock(rtc: NDArray[np.int64]) -> str:
 
 
 def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> ImportSummary:
-    """Write a dive folder from a PD0 log: position from GPS (lat/lon -> UTM with pyproj)
-    when present (dive.json ``navigation`` ``absolute``), else dead reckoning from
-    bottom-track velocity, restarted in each navigation segment (``dead_reckoned``; see the
-    module docstring for the gap rule); elevation from the transducer depth (0 at the
-    surface); one sample per ensemble, with its ``segment``."""
+    """Write the dive folder ``out`` (atomically: replaced whole, nothing left on an error)
+    from a PD0 log: position from GPS (lat/lon -> UTM with pyproj) when present (dive.json
+    ``navigation`` ``absolute``), else dead reckoning from bottom-track velocity, restarted in
+    each navigation segment (``dead_reckoned``; see the module docstring for the gap rule);
+    elevation from the transducer depth (0 at the surface); one sample per ensemble, with its
+    ``segment``."""
     d = read_pd0_file(path)
     beams = janus_beams(d["fixed"])
     t_all = _times(np.asarray(d["rtc"]))
@@ -308,7 +310,8 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
             }
         },
     )
-    write_dive(out, meta, samples)
+    with atomic_dir(out) as tmp:  # replaced whole: never a new dive.json beside old samples
+        write_dive(tmp, meta, samples)
     gap_at = np.flatnonzero(np.diff(segment) > 0)  # last sample before each gap
     rtc_kept = np.asarray(d["rtc"])[keep]
     return ImportSummary(
