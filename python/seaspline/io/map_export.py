@@ -42,7 +42,7 @@ def _store_crs(store: Path) -> str | None:
 def export_geotiff(result: Path, out: Path, resolution_m: float | None = None) -> str:
     """Write ``out`` (GeoTIFF) from ``result``/map.zarr (or the map store ``result``); returns a
     one-line summary."""
-    import rasterio
+    from rasterio.io import MemoryFile
     from rasterio.transform import from_origin
 
     # A result folder, or a map store itself (e.g. one written by `seaspline batch merge-maps`).
@@ -105,10 +105,20 @@ def export_geotiff(result: Path, out: Path, resolution_m: float | None = None) -
     )
     if crs:
         profile["crs"] = crs
-    with atomic_path(out, suffix=out.suffix or ".tif") as tmp, rasterio.open(tmp, "w", **profile) as dst:
-        dst.write(bands)
-        dst.set_band_description(1, "elevation_m")
-        dst.set_band_description(2, "sigma_m")
+    # Encoded in memory and written by Python: a full disk is then one OSError ("File too
+    # large", "No space left on device"), not libtiff's lines on stderr and a vague GDAL error.
+    with MemoryFile() as mem:
+        with mem.open(**profile) as dst:
+            dst.write(bands)
+            dst.set_band_description(1, "elevation_m")
+            dst.set_band_description(2, "sigma_m")
+        try:
+            with atomic_path(out, suffix=out.suffix or ".tif") as tmp, open(tmp, "wb") as f:
+                f.write(mem.getbuffer())
+        except OSError as exc:
+            if exc.errno is None or exc.filename is not None:
+                raise
+            raise OSError(exc.errno, exc.strerror, str(out)) from exc  # name the file
     return (
         f"{out}: {len(cols)} x {len(rows)} cells at {res:g} m, {int(mask.sum())} with data, "
         f"CRS {crs or 'none (the dive has none)'}"
