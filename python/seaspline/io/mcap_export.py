@@ -20,7 +20,11 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import os
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -130,6 +134,60 @@ def survey_images(result: Path) -> list[tuple[float, Path]]:
     return [(float(t), f) for t, f in zip(t_s, files, strict=True)]
 
 
+#: foxglove-sdk reports a message it could not write to the MCAP file (a full disk) only as a
+#: warning of this logger; the log call itself returns.
+_SINK_LOGGER = "foxglove.log_sink_set"
+_OS_ERROR = re.compile(r"Os \{ code: (\d+)")
+
+
+class _WriteFailures(logging.Filter):
+    """Keeps (and silences) foxglove-sdk's warnings that a message could not be written."""
+
+    def __init__(self, out: Path) -> None:
+        super().__init__()
+        self.out = out
+        self.messages: list[str] = []
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if message.startswith("error logging message"):
+            self.messages.append(message)
+            return False
+        return True
+
+    def error(self, fallback: str = "") -> OSError:
+        """The failed write as an OSError: the operating system's error when foxglove-sdk
+        names one (``Os { code: 28, ...``), else its message."""
+        failure = self.messages[0] if self.messages else fallback
+        match = _OS_ERROR.search(failure)
+        if match:
+            code = int(match.group(1))
+            return OSError(code, os.strerror(code), str(self.out))
+        return OSError(f"{self.out}: cannot write the MCAP file ({failure})")
+
+    def check(self) -> None:
+        """Raise :meth:`error` if any message was not written."""
+        if self.messages:
+            raise self.error()
+
+
+@contextmanager
+def _write_failures(out: Path) -> Iterator[_WriteFailures]:
+    """Collect foxglove-sdk's write failures while writing ``out``; its FoxgloveError (from
+    ``close()`` after a failed write) becomes :meth:`_WriteFailures.error`."""
+    failures = _WriteFailures(out)
+    sink_log = logging.getLogger(_SINK_LOGGER)
+    sink_log.addFilter(failures)
+    try:
+        yield failures
+    except RuntimeError as exc:
+        if not (failures.messages or "MCAP error" in str(exc)):
+            raise
+        raise failures.error(str(exc)) from exc
+    finally:
+        sink_log.removeFilter(failures)
+
+
 def export_mcap(
     result: str | os.PathLike[str], out: str | os.PathLike[str], dive: str | os.PathLike[str] | None = None
 ) -> McapSummary:
@@ -171,7 +229,7 @@ def export_mcap(
         counts[topic] = counts.get(topic, 0) + 1
 
     out_path = Path(out)
-    with atomic_path(out_path, suffix=".mcap") as tmp:
+    with _write_failures(out_path) as failures, atomic_path(out_path, suffix=".mcap") as tmp:
         ctx = foxglove.Context()
         writer = foxglove.open_mcap(str(tmp), allow_overwrite=True, context=ctx)
         try:
@@ -243,4 +301,5 @@ def export_mcap(
                     count(IMAGE_CHANNEL)
         finally:
             writer.close()
+        failures.check()  # before the rename: a file missing messages never replaces ``out``
     return McapSummary(out_path, counts)
