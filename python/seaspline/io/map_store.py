@@ -16,8 +16,10 @@ atomic.
 
 from __future__ import annotations
 
+import asyncio
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -36,12 +38,45 @@ _ATTRS = ("spacing_m", "window_cp", "rejected_run", "config", "stats", "map_stat
 _LISTS = ("origin_en", "window_origin", "plane_point", "plane_normal")
 
 
+#: How long a failed read or write waits for the chunk tasks it left running, s.
+SETTLE_TIMEOUT_S = 30.0
+
+
+async def _wait_for_other_tasks(timeout_s: float) -> None:
+    me = asyncio.current_task()
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while others := [t for t in asyncio.all_tasks() if t is not me and not t.done()]:
+        left_s = deadline - asyncio.get_running_loop().time()
+        if left_s <= 0:
+            return
+        await asyncio.wait(others, timeout=left_s)
+
+
+@contextmanager
+def _settled_on_error() -> Iterator[None]:
+    """Zarr I/O that, when it raises, first lets the chunk tasks it started finish.
+
+    Zarr reads and writes an array's chunks as concurrent tasks on its own event loop; when
+    one chunk fails the call raises at once and the others run on. A process that then exits
+    (the command line's one-line error) would destroy them pending, and asyncio prints "Task
+    was destroyed but it is pending!" for each; a failed save would also go on writing into
+    the folder being removed."""
+    try:
+        yield
+    except BaseException:
+        from zarr.core.sync import sync
+
+        with suppress(RuntimeError):  # zarr's loop is already closed (interpreter exit)
+            sync(_wait_for_other_tasks(SETTLE_TIMEOUT_S))
+        raise
+
+
 def save_map(m: SplineTerrainMap, path: str | os.PathLike[str]) -> Path:
     """Write ``m`` (window flushed into its tiles first) to the Zarr folder ``path``, atomically."""
     m.flush()
     snap = m.snapshot()
     target = Path(path)
-    with atomic_dir(target) as tmp:
+    with atomic_dir(target) as tmp, _settled_on_error():
         root = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         root.attrs["format"] = FORMAT
         for key in _ATTRS:
@@ -84,6 +119,11 @@ def read_map_snapshot(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def _read(path: Path) -> dict[str, Any]:
+    with _settled_on_error():
+        return _read_store(path)
+
+
+def _read_store(path: Path) -> dict[str, Any]:
     try:
         root = zarr.open_group(str(path), mode="r")
     except (FileNotFoundError, ValueError, KeyError, zarr.errors.GroupNotFoundError) as exc:
