@@ -37,10 +37,9 @@ def kill_count() -> int:
     raw = os.environ.get("SEASPLINE_KILLS", "").strip()
     if not raw:
         return DEFAULT_KILLS
-    n = int(raw)
-    if n < 1:
+    if not (raw.isdigit() and int(raw) >= 1):
         raise ValueError(f"SEASPLINE_KILLS must be a positive integer, got {raw!r}")
-    return n
+    return int(raw)
 
 
 @dataclass

@@ -147,6 +147,7 @@ def test_a_full_disk_fails_with_one_line_and_keeps_the_previous_result(dive: Pat
     proc = run_disk_full(_run_argv(dive, out, 2.0), 200_000, timeout_s=120)
     assert proc.returncode == 2, proc.stderr
     lines = error_lines(proc.stderr, progress=("replaying",))
+    print(f"disk full, run: exit {proc.returncode}: {lines}")
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "File too large" in lines[0] or "No space" in lines[0], lines[0]
     assert _complete_sigma(out) == 3.0

@@ -168,6 +168,7 @@ def test_a_full_disk_fails_with_one_line_and_keeps_the_previous_output(
     proc = run_disk_full(commands[1](target), 50_000)
     assert proc.returncode == 2, proc.stderr
     lines = error_lines(proc.stderr)
+    print(f"disk full, {writer}: exit {proc.returncode}: {lines}")
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr[:3000]
     assert lines[0].startswith("seaspline ") and "File too large" in lines[0], lines[0]
     assert digest(target) == before

@@ -62,6 +62,7 @@ def test_the_kill_count_comes_from_seaspline_kills(monkeypatch: pytest.MonkeyPat
     assert kill_count() == 10
     monkeypatch.setenv("SEASPLINE_KILLS", "50")
     assert kill_count() == 50
-    monkeypatch.setenv("SEASPLINE_KILLS", "0")
-    with pytest.raises(ValueError, match="SEASPLINE_KILLS"):
-        kill_count()
+    for bad in ("0", "-3", "ten"):
+        monkeypatch.setenv("SEASPLINE_KILLS", bad)
+        with pytest.raises(ValueError, match="SEASPLINE_KILLS"):
+            kill_count()

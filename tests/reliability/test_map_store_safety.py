@@ -160,6 +160,7 @@ def test_a_full_disk_fails_a_map_save_with_one_line_and_keeps_the_previous_map(
     proc = run_disk_full([sys.executable, "-c", SAVE_ONCE, str(refs[1]), str(target)], 50_000)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.splitlines()
+    print(f"disk full, map save: exit {proc.returncode}: {lines}")
     assert len(lines) == 1, proc.stderr[:3000]
     assert "File too large" in lines[0] or "No space" in lines[0], lines[0]
     assert _which(target, snaps) == 0
