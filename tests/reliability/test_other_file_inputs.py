@@ -104,3 +104,18 @@ def test_a_filter_file_naming_an_unknown_compression_is_a_clear_error(tmp_path: 
     path.write_bytes(bytes(data))
     with pytest.raises(FilterFileError, match=rf"{path.name}: cannot read filter file"):
         load_filter(path)
+
+
+def test_a_filter_file_with_a_cut_array_header_is_a_clear_error(tmp_path: Path) -> None:
+    # Found by the coverage-guided fuzzer (numpy's header parser raises tokenize.TokenError).
+    import zipfile
+
+    from seaspline.errors import FilterFileError
+    from seaspline.io.filter_file import load_filter
+
+    path = tmp_path / "cut.npz"
+    header = b"{'descr': '<U18', 'fortran_order': False, 'shape': (\n"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("format.npy", b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header)
+    with pytest.raises(FilterFileError, match=rf"{path.name}: cannot read filter file"):
+        load_filter(path)

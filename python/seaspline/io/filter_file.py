@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -64,6 +65,9 @@ def load_filter(path: str | os.PathLike[str]) -> SplineTerrainFilter:
         zipfile.BadZipFile,
         zlib.error,
         NotImplementedError,
+        SyntaxError,
+        tokenize.TokenError,
     ) as exc:
-        # NotImplementedError: a damaged zip entry naming a compression method zipfile lacks.
+        # NotImplementedError: a damaged zip entry naming a compression method zipfile lacks;
+        # SyntaxError / TokenError: a damaged .npy header (numpy parses it as a literal).
         raise FilterFileError(f"{p}: cannot read filter file ({exc})") from exc
