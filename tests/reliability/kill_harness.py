@@ -32,6 +32,24 @@ DEFAULT_KILLS = 10
 SEASPLINE = [sys.executable, "-m", "seaspline.cli"]
 
 
+def simulated_dive(out: Path) -> Path:
+    """The writers' shared input: ``seaspline simulate`` of 120 s of soquel-4 (seed 3) at ``out``."""
+    argv = [
+        *SEASPLINE,
+        "simulate",
+        "--site",
+        "soquel-4",
+        "--duration-s",
+        "120",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+    ]
+    subprocess.run(argv, check=True, capture_output=True)
+    return out
+
+
 def kill_count() -> int:
     """The number of kills per test: ``$SEASPLINE_KILLS``, default :data:`DEFAULT_KILLS`."""
     raw = os.environ.get("SEASPLINE_KILLS", "").strip()

@@ -24,6 +24,7 @@ from tests.reliability.kill_harness import (
     kill_count,
     litter,
     run_disk_full,
+    simulated_dive,
 )
 
 from seaspline.io.dive import read_dive
@@ -67,25 +68,9 @@ def _complete_sigma(out: Path) -> float:
 
 @pytest.fixture(scope="module")
 def dive(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("crash")
-    args = [
-        "simulate",
-        "--site",
-        "soquel-4",
-        "--duration-s",
-        "120",
-        "--seed",
-        "3",
-        "--out",
-        str(root / "dive"),
-    ]
-    subprocess.run(
-        [*SEASPLINE, *args],
-        check=True,
-        stdout=subprocess.DEVNULL,
-    )
-    read_dive(root / "dive")
-    return root / "dive"
+    out = simulated_dive(tmp_path_factory.mktemp("crash") / "dive")
+    read_dive(out)
+    return out
 
 
 @pytest.mark.slow

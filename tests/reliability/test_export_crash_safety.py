@@ -25,6 +25,7 @@ from tests.reliability.kill_harness import (
     kill_count,
     litter,
     run_disk_full,
+    simulated_dive,
 )
 
 DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
@@ -46,23 +47,7 @@ Command = Callable[[Path], list[str]]
 def results(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """Two results of one simulated dive (sigma_z_m 3 and 2.5), each with its map.zarr."""
     root = tmp_path_factory.mktemp("exports")
-    dive = root / "dive"
-    subprocess.run(
-        [
-            *SEASPLINE,
-            "simulate",
-            "--site",
-            "soquel-4",
-            "--duration-s",
-            "120",
-            "--seed",
-            "3",
-            "--out",
-            str(dive),
-        ],
-        check=True,
-        capture_output=True,
-    )
+    dive = simulated_dive(root / "dive")
     out = []
     for sigma_m in (3.0, 2.5):
         res = root / f"result-{sigma_m:g}"

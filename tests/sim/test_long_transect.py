@@ -17,6 +17,7 @@ from seaspline.io.dem import read_dem, write_dem
 from seaspline.io.dive import Dive, read_dive
 from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
+from seaspline.replay.metrics import angle_deg, truth_normals
 from seaspline.replay.pipeline import RunResult, run_dive
 from seaspline.sim import SimConfig, simulate_dive
 from seaspline.sim.terrain import SEAFLOOR_BETA, spectral_field, synthetic_bathymetry
@@ -128,8 +129,14 @@ def test_the_dense_map_over_a_site_box_loses_the_transect(dive: Dive) -> None:
     result = run_dive(dive, RunConfig(init="online", map="dense", site_box_m=box))
     mask = _after_first_swath(dive)
     valid, off = _valid(result)[mask].mean(), _off_map(result)[mask].mean()
-    print(f"dense over {box}: valid {valid:.4f}, off map {off:.4f}")
-    assert valid < 0.2 and off > 0.8
+    # Beyond its box the dense map is off map or folded (slopes near 90 deg, flagged valid):
+    # either way not a usable command. Usable = within 10 deg of the true 10 m normal.
+    s = dive.samples
+    true_n = truth_normals(dive.path / "truth", np.column_stack([s.east_m, s.north_m]), (10.0,))[10.0]
+    normal = np.array([c.normal if c.valid else [np.nan] * 3 for c in result.records.spline])
+    usable = np.nan_to_num(angle_deg(normal, true_n), nan=180.0) < 10.0
+    print(f"dense over {box}: valid {valid:.4f}, off map {off:.4f}, usable {usable[mask].mean():.4f}")
+    assert usable[mask].mean() < 0.2
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,9 @@
 """Atomic file writes: write to a temporary name beside the target, then rename, so an
-interrupted write never leaves a half-written file."""
+interrupted write never leaves a half-written file.
+
+Temporaries are named ``.NAME.<pid>-<random>.tmp`` (folders: also ``.old``) after the writing
+process; a process killed mid-write leaves its temporary behind, and the next write of the
+same target removes those whose process is gone (:func:`remove_stale`)."""
 
 from __future__ import annotations
 
@@ -18,6 +22,46 @@ def _umask() -> int:
     return umask
 
 
+def _prefix(target: Path) -> str:
+    return f".{target.name}.{os.getpid()}-"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process
+    return True
+
+
+def remove_stale(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporaries beside ``path`` left by writers that were killed (their process
+    no longer exists); returns what was removed. A temporary of a live process is kept, and so
+    is one whose name does not carry a process id."""
+    import shutil
+
+    target = Path(path)
+    removed: list[Path] = []
+    if not target.parent.is_dir():
+        return removed
+    head = f".{target.name}."
+    for p in target.parent.iterdir():
+        name = p.name
+        if not name.startswith(head) or not (".tmp" in name or name.endswith(".old")):
+            continue
+        pid_text = name[len(head) :].split("-", 1)[0]
+        if not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path in the target's folder; rename it onto ``path`` on success.
@@ -26,7 +70,8 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = "") -> Iterator[Path
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{suffix}", dir=target.parent)
+    remove_stale(target)
+    fd, tmp = tempfile.mkstemp(prefix=_prefix(target), suffix=f".tmp{suffix}", dir=target.parent)
     os.close(fd)
     # mkstemp creates 0600; give the final file the usual umask-derived mode.
     os.chmod(tmp, 0o666 & ~_umask())
@@ -74,7 +119,8 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
 
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    remove_stale(target)
+    tmp = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".tmp", dir=target.parent))
     # mkdtemp creates 0700; give the final folder the mode mkdir would.
     os.chmod(tmp, 0o777 & ~_umask())
     old: Path | None = None
@@ -84,7 +130,7 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
             old, tmp = tmp, target  # tmp now holds the old folder
         else:
             if target.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+                old = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".old", dir=target.parent))
                 os.rmdir(old)
                 os.replace(target, old)
             os.replace(tmp, target)
