@@ -50,27 +50,31 @@ def test_the_next_write_removes_temporaries_of_killed_writers_only(tmp_path: Pat
     import subprocess
     import sys
 
-    from seaspline.io.atomic import atomic_dir, atomic_path
+    from seaspline.io.atomic import _host_tag, atomic_dir, atomic_path
 
     dead = subprocess.run(
         [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
     )
     dead_pid = int(dead.stdout)
     target = tmp_path / "result"
-    stale_dir = tmp_path / f".result.{dead_pid}-abc.tmp"
+    host = _host_tag()
+    stale_dir = tmp_path / f".result.{dead_pid}-{host}-abc.tmp"
     stale_dir.mkdir()
     (stale_dir / "commands.csv").write_text("half")
-    stale_old = tmp_path / f".result.{dead_pid}-def.old"
+    stale_old = tmp_path / f".result.{dead_pid}-{host}-def.old"
     stale_old.mkdir()
-    live_dir = tmp_path / f".result.{os.getppid()}-ghi.tmp"  # a live writer's (the parent's)
+    live_dir = tmp_path / f".result.{os.getppid()}-{host}-ghi.tmp"  # a live writer's (the parent's)
+    other_host = tmp_path / f".result.{dead_pid}-00000000-jkl.tmp"  # another machine's writer
+    other_host.mkdir()
     live_dir.mkdir()
     unnamed = tmp_path / ".result.xyz.tmp"  # no process id: not ours to judge
     unnamed.mkdir()
     with atomic_dir(target) as tmp:
         (tmp / "a").write_text("x")
     assert not stale_dir.exists() and not stale_old.exists()
-    assert live_dir.exists() and unnamed.exists() and (target / "a").read_text() == "x"
-    stale_file = tmp_path / f".map.tif.{dead_pid}-q.tmp.tif"
+    assert live_dir.exists() and unnamed.exists() and other_host.exists()
+    assert (target / "a").read_text() == "x"
+    stale_file = tmp_path / f".map.tif.{dead_pid}-{host}-q.tmp.tif"
     stale_file.write_text("half")
     with atomic_path(tmp_path / "map.tif", suffix=".tif") as t:
         t.write_text("tif")

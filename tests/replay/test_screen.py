@@ -165,3 +165,40 @@ def test_short_spikes_are_removed_and_a_real_step_is_taken(rng: np.random.Genera
     half = ScreenSettings().spike_window // 2 + 1
     assert np.isnan(ranges[200 : 200 + half, 0]).all() and np.isfinite(ranges[200 + half :, 0]).all()
     assert screen.log.counts == {"range_spike": 3 + half}
+
+
+def test_a_reset_clock_after_a_pause_is_not_a_navigation_jump(rng: np.random.Generator) -> None:
+    # The DVL reboots: 30 s without pings while the vehicle moves on, then its clock restarts.
+    stream = _stream(600, rng)
+    faulty = stream[:100] + [(t - stream[250][0], p, h, r) for t, p, h, r in stream[250:]]
+    screen = PingScreen()
+    out = _run(screen, faulty)
+    assert screen.log.counts.get("nav_jump", 0) == 0 and screen.log.counts["clock_reset"] == 1
+    last = out[-1]
+    assert last is not None and np.array_equal(last.position_m, stream[-1][1])
+
+
+def test_zero_ranges_are_no_lock_and_a_dropped_ping_leaves_the_gap_to_the_next(
+    rng: np.random.Generator,
+) -> None:
+    stream = _stream(200, rng)
+    faulty = []
+    for i, (t, p, h, r) in enumerate(stream):
+        r = r.copy()
+        if 50 <= i < 100:
+            r[0] = 0.0  # a DVL reporting 0 for no lock
+        faulty.append((t + (20.0 if i >= 150 else 0.0), p, h, r))
+    screen = PingScreen()
+    out = [screen.screen(t, p, h, i != 150, r) for i, (t, p, h, r) in enumerate(faulty)]
+    assert screen.log.counts == {"pose_nan": 1, "gap": 1}
+    assert all(o is not None and math.isnan(o.ranges_m[0]) for o in out[50:100])
+    assert out[150] is None and out[151] is not None and out[151].after_gap
+
+
+def test_unusable_screen_settings_are_refused_with_the_name() -> None:
+    from seaspline.errors import SettingsError
+    from seaspline.replay.config import RunConfig, with_settings
+
+    for item in ("screen.rate_tau_s=0", "screen.spike_window=0", "screen.nav_correction_tau_s=0"):
+        with pytest.raises(SettingsError, match=item.split("=")[0].replace(".", r"\.")):
+            with_settings(RunConfig(), [item])

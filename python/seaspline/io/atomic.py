@@ -1,9 +1,10 @@
 """Atomic file writes: write to a temporary name beside the target, then rename, so an
 interrupted write never leaves a half-written file.
 
-Temporaries are named ``.NAME.<pid>-<random>.tmp`` (folders: also ``.old``) after the writing
-process; a process killed mid-write leaves its temporary behind, and the next write of the
-same target removes those whose process is gone (:func:`remove_stale`)."""
+Temporaries are named ``.NAME.<pid>-<host>-<random>.tmp`` (folders: also ``.old``) after the
+writing process and a tag of its machine; a process killed mid-write leaves its temporary
+behind, and the next write of the same target on the same machine removes those whose process
+is gone (:func:`remove_stale`)."""
 
 from __future__ import annotations
 
@@ -22,8 +23,17 @@ def _umask() -> int:
     return umask
 
 
+def _host_tag() -> str:
+    """8 hex digits naming this machine (its host name), so a temporary written over a shared
+    file system by another machine, whose process ids mean nothing here, is never judged."""
+    import hashlib
+    import socket
+
+    return hashlib.sha1(socket.gethostname().encode()).hexdigest()[:8]
+
+
 def _prefix(target: Path) -> str:
-    return f".{target.name}.{os.getpid()}-"
+    return f".{target.name}.{os.getpid()}-{_host_tag()}-"
 
 
 def _alive(pid: int) -> bool:
@@ -37,22 +47,22 @@ def _alive(pid: int) -> bool:
 
 
 def remove_stale(path: str | os.PathLike[str]) -> list[Path]:
-    """Remove the temporaries beside ``path`` left by writers that were killed (their process
-    no longer exists); returns what was removed. A temporary of a live process is kept, and so
-    is one whose name does not carry a process id."""
+    """Remove the temporaries beside ``path`` left by writers on this machine that were killed
+    (their process no longer exists); returns what was removed. A temporary of a live process,
+    of another machine, or whose name carries no process id is kept."""
     import shutil
 
     target = Path(path)
     removed: list[Path] = []
     if not target.parent.is_dir():
         return removed
-    head = f".{target.name}."
+    head, host = f".{target.name}.", _host_tag()
     for p in target.parent.iterdir():
         name = p.name
         if not name.startswith(head) or not (".tmp" in name or name.endswith(".old")):
             continue
-        pid_text = name[len(head) :].split("-", 1)[0]
-        if not pid_text.isdigit() or _alive(int(pid_text)):
+        parts = name[len(head) :].split("-", 2)
+        if len(parts) < 3 or not parts[0].isdigit() or parts[1] != host or _alive(int(parts[0])):
             continue
         if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p, ignore_errors=True)

@@ -51,7 +51,7 @@ def status_table(loop: LiveLoop, now_s: float | None = None) -> Table:
     ok_mode = "" if st.custom_mode in COMMANDED_MODES else " (not a commanded mode)"
     t.add_row("vehicle", f"heartbeat {_age(now, st.heartbeat_t_s)}, {armed}, {mode}{ok_mode}")
     step = sm.step
-    t.add_row("map", f"{len(step.rec.spline) if step else 0} pings stepped, {sm.recorded} recorded")
+    t.add_row("map", f"{step.pings if step else 0} pings stepped, {sm.recorded} recorded")
     t.add_row(
         "command",
         f"heading {_deg(st.heading_deg)} (sigma {_deg(st.heading_sigma_deg)}), tilt {_deg(st.tilt_deg)}",

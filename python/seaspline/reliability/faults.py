@@ -108,7 +108,8 @@ def _apply(kind: str, s: Samples, rng: np.random.Generator) -> tuple[Samples, Ro
     if kind == "time_backwards":
         # One time stamp 1 s back (a glitch), and the clock stepped 60 s back at 70 % (a reset).
         t = s.t_s.copy()
-        t[_fault_time(s, 0.6)] -= 1.0
+        i = _fault_time(s, 0.6)
+        t[i] = t[i - 1] - 1.0  # backwards whatever the ping interval
         t[_fault_time(s, 0.7) :] -= 60.0
         return replace(s, t_s=t), keep
     if kind == "duplicate_ping":
@@ -160,6 +161,9 @@ def inject(dive_dir: Path, out: Path, faults: Sequence[str], seed: int = 0) -> P
     its per-sample rows kept in step. Returns ``out``."""
     dive = read_dive(dive_dir)
     names = list(SINGLE_FAULTS) if list(faults) == [ALL_FAULTS] else list(faults)
+    if "time_backwards" in names:
+        # Last: the others place their windows by time, which must still increase.
+        names = [n for n in names if n != "time_backwards"] + ["time_backwards"]
     rng = np.random.default_rng(seed)
     s = dive.samples
     keep = np.ones(len(s), dtype=bool)

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive, Noise
 from seaspline.replay.maps import MapKind
-from seaspline.replay.screen import ScreenSettings
+from seaspline.replay.screen import ScreenSettings, validated
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
 Init = Literal["dem", "online"]
@@ -134,7 +134,7 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
     # Validate the filter changes now, against the core defaults, so a bad one fails before a replay.
     FilterSettings().replace(**overrides).validated()
     out = dataclasses.replace(
-        cfg, filter_overrides=overrides, screen=dataclasses.replace(cfg.screen, **screen)
+        cfg, filter_overrides=overrides, screen=validated(dataclasses.replace(cfg.screen, **screen))
     )
     for name, value in pipeline.items():
         setattr(out, name, value)

@@ -23,13 +23,15 @@ WINDOW_S = 5.0
 
 def heading_changes(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_], window_s: float = WINDOW_S) -> F64:
     """|heading(t + window) - heading(t)| (wrap-aware) for every t where both ends are in
-    ``mask``. Pairs more than ``window_s`` + 1 s apart (across a gap in the pings) are left out:
-    the change over a gap is not a change in 5 s."""
+    ``mask``. Pairs more than ``window_s`` + max(1 s, 1.5 ping intervals) apart (across a gap
+    in the pings) are left out: the change over a gap is not a change in 5 s."""
     j = np.searchsorted(t_s, t_s + window_s)
     ok = j < len(t_s)
     i = np.flatnonzero(ok)
     j = j[ok]
-    near = t_s[j] - t_s[i] <= window_s + 1.0
+    dt = np.diff(t_s)
+    step_s = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 0.0
+    near = t_s[j] - t_s[i] <= window_s + max(1.0, 1.5 * step_s)
     i, j = i[near], j[near]
     keep = mask[i] & mask[j] & np.isfinite(heading_deg[i]) & np.isfinite(heading_deg[j])
     return np.asarray(np.abs(wrap_deg(heading_deg[j[keep]] - heading_deg[i[keep]])))
@@ -137,7 +139,8 @@ def faults_summary(result: Any, ranges_m: F64, status: NDArray[np.int8]) -> dict
 def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]]) -> dict[str, Any]:
     """All metrics of one replay. ``columns`` maps 'spline', 'dvl', 'dvl_lowpass' to the
     command columns written to CSV."""
-    t = result.t_s
+    # The 5 s windows run on the input screen's clock (increasing, re-based over resets).
+    t = result.screen_t_s if getattr(result, "screen_t_s", None) is not None else result.t_s
     sp = columns["spline"]
     slope_mask = (sp["valid"] > 0) & (sp["slope_deg"] > 3.0)
     m: dict[str, Any] = {

@@ -100,6 +100,9 @@ class RunResult:
     map_history: MapHistory | None = None
     #: What the input screen found (:meth:`seaspline.replay.screen.FaultLog.summary`).
     faults: dict[str, object] | None = None
+    #: Each sample's time on the input screen's clock (n,), s: non-decreasing, re-based over
+    #: clock resets (``t_s`` is the dive's own, as written to the result's CSVs).
+    screen_t_s: F64 | None = None
 
 
 def default_site_box(
@@ -279,7 +282,7 @@ def run_dive(
     return RunResult(
         cfg,
         settings,
-        np.asarray(rec.t_s, dtype=float),
+        s.t_s.copy(),
         rec,
         surface,
         initial,
@@ -294,7 +297,14 @@ def run_dive(
         if hist_t
         else None,
         step.screen.log.summary(),
+        _filled(np.asarray(rec.t_s, dtype=float)),
     )
+
+
+def _filled(t_s: F64) -> F64:
+    """``t_s`` with the NaN of pings dropped before any was accepted set to the first time."""
+    ok = np.isfinite(t_s)
+    return np.where(ok, t_s, t_s[ok][0]) if ok.any() else np.zeros_like(t_s)
 
 
 def _first_finite(x: F64) -> float:

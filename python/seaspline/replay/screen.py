@@ -87,6 +87,29 @@ class ScreenSettings:
     rate_tau_s: float = 3.0
 
 
+def validated(settings: ScreenSettings) -> ScreenSettings:
+    """``settings`` if every threshold is usable, else :class:`SettingsError` naming it: the
+    time constants and ``gap_s``/``clock_jump_s``/``stuck_s`` > 0, the counts >= 1, the rest
+    >= 0 and finite."""
+    from dataclasses import fields
+
+    from seaspline.errors import SettingsError
+
+    positive = {"gap_s", "clock_jump_s", "stuck_s", "rate_tau_s", "nav_correction_tau_s"}
+    counts = {"clock_reset_pings", "stuck_min_pings", "spike_window"}
+    for f in fields(settings):
+        v = getattr(settings, f.name)
+        if (
+            not math.isfinite(float(v))
+            or v < 0
+            or (f.name in positive and v <= 0)
+            or (f.name in counts and v < 1)
+        ):
+            rule = "an integer >= 1" if f.name in counts else "> 0" if f.name in positive else ">= 0"
+            raise SettingsError(f"screen.{f.name} must be finite and {rule}, got {v}")
+    return settings
+
+
 class FaultEvent(NamedTuple):
     """One detected fault: when (the ping's time, s), what, how it was handled, and the size."""
 
@@ -199,11 +222,18 @@ class PingScreen:
         whether its attitude and beam directions are finite; ranges (k,), m). Returns None
         when the ping is dropped."""
         s = self.s
+        last = self._last_t if self._last_t is not None else math.nan
         if not math.isfinite(t_raw_s):
-            self.log.add(t_raw_s, "pose_nan", "time is not finite")
+            self.log.add(last, "pose_nan", f"time is not finite ({t_raw_s})")
+            return None
+        if not (np.isfinite(position_m).all() and math.isfinite(heading_deg) and attitude_ok):
+            # Checked before the time so a dropped ping leaves the clock and its gap alone.
+            self.log.add(
+                t_raw_s + self._clock_offset_s, "pose_nan", "position, heading or attitude not finite"
+            )
             return None
         t = t_raw_s + self._clock_offset_s
-        after_gap = False
+        after_gap = rebased = False
         if self._last_t is not None:
             dt = t - self._last_t
             if dt <= 0.0:
@@ -224,29 +254,32 @@ class PingScreen:
                 self.log.add(
                     self._last_t + step, "clock_reset", f"re-based by {self._last_t + step - t:+.3f} s"
                 )
-                t, dt, after_gap = self._last_t + step, step, True
+                t, dt, after_gap, rebased = self._last_t + step, step, True, True
             elif dt > s.clock_jump_s:
                 step = self._median_dt()
                 self._clock_offset_s += self._last_t + step - t
                 self.log.add(self._last_t + step, "clock_jump", f"{dt:.1f} s forward, re-based")
-                t, dt, after_gap = self._last_t + step, step, True
+                t, dt, after_gap, rebased = self._last_t + step, step, True, True
             elif dt > s.gap_s:
                 self.log.add(t, "gap", f"{dt:.1f} s without pings")
                 after_gap = True
             self._backwards_run = 0
         else:
             dt = 0.0
-        if not (np.isfinite(position_m).all() and math.isfinite(heading_deg) and attitude_ok):
-            self.log.add(t, "pose_nan", "position, heading or attitude not finite")
-            return None
-        if dt > 0.0:
+        if rebased:
+            # The time since the last ping is unknown: no motion to judge a jump by.
+            self._pos, self._heading = None, None
+            self._vel, self._rate_deg_s = np.zeros(3), 0.0
+        if dt > 0.0 and not rebased:
             self._dts.append(dt)
             if len(self._dts) > 50:
                 del self._dts[0]
         if after_gap:
             self._recent = []  # the ranges before a gap say little about those after it
         position, heading = self._navigation(t, dt, np.asarray(position_m, dtype=float), float(heading_deg))
-        ranges = self._spikes(t, self._stuck_beams(t, np.asarray(ranges_m, dtype=float)))
+        raw = np.asarray(ranges_m, dtype=float)
+        ranges = np.where(raw > 0.0, raw, np.nan)  # <= 0: no bottom lock, as NaN
+        ranges = self._spikes(t, self._stuck_beams(t, ranges))
         self._last_t = t
         self._last_raw = np.array(ranges_m, dtype=float)
         return Screened(t, position, heading, ranges, self._pos_corr.copy(), after_gap)

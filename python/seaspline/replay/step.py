@@ -147,7 +147,11 @@ class ReplayStep:
         self._t0 = t0_s
         # The input screen (cfg.screen's thresholds); what it found is in self.screen.log.
         self.screen = PingScreen(cfg.screen)
+        if max_records is not None and max_records < 1:
+            raise ValueError(f"max_records must be >= 1 or None, got {max_records}")
         self.max_records = max_records
+        #: Pings stepped so far (the records may hold fewer: ``max_records``).
+        self.pings = 0
         self._pending_new_frame = False
 
     def _start_frame(self, ping: PingInput) -> None:
@@ -161,6 +165,7 @@ class ReplayStep:
         """One ping; returns the spline command (None before the map starts, or when the
         input screen drops the ping)."""
         t0 = time.perf_counter()
+        self.pings += 1
         if ping.new_frame and self._started:
             # Motion before a new navigation frame says nothing about motion after it.
             self.screen.reset()
