@@ -396,6 +396,15 @@ def write_columns(path: str | os.PathLike[str], columns: dict[str, NDArray[Any]]
             )
 
 
+def read_columns(path: str | os.PathLike[str]) -> dict[str, F64]:
+    """The columns of a CSV written by :func:`write_columns` (a result's ``commands.csv``),
+    as float arrays; an empty cell is NaN."""
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    return {h: np.array([float(r[i]) if r[i] else np.nan for r in body]) for i, h in enumerate(header)}
+
+
 def samples_columns(s: Samples) -> dict[str, NDArray[Any]]:
     """The CSV columns of ``s`` in docs/formats.md order (``segment`` last, when present)."""
     cols: dict[str, NDArray[Any]] = {c: getattr(s, c) for c in POSE_COLUMNS}

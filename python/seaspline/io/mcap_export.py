@@ -18,7 +18,6 @@ time (a result without a history: the final map once, at the first sample's time
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import os
@@ -36,7 +35,7 @@ from seaspline.frames import beam_directions_world, beam_vectors_body, camera_ax
 from seaspline.frames import ros_quaternion_from_attitude as ros_q
 from seaspline.io import foxglove_msgs as fx
 from seaspline.io.atomic import atomic_path
-from seaspline.io.dive import Dive, read_dive
+from seaspline.io.dive import Dive, read_columns, read_dive
 from seaspline.io.foxglove_msgs import COMMAND_SCHEMA, FOXGLOVE_CHANNELS, MESH_MAX_SIDE, ROS2_CHANNELS
 
 F64 = NDArray[np.float64]
@@ -77,12 +76,9 @@ class McapSummary:
 
 def _read_csv(path: Path) -> dict[str, F64]:
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
+        return read_columns(path)
     except FileNotFoundError:
         raise McapExportError(f"{path}: missing (is this a result folder of `seaspline run`?)") from None
-    header, body = rows[0], rows[1:]
-    return {h: np.array([float(r[i]) if r[i] else np.nan for r in body]) for i, h in enumerate(header)}
 
 
 def _dive_of(result: Path, dive: Path | None) -> Dive:

@@ -11,7 +11,6 @@ fall after the map has started whatever the dive's length.
 
 from __future__ import annotations
 
-import csv
 import json
 import shutil
 from collections.abc import Callable, Sequence
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline.io.dive import Samples, read_dive, write_columns, write_dive
+from seaspline.io.dive import Samples, read_columns, read_dive, write_columns, write_dive
 from seaspline.replay.metrics import angle_deg, read_truth_samples
 
 F64 = NDArray[np.float64]
@@ -207,12 +206,8 @@ class FaultScore:
 
 def _normals(result_dir: Path) -> F64:
     """The spline command normals (n, 3) of ``commands.csv`` (NaN where there is none)."""
-    with open(result_dir / "commands.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    cols = ("normal_east", "normal_north", "normal_up")
-    return np.array([[float(r[c]) if r[c] else np.nan for c in cols] for r in rows], dtype=float).reshape(
-        -1, 3
-    )
+    c = read_columns(result_dir / "commands.csv")
+    return np.column_stack([c["normal_east"], c["normal_north"], c["normal_up"]])
 
 
 def score(

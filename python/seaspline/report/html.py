@@ -5,7 +5,6 @@ metrics table; plotly.js is embedded, so it works offline)."""
 from __future__ import annotations
 
 import base64
-import csv
 import html
 import json
 from dataclasses import dataclass
@@ -23,7 +22,7 @@ from seaspline._core import SplineSurface
 from seaspline.errors import ReportError
 from seaspline.io.atomic import atomic_open, atomic_path
 from seaspline.io.dem import read_dem
-from seaspline.io.dive import Dive, read_dive
+from seaspline.io.dive import Dive, read_columns, read_dive
 from seaspline.replay.metrics import angle_deg, read_truth_samples, truth_normals
 
 F64 = NDArray[np.float64]
@@ -40,13 +39,6 @@ class LoadedResult:
     metrics: dict[str, Any]
 
 
-def _read_csv(path: Path) -> dict[str, F64]:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    header, body = rows[0], rows[1:]
-    return {h: np.array([float(r[i]) if r[i] else np.nan for r in body]) for i, h in enumerate(header)}
-
-
 def load_result(path: Path) -> LoadedResult:
     """Read a result folder written by ``seaspline run``."""
     need = ["commands.csv", "dvl_commands.csv", "map.npz", "metrics.json", "run.json"]
@@ -61,9 +53,9 @@ def load_result(path: Path) -> LoadedResult:
     surface = SplineSurface(m["knots_u"], m["knots_v"], m["control_points"], degree=int(m["degree"]))
     icp = m["initial_control_points"]
     initial = SplineSurface(m["knots_u"], m["knots_v"], icp, degree=int(m["degree"])) if icp.size else None
-    cmds = {"spline": _read_csv(path / "commands.csv"), "dvl": _read_csv(path / "dvl_commands.csv")}
+    cmds = {"spline": read_columns(path / "commands.csv"), "dvl": read_columns(path / "dvl_commands.csv")}
     if (path / "dvl_lowpass_commands.csv").exists():
-        cmds["dvl_lowpass"] = _read_csv(path / "dvl_lowpass_commands.csv")
+        cmds["dvl_lowpass"] = read_columns(path / "dvl_lowpass_commands.csv")
     return LoadedResult(
         path, str(m["init"]), dive, cmds, surface, initial, json.loads((path / "metrics.json").read_text())
     )
