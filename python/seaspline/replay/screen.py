@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -193,7 +194,7 @@ class PingScreen:
         self._last_raw: F64 | None = None
         self._clock_offset_s = 0.0
         self._backwards_run = 0
-        self._dts: list[float] = []
+        self._dts: deque[float] = deque(maxlen=50)  # recent ping intervals, s
 
     def reset(self) -> None:
         """Forget the motion state (a new navigation frame); the clock is kept."""
@@ -208,7 +209,7 @@ class PingScreen:
         self._span_start: F64 | None = None  # per beam: its range when it last moved
         self._moved_at: F64 | None = None  # per beam: when it last moved, s
         self._stuck: NDArray[np.bool_] | None = None
-        self._recent: list[F64] = []  # the last spike_window pings' ranges (k,)
+        self._recent: deque[F64] = deque(maxlen=self.s.spike_window)  # recent pings' ranges (k,)
 
     @property
     def last_t_s(self) -> float | None:
@@ -249,17 +250,11 @@ class PingScreen:
                 if self._backwards_run < s.clock_reset_pings:
                     self.log.add(self._last_t, "time_backwards", f"{dt:+.3f} s (time {t_raw_s:.3f} s)")
                     return None
-                step = self._median_dt()
-                self._clock_offset_s += self._last_t + step - t
-                self.log.add(
-                    self._last_t + step, "clock_reset", f"re-based by {self._last_t + step - t:+.3f} s"
-                )
-                t, dt, after_gap, rebased = self._last_t + step, step, True, True
+                t, dt = self._rebase(t, "clock_reset", "")
+                after_gap = rebased = True
             elif dt > s.clock_jump_s:
-                step = self._median_dt()
-                self._clock_offset_s += self._last_t + step - t
-                self.log.add(self._last_t + step, "clock_jump", f"{dt:.1f} s forward, re-based")
-                t, dt, after_gap, rebased = self._last_t + step, step, True, True
+                t, dt = self._rebase(t, "clock_jump", f"{dt:.1f} s forward; ")
+                after_gap = rebased = True
             elif dt > s.gap_s:
                 self.log.add(t, "gap", f"{dt:.1f} s without pings")
                 after_gap = True
@@ -272,10 +267,8 @@ class PingScreen:
             self._vel, self._rate_deg_s = np.zeros(3), 0.0
         if dt > 0.0 and not rebased:
             self._dts.append(dt)
-            if len(self._dts) > 50:
-                del self._dts[0]
         if after_gap:
-            self._recent = []  # the ranges before a gap say little about those after it
+            self._recent.clear()  # the ranges before a gap say little about those after it
         position, heading = self._navigation(t, dt, np.asarray(position_m, dtype=float), float(heading_deg))
         raw = np.asarray(ranges_m, dtype=float)
         ranges = np.where(raw > 0.0, raw, np.nan)  # <= 0: no bottom lock, as NaN
@@ -284,8 +277,15 @@ class PingScreen:
         self._last_raw = np.array(ranges_m, dtype=float)
         return Screened(t, position, heading, ranges, self._pos_corr.copy(), after_gap)
 
-    def _median_dt(self) -> float:
-        return float(np.median(self._dts)) if self._dts else 0.2
+    def _rebase(self, t: float, kind: str, detail: str) -> tuple[float, float]:
+        """Put this ping one median ping interval after the last good one (the clock offset
+        absorbs the difference); returns its time and dt on the screen's clock."""
+        assert self._last_t is not None
+        step = float(np.median(self._dts)) if self._dts else 0.2
+        new_t = self._last_t + step
+        self._clock_offset_s += new_t - t
+        self.log.add(new_t, kind, f"{detail}re-based by {new_t - t:+.3f} s")
+        return new_t, step
 
     def _navigation(self, t: float, dt: float, raw_pos: F64, raw_heading: float) -> tuple[F64, float]:
         """Navigation jumps (corrected) and heading jumps (logged)."""
@@ -318,7 +318,7 @@ class PingScreen:
         """Short-range spikes against each beam's recent median are removed (NaN)."""
         s = self.s
         if self._recent and len(self._recent[0]) != len(ranges):
-            self._recent = []
+            self._recent.clear()
         out = ranges
         if len(self._recent) >= s.spike_window // 2 + 1:
             with warnings.catch_warnings(), np.errstate(invalid="ignore"):
@@ -331,8 +331,6 @@ class PingScreen:
                     self.log.add(t, "range_spike", f"beam {b} {ranges[b]:.2f} m, median {median[b]:.2f} m")
                 out[spike] = np.nan
         self._recent.append(ranges)
-        if len(self._recent) > s.spike_window:
-            del self._recent[0]
         return out
 
     def _stuck_beams(self, t: float, ranges: F64) -> F64:
