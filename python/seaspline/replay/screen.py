@@ -36,7 +36,6 @@ step), so a recording replays to the live commands.
 from __future__ import annotations
 
 import math
-import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -109,6 +108,17 @@ def validated(settings: ScreenSettings) -> ScreenSettings:
             rule = "an integer >= 1" if f.name in counts else "> 0" if f.name in positive else ">= 0"
             raise SettingsError(f"screen.{f.name} must be finite and {rule}, got {v}")
     return settings
+
+
+def _column_nanmedian(a: F64) -> F64:
+    """``np.nanmedian(a, axis=0)`` for a few rows, without its masked-array machinery (the
+    spike rule runs on every ping): NaN sorts last, so the median of each column's finite
+    values sits at its middle one or two."""
+    a = np.sort(a, axis=0)
+    n = np.isfinite(a).sum(axis=0)
+    cols = np.arange(a.shape[1])
+    lo, hi = a[np.maximum(n - 1, 0) // 2, cols], a[n // 2 - (n == 0), cols]
+    return np.where(n > 0, (lo + hi) / 2.0, np.nan)
 
 
 class FaultEvent(NamedTuple):
@@ -321,9 +331,8 @@ class PingScreen:
             self._recent.clear()
         out = ranges
         if len(self._recent) >= s.spike_window // 2 + 1:
-            with warnings.catch_warnings(), np.errstate(invalid="ignore"):
-                warnings.simplefilter("ignore", RuntimeWarning)  # a beam without a range lately
-                median = np.nanmedian(np.vstack(self._recent), axis=0)
+            median = _column_nanmedian(np.vstack(self._recent))
+            with np.errstate(invalid="ignore"):
                 spike = np.isfinite(ranges) & (ranges < (1.0 - s.spike_fraction) * median)
             if spike.any():
                 out = ranges.copy()
@@ -359,18 +368,18 @@ class PingScreen:
         moved = finite & ~(np.abs(ranges - self._span_start) <= s.stuck_other_change_m)
         self._span_start = np.where(moved, ranges, self._span_start)
         self._moved_at = np.where(moved, t, self._moved_at)
+        long_run = finite & (t - self._changed_at >= s.stuck_s) & (self._same_pings >= s.stuck_min_pings)
+        # When any other beam last moved: the latest time over all beams but this one.
+        order = np.argsort(self._moved_at)
+        others = np.full(k, self._moved_at[order[-1]])
+        others[order[-1]] = self._moved_at[order[-2]] if k > 1 else -math.inf
+        stuck = long_run & (others > self._changed_at)
+        for b in np.flatnonzero(stuck & ~self._stuck):
+            since = float(self._changed_at[b])
+            self.log.add(t, "stuck_beam", f"beam {b} at {ranges[b]:.3f} m since {since:.1f} s")
+        self._stuck = np.where(finite, stuck, self._stuck)
+        if not stuck.any():
+            return ranges
         out = ranges.copy()
-        for b in range(k):
-            long_run = bool(finite[b]) and t - float(self._changed_at[b]) >= s.stuck_s
-            long_run = long_run and self._same_pings[b] >= s.stuck_min_pings
-            others_moved = bool(np.any(np.delete(self._moved_at, b) > self._changed_at[b]))
-            stuck = long_run and others_moved
-            if stuck and not self._stuck[b]:
-                self.log.add(
-                    t, "stuck_beam", f"beam {b} at {ranges[b]:.3f} m since {self._changed_at[b]:.1f} s"
-                )
-            if finite[b]:
-                self._stuck[b] = stuck
-            if stuck:
-                out[b] = math.nan
+        out[stuck] = math.nan
         return out
