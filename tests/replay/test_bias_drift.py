@@ -1,10 +1,13 @@
 """The map must not slide: on the rough sites, with a DEM misregistered by a known offset and
-a known (simulated) navigation error, the DEM registration keeps the horizontal bias B near
-its truth where the joint filter lets it run away (docs/decisions.md "DEM registration")."""
+a known (simulated) navigation error, the default (B held on the navigation) and the DEM
+registration keep the horizontal bias B near its truth where the joint filter lets it run
+away (docs/decisions.md "Navigation-held bias", "DEM registration")."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,23 +19,43 @@ from seaspline.replay.pipeline import run_dive
 from seaspline.sim.dive import SimConfig, simulate_dive
 
 
-def _bias_error(dive: Path, tmp: Path, estimator: str) -> dict[str, float]:
+def _metrics(dive: Path, tmp: Path, estimator: str) -> dict[str, Any]:
     d = read_dive(dive)
     cfg = RunConfig(init="dem", cp_per_km=50.0, bias_estimator=estimator)  # type: ignore[arg-type]
-    metrics = write_result(tmp / estimator, d, run_dive(d, cfg))
-    err: dict[str, float] = metrics["truth"]["bias_horizontal_error_m"]
-    return err
+    return write_result(tmp / estimator, d, run_dive(d, cfg))
+
+
+def _truth_offset_m(dive: Path) -> float:
+    """The largest |navigation error - DEM misregistration| of the dive (B's own truth): what
+    B = 0 is off by at worst."""
+    from seaspline.replay.metrics import read_truth_samples
+
+    d = read_dive(dive)
+    ts = read_truth_samples(dive / "truth")
+    off = np.asarray(json.loads((dive / "truth" / "truth.json").read_text())["dem_offset_m"], float)
+    nav = np.column_stack([d.samples.east_m - ts["east_m"], d.samples.north_m - ts["north_m"]])
+    return float(np.linalg.norm(nav - off, axis=1).max())
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("site", ["rocky-reef", "canyon-wall"])
-def test_registration_keeps_the_bias_where_the_joint_filter_lets_it_run(site: str, tmp_path: Path) -> None:
+def test_the_default_and_the_registration_keep_the_bias_where_the_joint_filter_lets_it_run(
+    site: str, tmp_path: Path
+) -> None:
     dive = simulate_dive(SimConfig(site=site, seed=2, duration_s=900.0), tmp_path / "dive")
-    joint = _bias_error(dive, tmp_path, "filter")
-    registered = _bias_error(dive, tmp_path, "registration")
-    # The first minutes are a transient (the simulated navigation starts up to 5 m off);
-    # the median and the end of the dive are what a slide shows.
-    assert np.isfinite(registered["p95"])
-    assert registered["final"] < 0.5 * joint["final"], (registered, joint)
-    assert registered["p95"] < joint["p95"], (registered, joint)
-    assert registered["median"] < 2.0, registered
+    joint = _metrics(dive, tmp_path, "filter")
+    held = _metrics(dive, tmp_path, "navigation")
+    registered = _metrics(dive, tmp_path, "registration")
+    je, he, re = (m["truth"]["bias_horizontal_error_m"] for m in (joint, held, registered))
+    # The joint filter slides: B ends metres beyond anything the truth reaches.
+    bound = _truth_offset_m(dive)
+    assert je["max"] > bound + 2.0, (je, bound)
+    # Held on the navigation, B is off by B's own truth and never more.
+    assert he["max"] <= bound + 1e-6, (he, bound)
+    assert he["p95"] < je["p95"], (he, je)
+    # The registration estimates B: the first minutes are a transient (the simulated
+    # navigation starts up to 5 m off); the median and the end of the dive show a slide.
+    assert np.isfinite(re["p95"])
+    assert re["final"] < 0.5 * je["final"], (re, je)
+    assert re["p95"] < je["p95"], (re, je)
+    assert re["median"] < 2.0, re

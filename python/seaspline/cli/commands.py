@@ -56,7 +56,7 @@ def run(
     dense: bool = False,
     window_cp: int = 12,
     map: str | None = None,
-    bias: str = "filter",
+    bias: str = "navigation",
     footprint_blend: bool = True,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""

@@ -118,11 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_run.add_argument(
         "--bias",
-        choices=("filter", "registration"),
-        default="filter",
-        help="DEM init: estimate the navigation-to-map offset B jointly with the map (filter, the "
-        "paper's) or by matching the beam hits with the DEM at its own resolution (registration: the "
-        "map then cannot slide on rough terrain; docs/decisions.md 'DEM registration')",
+        choices=("navigation", "filter", "registration"),
+        default="navigation",
+        help="DEM init: how the navigation-to-map offset B is treated. navigation (default): held at "
+        "zero, the control points absorb the DEM's misregistration and the map cannot slide; filter: "
+        "estimated jointly with the map (the paper's; it slides on rough terrain); registration: "
+        "matched against the DEM at its own resolution (docs/decisions.md 'Navigation-held bias')",
     )
     p_run.add_argument(
         "--no-footprint-blend",

@@ -44,7 +44,7 @@ from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySet
 from seaspline.live.sources import DvlSource, LiveConfigError, NavInput
 from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
-from seaspline.replay.config import RunConfig, filter_settings_for
+from seaspline.replay.config import RunConfig, filter_settings_for, map_filter_settings
 from seaspline.replay.maps import Box, square_box
 from seaspline.replay.pipeline import dem_estimator_for
 from seaspline.replay.step import PingInput, ReplayStep
@@ -153,9 +153,9 @@ class LiveLoop:
                 f"init {cfg.run.init!r} with DEM {cfg.dem}: a live run starts from a DEM (--dem FILE, "
                 "init dem) or from the online plane (no DEM, init online)"
             )
-        if cfg.run.bias_estimator != "filter":
+        if cfg.run.bias_estimator == "registration":
             raise LiveConfigError(
-                f"--bias {cfg.run.bias_estimator}: live runs estimate the bias in the filter"
+                "--bias registration: live runs hold the bias (navigation) or estimate it in the filter"
             )
         self.dem: Dem | None = read_dem(cfg.dem) if cfg.dem is not None else None
         if cfg.nav not in ("mavlink", "dvl", "usbl"):
@@ -589,7 +589,9 @@ class LiveLoop:
             run,
             settings,
             n_beams,
-            dem_estimator=dem_estimator_for(run, settings, dem, dem_file, box, None)
+            dem_estimator=dem_estimator_for(
+                run, map_filter_settings(run, settings, True), dem, dem_file, box, None
+            )
             if dem is not None and dem_file is not None
             else None,
             new_registration=lambda: None,

@@ -20,7 +20,7 @@ from seaspline.replay.screen import ScreenSettings, validated
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
 Init = Literal["dem", "online"]
-BiasEstimator = Literal["filter", "registration"]
+BiasEstimator = Literal["navigation", "filter", "registration"]
 SettingValue = float | int | str | None
 
 
@@ -67,12 +67,14 @@ class RunConfig:
     #: A ``map.zarr`` saved by an earlier dive at the site: the unbounded map starts from it
     #: (on its lattice; the DEM or the online plane fills what it lacks).
     prior_map: str | None = None
-    #: How the navigation-to-map offset B is estimated with a DEM: "filter" (jointly with the
-    #: control points, the paper's eqs. 5-9) or "registration" (against the DEM at its own
-    #: resolution, :mod:`seaspline.replay.registration`; the filter holds B). Online
-    #: initialisation has no DEM and always leaves B to the filter. docs/decisions.md "DEM
-    #: registration" has the comparison.
-    bias_estimator: BiasEstimator = "filter"
+    #: How the navigation-to-map offset B is treated with a DEM: "navigation" (B is held at
+    #: zero: the navigation is trusted to ``position_sigma_m`` and the control points absorb
+    #: the DEM's misregistration), "filter" (estimated jointly with the control points, the
+    #: paper's eqs. 5-9; it slides on rough terrain) or "registration" (against the DEM at its
+    #: own resolution, :mod:`seaspline.replay.registration`; the filter holds B). Online
+    #: initialisation has no DEM and always leaves B to the filter. docs/decisions.md
+    #: "Navigation-held bias" has the comparison.
+    bias_estimator: BiasEstimator = "navigation"
     #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
     screen: ScreenSettings = field(default_factory=ScreenSettings)
 
@@ -182,3 +184,12 @@ def filter_settings_for(
 def resolve_filter_settings(cfg: RunConfig, dive: Dive) -> FilterSettings:
     """:func:`replay_filter_settings` with ``cfg.filter_overrides`` applied."""
     return replay_filter_settings(cfg.init, dive, cfg.cp_per_km).replace(**cfg.filter_overrides)
+
+
+def map_filter_settings(cfg: RunConfig, settings: FilterSettings, has_dem: bool) -> FilterSettings:
+    """The filter settings a map is built with: with a DEM and ``cfg.bias_estimator``
+    "navigation" or "registration" the filter holds B (zero prior, no random walk); otherwise
+    ``settings`` (docs/decisions.md "Navigation-held bias")."""
+    if has_dem and cfg.bias_estimator != "filter":
+        return settings.replace(sigma_bias_m=0.0, bias_walk_m_per_sqrt_s=0.0)
+    return settings

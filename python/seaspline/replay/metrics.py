@@ -146,7 +146,8 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     m: dict[str, Any] = {
         "init": result.config.init,
         "cp_per_km": result.config.cp_per_km,
-        "bias_estimator": result.config.bias_estimator,
+        # Online initialisation has no DEM: B is always the filter's there.
+        "bias_estimator": result.config.bias_estimator if result.config.init == "dem" else "filter",
         "samples": len(t),
         "init_time_s": result.init_time_s,
     }

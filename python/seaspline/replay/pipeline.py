@@ -32,7 +32,7 @@ from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
 from seaspline.io.map_store import read_map_snapshot
-from seaspline.replay.config import RunConfig, resolve_filter_settings
+from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, square_box
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
 from seaspline.replay.step import PingInput, ReplayStep, StepRecord
@@ -190,8 +190,9 @@ def run_dive(
         dem = read_dem(dem_file)
     box = default_site_box(cfg, dive, dem)
     registering = dem is not None and cfg.bias_estimator == "registration"
-    # With the DEM registration the filter holds B (zero prior, no walk) and is told it.
-    map_settings = settings.replace(sigma_bias_m=0.0, bias_walk_m_per_sqrt_s=0.0) if registering else settings
+    # With a DEM the filter holds B (zero prior, no walk) unless it estimates it ("filter");
+    # the registration then tells it B at every ping.
+    map_settings = map_filter_settings(cfg, settings, dem is not None)
 
     def new_registration() -> DemRegistration | None:
         if not registering:

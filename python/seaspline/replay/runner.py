@@ -32,7 +32,7 @@ class RunOptions:
     dense: bool = False
     window_cp: int = 12
     prior_map: str | None = None
-    bias: str = "filter"
+    bias: str = "navigation"
     footprint_blend: bool = True
 
 
