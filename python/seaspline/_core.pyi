@@ -335,6 +335,9 @@ class SplineTerrainFilter:
     def relief_sigma_m(self) -> float:
         """The relief sigma in use (the adaptive estimate, or ``relief_sigma_m``), m."""
     @property
+    def noise_scale(self) -> float:
+        """The adaptive estimate's factor on the position noise (1 = the stated sigmas)."""
+    @property
     def bias(self) -> NDArray[np.float64]:
         """Bias B (3,), m."""
     @property
@@ -432,6 +435,9 @@ class SplineTerrainMap:
     @property
     def relief_sigma_m(self) -> float:
         """The relief sigma in use (the adaptive estimate, or ``relief_sigma_m``), m."""
+    @property
+    def noise_scale(self) -> float:
+        """The adaptive estimate's factor on the position noise (1 = the stated sigmas)."""
     @property
     def bias(self) -> NDArray[np.float64]:
         """Bias B (3,), m."""

@@ -62,6 +62,14 @@ class FilterSettings:
     #: Correlation length of the relief noise, m (0 = white; each ping's relief variance is
     #: divided by min(1, distance moved / this length)).
     relief_correlation_m: float = 0.0
+    #: Smallest factor the adaptive estimate may scale the position noise by once the relief
+    #: sigma is at its floor (a navigation better than stated; 1 = never below the stated).
+    noise_scale_min: float = 1.0
+    #: Time constant of a Gauss-Markov bias, s (0 = the random walk).
+    bias_time_constant_s: float = 0.0
+    #: Correlation length of the navigation error along the track, m (0 = white; each ping's
+    #: position variance is divided by min(1, distance moved / this length) in the update).
+    navigation_correlation_m: float = 0.0
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

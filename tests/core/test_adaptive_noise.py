@@ -78,3 +78,65 @@ def test_fixed_when_the_rate_is_zero() -> None:
     assert f.relief_sigma_m == pytest.approx(0.3)
     with pytest.raises(InvalidInputError, match="noise_adapt_rate"):
         SplineTerrainFilter(surface, noise_adapt_rate=1.5)
+
+
+def test_an_overstated_navigation_noise_is_scaled_down_to_the_true_level() -> None:
+    # Stated position sigma 0.3 m, true 0.05 m (white, per beam), no relief: with
+    # ``noise_scale_min`` below 1 the estimate scales the stated noise until the normalised
+    # innovations are standard; the implied normal noise sigma must be the true one within 20%
+    # and the NIS mean of the last pings within 0.8-1.2.
+    rng = np.random.default_rng(4)
+    surface = plane_spline([0.0, 0.0, 400.0, 400.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
+    range_sigma_m, stated_m, true_m = 0.03, 0.3, 0.05
+    f = SplineTerrainFilter(
+        surface,
+        sigma_xy_m=0.0,
+        sigma_z_m=0.5,
+        sigma_bias_m=0.0,
+        range_sigma_m=range_sigma_m,
+        position_sigma_m=stated_m,
+        noise_adapt_rate=0.002,
+        relief_sigma_m=0.0,
+        noise_scale_min=0.01,
+        gate_chi2=1e9,
+    )
+    tilt = np.radians(30.0)
+    az = np.radians([45.0, 135.0, 225.0, 315.0])
+    dirs = np.column_stack([np.sin(tilt) * np.sin(az), np.sin(tilt) * np.cos(az), -np.full(4, np.cos(tilt))])
+    nis: list[float] = []
+    for k in range(6000):
+        s = 0.2 * k
+        pos = np.array([50.0 + s % 300.0, 50.0 + 10.0 * (s // 300.0), -47.0])
+        # The vehicle is truly true_m off vertically, independently per beam.
+        offset_m = true_m * rng.standard_normal(4)
+        ranges = (3.0 + offset_m) / np.cos(tilt) + range_sigma_m * rng.standard_normal(4)
+        rep = f.update(pos, dirs, ranges)
+        if k >= 5000:
+            nis.extend(rep.nis.tolist())
+
+    def along_normal(p: float) -> float:
+        return float(np.sqrt((range_sigma_m * np.cos(tilt)) ** 2 + p**2))
+
+    implied = f.noise_scale * along_normal(stated_m)
+    truth = along_normal(true_m)
+    assert abs(implied - truth) <= 0.2 * truth, (f.noise_scale, implied, truth)
+    assert 0.8 <= float(np.mean(nis)) <= 1.2, np.mean(nis)
+    # At the default (noise_scale_min 1) the stated noise stands.
+    g = SplineTerrainFilter(surface, position_sigma_m=stated_m, noise_adapt_rate=0.002)
+    for _ in range(200):
+        g.update([50.0, 50.0, -47.0], dirs, np.full(4, 3.0 / np.cos(tilt)))
+    assert g.noise_scale == 1.0
+
+
+def test_a_gauss_markov_bias_decays_to_its_stationary_sigma() -> None:
+    surface = plane_spline([0.0, 0.0, 100.0, 100.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
+    f = SplineTerrainFilter(surface, sigma_bias_m=0.5, bias_time_constant_s=60.0)
+    f.set_bias([2.0, -1.0, 0.5])
+    n = f.covariance().shape[0]
+    var0 = f.covariance()[n - 3, n - 3]
+    for _ in range(300):
+        f.predict(0.2)  # 60 s: one time constant
+    phi = np.exp(-1.0)
+    assert np.allclose(f.bias, np.array([2.0, -1.0, 0.5]) * phi, rtol=1e-9)
+    expected = phi**2 * var0 + (1 - phi**2) * 0.25
+    assert f.covariance()[n - 3, n - 3] == pytest.approx(expected, rel=1e-9)

@@ -191,6 +191,11 @@ impl PyFilter {
     fn relief_sigma_m(&self) -> f64 {
         self.inner.relief_sigma()
     }
+    /// The adaptive estimate's factor on the position noise (1 = the stated sigmas).
+    #[getter]
+    fn noise_scale(&self) -> f64 {
+        self.inner.noise_scale()
+    }
 
     /// Bias B (3,), metres.
     #[getter]

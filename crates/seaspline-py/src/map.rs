@@ -347,6 +347,11 @@ impl PyMap {
     fn relief_sigma_m(&self) -> f64 {
         self.inner.window().relief_sigma()
     }
+    /// The adaptive estimate's factor on the position noise (1 = the stated sigmas).
+    #[getter]
+    fn noise_scale(&self) -> f64 {
+        self.inner.window().noise_scale()
+    }
     /// Bias B (3,), metres.
     #[getter]
     fn bias<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
@@ -401,6 +406,7 @@ impl PyMap {
         d.set_item("floor", c.floor.clone().into_pyarray(py))?;
         d.set_item("stats", stats_dict(py, &c.stats)?)?;
         d.set_item("relief_var_m2", c.relief_var_m2)?;
+        d.set_item("noise_scale", c.noise_scale)?;
         d.set_item("last_position", c.last_position.unwrap_or([f64::NAN; 3]).to_vec().into_pyarray(py))?;
         d.set_item("command_uv", s.command_uv.unwrap_or([f64::NAN; 2]).to_vec().into_pyarray(py))?;
         d.set_item("command_heading_rad", s.command_heading_rad.unwrap_or(f64::NAN))?;
@@ -474,6 +480,11 @@ impl PyMap {
             relief_var_m2: match snapshot.get_item("relief_var_m2")? {
                 Some(v) => v.extract()?,
                 None => config.relief_sigma_m.powi(2),
+            },
+            // Snapshots written before the adaptive position noise lack it.
+            noise_scale: match snapshot.get_item("noise_scale")? {
+                Some(v) => v.extract()?,
+                None => 1.0,
             },
             last_position: match snapshot.get_item("last_position")? {
                 Some(v) => {

@@ -34,7 +34,16 @@ from seaspline.io.atomic import atomic_dir
 FORMAT = "seaspline-map-store/1"
 Prior = Callable[[NDArray[np.float64], NDArray[np.float64]], ArrayLike]
 
-_ATTRS = ("spacing_m", "window_cp", "rejected_run", "config", "stats", "map_stats", "relief_var_m2")
+_ATTRS = (
+    "spacing_m",
+    "window_cp",
+    "rejected_run",
+    "config",
+    "stats",
+    "map_stats",
+    "relief_var_m2",
+    "noise_scale",
+)
 _LISTS = ("origin_en", "window_origin", "plane_point", "plane_normal")
 
 
@@ -132,8 +141,8 @@ def _read_store(path: Path) -> dict[str, Any]:
     if fmt != FORMAT:
         raise MapStoreError(f"{path}: unknown format {fmt!r}; this version reads {FORMAT!r}")
     try:
-        # relief_var_m2 and window/last_position (the adaptive relief noise) are optional:
-        # stores written before them restore with the configured relief sigma.
+        # relief_var_m2, noise_scale and window/last_position (the adaptive noise) are optional:
+        # stores written before them restore with the configured relief sigma and scale 1.
         snap: dict[str, Any] = {key: root.attrs[key] for key in _ATTRS if key in root.attrs}
         for key in _LISTS:
             snap[key] = np.asarray(root.attrs[key])

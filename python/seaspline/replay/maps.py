@@ -69,6 +69,10 @@ class _Delegating:
     def relief_sigma_m(self) -> float:
         return self.core.relief_sigma_m
 
+    @property
+    def noise_scale(self) -> float:
+        return self.core.noise_scale
+
     def state(self) -> F64:
         return self.core.state()
 

@@ -166,6 +166,12 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
             "median": float(np.nanmedian(relief)),
             "p90": float(np.nanpercentile(relief, 90)),
         }
+    scale = np.asarray(result.records.noise_scale, dtype=float)
+    if scale.size and np.isfinite(scale).any():
+        m["noise_scale"] = {
+            "final": float(scale[np.isfinite(scale)][-1]),
+            "median": float(np.nanmedian(scale)),
+        }
     if result.registration is not None:
         m["registration"] = result.registration
     status = np.array(result.records.beam_status)

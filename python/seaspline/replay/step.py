@@ -54,6 +54,8 @@ class StepRecord:
     bias_m: list[F64] = field(default_factory=list)
     #: The filter's relief sigma after the update, m (NaN before the map starts).
     relief_sigma_m: list[float] = field(default_factory=list)
+    #: The adaptive factor on the position noise after the update (NaN before the map starts).
+    noise_scale: list[float] = field(default_factory=list)
     #: The footprint blend per sample (None where it is off or there is no command).
     footprint: list[FootprintTilt | None] = field(default_factory=list)
     #: Each sample's time on the input screen's clock, s (a dropped ping: the last good time).
@@ -200,6 +202,7 @@ class ReplayStep:
             np.asarray(self.f.bias, dtype=float).copy() if self.f is not None else np.full(3, np.nan)
         )
         rec.relief_sigma_m.append(self.f.relief_sigma_m if self.f is not None else math.nan)
+        rec.noise_scale.append(self.f.noise_scale if self.f is not None else math.nan)
         rec.spline.append(NO_COMMAND)
         rec.dvl.append(NO_COMMAND)
         rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
@@ -302,9 +305,11 @@ class ReplayStep:
             cmd = f.command(pos, ping.heading_deg, cfg.min_slope_deg, cfg.footprint_radius_m)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
             rec.relief_sigma_m.append(f.relief_sigma_m)
+            rec.noise_scale.append(f.noise_scale)
         else:
             rec.bias_m.append(np.full(3, np.nan))
             rec.relief_sigma_m.append(float("nan"))
+            rec.noise_scale.append(float("nan"))
             rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
             cmd = None
         rec.latency_s.append(time.perf_counter() - t0)

@@ -339,6 +339,21 @@ filter_settings! {
     /// so each ping's relief variance is divided by min(1, distance moved / this length)
     /// (one independent look per length travelled). 0 = white (no tempering).
     relief_correlation_m: f64 = 0.0, unit = "m", rule = Rule::FiniteNonNegative;
+    /// Smallest factor the adaptive noise estimate may scale the position noise by
+    /// (`position_sigma_m`, `vertical_sigma_m`) once the relief sigma is at its floor: where the
+    /// navigation is better than its stated sigma the normalised innovations are too small,
+    /// and the estimate steps the position noise down until their median is 0.674 (and back
+    /// up to the stated sigmas before it raises the relief). At most 1 takes effect; 1 = the
+    /// stated sigmas always.
+    noise_scale_min: f64 = 1.0, unit = "", rule = Rule::FinitePositive;
+    /// Time constant of a first-order Gauss-Markov bias, seconds: B decays toward zero and its
+    /// sigma toward `sigma_bias_m` (a navigation error its fixes bound); 0 = the random walk of
+    /// `bias_walk_m_per_sqrt_s`.
+    bias_time_constant_s: f64 = 0.0, unit = "s", rule = Rule::FiniteNonNegative;
+    /// Correlation length of the navigation error along the track, metres: as for the relief,
+    /// each ping's position variance is divided by min(1, distance moved / this length) in
+    /// the update (the gate, NIS and the adaptive estimate use it undivided). 0 = white.
+    navigation_correlation_m: f64 = 0.0, unit = "m", rule = Rule::FiniteNonNegative;
 }
 
 impl FilterConfig {
@@ -450,6 +465,9 @@ mod tests {
                 "noise_adapt_rate",
                 "relief_sigma_max_m",
                 "relief_correlation_m",
+                "noise_scale_min",
+                "bias_time_constant_s",
+                "navigation_correlation_m",
             ]
         );
         let d = FilterConfig::default();

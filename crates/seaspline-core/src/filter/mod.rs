@@ -81,6 +81,8 @@ pub struct FilterContinuation {
     pub stats: FilterStats,
     /// The relief variance in use (adaptive or fixed), m^2.
     pub relief_var_m2: f64,
+    /// The adaptive estimate's factor on the position noise, in [noise_scale_min, 1].
+    pub noise_scale: f64,
     /// The transducer position of the last update (for the relief noise's tempering), m.
     pub last_position: Option<Vec3>,
 }
@@ -114,6 +116,10 @@ pub struct SplineTerrainFilter {
     relief_var: f64,
     /// This ping's tempering of the relief variance, in (0, 1].
     relief_alpha: f64,
+    /// The adaptive estimate's factor on the position noise, in [noise_scale_min, 1].
+    noise_scale: f64,
+    /// This ping's tempering of the position noise, in (0, 1].
+    nav_alpha: f64,
     last_position: Option<Vec3>,
 }
 
@@ -178,6 +184,8 @@ impl SplineTerrainFilter {
             pairs: Vec::with_capacity(64),
             relief_var: config.relief_sigma_m.min(config.relief_sigma_max_m).powi(2),
             relief_alpha: 1.0,
+            noise_scale: 1.0,
+            nav_alpha: 1.0,
             last_position: None,
         };
         f.refresh_surface();
@@ -212,6 +220,10 @@ impl SplineTerrainFilter {
     /// Counters over the filter's life.
     pub fn stats(&self) -> FilterStats {
         self.stats
+    }
+    /// The adaptive estimate's factor on the position noise (1 = the stated sigmas).
+    pub fn noise_scale(&self) -> f64 {
+        self.noise_scale
     }
     /// The relief sigma in use (the adaptive estimate, or `relief_sigma_m`), metres.
     pub fn relief_sigma(&self) -> f64 {
@@ -249,10 +261,30 @@ impl SplineTerrainFilter {
         Ok(())
     }
 
-    /// Time update: bias random walk over `dt_s`; nothing else moves.
+    /// Time update over `dt_s`: the bias random walk, or its Gauss-Markov decay with
+    /// `bias_time_constant_s`; nothing else moves.
     pub fn predict(&mut self, dt_s: f64) -> Result<(), FilterError> {
         if !(dt_s.is_finite() && dt_s >= 0.0) {
             return Err(FilterError::TimeStep { dt_s });
+        }
+        let tau = self.config.bias_time_constant_s;
+        if tau > 0.0 && dt_s > 0.0 {
+            // First-order Gauss-Markov bias: B decays toward zero with time constant tau and
+            // keeps a stationary sigma of sigma_bias_m (a navigation error bounded by its fixes).
+            let phi = (-dt_s / tau).exp();
+            let n = self.n;
+            let q = (1.0 - phi * phi) * self.config.sigma_bias_m.powi(2);
+            for d in 0..3 {
+                let b = 3 * self.n_cp + d;
+                self.x[b] *= phi;
+                for j in 0..n {
+                    self.cov[b * n + j] *= phi;
+                    self.cov[j * n + b] *= phi;
+                }
+                self.cov[b * n + b] += q;
+            }
+            self.refresh_surface();
+            return Ok(());
         }
         let q = self.config.bias_walk_m_per_sqrt_s.powi(2) * dt_s;
         if q > 0.0 {
@@ -286,6 +318,7 @@ impl SplineTerrainFilter {
             floor: self.floor.clone(),
             stats: self.stats,
             relief_var_m2: self.relief_var,
+            noise_scale: self.noise_scale,
             last_position: self.last_position,
         }
     }
@@ -301,6 +334,9 @@ impl SplineTerrainFilter {
         self.stats = c.stats;
         if c.relief_var_m2.is_finite() && c.relief_var_m2 >= 0.0 {
             self.relief_var = c.relief_var_m2;
+        }
+        if c.noise_scale.is_finite() && c.noise_scale > 0.0 {
+            self.noise_scale = c.noise_scale.min(1.0);
         }
         self.last_position = c.last_position;
     }

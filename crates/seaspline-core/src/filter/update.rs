@@ -78,6 +78,13 @@ impl SplineTerrainFilter {
             }
             _ => 1.0,
         };
+        self.nav_alpha = match (self.last_position, self.config.navigation_correlation_m) {
+            (Some(last), ell) if ell > 0.0 => {
+                let moved = ((position[0] - last[0]).powi(2) + (position[1] - last[1]).powi(2)).sqrt();
+                (moved / ell).clamp(MIN_RELIEF_ALPHA, 1.0)
+            }
+            _ => 1.0,
+        };
         self.last_position = Some(*position);
         if self.beam_uv.len() < directions.len() {
             self.beam_uv.resize(directions.len(), None);
@@ -151,18 +158,25 @@ impl SplineTerrainFilter {
         let p = self.surface.degree();
         let nu = self.surface.nu();
         let (n, n_cp) = (self.n, self.n_cp);
-        let rs2 = self.config.range_sigma_m.powi(2);
+        // Measurement noise Sigma_eps = s^2 (rs^2 d d^T + diag(ph^2, ph^2, pv^2) + relief n n^T),
+        // the relief variance tempered by this ping's share of new ground (alpha) and s the
+        // adaptive noise scale (1 unless the noise is below the stated sigmas).
+        let scale2 = self.noise_scale * self.noise_scale;
+        let rs2 = scale2 * self.config.range_sigma_m.powi(2);
         let ps2 = [
-            self.config.position_sigma_m.powi(2),
-            self.config.position_sigma_m.powi(2),
-            self.config.vertical_sigma().powi(2),
+            scale2 * self.config.position_sigma_m.powi(2),
+            scale2 * self.config.position_sigma_m.powi(2),
+            scale2 * self.config.vertical_sigma().powi(2),
         ];
-        // Measurement noise Sigma_eps = rs^2 d d^T + diag(ph^2, ph^2, pv^2) + relief n n^T,
-        // the relief variance tempered by this ping's share of new ground (alpha).
-        let relief = self.relief_var;
+        let relief = scale2 * self.relief_var;
         let relief_t = relief / self.relief_alpha;
+        // The navigation error is correlated along the track as well: tempered the same way
+        // over its own length.
+        let nav_alpha = self.nav_alpha;
+        let pos_t = [ps2[0] / nav_alpha, ps2[1] / nav_alpha, ps2[2] / nav_alpha];
+        let pos_extra: f64 = (0..3).map(|i| nrm[i] * nrm[i] * (pos_t[i] - ps2[i])).sum();
         let eps =
-            |i: usize, j: usize| rs2 * d[i] * d[j] + if i == j { ps2[i] } else { 0.0 } + relief_t * nrm[i] * nrm[j];
+            |i: usize, j: usize| rs2 * d[i] * d[j] + if i == j { pos_t[i] } else { 0.0 } + relief_t * nrm[i] * nrm[j];
 
         // Rows of H as (state index, weight) pairs for each measurement component.
         let m = match self.config.model {
@@ -252,7 +266,7 @@ impl SplineTerrainFilter {
             }
         };
         // Gate, NIS and the relief estimate use the untempered variance (what y^2 averages).
-        let var_n = if relief_t == relief { var_n } else { var_n - relief_t + relief };
+        let var_n = if relief_t == relief && pos_extra == 0.0 { var_n } else { var_n - relief_t + relief - pos_extra };
         let nis = yn * yn / var_n;
         if self.config.noise_adapt_rate > 0.0 {
             // Robust covariance matching on the median: with the noise right, |y| / sqrt(S) is
@@ -265,8 +279,17 @@ impl SplineTerrainFilter {
             // An upper bound below the smallest step-from sigma wins (clamp needs lo <= hi).
             let lo = self.config.relief_sigma_m.min(hi).max(MIN_RELIEF_SIGMA_M).min(hi);
             let step = if yn.abs() > HALF_NORMAL_MEDIAN * var_n.sqrt() { rate } else { -rate };
-            let sigma = (relief.sqrt().max(lo) * step.exp()).clamp(lo, hi);
-            self.relief_var = sigma * sigma;
+            // One noise level over two terms: below the relief floor the position noise is
+            // scaled down (a navigation better than stated), and restored before the relief
+            // rises again.
+            let scale_lo = self.config.noise_scale_min.min(1.0);
+            let at_floor = self.relief_var.sqrt() <= lo * (1.0 + 1e-12);
+            if (step < 0.0 && at_floor) || (step > 0.0 && self.noise_scale < 1.0) {
+                self.noise_scale = (self.noise_scale * step.exp()).clamp(scale_lo, 1.0);
+            } else {
+                let sigma = (self.relief_var.sqrt().max(lo) * step.exp()).clamp(lo, hi);
+                self.relief_var = sigma * sigma;
+            }
         }
         let report = BeamReport { status: BeamStatus::Used, uv: pr.uv, innovation: innov, nis };
         if !(nis <= self.config.gate_chi2) {
