@@ -254,6 +254,9 @@ class Command:
     def off_map(self) -> bool:
         """The vehicle is beside the map (its closest point is on the boundary)."""
     @property
+    def folded(self) -> bool:
+        """The map is folded under the vehicle (no command: it would be the underside's normal)."""
+    @property
     def heading_sigma_deg(self) -> float:
         """One-sigma heading uncertainty, deg (NaN when unknown or held)."""
     @property

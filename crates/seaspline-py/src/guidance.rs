@@ -30,6 +30,8 @@ pub struct PyCommand {
     heading_held: bool,
     /// The vehicle is beside the map (its closest point is on the boundary).
     off_map: bool,
+    /// The map is folded under the vehicle (no command: it would be the underside's normal).
+    folded: bool,
     /// One-sigma heading and tilt uncertainty, degrees (NaN when unknown or held).
     heading_sigma_deg: f64,
     tilt_sigma_deg: f64,
@@ -58,6 +60,7 @@ pub fn to_py(py: Python<'_>, c: &SplineCommand) -> PyCommand {
         valid: c.valid,
         heading_held: o.heading_held,
         off_map: c.off_map,
+        folded: c.folded,
         heading_sigma_deg: c.heading_sigma_rad.to_degrees(),
         tilt_sigma_deg: c.tilt_sigma_rad.to_degrees(),
         distance_m: c.distance_m,

@@ -53,6 +53,7 @@ def command_columns(
         "heading_sigma_deg": col("heading_sigma_deg"),
         "tilt_sigma_deg": col("tilt_sigma_deg"),
         "off_map": np.array([int(c.off_map) for c in cmds], dtype=float),
+        "folded": np.array([int(c.folded) for c in cmds], dtype=float),
     }
     if footprint is not None:
         cols["footprint_weight"] = np.where(np.isfinite(tilt), weight, np.nan)
@@ -89,6 +90,7 @@ def lowpass_columns(
         "heading_sigma_deg": nan,
         "tilt_sigma_deg": nan,
         "off_map": np.zeros(len(t_s)),
+        "folded": np.zeros(len(t_s)),
     }
 
 

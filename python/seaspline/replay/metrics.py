@@ -185,6 +185,7 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "projections_not_converged": int((status == BEAM_PROJECTION_FAILED).sum()),
         "commands_valid": int((sp["valid"] > 0).sum()),
         "commands_off_map": int(np.sum(columns["spline"].get("off_map", np.zeros(len(t))) > 0)),
+        "commands_folded": int(np.sum(columns["spline"].get("folded", np.zeros(len(t))) > 0)),
         "diagonal_floored": int(result.stats["diagonal_floored"]),
         "final_bias_m": [float(v) for v in result.bias_m],
     }

@@ -152,6 +152,10 @@ pub struct SplineCommand {
     /// The vehicle is beside the map: its closest surface point is on the boundary and the
     /// offset is not along the normal.
     pub off_map: bool,
+    /// The map is folded under the vehicle: its horizontal projection turns over there
+    /// ((Su x Sv) points down, so the "upward" normal is the underside's), and the command
+    /// would be a confident wrong answer.
+    pub folded: bool,
     /// One-sigma heading and tilt uncertainty from the local control-point covariance,
     /// radians (heading sigma is NaN when the heading is held).
     pub heading_sigma_rad: f64,
@@ -174,9 +178,15 @@ impl SplineCommand {
             distance_m,
             valid: false,
             off_map,
+            folded: false,
             heading_sigma_rad: f64::NAN,
             tilt_sigma_rad: f64::NAN,
         }
+    }
+
+    /// No command because the map is folded at `uv` (see [`Self::folded`]).
+    pub fn folded(uv: [f64; 2], distance_m: f64) -> Self {
+        Self { folded: true, ..Self::invalid(uv, distance_m, false) }
     }
 }
 
@@ -286,6 +296,12 @@ impl SplineCommander {
                 return SplineCommand::invalid(pr.uv, pr.distance_m, true);
             }
         }
+        // A control net that folded over (horizontal freedom run away) still has an upward
+        // normal after the sign flip; its horizontal Jacobian's sign says which side is up.
+        let d = surface.derivs(pr.uv[0], pr.uv[1]);
+        if !(d.su[0] * d.sv[1] - d.su[1] * d.sv[0] > 0.0) {
+            return SplineCommand::folded(pr.uv, pr.distance_m);
+        }
         let n = if footprint_radius_m > 0.0 && footprint_radius_m.is_finite() {
             footprint_normal(surface, pr.uv, footprint_radius_m).unwrap_or(pr.normal)
         } else {
@@ -301,6 +317,7 @@ impl SplineCommander {
             distance_m: pr.distance_m,
             valid: true,
             off_map: false,
+            folded: false,
             heading_sigma_rad: if o.heading_held { f64::NAN } else { hs },
             tilt_sigma_rad: ts,
         }
@@ -384,6 +401,42 @@ mod tests {
         assert!(o.heading_held && o.heading_rad == 2.5 && (o.tilt_rad - PI / 2.0).abs() < 1e-12);
         let o = orientation_from_normal(&[0.0, -1.0, 0.0], 3f64.to_radians(), 0.0);
         assert!(o.tilt_rad.abs() < 1e-12 && o.heading_rad.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_folded_control_net_gives_no_command_where_it_folds() {
+        use crate::filter::{FilterConfig, SplineTerrainFilter};
+        use crate::spline::surface::tests::height_field;
+        let flat = height_field(8, 8, 70.0, 70.0, |x, _| 0.1 * x - 30.0);
+        // Mirror the east coordinate of control-point columns 2-5: the net folds over there.
+        let mut ctrl = flat.control_points().to_vec();
+        for j in 0..8 {
+            let xs: Vec<f64> = (2..6).map(|i| ctrl[i + 8 * j][0]).collect();
+            for (k, i) in (2..6).enumerate() {
+                ctrl[i + 8 * j][0] = xs[3 - k];
+            }
+        }
+        let mut folded = flat.clone();
+        folded.set_control_points(&ctrl).unwrap();
+        let (u0, v0) = (0.5, 0.5);
+        let d = folded.derivs(u0, v0);
+        assert!(d.su[0] * d.sv[1] - d.su[1] * d.sv[0] < 0.0, "the test surface must fold at (u0, v0)");
+        for (surface, want_folded) in [(flat, false), (folded, true)] {
+            let f = SplineTerrainFilter::new(surface.clone(), FilterConfig::default()).unwrap();
+            let foot = surface.point(u0, v0);
+            let n = surface.normal_up(u0, v0).unwrap();
+            let above = [foot[0] + 3.0 * n[0], foot[1] + 3.0 * n[1], foot[2] + 3.0 * n[2]];
+            let mut c = SplineCommander::new(&f);
+            c.set_warm_state(Some([u0, v0]), None);
+            let cmd = c.command(&f, &above, 0.0, 0.0);
+            assert_eq!(cmd.folded, want_folded, "{cmd:?}");
+            assert_eq!(cmd.valid, !want_folded, "{cmd:?}");
+            if want_folded {
+                assert!(cmd.orientation.heading_rad.is_nan() && cmd.normal[2].is_nan());
+            } else {
+                assert!((cmd.orientation.slope_rad - 0.1f64.atan()).abs() < 1e-6);
+            }
+        }
     }
 
     #[test]

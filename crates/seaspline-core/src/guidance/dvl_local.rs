@@ -30,6 +30,7 @@ pub fn dvl_local_command(
         distance_m: f64::NAN,
         valid: false,
         off_map: false,
+        folded: false,
         heading_sigma_rad: f64::NAN,
         tilt_sigma_rad: f64::NAN,
     };
