@@ -11,6 +11,28 @@ import pytest
 
 from seaspline import InvalidInputError, SplineTerrainFilter, plane_spline
 
+TILT = np.radians(30.0)
+
+
+def _beam_fan() -> np.ndarray:
+    """Four beams 30 deg off vertical, world frame (4, 3)."""
+    az = np.radians([45.0, 135.0, 225.0, 315.0])
+    return np.column_stack([np.sin(TILT) * np.sin(az), np.sin(TILT) * np.cos(az), -np.full(4, np.cos(TILT))])
+
+
+def _track(k: int, up_m: float) -> np.ndarray:
+    """Ping k's position: 0.2 m per ping along lines 10 m apart over the floor."""
+    s = 0.2 * k
+    return np.array([50.0 + s % 300.0, 50.0 + 10.0 * (s // 300.0), up_m])
+
+
+def _flat_floor_filter(**settings: float) -> SplineTerrainFilter:
+    """A filter over the flat floor at -50 m that knows its height closely (the noise is
+    what is estimated) and gates nothing."""
+    surface = plane_spline([0.0, 0.0, 400.0, 400.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
+    base = dict(sigma_xy_m=0.0, sigma_z_m=0.5, sigma_bias_m=0.0, noise_adapt_rate=0.002, gate_chi2=1e9)
+    return SplineTerrainFilter(surface, base | settings)
+
 
 def _relief_estimate(
     relief_m: float,
@@ -21,29 +43,18 @@ def _relief_estimate(
     fish: float = 0.0,
 ) -> float:
     rng = np.random.default_rng(seed)
-    surface = plane_spline([0.0, 0.0, 400.0, 400.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
-    f = SplineTerrainFilter(
-        surface,
-        sigma_xy_m=0.0,
-        sigma_z_m=0.5,
-        sigma_bias_m=0.0,
+    f = _flat_floor_filter(
         range_sigma_m=range_sigma_m,
         position_sigma_m=0.02,
-        noise_adapt_rate=0.002,
         relief_sigma_m=floor_m,
         relief_correlation_m=0.0,
-        gate_chi2=1e9,
     )
-    tilt = np.radians(30.0)
-    az = np.radians([45.0, 135.0, 225.0, 315.0])
-    dirs = np.column_stack([np.sin(tilt) * np.sin(az), np.sin(tilt) * np.cos(az), -np.full(4, np.cos(tilt))])
-    altitude = 3.0
+    dirs = _beam_fan()
     for k in range(pings):
-        s = 0.2 * k
-        pos = np.array([50.0 + s % 300.0, 50.0 + 10.0 * (s // 300.0), -50.0 + altitude])
+        pos = _track(k, -47.0)
         # Ground under each beam: the plane plus white relief; the range along the beam.
         ground = -50.0 + relief_m * rng.standard_normal(4)
-        ranges = (pos[2] - ground) / np.cos(tilt) + range_sigma_m * rng.standard_normal(4)
+        ranges = (pos[2] - ground) / np.cos(TILT) + range_sigma_m * rng.standard_normal(4)
         short = rng.uniform(size=4) < fish
         ranges[short] *= rng.uniform(0.2, 0.7, short.sum())  # echoes off fish
         f.update(pos, dirs, ranges)
@@ -86,45 +97,32 @@ def test_an_overstated_navigation_noise_is_scaled_down_to_the_true_level() -> No
     # innovations are standard; the implied normal noise sigma must be the true one within 20%
     # and the NIS mean of the last pings within 0.8-1.2.
     rng = np.random.default_rng(4)
-    surface = plane_spline([0.0, 0.0, 400.0, 400.0], 25.0, [0.0, 0.0, 1.0], [0.0, 0.0, -50.0])
     range_sigma_m, stated_m, true_m = 0.03, 0.3, 0.05
-    f = SplineTerrainFilter(
-        surface,
-        sigma_xy_m=0.0,
-        sigma_z_m=0.5,
-        sigma_bias_m=0.0,
-        range_sigma_m=range_sigma_m,
-        position_sigma_m=stated_m,
-        noise_adapt_rate=0.002,
-        relief_sigma_m=0.0,
-        noise_scale_min=0.01,
-        gate_chi2=1e9,
+    f = _flat_floor_filter(
+        range_sigma_m=range_sigma_m, position_sigma_m=stated_m, relief_sigma_m=0.0, noise_scale_min=0.01
     )
-    tilt = np.radians(30.0)
-    az = np.radians([45.0, 135.0, 225.0, 315.0])
-    dirs = np.column_stack([np.sin(tilt) * np.sin(az), np.sin(tilt) * np.cos(az), -np.full(4, np.cos(tilt))])
+    dirs = _beam_fan()
     nis: list[float] = []
     for k in range(6000):
-        s = 0.2 * k
-        pos = np.array([50.0 + s % 300.0, 50.0 + 10.0 * (s // 300.0), -47.0])
+        pos = _track(k, -47.0)
         # The vehicle is truly true_m off vertically, independently per beam.
         offset_m = true_m * rng.standard_normal(4)
-        ranges = (3.0 + offset_m) / np.cos(tilt) + range_sigma_m * rng.standard_normal(4)
+        ranges = (3.0 + offset_m) / np.cos(TILT) + range_sigma_m * rng.standard_normal(4)
         rep = f.update(pos, dirs, ranges)
         if k >= 5000:
             nis.extend(rep.nis.tolist())
 
     def along_normal(p: float) -> float:
-        return float(np.sqrt((range_sigma_m * np.cos(tilt)) ** 2 + p**2))
+        return float(np.sqrt((range_sigma_m * np.cos(TILT)) ** 2 + p**2))
 
     implied = f.noise_scale * along_normal(stated_m)
     truth = along_normal(true_m)
     assert abs(implied - truth) <= 0.2 * truth, (f.noise_scale, implied, truth)
     assert 0.8 <= float(np.mean(nis)) <= 1.2, np.mean(nis)
     # At the default (noise_scale_min 1) the stated noise stands.
-    g = SplineTerrainFilter(surface, position_sigma_m=stated_m, noise_adapt_rate=0.002)
+    g = _flat_floor_filter(range_sigma_m=range_sigma_m, position_sigma_m=stated_m, relief_sigma_m=0.0)
     for _ in range(200):
-        g.update([50.0, 50.0, -47.0], dirs, np.full(4, 3.0 / np.cos(tilt)))
+        g.update([50.0, 50.0, -47.0], dirs, np.full(4, 3.0 / np.cos(TILT)))
     assert g.noise_scale == 1.0
 
 
