@@ -49,7 +49,7 @@ def run(
     dive: str,
     out: str,
     dem: str | None,
-    cp_per_km: float | None,
+    cp_per_km: float | str | None,
     init: str,
     set: list[str] | None,
     site_box: list[float] | None,

@@ -31,6 +31,16 @@ examples:
 """
 
 
+def _cp_per_km(text: str) -> float | str:
+    """``--cp-per-km``: a positive number or ``auto``."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
+
+
 def _sub(
     sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_: str, example: str
 ) -> argparse.ArgumentParser:
@@ -79,7 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument("dive", help="dive folder (dive.json + samples.csv)")
     p_run.add_argument("--out", required=True, metavar="RESULT", help="result folder to write")
     p_run.add_argument("--dem", metavar="FILE", help="a-priori DEM (default: dem.tif/dem.asc in the dive)")
-    p_run.add_argument("--cp-per-km", type=float, help="control points per km (default: the site's, else 50)")
+    p_run.add_argument(
+        "--cp-per-km",
+        type=_cp_per_km,
+        help="control points per km (default: the site's, else 50), or auto: the coarsest of 25-140 "
+        "whose range prediction over the first 3 minutes is within 10%% or half a range sigma of the best "
+        "(docs/decisions.md 'Knot spacing from the data')",
+    )
     p_run.add_argument(
         "--init", choices=["dem", "online"], default="dem", help="initialisation (default dem)"
     )

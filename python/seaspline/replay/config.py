@@ -34,6 +34,9 @@ class RunConfig:
 
     init: Init = "dem"
     cp_per_km: float = 50.0
+    #: Choose ``cp_per_km`` from the dive's first minutes (:mod:`seaspline.replay.spacing`);
+    #: ``cp_per_km`` is then only the fallback of an empty bank.
+    cp_per_km_auto: bool = False
     #: Spline extent (east0, north0, east1, north1); None = dive.json, DEM extent, or a square
     #: of ``site_half_width_m`` around the first position.
     site_box_m: tuple[float, float, float, float] | None = None

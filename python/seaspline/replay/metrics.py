@@ -172,6 +172,8 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
             "final": float(scale[np.isfinite(scale)][-1]),
             "median": float(np.nanmedian(scale)),
         }
+    if result.spacing_choice is not None:
+        m["cp_per_km_auto"] = result.spacing_choice
     if result.registration is not None:
         m["registration"] = result.registration
     status = np.array(result.records.beam_status)

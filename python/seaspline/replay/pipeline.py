@@ -14,6 +14,7 @@ previous ping's DVL-local plane are dropped."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -103,6 +104,8 @@ class RunResult:
     #: Each sample's time on the input screen's clock (n,), s: non-decreasing, re-based over
     #: clock resets (``t_s`` is the dive's own, as written to the result's CSVs).
     screen_t_s: F64 | None = None
+    #: ``--cp-per-km auto``: the density chosen and its evidence (None with a fixed one).
+    spacing_choice: dict[str, object] | None = None
 
 
 def default_site_box(
@@ -171,6 +174,14 @@ def run_dive(
     """Replay ``dive`` causally with ``cfg``; ``dem_path`` overrides the dive's own DEM;
     ``progress(stage, fraction)`` is called every 200 samples."""
     report = progress or (lambda stage, frac: None)
+    choice: dict[str, object] | None = None
+    if cfg.cp_per_km_auto:
+        from seaspline.replay.spacing import choose_spacing
+
+        report("knot spacing", 0.0)
+        picked = choose_spacing(dive, cfg, dem_path)
+        cfg = dataclasses.replace(cfg, cp_per_km=picked.cp_per_km, cp_per_km_auto=False)
+        choice = picked.as_json()
     settings = resolve_filter_settings(cfg, dive)
     s = dive.samples
     n = len(s)
@@ -299,6 +310,7 @@ def run_dive(
         else None,
         step.screen.log.summary(),
         _filled(np.asarray(rec.t_s, dtype=float)),
+        choice,
     )
 
 

@@ -20,12 +20,13 @@ from seaspline.sim.sites import SITES
 class RunOptions:
     """The options of ``seaspline run`` (docs/formats.md "Settings" for ``settings``).
 
-    ``cp_per_km`` None = the dive's built-in site's density, else 50 per km; ``site_box_m``
+    ``cp_per_km`` None = the dive's built-in site's density, else 50 per km; "auto" = chosen
+    from the dive's first minutes (:mod:`seaspline.replay.spacing`); ``site_box_m``
     (east0, north0, east1, north1), m; ``settings`` are ``NAME=VALUE`` items of ``--set``.
     """
 
     dem: str | None = None
-    cp_per_km: float | None = None
+    cp_per_km: float | str | None = None
     init: str = "dem"
     settings: tuple[str, ...] = ()
     site_box_m: tuple[float, float, float, float] | None = None
@@ -47,10 +48,15 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
         raise SettingsError("--map seeds the unbounded map; it cannot be used with --dense")
     if opts.window_cp < 6:
         raise SettingsError(f"--window-cp must be at least 6, got {opts.window_cp}")
+    auto = opts.cp_per_km == "auto"
+    if isinstance(opts.cp_per_km, str) and not auto:
+        raise SettingsError(f"--cp-per-km must be a number or 'auto', got {opts.cp_per_km!r}")
+    fixed = None if auto else cast("float | None", opts.cp_per_km)
     cfg = with_settings(
         RunConfig(
             init=cast(Init, opts.init),
-            cp_per_km=opts.cp_per_km or site_cp,
+            cp_per_km=fixed or site_cp,
+            cp_per_km_auto=auto,
             site_box_m=box,
             map="dense" if opts.dense else "unbounded",
             window_cp=opts.window_cp,
