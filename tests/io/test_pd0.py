@@ -20,7 +20,7 @@ import pytest
 from numpy.typing import NDArray
 
 from seaspline.errors import Pd0Error
-from seaspline.io.dive import Dive, Samples, read_dive
+from seaspline.io.dive import Dive, read_dive
 from seaspline.io.pd0 import import_pd0, read_pd0_file
 
 DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
@@ -551,15 +551,6 @@ def test_real_dead_reckoned_log_with_two_gaps_cut_into_it(tmp_path: Path) -> Non
     assert np.abs(en[gaps[0] + 1 :] - plain_en[gaps[0] + 1 :]).max() > 0.0
 
 
-def _rows(dive: Dive, rows: slice) -> Dive:
-    """The dive cut to ``rows`` (every column, same folder, meta and DEM)."""
-    s = dive.samples
-    cut = {
-        f.name: (v[rows] if (v := getattr(s, f.name)) is not None else None) for f in dataclasses.fields(s)
-    }
-    return Dive(dive.path, dive.meta, Samples(**cut), dive.dem_path)  # type: ignore[arg-type]
-
-
 def _two_segment_dive(tmp_path: Path, init: str) -> Dive:
     """A dead-reckoned two-segment dive imported from a synthetic log (150 pings, a 120 s
     gap, 150 pings); with ``init`` "dem" a DEM of the log's seafloor in the first segment's
@@ -590,7 +581,7 @@ def test_replay_restarts_the_map_in_each_dead_reckoned_segment(init: str, tmp_pa
     cfg = RunConfig(init=init, cp_per_km=20.0, filter_overrides={"range_sigma_m": 0.05})  # type: ignore[arg-type]
     full = run_dive(dive, cfg)
     assert full.stats["segments"] == 2 and full.stats["reinitialisations"] == 1
-    first, second = run_dive(_rows(dive, slice(0, i0)), cfg), run_dive(_rows(dive, slice(i0, None)), cfg)
+    first, second = run_dive(dive.rows(slice(0, i0)), cfg), run_dive(dive.rows(slice(i0, None)), cfg)
     assert second.stats["segments"] == 1 and second.stats["reinitialisations"] == 0
     # The second segment's outputs do not depend on the first segment's samples: bit for bit
     # those of a replay of the second segment alone.
@@ -624,10 +615,10 @@ def test_replay_keeps_the_last_map_when_the_last_segment_is_too_short_to_initial
 
     dive = _two_segment_dive(tmp_path, "online")
     i0 = int(np.flatnonzero(dive.samples.segment_ids == 1)[0])
-    short = _rows(dive, slice(0, i0 + 10))  # 10 s of the second segment: no swath of 30 s
+    short = dive.rows(slice(0, i0 + 10))  # 10 s of the second segment: no swath of 30 s
     cfg = RunConfig(init="online", cp_per_km=20.0)
     r = run_dive(short, cfg)
-    first = run_dive(_rows(dive, slice(0, i0)), cfg)
+    first = run_dive(dive.rows(slice(0, i0)), cfg)
     assert r.stats["reinitialisations"] == 1
     np.testing.assert_array_equal(r.state, first.state)
     assert all(not c.valid for c in r.records.spline[i0:])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -23,19 +22,12 @@ def dive(tmp_path_factory: pytest.TempPathFactory) -> Dive:
     return read_dive(out)
 
 
-def truncated(dive: Dive, n: int) -> Dive:
-    s = dive.samples
-    fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
-    cut = {k: (v[:n] if v is not None else None) for k, v in fields.items()}
-    return Dive(dive.path, dive.meta, type(s)(**cut), dive.dem_path)  # type: ignore[arg-type]
-
-
 @pytest.mark.parametrize("init", ["dem", "online"])
 def test_no_step_looks_at_the_future(dive: Dive, init: str) -> None:
     n = 400
     cfg = RunConfig(init=init, cp_per_km=50.0)  # type: ignore[arg-type]
     full = run_dive(dive, cfg)
-    part = run_dive(truncated(dive, n), cfg)
+    part = run_dive(dive.rows(slice(0, n)), cfg)
     a = command_columns(full.t_s[:n], full.records.spline[:n])
     b = command_columns(part.t_s, part.records.spline)
     for k in a:

@@ -10,7 +10,7 @@ import math
 import os
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -113,6 +113,12 @@ class Dive:
     meta: DiveMeta
     samples: Samples
     dem_path: Path | None
+
+    def rows(self, rows: slice) -> Dive:
+        """The dive cut to ``rows`` of every sample column (same folder, meta and DEM)."""
+        s = self.samples
+        cut = {f.name: (v[rows] if (v := getattr(s, f.name)) is not None else None) for f in fields(s)}
+        return Dive(self.path, self.meta, Samples(**cut), self.dem_path)  # type: ignore[arg-type]
 
 
 def _float(value: Any, path: Path, key: str) -> float:

@@ -60,9 +60,7 @@ def first_seconds(dive: Dive, window_s: float) -> Dive:
     # Times may go backwards (the input screen drops those pings): cut on the running maximum.
     running = np.maximum.accumulate(np.where(np.isfinite(t), t, -np.inf))
     n = int(np.searchsorted(running, finite[0] + window_s, "right"))
-    fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
-    cut = {k: (v[:n] if v is not None else None) for k, v in fields.items()}
-    return Dive(dive.path, dive.meta, type(s)(**cut), dive.dem_path)  # type: ignore[arg-type]
+    return dive.rows(slice(0, n))
 
 
 def choose_spacing(

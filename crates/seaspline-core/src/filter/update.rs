@@ -35,6 +35,19 @@ const HALF_NORMAL_MEDIAN: f64 = 0.674_489_750_196_081_7;
 /// Smallest relief sigma the adaptive estimate steps from (it moves by factors), metres.
 const MIN_RELIEF_SIGMA_M: f64 = 1e-3;
 
+/// A correlated noise's share of new ground this ping: the horizontal distance moved since
+/// `last` over the correlation length `ell_m`, in [MIN_RELIEF_ALPHA, 1]; 1 without a last
+/// position or with `ell_m` 0 (white noise).
+fn tempering(last: Option<Vec3>, position: &Vec3, ell_m: f64) -> f64 {
+    match last {
+        Some(last) if ell_m > 0.0 => {
+            let moved = ((position[0] - last[0]).powi(2) + (position[1] - last[1]).powi(2)).sqrt();
+            (moved / ell_m).clamp(MIN_RELIEF_ALPHA, 1.0)
+        }
+        _ => 1.0,
+    }
+}
+
 impl SplineTerrainFilter {
     /// Measurement update with one ping: `position` (3,) is the DVL transducer's world
     /// position, `directions` the beams' world-frame unit vectors, `ranges_m` the slant
@@ -71,20 +84,8 @@ impl SplineTerrainFilter {
             }
         }
         reports.clear();
-        self.relief_alpha = match (self.last_position, self.config.relief_correlation_m) {
-            (Some(last), ell) if ell > 0.0 => {
-                let moved = ((position[0] - last[0]).powi(2) + (position[1] - last[1]).powi(2)).sqrt();
-                (moved / ell).clamp(MIN_RELIEF_ALPHA, 1.0)
-            }
-            _ => 1.0,
-        };
-        self.nav_alpha = match (self.last_position, self.config.navigation_correlation_m) {
-            (Some(last), ell) if ell > 0.0 => {
-                let moved = ((position[0] - last[0]).powi(2) + (position[1] - last[1]).powi(2)).sqrt();
-                (moved / ell).clamp(MIN_RELIEF_ALPHA, 1.0)
-            }
-            _ => 1.0,
-        };
+        self.relief_alpha = tempering(self.last_position, position, self.config.relief_correlation_m);
+        self.nav_alpha = tempering(self.last_position, position, self.config.navigation_correlation_m);
         self.last_position = Some(*position);
         if self.beam_uv.len() < directions.len() {
             self.beam_uv.resize(directions.len(), None);
