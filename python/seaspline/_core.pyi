@@ -249,7 +249,8 @@ class Command:
         """A command exists at this sample."""
     @property
     def heading_held(self) -> bool:
-        """Slope below ``min_slope_deg``: the heading is the held one."""
+        """The heading is the held one: the slope is below ``min_slope_deg``, or the heading's
+        sigma above the filter's ``max_heading_sigma_deg``."""
     @property
     def off_map(self) -> bool:
         """The vehicle is beside the map (its closest point is on the boundary)."""
@@ -258,7 +259,7 @@ class Command:
         """The map is folded under the vehicle (no command: it would be the underside's normal)."""
     @property
     def heading_sigma_deg(self) -> float:
-        """One-sigma heading uncertainty, deg (NaN when unknown or held)."""
+        """One-sigma heading uncertainty, deg (NaN when unknown or held for the slope)."""
     @property
     def tilt_sigma_deg(self) -> float:
         """One-sigma tilt uncertainty, deg (NaN when unknown)."""

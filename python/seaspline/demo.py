@@ -38,7 +38,10 @@ def replay_to_folder(
     """Read a dive, replay it with ``init`` at ``cp_per_km`` and write the result folder
     ``out``; returns its metrics. Top-level so a worker process can run it."""
     dive = read_dive(dive_dir)
-    return write_result(Path(out), dive, run_dive(dive, RunConfig(init=init, cp_per_km=cp_per_km)))
+    # The default of ``seaspline run``: the map's levels chosen from the dive (cp_per_km is the
+    # fallback of an empty bank).
+    cfg = RunConfig(init=init, cp_per_km=cp_per_km, cp_per_km_auto=True)
+    return write_result(Path(out), dive, run_dive(dive, cfg))
 
 
 def run_demo(site_name: str, out: Path, progress: Progress | None = None) -> DemoResult:
@@ -56,7 +59,9 @@ def run_demo(site_name: str, out: Path, progress: Progress | None = None) -> Dem
     with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
         online = pool.submit(replay_to_folder, *online_args) if (os.cpu_count() or 1) > 1 else None
         with stage("replaying (dem init)") as report:
-            res = run_dive(dive, RunConfig(init="dem", cp_per_km=site.cp_per_km), progress=report)
+            res = run_dive(
+                dive, RunConfig(init="dem", cp_per_km=site.cp_per_km, cp_per_km_auto=True), progress=report
+            )
         metrics["dem"] = write_result(out / "run_dem", dive, res)
         with stage("replaying (online init)"):
             metrics["online"] = online.result() if online is not None else replay_to_folder(*online_args)

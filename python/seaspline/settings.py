@@ -70,6 +70,9 @@ class FilterSettings:
     #: Correlation length of the navigation error along the track, m (0 = white; each ping's
     #: position variance is divided by min(1, distance moved / this length) in the update).
     navigation_correlation_m: float = 0.0
+    #: The spline command holds its heading where the heading's one-sigma uncertainty exceeds
+    #: this, deg (inf = never).
+    max_heading_sigma_deg: float = math.inf
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -1,7 +1,9 @@
-"""``--cp-per-km auto`` (docs/decisions.md "Knot spacing from the data"): the bank must choose
-finer knots where the terrain has relief at the knot scale (the rocky reef) than where it is
-smooth with sparse boulders (the sediment plain), choose the same way on other seeds of the
-same site, and put its choice and evidence in metrics.json."""
+"""``--cp-per-km auto`` (docs/decisions.md "Survey-scale choice", "Two-level map"): the bank's
+one-ping-ahead pick (the prediction level) must choose finer knots where the terrain has
+relief at the knot scale (the rocky reef) than where it is smooth with sparse boulders (the
+sediment plain), the same way on other seeds of the same site; its survey-scale pick (the
+command level) must give a command closer to the survey-scale terrain than the one-ping-ahead
+pick would; and the choice and its evidence go into metrics.json."""
 
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
 from seaspline.replay.runner import RunOptions, run_config
-from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
+from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, CANDIDATES_SIGMA_Z_M, choose_spacing
 from seaspline.sim.dive import SimConfig, simulate_dive
 
 
@@ -24,15 +26,16 @@ def _clam(tmp: Path, duration_s: float) -> Dive:
     return read_dive(simulate_dive(cfg, tmp / "d"))
 
 
-def _choice(site: str, seed: int, tmp: Path) -> float:
+def _next_ping_choice(site: str, seed: int, tmp: Path) -> float:
     dive = read_dive(simulate_dive(SimConfig(site=site, seed=seed, duration_s=200.0), tmp / f"{site}-{seed}"))
-    return choose_spacing(dive, RunConfig(init="dem")).cp_per_km
+    picked = choose_spacing(dive, RunConfig(init="dem"))
+    return picked.candidates_cp_per_km[picked.next_ping_pick]
 
 
 @pytest.mark.slow
 def test_auto_picks_finer_knots_on_the_reef_than_on_the_plain_and_alike_over_seeds(tmp_path: Path) -> None:
-    reef = [_choice("rocky-reef", seed, tmp_path) for seed in (1, 2)]
-    plain = [_choice("sediment-plain", seed, tmp_path) for seed in (1, 2)]
+    reef = [_next_ping_choice("rocky-reef", seed, tmp_path) for seed in (1, 2)]
+    plain = [_next_ping_choice("sediment-plain", seed, tmp_path) for seed in (1, 2)]
     assert min(reef) > max(plain), (reef, plain)
     # Stable: the seeds of one site land at most one candidate apart.
     for picks in (reef, plain):
@@ -48,14 +51,54 @@ def test_the_choice_and_its_evidence_go_into_the_metrics(tmp_path: Path) -> None
     metrics = write_result(tmp_path / "r", dive, result)
     auto = metrics["cp_per_km_auto"]
     assert metrics["cp_per_km"] == auto["cp_per_km"] == result.config.cp_per_km
-    assert auto["candidates_cp_per_km"] == list(CANDIDATES_CP_PER_KM)
+    assert auto["fallback"] is None
+    # Every density with every DEM sigma.
+    pairs = list(zip(auto["candidates_cp_per_km"], auto["candidates_sigma_z_m"], strict=True))
+    assert pairs == [(c, z) for c in CANDIDATES_CP_PER_KM for z in CANDIDATES_SIGMA_Z_M]
+    assert result.filter.sigma_z_m == auto["sigma_z_m"] == metrics["levels"]["command"]["sigma_z_m"]
     errors = auto["median_abs_error_m"]
     best = min(errors)
-    i = auto["candidates_cp_per_km"].index(auto["cp_per_km"])
-    # The coarsest within the tolerance: every coarser candidate is outside it.
+    i = pairs.index((auto["cp_per_km"], auto["sigma_z_m"]))
+    # The most parsimonious within the tolerance: every candidate before it in (density,
+    # sigma) order is outside it.
     limit = best + max(auto["tolerance"] * best, auto["noise_floor_m"])
-    assert errors[i] <= limit and all(e > limit for e in errors[:i]), auto
+    before = [e for (c, z), e in zip(pairs, errors, strict=True) if (c, z) < pairs[i]]
+    assert errors[i] <= limit and all(e > limit for e in before), auto
     assert all(n > 0 for n in auto["beams"])
+    # The prediction level: there exactly when the one-ping-ahead pick is finer.
+    fine = auto["candidates_cp_per_km"][auto["next_ping_pick"]]
+    level = metrics["levels"]["prediction"]
+    assert (level is not None) == (fine > auto["cp_per_km"]), (level, fine)
+
+
+@pytest.mark.slow
+def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_path: Path) -> None:
+    # On the reef the one-ping-ahead score wants the finest, loosest map (it bends to the
+    # rocks the last pings saw); the survey-scale score a coarse one tied to the DEM. The
+    # command of the survey-scale pick must be the closer one to the 10 m terrain normal.
+    dive = read_dive(simulate_dive(SimConfig(site="rocky-reef", seed=1, duration_s=600.0), tmp_path / "reef"))
+    picked = choose_spacing(dive, RunConfig(init="dem"))
+    j = picked.next_ping_pick
+    assert picked.candidates_cp_per_km[j] > picked.cp_per_km, picked
+    ten_m = {}
+    for name, cp, sigma_z in (
+        ("survey", picked.cp_per_km, picked.sigma_z_m),
+        ("next_ping", picked.candidates_cp_per_km[j], picked.candidates_sigma_z_m[j]),
+    ):
+        cfg = RunConfig(
+            init="dem", cp_per_km=cp, filter_overrides={"sigma_z_m": sigma_z}, footprint_blend=False
+        )
+        metrics = write_result(tmp_path / name, dive, run_dive(dive, cfg))
+        ten_m[name] = metrics["truth"]["perpendicularity_deg"]["within_10m"]["spline"]["median"]
+    assert ten_m["survey"] < ten_m["next_ping"], ten_m
+
+
+def test_without_track_to_score_the_bank_falls_back_and_says_so(tmp_path: Path) -> None:
+    # 8 s of dive: the vehicle moves less than the 10 m the survey-scale prediction needs.
+    dive = _clam(tmp_path, 8.0)
+    picked = choose_spacing(dive, RunConfig(init="dem", cp_per_km=30.0))
+    assert picked.fallback is not None and "10 m" in picked.fallback
+    assert all(n == 0 for n in picked.beams)
 
 
 def test_a_spacing_that_is_neither_a_number_nor_auto_is_refused(tmp_path: Path) -> None:

@@ -92,9 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument(
         "--cp-per-km",
         type=_cp_per_km,
-        help="control points per km (default: the site's, else 50), or auto: the coarsest of 25-140 "
-        "whose range prediction over the first 3 minutes is within 10%% or half a range sigma of the best "
-        "(docs/decisions.md 'Knot spacing from the data')",
+        default="auto",
+        help="control points per km, or auto (the default): a bank over the first 3 minutes tries "
+        "25-140 cp/km and, with a DEM, DEM height sigmas 0.1-3 m, and keeps the most parsimonious whose "
+        "prediction of the ranges 10 m of track ahead is within 10%% or half a range sigma of the best; "
+        "a finer level predicts the next ping where that wants finer knots "
+        "(docs/decisions.md 'Survey-scale choice')",
     )
     p_run.add_argument(
         "--init", choices=["dem", "online"], default="dem", help="initialisation (default dem)"

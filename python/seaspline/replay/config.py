@@ -37,6 +37,13 @@ class RunConfig:
     #: Choose ``cp_per_km`` from the dive's first minutes (:mod:`seaspline.replay.spacing`);
     #: ``cp_per_km`` is then only the fallback of an empty bank.
     cp_per_km_auto: bool = False
+    #: A two-level map's prediction level (docs/decisions.md "Two-level map"): its density,
+    #: cp/km (None: one level), and its DEM-prior height sigma, m (None: the settings').
+    #: ``--cp-per-km auto`` sets both where the one-ping-ahead prediction picks another map,
+    #: unless ``two_level`` is off.
+    two_level: bool = True
+    fine_cp_per_km: float | None = None
+    fine_sigma_z_m: float | None = None
     #: Spline extent (east0, north0, east1, north1); None = dive.json, DEM extent, or a square
     #: of ``site_half_width_m`` around the first position.
     site_box_m: tuple[float, float, float, float] | None = None
@@ -56,6 +63,9 @@ class RunConfig:
     #: squared range errors, s.
     footprint_tau_s: float = 2.0
     footprint_error_tau_s: float = 20.0
+    #: Track length between the map and the ping it predicts in the survey-scale prediction
+    #: (``metrics.json`` ``prediction.spline_survey``; the command level's score), m.
+    survey_lag_m: float = 10.0
     #: Time constant of the low-passed DVL-local command.
     dvl_lowpass_tau_s: float = 5.0
     #: Smoothing of the DEM fit (``SplineSurface.fit_dem``).
@@ -101,6 +111,7 @@ PIPELINE_TUNABLE: dict[str, type] = {
     "footprint_tau_s": float,
     "footprint_error_tau_s": float,
     "dvl_lowpass_tau_s": float,
+    "survey_lag_m": float,
     "online_swath_s": float,
     "dem_smoothing": float,
 }
@@ -133,6 +144,8 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
             assert isinstance(value, float)
             if not (math.isfinite(value) and value >= 0):
                 raise SettingsError(f"--set {item!r}: must be finite and non-negative")
+            if name == "survey_lag_m" and not value > 0:
+                raise SettingsError(f"--set {item!r}: the survey-scale lag must be positive")
             pipeline[name] = value
         else:
             overrides[name] = value

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from scipy.signal import fftconvolve
 
 from seaspline._core import BEAM_PROJECTION_FAILED, BEAM_REJECTED, BEAM_SKIPPED, HeightGrid, SplineSurface
-from seaspline.frames import camera_axis, wrap_deg
+from seaspline.frames import camera_axis, heading_from_normal, wrap_deg
 from seaspline.io.dive import Dive
 
 F64 = NDArray[np.float64]
@@ -146,6 +146,15 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     m: dict[str, Any] = {
         "init": result.config.init,
         "cp_per_km": result.config.cp_per_km,
+        # The map's levels (docs/decisions.md "Two-level map"): the command level gives the
+        # heading, the saved map and the filter figures; the prediction level (None: one
+        # level) the one-ping-ahead prediction and the camera tilt's normal.
+        "levels": {
+            "command": {"cp_per_km": result.config.cp_per_km, "sigma_z_m": result.filter.sigma_z_m},
+            "prediction": None
+            if result.config.fine_cp_per_km is None
+            else {"cp_per_km": result.config.fine_cp_per_km, "sigma_z_m": result.config.fine_sigma_z_m},
+        },
         # Online initialisation has no DEM: B is always the filter's there.
         "bias_estimator": result.config.bias_estimator if result.config.init == "dem" else "filter",
         "samples": len(t),
@@ -202,6 +211,11 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "spline": prediction_errors(meas, np.array(result.records.predicted_range_m)),
         "dvl_local": prediction_errors(meas, np.array(result.records.dvl_predicted_range_m)),
         "flat": prediction_errors(meas, np.array(result.records.flat_predicted_range_m)),
+        # The map survey_lag_m of track back: its prediction of ground it had not yet seen.
+        "spline_survey": {
+            **prediction_errors(meas, np.array(result.records.survey_predicted_range_m)),
+            "lag_m": result.config.survey_lag_m,
+        },
     }
     truth_dir = dive.path / "truth"
     if (truth_dir / "truth_terrain.npz").exists() and (truth_dir / "truth_samples.csv").exists():
@@ -229,6 +243,7 @@ def truth_metrics(
         out["perpendicularity_deg"][f"within_{r:g}m"] = {
             name: summary(angle_deg(ax, -nt)) for name, ax in axes.items()
         }
+    out.update(survey_scale_bounds(result, ts["t_s"], normals[2.0], normals[10.0]))
     z = np.load(truth_dir / "truth_terrain.npz")
     grid = HeightGrid(z["east_m"], z["north_m"], z["up_m"])
     smooth = HeightGrid(z["east_m"], z["north_m"], z["smooth_m"]) if "smooth_m" in z else grid
@@ -265,3 +280,38 @@ def truth_metrics(
                 "final": float(err[ok][-1]),
             }
     return out
+
+
+def survey_scale_bounds(result: Any, t_true_s: F64, normal_2m: F64, normal_10m: F64) -> dict[str, Any]:
+    """What the truth itself allows a command (docs/decisions.md "What the truth allows").
+
+    ``survey_heading_truth``: the smoothness of the truth's own survey-scale uphill heading
+    (the bearing up the plane fitted within 10 m, where that plane is steeper than 3 deg),
+    the issue's yardstick for the command's heading. ``bounds_deg``: two lower bounds on the
+    perpendicularity error, from the true normals within 2 m (``n2``) and 10 m (``n10``)
+    (n,) each (median, p95):
+
+    - ``at_survey_heading_2m``: any camera axis in the vertical plane of the survey-scale
+      heading is at least asin(|n2 . p|) from n2, p the horizontal unit vector across that
+      heading: what a vehicle that turns no faster than the terrain can reach within 2 m;
+    - ``between_2m_and_10m_normals``: angle(n2, n10); by the triangle inequality one axis's
+      errors against the two normals sum to at least this.
+    """
+    t = result.screen_t_s if getattr(result, "screen_t_s", None) is not None else result.t_s
+    t = np.asarray(t, dtype=float)
+    if len(t) != len(t_true_s):
+        t = np.asarray(t_true_s, dtype=float)
+    slope_10m = np.degrees(np.arccos(np.clip(normal_10m[:, 2], -1.0, 1.0)))
+    heading = heading_from_normal(normal_10m)
+    steep = slope_10m > 3.0
+    h = np.radians(heading)
+    across = np.column_stack([np.cos(h), -np.sin(h), np.zeros_like(h)])
+    off_plane = np.degrees(np.arcsin(np.clip(np.abs(np.sum(normal_2m * across, axis=1)), 0.0, 1.0)))
+    between = angle_deg(normal_2m, normal_10m)
+    return {
+        "survey_heading_truth": smoothness(t, heading, steep),
+        "bounds_deg": {
+            "at_survey_heading_2m": summary(np.where(steep, off_plane, np.nan)),
+            "between_2m_and_10m_normals": summary(between),
+        },
+    }

@@ -36,7 +36,7 @@ from seaspline.io.map_store import read_map_snapshot
 from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, square_box
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
-from seaspline.replay.step import PingInput, ReplayStep, StepRecord
+from seaspline.replay.step import FineLevel, PingInput, ReplayStep, StepRecord
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -180,7 +180,20 @@ def run_dive(
 
         report("knot spacing", 0.0)
         picked = choose_spacing(dive, cfg, dem_path)
-        cfg = dataclasses.replace(cfg, cp_per_km=picked.cp_per_km, cp_per_km_auto=False)
+        overrides = dict(cfg.filter_overrides)
+        if picked.sigma_z_m is not None:
+            overrides["sigma_z_m"] = picked.sigma_z_m
+        j = picked.next_ping_pick
+        # A second level only where the one-ping-ahead prediction wants finer knots.
+        two_level = cfg.two_level and j >= 0 and picked.candidates_cp_per_km[j] > picked.cp_per_km
+        cfg = dataclasses.replace(
+            cfg,
+            cp_per_km=picked.cp_per_km,
+            cp_per_km_auto=False,
+            filter_overrides=overrides,
+            fine_cp_per_km=picked.candidates_cp_per_km[j] if two_level else None,
+            fine_sigma_z_m=picked.candidates_sigma_z_m[j] if two_level else None,
+        )
         choice = picked.as_json()
     settings = resolve_filter_settings(cfg, dive)
     s = dive.samples
@@ -220,6 +233,20 @@ def run_dive(
 
     seed = read_map_snapshot(cfg.prior_map) if cfg.prior_map and cfg.map == "unbounded" else None
 
+    fine: FineLevel | None = None
+    if cfg.fine_cp_per_km is not None:
+        fine_cfg = dataclasses.replace(cfg, cp_per_km=cfg.fine_cp_per_km)
+        if cfg.fine_sigma_z_m is not None:
+            fine_cfg.filter_overrides = {**cfg.filter_overrides, "sigma_z_m": cfg.fine_sigma_z_m}
+        fine_settings = resolve_filter_settings(fine_cfg, dive)
+        fine_map_settings = map_filter_settings(fine_cfg, fine_settings, dem is not None)
+        fine = FineLevel(
+            cfg.fine_cp_per_km,
+            fine_map_settings if dem is not None else fine_settings,
+            dem_estimator_for(fine_cfg, fine_map_settings, dem, Path(dem_file), box, None)
+            if dem is not None and dem_file is not None
+            else None,
+        )
     step = ReplayStep(
         cfg,
         settings,
@@ -232,6 +259,7 @@ def run_dive(
         seed=seed,
         first_heading_deg=_first_finite(s.heading_deg),
         t0_s=float(s.t_s[0]),
+        fine=fine,
     )
     step.box = box
     segment = s.segment_ids

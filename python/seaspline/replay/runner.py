@@ -20,13 +20,14 @@ from seaspline.sim.sites import SITES
 class RunOptions:
     """The options of ``seaspline run`` (docs/formats.md "Settings" for ``settings``).
 
-    ``cp_per_km`` None = the dive's built-in site's density, else 50 per km; "auto" = chosen
-    from the dive's first minutes (:mod:`seaspline.replay.spacing`); ``site_box_m``
+    ``cp_per_km`` "auto" (the default) = the map's levels chosen from the dive's first
+    minutes (:mod:`seaspline.replay.spacing`), None = the dive's built-in site's density,
+    else 50 per km, a number = that density; ``site_box_m``
     (east0, north0, east1, north1), m; ``settings`` are ``NAME=VALUE`` items of ``--set``.
     """
 
     dem: str | None = None
-    cp_per_km: float | str | None = None
+    cp_per_km: float | str | None = "auto"
     init: str = "dem"
     settings: tuple[str, ...] = ()
     site_box_m: tuple[float, float, float, float] | None = None

@@ -1,17 +1,24 @@
-"""``--cp-per-km auto``: the knot spacing chosen from the dive's own first minutes.
+"""``--cp-per-km auto``: the map's knot spacing, and with a DEM how far the map may depart
+from it, chosen from the dive's own first minutes.
 
-A bank of replays at candidate densities over the first ``window_s`` seconds scores each by
-the median absolute error of its causal range prediction (each ping's ranges predicted from
-the map before the ping is used: beams the map has not seen). Finer knots predict at least
-as well on every dive measured, so the choice is the coarsest density whose error is within
-``tolerance`` of the best one or within half the DVL's range sigma of it (the parsimony rule
-of model selection: a finer map must earn its extra freedom by more than the sensor can
-resolve). Evidence and reasons: docs/decisions.md "Knot spacing from the data".
+A bank of replays over the first ``window_s`` seconds tries every candidate knot density
+and, with a DEM, every candidate DEM-prior height sigma (``sigma_z_m``). Each candidate is
+scored by the median absolute error of its survey-scale range prediction: every ping's
+ranges predicted by the map as it was ``RunConfig.survey_lag_m`` of track earlier
+(:class:`~seaspline.replay.predictors.SurveyScalePredictor`), ground that map had not seen.
+The one-ping-ahead prediction is not the score: successive footprints overlap, so it rewards
+a map that bends to the rocks just measured, and that map's normal is the worst at the
+survey scale the command needs (docs/decisions.md "Survey-scale choice"). The choice is the
+most parsimonious candidate whose error is within ``tolerance`` of the best or within half
+the DVL's range sigma of it: the coarsest density, then the smallest sigma (a map must earn
+its freedom by more than the sensor can resolve). The one-ping-ahead errors are kept as
+evidence, with the candidate they would pick.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -24,27 +31,43 @@ from seaspline.replay.metrics import prediction_errors
 
 #: Candidate densities, control points per km (knot spacings 40 m down to 7.1 m).
 CANDIDATES_CP_PER_KM: tuple[float, ...] = (25.0, 35.0, 50.0, 70.0, 100.0, 140.0)
+#: Candidate DEM-prior height sigmas, m (with a DEM, unless ``--set sigma_z_m`` fixes it).
+CANDIDATES_SIGMA_Z_M: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0)
 #: Seconds of the dive the bank replays.
 WINDOW_S = 180.0
-#: A coarser density is kept while its median error is within this fraction of the best,
+#: A more parsimonious candidate is kept while its median error is within this fraction of
+#: the best,
 TOLERANCE = 0.10
 #: or within this many range sigmas (``range_sigma_m`` of the run's filter settings).
 NOISE_FRACTION = 0.5
 
 
 class SpacingChoice(NamedTuple):
-    """The chosen density and its evidence (``metrics.json`` ``cp_per_km_auto``)."""
+    """The chosen candidate and its evidence (``metrics.json`` ``cp_per_km_auto``)."""
 
     cp_per_km: float
+    #: The DEM-prior height sigma chosen, m (None: not chosen, online or set by the user).
+    sigma_z_m: float | None
     window_s: float
     tolerance: float
     #: The absolute tolerance: NOISE_FRACTION range sigmas, m.
     noise_floor_m: float
+    #: Track length of the survey-scale prediction, m.
+    lag_m: float
     candidates_cp_per_km: tuple[float, ...]
-    #: Median absolute range prediction error of each candidate over the window, m.
+    #: Each candidate's DEM-prior sigma, m (None where not varied).
+    candidates_sigma_z_m: tuple[float | None, ...]
+    #: Median absolute survey-scale range prediction error of each candidate, m (the score).
     median_abs_error_m: tuple[float, ...]
-    #: Beams each candidate predicted.
+    #: Median absolute one-ping-ahead prediction error of each candidate, m (evidence).
+    next_ping_median_abs_error_m: tuple[float, ...]
+    #: The candidate (index) the same rule picks on the one-ping-ahead errors.
+    next_ping_pick: int
+    #: Beams each candidate predicted at the survey scale.
     beams: tuple[int, ...]
+    #: Why the choice fell back (no candidate predicted at the survey scale: it is then the
+    #: one-ping-ahead pick, else the run's fixed density); None when it did not.
+    fallback: str | None = None
 
     def as_json(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self._asdict().items()}
@@ -63,47 +86,90 @@ def first_seconds(dive: Dive, window_s: float) -> Dive:
     return dive.rows(slice(0, n))
 
 
+def parsimonious_pick(
+    errors: list[float], order: list[tuple[float, float]], tolerance: float, floor_m: float
+) -> int | None:
+    """The index of the first candidate in ``order`` (sort keys, most parsimonious first)
+    whose error is within max(``tolerance`` x best, ``floor_m``) of the best; None if no
+    error is finite."""
+    err = np.array(errors, dtype=float)
+    if not np.isfinite(err).any():
+        return None
+    best = float(np.nanmin(err))
+    limit = best + max(tolerance * best, floor_m)
+    ok = [i for i, e in enumerate(errors) if np.isfinite(e) and e <= limit]
+    return min(ok, key=lambda i: order[i])
+
+
 def choose_spacing(
     dive: Dive,
     cfg: RunConfig,
     dem_path: Path | None = None,
     window_s: float = WINDOW_S,
     candidates_cp_per_km: tuple[float, ...] = CANDIDATES_CP_PER_KM,
+    candidates_sigma_z_m: tuple[float, ...] = CANDIDATES_SIGMA_Z_M,
     tolerance: float = TOLERANCE,
     noise_fraction: float = NOISE_FRACTION,
 ) -> SpacingChoice:
-    """Replay the first ``window_s`` s of ``dive`` at each candidate density (``cfg``
-    otherwise) and return the coarsest whose median range prediction error exceeds the
-    smallest by at most max(``tolerance`` x smallest, ``noise_fraction`` x range sigma); a
-    candidate that predicts no beam is never chosen."""
+    """Replay the first ``window_s`` s of ``dive`` for each candidate (``cfg`` otherwise) and
+    return the coarsest density, then the smallest DEM-prior sigma, whose median survey-scale
+    prediction error exceeds the smallest by at most max(``tolerance`` x smallest,
+    ``noise_fraction`` x range sigma); a candidate that predicts no beam is never chosen.
+    The sigmas are tried only with DEM initialisation and when ``sigma_z_m`` is not set."""
     from seaspline.replay.config import resolve_filter_settings
     from seaspline.replay.pipeline import run_dive
 
     head = first_seconds(dive, window_s)
-    errors: list[float] = []
+    vary_sigma = cfg.init == "dem" and "sigma_z_m" not in cfg.filter_overrides
+    sigmas: tuple[float | None, ...] = candidates_sigma_z_m if vary_sigma else (None,)
+    grid = list(itertools.product(candidates_cp_per_km, sigmas))
+    survey: list[float] = []
+    next_ping: list[float] = []
     beams: list[int] = []
-    for cp in candidates_cp_per_km:
-        res = run_dive(head, dataclasses.replace(cfg, cp_per_km=cp, cp_per_km_auto=False), dem_path=dem_path)
-        e = prediction_errors(head.samples.ranges_m, np.array(res.records.predicted_range_m))
-        errors.append(float(e["median_abs_m"]))
+    for cp, sigma_z in grid:
+        overrides = dict(cfg.filter_overrides)
+        if sigma_z is not None:
+            overrides["sigma_z_m"] = sigma_z
+        trial = dataclasses.replace(cfg, cp_per_km=cp, cp_per_km_auto=False, filter_overrides=overrides)
+        try:
+            res = run_dive(head, trial, dem_path=dem_path)
+        except PipelineError:
+            # No map in the window (e.g. the online initialisation did not complete).
+            survey.append(float("nan"))
+            next_ping.append(float("nan"))
+            beams.append(0)
+            continue
+        e = prediction_errors(head.samples.ranges_m, np.array(res.records.survey_predicted_range_m))
+        survey.append(float(e["median_abs_m"]))
         beams.append(int(e["n"]))
-    err = np.array(errors)
-    if not np.isfinite(err).any():
-        raise PipelineError(
-            f"{dive.path}: --cp-per-km auto: no candidate predicted a beam in the first {window_s:g} s "
-            "(no bottom lock?); give --cp-per-km a number"
-        )
-    best = float(np.nanmin(err))
+        one = prediction_errors(head.samples.ranges_m, np.array(res.records.predicted_range_m))
+        next_ping.append(float(one["median_abs_m"]))
     floor_m = noise_fraction * resolve_filter_settings(cfg, dive).range_sigma_m
-    limit = best + max(tolerance * best, floor_m)
-    ok = [i for i, e in enumerate(errors) if np.isfinite(e) and e <= limit]
-    pick = min(ok, key=lambda i: candidates_cp_per_km[i])
+    order = [(cp, sz if sz is not None else 0.0) for cp, sz in grid]
+    pick = parsimonious_pick(survey, order, tolerance, floor_m)
+    one_pick = parsimonious_pick(next_ping, order, tolerance, floor_m)
+    fallback = None
+    if pick is None:
+        fallback = (
+            f"no candidate predicted a beam {cfg.survey_lag_m:g} m of track ahead in the first "
+            f"{window_s:g} s (no bottom lock, or the vehicle hardly moved)"
+        )
+        pick = one_pick
+    cp_per_km, sigma_z_m = grid[pick] if pick is not None else (cfg.cp_per_km, None)
+    if pick is None:
+        fallback = f"{fallback}, nor one ping ahead: the run's {cfg.cp_per_km:g} cp/km"
     return SpacingChoice(
-        candidates_cp_per_km[pick],
+        cp_per_km,
+        sigma_z_m,
         window_s,
         tolerance,
         floor_m,
-        tuple(candidates_cp_per_km),
-        tuple(errors),
+        cfg.survey_lag_m,
+        tuple(cp for cp, _ in grid),
+        tuple(sz for _, sz in grid),
+        tuple(survey),
+        tuple(next_ping),
+        one_pick if one_pick is not None else -1,
         tuple(beams),
+        fallback,
     )

@@ -27,7 +27,7 @@ from seaspline._core import BEAM_SKIPPED, BEAM_USED, Command, NormalLowPass, dvl
 from seaspline.replay.config import RunConfig
 from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
-from seaspline.replay.predictors import flat_prediction, plane_prediction
+from seaspline.replay.predictors import SurveyScalePredictor, flat_prediction, plane_prediction
 from seaspline.replay.registration import DemRegistration
 from seaspline.replay.screen import PingScreen
 from seaspline.settings import FilterSettings
@@ -48,6 +48,8 @@ class StepRecord:
     predicted_range_m: list[F64] = field(default_factory=list)
     dvl_predicted_range_m: list[F64] = field(default_factory=list)
     flat_predicted_range_m: list[F64] = field(default_factory=list)
+    #: The map's prediction from ``RunConfig.survey_lag_m`` of track earlier (k,) per ping, m.
+    survey_predicted_range_m: list[F64] = field(default_factory=list)
     nis: list[float] = field(default_factory=list)
     beam_status: list[NDArray[np.int8]] = field(default_factory=list)
     #: The map's bias B after the update, m (NaN before the map starts).
@@ -60,6 +62,23 @@ class StepRecord:
     footprint: list[FootprintTilt | None] = field(default_factory=list)
     #: Each sample's time on the input screen's clock, s (a dropped ping: the last good time).
     t_s: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class FineLevel:
+    """The prediction level of a two-level map (docs/decisions.md "Two-level map"): a second,
+    finer map over the same pings at its own density and settings. It predicts each ping's
+    ranges before the ping is used (``StepRecord.predicted_range_m``); the command level keeps
+    the command, the footprint blend, the saved map and the filter's statistics.
+
+    ``settings`` are the map's (B held with a DEM, as the command level's); ``dem_estimator``
+    builds its DEM-initialised map at a start position (None: online, from the same plane as
+    the command level).
+    """
+
+    cp_per_km: float
+    settings: FilterSettings
+    dem_estimator: Callable[[tuple[float, float]], Estimator] | None
 
 
 class PingInput(NamedTuple):
@@ -103,6 +122,8 @@ class ReplayStep:
     max_records : int, optional
         Keep only (about) the last this many pings in :attr:`rec` (the live loop: memory stays
         flat however long it runs); None keeps every ping (a replay writes them all).
+    fine : FineLevel, optional
+        A second, prediction level (two-level map); None: one map does everything.
     """
 
     def __init__(
@@ -118,6 +139,7 @@ class ReplayStep:
         first_heading_deg: float,
         t0_s: float,
         max_records: int | None = None,
+        fine: FineLevel | None = None,
     ) -> None:
         self.cfg, self.settings, self.k_beams = cfg, settings, k_beams
         self.dem_estimator, self.new_registration, self.online_box = (
@@ -127,6 +149,9 @@ class ReplayStep:
         )
         self.seed = seed
         self.f: Estimator | None = None
+        self.fine = fine
+        #: The fine level's map (None: one level, or not started).
+        self.g: Estimator | None = None
         self.registration = new_registration()
         self.box: Box = (math.nan, math.nan, math.nan, math.nan)
         self.rec = StepRecord()
@@ -134,6 +159,7 @@ class ReplayStep:
             FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if cfg.footprint_blend else None
         )
         self.lowpass = NormalLowPass(cfg.dvl_lowpass_tau_s)
+        self.survey = SurveyScalePredictor(cfg.survey_lag_m)
         self.swath_normals: list[F64] = []
         self.swath_hits: list[F64] = []
         self.prev_hit_uv: F64 | None = None
@@ -160,6 +186,9 @@ class ReplayStep:
         en = (float(ping.position_m[0]), float(ping.position_m[1]))
         self.frame_start_t = ping.t_s
         self.f = self.dem_estimator(en) if self.dem_estimator is not None else None
+        self.g = None
+        if self.f is not None and self.fine is not None and self.fine.dem_estimator is not None:
+            self.g = self.fine.dem_estimator(en)
         if self.f is not None and math.isnan(self.init_time):
             self.init_time = ping.t_s
 
@@ -197,6 +226,7 @@ class ReplayStep:
         rec.predicted_range_m.append(nan_k)
         rec.dvl_predicted_range_m.append(nan_k)
         rec.flat_predicted_range_m.append(nan_k)
+        rec.survey_predicted_range_m.append(nan_k)
         rec.beam_status.append(np.full(k, BEAM_SKIPPED, dtype=np.int8))
         rec.bias_m.append(
             np.asarray(self.f.bias, dtype=float).copy() if self.f is not None else np.full(3, np.nan)
@@ -243,15 +273,17 @@ class ReplayStep:
             self.prev_hit_uv, self.last_plane = None, None
             if self.blend is not None:
                 self.blend.reset()
+            self.survey.reset()
         f = self.f
         pos, dvl_pos, dirs, ranges = ping.position_m, ping.dvl_position_m, ping.directions, ping.ranges_m
         in_frame = not first and not ping.new_frame
         dt = t - self.last_t if self.last_t is not None else 0.0
         # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
         pred = np.full(k_beams, np.nan)
+        origins = np.repeat(dvl_pos[None, :], k_beams, 0)
         if f is not None:
             hit = f.local_surface.intersect(
-                np.repeat(dvl_pos[None, :], k_beams, 0),
+                origins,
                 dirs,
                 max_range_m=settings.max_range_m,
                 uv0=self.prev_hit_uv if self.prev_hit_uv is not None else None,
@@ -259,11 +291,24 @@ class ReplayStep:
             pred = hit.range_m
             if np.isfinite(hit.uv).all():
                 self.prev_hit_uv = hit.uv
-        rec.predicted_range_m.append(pred)
+        # The one-ping-ahead prediction on record is the prediction level's, if there is one;
+        # the footprint blend scores the command level's own (``pred``).
+        rec.predicted_range_m.append(
+            pred
+            if self.g is None
+            else self.g.local_surface.intersect(origins, dirs, max_range_m=settings.max_range_m).range_m
+        )
         rec.dvl_predicted_range_m.append(plane_prediction(self.last_plane, dvl_pos, dirs))
         rec.flat_predicted_range_m.append(flat_prediction(ping.previous_altitude_m, dirs))
+        rec.survey_predicted_range_m.append(
+            self.survey.predict(pos, dvl_pos, dirs, settings.max_range_m)
+            if f is not None and in_frame
+            else np.full(k_beams, np.nan)
+        )
         if f is not None and in_frame:
             f.predict(dt)
+            if self.g is not None:
+                self.g.predict(dt)
         dvl_cmd = dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, self.last_heading)
         ok = np.isfinite(ranges) & (ranges > 0)
         if dvl_cmd.valid:
@@ -290,6 +335,18 @@ class ReplayStep:
                     cfg.map_origin_en,
                     self.seed,
                 )
+                if self.fine is not None:
+                    self.g = plane_map(
+                        cfg.map,
+                        self.fine.settings,
+                        self.fine.cp_per_km,
+                        normal,
+                        centre,
+                        self.box,
+                        (float(pos[0]), float(pos[1])),
+                        cfg.window_cp,
+                        cfg.map_origin_en,
+                    )
                 if np.isnan(self.init_time):
                     self.init_time = t
         if f is not None and self.registration is not None:
@@ -297,15 +354,20 @@ class ReplayStep:
                 self.registration.predict(dt)
             self.registration.update(dvl_pos + ranges[:, None] * dirs, pos[:2])
             f.set_bias(self.registration.estimate().bias_m)
+            if self.g is not None:
+                self.g.set_bias(self.registration.estimate().bias_m)
         cmd: Command | None
         if f is not None:
             rep = f.update(dvl_pos, dirs, ranges)
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
             rec.beam_status.append(rep.status)
             cmd = f.command(pos, ping.heading_deg, cfg.min_slope_deg, cfg.footprint_radius_m)
+            if self.g is not None:
+                self.g.update(dvl_pos, dirs, ranges)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
             rec.relief_sigma_m.append(f.relief_sigma_m)
             rec.noise_scale.append(f.noise_scale)
+            self.survey.keep(lambda: f.local_surface)
         else:
             rec.bias_m.append(np.full(3, np.nan))
             rec.relief_sigma_m.append(float("nan"))

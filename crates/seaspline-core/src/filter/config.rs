@@ -354,6 +354,10 @@ filter_settings! {
     /// each ping's position variance is divided by min(1, distance moved / this length) in
     /// the update (the gate, NIS and the adaptive estimate use it undivided). 0 = white.
     navigation_correlation_m: f64 = 0.0, unit = "m", rule = Rule::FiniteNonNegative;
+    /// The spline command holds its heading where the heading's own one-sigma uncertainty
+    /// (from the covariance of the control points under the vehicle) exceeds this, degrees:
+    /// a heading the map does not know is not a reason to turn. Infinity = never.
+    max_heading_sigma_deg: f64 = f64::INFINITY, unit = "deg", rule = Rule::Positive;
 }
 
 impl FilterConfig {
@@ -468,6 +472,7 @@ mod tests {
                 "noise_scale_min",
                 "bias_time_constant_s",
                 "navigation_correlation_m",
+                "max_heading_sigma_deg",
             ]
         );
         let d = FilterConfig::default();

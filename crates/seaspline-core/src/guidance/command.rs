@@ -307,9 +307,16 @@ impl SplineCommander {
         } else {
             pr.normal
         };
-        let o = orientation_from_normal(&n, min_slope_rad, hold);
-        self.last_heading_rad = Some(o.heading_rad);
+        let mut o = orientation_from_normal(&n, min_slope_rad, hold);
         let (hs, ts) = self.orientation_sigmas(filter, pr.uv, &n);
+        let slope_held = o.heading_held;
+        // A heading the map does not know (on a near-flat or unsurveyed patch its sigma runs
+        // to 100s of degrees) holds like one on flat ground, so the vehicle does not turn on it.
+        if !slope_held && hs > filter.config().max_heading_sigma_deg.to_radians() {
+            o.heading_rad = hold;
+            o.heading_held = true;
+        }
+        self.last_heading_rad = Some(o.heading_rad);
         SplineCommand {
             orientation: o,
             normal: n,
@@ -318,7 +325,7 @@ impl SplineCommander {
             valid: true,
             off_map: false,
             folded: false,
-            heading_sigma_rad: if o.heading_held { f64::NAN } else { hs },
+            heading_sigma_rad: if slope_held { f64::NAN } else { hs },
             tilt_sigma_rad: ts,
         }
     }
@@ -436,6 +443,32 @@ mod tests {
             } else {
                 assert!((cmd.orientation.slope_rad - 0.1f64.atan()).abs() < 1e-6);
             }
+        }
+    }
+
+    #[test]
+    fn an_uncertain_heading_holds_and_a_known_one_turns() {
+        use crate::filter::{FilterConfig, SplineTerrainFilter};
+        use crate::spline::surface::tests::height_field;
+        // Rising 0.1 per metre to the east (heading 90 deg), the control points' prior sigma
+        // 2 m: the heading's sigma at the centre is what the commander reports.
+        let s = height_field(6, 6, 60.0, 60.0, |x, _| 0.1 * x - 30.0);
+        let above = [30.0, 30.0, -10.0];
+        let free = SplineTerrainFilter::new(s.clone(), FilterConfig::default()).unwrap();
+        let sigma_deg = SplineCommander::new(&free).command(&free, &above, 0.0, 0.0).heading_sigma_rad.to_degrees();
+        assert!(sigma_deg.is_finite() && sigma_deg > 1.0, "{sigma_deg}");
+        for (limit_deg, want_held) in [(0.5 * sigma_deg, true), (2.0 * sigma_deg, false)] {
+            let cfg = FilterConfig { max_heading_sigma_deg: limit_deg, ..FilterConfig::default() };
+            let f = SplineTerrainFilter::new(s.clone(), cfg).unwrap();
+            let mut c = SplineCommander::new(&f);
+            let cmd = c.command(&f, &above, 1.25, 0.0);
+            assert!(cmd.valid, "{cmd:?}");
+            assert_eq!(cmd.orientation.heading_held, want_held, "limit {limit_deg} sigma {sigma_deg}");
+            let want = if want_held { 1.25 } else { PI / 2.0 };
+            assert!((cmd.orientation.heading_rad - want).abs() < 1e-9, "{cmd:?}");
+            // The sigma that held it is reported; the tilt still follows the slope.
+            assert!((cmd.heading_sigma_rad.to_degrees() - sigma_deg).abs() < 1e-9);
+            assert!((cmd.orientation.slope_rad - 0.1f64.atan()).abs() < 1e-9);
         }
     }
 
