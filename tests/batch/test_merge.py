@@ -53,7 +53,8 @@ def corrected_points(store: Path, origin: F64 | None = None) -> tuple[Points, F6
 def two_results(archive6: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("merge") / "batch"
     for dive in find_dives(archive6)[:2]:
-        outcome = run_task(TaskSpec(dive, (), out / dive.name / "default", out))
+        # Maps merge on one lattice: a fixed density (auto could choose one per dive).
+        outcome = run_task(TaskSpec(dive, (), out / dive.name / "default", out, cp_per_km=100.0))
         assert outcome.status == "done", outcome.error
     return out
 
@@ -118,7 +119,11 @@ def test_merge_across_shifted_lattices(two_results: Path, tmp_path: Path) -> Non
 
 def test_merge_refuses_a_dive_twice(two_results: Path, archive6: Path, tmp_path: Path) -> None:
     dive = find_dives(archive6)[0]
-    extra = run_task(TaskSpec(dive, ("sigma_z_m=2",), two_results / dive.name / "sigma_z_m=2", two_results))
+    extra = run_task(
+        TaskSpec(
+            dive, ("sigma_z_m=2",), two_results / dive.name / "sigma_z_m=2", two_results, cp_per_km=100.0
+        )
+    )
     assert extra.status == "done", extra.error
     with pytest.raises(BatchError, match="choose one settings combination"):
         merge_site_maps(two_results, "soquel-4", tmp_path / "x.zarr", [])

@@ -123,7 +123,10 @@ def map_source(
     origin = origin_en or (o[0], o[1])
     spacing = spacing_m or h
     if abs(h - spacing) > 1e-9 * spacing:
-        raise BatchError(f"{store}: control-point spacing {h} m differs from the merge's {spacing} m")
+        raise BatchError(
+            f"{store}: control-point spacing {h} m differs from the merge's {spacing} m "
+            "(maps merge on one lattice: run the batch with a fixed --cp-per-km)"
+        )
     si, sj = (o[0] - origin[0]) / spacing, (o[1] - origin[1]) / spacing
     if abs(si - round(si)) > 1e-6 or abs(sj - round(sj)) > 1e-6:
         raise BatchError(f"{store}: lattice origin {o} is not on the merge's lattice (origin {list(origin)})")

@@ -64,14 +64,21 @@ class BatchReport:
 
 
 def plan(
-    archive: str | os.PathLike[str], out: str | os.PathLike[str], sweep: list[str] | None, init: str = "dem"
+    archive: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    sweep: list[str] | None,
+    init: str = "dem",
+    cp_per_km: float | str = "auto",
 ) -> list[TaskSpec]:
     """Every task of the batch: the archive's dives x the settings grid of ``sweep``
-    (``NAME=V1,V2,...`` items), in dive order, all with initialisation ``init``."""
+    (``NAME=V1,V2,...`` items), in dive order, all with initialisation ``init`` and knot
+    density ``cp_per_km`` (a number, or "auto": each dive chooses its own)."""
     out_path = Path(out).resolve()
     grid = settings_grid(parse_sweep(sweep))
     return [
-        TaskSpec(d, s, result_dir(out_path, d, s), out_path, init) for d in find_dives(archive) for s in grid
+        TaskSpec(d, s, result_dir(out_path, d, s), out_path, init, cp_per_km)
+        for d in find_dives(archive)
+        for s in grid
     ]
 
 
@@ -129,13 +136,15 @@ def run_batch(
     scheduler: str | None = None,
     workers: int | None = None,
     init: str = "dem",
+    cp_per_km: float | str = "auto",
 ) -> BatchReport:
     """Run every task of ``archive`` x ``sweep`` not complete yet in ``out``; failures are
     collected, never raised. ``scheduler`` (``tcp://HOST:8786``) uses a running Dask
     scheduler; without it a ``LocalCluster`` of ``workers`` processes (default: one per core).
-    ``init`` is ``seaspline run --init`` for every task (dem needs a DEM in each dive)."""
+    ``init`` and ``cp_per_km`` are ``seaspline run --init`` and ``--cp-per-km`` for every task
+    (dem needs a DEM in each dive; maps to merge need one fixed density)."""
     t0 = time.perf_counter()
-    specs = plan(archive, out, sweep, init)
+    specs = plan(archive, out, sweep, init, cp_per_km)
     out_path = Path(out).resolve()
     out_path.mkdir(parents=True, exist_ok=True)
     report = BatchReport()

@@ -25,13 +25,15 @@ Status = Literal["done", "skipped", "failed"]
 @dataclass(frozen=True)
 class TaskSpec:
     """One (dive, settings) task: the dive, its ``NAME=VALUE`` settings, the result folder,
-    the batch's output folder (for imported logs) and the initialisation (``--init``)."""
+    the batch's output folder (for imported logs), the initialisation (``--init``) and the
+    knot density (``--cp-per-km``: a number, or "auto")."""
 
     dive: DiveSource
     settings: Settings
     result: Path
     out: Path
     init: str = "dem"
+    cp_per_km: float | str = "auto"
 
     @property
     def key(self) -> str:
@@ -99,7 +101,8 @@ def run_task(spec: TaskSpec) -> TaskOutcome:
 
         dive = read_dive(dive_folder(spec))
         with atomic_dir(spec.result) as tmp:
-            replay_to_folder(dive, tmp, RunOptions(init=spec.init, settings=spec.settings))
+            opts = RunOptions(init=spec.init, settings=spec.settings, cp_per_km=spec.cp_per_km)
+            replay_to_folder(dive, tmp, opts)
             with atomic_open(tmp / TASK_FILE) as f:
                 json.dump(
                     {
@@ -110,6 +113,7 @@ def run_task(spec: TaskSpec) -> TaskOutcome:
                         "site": dive.meta.site,
                         "settings": list(spec.settings),
                         "init": spec.init,
+                        "cp_per_km": spec.cp_per_km,
                         "seconds": time.perf_counter() - t0,
                     },
                     f,

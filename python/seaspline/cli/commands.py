@@ -178,6 +178,7 @@ def batch_run(
     scheduler: str | None,
     workers: int | None,
     init: str = "dem",
+    cp_per_km: float | str = "auto",
 ) -> int:
     """Run every (dive, settings) task of ``archive`` not yet complete in ``out``; print the report."""
     from seaspline.batch.run import run_batch
@@ -186,7 +187,9 @@ def batch_run(
         raise SettingsError(f"--workers must be at least 1, got {workers}")
     if workers is not None and scheduler is not None:
         raise SettingsError("--workers sizes the LocalCluster; a --scheduler has its own workers")
-    report = run_batch(archive, out, sweep, scheduler=scheduler, workers=workers, init=init)
+    report = run_batch(
+        archive, out, sweep, scheduler=scheduler, workers=workers, init=init, cp_per_km=cp_per_km
+    )
     for line in report.lines():
         print(line)
     print(f"report: {Path(out) / 'batch-report.json'}")
@@ -269,7 +272,8 @@ def demo(site: str, out: str) -> int:
 
     s = get_site(site)
     done = run_demo(s.name, Path(out), progress=stage_progress)
-    table = Table(title=f"seaspline demo: {s.name} ({done.samples} samples, {s.cp_per_km:g} cp/km)")
+    cps = ", ".join(f"{m['cp_per_km']:g} cp/km {init}" for init, m in done.metrics.items())
+    table = Table(title=f"seaspline demo: {s.name} ({done.samples} samples; chosen from the dive: {cps})")
     for col in (
         "command",
         "p95 |dheading| in 5 s",

@@ -256,6 +256,14 @@ def build_parser() -> argparse.ArgumentParser:
         "DEM; PD0 logs and bags have none, use online)",
     )
     p_brun.add_argument(
+        "--cp-per-km",
+        type=_cp_per_km,
+        default="auto",
+        help="knot density of every task, as `seaspline run --cp-per-km` (default auto: each dive "
+        "chooses its own; give a number for maps you will merge with `batch merge-maps`, which "
+        "needs one lattice)",
+    )
+    p_brun.add_argument(
         "--scheduler",
         metavar="ADDR",
         help="a running Dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster of processes); "

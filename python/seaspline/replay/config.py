@@ -52,10 +52,12 @@ class RunConfig:
     online_swath_s: float = 30.0
     #: Below this terrain slope the heading command holds.
     min_slope_deg: float = 3.0
-    #: The spline command's normal is the map's over a disk of this radius around the point
-    #: below the vehicle (the camera footprint: altitude x tan(half the field of view)); 0 =
-    #: the normal at the point (the paper's).
-    footprint_radius_m: float = 0.0
+    #: The spline command's normal is the plane of the map over a disk of this radius around
+    #: the point below the vehicle, m; 0 = the normal at the point (the paper's). None = the
+    #: survey scale, :data:`SURVEY_RADIUS_M`, with a DEM, and 0 online (there the map beyond
+    #: the swath is the first plane's extrapolation). The camera's own footprint is the
+    #: footprint blend's (docs/decisions.md "Command at the survey scale").
+    footprint_radius_m: float | None = None
     #: The camera tilt follows the footprint where the DVL-local plane predicts the ranges
     #: better than the map (:mod:`seaspline.replay.footprint`); the heading stays the map's.
     footprint_blend: bool = True
@@ -90,6 +92,19 @@ class RunConfig:
     bias_estimator: BiasEstimator = "navigation"
     #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
     screen: ScreenSettings = field(default_factory=ScreenSettings)
+
+
+#: The survey scale, m: the radius of the command's plane with a DEM (the truth's
+#: survey-scale normal and heading in ``metrics.json`` are over the same 10 m).
+SURVEY_RADIUS_M = 10.0
+
+
+def command_radius_m(cfg: RunConfig, has_dem: bool) -> float:
+    """The radius of the command's plane: ``cfg.footprint_radius_m``, or by default the survey
+    scale with a DEM and the point's normal online."""
+    if cfg.footprint_radius_m is not None:
+        return cfg.footprint_radius_m
+    return SURVEY_RADIUS_M if has_dem else 0.0
 
 
 #: The prefix of the input screen's names for ``--set`` (``screen.nav_jump_m=5``).
@@ -194,6 +209,8 @@ def filter_settings_for(
         relief_sigma_m=0.1,
         noise_adapt_rate=0.002,
         relief_correlation_m=0.25 * spacing_m,
+        # A heading the map does not know holds (docs/decisions.md "Command at the survey scale").
+        max_heading_sigma_deg=30.0,
     )
 
 

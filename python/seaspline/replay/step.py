@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline._core import BEAM_SKIPPED, BEAM_USED, Command, NormalLowPass, dvl_local_command, fit_plane
-from seaspline.replay.config import RunConfig
+from seaspline.replay.config import RunConfig, command_radius_m
 from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
 from seaspline.replay.predictors import SurveyScalePredictor, flat_prediction, plane_prediction
@@ -361,7 +361,8 @@ class ReplayStep:
             rep = f.update(dvl_pos, dirs, ranges)
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
             rec.beam_status.append(rep.status)
-            cmd = f.command(pos, ping.heading_deg, cfg.min_slope_deg, cfg.footprint_radius_m)
+            radius_m = command_radius_m(cfg, self.dem_estimator is not None)
+            cmd = f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m)
             if self.g is not None:
                 self.g.update(dvl_pos, dirs, ranges)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
