@@ -323,30 +323,27 @@ class ReplayStep:
                 normal = np.mean(self.swath_normals, axis=0)
                 normal /= np.linalg.norm(normal)
                 centre = np.mean(self.swath_hits, axis=0)
-                f = self.f = plane_map(
-                    cfg.map,
-                    settings,
-                    cfg.cp_per_km,
-                    normal,
-                    centre,
-                    self.box,
-                    (float(pos[0]), float(pos[1])),
-                    cfg.window_cp,
-                    cfg.map_origin_en,
-                    self.seed,
-                )
-                if self.fine is not None:
-                    self.g = plane_map(
+                start_en = (float(pos[0]), float(pos[1]))
+
+                def level(level_settings: FilterSettings, cp_per_km: float, seed: SeedMap) -> Estimator:
+                    return plane_map(
                         cfg.map,
-                        self.fine.settings,
-                        self.fine.cp_per_km,
+                        level_settings,
+                        cp_per_km,
                         normal,
                         centre,
                         self.box,
-                        (float(pos[0]), float(pos[1])),
+                        start_en,
                         cfg.window_cp,
                         cfg.map_origin_en,
+                        seed,
                     )
+
+                f = self.f = level(settings, cfg.cp_per_km, self.seed)
+                if self.fine is not None:
+                    # The prediction level starts from the same plane (the stored map is the
+                    # command level's lattice).
+                    self.g = level(self.fine.settings, self.fine.cp_per_km, None)
                 if np.isnan(self.init_time):
                     self.init_time = t
         if f is not None and self.registration is not None:
