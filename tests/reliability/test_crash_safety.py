@@ -43,7 +43,18 @@ RESULT_FILES = {
 
 
 def _run_argv(dive: Path, out: Path, sigma_z_m: float) -> list[str]:
-    return [*SEASPLINE, "run", str(dive), "--out", str(out), "--set", f"sigma_z_m={sigma_z_m}"]
+    # A fixed density: the harness tests the writes, not the bank of --cp-per-km auto.
+    return [
+        *SEASPLINE,
+        "run",
+        str(dive),
+        "--out",
+        str(out),
+        "--cp-per-km",
+        "50",
+        "--set",
+        f"sigma_z_m={sigma_z_m}",
+    ]
 
 
 def _run_command(dive: Path, sigma_z_m: float) -> Callable[[Path], list[str]]:

@@ -51,7 +51,17 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     out = []
     for sigma_m in (3.0, 2.5):
         res = root / f"result-{sigma_m:g}"
-        argv = [*SEASPLINE, "run", str(dive), "--out", str(res), "--set", f"sigma_z_m={sigma_m}"]
+        argv = [
+            *SEASPLINE,
+            "run",
+            str(dive),
+            "--out",
+            str(res),
+            "--cp-per-km",
+            "50",
+            "--set",
+            f"sigma_z_m={sigma_m}",
+        ]
         subprocess.run(argv, check=True, capture_output=True)
         out.append(res)
     return out[0], out[1]

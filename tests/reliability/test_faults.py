@@ -43,7 +43,8 @@ def dive(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _replay(dive_dir: Path, out: Path) -> dict[str, Any]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return replay_to_folder(read_dive(dive_dir), out, RunOptions(init="dem"))
+        # The site's fixed density: every fault is scored on the same map as the clean run.
+        return replay_to_folder(read_dive(dive_dir), out, RunOptions(init="dem", cp_per_km=None))
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_without_the_screen_outliers_and_nav_jumps_break_the_goal(dive: Path, tm
         "spike_fraction=1.0",
         "nav_jump_m=1e9",
     )
-    opts = RunOptions(init="dem", settings=tuple(f"screen.{x}" for x in off))
+    opts = RunOptions(init="dem", cp_per_km=None, settings=tuple(f"screen.{x}" for x in off))
 
     def replay_without(dive_dir: Path, out: Path) -> dict[str, Any]:
         with warnings.catch_warnings():

@@ -74,13 +74,15 @@ def test_the_choice_and_its_evidence_go_into_the_metrics(tmp_path: Path) -> None
 @pytest.mark.slow
 def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_path: Path) -> None:
     # On the reef the one-ping-ahead score wants the finest, loosest map (it bends to the
-    # rocks the last pings saw); the survey-scale score a coarse one tied to the DEM. The
-    # command of the survey-scale pick must be the closer one to the 10 m terrain normal.
-    dive = read_dive(simulate_dive(SimConfig(site="rocky-reef", seed=1, duration_s=600.0), tmp_path / "reef"))
+    # rocks the last pings saw); the survey-scale score a coarse one tied to the DEM. Over a
+    # 20-minute dive the command of the survey-scale pick must be the closer one to the 10 m
+    # terrain normal, and turn less (docs/decisions.md "Survey-scale choice").
+    reef = SimConfig(site="rocky-reef", seed=1, duration_s=1200.0)
+    dive = read_dive(simulate_dive(reef, tmp_path / "reef"))
     picked = choose_spacing(dive, RunConfig(init="dem"))
     j = picked.next_ping_pick
     assert picked.candidates_cp_per_km[j] > picked.cp_per_km, picked
-    ten_m = {}
+    ten_m, turn = {}, {}
     for name, cp, sigma_z in (
         ("survey", picked.cp_per_km, picked.sigma_z_m),
         ("next_ping", picked.candidates_cp_per_km[j], picked.candidates_sigma_z_m[j]),
@@ -90,7 +92,9 @@ def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_p
         )
         metrics = write_result(tmp_path / name, dive, run_dive(dive, cfg))
         ten_m[name] = metrics["truth"]["perpendicularity_deg"]["within_10m"]["spline"]["median"]
+        turn[name] = metrics["smoothness"]["spline"]["p95_change_5s_deg"]
     assert ten_m["survey"] < ten_m["next_ping"], ten_m
+    assert turn["survey"] < turn["next_ping"], turn
 
 
 def test_without_track_to_score_the_bank_falls_back_and_says_so(tmp_path: Path) -> None:

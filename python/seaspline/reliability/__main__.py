@@ -79,7 +79,9 @@ def _faults(args: argparse.Namespace) -> int:
         )
     else:
         dive_dir = Path(args.dive)
-    opts = RunOptions(init=args.init)
+    # One fixed density (the site's, else 50 per km) for the clean run and every fault: the
+    # harness scores the command's degradation on the same map, not the bank's choice.
+    opts = RunOptions(init=args.init, cp_per_km=None)
 
     def replay(dive: Path, result: Path) -> dict[str, object]:
         with warnings.catch_warnings():
