@@ -152,3 +152,16 @@ def test_pd0_log_imported_by_the_task(tmp_path: Path) -> None:
     assert run_task(spec).status == "skipped"
     failed = run_task(TaskSpec(dive, (), out / "log" / "dem", out, init="dem"))
     assert failed.status == "failed" and "PipelineError" in failed.error
+
+
+def test_a_result_of_another_density_is_reported_not_reused(archive6: Path, tmp_path: Path) -> None:
+    (dive,) = [d for d in find_dives(archive6) if d.name == "dive-1"]
+    out = tmp_path / "batch"
+    fixed = TaskSpec(dive, (), out / "dive-1" / "default", out, cp_per_km=50.0)
+    assert run_task(fixed).status == "done"
+    assert json.loads((out / "dive-1" / "default" / "metrics.json").read_text())["cp_per_km"] == 50.0
+    assert run_task(fixed).status == "skipped"
+    before = (out / "dive-1" / "default" / "metrics.json").read_bytes()
+    auto = run_task(TaskSpec(dive, (), out / "dive-1" / "default", out))
+    assert auto.status == "failed" and "--cp-per-km 50.0" in auto.error and "another --out" in auto.error
+    assert (out / "dive-1" / "default" / "metrics.json").read_bytes() == before

@@ -1,4 +1,4 @@
-"""``--cp-per-km auto`` (docs/decisions.md "Survey-scale choice", "Two-level map"): the bank's
+"""``--cp-per-km auto`` (docs/decisions.md "Survey-scale choice", its "Two-level map"): the bank's
 one-ping-ahead pick (the prediction level) must choose finer knots where the terrain has
 relief at the knot scale (the rocky reef) than where it is smooth with sparse boulders (the
 sediment plain), the same way on other seeds of the same site; its survey-scale pick (the
@@ -109,3 +109,16 @@ def test_a_spacing_that_is_neither_a_number_nor_auto_is_refused(tmp_path: Path) 
     dive = _clam(tmp_path, 20.0)
     with pytest.raises(SettingsError, match="cp-per-km"):
         run_config(dive, RunOptions(cp_per_km="fine"))
+
+
+def test_with_a_stored_map_only_the_dem_sigma_is_chosen(tmp_path: Path) -> None:
+    # A stored map fixes the lattice: the bank must not report a density the map does not have.
+    dive = _clam(tmp_path, 60.0)
+    first = write_result(tmp_path / "first", dive, run_dive(dive, RunConfig(init="dem", cp_per_km=70.0)))
+    assert first["cp_per_km"] == 70.0
+    cfg = run_config(dive, RunOptions(cp_per_km="auto", prior_map=str(tmp_path / "first" / "map.zarr")))
+    metrics = write_result(tmp_path / "second", dive, run_dive(dive, cfg))
+    auto = metrics["cp_per_km_auto"]
+    assert set(auto["candidates_cp_per_km"]) == {70.0}, auto["candidates_cp_per_km"]
+    assert metrics["cp_per_km"] == 70.0 and metrics["levels"]["prediction"] is None
+    assert auto["sigma_z_m"] in CANDIDATES_SIGMA_Z_M

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from seaspline.batch.archive import find_dives, parse_sweep, result_dir, settings_grid
-from seaspline.batch.tasks import TaskOutcome, TaskSpec, is_complete, one_line, run_task
+from seaspline.batch.tasks import TaskOutcome, TaskSpec, completed, one_line, run_task
 from seaspline.errors import BatchError
 from seaspline.io.atomic import atomic_open
 
@@ -150,8 +150,9 @@ def run_batch(
     report = BatchReport()
     todo = []
     for spec in specs:
-        if is_complete(spec.result):
-            report.outcomes.append(TaskOutcome(spec.key, str(spec.result), "skipped", "", 0.0))
+        before = completed(spec)
+        if before is not None:
+            report.outcomes.append(before)
         else:
             todo.append(spec)
     if todo:

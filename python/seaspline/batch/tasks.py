@@ -90,11 +90,31 @@ def dive_folder(spec: TaskSpec) -> Path:
     return target
 
 
+def completed(spec: TaskSpec) -> TaskOutcome | None:
+    """The outcome of a task whose result is complete already: skipped, or failed when that
+    result was run with another ``--init`` or ``--cp-per-km`` (the folder is named for the
+    settings only: such a result is neither this task's nor overwritten); None when the
+    result is not complete."""
+    if not is_complete(spec.result):
+        return None
+    done = read_task(spec.result)
+    ran = (done.get("init", "dem"), done.get("cp_per_km", "auto"))
+    if ran != (spec.init, spec.cp_per_km):
+        error = (
+            f"BatchError: {spec.result} was run with --init {ran[0]} --cp-per-km {ran[1]}, this batch "
+            f"asks --init {spec.init} --cp-per-km {spec.cp_per_km}: use another --out"
+        )
+        return TaskOutcome(spec.key, str(spec.result), "failed", error, 0.0)
+    return TaskOutcome(spec.key, str(spec.result), "skipped", "", 0.0)
+
+
 def run_task(spec: TaskSpec) -> TaskOutcome:
-    """Run one task (on a worker); skip it when its result is complete already."""
+    """Run one task (on a worker); skip it when its result is complete already
+    (:func:`completed`)."""
     t0 = time.perf_counter()
-    if is_complete(spec.result):
-        return TaskOutcome(spec.key, str(spec.result), "skipped", "", 0.0)
+    before = completed(spec)
+    if before is not None:
+        return before
     try:
         from seaspline.io.dive import read_dive
         from seaspline.replay.runner import RunOptions, replay_to_folder

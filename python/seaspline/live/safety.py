@@ -108,7 +108,9 @@ class CommandGate:
         if not s.command_valid:
             return Decision(False, "no valid command")
         if s.heading_held:
-            return Decision(False, "slope below the hold threshold")
+            # The command holds on a near-flat slope, or where its own heading sigma is over
+            # the filter's max_heading_sigma_deg.
+            return Decision(False, "heading held (slope below the hold threshold or heading sigma too large)")
         if not (s.heading_sigma_deg < c.max_heading_sigma_deg):
             return Decision(False, f"heading sigma above {c.max_heading_sigma_deg:g} deg")
         return Decision(True, "")

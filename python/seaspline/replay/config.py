@@ -39,8 +39,8 @@ class RunConfig:
     cp_per_km_auto: bool = False
     #: A two-level map's prediction level (docs/decisions.md "Two-level map"): its density,
     #: cp/km (None: one level), and its DEM-prior height sigma, m (None: the settings').
-    #: ``--cp-per-km auto`` sets both where the one-ping-ahead prediction picks another map,
-    #: unless ``two_level`` is off.
+    #: ``--cp-per-km auto`` sets both where the one-ping-ahead prediction picks finer knots
+    #: than the command level, unless ``two_level`` is off.
     two_level: bool = True
     fine_cp_per_km: float | None = None
     fine_sigma_z_m: float | None = None

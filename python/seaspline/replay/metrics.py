@@ -146,9 +146,10 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     m: dict[str, Any] = {
         "init": result.config.init,
         "cp_per_km": result.config.cp_per_km,
-        # The map's levels (docs/decisions.md "Two-level map"): the command level gives the
-        # heading, the saved map and the filter figures; the prediction level (None: one
-        # level) the one-ping-ahead prediction and the camera tilt's normal.
+        # The map's levels (docs/decisions.md "Survey-scale choice"): the command level gives
+        # the command, the saved map and the filter figures; the prediction level (None: one
+        # level) the one-ping-ahead prediction. Its sigma_z_m is null where the bank did not
+        # choose one (online, or a --set sigma_z_m that both levels share).
         "levels": {
             "command": {"cp_per_km": result.config.cp_per_km, "sigma_z_m": result.filter.sigma_z_m},
             "prediction": None

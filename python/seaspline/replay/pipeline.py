@@ -176,10 +176,14 @@ def run_dive(
     report = progress or (lambda stage, frac: None)
     choice: dict[str, object] | None = None
     if cfg.cp_per_km_auto:
-        from seaspline.replay.spacing import choose_spacing
+        from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
 
         report("knot spacing", 0.0)
-        picked = choose_spacing(dive, cfg, dem_path)
+        densities = CANDIDATES_CP_PER_KM
+        if cfg.prior_map and cfg.map == "unbounded":
+            # A stored map fixes the lattice: only the DEM sigma is left to choose.
+            densities = (1000.0 / float(read_map_snapshot(cfg.prior_map)["spacing_m"]),)
+        picked = choose_spacing(dive, cfg, dem_path, candidates_cp_per_km=densities)
         overrides = dict(cfg.filter_overrides)
         if picked.sigma_z_m is not None:
             overrides["sigma_z_m"] = picked.sigma_z_m

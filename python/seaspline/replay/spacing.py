@@ -61,7 +61,8 @@ class SpacingChoice(NamedTuple):
     median_abs_error_m: tuple[float, ...]
     #: Median absolute one-ping-ahead prediction error of each candidate, m (evidence).
     next_ping_median_abs_error_m: tuple[float, ...]
-    #: The candidate (index) the same rule picks on the one-ping-ahead errors.
+    #: The candidate (index) the same rule picks on the one-ping-ahead errors (-1: none
+    #: predicted a beam one ping ahead).
     next_ping_pick: int
     #: Beams each candidate predicted at the survey scale.
     beams: tuple[int, ...]
@@ -114,8 +115,10 @@ def choose_spacing(
     """Replay the first ``window_s`` s of ``dive`` for each candidate (``cfg`` otherwise) and
     return the coarsest density, then the smallest DEM-prior sigma, whose median survey-scale
     prediction error exceeds the smallest by at most max(``tolerance`` x smallest,
-    ``noise_fraction`` x range sigma); a candidate that predicts no beam is never chosen.
-    The sigmas are tried only with DEM initialisation and when ``sigma_z_m`` is not set."""
+    ``noise_fraction`` x range sigma); a candidate that predicts no beam 10 m ahead is not
+    chosen on that score (with none, the one-ping-ahead pick is taken, else ``cfg``'s density,
+    and ``fallback`` says why). The sigmas are tried only with DEM initialisation and when
+    ``sigma_z_m`` is not set."""
     from seaspline.replay.config import resolve_filter_settings
     from seaspline.replay.pipeline import run_dive
 
@@ -130,7 +133,14 @@ def choose_spacing(
         overrides = dict(cfg.filter_overrides)
         if sigma_z is not None:
             overrides["sigma_z_m"] = sigma_z
-        trial = dataclasses.replace(cfg, cp_per_km=cp, cp_per_km_auto=False, filter_overrides=overrides)
+        trial = dataclasses.replace(
+            cfg,
+            cp_per_km=cp,
+            cp_per_km_auto=False,
+            filter_overrides=overrides,
+            fine_cp_per_km=None,
+            fine_sigma_z_m=None,
+        )
         try:
             res = run_dive(head, trial, dem_path=dem_path)
         except PipelineError:

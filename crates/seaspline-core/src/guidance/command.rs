@@ -243,8 +243,9 @@ impl SplineCommander {
 
     /// Orientation command at the vehicle `position` (3,), metres (paper sec. 3.3): project
     /// onto the filter's effective surface (warm start from the previous command), take the
-    /// normal there (eq. 14), convert. Below `min_slope_rad` the heading holds the previous
-    /// command's heading, or `vehicle_heading_rad` if there is none.
+    /// normal there (eq. 14), convert. Below `min_slope_rad`, or where the heading's own sigma
+    /// exceeds the filter's `max_heading_sigma_deg`, the heading holds the previous command's
+    /// heading, or `vehicle_heading_rad` if there is none.
     pub fn command(
         &mut self,
         filter: &SplineTerrainFilter,
