@@ -74,7 +74,8 @@ def _complete(out: Path) -> int:
 def test_kill_client_then_only_unfinished_tasks_run(archive6: Path, tmp_path: Path) -> None:
     out = tmp_path / "batch"
     cmd = [sys.executable, "-m", "seaspline.cli", "batch", "run", str(archive6), "--out", str(out)]
-    cmd += ["--set", SWEEP[0], "--workers", "1"]
+    # A fixed density: this tests the restart, not the bank.
+    cmd += ["--set", SWEEP[0], "--workers", "1", "--cp-per-km", "50"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
@@ -92,7 +93,19 @@ def test_kill_client_then_only_unfinished_tasks_run(archive6: Path, tmp_path: Pa
     finished = _complete(out)
     assert 3 <= finished < 12
     assert not (out / REPORT_FILE).exists()  # the killed client never wrote its report
-    p = seaspline("batch", "run", str(archive6), "--out", str(out), "--set", SWEEP[0], "--workers", "1")
+    p = seaspline(
+        "batch",
+        "run",
+        str(archive6),
+        "--out",
+        str(out),
+        "--set",
+        SWEEP[0],
+        "--workers",
+        "1",
+        "--cp-per-km",
+        "50",
+    )
     assert p.returncode == 0, p.stderr
     report = json.loads((out / REPORT_FILE).read_text())
     assert (report["tasks"], report["done"], report["skipped"], report["failed"]) == (

@@ -25,7 +25,8 @@ def result(tmp_path_factory: pytest.TempPathFactory) -> Path:
     meta = json.loads((dive / "dive.json").read_text())
     meta["crs"] = "EPSG:32610"
     (dive / "dive.json").write_text(json.dumps(meta))
-    assert main(["run", str(dive), "--out", str(root / "r1"), "--init", "online"]) == 0
+    # One fixed density for every run here: the seeded run keeps the stored map's lattice.
+    assert main(["run", str(dive), "--out", str(root / "r1"), "--init", "online", "--cp-per-km", "50"]) == 0
     return root
 
 
@@ -68,7 +69,20 @@ def test_export_round_trip_equals_height_at_control_points(result: Path) -> None
 
 def test_export_without_a_map_is_a_clear_error(result: Path, tmp_path: Path) -> None:
     assert (
-        main(["run", str(result / "dive"), "--out", str(tmp_path / "d"), "--init", "online", "--dense"]) == 0
+        main(
+            [
+                "run",
+                str(result / "dive"),
+                "--out",
+                str(tmp_path / "d"),
+                "--init",
+                "online",
+                "--dense",
+                "--cp-per-km",
+                "50",
+            ]
+        )
+        == 0
     )
     assert main(["export-map", str(tmp_path / "d"), "--out", str(tmp_path / "x.tif")]) == 2
     assert not (tmp_path / "x.tif").exists()
@@ -89,7 +103,7 @@ def _initial_map_error(result: Path, dive: Path) -> float:
 
 def test_a_second_run_seeded_with_the_first_map_starts_closer(result: Path) -> None:
     dive = result / "dive"
-    args = ["run", str(dive), "--init", "online", "--set", "online_swath_s=5"]
+    args = ["run", str(dive), "--init", "online", "--cp-per-km", "50", "--set", "online_swath_s=5"]
     assert main([*args, "--out", str(result / "fresh")]) == 0
     assert main([*args, "--out", str(result / "seeded"), "--map", str(result / "r1" / "map.zarr")]) == 0
     # Before its first update the seeded map already is the first dive's map over the track;

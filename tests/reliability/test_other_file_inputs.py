@@ -59,7 +59,18 @@ def test_a_corrupt_map_chunk_and_a_bad_value_name_the_store(tmp_path: Path) -> N
 def test_run_prints_its_summary_when_the_dive_is_too_short_for_smoothness(tmp_path: Path) -> None:
     d = dive(tmp_path)
     got = check_cli(
-        ["run", str(d), "--dem", str(dem(tmp_path, ".tif")), "--out", str(tmp_path / "r")], tmp_path / "r", ()
+        [
+            "run",
+            str(d),
+            "--dem",
+            str(dem(tmp_path, ".tif")),
+            "--out",
+            str(tmp_path / "r"),
+            "--cp-per-km",
+            "50",
+        ],
+        tmp_path / "r",
+        (),
     )
     assert got.kind == "ok", got.detail
 
@@ -76,7 +87,9 @@ def test_a_cut_geotiff_gives_one_line_not_a_warning_and_an_error(tmp_path: Path)
     cut = tmp_path / "cut.tif"
     cut.write_bytes(tif.read_bytes()[:250])  # rasterio warns NotGeoreferenced, then fails
     got = check_cli(
-        ["run", str(d), "--dem", str(cut), "--out", str(tmp_path / "r")], tmp_path / "r", ("cut.tif",)
+        ["run", str(d), "--dem", str(cut), "--out", str(tmp_path / "r"), "--cp-per-km", "50"],
+        tmp_path / "r",
+        ("cut.tif",),
     )
     assert got.kind == "error", got.detail
 
