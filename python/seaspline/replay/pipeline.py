@@ -239,15 +239,17 @@ def run_dive(
 
     fine: FineLevel | None = None
     if cfg.fine_cp_per_km is not None:
-        fine_cfg = dataclasses.replace(cfg, cp_per_km=cfg.fine_cp_per_km)
-        if cfg.fine_sigma_z_m is not None:
-            fine_cfg.filter_overrides = {**cfg.filter_overrides, "sigma_z_m": cfg.fine_sigma_z_m}
-        fine_settings = resolve_filter_settings(fine_cfg, dive)
-        fine_map_settings = map_filter_settings(fine_cfg, fine_settings, dem is not None)
+        sigma = {} if cfg.fine_sigma_z_m is None else {"sigma_z_m": cfg.fine_sigma_z_m}
+        fine_cfg = dataclasses.replace(
+            cfg, cp_per_km=cfg.fine_cp_per_km, filter_overrides={**cfg.filter_overrides, **sigma}
+        )
+        # Without a DEM map_filter_settings returns the settings unchanged (online B is the filter's).
+        resolved = resolve_filter_settings(fine_cfg, dive)
+        fine_settings = map_filter_settings(fine_cfg, resolved, dem is not None)
         fine = FineLevel(
             cfg.fine_cp_per_km,
-            fine_map_settings if dem is not None else fine_settings,
-            dem_estimator_for(fine_cfg, fine_map_settings, dem, Path(dem_file), box, None)
+            fine_settings,
+            dem_estimator_for(fine_cfg, fine_settings, dem, Path(dem_file), box, None)
             if dem is not None and dem_file is not None
             else None,
         )
