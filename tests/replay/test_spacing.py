@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from seaspline.errors import SettingsError
@@ -17,6 +18,7 @@ from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
 from seaspline.replay.runner import RunOptions, run_config
+from seaspline.replay.screen import RecordingScreen, ReplayedScreen
 from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, CANDIDATES_SIGMA_Z_M, choose_spacing
 from seaspline.sim.dive import SimConfig, simulate_dive
 
@@ -122,3 +124,33 @@ def test_with_a_stored_map_only_the_dem_sigma_is_chosen(tmp_path: Path) -> None:
     assert set(auto["candidates_cp_per_km"]) == {70.0}, auto["candidates_cp_per_km"]
     assert metrics["cp_per_km"] == 70.0 and metrics["levels"]["prediction"] is None
     assert auto["sigma_z_m"] in CANDIDATES_SIGMA_Z_M
+
+
+def test_a_bank_candidate_predicts_as_the_full_step_does(tmp_path: Path) -> None:
+    # The bank replays the screen the first candidate recorded and skips the command; neither
+    # may change what the map predicts. Faults make the screen do something: a ping back in
+    # time, a NaN heading, a short-range spike.
+    dive = _clam(tmp_path, 90.0)
+    s = dive.samples
+    s.t_s[100] = s.t_s[99] - 0.5
+    s.heading_deg[150] = np.nan
+    s.ranges_m[200, 1] *= 0.3
+    cfg = RunConfig(init="dem", cp_per_km=70.0)
+    full = run_dive(dive, cfg)
+    recording = RecordingScreen(cfg.screen)
+    first = run_dive(dive, cfg, screen=recording, score_only=True)
+    replayed = run_dive(dive, cfg, screen=ReplayedScreen(recording), score_only=True)
+    assert len(recording.tape) == len(s)
+    for bank in (first, replayed):
+        for column in ("predicted_range_m", "survey_predicted_range_m", "bias_m"):
+            np.testing.assert_array_equal(
+                np.array(getattr(bank.records, column)), np.array(getattr(full.records, column)), column
+            )
+        assert bank.faults == full.faults
+        # Scored only: no command was made.
+        assert not any(c.valid for c in bank.records.spline)
+    assert sum(c.valid for c in full.records.spline) > 0.9 * len(s)
+    assert full.faults is not None
+    detected = full.faults["detected"]
+    assert isinstance(detected, dict)
+    assert detected.keys() >= {"time_backwards", "pose_nan", "range_spike"}, full.faults

@@ -36,6 +36,7 @@ from seaspline.io.map_store import read_map_snapshot
 from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, square_box
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
+from seaspline.replay.screen import PingScreen
 from seaspline.replay.step import FineLevel, PingInput, ReplayStep, StepRecord
 from seaspline.settings import FilterSettings
 
@@ -170,9 +171,14 @@ def run_dive(
     cfg: RunConfig,
     dem_path: Path | None = None,
     progress: Callable[[str, float], None] | None = None,
+    *,
+    screen: PingScreen | None = None,
+    score_only: bool = False,
 ) -> RunResult:
     """Replay ``dive`` causally with ``cfg``; ``dem_path`` overrides the dive's own DEM;
-    ``progress(stage, fraction)`` is called every 200 samples."""
+    ``progress(stage, fraction)`` is called every 200 samples. ``screen`` and ``score_only``
+    are :class:`~seaspline.replay.step.ReplayStep`'s (a knot-spacing bank's candidates: the
+    records then hold the map's predictions but no command, and no map history is kept)."""
     report = progress or (lambda stage, frac: None)
     choice: dict[str, object] | None = None
     if cfg.cp_per_km_auto:
@@ -266,6 +272,8 @@ def run_dive(
         first_heading_deg=_first_finite(s.heading_deg),
         t0_s=float(s.t_s[0]),
         fine=fine,
+        screen=screen,
+        score_only=score_only,
     )
     step.box = box
     segment = s.segment_ids
@@ -291,7 +299,7 @@ def run_dive(
         )
         # The map's history (read only: the replay's results do not depend on it).
         t_now = step.rec.t_s[-1]  # on the input screen's clock
-        if t_now >= next_history_s and isinstance(step.f, WindowedMap):
+        if not score_only and t_now >= next_history_s and isinstance(step.f, WindowedMap):
             up, sig = step.f.map.height(hist_e.ravel(), hist_n.ravel())
             hist_t.append(t_now)
             hist_up.append(up.reshape(hist_e.shape).astype(np.float32))

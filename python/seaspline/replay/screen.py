@@ -383,3 +383,50 @@ class PingScreen:
         out = ranges.copy()
         out[stuck] = math.nan
         return out
+
+
+class RecordingScreen(PingScreen):
+    """A :class:`PingScreen` that keeps what it returned for each ping (``tape``), for
+    :class:`ReplayedScreen`. The screen reads only the input, never the map, so every
+    candidate of a knot-spacing bank sees the same screened pings: the first records them
+    and the others replay them."""
+
+    def __init__(self, settings: ScreenSettings | None = None) -> None:
+        super().__init__(settings)
+        #: Per ping: the screen's result and its ``last_t_s`` after it.
+        self.tape: list[tuple[Screened | None, float | None]] = []
+
+    def screen(
+        self, t_raw_s: float, position_m: F64, heading_deg: float, attitude_ok: bool, ranges_m: F64
+    ) -> Screened | None:
+        out = super().screen(t_raw_s, position_m, heading_deg, attitude_ok, ranges_m)
+        self.tape.append((out, self.last_t_s))
+        return out
+
+
+class ReplayedScreen(PingScreen):
+    """The results a :class:`RecordingScreen` kept, returned in order for the same pings
+    (its log is the recording's; a frame reset is already in the results)."""
+
+    def __init__(self, recorded: RecordingScreen) -> None:
+        super().__init__(recorded.s)
+        self.log = recorded.log
+        self._tape = recorded.tape
+        self._i = 0
+        self._replayed_last_t: float | None = None
+
+    def reset(self) -> None:
+        """Nothing to forget: the recorded results already hold the reset."""
+
+    @property
+    def last_t_s(self) -> float | None:
+        return self._replayed_last_t
+
+    def screen(
+        self, t_raw_s: float, position_m: F64, heading_deg: float, attitude_ok: bool, ranges_m: F64
+    ) -> Screened | None:
+        if self._i >= len(self._tape):
+            raise IndexError(f"the recorded screen holds {len(self._tape)} pings; ping {self._i + 1} asked")
+        out, self._replayed_last_t = self._tape[self._i]
+        self._i += 1
+        return out

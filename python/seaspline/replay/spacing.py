@@ -28,6 +28,7 @@ from seaspline.errors import PipelineError
 from seaspline.io.dive import Dive
 from seaspline.replay.config import RunConfig
 from seaspline.replay.metrics import prediction_errors
+from seaspline.replay.screen import PingScreen, RecordingScreen, ReplayedScreen
 
 #: Candidate densities, control points per km (knot spacings 40 m down to 7.1 m).
 CANDIDATES_CP_PER_KM: tuple[float, ...] = (25.0, 35.0, 50.0, 70.0, 100.0, 140.0)
@@ -129,6 +130,8 @@ def choose_spacing(
     survey: list[float] = []
     next_ping: list[float] = []
     beams: list[int] = []
+    # The screen reads only the input: the first candidate records it, the others replay it.
+    recorded = RecordingScreen(cfg.screen)
     for cp, sigma_z in grid:
         overrides = dict(cfg.filter_overrides)
         if sigma_z is not None:
@@ -141,8 +144,14 @@ def choose_spacing(
             fine_cp_per_km=None,
             fine_sigma_z_m=None,
         )
+        screen: PingScreen
+        if len(recorded.tape) == len(head.samples):
+            screen = ReplayedScreen(recorded)
+        else:
+            # The first candidate, or one after a candidate that stopped before the end.
+            recorded = screen = RecordingScreen(cfg.screen)
         try:
-            res = run_dive(head, trial, dem_path=dem_path)
+            res = run_dive(head, trial, dem_path=dem_path, screen=screen, score_only=True)
         except PipelineError:
             # No map in the window (e.g. the online initialisation did not complete).
             survey.append(float("nan"))

@@ -124,6 +124,14 @@ class ReplayStep:
         flat however long it runs); None keeps every ping (a replay writes them all).
     fine : FineLevel, optional
         A second, prediction level (two-level map); None: one map does everything.
+    screen : PingScreen, optional
+        The input screen (None: a new one with ``cfg.screen``; a knot-spacing bank passes a
+        :class:`~seaspline.replay.screen.ReplayedScreen`).
+    score_only : bool
+        Only the map and its range predictions: no command, footprint blend, DVL-local
+        plane prediction or low-pass (their records hold the invalid command and NaN). The
+        map does not read them, so its predictions are those of a full step; a knot-spacing
+        bank scores candidates on predictions alone at about half the cost.
     """
 
     def __init__(
@@ -140,6 +148,8 @@ class ReplayStep:
         t0_s: float,
         max_records: int | None = None,
         fine: FineLevel | None = None,
+        screen: PingScreen | None = None,
+        score_only: bool = False,
     ) -> None:
         self.cfg, self.settings, self.k_beams = cfg, settings, k_beams
         self.dem_estimator, self.new_registration, self.online_box = (
@@ -174,7 +184,8 @@ class ReplayStep:
         self._started = False
         self._t0 = t0_s
         # The input screen (cfg.screen's thresholds); what it found is in self.screen.log.
-        self.screen = PingScreen(cfg.screen)
+        self.screen = screen if screen is not None else PingScreen(cfg.screen)
+        self.score_only = score_only
         if max_records is not None and max_records < 1:
             raise ValueError(f"max_records must be >= 1 or None, got {max_records}")
         self.max_records = max_records
@@ -298,20 +309,31 @@ class ReplayStep:
             if self.g is None
             else self.g.local_surface.intersect(origins, dirs, max_range_m=settings.max_range_m).range_m
         )
-        rec.dvl_predicted_range_m.append(plane_prediction(self.last_plane, dvl_pos, dirs))
-        rec.flat_predicted_range_m.append(flat_prediction(ping.previous_altitude_m, dirs))
+        nan_k = np.full(k_beams, np.nan)
+        score_only = self.score_only
+        rec.dvl_predicted_range_m.append(
+            nan_k if score_only else plane_prediction(self.last_plane, dvl_pos, dirs)
+        )
+        rec.flat_predicted_range_m.append(
+            nan_k if score_only else flat_prediction(ping.previous_altitude_m, dirs)
+        )
         rec.survey_predicted_range_m.append(
             self.survey.predict(pos, dvl_pos, dirs, settings.max_range_m)
             if f is not None and in_frame
-            else np.full(k_beams, np.nan)
+            else nan_k
         )
         if f is not None and in_frame:
             f.predict(dt)
             if self.g is not None:
                 self.g.predict(dt)
-        dvl_cmd = dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, self.last_heading)
+        # Score only: the DVL-local plane is needed just for the online initialisation.
+        dvl_cmd = (
+            NO_COMMAND
+            if score_only and f is not None
+            else dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, self.last_heading)
+        )
         ok = np.isfinite(ranges) & (ranges > 0)
-        if dvl_cmd.valid:
+        if dvl_cmd.valid and not score_only:
             self.last_plane = fit_plane(dvl_pos + ranges[ok, None] * dirs[ok])
         if f is None:
             # Online initialisation: collect the first swath's DVL-local normals and hits.
@@ -359,7 +381,7 @@ class ReplayStep:
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
             rec.beam_status.append(rep.status)
             radius_m = command_radius_m(cfg, self.dem_estimator is not None)
-            cmd = f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m)
+            cmd = None if score_only else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m)
             if self.g is not None:
                 self.g.update(dvl_pos, dirs, ranges)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
@@ -392,7 +414,7 @@ class ReplayStep:
         if cmd is not None and cmd.valid:
             self.last_heading = cmd.heading_deg
         rec.dvl.append(dvl_cmd)
-        if dvl_cmd.valid:
+        if dvl_cmd.valid and not score_only:
             nl = self.lowpass.update(t, dvl_cmd.normal)
             rec.dvl_lowpass.append((float(nl[0]), float(nl[1]), float(nl[2]), True))
         else:
