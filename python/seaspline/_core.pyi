@@ -8,6 +8,7 @@ name says ``_rad``; ``n`` is a batch size, ``k`` a number of beams, ``N`` the fi
 size ``3 * nu * nv + 3``.
 """
 
+import math
 import os
 from collections.abc import Callable, Mapping
 from typing import Any, Final, Literal, Self, TypeAlias, final
@@ -266,6 +267,10 @@ class Command:
     @property
     def distance_m(self) -> float:
         """Vehicle-to-surface distance, m (NaN for the DVL-local command)."""
+    @property
+    def heading_limited(self) -> bool:
+        """The heading moved less than the map under the vehicle asked: the filter's
+        ``max_heading_learning_deg_s`` limited it (always False for the DVL-local command)."""
 
 @final
 class UpdateReport:
@@ -327,11 +332,14 @@ class SplineTerrainFilter:
         vehicle_heading_deg: float = 0.0,
         min_slope_deg: float = 3.0,
         footprint_radius_m: float = 0.0,
+        t_s: float = math.nan,
     ) -> Command:
         """Orientation command at the vehicle ``position`` (3,), m; below ``min_slope_deg`` the
         heading holds the previous command's (or ``vehicle_heading_deg`` at first). With
         ``footprint_radius_m`` > 0 the normal is the terrain's over that disk (the camera
-        footprint) around the projected point, else the normal at the point."""
+        footprint) around the projected point, else the normal at the point. ``t_s`` (s; NaN:
+        unknown) lets the filter's ``max_heading_learning_deg_s`` bound how fast the heading
+        follows a change of the map under the vehicle (``Command.heading_limited``)."""
     @property
     def surface(self) -> SplineSurface:
         """The effective surface (control points P + B), a copy."""
@@ -403,9 +411,10 @@ class SplineTerrainMap:
         vehicle_heading_deg: float = 0.0,
         min_slope_deg: float = 3.0,
         footprint_radius_m: float = 0.0,
+        t_s: float = math.nan,
     ) -> Command:
         """Orientation command at the vehicle ``position`` (3,), m (as ``SplineTerrainFilter.command``,
-        ``footprint_radius_m`` included)."""
+        ``footprint_radius_m`` and ``t_s`` included)."""
     def height(
         self, east_m: ArrayLike, north_m: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

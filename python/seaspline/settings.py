@@ -73,6 +73,10 @@ class FilterSettings:
     #: The spline command holds its heading where the heading's one-sigma uncertainty exceeds
     #: this, deg (inf = never).
     max_heading_sigma_deg: float = math.inf
+    #: How fast the spline command's heading may follow a change of the map under the vehicle
+    #: (what it learns there, the return after a hold), deg/s; the map's own turn along the
+    #: track passes (inf = no limit).
+    max_heading_learning_deg_s: float = math.inf
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

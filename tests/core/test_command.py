@@ -131,3 +131,38 @@ def test_command_sigma_matches_monte_carlo() -> None:
     print(f"tilt sigma {cmd.tilt_sigma_deg:.3f} vs MC {t_std:.3f}")
     assert cmd.heading_sigma_deg == pytest.approx(h_std, rel=0.1)
     assert cmd.tilt_sigma_deg == pytest.approx(t_std, rel=0.1)
+
+
+def test_a_heading_the_map_learns_under_the_vehicle_turns_at_the_limit() -> None:
+    # Two filters on a plane rising east learn, from the same pings, a floor rising north. The
+    # one with max_heading_learning_deg_s = 2 turns at most 2 deg per second of command time
+    # while the other steps; once the map settles both face the same way.
+    start = plane(90.0, 15.0)
+    rate_deg_s = 2.0
+    free = seaspline.SplineTerrainFilter(start, sigma_z_m=5.0)
+    slow = seaspline.SplineTerrainFilter(start, sigma_z_m=5.0, max_heading_learning_deg_s=rate_deg_s)
+    north = plane(0.0, 15.0)
+    z = north.evaluate([[0.5, 0.5]])[0, 2]
+    vehicle = np.array([50.0, 50.0, z + 5.0])
+    dirs = np.array([[0.3, 0.3, -0.9], [-0.3, 0.3, -0.9], [-0.3, -0.3, -0.9], [0.3, -0.3, -0.9]])
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    # Ranges to the north-rising plane: z(y) = z0 + tan(15 deg) (y - 50).
+    s = np.tan(np.radians(15.0))
+    ranges = (vehicle[2] - z) / (-dirs[:, 2] + s * dirs[:, 1])
+    dt_s, last, steps = 0.5, None, []
+    for k in range(120):
+        t_s = k * dt_s
+        for f in (free, slow):
+            f.update(vehicle, dirs, ranges)
+        c_free = free.command(vehicle, 0.0, 3.0, 0.0, t_s)
+        c_slow = slow.command(vehicle, 0.0, 3.0, 0.0, t_s)
+        assert c_free.valid and c_slow.valid and not c_free.heading_limited
+        if last is not None:
+            step = abs((c_slow.heading_deg - last + 180.0) % 360.0 - 180.0)
+            assert step <= rate_deg_s * dt_s + 1e-9, (k, step)
+            steps.append(abs((c_free.heading_deg - c_slow.heading_deg + 180.0) % 360.0 - 180.0))
+        last = c_slow.heading_deg
+    # The free map's heading ran ahead (the limit bit), and the limited one caught up.
+    assert max(steps) > 10.0 and steps[-1] < 0.5, (max(steps), steps[-1])
+    # And the map did learn the floor rising north (from 90 deg; four beams, one spot).
+    assert abs((c_free.heading_deg + 180.0) % 360.0 - 180.0) < 3.0, c_free.heading_deg

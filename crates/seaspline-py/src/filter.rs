@@ -163,8 +163,10 @@ impl PyFilter {
     /// Orientation command at the vehicle `position` (3,), metres; below `min_slope_deg`
     /// the heading holds the previous command's (or `vehicle_heading_deg` at first). With
     /// `footprint_radius_m` > 0 the normal is the terrain's over that disk around the
-    /// projected point (the camera footprint), else the normal at the point.
-    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0, footprint_radius_m = 0.0))]
+    /// projected point (the camera footprint), else the normal at the point. `t_s` (s; NaN:
+    /// unknown) lets `max_heading_learning_deg_s` bound how fast the heading follows a change
+    /// of the map under the vehicle.
+    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0, footprint_radius_m = 0.0, t_s = f64::NAN))]
     fn command(
         &mut self,
         py: Python<'_>,
@@ -172,11 +174,12 @@ impl PyFilter {
         vehicle_heading_deg: f64,
         min_slope_deg: f64,
         footprint_radius_m: f64,
+        t_s: f64,
     ) -> PyResult<PyCommand> {
         let p = vec3_arg(position, "position")?;
         finite_non_negative(footprint_radius_m, "footprint_radius_m")?;
         let (h, s) = (vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
-        let c = self.commander.command_over(&self.inner, &p, h, s, footprint_radius_m);
+        let c = self.commander.command_over(&self.inner, &p, h, s, footprint_radius_m, t_s);
         Ok(to_py(py, &c))
     }
 

@@ -37,6 +37,9 @@ pub struct PyCommand {
     tilt_sigma_deg: f64,
     /// Vehicle-to-surface distance, metres (NaN for the DVL-local command).
     distance_m: f64,
+    /// The heading moved less than the map under the vehicle asked (the filter's
+    /// `max_heading_learning_deg_s`); always False for the DVL-local command.
+    heading_limited: bool,
 }
 
 #[pymethods]
@@ -64,6 +67,7 @@ pub fn to_py(py: Python<'_>, c: &SplineCommand) -> PyCommand {
         heading_sigma_deg: c.heading_sigma_rad.to_degrees(),
         tilt_sigma_deg: c.tilt_sigma_rad.to_degrees(),
         distance_m: c.distance_m,
+        heading_limited: c.heading_limited,
     }
 }
 

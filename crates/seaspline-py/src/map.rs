@@ -241,8 +241,8 @@ impl PyMap {
     }
 
     /// Orientation command at the vehicle `position` (3,), metres (as
-    /// `SplineTerrainFilter.command`, `footprint_radius_m` included).
-    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0, footprint_radius_m = 0.0))]
+    /// `SplineTerrainFilter.command`, `footprint_radius_m` and `t_s` included).
+    #[pyo3(signature = (position, vehicle_heading_deg = 0.0, min_slope_deg = 3.0, footprint_radius_m = 0.0, t_s = f64::NAN))]
     fn command(
         &mut self,
         py: Python<'_>,
@@ -250,11 +250,12 @@ impl PyMap {
         vehicle_heading_deg: f64,
         min_slope_deg: f64,
         footprint_radius_m: f64,
+        t_s: f64,
     ) -> PyResult<PyCommand> {
         let p = vec3_arg(position, "position")?;
         finite_non_negative(footprint_radius_m, "footprint_radius_m")?;
         let (h, s) = (vehicle_heading_deg.to_radians(), min_slope_deg.to_radians());
-        let c = self.inner.command_over(&p, h, s, footprint_radius_m).map_err(map_err)?;
+        let c = self.inner.command_over(&p, h, s, footprint_radius_m, t_s).map_err(map_err)?;
         self.take_error()?;
         Ok(to_py(py, &c))
     }

@@ -65,16 +65,27 @@ class SplineSource:
     """The paper's method: the spline Kalman filter's map, projected at the vehicle (the
     unbounded map or the dense filter over the prior's extent)."""
 
-    def __init__(self, f: SplineTerrainFilter | SplineTerrainMap, min_slope_deg: float) -> None:
+    def __init__(
+        self, f: SplineTerrainFilter | SplineTerrainMap, min_slope_deg: float, footprint_radius_m: float = 0.0
+    ) -> None:
         self.f, self.min_slope_deg, self.started = f, min_slope_deg, False
+        self.footprint_radius_m = footprint_radius_m
 
     def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
         if self.started:
             self.f.predict(dt_s)
         self.started = True
         self.f.update(obs.nav_m, obs.directions, obs.ranges_m)
-        cmd = self.f.command(obs.nav_m, obs.heading_deg, self.min_slope_deg)
-        return (cmd.heading_deg, cmd.normal) if cmd.valid else (obs.held_deg, None)
+        cmd = self.f.command(obs.nav_m, obs.heading_deg, self.min_slope_deg, self.footprint_radius_m, obs.t_s)
+        if not cmd.valid:
+            return obs.held_deg, None
+        if self.footprint_radius_m <= 0.0:
+            return cmd.heading_deg, cmd.normal
+        # The heading from the survey-scale plane, the camera's tilt from the map's normal at
+        # the point below it (the camera sees metres, not the plane of ten).
+        surface = self.f.surface if isinstance(self.f, SplineTerrainFilter) else self.f.window_surface
+        point = surface.normals(cmd.uv[None, :])[0]
+        return cmd.heading_deg, point if np.isfinite(point).all() else cmd.normal
 
 
 class DvlBeamSource:
@@ -159,12 +170,17 @@ def make_source(
     map_kind: str = "unbounded",
     start_en: tuple[float, float] = (0.0, 0.0),
     window_cp: int = 12,
+    footprint_radius_m: float = 0.0,
 ) -> CommandSource:
-    """The command source named ``controller`` (a key of :data:`CONTROLLERS`)."""
+    """The command source named ``controller`` (a key of :data:`CONTROLLERS`); the spline's
+    command plane has ``footprint_radius_m`` (m, 0 = the normal at the point)."""
     if controller == "spline":
-        if map_kind == "dense":
-            return SplineSource(SplineTerrainFilter(prior, filter_settings), min_slope_deg)
-        return SplineSource(unbounded_map(prior, filter_settings, start_en, window_cp), min_slope_deg)
+        f: SplineTerrainFilter | SplineTerrainMap = (
+            SplineTerrainFilter(prior, filter_settings)
+            if map_kind == "dense"
+            else unbounded_map(prior, filter_settings, start_en, window_cp)
+        )
+        return SplineSource(f, min_slope_deg, footprint_radius_m)
     if controller == "dvl":
         return DvlBeamSource(tau_s, 4, min_slope_deg)
     if controller == "dvl-world":

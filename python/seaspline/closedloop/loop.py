@@ -42,6 +42,7 @@ from seaspline.frames import (
     heading_from_vector,
     wrap_deg,
 )
+from seaspline.replay.config import MAX_HEADING_LEARNING_DEG_S, MAX_HEADING_SIGMA_DEG, SURVEY_RADIUS_M
 from seaspline.replay.maps import MapKind
 from seaspline.replay.metrics import angle_deg
 from seaspline.settings import FilterSettings
@@ -77,6 +78,9 @@ class SurveyConfig:
     #: filter over the prior surface).
     map: MapKind = "unbounded"
     window_cp: int = 12
+    #: The spline controller's command plane: the map's over this radius around the point
+    #: below the vehicle, m (the replay's with a DEM; 0 = the normal at the point).
+    footprint_radius_m: float = SURVEY_RADIUS_M
     #: Filter settings changed from those :func:`survey_filter_settings` derives.
     filter_overrides: dict[str, float | int | str | None] = field(default_factory=dict)
     yaw: YawParams = field(default_factory=YawParams)
@@ -97,7 +101,8 @@ def survey_filter_settings(cfg: SurveyConfig) -> FilterSettings:
     vertically (sigma_z 1 m); corners it smooths away are displaced by metres (sigma_xy 2 m);
     the survey's navigation error is simulated explicitly, so the bias stays small (0.05 m).
     The measurement noise is the simulated DVL's at the nominal 30-degree slant range and the
-    navigation noise, isotropic.
+    navigation noise, isotropic. The command's heading rules are the replay's: it holds a
+    heading the map does not know and follows a change of the map under the vehicle slowly.
     """
     slant_m = cfg.altitude_m / math.cos(math.radians(30))
     return FilterSettings(
@@ -106,6 +111,8 @@ def survey_filter_settings(cfg: SurveyConfig) -> FilterSettings:
         sigma_bias_m=0.05,
         range_sigma_m=cfg.dvl.range_sigma_m + cfg.dvl.range_sigma_frac * slant_m,
         position_sigma_m=cfg.nav_noise_m,
+        max_heading_sigma_deg=MAX_HEADING_SIGMA_DEG,
+        max_heading_learning_deg_s=MAX_HEADING_LEARNING_DEG_S,
     ).replace(**cfg.filter_overrides)
 
 
@@ -165,6 +172,7 @@ def run_survey(
         cfg.map,
         (float(en0[0]), float(en0[1])),
         cfg.window_cp,
+        cfg.footprint_radius_m,
     )
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)

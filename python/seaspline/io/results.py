@@ -54,6 +54,7 @@ def command_columns(
         "tilt_sigma_deg": col("tilt_sigma_deg"),
         "off_map": np.array([int(c.off_map) for c in cmds], dtype=float),
         "folded": np.array([int(c.folded) for c in cmds], dtype=float),
+        "heading_limited": np.array([int(c.valid and c.heading_limited) for c in cmds], dtype=float),
     }
     if footprint is not None:
         cols["footprint_weight"] = np.where(np.isfinite(tilt), weight, np.nan)
@@ -91,6 +92,7 @@ def lowpass_columns(
         "tilt_sigma_deg": nan,
         "off_map": np.zeros(len(t_s)),
         "folded": np.zeros(len(t_s)),
+        "heading_limited": np.zeros(len(t_s)),
     }
 
 

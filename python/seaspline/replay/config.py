@@ -97,6 +97,13 @@ class RunConfig:
 #: The survey scale, m: the radius of the command's plane with a DEM (the truth's
 #: survey-scale normal and heading in ``metrics.json`` are over the same 10 m).
 SURVEY_RADIUS_M = 10.0
+#: The command holds a heading whose one-sigma exceeds this, deg (docs/decisions.md "Command
+#: at the survey scale"); the replay's, the live loop's and the closed loop's.
+MAX_HEADING_SIGMA_DEG = 30.0
+#: The command's heading follows a change of the map under the vehicle at most this fast,
+#: deg/s (docs/decisions.md "Heading at the terrain's pace"); the replay's, the live loop's
+#: and the closed loop's.
+MAX_HEADING_LEARNING_DEG_S = 1.0
 
 
 def command_radius_m(cfg: RunConfig, has_dem: bool) -> float:
@@ -209,8 +216,10 @@ def filter_settings_for(
         relief_sigma_m=0.1,
         noise_adapt_rate=0.002,
         relief_correlation_m=0.25 * spacing_m,
-        # A heading the map does not know holds (docs/decisions.md "Command at the survey scale").
-        max_heading_sigma_deg=30.0,
+        # A heading the map does not know holds (docs/decisions.md "Command at the survey scale"),
+        # and one the map changes under the vehicle follows slowly ("Heading at the terrain's pace").
+        max_heading_sigma_deg=MAX_HEADING_SIGMA_DEG,
+        max_heading_learning_deg_s=MAX_HEADING_LEARNING_DEG_S,
     )
 
 

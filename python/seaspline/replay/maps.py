@@ -10,6 +10,7 @@ initialisation, either the a-priori DEM or the online plane of the first swath.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
@@ -54,8 +55,9 @@ class _Delegating:
         vehicle_heading_deg: float = 0.0,
         min_slope_deg: float = 3.0,
         footprint_radius_m: float = 0.0,
+        t_s: float = math.nan,
     ) -> Command:
-        return self.core.command(position, vehicle_heading_deg, min_slope_deg, footprint_radius_m)
+        return self.core.command(position, vehicle_heading_deg, min_slope_deg, footprint_radius_m, t_s)
 
     @property
     def stats(self) -> dict[str, int]:

@@ -169,6 +169,12 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     if s.pilot_heading_deg is not None:
         smooth["pilot"] = smoothness(t, s.pilot_heading_deg, slope_mask)
     m["smoothness"] = smooth
+    # The same over every valid command, flat stretches included: the steps where a held
+    # heading is released onto the map's are there (the slope mask leaves them out).
+    m["smoothness_all_valid"] = {
+        name: smoothness(t, columns[name]["heading_deg"], columns[name]["valid"] > 0)
+        for name in ("spline", "dvl", "dvl_lowpass")
+    }
     relief = np.asarray(result.records.relief_sigma_m, dtype=float)
     if relief.size and np.isfinite(relief).any():
         m["relief_sigma_m"] = {

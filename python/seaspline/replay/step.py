@@ -381,7 +381,7 @@ class ReplayStep:
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
             rec.beam_status.append(rep.status)
             radius_m = command_radius_m(cfg, self.dem_estimator is not None)
-            cmd = None if score_only else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m)
+            cmd = None if score_only else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m, t)
             if self.g is not None:
                 self.g.update(dvl_pos, dirs, ranges)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())

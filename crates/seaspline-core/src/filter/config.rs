@@ -358,6 +358,11 @@ filter_settings! {
     /// (from the covariance of the control points under the vehicle) exceeds this, degrees:
     /// a heading the map does not know is not a reason to turn. Infinity = never.
     max_heading_sigma_deg: f64 = f64::INFINITY, unit = "deg", rule = Rule::Positive;
+    /// How fast the spline command's heading may follow a change of the map under the
+    /// vehicle, degrees per second: what the map learns there, and the return after a hold.
+    /// The map's own turn along the track (its heading here against the previous command's
+    /// point, on the same map) passes unlimited. Needs the command's time. Infinity = no limit.
+    max_heading_learning_deg_s: f64 = f64::INFINITY, unit = "deg/s", rule = Rule::Positive;
 }
 
 impl FilterConfig {
@@ -473,6 +478,7 @@ mod tests {
                 "bias_time_constant_s",
                 "navigation_correlation_m",
                 "max_heading_sigma_deg",
+                "max_heading_learning_deg_s",
             ]
         );
         let d = FilterConfig::default();

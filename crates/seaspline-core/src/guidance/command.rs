@@ -11,6 +11,8 @@
 //! candidates) and reads the filter only through its public methods, so the filter knows
 //! nothing about guidance.
 
+use std::f64::consts::PI;
+
 use crate::filter::SplineTerrainFilter;
 use crate::geom::{cross, dot, norm, Vec3};
 use crate::spline::project::{project_cold, project_from, Candidates, ProjectOptions};
@@ -113,6 +115,33 @@ pub fn orientation_from_normal(n: &Vec3, min_slope_rad: f64, hold_heading_rad: f
     Orientation { heading_rad, tilt_rad, slope_rad, heading_held: held }
 }
 
+/// The heading after a command that turns from `last_rad` to `now_rad`, where the map, as it
+/// is now, turns from `then_rad` at the previous command's point to `carried_rad` at that
+/// point carried along by the vehicle's motion since. The turn along the track
+/// (`carried - then`) passes; the rest (`now - last` less that turn: what the map learned
+/// under the vehicle, a return after a hold, a projection that jumped across a gully) moves
+/// at most `max_step_rad` (NaN or infinite: no limit; < 0, time going back: none of it).
+/// Radians, the result in [0, 2 pi). A map that changes under the vehicle, or a closest point
+/// that jumps, is not a reason to step the vehicle: the terrain did not turn
+/// (docs/decisions.md "Heading at the terrain's pace").
+pub fn limit_learned_turn(last_rad: f64, then_rad: f64, carried_rad: f64, now_rad: f64, max_step_rad: f64) -> f64 {
+    if max_step_rad.is_nan() || max_step_rad == f64::INFINITY {
+        return now_rad;
+    }
+    let step = max_step_rad.max(0.0);
+    let along = wrap_pi(carried_rad - then_rad);
+    let rest = wrap_pi(now_rad - last_rad - along);
+    if rest.abs() <= step {
+        return now_rad;
+    }
+    wrap_2pi(last_rad + along + rest.signum() * step)
+}
+
+/// Wrap an angle to [-pi, pi).
+pub fn wrap_pi(a: f64) -> f64 {
+    wrap_2pi(a + PI) - PI
+}
+
 /// Wrap an angle to [0, 2 pi).
 pub fn wrap_2pi(a: f64) -> f64 {
     let w = a.rem_euclid(std::f64::consts::TAU);
@@ -160,6 +189,9 @@ pub struct SplineCommand {
     /// radians (heading sigma is NaN when the heading is held).
     pub heading_sigma_rad: f64,
     pub tilt_sigma_rad: f64,
+    /// The heading moved less than the map under the vehicle asked: the filter's
+    /// `max_heading_learning_deg_s` limited it (it is catching up).
+    pub heading_limited: bool,
 }
 
 impl SplineCommand {
@@ -181,6 +213,7 @@ impl SplineCommand {
             folded: false,
             heading_sigma_rad: f64::NAN,
             tilt_sigma_rad: f64::NAN,
+            heading_limited: false,
         }
     }
 
@@ -202,6 +235,9 @@ pub struct SplineCommander {
     project: ProjectOptions,
     uv: Option<[f64; 2]>,
     last_heading_rad: Option<f64>,
+    /// The time and vehicle position of the last valid command (the heading's learning limit).
+    last_t_s: Option<f64>,
+    last_position: Option<Vec3>,
     // Scratch for the orientation sigmas: state indices, weights, covariance block.
     idx: Vec<usize>,
     wh: Vec<f64>,
@@ -217,6 +253,8 @@ impl SplineCommander {
             project: ProjectOptions::default(),
             uv: None,
             last_heading_rad: None,
+            last_t_s: None,
+            last_position: None,
             idx: Vec::new(),
             wh: Vec::new(),
             wt: Vec::new(),
@@ -253,13 +291,16 @@ impl SplineCommander {
         vehicle_heading_rad: f64,
         min_slope_rad: f64,
     ) -> SplineCommand {
-        self.command_over(filter, position, vehicle_heading_rad, min_slope_rad, 0.0)
+        self.command_over(filter, position, vehicle_heading_rad, min_slope_rad, 0.0, f64::NAN)
     }
 
     /// As [`Self::command`], with the normal taken over the camera footprint: a disk of
     /// `footprint_radius_m` (altitude x tan(half the field of view)) around the projected
     /// point, by [`footprint_normal`]; 0 = the normal at the point. The sigmas stay those of
     /// the normal at the point (the footprint's mean normal is at most as uncertain).
+    ///
+    /// `t_s` (seconds; NaN = unknown) bounds how fast the heading follows a change of the map
+    /// under the vehicle ([`Self::limit_learned_turn`]).
     pub fn command_over(
         &mut self,
         filter: &SplineTerrainFilter,
@@ -267,6 +308,7 @@ impl SplineCommander {
         vehicle_heading_rad: f64,
         min_slope_rad: f64,
         footprint_radius_m: f64,
+        t_s: f64,
     ) -> SplineCommand {
         let hold = self.last_heading_rad.unwrap_or(vehicle_heading_rad);
         if !position.iter().all(|v| v.is_finite()) {
@@ -287,7 +329,7 @@ impl SplineCommander {
         if !pr.converged || !pr.normal[0].is_finite() {
             return SplineCommand::invalid(pr.uv, pr.distance_m, false);
         }
-        self.uv = Some(pr.uv);
+        let previous_uv = self.uv.replace(pr.uv);
         let (u0, u1) = surface.domain_u();
         let (v0, v1) = surface.domain_v();
         let on_edge = pr.uv[0] <= u0 || pr.uv[0] >= u1 || pr.uv[1] <= v0 || pr.uv[1] >= v1;
@@ -303,11 +345,14 @@ impl SplineCommander {
         if !(d.su[0] * d.sv[1] - d.su[1] * d.sv[0] > 0.0) {
             return SplineCommand::folded(pr.uv, pr.distance_m);
         }
-        let n = if footprint_radius_m > 0.0 && footprint_radius_m.is_finite() {
-            footprint_normal(surface, pr.uv, footprint_radius_m).unwrap_or(pr.normal)
-        } else {
-            pr.normal
+        let normal_at = |uv: [f64; 2], at_point: Vec3| {
+            if footprint_radius_m > 0.0 && footprint_radius_m.is_finite() {
+                footprint_normal(surface, uv, footprint_radius_m).unwrap_or(at_point)
+            } else {
+                at_point
+            }
         };
+        let n = normal_at(pr.uv, pr.normal);
         let mut o = orientation_from_normal(&n, min_slope_rad, hold);
         let (hs, ts) = self.orientation_sigmas(filter, pr.uv, &n);
         let slope_held = o.heading_held;
@@ -317,7 +362,46 @@ impl SplineCommander {
             o.heading_rad = hold;
             o.heading_held = true;
         }
+        let mut heading_limited = false;
+        let rate_rad_s = filter.config().max_heading_learning_deg_s.to_radians();
+        if let (false, Some(last), Some(t_last), Some(uv), Some(p_last)) =
+            (o.heading_held, self.last_heading_rad, self.last_t_s, previous_uv, self.last_position)
+        {
+            // The map's heading, now, at a point (None where it is flat there).
+            let heading_at = |[u, v]: [f64; 2]| {
+                let (u, v) = surface.clamp_uv(u, v);
+                surface
+                    .normal_up(u, v)
+                    .map(|at| orientation_from_normal(&normal_at([u, v], at), min_slope_rad, last))
+                    .filter(|ob| !ob.heading_held)
+                    .map(|ob| ob.heading_rad)
+            };
+            // The previous command's point, and that point carried along by the vehicle's
+            // horizontal motion since (through the Jacobian there).
+            let dv = surface.derivs(uv[0], uv[1]);
+            let det = dv.su[0] * dv.sv[1] - dv.sv[0] * dv.su[1];
+            let (dx, dy) = (position[0] - p_last[0], position[1] - p_last[1]);
+            let carried = (det.abs() > 1e-12).then(|| {
+                let du = (dv.sv[1] * dx - dv.sv[0] * dy) / det;
+                let dvv = (-dv.su[1] * dx + dv.su[0] * dy) / det;
+                [uv[0] + du, uv[1] + dvv]
+            });
+            // No turn along the track where the map is flat at either point (a heading
+            // released there must not step with it).
+            let (then, carried) = match (heading_at(uv), carried.and_then(heading_at)) {
+                (Some(a), Some(b)) => (a, b),
+                _ => (last, last),
+            };
+            let step = rate_rad_s * (t_s - t_last);
+            let limited = limit_learned_turn(last, then, carried, o.heading_rad, step);
+            heading_limited = limited != o.heading_rad;
+            o.heading_rad = limited;
+        }
         self.last_heading_rad = Some(o.heading_rad);
+        if t_s.is_finite() {
+            self.last_t_s = Some(t_s);
+            self.last_position = Some(*position);
+        }
         SplineCommand {
             orientation: o,
             normal: n,
@@ -328,6 +412,7 @@ impl SplineCommander {
             folded: false,
             heading_sigma_rad: if slope_held { f64::NAN } else { hs },
             tilt_sigma_rad: ts,
+            heading_limited,
         }
     }
 
@@ -470,6 +555,53 @@ mod tests {
             // The sigma that held it is reported; the tilt still follows the slope.
             assert!((cmd.heading_sigma_rad.to_degrees() - sigma_deg).abs() < 1e-9);
             assert!((cmd.orientation.slope_rad - 0.1f64.atan()).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_learned_turn_moves_at_the_limit_and_a_turn_along_the_track_passes() {
+        // The unit function: along-track part passes, learned part limited, across 0 / 2 pi.
+        let d = |deg: f64| deg.to_radians();
+        // (last, then, carried, now, step)
+        assert!((limit_learned_turn(d(10.0), d(10.0), d(40.0), d(40.0), d(1.0)) - d(40.0)).abs() < 1e-12);
+        assert!((limit_learned_turn(d(10.0), d(350.0), d(350.0), d(350.0), d(5.0)) - d(5.0)).abs() < 1e-12);
+        assert!((limit_learned_turn(d(10.0), d(350.0), d(0.0), d(0.0), d(5.0)) - d(15.0)).abs() < 1e-12);
+        // A closest point that jumps: the map did not change and the vehicle hardly moved.
+        assert!((limit_learned_turn(d(10.0), d(10.0), d(11.0), d(40.0), d(2.0)) - d(13.0)).abs() < 1e-12);
+        assert_eq!(limit_learned_turn(1.0, 2.0, 3.0, 3.0, f64::NAN), 3.0);
+        assert!((limit_learned_turn(1.0, 2.0, 2.5, 2.5, -1.0) - 1.5).abs() < 1e-12);
+
+        use crate::filter::{FilterConfig, SplineTerrainFilter};
+        use crate::spline::surface::tests::height_field;
+        let cfg = FilterConfig { max_heading_learning_deg_s: 12.0, ..FilterConfig::default() };
+        let filter = |f: fn(f64, f64) -> f64| SplineTerrainFilter::new(height_field(8, 8, 70.0, 70.0, f), cfg).unwrap();
+        // The map learns that the slope rising east (90 deg) rises north (0 deg): the heading
+        // returns 12 deg per second, flagged, and stops at the map's once within a step.
+        let east = filter(|x, _| 0.1 * x - 30.0);
+        let north = filter(|_, y| 0.1 * y - 30.0);
+        let above = [35.0, 35.0, -10.0];
+        let mut c = SplineCommander::new(&east);
+        let first = c.command_over(&east, &above, 0.0, 0.0, 0.0, 0.0);
+        assert!((first.orientation.heading_rad - PI / 2.0).abs() < 1e-9 && !first.heading_limited);
+        for k in 1..=12 {
+            let cmd = c.command_over(&north, &above, 0.0, 0.0, 0.0, k as f64);
+            let want_deg = (90.0 - 12.0 * k as f64).max(0.0);
+            assert!((cmd.orientation.heading_rad.to_degrees() - want_deg).abs() < 1e-6, "{k}: {cmd:?}");
+            assert_eq!(cmd.heading_limited, k < 8, "{k}");
+            // The normal stays the map's: only the heading waits.
+            assert!((cmd.normal[1] + 0.1 / 1.01f64.sqrt()).abs() < 1e-9, "{cmd:?}");
+        }
+        // On a map that does not change, a vehicle circling a bowl turns with it, unlimited:
+        // the heading is the unlimited commander's, even at 30 deg per one-second step.
+        let bowl = filter(|x, y| 0.004 * ((x - 35.0).powi(2) + (y - 35.0).powi(2)));
+        let (mut limited, mut free) = (SplineCommander::new(&bowl), SplineCommander::new(&bowl));
+        for k in 0..12 {
+            let a = (30.0 * k as f64).to_radians();
+            let p = [35.0 + 15.0 * a.cos(), 35.0 + 15.0 * a.sin(), 5.0];
+            let cmd = limited.command_over(&bowl, &p, 0.0, 0.0, 0.0, k as f64);
+            let want = free.command(&bowl, &p, 0.0, 0.0);
+            assert!(cmd.valid && !cmd.heading_limited, "{k}: {cmd:?}");
+            assert!((cmd.orientation.heading_rad - want.orientation.heading_rad).abs() < 1e-9, "{k}");
         }
     }
 

@@ -5,7 +5,7 @@
 //! No map and no state beyond the low-pass: this is what the spline command is compared
 //! against.
 
-use super::command::{orientation_from_normal, Orientation, SplineCommand};
+use super::command::{orientation_from_normal, SplineCommand};
 use crate::geom::{beam_hits, norm, plane_normal, Vec3};
 
 /// The DVL-local command of one ping: the plane through the valid beam hits (finite,
@@ -22,18 +22,7 @@ pub fn dvl_local_command(
     hold_heading_rad: f64,
 ) -> SplineCommand {
     let hits = beam_hits(position, directions, ranges_m, f64::INFINITY);
-    let nan = f64::NAN;
-    let mut cmd = SplineCommand {
-        orientation: Orientation { heading_rad: nan, tilt_rad: nan, slope_rad: nan, heading_held: false },
-        normal: [f64::NAN; 3],
-        uv: [f64::NAN; 2],
-        distance_m: f64::NAN,
-        valid: false,
-        off_map: false,
-        folded: false,
-        heading_sigma_rad: f64::NAN,
-        tilt_sigma_rad: f64::NAN,
-    };
+    let mut cmd = SplineCommand::invalid([f64::NAN; 2], f64::NAN, false);
     if let Some((n, _)) = plane_normal(&hits) {
         cmd.orientation = orientation_from_normal(&n, min_slope_rad, hold_heading_rad);
         cmd.normal = n;

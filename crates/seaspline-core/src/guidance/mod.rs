@@ -13,6 +13,6 @@ pub mod command;
 pub mod dvl_local;
 pub mod online_plane;
 
-pub use command::{orientation_from_normal, Orientation, SplineCommand, SplineCommander};
+pub use command::{limit_learned_turn, orientation_from_normal, Orientation, SplineCommand, SplineCommander};
 pub use dvl_local::{dvl_local_command, NormalLowPass};
 pub use online_plane::plane_surface;

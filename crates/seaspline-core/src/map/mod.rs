@@ -415,22 +415,30 @@ impl SplineTerrainMap {
         vehicle_heading_rad: f64,
         min_slope_rad: f64,
     ) -> Result<SplineCommand, MapError> {
-        self.command_over(position, vehicle_heading_rad, min_slope_rad, 0.0)
+        self.command_over(position, vehicle_heading_rad, min_slope_rad, 0.0, f64::NAN)
     }
 
-    /// As [`Self::command`], the normal taken over a footprint of `footprint_radius_m`
-    /// ([`SplineCommander::command_over`]).
+    /// As [`Self::command`], the normal taken over a footprint of `footprint_radius_m` and
+    /// the heading's learning limit at time `t_s` ([`SplineCommander::command_over`]).
     pub fn command_over(
         &mut self,
         position: &Vec3,
         vehicle_heading_rad: f64,
         min_slope_rad: f64,
         footprint_radius_m: f64,
+        t_s: f64,
     ) -> Result<SplineCommand, MapError> {
         if position.iter().all(|v| v.is_finite()) {
             self.follow(position, &[])?;
         }
-        Ok(self.commander.command_over(&self.filter, position, vehicle_heading_rad, min_slope_rad, footprint_radius_m))
+        Ok(self.commander.command_over(
+            &self.filter,
+            position,
+            vehicle_heading_rad,
+            min_slope_rad,
+            footprint_radius_m,
+            t_s,
+        ))
     }
 
     /// Height (up, metres) of the map's effective surface (P + B) over `east_m`, `north_m`
