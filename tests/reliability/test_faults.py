@@ -1,8 +1,8 @@
 """Faults injected into a simulated dive (seaspline.reliability.faults): each single fault is
 detected and counted in metrics.json ``faults``, and the command stays within the goal against
 the clean run: perpendicularity median < 1.5x clean, largest 5 s heading change no larger than
-the clean run's (within 5 %: the 5 m drift, which no rule can detect, adds 0.3 deg at the
-clean run's own largest turn, docs/reliability.md "Faults in the data")."""
+the clean run's (within the larger of 5 % and 0.5 deg: a run's single largest 5 s change moves
+by that much when any input changes, docs/reliability.md "Faults in the data")."""
 
 from __future__ import annotations
 
@@ -32,6 +32,16 @@ EXPECTED: dict[str, str | None] = {
     "gap_30s": "gap",
     "attitude_nan": "pose_nan",
 }
+
+#: The largest 5 s heading change a single fault may add to the clean run's: the larger of
+#: this fraction of it and HEADING_SLACK_DEG.
+HEADING_SLACK_FRACTION = 0.05
+HEADING_SLACK_DEG = 0.5
+
+
+def _heading_goal_deg(clean: FaultScore) -> float:
+    m = clean.max_heading_change_5s_deg
+    return m + max(HEADING_SLACK_FRACTION * m, HEADING_SLACK_DEG)
 
 
 @pytest.fixture(scope="module")
@@ -73,13 +83,18 @@ def test_the_command_degrades_within_the_goal(scores: list[FaultScore]) -> None:
     print("\n" + table(scores))
     for s in scores[1:]:
         assert s.perpendicularity_deg < 1.5 * clean.perpendicularity_deg, s
-        assert s.max_heading_change_5s_deg <= 1.05 * clean.max_heading_change_5s_deg, s
+        assert s.max_heading_change_5s_deg <= _heading_goal_deg(clean), s
         assert s.valid_fraction > 0.95, s
 
 
-def test_without_the_screen_outliers_and_nav_jumps_break_the_goal(dive: Path, tmp_path: Path) -> None:
-    """The rules are what holds the goal: with them set so they never fire, 5 % outliers and
-    a 20 m jump move the command well beyond it."""
+def test_without_the_screen_a_nav_jump_breaks_the_goal_and_the_gate_takes_the_outliers(
+    dive: Path, tmp_path: Path
+) -> None:
+    """The jump rule is what holds the goal against a 20 m navigation jump: with the rules set
+    so they never fire, the jump moves the command well beyond it. 5 % outliers then reach the
+    filter, whose chi-square gate rejects them by the hundred; with the heading at the
+    terrain's pace (docs/decisions.md) they no longer move the command beyond the goal, so
+    there the spike rule saves the gate's work (its count: test_every_single_fault_...)."""
     off = (
         "spike_fraction=1.0",
         "nav_jump_m=1e9",
@@ -94,11 +109,13 @@ def test_without_the_screen_outliers_and_nav_jumps_break_the_goal(dive: Path, tm
     scores = compare(dive, tmp_path, ["outliers_5pct", "nav_jump_20m"], replay_without, seed=3)
     clean, outliers, jump = scores
     assert outliers.detected.get("range_spike", 0) == 0 and "nav_jump" not in jump.detected
-    for s in (outliers, jump):
-        assert (
-            s.perpendicularity_deg >= 1.5 * clean.perpendicularity_deg
-            or s.max_heading_change_5s_deg > 1.05 * clean.max_heading_change_5s_deg
-        ), s
+    assert (
+        jump.perpendicularity_deg >= 1.5 * clean.perpendicularity_deg
+        or jump.max_heading_change_5s_deg > _heading_goal_deg(clean)
+    ), jump
+    # About 5 % of 4 x 1800 beams cut short: most of them gated out.
+    assert outliers.beams_rejected - clean.beams_rejected > 0.5 * 0.05 * 4 * 360 * 5, outliers
+    assert outliers.perpendicularity_deg < 1.5 * clean.perpendicularity_deg, outliers
 
 
 def test_injection_keeps_truth_rows_in_step(dive: Path, tmp_path: Path) -> None:

@@ -216,9 +216,6 @@ def filter_settings_for(
         relief_sigma_m=0.1,
         noise_adapt_rate=0.002,
         relief_correlation_m=0.25 * spacing_m,
-        # Where the innovations say the stated noise is too large, it is scaled down to a
-        # tenth at most: the NIS near 1 (docs/decisions.md "Noise consistency").
-        noise_scale_min=0.1,
         # A heading the map does not know holds (docs/decisions.md "Command at the survey scale"),
         # and one the map changes under the vehicle follows slowly ("Heading at the terrain's pace").
         max_heading_sigma_deg=MAX_HEADING_SIGMA_DEG,

@@ -190,20 +190,7 @@ def run_dive(
             # A stored map fixes the lattice: only the DEM sigma is left to choose.
             densities = (1000.0 / float(read_map_snapshot(cfg.prior_map)["spacing_m"]),)
         picked = choose_spacing(dive, cfg, dem_path, candidates_cp_per_km=densities)
-        overrides = dict(cfg.filter_overrides)
-        if picked.sigma_z_m is not None:
-            overrides["sigma_z_m"] = picked.sigma_z_m
-        j = picked.next_ping_pick
-        # A second level only where the one-ping-ahead prediction wants finer knots.
-        two_level = cfg.two_level and j >= 0 and picked.candidates_cp_per_km[j] > picked.cp_per_km
-        cfg = dataclasses.replace(
-            cfg,
-            cp_per_km=picked.cp_per_km,
-            cp_per_km_auto=False,
-            filter_overrides=overrides,
-            fine_cp_per_km=picked.candidates_cp_per_km[j] if two_level else None,
-            fine_sigma_z_m=picked.candidates_sigma_z_m[j] if two_level else None,
-        )
+        cfg = picked.applied_to(cfg)
         choice = picked.as_json()
     settings = resolve_filter_settings(cfg, dive)
     s = dive.samples

@@ -74,6 +74,23 @@ class SpacingChoice(NamedTuple):
     def as_json(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self._asdict().items()}
 
+    def applied_to(self, cfg: RunConfig) -> RunConfig:
+        """``cfg`` at the chosen density and DEM sigma, with a prediction level where the
+        one-ping-ahead pick is finer (and ``cfg.two_level``); no longer ``auto``."""
+        overrides = dict(cfg.filter_overrides)
+        if self.sigma_z_m is not None:
+            overrides["sigma_z_m"] = self.sigma_z_m
+        j = self.next_ping_pick
+        two_level = cfg.two_level and j >= 0 and self.candidates_cp_per_km[j] > self.cp_per_km
+        return dataclasses.replace(
+            cfg,
+            cp_per_km=self.cp_per_km,
+            cp_per_km_auto=False,
+            filter_overrides=overrides,
+            fine_cp_per_km=self.candidates_cp_per_km[j] if two_level else None,
+            fine_sigma_z_m=self.candidates_sigma_z_m[j] if two_level else None,
+        )
+
 
 def first_seconds(dive: Dive, window_s: float) -> Dive:
     """The dive's samples up to ``window_s`` after its first finite time."""

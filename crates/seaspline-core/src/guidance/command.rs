@@ -120,7 +120,8 @@ pub fn orientation_from_normal(n: &Vec3, min_slope_rad: f64, hold_heading_rad: f
 /// point carried along by the vehicle's motion since. The turn along the track
 /// (`carried - then`) passes; the rest (`now - last` less that turn: what the map learned
 /// under the vehicle, a return after a hold, a projection that jumped across a gully) moves
-/// at most `max_step_rad` (NaN or infinite: no limit; < 0, time going back: none of it).
+/// at most `max_step_rad` (NaN or infinite: no limit; < 0, time going back: none of it), and
+/// while it is held back the whole turn is at most the larger of the two.
 /// Radians, the result in [0, 2 pi). A map that changes under the vehicle, or a closest point
 /// that jumps, is not a reason to step the vehicle: the terrain did not turn
 /// (docs/decisions.md "Heading at the terrain's pace").
@@ -134,7 +135,10 @@ pub fn limit_learned_turn(last_rad: f64, then_rad: f64, carried_rad: f64, now_ra
     if rest.abs() <= step {
         return now_rad;
     }
-    wrap_2pi(last_rad + along + rest.signum() * step)
+    // While it catches up, the heading turns no faster than the terrain along the track or
+    // the learning limit, whichever is the faster: the two do not add.
+    let cap = along.abs().max(step);
+    wrap_2pi(last_rad + (along + rest.signum() * step).clamp(-cap, cap))
 }
 
 /// Wrap an angle to [-pi, pi).
@@ -567,7 +571,10 @@ mod tests {
         assert!((limit_learned_turn(d(10.0), d(350.0), d(350.0), d(350.0), d(5.0)) - d(5.0)).abs() < 1e-12);
         assert!((limit_learned_turn(d(10.0), d(350.0), d(0.0), d(0.0), d(5.0)) - d(15.0)).abs() < 1e-12);
         // A closest point that jumps: the map did not change and the vehicle hardly moved.
-        assert!((limit_learned_turn(d(10.0), d(10.0), d(11.0), d(40.0), d(2.0)) - d(13.0)).abs() < 1e-12);
+        // The terrain turns 1 deg, the catch-up 2: together no more than the larger, 2.
+        assert!((limit_learned_turn(d(10.0), d(10.0), d(11.0), d(40.0), d(2.0)) - d(12.0)).abs() < 1e-12);
+        // The terrain turns 6 deg the other way: that turn, less the 2 deg catch-up.
+        assert!((limit_learned_turn(d(10.0), d(10.0), d(4.0), d(40.0), d(2.0)) - d(6.0)).abs() < 1e-12);
         assert_eq!(limit_learned_turn(1.0, 2.0, 3.0, 3.0, f64::NAN), 3.0);
         assert!((limit_learned_turn(1.0, 2.0, 2.5, 2.5, -1.0) - 1.5).abs() < 1e-12);
 
