@@ -269,8 +269,8 @@ class Command:
         """Vehicle-to-surface distance, m (NaN for the DVL-local command)."""
     @property
     def heading_limited(self) -> bool:
-        """The heading moved less than the map under the vehicle asked: the filter's
-        ``max_heading_learning_deg_s`` limited it (always False for the DVL-local command)."""
+        """The heading is not the map's: the filter's ``max_heading_learning_deg_s`` held back a
+        change of the map under the vehicle (always False for the DVL-local command)."""
 
 @final
 class UpdateReport:

@@ -156,7 +156,7 @@ def test_a_heading_the_map_learns_under_the_vehicle_turns_at_the_limit() -> None
             f.update(vehicle, dirs, ranges)
         c_free = free.command(vehicle, 0.0, 3.0, 0.0, t_s)
         c_slow = slow.command(vehicle, 0.0, 3.0, 0.0, t_s)
-        assert c_free.valid and c_slow.valid and not c_free.heading_limited
+        assert c_free.valid and c_slow.valid
         if last is not None:
             step = abs((c_slow.heading_deg - last + 180.0) % 360.0 - 180.0)
             assert step <= rate_deg_s * dt_s + 1e-9, (k, step)

@@ -92,9 +92,9 @@ def test_without_the_screen_a_nav_jump_breaks_the_goal_and_the_gate_takes_the_ou
 ) -> None:
     """The jump rule is what holds the goal against a 20 m navigation jump: with the rules set
     so they never fire, the jump moves the command well beyond it. 5 % outliers then reach the
-    filter, whose chi-square gate rejects them by the hundred; with the heading at the
-    terrain's pace (docs/decisions.md) they no longer move the command beyond the goal, so
-    there the spike rule saves the gate's work (its count: test_every_single_fault_...)."""
+    filter, whose chi-square gate rejects them by the hundred, and the command's perpendicularity
+    stays within the goal (its largest heading change lands near the goal's edge and is not
+    asserted); the spike rule saves the gate that work (its count: test_every_single_fault_...)."""
     off = (
         "spike_fraction=1.0",
         "nav_jump_m=1e9",

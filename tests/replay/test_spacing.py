@@ -127,16 +127,19 @@ def test_with_a_stored_map_only_the_dem_sigma_is_chosen(tmp_path: Path) -> None:
 
 
 def test_a_bank_candidate_predicts_as_the_full_step_does(tmp_path: Path) -> None:
-    # The bank replays the screen the first candidate recorded and skips the command; neither
-    # may change what the map predicts. Faults make the screen do something: a ping back in
-    # time, a NaN heading, a short-range spike.
+    # The bank replays the screen the first candidate recorded and skips the footprint blend
+    # and the DVL-local plane; neither may change what the map predicts. Faults make the
+    # screen do something: a ping back in time, a NaN heading, a short-range spike.
     dive = _clam(tmp_path, 90.0)
     s = dive.samples
     s.t_s[100] = s.t_s[99] - 0.5
     s.heading_deg[150] = np.nan
     s.ranges_m[200, 1] *= 0.3
-    cfg = RunConfig(init="dem", cp_per_km=70.0)
+    # Fine knots: the unbounded map's window moves during the dive (the command's projection
+    # is one of the places it follows the vehicle).
+    cfg = RunConfig(init="dem", cp_per_km=140.0)
     full = run_dive(dive, cfg)
+    assert full.stats["map_window_moves"] > 0, full.stats
     recording = RecordingScreen(cfg.screen)
     first = run_dive(dive, cfg, screen=recording, score_only=True)
     replayed = run_dive(dive, cfg, screen=ReplayedScreen(recording), score_only=True)
@@ -147,8 +150,9 @@ def test_a_bank_candidate_predicts_as_the_full_step_does(tmp_path: Path) -> None
                 np.array(getattr(bank.records, column)), np.array(getattr(full.records, column)), column
             )
         assert bank.faults == full.faults
-        # Scored only: no command was made.
-        assert not any(c.valid for c in bank.records.spline)
+        # Scored only: no footprint blend and no DVL-local prediction were made.
+        assert all(fp is None for fp in bank.records.footprint)
+        assert np.isnan(np.array(bank.records.dvl_predicted_range_m)).all()
     assert sum(c.valid for c in full.records.spline) > 0.9 * len(s)
     assert full.faults is not None
     detected = full.faults["detected"]

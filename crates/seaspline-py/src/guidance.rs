@@ -37,8 +37,8 @@ pub struct PyCommand {
     tilt_sigma_deg: f64,
     /// Vehicle-to-surface distance, metres (NaN for the DVL-local command).
     distance_m: f64,
-    /// The heading moved less than the map under the vehicle asked (the filter's
-    /// `max_heading_learning_deg_s`); always False for the DVL-local command.
+    /// The heading is not the map's: the filter's `max_heading_learning_deg_s` held back a
+    /// change of the map under the vehicle; always False for the DVL-local command.
     heading_limited: bool,
 }
 

@@ -128,10 +128,12 @@ class ReplayStep:
         The input screen (None: a new one with ``cfg.screen``; a knot-spacing bank passes a
         :class:`~seaspline.replay.screen.ReplayedScreen`).
     score_only : bool
-        Only the map and its range predictions: no command, footprint blend, DVL-local
-        plane prediction or low-pass (their records hold the invalid command and NaN). The
-        map does not read them, so its predictions are those of a full step; a knot-spacing
-        bank scores candidates on predictions alone at about half the cost.
+        Only the map, its range predictions and the command's projection (which moves an
+        unbounded map's window; the command is the point's normal without the heading limit):
+        no footprint blend, DVL-local plane prediction or low-pass (their records hold the
+        invalid command and NaN). The map reads none of them, so its predictions are those of
+        a full step; a knot-spacing bank scores candidates on predictions alone at about 0.6
+        of the cost.
     """
 
     def __init__(
@@ -381,7 +383,13 @@ class ReplayStep:
             rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
             rec.beam_status.append(rep.status)
             radius_m = command_radius_m(cfg, self.dem_estimator is not None)
-            cmd = None if score_only else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m, t)
+            # Made even when only scoring, where the projection alone is needed: an unbounded
+            # map's window follows the vehicle there (the plane and the heading limit are not).
+            cmd = (
+                f.command(pos, ping.heading_deg, cfg.min_slope_deg)
+                if score_only
+                else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m, t)
+            )
             if self.g is not None:
                 self.g.update(dvl_pos, dirs, ranges)
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
@@ -396,7 +404,7 @@ class ReplayStep:
             cmd = None
         rec.latency_s.append(time.perf_counter() - t0)
         rec.spline.append(cmd if cmd is not None else NO_COMMAND)
-        if self.blend is not None and cmd is not None and cmd.valid:
+        if self.blend is not None and cmd is not None and cmd.valid and not score_only:
             dvl_now = rec.dvl_predicted_range_m[-1]
             measured = np.where(ranges > 0, ranges, np.nan)
             rec.footprint.append(

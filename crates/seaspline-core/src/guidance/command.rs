@@ -193,8 +193,9 @@ pub struct SplineCommand {
     /// radians (heading sigma is NaN when the heading is held).
     pub heading_sigma_rad: f64,
     pub tilt_sigma_rad: f64,
-    /// The heading moved less than the map under the vehicle asked: the filter's
-    /// `max_heading_learning_deg_s` limited it (it is catching up).
+    /// The heading is not the map's: the filter's `max_heading_learning_deg_s` held back the
+    /// part of the change that the terrain's own turn along the track does not explain (it
+    /// is catching up).
     pub heading_limited: bool,
 }
 
@@ -239,9 +240,11 @@ pub struct SplineCommander {
     project: ProjectOptions,
     uv: Option<[f64; 2]>,
     last_heading_rad: Option<f64>,
-    /// The time and vehicle position of the last valid command (the heading's learning limit).
+    /// The time, vehicle position and surface parameters of the last valid command with a
+    /// time (the heading's learning limit; not part of the saved warm state).
     last_t_s: Option<f64>,
     last_position: Option<Vec3>,
+    last_uv: Option<[f64; 2]>,
     // Scratch for the orientation sigmas: state indices, weights, covariance block.
     idx: Vec<usize>,
     wh: Vec<f64>,
@@ -259,6 +262,7 @@ impl SplineCommander {
             last_heading_rad: None,
             last_t_s: None,
             last_position: None,
+            last_uv: None,
             idx: Vec::new(),
             wh: Vec::new(),
             wt: Vec::new(),
@@ -304,7 +308,7 @@ impl SplineCommander {
     /// the normal at the point (the footprint's mean normal is at most as uncertain).
     ///
     /// `t_s` (seconds; NaN = unknown) bounds how fast the heading follows a change of the map
-    /// under the vehicle ([`Self::limit_learned_turn`]).
+    /// under the vehicle ([`limit_learned_turn`]).
     pub fn command_over(
         &mut self,
         filter: &SplineTerrainFilter,
@@ -333,7 +337,7 @@ impl SplineCommander {
         if !pr.converged || !pr.normal[0].is_finite() {
             return SplineCommand::invalid(pr.uv, pr.distance_m, false);
         }
-        let previous_uv = self.uv.replace(pr.uv);
+        self.uv = Some(pr.uv);
         let (u0, u1) = surface.domain_u();
         let (v0, v1) = surface.domain_v();
         let on_edge = pr.uv[0] <= u0 || pr.uv[0] >= u1 || pr.uv[1] <= v0 || pr.uv[1] >= v1;
@@ -368,9 +372,13 @@ impl SplineCommander {
         }
         let mut heading_limited = false;
         let rate_rad_s = filter.config().max_heading_learning_deg_s.to_radians();
-        if let (false, Some(last), Some(t_last), Some(uv), Some(p_last)) =
-            (o.heading_held, self.last_heading_rad, self.last_t_s, previous_uv, self.last_position)
-        {
+        if let (false, Some(last), Some(t_last), Some(uv), Some(p_last)) = (
+            o.heading_held,
+            self.last_heading_rad.filter(|h| h.is_finite()),
+            self.last_t_s,
+            self.last_uv,
+            self.last_position,
+        ) {
             // The map's heading, now, at a point (None where it is flat there).
             let heading_at = |[u, v]: [f64; 2]| {
                 let (u, v) = surface.clamp_uv(u, v);
@@ -405,6 +413,7 @@ impl SplineCommander {
         if t_s.is_finite() {
             self.last_t_s = Some(t_s);
             self.last_position = Some(*position);
+            self.last_uv = Some(pr.uv);
         }
         SplineCommand {
             orientation: o,
