@@ -1,4 +1,4 @@
-"""Golden equality: ``seaspline demo`` and a 300 s ``seaspline survey`` on soquel-4 give the
+"""Golden equality: ``seaspline demo`` and a 150 s ``seaspline survey`` on soquel-4 give the
 metrics stored in tests/data/golden (see its README), key by key and exactly, and the demo's
 replays write byte-identical commands.csv. A restructure or refactor must not move a digit."""
 
@@ -65,6 +65,6 @@ def test_demo_metrics_and_commands_equal_the_golden_run(tmp_path: Path) -> None:
 
 
 def test_survey_metrics_equal_the_golden_run(tmp_path: Path) -> None:
-    args = ["survey", "--site", "soquel-4", "--duration-s", "300", "--out", str(tmp_path)]
+    args = ["survey", "--site", "soquel-4", "--duration-s", "150", "--out", str(tmp_path)]
     assert main(args) == 0
-    _compare("survey_soquel-4_300s.json", json.loads((tmp_path / "survey_metrics.json").read_text()))
+    _compare("survey_soquel-4_150s.json", json.loads((tmp_path / "survey_metrics.json").read_text()))

@@ -94,3 +94,42 @@ def test_beam_frame_lowpass_loop_oscillates_beyond_the_routh_hurwitz_tau(tau_fac
         assert p2p["dvl"] < 0.2, p2p
     else:
         assert p2p["dvl"] > 5.0, p2p  # a sustained oscillation, bounded by drag and torque limit
+
+
+def test_the_camera_normal_follows_the_dvl_plane_where_the_map_cannot_follow_the_terrain() -> None:
+    from seaspline._core import HeightGrid, SplineTerrainFilter
+    from seaspline.closedloop.controllers import Observation, SplineSource
+    from seaspline.frames import beam_directions_world, beam_vectors_body
+    from seaspline.replay.footprint import FootprintBlend
+    from seaspline.replay.metrics import angle_deg
+    from seaspline.settings import FilterSettings
+
+    # The map is held flat (a flat prior with millimetre sigmas, its gate never re-learning)
+    # over terrain sloping 12 deg up to the east: the map mispredicts every ping, the previous
+    # ping's plane predicts it.
+    truth = planar(90.0, 12.0)
+    flat = prior_for(planar(0.0, 0.0))
+    grid = HeightGrid(truth.east_m, truth.north_m, truth.up_m)
+    held = FilterSettings(sigma_xy_m=1e-3, sigma_z_m=1e-3, sigma_bias_m=1e-3, relock_pings=0)
+    blended = SplineSource(SplineTerrainFilter(flat, held), 3.0, 0.0, FootprintBlend())
+    plain = SplineSource(SplineTerrainFilter(flat, held), 3.0, 0.0)
+    body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
+    want = np.array([-np.sin(np.radians(12.0)), 0.0, np.cos(np.radians(12.0))])
+    for i in range(200):
+        t_s = 0.2 * i
+        en = np.array([40.0, 40.0 + 0.2 * t_s])
+        pos = np.array([en[0], en[1], float(grid.height(en[None])[0]) + 3.0])
+        dirs = beam_directions_world(90.0, 0.0, 0.0, body)[0]
+        ranges = grid.ray_cast(np.repeat(pos[None], 4, 0), dirs)
+        obs = Observation(t_s, pos, dirs, ranges, 90.0, 90.0, (0.0, 0.0))
+        _, n_blend = blended.step(obs, 0.2)
+        _, n_plain = plain.step(obs, 0.2)
+    assert n_blend is not None and n_plain is not None
+
+    def angle(a: np.ndarray, b: np.ndarray) -> float:
+        return float(angle_deg(a[None], b[None])[0])
+
+    assert blended.blend is not None and blended.blend.weight > 0.95
+    assert angle(n_blend, want) < 0.5, n_blend
+    # Without the blend the camera stays on the map's flat normal.
+    assert angle(n_plain, np.array([0.0, 0.0, 1.0])) < 0.5 and angle(n_plain, want) > 11.0, n_plain

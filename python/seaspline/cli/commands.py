@@ -223,6 +223,7 @@ def survey(
     kp: float | None,
     kd: float | None,
     dvl_tau_s: float,
+    footprint_blend: bool = True,
 ) -> int:
     """Fly the closed-loop survey on a built-in site and compare the controllers."""
     from rich.console import Console
@@ -245,7 +246,9 @@ def survey(
     if not (gains.kp_nm_per_deg > 0 and gains.kd_nm_per_deg_s >= 0 and dvl_tau_s > 0):
         raise SettingsError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {dvl_tau_s}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
-    cfg = SurveyConfig(seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains)
+    cfg = SurveyConfig(
+        seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains, footprint_blend=footprint_blend
+    )
     with atomic_dir(out) as tmp:
         done = survey_site(
             s.name, controllers, tmp, cfg, CameraConfig(), progress=stage_progress, terrain_file=terrain

@@ -342,6 +342,14 @@ def build_parser() -> argparse.ArgumentParser:
     p_srv.add_argument(
         "--dvl-tau-s", type=float, default=5.0, help="DVL-local low-pass time constant, s (default 5)"
     )
+    p_srv.add_argument(
+        "--no-footprint-blend",
+        dest="footprint_blend",
+        action="store_false",
+        help="tilt the spline controller's camera for the map's normal alone (by default it follows "
+        "the DVL-local plane where that predicts the ranges better, as in `run`; docs/decisions.md "
+        "'Footprint blend')",
+    )
     p_srv.set_defaults(func=commands.survey)
     p_rep = _sub(
         sub,

@@ -21,10 +21,13 @@ from seaspline._core import (
     SplineTerrainFilter,
     SplineTerrainMap,
     dvl_local_command,
+    fit_plane,
 )
 from seaspline.closedloop.dvl_local import BeamRangeLowPass
 from seaspline.errors import SettingsError
 from seaspline.frames import heading_from_normal, heading_from_vector, wrap_deg
+from seaspline.replay.footprint import FootprintBlend
+from seaspline.replay.predictors import plane_prediction
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -63,29 +66,66 @@ class CommandSource(Protocol):
 
 class SplineSource:
     """The paper's method: the spline Kalman filter's map, projected at the vehicle (the
-    unbounded map or the dense filter over the prior's extent)."""
+    unbounded map or the dense filter over the prior's extent).
+
+    With a ``blend`` (:class:`~seaspline.replay.footprint.FootprintBlend`, the replay's
+    footprint blend) the camera's normal is the map's blended toward the DVL-local plane's by
+    the two's measured range prediction errors: each ping's ranges are predicted, before the
+    ping is used, by the map (ray cast) and by the previous ping's plane. The heading stays
+    the map's.
+    """
 
     def __init__(
-        self, f: SplineTerrainFilter | SplineTerrainMap, min_slope_deg: float, footprint_radius_m: float = 0.0
+        self,
+        f: SplineTerrainFilter | SplineTerrainMap,
+        min_slope_deg: float,
+        footprint_radius_m: float = 0.0,
+        blend: FootprintBlend | None = None,
+        max_range_m: float = 200.0,
     ) -> None:
         self.f, self.min_slope_deg, self.started = f, min_slope_deg, False
-        self.footprint_radius_m = footprint_radius_m
+        self.footprint_radius_m, self.blend, self.max_range_m = footprint_radius_m, blend, max_range_m
+        self._last_plane: tuple[F64, F64] | None = None
+
+    def _surface(self) -> SplineSurface:
+        return self.f.surface if isinstance(self.f, SplineTerrainFilter) else self.f.window_surface
 
     def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
+        k = len(obs.ranges_m)
+        map_pred_m = dvl_pred_m = np.full(k, np.nan)
+        if self.blend is not None:
+            # Both predictions of this ping's ranges before it is used (the blend's weights).
+            origins = np.repeat(np.asarray(obs.nav_m, dtype=float)[None, :], k, 0)
+            hit = self._surface().intersect(origins, obs.directions, max_range_m=self.max_range_m)
+            map_pred_m = np.asarray(hit.range_m, dtype=float)
+            dvl_pred_m = plane_prediction(self._last_plane, obs.nav_m, obs.directions)
         if self.started:
             self.f.predict(dt_s)
         self.started = True
         self.f.update(obs.nav_m, obs.directions, obs.ranges_m)
         cmd = self.f.command(obs.nav_m, obs.heading_deg, self.min_slope_deg, self.footprint_radius_m, obs.t_s)
+        dvl_normal: F64 | None = None
+        if self.blend is not None:
+            dvl = dvl_local_command(obs.nav_m, obs.directions, obs.ranges_m, self.min_slope_deg, obs.held_deg)
+            if dvl.valid:
+                ok = np.isfinite(obs.ranges_m) & (obs.ranges_m > 0)
+                self._last_plane = fit_plane(obs.nav_m + obs.ranges_m[ok, None] * obs.directions[ok])
+                dvl_normal = np.asarray(dvl.normal, dtype=float)
         if not cmd.valid:
             return obs.held_deg, None
-        if self.footprint_radius_m <= 0.0:
-            return cmd.heading_deg, cmd.normal
-        # The heading from the survey-scale plane, the camera's tilt from the map's normal at
-        # the point below it (the camera sees metres, not the plane of ten).
-        surface = self.f.surface if isinstance(self.f, SplineTerrainFilter) else self.f.window_surface
-        point = surface.normals(cmd.uv[None, :])[0]
-        return cmd.heading_deg, point if np.isfinite(point).all() else cmd.normal
+        normal = np.asarray(cmd.normal, dtype=float)
+        if self.footprint_radius_m > 0.0:
+            # The heading from the survey-scale plane, the camera's tilt from the map's normal
+            # at the point below it (the camera sees metres, not the plane of ten).
+            point = self._surface().normals(cmd.uv[None, :])[0]
+            normal = point if np.isfinite(point).all() else normal
+        if self.blend is None:
+            return cmd.heading_deg, normal
+        measured = np.where(obs.ranges_m > 0, obs.ranges_m, np.nan)
+        self.blend.update(
+            obs.t_s, normal, cmd.heading_deg, dvl_normal, map_pred_m - measured, dvl_pred_m - measured
+        )
+        return cmd.heading_deg, self.blend.normal(normal)
 
 
 class DvlBeamSource:
@@ -171,16 +211,18 @@ def make_source(
     start_en: tuple[float, float] = (0.0, 0.0),
     window_cp: int = 12,
     footprint_radius_m: float = 0.0,
+    blend: FootprintBlend | None = None,
 ) -> CommandSource:
     """The command source named ``controller`` (a key of :data:`CONTROLLERS`); the spline's
-    command plane has ``footprint_radius_m`` (m, 0 = the normal at the point)."""
+    command plane has ``footprint_radius_m`` (m, 0 = the normal at the point) and its camera
+    normal the footprint ``blend`` (None: the map's alone)."""
     if controller == "spline":
         f: SplineTerrainFilter | SplineTerrainMap = (
             SplineTerrainFilter(prior, filter_settings)
             if map_kind == "dense"
             else unbounded_map(prior, filter_settings, start_en, window_cp)
         )
-        return SplineSource(f, min_slope_deg, footprint_radius_m)
+        return SplineSource(f, min_slope_deg, footprint_radius_m, blend, filter_settings.max_range_m)
     if controller == "dvl":
         return DvlBeamSource(tau_s, 4, min_slope_deg)
     if controller == "dvl-world":

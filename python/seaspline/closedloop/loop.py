@@ -43,6 +43,7 @@ from seaspline.frames import (
     wrap_deg,
 )
 from seaspline.replay.config import MAX_HEADING_LEARNING_DEG_S, MAX_HEADING_SIGMA_DEG, SURVEY_RADIUS_M
+from seaspline.replay.footprint import FootprintBlend
 from seaspline.replay.maps import MapKind
 from seaspline.replay.metrics import angle_deg
 from seaspline.settings import FilterSettings
@@ -81,6 +82,12 @@ class SurveyConfig:
     #: The spline controller's command plane: the map's over this radius around the point
     #: below the vehicle, m (the replay's with a DEM; 0 = the normal at the point).
     footprint_radius_m: float = SURVEY_RADIUS_M
+    #: The spline controller's camera normal blended toward the DVL-local plane's where that
+    #: predicts the ranges better (the replay's footprint blend, docs/decisions.md
+    #: "Footprint blend"); its two time constants, s.
+    footprint_blend: bool = True
+    footprint_tau_s: float = 2.0
+    footprint_error_tau_s: float = 20.0
     #: Filter settings changed from those :func:`survey_filter_settings` derives.
     filter_overrides: dict[str, float | int | str | None] = field(default_factory=dict)
     yaw: YawParams = field(default_factory=YawParams)
@@ -173,6 +180,7 @@ def run_survey(
         (float(en0[0]), float(en0[1])),
         cfg.window_cp,
         cfg.footprint_radius_m,
+        FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if cfg.footprint_blend else None,
     )
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)

@@ -73,6 +73,13 @@ class FootprintBlend:
         total = self._err_map + self._err_dvl
         return self._err_map / total if total > 0 else 0.0
 
+    def normal(self, map_normal: ArrayLike) -> F64:
+        """The footprint's upward unit normal (3,): ``map_normal`` plus the weighted deviation
+        of the DVL plane's (the blend of the last :meth:`update`, in every direction)."""
+        n = np.asarray(map_normal, dtype=float) + self.weight * self._deviation
+        length = float(np.linalg.norm(n))
+        return n / length if length > 0 else np.asarray(map_normal, dtype=float)
+
     def update(
         self,
         t_s: float,
