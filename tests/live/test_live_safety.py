@@ -87,8 +87,9 @@ def test_each_rule_stops_the_targets_and_commanding_resumes_only_when_it_holds(t
     assert none_sent(PILOT_YAW_S, BUTTON_S) and resumed(BUTTON_S)
     # A mode or arming change is seen with the next HEARTBEAT (1 Hz, as ArduSub's; the
     # garbage may cost one or two, as it may on a real link: on a loaded machine two in a row
-    # were lost); a navigation loss after the timeout.
-    for start, end, detect in ((*MANUAL, 3.0), (*DISARMED, 3.0), (*NAV_LOST, 0.1 * 8.0)):
+    # were lost, and with the tests on two workers one was seen 3.6 s after the change: 5 s
+    # is four heartbeats, 0.6 s of wall clock at 8x); a navigation loss after the timeout.
+    for start, end, detect in ((*MANUAL, 5.0), (*DISARMED, 5.0), (*NAV_LOST, 0.1 * 8.0)):
         late_sent = sent_t[(sent_t > start + detect + slack) & (sent_t < end - late)]
         assert none_sent(start + detect, end), (start, end, late_sent[:5])
         assert resumed(end), f"no command resumed after {end} s"
