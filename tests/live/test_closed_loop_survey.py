@@ -80,9 +80,9 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
         run_c = dataclasses.replace(cfg, controller=c)
         ref[c] = run_survey(run_c, terrain, waypoints, prior, camera=camera)["metrics"]
     live_inc = live_m["incidence_deg_median"]
-    # At least as perpendicular: the live loop's map is the replay's (100 cp/km from the DEM,
-    # its tilt in the commanded heading's plane), not the in-process controller's, so the two
-    # differ by chance either way (0.88 vs 1.06 deg seen, the live one better).
+    # Not worse by more than 0.15 deg. The live loop's map is the replay's (100 cp/km from the
+    # DEM, its tilt in the commanded heading's plane), not the in-process controller's, so the
+    # two differ (0.88 live vs 1.06 in process seen).
     assert live_inc < ref["spline"]["incidence_deg_median"] + 0.15, (live_inc, ref)
     assert live_inc < ref["pilot"]["incidence_deg_median"], (live_inc, ref)
     # The recording replays to the live commands.

@@ -1,6 +1,7 @@
 """The safety rules through the whole loop, on loopback with ``sim-vehicle``: each scheduled
 event (the pilot's yaw stick, the re-enable button, mode MANUAL, disarming, navigation lost)
-stops the heading targets within one control period, and commanding resumes only when the
+stops the heading targets (within one control period of being seen: a mode or arming change
+with a HEARTBEAT, up to four of them lost or late), and commanding resumes only when the
 rule holds again (after the stick: only when the operator presses the button); random bytes
 on the MAVLink link are counted and ignored."""
 
