@@ -5,6 +5,7 @@ command, over independent seeds (terrain rocks, sensor noise and navigation all 
 from __future__ import annotations
 
 import multiprocessing
+import os
 
 import numpy as np
 import pytest
@@ -35,7 +36,10 @@ def captured_incidence(seed: int) -> dict[str, list[float]]:
 
 @pytest.mark.slow
 def test_spline_images_meet_soquel_terrain_more_squarely_than_dvl_local_ones() -> None:
-    with multiprocessing.get_context("spawn").Pool(2) as pool:
+    # Two processes alone; one under pytest-xdist, whose other worker has the second core (the
+    # live tests there keep wall-clock deadlines).
+    procs = 1 if os.environ.get("PYTEST_XDIST_WORKER") else 2
+    with multiprocessing.get_context("spawn").Pool(procs) as pool:
         runs = pool.map(captured_incidence, SEEDS)
     medians = {c: np.array([np.median(r[c]) for r in runs]) for c in CONTROLLERS}
     print({c: m.round(2).tolist() for c, m in medians.items()})
