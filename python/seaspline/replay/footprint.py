@@ -111,7 +111,7 @@ class FootprintBlend:
                 a = 1.0 - math.exp(-dt / self.tau_s)
                 self._deviation += a * ((nd - nm) - self._deviation)
         w = self.weight
-        n = self.normal(nm)
+        n = nm + w * self._deviation
         h = math.radians(map_heading_deg)
         horizontal = np.array([math.sin(h), math.cos(h), 0.0])
         # The footprint normal seen in the vertical plane of the heading.
