@@ -1,4 +1,5 @@
-"""``python -m benches {surface,filter,simulate,map,live,batch}``: run a benchmark suite and print ratios."""
+"""``python -m benches {surface,filter,simulate,map,live,batch,registration}``: run a suite and
+print ratios."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from benches import batch as batch_bench
 from benches import filter as filter_bench
 from benches import live as live_bench
 from benches import map as map_bench
+from benches import registration as registration_bench
 from benches import simulate as simulate_bench
 from benches import surface
 
@@ -16,10 +18,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
     parser.add_argument(
         "suite",
-        choices=["surface", "filter", "simulate", "map", "live", "batch"],
+        choices=["surface", "filter", "simulate", "map", "live", "batch", "registration"],
         help="which benchmark suite to run",
     )
-    args = parser.parse_args()
+    args, rest = parser.parse_known_args()
+    if args.suite == "registration":
+        registration_bench.main(rest)
+        return
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     if args.suite == "surface":
         surface.main()
     elif args.suite == "filter":

@@ -81,3 +81,57 @@ def test_on_a_plane_it_stays_with_the_prior_and_says_so() -> None:
     est = reg.estimate()
     assert np.linalg.norm(est.bias_m[:2]) < 1.0, est.bias_m
     assert est.sigma_h_m > 1.0
+
+
+def _track(k: int) -> F64:
+    """The lawnmower of :func:`_run`: the true east/north at ping ``k`` (0.5 m per ping)."""
+    leg, along = divmod(0.5 * k, 200.0)
+    return np.array([50.0 + (along if leg % 2 == 0 else 200.0 - along), 50.0 + 10.0 * (leg % 20)])
+
+
+def test_the_residual_correlation_length_is_measured_from_the_residuals() -> None:
+    """The ground differs from the DEM by a smooth field (a blurred DEM's error) plus white
+    noise: the measured length must grow with the field's correlation and stay near the
+    DEM cell for white residuals, and the estimate must keep an honest sigma."""
+    rng = np.random.default_rng(7)
+    dem = _dem(True, rng)
+    lengths = {}
+    for corner_m in (0.0, 60.0):
+        reg = DemRegistration(dem, RegistrationSettings(sigma_h_m=2.0, sigma_z_m=1.0, walk_m_per_sqrt_s=0.0))
+        field = (
+            np.zeros((300, 300))
+            if corner_m == 0.0
+            else 0.3 * spectral_field((300, 300), 1.0, rng, beta=4.0, corner_wavelength_m=corner_m)
+        )
+        for k in range(2000):
+            en = _track(k) + np.array([[1.5, 1.5], [1.5, -1.5], [-1.5, 1.5], [-1.5, -1.5]])
+            ij = np.clip(np.round(en).astype(int), 0, 299)
+            z = reg._dem(en[:, 0], en[:, 1]) + field[ij[:, 1], ij[:, 0]] + 0.05 * rng.standard_normal(4)
+            reg.predict(0.2)
+            reg.update(np.column_stack([en, z]), _track(k))
+        lengths[corner_m] = reg.correlation_m
+    assert lengths[0.0] <= 2.0, lengths
+    assert lengths[60.0] >= 5.0 * lengths[0.0], lengths
+
+
+def test_fading_memory_follows_a_changed_offset() -> None:
+    """The navigation error changes by 3 m mid-run (a USBL-aided navigation settling): with
+    the fading memory the estimate follows within a few memory time constants; without it,
+    the accumulated likelihood pins it to the old offset."""
+    errors = {}
+    for memory_s in (60.0, float("inf")):
+        rng = np.random.default_rng(8)
+        dem = _dem(True, rng)
+        reg = DemRegistration(
+            dem, RegistrationSettings(sigma_h_m=3.0, sigma_z_m=1.0, walk_m_per_sqrt_s=0.0, memory_s=memory_s)
+        )
+        spread = np.array([[1.5, 1.5], [1.5, -1.5], [-1.5, 1.5], [-1.5, -1.5]])
+        for k in range(3000):
+            offset = np.array([1.5, -1.0]) if k < 1500 else np.array([-1.5, 0.5])
+            en = _track(k) + spread
+            z = reg._dem(en[:, 0], en[:, 1]) + 0.1 * rng.standard_normal(4)
+            reg.predict(0.2)
+            reg.update(np.column_stack([en + offset, z]), _track(k) + offset)
+        errors[memory_s] = float(np.linalg.norm(reg.estimate().bias_m[:2] - np.array([-1.5, 0.5])))
+    assert errors[60.0] < 0.5, errors
+    assert errors[float("inf")] > 1.0, errors

@@ -14,11 +14,16 @@ itself, where the DEM's features are sharpest.
 Per ping, for every horizontal offset b_h on a grid of ``step_m`` around the estimate, the
 beam hits q (navigation frame) give residuals r = q_z - DEM(q_h - b_h); with a common
 vertical offset b_z ~ N(m_c, v_c) per cell the residuals' marginal likelihood is Gaussian
-and m_c, v_c update by a scalar Kalman step. Three things keep it honest on real data:
+and m_c, v_c update by a scalar Kalman step. Four things keep it honest on real data:
 
-- correlated residuals: the same DEM cells are seen by many consecutive pings, so a ping's
-  likelihood is tempered by the distance moved since the previous ping over the residual's
-  correlation length (the DEM cell, at least 1 m): one independent look per cell crossed;
+- correlated residuals: the same DEM cells are seen by many consecutive pings, and a
+  blurred DEM is wrong the same way over its blur length, so a ping's likelihood is tempered
+  by the distance moved since the previous ping over the residuals' correlation length,
+  measured from the residuals at the estimate (their along-track autocorrelation falling to
+  1/e; at least the DEM cell): one independent look per correlation length flown;
+- fading memory: the log-likelihood relaxes toward the prior's with a time constant
+  (``memory_s``), so B can follow a navigation that is still settling and a confidently
+  wrong match is forgotten rather than kept for the rest of the dive;
 - robust: a beam whose normalised residual in a cell exceeds ``gate_sigmas`` adds a fixed
   penalty there instead of its Gaussian term and does not move m_c (fish, multipath);
 - adaptive noise: the residual sigma (DEM error plus relief finer than the DEM) is
@@ -27,6 +32,7 @@ and m_c, v_c update by a scalar Kalman step. Three things keep it honest on real
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,8 +63,18 @@ class RegistrationSettings:
     #: Grid half width in prior sigmas, and the grid step (None: a quarter DEM cell, 0.25-1 m).
     half_width_sigmas: float = 4.0
     step_m: float | None = None
-    #: Correlation length of the residuals along the track (None: the DEM cell, >= 1 m).
+    #: Correlation length of the residuals along the track. None: measured from the
+    #: residuals at the estimate (their along-track autocorrelation falling to 1/e), starting
+    #: from ``correlation_start_m`` and never below the DEM cell (>= 1 m).
     correlation_m: float | None = None
+    correlation_start_m: float = 10.0
+    correlation_bounds_m: tuple[float, float] = (1.0, 50.0)
+    #: Track length over which the correlation is measured, and how often, m.
+    correlation_window_m: float = 300.0
+    correlation_every_m: float = 10.0
+    #: Fading memory: the horizontal log-likelihood relaxes toward the prior's with this
+    #: time constant, s (inf: never), so that B can follow the navigation's error.
+    memory_s: float = 120.0
 
 
 @dataclass(frozen=True)
@@ -96,7 +112,17 @@ class DemRegistration:
         self._de, self._dn = float(e[1] - e[0]), float(n[1] - n[0])
         self._z = np.ascontiguousarray(z)
         cell_m = max(abs(self._de), abs(self._dn))
-        self.correlation_m = s.correlation_m if s.correlation_m is not None else max(1.0, cell_m)
+        self._correlation_floor_m = max(s.correlation_bounds_m[0], cell_m)
+        self.correlation_m = (
+            s.correlation_m
+            if s.correlation_m is not None
+            else max(self._correlation_floor_m, s.correlation_start_m)
+        )
+        #: Along-track distance and the ping's mean residual at the estimate (for the
+        #: correlation length), and the track length at the next measurement, m.
+        self._track_m = 0.0
+        self._resid_track: deque[tuple[float, float]] = deque()
+        self._next_correlation_m = s.correlation_window_m / 10.0
         step = s.step_m if s.step_m is not None else float(np.clip(cell_m / 4.0, 0.25, 1.0))
         half = max(1, int(np.ceil(s.half_width_sigmas * max(s.sigma_h_m, step) / step)))
         self.step_m = step
@@ -108,6 +134,7 @@ class DemRegistration:
         self._mz = np.zeros_like(self._logw)
         self._vz = np.full_like(self._logw, s.sigma_z_m**2)
         self.sigma_m = s.sigma_m
+        self._sigma_beams = 0
         self._pending_var = 0.0
         self._last_en: F64 | None = None
         #: Counters: pings used, beams used, beam-cell outliers at the estimate, grid shifts.
@@ -136,6 +163,9 @@ class DemRegistration:
         spread is applied as a Gaussian blur of the grid once it reaches a third of a step."""
         if not (np.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
+        if np.isfinite(self.settings.memory_s) and dt_s > 0:
+            lam = float(np.exp(-dt_s / self.settings.memory_s))
+            self._logw = lam * self._logw + (1.0 - lam) * self._log_prior()
         q = self.settings.walk_m_per_sqrt_s**2 * dt_s
         self._vz += q
         self._pending_var += q
@@ -157,9 +187,11 @@ class DemRegistration:
         q = q[np.isfinite(q).all(axis=1)]
         pos = np.asarray(position_en_m, dtype=float)
         if self._last_en is None:
-            alpha = 1.0
+            alpha, moved_m = 1.0, 0.0
         else:
-            alpha = min(1.0, float(np.hypot(*(pos - self._last_en))) / self.correlation_m)
+            moved_m = float(np.hypot(*(pos - self._last_en)))
+            alpha = min(1.0, moved_m / self.correlation_m)
+        self._track_m += moved_m
         self._last_en = pos.copy()
         if len(q) == 0 or alpha <= 0.0:
             return False
@@ -198,16 +230,58 @@ class DemRegistration:
             return False
         self._logw, self._mz, self._vz = logw - logw.max(), mz, vz
         # Residual variance at the estimate: E[innov^2] = v_c + sigma^2 (untempered sigma).
-        rate = self.settings.sigma_rate
+        # Averaged over all beams so far until there are 1/rate of them (the start value is
+        # a guess: forgetting it at the slow rate would leave the first minutes over- or
+        # under-confident), then forgotten at the rate.
         lo, hi = self.settings.sigma_bounds_m
         var = self.sigma_m**2
         for innov, v_pred in innov_at_best:
+            self._sigma_beams += 1
+            rate = max(self.settings.sigma_rate, 1.0 / self._sigma_beams)
             var = (1 - rate) * var + rate * max(innov**2 - v_pred, 0.0)
         self.sigma_m = float(np.clip(np.sqrt(var), lo, hi))
+        resid = r[:, best[0], best[1]] - mz[best]
+        resid = resid[np.isfinite(resid)]
+        if len(resid) and moved_m > 0.0:
+            self._resid_track.append((self._track_m, float(np.mean(resid))))
+        if self.settings.correlation_m is None and self._track_m >= self._next_correlation_m:
+            self._measure_correlation()
         self.stats["pings"] += 1
         self.stats["beams"] += used
         self._recentre()
         return True
+
+    def _measure_correlation(self) -> None:
+        """Set :attr:`correlation_m` to the along-track lag at which the autocorrelation of the
+        pings' mean residuals at the estimate falls to 1/e (linear between lags), within the
+        bounds, over the last ``correlation_window_m`` of track; kept as it is until a tenth
+        of the window has been flown."""
+        s = self.settings
+        self._next_correlation_m = self._track_m + s.correlation_every_m
+        while self._resid_track and self._resid_track[0][0] < self._track_m - s.correlation_window_m:
+            self._resid_track.popleft()
+        track = np.array(self._resid_track)
+        if len(track) < 50 or track[-1, 0] - track[0, 0] < 0.1 * s.correlation_window_m:
+            return
+        step = 0.25 * self._correlation_floor_m
+        grid = np.arange(track[0, 0], track[-1, 0], step)
+        x = np.interp(grid, track[:, 0], track[:, 1])
+        x = x - x.mean()
+        var = float(np.dot(x, x)) / x.size
+        if var <= 0.0:
+            return
+        hi_m = s.correlation_bounds_m[1]
+        lags = np.arange(1, min(int(hi_m / step), x.size // 2) + 1)
+        rho = np.array([np.dot(x[:-k], x[k:]) / ((x.size - k) * var) for k in lags])
+        below = np.flatnonzero(rho < np.exp(-1.0))
+        if below.size == 0:
+            length = float(lags[-1]) * step
+        else:
+            k = int(below[0])
+            r0, lag0 = (1.0, 0.0) if k == 0 else (float(rho[k - 1]), float(lags[k - 1]))
+            frac = (r0 - np.exp(-1.0)) / max(r0 - float(rho[k]), 1e-12)
+            length = (lag0 + frac * (float(lags[k]) - lag0)) * step
+        self.correlation_m = float(np.clip(length, self._correlation_floor_m, hi_m))
 
     def _recentre(self) -> None:
         """Shift the grid by whole steps so its centre follows the estimate (new cells start
@@ -225,6 +299,13 @@ class DemRegistration:
         self._vz = _shift(self._vz, shift, vz_fill)
         self._centre = self._centre + shift * self.step_m
         self.stats["recentred"] += 1
+
+    def _log_prior(self) -> F64:
+        """The prior's log-density on the grid as it stands (zero mean, ``sigma_h_m``)."""
+        be = self._centre[0] + self._oe
+        bn = self._centre[1] + self._on
+        out: F64 = -0.5 * (be**2 + bn**2) / max(self.settings.sigma_h_m, 1e-9) ** 2
+        return out
 
     def estimate(self) -> RegistrationEstimate:
         """The posterior mean and covariance of B = (east, north, up), m."""

@@ -1,0 +1,73 @@
+"""DEM registration accuracy: the registration alone (no spline map), fed each simulated
+dive's navigated beam hits ping by ping, against B's truth (the navigation error minus the
+DEM's misregistration) and against the held B of the default (B = 0, so its error is the
+truth itself). Prints B's horizontal error per dive, m, and the ratio of the medians.
+
+``python -m benches registration DIVE [DIVE ...] [--walk W] [--memory-s S]``: each DIVE a
+simulated dive folder with ``truth/`` (``seaspline simulate``). docs/decisions.md "DEM
+registration" quotes its output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
+from seaspline.io.dem import read_dem
+from seaspline.io.dive import read_dive
+from seaspline.replay.metrics import read_truth_samples
+from seaspline.replay.registration import DemRegistration, RegistrationSettings
+
+F64 = NDArray[np.float64]
+
+
+def registration_errors(dive_dir: Path, settings: RegistrationSettings) -> tuple[F64, F64, F64]:
+    """Per ping: time (n,), s; the registration's horizontal error (n,), m; held B's (n,), m."""
+    dive = read_dive(dive_dir)
+    s, meta = dive.samples, dive.meta
+    body = beam_vectors_body([b.azimuth_deg for b in meta.beams], [b.tilt_deg for b in meta.beams])
+    dirs = beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
+    dvl_pos = s.position_m + lever_arm_world(s.heading_deg, s.pitch_deg, s.roll_deg, meta.offset_body_m)
+    truth = read_truth_samples(dive_dir / "truth")
+    offset = np.asarray(json.loads((dive_dir / "truth" / "truth.json").read_text())["dem_offset_m"], float)
+    target = np.column_stack([s.east_m - truth["east_m"], s.north_m - truth["north_m"]]) - offset
+    dem_path = dive.dem_path
+    if dem_path is None:
+        raise SystemExit(f"{dive_dir}: no DEM")
+    reg = DemRegistration(read_dem(dem_path), settings)
+    err = np.full(len(s.t_s), np.nan)
+    for i in range(len(s.t_s)):
+        if i > 0:
+            reg.predict(float(s.t_s[i] - s.t_s[i - 1]))
+        reg.update(dvl_pos[i] + s.ranges_m[i][:, None] * dirs[i], s.position_m[i][:2])
+        err[i] = float(np.linalg.norm(reg.estimate().bias_m[:2] - target[i]))
+    return s.t_s, err, np.linalg.norm(target, axis=1)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m benches registration", description=__doc__)
+    parser.add_argument("dives", nargs="+", type=Path, help="simulated dive folders")
+    parser.add_argument(
+        "--walk", type=float, default=0.002, help="random walk, m/sqrt(s) (the replay's: 0.002)"
+    )
+    parser.add_argument(
+        "--memory-s", type=float, default=RegistrationSettings.memory_s, help="fading memory, s"
+    )
+    args = parser.parse_args(argv)
+    settings = RegistrationSettings(walk_m_per_sqrt_s=args.walk, memory_s=args.memory_s)
+    print(f"registration alone, walk {args.walk} m/sqrt(s), memory {args.memory_s} s; B horizontal error, m")
+    print("dive | median | p95 | max after 2 min | held B median | median ratio")
+    for d in args.dives:
+        t, err, held = registration_errors(d, settings)
+        late = t >= t[0] + 120.0
+        med, held_med = float(np.nanmedian(err)), float(np.median(held))
+        print(
+            f"{d.name} | {med:.2f} | {np.nanpercentile(err, 95):.2f} | {np.nanmax(err[late]):.2f} | "
+            f"{held_med:.2f} | {med / held_med:.2f}",
+            flush=True,
+        )
