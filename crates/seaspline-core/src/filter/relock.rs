@@ -1,6 +1,6 @@
-//! Relock: when the gate rejects most beams for `relock_pings` pings in a row, and the DVL
-//! sees one coherent bottom that is off the map on one side, the map (not the DVL) is taken
-//! to be wrong there. The rejected beams' control points get their height variance raised
+//! Relock: when the gate rejects at least half the beams for `relock_pings` pings in a row
+//! (two of four), and the DVL sees one coherent bottom that is off the map on one side, the
+//! map (not the DVL) is taken to be wrong there. The rejected beams' control points get their height variance raised
 //! so that each innovation becomes a one-sigma one, and the beams are used.
 
 use super::{BeamReport, BeamStatus, SplineTerrainFilter};
@@ -154,5 +154,39 @@ mod tests {
             h.update(&pos, &dirs, &r).unwrap();
         }
         assert_eq!(h.stats().relocks, 0, "{:?}", h.stats());
+    }
+
+    #[test]
+    fn relock_ends_a_lock_out_of_half_the_beams() {
+        // The bottom rises by 3 m under the two +x beams only (a slope the map has not got):
+        // two beams are gated out, two agree with the map, ping after ping. Half the beams
+        // locked out is a lock-out too; the map must re-learn under the two.
+        let prior = height_field(6, 6, 60.0, 60.0, |_, _| -30.0);
+        let cfg = FilterConfig {
+            sigma_z_m: 0.2,
+            sigma_xy_m: 0.05,
+            sigma_bias_m: 0.01,
+            position_sigma_m: 0.05,
+            vertical_sigma_m: Some(0.05),
+            ..Default::default()
+        };
+        let off = 8.66 * std::f64::consts::FRAC_1_SQRT_2;
+        let mut f = SplineTerrainFilter::new(prior.clone(), cfg).unwrap();
+        let z_before = f.surface().point((25.8 + off) / 60.0, 30.0 / 60.0)[2];
+        for i in 0..30 {
+            let (pos, dirs, r) = janus_ping(20.0 + 0.2 * i as f64, 30.0, -30.0, [3.0, 3.0, 0.0, 0.0]);
+            f.update(&pos, &dirs, &r).unwrap();
+        }
+        assert!(f.stats().relocks >= 1, "{:?}", f.stats());
+        // Between the two +x hits the map has risen most of the way toward the bottom there.
+        let z = f.surface().point((25.8 + off) / 60.0, 30.0 / 60.0)[2];
+        assert!(z - z_before > 1.5, "{z_before} -> {z} {:?}", f.stats());
+        // Without relock it stays put and keeps rejecting.
+        let mut g = SplineTerrainFilter::new(prior, FilterConfig { relock_pings: 0, ..cfg }).unwrap();
+        for i in 0..30 {
+            let (pos, dirs, r) = janus_ping(20.0 + 0.2 * i as f64, 30.0, -30.0, [3.0, 3.0, 0.0, 0.0]);
+            g.update(&pos, &dirs, &r).unwrap();
+        }
+        assert!(g.stats().rejected >= 50, "{:?}", g.stats());
     }
 }

@@ -112,7 +112,7 @@ impl SplineTerrainFilter {
         self.apply_pending();
         let rejected = reports.iter().filter(|r| r.status == BeamStatus::Rejected).count();
         let used = reports.iter().filter(|r| r.status == BeamStatus::Used).count();
-        if rejected == 0 || rejected <= used {
+        if rejected == 0 || rejected < used {
             self.rejected_run = 0;
         } else {
             self.rejected_run += 1;
