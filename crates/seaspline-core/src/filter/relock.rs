@@ -116,8 +116,8 @@ mod tests {
         (pos, dirs, ranges)
     }
 
-    #[test]
-    fn relock_ends_a_gate_lock_out_only_for_a_coherent_one_sided_miss() {
+    /// A flat prior at -30 m and a filter confident in it (0.2 m heights, 5 cm noise).
+    fn flat_prior_confident() -> (crate::spline::surface::SplineSurface, FilterConfig) {
         let prior = height_field(6, 6, 60.0, 60.0, |_, _| -30.0);
         let cfg = FilterConfig {
             sigma_z_m: 0.2,
@@ -127,6 +127,12 @@ mod tests {
             vertical_sigma_m: Some(0.05),
             ..Default::default()
         };
+        (prior, cfg)
+    }
+
+    #[test]
+    fn relock_ends_a_gate_lock_out_only_for_a_coherent_one_sided_miss() {
+        let (prior, cfg) = flat_prior_confident();
         // The bottom is 3 m above the prior everywhere: every beam is gated out at first.
         let mut f = SplineTerrainFilter::new(prior.clone(), cfg).unwrap();
         for i in 0..30 {
@@ -161,15 +167,7 @@ mod tests {
         // The bottom rises by 3 m under the two +x beams only (a slope the map has not got):
         // two beams are gated out, two agree with the map, ping after ping. Half the beams
         // locked out is a lock-out too; the map must re-learn under the two.
-        let prior = height_field(6, 6, 60.0, 60.0, |_, _| -30.0);
-        let cfg = FilterConfig {
-            sigma_z_m: 0.2,
-            sigma_xy_m: 0.05,
-            sigma_bias_m: 0.01,
-            position_sigma_m: 0.05,
-            vertical_sigma_m: Some(0.05),
-            ..Default::default()
-        };
+        let (prior, cfg) = flat_prior_confident();
         let off = 8.66 * std::f64::consts::FRAC_1_SQRT_2;
         let mut f = SplineTerrainFilter::new(prior.clone(), cfg).unwrap();
         let z_before = f.surface().point((25.8 + off) / 60.0, 30.0 / 60.0)[2];
