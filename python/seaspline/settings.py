@@ -50,8 +50,8 @@ class FilterSettings:
     max_range_m: float = 200.0
     #: Measurement model: "normal" (eq. 6 along the surface normal) or "point" (eq. 6, 3-D).
     model: MeasurementModelName = "normal"
-    #: Pings with at least half the beams gated out after which the map re-learns there
-    #: (0 = never).
+    #: Pings with half the beams or more gated out (at least two, or more than used) after
+    #: which the map re-learns there (0 = never).
     relock_pings: int = 5
     #: Sigma of the relief finer than the knots (noise to the spline), m: fixed, or the
     #: adaptive estimate's start and floor when ``noise_adapt_rate`` > 0.

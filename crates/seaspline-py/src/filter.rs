@@ -78,7 +78,7 @@ impl PyFilter {
     /// defaults and rules) and apply on top. Sigmas in metres; `position_sigma_m` is the
     /// horizontal navigation error and `vertical_sigma_m` the vertical one plus relief finer
     /// than the knots (None: equal to `position_sigma_m`, isotropic); after `relock_pings`
-    /// consecutive pings with most beams gated out the map is taken to be wrong there and
+    /// consecutive pings with half the beams or more gated out the map is taken to be wrong there and
     /// re-learns (0 = never); `prior_correlation_spacings` is the squared-exponential prior
     /// correlation length in control-point spacings (0 = diagonal); `model` is 'normal' (the
     /// component of eq. 6 along the surface normal) or 'point' (the paper's 3-D eq. 6

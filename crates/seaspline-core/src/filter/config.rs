@@ -321,8 +321,8 @@ filter_settings! {
     /// Measurement model: "normal" (the component of eq. 6 along the surface normal) or
     /// "point" (the paper's 3-D eq. 6 literally; "paper" is an alias).
     model: MeasurementModel = MeasurementModel::Normal, unit = "", rule = Rule::OneOf(MeasurementModel::NAMES);
-    /// After this many consecutive pings in which the gate rejects at least half the beams,
-    /// the map (not the DVL) is taken to be wrong there: the rejected beams' control points get their
+    /// After this many consecutive pings in which the gate rejects half the beams or more
+    /// (at least two, or more than it uses), the map (not the DVL) is taken to be wrong there: the rejected beams' control points get their
     /// height variance raised to explain the innovations, and the beams are used. 0 = never.
     relock_pings: u32 = 5, unit = "pings", rule = Rule::NonNegativeInt;
     /// Sigma of the terrain relief finer than the knots, which the spline cannot represent

@@ -74,7 +74,7 @@ pub struct FilterStats {
 pub struct FilterContinuation {
     /// Per beam, the (u, v) of its last projected hit (Newton warm start).
     pub beam_uv: Vec<Option<[f64; 2]>>,
-    /// Consecutive pings in which the gate rejected most beams.
+    /// Consecutive pings in which the gate locked out half the beams or more (`update.rs`).
     pub rejected_run: u32,
     /// Per state, the covariance diagonal floor.
     pub floor: Vec<f64>,
@@ -108,7 +108,7 @@ pub struct SplineTerrainFilter {
     // Scratch: pending downdate columns (n each), column-major, and per-beam work.
     pending: Vec<f64>,
     n_pending: usize,
-    /// Consecutive pings in which the gate rejected most beams.
+    /// Consecutive pings in which the gate locked out half the beams or more (`update.rs`).
     rejected_run: u32,
     pht: Vec<f64>,
     pairs: Vec<(usize, f64)>,

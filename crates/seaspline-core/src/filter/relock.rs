@@ -1,5 +1,5 @@
-//! Relock: when the gate rejects at least half the beams for `relock_pings` pings in a row
-//! (two of four), and the DVL sees one coherent bottom that is off the map on one side, the
+//! Relock: when the gate rejects half the beams or more for `relock_pings` pings in a row
+//! (two of four; more than it uses, or as many and at least two), and the DVL sees one coherent bottom that is off the map on one side, the
 //! map (not the DVL) is taken to be wrong there. The rejected beams' control points get their height variance raised
 //! so that each innovation becomes a one-sigma one, and the beams are used.
 

@@ -112,7 +112,11 @@ impl SplineTerrainFilter {
         self.apply_pending();
         let rejected = reports.iter().filter(|r| r.status == BeamStatus::Rejected).count();
         let used = reports.iter().filter(|r| r.status == BeamStatus::Used).count();
-        if rejected == 0 || rejected < used {
+        // A locked-out ping: more beams gated out than used, or as many and at least two (two
+        // of four: half the footprint off the map; one gated beam beside one used one is more
+        // likely a fish).
+        let locked_out = rejected > used || (rejected == used && rejected >= 2);
+        if !locked_out {
             self.rejected_run = 0;
         } else {
             self.rejected_run += 1;
