@@ -4,6 +4,7 @@ print ratios."""
 from __future__ import annotations
 
 import argparse
+import sys
 
 from benches import batch as batch_bench
 from benches import filter as filter_bench
@@ -21,12 +22,11 @@ def main() -> None:
         choices=["surface", "filter", "simulate", "map", "live", "batch", "registration"],
         help="which benchmark suite to run",
     )
-    args, rest = parser.parse_known_args()
-    if args.suite == "registration":
-        registration_bench.main(rest)
+    if sys.argv[1:2] == ["registration"]:
+        # Its own options (dives, --walk, --memory-s, --help).
+        registration_bench.main(sys.argv[2:])
         return
-    if rest:
-        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    args = parser.parse_args()
     if args.suite == "surface":
         surface.main()
     elif args.suite == "filter":

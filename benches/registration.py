@@ -64,10 +64,11 @@ def main(argv: list[str] | None = None) -> None:
     print("dive | median | p95 | max after 2 min | held B median | median ratio")
     for d in args.dives:
         t, err, held = registration_errors(d, settings)
-        late = t >= t[0] + 120.0
+        late = (t >= t[0] + 120.0) & np.isfinite(err)
         med, held_med = float(np.nanmedian(err)), float(np.median(held))
+        late_max = f"{err[late].max():.2f}" if late.any() else "-"
+        ratio = f"{med / held_med:.2f}" if held_med > 0 else "-"
         print(
-            f"{d.name} | {med:.2f} | {np.nanpercentile(err, 95):.2f} | {np.nanmax(err[late]):.2f} | "
-            f"{held_med:.2f} | {med / held_med:.2f}",
+            f"{d.name} | {med:.2f} | {np.nanpercentile(err, 95):.2f} | {late_max} | {held_med:.2f} | {ratio}",
             flush=True,
         )

@@ -54,8 +54,10 @@ def test_the_default_and_the_registration_keep_the_bias_where_the_joint_filter_l
     assert he["max"] <= bound + 1e-6, (he, bound)
     assert he["p95"] < je["p95"], (he, je)
     # The registration estimates B: the first minutes are a transient (the simulated
-    # navigation starts up to 5 m off); the median and the end of the dive show a slide.
+    # navigation starts up to 5 m off); the median and the p95 show whether it slides (the
+    # joint filter's last sample alone moves by metres with any change to the map's
+    # updates).
     assert np.isfinite(re["p95"])
-    assert re["final"] < 0.5 * je["final"], (re, je)
+    assert re["median"] < 0.5 * je["median"], (re, je)
     assert re["p95"] < je["p95"], (re, je)
     assert re["median"] < 2.0, re

@@ -42,6 +42,8 @@ from scipy.ndimage import gaussian_filter
 from seaspline.io.dem import Dem
 
 F64 = NDArray[np.float64]
+#: Weight of ``RegistrationSettings.sigma_m`` in the residual-variance running mean, beams.
+SIGMA_START_BEAMS = 20
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,9 @@ class RegistrationSettings:
     #: Initial residual sigma (DEM error plus unresolved relief) and its bounds.
     sigma_m: float = 0.3
     sigma_bounds_m: tuple[float, float] = (0.03, 5.0)
-    #: Exponential forgetting of the residual-variance estimate, per used beam.
+    #: Exponential forgetting of the residual-variance estimate, per inlier beam at the
+    #: estimate (a running mean over the first 1/rate of them, the start value counting as
+    #: ``SIGMA_START_BEAMS``).
     sigma_rate: float = 0.005
     #: Normalised residual beyond which a beam counts as an outlier in a cell.
     gate_sigmas: float = 4.0
@@ -164,6 +168,11 @@ class DemRegistration:
         if not (np.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
         if np.isfinite(self.settings.memory_s) and dt_s > 0:
+            # The horizontal log-likelihood relaxes toward the prior's (hovering with no new
+            # ground, B returns to the prior over a few memory time constants). Each cell's
+            # vertical variance is not faded: the vertical offset (datum, tide) drifts slowly,
+            # which the walk covers, and re-opening it re-opens the along-slope ambiguity
+            # (docs/decisions.md "DEM registration").
             lam = float(np.exp(-dt_s / self.settings.memory_s))
             self._logw = lam * self._logw + (1.0 - lam) * self._log_prior()
         q = self.settings.walk_m_per_sqrt_s**2 * dt_s
@@ -186,6 +195,9 @@ class DemRegistration:
         q = np.asarray(hits_m, dtype=float).reshape(-1, 3)
         q = q[np.isfinite(q).all(axis=1)]
         pos = np.asarray(position_en_m, dtype=float)
+        if not np.isfinite(pos).all():
+            # No position, no distance moved and no tempering: the ping is not used.
+            return False
         if self._last_en is None:
             alpha, moved_m = 1.0, 0.0
         else:
@@ -230,19 +242,20 @@ class DemRegistration:
             return False
         self._logw, self._mz, self._vz = logw - logw.max(), mz, vz
         # Residual variance at the estimate: E[innov^2] = v_c + sigma^2 (untempered sigma).
-        # Averaged over all beams so far until there are 1/rate of them (the start value is
-        # a guess: forgetting it at the slow rate would leave the first minutes over- or
-        # under-confident), then forgotten at the rate.
+        # Averaged over all beams so far, the start value counting as SIGMA_START_BEAMS of
+        # them, until there are 1/rate (the start value is a guess: forgetting it at the slow
+        # rate would leave the first minutes over- or under-confident); then forgotten at the
+        # rate.
         lo, hi = self.settings.sigma_bounds_m
         var = self.sigma_m**2
         for innov, v_pred in innov_at_best:
             self._sigma_beams += 1
-            rate = max(self.settings.sigma_rate, 1.0 / self._sigma_beams)
+            rate = max(self.settings.sigma_rate, 1.0 / (SIGMA_START_BEAMS + self._sigma_beams))
             var = (1 - rate) * var + rate * max(innov**2 - v_pred, 0.0)
         self.sigma_m = float(np.clip(np.sqrt(var), lo, hi))
         resid = r[:, best[0], best[1]] - mz[best]
         resid = resid[np.isfinite(resid)]
-        if len(resid) and moved_m > 0.0:
+        if self.settings.correlation_m is None and len(resid) and moved_m > 0.0:
             self._resid_track.append((self._track_m, float(np.mean(resid))))
         if self.settings.correlation_m is None and self._track_m >= self._next_correlation_m:
             self._measure_correlation()
@@ -254,8 +267,9 @@ class DemRegistration:
     def _measure_correlation(self) -> None:
         """Set :attr:`correlation_m` to the along-track lag at which the autocorrelation of the
         pings' mean residuals at the estimate falls to 1/e (linear between lags), within the
-        bounds, over the last ``correlation_window_m`` of track; kept as it is until a tenth
-        of the window has been flown."""
+        bounds, over the last ``correlation_window_m`` of track and not across gaps wider
+        than the DEM cell; kept as it is until 50 pings over a tenth of the window have been
+        seen."""
         s = self.settings
         self._next_correlation_m = self._track_m + s.correlation_every_m
         while self._resid_track and self._resid_track[0][0] < self._track_m - s.correlation_window_m:
@@ -266,13 +280,22 @@ class DemRegistration:
         step = 0.25 * self._correlation_floor_m
         grid = np.arange(track[0, 0], track[-1, 0], step)
         x = np.interp(grid, track[:, 0], track[:, 1])
-        x = x - x.mean()
-        var = float(np.dot(x, x)) / x.size
+        # Not across gaps (off the DEM, no lock, sparse pings): a straight line drawn over one
+        # would read as correlation.
+        right = np.clip(np.searchsorted(track[:, 0], grid, side="right"), 1, len(track) - 1)
+        valid = (track[right, 0] - track[right - 1, 0]) <= self._correlation_floor_m
+        if valid.sum() < 50:
+            return
+        x = np.where(valid, x - x[valid].mean(), 0.0)
+        var = float(np.dot(x, x)) / int(valid.sum())
         if var <= 0.0:
             return
-        hi_m = s.correlation_bounds_m[1]
+        hi_m = max(s.correlation_bounds_m[1], self._correlation_floor_m)
         lags = np.arange(1, min(int(hi_m / step), x.size // 2) + 1)
-        rho = np.array([np.dot(x[:-k], x[k:]) / ((x.size - k) * var) for k in lags])
+        if lags.size == 0:
+            return
+        pairs = [int(np.count_nonzero(valid[:-k] & valid[k:])) for k in lags]
+        rho = np.array([np.dot(x[:-k], x[k:]) / (max(n, 1) * var) for k, n in zip(lags, pairs, strict=True)])
         below = np.flatnonzero(rho < np.exp(-1.0))
         if below.size == 0:
             length = float(lags[-1]) * step
