@@ -101,7 +101,8 @@ def _faults(args: argparse.Namespace) -> int:
         if s.fault != ALL_FAULTS
         and (
             s.perpendicularity_deg > 1.5 * clean.perpendicularity_deg
-            or s.max_heading_change_5s_deg > clean.max_heading_change_5s_deg
+            # The table's own tolerance: equal to the clean maximum up to rounding is not beyond it.
+            or s.max_heading_change_5s_deg > clean.max_heading_change_5s_deg + 1e-9
         )
     ]
     if broken:
