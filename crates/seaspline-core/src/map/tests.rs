@@ -360,22 +360,30 @@ mod snapshot_fuzz {
             Damage::StateLen(n) => resize(&mut s.state, n, 0.0),
             Damage::State(i, v) => {
                 let n = s.state.len();
-                s.state[i % n] = v;
+                if n > 0 {
+                    s.state[i % n] = v;
+                }
             }
             Damage::CovarianceLen(n) => resize(&mut s.covariance, n, 0.0),
             Damage::Covariance(i, v) => {
                 let n = s.covariance.len();
-                s.covariance[i % n] = v;
+                if n > 0 {
+                    s.covariance[i % n] = v;
+                }
             }
             Damage::BuildCtrlLen(n) => resize(&mut s.build_ctrl, n, [0.0; 3]),
             Damage::BuildCtrl(i, d, v) => {
                 let n = s.build_ctrl.len();
-                s.build_ctrl[i % n][d] = v;
+                if n > 0 {
+                    s.build_ctrl[i % n][d] = v;
+                }
             }
             Damage::FloorLen(n) => resize(&mut s.continuation.floor, n, 0.0),
             Damage::Floor(i, v) => {
                 let n = s.continuation.floor.len();
-                s.continuation.floor[i % n] = v;
+                if n > 0 {
+                    s.continuation.floor[i % n] = v;
+                }
             }
             Damage::BeamUv(i, uv) => {
                 let n = s.continuation.beam_uv.len().max(1);
