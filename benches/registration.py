@@ -11,7 +11,6 @@ registration" quotes its output.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,7 @@ from numpy.typing import NDArray
 from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import read_dive
-from seaspline.replay.metrics import read_truth_samples
+from seaspline.replay.metrics import dem_bias_truth_m, read_truth_samples
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
 
 F64 = NDArray[np.float64]
@@ -34,8 +33,8 @@ def registration_errors(dive_dir: Path, settings: RegistrationSettings) -> tuple
     dirs = beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
     dvl_pos = s.position_m + lever_arm_world(s.heading_deg, s.pitch_deg, s.roll_deg, meta.offset_body_m)
     truth = read_truth_samples(dive_dir / "truth")
-    offset = np.asarray(json.loads((dive_dir / "truth" / "truth.json").read_text())["dem_offset_m"], float)
-    target = np.column_stack([s.east_m - truth["east_m"], s.north_m - truth["north_m"]]) - offset
+    nav_error = np.column_stack([s.east_m - truth["east_m"], s.north_m - truth["north_m"]])
+    target = dem_bias_truth_m(nav_error, dive_dir / "truth")
     dem_path = dive.dem_path
     if dem_path is None:
         raise SystemExit(f"{dive_dir}: no DEM")

@@ -5,7 +5,6 @@ away (docs/decisions.md "Navigation-held bias", "DEM registration")."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -28,13 +27,12 @@ def _metrics(dive: Path, tmp: Path, estimator: str) -> dict[str, Any]:
 def _truth_offset_m(dive: Path) -> float:
     """The largest |navigation error - DEM misregistration| of the dive (B's own truth): what
     B = 0 is off by at worst."""
-    from seaspline.replay.metrics import read_truth_samples
+    from seaspline.replay.metrics import dem_bias_truth_m, read_truth_samples
 
     d = read_dive(dive)
     ts = read_truth_samples(dive / "truth")
-    off = np.asarray(json.loads((dive / "truth" / "truth.json").read_text())["dem_offset_m"], float)
     nav = np.column_stack([d.samples.east_m - ts["east_m"], d.samples.north_m - ts["north_m"]])
-    return float(np.linalg.norm(nav - off, axis=1).max())
+    return float(np.linalg.norm(dem_bias_truth_m(nav, dive / "truth"), axis=1).max())
 
 
 @pytest.mark.slow

@@ -24,6 +24,17 @@ def _dem(featured: bool, rng: np.random.Generator) -> Dem:
     return Dem(e, n, z)
 
 
+#: The four beam hits around the vehicle, east/north offsets (4, 2), m.
+SPREAD = np.array([[1.5, 1.5], [1.5, -1.5], [-1.5, 1.5], [-1.5, -1.5]])
+
+
+def _track(k: int) -> F64:
+    """The lawnmower the tests fly: the true east/north at ping ``k`` (0.5 m per ping, 200 m
+    legs 10 m apart)."""
+    leg, along = divmod(0.5 * k, 200.0)
+    return np.array([50.0 + (along if leg % 2 == 0 else 200.0 - along), 50.0 + 10.0 * (leg % 20)])
+
+
 def _run(
     dem: Dem,
     offset: F64,
@@ -35,12 +46,9 @@ def _run(
     """Fly a lawnmower at 0.5 m per ping over ``dem``; hits (4 per ping, 1.5 m apart) are
     the DEM's heights in the DEM frame plus ``noise_m``, seen from navigation = DEM + offset."""
     reg = DemRegistration(dem, RegistrationSettings(sigma_h_m=2.0, sigma_z_m=1.0, walk_m_per_sqrt_s=0.0))
-    spread = np.array([[1.5, 1.5], [1.5, -1.5], [-1.5, 1.5], [-1.5, -1.5]])
     for k in range(pings):
-        s = 0.5 * k
-        leg, along = divmod(s, 200.0)
-        pos_true = np.array([50.0 + (along if leg % 2 == 0 else 200.0 - along), 50.0 + 10.0 * (leg % 20)])
-        en = pos_true + spread
+        pos_true = _track(k)
+        en = pos_true + SPREAD
         z = reg._dem(en[:, 0], en[:, 1]) + noise_m * rng.standard_normal(4)
         bad = rng.uniform(size=4) < fish
         z[bad] += rng.uniform(0.5, 3.0, bad.sum())  # fish above the bottom
@@ -83,12 +91,6 @@ def test_on_a_plane_it_stays_with_the_prior_and_says_so() -> None:
     assert est.sigma_h_m > 1.0
 
 
-def _track(k: int) -> F64:
-    """The lawnmower of :func:`_run`: the true east/north at ping ``k`` (0.5 m per ping)."""
-    leg, along = divmod(0.5 * k, 200.0)
-    return np.array([50.0 + (along if leg % 2 == 0 else 200.0 - along), 50.0 + 10.0 * (leg % 20)])
-
-
 def test_the_residual_correlation_length_is_measured_from_the_residuals() -> None:
     """The ground differs from the DEM by a smooth field (a blurred DEM's error) plus white
     noise: the measured length must grow with the field's correlation and stay near the
@@ -104,7 +106,7 @@ def test_the_residual_correlation_length_is_measured_from_the_residuals() -> Non
             else 0.3 * spectral_field((300, 300), 1.0, rng, beta=4.0, corner_wavelength_m=corner_m)
         )
         for k in range(2000):
-            en = _track(k) + np.array([[1.5, 1.5], [1.5, -1.5], [-1.5, 1.5], [-1.5, -1.5]])
+            en = _track(k) + SPREAD
             ij = np.clip(np.round(en).astype(int), 0, 299)
             z = reg._dem(en[:, 0], en[:, 1]) + field[ij[:, 1], ij[:, 0]] + 0.05 * rng.standard_normal(4)
             reg.predict(0.2)
@@ -125,10 +127,9 @@ def test_fading_memory_follows_a_changed_offset() -> None:
         reg = DemRegistration(
             dem, RegistrationSettings(sigma_h_m=3.0, sigma_z_m=1.0, walk_m_per_sqrt_s=0.0, memory_s=memory_s)
         )
-        spread = np.array([[1.5, 1.5], [1.5, -1.5], [-1.5, 1.5], [-1.5, -1.5]])
         for k in range(3000):
             offset = np.array([1.5, -1.0]) if k < 1500 else np.array([-1.5, 0.5])
-            en = _track(k) + spread
+            en = _track(k) + SPREAD
             z = reg._dem(en[:, 0], en[:, 1]) + 0.1 * rng.standard_normal(4)
             reg.predict(0.2)
             reg.update(np.column_stack([en + offset, z]), _track(k) + offset)

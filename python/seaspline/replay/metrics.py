@@ -82,6 +82,18 @@ def angle_deg(a: F64, b: F64) -> F64:
     return np.asarray(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
+def dem_bias_truth_m(nav_error_en_m: F64, truth_dir: Path) -> F64:
+    """B's truth with a DEM (n, 2), m: the navigation error east/north ``nav_error_en_m``
+    (n, 2), m, minus the DEM's misregistration (``dem_offset_m`` of ``truth.json``; zero
+    without one): the DEM shows the terrain that lies ``dem_offset_m`` away."""
+    truth_json = truth_dir / "truth.json"
+    offset = np.zeros(2)
+    if truth_json.exists():
+        offset = np.asarray(json.loads(truth_json.read_text()).get("dem_offset_m", [0.0, 0.0]), float)
+    out: F64 = nav_error_en_m - offset
+    return out
+
+
 def read_truth_samples(truth_dir: Path) -> dict[str, F64]:
     with open(truth_dir / "truth_samples.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -272,11 +284,11 @@ def truth_metrics(
     # (the DEM shows the terrain that lies dem_offset_m away); online, B should stay at zero.
     bias = np.asarray(result.records.bias_m, dtype=float)
     if bias.shape == (len(s.t_s), 3):
-        offset = np.zeros(2)
-        truth_json = truth_dir / "truth.json"
-        if result.config.init == "dem" and truth_json.exists():
-            offset = np.asarray(json.loads(truth_json.read_text()).get("dem_offset_m", [0.0, 0.0]), float)
-        target = nav_err[:, :2] - offset if result.config.init == "dem" else np.zeros((len(s.t_s), 2))
+        target = (
+            dem_bias_truth_m(nav_err[:, :2], truth_dir)
+            if result.config.init == "dem"
+            else np.zeros((len(s.t_s), 2))
+        )
         err = np.linalg.norm(bias[:, :2] - target, axis=1)
         ok = np.isfinite(err)
         if ok.any():

@@ -133,8 +133,7 @@ class DemRegistration:
         offsets = np.arange(-half, half + 1) * step
         self._oe, self._on = np.meshgrid(offsets, offsets)  # (g, g), east varies along axis 1
         self._centre = np.zeros(2)
-        d2 = (self._oe**2 + self._on**2) / max(s.sigma_h_m, 1e-9) ** 2
-        self._logw = -0.5 * d2
+        self._logw = self._log_prior()
         self._mz = np.zeros_like(self._logw)
         self._vz = np.full_like(self._logw, s.sigma_z_m**2)
         self.sigma_m = s.sigma_m
@@ -253,12 +252,13 @@ class DemRegistration:
             rate = max(self.settings.sigma_rate, 1.0 / (SIGMA_START_BEAMS + self._sigma_beams))
             var = (1 - rate) * var + rate * max(innov**2 - v_pred, 0.0)
         self.sigma_m = float(np.clip(np.sqrt(var), lo, hi))
-        resid = r[:, best[0], best[1]] - mz[best]
-        resid = resid[np.isfinite(resid)]
-        if self.settings.correlation_m is None and len(resid) and moved_m > 0.0:
-            self._resid_track.append((self._track_m, float(np.mean(resid))))
-        if self.settings.correlation_m is None and self._track_m >= self._next_correlation_m:
-            self._measure_correlation()
+        if self.settings.correlation_m is None:
+            resid = r[:, best[0], best[1]] - mz[best]
+            resid = resid[np.isfinite(resid)]
+            if len(resid) and moved_m > 0.0:
+                self._resid_track.append((self._track_m, float(np.mean(resid))))
+            if self._track_m >= self._next_correlation_m:
+                self._measure_correlation()
         self.stats["pings"] += 1
         self.stats["beams"] += used
         self._recentre()
