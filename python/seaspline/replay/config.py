@@ -104,6 +104,13 @@ MAX_HEADING_SIGMA_DEG = 30.0
 #: deg/s (docs/decisions.md "Heading at the terrain's pace"); the replay's, the live loop's
 #: and the closed loop's.
 MAX_HEADING_LEARNING_DEG_S = 1.0
+#: The relief and the navigation error are taken as correlated over this many knot spacings
+#: of new ground: a ping closer than that to the last one adds that share of a look
+#: (docs/decisions.md "Adaptive relief noise", "Noise consistency").
+CORRELATION_SPACINGS = 0.25
+#: The adaptive noise scale may bring the stated noise down to this fraction (docs/decisions.md
+#: "Noise consistency": on by default since 2026-12-22).
+NOISE_SCALE_MIN = 0.1
 
 
 def command_radius_m(cfg: RunConfig, has_dem: bool) -> float:
@@ -189,7 +196,9 @@ def replay_filter_settings(init: Init, dive: Dive, cp_per_km: float = 50.0) -> F
     navigation-to-map offset (2 m, random walk 0.002 m/sqrt(s)); online init starts from a
     plane (sigma_z 10 m) and keeps B small and still, since B is not observable apart from P
     there. The range noise is the dive's DVL noise model at the first ping's median range (a
-    live system cannot know the dive's median range in advance).
+    live system cannot know the dive's median range in advance). The stated noise is scaled
+    down to what the innovations show (to 0.1 of it at most), with the relief and the
+    navigation error tempered over a quarter knot spacing of new ground.
     """
     first = next((row for row in dive.samples.ranges_m if np.isfinite(row).any()), np.array([5.0]))
     return filter_settings_for(init, dive.meta.noise, first, cp_per_km)
@@ -215,7 +224,13 @@ def filter_settings_for(
         # spacing (docs/decisions.md "Adaptive relief noise").
         relief_sigma_m=0.1,
         noise_adapt_rate=0.002,
-        relief_correlation_m=0.25 * spacing_m,
+        relief_correlation_m=CORRELATION_SPACINGS * spacing_m,
+        # The stated noise scaled down to what the innovations show (NIS near 1), and the
+        # navigation's share tempered over the same quarter spacing, so that a consistent
+        # noise does not make the map follow each ping's navigation error (docs/decisions.md
+        # "Noise consistency", 2026-12-22).
+        noise_scale_min=NOISE_SCALE_MIN,
+        navigation_correlation_m=CORRELATION_SPACINGS * spacing_m,
         # A heading the map does not know holds (docs/decisions.md "Command at the survey scale"),
         # and one the map changes under the vehicle follows slowly ("Heading at the terrain's pace").
         max_heading_sigma_deg=MAX_HEADING_SIGMA_DEG,
