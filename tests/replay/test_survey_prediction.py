@@ -22,7 +22,7 @@ def _flat(height_m: float) -> SplineSurface:
 
 def _ranges(height_m: float, origin_up_m: float) -> np.ndarray:
     # A ray d from o meets the plane z = h at (h - o_z) / d_z.
-    return (height_m - origin_up_m) / DOWN[:, 2]
+    return np.asarray((height_m - origin_up_m) / DOWN[:, 2], dtype=float)
 
 
 def test_it_predicts_from_the_newest_map_at_least_the_lag_back() -> None:

@@ -54,7 +54,7 @@ class ComplementaryFilter:
 
     def advance(self, velocity_en_m_s: F64, dt_s: float) -> F64:
         """Move by ``velocity_en_m_s`` (2,) for ``dt_s`` s; the new estimate (2,), m."""
-        self.x = self.x + np.asarray(velocity_en_m_s) * dt_s
+        self.x = np.asarray(self.x + np.asarray(velocity_en_m_s, dtype=float) * dt_s, dtype=float)
         return self.x
 
     def fix(self, fix_en_m: F64) -> bool:
