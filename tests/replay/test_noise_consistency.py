@@ -12,26 +12,23 @@ from typing import Any
 import pytest
 
 from seaspline.io.dive import read_dive
-from seaspline.io.results import write_result
-from seaspline.replay.config import RunConfig
-from seaspline.replay.pipeline import run_dive
+from seaspline.replay.runner import RunOptions, replay_to_folder
 from seaspline.sim.dive import SimConfig, simulate_dive
 
-#: The stated noise held: the defaults until 2026-12-22.
-STATED = {"noise_scale_min": 1.0, "navigation_correlation_m": 0.0}
+#: The stated noise held: the defaults until 2026-12-22 (as docs/results.md gives them).
+STATED = ("noise_scale_min=1", "navigation_correlation_m=0")
 
 
-def _metrics(dive: Path, out: Path, overrides: dict[str, Any]) -> dict[str, Any]:
-    d = read_dive(dive)
-    cfg = RunConfig(init="dem", cp_per_km=50.0, filter_overrides=overrides)
-    return write_result(out, d, run_dive(d, cfg))
+def _metrics(dive: Path, out: Path, settings: tuple[str, ...]) -> dict[str, Any]:
+    # As `seaspline run DIVE --out OUT --cp-per-km 50 --set ...`.
+    return replay_to_folder(read_dive(dive), out, RunOptions(init="dem", cp_per_km=50.0, settings=settings))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("site", ["soquel-4", "sediment-plain"])
 def test_the_default_noise_matches_the_innovations(site: str, tmp_path: Path) -> None:
     dive = simulate_dive(SimConfig(site=site, seed=4, duration_s=600.0), tmp_path / "dive")
-    default = _metrics(dive, tmp_path / "default", {})
+    default = _metrics(dive, tmp_path / "default", ())
     stated = _metrics(dive, tmp_path / "stated", STATED)
     nis, nis_stated = default["filter"]["nis_mean"], stated["filter"]["nis_mean"]
     # The estimate steps the noise down from the stated level in the first minute; the mean
