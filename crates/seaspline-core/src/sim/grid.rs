@@ -35,6 +35,9 @@ impl fmt::Display for GridError {
 
 impl std::error::Error for GridError {}
 
+/// Cells per side of the blocks whose highest sample lets a ray skip them whole.
+const BLOCK: usize = 8;
+
 /// Heights `z[j * nx + i]` at (x0 + i dx, y0 + j dy), metres, bilinear in between.
 #[derive(Debug, Clone)]
 pub struct HeightGrid {
@@ -45,6 +48,10 @@ pub struct HeightGrid {
     nx: usize,
     ny: usize,
     z: Vec<f64>,
+    /// Highest sample of each BLOCK x BLOCK block of cells (its edge samples included), row
+    /// major over `nbx` blocks per row: a ray above it over the block cannot hit inside.
+    block_max: Vec<f64>,
+    nbx: usize,
 }
 
 impl HeightGrid {
@@ -58,7 +65,23 @@ impl HeightGrid {
         if let Some((index, &value)) = z.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(GridError::NonFinite { index, value });
         }
-        Ok(Self { x0, y0, dx, dy, nx, ny, z })
+        let (nbx, nby) = ((nx - 1).div_ceil(BLOCK), (ny - 1).div_ceil(BLOCK));
+        let mut block_max = vec![f64::NEG_INFINITY; nbx * nby];
+        for j in 0..ny {
+            // A sample on a block edge belongs to the blocks on both sides.
+            let (bj0, bj1) = (j.saturating_sub(1) / BLOCK, (j / BLOCK).min(nby - 1));
+            for i in 0..nx {
+                let (bi0, bi1) = (i.saturating_sub(1) / BLOCK, (i / BLOCK).min(nbx - 1));
+                let v = z[j * nx + i];
+                for bj in bj0..=bj1 {
+                    for bi in bi0..=bi1 {
+                        let m = &mut block_max[bj * nbx + bi];
+                        *m = m.max(v);
+                    }
+                }
+            }
+        }
+        Ok(Self { x0, y0, dx, dy, nx, ny, z, block_max, nbx })
     }
 
     /// Bilinear height at (x, y); NaN outside the grid.
@@ -122,6 +145,7 @@ impl HeightGrid {
         // Walk cells from t0.
         let mut t = t0;
         let eps = 1e-12;
+        let mut walked_block = (usize::MAX, usize::MAX);
         for _ in 0..(self.nx + self.ny + 4) {
             if t > t1 {
                 break;
@@ -131,6 +155,15 @@ impl HeightGrid {
             let i = (px.max(0.0) as usize).min(self.nx - 2);
             let j = (py.max(0.0) as usize).min(self.ny - 2);
             // Exit of this cell along the ray.
+            let exit_block = |o: f64, v: f64, b: usize| {
+                if v > 0.0 {
+                    (((b + 1) * BLOCK) as f64 - o) / v
+                } else if v < 0.0 {
+                    ((b * BLOCK) as f64 - o) / v
+                } else {
+                    f64::INFINITY
+                }
+            };
             let exit = |o: f64, v: f64, lo: f64| {
                 if v > 0.0 {
                     (lo + 1.0 - o) / v
@@ -140,8 +173,23 @@ impl HeightGrid {
                     f64::INFINITY
                 }
             };
+            // Skip a whole block when the ray stays above its highest sample across it (the
+            // bilinear patches lie below their corners); the exit is computed as the cell
+            // walk's own, so the walk resumes in the same cell at the same t.
+            // A block found unskippable is walked cell by cell to its end.
+            let block = (i / BLOCK, j / BLOCK);
+            if block != walked_block {
+                let (bi, bj) = block;
+                let t_block = exit_block(ox, vx, bi).min(exit_block(oy, vy, bj)).min(t1);
+                let z_low = (origin[2] + t * d[2]).min(origin[2] + t_block * d[2]);
+                if z_low > self.block_max[bj * self.nbx + bi] + 1e-9 {
+                    t = t_block.max(t + 1e-9);
+                    continue;
+                }
+                walked_block = block;
+            }
             let t_exit = exit(ox, vx, i as f64).min(exit(oy, vy, j as f64)).min(t1);
-            if let Some(hit) = self.cell_hit(i, j, origin, &d, t, t_exit) {
+            if let Some(hit) = self.cell_hit(i, j, [ox, oy, vx, vy], origin[2], d[2], t, t_exit) {
                 return hit;
             }
             t = t_exit.max(t + 1e-9);
@@ -150,19 +198,21 @@ impl HeightGrid {
     }
 
     /// Smallest root in [ta, tb] of ray_z(t) - bilinear_z(t) inside cell (i, j).
-    fn cell_hit(&self, i: usize, j: usize, o: &Vec3, d: &Vec3, ta: f64, tb: f64) -> Option<f64> {
+    /// `ray` is the ray in grid index units (origin x, y, direction x, y), as ray_cast has it:
+    /// dividing here again would cost four divisions a cell.
+    #[allow(clippy::too_many_arguments)]
+    fn cell_hit(&self, i: usize, j: usize, ray: [f64; 4], oz: f64, dz: f64, ta: f64, tb: f64) -> Option<f64> {
         let z = |ii: usize, jj: usize| self.z[jj * self.nx + ii];
         let (z00, z10, z01, z11) = (z(i, j), z(i + 1, j), z(i, j + 1), z(i + 1, j + 1));
         // Local coordinates a(t) = a0 + a1 t, b(t) = b0 + b1 t in [0, 1].
-        let a0 = (o[0] - self.x0) / self.dx - i as f64;
-        let b0 = (o[1] - self.y0) / self.dy - j as f64;
-        let (a1, b1) = (d[0] / self.dx, d[1] / self.dy);
+        let [ox, oy, a1, b1] = ray;
+        let (a0, b0) = (ox - i as f64, oy - j as f64);
         // h(a, b) = z00 + (z10 - z00) a + (z01 - z00) b + k a b, k = z00 - z10 - z01 + z11.
         let (ca, cb, k) = (z10 - z00, z01 - z00, z00 - z10 - z01 + z11);
         // f(t) = o_z + d_z t - h(a(t), b(t)) = q2 t^2 + q1 t + q0.
         let q2 = -k * a1 * b1;
-        let q1 = d[2] - ca * a1 - cb * b1 - k * (a0 * b1 + a1 * b0);
-        let q0 = o[2] - z00 - ca * a0 - cb * b0 - k * a0 * b0;
+        let q1 = dz - ca * a1 - cb * b1 - k * (a0 * b1 + a1 * b0);
+        let q0 = oz - z00 - ca * a0 - cb * b0 - k * a0 * b0;
         let f = |t: f64| (q2 * t + q1) * t + q0;
         let (fa, fb) = (f(ta), f(tb));
         if fa <= 0.0 {
@@ -227,5 +277,55 @@ mod tests {
         assert!(g.ray_cast(&o, &[0.0, 0.0, 1.0], 100.0).is_nan());
         assert!(g.ray_cast(&o, &[0.0, 0.0, -1.0], 5.0).is_nan());
         assert!(g.ray_cast(&[-5.0, 20.0, 0.0], &[-1.0, 0.0, -0.1], 100.0).is_nan());
+    }
+
+    /// Rough terrain (a 1 m sine relief plus 0.3 m hash noise at every sample), rays from 0.5
+    /// to 6 m above it at every angle: the first hit agrees with a brute-force march of
+    /// ray_z - height in 1 mm steps, so skipping blocks never steps over the surface.
+    #[test]
+    fn block_skipping_finds_the_first_hit_of_a_brute_force_march() {
+        let (nx, ny, dx) = (83, 61, 0.25);
+        let mut z = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                let (x, y) = (i as f64 * dx, j as f64 * dx);
+                let noise = (((i * 7919 + j * 104_729) % 1000) as f64 / 1000.0 - 0.5) * 0.6;
+                z.push((x * 0.9).sin() * (y * 0.7).cos() + 0.05 * x + noise);
+            }
+        }
+        let g = HeightGrid::new(0.0, 0.0, dx, dx, nx, ny, z).unwrap();
+        let mut checked = 0;
+        for k in 0..400 {
+            let f = k as f64;
+            let (x, y) = (2.0 + (f * 0.37).fract() * 16.0, 2.0 + (f * 0.61).fract() * 11.0);
+            let o = [x, y, g.height(x, y) + 0.5 + (f * 0.13).fract() * 5.5];
+            let a = f * 2.399;
+            let down = 0.1 + (f * 0.29).fract() * 0.9;
+            let d = [a.cos(), a.sin(), -down];
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let u = [d[0] / l, d[1] / l, d[2] / l];
+            let t = g.ray_cast(&o, &d, 30.0);
+            let above = |t: f64| o[2] + t * u[2] - g.height(o[0] + t * u[0], o[1] + t * u[1]);
+            let mut brute = f64::NAN;
+            let mut s = 0.0;
+            while s <= 30.0 {
+                let h = above(s);
+                if h.is_nan() {
+                    break;
+                }
+                if h <= 0.0 {
+                    brute = s;
+                    break;
+                }
+                s += 1e-3;
+            }
+            if brute.is_nan() {
+                assert!(t.is_nan() || above(t).abs() < 1e-9, "ray {k}: hit at {t} where the march found none");
+            } else {
+                assert!((t - brute).abs() <= 1.01e-3, "ray {k}: {t} against brute force {brute}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 200, "only {checked} rays hit");
     }
 }
