@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import subprocess
+import sys
+
+import pytest
 
 import seaspline
 
@@ -36,3 +40,18 @@ def test_every_exception_is_a_seaspline_error() -> None:
         obj = getattr(seaspline, name)
         if inspect.isclass(obj) and issubclass(obj, BaseException):
             assert issubclass(obj, seaspline.SeasplineError), name
+
+
+def test_the_command_line_starts_without_the_numerical_stack() -> None:
+    # `seaspline --help`, `sites` and the error types must not pay for scipy, zarr and the
+    # simulator (about four seconds on the CI machines): the package loads them on first use.
+    code = (
+        "import sys, seaspline, seaspline.cli, seaspline.sim.sites; "
+        "print(sorted(m for m in ('scipy', 'zarr', 'seaspline.sim.dive', 'seaspline.replay.pipeline') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    assert out.stdout.strip() == "[]", out.stdout
+    assert "not_a_name" not in dir(seaspline)
+    with pytest.raises(AttributeError, match="not_a_name"):
+        _ = seaspline.not_a_name  # type: ignore[attr-defined]

@@ -11,6 +11,9 @@ walks from a DVL ping to a heading command.
 per-beam status codes of ``UpdateReport.status`` (0-3); ``__version__`` is the package version.
 """
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from seaspline._core import (
     BEAM_PROJECTION_FAILED,
     BEAM_REJECTED,
@@ -33,7 +36,6 @@ from seaspline._core import (
     n_ctrl_for_extent,
     plane_spline,
 )
-from seaspline.closedloop.loop import SurveyConfig, run_survey
 from seaspline.errors import (
     DemError,
     DiveFormatError,
@@ -52,13 +54,47 @@ from seaspline.errors import (
     SettingsError,
     UnknownSiteError,
 )
-from seaspline.io.dive import Dive, read_dive, write_dive
-from seaspline.io.filter_file import load_filter, save_filter
-from seaspline.io.map_store import load_map, save_map
-from seaspline.replay.config import RunConfig
-from seaspline.replay.pipeline import RunResult, run_dive
-from seaspline.settings import FilterSettings
-from seaspline.sim.dive import SimConfig, simulate_dive
+
+if TYPE_CHECKING:
+    from seaspline.closedloop.loop import SurveyConfig, run_survey
+    from seaspline.io.dive import Dive, read_dive, write_dive
+    from seaspline.io.filter_file import load_filter, save_filter
+    from seaspline.io.map_store import load_map, save_map
+    from seaspline.replay.config import RunConfig
+    from seaspline.replay.pipeline import RunResult, run_dive
+    from seaspline.settings import FilterSettings
+    from seaspline.sim.dive import SimConfig, simulate_dive
+
+# The library's Python layers load on first use: the command line and the error types
+# then start without scipy, zarr and the simulator (`seaspline --help` in well under a
+# second instead of about four).
+_LAZY = {
+    "Dive": "seaspline.io.dive",
+    "FilterSettings": "seaspline.settings",
+    "RunConfig": "seaspline.replay.config",
+    "RunResult": "seaspline.replay.pipeline",
+    "SimConfig": "seaspline.sim.dive",
+    "SurveyConfig": "seaspline.closedloop.loop",
+    "load_filter": "seaspline.io.filter_file",
+    "load_map": "seaspline.io.map_store",
+    "read_dive": "seaspline.io.dive",
+    "run_dive": "seaspline.replay.pipeline",
+    "run_survey": "seaspline.closedloop.loop",
+    "save_filter": "seaspline.io.filter_file",
+    "save_map": "seaspline.io.map_store",
+    "simulate_dive": "seaspline.sim.dive",
+    "write_dive": "seaspline.io.dive",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'seaspline' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "BEAM_PROJECTION_FAILED",
