@@ -124,9 +124,10 @@ def _kill_test(writer: str, commands: list[Command], tmp_path: Path, name: str, 
 
 def _writers(results: tuple[Path, Path]) -> dict[str, tuple[list[Command], str]]:
     """Each writer: its two commands, for two distinguishable outputs (the GeoTIFFs are 6 and
-    12 MB, so that writing one takes some milliseconds), and its output's name."""
+    12 MB, so that writing one takes some milliseconds: the map's tiles span about 1.2 km
+    here, 2 and 1.4 m cells), and its output's name."""
     return {
-        "export-map": ([_export_map(results[0], 1.0), _export_map(results[0], 0.7)], "map.tif"),
+        "export-map": ([_export_map(results[0], 2.0), _export_map(results[0], 1.4)], "map.tif"),
         "export mcap": ([_export_mcap(results[0]), _export_mcap(results[1])], "dive.mcap"),
         "import pd0": ([_import_pd0(PD0_LOGS[0]), _import_pd0(PD0_LOGS[1])], "pd0-dive"),
         "import rosbag": ([_import_rosbag(BAGS[0]), _import_rosbag(BAGS[1])], "bag-dive"),

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import fftconvolve
 
 from seaspline._core import BEAM_PROJECTION_FAILED, BEAM_REJECTED, BEAM_SKIPPED, HeightGrid, SplineSurface
 from seaspline.frames import camera_axis, heading_from_normal, wrap_deg
@@ -52,6 +51,10 @@ def smoothness(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_]) -> dict[str,
 def truth_normals(truth_dir: Path, en: F64, radii_m: tuple[float, ...] = (2.0, 10.0)) -> dict[float, F64]:
     """Normals (n, 3) of planes fitted to the true terrain within each radius of the points
     ``en`` (n, 2). Least-squares slopes over a disk are convolutions, so one FFT per radius."""
+    # Here, not at the top: scipy.signal loads scipy.stats (2.5 s on the CI machines), and
+    # only simulated dives (with a truth) need it.
+    from scipy.signal import fftconvolve
+
     z = np.load(truth_dir / "truth_terrain.npz")
     e, n, up = z["east_m"], z["north_m"], z["up_m"]
     h = float(e[1] - e[0])
