@@ -19,6 +19,7 @@ from seaspline.batch.archive import find_dives, parse_sweep, settings_grid
 from seaspline.batch.run import REPORT_FILE, run_batch
 from seaspline.batch.summary import complete_results
 from seaspline.batch.tasks import TaskSpec, run_task
+from seaspline.cli import main
 from seaspline.errors import BatchError
 
 SWEEP = ["sigma_z_m=2,3"]
@@ -57,8 +58,9 @@ def test_local_cluster_equals_seaspline_run(archive6: Path, tmp_path: Path) -> N
     for dive in sorted(archive6.iterdir()):
         for value in ("2", "3"):
             single = tmp_path / "single" / f"{dive.name}-{value}"
-            p = seaspline("run", str(dive), "--out", str(single), "--set", f"sigma_z_m={value}")
-            assert p.returncode == 0, p.stderr
+            # In this process: the command line's own path, without an interpreter start
+            # (and the scipy import) for each of the twelve.
+            assert main(["run", str(dive), "--out", str(single), "--set", f"sigma_z_m={value}"]) == 0
             batch = out / dive.name / f"sigma_z_m={value}"
             for name in ("commands.csv", "dvl_commands.csv", "dvl_lowpass_commands.csv"):
                 assert (batch / name).read_bytes() == (single / name).read_bytes(), (batch, name)
