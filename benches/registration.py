@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
+from seaspline.frames import world_hits_m
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import read_dive
 from seaspline.replay.metrics import dem_bias_truth_m, read_truth_samples
@@ -28,10 +28,8 @@ F64 = NDArray[np.float64]
 def registration_errors(dive_dir: Path, settings: RegistrationSettings) -> tuple[F64, F64, F64]:
     """Per ping: time (n,), s; the registration's horizontal error (n,), m; held B's (n,), m."""
     dive = read_dive(dive_dir)
-    s, meta = dive.samples, dive.meta
-    body = beam_vectors_body([b.azimuth_deg for b in meta.beams], [b.tilt_deg for b in meta.beams])
-    dirs = beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
-    dvl_pos = s.position_m + lever_arm_world(s.heading_deg, s.pitch_deg, s.roll_deg, meta.offset_body_m)
+    s = dive.samples
+    _, dvl_pos, dirs = dive.beam_geometry()
     truth = read_truth_samples(dive_dir / "truth")
     nav_error = np.column_stack([s.east_m - truth["east_m"], s.north_m - truth["north_m"]])
     target = dem_bias_truth_m(nav_error, dive_dir / "truth")
@@ -43,7 +41,7 @@ def registration_errors(dive_dir: Path, settings: RegistrationSettings) -> tuple
     for i in range(len(s.t_s)):
         if i > 0:
             reg.predict(float(s.t_s[i] - s.t_s[i - 1]))
-        reg.update(dvl_pos[i] + s.ranges_m[i][:, None] * dirs[i], s.position_m[i][:2])
+        reg.update(world_hits_m(dvl_pos[i], s.ranges_m[i], dirs[i]), s.position_m[i][:2])
         err[i] = float(np.linalg.norm(reg.estimate().bias_m[:2] - target[i]))
     return s.t_s, err, np.linalg.norm(target, axis=1)
 

@@ -54,4 +54,4 @@ def test_the_command_line_starts_without_the_numerical_stack() -> None:
     assert out.stdout.strip() == "[]", out.stdout
     assert "not_a_name" not in dir(seaspline)
     with pytest.raises(AttributeError, match="not_a_name"):
-        _ = seaspline.not_a_name  # type: ignore[attr-defined]
+        _ = seaspline.not_a_name

@@ -64,6 +64,14 @@ def lever_arm_world(
     return np.asarray(np.einsum("nij,j->ni", rot, np.asarray(offset_body_m, dtype=float)))
 
 
+def world_hits_m(dvl_position_m: ArrayLike, ranges_m: ArrayLike, directions: ArrayLike) -> F64:
+    """World-frame beam hits, metres: ``dvl_position_m`` (..., 3) plus each range (..., k) along
+    its unit direction (..., k, 3); one ping (3,), (k,), (k, 3) -> (k, 3), or n pings -> (n, k, 3).
+    A NaN range (a dropout) gives a NaN hit."""
+    origin = np.asarray(dvl_position_m, dtype=float)
+    return np.asarray(origin[..., None, :] + np.asarray(ranges_m, dtype=float)[..., None] * directions)
+
+
 @overload
 def wrap_deg(angle_deg: float) -> float: ...
 @overload

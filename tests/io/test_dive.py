@@ -211,3 +211,36 @@ def test_a_cut_last_row_is_dropped_with_a_warning(tmp_path: Path) -> None:
     (d / "samples.csv").write_text(text + "123.0,1.0,2\n")
     with pytest.raises(DiveFormatError, match="truncated"):
         read_dive(d)
+
+
+def test_beam_geometry_and_world_hits_are_the_per_ping_rotation(tmp_path: Path) -> None:
+    from seaspline.frames import body_to_world, world_hits_m
+
+    path = small_dive(tmp_path)
+    meta = json.loads((path / "dive.json").read_text())
+    meta.setdefault("dvl", {})["offset_body_m"] = [0.4, -0.2, 0.3]
+    (path / "dive.json").write_text(json.dumps(meta))
+    dive = read_dive(path)
+    s = dive.samples
+    body, dvl_pos, dirs = dive.beam_geometry()
+    hits = world_hits_m(dvl_pos, s.ranges_m, dirs)
+    assert hits.shape == (len(s), 4, 3)
+    for i in range(len(s)):
+        rot = body_to_world(s.heading_deg[i], s.pitch_deg[i], s.roll_deg[i])[0]
+        origin = s.position_m[i] + rot @ np.array([0.4, -0.2, 0.3])
+        np.testing.assert_allclose(dvl_pos[i], origin, atol=1e-12)
+        for k in range(4):
+            want = origin + s.ranges_m[i, k] * (rot @ body[k])
+            np.testing.assert_allclose(hits[i, k], want, atol=1e-9)
+        # One ping alone gives the same hits.
+        np.testing.assert_array_equal(world_hits_m(dvl_pos[i], s.ranges_m[i], dirs[i]), hits[i])
+    assert np.isnan(hits[3, 1]).all() and np.isfinite(hits[3, 0]).all()
+    # Level and facing north, a beam at azimuth 45 deg (forward-starboard), 30 deg off vertical,
+    # points north-east and down: starboard is east, down is -up.
+    level = body_to_world(0.0, 0.0, 0.0)[0]
+    beam_enu = level @ np.array(
+        [math.sin(math.radians(30)) * math.sqrt(0.5)] * 2 + [math.cos(math.radians(30))]
+    )
+    np.testing.assert_allclose(
+        beam_enu, [0.5 * math.sqrt(0.5), 0.5 * math.sqrt(0.5), -math.sqrt(3) / 2], atol=1e-12
+    )

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline.frames import beam_directions_world, beam_vectors_body
+from seaspline.frames import beam_directions_world, beam_vectors_body, world_hits_m
 from seaspline.io.dive import Samples
 
 F64 = NDArray[np.float64]
@@ -93,7 +93,7 @@ def seafloor_scatter_m(
     body = beam_vectors_body(azimuth_deg, tilt_deg)
     dirs = beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
     pos = np.column_stack([s.east_m, s.north_m, s.up_m])
-    hits = pos[:, None, :] + np.asarray(s.ranges_m)[:, :, None] * dirs
+    hits = world_hits_m(pos, s.ranges_m, dirs)
     t = np.asarray(s.t_s, dtype=float)
     finite_t = t[np.isfinite(t)]
     if finite_t.size == 0:

@@ -12,12 +12,13 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal, NamedTuple, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.errors import DiveFormatError
+from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 from seaspline.io.atomic import atomic_open
 
 F64 = NDArray[np.float64]
@@ -105,6 +106,17 @@ class Samples:
         return np.column_stack([self.east_m, self.north_m, self.up_m])
 
 
+class BeamGeometry(NamedTuple):
+    """A dive's beams in the world frame (:meth:`Dive.beam_geometry`)."""
+
+    #: Unit beam vectors (k, 3) in the body frame (forward, starboard, down).
+    body: F64
+    #: The DVL's position (n, 3), ENU metres, per ping.
+    dvl_position_m: F64
+    #: Unit beam directions (n, k, 3), ENU, per ping.
+    directions: F64
+
+
 @dataclass
 class Dive:
     """A dive folder read from disk."""
@@ -113,6 +125,17 @@ class Dive:
     meta: DiveMeta
     samples: Samples
     dem_path: Path | None
+
+    def beam_geometry(self) -> BeamGeometry:
+        """Where each ping's beams start and point (world ENU): the DVL's position, the
+        navigation plus the lever arm turned by the attitude, and the beams' unit directions,
+        from ``meta.beams`` and each sample's heading, pitch and roll."""
+        s, meta = self.samples, self.meta
+        body = beam_vectors_body([b.azimuth_deg for b in meta.beams], [b.tilt_deg for b in meta.beams])
+        lever = lever_arm_world(s.heading_deg, s.pitch_deg, s.roll_deg, meta.offset_body_m)
+        return BeamGeometry(
+            body, s.position_m + lever, beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
+        )
 
     def rows(self, rows: slice) -> Dive:
         """The dive cut to ``rows`` of every sample column (same folder, meta and DEM)."""

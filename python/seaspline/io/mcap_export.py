@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.errors import DiveFormatError, McapExportError
-from seaspline.frames import beam_directions_world, beam_vectors_body, camera_axis, lever_arm_world
+from seaspline.frames import camera_axis
 from seaspline.frames import ros_quaternion_from_attitude as ros_q
 from seaspline.io import foxglove_msgs as fx
 from seaspline.io.atomic import atomic_path
@@ -216,9 +216,7 @@ def export_mcap(
     )
     axis = camera_axis(np.where(valid, cmd["heading_deg"], 0.0), np.where(valid, cmd["tilt_deg"], 0.0))
     normal = np.column_stack([cmd["normal_east"], cmd["normal_north"], cmd["normal_up"]])
-    beams_body = beam_vectors_body([b.azimuth_deg for b in d.meta.beams], [b.tilt_deg for b in d.meta.beams])
-    dirs = beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, beams_body)
-    dvl_pos = s.position_m + lever_arm_world(s.heading_deg, s.pitch_deg, s.roll_deg, d.meta.offset_body_m)
+    beams_body, dvl_pos, dirs = d.beam_geometry()
     counts: dict[str, int] = {}
 
     def count(topic: str) -> None:

@@ -29,7 +29,6 @@ from seaspline._core import (
     SplineTerrainMap,
 )
 from seaspline.errors import PipelineError
-from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
 from seaspline.io.map_store import read_map_snapshot
@@ -196,11 +195,8 @@ def run_dive(
     s = dive.samples
     n = len(s)
     meta = dive.meta
-    body = beam_vectors_body([b.azimuth_deg for b in meta.beams], [b.tilt_deg for b in meta.beams])
-    dirs_all = beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
-    lever = lever_arm_world(s.heading_deg, s.pitch_deg, s.roll_deg, meta.offset_body_m)
+    body, dvl_pos_all, dirs_all = dive.beam_geometry()
     pos_all = s.position_m
-    dvl_pos_all = pos_all + lever
     dem: Dem | None = None
     dem_file = dem_path or dive.dem_path
     if cfg.init == "dem":

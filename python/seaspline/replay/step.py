@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline._core import BEAM_SKIPPED, BEAM_USED, Command, NormalLowPass, dvl_local_command, fit_plane
+from seaspline.frames import world_hits_m
 from seaspline.replay.config import RunConfig, command_radius_m
 from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
@@ -373,7 +374,7 @@ class ReplayStep:
         if f is not None and self.registration is not None:
             if in_frame:
                 self.registration.predict(dt)
-            self.registration.update(dvl_pos + ranges[:, None] * dirs, pos[:2])
+            self.registration.update(world_hits_m(dvl_pos, ranges, dirs), pos[:2])
             f.set_bias(self.registration.estimate().bias_m)
             if self.g is not None:
                 self.g.set_bias(self.registration.estimate().bias_m)
