@@ -42,6 +42,7 @@ def test_sites_lists_both(capsys: pytest.CaptureFixture[str]) -> None:
             ["simulate", "--site", "soquel-4", "--out", "x", "--duration-s", "-5"],
             "--duration-s must be positive",
         ),
+        (["survey", "--out", "x", "--hfov-deg", "200"], "--hfov-deg must be in [1, 150] deg, got 200.0"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path) -> None:
@@ -104,10 +105,16 @@ def test_survey_writes_images_metrics_and_the_comparison(tmp_path: Path) -> None
                 str(tmp_path),
                 "--duration-s",
                 "20",
+                "--camera",
+                "96x64",
+                "--hfov-deg",
+                "75",
             ]
         )
         == 0
     )
+    from matplotlib.image import imread
+
     m = json.loads((tmp_path / "spline" / "metrics.json").read_text())
     for key in (
         "captured_images",
@@ -118,8 +125,19 @@ def test_survey_writes_images_metrics_and_the_comparison(tmp_path: Path) -> None
         "coverage_m2",
     ):
         assert key in m
-    assert m["captured_images"] == len(list((tmp_path / "spline" / "images").glob("*.png"))) > 0
+    images = sorted((tmp_path / "spline" / "images").glob("*.png"))
+    assert m["captured_images"] == len(images) > 0
+    assert imread(images[0]).shape[:2] == (64, 96)
     assert (tmp_path / "survey.html").exists()
+
+
+def test_a_camera_size_that_is_not_width_x_height_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    for text in ("160", "10x10", "160x120x3", "widexhigh"):
+        with pytest.raises(SystemExit) as exit_:
+            main(["survey", "--out", "x", "--camera", text])
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert f"argument --camera: expected WIDTHxHEIGHT in pixels (16-4096 each), got '{text}'" in err
 
 
 def test_replay_in_a_worker_process_equals_the_replay_here(tmp_path: Path) -> None:

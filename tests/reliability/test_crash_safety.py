@@ -116,6 +116,9 @@ def test_survey_killed_at_random_moments_leaves_the_old_or_the_new_complete_surv
             "30",
             "--seed",
             str(seed),
+            # A small camera: what is written, not how it is rendered, is under test.
+            "--camera",
+            "64x48",
             "--out",
             str(out),
         ]

@@ -224,6 +224,8 @@ def survey(
     kd: float | None,
     dvl_tau_s: float,
     footprint_blend: bool = True,
+    camera: tuple[int, int] = (160, 120),
+    hfov_deg: float = 60.0,
 ) -> int:
     """Fly the closed-loop survey on a built-in site and compare the controllers."""
     from rich.console import Console
@@ -245,13 +247,21 @@ def survey(
     )
     if not (gains.kp_nm_per_deg > 0 and gains.kd_nm_per_deg_s >= 0 and dvl_tau_s > 0):
         raise SettingsError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {dvl_tau_s}")
+    if not 1.0 <= hfov_deg <= 150.0:
+        raise SettingsError(f"--hfov-deg must be in [1, 150] deg, got {hfov_deg}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
     cfg = SurveyConfig(
         seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains, footprint_blend=footprint_blend
     )
     with atomic_dir(out) as tmp:
         done = survey_site(
-            s.name, controllers, tmp, cfg, CameraConfig(), progress=stage_progress, terrain_file=terrain
+            s.name,
+            controllers,
+            tmp,
+            cfg,
+            CameraConfig(width=camera[0], height=camera[1], hfov_deg=hfov_deg),
+            progress=stage_progress,
+            terrain_file=terrain,
         )
     page = Path(out) / done.page.relative_to(tmp)
     table = Table(title=f"closed-loop survey: {terrain or s.name}, {duration_s:g} s")

@@ -9,6 +9,7 @@ from collections.abc import Callable, Sequence
 
 from seaspline import __version__
 from seaspline.cli import commands
+from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SeasplineError
 from seaspline.replay.config import tunable_types
 from seaspline.sim.sites import DEFAULT_SITE, SITES
@@ -39,6 +40,14 @@ def _cp_per_km(text: str) -> float | str:
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
+
+
+def _camera_px(text: str) -> tuple[int, int]:
+    """``--camera``: WIDTHxHEIGHT in pixels, each 16-4096."""
+    w, sep, h = text.strip().lower().partition("x")
+    if not (sep and w.isdigit() and h.isdigit() and 16 <= int(w) <= 4096 and 16 <= int(h) <= 4096):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels (16-4096 each), got {text!r}")
+    return int(w), int(h)
 
 
 def _sub(
@@ -313,7 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
         "survey",
         "closed-loop survey: heading loop, camera and image capture on a built-in site or any DEM",
         "seaspline survey --site soquel-4 --controller all --out survey1 --duration-s 600\n"
-        "  seaspline survey --terrain my_bathymetry.tif --controller spline --out survey2",
+        "  seaspline survey --terrain my_bathymetry.tif --controller spline --out survey2\n"
+        "  seaspline survey --site rocky-reef --camera 320x240 --hfov-deg 80 --out survey3",
     )
     p_srv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
     p_srv.add_argument(
@@ -346,6 +356,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_srv.add_argument(
         "--dvl-tau-s", type=float, default=5.0, help="DVL-local low-pass time constant, s (default 5)"
+    )
+    p_srv.add_argument(
+        "--camera",
+        type=_camera_px,
+        default=(CameraConfig.width, CameraConfig.height),
+        metavar="WxH",
+        help=f"the simulated camera's image size in pixels (default {CameraConfig.width}x"
+        f"{CameraConfig.height}); rendering it is most of a survey's time",
+    )
+    p_srv.add_argument(
+        "--hfov-deg",
+        type=float,
+        default=CameraConfig.hfov_deg,
+        help=f"the camera's horizontal field of view, deg (default {CameraConfig.hfov_deg:g})",
     )
     p_srv.add_argument(
         "--no-footprint-blend",
