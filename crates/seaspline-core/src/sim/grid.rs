@@ -3,7 +3,8 @@
 //!
 //! The ray is walked cell by cell (2-D DDA over the grid's east/north cells); inside each
 //! cell the bilinear height along the ray is a quadratic in t, solved in closed form, so the
-//! first hit is exact for the bilinear surface.
+//! first hit is exact for the bilinear surface. Blocks of 8 x 8 cells the ray passes above
+//! (their highest sample) are stepped over whole, to the t the cell walk would reach.
 
 use std::fmt;
 
