@@ -128,6 +128,7 @@ def test_survey_writes_images_metrics_and_the_comparison(tmp_path: Path) -> None
     images = sorted((tmp_path / "spline" / "images").glob("*.png"))
     assert m["captured_images"] == len(images) > 0
     assert imread(images[0]).shape[:2] == (64, 96)
+    assert (m["camera_width_px"], m["camera_height_px"], m["camera_hfov_deg"]) == (96, 64, 75.0)
     assert (tmp_path / "survey.html").exists()
 
 

@@ -291,6 +291,10 @@ def run_survey(
                 "incidence_deg_p95": float(np.percentile(img_inc, 95)) if len(img_inc) else float("nan"),
                 "distortion_median": float(np.nanmedian(dist)) if len(dist) else float("nan"),
                 "coverage_m2": coverage_m2([c.footprint_m for c in captures]),
+                # The camera the images were taken with (`seaspline survey --camera`).
+                "camera_width_px": camera.width,
+                "camera_height_px": camera.height,
+                "camera_hfov_deg": camera.hfov_deg,
             }
         )
     report("survey", 1.0)
