@@ -53,5 +53,6 @@ def test_the_command_line_starts_without_the_numerical_stack() -> None:
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     assert out.stdout.strip() == "[]", out.stdout
     assert "not_a_name" not in dir(seaspline)
+    assert {"run_dive", "read_dive", "SurveyConfig"} <= set(dir(seaspline))
     with pytest.raises(AttributeError, match="not_a_name"):
         _ = seaspline.not_a_name

@@ -96,6 +96,11 @@ def __getattr__(name: str) -> Any:
     return value
 
 
+def __dir__() -> list[str]:
+    # Tab completion sees the names loaded on first use too.
+    return sorted(set(globals()) | set(__all__))
+
+
 __all__ = [
     "BEAM_PROJECTION_FAILED",
     "BEAM_REJECTED",
