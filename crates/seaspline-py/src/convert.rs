@@ -2,6 +2,7 @@
 
 use numpy::{AllowTypeChange, PyArrayLike, PyUntypedArrayMethods};
 use pyo3::prelude::*;
+use rayon::prelude::*;
 
 use crate::error::invalid;
 
@@ -133,4 +134,23 @@ pub fn ping_args(
     require_finite(&d.data, "directions", 3)?;
     let r = vector(ranges_m, "ranges_m")?;
     Ok((p, as_vec3(&d.data), r))
+}
+
+/// Batches at least this long (projections, map heights) are spread over rayon's thread pool
+/// (RAYON_NUM_THREADS); shorter ones, and the cheap evaluations (whose cost is packing the
+/// outputs), run on the calling thread.
+pub const PARALLEL_MIN: usize = 4096;
+
+/// Whether a batch of `n` items is worth spreading over the thread pool.
+pub fn parallel(n: usize) -> bool {
+    n >= PARALLEL_MIN && rayon::current_num_threads() > 1
+}
+
+/// `f` over every item, in order; in parallel chunks for long batches.
+pub fn map_batch<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    if parallel(items.len()) {
+        items.par_iter().with_min_len(1024).map(&f).collect()
+    } else {
+        items.iter().map(f).collect()
+    }
 }

@@ -15,7 +15,9 @@ use seaspline_core::map::{
 };
 
 use crate::config::{config_dict, filter_config};
-use crate::convert::{as_vec3, f64_array, finite_non_negative, grid_args, ping_args, rows, vec3_arg, vector};
+use crate::convert::{
+    as_vec3, f64_array, finite_non_negative, grid_args, map_batch, ping_args, rows, vec3_arg, vector,
+};
 use crate::error::{self, invalid};
 use crate::filter::{reports, stats_dict, PyUpdateReport};
 use crate::guidance::{to_py, PyCommand};
@@ -273,7 +275,12 @@ impl PyMap {
         if e.len() != n.len() {
             return Err(invalid("north_m", format!("expected {} values like east_m, got {}", e.len(), n.len())));
         }
-        let (z, s): (Vec<f64>, Vec<f64>) = e.iter().zip(&n).map(|(&a, &b)| self.inner.height(a, b)).unzip();
+        // Each point is a small Newton solve (the control points move horizontally): a raster
+        // export is millions of them, spread over the thread pool.
+        let points: Vec<[f64; 2]> = e.iter().zip(&n).map(|(&a, &b)| [a, b]).collect();
+        let inner = &self.inner;
+        let (z, s): (Vec<f64>, Vec<f64>) =
+            py.detach(|| map_batch(&points, |&[a, b]| inner.height(a, b)).into_iter().unzip());
         Ok((z.into_pyarray(py), s.into_pyarray(py)))
     }
 

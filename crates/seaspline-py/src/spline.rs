@@ -12,7 +12,9 @@ use seaspline_core::spline::knots;
 use seaspline_core::spline::project::{project_batch, project_from, Candidates, ProjectOptions, Projection};
 use seaspline_core::spline::surface::{normal_from, SplineSurface};
 
-use crate::convert::{as_uv, as_vec3, f64_array, grid_args, ray_args, require_finite, rows, vector};
+use crate::convert::{
+    as_uv, as_vec3, f64_array, grid_args, map_batch, parallel, ray_args, require_finite, rows, vector,
+};
 use crate::error::{self, invalid};
 
 /// A tensor-product B-spline surface S(u, v) (paper eq. 1) in the world frame (east, north,
@@ -49,25 +51,6 @@ pub struct PyIntersection {
     uv: Py<PyArray2<f64>>,
     /// (n, 3) hit points, metres (NaN on a miss).
     point: Py<PyArray2<f64>>,
-}
-
-/// Projection batches at least this long are spread over rayon's thread pool
-/// (RAYON_NUM_THREADS); shorter ones, and the cheap evaluations (whose cost is packing the
-/// outputs), run on the calling thread.
-const PARALLEL_MIN: usize = 4096;
-
-/// Whether a batch of `n` items is worth spreading over the thread pool.
-fn parallel(n: usize) -> bool {
-    n >= PARALLEL_MIN && rayon::current_num_threads() > 1
-}
-
-/// `f` over every item, in order; in parallel chunks for long batches.
-fn map_batch<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    if parallel(items.len()) {
-        items.par_iter().with_min_len(1024).map(&f).collect()
-    } else {
-        items.iter().map(f).collect()
-    }
 }
 
 fn mat2<'py>(py: Python<'py>, data: Vec<f64>, k: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
