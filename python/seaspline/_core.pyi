@@ -419,7 +419,8 @@ class SplineTerrainMap:
         self, east_m: ArrayLike, north_m: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Heights (up, m) of the effective surface over ``east_m``, ``north_m`` (n,) and their
-        one-sigma (m), from the window where inside it, else from the tiles; NaN where no tile."""
+        one-sigma (m), from the window where inside it, else from the tiles; NaN where no tile.
+        Batches of 4096 points or more run on rayon's thread pool (``RAYON_NUM_THREADS``)."""
     def surface(self, bbox: tuple[float, float, float, float]) -> SplineSurface:
         """The effective surface over ``bbox`` (east0, north0, east1, north1), m."""
     @property
