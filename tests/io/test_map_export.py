@@ -111,3 +111,42 @@ def test_a_second_run_seeded_with_the_first_map_starts_closer(result: Path) -> N
     fresh, seeded = _initial_map_error(result / "fresh", dive), _initial_map_error(result / "seeded", dive)
     assert seeded < 0.5 * fresh, (seeded, fresh)
     assert main([*args, "--out", str(result / "x"), "--map", str(result / "r1" / "map.zarr"), "--dense"]) == 2
+
+
+def test_a_box_exports_the_same_cells_as_the_whole_map_there(result: Path) -> None:
+    whole, boxed = result / "whole-5m.tif", result / "boxed-5m.tif"
+    assert main(["export-map", str(result / "r1"), "--out", str(whole), "--resolution-m", "5"]) == 0
+    with rasterio.open(whole) as src:
+        z_all, transform_all = src.read(), src.transform
+        # A box over the middle of the whole raster, with edges between cell centres.
+        left, top = transform_all.c, transform_all.f
+        e0, e1 = left + 0.3 * src.width * 5 + 1.0, left + 0.6 * src.width * 5 + 2.0
+        n1, n0 = top - 0.3 * src.height * 5 - 1.0, top - 0.7 * src.height * 5 - 2.0
+    argv = ["export-map", str(result / "r1"), "--out", str(boxed), "--resolution-m", "5"]
+    assert main([*argv, "--box", str(e0), str(n0), str(e1), str(n1)]) == 0
+    with rasterio.open(boxed) as src:
+        z_box, t = src.read(), src.transform
+        assert src.crs.to_string() == "EPSG:32610"
+        # Every cell centre inside the box, and the box's cells are the whole raster's.
+        xs, ys = rasterio.transform.xy(t, [0, src.height - 1], [0, src.width - 1])
+        assert e0 <= xs[0] and xs[1] <= e1 and n0 <= ys[1] and ys[0] <= n1
+        assert xs[0] - 5 < e0 and e1 < xs[1] + 5 and ys[1] - 5 < n0 and n1 < ys[0] + 5
+        r, c = rasterio.transform.rowcol(transform_all, xs[0], ys[0])
+        np.testing.assert_array_equal(z_box, z_all[:, r : r + src.height, c : c + src.width])
+
+
+@pytest.mark.parametrize(
+    "box,message",
+    [
+        (["10", "0", "0", "10"], "EAST0 < EAST1"),
+        (["1e7", "1e7", "1.1e7", "1.1e7"], "holds no cell of the map"),
+    ],
+)
+def test_a_box_outside_the_map_or_inside_out_is_refused(
+    result: Path, box: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = result / "never.tif"
+    assert main(["export-map", str(result / "r1"), "--out", str(out), "--box", *box]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not out.exists()

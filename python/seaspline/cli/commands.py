@@ -99,11 +99,13 @@ def report(results: list[str], out: str | None) -> int:
     return 0
 
 
-def export_map(result: str, out: str, resolution_m: float | None) -> int:
+def export_map(
+    result: str, out: str, resolution_m: float | None, box: tuple[float, float, float, float] | None = None
+) -> int:
     """Write a result's map as a two-band GeoTIFF (elevation, one-sigma)."""
     from seaspline.io.map_export import export_geotiff
 
-    print(export_geotiff(Path(result), Path(out), resolution_m))
+    print(export_geotiff(Path(result), Path(out), resolution_m, box))
     return 0
 
 

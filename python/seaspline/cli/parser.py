@@ -170,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
         sub,
         "export-map",
         "export a result's map as a GeoTIFF: elevation and one-sigma bands where the map has data",
-        "seaspline export-map result1 --out map.tif --resolution-m 1",
+        "seaspline export-map result1 --out map.tif --resolution-m 1\n"
+        "  seaspline export-map result1 --out site.tif --box 0 0 250 250",
     )
     p_exp.add_argument("result", help="result folder of `seaspline run` (with map.zarr)")
     p_exp.add_argument("--out", required=True, metavar="FILE", help="GeoTIFF to write (.tif)")
@@ -179,6 +180,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="cell size in metres (default: the map's spacing / 4)",
+    )
+    p_exp.add_argument(
+        "--box",
+        type=float,
+        nargs=4,
+        metavar=("EAST0", "NORTH0", "EAST1", "NORTH1"),
+        help="only the cells inside this box, metres in the dive's frame (default: every tile the "
+        "map holds, which the DEM fills wherever the map's window passed)",
     )
     p_exp.set_defaults(func=commands.export_map)
     p_mcap = _sub(

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seaspline.errors import MapStoreError
+from seaspline.errors import MapStoreError, SettingsError
 from seaspline.io.atomic import atomic_path
 from seaspline.io.map_store import load_map, read_map_snapshot
 
@@ -39,9 +39,24 @@ def _store_crs(store: Path) -> str | None:
     return None if crs is None else str(crs)
 
 
-def export_geotiff(result: Path, out: Path, resolution_m: float | None = None) -> str:
+def export_geotiff(
+    result: Path,
+    out: Path,
+    resolution_m: float | None = None,
+    box_m: tuple[float, float, float, float] | None = None,
+) -> str:
     """Write ``out`` (GeoTIFF) from ``result``/map.zarr (or the map store ``result``); returns a
-    one-line summary."""
+    one-line summary.
+
+    Parameters
+    ----------
+    resolution_m
+        Cell size, m (default the map's spacing / 4).
+    box_m
+        (east0, north0, east1, north1), m, in the map's frame (the dive's CRS): only the cells
+        whose centres fall inside; default every tile's extent. The map grows tiles from the
+        DEM wherever its window passed, so a short dive's map spans far more than its track.
+    """
     from rasterio.io import MemoryFile
     from rasterio.transform import from_origin
 
@@ -78,6 +93,20 @@ def export_geotiff(result: Path, out: Path, resolution_m: float | None = None) -
     c1 = int(np.floor((ii.max() - 1) * step))
     r0 = int(np.ceil((jj.min() + 1) * step))
     r1 = int(np.floor((jj.max() - 1) * step))
+    if box_m is not None:
+        e0, n0, e1, n1 = box_m
+        if not (all(np.isfinite(box_m)) and e0 < e1 and n0 < n1):
+            raise SettingsError(
+                f"--box must be EAST0 NORTH0 EAST1 NORTH1 with EAST0 < EAST1 and NORTH0 < NORTH1, got {box_m}"
+            )
+        tiles = (o_e + c0 * res, o_n + r0 * res, o_e + c1 * res, o_n + r1 * res)
+        c0, c1 = max(c0, int(np.ceil((e0 - o_e) / res))), min(c1, int(np.floor((e1 - o_e) / res)))
+        r0, r1 = max(r0, int(np.ceil((n0 - o_n) / res))), min(r1, int(np.floor((n1 - o_n) / res)))
+        if c0 > c1 or r0 > r1:
+            raise SettingsError(
+                f"--box {box_m} holds no cell of the map, whose cells span "
+                f"east {tiles[0]:.1f}..{tiles[2]:.1f}, north {tiles[1]:.1f}..{tiles[3]:.1f} m"
+            )
     cols = np.arange(c0, c1 + 1)
     rows = np.arange(r1, r0 - 1, -1)  # north-up: first row northernmost
     east = o_e + cols * res
