@@ -214,3 +214,38 @@ def test_a_seed_from_an_earlier_dive_gives_its_map_before_the_first_ping(tmp_pat
     assert np.min(np.abs(zf - want[:3])) > 1.0  # the fallback plane alone is metres off
     with pytest.raises(seaspline.InvalidInputError, match="lattice"):
         seaspline.SplineTerrainMap(8.0, (0.0, 0.0), 10, SETTINGS, seed=snap)
+
+
+def test_heights_read_from_another_thread_while_the_map_updates() -> None:
+    # The live loop's Foxglove thread reads heights while the loop thread predicts and updates
+    # the same map: neither may meet the other's borrow ("Already borrowed"), for short
+    # batches and for long ones (spread over the thread pool).
+    import threading
+
+    grid = truth_grid(-50.0, 250.0, -50.0, 50.0)
+    en, heading = _track(400)
+    pos, dirs, ranges = pings(grid, en, heading, 5.0)
+    m = seaspline.SplineTerrainMap(10.0, (0.0, 0.0), 10, SETTINGS, plane_point=[0.0, 0.0, -40.0])
+    errors: list[BaseException] = []
+    done = threading.Event()
+
+    def read() -> None:
+        rng = np.random.default_rng(1)
+        try:
+            while not done.is_set():
+                for n in (512, 6000):
+                    z, sigma = m.height(rng.uniform(0.0, 200.0, n), rng.uniform(-20.0, 20.0, n))
+                    assert z.shape == sigma.shape == (n,)
+        except BaseException as exc:  # reported below, in the test's thread
+            errors.append(exc)
+
+    reader = threading.Thread(target=read)
+    reader.start()
+    try:
+        for k in range(len(en)):
+            m.predict(0.2)
+            m.update(pos[k], dirs[k], ranges[k])
+    finally:
+        done.set()
+        reader.join(timeout=60.0)
+    assert not errors, errors

@@ -276,11 +276,11 @@ impl PyMap {
             return Err(invalid("north_m", format!("expected {} values like east_m, got {}", e.len(), n.len())));
         }
         // Each point is a small Newton solve (the control points move horizontally): a raster
-        // export is millions of them, spread over the thread pool.
+        // export is millions of them, spread over the thread pool. The GIL stays held, as it
+        // always was here: the live loop's Foxglove thread reads heights while the loop
+        // thread updates the same map, and a released GIL would let the two borrows meet.
         let points: Vec<[f64; 2]> = e.iter().zip(&n).map(|(&a, &b)| [a, b]).collect();
-        let inner = &self.inner;
-        let (z, s): (Vec<f64>, Vec<f64>) =
-            py.detach(|| map_batch(&points, |&[a, b]| inner.height(a, b)).into_iter().unzip());
+        let (z, s): (Vec<f64>, Vec<f64>) = map_batch(&points, |&[a, b]| self.inner.height(a, b)).into_iter().unzip();
         Ok((z.into_pyarray(py), s.into_pyarray(py)))
     }
 
