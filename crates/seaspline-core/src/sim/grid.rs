@@ -118,6 +118,11 @@ impl HeightGrid {
 
     /// First t in [0, max_range_m] with origin + t * unit(direction) on the surface, or NaN.
     pub fn ray_cast(&self, origin: &Vec3, direction: &Vec3, max_range_m: f64) -> f64 {
+        self.walk(origin, direction, max_range_m, true)
+    }
+
+    /// The cell walk of [`Self::ray_cast`], with or without stepping over blocks.
+    fn walk(&self, origin: &Vec3, direction: &Vec3, max_range_m: f64, skip_blocks: bool) -> f64 {
         let len = (direction[0].powi(2) + direction[1].powi(2) + direction[2].powi(2)).sqrt();
         if !(len > 0.0) || !origin.iter().all(|v| v.is_finite()) {
             return f64::NAN;
@@ -179,7 +184,7 @@ impl HeightGrid {
             // walk's own, so the walk resumes in the same cell at the same t.
             // A block found unskippable is walked cell by cell to its end.
             let block = (i / BLOCK, j / BLOCK);
-            if block != walked_block {
+            if skip_blocks && block != walked_block {
                 let (bi, bj) = block;
                 let t_block = exit_block(ox, vx, bi).min(exit_block(oy, vy, bj)).min(t1);
                 let z_low = (origin[2] + t * d[2]).min(origin[2] + t_block * d[2]);
@@ -328,5 +333,35 @@ mod tests {
             }
         }
         assert!(checked > 200, "only {checked} rays hit");
+    }
+
+    /// Skipping blocks gives the cell walk's own hit to the bit, for rays from inside the grid
+    /// and from outside it (entering through an edge), grazing ones included.
+    #[test]
+    fn block_skipping_returns_the_cell_walks_hit_to_the_bit() {
+        let (nx, ny, dx) = (77, 53, 0.25);
+        let mut z = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                let (x, y) = (i as f64 * dx, j as f64 * dx);
+                let noise = (((i * 7919 + j * 104_729) % 1000) as f64 / 1000.0 - 0.5) * 0.6;
+                z.push((x * 0.9).sin() * (y * 0.7).cos() + 0.05 * x + noise);
+            }
+        }
+        let g = HeightGrid::new(0.0, 0.0, dx, dx, nx, ny, z).unwrap();
+        let (mut hits, mut outside) = (0, 0);
+        for k in 0..4000 {
+            let f = k as f64;
+            // Half the origins lie beyond the grid's edges.
+            let (x, y) = (-4.0 + (f * 0.37).fract() * 27.0, -4.0 + (f * 0.61).fract() * 21.0);
+            let o = [x, y, 1.5 + (f * 0.13).fract() * 6.0];
+            let a = f * 2.399;
+            let d = [a.cos(), a.sin(), -(0.02 + (f * 0.29).fract() * 0.9)];
+            let (t, t_cells) = (g.ray_cast(&o, &d, 40.0), g.walk(&o, &d, 40.0, false));
+            assert_eq!(t.to_bits(), t_cells.to_bits(), "ray {k}: {t} against the cell walk's {t_cells}");
+            hits += t.is_finite() as usize;
+            outside += (t.is_finite() && g.height(x, y).is_nan()) as usize;
+        }
+        assert!(hits > 1000 && outside > 200, "{hits} hits, {outside} from outside the grid");
     }
 }
