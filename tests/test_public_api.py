@@ -43,15 +43,21 @@ def test_every_exception_is_a_seaspline_error() -> None:
 
 
 def test_the_command_line_starts_without_the_numerical_stack() -> None:
-    # `seaspline --help`, `sites` and the error types must not pay for scipy, zarr and the
-    # simulator (about four seconds on the CI machines): the package loads them on first use.
+    # `seaspline --help`, `sites` and the error types must not pay for scipy, zarr, the
+    # simulator and the replay's pipeline (about four seconds on the CI machines): the package
+    # loads them on first use.
+    heavy = ("scipy", "zarr", "rasterio", "seaspline.sim.dive", "seaspline.replay.pipeline")
     code = (
-        "import sys, seaspline, seaspline.cli, seaspline.sim.sites; "
-        "print(sorted(m for m in ('scipy', 'zarr', 'seaspline.sim.dive', 'seaspline.replay.pipeline') "
-        "if m in sys.modules))"
+        "import contextlib, io, sys\n"
+        "from seaspline.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+        "    main(['--help'])\n"
+        "main(['sites'])\n"
+        f"print(sorted(m for m in {heavy!r} if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
-    assert out.stdout.strip() == "[]", out.stdout
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+    assert "soquel-4" in out.stdout
     assert "not_a_name" not in dir(seaspline)
     assert {"run_dive", "read_dive", "SurveyConfig"} <= set(dir(seaspline))
     with pytest.raises(AttributeError, match="not_a_name"):

@@ -11,8 +11,9 @@ walks from a DVL ping to a heading command.
 per-beam status codes of ``UpdateReport.status`` (0-3); ``__version__`` is the package version.
 """
 
-import importlib
-from typing import TYPE_CHECKING, Any
+import importlib as _importlib
+from typing import TYPE_CHECKING as _TYPE_CHECKING
+from typing import Any as _Any
 
 from seaspline._core import (
     BEAM_PROJECTION_FAILED,
@@ -55,7 +56,7 @@ from seaspline.errors import (
     UnknownSiteError,
 )
 
-if TYPE_CHECKING:
+if _TYPE_CHECKING:
     from seaspline.closedloop.loop import SurveyConfig, run_survey
     from seaspline.io.dive import Dive, read_dive, write_dive
     from seaspline.io.filter_file import load_filter, save_filter
@@ -66,8 +67,8 @@ if TYPE_CHECKING:
     from seaspline.sim.dive import SimConfig, simulate_dive
 
 # The library's Python layers load on first use: the command line and the error types
-# then start without scipy, zarr and the simulator (`seaspline --help` in well under a
-# second instead of about four).
+# then start without scipy, zarr and the simulator (`seaspline --help` 4.5 -> 0.95 s on the
+# CI machine, 2026-12-22; docs/decisions.md "Layout, settings and errors").
 _LAZY = {
     "Dive": "seaspline.io.dive",
     "FilterSettings": "seaspline.settings",
@@ -87,18 +88,18 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> _Any:
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'seaspline' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    value = getattr(_importlib.import_module(module), name)
     globals()[name] = value
     return value
 
 
 def __dir__() -> list[str]:
-    # Tab completion sees the names loaded on first use too.
-    return sorted(set(globals()) | set(__all__))
+    # Tab completion sees the names loaded on first use too (and not the private helpers).
+    return sorted({n for n in globals() if not n.startswith("_") or n.startswith("__")} | set(__all__))
 
 
 __all__ = [

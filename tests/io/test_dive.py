@@ -235,12 +235,13 @@ def test_beam_geometry_and_world_hits_are_the_per_ping_rotation(tmp_path: Path) 
         # One ping alone gives the same hits.
         np.testing.assert_array_equal(world_hits_m(dvl_pos[i], s.ranges_m[i], dirs[i]), hits[i])
     assert np.isnan(hits[3, 1]).all() and np.isfinite(hits[3, 0]).all()
-    # Level and facing north, a beam at azimuth 45 deg (forward-starboard), 30 deg off vertical,
-    # points north-east and down: starboard is east, down is -up.
-    level = body_to_world(0.0, 0.0, 0.0)[0]
-    beam_enu = level @ np.array(
-        [math.sin(math.radians(30)) * math.sqrt(0.5)] * 2 + [math.cos(math.radians(30))]
-    )
+    # The dive's first beam (azimuth 45 deg, forward-starboard; 30 deg off vertical) in the body
+    # frame (forward, starboard, down), and, level and facing north, north-east and down in ENU
+    # (starboard is east, down is -up).
     np.testing.assert_allclose(
-        beam_enu, [0.5 * math.sqrt(0.5), 0.5 * math.sqrt(0.5), -math.sqrt(3) / 2], atol=1e-12
+        body[0], [0.5 * math.sqrt(0.5), 0.5 * math.sqrt(0.5), math.sqrt(3) / 2], atol=1e-12
+    )
+    level = body_to_world(0.0, 0.0, 0.0)[0]
+    np.testing.assert_allclose(
+        level @ body[0], [0.5 * math.sqrt(0.5), 0.5 * math.sqrt(0.5), -math.sqrt(3) / 2], atol=1e-12
     )
