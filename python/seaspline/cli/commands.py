@@ -226,8 +226,8 @@ def survey(
     kd: float | None,
     dvl_tau_s: float,
     footprint_blend: bool = True,
-    camera: tuple[int, int] = (160, 120),
-    hfov_deg: float = 60.0,
+    camera: tuple[int, int] | None = None,
+    hfov_deg: float | None = None,
 ) -> int:
     """Fly the closed-loop survey on a built-in site and compare the controllers."""
     from rich.console import Console
@@ -249,6 +249,9 @@ def survey(
     )
     if not (gains.kp_nm_per_deg > 0 and gains.kd_nm_per_deg_s >= 0 and dvl_tau_s > 0):
         raise SettingsError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {dvl_tau_s}")
+    default_camera = CameraConfig()
+    width, height = camera if camera is not None else (default_camera.width, default_camera.height)
+    hfov_deg = default_camera.hfov_deg if hfov_deg is None else hfov_deg
     if not 1.0 <= hfov_deg <= 150.0:
         raise SettingsError(f"--hfov-deg must be in [1, 150] deg, got {hfov_deg}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
@@ -261,7 +264,7 @@ def survey(
             controllers,
             tmp,
             cfg,
-            CameraConfig(width=camera[0], height=camera[1], hfov_deg=hfov_deg),
+            CameraConfig(width=width, height=height, hfov_deg=hfov_deg),
             progress=stage_progress,
             terrain_file=terrain,
         )
