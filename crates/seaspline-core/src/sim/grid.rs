@@ -285,12 +285,10 @@ mod tests {
         assert!(g.ray_cast(&[-5.0, 20.0, 0.0], &[-1.0, 0.0, -0.1], 100.0).is_nan());
     }
 
-    /// Rough terrain (a 1 m sine relief plus 0.3 m hash noise at every sample), rays from 0.5
-    /// to 6 m above it at every angle: the first hit agrees with a brute-force march of
-    /// ray_z - height in 1 mm steps, so skipping blocks never steps over the surface.
-    #[test]
-    fn block_skipping_finds_the_first_hit_of_a_brute_force_march() {
-        let (nx, ny, dx) = (83, 61, 0.25);
+    /// Rough terrain on 0.25 m cells: a 1 m sine relief plus 0.3 m hash noise at every sample
+    /// (sizes not multiples of the block, so the last blocks are partial).
+    fn rough_grid(nx: usize, ny: usize) -> HeightGrid {
+        let dx = 0.25;
         let mut z = Vec::new();
         for j in 0..ny {
             for i in 0..nx {
@@ -299,7 +297,15 @@ mod tests {
                 z.push((x * 0.9).sin() * (y * 0.7).cos() + 0.05 * x + noise);
             }
         }
-        let g = HeightGrid::new(0.0, 0.0, dx, dx, nx, ny, z).unwrap();
+        HeightGrid::new(0.0, 0.0, dx, dx, nx, ny, z).unwrap()
+    }
+
+    /// Rough terrain (a 1 m sine relief plus 0.3 m hash noise at every sample), rays from 0.5
+    /// to 6 m above it at every angle: the first hit agrees with a brute-force march of
+    /// ray_z - height in 1 mm steps, so skipping blocks never steps over the surface.
+    #[test]
+    fn block_skipping_finds_the_first_hit_of_a_brute_force_march() {
+        let g = rough_grid(83, 61);
         let mut checked = 0;
         for k in 0..400 {
             let f = k as f64;
@@ -339,16 +345,7 @@ mod tests {
     /// and from outside it (entering through an edge), grazing ones included.
     #[test]
     fn block_skipping_returns_the_cell_walks_hit_to_the_bit() {
-        let (nx, ny, dx) = (77, 53, 0.25);
-        let mut z = Vec::new();
-        for j in 0..ny {
-            for i in 0..nx {
-                let (x, y) = (i as f64 * dx, j as f64 * dx);
-                let noise = (((i * 7919 + j * 104_729) % 1000) as f64 / 1000.0 - 0.5) * 0.6;
-                z.push((x * 0.9).sin() * (y * 0.7).cos() + 0.05 * x + noise);
-            }
-        }
-        let g = HeightGrid::new(0.0, 0.0, dx, dx, nx, ny, z).unwrap();
+        let g = rough_grid(77, 53);
         let (mut hits, mut outside) = (0, 0);
         for k in 0..4000 {
             let f = k as f64;
