@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, cast
 
 from seaspline.cli.progress import stage_progress
+from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SettingsError
 from seaspline.io.atomic import atomic_dir
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
@@ -226,14 +227,13 @@ def survey(
     kd: float | None,
     dvl_tau_s: float,
     footprint_blend: bool = True,
-    camera: tuple[int, int] | None = None,
-    hfov_deg: float | None = None,
+    camera: tuple[int, int] = (CameraConfig.width, CameraConfig.height),
+    hfov_deg: float = CameraConfig.hfov_deg,
 ) -> int:
     """Fly the closed-loop survey on a built-in site and compare the controllers."""
     from rich.console import Console
     from rich.table import Table
 
-    from seaspline.closedloop.camera import CameraConfig
     from seaspline.closedloop.control import PdGains
     from seaspline.closedloop.controllers import CONTROLLERS, Controller
     from seaspline.closedloop.loop import SurveyConfig, survey_site
@@ -249,9 +249,6 @@ def survey(
     )
     if not (gains.kp_nm_per_deg > 0 and gains.kd_nm_per_deg_s >= 0 and dvl_tau_s > 0):
         raise SettingsError(f"need --kp > 0, --kd >= 0 and --dvl-tau-s > 0, got {gains} and {dvl_tau_s}")
-    default_camera = CameraConfig()
-    width, height = camera if camera is not None else (default_camera.width, default_camera.height)
-    hfov_deg = default_camera.hfov_deg if hfov_deg is None else hfov_deg
     if not 1.0 <= hfov_deg <= 150.0:
         raise SettingsError(f"--hfov-deg must be in [1, 150] deg, got {hfov_deg}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
@@ -264,7 +261,7 @@ def survey(
             controllers,
             tmp,
             cfg,
-            CameraConfig(width=width, height=height, hfov_deg=hfov_deg),
+            CameraConfig(width=camera[0], height=camera[1], hfov_deg=hfov_deg),
             progress=stage_progress,
             terrain_file=terrain,
         )
@@ -430,7 +427,6 @@ def sim_vehicle(
     pd0_port: int,
 ) -> int:
     """Fly the simulated vehicle (or serve a dive or a PD0 log); print what it received and did."""
-    from seaspline.closedloop.camera import CameraConfig
     from seaspline.closedloop.loop import SurveyConfig
     from seaspline.live.sim_vehicle import SimVehicle
 
