@@ -67,7 +67,7 @@ def test_result_folder_is_complete_and_atomic(dive: Dive, tmp_path: Path) -> Non
     # The paper's claim on simulated rocky terrain: the spline command is far smoother.
     assert sm["spline"]["p95_change_5s_deg"] < 0.6 * sm["dvl"]["p95_change_5s_deg"]
     assert m["filter"]["projections_not_converged"] == 0
-    assert set(m["prediction"]) == {"spline", "dvl_local", "flat", "spline_survey"}
+    assert set(m["prediction"]) == {"spline", "spline_surface", "dvl_local", "flat", "spline_survey"}
     assert m["truth"]["map_rms_height_error_m"] < 1.0
 
 

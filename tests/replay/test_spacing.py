@@ -145,7 +145,9 @@ def test_a_bank_candidate_predicts_as_the_full_step_does(tmp_path: Path) -> None
     replayed = run_dive(dive, cfg, screen=ReplayedScreen(recording), score_only=True)
     assert len(recording.tape) == len(s)
     for bank in (first, replayed):
-        for column in ("predicted_range_m", "survey_predicted_range_m", "bias_m"):
+        # A candidate is scored on its surface: the full step's relief memory is not run.
+        np.testing.assert_array_equal(bank.records.predicted_range_m, bank.records.surface_predicted_range_m)
+        for column in ("surface_predicted_range_m", "survey_predicted_range_m", "bias_m"):
             np.testing.assert_array_equal(
                 np.array(getattr(bank.records, column)), np.array(getattr(full.records, column)), column
             )

@@ -70,7 +70,10 @@ class LiveConfig:
     #: ``nav="usbl"``: the fusion's settings (fix rate, sigma, time constant, gate).
     usbl_fusion: NavConfig = field(default_factory=NavConfig)
     record: Path | None = None
-    run: RunConfig = field(default_factory=lambda: RunConfig(init="online"))
+    #: The pipeline's settings. The relief memory is off: it only predicts the next ping's
+    #: ranges (a replay's metric), which the live loop does not report, and it would cost each
+    #: ping about a millisecond before its command is sent.
+    run: RunConfig = field(default_factory=lambda: RunConfig(init="online", relief_memory=False))
     safety: SafetySettings = field(default_factory=SafetySettings)
     command_rate_hz: float = 4.0
     #: Stop after this many seconds (None: until stopped).

@@ -197,7 +197,8 @@ def _soak(
     route = Route(lawnmower(s.area_m, s.line_spacing_m))
     dvl = DvlModel()
     body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
-    cfg = RunConfig(init="dem", cp_per_km=s.cp_per_km)
+    # As the live loop's: no relief memory (docs/decisions.md "Relief memory").
+    cfg = RunConfig(init="dem", cp_per_km=s.cp_per_km, relief_memory=False)
     n_total = round(s.hours * 3600.0 * s.rate_hz)
     per_hour = round(3600.0 * s.rate_hz)
     block = 1000

@@ -61,6 +61,9 @@ class RunConfig:
     #: The camera tilt follows the footprint where the DVL-local plane predicts the ranges
     #: better than the map (:mod:`seaspline.replay.footprint`); the heading stays the map's.
     footprint_blend: bool = True
+    #: The one-ping-ahead range prediction adds the residual relief of the last beams near each
+    #: new hit (:mod:`seaspline.replay.relief`); the map's update and the command never see it.
+    relief_memory: bool = True
     #: Low-pass of the DVL normal's deviation from the map's, and of the two predictors'
     #: squared range errors, s.
     footprint_tau_s: float = 2.0

@@ -23,13 +23,23 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline._core import BEAM_SKIPPED, BEAM_USED, Command, NormalLowPass, dvl_local_command, fit_plane
+from seaspline._core import (
+    BEAM_SKIPPED,
+    BEAM_USED,
+    Command,
+    IntersectionResult,
+    NormalLowPass,
+    SplineSurface,
+    dvl_local_command,
+    fit_plane,
+)
 from seaspline.frames import world_hits_m
 from seaspline.replay.config import RunConfig, command_radius_m
 from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
 from seaspline.replay.predictors import SurveyScalePredictor, flat_prediction, plane_prediction
 from seaspline.replay.registration import DemRegistration
+from seaspline.replay.relief import ReliefMemory, surface_normals, vertical_residual_m
 from seaspline.replay.screen import PingScreen
 from seaspline.settings import FilterSettings
 
@@ -46,7 +56,14 @@ class StepRecord:
     dvl: list[Command] = field(default_factory=list)
     dvl_lowpass: list[tuple[float, float, float, bool]] = field(default_factory=list)
     latency_s: list[float] = field(default_factory=list)
+    #: The map's one-ping-ahead prediction (k,) per ping, m: the predicting level's surface
+    #: with the relief memory's correction (docs/decisions.md "Relief memory").
     predicted_range_m: list[F64] = field(default_factory=list)
+    #: The same level's surface alone (k,) per ping, m.
+    surface_predicted_range_m: list[F64] = field(default_factory=list)
+    #: The relief memory's correlation length that predicted each ping, m (NaN: the surface
+    #: alone predicted, or no prediction).
+    relief_length_m: list[float] = field(default_factory=list)
     dvl_predicted_range_m: list[F64] = field(default_factory=list)
     flat_predicted_range_m: list[F64] = field(default_factory=list)
     #: The map's prediction from ``RunConfig.survey_lag_m`` of track earlier (k,) per ping, m.
@@ -189,6 +206,8 @@ class ReplayStep:
         # The input screen (cfg.screen's thresholds); what it found is in self.screen.log.
         self.screen = screen if screen is not None else PingScreen(cfg.screen)
         self.score_only = score_only
+        # The relief memory only predicts; a bank scoring surfaces goes without it.
+        self.relief = ReliefMemory() if cfg.relief_memory and not score_only else None
         if max_records is not None and max_records < 1:
             raise ValueError(f"max_records must be >= 1 or None, got {max_records}")
         self.max_records = max_records
@@ -232,12 +251,29 @@ class ReplayStep:
         self._pending_new_frame = False
         return self._step(ping, t0)
 
+    def _remember_relief(
+        self, level: Estimator, origins: F64, dirs: F64, measured: F64, status: NDArray[np.int8]
+    ) -> None:
+        """Score the relief memory's prediction on this ping's ``measured`` ranges (NaN: no
+        return) and keep the residuals the updated surface leaves on the beams its update used."""
+        assert self.relief is not None
+        self.relief.score(measured)
+        used = status == BEAM_USED
+        if not used.any():
+            return
+        surface = level.local_surface
+        hit = surface.intersect(origins[used], dirs[used], max_range_m=self.settings.max_range_m)
+        dz = vertical_residual_m(measured[used], hit.range_m, surface_normals(surface, hit.uv), dirs[used])
+        self.relief.remember(world_hits_m(origins[0], measured[used], dirs[used]), dz)
+
     def _dropped(self, t0: float) -> None:
         """The records of a ping the screen dropped: no command, no prediction, no update."""
         rec, k = self.rec, self.k_beams
         nan_k = np.full(k, np.nan)
         rec.t_s.append(self.screen.last_t_s if self.screen.last_t_s is not None else math.nan)
         rec.predicted_range_m.append(nan_k)
+        rec.surface_predicted_range_m.append(nan_k)
+        rec.relief_length_m.append(math.nan)
         rec.dvl_predicted_range_m.append(nan_k)
         rec.flat_predicted_range_m.append(nan_k)
         rec.survey_predicted_range_m.append(nan_k)
@@ -288,6 +324,8 @@ class ReplayStep:
             if self.blend is not None:
                 self.blend.reset()
             self.survey.reset()
+            if self.relief is not None:
+                self.relief.reset()
         f = self.f
         pos, dvl_pos, dirs, ranges = ping.position_m, ping.dvl_position_m, ping.directions, ping.ranges_m
         in_frame = not first and not ping.new_frame
@@ -296,7 +334,8 @@ class ReplayStep:
         pred = np.full(k_beams, np.nan)
         origins = np.repeat(dvl_pos[None, :], k_beams, 0)
         if f is not None:
-            hit = f.local_surface.intersect(
+            f_surface = f.local_surface
+            hit = f_surface.intersect(
                 origins,
                 dirs,
                 max_range_m=settings.max_range_m,
@@ -307,11 +346,24 @@ class ReplayStep:
                 self.prev_hit_uv = hit.uv
         # The one-ping-ahead prediction on record is the prediction level's, if there is one;
         # the footprint blend scores the command level's own (``pred``).
-        rec.predicted_range_m.append(
-            pred
-            if self.g is None
-            else self.g.local_surface.intersect(origins, dirs, max_range_m=settings.max_range_m).range_m
-        )
+        surface_pred = pred
+        level_view: tuple[SplineSurface, IntersectionResult] | None = None
+        if self.g is not None:
+            g_surface = self.g.local_surface
+            level_view = (g_surface, g_surface.intersect(origins, dirs, max_range_m=settings.max_range_m))
+            surface_pred = level_view[1].range_m
+        elif f is not None:
+            level_view = (f_surface, hit)
+        rec.surface_predicted_range_m.append(surface_pred)
+        if self.relief is not None and level_view is not None and in_frame:
+            level_surface, level_hit = level_view
+            normal = surface_normals(level_surface, level_hit.uv)
+            rec.predicted_range_m.append(self.relief.predict(surface_pred, level_hit.point, normal, dirs))
+            chosen = self.relief.chosen
+            rec.relief_length_m.append(chosen.length_m if chosen is not None else math.nan)
+        else:
+            rec.predicted_range_m.append(surface_pred)
+            rec.relief_length_m.append(math.nan)
         nan_k = np.full(k_beams, np.nan)
         score_only = self.score_only
         rec.dvl_predicted_range_m.append(
@@ -336,6 +388,7 @@ class ReplayStep:
             else dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, self.last_heading)
         )
         ok = np.isfinite(ranges) & (ranges > 0)
+        measured = np.where(ranges > 0, ranges, np.nan)
         if dvl_cmd.valid and not score_only:
             self.last_plane = fit_plane(dvl_pos + ranges[ok, None] * dirs[ok])
         if f is None:
@@ -391,8 +444,13 @@ class ReplayStep:
                 if score_only
                 else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m, t)
             )
+            level_status = rep.status
             if self.g is not None:
-                self.g.update(dvl_pos, dirs, ranges)
+                level_status = self.g.update(dvl_pos, dirs, ranges).status
+            if self.relief is not None:
+                self._remember_relief(
+                    self.g if self.g is not None else f, origins, dirs, measured, level_status
+                )
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
             rec.relief_sigma_m.append(f.relief_sigma_m)
             rec.noise_scale.append(f.noise_scale)
@@ -407,7 +465,6 @@ class ReplayStep:
         rec.spline.append(cmd if cmd is not None else NO_COMMAND)
         if self.blend is not None and cmd is not None and cmd.valid and not score_only:
             dvl_now = rec.dvl_predicted_range_m[-1]
-            measured = np.where(ranges > 0, ranges, np.nan)
             rec.footprint.append(
                 self.blend.update(
                     t,
