@@ -82,6 +82,17 @@ def test_simulate_run_report_end_to_end(tmp_path: Path) -> None:
     # --init auto (the default): the DEM where the dive has one, else online.
     assert main(["run", d, "--out", str(tmp_path / "r3"), "--cp-per-km", "30"]) == 0
     assert json.loads((tmp_path / "r3" / "metrics.json").read_text())["init"] == "dem"
+    # --no-relief-memory: the prediction is the surface's, the commands are the same.
+    assert main(["run", d, "--out", str(tmp_path / "r6"), "--cp-per-km", "30", "--no-relief-memory"]) == 0
+    on, off = (json.loads((tmp_path / r / "metrics.json").read_text()) for r in ("r3", "r6"))
+    assert on["relief_memory"]["on"] and not off["relief_memory"]["on"]
+    assert off["relief_memory"]["share_corrected"] == 0.0 and on["relief_memory"]["share_corrected"] > 0.9
+    assert (
+        off["prediction"]["spline"]
+        == off["prediction"]["spline_surface"]
+        == on["prediction"]["spline_surface"]
+    )
+    assert (tmp_path / "r3" / "commands.csv").read_bytes() == (tmp_path / "r6" / "commands.csv").read_bytes()
     (tmp_path / "d" / "dem.tif").rename(tmp_path / "elsewhere.tif")
     assert main(["run", d, "--out", str(tmp_path / "r4"), "--cp-per-km", "30"]) == 0
     assert json.loads((tmp_path / "r4" / "metrics.json").read_text())["init"] == "online"

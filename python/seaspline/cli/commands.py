@@ -59,6 +59,7 @@ def run(
     map: str | None = None,
     bias: str = "navigation",
     footprint_blend: bool = True,
+    relief_memory: bool = True,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
     from seaspline.io.dive import read_dive
@@ -76,6 +77,7 @@ def run(
         prior_map=map,
         bias=bias,
         footprint_blend=footprint_blend,
+        relief_memory=relief_memory,
     )
     run_config(d, opts)  # bad options fail before the progress bar
     # The result folder is replaced whole: a run killed or failing at any moment leaves the
@@ -377,7 +379,7 @@ def live(
         command=cast(CommandMode, command_mode),
         nav=nav_input.kind,
         record=Path(record) if record else None,
-        run=RunConfig(init="dem" if dem else "online", cp_per_km=cp_per_km),
+        run=RunConfig(init="dem" if dem else "online", cp_per_km=cp_per_km, relief_memory=False),
         duration_s=duration_s,
         enable_button=enable_button,
         file_speed=file_speed,

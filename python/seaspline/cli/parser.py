@@ -165,6 +165,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep the camera tilt on the map's normal everywhere (by default it follows the DVL-local "
         "plane where that predicts the ranges better; docs/decisions.md 'Footprint blend')",
     )
+    p_run.add_argument(
+        "--no-relief-memory",
+        dest="relief_memory",
+        action="store_false",
+        help="predict each ping's ranges (metrics.json prediction.spline) from the map's surface alone; "
+        "by default the residual relief of the last beams near each hit is added (docs/decisions.md "
+        "'Relief memory'). The map, the command and the filter are the same either way",
+    )
     p_run.set_defaults(func=commands.run)
     p_exp = _sub(
         sub,

@@ -145,6 +145,7 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
             t_s=result.t_s,
             measured_m=dive.samples.ranges_m,
             spline_m=np.array(result.records.predicted_range_m),
+            spline_surface_m=np.array(result.records.surface_predicted_range_m),
             dvl_local_m=np.array(result.records.dvl_predicted_range_m),
             flat_m=np.array(result.records.flat_predicted_range_m),
         )

@@ -229,8 +229,11 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "max": float(lat.max() * 1e3),
     }
     meas = s.ranges_m
+    pred_any = np.isfinite(np.array(result.records.surface_predicted_range_m)).any(axis=1)
     m["prediction"] = {
         "spline": prediction_errors(meas, np.array(result.records.predicted_range_m)),
+        # The predicting level's surface alone, without the relief memory.
+        "spline_surface": prediction_errors(meas, np.array(result.records.surface_predicted_range_m)),
         "dvl_local": prediction_errors(meas, np.array(result.records.dvl_predicted_range_m)),
         "flat": prediction_errors(meas, np.array(result.records.flat_predicted_range_m)),
         # The map survey_lag_m of track back: its prediction of ground it had not yet seen.
@@ -238,6 +241,13 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
             **prediction_errors(meas, np.array(result.records.survey_predicted_range_m)),
             "lag_m": result.config.survey_lag_m,
         },
+    }
+    lengths = np.array(result.records.relief_length_m, dtype=float)
+    m["relief_memory"] = {
+        "on": result.config.relief_memory,
+        # Of the pings the map predicted, the share the memory corrected, and its lengths.
+        "share_corrected": float(np.isfinite(lengths).sum() / max(int(pred_any.sum()), 1)),
+        "length_m_median": float(np.nanmedian(lengths)) if np.isfinite(lengths).any() else None,
     }
     truth_dir = dive.path / "truth"
     if (truth_dir / "truth_terrain.npz").exists() and (truth_dir / "truth_samples.csv").exists():

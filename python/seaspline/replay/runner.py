@@ -37,6 +37,7 @@ class RunOptions:
     prior_map: str | None = None
     bias: str = "navigation"
     footprint_blend: bool = True
+    relief_memory: bool = True
 
 
 def resolve_init(init: str, has_dem: bool) -> str:
@@ -76,6 +77,7 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
             prior_map=opts.prior_map,
             bias_estimator=cast(BiasEstimator, opts.bias),
             footprint_blend=opts.footprint_blend,
+            relief_memory=opts.relief_memory,
         ),
         opts.settings,
     )

@@ -168,21 +168,28 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
     )
     if (r0.path / "ranges.npz").exists():
         z = np.load(r0.path / "ranges.npz")
-        fig, axes = plt.subplots(1, 3, figsize=(12, 4), sharex=True, sharey=True)
+        # Results written before the relief memory have no surface-alone column.
+        panels = [("spline_m", "spline map"), ("spline_surface_m", "map surface alone")]
+        panels += [("dvl_local_m", "previous DVL-local plane"), ("flat_m", "flat at last altitude")]
+        panels = [(key, label) for key, label in panels if key in z.files]
+        fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 4), sharex=True, sharey=True)
         meas = z["measured_m"].ravel()
-        for ax, key, label in zip(
-            axes,
-            ("spline_m", "dvl_local_m", "flat_m"),
-            ("spline map", "previous DVL-local plane", "flat at last altitude"),
-            strict=True,
-        ):
+        for ax, (key, label) in zip(axes, panels, strict=True):
             pred = z[key].ravel()
             ok = np.isfinite(meas) & np.isfinite(pred)
             ax.plot(meas[ok], pred[ok], ".", ms=1, alpha=0.4)
             hi = float(np.nanpercentile(meas, 99.5)) if ok.any() else 1.0
             ax.plot([0, hi], [0, hi], "k-", lw=0.8)
-            rms = float(np.sqrt(np.mean((pred[ok] - meas[ok]) ** 2))) if ok.any() else float("nan")
-            ax.set(title=f"{label}: RMS {rms:.2f} m", xlabel="measured range (m)", xlim=(0, hi), ylim=(0, hi))
+            err = pred[ok] - meas[ok]
+            rms = float(np.sqrt(np.mean(err**2))) if ok.any() else float("nan")
+            med = float(np.median(np.abs(err))) if ok.any() else float("nan")
+            ax.set(
+                title=f"{label}\nRMS {rms:.2f} m, median abs {med:.3f} m",
+                xlabel="measured range (m)",
+                xlim=(0, hi),
+                ylim=(0, hi),
+            )
+            ax.title.set_fontsize(9)
         axes[0].set_ylabel("predicted before the ping (m)")
         figs.append(("Causal range prediction vs measurement", _save(fig, out / "prediction.png")))
     truth = r0.dive.path / "truth"
