@@ -1,5 +1,5 @@
-"""``python -m benches {surface,filter,simulate,map,live,batch,registration}``: run a suite and
-print ratios."""
+"""``python -m benches {surface,filter,simulate,map,live,batch,registration,targets}``: run a suite
+and print ratios (``targets``: the perpendicularity targets of result folders, drawn)."""
 
 from __future__ import annotations
 
@@ -13,18 +13,22 @@ from benches import map as map_bench
 from benches import registration as registration_bench
 from benches import simulate as simulate_bench
 from benches import surface
+from benches import targets as targets_figure
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
     parser.add_argument(
         "suite",
-        choices=["surface", "filter", "simulate", "map", "live", "batch", "registration"],
+        choices=["surface", "filter", "simulate", "map", "live", "batch", "registration", "targets"],
         help="which benchmark suite to run",
     )
     if sys.argv[1:2] == ["registration"]:
         # Its own options (dives, --walk, --memory-s, --help).
         registration_bench.main(sys.argv[2:])
+        return
+    if sys.argv[1:2] == ["targets"]:
+        targets_figure.main(sys.argv[2:])
         return
     args = parser.parse_args()
     if args.suite == "surface":

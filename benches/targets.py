@@ -1,0 +1,92 @@
+"""``python -m benches targets RESULT... --out FIG.png``: the perpendicularity targets of
+docs/results.md drawn from simulated replays' metrics.json.
+
+Two panels, one column per result folder (its name is the label): the spline command's median
+error within 2 m against the DVL-local plane's, the pilot's and the survey-heading bound
+(``truth.bounds_deg.at_survey_heading_2m``, docs/decisions.md "What the truth allows"), and
+within 10 m against the pilot's. A red marker is a miss: within 2 m above min(DVL-local, pilot),
+within 10 m above the pilot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any, NamedTuple
+
+
+class RunTargets(NamedTuple):
+    """One replay's medians, deg."""
+
+    label: str
+    spline_2m_deg: float
+    dvl_2m_deg: float
+    pilot_2m_deg: float
+    bound_2m_deg: float
+    spline_10m_deg: float
+    pilot_10m_deg: float
+
+
+def read_targets(result: Path) -> RunTargets:
+    """The medians of ``result/metrics.json`` (a replay of a simulated dive: it needs ``truth``)."""
+    m: dict[str, Any] = json.loads((result / "metrics.json").read_text())
+    if "truth" not in m:
+        raise SystemExit(f"{result}: metrics.json has no truth (not a simulated dive)")
+    p = m["truth"]["perpendicularity_deg"]
+    return RunTargets(
+        label=result.name,
+        spline_2m_deg=p["within_2m"]["spline"]["median"],
+        dvl_2m_deg=p["within_2m"]["dvl"]["median"],
+        pilot_2m_deg=p["within_2m"]["pilot"]["median"],
+        bound_2m_deg=m["truth"]["bounds_deg"]["at_survey_heading_2m"]["median"],
+        spline_10m_deg=p["within_10m"]["spline"]["median"],
+        pilot_10m_deg=p["within_10m"]["pilot"]["median"],
+    )
+
+
+def draw(runs: list[RunTargets], out: Path) -> None:
+    """Write the two-panel figure to ``out`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = list(range(len(runs)))
+    fig, (a2, a10) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    a2.bar(x, [r.bound_2m_deg for r in runs], color="0.85", label="bound at the survey heading")
+    a2.plot(x, [r.dvl_2m_deg for r in runs], "x", color="0.3", label="DVL-local")
+    a2.plot(x, [r.pilot_2m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
+    miss2 = [r.spline_2m_deg > min(r.dvl_2m_deg, r.pilot_2m_deg) for r in runs]
+    a2.scatter(x, [r.spline_2m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss2], zorder=3)
+    a2.plot([], [], "o", color="tab:blue", label="spline (red: above min(DVL-local, pilot))")
+    a2.set_ylabel("within 2 m, median (deg)")
+    a2.set_yscale("log")
+    a2.legend(fontsize=7, loc="upper right")
+    a10.plot(x, [r.pilot_10m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
+    miss10 = [r.spline_10m_deg > r.pilot_10m_deg for r in runs]
+    a10.scatter(x, [r.spline_10m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss10], zorder=3)
+    a10.plot([], [], "o", color="tab:blue", label="spline (red: above the pilot)")
+    a10.set_ylabel("within 10 m, median (deg)")
+    a10.set_yscale("log")
+    a10.legend(fontsize=7, loc="upper right")
+    a10.set_xticks(x, [r.label for r in runs], rotation=60, ha="right", fontsize=7)
+    fig.suptitle("Perpendicularity targets per run (red: missed)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str]) -> None:
+    parser = argparse.ArgumentParser(prog="python -m benches targets", description=__doc__)
+    parser.add_argument("results", nargs="+", type=Path, help="replay result folders of simulated dives")
+    parser.add_argument("--out", type=Path, required=True, help="PNG to write")
+    args = parser.parse_args(argv)
+    runs = [read_targets(r) for r in args.results]
+    draw(runs, args.out)
+    for r in runs:
+        print(
+            f"{r.label}: 2 m {r.spline_2m_deg:.2f} (DVL {r.dvl_2m_deg:.2f}, pilot {r.pilot_2m_deg:.2f}, "
+            f"bound {r.bound_2m_deg:.2f}); 10 m {r.spline_10m_deg:.2f} (pilot {r.pilot_10m_deg:.2f})"
+        )
+    print(f"wrote {args.out}")
