@@ -58,14 +58,18 @@ def draw(runs: list[RunTargets], out: Path) -> None:
     a2.plot(x, [r.dvl_2m_deg for r in runs], "x", color="0.3", label="DVL-local")
     a2.plot(x, [r.pilot_2m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
     miss2 = [r.spline_2m_deg > min(r.dvl_2m_deg, r.pilot_2m_deg) for r in runs]
-    a2.scatter(x, [r.spline_2m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss2], zorder=3)
+    a2.scatter(
+        x, [r.spline_2m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss2], zorder=3
+    )
     a2.plot([], [], "o", color="tab:blue", label="spline (red: above min(DVL-local, pilot))")
     a2.set_ylabel("within 2 m, median (deg)")
     a2.set_yscale("log")
     a2.legend(fontsize=7, loc="upper right")
     a10.plot(x, [r.pilot_10m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
     miss10 = [r.spline_10m_deg > r.pilot_10m_deg for r in runs]
-    a10.scatter(x, [r.spline_10m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss10], zorder=3)
+    a10.scatter(
+        x, [r.spline_10m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss10], zorder=3
+    )
     a10.plot([], [], "o", color="tab:blue", label="spline (red: above the pilot)")
     a10.set_ylabel("within 10 m, median (deg)")
     a10.set_yscale("log")
