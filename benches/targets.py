@@ -45,6 +45,16 @@ def read_targets(result: Path) -> RunTargets:
     )
 
 
+def misses_2m(r: RunTargets) -> bool:
+    """The 2 m target missed: the spline above min(DVL-local, pilot)."""
+    return r.spline_2m_deg > min(r.dvl_2m_deg, r.pilot_2m_deg)
+
+
+def misses_10m(r: RunTargets) -> bool:
+    """The 10 m target missed: the spline above the pilot."""
+    return r.spline_10m_deg > r.pilot_10m_deg
+
+
 def draw(runs: list[RunTargets], out: Path) -> None:
     """Write the two-panel figure to ``out`` (PNG)."""
     import matplotlib
@@ -57,7 +67,7 @@ def draw(runs: list[RunTargets], out: Path) -> None:
     a2.bar(x, [r.bound_2m_deg for r in runs], color="0.85", label="bound at the survey heading")
     a2.plot(x, [r.dvl_2m_deg for r in runs], "x", color="0.3", label="DVL-local")
     a2.plot(x, [r.pilot_2m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
-    miss2 = [r.spline_2m_deg > min(r.dvl_2m_deg, r.pilot_2m_deg) for r in runs]
+    miss2 = [misses_2m(r) for r in runs]
     a2.scatter(
         x, [r.spline_2m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss2], zorder=3
     )
@@ -66,7 +76,7 @@ def draw(runs: list[RunTargets], out: Path) -> None:
     a2.set_yscale("log")
     a2.legend(fontsize=7, loc="upper right")
     a10.plot(x, [r.pilot_10m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
-    miss10 = [r.spline_10m_deg > r.pilot_10m_deg for r in runs]
+    miss10 = [misses_10m(r) for r in runs]
     a10.scatter(
         x, [r.spline_10m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss10], zorder=3
     )
@@ -91,6 +101,7 @@ def main(argv: list[str]) -> None:
     for r in runs:
         print(
             f"{r.label}: 2 m {r.spline_2m_deg:.2f} (DVL {r.dvl_2m_deg:.2f}, pilot {r.pilot_2m_deg:.2f}, "
-            f"bound {r.bound_2m_deg:.2f}); 10 m {r.spline_10m_deg:.2f} (pilot {r.pilot_10m_deg:.2f})"
+            f"bound {r.bound_2m_deg:.2f}){' MISS' if misses_2m(r) else ''}; 10 m {r.spline_10m_deg:.2f} "
+            f"(pilot {r.pilot_10m_deg:.2f}){' MISS' if misses_10m(r) else ''}"
         )
     print(f"wrote {args.out}")
