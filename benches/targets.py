@@ -55,6 +55,25 @@ def misses_10m(r: RunTargets) -> bool:
     return r.spline_10m_deg > r.pilot_10m_deg
 
 
+def _spline_and_pilot(
+    ax: Any,
+    runs: list[RunTargets],
+    spline: list[float],
+    pilot: list[float],
+    missed: list[bool],
+    label: str,
+    ylabel: str,
+) -> None:
+    """One panel's pilot and spline markers (red where ``missed``), log scale, legend."""
+    x = list(range(len(runs)))
+    ax.plot(x, pilot, "+", color="tab:green", ms=9, label="pilot")
+    ax.scatter(x, spline, c=["tab:red" if m else "tab:blue" for m in missed], zorder=3)
+    ax.plot([], [], "o", color="tab:blue", label=label)
+    ax.set_ylabel(ylabel)
+    ax.set_yscale("log")
+    ax.legend(fontsize=7, loc="upper right")
+
+
 def draw(runs: list[RunTargets], out: Path) -> None:
     """Write the two-panel figure to ``out`` (PNG)."""
     import matplotlib
@@ -66,24 +85,24 @@ def draw(runs: list[RunTargets], out: Path) -> None:
     fig, (a2, a10) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     a2.bar(x, [r.bound_2m_deg for r in runs], color="0.85", label="bound at the survey heading")
     a2.plot(x, [r.dvl_2m_deg for r in runs], "x", color="0.3", label="DVL-local")
-    a2.plot(x, [r.pilot_2m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
-    miss2 = [misses_2m(r) for r in runs]
-    a2.scatter(
-        x, [r.spline_2m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss2], zorder=3
+    _spline_and_pilot(
+        a2,
+        runs,
+        [r.spline_2m_deg for r in runs],
+        [r.pilot_2m_deg for r in runs],
+        [misses_2m(r) for r in runs],
+        "spline (red: above min(DVL-local, pilot))",
+        "within 2 m, median (deg)",
     )
-    a2.plot([], [], "o", color="tab:blue", label="spline (red: above min(DVL-local, pilot))")
-    a2.set_ylabel("within 2 m, median (deg)")
-    a2.set_yscale("log")
-    a2.legend(fontsize=7, loc="upper right")
-    a10.plot(x, [r.pilot_10m_deg for r in runs], "+", color="tab:green", ms=9, label="pilot")
-    miss10 = [misses_10m(r) for r in runs]
-    a10.scatter(
-        x, [r.spline_10m_deg for r in runs], c=["tab:red" if m else "tab:blue" for m in miss10], zorder=3
+    _spline_and_pilot(
+        a10,
+        runs,
+        [r.spline_10m_deg for r in runs],
+        [r.pilot_10m_deg for r in runs],
+        [misses_10m(r) for r in runs],
+        "spline (red: above the pilot)",
+        "within 10 m, median (deg)",
     )
-    a10.plot([], [], "o", color="tab:blue", label="spline (red: above the pilot)")
-    a10.set_ylabel("within 10 m, median (deg)")
-    a10.set_yscale("log")
-    a10.legend(fontsize=7, loc="upper right")
     a10.set_xticks(x, [r.label for r in runs], rotation=60, ha="right", fontsize=7)
     fig.suptitle("Perpendicularity targets per run (red: missed)")
     fig.tight_layout()
