@@ -116,3 +116,8 @@ __all__ = [
     "SettingsError",
     "UnknownSiteError",
 ]
+
+
+class OutputFolderError(SeasplineError):
+    """An output folder that may not be replaced: it is or holds an input of the same command,
+    it is a file, or it holds something other than an output of the same kind."""

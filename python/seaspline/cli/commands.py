@@ -13,6 +13,7 @@ from seaspline.cli.progress import stage_progress
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SettingsError
 from seaspline.io.atomic import atomic_dir
+from seaspline.io.output_folder import check_output_folder
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
 
 
@@ -80,16 +81,21 @@ def run(
         relief_memory=relief_memory,
     )
     run_config(d, opts)  # bad options fail before the progress bar
+    check_output_folder(out, "result", (dive, dem, map))
     # The result folder is replaced whole: a run killed or failing at any moment leaves the
     # previous result (or none), never a mix (docs/reliability.md "Nothing lost").
     with stage_progress(f"replaying {d.path.name}") as report, atomic_dir(out) as tmp:
         metrics = replay_to_folder(d, tmp, opts, progress=report)
     sm = metrics["smoothness"]
+    auto = " (auto)" if metrics.get("cp_per_km_auto") else ""
     print(
-        f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands; "
-        f"p95 heading change in 5 s: spline {_fmt1(sm['spline']['p95_change_5s_deg'])} deg, "
+        f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands, "
+        f"{metrics['init']} init, {metrics['cp_per_km']:g} cp/km{auto}; "
+        f"p95 heading change in 5 s (smaller is smoother): "
+        f"spline {_fmt1(sm['spline']['p95_change_5s_deg'])} deg, "
         f"DVL-local {_fmt1(sm['dvl']['p95_change_5s_deg'])} deg"
     )
+    print(f"figures and report: seaspline report {out}")
     return 0
 
 
@@ -254,6 +260,7 @@ def survey(
     if not 1.0 <= hfov_deg <= 150.0:
         raise SettingsError(f"--hfov-deg must be in [1, 150] deg, got {hfov_deg}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
+    check_output_folder(out, "survey", (terrain,))
     cfg = SurveyConfig(
         seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains, footprint_blend=footprint_blend
     )

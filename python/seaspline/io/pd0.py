@@ -45,6 +45,7 @@ from seaspline.io.atomic import atomic_dir
 from seaspline.io.beam_check import GeometryCheck, check_beam_geometry
 from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
 from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
+from seaspline.io.output_folder import check_output_folder
 
 F64 = NDArray[np.float64]
 
@@ -305,6 +306,7 @@ def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Imp
     each navigation segment (``dead_reckoned``; see the module docstring for the gap rule);
     elevation from the transducer depth (0 at the surface); one sample per ensemble, with its
     ``segment``."""
+    check_output_folder(out, "dive", (path,))
     d = read_pd0_file(path)
     beams = janus_beams(d["fixed"])
     t_all = _times(np.asarray(d["rtc"]))

@@ -46,6 +46,7 @@ from seaspline.io import ros_msgs as rm
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
 from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
+from seaspline.io.output_folder import check_output_folder
 from seaspline.live.waterlinked import A50_BEAMS, VelocityReport, parse_report
 
 F64 = NDArray[np.float64]
@@ -403,6 +404,7 @@ def import_rosbag(
     bag = Path(path)
     if not bag.exists():
         raise RosbagError(f"{bag}: no such file or folder")
+    check_output_folder(out, "dive", (path,))
     offsets = dict(time_offsets_s or {})
     with _bag_errors(bag), AnyReader([bag], default_typestore=rm.typestore()) as reader:
         conns = list(reader.connections)

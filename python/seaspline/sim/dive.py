@@ -16,9 +16,10 @@ from scipy.ndimage import gaussian_filter
 
 from seaspline._core import HeightGrid
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector, lever_arm_world
-from seaspline.io.atomic import atomic_open, atomic_path
+from seaspline.io.atomic import atomic_dir, atomic_open, atomic_path
 from seaspline.io.dem import read_dem, write_dem
 from seaspline.io.dive import Beam, DiveMeta, Noise, Samples, write_columns, write_dive
+from seaspline.io.output_folder import check_output_folder
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
 from seaspline.sim.prior import apriori_blur_m, apriori_dem
@@ -124,11 +125,14 @@ def simulate_dive(
 
     ``terrain_file`` replaces the site's procedural terrain with any DEM (refined
     bicubically to ``cfg.grid_spacing_m``); the site then only names the run.
-    ``cfg.waypoints``, when given, replaces the route.
+    ``cfg.waypoints``, when given, replaces the route. The folder is written whole
+    (:func:`~seaspline.io.atomic.atomic_dir`): an earlier dive there is replaced, never mixed
+    with the new one, and any other folder is refused
+    (:func:`~seaspline.io.output_folder.check_output_folder`).
     """
     report = progress or (lambda stage, frac: None)
     rng = np.random.default_rng(cfg.seed)
-    out_dir = Path(out)
+    out_dir = check_output_folder(out, "dive", (terrain_file,))
     site = get_site(cfg.site) if terrain_file is None else None
     report("terrain", 0.0)
     if terrain_file is not None:
@@ -213,37 +217,43 @@ def simulate_dive(
         noise=cfg.noise,
         site_box_m=(float(box[0]), float(box[1]), float(box[2]), float(box[3])),
     )
-    write_dive(out_dir, meta, samples)
+    # Written whole: a simulation killed at any moment leaves the earlier dive or none.
+    with atomic_dir(out_dir) as tmp_dir:
+        write_dive(tmp_dir, meta, samples)
 
-    report("a-priori DEM", 0.8)
-    blur_m = apriori_blur_m(site.name if site is not None else "", dem_res)
-    dem = apriori_dem(terrain, blur_m, dem_res, cfg.dem_offset_m, cfg.dem_noise_m, rng)
-    write_dem(dem, out_dir / "dem.tif")
+        report("a-priori DEM", 0.8)
+        blur_m = apriori_blur_m(site.name if site is not None else "", dem_res)
+        dem = apriori_dem(terrain, blur_m, dem_res, cfg.dem_offset_m, cfg.dem_noise_m, rng)
+        write_dem(dem, tmp_dir / "dem.tif")
 
-    report("truth", 0.9)
-    truth = out_dir / "truth"
-    truth.mkdir(exist_ok=True)
-    with atomic_path(truth / "truth_terrain.npz", suffix=".npz") as tmp:
-        np.savez_compressed(
-            tmp, east_m=terrain.east_m, north_m=terrain.north_m, up_m=terrain.up_m, smooth_m=terrain.smooth_m
+        report("truth", 0.9)
+        truth = tmp_dir / "truth"
+        truth.mkdir(exist_ok=True)
+        with atomic_path(truth / "truth_terrain.npz", suffix=".npz") as tmp:
+            np.savez_compressed(
+                tmp,
+                east_m=terrain.east_m,
+                north_m=terrain.north_m,
+                up_m=terrain.up_m,
+                smooth_m=terrain.smooth_m,
+            )
+        write_columns(
+            truth / "truth_samples.csv",
+            {
+                "t_s": t,
+                "east_m": en[:, 0],
+                "north_m": en[:, 1],
+                "up_m": up,
+                "heading_deg": heading_true,
+                "pitch_deg": pitch_true,
+                "roll_deg": roll_true,
+            },
         )
-    write_columns(
-        truth / "truth_samples.csv",
-        {
-            "t_s": t,
-            "east_m": en[:, 0],
-            "north_m": en[:, 1],
-            "up_m": up,
-            "heading_deg": heading_true,
-            "pitch_deg": pitch_true,
-            "roll_deg": roll_true,
-        },
-    )
-    settings = asdict(cfg)
-    settings["terrain_file"] = None if terrain_file is None else str(terrain_file)
-    settings["usbl_fixes"] = len(t_fix)
-    with atomic_open(truth / "truth.json") as f:
-        json.dump(settings, f, indent=2, default=list)
-        f.write("\n")
+        settings = asdict(cfg)
+        settings["terrain_file"] = None if terrain_file is None else str(terrain_file)
+        settings["usbl_fixes"] = len(t_fix)
+        with atomic_open(truth / "truth.json") as f:
+            json.dump(settings, f, indent=2, default=list)
+            f.write("\n")
     report("done", 1.0)
     return out_dir

@@ -1,0 +1,79 @@
+"""What an output folder may replace. Dives, results and surveys are written whole
+(:func:`seaspline.io.atomic.atomic_dir`): the new folder takes the old one's place and the old
+one is deleted. Before any work, :func:`check_output_folder` makes sure that what would be
+deleted is only an earlier output of the same kind: not an input of the command, not a file,
+not a folder of another kind or of unknown content (docs/reliability.md "Nothing lost")."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Literal
+
+from seaspline.errors import OutputFolderError
+
+OutputKind = Literal["dive", "result", "survey"]
+
+# The file each kind of folder always has; what tells one kind from another.
+MARKERS: dict[OutputKind, str] = {"dive": "dive.json", "result": "metrics.json", "survey": "survey.html"}
+
+
+def folder_kind(path: Path) -> OutputKind | None:
+    """The kind of output ``path`` is, by its marker file, or None."""
+    for kind, marker in MARKERS.items():
+        if (path / marker).is_file():
+            return kind
+    return None
+
+
+def check_output_folder(
+    out: str | os.PathLike[str],
+    kind: OutputKind,
+    inputs: Iterable[str | os.PathLike[str] | None] = (),
+) -> Path:
+    """Return ``out`` if a ``kind`` folder may be written there whole; raise
+    :class:`~seaspline.errors.OutputFolderError` naming what would be lost otherwise.
+
+    Parameters
+    ----------
+    out : path
+        The output folder (``--out``). Missing, empty (hidden files aside) or an earlier
+        ``kind`` output: allowed.
+    kind : {"dive", "result", "survey"}
+        What the command writes there.
+    inputs : iterable of paths or None
+        The files and folders the command reads (None entries are skipped). ``out`` may be
+        none of them, nor a folder that holds one.
+    """
+    path = Path(out)
+    where = path.resolve()
+    for given in inputs:
+        if given is None:
+            continue
+        source = Path(given).resolve()
+        if source == where or where in source.parents:
+            what = "is" if source == where else "holds"
+            raise OutputFolderError(
+                f"--out {path} {what} the input {given}: writing the {kind} there would delete it; "
+                "choose another folder"
+            )
+    if not path.exists():
+        return path
+    if not path.is_dir():
+        raise OutputFolderError(f"--out {path} is a file, not a folder")
+    entries = sorted(p.name for p in path.iterdir() if not p.name.startswith("."))
+    if not entries:
+        return path
+    found = folder_kind(path)
+    if found == kind:
+        return path
+    what = f"a {found} folder" if found else "not a seaspline output"
+    if found:  # its marker first: what makes it a folder of that kind
+        entries.remove(MARKERS[found])
+        entries.insert(0, MARKERS[found])
+    shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
+    raise OutputFolderError(
+        f"--out {path} is {what} ({shown}): writing the {kind} there would delete it; "
+        "remove it or choose another folder"
+    )
