@@ -173,3 +173,15 @@ def test_replay_in_a_worker_process_equals_the_replay_here(tmp_path: Path) -> No
     assert there == here
     for name in ("commands.csv", "map.npz"):
         assert (tmp_path / "there" / name).read_bytes() == (tmp_path / "here" / name).read_bytes()
+
+
+def test_seasplines_own_warnings_are_one_line_like_the_errors(tmp_path: Path) -> None:
+    dive = tmp_path / "d"
+    assert main(["simulate", "--site", "clam-field-south", "--out", str(dive), "--duration-s", "20"]) == 0
+    with (dive / "samples.csv").open("a") as f:
+        f.write("123.0,1.0,2")  # a recording killed mid-row
+    proc = run("run", str(dive), "--out", str(tmp_path / "r"), "--cp-per-km", "30")
+    assert proc.returncode == 0, proc.stderr
+    warned = [line for line in proc.stderr.splitlines() if "warning" in line]
+    assert len(warned) == 1 and warned[0].startswith("seaspline run: warning: "), proc.stderr
+    assert "cut short" in warned[0] and "dive.py" not in proc.stderr, proc.stderr

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 
 from seaspline import __version__
@@ -553,6 +554,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warnings(command: str) -> Callable[..., None]:
+    """``warnings.showwarning`` for the command line: seaspline's own warnings (a cut last row,
+    a fallback taken) are for the user, one line each like the errors; other packages' keep
+    their source line, which is for developers."""
+    default = warnings.showwarning
+
+    def show(message: Warning | str, category: type[Warning], *args: object, **kwargs: object) -> None:
+        if category.__module__.startswith("seaspline"):
+            print(f"seaspline {command}: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, *args, **kwargs)  # type: ignore[arg-type]
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit status (0 ok, 2 bad input, 130 interrupted)."""
     parser = build_parser()
@@ -563,7 +579,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     kwargs = {k: v for k, v in vars(args).items() if k not in ("func", "command", "batch_action")}
     try:
-        return func(**kwargs)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warnings(args.command)
+            return func(**kwargs)
     except (SeasplineError, OSError) as exc:
         # The project's own errors and file-system errors are the user's to fix; anything
         # else is a bug and keeps its traceback.
