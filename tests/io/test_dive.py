@@ -121,8 +121,14 @@ def test_bad_beams_and_format(tmp_path: Path) -> None:
     (d / "dive.json").write_text(json.dumps(meta))
     with pytest.raises(DiveFormatError, match="unknown format 'seaspline-dive/9'"):
         read_dive(d)
-    with pytest.raises(DiveFormatError, match="not a dive folder"):
+    with pytest.raises(DiveFormatError, match="not a dive folder: no such file or folder"):
         read_dive(tmp_path / "nowhere")
+    (tmp_path / "log.pd0").write_bytes(b"\x7f\x7f")
+    with pytest.raises(DiveFormatError, match=r"but a file; .* seaspline import pd0\|rosbag"):
+        read_dive(tmp_path / "log.pd0")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DiveFormatError, match=r"dive.json: missing \(a dive folder needs dive.json"):
+        read_dive(tmp_path / "empty")
 
 
 SEGMENTS = np.array([0] * 7 + [1] * 5 + [3] * 8, dtype=np.int64)

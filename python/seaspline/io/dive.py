@@ -381,8 +381,15 @@ def dem_in(folder: str | os.PathLike[str]) -> Path | None:
 def read_dive(folder: str | os.PathLike[str]) -> Dive:
     """Read a dive folder."""
     d = Path(folder)
-    if not d.is_dir():
-        raise DiveFormatError(d, "not a dive folder (expected a directory with dive.json and samples.csv)")
+    if not d.exists():
+        raise DiveFormatError(d, "not a dive folder: no such file or folder")
+    if d.is_file():
+        # Vendor logs and bags become dive folders by import first.
+        raise DiveFormatError(
+            d,
+            "not a dive folder but a file; a PD0 log or a ROS bag is imported first: "
+            f"seaspline import pd0|rosbag {d} --out DIVE",
+        )
     meta = read_meta(d / "dive.json")
     samples = read_samples(d / "samples.csv", len(meta.beams))
     return Dive(d, meta, samples, dem_in(d))
