@@ -6,8 +6,11 @@ line on stderr and exit status 2."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any, cast
+
+from rich.console import Console
 
 from seaspline.cli.progress import stage_progress
 from seaspline.closedloop.camera import CameraConfig
@@ -15,6 +18,12 @@ from seaspline.errors import SettingsError
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.output_folder import check_output_folder
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
+
+
+def _console() -> Console:
+    """A console for the summary tables: the terminal's width, else (a log, a pipe) wide enough
+    that no row wraps."""
+    return Console() if sys.stdout.isatty() else Console(width=160)
 
 
 def _fmt1(x: object) -> str:
@@ -239,7 +248,6 @@ def survey(
     hfov_deg: float = CameraConfig.hfov_deg,
 ) -> int:
     """Fly the closed-loop survey on a built-in site and compare the controllers."""
-    from rich.console import Console
     from rich.table import Table
 
     from seaspline.closedloop.control import PdGains
@@ -282,14 +290,13 @@ def survey(
     for k in METRIC_KEYS:
         values: list[Any] = [done.metrics[c].get(k) for c in controllers]
         table.add_row(k, *[_fmt1(v) if isinstance(v, float) else str(v) for v in values])
-    Console().print(table)
+    _console().print(table)
     print(f"report: {page}")
     return 0
 
 
 def demo(site: str, out: str) -> int:
     """Simulate the site, replay it with both initialisations, print the table, write the report."""
-    from rich.console import Console
     from rich.table import Table
 
     from seaspline.demo import run_demo
@@ -323,8 +330,11 @@ def demo(site: str, out: str) -> int:
             _fmt1(perp.get("within_2m", {}).get(key, {}).get("median")),
             _fmt1(perp.get("within_10m", {}).get(key, {}).get("median")),
         )
-    Console().print(table)
-    print("(all angles in degrees)")
+    _console().print(table)
+    print(
+        "(all angles in degrees; perp.: the angle between the commanded camera axis and the true "
+        "terrain's plane within 2 m / 10 m of the point below the vehicle)"
+    )
     print(f"report: {done.page}")
     return 0
 
