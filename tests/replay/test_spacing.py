@@ -19,7 +19,7 @@ from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
 from seaspline.replay.runner import RunOptions, run_config
 from seaspline.replay.screen import RecordingScreen, ReplayedScreen
-from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, CANDIDATES_SIGMA_Z_M, choose_spacing
+from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, CANDIDATES_SIGMA_Z_M, bottom_window, choose_spacing
 from seaspline.sim.dive import SimConfig, simulate_dive
 
 
@@ -160,3 +160,32 @@ def test_a_bank_candidate_predicts_as_the_full_step_does(tmp_path: Path) -> None
     detected = full.faults["detected"]
     assert isinstance(detected, dict)
     assert detected.keys() >= {"time_backwards", "pose_nan", "range_spike"}, full.faults
+
+
+def test_a_dive_that_begins_without_bottom_lock_is_scored_from_its_first_lock(tmp_path: Path) -> None:
+    # A log that starts at the surface: 120 s with no range. The bank's window starts at the
+    # first lock, so it scores the same pings as the dive with those 120 s cut away.
+    dive = _clam(tmp_path, 330.0)
+    t = dive.samples.t_s
+    first = int(np.searchsorted(t, t[0] + 120.0))
+    dive.samples.ranges_m[:first] = np.nan
+    picked = choose_spacing(dive, RunConfig(init="online"))
+    assert picked.fallback is None and min(picked.beams) > 0, picked
+    assert picked.window_start_s == pytest.approx(t[first] - t[0])
+    cut = choose_spacing(dive.rows(slice(first, None)), RunConfig(init="online"))
+    assert picked.median_abs_error_m == cut.median_abs_error_m
+    assert picked.cp_per_km == cut.cp_per_km and cut.window_start_s == 0.0
+
+
+def test_the_window_grows_while_the_lock_is_scarce(tmp_path: Path) -> None:
+    dive = _clam(tmp_path, 600.0)
+    t = dive.samples.t_s - dive.samples.t_s[0]
+    # 10 s of lock, then none until 200 s: the nominal 180 s window holds 5 % lock.
+    dive.samples.ranges_m[(t >= 10.0) & (t < 200.0)] = np.nan
+    head, start_s = bottom_window(dive, 180.0)
+    ht = head.samples.t_s - dive.samples.t_s[0]
+    lock = (np.isfinite(head.samples.ranges_m).sum(axis=1) >= 3).mean()
+    assert start_s == 0.0 and 180.0 < ht[-1] <= 4 * 180.0 and lock >= 0.5, (ht[-1], lock)
+    # Where the lock is not scarce, the window is the nominal one.
+    head, _ = bottom_window(_clam(tmp_path / "full", 300.0), 180.0)
+    assert head.samples.t_s[-1] - head.samples.t_s[0] == pytest.approx(180.0, abs=0.3)

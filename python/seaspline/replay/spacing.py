@@ -41,6 +41,11 @@ WINDOW_S = 180.0
 TOLERANCE = 0.10
 #: or within this many range sigmas (``range_sigma_m`` of the run's filter settings).
 NOISE_FRACTION = 0.5
+#: A ping with at least this many ranges has bottom lock: the bank's window starts at the first.
+MIN_LOCK_BEAMS = 3
+#: The window grows past ``window_s`` (to at most this many times it) while fewer than half of
+#: its pings have bottom lock.
+MAX_WINDOW_FACTOR = 4
 
 
 class SpacingChoice(NamedTuple):
@@ -50,6 +55,10 @@ class SpacingChoice(NamedTuple):
     #: The DEM-prior height sigma chosen, m (None: not chosen, online or set by the user).
     sigma_z_m: float | None
     window_s: float
+    #: When the bank's window starts, s after the dive's first time: its first bottom lock.
+    window_start_s: float
+    #: How long the window is, s: ``window_s``, longer where the lock is scarce.
+    window_length_s: float
     tolerance: float
     #: The absolute tolerance: NOISE_FRACTION range sigmas, m.
     noise_floor_m: float
@@ -92,17 +101,35 @@ class SpacingChoice(NamedTuple):
         )
 
 
-def first_seconds(dive: Dive, window_s: float) -> Dive:
-    """The dive's samples up to ``window_s`` after its first finite time."""
+def bottom_window(dive: Dive, window_s: float) -> tuple[Dive, float]:
+    """The samples the bank replays, and when they start (s after the dive's first time).
+
+    They start at the first bottom lock (a ping with at least ``MIN_LOCK_BEAMS`` ranges): a
+    real log often begins at the surface or in the descent, minutes without a range (the
+    Workhorse log of docs/results.md: 759 s), and a window of those scores nothing. They end
+    ``window_s`` later, or later still (up to ``MAX_WINDOW_FACTOR`` x ``window_s``) until at
+    least half of the window's pings have bottom lock. Without any lock, the first
+    ``window_s`` from the first finite time (the bank then falls back and says so).
+    """
     s = dive.samples
     t = np.asarray(s.t_s, dtype=float)
-    finite = t[np.isfinite(t)]
-    if finite.size == 0:
+    finite = np.isfinite(t)
+    if not finite.any():
         raise PipelineError(f"{dive.path}: no finite sample time to choose a knot spacing from")
     # Times may go backwards (the input screen drops those pings): cut on the running maximum.
-    running = np.maximum.accumulate(np.where(np.isfinite(t), t, -np.inf))
-    n = int(np.searchsorted(running, finite[0] + window_s, "right"))
-    return dive.rows(slice(0, n))
+    running = np.maximum.accumulate(np.where(finite, t, -np.inf))
+    ranges = np.asarray(s.ranges_m, dtype=float)
+    lock = finite & ((np.isfinite(ranges) & (ranges > 0)).sum(axis=1) >= MIN_LOCK_BEAMS)
+    i0 = int(np.argmax(lock)) if lock.any() else int(np.argmax(finite))
+    t0 = float(running[i0])
+    n = i0
+    for k in range(1, 2 * MAX_WINDOW_FACTOR + 1):
+        # Half-window steps past the nominal end, while the lock is scarce.
+        end_s = t0 + window_s * (1.0 + 0.5 * (k - 1))
+        n = int(np.searchsorted(running, end_s, "right"))
+        if not lock.any() or lock[i0:n].mean() >= 0.5 or end_s >= t0 + MAX_WINDOW_FACTOR * window_s:
+            break
+    return dive.rows(slice(i0, n)), t0 - float(t[finite][0])
 
 
 def parsimonious_pick(
@@ -140,7 +167,9 @@ def choose_spacing(
     from seaspline.replay.config import resolve_filter_settings
     from seaspline.replay.pipeline import run_dive
 
-    head = first_seconds(dive, window_s)
+    head, start_s = bottom_window(dive, window_s)
+    head_t = np.asarray(head.samples.t_s, dtype=float)
+    length_s = float(np.nanmax(head_t) - np.nanmin(head_t)) if np.isfinite(head_t).any() else 0.0
     vary_sigma = cfg.init == "dem" and "sigma_z_m" not in cfg.filter_overrides
     sigmas: tuple[float | None, ...] = candidates_sigma_z_m if vary_sigma else (None,)
     grid = list(itertools.product(candidates_cp_per_km, sigmas))
@@ -187,8 +216,8 @@ def choose_spacing(
     fallback = None
     if pick is None:
         fallback = (
-            f"no candidate predicted a beam {cfg.survey_lag_m:g} m of track ahead in the first "
-            f"{window_s:g} s (no bottom lock, or the vehicle hardly moved)"
+            f"no candidate predicted a beam {cfg.survey_lag_m:g} m of track ahead in the "
+            f"{length_s:.0f} s from {start_s:.0f} s (no bottom lock, or the vehicle hardly moved)"
         )
         pick = one_pick
     cp_per_km, sigma_z_m = grid[pick] if pick is not None else (cfg.cp_per_km, None)
@@ -198,6 +227,8 @@ def choose_spacing(
         cp_per_km,
         sigma_z_m,
         window_s,
+        start_s,
+        length_s,
         tolerance,
         floor_m,
         cfg.survey_lag_m,
