@@ -43,6 +43,22 @@ def test_online_init_has_no_command_before_the_first_swath(dive: Dive) -> None:
     assert res.init_time_s == pytest.approx(res.t_s[0] + 30.0, abs=0.21)
 
 
+def test_online_init_takes_its_swath_from_the_first_bottom_lock(dive: Dive) -> None:
+    # A log that begins at the surface: 60 s without a range. The map starts after 30 s of
+    # bottom lock, from the swath's planes, not from the first ping that has one.
+    t = dive.samples.t_s - dive.samples.t_s[0]
+    ranges = dive.samples.ranges_m.copy()
+    dive.samples.ranges_m[t < 60.0] = np.nan
+    try:
+        res = run_dive(dive, RunConfig(init="online", cp_per_km=50.0, online_swath_s=30.0))
+    finally:
+        dive.samples.ranges_m[:] = ranges
+    # The first ping at 60 s has lock (a dropout or two would move it by 0.2 s each).
+    assert res.init_time_s - res.t_s[0] == pytest.approx(90.0, abs=0.5)
+    valid = np.array([c.valid for c in res.records.spline])
+    assert not valid[t < 90.0 - 1e-9].any() and valid[t > 91.0].mean() > 0.99
+
+
 def test_result_folder_is_complete_and_atomic(dive: Dive, tmp_path: Path) -> None:
     res = run_dive(dive, RunConfig(init="dem", cp_per_km=50.0))
     out = tmp_path / "result"

@@ -192,6 +192,9 @@ class ReplayStep:
         self.survey = SurveyScalePredictor(cfg.survey_lag_m)
         self.swath_normals: list[F64] = []
         self.swath_hits: list[F64] = []
+        # When the online swath's first DVL plane came: the swath is online_swath_s of bottom
+        # lock, not of the frame (a log may begin minutes before its first range).
+        self.swath_start_t: float | None = None
         self.prev_hit_uv: F64 | None = None
         self.last_plane: tuple[F64, F64] | None = None  # previous ping's DVL-local (normal, centroid)
         self.last_heading = first_heading_deg
@@ -218,6 +221,7 @@ class ReplayStep:
     def _start_frame(self, ping: PingInput) -> None:
         en = (float(ping.position_m[0]), float(ping.position_m[1]))
         self.frame_start_t = ping.t_s
+        self.swath_start_t = None
         self.f = self.dem_estimator(en) if self.dem_estimator is not None else None
         self.g = None
         if self.f is not None and self.fine is not None and self.fine.dem_estimator is not None:
@@ -396,8 +400,9 @@ class ReplayStep:
             if dvl_cmd.valid:
                 self.swath_normals.append(dvl_cmd.normal)
                 self.swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
-            assert self.frame_start_t is not None
-            if t - self.frame_start_t >= cfg.online_swath_s and self.swath_normals:
+                if self.swath_start_t is None:
+                    self.swath_start_t = t
+            if self.swath_start_t is not None and t - self.swath_start_t >= cfg.online_swath_s:
                 normal = np.mean(self.swath_normals, axis=0)
                 normal /= np.linalg.norm(normal)
                 centre = np.mean(self.swath_hits, axis=0)
