@@ -423,7 +423,21 @@ pub enum FilterError {
 impl fmt::Display for FilterError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Config { name, value } => write!(f, "{name} = {value} is out of range"),
+            Self::Config { name, value } => {
+                // The rule in words; the two cross-setting checks of `validate` say theirs.
+                let rule = match *name {
+                    "noise_adapt_rate" if *value > 1.0 => "in [0, 1]".to_string(),
+                    "range_sigma_m" if *value == 0.0 => {
+                        "not 0 while position_sigma_m and vertical_sigma_m are 0".to_string()
+                    }
+                    _ => FilterConfig::spec(name).map_or_else(String::new, |s| s.rule.describe()),
+                };
+                write!(f, "{name} = {value} is out of range")?;
+                if !rule.is_empty() {
+                    write!(f, " (must be {rule})")?;
+                }
+                Ok(())
+            }
             Self::UnknownSetting { name } => {
                 let names: Vec<&str> = SETTINGS.iter().map(|s| s.name).collect();
                 write!(f, "unknown filter setting '{name}'; valid: {}", names.join(", "))
@@ -502,6 +516,7 @@ mod tests {
         let mut c = FilterConfig::default();
         c.set("sigma_z_m", SettingValue::Float(-1.0)).unwrap();
         assert_eq!(c.validate(), Err(FilterError::Config { name: "sigma_z_m", value: -1.0 }));
+        assert_eq!(c.validate().unwrap_err().to_string(), "sigma_z_m = -1 is out of range (must be finite, > 0)");
         let mut c = FilterConfig::default();
         c.set("sigma_z_m", SettingValue::Float(0.0)).unwrap();
         assert!(c.validate().is_err());
