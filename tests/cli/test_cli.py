@@ -185,3 +185,10 @@ def test_seasplines_own_warnings_are_one_line_like_the_errors(tmp_path: Path) ->
     warned = [line for line in proc.stderr.splitlines() if "warning" in line]
     assert len(warned) == 1 and warned[0].startswith("seaspline run: warning: "), proc.stderr
     assert "cut short" in warned[0] and "dive.py" not in proc.stderr, proc.stderr
+
+    # In process, main() leaves the warnings' format as it found it.
+    import warnings
+
+    before = warnings.formatwarning
+    assert main(["sites"]) == 0
+    assert warnings.formatwarning is before

@@ -101,3 +101,21 @@ def test_an_earlier_output_of_the_same_kind_is_replaced_whole(
     assert check_output_folder(tmp_path / "missing", "survey") == tmp_path / "missing"
     with pytest.raises(OutputFolderError, match="is a dive folder"):
         check_output_folder(again, "survey")
+
+
+def test_out_dot_and_hidden_folders(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    # `--out .` names the working folder: written whole like any other (its parent is elsewhere).
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    assert main(["simulate", "--site", "soquel-4", "--duration-s", "10", "--out", "."]) == 0
+    assert folder_kind(here) == "dive" and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    # A folder holding only a hidden folder (a git checkout) is not empty; a hidden file is.
+    repo = tmp_path / "repo"
+    (repo / ".git" / "objects").mkdir(parents=True)
+    with pytest.raises(OutputFolderError, match=r"not a seaspline output \(.git\)"):
+        check_output_folder(repo, "dive")
+    (repo / ".git" / "objects").rmdir()
+    (repo / ".git").rmdir()
+    (repo / ".DS_Store").write_text("")
+    assert check_output_folder(repo, "dive") == repo

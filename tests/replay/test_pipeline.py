@@ -59,6 +59,21 @@ def test_online_init_takes_its_swath_from_the_first_bottom_lock(dive: Dive) -> N
     assert not valid[t < 90.0 - 1e-9].any() and valid[t > 91.0].mean() > 0.99
 
 
+def test_online_init_does_not_start_from_a_stray_ping(dive: Dive) -> None:
+    # One ping with ranges at 5 s, then none until 90 s: the swath starts again at 90 s.
+    t = dive.samples.t_s - dive.samples.t_s[0]
+    ranges = dive.samples.ranges_m.copy()
+    stray = int(np.argmin(np.abs(t - 5.0)))
+    blank = t < 90.0
+    blank[stray] = False
+    dive.samples.ranges_m[blank] = np.nan
+    try:
+        res = run_dive(dive, RunConfig(init="online", cp_per_km=50.0, online_swath_s=30.0))
+    finally:
+        dive.samples.ranges_m[:] = ranges
+    assert res.init_time_s - res.t_s[0] == pytest.approx(120.0, abs=0.5)
+
+
 def test_result_folder_is_complete_and_atomic(dive: Dive, tmp_path: Path) -> None:
     res = run_dive(dive, RunConfig(init="dem", cp_per_km=50.0))
     out = tmp_path / "result"

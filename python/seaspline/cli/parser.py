@@ -554,19 +554,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line_warnings(command: str) -> Callable[..., None]:
-    """``warnings.showwarning`` for the command line: seaspline's own warnings (a cut last row,
-    a fallback taken) are for the user, one line each like the errors; other packages' keep
-    their source line, which is for developers."""
-    default = warnings.showwarning
+def _one_line_warnings(command: str) -> Callable[..., str]:
+    """``warnings.formatwarning`` for the command line: seaspline's own warnings (a cut last
+    row, a fallback taken) are for the user, one line each like the errors; other packages'
+    keep their source line, which is for developers. (Formatting, not showing: a recording
+    ``catch_warnings`` still records them.)"""
+    default = warnings.formatwarning
 
-    def show(message: Warning | str, category: type[Warning], *args: object, **kwargs: object) -> None:
+    def fmt(
+        message: Warning | str, category: type[Warning], filename: str, lineno: int, line: str | None = None
+    ) -> str:
         if category.__module__.startswith("seaspline"):
-            print(f"seaspline {command}: warning: {message}", file=sys.stderr)
-        else:
-            default(message, category, *args, **kwargs)  # type: ignore[arg-type]
+            return f"seaspline {command}: warning: {message}\n"
+        return default(message, category, filename, lineno, line)
 
-    return show
+    return fmt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -579,9 +581,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     kwargs = {k: v for k, v in vars(args).items() if k not in ("func", "command", "batch_action")}
     try:
-        with warnings.catch_warnings():
-            warnings.showwarning = _one_line_warnings(args.command)
+        # catch_warnings restores showwarning, not formatwarning: put it back by hand.
+        default_format = warnings.formatwarning
+        warnings.formatwarning = _one_line_warnings(args.command)
+        try:
             return func(**kwargs)
+        finally:
+            warnings.formatwarning = default_format
     except (SeasplineError, OSError) as exc:
         # The project's own errors and file-system errors are the user's to fix; anything
         # else is a bug and keeps its traceback.

@@ -127,7 +127,8 @@ def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
     aside first (a kill between the two renames leaves it beside ``path`` as ``.NAME.*.old``)."""
     import shutil
 
-    target = Path(path)
+    # Absolute and normalised: `--out .` or `a/..` name a folder whose parent is elsewhere.
+    target = Path(os.path.abspath(path))
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale(target)
     tmp = Path(tempfile.mkdtemp(prefix=_prefix(target), suffix=".tmp", dir=target.parent))

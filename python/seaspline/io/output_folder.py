@@ -38,7 +38,8 @@ def check_output_folder(
     Parameters
     ----------
     out : path
-        The output folder (``--out``). Missing, empty (hidden files aside) or an earlier
+        The output folder (``--out``). Missing, empty (hidden files aside; a hidden folder
+        counts) or an earlier
         ``kind`` output: allowed.
     kind : {"dive", "result", "survey"}
         What the command writes there.
@@ -62,7 +63,8 @@ def check_output_folder(
         return path
     if not path.is_dir():
         raise OutputFolderError(f"--out {path} is a file, not a folder")
-    entries = sorted(p.name for p in path.iterdir() if not p.name.startswith("."))
+    # Hidden files (.DS_Store) do not make a folder non-empty; hidden folders (.git) do.
+    entries = sorted(p.name for p in path.iterdir() if not (p.name.startswith(".") and p.is_file()))
     if not entries:
         return path
     found = folder_kind(path)

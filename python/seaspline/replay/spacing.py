@@ -43,6 +43,9 @@ TOLERANCE = 0.10
 NOISE_FRACTION = 0.5
 #: A ping with at least this many ranges has bottom lock: the bank's window starts at the first.
 MIN_LOCK_BEAMS = 3
+#: The window starts at the first lock followed, over ``window_s``, by at least this share of
+#: pings with lock (a stray ping at the surface is not a start).
+MIN_START_LOCK_SHARE = 0.1
 #: The window grows past ``window_s`` (to at most this many times it) while fewer than half of
 #: its pings have bottom lock.
 MAX_WINDOW_FACTOR = 4
@@ -104,7 +107,8 @@ class SpacingChoice(NamedTuple):
 def bottom_window(dive: Dive, window_s: float) -> tuple[Dive, float]:
     """The samples the bank replays, and when they start (s after the dive's first time).
 
-    They start at the first bottom lock (a ping with at least ``MIN_LOCK_BEAMS`` ranges): a
+    They start at the first bottom lock (a ping with at least ``MIN_LOCK_BEAMS`` ranges, followed
+    by ``MIN_START_LOCK_SHARE`` of lock over ``window_s``): a
     real log often begins at the surface or in the descent, minutes without a range (the
     Workhorse log of docs/results.md: 759 s), and a window of those scores nothing. They end
     ``window_s`` later, or later still (up to ``MAX_WINDOW_FACTOR`` x ``window_s``) until at
@@ -120,7 +124,15 @@ def bottom_window(dive: Dive, window_s: float) -> tuple[Dive, float]:
     running = np.maximum.accumulate(np.where(finite, t, -np.inf))
     ranges = np.asarray(s.ranges_m, dtype=float)
     lock = finite & ((np.isfinite(ranges) & (ranges > 0)).sum(axis=1) >= MIN_LOCK_BEAMS)
-    i0 = int(np.argmax(lock)) if lock.any() else int(np.argmax(finite))
+    i0 = int(np.argmax(finite))
+    locked = np.flatnonzero(lock)
+    if locked.size:
+        # The first lock that is not a stray ping: a tenth of the next window_s has lock.
+        cum = np.concatenate([[0], np.cumsum(lock)])
+        ends = np.searchsorted(running, running[locked] + window_s, "right")
+        share = (cum[ends] - cum[locked]) / np.maximum(ends - locked, 1)
+        held = locked[share >= MIN_START_LOCK_SHARE]
+        i0 = int(held[0]) if held.size else int(locked[0])
     t0 = float(running[i0])
     n = i0
     for k in range(1, 2 * MAX_WINDOW_FACTOR + 1):

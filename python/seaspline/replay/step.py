@@ -44,6 +44,9 @@ from seaspline.replay.screen import PingScreen
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
+#: The online map starts from a swath of at least this many DVL planes (over ``online_swath_s``
+#: of bottom lock): never from one stray ping's plane.
+MIN_SWATH_PLANES = 10
 Estimator = DenseMap | WindowedMap
 SeedMap = dict[str, object] | None
 
@@ -195,11 +198,11 @@ class ReplayStep:
         # When the online swath's first DVL plane came: the swath is online_swath_s of bottom
         # lock, not of the frame (a log may begin minutes before its first range).
         self.swath_start_t: float | None = None
+        self.swath_last_t: float | None = None
         self.prev_hit_uv: F64 | None = None
         self.last_plane: tuple[F64, F64] | None = None  # previous ping's DVL-local (normal, centroid)
         self.last_heading = first_heading_deg
         self.init_time = math.nan
-        self.frame_start_t: float | None = None
         self.last_t: float | None = None
         self.done_stats: dict[str, int] = {}  # counters of the map frames already closed
         self.last_done: Estimator | None = None
@@ -220,8 +223,7 @@ class ReplayStep:
 
     def _start_frame(self, ping: PingInput) -> None:
         en = (float(ping.position_m[0]), float(ping.position_m[1]))
-        self.frame_start_t = ping.t_s
-        self.swath_start_t = None
+        self.swath_start_t = self.swath_last_t = None
         self.f = self.dem_estimator(en) if self.dem_estimator is not None else None
         self.g = None
         if self.f is not None and self.fine is not None and self.fine.dem_estimator is not None:
@@ -398,11 +400,19 @@ class ReplayStep:
         if f is None:
             # Online initialisation: collect the first swath's DVL-local normals and hits.
             if dvl_cmd.valid:
+                if self.swath_last_t is not None and t - self.swath_last_t > cfg.online_swath_s:
+                    # A lock lost for longer than a swath: what came before is a stray ping.
+                    self.swath_normals, self.swath_hits, self.swath_start_t = [], [], None
                 self.swath_normals.append(dvl_cmd.normal)
                 self.swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
                 if self.swath_start_t is None:
                     self.swath_start_t = t
-            if self.swath_start_t is not None and t - self.swath_start_t >= cfg.online_swath_s:
+                self.swath_last_t = t
+            if (
+                self.swath_start_t is not None
+                and t - self.swath_start_t >= cfg.online_swath_s
+                and len(self.swath_normals) >= MIN_SWATH_PLANES
+            ):
                 normal = np.mean(self.swath_normals, axis=0)
                 normal /= np.linalg.norm(normal)
                 centre = np.mean(self.swath_hits, axis=0)
