@@ -183,12 +183,12 @@ def test_the_window_grows_while_the_lock_is_scarce(tmp_path: Path) -> None:
     # 20 s of lock, then none until 200 s: the nominal 180 s window holds 11 % lock (more
     # than a stray ping's 10 %, so the window starts at 0 s).
     dive.samples.ranges_m[(t >= 20.0) & (t < 200.0)] = np.nan
-    head, start_s = bottom_window(dive, 180.0)
+    head, start_s, _ = bottom_window(dive, 180.0)
     ht = head.samples.t_s - dive.samples.t_s[0]
     lock = (np.isfinite(head.samples.ranges_m).sum(axis=1) >= 3).mean()
     assert start_s == 0.0 and 180.0 < ht[-1] <= 4 * 180.0 and lock >= 0.5, (ht[-1], lock)
     # Where the lock is not scarce, the window is the nominal one.
-    head, _ = bottom_window(_clam(tmp_path / "full", 300.0), 180.0)
+    head, _, _ = bottom_window(_clam(tmp_path / "full", 300.0), 180.0)
     assert head.samples.t_s[-1] - head.samples.t_s[0] == pytest.approx(180.0, abs=0.3)
 
 
@@ -198,6 +198,6 @@ def test_a_stray_lock_does_not_start_the_window(tmp_path: Path) -> None:
     dive = _clam(tmp_path, 200.0)
     t = dive.samples.t_s - dive.samples.t_s[0]
     dive.samples.ranges_m[(t > 0.5) & (t < 100.0)] = np.nan
-    head, start_s = bottom_window(dive, 25.0)
+    head, start_s, _ = bottom_window(dive, 25.0)
     assert start_s == pytest.approx(100.0, abs=0.25), start_s
     assert (np.isfinite(head.samples.ranges_m).sum(axis=1) >= 3).mean() > 0.9

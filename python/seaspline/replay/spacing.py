@@ -104,8 +104,9 @@ class SpacingChoice(NamedTuple):
         )
 
 
-def bottom_window(dive: Dive, window_s: float) -> tuple[Dive, float]:
-    """The samples the bank replays, and when they start (s after the dive's first time).
+def bottom_window(dive: Dive, window_s: float) -> tuple[Dive, float, float]:
+    """The samples the bank replays, when they start (s after the dive's first time) and how
+    long they last (s).
 
     They start at the first bottom lock (a ping with at least ``MIN_LOCK_BEAMS`` ranges, followed
     by ``MIN_START_LOCK_SHARE`` of lock over ``window_s``): a
@@ -134,14 +135,16 @@ def bottom_window(dive: Dive, window_s: float) -> tuple[Dive, float]:
         held = locked[share >= MIN_START_LOCK_SHARE]
         i0 = int(held[0]) if held.size else int(locked[0])
     t0 = float(running[i0])
-    n = i0
-    for k in range(1, 2 * MAX_WINDOW_FACTOR + 1):
-        # Half-window steps past the nominal end, while the lock is scarce.
-        end_s = t0 + window_s * (1.0 + 0.5 * (k - 1))
+    end_s, limit_s = t0 + window_s, t0 + MAX_WINDOW_FACTOR * window_s
+    while True:
         n = int(np.searchsorted(running, end_s, "right"))
-        if not lock.any() or lock[i0:n].mean() >= 0.5 or end_s >= t0 + MAX_WINDOW_FACTOR * window_s:
+        if not locked.size or lock[i0:n].mean() >= 0.5 or end_s >= limit_s:
             break
-    return dive.rows(slice(i0, n)), t0 - float(t[finite][0])
+        end_s += 0.5 * window_s  # half-window steps while the lock is scarce
+    head = dive.rows(slice(i0, n))
+    head_t = np.asarray(head.samples.t_s, dtype=float)
+    length_s = float(np.nanmax(head_t) - np.nanmin(head_t)) if np.isfinite(head_t).any() else 0.0
+    return head, t0 - float(t[finite][0]), length_s
 
 
 def parsimonious_pick(
@@ -179,9 +182,7 @@ def choose_spacing(
     from seaspline.replay.config import resolve_filter_settings
     from seaspline.replay.pipeline import run_dive
 
-    head, start_s = bottom_window(dive, window_s)
-    head_t = np.asarray(head.samples.t_s, dtype=float)
-    length_s = float(np.nanmax(head_t) - np.nanmin(head_t)) if np.isfinite(head_t).any() else 0.0
+    head, start_s, length_s = bottom_window(dive, window_s)
     vary_sigma = cfg.init == "dem" and "sigma_z_m" not in cfg.filter_overrides
     sigmas: tuple[float | None, ...] = candidates_sigma_z_m if vary_sigma else (None,)
     grid = list(itertools.product(candidates_cp_per_km, sigmas))
