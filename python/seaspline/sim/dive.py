@@ -16,7 +16,7 @@ from scipy.ndimage import gaussian_filter
 
 from seaspline._core import HeightGrid
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector, lever_arm_world
-from seaspline.io.atomic import atomic_dir, atomic_open, atomic_path
+from seaspline.io.atomic import atomic_dir
 from seaspline.io.dem import read_dem, write_dem
 from seaspline.io.dive import Beam, DiveMeta, Noise, Samples, write_columns, write_dive
 from seaspline.io.output_folder import check_output_folder
@@ -229,14 +229,14 @@ def simulate_dive(
         report("truth", 0.9)
         truth = tmp_dir / "truth"
         truth.mkdir(exist_ok=True)
-        with atomic_path(truth / "truth_terrain.npz", suffix=".npz") as tmp:
-            np.savez_compressed(
-                tmp,
-                east_m=terrain.east_m,
-                north_m=terrain.north_m,
-                up_m=terrain.up_m,
-                smooth_m=terrain.smooth_m,
-            )
+        # Inside the temporary folder: plain writes (the folder is swapped in whole).
+        np.savez_compressed(
+            truth / "truth_terrain.npz",
+            east_m=terrain.east_m,
+            north_m=terrain.north_m,
+            up_m=terrain.up_m,
+            smooth_m=terrain.smooth_m,
+        )
         write_columns(
             truth / "truth_samples.csv",
             {
@@ -252,8 +252,6 @@ def simulate_dive(
         settings = asdict(cfg)
         settings["terrain_file"] = None if terrain_file is None else str(terrain_file)
         settings["usbl_fixes"] = len(t_fix)
-        with atomic_open(truth / "truth.json") as f:
-            json.dump(settings, f, indent=2, default=list)
-            f.write("\n")
+        (truth / "truth.json").write_text(json.dumps(settings, indent=2, default=list) + "\n")
     report("done", 1.0)
     return out_dir
