@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from tests.shared_data import DATA
+
+# The fuzz seeds (seaspline.reliability.seeds) and the commands the tests start read the shared
+# recordings from here: an installed (non-editable) package has no clone beside it.
+os.environ.setdefault("SEASPLINE_DATA", str(DATA))
 
 
 @pytest.fixture

@@ -108,12 +108,14 @@ __all__ = [
     "McapExportError",
     "NoHeadingError",
     "OutOfOrderTimeError",
+    "OutputFolderError",
     "Pd0Error",
     "PipelineError",
     "ReportError",
     "RosbagError",
     "SeasplineError",
     "SettingsError",
+    "SharedDataNotFoundError",
     "UnknownSiteError",
 ]
 
@@ -121,3 +123,8 @@ __all__ = [
 class OutputFolderError(SeasplineError):
     """An output folder that may not be replaced: it is or holds an input of the same command,
     it is a file, or it holds something other than an output of the same kind."""
+
+
+class SharedDataNotFoundError(SeasplineError, FileNotFoundError):
+    """A third-party recording the fuzz seeds copy (``shared/data``) is not where
+    ``SEASPLINE_DATA`` or the source checkout says; the message names the path searched."""

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
-import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numpy.typing import NDArray
+from tests.shared_data import DATA
 
 from seaspline.errors import Pd0Error
 from seaspline.io.dive import Dive, read_dive
 from seaspline.io.pd0 import import_pd0, read_pd0_file
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
 PD0 = DATA / "pd0"
 needs_data = pytest.mark.skipif(
     not (PD0 / "RDI_withBT.000").exists(), reason=f"real PD0 logs not found in {PD0} (set SEASPLINE_DATA)"

@@ -4,15 +4,12 @@ its last byte arrives; a cut stream ends with the cut ensemble counted as trunca
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
+from tests.shared_data import DATA
 
 from seaspline._core import Pd0Stream, read_pd0
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
 PD0 = DATA / "pd0"
 LOGS = ["RDI_withBT.000", "winriver02_transect.PD0"]
 

@@ -7,7 +7,6 @@ reckoning fallback, the refusal without a heading, time offsets and damaged bags
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from scipy.spatial.transform import Rotation
+from tests.shared_data import DATA
 
 from seaspline.cli.parser import main
 from seaspline.errors import NoHeadingError, RosbagError, SeasplineError
@@ -29,7 +29,6 @@ from seaspline.io.rosbag_import import import_rosbag
 from seaspline.live.waterlinked import VelocityReport, parse_report
 from seaspline.sim.dive import SimConfig, simulate_dive
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
 BAGS = sorted((DATA / "waterlinked").glob("*.bag"))
 needs_bags = pytest.mark.skipif(
     not BAGS, reason=f"Water Linked recordings not found in {DATA / 'waterlinked'}"

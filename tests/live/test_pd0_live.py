@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.shared_data import DATA
 
 from seaspline.io.dive import read_dive
 from seaspline.io.pd0 import import_pd0, read_pd0_file, rtc_unix_s
@@ -25,7 +26,6 @@ from seaspline.live.pd0_reader import FileSource, Pd0Reader, SerialSource
 from seaspline.live.sim_vehicle import free_udp_port
 from seaspline.live.sources import DvlSource
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
 WORKHORSE = DATA / "pd0" / "RDI_withBT.000"
 needs_pd0 = pytest.mark.skipif(
     not WORKHORSE.exists(), reason=f"real PD0 log not found at {WORKHORSE} (set SEASPLINE_DATA)"

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
-import os
 import socket
 import threading
 import time
@@ -18,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.shared_data import DATA
 
 from seaspline.frames import beam_vectors_body
 from seaspline.live.dvl_reader import Received, WaterLinkedReader
@@ -29,7 +29,6 @@ from seaspline.live.waterlinked import (
     parse_report,
 )
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
 BAGS = sorted((DATA / "waterlinked").glob("*.bag"))
 needs_bags = pytest.mark.skipif(
     not BAGS, reason=f"Water Linked recordings not found in {DATA / 'waterlinked'}"

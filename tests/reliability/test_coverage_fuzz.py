@@ -9,8 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from tests.shared_data import recording_or_skip
 
 from seaspline.reliability.coverage_fuzz import FILE_OF, run
+from seaspline.reliability.targets import TARGETS
 
 if sys.platform != "linux":
     pytest.skip("atheris ships Linux wheels only", allow_module_level=True)
@@ -18,6 +20,9 @@ if sys.platform != "linux":
 
 @pytest.mark.parametrize("target", sorted(FILE_OF))
 def test_coverage_guided_inputs_follow_the_outcome_rule(tmp_path: Path, target: str) -> None:
+    recording = TARGETS[target].recording
+    if recording is not None:
+        recording_or_skip(recording)
     r = run(target, 1500, tmp_path, seed=7)
     assert r.returncode == 0 and not r.crash_files, (tmp_path / f"{target}.log").read_text()[-3000:]
     m = re.search(r"cov: (\d+)", r.last_status)

@@ -9,7 +9,6 @@ Kills per test: ``SEASPLINE_KILLS`` (default 10; tests/reliability/kill_harness.
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 from collections.abc import Callable
@@ -27,8 +26,8 @@ from tests.reliability.kill_harness import (
     run_disk_full,
     simulated_dive,
 )
+from tests.shared_data import DATA
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
 PD0_LOGS = (DATA / "pd0" / "winriver02_transect.PD0", DATA / "pd0" / "RDI_withBT.000")
 BAGS = (DATA / "waterlinked" / "dvl_fast_rectangle.bag", DATA / "waterlinked" / "dvl_slow_rectangle.bag")
 needs_pd0 = pytest.mark.skipif(

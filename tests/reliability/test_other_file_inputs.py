@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from tests.reliability.fuzz_helpers import broken, short_fuzz
+from tests.shared_data import recording_or_skip
 
 from seaspline.errors import DemError, MapStoreError
 from seaspline.io.dem import Dem, read_dem, write_dem
@@ -16,6 +17,7 @@ from seaspline.io.map_store import load_map
 from seaspline.reliability.cli_check import check_cli
 from seaspline.reliability.memory import RSS_LIMIT_MB, big_inputs, check_big
 from seaspline.reliability.seeds import dem, dive, map_store
+from seaspline.reliability.targets import TARGETS
 
 
 @pytest.mark.parametrize(
@@ -29,6 +31,9 @@ def test_damaged_files_follow_the_outcome_rule(tmp_path: Path, target: str, n_ca
 
 @pytest.mark.parametrize(("target", "n_cases"), [("pd0", 40), ("rosbag", 10)])
 def test_damaged_logs_follow_the_outcome_rule(tmp_path: Path, target: str, n_cases: int) -> None:
+    recording = TARGETS[target].recording
+    assert recording is not None
+    recording_or_skip(recording)
     t = short_fuzz(tmp_path, target, n_cases)
     assert t.cases == n_cases and t.cli_cases == 1
     assert t.crash + t.hang + t.violation == 0, broken(t)
@@ -132,3 +137,19 @@ def test_a_filter_file_with_a_cut_array_header_is_a_clear_error(tmp_path: Path) 
         z.writestr("format.npy", b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header)
     with pytest.raises(FilterFileError, match=rf"{path.name}: cannot read filter file"):
         load_filter(path)
+
+
+def test_a_missing_shared_recording_names_the_path_and_the_variable(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The pd0 and rosbag seeds read ``$SEASPLINE_DATA`` (an installed package has no clone beside
+    it); where the recording is not there they say so in one line, not a bare FileNotFoundError."""
+    from seaspline.errors import SharedDataNotFoundError
+    from seaspline.reliability import seeds
+
+    monkeypatch.setenv("SEASPLINE_DATA", str(tmp_path / "nowhere"))
+    with pytest.raises(SharedDataNotFoundError, match=r"nowhere/pd0/RDI_withBT\.000.*SEASPLINE_DATA"):
+        seeds.pd0(tmp_path)
+    (tmp_path / "nowhere" / "pd0").mkdir(parents=True)
+    (tmp_path / "nowhere" / "pd0" / "RDI_withBT.000").write_bytes(bytes(range(256)) * 100)
+    assert seeds.pd0(tmp_path).read_bytes() == (bytes(range(256)) * 100)[: seeds.PD0_SEED_BYTES]

@@ -7,12 +7,12 @@ previous ping's DVL plane), where it must leave every command as it was."""
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.shared_data import DATA
 
 from seaspline._core import HeightGrid, SplineSurface, plane_spline
 from seaspline.io.dive import Dive, read_dive
@@ -232,7 +232,6 @@ def test_it_predicts_and_changes_nothing_else(sim_dive: Dive, fine_cp_per_km: fl
     )
 
 
-DATA = Path(os.environ.get("SEASPLINE_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
 PD0 = DATA / "pd0"
 
 

@@ -3,14 +3,40 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
 import numpy as np
 
-#: The shared recordings (a Water Linked A50 bag and an RDI PD0 file), when present.
-SHARED_DATA = Path(__file__).resolve().parents[4] / "shared" / "data"
+from seaspline.errors import SharedDataNotFoundError
+
 PD0_SEED_BYTES = 16384
+#: The third-party recordings the pd0 and rosbag seeds copy, relative to the shared data folder.
+PD0_RECORDING = "pd0/RDI_withBT.000"
+ROSBAG_RECORDING = "waterlinked/dvl_fast_rectangle.bag"
+
+
+def shared_data() -> Path:
+    """The shared data folder: ``$SEASPLINE_DATA``, else ``shared/data`` beside a source checkout
+    (this file's ``python/seaspline/reliability`` inside the clone; an installed package has none,
+    so set the variable, as tests/conftest.py does)."""
+    env = os.environ.get("SEASPLINE_DATA")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[4] / "shared" / "data"
+
+
+def shared_recording(relative: str) -> Path:
+    """``relative`` inside :func:`shared_data`; :class:`SharedDataNotFoundError` naming the path
+    and the variable when it is not there."""
+    path = shared_data() / relative
+    if not path.is_file():
+        raise SharedDataNotFoundError(
+            f"{path}: the shared recording {relative} is not there (set SEASPLINE_DATA to the folder "
+            "holding pd0/ and waterlinked/)"
+        )
+    return path
 
 
 def dive(folder: Path, n_samples: int = 30) -> Path:
@@ -100,12 +126,12 @@ def waterlinked_lines(folder: Path) -> Path:
 def pd0(folder: Path) -> Path:
     """The first 16 KiB of the shared RDI PD0 recording (whole ensembles and a cut one)."""
     path = folder / "seed.pd0"
-    path.write_bytes((SHARED_DATA / "pd0" / "RDI_withBT.000").read_bytes()[:PD0_SEED_BYTES])
+    path.write_bytes(shared_recording(PD0_RECORDING).read_bytes()[:PD0_SEED_BYTES])
     return path
 
 
 def rosbag(folder: Path) -> Path:
     """A copy of the shared Water Linked A50 bag ``dvl_fast_rectangle.bag`` (ROS 1)."""
     path = folder / "seed.bag"
-    shutil.copyfile(SHARED_DATA / "waterlinked" / "dvl_fast_rectangle.bag", path)
+    shutil.copyfile(shared_recording(ROSBAG_RECORDING), path)
     return path

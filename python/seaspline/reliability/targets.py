@@ -35,6 +35,9 @@ class Target:
         Only byte damage (no number or line edits).
     expected
         Names of the exception classes allowed (empty: any SeasplineError or OSError).
+    recording
+        The third-party recording the seed is cut from, relative to the shared data folder
+        (:func:`seaspline.reliability.seeds.shared_data`); None for a seed made from nothing.
     """
 
     name: str
@@ -44,6 +47,7 @@ class Target:
     cli: Callable[[Path, Path, Path], list[str]] | None = None
     binary: bool = False
     expected: tuple[str, ...] = ()
+    recording: str | None = None
 
 
 def damaged_copy(target: Target, seed: Path, case_dir: Path, rng: random.Random) -> tuple[Path, str]:
@@ -174,6 +178,7 @@ TARGETS: dict[str, Target] = {
             _read_pd0,
             cli=lambda p, out, s: ["import", "pd0", str(p), "--out", str(out)],
             binary=True,
+            recording=seeds.PD0_RECORDING,
         ),
         Target(
             "rosbag",
@@ -189,6 +194,7 @@ TARGETS: dict[str, Target] = {
                 "0",
             ],
             binary=True,
+            recording=seeds.ROSBAG_RECORDING,
         ),
     )
 }
