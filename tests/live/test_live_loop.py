@@ -70,9 +70,12 @@ def test_closed_loop_obeys_and_a_dvl_stop_releases_the_vehicle_to_the_pilot(tmp_
     off = np.abs((log[:, 1] - log[:, 2] + 180.0) % 360.0 - 180.0)
     commanded = (log[:, 0] > targets[0][0]) & (log[:, 0] < pause_s)
     assert off[commanded].max() > 1.0
-    # DVL stopped: nothing is sent a second (of wall time) after it: the loop commands only
-    # on pings ...
-    assert max(sim.received.attitude_target_wall_s) < sim.paused_wall_s + 1.0
+    # DVL stopped: the loop commands only on pings, so nothing comes in the 60 s of simulated
+    # time the dive goes on without them (judged on the simulator's clock, which slows with
+    # the machine as the loop does; a re-sending timer of any rate above 1/50 s would show) ...
+    dive_end_s = float(log[-1, 0])
+    assert dive_end_s > pause_s + 50.0
+    assert max(t for t, _, _ in targets) < pause_s + 10.0
     # ... and ArduSub's 5 s hold runs out: the vehicle is back on the pilot's heading.
     last_target_s = max(t for t, _, _ in targets)
     back = log[:, 0] > last_target_s + 5.0 + off[log[:, 0] <= pause_s].max() / sim.yaw_rate_deg_s + 1.0

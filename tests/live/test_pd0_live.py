@@ -113,16 +113,36 @@ def read_pd0_file_bytes(data: bytes) -> list[int]:
     return [int(n) for n in read_pd0(data)["number"]]
 
 
+class _SimulatedClock:
+    """A monotonic clock that only ``sleep`` moves (and a little per reading, as reading takes
+    time), so pacing is judged without the machine's load in it."""
+
+    def __init__(self) -> None:
+        self.now_s = 1000.0
+        self.slept_s: list[float] = []
+
+    def clock(self) -> float:
+        self.now_s += 1e-4
+        return self.now_s
+
+    def sleep(self, s: float) -> None:
+        self.slept_s.append(s)
+        self.now_s += s
+
+
 @needs_pd0
 def test_file_source_paces_ensembles_at_their_own_clock() -> None:
     ref = read_pd0_file(WORKHORSE)
     t_ref = rtc_unix_s(ref["rtc"])[:40]
-    reader = Pd0Reader(FileSource(str(WORKHORSE)), pace=True, speed=20.0)
-    wall: list[float] = []
-    for e in reader.ensembles(stop=lambda: len(wall) >= 40):
-        wall.append(e.t_receive_s)
-    span_wall, span_clock = wall[-1] - wall[0], t_ref[len(wall) - 1] - t_ref[0]
-    assert span_wall == pytest.approx(span_clock / 20.0, rel=0.1, abs=0.05)
+    sim = _SimulatedClock()
+    reader = Pd0Reader(FileSource(str(WORKHORSE)), pace=True, speed=20.0, clock=sim.clock, sleep=sim.sleep)
+    received: list[float] = []
+    for e in reader.ensembles(stop=lambda: len(received) >= 40):
+        received.append(e.t_receive_s)
+    assert len(received) == 40 and sim.slept_s and min(sim.slept_s) > 0.0
+    # Each ensemble arrives at its own clock's offset from the first, divided by the speed.
+    offsets = np.asarray(received) - received[0]
+    np.testing.assert_allclose(offsets, (t_ref - t_ref[0]) / 20.0, atol=1e-3)
 
 
 @needs_pd0

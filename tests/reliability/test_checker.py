@@ -35,9 +35,15 @@ def test_a_clear_error_naming_the_file_passes_and_one_without_it_does_not() -> N
 
 
 def test_a_reader_that_does_not_return_is_a_hang() -> None:
-    t0 = time.monotonic()
-    got = check_call(lambda: time.sleep(5.0), (), timeout_s=0.2)
-    assert got.kind == "hang" and time.monotonic() - t0 < 2.0
+    finished: list[bool] = []
+
+    def stuck() -> None:
+        time.sleep(5.0)
+        finished.append(True)
+
+    got = check_call(stuck, (), timeout_s=0.2)
+    # A hang, and interrupted (not judged after it returned by itself): it never finished.
+    assert got.kind == "hang" and not finished
 
 
 def _fake_cli(tmp_path: Path, script: str) -> list[str]:

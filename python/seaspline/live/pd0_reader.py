@@ -128,6 +128,9 @@ class Pd0Reader:
         file replayed as the DVL sent it.
     raw : callable, optional
         Called with every chunk as received (the recording's raw stream).
+    clock, sleep : callable, optional
+        The monotonic clock (s) and the sleep (s) that pacing uses; the defaults are the
+        system's (tests inject a simulated clock).
     """
 
     def __init__(
@@ -137,9 +140,12 @@ class Pd0Reader:
         pace: bool = False,
         speed: float = 1.0,
         raw: Callable[[float, bytes], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.source = source
         self.pace, self.speed = pace, speed
+        self._clock, self._sleep = clock, sleep
         self.raw = raw
         self.counts = Pd0Counts()
         self.fixed: dict[str, Any] | None = None
@@ -170,11 +176,11 @@ class Pd0Reader:
             c.ensembles += 1
             if self.pace and math.isfinite(t_sensor[i]):
                 if self._pace0 is None:
-                    self._pace0 = (time.monotonic(), float(t_sensor[i]))
-                delay = self._pace0[0] + (t_sensor[i] - self._pace0[1]) / self.speed - time.monotonic()
+                    self._pace0 = (self._clock(), float(t_sensor[i]))
+                delay = self._pace0[0] + (t_sensor[i] - self._pace0[1]) / self.speed - self._clock()
                 if delay > 0:
-                    time.sleep(delay)
-                t_receive_s = time.monotonic()
+                    self._sleep(delay)
+                t_receive_s = self._clock()
             yield Pd0Ensemble(
                 t_receive_s=t_receive_s,
                 t_sensor_s=float(t_sensor[i]),
