@@ -51,18 +51,23 @@ def test_planar_slope_loop_converges_to_the_analytic_heading_and_tilt(controller
     assert out["metrics"]["incidence_steps_deg_median"] < 1.0
 
 
-def test_dvl_local_loop_turns_more_than_the_spline_loop_on_rocky_corners() -> None:
-    rng = np.random.default_rng(4)
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_dvl_local_loop_turns_more_than_the_spline_loop_on_rocky_corners(seed: int) -> None:
+    # Measured 2026-12-24 (seed 2): heading rate RMS 0.57 vs 0.96 deg/s, thruster effort 3.2 vs
+    # 8.2 N m; asserted with a margin on each of three seeds.
+    rng = np.random.default_rng(seed + 2)
     t = procedural_terrain("soquel-4", (0.0, 0.0, 250.0, 250.0), 0.25, rng)
     prior = prior_for(t)
     route = [(70, 80), (190, 90), (190, 120), (70, 130)]
     m = {
-        c: run_survey(SurveyConfig(controller=c, duration_s=400.0, seed=2), t, route, prior)["metrics"]  # type: ignore[arg-type]
+        c: run_survey(SurveyConfig(controller=c, duration_s=400.0, seed=seed), t, route, prior)["metrics"]  # type: ignore[arg-type]
         for c in ("spline", "dvl")
     }
-    print(m)
-    assert m["spline"]["heading_rate_rms_deg_s"] < m["dvl"]["heading_rate_rms_deg_s"]
-    assert m["spline"]["thruster_effort_rms_nm"] < m["dvl"]["thruster_effort_rms_nm"]
+    rate = {c: m[c]["heading_rate_rms_deg_s"] for c in m}
+    effort = {c: m[c]["thruster_effort_rms_nm"] for c in m}
+    print(rate, effort)
+    assert rate["spline"] < 0.8 * rate["dvl"], rate
+    assert effort["spline"] < 0.7 * effort["dvl"], effort
 
 
 @pytest.mark.parametrize("tau_factor", [0.6, 1.6])

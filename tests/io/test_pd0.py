@@ -63,7 +63,12 @@ def test_workhorse_file_matches_reference() -> None:
     assert -26.5 < d["roll_deg"].min() < -25.5 and 26.5 < d["roll_deg"].max() < 27.5
     assert d["heading_deg"].min() < 5 and d["heading_deg"].max() > 355  # heading wraps
     assert list(d["rtc"][0, :3]) == [2017, 5, 24]
-    assert np.median(np.diff(d["rtc"][:, 5] + 60 * d["rtc"][:, 4]) % 60) == pytest.approx(1.0, abs=1.0)
+    # Ensembles every 1.5 s (the RTC's hundredths included; a seconds-only check would accept
+    # 0-2 s): the rate dive.json states for this log.
+    rtc_s = d["rtc"][:, 4] * 60.0 + d["rtc"][:, 5] + d["rtc"][:, 6] / 100.0
+    step_s = np.diff(rtc_s) % 3600.0
+    assert np.median(step_s) == pytest.approx(1.5, abs=0.005)
+    assert np.mean(np.abs(step_s - 1.5) < 0.02) > 0.95
     assert not d["gga_valid"].any()
 
 
@@ -133,7 +138,9 @@ def test_dead_reckoning_import_and_replay(tmp_path: Path) -> None:
     m = write_result(tmp_path / "res", dive, run_dive(dive, RunConfig(init="online", cp_per_km=50.0)))
     for peer in ("spline", "dvl_local", "flat"):
         assert m["prediction"][peer]["n"] > 1000
-    assert m["smoothness"]["spline"]["p95_change_5s_deg"] < m["smoothness"]["dvl"]["p95_change_5s_deg"]
+    turn = {k: m["smoothness"][k]["p95_change_5s_deg"] for k in ("spline", "dvl")}
+    # Measured 2026-12-24: 1.30 vs 6.34 deg; the map turns at most half as fast as the DVL plane.
+    assert turn["spline"] < 0.5 * turn["dvl"], turn
 
 
 def test_attitude_convention_is_rdi_instrument_to_earth() -> None:
@@ -205,6 +212,29 @@ def test_real_logs_see_one_seafloor_with_rdis_beams(log: str, tmp_path: Path) ->
     for name, scatter in check.alternatives:
         assert check.scatter_m < 0.9 * scatter, name
     assert read_dive(tmp_path / "dive").meta.extra["source"]["beam_check"]["flagged"] is None
+
+
+@needs_data
+@pytest.mark.parametrize("log", ["winriver02_transect.PD0", "RDI_withBT.000"])
+def test_imported_ranges_are_the_slant_of_the_files_vertical_ranges(log: str, tmp_path: Path) -> None:
+    # RDI's bottom-track range is vertical (along the instrument's z axis); the dive holds the
+    # slant range along each beam, so slant x (the beam direction's z component, from the
+    # dive's own beam table) is the file's range, and every slant is the longer of the two.
+    from seaspline.frames import beam_vectors_body
+
+    raw = read_pd0_file(PD0 / log)
+    import_pd0(PD0 / log, tmp_path / "dive")
+    dive = read_dive(tmp_path / "dive")
+    vertical_m = np.asarray(raw["bt_range_m"], dtype=float)
+    assert dive.samples.ranges_m.shape == vertical_m.shape  # every ensemble kept in both logs
+    beams = dive.meta.beams
+    z = beam_vectors_body([b.azimuth_deg for b in beams], [b.tilt_deg for b in beams])[:, 2]
+    assert np.allclose(z, np.cos(np.radians(float(raw["fixed"]["beam_angle_deg"]))))
+    slant_m = dive.samples.ranges_m
+    seen = np.isfinite(vertical_m) & (vertical_m > 0)
+    assert seen.sum() > 1000
+    np.testing.assert_allclose((slant_m * z)[seen], vertical_m[seen], rtol=1e-9)
+    assert np.all(slant_m[seen] > vertical_m[seen])
 
 
 def test_the_beam_check_flags_mirrored_beams(tmp_path: Path) -> None:

@@ -252,7 +252,12 @@ def test_real_logs_map_predicts_the_next_ping_at_least_as_well_as_the_dvl_plane(
     measured = dive.samples.ranges_m
 
     rec = res.records
-    assert median_abs(measured, rec.predicted_range_m) <= median_abs(measured, rec.dvl_predicted_range_m)
+    # Measured 2026-12-22: river 0.045 vs 0.049 m, Workhorse 0.106 vs 0.124 m.
+    ours, dvl_plane = (
+        median_abs(measured, rec.predicted_range_m),
+        median_abs(measured, rec.dvl_predicted_range_m),
+    )
+    assert ours <= 0.95 * dvl_plane, (ours, dvl_plane)
     assert median_abs(measured, rec.predicted_range_m) < 0.8 * median_abs(
         measured, rec.surface_predicted_range_m
     )

@@ -95,8 +95,9 @@ def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_p
         metrics = write_result(tmp_path / name, dive, run_dive(dive, cfg))
         ten_m[name] = metrics["truth"]["perpendicularity_deg"]["within_10m"]["spline"]["median"]
         turn[name] = metrics["smoothness"]["spline"]["p95_change_5s_deg"]
-    assert ten_m["survey"] < ten_m["next_ping"], ten_m
-    assert turn["survey"] < turn["next_ping"], turn
+    # Measured 2026-12-24 (seed 1): 10 m 2.16 vs 4.31 deg, p95 turn 0.39 vs 4.59 deg per 5 s.
+    assert ten_m["survey"] < 0.75 * ten_m["next_ping"], ten_m
+    assert turn["survey"] < 0.5 * turn["next_ping"], turn
 
 
 def test_without_track_to_score_the_bank_falls_back_and_says_so(tmp_path: Path) -> None:

@@ -15,8 +15,11 @@ from seaspline.sim import SimConfig, simulate_dive
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
 
 
-def test_complementary_filter_beats_dead_reckoning_and_usbl() -> None:
-    rng = np.random.default_rng(2)
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_complementary_filter_beats_dead_reckoning_and_usbl(seed: int) -> None:
+    # Measured 2026-12-24 over seeds 1-5: the fused RMS is 0.10-0.16x dead reckoning's and
+    # 0.074-0.078x the USBL fixes'; the margins below leave 2-3x of that.
+    rng = np.random.default_rng(seed)
     dt, n = 0.2, 5 * 3600 * 2  # two hours at 5 Hz
     t = np.arange(n, dtype=np.float64) * dt
     heading = np.cumsum(rng.normal(0, 0.01, n))
@@ -34,7 +37,7 @@ def test_complementary_filter_beats_dead_reckoning_and_usbl() -> None:
     usbl_err = fixes - np.column_stack([np.interp(t_fix, t, en[:, 0]), np.interp(t_fix, t, en[:, 1])])
     rms_usbl = float(np.sqrt(np.mean(np.sum(usbl_err**2, 1))))
     print(f"RMS error: fused {rms_fused:.2f} m, dead reckoning {rms_dr:.2f} m, USBL {rms_usbl:.2f} m")
-    assert rms_fused < rms_dr and rms_fused < rms_usbl
+    assert rms_fused < 0.3 * rms_dr and rms_fused < 0.2 * rms_usbl
     assert np.abs(err).max() < 5.0  # bounded over two hours
     # Unbiased: the mean error over the second hour is small against the USBL sigma.
     assert np.all(np.abs(err[n // 2 :].mean(axis=0)) < 0.5)
@@ -84,7 +87,11 @@ def test_dive_has_dem_truth_and_pilot_columns(sim_dive: Path) -> None:
         rows = list(csv.DictReader(f))
     e_true = np.array([float(r["east_m"]) for r in rows])
     err = dive.samples.east_m - e_true
-    assert 0.01 < np.sqrt(np.mean(err**2)) < 5.0
+    # Fused with USBL: below the fixes' own sigma, above zero, and a drift (correlated from one
+    # sample to the next, as the navigation model's 60 s time constant makes it), not white.
+    cfg = NavConfig()
+    assert 0.1 < np.sqrt(np.mean(err**2)) < cfg.usbl_sigma_m
+    assert np.corrcoef(err[:-1], err[1:])[0, 1] > 0.9
 
 
 def test_simulate_over_a_user_dem(tmp_path: Path) -> None:
