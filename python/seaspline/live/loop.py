@@ -122,6 +122,8 @@ class LiveSummary:
     latency_s: list[float] = field(default_factory=list)
     #: MAVLink messages that could not be decoded, and receive errors survived.
     mavlink_bad: int = 0
+    #: The pipeline step, set when the first ping is stepped (the status view reads its ping
+    #: count while the loop runs).
     step: ReplayStep | None = None
 
 
@@ -464,6 +466,8 @@ class LiveLoop:
                     self.summary.recorded += 1
                 if step is None:
                     step = self._new_step(ranges, (east, north), heading, t_s, len(beams))
+                    # Published at once: the status view counts its pings while the loop runs.
+                    self.summary.step = step
                 position = np.array([east, north, up])
                 ping_in = PingInput(
                     t_s=t_s,
@@ -565,7 +569,6 @@ class LiveLoop:
                 self.recorder.close()
             if self.raw is not None:
                 self.raw.close()
-        self.summary.step = step
         return self.summary
 
     def _new_step(
