@@ -257,6 +257,7 @@ def test_dead_reckoning_from_dvl_velocity_with_imu_attitude(tmp_path: Path) -> N
     assert "dead reckoning" in summary.position_source
     assert any("dead reckoning" in line for line in summary.lines())
     assert "dead reckoning" in d.meta.extra["source"]["position"]
+    assert d.meta.extra["source"]["assumed_heading_deg"] is None  # the IMU's heading
     np.testing.assert_allclose(d.samples.east_m, 0.5 * (t_s - t_s[0]), atol=1e-6)
     np.testing.assert_allclose(d.samples.north_m, 0.0, atol=1e-9)
     np.testing.assert_allclose(d.samples.heading_deg, 90.0, atol=1e-9)
@@ -420,6 +421,7 @@ def test_json_in_a_ros2_bag_is_detected_and_other_strings_are_not(tmp_path: Path
     summary = import_rosbag(bag, tmp_path / "out", assume_heading_deg=90.0)
     assert summary.dvl_topic == "/dvl/json"
     d = read_dive(tmp_path / "out")
+    assert d.meta.extra["source"]["assumed_heading_deg"] == 90.0
     np.testing.assert_allclose(d.samples.ranges_m, np.tile([2.0, 2.1, 2.2, 2.3], (30, 1)))
     # Heading 90 (east), forward 0.1 m/s: due east.
     np.testing.assert_allclose(d.samples.east_m, 0.1 * d.samples.t_s, atol=1e-6)

@@ -7,6 +7,7 @@ line on stderr and exit status 2."""
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, cast
 
@@ -72,8 +73,9 @@ def run(
     relief_memory: bool = True,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
+    from seaspline.cli.run_warnings import DegradedRunWarning, degraded_run_warnings
     from seaspline.io.dive import read_dive
-    from seaspline.replay.runner import RunOptions, replay_to_folder, run_config
+    from seaspline.replay.runner import DENSE_WARN_BYTES, RunOptions, dense_cost, replay_to_folder, run_config
 
     d = read_dive(dive)
     opts = RunOptions(
@@ -91,12 +93,15 @@ def run(
     )
     run_config(d, opts)  # bad options fail before the progress bar
     check_output_folder(out, "result", (dive, dem, map))
+    if dense and (cost := dense_cost(d, opts)).covariance_bytes > DENSE_WARN_BYTES:
+        warnings.warn(cost.line(), DegradedRunWarning, stacklevel=1)
     # The result folder is replaced whole: a run killed or failing at any moment leaves the
     # previous result (or none), never a mix (docs/reliability.md "Nothing lost").
     with stage_progress(f"replaying {d.path.name}") as report, atomic_dir(out) as tmp:
         metrics = replay_to_folder(d, tmp, opts, progress=report)
     sm = metrics["smoothness"]
-    auto = " (auto)" if metrics.get("cp_per_km_auto") else ""
+    auto_choice = metrics.get("cp_per_km_auto")
+    auto = (" (auto, fell back)" if auto_choice.get("fallback") else " (auto)") if auto_choice else ""
     print(
         f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands, "
         f"{metrics['init']} init, {metrics['cp_per_km']:g} cp/km{auto}; "
@@ -104,6 +109,8 @@ def run(
         f"spline {_fmt1(sm['spline']['p95_change_5s_deg'])} deg, "
         f"DVL-local {_fmt1(sm['dvl']['p95_change_5s_deg'])} deg"
     )
+    for line in degraded_run_warnings(metrics, Path(out), d.meta):
+        warnings.warn(line, DegradedRunWarning, stacklevel=1)
     print(f"figures and report: seaspline report {out}")
     return 0
 

@@ -512,6 +512,7 @@ def _write(
     t0 = float(t_unix[0])
     t = t_unix - t0
     n = len(t)
+    assumed_heading_deg: float | None = None
     if att_track is not None:
         heading, pitch, roll = _interp_attitude(att_track, t_unix)
         assert att_conn is not None
@@ -521,7 +522,8 @@ def _write(
         )
     else:
         assert assume_heading_deg is not None
-        heading = np.full(n, float(assume_heading_deg) % 360.0)
+        assumed_heading_deg = float(assume_heading_deg) % 360.0
+        heading = np.full(n, assumed_heading_deg)
         pitch, roll = np.zeros(n), np.zeros(n)
         heading_source = (
             f"assumed (--assume-heading-deg {assume_heading_deg:g}; no orientation in the bag), "
@@ -576,6 +578,7 @@ def _write(
                 "beams": pings.beam_source,
                 "position": position_source,
                 "attitude": heading_source,
+                "assumed_heading_deg": assumed_heading_deg,
             }
         },
     )

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
 
+from seaspline._core import n_ctrl_for_extent
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive
 from seaspline.replay.config import BiasEstimator, Init, RunConfig, with_settings
@@ -84,6 +85,61 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
     if not cfg.cp_per_km > 0:
         raise SettingsError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
     return cfg
+
+
+#: ``--dense`` warns before the work when its filters' covariances exceed this, bytes: on the
+#: river log's 500 m box, 50 cp/km (28 MB) took 4.2 s and 145 MB, 100 cp/km (450 MB) 26 s and
+#: 0.86 GB, auto (140 cp/km with a 100 cp/km command level, 2.2 GB) 76 s and 2.7 GB; without
+#: --dense 3.9 s and 0.10 GB (2026-12-24, docs/decisions.md "Degraded-run warnings").
+DENSE_WARN_BYTES = 200e6
+
+
+@dataclass(frozen=True)
+class DenseCost:
+    """What ``--dense`` builds over ``box_m`` (east0, north0, east1, north1, m): per filter it
+    holds at once (a command level and, with ``--cp-per-km auto``, a finer prediction level at
+    worst), its density, cp/km, its control points (east x north) and its state size (three
+    coordinates per control point and the 3-D bias); the covariances together, bytes."""
+
+    box_m: tuple[float, float, float, float]
+    cp_per_km: tuple[float, ...]
+    control_points: tuple[tuple[int, int], ...]
+    states: tuple[int, ...]
+    covariance_bytes: float
+
+    def line(self) -> str:
+        """One line for the warning."""
+        e0, n0, e1, n1 = self.box_m
+        worst = max(range(len(self.states)), key=lambda i: self.states[i])
+        ne, nn = self.control_points[worst]
+        return (
+            f"--dense over the {e1 - e0:.0f} x {n1 - n0:.0f} m box at up to {self.cp_per_km[worst]:g} cp/km "
+            f"holds a {self.states[worst]:,}-state filter ({ne} x {nn} control points) and "
+            f"{self.covariance_bytes / 1e9:.2f} GB of covariance, updated whole at every ping (up to "
+            "twice that in memory; without --dense the map follows the vehicle, or give a smaller "
+            "--site-box or --cp-per-km)"
+        )
+
+
+def dense_cost(dive: Dive, opts: RunOptions) -> DenseCost:
+    """What ``opts`` (with ``dense``) would build for ``dive``, from the site box and the
+    densities the run may use, before any work (a DEM is read only for its extent)."""
+    from seaspline.io.dem import read_dem
+    from seaspline.replay.pipeline import default_site_box
+    from seaspline.replay.spacing import CANDIDATES_CP_PER_KM
+
+    cfg = run_config(dive, opts)
+    dem_file = opts.dem or dive.dem_path
+    boxed = cfg.site_box_m is not None or dive.meta.site_box_m is not None
+    dem = read_dem(dem_file) if cfg.init == "dem" and dem_file is not None and not boxed else None
+    box = default_site_box(cfg, dive, dem)
+    # auto: the bank tries every candidate, and the run may keep the two finest as its levels.
+    levels = tuple(sorted(CANDIDATES_CP_PER_KM)[-2:]) if cfg.cp_per_km_auto else (cfg.cp_per_km,)
+    cps = tuple(
+        (n_ctrl_for_extent(box[2] - box[0], cp), n_ctrl_for_extent(box[3] - box[1], cp)) for cp in levels
+    )
+    states = tuple(3 * ne * nn + 3 for ne, nn in cps)
+    return DenseCost(box, levels, cps, states, float(sum(8.0 * n * n for n in states)))
 
 
 def replay_to_folder(
