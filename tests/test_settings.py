@@ -16,7 +16,7 @@ from seaspline import _core
 from seaspline.closedloop.loop import SurveyConfig, survey_filter_settings
 from seaspline.io.filter_file import load_filter, save_filter
 from seaspline.replay.config import PIPELINE_TUNABLE, RunConfig, screen_types, tunable_types, with_settings
-from seaspline.settings import FilterSettings, apply_assignments, setting_types
+from seaspline.settings import U32_MAX, FilterSettings, apply_assignments, setting_types
 
 TYPE_NAMES = {"float": float, "optional_float": float, "int": int, "str": str}
 
@@ -81,6 +81,43 @@ def test_set_is_validated_by_the_core_with_the_offending_value() -> None:
         with_settings(RunConfig(), ["screen.gap_s=-1"])
     with pytest.raises(seaspline.SettingsError, match=r"one of"):
         apply_assignments(FilterSettings(), ["sigma_q=1"])
+
+
+def test_set_takes_infinity_where_the_core_does_and_says_each_rule_once() -> None:
+    # docs/formats.md "Settings": these may be infinite (the last two default to it).
+    for name in ("gate_chi2", "max_range_m", "max_heading_sigma_deg", "max_heading_learning_deg_s"):
+        assert with_settings(RunConfig(), [f"{name}=inf"]).filter_overrides[name] == float("inf")
+    with pytest.raises(seaspline.InvalidInputError) as e:
+        with_settings(RunConfig(), ["sigma_z_m=inf"])
+    assert str(e.value) == "sigma_z_m = inf is out of range (must be finite, > 0)"
+    with pytest.raises(seaspline.InvalidInputError) as e:
+        with_settings(RunConfig(), ["gate_chi2=-1"])
+    assert str(e.value).count("gate_chi2") == 1 and "must be > 0" in str(e.value)
+    for bad in ("screen.gap_s=inf", "min_slope_deg=inf", "sigma_z_m=nan"):
+        with pytest.raises(seaspline.SettingsError, match=r"finite|a number"):
+            with_settings(RunConfig(), [bad])
+
+
+def test_set_names_an_unknown_setting_and_a_value_of_the_wrong_kind() -> None:
+    with pytest.raises(seaspline.SettingsError, match=r"unknown setting 'sigma_z' \(did you mean sigma_z_m"):
+        with_settings(RunConfig(), ["sigma_z=4"])
+    with pytest.raises(seaspline.SettingsError, match="unknown setting 'bogus'; one of sigma_xy_m"):
+        with_settings(RunConfig(), ["bogus=1"])
+    with pytest.raises(seaspline.SettingsError, match=r"2\.5': must be an integer, got '2\.5'$"):
+        with_settings(RunConfig(), ["relock_pings=2.5"])
+    with pytest.raises(seaspline.SettingsError, match="must be a number, got 'abc'"):
+        with_settings(RunConfig(), ["sigma_z_m=abc"])
+    with pytest.raises(seaspline.SettingsError, match=r"expected NAME=VALUE$"):
+        with_settings(RunConfig(), ["sigma_z_m"])
+
+
+def test_an_integer_setting_states_the_cores_u32_bound() -> None:
+    assert with_settings(RunConfig(), [f"relock_pings={U32_MAX}"]).filter_overrides["relock_pings"] == U32_MAX
+    for bad in (U32_MAX + 1, 5_000_000_000, -1):
+        with pytest.raises(seaspline.InvalidInputError, match=rf"relock_pings = {bad} .*0\.\.{U32_MAX}"):
+            with_settings(RunConfig(), [f"relock_pings={bad}"])
+    with pytest.raises(seaspline.InvalidInputError, match=str(U32_MAX)):
+        FilterSettings(relock_pings=U32_MAX + 1).validated()
 
 
 def test_the_survey_passes_its_overrides_through() -> None:

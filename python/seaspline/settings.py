@@ -10,6 +10,7 @@ binding's constructors, ``load_filter``, the replay, the closed-loop survey, the
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -98,10 +99,27 @@ class FilterSettings:
         return dataclasses.replace(self, **changes)
 
     def validated(self) -> FilterSettings:
-        """``self`` after the Rust core's validation (raises InvalidInputError naming the value)."""
-        from seaspline._core import validate_filter_settings
+        """``self`` after the Rust core's validation (raises InvalidInputError naming the
+        setting once, its value and the rule)."""
+        from seaspline._core import InvalidInputError, validate_filter_settings
 
-        validate_filter_settings(self)
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            # The core's integers are u32: say its bound, not only ">= 0" (2026-12-24).
+            if str(f.type) == "int" and not (isinstance(value, int) and 0 <= value <= U32_MAX):
+                raise InvalidInputError(
+                    f"{f.name} = {value} is out of range (must be an integer in 0..{U32_MAX})"
+                )
+        try:
+            validate_filter_settings(self)
+        except InvalidInputError as exc:
+            # The binding leads with the setting's name, which the core's message already
+            # starts with ("gate_chi2: gate_chi2 = -1 ..."): say it once.
+            text = str(exc)
+            name, sep, rest = text.partition(": ")
+            if sep and rest.startswith(f"{name} = "):
+                raise InvalidInputError(rest) from None
+            raise
         return self
 
     @classmethod
@@ -110,22 +128,36 @@ class FilterSettings:
         return cls().replace(**dict(values))
 
 
+#: The largest value of the core's integer settings (``u32`` in ``filter/config.rs``).
+U32_MAX = 2**32 - 1
+
+_KIND_WORDS = {int: "an integer", float: "a number", str: "a name"}
+
+
 def parse_assignment(item: str, types: Mapping[str, type]) -> tuple[str, float | int | str]:
     """Parse one ``NAME=VALUE`` against ``types`` (name -> float, int or str).
 
-    Raises :class:`SettingsError` naming the item and the valid names.
+    A number may be ``inf`` (the core says which settings allow it; the replay's and the
+    screen's must be finite), never NaN. Raises :class:`SettingsError` naming the item: an
+    unknown name (with the closest names and every valid one), a value of the wrong kind.
     """
     name, sep, text = item.partition("=")
     name = name.strip()
-    if not sep or name not in types:
-        raise SettingsError(f"--set {item!r}: expected NAME=VALUE with NAME one of {', '.join(types)}")
+    if not sep or not name:
+        raise SettingsError(f"--set {item!r}: expected NAME=VALUE")
+    if name not in types:
+        close = difflib.get_close_matches(name, list(types), n=3)
+        hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+        raise SettingsError(f"--set {item!r}: unknown setting {name!r}{hint}; one of {', '.join(types)}")
     kind = types[name]
     try:
         value = kind(text.strip())
     except ValueError:
-        raise SettingsError(f"--set {item!r}: {text!r} is not a {kind.__name__}") from None
-    if isinstance(value, float) and not math.isfinite(value):
-        raise SettingsError(f"--set {item!r}: must be finite")
+        raise SettingsError(
+            f"--set {item!r}: must be {_KIND_WORDS.get(kind, kind.__name__)}, got {text.strip()!r}"
+        ) from None
+    if isinstance(value, float) and math.isnan(value):
+        raise SettingsError(f"--set {item!r}: must be a number, got {text.strip()!r}")
     return name, value
 
 

@@ -169,7 +169,7 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
         name, value = parse_assignment(item, types)
         if name.startswith(SCREEN_PREFIX):
             assert isinstance(value, (float, int))
-            if not value >= 0:
+            if not (math.isfinite(value) and value >= 0):
                 raise SettingsError(f"--set {item!r}: must be finite and non-negative")
             screen[name.removeprefix(SCREEN_PREFIX)] = value
         elif name in PIPELINE_TUNABLE:
