@@ -24,6 +24,7 @@ from seaspline.errors import BatchError
 
 SWEEP = ["sigma_z_m=2,3"]
 PD0_LOG = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pd0" / "RDI_withBT.000"
+A50_BAG = PD0_LOG.parents[1] / "waterlinked" / "dvl_slow_rectangle.bag"
 
 
 def seaspline(*args: str) -> subprocess.CompletedProcess[str]:
@@ -169,6 +170,22 @@ def test_pd0_log_imported_by_the_task(tmp_path: Path) -> None:
     assert run_task(TaskSpec(dive, (), out / "log" / "default", out)).status == "skipped"
     failed = run_task(TaskSpec(dive, (), out / "log" / "dem", out, init="dem"))
     assert failed.status == "failed" and "PipelineError" in failed.error
+
+
+@pytest.mark.skipif(not A50_BAG.exists(), reason=f"{A50_BAG} not found")
+def test_a_bag_without_heading_fails_with_advice_batch_run_can_follow(tmp_path: Path) -> None:
+    shutil.copy(A50_BAG, tmp_path / A50_BAG.name)
+    (dive,) = find_dives(tmp_path)
+    out = tmp_path / "batch"
+    failed = run_task(TaskSpec(dive, (), out / "bag" / "default", out))
+    assert failed.status == "failed" and failed.error.startswith("NoHeadingError: "), failed.error
+    # batch run has no --assume-heading-deg: the advice is the import, which has.
+    assert "give --assume-heading-deg" not in failed.error
+    advice = f"seaspline import rosbag {tmp_path / A50_BAG.name} --out DIVE --assume-heading-deg"
+    assert advice in failed.error
+    assert "\n" not in failed.error
+    imported = out / "_imported"
+    assert not imported.exists() or not any(imported.iterdir())  # nothing half-imported
 
 
 def test_auto_init_resumes_a_result_run_with_the_dems_init(archive6: Path, tmp_path: Path) -> None:

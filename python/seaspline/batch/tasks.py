@@ -85,9 +85,18 @@ def dive_folder(spec: TaskSpec) -> Path:
 
             import_pd0(spec.dive.path, tmp)
         else:
+            from seaspline.errors import NoHeadingError
             from seaspline.io.rosbag_import import import_rosbag
 
-            import_rosbag(spec.dive.path, tmp)
+            try:
+                import_rosbag(spec.dive.path, tmp)
+            except NoHeadingError as exc:
+                # batch run takes no --assume-heading-deg: the import is the user's to make.
+                why = str(exc).partition("; give --assume-heading-deg")[0]
+                raise NoHeadingError(
+                    f"{why}; import it yourself and put the dive folder in the archive in its place: "
+                    f"seaspline import rosbag {spec.dive.path} --out DIVE --assume-heading-deg DEG"
+                ) from None
     return target
 
 
