@@ -43,6 +43,9 @@ def test_sites_lists_both(capsys: pytest.CaptureFixture[str]) -> None:
             "--duration-s must be positive",
         ),
         (["survey", "--out", "x", "--hfov-deg", "200"], "--hfov-deg must be in [1, 150] deg, got 200.0"),
+        # The terrain would replace the site unsaid: both is an error, as for simulate.
+        (["survey", "--site", "rocky-reef", "--terrain", "t.tif", "--out", "x"], "not both"),
+        (["sim-vehicle", "--site", "rocky-reef", "--terrain", "t.tif"], "not both"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path) -> None:

@@ -240,8 +240,18 @@ def batch_merge_maps(results: str, site: str, where: list[str] | None, out: str)
     return 0
 
 
+def _site_or_terrain(site: str | None, terrain: str | None) -> str:
+    """The built-in site to use (the default one when neither is given); both given is an
+    error, as for ``simulate``: the terrain would replace the site unsaid."""
+    if site is not None and terrain is not None:
+        raise SettingsError(
+            f"give --site NAME or --terrain FILE, not both (got --site {site} --terrain {terrain})"
+        )
+    return get_site(site or DEFAULT_SITE).name
+
+
 def survey(
-    site: str,
+    site: str | None,
     terrain: str | None,
     controller: str,
     out: str,
@@ -262,7 +272,7 @@ def survey(
     from seaspline.closedloop.loop import SurveyConfig, survey_site
     from seaspline.closedloop.outputs import METRIC_KEYS
 
-    s = get_site(site)
+    s = get_site(_site_or_terrain(site, terrain))
     if not duration_s > 0:
         raise SettingsError(f"--duration-s must be positive, got {duration_s}")
     default_gains = PdGains()
@@ -440,7 +450,7 @@ def live(
 
 
 def sim_vehicle(
-    site: str,
+    site: str | None,
     terrain: str | None,
     seed: int,
     duration_s: float,
@@ -458,7 +468,7 @@ def sim_vehicle(
 
     if not (duration_s > 0 and speed > 0):
         raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")
-    get_site(site)
+    site = _site_or_terrain(site, terrain)
     if serve_pd0 is not None:
         from seaspline.live.sim_vehicle import Pd0Server
 

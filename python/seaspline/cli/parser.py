@@ -343,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
         "  seaspline survey --terrain my_bathymetry.tif --controller spline --out survey2\n"
         "  seaspline survey --site rocky-reef --camera 320x240 --hfov-deg 80 --out survey3",
     )
-    p_srv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_srv.add_argument("--site", help=f"built-in site (default {DEFAULT_SITE}; not with --terrain)")
     p_srv.add_argument(
         "--terrain",
         metavar="FILE",
@@ -514,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
         "  (then, in another terminal: seaspline live --dvl waterlinked:127.0.0.1 --command heading+tilt "
         "--dem simv1/dem.tif --record dive1)",
     )
-    p_simv.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
+    p_simv.add_argument("--site", help=f"built-in site (default {DEFAULT_SITE}; not with --terrain)")
     p_simv.add_argument(
         "--terrain",
         metavar="FILE",
