@@ -62,14 +62,28 @@ def complete_results(results: Path) -> Iterator[Path]:
                 yield res
 
 
+def settings_order(items: list[str]) -> tuple[tuple[str, int, float, str], ...]:
+    """A sort key for a task's ``NAME=VALUE`` settings: by name, then numbers by value (9
+    before 16) ahead of text."""
+    key = []
+    for item in items:
+        name, _, text = str(item).partition("=")
+        value = _value(text)
+        key.append((name, 0, value, "") if isinstance(value, float) else (name, 1, 0.0, text))
+    return tuple(key)
+
+
 def collect_rows(results: Path) -> list[Row]:
-    """One row per complete result: :data:`ID_COLUMNS`, each setting as ``set.NAME`` (a float
-    when it reads as one), then the flattened metrics."""
+    """One row per complete result, by dive and then :func:`settings_order`:
+    :data:`ID_COLUMNS`, each setting as ``set.NAME`` (a float when it reads as one), then the
+    flattened metrics."""
     import json
 
     rows: list[Row] = []
+    order: list[tuple[str, tuple[tuple[str, int, float, str], ...]]] = []
     for res in complete_results(results):
         task = read_task(res)
+        order.append((str(task["dive"]), settings_order(task["settings"])))
         row: Row = {
             "dive": task["dive"],
             "site": task["site"],
@@ -85,7 +99,7 @@ def collect_rows(results: Path) -> list[Row]:
         rows.append(row)
     if not rows:
         raise BatchError(f"{results}: no complete results (run `seaspline batch run` first)")
-    return rows
+    return [row for _, row in sorted(zip(order, rows, strict=True), key=lambda pair: pair[0])]
 
 
 def columns(rows: list[Row]) -> list[str]:
@@ -207,8 +221,9 @@ def write_page(rows: list[Row], out: Path) -> int:
 
 
 def write_summary(results: Path, out: Path) -> list[str]:
-    """Write the table ``out`` (.csv or .parquet) and the page ``out`` with ``.html``; returns
-    summary lines."""
+    """Write the table ``out`` (.csv or .parquet) and the page ``out`` + ``.html``
+    (``sweep1.csv.html``: a .csv and a .parquet table each have their own); returns summary
+    lines."""
     suffix = out.suffix.lower()
     if suffix not in (".csv", ".parquet"):
         raise BatchError(f"--out must end in .csv or .parquet, got {os.fspath(out)!r}")
@@ -217,6 +232,6 @@ def write_summary(results: Path, out: Path) -> list[str]:
         write_csv(rows, out)
     else:
         write_parquet(rows, out)
-    page = out.with_suffix(".html")
+    page = out.with_name(out.name + ".html")
     n = write_page(rows, page)
     return [f"{out}: {len(rows)} rows x {len(columns(rows))} columns", f"{page}: {n} sweep plots"]
