@@ -7,6 +7,7 @@ line on stderr and exit status 2."""
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, cast
 
@@ -72,8 +73,9 @@ def run(
     relief_memory: bool = True,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
+    from seaspline.cli.run_warnings import DegradedRunWarning, degraded_run_warnings
     from seaspline.io.dive import read_dive
-    from seaspline.replay.runner import RunOptions, replay_to_folder, run_config
+    from seaspline.replay.runner import DENSE_WARN_BYTES, RunOptions, dense_cost, replay_to_folder, run_config
 
     d = read_dive(dive)
     opts = RunOptions(
@@ -91,12 +93,15 @@ def run(
     )
     run_config(d, opts)  # bad options fail before the progress bar
     check_output_folder(out, "result", (dive, dem, map))
+    if dense and (cost := dense_cost(d, opts)).covariance_bytes > DENSE_WARN_BYTES:
+        warnings.warn(cost.line(), DegradedRunWarning, stacklevel=1)
     # The result folder is replaced whole: a run killed or failing at any moment leaves the
     # previous result (or none), never a mix (docs/reliability.md "Nothing lost").
     with stage_progress(f"replaying {d.path.name}") as report, atomic_dir(out) as tmp:
         metrics = replay_to_folder(d, tmp, opts, progress=report)
     sm = metrics["smoothness"]
-    auto = " (auto)" if metrics.get("cp_per_km_auto") else ""
+    auto_choice = metrics.get("cp_per_km_auto")
+    auto = (" (auto, fell back)" if auto_choice.get("fallback") else " (auto)") if auto_choice else ""
     print(
         f"{out}: {metrics['filter']['commands_valid']}/{metrics['samples']} valid commands, "
         f"{metrics['init']} init, {metrics['cp_per_km']:g} cp/km{auto}; "
@@ -104,6 +109,8 @@ def run(
         f"spline {_fmt1(sm['spline']['p95_change_5s_deg'])} deg, "
         f"DVL-local {_fmt1(sm['dvl']['p95_change_5s_deg'])} deg"
     )
+    for line in degraded_run_warnings(metrics, Path(out), d.meta):
+        warnings.warn(line, DegradedRunWarning, stacklevel=1)
     print(f"figures and report: seaspline report {out}")
     return 0
 
@@ -233,8 +240,18 @@ def batch_merge_maps(results: str, site: str, where: list[str] | None, out: str)
     return 0
 
 
+def _site_or_terrain(site: str | None, terrain: str | None) -> str:
+    """The built-in site to use (the default one when neither is given); both given is an
+    error, as for ``simulate``: the terrain would replace the site unsaid."""
+    if site is not None and terrain is not None:
+        raise SettingsError(
+            f"give --site NAME or --terrain FILE, not both (got --site {site} --terrain {terrain})"
+        )
+    return get_site(site or DEFAULT_SITE).name
+
+
 def survey(
-    site: str,
+    site: str | None,
     terrain: str | None,
     controller: str,
     out: str,
@@ -255,7 +272,7 @@ def survey(
     from seaspline.closedloop.loop import SurveyConfig, survey_site
     from seaspline.closedloop.outputs import METRIC_KEYS
 
-    s = get_site(site)
+    s = get_site(_site_or_terrain(site, terrain))
     if not duration_s > 0:
         raise SettingsError(f"--duration-s must be positive, got {duration_s}")
     default_gains = PdGains()
@@ -433,7 +450,7 @@ def live(
 
 
 def sim_vehicle(
-    site: str,
+    site: str | None,
     terrain: str | None,
     seed: int,
     duration_s: float,
@@ -451,7 +468,7 @@ def sim_vehicle(
 
     if not (duration_s > 0 and speed > 0):
         raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")
-    get_site(site)
+    site = _site_or_terrain(site, terrain)
     if serve_pd0 is not None:
         from seaspline.live.sim_vehicle import Pd0Server
 
