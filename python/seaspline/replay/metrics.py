@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from seaspline._core import BEAM_PROJECTION_FAILED, BEAM_REJECTED, BEAM_SKIPPED, HeightGrid, SplineSurface
 from seaspline.frames import camera_axis, heading_from_normal, wrap_deg
 from seaspline.io.dive import Dive
+from seaspline.replay.baselines import prior_gain_deg
 
 F64 = NDArray[np.float64]
 WINDOW_S = 5.0
@@ -271,10 +272,14 @@ def truth_metrics(
     s = dive.samples
     if s.pilot_heading_deg is not None and s.pilot_tilt_deg is not None:
         axes["pilot"] = camera_axis(s.pilot_heading_deg, s.pilot_tilt_deg)
+    axes.update(_prior_axes(dive, result))
     for r, nt in normals.items():
         out["perpendicularity_deg"][f"within_{r:g}m"] = {
             name: summary(angle_deg(ax, -nt)) for name, ax in axes.items()
         }
+    gain = prior_gain_deg(out["perpendicularity_deg"])
+    if gain:
+        out["prior_gain_deg"] = gain
     out.update(survey_scale_bounds(result, ts["t_s"], normals[2.0], normals[10.0]))
     z = np.load(truth_dir / "truth_terrain.npz")
     grid = HeightGrid(z["east_m"], z["north_m"], z["up_m"])
@@ -312,6 +317,32 @@ def truth_metrics(
                 "final": float(err[ok][-1]),
             }
     return out
+
+
+def _prior_axes(dive: Dive, result: Any) -> dict[str, F64]:
+    """The DEM's own commands at the navigated positions (seaspline.replay.baselines), when the
+    dive has a DEM; the DEM is read around the track only."""
+    if dive.dem_path is None:
+        return {}
+    from seaspline.io.dem import read_dem_window
+    from seaspline.replay.baselines import prior_axes
+
+    s = dive.samples
+    pos = np.column_stack([s.east_m, s.north_m, s.up_m])
+    ok = np.all(np.isfinite(pos), axis=1)
+    if not ok.any():
+        return {}
+    margin_m = 30.0
+    box = (
+        float(pos[ok, 0].min() - margin_m),
+        float(pos[ok, 1].min() - margin_m),
+        float(pos[ok, 0].max() + margin_m),
+        float(pos[ok, 1].max() + margin_m),
+    )
+    dem = read_dem_window(dive.dem_path, box)
+    if dem is None or min(dem.up_m.shape) < 2:
+        return {}
+    return prior_axes(dem, float(result.config.cp_per_km), pos, smoothing=float(result.config.dem_smoothing))
 
 
 def survey_scale_bounds(result: Any, t_true_s: F64, normal_2m: F64, normal_10m: F64) -> dict[str, Any]:
