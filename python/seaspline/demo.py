@@ -50,7 +50,9 @@ def run_demo(site_name: str, out: Path, progress: Progress | None = None) -> Dem
     stage = progress or (lambda title: nullcontext(None))
     site = get_site(site_name)
     with stage(f"simulating {site.name}") as report:
-        dive_dir = simulate_dive(SimConfig(site=site.name, seed=site.seed), out / "dive", progress=report)
+        dive_dir = simulate_dive(
+            SimConfig(site=site.name, seed=site.seed), out / "dive", progress=report, overwrite=True
+        )
     dive = read_dive(dive_dir)
     metrics: dict[str, dict[str, Any]] = {}
     online_init: Init = "online"

@@ -91,7 +91,8 @@ def test_an_earlier_output_of_the_same_kind_is_replaced_whole(
     again = tmp_path / "sim"
     assert main(["simulate", "--site", "soquel-4", "--duration-s", "10", "--out", str(again)]) == 0
     (again / "stale.txt").write_text("from an earlier dive")
-    assert main(["simulate", "--site", "soquel-4", "--duration-s", "12", "--out", str(again)]) == 0
+    sim = ["simulate", "--site", "soquel-4", "--duration-s", "12", "--out", str(again), "--overwrite"]
+    assert main(sim) == 0
     assert not (again / "stale.txt").exists()  # replaced, not mixed
     assert (again / "truth" / "truth.json").is_file() and folder_kind(again) == "dive"
     empty = tmp_path / "empty"
@@ -101,6 +102,52 @@ def test_an_earlier_output_of_the_same_kind_is_replaced_whole(
     assert check_output_folder(tmp_path / "missing", "survey") == tmp_path / "missing"
     with pytest.raises(OutputFolderError, match="is a dive folder"):
         check_output_folder(again, "survey")
+
+
+def _recording(folder: Path) -> Path:
+    """A live recording as `seaspline live --record` leaves it: dive.json and samples.csv, the
+    raw DVL and MAVLink streams, the commands."""
+    from seaspline.live.recorder import DiveRecorder, RawRecorder
+    from seaspline.live.waterlinked import A50_BEAMS
+
+    rec, raw = DiveRecorder(folder, A50_BEAMS, rate_hz=4.0), RawRecorder(folder / "raw" / "dvl.jsonl")
+    for i in range(3):
+        raw.write(float(i), b'{"type": "velocity"}')
+        rec.ping(0.25 * i, (0.0, 0.0, -30.0), (0.0, 0.0, 0.0), [20.0] * 4, 19.0, float(i), float(i))
+        rec.command(0.25 * i, 0.0, -90.0, False, "not armed")
+    rec.close()
+    raw.close()
+    (folder / "raw" / "mavlink.tlog").write_bytes(b"\xfd\x09")
+    assert folder_kind(folder) == "dive"
+    return folder
+
+
+def test_an_existing_dive_needs_overwrite_and_a_recording_is_never_replaced(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    log, bag = tmp_path / "log.pd0", tmp_path / "dive.bag"
+    log.write_bytes(b"\x7f\x7f")  # refused before either is read
+    bag.write_bytes(b"#ROSBAG V2.0\n")
+    dive = tmp_path / "dive"
+    assert main(["simulate", "--site", "soquel-4", "--duration-s", "10", "--out", str(dive)]) == 0
+    recording = _recording(tmp_path / "recording")
+    writers = {
+        "simulate": ["simulate", "--site", "soquel-4", "--duration-s", "10"],
+        "import pd0": ["import", "pd0", str(log)],
+        "import rosbag": ["import", "rosbag", str(bag), "--assume-heading-deg", "0"],
+    }
+    dive_before, recording_before = _digest(dive), _digest(recording)
+    assert {"raw/dvl.jsonl", "raw/mavlink.tlog", "live_commands.csv"} <= set(recording_before)
+    for argv in writers.values():
+        _refused([*argv, "--out", str(dive)], capsys, "is an existing dive", "--overwrite")
+        for extra in ([], ["--overwrite"]):
+            err = _refused([*argv, "--out", str(recording), *extra], capsys, "is a live recording")
+            assert "raw, live_commands.csv" in err
+    assert _digest(dive) == dive_before and _digest(recording) == recording_before
+    # With --overwrite an ordinary dive is replaced (a longer simulation: more samples).
+    rows = len((dive / "samples.csv").read_text().splitlines())
+    assert main([*writers["simulate"][:-1], "20", "--out", str(dive), "--overwrite"]) == 0
+    assert len((dive / "samples.csv").read_text().splitlines()) > rows
 
 
 def test_out_dot_and_hidden_folders(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

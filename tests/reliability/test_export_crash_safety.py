@@ -84,7 +84,8 @@ def _export_mcap(result: Path) -> Command:
 
 
 def _import_pd0(log: Path) -> Command:
-    return lambda out: [*SEASPLINE, "import", "pd0", str(log), "--out", str(out)]
+    # --overwrite: each command replaces the other's dive (refused without it).
+    return lambda out: [*SEASPLINE, "import", "pd0", str(log), "--out", str(out), "--overwrite"]
 
 
 def _import_rosbag(bag: Path) -> Command:
@@ -97,6 +98,7 @@ def _import_rosbag(bag: Path) -> Command:
         str(out),
         "--assume-heading-deg",
         "0",
+        "--overwrite",
     ]
 
 

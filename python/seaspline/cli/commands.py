@@ -39,8 +39,11 @@ def sites() -> int:
     return 0
 
 
-def simulate(site: str | None, terrain: str | None, out: str, seed: int, duration_s: float) -> int:
-    """Simulate a pilot-driven survey into the dive folder ``out``."""
+def simulate(
+    site: str | None, terrain: str | None, out: str, seed: int, duration_s: float, overwrite: bool = False
+) -> int:
+    """Simulate a pilot-driven survey into the dive folder ``out`` (an existing dive there only
+    with ``overwrite``)."""
     from seaspline.sim.dive import SimConfig, simulate_dive
 
     if site is None and terrain is None:
@@ -51,7 +54,7 @@ def simulate(site: str | None, terrain: str | None, out: str, seed: int, duratio
         raise SettingsError(f"--duration-s must be positive, got {duration_s}")
     cfg = SimConfig(site=site or DEFAULT_SITE, seed=seed, duration_s=duration_s)
     with stage_progress("simulating") as report:
-        path = simulate_dive(cfg, out, terrain_file=terrain, progress=report)
+        path = simulate_dive(cfg, out, terrain_file=terrain, progress=report, overwrite=overwrite)
     print(f"dive written to {path}")
     return 0
 
@@ -159,8 +162,10 @@ def import_log(
     imu_topic: str | None = None,
     time_offset: list[str] | None = None,
     assume_heading_deg: float | None = None,
+    overwrite: bool = False,
 ) -> int:
-    """Import a vendor log (``format`` "pd0") or a ROS bag ("rosbag") as the dive folder ``out``."""
+    """Import a vendor log (``format`` "pd0") or a ROS bag ("rosbag") as the dive folder ``out``
+    (an existing dive there only with ``overwrite``)."""
     ros_options = (dvl_topic, nav_topic, imu_topic, time_offset, assume_heading_deg)
     if format == "pd0":
         from seaspline.io.pd0 import import_pd0
@@ -170,7 +175,7 @@ def import_log(
                 "--dvl-topic, --nav-topic, --imu-topic, --time-offset and "
                 "--assume-heading-deg are rosbag options"
             )
-        lines = import_pd0(file, out).lines()
+        lines = import_pd0(file, out, overwrite).lines()
     else:
         from seaspline.io.rosbag_import import import_rosbag
 
@@ -184,6 +189,7 @@ def import_log(
             imu_topic=imu_topic,
             time_offsets_s=_time_offsets(time_offset),
             assume_heading_deg=assume_heading_deg,
+            overwrite=overwrite,
         ).lines()
     for line in lines:
         print(line)

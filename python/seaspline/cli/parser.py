@@ -85,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--site", help=f"built-in site ({', '.join(SITES)})")
     src.add_argument("--terrain", metavar="FILE", help="any GDAL-readable DEM to use as the truth terrain")
     p_sim.add_argument("--out", required=True, metavar="DIR", help="dive folder to write")
+    p_sim.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace DIR when it is an existing dive (refused without it; a live recording, with raw/ or "
+        "live_commands.csv, is refused even with it)",
+    )
     p_sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p_sim.add_argument(
         "--duration-s", type=float, default=1800.0, help="dive length in seconds (default 1800)"
@@ -225,6 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_imp.add_argument("format", choices=["pd0", "rosbag"], help="log format")
     p_imp.add_argument("file", help="the log file (rosbag: a .bag, a ROS 2 bag folder, a .db3 or .mcap)")
     p_imp.add_argument("--out", required=True, metavar="DIVE", help="dive folder to write")
+    p_imp.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace DIVE when it is an existing dive (refused without it; a live recording, with raw/ or "
+        "live_commands.csv, is refused even with it)",
+    )
     ros = p_imp.add_argument_group('rosbag options (docs/formats.md "ROS bags")')
     ros.add_argument(
         "--dvl-topic",

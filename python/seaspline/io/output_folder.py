@@ -2,7 +2,10 @@
 (:func:`seaspline.io.atomic.atomic_dir`): the new folder takes the old one's place and the old
 one is deleted. Before any work, :func:`check_output_folder` makes sure that what would be
 deleted is only an earlier output of the same kind: not an input of the command, not a file,
-not a folder of another kind or of unknown content (docs/reliability.md "Nothing lost")."""
+not a folder of another kind or of unknown content (docs/reliability.md "Nothing lost"). A dive
+is data that may exist nowhere else, so an existing dive is replaced only when asked
+(``overwrite``, the command line's ``--overwrite``), and a live recording (its raw DVL and
+MAVLink streams, its commands) never is."""
 
 from __future__ import annotations
 
@@ -18,6 +21,10 @@ OutputKind = Literal["dive", "result", "survey"]
 # The file each kind of folder always has; what tells one kind from another.
 MARKERS: dict[OutputKind, str] = {"dive": "dive.json", "result": "metrics.json", "survey": "survey.html"}
 
+# What `seaspline live --record` writes beside the dive (seaspline.live.recorder): a folder
+# holding one of these is a recording, whose streams were received once and exist nowhere else.
+RECORDING_ENTRIES = ("raw", "live_commands.csv")
+
 
 def folder_kind(path: Path) -> OutputKind | None:
     """The kind of output ``path`` is, by its marker file, or None."""
@@ -27,10 +34,16 @@ def folder_kind(path: Path) -> OutputKind | None:
     return None
 
 
+def recording_entries(path: Path) -> list[str]:
+    """The entries of ``path`` that make it a live recording (:data:`RECORDING_ENTRIES`)."""
+    return [name for name in RECORDING_ENTRIES if (path / name).exists()]
+
+
 def check_output_folder(
     out: str | os.PathLike[str],
     kind: OutputKind,
     inputs: Iterable[str | os.PathLike[str] | None] = (),
+    overwrite: bool = False,
 ) -> Path:
     """Return ``out`` if a ``kind`` folder may be written there whole; raise
     :class:`~seaspline.errors.OutputFolderError` naming what would be lost otherwise.
@@ -39,13 +52,16 @@ def check_output_folder(
     ----------
     out : path
         The output folder (``--out``). Missing, empty (hidden files aside; a hidden folder
-        counts) or an earlier
-        ``kind`` output: allowed.
+        counts) or an earlier ``kind`` output: allowed, except that an earlier dive needs
+        ``overwrite`` and a live recording is always refused.
     kind : {"dive", "result", "survey"}
         What the command writes there.
     inputs : iterable of paths or None
         The files and folders the command reads (None entries are skipped). ``out`` may be
         none of them, nor a folder that holds one.
+    overwrite : bool
+        ``kind`` "dive" only: replace an existing dive (never a live recording). Results and
+        surveys, which a command can write again from their inputs, are replaced without it.
     """
     path = Path(out)
     where = path.resolve()
@@ -68,6 +84,17 @@ def check_output_folder(
     if not entries:
         return path
     found = folder_kind(path)
+    recording = recording_entries(path)
+    if found == kind and kind == "dive" and recording:
+        raise OutputFolderError(
+            f"--out {path} is a live recording ({', '.join(recording)}): a new dive there would delete "
+            "its raw streams, which exist nowhere else; choose another folder"
+        )
+    if found == kind == "dive" and not overwrite:
+        raise OutputFolderError(
+            f"--out {path} is an existing dive (dive.json): pass --overwrite to replace it, "
+            "or choose another folder"
+        )
     if found == kind:
         return path
     what = f"a {found} folder" if found else "not a seaspline output"

@@ -299,14 +299,17 @@ def _clock(rtc: NDArray[np.int64]) -> str:
     return f"{y:04d}-{mo:02d}-{d:02d} {h:02d}:{mi:02d}:{s:02d}.{cs:02d}"
 
 
-def import_pd0(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> ImportSummary:
-    """Write the dive folder ``out`` (atomically: replaced whole, nothing left on an error)
+def import_pd0(
+    path: str | os.PathLike[str], out: str | os.PathLike[str], overwrite: bool = False
+) -> ImportSummary:
+    """Write the dive folder ``out`` (atomically: replaced whole, nothing left on an error;
+    an existing dive only with ``overwrite``, a live recording never)
     from a PD0 log: position from GPS (lat/lon -> UTM with pyproj) when present (dive.json
     ``navigation`` ``absolute``), else dead reckoning from bottom-track velocity, restarted in
     each navigation segment (``dead_reckoned``; see the module docstring for the gap rule);
     elevation from the transducer depth (0 at the surface); one sample per ensemble, with its
     ``segment``."""
-    check_output_folder(out, "dive", (path,))
+    check_output_folder(out, "dive", (path,), overwrite)
     d = read_pd0_file(path)
     beams = janus_beams(d["fixed"])
     t_all = _times(np.asarray(d["rtc"]))

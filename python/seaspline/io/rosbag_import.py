@@ -376,6 +376,7 @@ def import_rosbag(
     time_offsets_s: Mapping[str, float] | None = None,
     assume_heading_deg: float | None = None,
     offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    overwrite: bool = False,
 ) -> RosbagImportSummary:
     """Write the dive folder ``out`` (atomically: nothing is left on an error) from the ROS
     bag ``path`` (a ROS 1 ``.bag``, a ROS 2 bag folder, or a ROS 2 ``.db3`` / ``.mcap`` file).
@@ -390,6 +391,8 @@ def import_rosbag(
         Compass heading (deg) to use, with zero pitch and roll, when no topic has an orientation.
     offset_body_m
         DVL lever arm [forward, starboard, down], m (not read from ``/tf``).
+    overwrite
+        Replace an existing dive at ``out`` (never a live recording); without it one is refused.
 
     Raises
     ------
@@ -404,7 +407,7 @@ def import_rosbag(
     bag = Path(path)
     if not bag.exists():
         raise RosbagError(f"{bag}: no such file or folder")
-    check_output_folder(out, "dive", (path,))
+    check_output_folder(out, "dive", (path,), overwrite)
     offsets = dict(time_offsets_s or {})
     with _bag_errors(bag), AnyReader([bag], default_typestore=rm.typestore()) as reader:
         conns = list(reader.connections)

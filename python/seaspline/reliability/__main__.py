@@ -75,7 +75,9 @@ def _faults(args: argparse.Namespace) -> int:
         from seaspline.sim.dive import SimConfig, simulate_dive
 
         dive_dir = simulate_dive(
-            SimConfig(site=args.site, seed=args.seed, duration_s=60.0 * args.minutes), out / "dive"
+            SimConfig(site=args.site, seed=args.seed, duration_s=60.0 * args.minutes),
+            out / "dive",
+            overwrite=True,  # the harness's own dive, simulated again for each run
         )
     else:
         dive_dir = Path(args.dive)

@@ -120,19 +120,20 @@ def simulate_dive(
     out: str | os.PathLike[str],
     terrain_file: str | os.PathLike[str] | None = None,
     progress: Callable[[str, float], None] | None = None,
+    overwrite: bool = False,
 ) -> Path:
     """Simulate a survey and write the dive folder ``out`` (with ``dem.tif`` and ``truth/``).
 
     ``terrain_file`` replaces the site's procedural terrain with any DEM (refined
     bicubically to ``cfg.grid_spacing_m``); the site then only names the run.
     ``cfg.waypoints``, when given, replaces the route. The folder is written whole
-    (:func:`~seaspline.io.atomic.atomic_dir`): an earlier dive there is replaced, never mixed
-    with the new one, and any other folder is refused
-    (:func:`~seaspline.io.output_folder.check_output_folder`).
+    (:func:`~seaspline.io.atomic.atomic_dir`): an earlier dive there is replaced when
+    ``overwrite`` is true (never mixed with the new one; never a live recording), and any other
+    folder is refused (:func:`~seaspline.io.output_folder.check_output_folder`).
     """
     report = progress or (lambda stage, frac: None)
     rng = np.random.default_rng(cfg.seed)
-    out_dir = check_output_folder(out, "dive", (terrain_file,))
+    out_dir = check_output_folder(out, "dive", (terrain_file,), overwrite)
     site = get_site(cfg.site) if terrain_file is None else None
     report("terrain", 0.0)
     if terrain_file is not None:
