@@ -44,6 +44,34 @@ def test_report_is_self_contained(report: Path) -> None:
         assert (report.parent / name).stat().st_size > 10_000
 
 
+def test_results_of_different_dives_are_refused_before_anything_is_written(
+    report: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from seaspline.cli import main
+
+    root = report.parent.parent
+    other = tmp_path / "other-dive"
+    assert main(["simulate", "--site", "soquel-4", "--duration-s", "30", "--out", str(other)]) == 0
+    assert main(["run", str(other), "--out", str(tmp_path / "other"), "--cp-per-km", "30"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "report"
+    assert main(["report", str(root / "dem"), str(tmp_path / "other"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "results of different dives" in err, err
+    assert str(root / "dive") in err and str(other) in err
+    assert not out.exists()  # nothing drawn into it, nothing half-written
+    # Into a result folder (the default --out): no PNG beside it.
+    before = sorted(p.name for p in (tmp_path / "other").iterdir())
+    assert main(["report", str(tmp_path / "other"), str(root / "dem")]) == 2
+    assert sorted(p.name for p in (tmp_path / "other").iterdir()) == before
+    # A result whose dive was replaced since the run no longer matches it.
+    sim = ["simulate", "--site", "soquel-4", "--duration-s", "20", "--out", str(other), "--overwrite"]
+    assert main(sim) == 0
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "other"), "--out", str(out)]) == 2
+    assert "the dive has changed since the run" in capsys.readouterr().err and not out.exists()
+
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = [
     "--headless",

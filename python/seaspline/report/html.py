@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import base64
 import html
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import matplotlib
+from matplotlib.figure import Figure
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -78,16 +80,69 @@ def _break_wraps(h: F64) -> F64:
     return out
 
 
-def _save(fig: Any, path: Path) -> Path:
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+def _same_samples(a: Dive, b: Dive) -> bool:
+    """Whether two dives hold the same samples (a dive and its copy)."""
+    sa, sb = a.samples, b.samples
+    return len(sa) == len(sb) and all(
+        np.array_equal(x, y, equal_nan=True)
+        for x, y in ((sa.t_s, sb.t_s), (sa.east_m, sb.east_m), (sa.north_m, sb.north_m))
+    )
 
 
-def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
-    """Write the PNG figures; returns (caption, path) pairs."""
-    figs: list[tuple[str, Path]] = []
+def check_same_dive(results: list[LoadedResult]) -> None:
+    """Raise :class:`~seaspline.errors.ReportError` unless every result is a replay of the
+    dive it records (run.json ``dive``, as it is now: one command row per sample) and all of
+    them of one dive (the same folder, or folders holding the same samples): the figures draw
+    every result against the first one's samples and truth."""
+    for r in results:
+        n_commands = len(r.commands["spline"]["t_s"])
+        if n_commands != len(r.dive.samples):
+            raise ReportError(
+                f"{r.path}: its {n_commands} commands do not match its dive {r.dive.path} "
+                f"({len(r.dive.samples)} samples): the dive has changed since the run; run it again"
+            )
+    r0 = results[0]
+    for r in results[1:]:
+        if r.dive.path.resolve() != r0.dive.path.resolve() and not _same_samples(r.dive, r0.dive):
+            raise ReportError(
+                f"{r0.path} and {r.path} are results of different dives ({r0.dive.path}, "
+                f"{len(r0.dive.samples)} samples; {r.dive.path}, {len(r.dive.samples)} samples): "
+                "a report compares results of one dive; report them one at a time"
+            )
+
+
+@dataclass
+class Plot:
+    """One figure of the report, drawn but not yet written."""
+
+    caption: str
+    name: str  # file name, ``*.png``
+    figure: Figure
+
+
+def render_png(plot: Plot) -> bytes:
+    """The plot as PNG bytes (its figure is closed)."""
+    buf = io.BytesIO()
+    plot.figure.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(plot.figure)
+    return buf.getvalue()
+
+
+def plots(results: list[LoadedResult]) -> list[Plot]:
+    """Draw the report's figures (open matplotlib figures; :func:`render_png` writes and closes
+    each). ``results`` are of one dive (:func:`check_same_dive`)."""
+    figs: list[Plot] = []
+    try:
+        _draw(results, figs)
+    except BaseException:
+        for plot in figs:
+            plt.close(plot.figure)
+        raise
+    return figs
+
+
+def _draw(results: list[LoadedResult], figs: list[Plot]) -> None:
+    """Append the report's figures to ``figs``, one by one."""
     r0 = results[0]
     s = r0.dive.samples
     # Fig. 7: trajectory over the a-priori DEM.
@@ -100,7 +155,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
     ax.set(xlabel="east (m)", ylabel="north (m)", title="Trajectory over the a-priori DEM (paper fig. 7)")
     ax.set_aspect("equal")
     ax.legend(loc="lower right")
-    figs.append(("Trajectory over the a-priori DEM (fig. 7)", _save(fig, out / "fig7_trajectory.png")))
+    figs.append(Plot("Trajectory over the a-priori DEM (fig. 7)", "fig7_trajectory.png", fig))
     # Fig. 8: initial splines; figs. 9-10: updated splines with the track.
     for which, title, name in [
         ("initial", "Initial spline", "fig8_initial"),
@@ -117,9 +172,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
             if which == "final":
                 ax3.plot(s.east_m, s.north_m, s.up_m, "b-", lw=1)
             ax3.set(xlabel="east (m)", ylabel="north (m)", zlabel="up (m)", title=f"{title}: {r.init} init")
-        figs.append(
-            (f"{title} (figs. {'8' if which == 'initial' else '9-10'})", _save(fig, out / f"{name}.png"))
-        )
+        figs.append(Plot(f"{title} (figs. {'8' if which == 'initial' else '9-10'})", f"{name}.png", fig))
     # Fig. 11: vehicle positions projected onto the spline (profile along the track).
     fig, ax = plt.subplots(figsize=(8, 3.5))
     dist = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(s.east_m), np.diff(s.north_m)))])
@@ -133,9 +186,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
         title=f"Vehicle positions projected onto the spline (fig. 11, {r0.init} init)",
     )
     ax.legend()
-    figs.append(
-        ("Projection of the vehicle onto the spline (fig. 11)", _save(fig, out / "fig11_projection.png"))
-    )
+    figs.append(Plot("Projection of the vehicle onto the spline (fig. 11)", "fig11_projection.png", fig))
     # Figs. 12-13: heading commands.
     fig, axes = plt.subplots(len(results), 1, figsize=(10, 3.2 * len(results)), squeeze=False)
     for ax, r in zip(axes[:, 0], results, strict=True):
@@ -161,10 +212,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
         ax.legend(loc="upper right", fontsize=7, ncol=4)
     axes[-1, 0].set_xlabel("time (s)")
     figs.append(
-        (
-            "Heading commands: spline vs DVL-local vs pilot (figs. 12-13)",
-            _save(fig, out / "fig12_heading.png"),
-        )
+        Plot("Heading commands: spline vs DVL-local vs pilot (figs. 12-13)", "fig12_heading.png", fig)
     )
     if (r0.path / "ranges.npz").exists():
         z = np.load(r0.path / "ranges.npz")
@@ -191,7 +239,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
             )
             ax.title.set_fontsize(9)
         axes[0].set_ylabel("predicted before the ping (m)")
-        figs.append(("Causal range prediction vs measurement", _save(fig, out / "prediction.png")))
+        figs.append(Plot("Causal range prediction vs measurement", "prediction.png", fig))
     truth = r0.dive.path / "truth"
     if (truth / "truth_terrain.npz").exists():
         ts = read_truth_samples(truth)
@@ -212,8 +260,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
         )
         ax.set(xlabel="time (s)", ylabel="error (deg)", title="Perpendicularity error vs the true 2 m plane")
         ax.legend(fontsize=7)
-        figs.append(("Perpendicularity error over time", _save(fig, out / "perpendicularity.png")))
-    return figs
+        figs.append(Plot("Perpendicularity error over time", "perpendicularity.png", fig))
 
 
 def _fmt(x: Any) -> str:
@@ -282,14 +329,24 @@ def surface_html(r: LoadedResult) -> str:
 
 def write_report(result_dirs: list[Path], out: Path | None = None) -> Path:
     """Figures and ``report.html`` for one or more result folders (same dive); written into
-    ``out`` (default: the first result folder)."""
+    ``out`` (default: the first result folder).
+
+    Everything is drawn before anything is written, so results that cannot be reported
+    together (:func:`check_same_dive`) or a failing figure leave ``out`` as it was; each file
+    is then written atomically, the PNGs first and ``report.html`` last.
+    """
     results = [load_result(Path(p)) for p in result_dirs]
+    check_same_dive(results)
     out = Path(out) if out is not None else Path(result_dirs[0])
-    out.mkdir(parents=True, exist_ok=True)
-    figs = figures(results, out)
+    drawn = plots(results)
+    try:
+        pngs = [(plot.caption, plot.name, render_png(plot)) for plot in drawn]
+    finally:
+        for plot in drawn:
+            plt.close(plot.figure)
     imgs = []
-    for caption, path in figs:
-        b64 = base64.b64encode(path.read_bytes()).decode()
+    for caption, _, png in pngs:
+        b64 = base64.b64encode(png).decode()
         imgs.append(
             f"<figure><img alt='{html.escape(caption)}' src='data:image/png;base64,{b64}'>"
             f"<figcaption>{html.escape(caption)}</figcaption></figure>"
@@ -314,6 +371,10 @@ img{{max-width:100%}}</style></head><body>
 <h2>3-D surface</h2>{surface_html(results[0])}
 <h2>Figures</h2>{"".join(imgs)}
 </body></html>"""
+    out.mkdir(parents=True, exist_ok=True)
+    for _, name, png in pngs:
+        with atomic_path(out / name, suffix=".png") as tmp:
+            tmp.write_bytes(png)
     with atomic_open(out / "report.html") as f:
         f.write(page)
     return out / "report.html"
