@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -114,3 +115,28 @@ def test_interrupted_write_leaves_nothing(tmp_path: Path) -> None:
         f.write("half a file")
         raise RuntimeError("interrupted")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_run_json_records_what_was_asked_and_what_auto_chose(dive: Dive, tmp_path: Path) -> None:
+    from seaspline.replay.runner import RunOptions, replay_to_folder
+
+    def run(name: str, opts: RunOptions) -> tuple[dict[str, Any], dict[str, Any]]:
+        metrics = replay_to_folder(dive, tmp_path / name, opts)
+        return json.loads((tmp_path / name / "run.json").read_text()), metrics
+
+    # `seaspline run DIVE --out R`: auto density, no --set.
+    asked, metrics = run("default", RunOptions())
+    assert asked["config"]["cp_per_km_auto"] is True and asked["config"]["filter_overrides"] == {}
+    chose = asked["auto"]
+    assert chose["cp_per_km"] == metrics["cp_per_km"] == metrics["cp_per_km_auto"]["cp_per_km"]
+    # With a DEM the bank chose the DEM-prior sigma too, and the filter ran with it.
+    assert asked["config"]["init"] == "dem" and chose["sigma_z_m"] is not None
+    assert chose["sigma_z_m"] == asked["filter"]["sigma_z_m"] == metrics["cp_per_km_auto"]["sigma_z_m"]
+    # A user's sigma is recorded as theirs, and auto leaves it alone.
+    asked, metrics = run("set", RunOptions(settings=("sigma_z_m=2",)))
+    assert asked["config"]["filter_overrides"] == {"sigma_z_m": 2.0} and asked["filter"]["sigma_z_m"] == 2.0
+    assert asked["auto"]["sigma_z_m"] is None and asked["auto"]["cp_per_km"] == metrics["cp_per_km"]
+    # A fixed density: nothing chosen.
+    asked, _ = run("fixed", RunOptions(cp_per_km=40.0))
+    assert asked["auto"] is None and asked["config"]["cp_per_km"] == 40.0
+    assert asked["config"]["cp_per_km_auto"] is False

@@ -24,6 +24,24 @@ from seaspline.replay.pipeline import RunResult
 F64 = NDArray[np.float64]
 
 
+def auto_choice(result: RunResult) -> dict[str, Any] | None:
+    """What ``--cp-per-km auto`` chose (``run.json`` ``auto``), None when the density was
+    fixed: the command level's density (cp/km), its DEM-prior height sigma (m; None: not
+    chosen, online or set with ``--set sigma_z_m``), the prediction level's density and sigma
+    (None: one level) and why the choice fell back (None: it did not). The evidence is
+    ``metrics.json`` ``cp_per_km_auto``."""
+    asked = result.requested or result.config
+    if not asked.cp_per_km_auto or result.spacing_choice is None:
+        return None
+    return {
+        "cp_per_km": result.config.cp_per_km,
+        "sigma_z_m": result.spacing_choice.get("sigma_z_m"),
+        "fine_cp_per_km": result.config.fine_cp_per_km,
+        "fine_sigma_z_m": result.config.fine_sigma_z_m,
+        "fallback": result.spacing_choice.get("fallback"),
+    }
+
+
 def command_columns(
     t_s: F64, cmds: list[Command], footprint: list[FootprintTilt | None] | None = None
 ) -> dict[str, F64]:
@@ -163,7 +181,8 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
                 {
                     "format": "seaspline-run/1",
                     "dive": str(dive.path.resolve()),
-                    "config": asdict(result.config),
+                    "config": asdict(result.requested or result.config),
+                    "auto": auto_choice(result),
                     "filter": result.filter.as_dict(),
                 }
             ),

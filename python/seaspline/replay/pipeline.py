@@ -77,8 +77,9 @@ class RunResult:
     """Everything a replay produced (written to a result folder by
     :func:`seaspline.io.results.write_result`)."""
 
+    #: The settings the replay ran with: with ``--cp-per-km auto``, the density and DEM sigma
+    #: it chose (``requested`` keeps what was asked).
     config: RunConfig
-    #: The filter settings the replay used (dive-derived defaults plus overrides).
     filter: FilterSettings
     t_s: F64
     records: StepRecord
@@ -106,6 +107,9 @@ class RunResult:
     screen_t_s: F64 | None = None
     #: ``--cp-per-km auto``: the density chosen and its evidence (None with a fixed one).
     spacing_choice: dict[str, object] | None = None
+    #: The settings as asked (``cp_per_km_auto`` still true, ``filter_overrides`` only the
+    #: user's); None: the same as ``config``.
+    requested: RunConfig | None = None
 
 
 def default_site_box(
@@ -180,6 +184,7 @@ def run_dive(
     records then hold the map's predictions but no command, and no map history is kept)."""
     report = progress or (lambda stage, frac: None)
     choice: dict[str, object] | None = None
+    requested = cfg
     if cfg.cp_per_km_auto:
         from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
 
@@ -336,6 +341,7 @@ def run_dive(
         step.screen.log.summary(),
         _filled(np.asarray(rec.t_s, dtype=float)),
         choice,
+        requested,
     )
 
 
