@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from seaspline._core import BEAM_PROJECTION_FAILED, BEAM_REJECTED, BEAM_SKIPPED, HeightGrid, SplineSurface
 from seaspline.frames import camera_axis, heading_from_normal, wrap_deg
 from seaspline.io.dive import Dive
+from seaspline.io.truth import usable_truth
 
 F64 = NDArray[np.float64]
 WINDOW_S = 5.0
@@ -249,9 +250,11 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "share_corrected": float(np.isfinite(lengths).sum() / max(int(pred_any.sum()), 1)),
         "length_m_median": float(np.nanmedian(lengths)) if np.isfinite(lengths).any() else None,
     }
-    truth_dir = dive.path / "truth"
-    if (truth_dir / "truth_terrain.npz").exists() and (truth_dir / "truth_samples.csv").exists():
+    truth_dir, ignored = usable_truth(dive.path, len(dive.samples))
+    if truth_dir is not None:
         m["truth"] = truth_metrics(dive, result, columns, truth_dir)
+    elif ignored is not None:
+        m["truth_ignored"] = ignored
     return m
 
 

@@ -25,6 +25,7 @@ from seaspline.errors import ReportError
 from seaspline.io.atomic import atomic_open, atomic_path
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import Dive, read_columns, read_dive
+from seaspline.io.truth import usable_truth
 from seaspline.replay.metrics import angle_deg, read_truth_samples, truth_normals
 
 F64 = NDArray[np.float64]
@@ -240,8 +241,8 @@ def _draw(results: list[LoadedResult], figs: list[Plot]) -> None:
             ax.title.set_fontsize(9)
         axes[0].set_ylabel("predicted before the ping (m)")
         figs.append(Plot("Causal range prediction vs measurement", "prediction.png", fig))
-    truth = r0.dive.path / "truth"
-    if (truth / "truth_terrain.npz").exists():
+    truth, _ = usable_truth(r0.dive.path, len(r0.dive.samples))
+    if truth is not None:
         ts = read_truth_samples(truth)
         nt = truth_normals(truth, np.column_stack([ts["east_m"], ts["north_m"]]), (2.0,))[2.0]
         fig, ax = plt.subplots(figsize=(10, 3.2))
