@@ -192,3 +192,19 @@ def test_seasplines_own_warnings_are_one_line_like_the_errors(tmp_path: Path) ->
     before = warnings.formatwarning
     assert main(["sites"]) == 0
     assert warnings.formatwarning is before
+
+
+def test_the_demo_footnote_measures_against_the_true_planes_normal(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import seaspline.demo
+    from seaspline.demo import DemoResult
+
+    # The table and its footnote, without the simulation and the replays behind them.
+    one = {"cp_per_km": 50.0, "smoothness": {}, "truth": {}}
+    fake = DemoResult({"dem": one, "online": one}, tmp_path / "report.html", 10)
+    monkeypatch.setattr(seaspline.demo, "run_demo", lambda *args, **kwargs: fake)
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    note = [line for line in capsys.readouterr().out.splitlines() if line.startswith("(all angles")]
+    assert len(note) == 1 and "normal of the plane fitted to the true terrain" in note[0], note
+    assert "terrain's plane" not in note[0]

@@ -44,6 +44,47 @@ def test_report_is_self_contained(report: Path) -> None:
         assert (report.parent / name).stat().st_size > 10_000
 
 
+def test_what_the_figures_draw_shows_the_track_and_the_spline(report: Path) -> None:
+    from matplotlib.lines import Line2D
+
+    from seaspline.report.html import TRACK_MARGIN_FRACTION, TRACK_MARGIN_MIN_M, load_result, plots
+
+    root = report.parent.parent
+    results = [load_result(root / "dem"), load_result(root / "online")]
+    drawn = {p.name: p.figure for p in plots(results)}
+    try:
+        # The spline's error line lies above the DVL-local dots (which once hid it).
+        ax = drawn["perpendicularity.png"].axes[0]
+        lines = {str(line.get_label()): line for line in ax.get_lines()}
+        dots = lines["DVL-local"]
+        splines = [line for label, line in lines.items() if label.startswith("spline")]
+        assert len(splines) == 2 and all(line.get_zorder() > dots.get_zorder() for line in splines)
+        assert "normal" in ax.get_title()
+        # The splines are drawn over the track's extent and its margin (not the site box's
+        # hundreds of metres): the track spans the axes but for that margin.
+        s = results[0].dive.samples
+        track = np.array([np.ptp(s.east_m), np.ptp(s.north_m)])
+        margin = max(TRACK_MARGIN_MIN_M, TRACK_MARGIN_FRACTION * track.max())
+        for name in ("fig8_initial.png", "fig9_updated.png"):
+            for ax3 in drawn[name].axes:
+                (x0, x1), (y0, y1) = ax3.get_xlim(), ax3.get_ylim()
+                assert x0 <= s.east_m.min() and s.east_m.max() <= x1, (name, x0, x1)
+                assert y0 <= s.north_m.min() and s.north_m.max() <= y1, (name, y0, y1)
+                np.testing.assert_array_less([x1 - x0, y1 - y0], track + 2 * margin + 1.0)
+        for ax3 in drawn["fig9_updated.png"].axes:
+            (track_line,) = [
+                a for a in ax3.get_lines() if isinstance(a, Line2D) and a.get_label() == "vehicle track"
+            ]
+            # Drawn over the surface, not depth-sorted behind it.
+            assert not getattr(ax3, "computed_zorder", True)
+            assert all(track_line.get_zorder() > c.get_zorder() for c in ax3.collections)
+    finally:
+        import matplotlib.pyplot as plt
+
+        for fig in drawn.values():
+            plt.close(fig)
+
+
 def test_results_of_different_dives_are_refused_before_anything_is_written(
     report: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

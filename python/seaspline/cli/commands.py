@@ -301,6 +301,14 @@ def survey(
     return 0
 
 
+#: What the demo's table means (its perpendicularity is metrics.json's, replay/metrics.py).
+DEMO_FOOTNOTE = (
+    "(all angles in degrees; perp.: the angle between the commanded camera axis and the normal "
+    "of the plane fitted to the true terrain within 2 m / 10 m of the point below the vehicle; "
+    "0 = the camera looks perpendicular to that plane)"
+)
+
+
 def demo(site: str, out: str) -> int:
     """Simulate the site, replay it with both initialisations, print the table, write the report."""
     from rich.table import Table
@@ -337,10 +345,7 @@ def demo(site: str, out: str) -> int:
             _fmt1(perp.get("within_10m", {}).get(key, {}).get("median")),
         )
     _console().print(table)
-    print(
-        "(all angles in degrees; perp.: the angle between the commanded camera axis and the true "
-        "terrain's plane within 2 m / 10 m of the point below the vehicle)"
-    )
+    print(DEMO_FOOTNOTE)
     print(f"report: {done.page}")
     return 0
 

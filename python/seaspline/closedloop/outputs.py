@@ -15,6 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from seaspline.closedloop.camera import Capture
 from seaspline.io.atomic import atomic_open, atomic_path
@@ -89,20 +90,43 @@ def write_controller(out: Path, result: dict[str, Any]) -> dict[str, Any]:
     ax.set_aspect("equal")
     ax.autoscale()
     _png(fig, out / "image_strip.png")
+    _png(
+        heading_figure(s["t_s"], s["heading_deg"], s["command_deg"], str(m["controller"])),
+        out / "heading.png",
+    )
+    return dict(m)
+
+
+def heading_figure(t_s: Any, heading_deg: Any, command_deg: Any, controller: str) -> Figure:
+    """Fig. 14: the vehicle's and the commanded heading over time, unwrapped (no 360 deg jumps
+    through north, so the curves may leave [0, 360); the axis says so and marks north at
+    every multiple of 360).
+
+    Parameters
+    ----------
+    t_s, heading_deg, command_deg : array_like, shape (n,)
+        Times (s), the vehicle's heading and the command (deg, compass).
+    controller : str
+        The controller's name, for the title.
+    """
     fig, ax = plt.subplots(figsize=(10, 3))
-    # Unwrapped (no 360 deg jumps through north); the command is unwrapped onto the heading.
-    heading = np.degrees(np.unwrap(np.radians(s["heading_deg"])))
-    command = heading + (s["command_deg"] - s["heading_deg"] + 180.0) % 360.0 - 180.0
-    ax.plot(s["t_s"], command, "r-", lw=1, label="commanded heading")
-    ax.plot(s["t_s"], heading, "k-", lw=0.8, label="vehicle heading")
+    # The command is unwrapped onto the heading: the two never sit 360 deg apart.
+    heading = np.degrees(np.unwrap(np.radians(np.asarray(heading_deg, dtype=float))))
+    command = heading + (np.asarray(command_deg, dtype=float) - heading + 180.0) % 360.0 - 180.0
+    ax.plot(t_s, command, "r-", lw=1, label="commanded heading")
+    ax.plot(t_s, heading, "k-", lw=0.8, label="vehicle heading")
+    both = np.concatenate([heading, command])
+    both = both[np.isfinite(both)]
+    if both.size:
+        for north in np.arange(np.ceil(both.min() / 360.0), np.floor(both.max() / 360.0) + 1) * 360.0:
+            ax.axhline(north, color="0.7", lw=0.6, ls=":", zorder=0)
     ax.set(
         xlabel="time (s)",
-        ylabel="heading (deg)",
-        title=f"Heading loop ({m['controller']}; paper figs. 2 and 14)",
+        ylabel="heading, unwrapped (deg)",
+        title=f"Heading loop ({controller}; paper figs. 2 and 14); unwrapped: 360 deg is north again",
     )
     ax.legend(fontsize=8)
-    _png(fig, out / "heading.png")
-    return dict(m)
+    return fig
 
 
 def write_comparison(out: Path, metrics: dict[str, dict[str, Any]]) -> Path:

@@ -24,9 +24,9 @@ from seaspline._core import SplineSurface
 from seaspline.errors import ReportError
 from seaspline.io.atomic import atomic_open, atomic_path
 from seaspline.io.dem import read_dem
-from seaspline.io.dive import Dive, read_columns, read_dive
+from seaspline.io.dive import Dive, Samples, read_columns, read_dive
 from seaspline.io.truth import usable_truth
-from seaspline.replay.metrics import angle_deg, read_truth_samples, truth_normals
+from seaspline.replay.metrics import angle_deg, read_truth_samples, spline_heights, truth_normals
 
 F64 = NDArray[np.float64]
 
@@ -62,6 +62,42 @@ def load_result(path: Path) -> LoadedResult:
     return LoadedResult(
         path, str(m["init"]), dive, cmds, surface, initial, json.loads((path / "metrics.json").read_text())
     )
+
+
+#: The surface figures show the track's extent with a margin on every side of this share of
+#: its longer side, and at least TRACK_MARGIN_MIN_M: a map also covers the site box (hundreds
+#: of metres), where a short track would be a speck.
+TRACK_MARGIN_FRACTION = 0.1
+TRACK_MARGIN_MIN_M = 10.0
+
+
+def track_box(samples: Samples) -> tuple[float, float, float, float] | None:
+    """(east0, north0, east1, north1), m: the track's extent with the surface figures'
+    margin; None when no position is finite."""
+    ok = np.isfinite(samples.east_m) & np.isfinite(samples.north_m)
+    if not ok.any():
+        return None
+    e, n = samples.east_m[ok], samples.north_m[ok]
+    margin = max(TRACK_MARGIN_MIN_M, TRACK_MARGIN_FRACTION * max(np.ptp(e), np.ptp(n)))
+    return (
+        float(e.min() - margin),
+        float(n.min() - margin),
+        float(e.max() + margin),
+        float(n.max() + margin),
+    )
+
+
+def _track_grid(surface: SplineSurface, samples: Samples, n: int = 80) -> tuple[F64, F64, F64]:
+    """The surface's heights on an n x n east/north grid over :func:`track_box` (east, north,
+    up, each (n, n), m; NaN where the map does not reach), else over its whole domain."""
+    box = track_box(samples)
+    if box is None:
+        return _grid(surface, n)
+    ee, nn = np.meshgrid(np.linspace(box[0], box[2], n), np.linspace(box[1], box[3], n))
+    up = spline_heights(surface, np.column_stack([ee.ravel(), nn.ravel()])).reshape(n, n)
+    if not np.isfinite(up).any():
+        return _grid(surface, n)
+    return ee, nn, up
 
 
 def _grid(surface: SplineSurface, n: int = 80) -> tuple[F64, F64, F64]:
@@ -167,12 +203,15 @@ def _draw(results: list[LoadedResult], figs: list[Plot]) -> None:
             surf = r.initial if which == "initial" else r.surface
             if surf is None:
                 continue
-            ax3 = fig.add_subplot(1, len(results), k + 1, projection="3d")
-            x, y, z = _grid(surf)
-            ax3.plot_surface(x, y, z, cmap="terrain", linewidth=0, alpha=0.85)
+            # The track (metres above the surface) is drawn over it, not sorted behind it.
+            ax3 = fig.add_subplot(1, len(results), k + 1, projection="3d", computed_zorder=False)
+            x, y, z = _track_grid(surf, s)
+            ax3.plot_surface(x, y, z, cmap="terrain", linewidth=0, alpha=0.85, zorder=1)
             if which == "final":
-                ax3.plot(s.east_m, s.north_m, s.up_m, "b-", lw=1)
+                ax3.plot(s.east_m, s.north_m, s.up_m, "b-", lw=1.2, label="vehicle track", zorder=3)
             ax3.set(xlabel="east (m)", ylabel="north (m)", zlabel="up (m)", title=f"{title}: {r.init} init")
+            ax3.set_xlim(float(np.nanmin(x)), float(np.nanmax(x)))
+            ax3.set_ylim(float(np.nanmin(y)), float(np.nanmax(y)))
         figs.append(Plot(f"{title} (figs. {'8' if which == 'initial' else '9-10'})", f"{name}.png", fig))
     # Fig. 11: vehicle positions projected onto the spline (profile along the track).
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -249,7 +288,8 @@ def _draw(results: list[LoadedResult], figs: list[Plot]) -> None:
         for r in results:
             c = r.commands["spline"]
             n = np.column_stack([c["normal_east"], c["normal_north"], c["normal_up"]])
-            ax.plot(c["t_s"], angle_deg(n, nt), lw=0.8, label=f"spline ({r.init})")
+            # Above the DVL-local dots, which would otherwise hide it.
+            ax.plot(c["t_s"], angle_deg(n, nt), lw=1.0, label=f"spline ({r.init})", zorder=3)
         c = r0.commands["dvl"]
         ax.plot(
             c["t_s"],
@@ -257,9 +297,15 @@ def _draw(results: list[LoadedResult], figs: list[Plot]) -> None:
             ".",
             color="0.6",
             ms=1,
+            alpha=0.6,
             label="DVL-local",
+            zorder=1,
         )
-        ax.set(xlabel="time (s)", ylabel="error (deg)", title="Perpendicularity error vs the true 2 m plane")
+        ax.set(
+            xlabel="time (s)",
+            ylabel="error (deg)",
+            title="Perpendicularity error: the command's normal vs the true terrain's 2 m plane's normal",
+        )
         ax.legend(fontsize=7)
         figs.append(Plot("Perpendicularity error over time", "perpendicularity.png", fig))
 
@@ -304,8 +350,8 @@ def surface_html(r: LoadedResult) -> str:
     """Interactive plotly 3-D surface with the track (plotly.js embedded)."""
     import plotly.graph_objects as go
 
-    x, y, z = _grid(r.surface, 60)
     s = r.dive.samples
+    x, y, z = _track_grid(r.surface, s, 60)
     step = max(1, len(s) // 2000)
     fig = go.Figure(
         [
