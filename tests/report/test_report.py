@@ -105,12 +105,20 @@ def test_results_of_different_dives_are_refused_before_anything_is_written(
     before = sorted(p.name for p in (tmp_path / "other").iterdir())
     assert main(["report", str(tmp_path / "other"), str(root / "dem")]) == 2
     assert sorted(p.name for p in (tmp_path / "other").iterdir()) == before
-    # A result whose dive was replaced since the run no longer matches it.
-    sim = ["simulate", "--site", "soquel-4", "--duration-s", "20", "--out", str(other), "--overwrite"]
-    assert main(sim) == 0
-    capsys.readouterr()
-    assert main(["report", str(tmp_path / "other"), "--out", str(out)]) == 2
-    assert "the dive has changed since the run" in capsys.readouterr().err and not out.exists()
+    # Results of a dive and of its copy are of one dive (the samples' digest in run.json).
+    copy = tmp_path / "copy-dive"
+    shutil.copytree(other, copy)
+    assert main(["run", str(copy), "--out", str(tmp_path / "copy"), "--cp-per-km", "30"]) == 0
+    both = ["report", str(tmp_path / "other"), str(tmp_path / "copy"), "--out", str(tmp_path / "both")]
+    assert main(both) == 0 and (tmp_path / "both" / "report.html").is_file()
+    # A result whose dive was replaced since the run no longer matches it: by a shorter dive,
+    # or by another of the same length (another seed: the same times, other positions).
+    for argv in (["--duration-s", "20"], ["--duration-s", "30", "--seed", "7"]):
+        sim = ["simulate", "--site", "soquel-4", *argv, "--out", str(other), "--overwrite"]
+        assert main(sim) == 0
+        capsys.readouterr()
+        assert main(["report", str(tmp_path / "other"), "--out", str(out)]) == 2
+        assert "the dive has changed since the run" in capsys.readouterr().err and not out.exists()
 
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -5,6 +5,7 @@ names the file, line and column of the first problem."""
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -104,6 +105,25 @@ class Samples:
     def position_m(self) -> F64:
         """(n, 3) navigated positions east, north, up."""
         return np.column_stack([self.east_m, self.north_m, self.up_m])
+
+    def sha256(self) -> str:
+        """The SHA-256 (hex) of the time, pose and range columns as float64: the same for a
+        dive and its copy, different for another dive (``run.json`` ``dive_samples_sha256``)."""
+        digest = hashlib.sha256()
+        for a in (
+            self.t_s,
+            self.east_m,
+            self.north_m,
+            self.up_m,
+            self.heading_deg,
+            self.pitch_deg,
+            self.roll_deg,
+        ):
+            digest.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
+        ranges = np.ascontiguousarray(self.ranges_m, dtype="<f8")
+        digest.update(repr(ranges.shape).encode())
+        digest.update(ranges.tobytes())
+        return digest.hexdigest()
 
 
 class BeamGeometry(NamedTuple):

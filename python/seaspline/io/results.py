@@ -181,6 +181,7 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
                 {
                     "format": "seaspline-run/1",
                     "dive": str(dive.path.resolve()),
+                    "dive_samples_sha256": dive.samples.sha256(),
                     "config": asdict(result.requested or result.config),
                     "auto": auto_choice(result),
                     "filter": result.filter.as_dict(),

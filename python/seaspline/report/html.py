@@ -40,6 +40,9 @@ class LoadedResult:
     surface: SplineSurface
     initial: SplineSurface | None
     metrics: dict[str, Any]
+    #: run.json ``dive_samples_sha256``: the replayed samples' digest (None: a result written
+    #: before 2026-12-24, without it).
+    dive_sha256: str | None = None
 
 
 def load_result(path: Path) -> LoadedResult:
@@ -59,8 +62,16 @@ def load_result(path: Path) -> LoadedResult:
     cmds = {"spline": read_columns(path / "commands.csv"), "dvl": read_columns(path / "dvl_commands.csv")}
     if (path / "dvl_lowpass_commands.csv").exists():
         cmds["dvl_lowpass"] = read_columns(path / "dvl_lowpass_commands.csv")
+    recorded = run.get("dive_samples_sha256")
     return LoadedResult(
-        path, str(m["init"]), dive, cmds, surface, initial, json.loads((path / "metrics.json").read_text())
+        path,
+        str(m["init"]),
+        dive,
+        cmds,
+        surface,
+        initial,
+        json.loads((path / "metrics.json").read_text()),
+        recorded if isinstance(recorded, str) else None,
     )
 
 
@@ -128,19 +139,30 @@ def _same_samples(a: Dive, b: Dive) -> bool:
 
 def check_same_dive(results: list[LoadedResult]) -> None:
     """Raise :class:`~seaspline.errors.ReportError` unless every result is a replay of the
-    dive it records (run.json ``dive``, as it is now: one command row per sample) and all of
-    them of one dive (the same folder, or folders holding the same samples): the figures draw
-    every result against the first one's samples and truth."""
+    dive it records (run.json ``dive``, as it is now: the samples' digest
+    ``dive_samples_sha256``, or for older results one command row per sample) and all of them
+    of one dive (the same digest; for older results the same folder, or folders holding the
+    same samples): the figures draw every result against the first one's samples and truth."""
     for r in results:
         n_commands = len(r.commands["spline"]["t_s"])
-        if n_commands != len(r.dive.samples):
+        changed = (
+            r.dive_sha256 != r.dive.samples.sha256()
+            if r.dive_sha256 is not None
+            else n_commands != len(r.dive.samples)
+        )
+        if changed:
             raise ReportError(
-                f"{r.path}: its {n_commands} commands do not match its dive {r.dive.path} "
-                f"({len(r.dive.samples)} samples): the dive has changed since the run; run it again"
+                f"{r.path}: its dive {r.dive.path} ({len(r.dive.samples)} samples; the result has "
+                f"{n_commands} commands) is not the one it replayed: the dive has changed since the "
+                "run; run it again"
             )
     r0 = results[0]
     for r in results[1:]:
-        if r.dive.path.resolve() != r0.dive.path.resolve() and not _same_samples(r.dive, r0.dive):
+        if r.dive_sha256 is not None and r0.dive_sha256 is not None:
+            same = r.dive_sha256 == r0.dive_sha256
+        else:
+            same = r.dive.path.resolve() == r0.dive.path.resolve() or _same_samples(r.dive, r0.dive)
+        if not same:
             raise ReportError(
                 f"{r0.path} and {r.path} are results of different dives ({r0.dive.path}, "
                 f"{len(r0.dive.samples)} samples; {r.dive.path}, {len(r.dive.samples)} samples): "
