@@ -60,6 +60,8 @@ def test_what_the_figures_draw_shows_the_track_and_the_spline(report: Path) -> N
         splines = [line for label, line in lines.items() if label.startswith("spline")]
         assert len(splines) == 2 and all(line.get_zorder() > dots.get_zorder() for line in splines)
         assert "normal" in ax.get_title()
+        # The metrics table says what its perpendicularity columns measure.
+        assert "the normal of the plane fitted to the true terrain" in report.read_text()
         # The splines are drawn over the track's extent and its margin (not the site box's
         # hundreds of metres): the track spans the axes but for that margin.
         s = results[0].dive.samples

@@ -301,19 +301,12 @@ def survey(
     return 0
 
 
-#: What the demo's table means (its perpendicularity is metrics.json's, replay/metrics.py).
-DEMO_FOOTNOTE = (
-    "(all angles in degrees; perp.: the angle between the commanded camera axis and the normal "
-    "of the plane fitted to the true terrain within 2 m / 10 m of the point below the vehicle; "
-    "0 = the camera looks perpendicular to that plane)"
-)
-
-
 def demo(site: str, out: str) -> int:
     """Simulate the site, replay it with both initialisations, print the table, write the report."""
     from rich.table import Table
 
     from seaspline.demo import run_demo
+    from seaspline.replay.metrics import PERPENDICULARITY_NOTE
 
     s = get_site(site)
     done = run_demo(s.name, Path(out), progress=stage_progress)
@@ -345,7 +338,7 @@ def demo(site: str, out: str) -> int:
             _fmt1(perp.get("within_10m", {}).get(key, {}).get("median")),
         )
     _console().print(table)
-    print(DEMO_FOOTNOTE)
+    print(f"(all angles in degrees; {PERPENDICULARITY_NOTE})")
     print(f"report: {done.page}")
     return 0
 

@@ -49,6 +49,15 @@ def smoothness(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_]) -> dict[str,
     }
 
 
+#: What ``truth.perpendicularity_deg`` measures, for the tables that show it (the demo's, the
+#: report's).
+PERPENDICULARITY_NOTE = (
+    "perp.: the angle between the commanded camera axis and the normal of the plane fitted to "
+    "the true terrain within 2 m / 10 m of the point below the vehicle; 0 = the camera looks "
+    "perpendicular to that plane"
+)
+
+
 def truth_normals(truth_dir: Path, en: F64, radii_m: tuple[float, ...] = (2.0, 10.0)) -> dict[float, F64]:
     """Normals (n, 3) of planes fitted to the true terrain within each radius of the points
     ``en`` (n, 2). Least-squares slopes over a disk are convolutions, so one FFT per radius."""

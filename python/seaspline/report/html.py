@@ -26,7 +26,13 @@ from seaspline.io.atomic import atomic_open, atomic_path
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import Dive, Samples, read_columns, read_dive
 from seaspline.io.truth import usable_truth
-from seaspline.replay.metrics import angle_deg, read_truth_samples, spline_heights, truth_normals
+from seaspline.replay.metrics import (
+    PERPENDICULARITY_NOTE,
+    angle_deg,
+    read_truth_samples,
+    spline_heights,
+    truth_normals,
+)
 
 F64 = NDArray[np.float64]
 
@@ -436,7 +442,8 @@ td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}td:first-child{{t
 img{{max-width:100%}}</style></head><body>
 <h1>seaspline report: {html.escape(results[0].dive.meta.site or str(results[0].dive.path))}</h1>
 <p>Dive {html.escape(str(results[0].dive.path))}, {len(results[0].dive.samples)} samples.</p>
-<h2>Metrics</h2>{metrics_table(results)}<ul>{"".join(health)}</ul>
+<h2>Metrics</h2>{metrics_table(results)}
+<p>All angles in degrees; {html.escape(PERPENDICULARITY_NOTE)}.</p><ul>{"".join(health)}</ul>
 <h2>3-D surface</h2>{surface_html(results[0])}
 <h2>Figures</h2>{"".join(imgs)}
 </body></html>"""
