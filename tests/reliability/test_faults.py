@@ -7,6 +7,7 @@ docs/reliability.md "Faults in the data")."""
 
 from __future__ import annotations
 
+import shutil
 import warnings
 from pathlib import Path
 from typing import Any
@@ -134,3 +135,13 @@ def test_injection_keeps_truth_rows_in_step(dive: Path, tmp_path: Path) -> None:
     assert len(truth_rows) - 1 == kept.sum()
     gaps = np.diff(faulted.samples.t_s)
     assert gaps.max() == pytest.approx(30.2, abs=0.3)
+
+
+def test_injection_leaves_another_tools_truth_behind(dive: Path, tmp_path: Path) -> None:
+    other = tmp_path / "dive"
+    shutil.copytree(dive, other)
+    # Another tool's truth_samples.csv: other columns, other rows.
+    (other / "truth" / "truth_samples.csv").write_text("time,x\n0,1\n1,2\n")
+    out = inject(other, tmp_path / "gap", ["gap_30s"], seed=0)
+    assert read_dive(out).samples.t_s.size == np.load(out / "faults_kept_rows.npy").sum()
+    assert not (out / "truth").exists()

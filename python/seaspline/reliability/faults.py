@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.io.dive import Samples, read_columns, read_dive, write_columns, write_dive
+from seaspline.io.truth import truth_problem
 from seaspline.replay.metrics import angle_deg, read_truth_samples
 
 F64 = NDArray[np.float64]
@@ -157,7 +158,8 @@ def _select(s: Samples, keep: Rows) -> Samples:
 def inject(dive_dir: Path, out: Path, faults: Sequence[str], seed: int = 0) -> Path:
     """Write ``out``: the dive folder ``dive_dir`` with ``faults`` (names from
     :data:`SINGLE_FAULTS`, or :data:`ALL_FAULTS`) applied in order; ``truth/`` is copied with
-    its per-sample rows kept in step. Returns ``out``."""
+    its per-sample rows kept in step (not copied when it is not a usable truth,
+    :func:`~seaspline.io.truth.truth_problem`). Returns ``out``."""
     dive = read_dive(dive_dir)
     names = list(SINGLE_FAULTS) if list(faults) == [ALL_FAULTS] else list(faults)
     if "time_backwards" in names:
@@ -176,7 +178,8 @@ def inject(dive_dir: Path, out: Path, faults: Sequence[str], seed: int = 0) -> P
         if extra.name.startswith("dem.") or extra.name == "README.md":
             shutil.copy2(extra, out / extra.name)
     truth = dive_dir / "truth"
-    if truth.is_dir():
+    # A truth/ that is not seaspline's is left behind (the clean replay warns of it).
+    if truth.is_dir() and truth_problem(truth, len(dive.samples)) is None:
         shutil.copytree(truth, out / "truth")
         rows = read_truth_samples(truth)
         write_columns(out / "truth" / "truth_samples.csv", {k: v[keep] for k, v in rows.items()})
