@@ -40,8 +40,11 @@ def sites() -> int:
     return 0
 
 
-def simulate(site: str | None, terrain: str | None, out: str, seed: int, duration_s: float) -> int:
-    """Simulate a pilot-driven survey into the dive folder ``out``."""
+def simulate(
+    site: str | None, terrain: str | None, out: str, seed: int, duration_s: float, overwrite: bool = False
+) -> int:
+    """Simulate a pilot-driven survey into the dive folder ``out`` (an existing dive there only
+    with ``overwrite``)."""
     from seaspline.sim.dive import SimConfig, simulate_dive
 
     if site is None and terrain is None:
@@ -52,7 +55,7 @@ def simulate(site: str | None, terrain: str | None, out: str, seed: int, duratio
         raise SettingsError(f"--duration-s must be positive, got {duration_s}")
     cfg = SimConfig(site=site or DEFAULT_SITE, seed=seed, duration_s=duration_s)
     with stage_progress("simulating") as report:
-        path = simulate_dive(cfg, out, terrain_file=terrain, progress=report)
+        path = simulate_dive(cfg, out, terrain_file=terrain, progress=report, overwrite=overwrite)
     print(f"dive written to {path}")
     return 0
 
@@ -166,8 +169,10 @@ def import_log(
     imu_topic: str | None = None,
     time_offset: list[str] | None = None,
     assume_heading_deg: float | None = None,
+    overwrite: bool = False,
 ) -> int:
-    """Import a vendor log (``format`` "pd0") or a ROS bag ("rosbag") as the dive folder ``out``."""
+    """Import a vendor log (``format`` "pd0") or a ROS bag ("rosbag") as the dive folder ``out``
+    (an existing dive there only with ``overwrite``)."""
     ros_options = (dvl_topic, nav_topic, imu_topic, time_offset, assume_heading_deg)
     if format == "pd0":
         from seaspline.io.pd0 import import_pd0
@@ -177,7 +182,7 @@ def import_log(
                 "--dvl-topic, --nav-topic, --imu-topic, --time-offset and "
                 "--assume-heading-deg are rosbag options"
             )
-        lines = import_pd0(file, out).lines()
+        lines = import_pd0(file, out, overwrite).lines()
     else:
         from seaspline.io.rosbag_import import import_rosbag
 
@@ -191,6 +196,7 @@ def import_log(
             imu_topic=imu_topic,
             time_offsets_s=_time_offsets(time_offset),
             assume_heading_deg=assume_heading_deg,
+            overwrite=overwrite,
         ).lines()
     for line in lines:
         print(line)
@@ -317,6 +323,7 @@ def demo(site: str, out: str) -> int:
     from rich.table import Table
 
     from seaspline.demo import run_demo
+    from seaspline.replay.metrics import PERPENDICULARITY_NOTE
 
     s = get_site(site)
     done = run_demo(s.name, Path(out), progress=stage_progress)
@@ -348,10 +355,7 @@ def demo(site: str, out: str) -> int:
             _fmt1(perp.get("within_10m", {}).get(key, {}).get("median")),
         )
     _console().print(table)
-    print(
-        "(all angles in degrees; perp.: the angle between the commanded camera axis and the true "
-        "terrain's plane within 2 m / 10 m of the point below the vehicle)"
-    )
+    print(f"(all angles in degrees; {PERPENDICULARITY_NOTE})")
     print(f"report: {done.page}")
     return 0
 

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from seaspline._core import BEAM_PROJECTION_FAILED, BEAM_REJECTED, BEAM_SKIPPED, HeightGrid, SplineSurface
 from seaspline.frames import camera_axis, heading_from_normal, wrap_deg
 from seaspline.io.dive import Dive
+from seaspline.io.truth import usable_truth
 from seaspline.replay.baselines import prior_gain_deg
 
 F64 = NDArray[np.float64]
@@ -47,6 +48,15 @@ def smoothness(t_s: F64, heading_deg: F64, mask: NDArray[np.bool_]) -> dict[str,
         "p95_change_5s_deg": float(np.percentile(d, 95)),
         "n": len(d),
     }
+
+
+#: What ``truth.perpendicularity_deg`` measures, for the tables that show it (the demo's, the
+#: report's).
+PERPENDICULARITY_NOTE = (
+    "perp.: the angle between the commanded camera axis and the normal of the plane fitted to "
+    "the true terrain within 2 m / 10 m of the point below the vehicle; 0 = the camera looks "
+    "perpendicular to that plane"
+)
 
 
 def truth_normals(truth_dir: Path, en: F64, radii_m: tuple[float, ...] = (2.0, 10.0)) -> dict[float, F64]:
@@ -250,9 +260,11 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "share_corrected": float(np.isfinite(lengths).sum() / max(int(pred_any.sum()), 1)),
         "length_m_median": float(np.nanmedian(lengths)) if np.isfinite(lengths).any() else None,
     }
-    truth_dir = dive.path / "truth"
-    if (truth_dir / "truth_terrain.npz").exists() and (truth_dir / "truth_samples.csv").exists():
+    truth_dir, ignored = usable_truth(dive.path, len(dive.samples))
+    if truth_dir is not None:
         m["truth"] = truth_metrics(dive, result, columns, truth_dir)
+    elif ignored is not None:
+        m["truth_ignored"] = ignored
     return m
 
 

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import base64
 import html
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import matplotlib
+from matplotlib.figure import Figure
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -22,8 +24,15 @@ from seaspline._core import SplineSurface
 from seaspline.errors import ReportError
 from seaspline.io.atomic import atomic_open, atomic_path
 from seaspline.io.dem import read_dem
-from seaspline.io.dive import Dive, read_columns, read_dive
-from seaspline.replay.metrics import angle_deg, read_truth_samples, truth_normals
+from seaspline.io.dive import Dive, Samples, read_columns, read_dive
+from seaspline.io.truth import usable_truth
+from seaspline.replay.metrics import (
+    PERPENDICULARITY_NOTE,
+    angle_deg,
+    read_truth_samples,
+    spline_heights,
+    truth_normals,
+)
 
 F64 = NDArray[np.float64]
 
@@ -37,6 +46,9 @@ class LoadedResult:
     surface: SplineSurface
     initial: SplineSurface | None
     metrics: dict[str, Any]
+    #: run.json ``dive_samples_sha256``: the replayed samples' digest (None: a result written
+    #: before 2026-12-24, without it).
+    dive_sha256: str | None = None
 
 
 def load_result(path: Path) -> LoadedResult:
@@ -56,9 +68,53 @@ def load_result(path: Path) -> LoadedResult:
     cmds = {"spline": read_columns(path / "commands.csv"), "dvl": read_columns(path / "dvl_commands.csv")}
     if (path / "dvl_lowpass_commands.csv").exists():
         cmds["dvl_lowpass"] = read_columns(path / "dvl_lowpass_commands.csv")
+    recorded = run.get("dive_samples_sha256")
     return LoadedResult(
-        path, str(m["init"]), dive, cmds, surface, initial, json.loads((path / "metrics.json").read_text())
+        path,
+        str(m["init"]),
+        dive,
+        cmds,
+        surface,
+        initial,
+        json.loads((path / "metrics.json").read_text()),
+        recorded if isinstance(recorded, str) else None,
     )
+
+
+#: The surface figures show the track's extent with a margin on every side of this share of
+#: its longer side, and at least TRACK_MARGIN_MIN_M: a map also covers the site box (hundreds
+#: of metres), where a short track would be a speck.
+TRACK_MARGIN_FRACTION = 0.1
+TRACK_MARGIN_MIN_M = 10.0
+
+
+def track_box(samples: Samples) -> tuple[float, float, float, float] | None:
+    """(east0, north0, east1, north1), m: the track's extent with the surface figures'
+    margin; None when no position is finite."""
+    ok = np.isfinite(samples.east_m) & np.isfinite(samples.north_m)
+    if not ok.any():
+        return None
+    e, n = samples.east_m[ok], samples.north_m[ok]
+    margin = max(TRACK_MARGIN_MIN_M, TRACK_MARGIN_FRACTION * max(np.ptp(e), np.ptp(n)))
+    return (
+        float(e.min() - margin),
+        float(n.min() - margin),
+        float(e.max() + margin),
+        float(n.max() + margin),
+    )
+
+
+def _track_grid(surface: SplineSurface, samples: Samples, n: int = 80) -> tuple[F64, F64, F64]:
+    """The surface's heights on an n x n east/north grid over :func:`track_box` (east, north,
+    up, each (n, n), m; NaN where the map does not reach), else over its whole domain."""
+    box = track_box(samples)
+    if box is None:
+        return _grid(surface, n)
+    ee, nn = np.meshgrid(np.linspace(box[0], box[2], n), np.linspace(box[1], box[3], n))
+    up = spline_heights(surface, np.column_stack([ee.ravel(), nn.ravel()])).reshape(n, n)
+    if not np.isfinite(up).any():
+        return _grid(surface, n)
+    return ee, nn, up
 
 
 def _grid(surface: SplineSurface, n: int = 80) -> tuple[F64, F64, F64]:
@@ -78,16 +134,80 @@ def _break_wraps(h: F64) -> F64:
     return out
 
 
-def _save(fig: Any, path: Path) -> Path:
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+def _same_samples(a: Dive, b: Dive) -> bool:
+    """Whether two dives hold the same samples (a dive and its copy)."""
+    sa, sb = a.samples, b.samples
+    return len(sa) == len(sb) and all(
+        np.array_equal(x, y, equal_nan=True)
+        for x, y in ((sa.t_s, sb.t_s), (sa.east_m, sb.east_m), (sa.north_m, sb.north_m))
+    )
 
 
-def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
-    """Write the PNG figures; returns (caption, path) pairs."""
-    figs: list[tuple[str, Path]] = []
+def check_same_dive(results: list[LoadedResult]) -> None:
+    """Raise :class:`~seaspline.errors.ReportError` unless every result is a replay of the
+    dive it records (run.json ``dive``, as it is now: the samples' digest
+    ``dive_samples_sha256``, or for older results one command row per sample) and all of them
+    of one dive (the same digest; for older results the same folder, or folders holding the
+    same samples): the figures draw every result against the first one's samples and truth."""
+    for r in results:
+        n_commands = len(r.commands["spline"]["t_s"])
+        changed = (
+            r.dive_sha256 != r.dive.samples.sha256()
+            if r.dive_sha256 is not None
+            else n_commands != len(r.dive.samples)
+        )
+        if changed:
+            raise ReportError(
+                f"{r.path}: its dive {r.dive.path} ({len(r.dive.samples)} samples; the result has "
+                f"{n_commands} commands) is not the one it replayed: the dive has changed since the "
+                "run; run it again"
+            )
+    r0 = results[0]
+    for r in results[1:]:
+        if r.dive_sha256 is not None and r0.dive_sha256 is not None:
+            same = r.dive_sha256 == r0.dive_sha256
+        else:
+            same = r.dive.path.resolve() == r0.dive.path.resolve() or _same_samples(r.dive, r0.dive)
+        if not same:
+            raise ReportError(
+                f"{r0.path} and {r.path} are results of different dives ({r0.dive.path}, "
+                f"{len(r0.dive.samples)} samples; {r.dive.path}, {len(r.dive.samples)} samples): "
+                "a report compares results of one dive; report them one at a time"
+            )
+
+
+@dataclass
+class Plot:
+    """One figure of the report, drawn but not yet written."""
+
+    caption: str
+    name: str  # file name, ``*.png``
+    figure: Figure
+
+
+def render_png(plot: Plot) -> bytes:
+    """The plot as PNG bytes (its figure is closed)."""
+    buf = io.BytesIO()
+    plot.figure.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(plot.figure)
+    return buf.getvalue()
+
+
+def plots(results: list[LoadedResult]) -> list[Plot]:
+    """Draw the report's figures (open matplotlib figures; :func:`render_png` writes and closes
+    each). ``results`` are of one dive (:func:`check_same_dive`)."""
+    figs: list[Plot] = []
+    try:
+        _draw(results, figs)
+    except BaseException:
+        for plot in figs:
+            plt.close(plot.figure)
+        raise
+    return figs
+
+
+def _draw(results: list[LoadedResult], figs: list[Plot]) -> None:
+    """Append the report's figures to ``figs``, one by one."""
     r0 = results[0]
     s = r0.dive.samples
     # Fig. 7: trajectory over the a-priori DEM.
@@ -100,7 +220,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
     ax.set(xlabel="east (m)", ylabel="north (m)", title="Trajectory over the a-priori DEM (paper fig. 7)")
     ax.set_aspect("equal")
     ax.legend(loc="lower right")
-    figs.append(("Trajectory over the a-priori DEM (fig. 7)", _save(fig, out / "fig7_trajectory.png")))
+    figs.append(Plot("Trajectory over the a-priori DEM (fig. 7)", "fig7_trajectory.png", fig))
     # Fig. 8: initial splines; figs. 9-10: updated splines with the track.
     for which, title, name in [
         ("initial", "Initial spline", "fig8_initial"),
@@ -111,15 +231,16 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
             surf = r.initial if which == "initial" else r.surface
             if surf is None:
                 continue
-            ax3 = fig.add_subplot(1, len(results), k + 1, projection="3d")
-            x, y, z = _grid(surf)
-            ax3.plot_surface(x, y, z, cmap="terrain", linewidth=0, alpha=0.85)
+            # The track (metres above the surface) is drawn over it, not sorted behind it.
+            ax3 = fig.add_subplot(1, len(results), k + 1, projection="3d", computed_zorder=False)
+            x, y, z = _track_grid(surf, s)
+            ax3.plot_surface(x, y, z, cmap="terrain", linewidth=0, alpha=0.85, zorder=1)
             if which == "final":
-                ax3.plot(s.east_m, s.north_m, s.up_m, "b-", lw=1)
+                ax3.plot(s.east_m, s.north_m, s.up_m, "b-", lw=1.2, label="vehicle track", zorder=3)
             ax3.set(xlabel="east (m)", ylabel="north (m)", zlabel="up (m)", title=f"{title}: {r.init} init")
-        figs.append(
-            (f"{title} (figs. {'8' if which == 'initial' else '9-10'})", _save(fig, out / f"{name}.png"))
-        )
+            ax3.set_xlim(float(np.nanmin(x)), float(np.nanmax(x)))
+            ax3.set_ylim(float(np.nanmin(y)), float(np.nanmax(y)))
+        figs.append(Plot(f"{title} (figs. {'8' if which == 'initial' else '9-10'})", f"{name}.png", fig))
     # Fig. 11: vehicle positions projected onto the spline (profile along the track).
     fig, ax = plt.subplots(figsize=(8, 3.5))
     dist = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(s.east_m), np.diff(s.north_m)))])
@@ -133,9 +254,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
         title=f"Vehicle positions projected onto the spline (fig. 11, {r0.init} init)",
     )
     ax.legend()
-    figs.append(
-        ("Projection of the vehicle onto the spline (fig. 11)", _save(fig, out / "fig11_projection.png"))
-    )
+    figs.append(Plot("Projection of the vehicle onto the spline (fig. 11)", "fig11_projection.png", fig))
     # Figs. 12-13: heading commands.
     fig, axes = plt.subplots(len(results), 1, figsize=(10, 3.2 * len(results)), squeeze=False)
     for ax, r in zip(axes[:, 0], results, strict=True):
@@ -161,10 +280,7 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
         ax.legend(loc="upper right", fontsize=7, ncol=4)
     axes[-1, 0].set_xlabel("time (s)")
     figs.append(
-        (
-            "Heading commands: spline vs DVL-local vs pilot (figs. 12-13)",
-            _save(fig, out / "fig12_heading.png"),
-        )
+        Plot("Heading commands: spline vs DVL-local vs pilot (figs. 12-13)", "fig12_heading.png", fig)
     )
     if (r0.path / "ranges.npz").exists():
         z = np.load(r0.path / "ranges.npz")
@@ -191,16 +307,17 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
             )
             ax.title.set_fontsize(9)
         axes[0].set_ylabel("predicted before the ping (m)")
-        figs.append(("Causal range prediction vs measurement", _save(fig, out / "prediction.png")))
-    truth = r0.dive.path / "truth"
-    if (truth / "truth_terrain.npz").exists():
+        figs.append(Plot("Causal range prediction vs measurement", "prediction.png", fig))
+    truth, _ = usable_truth(r0.dive.path, len(r0.dive.samples))
+    if truth is not None:
         ts = read_truth_samples(truth)
         nt = truth_normals(truth, np.column_stack([ts["east_m"], ts["north_m"]]), (2.0,))[2.0]
         fig, ax = plt.subplots(figsize=(10, 3.2))
         for r in results:
             c = r.commands["spline"]
             n = np.column_stack([c["normal_east"], c["normal_north"], c["normal_up"]])
-            ax.plot(c["t_s"], angle_deg(n, nt), lw=0.8, label=f"spline ({r.init})")
+            # Above the DVL-local dots, which would otherwise hide it.
+            ax.plot(c["t_s"], angle_deg(n, nt), lw=1.0, label=f"spline ({r.init})", zorder=3)
         c = r0.commands["dvl"]
         ax.plot(
             c["t_s"],
@@ -208,12 +325,17 @@ def figures(results: list[LoadedResult], out: Path) -> list[tuple[str, Path]]:
             ".",
             color="0.6",
             ms=1,
+            alpha=0.6,
             label="DVL-local",
+            zorder=1,
         )
-        ax.set(xlabel="time (s)", ylabel="error (deg)", title="Perpendicularity error vs the true 2 m plane")
+        ax.set(
+            xlabel="time (s)",
+            ylabel="error (deg)",
+            title="Perpendicularity error: the command's normal vs the true terrain's 2 m plane's normal",
+        )
         ax.legend(fontsize=7)
-        figs.append(("Perpendicularity error over time", _save(fig, out / "perpendicularity.png")))
-    return figs
+        figs.append(Plot("Perpendicularity error over time", "perpendicularity.png", fig))
 
 
 def _fmt(x: Any) -> str:
@@ -256,8 +378,8 @@ def surface_html(r: LoadedResult) -> str:
     """Interactive plotly 3-D surface with the track (plotly.js embedded)."""
     import plotly.graph_objects as go
 
-    x, y, z = _grid(r.surface, 60)
     s = r.dive.samples
+    x, y, z = _track_grid(r.surface, s, 60)
     step = max(1, len(s) // 2000)
     fig = go.Figure(
         [
@@ -282,14 +404,24 @@ def surface_html(r: LoadedResult) -> str:
 
 def write_report(result_dirs: list[Path], out: Path | None = None) -> Path:
     """Figures and ``report.html`` for one or more result folders (same dive); written into
-    ``out`` (default: the first result folder)."""
+    ``out`` (default: the first result folder).
+
+    Everything is drawn before anything is written, so results that cannot be reported
+    together (:func:`check_same_dive`) or a failing figure leave ``out`` as it was; each file
+    is then written atomically, the PNGs first and ``report.html`` last.
+    """
     results = [load_result(Path(p)) for p in result_dirs]
+    check_same_dive(results)
     out = Path(out) if out is not None else Path(result_dirs[0])
-    out.mkdir(parents=True, exist_ok=True)
-    figs = figures(results, out)
+    drawn = plots(results)
+    try:
+        pngs = [(plot.caption, plot.name, render_png(plot)) for plot in drawn]
+    finally:
+        for plot in drawn:
+            plt.close(plot.figure)
     imgs = []
-    for caption, path in figs:
-        b64 = base64.b64encode(path.read_bytes()).decode()
+    for caption, _, png in pngs:
+        b64 = base64.b64encode(png).decode()
         imgs.append(
             f"<figure><img alt='{html.escape(caption)}' src='data:image/png;base64,{b64}'>"
             f"<figcaption>{html.escape(caption)}</figcaption></figure>"
@@ -310,10 +442,15 @@ td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}td:first-child{{t
 img{{max-width:100%}}</style></head><body>
 <h1>seaspline report: {html.escape(results[0].dive.meta.site or str(results[0].dive.path))}</h1>
 <p>Dive {html.escape(str(results[0].dive.path))}, {len(results[0].dive.samples)} samples.</p>
-<h2>Metrics</h2>{metrics_table(results)}<ul>{"".join(health)}</ul>
+<h2>Metrics</h2>{metrics_table(results)}
+<p>All angles in degrees; {html.escape(PERPENDICULARITY_NOTE)}.</p><ul>{"".join(health)}</ul>
 <h2>3-D surface</h2>{surface_html(results[0])}
 <h2>Figures</h2>{"".join(imgs)}
 </body></html>"""
+    out.mkdir(parents=True, exist_ok=True)
+    for _, name, png in pngs:
+        with atomic_path(out / name, suffix=".png") as tmp:
+            tmp.write_bytes(png)
     with atomic_open(out / "report.html") as f:
         f.write(page)
     return out / "report.html"
