@@ -19,6 +19,7 @@ from seaspline.cli import main
 from seaspline.cli.run_warnings import (
     MIN_VALID_SHARE,
     TILT_BOUND_DEG,
+    TILT_TOLERANCE_DEG,
     DegradedRunWarning,
     assumed_heading,
     auto_fell_back,
@@ -82,16 +83,19 @@ def test_prediction_is_compared_on_the_beams_every_predictor_predicted(rng: np.r
     assert worse_prediction({**ranges, "spline_m": late, "flat_m": flat}) is None
 
 
-def test_tilt_past_the_vertical_counts_the_valid_commands_beyond_the_bound() -> None:
-    tilt = np.array([60.0, 89.0, TILT_BOUND_DEG, 95.0, 104.0, np.nan])
+def test_tilt_past_the_vertical_warns_when_most_valid_commands_look_back() -> None:
+    beyond = TILT_BOUND_DEG + TILT_TOLERANCE_DEG
+    tilt = np.array([60.0, beyond - 0.1, beyond + 1.0, beyond + 2.0, 104.0, np.nan])
     cols = {
         "tilt_deg": tilt,
         "valid": np.array([1.0, 1, 1, 1, 1, 0]),
         "heading_held": np.array([0.0, 0, 0, 1, 0, 0]),
     }
     line = tilt_past_vertical(cols)
-    assert line is not None and line.startswith("2 of 5 valid commands") and "104.0 deg" in line
+    assert line is not None and line.startswith("3 of 5 valid commands") and "104.0 deg" in line
     assert "1 of them on a held heading" in line
+    # Half or fewer past it (a heading lagging on rough ground) is no warning.
+    assert tilt_past_vertical({**cols, "tilt_deg": np.where(tilt > 100.0, 60.0, tilt)}) is None
     assert tilt_past_vertical({**cols, "tilt_deg": np.minimum(tilt, TILT_BOUND_DEG)}) is None
 
 
@@ -120,7 +124,7 @@ def test_the_a50_bag_without_position_or_heading_warns_of_each_problem(tmp_path:
         "have a valid command",
         "--cp-per-km auto fell back",
         "the map predicts the ranges worse than the DVL plane",
-        "tilt the camera past the vertical",
+        "deg past the vertical",
     ):
         assert needle in joined, proc.stderr
     assert "(auto, fell back)" in proc.stdout

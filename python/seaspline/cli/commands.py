@@ -112,10 +112,35 @@ def run(
         f"spline {_fmt1(sm['spline']['p95_change_5s_deg'])} deg, "
         f"DVL-local {_fmt1(sm['dvl']['p95_change_5s_deg'])} deg"
     )
+    if (perp_line := _perpendicularity_line(metrics)) is not None:
+        print(perp_line)
     for line in degraded_run_warnings(metrics, Path(out), d.meta):
         warnings.warn(line, DegradedRunWarning, stacklevel=1)
     print(f"figures and report: seaspline report {out}")
     return 0
+
+
+def _perpendicularity_line(metrics: dict[str, Any]) -> str | None:
+    """With a truth: the 2 m and 10 m medians of the spline, its prior and the peers, one line."""
+    perp = metrics.get("truth", {}).get("perpendicularity_deg")
+    if not perp:
+        return None
+    names = (
+        ("spline", "spline"),
+        ("DVL-local", "dvl"),
+        ("pilot", "pilot"),
+        ("DEM plane", None),
+        ("DEM spline", "prior_spline"),
+    )
+    parts = []
+    for scale, plane in (("within_2m", "dem_plane_2m"), ("within_10m", "dem_plane_10m")):
+        cells = []
+        for label, key in names:
+            v = perp.get(scale, {}).get(key or plane, {}).get("median")
+            if v is not None:
+                cells.append(f"{label} {_fmt1(v)}")
+        parts.append(f"{scale[7:]} " + ", ".join(cells))
+    return f"perp. median (deg, against the truth; DEM plane and DEM spline: the prior alone): {'; '.join(parts)}"
 
 
 def report(results: list[str], out: str | None) -> int:
@@ -343,6 +368,10 @@ def demo(site: str, out: str) -> int:
         ("DVL-local", done.metrics["dem"], "dvl"),
         ("DVL-local low-passed", done.metrics["dem"], "dvl_lowpass"),
         ("pilot", done.metrics["dem"], "pilot"),
+        # The prior alone (no filter, no DVL): a posterior should not lose to it.
+        ("DEM plane 2 m (prior)", done.metrics["dem"], "dem_plane_2m"),
+        ("DEM plane 10 m (prior)", done.metrics["dem"], "dem_plane_10m"),
+        ("DEM spline (prior)", done.metrics["dem"], "prior_spline"),
     ]
     for label, m, key in rows:
         sm = m["smoothness"].get(key, {})

@@ -8,8 +8,10 @@ run, ``commands.csv``, ``ranges.npz``) and the dive's ``dive.json``, and gives o
 - ``--cp-per-km auto`` fell back (``metrics.json`` ``cp_per_km_auto.fallback``);
 - the map predicts the ranges worse than the previous ping's DVL plane or a flat floor at the
   previous altitude, by the median absolute error over the same beams;
-- tilts past the vertical (above :data:`TILT_BOUND_DEG`): the camera would look back, which a
-  mount that points at most straight down cannot do;
+- most commands tilted past the vertical (more than :data:`MAX_SHARE_PAST_VERTICAL` of them
+  beyond :data:`TILT_BOUND_DEG` by over :data:`TILT_TOLERANCE_DEG`): the camera would look
+  back, which a mount that points at most straight down cannot do, and most of a dive facing
+  downhill says the heading reference is wrong;
 - headings relative to an assumed heading (a bag imported with ``--assume-heading-deg``).
 """
 
@@ -33,8 +35,14 @@ MIN_VALID_SHARE = 0.5
 #: down (docs/formats.md "Commands"); live's default mount (pitch -90..30 deg) stops at 90.
 TILT_BOUND_DEG = 90.0
 
-#: Beyond the bound by less than this, deg, is the vertical itself (rounding), not a warning.
-TILT_TOLERANCE_DEG = 0.5
+#: Beyond the bound by less than this, deg, is near-flat ground under a held or lagging heading,
+#: not a look back.
+TILT_TOLERANCE_DEG = 5.0
+
+#: The share of valid commands past the vertical above which the run says so. Measured
+#: 2026-12-24 (beyond 95 deg): the A50 bag on an assumed heading 0.77, the river log 0.21, a
+#: 600 s rocky-reef dive 0.095 (its heading lags the reef's turns), the Workhorse 0.
+MAX_SHARE_PAST_VERTICAL = 0.5
 
 
 class DegradedRunWarning(UserWarning):
@@ -94,11 +102,12 @@ def tilt_past_vertical(commands: dict[str, F64]) -> str | None:
     valid = commands["valid"] == 1
     tilt = commands["tilt_deg"][valid]
     past = tilt > TILT_BOUND_DEG + TILT_TOLERANCE_DEG
-    if not past.any():
+    if past.sum() <= MAX_SHARE_PAST_VERTICAL * len(tilt):
         return None
     held = int((commands["heading_held"][valid][past] == 1).sum())
     return (
-        f"{int(past.sum())} of {int(valid.sum())} valid commands tilt the camera past the vertical, "
+        f"{int(past.sum())} of {int(valid.sum())} valid commands tilt the camera more than "
+        f"{TILT_TOLERANCE_DEG:g} deg past the vertical, "
         f"up to {float(tilt.max()):.1f} deg ({held} of them on a held heading, not facing uphill): a "
         f"mount that points at most straight down stops at {TILT_BOUND_DEG:g} deg"
     )
