@@ -1,19 +1,22 @@
 """``seaspline run`` (unbounded map) -> ``seaspline export-map``: a GeoTIFF read back by
-rasterio whose heights and sigmas at the map's control points equal ``height()``, CRS kept,
-NODATA where the map saw nothing; and ``run --map`` seeding from the first result."""
+rasterio whose heights at the map's control points equal ``height()`` and whose sigmas bound
+``height()``'s from above, CRS kept, data on the track and the DEM and NODATA elsewhere; and
+``run --map`` seeding from the first result."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import rasterio
+from numpy.typing import NDArray
 
 import seaspline
 from seaspline.cli import main
-from seaspline.io.map_store import load_map
+from seaspline.io.map_store import load_map, read_map_snapshot
 from seaspline.replay.metrics import spline_heights
 
 
@@ -46,7 +49,7 @@ def test_export_round_trip_equals_height_at_control_points(result: Path) -> None
         xs, ys = rasterio.transform.xy(src.transform, rows[pick], cols[pick])
         hz, hs = m.height(np.asarray(xs), np.asarray(ys))
         np.testing.assert_allclose(z[rows[pick], cols[pick]], hz, rtol=0, atol=1e-6)
-        np.testing.assert_allclose(s[rows[pick], cols[pick]], hs, rtol=0, atol=1e-6)
+        assert np.all(s[rows[pick], cols[pick]] >= hs - 1e-9)  # an upper bound
         assert np.all(s[valid] > 0)
     # At the default resolution (spacing / 4) the lattice's control points, tile corners
     # included (lattice index multiples of 32, the origin among them), are cell centres.
@@ -64,7 +67,7 @@ def test_export_round_trip_equals_height_at_control_points(result: Path) -> None
         assert ok[(ii.ravel() == 0) & (jj.ravel() == 0)].all(), "the tile corner at the origin has data"
         hz, hs = m.height(e[ok], n[ok])
         np.testing.assert_allclose(z[r[ok], c[ok]], hz, rtol=0, atol=1e-6)
-        np.testing.assert_allclose(s[r[ok], c[ok]], hs, rtol=0, atol=1e-6)
+        assert np.all(s[r[ok], c[ok]] >= hs - 1e-9)
 
 
 def test_export_without_a_map_is_a_clear_error(result: Path, tmp_path: Path) -> None:
@@ -149,4 +152,117 @@ def test_a_box_outside_the_map_or_inside_out_is_refused(
     assert main(["export-map", str(result / "r1"), "--out", str(out), "--box", *box]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
+    assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def dem_result(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 120 s clam-field-south dive replayed with the defaults (DEM init, auto spacing)."""
+    root = tmp_path_factory.mktemp("export-dem")
+    dive = root / "dive"
+    assert main(["simulate", "--site", "clam-field-south", "--out", str(dive), "--duration-s", "120"]) == 0
+    assert main(["run", str(root / "dive"), "--out", str(root / "r")]) == 0
+    return root
+
+
+def _cells(tif: Path) -> tuple[NDArray[np.float64], NDArray[np.float64], Any, float]:
+    with rasterio.open(tif) as src:
+        return src.read(1), src.read(2), src.transform, float(src.nodata)
+
+
+def _track_en(dive: Path) -> NDArray[np.float64]:
+    s = np.genfromtxt(dive / "samples.csv", delimiter=",", names=True)
+    return np.column_stack([s["east_m"], s["north_m"]])
+
+
+def test_export_holds_the_track_and_the_dem_and_nothing_else(dem_result: Path) -> None:
+    dive, out = dem_result / "dive", dem_result / "map.tif"
+    assert main(["export-map", str(dem_result / "r"), "--out", str(out)]) == 0
+    z, s, transform, nodata = _cells(out)
+    h = load_map(dem_result / "r" / "map.zarr").spacing_m
+    track = _track_en(dive)
+    # Every track point has data, near the truth and within its sigma.
+    r, c = (np.asarray(a) for a in rasterio.transform.rowcol(transform, track[:, 0], track[:, 1]))
+    inside = (r >= 0) & (r < z.shape[0]) & (c >= 0) & (c < z.shape[1])
+    assert inside.all()
+    zt, st = z[r, c], s[r, c]
+    assert np.all(zt != nodata)
+    truth = np.load(dive / "truth" / "truth_terrain.npz")
+    grid = seaspline.HeightGrid(truth["east_m"], truth["north_m"], truth["smooth_m"])
+    rows, cols = np.nonzero(z != nodata)
+    xs, ys = (np.asarray(a) for a in rasterio.transform.xy(transform, rows, cols))
+    cell_en = np.column_stack([xs, ys])
+    on_track = np.asarray(rasterio.transform.xy(transform, r, c)).T
+    err = zt - grid.height(on_track)
+    assert np.all(np.abs(err) < 3 * st), np.abs(err / st).max()
+    assert np.sqrt(np.mean(err**2)) < 0.2
+    # No cell far from anything observed: each is on the DEM or near the track.
+    e0, n0, e1, n1 = json.loads((dive / "dive.json").read_text())["site_box_m"]
+    on_dem = (xs >= e0) & (xs <= e1) & (ys >= n0) & (ys <= n1)
+    d_track = np.min(np.hypot(xs[:, None] - track[::10, 0], ys[:, None] - track[::10, 1]), axis=1)
+    assert np.all(on_dem | (d_track < 3 * h)), d_track[~on_dem].max()
+    # Where only the DEM prior is, the sigma is larger than on the track.
+    dem_only = s[rows, cols][on_dem & (d_track > 2 * h)]
+    assert len(dem_only) > 100 and np.median(dem_only) > 1.2 * np.median(st)
+    # And no heights above the sea surface (the extrapolated plane reached +99 m).
+    assert grid.height(cell_en[on_dem]).max() < 0 and z[rows, cols].max() < 0
+
+
+def test_control_points_less_certain_than_the_prior_are_still_seen(dem_result: Path, tmp_path: Path) -> None:
+    """The full 30 min dive left the track's control points with sigmas up to 10x the prior's
+    (it counts one relock), which the old rule (sigma < 0.9 sigma_z) exported as NODATA. Without the dive and
+    the DEM (moved away, or a merged store) only the control points say what was seen."""
+    import shutil
+
+    import zarr
+
+    result = tmp_path / "r"
+    shutil.copytree(dem_result / "r", result)
+    run = json.loads((result / "run.json").read_text())
+    run.pop("dem", None)
+    run["dive"] = str(tmp_path / "moved-away")
+    (result / "run.json").write_text(json.dumps(run))
+    store = zarr.open_group(str(result / "map.zarr"), mode="r+")
+    var, source = store["tiles/var"], store["tiles/source"]
+    assert isinstance(var, zarr.Array) and isinstance(source, zarr.Array)
+    v, src = np.asarray(var[...]), np.asarray(source[...])
+    sigma_z = float(read_map_snapshot(result / "map.zarr")["config"]["sigma_z_m"])
+    changed = (src == 2) & (np.abs(v[..., 2] / sigma_z**2 - 1) > 0.1)
+    assert changed.any()
+    v[..., 2] = np.where(changed, 100.0 * sigma_z**2, v[..., 2])
+    var[...] = v
+    out = tmp_path / "m.tif"
+    assert main(["export-map", str(result), "--out", str(out)]) == 0
+    z, s, transform, nodata = _cells(out)
+    track = _track_en(dem_result / "dive")
+    r, c = (np.asarray(a) for a in rasterio.transform.rowcol(transform, track[:, 0], track[:, 1]))
+    inside = (r >= 0) & (r < z.shape[0]) & (c >= 0) & (c < z.shape[1])
+    assert inside.all() and np.all(z[r, c] != nodata)
+    assert np.all(s[r, c] > sigma_z)  # the inflated sigma is reported, not hidden
+    # And the ground the window passed but the beams did not reach stays NODATA.
+    h = float(store.attrs["spacing_m"])  # type: ignore[arg-type]
+    rows, cols = np.nonzero(z != nodata)
+    xs, ys = (np.asarray(a) for a in rasterio.transform.xy(transform, rows, cols))
+    d_track = np.min(np.hypot(xs[:, None] - track[::10, 0], ys[:, None] - track[::10, 1]), axis=1)
+    assert d_track.max() < 4 * h, d_track.max()
+
+
+@pytest.mark.parametrize("name", ["x.png", "x"])
+def test_export_refuses_an_output_that_is_not_a_tiff(
+    dem_result: Path, name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = dem_result / name
+    assert main(["export-map", str(dem_result / "r"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ".tif" in err[0], err
+    assert not out.exists()
+
+
+def test_export_of_a_dive_folder_says_it_is_a_dive(
+    dem_result: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = dem_result / "dive.tif"
+    assert main(["export-map", str(dem_result / "dive"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a dive folder" in err[0] and "--dense" not in err[0], err
     assert not out.exists()

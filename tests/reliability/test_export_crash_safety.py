@@ -68,6 +68,8 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 
 def _export_map(result: Path, resolution_m: float) -> Command:
+    # The box keeps the raster 1.2 km wide (NODATA beyond the DEM and the track): without it
+    # the export is cropped to the cells with data and written too fast to be killed mid-way.
     return lambda out: [
         *SEASPLINE,
         "export-map",
@@ -76,6 +78,8 @@ def _export_map(result: Path, resolution_m: float) -> Command:
         str(out),
         "--resolution-m",
         str(resolution_m),
+        "--box",
+        *("-450", "-450", "750", "750"),
     ]
 
 
@@ -124,8 +128,8 @@ def _kill_test(writer: str, commands: list[Command], tmp_path: Path, name: str, 
 
 def _writers(results: tuple[Path, Path]) -> dict[str, tuple[list[Command], str]]:
     """Each writer: its two commands, for two distinguishable outputs (the GeoTIFFs are 6 and
-    12 MB, so that writing one takes some milliseconds: the map's tiles span about 1.2 km
-    here, 2 and 1.4 m cells), and its output's name."""
+    12 MB, so that writing one takes some milliseconds: a 1.2 km box, 2 and 1.4 m cells), and
+    its output's name."""
     return {
         "export-map": ([_export_map(results[0], 2.0), _export_map(results[0], 1.4)], "map.tif"),
         "export mcap": ([_export_mcap(results[0]), _export_mcap(results[1])], "dive.mcap"),

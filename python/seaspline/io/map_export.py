@@ -1,31 +1,59 @@
 """Export an unbounded map (a result's ``map.zarr``) as a GeoTIFF that GIS tools read: band 1
-elevation (up, m), band 2 its one-sigma (m), NODATA (-9999) where the map has neither seen
-the terrain nor had a DEM prior, in the dive's CRS (none for a simulated dive without one).
-"Seen" means the nearest control point came from the DEM, or was estimated with a sigma at
-least 10% below the prior's ``sigma_z_m`` (it was in the window and the beams reached it).
-Cells are centred on a grid of ``resolution_m`` aligned to the map's lattice origin, so the
-lattice's control points (tile corners included) fall on cell centres."""
+elevation (up, m), band 2 its one-sigma (m), NODATA (-9999) where neither the dive nor the
+DEM saw the ground, in the dive's CRS (none for a simulated dive without one).
+
+A cell holds data when its centre lies on a valid cell of the run's DEM (run.json ``dem``), or
+within one control-point spacing of a beam hit of the dive (run.json ``dive``). For a map
+store without its dive (a merged one) the control points decide instead: the nearest one was
+seen when its height variance given B differs from the prior's by more than 10% (less: the
+beams; more: a relock), and it is the DEM's when it is still the DEM prior; that rule reaches
+further from the track (through the prior's correlation: up to 8 spacings on the river log).
+Elsewhere the map's heights are the fallback plane or the window's extrapolation, ground
+nobody saw (docs/decisions.md "Map export: where the ground was seen", 2026-12-24). The sigma
+is an upper bound: each of the 4 x 4 control points' sigma, with its horizontal variance
+through the local slope, summed with the spline weights as if fully correlated, plus the
+bias's part. Cells are centred on a grid of ``resolution_m`` aligned to the map's lattice
+origin, so the lattice's control points (tile corners included) fall on cell centres; without
+``box_m`` the raster is cropped to the cells with data."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from seaspline.errors import MapStoreError, SettingsError
 from seaspline.io.atomic import atomic_path
 from seaspline.io.map_store import load_map, read_map_snapshot
 
 NODATA = -9999.0
+#: Without the dive's beams, a control point counts as seen when its height variance (given
+#: B) differs from the prior's by more than this fraction (less: beams; more: a relock).
+SEEN_VARIANCE_CHANGE = 0.1
+#: The GeoTIFF names ``--out`` may have.
+SUFFIXES = (".tif", ".tiff")
+
+F64 = NDArray[np.float64]
 
 
-def _dive_crs(result: Path) -> str | None:
-    """The CRS of the dive a result was made from (run.json names the dive), if it has one."""
+def _run_json(result: Path) -> dict[str, Any] | None:
     try:
         run = json.loads((result / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return run if isinstance(run, dict) else None
+
+
+def _dive_crs(run: dict[str, Any] | None) -> str | None:
+    """The CRS of the dive a result was made from (run.json names the dive), if it has one."""
+    if run is None:
+        return None
+    try:
         dive = json.loads((Path(run["dive"]) / "dive.json").read_text())
-    except (OSError, KeyError, ValueError):
+    except (OSError, KeyError, TypeError, ValueError):
         return None
     crs = dive.get("crs")
     return None if crs is None else str(crs)
@@ -39,14 +67,95 @@ def _store_crs(store: Path) -> str | None:
     return None if crs is None else str(crs)
 
 
+def _no_map(result: Path, run: dict[str, Any] | None) -> MapStoreError:
+    """The error for a folder without a map store, naming what the folder is."""
+    if (result / "dive.json").is_file() and (result / "samples.csv").is_file():
+        return MapStoreError(
+            f"{result} is a dive folder, not a result: replay it first "
+            f"(seaspline run {result} --out RESULT), then export RESULT"
+        )
+    if run is not None and isinstance(run.get("config"), dict) and run["config"].get("map") == "dense":
+        return MapStoreError(
+            f"{result}: run with --dense, which keeps no map.zarr; export needs the unbounded map"
+        )
+    return MapStoreError(f"{result}: no map.zarr (neither a result of seaspline run nor a map store)")
+
+
+def _dem_cover(dem_path: Path, east: F64, north: F64) -> NDArray[np.bool_]:
+    """True (len(north), len(east)) where the cell centre lies on a valid cell of the DEM."""
+    from seaspline.io.dem import read_dem_window
+
+    res = float(abs(east[1] - east[0])) if len(east) > 1 else 1.0
+    e0, e1, n0, n1 = float(east.min()), float(east.max()), float(north.min()), float(north.max())
+    box = (e0 - res, n0 - res, e1 + res, n1 + res)
+    dem = read_dem_window(dem_path, box)
+    if dem is None or len(dem.east_m) < 2 or len(dem.north_m) < 2:
+        return np.zeros((len(north), len(east)), dtype=bool)
+    de, dn = float(dem.east_m[1] - dem.east_m[0]), float(dem.north_m[1] - dem.north_m[0])
+    ci = np.rint((east - dem.east_m[0]) / de).astype(np.int64)
+    rj = np.rint((north - dem.north_m[0]) / dn).astype(np.int64)
+    ok_c = (ci >= 0) & (ci < len(dem.east_m))
+    ok_r = (rj >= 0) & (rj < len(dem.north_m))
+    sub = dem.up_m[np.ix_(np.clip(rj, 0, len(dem.north_m) - 1), np.clip(ci, 0, len(dem.east_m) - 1))]
+    cover: NDArray[np.bool_] = np.isfinite(sub) & ok_r[:, None] & ok_c[None, :]
+    return cover
+
+
+def _beam_hits_en(run: dict[str, Any] | None) -> F64 | None:
+    """(east, north) (k, 2), m, of every valid beam hit of the dive a result names; None when
+    the dive cannot be read."""
+    from seaspline.errors import SeasplineError
+    from seaspline.io.dive import read_dive
+
+    if run is None or not isinstance(run.get("dive"), str):
+        return None
+    try:
+        dive = read_dive(run["dive"])
+    except (SeasplineError, OSError):
+        return None
+    geo = dive.beam_geometry()
+    r = dive.samples.ranges_m
+    hits = geo.dvl_position_m[:, None, :2] + r[..., None] * geo.directions[..., :2]
+    ok = np.isfinite(hits).all(axis=-1) & (r > 0)
+    return np.asarray(hits[ok], dtype=float)
+
+
+def _near(points_en: F64, east: F64, north: F64, radius_m: float) -> NDArray[np.bool_]:
+    """True (n,) where (``east``, ``north``) (n,) lies within ``radius_m`` of a point of
+    ``points_en`` (k, 2)."""
+    from scipy.spatial import cKDTree
+
+    if len(points_en) == 0:
+        return np.zeros(east.shape, dtype=bool)
+    d, _ = cKDTree(points_en).query(np.column_stack([east, north]), distance_upper_bound=radius_m)
+    return np.asarray(np.isfinite(d), dtype=bool)
+
+
+def _bspline_weights(f: F64) -> tuple[NDArray[np.int64], F64]:
+    """First of the 4 control points under lattice coordinates ``f`` (n,) and their uniform
+    cubic B-spline weights (n, 4)."""
+    base = np.floor(f)
+    t = f - base
+    w = np.stack(
+        [
+            (1 - t) ** 3 / 6,
+            (3 * t**3 - 6 * t**2 + 4) / 6,
+            (-3 * t**3 + 3 * t**2 + 3 * t + 1) / 6,
+            t**3 / 6,
+        ],
+        axis=-1,
+    )
+    return base.astype(np.int64) - 1, w
+
+
 def export_geotiff(
     result: Path,
     out: Path,
     resolution_m: float | None = None,
     box_m: tuple[float, float, float, float] | None = None,
 ) -> str:
-    """Write ``out`` (GeoTIFF) from ``result``/map.zarr (or the map store ``result``); returns a
-    one-line summary.
+    """Write ``out`` (GeoTIFF, ``.tif``/``.tiff``) from ``result``/map.zarr (or the map store
+    ``result``); returns a one-line summary.
 
     Parameters
     ----------
@@ -54,19 +163,20 @@ def export_geotiff(
         Cell size, m (default the map's spacing / 4).
     box_m
         (east0, north0, east1, north1), m, in the map's frame (the dive's CRS): only the cells
-        whose centres fall inside; default every tile's extent. The map grows tiles from the
-        DEM wherever its window passed, so a short dive's map spans far more than its track.
+        whose centres fall inside; default the cells with data (the map grows tiles wherever
+        its window passed, so a short dive's tiles span far more than its track).
     """
     from rasterio.io import MemoryFile
     from rasterio.transform import from_origin
 
+    if out.suffix.lower() not in SUFFIXES:
+        raise SettingsError(f"--out {out}: export-map writes a GeoTIFF; name it .tif or .tiff")
     # A result folder, or a map store itself (e.g. one written by `seaspline batch merge-maps`).
     direct = (result / "zarr.json").is_file() and (result / "tiles").is_dir()
     store = result if direct else result / "map.zarr"
+    run = None if direct else _run_json(result)
     if not store.exists():
-        raise MapStoreError(
-            f"{result}: no map.zarr (was it run with --dense? export needs the unbounded map)"
-        )
+        raise _no_map(result, run)
     snap = read_map_snapshot(store)
     m = load_map(store)
     h = m.spacing_m
@@ -74,25 +184,37 @@ def export_geotiff(
     if not (np.isfinite(res) and res > 0):
         raise MapStoreError(f"--resolution-m must be positive, got {res}")
     keys = np.asarray(snap["tile_keys"], dtype=np.int64).reshape(-1, 2)
-    source = np.asarray(snap["tile_source"])
     if len(keys) == 0:
         raise MapStoreError(f"{store}: the map has no tiles")
+    source = np.asarray(snap["tile_source"])
     t = source.shape[-1]
-    # Lattice indices of every stored control point, and whether each came from the DEM.
-    all_i, all_j, dem_pt = [], [], []
-    for (ti, tj), src in zip(keys, source, strict=True):
-        b, a = np.nonzero(np.ones_like(src, dtype=bool))
-        all_i.append(ti * t + a)
-        all_j.append(tj * t + b)
-        dem_pt.append(src[b, a] == 1)
-    ii, jj, from_dem = np.concatenate(all_i), np.concatenate(all_j), np.concatenate(dem_pt)
+    # Every stored control point on one dense lattice block (row j, column i), NaN where no tile.
+    ti0, tj0 = int(keys[:, 0].min()), int(keys[:, 1].min())
+    nti, ntj = int(keys[:, 0].max()) - ti0 + 1, int(keys[:, 1].max()) - tj0 + 1
+    i_min, j_min = ti0 * t, tj0 * t
+    var = np.full((ntj * t, nti * t, 3), np.nan)
+    gain = np.zeros((ntj * t, nti * t, 3, 3))
+    src = np.full((ntj * t, nti * t), 255, dtype=np.uint8)
+    for k, (ti, tj) in enumerate(keys):
+        tile_rows = slice((tj - tj0) * t, (tj - tj0 + 1) * t)
+        tile_cols = slice((ti - ti0) * t, (ti - ti0 + 1) * t)
+        var[tile_rows, tile_cols] = snap["tile_var"][k]
+        gain[tile_rows, tile_cols] = snap["tile_gain"][k]
+        src[tile_rows, tile_cols] = source[k]
+    cfg = snap["config"]
+    prior_var_z = float(cfg["sigma_z_m"]) ** 2
+    ratio = np.nan_to_num(var[..., 2] / prior_var_z, nan=1.0) if prior_var_z > 0 else np.ones(src.shape)
+    seen = (src == 2) & (np.abs(ratio - 1.0) > SEEN_VARIANCE_CHANGE)
+    prior_pt = src == 1
+    # Stored control points' lattice extent, less the outermost spacing.
+    present = np.nonzero(src != 255)
+    jj_all, ii_all = present[0] + j_min, present[1] + i_min
     o_e, o_n = m.origin_en
     step = h / res
-    # Grid cells (centres) over the tiles' extent less the outermost spacing, aligned to the origin.
-    c0 = int(np.ceil((ii.min() + 1) * step))
-    c1 = int(np.floor((ii.max() - 1) * step))
-    r0 = int(np.ceil((jj.min() + 1) * step))
-    r1 = int(np.floor((jj.max() - 1) * step))
+    c0 = int(np.ceil((ii_all.min() + 1) * step))
+    c1 = int(np.floor((ii_all.max() - 1) * step))
+    r0 = int(np.ceil((jj_all.min() + 1) * step))
+    r1 = int(np.floor((jj_all.max() - 1) * step))
     if box_m is not None:
         e0, n0, e1, n1 = box_m
         if not (all(np.isfinite(box_m)) and e0 < e1 and n0 < n1):
@@ -112,17 +234,36 @@ def export_geotiff(
     east = o_e + cols * res
     north = o_n + rows * res
     ee, nn = np.meshgrid(east, north)
-    z, sigma = m.height(ee.ravel(), nn.ravel())
-    dem = np.zeros((int(jj.max() - jj.min()) + 1, int(ii.max() - ii.min()) + 1), dtype=bool)
-    dem[jj - jj.min(), ii - ii.min()] = from_dem
-    ci = np.clip(np.rint((ee.ravel() - o_e) / h).astype(np.int64) - ii.min(), 0, dem.shape[1] - 1)
-    cj = np.clip(np.rint((nn.ravel() - o_n) / h).astype(np.int64) - jj.min(), 0, dem.shape[0] - 1)
-    sigma_z = float(snap["config"]["sigma_z_m"])
-    mask = (dem[cj, ci] | (sigma < 0.9 * sigma_z)) & np.isfinite(z) & np.isfinite(sigma)
-    bands = np.stack([np.where(mask, z, NODATA), np.where(mask, sigma, NODATA)]).reshape(
-        2, len(rows), len(cols)
-    )
-    crs = _store_crs(store) if direct else _dive_crs(result)
+    z, _ = m.height(ee.ravel(), nn.ravel())
+    z = z.reshape(ee.shape)
+    # The map's control points under each cell (the map's frame: navigation minus B).
+    bias = np.asarray(snap["state"], dtype=float)[-3:]
+    fi = (ee.ravel() - bias[0] - o_e) / h
+    fj = (nn.ravel() - bias[1] - o_n) / h
+    nearest = (np.rint(fj).astype(np.int64) - j_min, np.rint(fi).astype(np.int64) - i_min)
+    inside = (nearest[0] >= 0) & (nearest[0] < src.shape[0]) & (nearest[1] >= 0) & (nearest[1] < src.shape[1])
+    near = (np.clip(nearest[0], 0, src.shape[0] - 1), np.clip(nearest[1], 0, src.shape[1] - 1))
+    hits = _beam_hits_en(run)
+    seen_cell = _near(hits, ee.ravel(), nn.ravel(), h) if hits is not None else inside & seen[near]
+    dem_file = run.get("dem") if run is not None else None
+    dem_cell = _dem_cover(Path(dem_file), east, north).ravel() if dem_file else inside & prior_pt[near]
+    # The slope at each cell, central differences over an eighth of the spacing (from the map
+    # itself, so a cell's sigma does not depend on the raster's extent).
+    d = h / 8.0
+    slope_e = (m.height(ee.ravel() + d, nn.ravel())[0] - m.height(ee.ravel() - d, nn.ravel())[0]) / (2 * d)
+    slope_n = (m.height(ee.ravel(), nn.ravel() + d)[0] - m.height(ee.ravel(), nn.ravel() - d)[0]) / (2 * d)
+    slope = np.column_stack([np.nan_to_num(slope_e), np.nan_to_num(slope_n)])
+    sigma = _sigma_bound(fi, fj, slope, var, gain, _bias_cov(snap), (i_min, j_min))
+    mask = (seen_cell | dem_cell) & np.isfinite(z.ravel()) & np.isfinite(sigma)
+    mask2 = mask.reshape(ee.shape)
+    if box_m is None and mask2.any():  # crop to the cells with data
+        rr, cc = np.nonzero(mask2.any(axis=1))[0], np.nonzero(mask2.any(axis=0))[0]
+        rsl, csl = slice(rr[0], rr[-1] + 1), slice(cc[0], cc[-1] + 1)
+        rows, cols, east, north = rows[rsl], cols[csl], east[csl], north[rsl]
+        mask2, z = mask2[rsl, csl], z[rsl, csl]
+        sigma = sigma.reshape(ee.shape)[rsl, csl]
+    bands = np.stack([np.where(mask2, z, NODATA), np.where(mask2, sigma.reshape(mask2.shape), NODATA)])
+    crs = _store_crs(store) if direct else _dive_crs(run)
     profile = dict(
         driver="GTiff",
         height=len(rows),
@@ -142,13 +283,62 @@ def export_geotiff(
             dst.set_band_description(1, "elevation_m")
             dst.set_band_description(2, "sigma_m")
         try:
-            with atomic_path(out, suffix=out.suffix or ".tif") as tmp, open(tmp, "wb") as f:
+            with atomic_path(out, suffix=out.suffix) as tmp, open(tmp, "wb") as f:
                 f.write(mem.getbuffer())
         except OSError as exc:
             if exc.errno is None or exc.filename is not None:
                 raise
             raise OSError(exc.errno, exc.strerror, str(out)) from exc  # name the file
     return (
-        f"{out}: {len(cols)} x {len(rows)} cells at {res:g} m, {int(mask.sum())} with data, "
+        f"{out}: {len(cols)} x {len(rows)} cells at {res:g} m, {int(mask2.sum())} with data, "
         f"CRS {crs or 'none (the dive has none)'}"
     )
+
+
+def _bias_cov(snap: dict[str, Any]) -> F64:
+    """Cov(B) (3, 3), m^2, of the stored window."""
+    cov = np.asarray(snap["covariance"], dtype=float)
+    n = int(np.asarray(snap["state"]).shape[0])
+    return cov.reshape(n, n)[-3:, -3:]
+
+
+def _sigma_bound(
+    fi: F64,
+    fj: F64,
+    slope: F64,
+    var: F64,
+    gain: F64,
+    bias_cov: F64,
+    origin: tuple[int, int],
+) -> F64:
+    """Upper bound (n,), m, on the one-sigma of the height at a fixed (east, north) of the
+    cells at lattice coordinates ``fi``, ``fj`` (n,) with slopes ``slope`` (n, 2) (dz/de,
+    dz/dn): sum_k w_k sqrt(var_z + s_e^2 var_e + s_n^2 var_n) over the 16 control points
+    (``var`` (nj, ni, 3), m^2, given B, control point (i, j) at [j - origin[1], i - origin[0]])
+    plus the sd of the bias's part, sqrt(g Cov(B) g^T) with g the weighted gains ``gain``
+    (nj, ni, 3, 3) and ``bias_cov`` (3, 3), m^2. NaN where a control point is missing."""
+    se, sn = slope[:, 0], slope[:, 1]
+    si, wi = _bspline_weights(fi)
+    sj, wj = _bspline_weights(fj)
+    i0, j0 = origin
+    n = fi.shape[0]
+    bound = np.zeros(n)
+    # z = B_z + sum w (P_z + ...) - slope . (B_e, B_n) at a fixed (east, north).
+    g = np.column_stack([-se, -sn, np.ones(n)])
+    ok = np.ones(n, dtype=bool)
+    for b in range(4):
+        for a in range(4):
+            jj, ii = sj + b - j0, si + a - i0
+            inside = (jj >= 0) & (jj < var.shape[0]) & (ii >= 0) & (ii < var.shape[1])
+            jc, ic = np.clip(jj, 0, var.shape[0] - 1), np.clip(ii, 0, var.shape[1] - 1)
+            v = var[jc, ic]
+            ok &= inside & np.isfinite(v).all(axis=-1)
+            w = wi[:, a] * wj[:, b]
+            s2 = v[:, 2] + se**2 * v[:, 0] + sn**2 * v[:, 1]
+            bound += w * np.sqrt(np.maximum(np.nan_to_num(s2, nan=0.0), 0.0))
+            gk = gain[jc, ic]
+            g += w[:, None] * (gk[:, 2, :] - se[:, None] * gk[:, 0, :] - sn[:, None] * gk[:, 1, :])
+    bias_var = np.einsum("ne,ef,nf->n", g, bias_cov, g)
+    out: F64 = bound + np.sqrt(np.maximum(bias_var, 0.0))
+    out[~ok] = np.nan
+    return out

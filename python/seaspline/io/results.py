@@ -163,6 +163,7 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
                 {
                     "format": "seaspline-run/1",
                     "dive": str(dive.path.resolve()),
+                    "dem": None if result.dem_path is None else str(result.dem_path),
                     "config": asdict(result.config),
                     "filter": result.filter.as_dict(),
                 }

@@ -106,6 +106,8 @@ class RunResult:
     screen_t_s: F64 | None = None
     #: ``--cp-per-km auto``: the density chosen and its evidence (None with a fixed one).
     spacing_choice: dict[str, object] | None = None
+    #: The DEM the map was initialised from (None for an online initialisation).
+    dem_path: Path | None = None
 
 
 def default_site_box(
@@ -336,6 +338,7 @@ def run_dive(
         step.screen.log.summary(),
         _filled(np.asarray(rec.t_s, dtype=float)),
         choice,
+        Path(dem_file).resolve() if dem is not None and dem_file is not None else None,
     )
 
 
