@@ -114,3 +114,45 @@ def test_interrupted_write_leaves_nothing(tmp_path: Path) -> None:
         f.write("half a file")
         raise RuntimeError("interrupted")
     assert list(tmp_path.iterdir()) == []
+
+
+def _shifted_dem(dive: Dive, out: Path, shift_en: tuple[float, float], crs: str | None) -> Path:
+    """The dive's DEM moved by ``shift_en`` (m), written with ``crs``."""
+    from seaspline.io.dem import Dem, read_dem, write_dem
+
+    assert dive.dem_path is not None
+    d = read_dem(dive.dem_path)
+    write_dem(Dem(d.east_m + shift_en[0], d.north_m + shift_en[1], d.up_m, crs), out)
+    return out
+
+
+def test_a_dem_that_does_not_cover_the_dive_is_named_with_both_crs(
+    dive: Dive, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from seaspline.cli import main
+
+    far = _shifted_dem(dive, tmp_path / "far.tif", (1.0e4, 0.0), "EPSG:32610")
+    out = tmp_path / "r"
+    # Before the check this ran to the end on the DEM's fallback plane (exit 0); the river log
+    # with a simulated dive's DEM failed on "box: 10038 x 179027 control points".
+    assert main(["run", str(dive.path), "--dem", str(far), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "does not overlap the dive" in err[0] and "EPSG:32610" in err[0] and "CRS none" in err[0], err
+    assert not out.exists()
+
+
+def test_a_dem_over_part_of_the_track_is_accepted(dive: Dive, tmp_path: Path) -> None:
+    from seaspline.io.dem import read_dem
+    from seaspline.replay.pipeline import check_dem_overlaps
+
+    e = dive.samples.east_m[np.isfinite(dive.samples.east_m)]
+    # Shifted east so that only the track's eastern end is on it.
+    assert dive.dem_path is not None
+    d = read_dem(dive.dem_path)
+    shift = float(e.max() - d.east_m.min()) - 1.0
+    part = read_dem(_shifted_dem(dive, tmp_path / "part.tif", (shift, 0.0), None))
+    check_dem_overlaps(dive, part, tmp_path / "part.tif")  # no error
+    away = read_dem(_shifted_dem(dive, tmp_path / "away.tif", (shift + 50.0, 0.0), None))
+    with pytest.raises(PipelineError, match="does not overlap"):
+        check_dem_overlaps(dive, away, tmp_path / "away.tif")

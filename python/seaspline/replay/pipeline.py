@@ -137,6 +137,33 @@ def default_site_box(
     return square_box(e, n, cfg.site_half_width_m)
 
 
+def check_dem_overlaps(dive: Dive, dem: Dem, dem_file: Path) -> None:
+    """Raise :class:`PipelineError` when no sample of ``dive``'s track lies on ``dem``'s extent
+    (pixel centres plus half a cell), naming both extents and CRSs."""
+    e, n = dive.samples.east_m, dive.samples.north_m
+    ok = np.isfinite(e) & np.isfinite(n)
+    if not ok.any():
+        return  # no position at all: the screen's business
+    half = 0.5 * dem.resolution_m
+    e0, n0, e1, n1 = dem.extent_m
+    e, n = e[ok], n[ok]
+    on = (e >= e0 - half) & (e <= e1 + half) & (n >= n0 - half) & (n <= n1 + half)
+    if on.any():
+        return
+    crs_dem, crs_dive = dem.crs or "none", dive.meta.crs or "none"
+    if "none" not in (crs_dem, crs_dive) and crs_dem != crs_dive:
+        hint = ": different CRSs, reproject the DEM to the dive's"
+    elif crs_dem != crs_dive:
+        hint = ": one has no CRS, is the DEM of this site?"
+    else:
+        hint = ""
+    raise PipelineError(
+        f"{dem_file}: the DEM does not overlap the dive: DEM east {e0 - half:.1f}..{e1 + half:.1f}, "
+        f"north {n0 - half:.1f}..{n1 + half:.1f} m (CRS {crs_dem}); track east {e.min():.1f}.."
+        f"{e.max():.1f}, north {n.min():.1f}..{n.max():.1f} m (CRS {crs_dive}){hint}"
+    )
+
+
 def dem_estimator_for(
     cfg: RunConfig,
     map_settings: FilterSettings,
@@ -182,6 +209,16 @@ def run_dive(
     records then hold the map's predictions but no command, and no map history is kept)."""
     report = progress or (lambda stage, frac: None)
     choice: dict[str, object] | None = None
+    dem_file = dem_path or dive.dem_path
+    dem: Dem | None = None
+    if cfg.init == "dem":
+        if dem_file is None:
+            raise PipelineError(
+                f"{dive.path}: --init dem needs a DEM (dem.tif/dem.asc in the dive or --dem FILE)"
+            )
+        dem = read_dem(dem_file)
+        if not score_only:  # a bank's trial replays only the dive's first minutes
+            check_dem_overlaps(dive, dem, Path(dem_file))
     if cfg.cp_per_km_auto:
         from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
 
@@ -199,14 +236,6 @@ def run_dive(
     meta = dive.meta
     body, dvl_pos_all, dirs_all = dive.beam_geometry()
     pos_all = s.position_m
-    dem: Dem | None = None
-    dem_file = dem_path or dive.dem_path
-    if cfg.init == "dem":
-        if dem_file is None:
-            raise PipelineError(
-                f"{dive.path}: --init dem needs a DEM (dem.tif/dem.asc in the dive or --dem FILE)"
-            )
-        dem = read_dem(dem_file)
     box = default_site_box(cfg, dive, dem)
     registering = dem is not None and cfg.bias_estimator == "registration"
     # With a DEM the filter holds B (zero prior, no walk) unless it estimates it ("filter");
