@@ -266,3 +266,62 @@ def test_export_of_a_dive_folder_says_it_is_a_dive(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a dive folder" in err[0] and "--dense" not in err[0], err
     assert not out.exists()
+
+
+def _one_error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
+
+
+def test_run_map_refuses_a_density_the_map_cannot_take(
+    result: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The stored map keeps its lattice (20 m here); a run that said --cp-per-km 25 used to
+    report 25 in its summary, metrics.json and run.json over the 50 cp/km map."""
+    store = result / "r1" / "map.zarr"
+    out = tmp_path / "r"
+    argv = ["run", str(result / "dive"), "--init", "online", "--map", str(store), "--out", str(out)]
+    assert main([*argv, "--cp-per-km", "25"]) == 2
+    line = _one_error_line(capsys)
+    assert "20 m (50 cp/km)" in line and "--cp-per-km 25" in line, line
+    assert not out.exists()
+
+
+def test_run_map_refuses_a_map_in_another_crs(
+    result: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    dive = tmp_path / "dive"
+    shutil.copytree(result / "dive", dive)
+    meta = json.loads((dive / "dive.json").read_text())
+    meta["crs"] = "EPSG:32606"
+    (dive / "dive.json").write_text(json.dumps(meta))
+    out = tmp_path / "r"
+    store = result / "r1" / "map.zarr"
+    argv = ["run", str(dive), "--init", "online", "--cp-per-km", "50", "--map", str(store), "--out", str(out)]
+    assert main(argv) == 2
+    line = _one_error_line(capsys)
+    assert "EPSG:32610" in line and "EPSG:32606" in line, line
+    assert not out.exists()
+
+
+def test_run_map_refuses_a_map_that_does_not_overlap_the_dive(
+    result: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The same map moved 10 km east (its lattice origin; no run.json beside it, so no CRS)."""
+    import shutil
+
+    import zarr
+
+    store = tmp_path / "far.zarr"
+    shutil.copytree(result / "r1" / "map.zarr", store)
+    root = zarr.open_group(str(store), mode="r+")
+    origin = np.asarray(root.attrs["origin_en"], dtype=float)
+    root.attrs["origin_en"] = [float(origin[0]) + 1.0e4, float(origin[1])]
+    out = tmp_path / "r"
+    argv = ["run", str(result / "dive"), "--init", "online", "--cp-per-km", "50", "--map", str(store)]
+    assert main([*argv, "--out", str(out)]) == 2
+    assert "does not overlap the map" in _one_error_line(capsys)
+    assert not out.exists()

@@ -15,6 +15,7 @@ previous ping's DVL-local plane are dropped."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -137,6 +138,68 @@ def default_site_box(
     return square_box(e, n, cfg.site_half_width_m)
 
 
+def _map_crs(store: Path) -> tuple[bool, str | None]:
+    """(known, CRS) of a map store: a merged store's ``crs`` attribute, else the CRS of the dive
+    named by the result folder's run.json beside it; (False, None) when neither says."""
+    import zarr
+
+    crs = zarr.open_group(str(store), mode="r").attrs.get("crs")
+    if crs is not None:
+        return True, str(crs)
+    try:
+        run = json.loads((store.parent / "run.json").read_text())
+        meta = json.loads((Path(run["dive"]) / "dive.json").read_text())
+    except (OSError, KeyError, TypeError, ValueError):
+        return False, None
+    return True, None if meta.get("crs") is None else str(meta["crs"])
+
+
+def check_prior_map(dive: Dive, cfg: RunConfig, seed: dict[str, Any], store: Path) -> None:
+    """Raise :class:`PipelineError` when the stored map ``seed`` (``--map store``) cannot be
+    honoured for ``dive``: a fixed ``--cp-per-km`` other than the map's lattice (the map keeps
+    its own), a CRS other than the dive's, or no track sample within two spacings of the
+    ground the map estimated (all its tiles when it estimated none)."""
+    h = float(seed["spacing_m"])
+    map_cp = 1000.0 / h
+    if not cfg.cp_per_km_auto and not math.isclose(cfg.cp_per_km, map_cp, rel_tol=1e-9):
+        raise PipelineError(
+            f"--map {store}: its lattice is {h:g} m ({map_cp:g} cp/km), which --cp-per-km "
+            f"{cfg.cp_per_km:g} cannot change; drop --cp-per-km (auto keeps the map's) or pass {map_cp:g}"
+        )
+    known, map_crs = _map_crs(store)
+    if known and map_crs != dive.meta.crs:
+        raise PipelineError(
+            f"--map {store}: the map is in CRS {map_crs or 'none'}, the dive in {dive.meta.crs or 'none'}; "
+            'a map seeds only dives in its own frame (set "crs" in dive.json if they are the same)'
+        )
+    keys = np.asarray(seed["tile_keys"], dtype=np.int64).reshape(-1, 2)
+    source = np.asarray(seed["tile_source"])
+    e, n = dive.samples.east_m, dive.samples.north_m
+    ok = np.isfinite(e) & np.isfinite(n)
+    if len(keys) == 0 or not ok.any():
+        return
+    t = source.shape[-1]
+    o_e, o_n = (float(v) for v in np.asarray(seed["origin_en"], dtype=float))
+    seen = [np.nonzero(src == 2) for src in source]
+    if any(len(b) for b, _ in seen):
+        ii = np.concatenate([k[0] * t + a for k, (b, a) in zip(keys, seen, strict=True)])
+        jj = np.concatenate([k[1] * t + b for k, (b, a) in zip(keys, seen, strict=True)])
+        what, pad = "estimated ground", 2.0
+    else:
+        ii = np.concatenate([keys[:, 0] * t, keys[:, 0] * t + t - 1])
+        jj = np.concatenate([keys[:, 1] * t, keys[:, 1] * t + t - 1])
+        what, pad = "tiles", 0.0
+    e0, e1 = o_e + (ii.min() - pad) * h, o_e + (ii.max() + pad) * h
+    n0, n1 = o_n + (jj.min() - pad) * h, o_n + (jj.max() + pad) * h
+    e, n = e[ok], n[ok]
+    if not ((e >= e0) & (e <= e1) & (n >= n0) & (n <= n1)).any():
+        raise PipelineError(
+            f"--map {store}: the dive does not overlap the map: its {what} span east {e0:.1f}..{e1:.1f}, "
+            f"north {n0:.1f}..{n1:.1f} m; the track east {e.min():.1f}..{e.max():.1f}, "
+            f"north {n.min():.1f}..{n.max():.1f} m"
+        )
+
+
 def check_dem_overlaps(dive: Dive, dem: Dem, dem_file: Path) -> None:
     """Raise :class:`PipelineError` when no sample of ``dive``'s track lies on ``dem``'s extent
     (pixel centres plus half a cell), naming both extents and CRSs."""
@@ -219,14 +282,17 @@ def run_dive(
         dem = read_dem(dem_file)
         if not score_only:  # a bank's trial replays only the dive's first minutes
             check_dem_overlaps(dive, dem, Path(dem_file))
+    seed = read_map_snapshot(cfg.prior_map) if cfg.prior_map and cfg.map == "unbounded" else None
+    if seed is not None and cfg.prior_map and not score_only:
+        check_prior_map(dive, cfg, seed, Path(cfg.prior_map))
     if cfg.cp_per_km_auto:
         from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
 
         report("knot spacing", 0.0)
         densities = CANDIDATES_CP_PER_KM
-        if cfg.prior_map and cfg.map == "unbounded":
+        if seed is not None:
             # A stored map fixes the lattice: only the DEM sigma is left to choose.
-            densities = (1000.0 / float(read_map_snapshot(cfg.prior_map)["spacing_m"]),)
+            densities = (1000.0 / float(seed["spacing_m"]),)
         picked = choose_spacing(dive, cfg, dem_path, candidates_cp_per_km=densities)
         cfg = picked.applied_to(cfg)
         choice = picked.as_json()
@@ -254,8 +320,6 @@ def run_dive(
                 walk_m_per_sqrt_s=settings.bias_walk_m_per_sqrt_s,
             ),
         )
-
-    seed = read_map_snapshot(cfg.prior_map) if cfg.prior_map and cfg.map == "unbounded" else None
 
     fine: FineLevel | None = None
     if cfg.fine_cp_per_km is not None:
