@@ -52,10 +52,9 @@ def _dive_crs(run: dict[str, Any] | None) -> str | None:
     if run is None:
         return None
     try:
-        dive = json.loads((Path(run["dive"]) / "dive.json").read_text())
-    except (OSError, KeyError, TypeError, ValueError):
+        crs = json.loads((Path(run["dive"]) / "dive.json").read_text()).get("crs")
+    except (OSError, KeyError, TypeError, ValueError, AttributeError):
         return None
-    crs = dive.get("crs")
     return None if crs is None else str(crs)
 
 
@@ -245,8 +244,12 @@ def export_geotiff(
     near = (np.clip(nearest[0], 0, src.shape[0] - 1), np.clip(nearest[1], 0, src.shape[1] - 1))
     hits = _beam_hits_en(run)
     seen_cell = _near(hits, ee.ravel(), nn.ravel(), h) if hits is not None else inside & seen[near]
+    # The run's DEM (a moved or deleted one: the control points' sources instead).
     dem_file = run.get("dem") if run is not None else None
-    dem_cell = _dem_cover(Path(dem_file), east, north).ravel() if dem_file else inside & prior_pt[near]
+    if isinstance(dem_file, str) and Path(dem_file).is_file():
+        dem_cell = _dem_cover(Path(dem_file), east, north).ravel()
+    else:
+        dem_cell = inside & prior_pt[near]
     # The slope at each cell, central differences over an eighth of the spacing (from the map
     # itself, so a cell's sigma does not depend on the raster's extent).
     d = h / 8.0

@@ -170,7 +170,13 @@ def load_map(path: str | os.PathLike[str], prior: Prior | None = None) -> Spline
     """Read a map written by :func:`save_map`; it continues exactly where it was saved.
     ``prior`` (as for ``SplineTerrainMap``) serves tiles created from now on."""
     p = Path(path)
-    snap = _read(p)
+    return map_from_snapshot(_read(p), p, prior)
+
+
+def map_from_snapshot(snap: dict[str, Any], path: Path, prior: Prior | None = None) -> SplineTerrainMap:
+    """The map of a snapshot read from the store at ``path`` (the core checks its values; a
+    bad one is a :class:`MapStoreError` naming ``path``)."""
+    p = path
     try:
         return SplineTerrainMap.from_snapshot(snap, prior)
     except SeasplineError as exc:  # the core's check of the values (no file name)

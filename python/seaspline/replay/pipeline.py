@@ -32,7 +32,7 @@ from seaspline._core import (
 from seaspline.errors import PipelineError
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
-from seaspline.io.map_store import read_map_snapshot
+from seaspline.io.map_store import map_from_snapshot, read_map_snapshot
 from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, square_box
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
@@ -149,9 +149,10 @@ def _map_crs(store: Path) -> tuple[bool, str | None]:
     try:
         run = json.loads((store.parent / "run.json").read_text())
         meta = json.loads((Path(run["dive"]) / "dive.json").read_text())
-    except (OSError, KeyError, TypeError, ValueError):
+        crs = meta.get("crs")
+    except (OSError, KeyError, TypeError, ValueError, AttributeError):
         return False, None
-    return True, None if meta.get("crs") is None else str(meta["crs"])
+    return True, None if crs is None else str(crs)
 
 
 def check_prior_map(dive: Dive, cfg: RunConfig, seed: dict[str, Any], store: Path) -> None:
@@ -159,6 +160,7 @@ def check_prior_map(dive: Dive, cfg: RunConfig, seed: dict[str, Any], store: Pat
     honoured for ``dive``: a fixed ``--cp-per-km`` other than the map's lattice (the map keeps
     its own), a CRS other than the dive's, or no track sample within two spacings of the
     ground the map estimated (all its tiles when it estimated none)."""
+    map_from_snapshot(seed, store)  # the core's checks of the stored values first
     h = float(seed["spacing_m"])
     map_cp = 1000.0 / h
     if not cfg.cp_per_km_auto and not math.isclose(cfg.cp_per_km, map_cp, rel_tol=1e-9):
