@@ -43,9 +43,9 @@ def test_export_round_trip_equals_height_at_control_points(result: Path) -> None
         nodata = src.nodata
         valid = z != nodata
         assert valid.any() and (~valid).any()  # seen cells and NODATA elsewhere
-        # 200 random cells with data: equal to height() at their centres.
+        # Up to 200 random cells with data: equal to height() at their centres.
         rows, cols = np.nonzero(valid)
-        pick = np.random.default_rng(0).choice(len(rows), 200, replace=False)
+        pick = np.random.default_rng(0).choice(len(rows), min(200, len(rows)), replace=False)
         xs, ys = rasterio.transform.xy(src.transform, rows[pick], cols[pick])
         hz, hs = m.height(np.asarray(xs), np.asarray(ys))
         np.testing.assert_allclose(z[rows[pick], cols[pick]], hz, rtol=0, atol=1e-6)

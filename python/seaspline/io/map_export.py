@@ -3,7 +3,7 @@ elevation (up, m), band 2 its one-sigma (m), NODATA (-9999) where neither the di
 DEM saw the ground, in the dive's CRS (none for a simulated dive without one).
 
 A cell holds data when its centre lies on a valid cell of the run's DEM (run.json ``dem``), or
-within one control-point spacing of a beam hit of the dive (run.json ``dive``). For a map
+within half a control-point spacing of a beam hit of the dive (run.json ``dive``). For a map
 store without its dive (a merged one) the control points decide instead: the nearest one was
 seen when its height variance given B differs from the prior's by more than 10% (less: the
 beams; more: a relock), and it is the DEM's when it is still the DEM prior; that rule reaches
@@ -243,7 +243,9 @@ def export_geotiff(
     inside = (nearest[0] >= 0) & (nearest[0] < src.shape[0]) & (nearest[1] >= 0) & (nearest[1] < src.shape[1])
     near = (np.clip(nearest[0], 0, src.shape[0] - 1), np.clip(nearest[1], 0, src.shape[1] - 1))
     hits = _beam_hits_en(run)
-    seen_cell = _near(hits, ee.ravel(), nn.ravel(), h) if hits is not None else inside & seen[near]
+    # Half a spacing: further out the spline leans on control points no beam reached (on the
+    # river log, cells 5-10 m from the hits of its 10 m lattice reached 7.6 m above the water).
+    seen_cell = _near(hits, ee.ravel(), nn.ravel(), h / 2) if hits is not None else inside & seen[near]
     # The run's DEM (a moved or deleted one: the control points' sources instead).
     dem_file = run.get("dem") if run is not None else None
     if isinstance(dem_file, str) and Path(dem_file).is_file():
