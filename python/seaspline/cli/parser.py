@@ -148,7 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--map",
         metavar="PRIOR_MAP",
         help="unbounded map: start from a map.zarr saved by an earlier dive at the same site (its lattice "
-        "is used; the DEM fills what it lacks)",
+        "is used: a --cp-per-km other than its own is refused, as are a map in another CRS or one the "
+        "track does not reach; the DEM fills what it lacks)",
     )
     p_run.add_argument(
         "--bias",
@@ -178,12 +179,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_exp = _sub(
         sub,
         "export-map",
-        "export a result's map as a GeoTIFF: elevation and one-sigma bands where the map has data",
+        "export a result's map as a GeoTIFF: elevation and one-sigma bands where the dive's beams or "
+        "the DEM saw the ground, NODATA elsewhere",
         "seaspline export-map result1 --out map.tif --resolution-m 1\n"
         "  seaspline export-map result1 --out site.tif --box 0 0 250 250",
     )
     p_exp.add_argument("result", help="result folder of `seaspline run` (with map.zarr)")
-    p_exp.add_argument("--out", required=True, metavar="FILE", help="GeoTIFF to write (.tif)")
+    p_exp.add_argument("--out", required=True, metavar="FILE", help="GeoTIFF to write (.tif or .tiff)")
     p_exp.add_argument(
         "--resolution-m",
         type=float,
@@ -195,8 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         nargs=4,
         metavar=("EAST0", "NORTH0", "EAST1", "NORTH1"),
-        help="only the cells inside this box, metres in the dive's frame (default: every tile the "
-        "map holds, which the DEM fills wherever the map's window passed)",
+        help="only the cells inside this box, metres in the dive's frame (default: the cells with data)",
     )
     p_exp.set_defaults(func=commands.export_map)
     p_mcap = _sub(
