@@ -325,3 +325,18 @@ def test_run_map_refuses_a_map_that_does_not_overlap_the_dive(
     assert main([*argv, "--out", str(out)]) == 2
     assert "does not overlap the map" in _one_error_line(capsys)
     assert not out.exists()
+
+
+def test_an_online_map_exports_only_the_ground_near_the_beams(result: Path) -> None:
+    """No DEM: data within half a spacing of a beam hit (the beams reach about 2 m from the
+    track at 3 m altitude), NODATA on the rest of the tiles the window created."""
+    out = result / "online.tif"
+    assert main(["export-map", str(result / "r1"), "--out", str(out)]) == 0
+    z, _, transform, nodata = _cells(out)
+    h = load_map(result / "r1" / "map.zarr").spacing_m
+    rows, cols = np.nonzero(z != nodata)
+    assert len(rows) > 0
+    xs, ys = (np.asarray(a) for a in rasterio.transform.xy(transform, rows, cols))
+    track = _track_en(result / "dive")
+    d_track = np.min(np.hypot(xs[:, None] - track[::5, 0], ys[:, None] - track[::5, 1]), axis=1)
+    assert d_track.max() < h / 2 + 3.0, (d_track.max(), h)
