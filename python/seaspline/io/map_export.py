@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from seaspline.errors import MapStoreError, SettingsError
 from seaspline.io.atomic import atomic_path
+from seaspline.io.dem import Dem
 from seaspline.io.map_store import load_map, read_map_snapshot
 
 NODATA = -9999.0
@@ -80,15 +81,9 @@ def _no_map(result: Path, run: dict[str, Any] | None) -> MapStoreError:
     return MapStoreError(f"{result}: no map.zarr (neither a result of seaspline run nor a map store)")
 
 
-def _dem_cover(dem_path: Path, east: F64, north: F64) -> NDArray[np.bool_]:
-    """True (len(north), len(east)) where the cell centre lies on a valid cell of the DEM."""
-    from seaspline.io.dem import read_dem_window
-
-    res = float(abs(east[1] - east[0])) if len(east) > 1 else 1.0
-    e0, e1, n0, n1 = float(east.min()), float(east.max()), float(north.min()), float(north.max())
-    box = (e0 - res, n0 - res, e1 + res, n1 + res)
-    dem = read_dem_window(dem_path, box)
-    if dem is None or len(dem.east_m) < 2 or len(dem.north_m) < 2:
+def _dem_cover(dem: Dem, east: F64, north: F64) -> NDArray[np.bool_]:
+    """True (len(north), len(east)) where the cell centre lies on a valid cell of ``dem``."""
+    if len(dem.east_m) < 2 or len(dem.north_m) < 2:
         return np.zeros((len(north), len(east)), dtype=bool)
     de, dn = float(dem.east_m[1] - dem.east_m[0]), float(dem.north_m[1] - dem.north_m[0])
     ci = np.rint((east - dem.east_m[0]) / de).astype(np.int64)
@@ -228,46 +223,82 @@ def export_geotiff(
                 f"--box {box_m} holds no cell of the map, whose cells span "
                 f"east {tiles[0]:.1f}..{tiles[2]:.1f}, north {tiles[1]:.1f}..{tiles[3]:.1f} m"
             )
+    bias = np.asarray(snap["state"], dtype=float)[-3:]
+    hits = _beam_hits_en(run)
+    # The run's DEM (a moved or deleted one: the control points' sources instead).
+    dem_file = run.get("dem") if run is not None else None
+    use_dem_file = isinstance(dem_file, str) and Path(dem_file).is_file()
+    dem = None
+    if use_dem_file:
+        from seaspline.io.dem import read_dem_window
+
+        tiles_box = (o_e + c0 * res, o_n + r0 * res, o_e + c1 * res, o_n + r1 * res)
+        dem = read_dem_window(Path(str(dem_file)), tiles_box)
+    # Control points that decide (without the dive: seen; without the DEM file: prior).
+    cp_seen = seen if hits is None else np.zeros_like(seen)
+    cp_dem = prior_pt if not use_dem_file else np.zeros_like(prior_pt)
+    if box_m is None:
+        # Only the cells that can hold data are evaluated: the tiles span far more.
+        parts = []
+        if hits is not None and len(hits):
+            parts.append((*(hits.min(axis=0) - h / 2), *(hits.max(axis=0) + h / 2)))
+        if dem is not None:
+            d0, dn0, d1, dn1 = dem.extent_m
+            pad = dem.resolution_m
+            parts.append((d0 - pad, dn0 - pad, d1 + pad, dn1 + pad))
+        if (cp_seen | cp_dem).any():
+            jj, ii = np.nonzero(cp_seen | cp_dem)
+            e_at = o_e + bias[0] + (ii + i_min) * h
+            n_at = o_n + bias[1] + (jj + j_min) * h
+            parts.append((e_at.min() - h, n_at.min() - h, e_at.max() + h, n_at.max() + h))
+        if parts:
+            ext = np.array(parts)
+            c0 = max(c0, int(np.floor((ext[:, 0].min() - o_e) / res)))
+            c1 = min(c1, int(np.ceil((ext[:, 2].max() - o_e) / res)))
+            r0 = max(r0, int(np.floor((ext[:, 1].min() - o_n) / res)))
+            r1 = min(r1, int(np.ceil((ext[:, 3].max() - o_n) / res)))
+        if c0 > c1 or r0 > r1:
+            c1, r1 = c0, r0  # nothing can hold data: one NODATA cell
     cols = np.arange(c0, c1 + 1)
     rows = np.arange(r1, r0 - 1, -1)  # north-up: first row northernmost
     east = o_e + cols * res
     north = o_n + rows * res
     ee, nn = np.meshgrid(east, north)
-    z, _ = m.height(ee.ravel(), nn.ravel())
-    z = z.reshape(ee.shape)
+    e_all, n_all = ee.ravel(), nn.ravel()
     # The map's control points under each cell (the map's frame: navigation minus B).
-    bias = np.asarray(snap["state"], dtype=float)[-3:]
-    fi = (ee.ravel() - bias[0] - o_e) / h
-    fj = (nn.ravel() - bias[1] - o_n) / h
+    fi = (e_all - bias[0] - o_e) / h
+    fj = (n_all - bias[1] - o_n) / h
     nearest = (np.rint(fj).astype(np.int64) - j_min, np.rint(fi).astype(np.int64) - i_min)
     inside = (nearest[0] >= 0) & (nearest[0] < src.shape[0]) & (nearest[1] >= 0) & (nearest[1] < src.shape[1])
     near = (np.clip(nearest[0], 0, src.shape[0] - 1), np.clip(nearest[1], 0, src.shape[1] - 1))
-    hits = _beam_hits_en(run)
     # Half a spacing: further out the spline leans on control points no beam reached (on the
     # river log, cells 5-10 m from the hits of its 10 m lattice reached 7.6 m above the water).
-    seen_cell = _near(hits, ee.ravel(), nn.ravel(), h / 2) if hits is not None else inside & seen[near]
-    # The run's DEM (a moved or deleted one: the control points' sources instead).
-    dem_file = run.get("dem") if run is not None else None
-    if isinstance(dem_file, str) and Path(dem_file).is_file():
-        dem_cell = _dem_cover(Path(dem_file), east, north).ravel()
-    else:
-        dem_cell = inside & prior_pt[near]
+    seen_cell = _near(hits, e_all, n_all, h / 2) if hits is not None else inside & cp_seen[near]
+    # No valid DEM cell under the tiles, or no DEM file: the prior points (none with the file).
+    dem_cell = _dem_cover(dem, east, north).ravel() if dem is not None else inside & cp_dem[near]
+    # Heights and sigmas of the cells with data only.
+    cells = np.flatnonzero(seen_cell | dem_cell)
+    ek, nk = e_all[cells], n_all[cells]
+    zk, _ = m.height(ek, nk)
     # The slope at each cell, central differences over an eighth of the spacing (from the map
     # itself, so a cell's sigma does not depend on the raster's extent).
     d = h / 8.0
-    slope_e = (m.height(ee.ravel() + d, nn.ravel())[0] - m.height(ee.ravel() - d, nn.ravel())[0]) / (2 * d)
-    slope_n = (m.height(ee.ravel(), nn.ravel() + d)[0] - m.height(ee.ravel(), nn.ravel() - d)[0]) / (2 * d)
+    slope_e = (m.height(ek + d, nk)[0] - m.height(ek - d, nk)[0]) / (2 * d)
+    slope_n = (m.height(ek, nk + d)[0] - m.height(ek, nk - d)[0]) / (2 * d)
     slope = np.column_stack([np.nan_to_num(slope_e), np.nan_to_num(slope_n)])
-    sigma = _sigma_bound(fi, fj, slope, var, gain, _bias_cov(snap), (i_min, j_min))
-    mask = (seen_cell | dem_cell) & np.isfinite(z.ravel()) & np.isfinite(sigma)
-    mask2 = mask.reshape(ee.shape)
+    sk = _sigma_bound(fi[cells], fj[cells], slope, var, gain, _bias_cov(snap), (i_min, j_min))
+    ok = np.isfinite(zk) & np.isfinite(sk)
+    z = np.full(e_all.shape, NODATA)
+    sigma = np.full(e_all.shape, NODATA)
+    z[cells[ok]], sigma[cells[ok]] = zk[ok], sk[ok]
+    mask2 = (z != NODATA).reshape(ee.shape)
+    z, sigma = z.reshape(ee.shape), sigma.reshape(ee.shape)
     if box_m is None and mask2.any():  # crop to the cells with data
         rr, cc = np.nonzero(mask2.any(axis=1))[0], np.nonzero(mask2.any(axis=0))[0]
         rsl, csl = slice(rr[0], rr[-1] + 1), slice(cc[0], cc[-1] + 1)
         rows, cols, east, north = rows[rsl], cols[csl], east[csl], north[rsl]
-        mask2, z = mask2[rsl, csl], z[rsl, csl]
-        sigma = sigma.reshape(ee.shape)[rsl, csl]
-    bands = np.stack([np.where(mask2, z, NODATA), np.where(mask2, sigma.reshape(mask2.shape), NODATA)])
+        mask2, z, sigma = mask2[rsl, csl], z[rsl, csl], sigma[rsl, csl]
+    bands = np.stack([z, sigma])
     crs = _store_crs(store) if direct else _dive_crs(run)
     profile = dict(
         driver="GTiff",
