@@ -201,9 +201,13 @@ def test_export_holds_the_track_and_the_dem_and_nothing_else(dem_result: Path) -
     on_dem = (xs >= e0) & (xs <= e1) & (ys >= n0) & (ys <= n1)
     d_track = np.min(np.hypot(xs[:, None] - track[::10, 0], ys[:, None] - track[::10, 1]), axis=1)
     assert np.all(on_dem | (d_track < 3 * h)), d_track[~on_dem].max()
-    # Where only the DEM prior is, the sigma is larger than on the track.
-    dem_only = s[rows, cols][on_dem & (d_track > 2 * h)]
+    # Where only the DEM prior is, the sigma is larger than on the track, and honest there:
+    # the 25 cp/km lattice cannot follow the DEM (its fit misses it by 0.5 m RMS).
+    far = on_dem & (d_track > 2 * h)
+    dem_only = s[rows, cols][far]
     assert len(dem_only) > 100 and np.median(dem_only) > 1.2 * np.median(st)
+    err_far = z[rows, cols][far] - grid.height(cell_en[far])
+    assert np.mean(np.abs(err_far) < 2 * dem_only) > 0.95, np.mean(np.abs(err_far) < 2 * dem_only)
     # And no heights above the sea surface (the extrapolated plane reached +99 m).
     assert grid.height(cell_en[on_dem]).max() < 0 and z[rows, cols].max() < 0
 

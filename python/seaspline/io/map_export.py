@@ -12,9 +12,10 @@ Elsewhere the map's heights are the fallback plane or the window's extrapolation
 nobody saw (docs/decisions.md "Map export: where the ground was seen", 2026-12-24). The sigma
 is an upper bound: each of the 4 x 4 control points' sigma, with its horizontal variance
 through the local slope, summed with the spline weights as if fully correlated, plus the
-bias's part. Cells are centred on a grid of ``resolution_m`` aligned to the map's lattice
-origin, so the lattice's control points (tile corners included) fall on cell centres; without
-``box_m`` the raster is cropped to the cells with data."""
+bias's part; where only the DEM saw the ground, the map's miss of the DEM in quadrature (the
+lattice cannot follow finer relief). Cells are centred on a grid of ``resolution_m`` aligned
+to the map's lattice origin, so the lattice's control points (tile corners included) fall on
+cell centres; without ``box_m`` the raster is cropped to the cells with data."""
 
 from __future__ import annotations
 
@@ -81,18 +82,19 @@ def _no_map(result: Path, run: dict[str, Any] | None) -> MapStoreError:
     return MapStoreError(f"{result}: no map.zarr (neither a result of seaspline run nor a map store)")
 
 
-def _dem_cover(dem: Dem, east: F64, north: F64) -> NDArray[np.bool_]:
-    """True (len(north), len(east)) where the cell centre lies on a valid cell of ``dem``."""
+def _dem_at(dem: Dem, east: F64, north: F64) -> F64:
+    """The DEM's nearest cell (len(north), len(east)), m, under each cell centre; NaN off the
+    DEM or on its nodata."""
+    out = np.full((len(north), len(east)), np.nan)
     if len(dem.east_m) < 2 or len(dem.north_m) < 2:
-        return np.zeros((len(north), len(east)), dtype=bool)
+        return out
     de, dn = float(dem.east_m[1] - dem.east_m[0]), float(dem.north_m[1] - dem.north_m[0])
     ci = np.rint((east - dem.east_m[0]) / de).astype(np.int64)
     rj = np.rint((north - dem.north_m[0]) / dn).astype(np.int64)
     ok_c = (ci >= 0) & (ci < len(dem.east_m))
     ok_r = (rj >= 0) & (rj < len(dem.north_m))
-    sub = dem.up_m[np.ix_(np.clip(rj, 0, len(dem.north_m) - 1), np.clip(ci, 0, len(dem.east_m) - 1))]
-    cover: NDArray[np.bool_] = np.isfinite(sub) & ok_r[:, None] & ok_c[None, :]
-    return cover
+    out[np.ix_(ok_r, ok_c)] = dem.up_m[np.ix_(rj[ok_r], ci[ok_c])]
+    return out
 
 
 def _beam_hits_en(run: dict[str, Any] | None) -> F64 | None:
@@ -275,7 +277,8 @@ def export_geotiff(
     # river log, cells 5-10 m from the hits of its 10 m lattice reached 7.6 m above the water).
     seen_cell = _near(hits, e_all, n_all, h / 2) if hits is not None else inside & cp_seen[near]
     # No valid DEM cell under the tiles, or no DEM file: the prior points (none with the file).
-    dem_cell = _dem_cover(dem, east, north).ravel() if dem is not None else inside & cp_dem[near]
+    dem_up = _dem_at(dem, east, north).ravel() if dem is not None else np.full(e_all.shape, np.nan)
+    dem_cell = np.isfinite(dem_up) if dem is not None else inside & cp_dem[near]
     # Heights and sigmas of the cells with data only.
     cells = np.flatnonzero(seen_cell | dem_cell)
     ek, nk = e_all[cells], n_all[cells]
@@ -287,6 +290,11 @@ def export_geotiff(
     slope_n = (m.height(ek, nk + d)[0] - m.height(ek, nk - d)[0]) / (2 * d)
     slope = np.column_stack([np.nan_to_num(slope_e), np.nan_to_num(slope_n)])
     sk = _sigma_bound(fi[cells], fj[cells], slope, var, gain, _bias_cov(snap), (i_min, j_min))
+    # Where only the DEM saw the ground the map is its fit on the lattice, and the fit's miss
+    # of the DEM is error the covariance does not carry (on the 30 min clam-field-south dive
+    # at 25 cp/km: 0.54 m RMS against the DEM's own 0.09 m against the truth).
+    dem_only = ~seen_cell[cells] & np.isfinite(dem_up[cells])
+    sk[dem_only] = np.hypot(sk[dem_only], zk[dem_only] - dem_up[cells][dem_only])
     ok = np.isfinite(zk) & np.isfinite(sk)
     z = np.full(e_all.shape, NODATA)
     sigma = np.full(e_all.shape, NODATA)
