@@ -344,3 +344,8 @@ def test_an_online_map_exports_only_the_ground_near_the_beams(result: Path) -> N
     track = _track_en(result / "dive")
     d_track = np.min(np.hypot(xs[:, None] - track[::5, 0], ys[:, None] - track[::5, 1]), axis=1)
     assert d_track.max() < h / 2 + 3.0, (d_track.max(), h)
+
+
+def test_export_of_a_missing_folder_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["export-map", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x.tif")]) == 2
+    assert "no such result folder" in _one_error_line(capsys)

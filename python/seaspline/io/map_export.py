@@ -70,6 +70,8 @@ def _store_crs(store: Path) -> str | None:
 
 def _no_map(result: Path, run: dict[str, Any] | None) -> MapStoreError:
     """The error for a folder without a map store, naming what the folder is."""
+    if not result.exists():
+        return MapStoreError(f"{result}: no such result folder or map store")
     if (result / "dive.json").is_file() and (result / "samples.csv").is_file():
         return MapStoreError(
             f"{result} is a dive folder, not a result: replay it first "
