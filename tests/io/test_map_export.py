@@ -202,7 +202,7 @@ def test_export_holds_the_track_and_the_dem_and_nothing_else(dem_result: Path) -
     d_track = np.min(np.hypot(xs[:, None] - track[::10, 0], ys[:, None] - track[::10, 1]), axis=1)
     assert np.all(on_dem | (d_track < 3 * h)), d_track[~on_dem].max()
     # Where only the DEM prior is, the sigma is larger than on the track, and honest there:
-    # the 25 cp/km lattice cannot follow the DEM (its fit misses it by 0.5 m RMS).
+    # the 25 cp/km lattice cannot follow the DEM (its fit misses it by about 0.5 m RMS).
     far = on_dem & (d_track > 2 * h)
     dem_only = s[rows, cols][far]
     assert len(dem_only) > 100 and np.median(dem_only) > 1.2 * np.median(st)
@@ -213,9 +213,10 @@ def test_export_holds_the_track_and_the_dem_and_nothing_else(dem_result: Path) -
 
 
 def test_control_points_less_certain_than_the_prior_are_still_seen(dem_result: Path, tmp_path: Path) -> None:
-    """The full 30 min dive left the track's control points with sigmas up to 10x the prior's
-    (it counts one relock), which the old rule (sigma < 0.9 sigma_z) exported as NODATA. Without the dive and
-    the DEM (moved away, or a merged store) only the control points say what was seen."""
+    """The full 30 min dive left the track's control points with sigmas up to 10x the
+    prior's (it counts one relock), which the old rule (sigma < 0.9 sigma_z) exported as
+    NODATA. Without the dive and the DEM (moved away, or a merged store) only the control
+    points say what was seen."""
     import shutil
 
     import zarr
