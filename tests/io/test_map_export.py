@@ -202,7 +202,7 @@ def test_export_holds_the_track_and_the_dem_and_nothing_else(dem_result: Path) -
     d_track = np.min(np.hypot(xs[:, None] - track[::10, 0], ys[:, None] - track[::10, 1]), axis=1)
     assert np.all(on_dem | (d_track < 3 * h)), d_track[~on_dem].max()
     # Where only the DEM prior is, the sigma is larger than on the track, and honest there:
-    # the 25 cp/km lattice cannot follow the DEM (its fit misses it by about 0.5 m RMS).
+    # the 25 cp/km lattice cannot follow the DEM (the map misses it by 0.43 m RMS there).
     far = on_dem & (d_track > 2 * h)
     dem_only = s[rows, cols][far]
     assert len(dem_only) > 100 and np.median(dem_only) > 1.2 * np.median(st)
