@@ -213,10 +213,11 @@ def test_export_holds_the_track_and_the_dem_and_nothing_else(dem_result: Path) -
 
 
 def test_control_points_less_certain_than_the_prior_are_still_seen(dem_result: Path, tmp_path: Path) -> None:
-    """The full 30 min dive left the track's control points with sigmas up to 10x the
-    prior's (it counts one relock), which the old rule (sigma < 0.9 sigma_z) exported as
-    NODATA. Without the dive and the DEM (moved away, or a merged store) only the control
-    points say what was seen."""
+    """Without the dive and the DEM (moved away, or a merged store) the control points say
+    what was seen: those the dive changed, here inflated to 10x the prior's sigma as the full
+    30 min dive's were (it counts one relock; the old rule, sigma < 0.9 sigma_z, exported
+    that track as NODATA), still hold data, and the export reports their sigma (the old one
+    reported the window's 0.065 m for these tiles)."""
     import shutil
 
     import zarr
