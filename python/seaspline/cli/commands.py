@@ -140,7 +140,8 @@ def _perpendicularity_line(metrics: dict[str, Any]) -> str | None:
             if v is not None:
                 cells.append(f"{label} {_fmt1(v)}")
         parts.append(f"{scale[7:]} " + ", ".join(cells))
-    return f"perp. median (deg, against the truth; DEM plane and DEM spline: the prior alone): {'; '.join(parts)}"
+    prior = "DEM plane and DEM spline: the prior alone"
+    return f"perp. median (deg, against the truth; {prior}): {'; '.join(parts)}"
 
 
 def report(results: list[str], out: str | None) -> int:
