@@ -26,7 +26,7 @@ def _plane_dem(cell_m: float, grad: tuple[float, float], descending_north: bool 
 
 def _normal(grad: tuple[float, float]) -> np.ndarray:
     n = np.array([-grad[0], -grad[1], 1.0])
-    return n / np.linalg.norm(n)
+    return np.asarray(n / np.linalg.norm(n), dtype=float)
 
 
 def test_an_exact_plane_gives_its_normal_at_any_scale_with_holes(rng: np.random.Generator) -> None:

@@ -49,7 +49,7 @@ def dem_plane_normals(dem: Dem, en_m: F64, radius_m: float) -> F64:
         r = r + 0.5 * min(h_e, h_n)
         ke, kn = int(np.ceil(r / h_e)) + 1, int(np.ceil(r / h_n)) + 1
         de, dn = np.meshgrid(np.arange(-ke, ke + 1), np.arange(-kn, kn + 1))
-    de, dn = de.ravel(), dn.ravel()
+    de_flat, dn_flat = de.ravel(), dn.ravel()
     ny, nx = dem.up_m.shape
     out = np.full((len(en), 3), np.nan)
     for lo in range(0, len(en), _CHUNK):
@@ -59,7 +59,7 @@ def dem_plane_normals(dem: Dem, en_m: F64, radius_m: float) -> F64:
         # The nearest cell of each point, then the neighbourhood around it.
         i0 = np.rint((p[:, 0] - e_axis[0]) / (e_axis[1] - e_axis[0])).astype(int)
         j0 = np.rint((p[:, 1] - n_axis[0]) / (n_axis[1] - n_axis[0])).astype(int)
-        ii, jj = i0[:, None] + de[None, :], j0[:, None] + dn[None, :]
+        ii, jj = i0[:, None] + de_flat[None, :], j0[:, None] + dn_flat[None, :]
         inside = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
         ic, jc = np.clip(ii, 0, nx - 1), np.clip(jj, 0, ny - 1)
         x = e_axis[ic] - p[:, :1]
