@@ -1,6 +1,6 @@
-"""Golden runs: ``seaspline demo`` and a 150 s ``seaspline survey`` on soquel-4 give the metrics
-stored in tests/data/golden (see its README) key by key, and the demo's replays give its
-``commands.csv`` column by column.
+"""Golden runs: ``seaspline demo`` and a 150 s ``seaspline survey`` on soquel-4 (the slow tier)
+and a 120 s soquel-4 replay (the fast tier) give the metrics stored in tests/data/golden (see
+its README) key by key, and the replays give their ``commands.csv`` column by column.
 
 Floats agree within ``RTOL`` relative plus ``ATOL`` absolute (in the quantity's own unit: deg, m,
 unitless), everything else (ints, flags, strings, the ping times, NaN where NaN) exactly. Bit
@@ -36,8 +36,6 @@ ATOL = 1e-9
 EXACT_COLUMNS = ("t_s", "valid", "heading_held", "off_map", "folded", "heading_limited")
 #: numpy's names for its AVX-512 kernels (numpy >= 2.0 on x86-64).
 NO_AVX512 = "X86_V4 AVX512_ICL AVX512_SPR"
-
-pytestmark = pytest.mark.slow
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -99,6 +97,7 @@ def _compare_commands(name: str, got: dict[str, np.ndarray]) -> None:
         )
 
 
+@pytest.mark.slow
 def test_demo_metrics_and_commands_equal_the_golden_run(tmp_path: Path) -> None:
     assert main(["demo", "--out", str(tmp_path)]) == 0
     for init in ("dem", "online"):
@@ -109,10 +108,23 @@ def test_demo_metrics_and_commands_equal_the_golden_run(tmp_path: Path) -> None:
         _compare_commands(f"demo_soquel-4_{init}_commands.npz", _read_commands(run / "commands.csv"))
 
 
+@pytest.mark.slow
 def test_survey_metrics_equal_the_golden_run(tmp_path: Path) -> None:
     args = ["survey", "--site", "soquel-4", "--duration-s", "150", "--out", str(tmp_path)]
     assert main(args) == 0
     _compare("survey_soquel-4_150s.json", json.loads((tmp_path / "survey_metrics.json").read_text()))
+
+
+def test_a_short_dive_equals_its_golden_run(tmp_path: Path) -> None:
+    """The fast tier's golden: a 120 s soquel-4 dive simulated and replayed with the defaults
+    (``--cp-per-km auto``, DEM init), its metrics and every command column."""
+    dive, run = tmp_path / "dive", tmp_path / "run"
+    assert main(["simulate", "--site", "soquel-4", "--duration-s", "120", "--out", str(dive)]) == 0
+    assert main(["run", str(dive), "--out", str(run)]) == 0
+    metrics = json.loads((run / "metrics.json").read_text())
+    metrics.pop("latency_ms")  # wall-clock
+    _compare("short_soquel-4_120s.json", metrics)
+    _compare_commands("short_soquel-4_120s_commands.npz", _read_commands(run / "commands.csv"))
 
 
 def _replay_short_dive(tmp_path: Path, label: str, env_extra: dict[str, str]) -> dict[str, np.ndarray]:
@@ -129,6 +141,7 @@ def _replay_short_dive(tmp_path: Path, label: str, env_extra: dict[str, str]) ->
     return _read_commands(out / "run" / "commands.csv")
 
 
+@pytest.mark.slow
 def test_flags_and_times_are_bit_equal_across_instruction_sets(tmp_path: Path) -> None:
     """The columns compared exactly are bit-equal with numpy's AVX-512 kernels on and off, and the
     arithmetic columns agree within the tolerances (on a CPU without AVX-512 both runs use the
