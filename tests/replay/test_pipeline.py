@@ -140,6 +140,11 @@ def test_run_json_records_what_was_asked_and_what_auto_chose(dive: Dive, tmp_pat
     asked, _ = run("fixed", RunOptions(cp_per_km=40.0))
     assert asked["auto"] is None and asked["config"]["cp_per_km"] == 40.0
     assert asked["config"]["cp_per_km_auto"] is False
+    # An infinite setting is recorded as such, not as null (which means "not set").
+    asked, _ = run("no-gate", RunOptions(cp_per_km=40.0, settings=("gate_chi2=inf",)))
+    assert (
+        asked["config"]["filter_overrides"] == {"gate_chi2": "inf"} and asked["filter"]["gate_chi2"] == "inf"
+    )
 
 
 def _shifted_dem(dive: Dive, out: Path, shift_en: tuple[float, float], crs: str | None) -> Path:

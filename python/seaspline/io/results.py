@@ -114,11 +114,15 @@ def lowpass_columns(
     }
 
 
-def _json_safe(x: Any) -> Any:
+def _json_safe(x: Any, infinity: str | None = None) -> Any:
+    """``x`` with NaN as null and an infinity as null, or (``infinity="inf"``) as the strings
+    "inf" / "-inf" (a setting such as ``gate_chi2=inf`` means "no gate", not "unset")."""
     if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
+        return {k: _json_safe(v, infinity) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
+        return [_json_safe(v, infinity) for v in x]
+    if isinstance(x, float) and math.isinf(x) and infinity is not None:
+        return infinity if x > 0 else f"-{infinity}"
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
@@ -186,7 +190,8 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
                     "config": asdict(result.requested or result.config),
                     "auto": auto_choice(result),
                     "filter": result.filter.as_dict(),
-                }
+                },
+                infinity="inf",
             ),
             f,
             indent=2,
