@@ -116,6 +116,14 @@ def test_versions_garbage_and_dead_reckoning() -> None:
     broken = dict(v1, transducers=v1["transducers"][:3])  # type: ignore[index]
     with pytest.raises(WaterLinkedFormatError, match="transducers"):
         parse_report(json.dumps(broken))
+    # json_v1 firmware: velocity reports without a "type" (Water Linked's json_v1 fields, with
+    # its "time" in ms since the last report); an object that is not one is named.
+    untyped = {k: v for k, v in v1.items() if k != "type"} | {"time": 106.3, "format": "json_v1"}
+    r1 = parse_report(json.dumps(untyped))
+    assert isinstance(r1, VelocityReport) and r1.format == "json_v1" and r1.time_ms == 106.3
+    np.testing.assert_array_equal(r1.ranges_m, [3.2, np.nan, 3.3, np.nan])
+    with pytest.raises(WaterLinkedFormatError, match="no 'type' and not a json_v1 velocity report"):
+        parse_report('{"vx": 0.1, "status": 0}')
 
 
 class _Server:

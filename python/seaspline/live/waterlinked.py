@@ -4,7 +4,8 @@ parsing its reports and its beam geometry (docs/live.md "Water Linked DVL").
 Reports (protocol versions ``json_v1`` to ``json_v3.x``; Water Linked's
 ``docs/dvl/dvl-json-protocol.md`` in the ``waterlinked/docs`` repository):
 
-- ``velocity`` (``velocity_water`` when water tracking): ``vx vy vz`` m/s in the DVL frame
+- ``velocity`` (``velocity_water`` when water tracking; ``json_v1`` firmware sends it without a
+  ``type``, known by :data:`JSON_V1_VELOCITY_KEYS`): ``vx vy vz`` m/s in the DVL frame
   (X forward, Y right, Z down), ``fom``, ``altitude`` m, ``velocity_valid``, ``status`` and
   ``transducers[4]`` with ``id``, ``velocity``, ``distance`` (the slant range along the beam,
   m; -1 when the echo was not decoded), ``rssi``, ``nsd``, ``beam_valid``; from ``json_v2``
@@ -46,6 +47,10 @@ DEFAULT_PORT = 16171
 A50_BEAMS: tuple[Beam, ...] = tuple(Beam(az, 22.5) for az in (135.0, 225.0, 315.0, 45.0))
 #: Versions this parser has been checked against (others parse if their fields do).
 KNOWN_FORMATS = ("json_v1", "json_v2", "json_v3", "json_v3.1", "json_v3.2")
+
+
+#: The fields by which a report without a ``type`` is known as a json_v1 velocity report.
+JSON_V1_VELOCITY_KEYS = frozenset({"vx", "vy", "vz", "altitude", "velocity_valid", "transducers"})
 
 
 class WaterLinkedFormatError(SeasplineError, ValueError):
@@ -213,6 +218,10 @@ def parse_report(line: str | bytes) -> Report:
         raise WaterLinkedFormatError(f"not a JSON object: {obj!r:.80}")
     kind = obj.get("type")
     fmt = str(obj.get("format", "json_v1"))
+    if kind is None and obj.keys() >= JSON_V1_VELOCITY_KEYS:
+        # Firmware speaking json_v1 sends its velocity reports without a "type" (and no
+        # dead reckoning): a report carrying every velocity field is one.
+        kind = "velocity"
     if kind in ("velocity", "velocity_water"):
         return _velocity(obj, kind)
     if kind == "position_local":
@@ -235,6 +244,12 @@ def parse_report(line: str | bytes) -> Report:
             error_message=str(obj.get("error_message", "")),
             result=obj.get("result"),
             format=fmt,
+        )
+    if kind is None:
+        keys = ", ".join(sorted(obj)[:8])
+        raise WaterLinkedFormatError(
+            f"no 'type' and not a json_v1 velocity report (it has {keys or 'no fields'}; a json_v1 "
+            f"report has {', '.join(sorted(JSON_V1_VELOCITY_KEYS))})"
         )
     raise WaterLinkedFormatError(f"unknown report type {kind!r}")
 
