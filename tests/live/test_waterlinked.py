@@ -213,3 +213,97 @@ def test_an_endless_line_is_dropped_with_bounded_memory() -> None:
     reader.close()
     assert got == [b"ok line"]
     assert reader.stats.oversized_lines == 1
+
+
+def _v1_line(i: int) -> bytes:
+    """A json_v1 velocity report as older A50 firmware sends it: no ``type``, no time stamps
+    (Water Linked's json_v1 fields)."""
+    d = 3.0 + 0.01 * i
+    report = {
+        "time": 106.3,
+        "vx": 0.1,
+        "vy": 0.0,
+        "vz": 0.01,
+        "fom": 0.002,
+        "altitude": d * 0.92,
+        "velocity_valid": True,
+        "status": 0,
+        "format": "json_v1",
+        "transducers": [
+            {
+                "id": k,
+                "velocity": 0.0,
+                "distance": d + 0.01 * k,
+                "rssi": -30.0,
+                "nsd": -90.0,
+                "beam_valid": True,
+            }
+            for k in range(4)
+        ],
+    }
+    return json.dumps(report).encode()
+
+
+def test_a_json_v1_stream_over_tcp_gives_pings() -> None:
+    from seaspline.live.dvl_input import DvlPing, WaterLinkedInput
+
+    lines = [_v1_line(i) for i in range(40)]
+    server = _Server(lines, cut_at=20)
+    dvl = WaterLinkedInput("127.0.0.1", server.port)
+    pings: list[DvlPing] = []
+    deadline = time.monotonic() + 30.0
+    for e in dvl.events(lambda: len(pings) >= 39 or time.monotonic() > deadline):
+        if isinstance(e, DvlPing):
+            pings.append(e)
+    dvl.close()
+    # Every whole line (the cut one is lost with its connection) is a ping with four ranges.
+    assert len(pings) == 39 and all(p.valid_beams == 4 for p in pings)
+    assert pings[0].ranges_m == pytest.approx((3.0, 3.01, 3.02, 3.03))
+    # ... and the get_config reply of each of the two connections.
+    assert dvl.reader.counts.parsed == 39 + 2 and "41 parsed" in dvl.input_line()
+
+
+def test_a_stream_of_unusable_lines_is_named_in_a_warning(caplog: pytest.LogCaptureFixture) -> None:
+    from seaspline.live.dvl_reader import SILENT_UNUSABLE_LINES, SILENT_UNUSABLE_S
+
+    # Lines that are JSON objects but no report this parser knows (another device's output).
+    lines = [json.dumps({"speed": 0.1 * i, "depth": 3.0}).encode() for i in range(30)]
+    server = _Server(lines, cut_at=15)
+    reader = WaterLinkedReader("127.0.0.1", server.port)
+    deadline = time.monotonic() + 5.0
+    with caplog.at_level("WARNING", logger="seaspline.live.dvl_reader"):
+        for _ in reader.reports(lambda: reader.counts.read >= 29 or time.monotonic() > deadline):
+            pass
+    reader.close()
+    warned = [r.getMessage() for r in caplog.records if "cannot use" in r.getMessage()]
+    # Once, naming the kind, at the first of SILENT_UNUSABLE_LINES lines or SILENT_UNUSABLE_S
+    # of them (both well within the 2 s a user waits).
+    assert len(warned) == 1, warned
+    assert "no 'type' and not a json_v1 velocity report" in warned[0]
+    n_in_row = int(warned[0].split(": ", 1)[1].split(" in a row")[0])
+    assert n_in_row <= SILENT_UNUSABLE_LINES and SILENT_UNUSABLE_S <= 2.0
+    c = reader.counts
+    assert c.parsed == 2 and c.read >= 29 and sum(c.unusable.values()) == c.read - 2  # 2 replies
+    assert "2 parsed" in c.line() and "unusable" in c.line()
+
+
+def test_nav_dvl_on_json_v1_firmware_says_it_has_no_navigation(caplog: pytest.LogCaptureFixture) -> None:
+    from seaspline.live.loop import NO_DVL_POSE_PINGS, LiveConfig, LiveLoop
+    from seaspline.live.sim_vehicle import free_udp_port
+    from seaspline.live.sources import DvlSource
+
+    server = _Server([_v1_line(i) for i in range(40)], cut_at=20)
+    loop = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=server.port),
+            mavlink=f"udpin:127.0.0.1:{free_udp_port()}",
+            nav="dvl",
+            duration_s=3.0,
+        )
+    )
+    with caplog.at_level("WARNING", logger="seaspline.live.loop"):
+        summary = loop.run()
+    # The pings arrive (json_v1 is read), none can be placed, and the loop says why.
+    assert summary.pings == 39 and summary.skipped_no_navigation == 39 and summary.recorded == 0
+    warned = [r.getMessage() for r in caplog.records if "--nav dvl" in r.getMessage()]
+    assert len(warned) == 1 and f"{NO_DVL_POSE_PINGS} pings" in warned[0] and "--nav mavlink" in warned[0]

@@ -472,6 +472,7 @@ def live(
         f"live: {summary.pings} pings, {summary.recorded} recorded, {summary.commands_sent} commands sent, "
         f"{summary.skipped_no_navigation} without navigation, {summary.skipped_time} with a bad time"
     )
+    print(f"  {loop.dvl.input_line()}")
     for reason, n in sorted(summary.not_sent.items(), key=lambda kv: -kv[1]):
         print(f"  not sent {n:6d}: {reason}")
     if summary.latency_s:

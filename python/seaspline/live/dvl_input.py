@@ -76,6 +76,11 @@ class DvlInput(Protocol):
 
     def events(self, stop: Callable[[], bool]) -> Iterator[DvlPing | DvlPose]: ...
 
+    def input_line(self) -> str:
+        """What the input read, one line for the live summary (lines or ensembles, and what
+        could not be used, by reason)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -105,6 +110,10 @@ class WaterLinkedInput:
                 yield DvlPose(
                     rec.t_receive_s, r.y_m, r.x_m, -r.z_m, r.yaw_deg % 360.0, r.pitch_deg, r.roll_deg
                 )
+
+    def input_line(self) -> str:
+        """Lines read, reports parsed, unusable lines by reason."""
+        return self.reader.counts.line()
 
     def close(self) -> None:
         """Close the connection."""
@@ -187,6 +196,14 @@ class Pd0Input:
                 float(altitude[0]),
                 velocity_en_m_s=v_en if all(map(math.isfinite, v_en)) else None,
             )
+
+    def input_line(self) -> str:
+        """Ensembles read and the damage skipped."""
+        c = self.reader.counts
+        return (
+            f"DVL: {c.ensembles} PD0 ensembles, {c.bad_checksum} with a bad checksum, {c.truncated} "
+            f"truncated, {c.garbage_bytes} bytes between ensembles skipped"
+        )
 
     def close(self) -> None:
         """Close the source."""

@@ -102,6 +102,9 @@ class LiveConfig:
     step_records: int | None = 1000
 
 
+#: ``--nav dvl``: pings without any DVL navigation before the loop says why it commands nothing.
+NO_DVL_POSE_PINGS = 10
+
 #: The live summary keeps at least this many pings' latencies (memory flat over long dives).
 LATENCY_KEPT = 100_000
 
@@ -421,6 +424,19 @@ class LiveLoop:
                 self.status.armed, self.status.custom_mode = state[1], state[2]
                 if not all(map(math.isfinite, pose)):
                     self.summary.skipped_no_navigation += 1
+                    if (
+                        cfg.nav == "dvl"
+                        and self._dvl_pose is None
+                        and self.summary.pings == NO_DVL_POSE_PINGS
+                    ):
+                        # A Water Linked DVL on json_v1 firmware sends velocity reports only: no
+                        # dead reckoning and no attitude to integrate them with.
+                        log.warning(
+                            "--nav dvl: %d pings and no navigation from the DVL (a Water Linked DVL on "
+                            "json_v1 firmware sends no position_local); navigate with --nav mavlink or "
+                            "--nav usbl:...",
+                            NO_DVL_POSE_PINGS,
+                        )
                     continue
                 if self._offset_en is None:
                     with self.lock:
