@@ -4,8 +4,10 @@ docs/results.md drawn from simulated replays' metrics.json.
 Two panels, one column per result folder (its name is the label): the spline command's median
 error within 2 m against the DVL-local plane's, the pilot's and the survey-heading bound
 (``truth.bounds_deg.at_survey_heading_2m``, docs/decisions.md "What the truth allows"), and
-within 10 m against the pilot's. A red marker is a miss: within 2 m above min(DVL-local, pilot),
-within 10 m above the pilot.
+within 10 m against the pilot's and the prior's (the DEM's own 10 m plane around the navigated
+position, metrics.json ``truth.perpendicularity_deg.within_10m.dem_plane_10m``, where the dive has
+a DEM). A red marker is a miss: within 2 m above min(DVL-local, pilot), within 10 m above the
+pilot or the prior.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ class RunTargets(NamedTuple):
     bound_2m_deg: float
     spline_10m_deg: float
     pilot_10m_deg: float
+    #: The DEM's own 10 m plane (NaN without a DEM).
+    prior_10m_deg: float = float("nan")
 
 
 def read_targets(result: Path) -> RunTargets:
@@ -42,6 +46,7 @@ def read_targets(result: Path) -> RunTargets:
         bound_2m_deg=m["truth"]["bounds_deg"]["at_survey_heading_2m"]["median"],
         spline_10m_deg=p["within_10m"]["spline"]["median"],
         pilot_10m_deg=p["within_10m"]["pilot"]["median"],
+        prior_10m_deg=p["within_10m"].get("dem_plane_10m", {}).get("median", float("nan")),
     )
 
 
@@ -51,8 +56,9 @@ def misses_2m(r: RunTargets) -> bool:
 
 
 def misses_10m(r: RunTargets) -> bool:
-    """The 10 m target missed: the spline above the pilot."""
-    return r.spline_10m_deg > r.pilot_10m_deg
+    """The 10 m target missed: the spline above the pilot, or above its own prior (the DEM's
+    10 m plane, where there is one)."""
+    return r.spline_10m_deg > r.pilot_10m_deg or r.spline_10m_deg > r.prior_10m_deg
 
 
 def _spline_and_pilot(
@@ -94,13 +100,16 @@ def draw(runs: list[RunTargets], out: Path) -> None:
         "spline (red: above min(DVL-local, pilot))",
         "within 2 m, median (deg)",
     )
+    a10.plot(
+        x, [r.prior_10m_deg for r in runs], "s", mfc="none", color="tab:brown", label="DEM plane (prior)"
+    )
     _spline_and_pilot(
         a10,
         runs,
         [r.spline_10m_deg for r in runs],
         [r.pilot_10m_deg for r in runs],
         [misses_10m(r) for r in runs],
-        "spline (red: above the pilot)",
+        "spline (red: above the pilot or the prior)",
         "within 10 m, median (deg)",
     )
     a10.set_xticks(x, [r.label for r in runs], rotation=60, ha="right", fontsize=7)
@@ -121,6 +130,6 @@ def main(argv: list[str]) -> None:
         print(
             f"{r.label}: 2 m {r.spline_2m_deg:.2f} (DVL {r.dvl_2m_deg:.2f}, pilot {r.pilot_2m_deg:.2f}, "
             f"bound {r.bound_2m_deg:.2f}){' MISS' if misses_2m(r) else ''}; 10 m {r.spline_10m_deg:.2f} "
-            f"(pilot {r.pilot_10m_deg:.2f}){' MISS' if misses_10m(r) else ''}"
+            f"(pilot {r.pilot_10m_deg:.2f}, prior {r.prior_10m_deg:.2f}){' MISS' if misses_10m(r) else ''}"
         )
     print(f"wrote {args.out}")

@@ -38,6 +38,13 @@ def test_misses_are_the_targets_and_the_figure_is_written(tmp_path: Path) -> Non
     assert not misses_2m(hit) and not misses_10m(hit)
     assert misses_2m(low_dvl) and misses_10m(low_dvl)
     assert misses_2m(low_pilot) and not misses_10m(low_pilot)
+    # 10 m: above its own prior (the DEM's 10 m plane) misses too; without a DEM no prior rule.
+    worse = _result(tmp_path, "worse-than-prior", (1.0, 0.5), 1.2, (1.5, 0.6))
+    m = json.loads((worse / "metrics.json").read_text())
+    m["truth"]["perpendicularity_deg"]["within_10m"]["dem_plane_10m"] = {"median": 0.4}
+    (worse / "metrics.json").write_text(json.dumps(m))
+    below_prior = read_targets(worse)
+    assert below_prior.prior_10m_deg == 0.4 and misses_10m(below_prior) and not misses_2m(below_prior)
     png = tmp_path / "fig.png"
     draw([hit, low_dvl, low_pilot], png)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

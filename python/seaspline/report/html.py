@@ -343,13 +343,18 @@ def _fmt(x: Any) -> str:
 
 
 def metrics_table(results: list[LoadedResult]) -> str:
-    """HTML rows: spline (per init) vs DVL-local vs low-passed vs pilot."""
+    """HTML rows: spline (per init) vs DVL-local vs low-passed vs pilot vs the DEM prior alone
+    (rows without values, e.g. the prior of a dive without a DEM, are left out)."""
     rows = []
     names = [
         ("spline", "spline"),
         ("dvl", "DVL-local"),
         ("dvl_lowpass", "DVL-local low-passed"),
         ("pilot", "pilot"),
+        # The prior alone: the DEM's planes around the navigated position and its spline.
+        ("dem_plane_2m", "DEM plane 2 m (prior)"),
+        ("dem_plane_10m", "DEM plane 10 m (prior)"),
+        ("prior_spline", "DEM spline (prior)"),
     ]
     for r in results:
         m = r.metrics
@@ -360,6 +365,8 @@ def metrics_table(results: list[LoadedResult]) -> str:
             perp = m.get("truth", {}).get("perpendicularity_deg", {})
             p2 = perp.get("within_2m", {}).get(key, {})
             p10 = perp.get("within_10m", {}).get(key, {})
+            if key not in sm and not p2 and not p10:
+                continue
             lab = f"{label} ({r.init} init)" if key == "spline" else label
             rows.append(
                 f"<tr><td>{html.escape(lab)}</td><td>{_fmt(sm.get('max_change_5s_deg'))}</td>"
