@@ -187,3 +187,52 @@ def test_a_dem_over_part_of_the_track_is_accepted(dive: Dive, tmp_path: Path) ->
     away = read_dem(_shifted_dem(dive, tmp_path / "away.tif", (shift + 50.0, 0.0), None))
     with pytest.raises(PipelineError, match="does not overlap"):
         check_dem_overlaps(dive, away, tmp_path / "away.tif")
+
+
+_JUMP_PROBE = """
+import json, resource, sys
+cap = int(2.5 * 1024**3)  # a regression fails fast here instead of taking the machine
+resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+from seaspline.cli import main
+rc = main(["run", sys.argv[1], "--out", sys.argv[2], "--init", "dem"])
+hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM:")]
+print(json.dumps({"rc": rc, "peak_rss_mb": float(hwm[0].split()[1]) / 1024.0}))
+"""
+
+
+def test_a_first_fix_400_km_away_restarts_the_map_in_bounded_memory(dive: Dive, tmp_path: Path) -> None:
+    # Found by fuzzing: a dive whose first sample is 400 km from the rest grew past 22 GB; then
+    # the screen held the whole dive 400 km off. Now the first fix is dropped with the next
+    # pings that disagree with it, the map restarts where the navigation is, and the result's
+    # surface stays on the track.
+    import shutil
+    import subprocess
+    import sys
+
+    jumped = tmp_path / "dive"
+    shutil.copytree(dive.path, jumped)
+    lines = (jumped / "samples.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    first = lines[1].split(",")
+    for col in ("east_m", "north_m"):
+        first[header.index(col)] = repr(float(first[header.index(col)]) + 4.0e5)
+    lines[1] = ",".join(first)
+    (jumped / "samples.csv").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [sys.executable, "-c", _JUMP_PROBE, str(jumped), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    probe = json.loads(done.stdout.strip().splitlines()[-1])
+    assert probe["rc"] == 0 and probe["peak_rss_mb"] < 1000.0, probe
+    metrics = json.loads((out / "metrics.json").read_text())
+    detected = metrics["faults"]["detected"]
+    assert detected["nav_reset"]["count"] == 1 and detected["nav_implausible"]["count"] == 4
+    cp = np.load(out / "map.npz")["control_points"]
+    e, n = dive.samples.east_m, dive.samples.north_m
+    assert cp[..., 0].max() - cp[..., 0].min() < 2.0 * (np.ptp(e) + 500.0)
+    assert cp[..., 1].max() - cp[..., 1].min() < 2.0 * (np.ptp(n) + 500.0)
+    assert metrics["filter"]["commands_valid"] > 0.9 * len(e)

@@ -114,6 +114,38 @@ def test_a_navigation_jump_that_returns_cancels_and_one_that_stays_decays(rng: n
     assert left == pytest.approx(0.5 * np.linalg.norm(jump), rel=0.05)
 
 
+def test_a_first_fix_400_km_off_is_a_navigation_reset_not_a_jump_held_for_the_dive(
+    rng: np.random.Generator,
+) -> None:
+    # The first sample 400 km away (a fuzz case that took a replay past 22 GB): it starts the
+    # track, the next nav_reset_pings - 1 pings are dropped, then the map restarts where they
+    # agree, and the rest of the dive is the navigation as it is (no correction held).
+    stream = _stream(600, rng)
+    far = np.array([4.0e5, 4.0e5, 0.0])
+    faulty = [(stream[0][0], stream[0][1] + far, stream[0][2], stream[0][3]), *stream[1:]]
+    screen = PingScreen()
+    out = _run(screen, faulty)
+    k = ScreenSettings().nav_reset_pings
+    assert screen.log.counts == {"nav_implausible": k - 1, "nav_reset": 1}
+    assert out[0] is not None and all(o is None for o in out[1:k])
+    reset = out[k]
+    assert reset is not None and reset.new_frame and reset.after_gap
+    assert not any(o is not None and o.new_frame for o in out[k + 1 :])
+    for o, (_, p, _, _) in zip(out[k:], faulty[k:], strict=True):
+        assert o is not None and np.allclose(o.position_m, p) and not o.position_correction_m.any()
+
+
+def test_a_lone_far_ping_is_dropped_and_forgotten(rng: np.random.Generator) -> None:
+    stream = _stream(400, rng)
+    t, p, h, r = stream[200]
+    faulty = [*stream[:200], (t, p + np.array([0.0, 3.0e4, 0.0]), h, r), *stream[201:]]
+    screen = PingScreen()
+    out = _run(screen, faulty)
+    assert screen.log.counts == {"nav_implausible": 1}
+    assert out[200] is None
+    assert all(o is not None and not o.new_frame and not o.position_correction_m.any() for o in out[201:])
+
+
 def test_heading_jumps_are_logged_but_not_changed(rng: np.random.Generator) -> None:
     stream = _stream(600, rng)
     faulty = stream[:200] + [(t, p, h + 10.0, r) for t, p, h, r in stream[200:500]] + stream[500:]

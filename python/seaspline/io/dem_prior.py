@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from seaspline._core import SplineSurface, fit_lattice_heights
+from seaspline._core import FitError, SplineSurface, fit_lattice_heights
 from seaspline.io.dem import read_dem_window
 
 F64 = NDArray[np.float64]
@@ -97,16 +97,21 @@ class DemPrior:
         dem = read_dem_window(self.path, box, self.depth_positive)
         if dem is None:
             return out
-        z = fit_lattice_heights(
-            dem.east_m,
-            dem.north_m,
-            dem.up_m,
-            h,
-            self.origin_en,
-            (i0, j0, ni, nj),
-            self.margin_cp,
-            self.smoothing,
-        )
+        try:
+            z = fit_lattice_heights(
+                dem.east_m,
+                dem.north_m,
+                dem.up_m,
+                h,
+                self.origin_en,
+                (i0, j0, ni, nj),
+                self.margin_cp,
+                self.smoothing,
+            )
+        except FitError:
+            # A block at the DEM's edge may hold fewer cells than a fit takes (4 in its box):
+            # no data there, as beyond the edge.
+            return out
         self.blocks_read += 1
         out[:] = z[jj - j0, ii - i0]
         return out

@@ -359,6 +359,7 @@ def run_dive(
         fine=fine,
         screen=screen,
         score_only=score_only,
+        dem_covers=None if dem is None else _dem_covers(dem, 0.5 * cfg.window_cp * 1000.0 / cfg.cp_per_km),
     )
     step.box = box
     segment = s.segment_ids
@@ -414,6 +415,17 @@ def run_dive(
     if isinstance(f, WindowedMap):
         # The result covers the whole track (and the site box): the map has no edges.
         out_box = _track_box(s.east_m, s.north_m, box, 3.0 * 1000.0 / cfg.cp_per_km)
+        if step.track_box_m is not None:
+            # Within the track as the screen passed it (plus a reset's distance): a navigation
+            # jump it dropped, or reset the map at, must not stretch the surface across it.
+            grow = max(step.screen.s.nav_reset_m, 3.0 * 1000.0 / cfg.cp_per_km)
+            tb = step.track_box_m
+            out_box = (
+                max(out_box[0], min(tb[0], box[0]) - grow),
+                max(out_box[1], min(tb[1], box[1]) - grow),
+                min(out_box[2], max(tb[2], box[2]) + grow),
+                min(out_box[3], max(tb[3], box[3]) + grow),
+            )
         surface, initial, windowed = f.final_surface(out_box), f.initial_surface(out_box), f.map
         stats.update({f"map_{k}": int(v) for k, v in f.map.map_stats.items()})
     else:
@@ -467,6 +479,17 @@ def _registration_summary(reg: DemRegistration | None) -> dict[str, object] | No
         "correlation_m": reg.correlation_m,
         **reg.stats,
     }
+
+
+def _dem_covers(dem: Dem, margin_m: float) -> Callable[[tuple[float, float]], bool]:
+    """Whether a position (east, north m) lies within the DEM's extent grown by ``margin_m``
+    (a map window there overlaps the DEM)."""
+    e0, n0, e1, n1 = dem.extent_m
+
+    def covers(en: tuple[float, float]) -> bool:
+        return e0 - margin_m <= en[0] <= e1 + margin_m and n0 - margin_m <= en[1] <= n1 + margin_m
+
+    return covers
 
 
 def _track_box(east_m: F64, north_m: F64, site_box: Box, margin_m: float) -> Box:

@@ -15,6 +15,11 @@ Per ping, in this order (docs/reliability.md "Faults in the data" has the measur
   is a jump (a USBL outlier taken in by the navigation, a reset): the position is held
   continuous by a correction that then decays with :attr:`ScreenSettings.nav_correction_tau_s`,
   so a jump that returns cancels and one that stays is handed to the bias slowly (``nav_jump``);
+- **navigation resets**: a jump beyond :attr:`ScreenSettings.nav_reset_m` is no error a bias
+  could absorb (a navigation reset, a teleport, a first fix far from the rest): the ping is
+  dropped (``nav_implausible``) and, once :attr:`ScreenSettings.nav_reset_pings` pings in a row
+  agree on the new place, the map restarts there as at a new navigation segment
+  (``nav_reset``); a lone far ping (an outlier that returns) is dropped and forgotten;
 - **heading jumps**: a heading further than :attr:`ScreenSettings.heading_jump_deg` from its
   recent rate's prediction is logged (``heading_jump``) but used as it is: without a gyro a
   compass step cannot be told from a fast turn (the real Workhorse log, pinging every 1.5 s,
@@ -67,6 +72,12 @@ class ScreenSettings:
     nav_speed_m_s: float = 1.0
     #: The jump correction decays with this time constant, s.
     nav_correction_tau_s: float = 300.0
+    #: A jump larger than this, m, is a navigation reset, not an error to hold continuous: the
+    #: map's bias and window absorb metres, never hundreds of metres (the largest USBL outliers
+    #: the simulator and the real logs hold are 25 m and 20 m).
+    nav_reset_m: float = 100.0
+    #: Pings in a row that must agree on the new place before the map restarts there.
+    nav_reset_pings: int = 5
     #: A heading this far from its prediction (plus ``heading_rate_deg_s`` per second) is a
     #: heading jump, deg.
     heading_jump_deg: float = 5.0
@@ -95,8 +106,8 @@ def validated(settings: ScreenSettings) -> ScreenSettings:
 
     from seaspline.errors import SettingsError
 
-    positive = {"gap_s", "clock_jump_s", "stuck_s", "rate_tau_s", "nav_correction_tau_s"}
-    counts = {"clock_reset_pings", "stuck_min_pings", "spike_window"}
+    positive = {"gap_s", "clock_jump_s", "stuck_s", "rate_tau_s", "nav_correction_tau_s", "nav_reset_m"}
+    counts = {"clock_reset_pings", "stuck_min_pings", "spike_window", "nav_reset_pings"}
     for f in fields(settings):
         v = getattr(settings, f.name)
         if (
@@ -139,6 +150,9 @@ HANDLING: dict[str, str] = {
     "gap": "map time update spans the gap; projection warm start dropped",
     "pose_nan": "ping dropped",
     "nav_jump": "position held continuous; the correction decays into the bias",
+    "nav_implausible": "ping dropped (beyond nav_reset_m from where the navigation was)",
+    "nav_reset": "map restarted at the new place, as at a new navigation segment",
+    "off_dem": "ping not used: the DEM map starts at the first ping over the DEM",
     "heading_jump": "logged; heading used as navigated",
     "stuck_beam": "beam not used until its range changes",
     "range_spike": "beam not used (a short return: fish or multipath)",
@@ -191,6 +205,8 @@ class Screened(NamedTuple):
     position_correction_m: F64
     #: This ping follows a gap (or a re-based clock): drop warm starts.
     after_gap: bool
+    #: The navigation was reset here (``nav_reset``): restart the map as at a new segment.
+    new_frame: bool = False
 
 
 class PingScreen:
@@ -213,6 +229,7 @@ class PingScreen:
         self._heading: float | None = None
         self._rate_deg_s = 0.0
         self._pos_corr = np.zeros(3)
+        self._far: list[F64] = []  # pings in a row beyond nav_reset_m: their raw positions
         self._last_ranges: F64 | None = None
         self._changed_at: F64 | None = None  # per beam: when its range last changed, s
         self._same_pings = np.zeros(0, dtype=np.int64)  # per beam: pings since then
@@ -279,13 +296,42 @@ class PingScreen:
             self._dts.append(dt)
         if after_gap:
             self._recent.clear()  # the ranges before a gap say little about those after it
-        position, heading = self._navigation(t, dt, np.asarray(position_m, dtype=float), float(heading_deg))
+        raw_pos = np.asarray(position_m, dtype=float)
+        reset = self._far_from_the_navigation(t, dt, raw_pos)
+        if reset is None:
+            return None
+        if reset:
+            self.reset()
+            after_gap = True
+        position, heading = self._navigation(t, dt, raw_pos, float(heading_deg))
         raw = np.asarray(ranges_m, dtype=float)
         ranges = np.where(raw > 0.0, raw, np.nan)  # <= 0: no bottom lock, as NaN
         ranges = self._spikes(t, self._stuck_beams(t, ranges))
         self._last_t = t
         self._last_raw = np.array(ranges_m, dtype=float)
-        return Screened(t, position, heading, ranges, self._pos_corr.copy(), after_gap)
+        return Screened(t, position, heading, ranges, self._pos_corr.copy(), after_gap, new_frame=reset)
+
+    def _far_from_the_navigation(self, t: float, dt: float, raw_pos: F64) -> bool | None:
+        """False: the ping is near where the navigation was (go on); None: it is beyond
+        ``nav_reset_m`` (dropped, remembered); True: ``nav_reset_pings`` such pings in a row
+        agree on the new place (reset there)."""
+        s = self.s
+        if self._pos is None:
+            return False
+        predicted = self._pos + self._vel * max(dt, 0.0)
+        miss_m = float(np.linalg.norm(raw_pos + self._pos_corr - predicted))
+        if miss_m <= s.nav_reset_m + s.nav_speed_m_s * dt:
+            self._far.clear()  # a lone far ping that returned: forgotten
+            return False
+        if self._far and float(np.linalg.norm(raw_pos - self._far[-1])) > s.nav_reset_m:
+            self._far.clear()  # far pings that disagree with each other: start counting again
+        self._far.append(raw_pos)
+        if len(self._far) < s.nav_reset_pings:
+            self.log.add(t, "nav_implausible", f"{miss_m:.0f} m")
+            return None
+        self.log.add(t, "nav_reset", f"{miss_m:.0f} m, {len(self._far)} pings agree")
+        self._far.clear()
+        return True
 
     def _rebase(self, t: float, kind: str, detail: str) -> tuple[float, float]:
         """Put this ping one median ping interval after the last good one (the clock offset

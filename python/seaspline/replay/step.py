@@ -173,8 +173,11 @@ class ReplayStep:
         fine: FineLevel | None = None,
         screen: PingScreen | None = None,
         score_only: bool = False,
+        dem_covers: Callable[[tuple[float, float]], bool] | None = None,
     ) -> None:
         self.cfg, self.settings, self.k_beams = cfg, settings, k_beams
+        #: Whether the DEM lies under a position (east, north m): a DEM map starts only there.
+        self.dem_covers = dem_covers
         self.dem_estimator, self.new_registration, self.online_box = (
             dem_estimator,
             new_registration,
@@ -220,6 +223,11 @@ class ReplayStep:
         #: Pings stepped so far (the records may hold fewer: ``max_records``).
         self.pings = 0
         self._pending_new_frame = False
+        self._navigation_reset = False
+        #: (east0, north0, east1, north1), m, of the screened positions stepped since the start
+        #: or the last navigation reset (the result's surface stays within it: a ping the screen
+        #: dropped, or the place before a reset, must not stretch it across the jump).
+        self.track_box_m: tuple[float, float, float, float] | None = None
 
     def _start_frame(self, ping: PingInput) -> None:
         en = (float(ping.position_m[0]), float(ping.position_m[1]))
@@ -245,6 +253,14 @@ class ReplayStep:
         if scr is None:
             self._dropped(t0)
             return None
+        if not self._started and self.dem_estimator is not None and self.dem_covers is not None:
+            en = (float(scr.position_m[0]), float(scr.position_m[1]))
+            if not self.dem_covers(en):
+                # A first fix off the DEM (a navigation far from the site, an outlier the screen
+                # cannot yet tell): the DEM map starts at the first ping the DEM lies under.
+                self.screen.log.add(scr.t_s, "off_dem", f"at ({en[0]:.0f}, {en[1]:.0f}) m")
+                self._dropped(t0)
+                return None
         if scr.after_gap:
             self.prev_hit_uv = None
         ping = ping._replace(
@@ -252,8 +268,9 @@ class ReplayStep:
             position_m=scr.position_m,
             dvl_position_m=ping.dvl_position_m + scr.position_correction_m,
             ranges_m=scr.ranges_m,
-            new_frame=self._pending_new_frame,
+            new_frame=self._pending_new_frame or scr.new_frame,
         )
+        self._navigation_reset = scr.new_frame
         self._pending_new_frame = False
         return self._step(ping, t0)
 
@@ -334,6 +351,12 @@ class ReplayStep:
                 self.relief.reset()
         f = self.f
         pos, dvl_pos, dirs, ranges = ping.position_m, ping.dvl_position_m, ping.directions, ping.ranges_m
+        e, n = float(pos[0]), float(pos[1])
+        if self.track_box_m is None or self._navigation_reset:
+            self.track_box_m = (e, n, e, n)
+        else:
+            e0, n0, e1, n1 = self.track_box_m
+            self.track_box_m = (min(e0, e), min(n0, n), max(e1, e), max(n1, n))
         in_frame = not first and not ping.new_frame
         dt = t - self.last_t if self.last_t is not None else 0.0
         # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
