@@ -185,3 +185,16 @@ def test_a_large_dense_box_warns_before_the_work(tmp_path: Path, monkeypatch: py
         warnings.simplefilter("always")
         main(["run", str(tmp_path / "d"), "--out", str(tmp_path / "r"), *small])
     assert not any("--dense" in m for m in seen[1]), seen
+
+
+def test_a_navigation_reset_is_named() -> None:
+    from seaspline.cli.run_warnings import navigation_reset
+
+    assert navigation_reset({"faults": {"detected": {"range_spike": {"count": 3}}}}) is None
+    detected = {
+        "nav_reset": {"count": 1, "first_t_s": 1.0},
+        "nav_implausible": {"count": 4},
+        "off_dem": {"count": 1},
+    }
+    line = navigation_reset({"faults": {"detected": detected}})
+    assert line is not None and "restarted" in line and "4 far pings" in line and "off the DEM" in line

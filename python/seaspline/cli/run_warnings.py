@@ -12,7 +12,8 @@ run, ``commands.csv``, ``ranges.npz``) and the dive's ``dive.json``, and gives o
   beyond :data:`TILT_BOUND_DEG` by over :data:`TILT_TOLERANCE_DEG`): the camera would look
   back, which a mount that points at most straight down cannot do, and most of a dive facing
   downhill says the heading reference is wrong;
-- headings relative to an assumed heading (a bag imported with ``--assume-heading-deg``).
+- headings relative to an assumed heading (a bag imported with ``--assume-heading-deg``);
+- a navigation that jumped beyond ``screen.nav_reset_m`` (the map restarted) or began off the DEM.
 """
 
 from __future__ import annotations
@@ -129,6 +130,30 @@ def assumed_heading(meta: DiveMeta) -> str | None:
     )
 
 
+def navigation_reset(metrics: dict[str, Any]) -> str | None:
+    """The line for a navigation that jumped beyond ``screen.nav_reset_m`` (the map restarted)
+    or began off the DEM (``metrics.json`` ``faults.detected``)."""
+    detected = metrics.get("faults", {}).get("detected", {})
+    parts = []
+    if "nav_reset" in detected:
+        d = detected["nav_reset"]
+        parts.append(
+            f"the navigation jumped beyond {NAV_RESET_WORDS} {d['count']} time(s) (first at "
+            f"{d['first_t_s']:.1f} s) and the map restarted there"
+        )
+    if "nav_implausible" in detected:
+        parts.append(f"{detected['nav_implausible']['count']} far pings were dropped")
+    if "off_dem" in detected:
+        parts.append(f"{detected['off_dem']['count']} pings off the DEM came before the map could start")
+    if not parts:
+        return None
+    return "; ".join(parts) + " (metrics.json faults: check the navigation)"
+
+
+#: How the navigation-reset line names the rule.
+NAV_RESET_WORDS = "what a navigation error can be (screen.nav_reset_m)"
+
+
 def degraded_run_warnings(metrics: dict[str, Any], result_dir: Path, meta: DiveMeta) -> list[str]:
     """Every warning line for the run whose ``metrics`` (``metrics.json``) and result folder
     ``result_dir`` are given, of the dive with ``meta``; empty when none applies."""
@@ -140,5 +165,6 @@ def degraded_run_warnings(metrics: dict[str, Any], result_dir: Path, meta: DiveM
         auto_fell_back(metrics),
         worse_prediction(ranges),
         tilt_past_vertical(read_columns(result_dir / "commands.csv")),
+        navigation_reset(metrics),
     ]
     return [line for line in lines if line is not None]
