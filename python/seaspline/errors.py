@@ -1,7 +1,9 @@
 """Every seaspline exception, in one hierarchy under :class:`SeasplineError`.
 
 The Rust core raises the first group (mapped in ``crates/seaspline-py/src/error.rs``); the
-Python package raises the rest. The command line catches :class:`SeasplineError` (and
+Python package raises the rest. A bad argument to the library's own API (a negative time
+constant, a wrong count) stays a ``ValueError``, as in numpy and scipy: it is a caller's bug,
+not bad input. The command line catches :class:`SeasplineError` (and
 ``OSError`` for files) and prints one line; anything else is a bug and shows a traceback.
 """
 
@@ -104,6 +106,7 @@ __all__ = [
     "FoxgloveLiveError",
     "InvalidInputError",
     "KnotVectorError",
+    "LiveConfigError",
     "MapStoreError",
     "McapExportError",
     "NoHeadingError",
@@ -117,6 +120,8 @@ __all__ = [
     "SettingsError",
     "SharedDataNotFoundError",
     "UnknownSiteError",
+    "UsblFormatError",
+    "WaterLinkedFormatError",
 ]
 
 
@@ -128,3 +133,15 @@ class OutputFolderError(SeasplineError):
 class SharedDataNotFoundError(SeasplineError, FileNotFoundError):
     """A third-party recording the fuzz seeds copy (``shared/data``) is not where
     ``SEASPLINE_DATA`` or the source checkout says; the message names the path searched."""
+
+
+class UsblFormatError(SeasplineError, ValueError):
+    """A line that is not a usable NMEA GGA sentence."""
+
+
+class LiveConfigError(SeasplineError, ValueError):
+    """A live input or output named in a way seaspline cannot use."""
+
+
+class WaterLinkedFormatError(SeasplineError, ValueError):
+    """A line that is not a Water Linked report (bad JSON, missing or wrong-typed field)."""

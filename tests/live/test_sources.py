@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seaspline.live.sources import DvlSource, LiveConfigError, parse_dvl_source
+from seaspline.errors import LiveConfigError
+from seaspline.live.sources import DvlSource, parse_dvl_source
 from seaspline.live.waterlinked import beam_directions_world
 
 

@@ -17,11 +17,12 @@ import pynmea2
 import pytest
 from pyproj import Transformer
 
+from seaspline.errors import LiveConfigError, UsblFormatError
 from seaspline.io.dive import read_dive
 from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.sim_vehicle import EPOCH_S, SimVehicle, free_udp_port, simulate_for_vehicle
-from seaspline.live.sources import DvlSource, LiveConfigError, NavInput, parse_nav_source
-from seaspline.live.usbl import UsblFormatError, parse_gga
+from seaspline.live.sources import DvlSource, NavInput, parse_nav_source
+from seaspline.live.usbl import parse_gga
 from seaspline.replay.config import RunConfig
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 

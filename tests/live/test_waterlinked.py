@@ -19,13 +19,13 @@ import numpy as np
 import pytest
 from tests.shared_data import DATA
 
+from seaspline.errors import WaterLinkedFormatError
 from seaspline.frames import beam_vectors_body
 from seaspline.live.dvl_reader import Received, WaterLinkedReader
 from seaspline.live.waterlinked import (
     A50_BEAMS,
     DeadReckoningReport,
     VelocityReport,
-    WaterLinkedFormatError,
     parse_report,
 )
 

@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tests.reliability.fuzz_helpers import broken, short_fuzz
 
-from seaspline.live.waterlinked import WaterLinkedFormatError, parse_report
+from seaspline.errors import WaterLinkedFormatError
+from seaspline.live.waterlinked import parse_report
 from seaspline.reliability.seeds import waterlinked_lines
 
 json_values = st.recursive(

@@ -14,13 +14,13 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+from seaspline.errors import WaterLinkedFormatError
 from seaspline.live.lines import TcpLineReader
 from seaspline.live.waterlinked import (
     DEFAULT_PORT,
     CommandResponse,
     DeadReckoningReport,
     VelocityReport,
-    WaterLinkedFormatError,
     command_line,
     parse_report,
 )

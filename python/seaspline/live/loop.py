@@ -32,6 +32,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from seaspline.errors import LiveConfigError
 from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Noise
@@ -41,7 +42,7 @@ from seaspline.live.mavlink_out import MavlinkCommander, TiltMessage
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
-from seaspline.live.sources import DvlSource, LiveConfigError, NavInput
+from seaspline.live.sources import DvlSource, NavInput
 from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for, map_filter_settings

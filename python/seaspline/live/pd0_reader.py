@@ -21,7 +21,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from seaspline._core import Pd0Stream
-from seaspline.errors import Pd0Error
+from seaspline.errors import LiveConfigError, Pd0Error
 from seaspline.io.pd0 import bottom_track_velocity_en, rtc_unix_s
 from seaspline.live.lines import TcpStream
 
@@ -226,4 +226,4 @@ def open_pd0_source(
         return SerialSource(device, baud)
     if kind == "pd0-file":
         return FileSource(path)
-    raise ValueError(f"not a PD0 source: {kind!r}")
+    raise LiveConfigError(f"not a PD0 source: {kind!r}")

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline._core import HeightGrid
+from seaspline.errors import Pd0Error
 from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, wrap_deg
 from seaspline.io.dive import read_dive
 from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
@@ -706,7 +707,7 @@ class Pd0Server:
         if start < len(data):
             self.parts.append((self.parts[-1][0] if self.parts else 0.0, data[start:]))
         if not self.parts:
-            raise ValueError(f"{path}: no PD0 ensemble to serve")
+            raise Pd0Error(f"{path}: no PD0 ensemble to serve")
         self.speed = speed
         self.server = socket.create_server(("127.0.0.1", port))
         self.port = int(self.server.getsockname()[1])

@@ -13,14 +13,10 @@ from __future__ import annotations
 
 from typing import Literal, NamedTuple
 
-from seaspline.errors import SeasplineError
+from seaspline.errors import LiveConfigError
 from seaspline.live.waterlinked import DEFAULT_PORT
 
 DvlKind = Literal["waterlinked", "pd0-tcp", "pd0-serial", "pd0-file"]
-
-
-class LiveConfigError(SeasplineError, ValueError):
-    """A live input or output named in a way seaspline cannot use."""
 
 
 class DvlSource(NamedTuple):

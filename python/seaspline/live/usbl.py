@@ -15,12 +15,8 @@ from typing import NamedTuple
 
 import pynmea2
 
-from seaspline.errors import SeasplineError
+from seaspline.errors import LiveConfigError, UsblFormatError
 from seaspline.live.lines import TcpLineReader
-
-
-class UsblFormatError(SeasplineError, ValueError):
-    """A line that is not a usable NMEA GGA sentence."""
 
 
 class UsblFix(NamedTuple):
@@ -69,7 +65,7 @@ class UsblReader:
         elif kind == "tcp":
             self._tcp = TcpLineReader(host, port)
         else:
-            raise ValueError(f"USBL transport {kind!r}: expected udp or tcp")
+            raise LiveConfigError(f"USBL transport {kind!r}: expected udp or tcp")
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 

@@ -35,7 +35,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline.errors import SeasplineError
+from seaspline.errors import WaterLinkedFormatError
 from seaspline.io.dive import Beam
 
 F64 = NDArray[np.float64]
@@ -51,10 +51,6 @@ KNOWN_FORMATS = ("json_v1", "json_v2", "json_v3", "json_v3.1", "json_v3.2")
 
 #: The fields by which a report without a ``type`` is known as a json_v1 velocity report.
 JSON_V1_VELOCITY_KEYS = frozenset({"vx", "vy", "vz", "altitude", "velocity_valid", "transducers"})
-
-
-class WaterLinkedFormatError(SeasplineError, ValueError):
-    """A line that is not a Water Linked report (bad JSON, missing or wrong-typed field)."""
 
 
 class VelocityReport(NamedTuple):

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from seaspline.errors import SettingsError
 from seaspline.io.dive import Samples, read_columns, read_dive, write_columns, write_dive
 from seaspline.io.truth import truth_problem
 from seaspline.replay.metrics import angle_deg, read_truth_samples
@@ -133,7 +134,7 @@ def _apply(kind: str, s: Samples, rng: np.random.Generator) -> tuple[Samples, Ro
             arr[lost & (which == k)] = np.nan
             arr[_window(s, 0.55, 2.0)] = np.nan
         return replace(s, heading_deg=head, pitch_deg=pitch, roll_deg=roll), keep
-    raise ValueError(f"unknown fault {kind!r}; one of {', '.join(SINGLE_FAULTS)} or {ALL_FAULTS!r}")
+    raise SettingsError(f"unknown fault {kind!r}; one of {', '.join(SINGLE_FAULTS)} or {ALL_FAULTS!r}")
 
 
 def _columns(s: Samples) -> dict[str, F64]:
