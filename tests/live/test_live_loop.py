@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 from tests.live.loopback import assert_replay_equals_live, loopback_pair
 
-from seaspline.io.dive import read_dive
+from seaspline.io.dive import read_columns, read_dive
+from seaspline.io.results import command_columns
 from seaspline.live.mavlink_out import mavutil
 from seaspline.live.sim_vehicle import simulate_for_vehicle
-from seaspline.replay.config import RunConfig
+from seaspline.replay.config import RunConfig, run_config_from_dict
 from seaspline.replay.pipeline import run_dive
 
 
@@ -51,6 +52,18 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
     assert len(rec.samples) == summary.recorded
     replay = run_dive(rec, RunConfig(init="online", cp_per_km=100.0))
     assert_replay_equals_live(summary.step.rec.spline, replay.records.spline)
+    # The recording audits itself: its step_commands.csv is the replay's commands.csv, with the
+    # settings dive.json recorded (no flag to remember), to 1e-9.
+    recorded_with = rec.meta.extra["recorded_with"]["run"]
+    cfg = run_config_from_dict(recorded_with)
+    assert cfg == live.cfg.run
+    audit = run_dive(rec, cfg)
+    want = command_columns(audit.t_s, audit.records.spline, audit.records.footprint)
+    got = read_columns(tmp_path / "rec" / "step_commands.csv")
+    assert list(got) == list(want)
+    for name, column in want.items():
+        assert got[name].shape == column.shape, name
+        np.testing.assert_allclose(got[name], column, rtol=0, atol=1e-9, equal_nan=True, err_msg=name)
 
 
 @pytest.mark.slow

@@ -22,6 +22,7 @@ DVL's settings.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -462,13 +463,18 @@ class LiveLoop:
                 last_t_s = t_s
                 east, north, up, heading, pitch, roll = pose
                 if self.recorder is None and cfg.record is not None:
+                    settings = dataclasses.asdict(cfg.run)
                     if self.usbl is not None:
                         self.recorder = DiveRecorder(
-                            cfg.record, beams, crs=self._usbl_crs, navigation="absolute"
+                            cfg.record,
+                            beams,
+                            crs=self._usbl_crs,
+                            navigation="absolute",
+                            run_settings=settings,
                         )
                     else:
                         crs = self.dem.crs if self.dem is not None and self._offset_en != (0.0, 0.0) else None
-                        self.recorder = DiveRecorder(cfg.record, beams, crs=crs)
+                        self.recorder = DiveRecorder(cfg.record, beams, crs=crs, run_settings=settings)
                 if self.recorder is not None:
                     if not self.recorder.ping(
                         t_s,
@@ -500,6 +506,8 @@ class LiveLoop:
                 cmd = step.step(ping_in)
                 prev_altitude = ping.altitude_m
                 fp = step.rec.footprint[-1]
+                if self.recorder is not None:
+                    self.recorder.step_command(t_s, step.rec.spline[-1], fp)
                 tilt = fp.tilt_deg if fp is not None else (cmd.tilt_deg if cmd is not None else math.nan)
                 decision = self.gate.decide(
                     LinkState(

@@ -4,8 +4,11 @@ flushed every row and fsynced at least every second, so a killed process leaves 
 missing at most its last second (a cut last row is the only damage, and the reader is told
 where). Beside it: ``raw/dvl.jsonl`` (a Water Linked DVL's lines as received, with receive
 times) or ``raw/dvl.pd0`` (an RDI DVL's bytes as received), ``raw/mavlink.tlog`` (written by
-:meth:`seaspline.live.mavlink_out.MavlinkCommander.record_tlog`) and ``live_commands.csv``
-(what was commanded, and why not).
+:meth:`seaspline.live.mavlink_out.MavlinkCommander.record_tlog`), ``live_commands.csv`` (what
+was commanded after the slew, and why not) and ``step_commands.csv`` (the step's own command
+for each recorded ping, in the replay's ``commands.csv`` format, so the recording can be
+audited against its replay: ``seaspline run`` with the settings dive.json's
+``recorded_with.run`` names gives the same rows to 1e-9).
 
 Restarting with the same folder continues it: the new rows carry the next ``segment``
 number (a new navigation frame, docs/formats.md), the old ones are kept.
@@ -22,9 +25,32 @@ import time
 from pathlib import Path
 from typing import IO, Any, TextIO
 
+import numpy as np
+
+from seaspline._core import Command
 from seaspline.io.dive import POSE_COLUMNS, SEGMENT_COLUMN, Beam, DiveMeta, Navigation, Noise, write_meta
+from seaspline.io.results import command_columns
+from seaspline.replay.footprint import FootprintTilt
 
 EXTRA_COLUMNS = ("altitude_m", "t_receive_s", "t_sensor_s")
+#: ``step_commands.csv``: the replay's ``commands.csv`` columns, footprint weight included.
+STEP_COMMAND_COLUMNS = (
+    "t_s",
+    "heading_deg",
+    "tilt_deg",
+    "slope_deg",
+    "normal_east",
+    "normal_north",
+    "normal_up",
+    "valid",
+    "heading_held",
+    "heading_sigma_deg",
+    "tilt_sigma_deg",
+    "off_map",
+    "folded",
+    "heading_limited",
+    "footprint_weight",
+)
 
 
 def _f(v: float) -> str:
@@ -55,6 +81,7 @@ class DiveRecorder:
         rate_hz: float | None = None,
         crs: str | None = None,
         navigation: Navigation = "dead_reckoned",
+        run_settings: dict[str, Any] | None = None,
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -80,6 +107,8 @@ class DiveRecorder:
                 crs=crs,
                 noise=Noise(),
                 navigation=navigation,
+                # The step's settings, so its commands can be replayed without a flag to remember.
+                extra={} if run_settings is None else {"recorded_with": {"run": run_settings}},
             )
             write_meta(self.folder / "dive.json", meta)
         self._samples: TextIO = open(samples, "a", newline="", encoding="utf-8")  # noqa: SIM115
@@ -90,6 +119,11 @@ class DiveRecorder:
         self._commands: TextIO = open(commands, "a", newline="", encoding="utf-8")  # noqa: SIM115
         if new_commands:
             self._commands.write("t_s,heading_deg,tilt_deg,sent,reason\n")
+        step_commands = self.folder / "step_commands.csv"
+        new_step = not step_commands.exists()
+        self._step: TextIO = open(step_commands, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        if new_step:
+            self._step.write(",".join(STEP_COMMAND_COLUMNS) + "\n")
         self._last_sync = time.monotonic()
         self.rows = 0
 
@@ -115,12 +149,15 @@ class DiveRecorder:
     def _write_row(self, fields: list[str]) -> None:
         self._samples.write(",".join(fields) + "\n")
 
+    def _files(self) -> tuple[TextIO, ...]:
+        return (self._samples, self._commands, self._step)
+
     def _sync(self) -> None:
-        for f in (self._samples, self._commands):
+        for f in self._files():
             f.flush()
         now = time.monotonic()
         if now - self._last_sync >= 1.0:
-            for f in (self._samples, self._commands):
+            for f in self._files():
                 os.fsync(f.fileno())
             self._last_sync = now
 
@@ -151,9 +188,14 @@ class DiveRecorder:
         reason = reason.replace(",", ";")
         self._commands.write(f"{_f(t_s)},{_f(heading_deg)},{_f(tilt_deg)},{int(sent)},{reason}\n")
 
+    def step_command(self, t_s: float, command: Command, footprint: FootprintTilt | None) -> None:
+        """The step's own command for the ping just recorded at ``t_s`` (a ``commands.csv`` row)."""
+        cols = command_columns(np.array([t_s]), [command], [footprint])
+        self._step.write(",".join(_f(float(cols[c][0])) for c in STEP_COMMAND_COLUMNS) + "\n")
+
     def close(self) -> None:
         """Flush, fsync and close."""
-        for f in (self._samples, self._commands):
+        for f in self._files():
             f.flush()
             os.fsync(f.fileno())
             f.close()

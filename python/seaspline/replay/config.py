@@ -116,6 +116,22 @@ CORRELATION_SPACINGS = 0.25
 NOISE_SCALE_MIN = 0.1
 
 
+def run_config_from_dict(values: dict[str, Any]) -> RunConfig:
+    """The :class:`RunConfig` that ``dataclasses.asdict`` wrote as ``values`` (JSON: lists back to
+    tuples, ``screen`` back to :class:`ScreenSettings`); an unknown name is a
+    :class:`~seaspline.errors.SettingsError` naming it."""
+    from seaspline.errors import SettingsError
+
+    names = {f.name for f in dataclasses.fields(RunConfig)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise SettingsError(f"unknown run settings {', '.join(unknown)}; one of {', '.join(sorted(names))}")
+    kw: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    if isinstance(kw.get("screen"), dict):
+        kw["screen"] = validated(ScreenSettings(**kw["screen"]))
+    return RunConfig(**kw)
+
+
 def command_radius_m(cfg: RunConfig, has_dem: bool) -> float:
     """The radius of the command's plane: ``cfg.footprint_radius_m``, or by default the survey
     scale with a DEM and the point's normal online."""
