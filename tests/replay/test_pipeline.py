@@ -236,3 +236,28 @@ def test_a_first_fix_400_km_away_restarts_the_map_in_bounded_memory(dive: Dive, 
     assert cp[..., 0].max() - cp[..., 0].min() < 2.0 * (np.ptp(e) + 500.0)
     assert cp[..., 1].max() - cp[..., 1].min() < 2.0 * (np.ptp(n) + 500.0)
     assert metrics["filter"]["commands_valid"] > 0.9 * len(e)
+
+
+def test_as_recorded_replays_with_the_settings_dive_json_holds(dive: Dive, tmp_path: Path) -> None:
+    import dataclasses
+    import shutil
+
+    from seaspline.cli import main
+    from seaspline.io.dive import read_meta, write_meta
+    from seaspline.replay.config import RunConfig
+
+    rec = tmp_path / "rec"
+    shutil.copytree(dive.path, rec)
+    # Without recorded settings: one line, before any work.
+    assert main(["run", str(rec), "--out", str(tmp_path / "r0"), "--as-recorded"]) == 2
+    assert not (tmp_path / "r0").exists()
+    step_cfg = RunConfig(init="online", cp_per_km=80.0, relief_memory=False)
+    meta = read_meta(rec / "dive.json")
+    write_meta(
+        rec / "dive.json",
+        dataclasses.replace(meta, extra={"recorded_with": {"run": dataclasses.asdict(step_cfg)}}),
+    )
+    assert main(["run", str(rec), "--out", str(tmp_path / "r1"), "--as-recorded"]) == 0
+    asked = json.loads((tmp_path / "r1" / "run.json").read_text())["config"]
+    assert asked["init"] == "online" and asked["cp_per_km"] == 80.0 and asked["cp_per_km_auto"] is False
+    assert asked["relief_memory"] is False

@@ -74,6 +74,7 @@ def run(
     bias: str = "navigation",
     footprint_blend: bool = True,
     relief_memory: bool = True,
+    as_recorded: bool = False,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
     from seaspline.cli.run_warnings import DegradedRunWarning, degraded_run_warnings
@@ -93,6 +94,7 @@ def run(
         bias=bias,
         footprint_blend=footprint_blend,
         relief_memory=relief_memory,
+        as_recorded=as_recorded,
     )
     run_config(d, opts)  # bad options fail before the progress bar
     check_output_folder(out, "result", (dive, dem, map))

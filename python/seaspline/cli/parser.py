@@ -181,6 +181,13 @@ def build_parser() -> argparse.ArgumentParser:
         "by default the residual relief of the last beams near each hit is added (docs/decisions.md "
         "'Relief memory'). The map, the command and the filter are the same either way",
     )
+    p_run.add_argument(
+        "--as-recorded",
+        action="store_true",
+        help="replay a live recording (live --record) with the settings its step ran with (dive.json "
+        "recorded_with.run) instead of the options here; --set still applies. The result's "
+        "commands.csv then equals the recording's step_commands.csv (docs/live.md)",
+    )
     p_run.set_defaults(func=commands.run)
     p_exp = _sub(
         sub,

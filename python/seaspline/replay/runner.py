@@ -39,6 +39,24 @@ class RunOptions:
     bias: str = "navigation"
     footprint_blend: bool = True
     relief_memory: bool = True
+    #: Replay a live recording with the step's own settings (dive.json ``recorded_with.run``)
+    #: instead of the options above; ``--set`` still applies on top.
+    as_recorded: bool = False
+
+
+def recorded_run_config(dive: Dive) -> RunConfig:
+    """The settings a live recording's step ran with (dive.json ``recorded_with.run``);
+    :class:`~seaspline.errors.SettingsError` when the dive holds none."""
+    from seaspline.replay.config import run_config_from_dict
+
+    recorded = dive.meta.extra.get("recorded_with", {})
+    run = recorded.get("run") if isinstance(recorded, dict) else None
+    if not isinstance(run, dict):
+        raise SettingsError(
+            f"{dive.path}: --as-recorded replays a live recording with its step's settings, and this "
+            "dive.json holds none (recorded_with.run; recordings made before 2026-12-24 have none)"
+        )
+    return run_config_from_dict(run)
 
 
 def resolve_init(init: str, has_dem: bool) -> str:
@@ -54,6 +72,8 @@ def resolve_init(init: str, has_dem: bool) -> str:
 def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
     """The replay settings ``opts`` give for ``dive``; a bad option raises
     :class:`~seaspline.errors.SettingsError` naming it."""
+    if opts.as_recorded:
+        return with_settings(recorded_run_config(dive), opts.settings)
     box = opts.site_box_m
     if box is not None and not (box[2] > box[0] and box[3] > box[1]):
         raise SettingsError(f"--site-box must be E0 N0 E1 N1 with E1 > E0 and N1 > N0, got {list(box)}")
