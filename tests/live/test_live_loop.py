@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from tests.live.loopback import assert_replay_equals_live, loopback_pair
 
+from seaspline.cli import main
 from seaspline.io.dive import read_columns, read_dive
-from seaspline.io.results import command_columns
 from seaspline.live.mavlink_out import mavutil
 from seaspline.live.sim_vehicle import simulate_for_vehicle
 from seaspline.replay.config import RunConfig, run_config_from_dict
@@ -55,10 +55,9 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
     # The recording audits itself: its step_commands.csv is the replay's commands.csv, with the
     # settings dive.json recorded (no flag to remember), to 1e-9.
     recorded_with = rec.meta.extra["recorded_with"]["run"]
-    cfg = run_config_from_dict(recorded_with)
-    assert cfg == live.cfg.run
-    audit = run_dive(rec, cfg)
-    want = command_columns(audit.t_s, audit.records.spline, audit.records.footprint)
+    assert run_config_from_dict(recorded_with) == live.cfg.run
+    assert main(["run", str(tmp_path / "rec"), "--out", str(tmp_path / "audit"), "--as-recorded"]) == 0
+    want = read_columns(tmp_path / "audit" / "commands.csv")
     got = read_columns(tmp_path / "rec" / "step_commands.csv")
     assert list(got) == list(want)
     for name, column in want.items():
