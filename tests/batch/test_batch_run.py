@@ -50,6 +50,7 @@ def test_grid_and_archive(archive6: Path, tmp_path: Path) -> None:
     assert found == [("a/b/LOG.PD0", "pd0"), ("a/dive-1", "dive"), ("x.mcap", "rosbag")]
 
 
+@pytest.mark.slow  # 42-50 s: twelve replays on a LocalCluster and in-process
 def test_local_cluster_equals_seaspline_run(archive6: Path, tmp_path: Path) -> None:
     out = tmp_path / "batch"
     report = run_batch(archive6, out, SWEEP, workers=2)
@@ -74,6 +75,7 @@ def _complete(out: Path) -> int:
     return len(list(complete_results(out))) if out.exists() else 0
 
 
+@pytest.mark.slow  # a kill run, 15-22 s
 def test_kill_client_then_only_unfinished_tasks_run(archive6: Path, tmp_path: Path) -> None:
     out = tmp_path / "batch"
     cmd = [sys.executable, "-m", "seaspline.cli", "batch", "run", str(archive6), "--out", str(out)]
