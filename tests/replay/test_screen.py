@@ -135,6 +135,36 @@ def test_a_first_fix_400_km_off_is_a_navigation_reset_not_a_jump_held_for_the_di
         assert o is not None and np.allclose(o.position_m, p) and not o.position_correction_m.any()
 
 
+def test_a_reboot_that_resets_the_clock_and_the_navigation_is_a_navigation_reset(
+    rng: np.random.Generator,
+) -> None:
+    # The clock restarts at 0 and the navigation 400 km away at once (a topside reboot, two logs
+    # joined): the clock is re-based and the far place still restarts the map.
+    stream = _stream(300, rng)
+    far = np.array([4.0e5, 0.0, 0.0])
+    rebooted = [(t - 40.0, p + far, h, r) for t, p, h, r in stream[200:]]
+    screen = PingScreen()
+    out = _run(screen, stream[:200] + rebooted)
+    assert screen.log.counts.get("clock_reset") == 1 and screen.log.counts.get("nav_reset") == 1
+    after = [o for o in out[200:] if o is not None]
+    assert after[0].new_frame and not any(o.new_frame for o in after[1:])
+    assert all(
+        np.allclose(o.position_m, p + far)
+        for o, (_, p, _, _) in zip(after, [x for x in stream[200:]][-len(after) :], strict=True)
+    )
+
+
+def test_a_sparse_fast_log_is_no_navigation_reset(rng: np.random.Generator) -> None:
+    # A ping a minute from an AUV at 3 m/s: 180 m between pings is motion, not a reset.
+    screen = PingScreen()
+    out = [
+        screen.screen(60.0 * i, np.array([180.0 * i, 0.0, -50.0]), 90.0, True, np.full(4, 20.0))
+        for i in range(30)
+    ]
+    assert all(o is not None and not o.new_frame for o in out)
+    assert "nav_reset" not in screen.log.counts and "nav_implausible" not in screen.log.counts
+
+
 def test_a_lone_far_ping_is_dropped_and_forgotten(rng: np.random.Generator) -> None:
     stream = _stream(400, rng)
     t, p, h, r = stream[200]

@@ -78,6 +78,9 @@ class ScreenSettings:
     nav_reset_m: float = 100.0
     #: Pings in a row that must agree on the new place before the map restarts there.
     nav_reset_pings: int = 5
+    #: The fastest a survey vehicle moves, m/s: ``nav_reset_m`` grows by this per second since the
+    #: last ping (an AUV transits at 2-3 m/s).
+    nav_reset_speed_m_s: float = 5.0
     #: A heading this far from its prediction (plus ``heading_rate_deg_s`` per second) is a
     #: heading jump, deg.
     heading_jump_deg: float = 5.0
@@ -107,6 +110,7 @@ def validated(settings: ScreenSettings) -> ScreenSettings:
     from seaspline.errors import SettingsError
 
     positive = {"gap_s", "clock_jump_s", "stuck_s", "rate_tau_s", "nav_correction_tau_s", "nav_reset_m"}
+    positive.add("nav_reset_speed_m_s")
     counts = {"clock_reset_pings", "stuck_min_pings", "spike_window", "nav_reset_pings"}
     for f in fields(settings):
         v = getattr(settings, f.name)
@@ -230,6 +234,7 @@ class PingScreen:
         self._rate_deg_s = 0.0
         self._pos_corr = np.zeros(3)
         self._far: list[F64] = []  # pings in a row beyond nav_reset_m: their raw positions
+        self._reset_anchor: F64 | None = None  # the last place, kept over a clock re-base
         self._last_ranges: F64 | None = None
         self._changed_at: F64 | None = None  # per beam: when its range last changed, s
         self._same_pings = np.zeros(0, dtype=np.int64)  # per beam: pings since then
@@ -289,7 +294,10 @@ class PingScreen:
         else:
             dt = 0.0
         if rebased:
-            # The time since the last ping is unknown: no motion to judge a jump by.
+            # The time since the last ping is unknown: no motion to judge a jump by, but the last
+            # place still judges a reset (a reboot resets the clock and the navigation at once).
+            self._reset_anchor = self._pos if self._pos is not None else self._reset_anchor
+            self._far.clear()
             self._pos, self._heading = None, None
             self._vel, self._rate_deg_s = np.zeros(3), 0.0
         if dt > 0.0 and not rebased:
@@ -316,12 +324,19 @@ class PingScreen:
         ``nav_reset_m`` (dropped, remembered); True: ``nav_reset_pings`` such pings in a row
         agree on the new place (reset there)."""
         s = self.s
-        if self._pos is None:
+        if self._pos is not None:
+            # After a gap the recent velocity says nothing (a lawnmower turned): the last place.
+            predicted = self._pos + (self._vel * dt if 0.0 < dt <= s.gap_s else 0.0)
+        elif self._reset_anchor is not None:
+            predicted = self._reset_anchor
+        else:
             return False
-        predicted = self._pos + self._vel * max(dt, 0.0)
         miss_m = float(np.linalg.norm(raw_pos + self._pos_corr - predicted))
-        if miss_m <= s.nav_reset_m + s.nav_speed_m_s * dt:
+        # Judged with the fastest a survey vehicle moves, not the jump test's speed: a sparse
+        # log (a ping a minute from an AUV at 3 m/s) is not a reset.
+        if miss_m <= s.nav_reset_m + s.nav_reset_speed_m_s * max(dt, 0.0):
             self._far.clear()  # a lone far ping that returned: forgotten
+            self._reset_anchor = None
             return False
         if self._far and float(np.linalg.norm(raw_pos - self._far[-1])) > s.nav_reset_m:
             self._far.clear()  # far pings that disagree with each other: start counting again
@@ -331,6 +346,7 @@ class PingScreen:
             return None
         self.log.add(t, "nav_reset", f"{miss_m:.0f} m, {len(self._far)} pings agree")
         self._far.clear()
+        self._reset_anchor = None
         return True
 
     def _rebase(self, t: float, kind: str, detail: str) -> tuple[float, float]:
