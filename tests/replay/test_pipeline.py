@@ -261,3 +261,14 @@ def test_as_recorded_replays_with_the_settings_dive_json_holds(dive: Dive, tmp_p
     asked = json.loads((tmp_path / "r1" / "run.json").read_text())["config"]
     assert asked["init"] == "online" and asked["cp_per_km"] == 80.0 and asked["cp_per_km_auto"] is False
     assert asked["relief_memory"] is False
+    # A DEM session: the recording names the DEM its step started from, and the replay uses it.
+    assert dive.dem_path is not None
+    dem_copy = tmp_path / "elsewhere.tif"
+    shutil.copyfile(dive.dem_path, dem_copy)
+    (rec / dive.dem_path.name).unlink()  # a recording holds no DEM of its own
+    dem_cfg = RunConfig(init="dem", cp_per_km=50.0, relief_memory=False)
+    recorded = {"recorded_with": {"run": dataclasses.asdict(dem_cfg), "dem": str(dem_copy)}}
+    write_meta(rec / "dive.json", dataclasses.replace(meta, extra=recorded))
+    assert main(["run", str(rec), "--out", str(tmp_path / "r2"), "--as-recorded"]) == 0
+    run_json = json.loads((tmp_path / "r2" / "run.json").read_text())
+    assert run_json["dem"] == str(dem_copy.resolve()) and run_json["config"]["init"] == "dem"

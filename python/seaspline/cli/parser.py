@@ -184,9 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument(
         "--as-recorded",
         action="store_true",
-        help="replay a live recording (live --record) with the settings its step ran with (dive.json "
-        "recorded_with.run) instead of the options here; --set still applies. The result's "
-        "commands.csv then equals the recording's step_commands.csv (docs/live.md)",
+        help="replay a live recording (live --record) with the settings its step ran with and the DEM "
+        "it started from (dive.json recorded_with) instead of the options here; --set still applies. "
+        "The result's commands.csv then equals the recording's step_commands.csv (docs/live.md)",
     )
     p_run.set_defaults(func=commands.run)
     p_exp = _sub(

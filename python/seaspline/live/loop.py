@@ -48,7 +48,7 @@ from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for, map_filter_settings
 from seaspline.replay.maps import Box, square_box
-from seaspline.replay.pipeline import dem_estimator_for
+from seaspline.replay.pipeline import dem_covers, dem_estimator_for
 from seaspline.replay.step import PingInput, ReplayStep
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
@@ -463,18 +463,21 @@ class LiveLoop:
                 last_t_s = t_s
                 east, north, up, heading, pitch, roll = pose
                 if self.recorder is None and cfg.record is not None:
-                    settings = dataclasses.asdict(cfg.run)
+                    settings = {
+                        "run": dataclasses.asdict(cfg.run),
+                        "dem": None if cfg.dem is None else str(Path(cfg.dem).resolve()),
+                    }
                     if self.usbl is not None:
                         self.recorder = DiveRecorder(
                             cfg.record,
                             beams,
                             crs=self._usbl_crs,
                             navigation="absolute",
-                            run_settings=settings,
+                            recorded_with=settings,
                         )
                     else:
                         crs = self.dem.crs if self.dem is not None and self._offset_en != (0.0, 0.0) else None
-                        self.recorder = DiveRecorder(cfg.record, beams, crs=crs, run_settings=settings)
+                        self.recorder = DiveRecorder(cfg.record, beams, crs=crs, recorded_with=settings)
                 if self.recorder is not None:
                     if not self.recorder.ping(
                         t_s,
@@ -631,6 +634,8 @@ class LiveLoop:
             first_heading_deg=heading_deg,
             t0_s=t_s,
             max_records=self.cfg.step_records,
+            # As the replay: a DEM map starts at the first ping over the DEM.
+            dem_covers=None if dem is None else dem_covers(dem, 0.5 * run.window_cp * 1000.0 / run.cp_per_km),
         )
         step.box = box
         return step

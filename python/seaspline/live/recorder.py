@@ -8,7 +8,8 @@ times) or ``raw/dvl.pd0`` (an RDI DVL's bytes as received), ``raw/mavlink.tlog``
 was commanded after the slew, and why not) and ``step_commands.csv`` (the step's own command
 for each recorded ping, in the replay's ``commands.csv`` format, so the recording can be
 audited against its replay: ``seaspline run`` with the settings dive.json's
-``recorded_with.run`` names gives the same rows to 1e-9).
+``recorded_with.run`` names, over the DEM ``recorded_with.dem`` names, gives the same rows to
+1e-9: ``seaspline run REC --as-recorded``).
 
 Restarting with the same folder continues it: the new rows carry the next ``segment``
 number (a new navigation frame, docs/formats.md), the old ones are kept.
@@ -72,6 +73,10 @@ class DiveRecorder:
         The positions' CRS (when the live loop places them in a DEM's CRS).
     navigation : str
         dive.json's ``navigation``: "absolute" for positions tied to the earth (USBL).
+    recorded_with : dict, optional
+        dive.json's ``recorded_with``: the step's settings (``run``, ``RunConfig`` as a dict)
+        and the DEM it started from (``dem``, an absolute path or None). Written with a new
+        recording only: a continued one keeps the first session's.
     """
 
     def __init__(
@@ -81,7 +86,7 @@ class DiveRecorder:
         rate_hz: float | None = None,
         crs: str | None = None,
         navigation: Navigation = "dead_reckoned",
-        run_settings: dict[str, Any] | None = None,
+        recorded_with: dict[str, Any] | None = None,
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -108,7 +113,7 @@ class DiveRecorder:
                 noise=Noise(),
                 navigation=navigation,
                 # The step's settings, so its commands can be replayed without a flag to remember.
-                extra={} if run_settings is None else {"recorded_with": {"run": run_settings}},
+                extra={} if recorded_with is None else {"recorded_with": recorded_with},
             )
             write_meta(self.folder / "dive.json", meta)
         self._samples: TextIO = open(samples, "a", newline="", encoding="utf-8")  # noqa: SIM115

@@ -359,7 +359,7 @@ def run_dive(
         fine=fine,
         screen=screen,
         score_only=score_only,
-        dem_covers=None if dem is None else _dem_covers(dem, 0.5 * cfg.window_cp * 1000.0 / cfg.cp_per_km),
+        dem_covers=None if dem is None else dem_covers(dem, 0.5 * cfg.window_cp * 1000.0 / cfg.cp_per_km),
     )
     step.box = box
     segment = s.segment_ids
@@ -481,7 +481,7 @@ def _registration_summary(reg: DemRegistration | None) -> dict[str, object] | No
     }
 
 
-def _dem_covers(dem: Dem, margin_m: float) -> Callable[[tuple[float, float]], bool]:
+def dem_covers(dem: Dem, margin_m: float) -> Callable[[tuple[float, float]], bool]:
     """Whether a position (east, north m) lies within the DEM's extent grown by ``margin_m``
     (a map window there overlaps the DEM)."""
     e0, n0, e1, n1 = dem.extent_m

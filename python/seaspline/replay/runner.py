@@ -59,6 +59,13 @@ def recorded_run_config(dive: Dive) -> RunConfig:
     return run_config_from_dict(run)
 
 
+def recorded_dem(dive: Dive) -> str | None:
+    """The DEM a live recording's step started from (dive.json ``recorded_with.dem``), if any."""
+    recorded = dive.meta.extra.get("recorded_with", {})
+    dem = recorded.get("dem") if isinstance(recorded, dict) else None
+    return str(dem) if isinstance(dem, str) else None
+
+
 def resolve_init(init: str, has_dem: bool) -> str:
     """``--init`` with "auto" resolved: "dem" when a DEM is at hand, else "online"; "dem"
     and "online" as given; anything else raises :class:`~seaspline.errors.SettingsError`."""
@@ -174,5 +181,6 @@ def replay_to_folder(
     from seaspline.replay.pipeline import run_dive
 
     cfg = run_config(dive, opts)
-    result = run_dive(dive, cfg, dem_path=Path(opts.dem) if opts.dem else None, progress=progress)
+    dem = opts.dem or (recorded_dem(dive) if opts.as_recorded else None)
+    result = run_dive(dive, cfg, dem_path=Path(dem) if dem else None, progress=progress)
     return write_result(out, dive, result)
