@@ -32,6 +32,12 @@ class RunTargets(NamedTuple):
     prior_10m_deg: float = float("nan")
 
 
+def _median_or_nan(summary: dict[str, Any]) -> float:
+    """A summary's median; NaN where it is missing or null (metrics.json writes NaN as null)."""
+    v = summary.get("median")
+    return float("nan") if v is None else float(v)
+
+
 def read_targets(result: Path) -> RunTargets:
     """The medians of ``result/metrics.json`` (a replay of a simulated dive: it needs ``truth``)."""
     m: dict[str, Any] = json.loads((result / "metrics.json").read_text())
@@ -46,7 +52,7 @@ def read_targets(result: Path) -> RunTargets:
         bound_2m_deg=m["truth"]["bounds_deg"]["at_survey_heading_2m"]["median"],
         spline_10m_deg=p["within_10m"]["spline"]["median"],
         pilot_10m_deg=p["within_10m"]["pilot"]["median"],
-        prior_10m_deg=p["within_10m"].get("dem_plane_10m", {}).get("median", float("nan")),
+        prior_10m_deg=_median_or_nan(p["within_10m"].get("dem_plane_10m", {})),
     )
 
 

@@ -276,9 +276,9 @@ def test_a_stream_of_unusable_lines_is_named_in_a_warning(caplog: pytest.LogCapt
             pass
     reader.close()
     warned = [r.getMessage() for r in caplog.records if "cannot use" in r.getMessage()]
-    # Once, naming the kind, at the first of SILENT_UNUSABLE_LINES lines or SILENT_UNUSABLE_S
-    # of them (both well within the 2 s a user waits).
-    assert len(warned) == 1, warned
+    # Once a connection (the server drops the first one half-way), naming the kind, at the first
+    # of SILENT_UNUSABLE_LINES lines or SILENT_UNUSABLE_S of them (within the 2 s a user waits).
+    assert len(warned) == reader.lines.stats.connects == 2, warned
     assert "no 'type' and not a json_v1 velocity report" in warned[0]
     n_in_row = int(warned[0].split(": ", 1)[1].split(" in a row")[0])
     assert n_in_row <= SILENT_UNUSABLE_LINES and SILENT_UNUSABLE_S <= 2.0

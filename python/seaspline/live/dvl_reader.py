@@ -92,6 +92,7 @@ class WaterLinkedReader:
         self.config: Any = None
 
     def _on_connect(self, sock: socket.socket) -> None:
+        self._silent_warned, self._unusable_since = False, None  # each connection is judged anew
         try:
             sock.sendall(command_line("get_config"))
         except OSError as exc:

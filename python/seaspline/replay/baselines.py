@@ -7,8 +7,9 @@ baseline"):
 
 - ``dem_plane_2m``, ``dem_plane_10m``: the normal of the least-squares plane through the DEM's
   cells within 2 m and 10 m (horizontally) of the *navigated* position, the footprint and the
-  survey scales. A disc holding fewer than 7 cells (2 m on a 5 m DEM) grows to the smallest
-  radius that holds 7, so the plane is always determined and says what the DEM can say.
+  survey scales. A disc that holds fewer than 7 cells around a cell centre (2 m on a 5 m DEM)
+  grows until it does (around a cell corner it then holds 4 or more), so the plane is
+  determined wherever the DEM has cells.
 - ``prior_spline``: the normal of the DEM fitted at the replay's own knot spacing (the map's
   first state) at the navigated position's vertical projection.
 """
@@ -28,8 +29,9 @@ F64 = NDArray[np.float64]
 PRIOR_NAMES = ("dem_plane_2m", "dem_plane_10m", "prior_spline")
 #: Cells a plane fit needs at least (a 3 x 3 neighbourhood less its corners' share).
 MIN_PLANE_CELLS = 7
-#: Points solved at once (memory: chunk x cells-in-disc x 8 bytes a few times).
-_CHUNK = 2048
+#: Bytes one of the per-point work arrays may take (points x cells in the disc x 8 bytes; about
+#: ten of them live at once): the points are solved in chunks that keep to it.
+_WORK_BYTES = 16e6
 
 
 def dem_plane_normals(dem: Dem, en_m: F64, radius_m: float) -> F64:
@@ -52,10 +54,11 @@ def dem_plane_normals(dem: Dem, en_m: F64, radius_m: float) -> F64:
     de_flat, dn_flat = de.ravel(), dn.ravel()
     ny, nx = dem.up_m.shape
     out = np.full((len(en), 3), np.nan)
-    for lo in range(0, len(en), _CHUNK):
-        ok_pt = np.all(np.isfinite(en[lo : lo + _CHUNK]), axis=1)
+    chunk = max(1, int(_WORK_BYTES / (8 * len(de_flat))))
+    for lo in range(0, len(en), chunk):
+        ok_pt = np.all(np.isfinite(en[lo : lo + chunk]), axis=1)
         # NaN points are solved at the first cell and dropped (w = 0) with their results.
-        p = np.where(ok_pt[:, None], en[lo : lo + _CHUNK], [e_axis[0], n_axis[0]])
+        p = np.where(ok_pt[:, None], en[lo : lo + chunk], [e_axis[0], n_axis[0]])
         # The nearest cell of each point, then the neighbourhood around it.
         i0 = np.rint((p[:, 0] - e_axis[0]) / (e_axis[1] - e_axis[0])).astype(int)
         j0 = np.rint((p[:, 1] - n_axis[0]) / (n_axis[1] - n_axis[0])).astype(int)

@@ -128,6 +128,10 @@ def run_config_from_dict(values: dict[str, Any]) -> RunConfig:
         raise SettingsError(f"unknown run settings {', '.join(unknown)}; one of {', '.join(sorted(names))}")
     kw: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
     if isinstance(kw.get("screen"), dict):
+        screen_names = {f.name for f in dataclasses.fields(ScreenSettings)}
+        unknown_screen = sorted(set(kw["screen"]) - screen_names)
+        if unknown_screen:
+            raise SettingsError(f"unknown screen settings {', '.join(unknown_screen)}")
         kw["screen"] = validated(ScreenSettings(**kw["screen"]))
     return RunConfig(**kw)
 

@@ -334,7 +334,9 @@ def truth_metrics(
 def _prior_axes(dive: Dive, result: Any) -> dict[str, F64]:
     """The DEM's own commands at the navigated positions (seaspline.replay.baselines), when the
     dive has a DEM; the DEM is read around the track only."""
-    if dive.dem_path is None:
+    # The DEM the run started from (--dem, or the dive's own; the dive's for an online run).
+    dem_path = getattr(result, "dem_path", None) or dive.dem_path
+    if dem_path is None:
         return {}
     from seaspline.io.dem import read_dem_window
     from seaspline.replay.baselines import prior_axes
@@ -351,7 +353,7 @@ def _prior_axes(dive: Dive, result: Any) -> dict[str, F64]:
         float(pos[ok, 0].max() + margin_m),
         float(pos[ok, 1].max() + margin_m),
     )
-    dem = read_dem_window(dive.dem_path, box)
+    dem = read_dem_window(dem_path, box)
     if dem is None or min(dem.up_m.shape) < 2:
         return {}
     return prior_axes(dem, float(result.config.cp_per_km), pos, smoothing=float(result.config.dem_smoothing))
