@@ -146,7 +146,14 @@ def test_flags_and_times_are_bit_equal_across_instruction_sets(tmp_path: Path) -
     """The columns compared exactly are bit-equal with numpy's AVX-512 kernels on and off, and the
     arithmetic columns agree within the tolerances (on a CPU without AVX-512 both runs use the
     same kernels and agree trivially)."""
-    with_avx512 = _replay_short_dive(tmp_path, "default", {})
+    from numpy._core._multiarray_umath import __cpu_dispatch__  # type: ignore[import-not-found]
+
+    unknown = set(NO_AVX512.split()) - set(__cpu_dispatch__)
+    if unknown:
+        names = sorted(unknown)
+        pytest.skip(f"this numpy ({np.__version__}) names its kernels otherwise: {names} not dispatched")
+    # The default run with numpy's own choice, whatever the environment asks.
+    with_avx512 = _replay_short_dive(tmp_path, "default", {"NPY_DISABLE_CPU_FEATURES": ""})
     without = _replay_short_dive(tmp_path, "no-avx512", {"NPY_DISABLE_CPU_FEATURES": NO_AVX512})
     assert list(with_avx512) == list(without)
     for column, a in with_avx512.items():
