@@ -415,11 +415,13 @@ def run_dive(
     if isinstance(f, WindowedMap):
         # The result covers the whole track (and the site box): the map has no edges.
         out_box = _track_box(s.east_m, s.north_m, box, 3.0 * 1000.0 / cfg.cp_per_km)
-        if step.track_box_m is not None:
+        # The last frame's map, or the one before it when the last never started.
+        frame_box = step.track_box_m if f is step.f else step.last_done_track_box_m
+        if frame_box is not None:
             # Within the track as the screen passed it (plus a reset's distance): a navigation
             # jump it dropped, or reset the map at, must not stretch the surface across it.
             grow = max(step.screen.s.nav_reset_m, 3.0 * 1000.0 / cfg.cp_per_km)
-            tb = step.track_box_m
+            tb = frame_box
             out_box = (
                 max(out_box[0], min(tb[0], box[0]) - grow),
                 max(out_box[1], min(tb[1], box[1]) - grow),

@@ -228,6 +228,8 @@ class ReplayStep:
         #: or the last navigation reset (the result's surface stays within it: a ping the screen
         #: dropped, or the place before a reset, must not stretch it across the jump).
         self.track_box_m: tuple[float, float, float, float] | None = None
+        #: ``track_box_m`` of the frame before the last navigation reset.
+        self.last_done_track_box_m: tuple[float, float, float, float] | None = None
 
     def _start_frame(self, ping: PingInput) -> None:
         en = (float(ping.position_m[0]), float(ping.position_m[1]))
@@ -353,6 +355,8 @@ class ReplayStep:
         pos, dvl_pos, dirs, ranges = ping.position_m, ping.dvl_position_m, ping.directions, ping.ranges_m
         e, n = float(pos[0]), float(pos[1])
         if self.track_box_m is None or self._navigation_reset:
+            # The map before a reset keeps its own box (the result may fall back to it).
+            self.last_done_track_box_m = self.track_box_m
             self.track_box_m = (e, n, e, n)
         else:
             e0, n0, e1, n1 = self.track_box_m
