@@ -238,6 +238,7 @@ def test_a_first_fix_400_km_away_restarts_the_map_in_bounded_memory(dive: Dive, 
     assert metrics["filter"]["commands_valid"] > 0.9 * len(e)
 
 
+@pytest.mark.filterwarnings("ignore::seaspline.cli.run_warnings.DegradedRunWarning")  # a short online run
 def test_as_recorded_replays_with_the_settings_dive_json_holds(dive: Dive, tmp_path: Path) -> None:
     import dataclasses
     import shutil
