@@ -18,6 +18,7 @@ from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SettingsError
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.output_folder import check_output_folder
+from seaspline.replay.config import DEFAULT_WINDOW_CP
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
 
 
@@ -69,7 +70,7 @@ def run(
     set: list[str] | None,
     site_box: list[float] | None,
     dense: bool = False,
-    window_cp: int = 12,
+    window_cp: int = DEFAULT_WINDOW_CP,
     map: str | None = None,
     bias: str = "navigation",
     footprint_blend: bool = True,

@@ -12,7 +12,7 @@ from seaspline import __version__
 from seaspline.cli import commands
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SeasplineError
-from seaspline.replay.config import tunable_types
+from seaspline.replay.config import DEFAULT_WINDOW_CP, tunable_types
 from seaspline.sim.sites import DEFAULT_SITE, SITES
 
 EPILOG = """\
@@ -147,8 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument(
         "--window-cp",
         type=int,
-        default=12,
-        help="unbounded map: control points along the window's side (default 12)",
+        default=DEFAULT_WINDOW_CP,
+        help=f"unbounded map: control points along the window's side (default {DEFAULT_WINDOW_CP})",
     )
     p_run.add_argument(
         "--map",

@@ -26,6 +26,7 @@ from seaspline._core import (
 from seaspline.closedloop.dvl_local import BeamRangeLowPass
 from seaspline.errors import SettingsError
 from seaspline.frames import heading_from_normal, heading_from_vector, wrap_deg
+from seaspline.replay.config import DEFAULT_WINDOW_CP
 from seaspline.replay.footprint import FootprintBlend
 from seaspline.replay.predictors import plane_prediction
 from seaspline.settings import FilterSettings
@@ -209,7 +210,7 @@ def make_source(
     start_heading_deg: float,
     map_kind: str = "unbounded",
     start_en: tuple[float, float] = (0.0, 0.0),
-    window_cp: int = 12,
+    window_cp: int = DEFAULT_WINDOW_CP,
     footprint_radius_m: float = 0.0,
     blend: FootprintBlend | None = None,
 ) -> CommandSource:

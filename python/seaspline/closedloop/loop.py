@@ -42,7 +42,12 @@ from seaspline.frames import (
     heading_from_vector,
     wrap_deg,
 )
-from seaspline.replay.config import MAX_HEADING_LEARNING_DEG_S, MAX_HEADING_SIGMA_DEG, SURVEY_RADIUS_M
+from seaspline.replay.config import (
+    DEFAULT_WINDOW_CP,
+    MAX_HEADING_LEARNING_DEG_S,
+    MAX_HEADING_SIGMA_DEG,
+    SURVEY_RADIUS_M,
+)
 from seaspline.replay.footprint import FootprintBlend
 from seaspline.replay.maps import MapKind
 from seaspline.replay.metrics import angle_deg
@@ -78,7 +83,7 @@ class SurveyConfig:
     #: control points following the vehicle, tiles fitted from the prior) or "dense" (one
     #: filter over the prior surface).
     map: MapKind = "unbounded"
-    window_cp: int = 12
+    window_cp: int = DEFAULT_WINDOW_CP
     #: The spline controller's command plane: the map's over this radius around the point
     #: below the vehicle, m (the replay's with a DEM; 0 = the normal at the point).
     footprint_radius_m: float = SURVEY_RADIUS_M

@@ -24,6 +24,11 @@ BiasEstimator = Literal["navigation", "filter", "registration"]
 SettingValue = float | int | str | None
 
 
+#: Control points along the unbounded map's window side: the one default of ``--window-cp``,
+#: the replay, the live loop and the closed-loop survey (docs/decisions.md "Unbounded map").
+DEFAULT_WINDOW_CP = 12
+
+
 @dataclass
 class RunConfig:
     """Replay settings (distances in metres, times in seconds, angles in degrees).
@@ -79,7 +84,7 @@ class RunConfig:
     #: "unbounded" (a window of ``window_cp`` x ``window_cp`` control points following the
     #: vehicle over a tiled lattice) or "dense" (one filter over the site box).
     map: MapKind = "unbounded"
-    window_cp: int = 12
+    window_cp: int = DEFAULT_WINDOW_CP
     #: Lattice origin (east, north), m; None = the dive's first position rounded to the lattice.
     map_origin_en: tuple[float, float] | None = None
     #: A ``map.zarr`` saved by an earlier dive at the site: the unbounded map starts from it

@@ -13,7 +13,7 @@ from typing import Any, cast
 from seaspline._core import n_ctrl_for_extent
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive
-from seaspline.replay.config import BiasEstimator, Init, RunConfig, with_settings
+from seaspline.replay.config import DEFAULT_WINDOW_CP, BiasEstimator, Init, RunConfig, with_settings
 from seaspline.sim.sites import SITES
 
 
@@ -34,7 +34,7 @@ class RunOptions:
     settings: tuple[str, ...] = ()
     site_box_m: tuple[float, float, float, float] | None = None
     dense: bool = False
-    window_cp: int = 12
+    window_cp: int = DEFAULT_WINDOW_CP
     prior_map: str | None = None
     bias: str = "navigation"
     footprint_blend: bool = True
