@@ -12,7 +12,7 @@ from seaspline import __version__
 from seaspline.cli import commands
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SeasplineError
-from seaspline.replay.config import DEFAULT_WINDOW_CP, tunable_types
+from seaspline.replay.config import BIAS_ESTIMATORS, DEFAULT_BIAS_ESTIMATOR, DEFAULT_WINDOW_CP, tunable_types
 from seaspline.sim.sites import DEFAULT_SITE, SITES
 
 EPILOG = """\
@@ -159,8 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_run.add_argument(
         "--bias",
-        choices=("navigation", "filter", "registration"),
-        default="navigation",
+        choices=BIAS_ESTIMATORS,
+        default=DEFAULT_BIAS_ESTIMATOR,
         help="DEM init: how the navigation-to-map offset B is treated. navigation (default): held at "
         "zero, the control points absorb the DEM's misregistration and the map cannot slide; filter: "
         "estimated jointly with the map (the paper's; it slides on rough terrain); registration: "

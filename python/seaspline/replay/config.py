@@ -8,7 +8,7 @@ import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -21,6 +21,10 @@ from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
 Init = Literal["dem", "online"]
 BiasEstimator = Literal["navigation", "filter", "registration"]
+#: ``--bias`` choices, read from :data:`BiasEstimator` (one source for the CLI and the config).
+BIAS_ESTIMATORS: tuple[str, ...] = get_args(BiasEstimator)
+#: The default with a DEM (docs/decisions.md "Navigation-held bias").
+DEFAULT_BIAS_ESTIMATOR: BiasEstimator = "navigation"
 SettingValue = float | int | str | None
 
 
@@ -97,7 +101,7 @@ class RunConfig:
     #: own resolution, :mod:`seaspline.replay.registration`; the filter holds B). Online
     #: initialisation has no DEM and always leaves B to the filter. docs/decisions.md
     #: "Navigation-held bias" has the comparison.
-    bias_estimator: BiasEstimator = "navigation"
+    bias_estimator: BiasEstimator = DEFAULT_BIAS_ESTIMATOR
     #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
     screen: ScreenSettings = field(default_factory=ScreenSettings)
 

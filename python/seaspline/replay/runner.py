@@ -13,7 +13,14 @@ from typing import Any, cast
 from seaspline._core import n_ctrl_for_extent
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive
-from seaspline.replay.config import DEFAULT_WINDOW_CP, BiasEstimator, Init, RunConfig, with_settings
+from seaspline.replay.config import (
+    DEFAULT_BIAS_ESTIMATOR,
+    DEFAULT_WINDOW_CP,
+    BiasEstimator,
+    Init,
+    RunConfig,
+    with_settings,
+)
 from seaspline.sim.sites import SITES
 
 
@@ -36,7 +43,7 @@ class RunOptions:
     dense: bool = False
     window_cp: int = DEFAULT_WINDOW_CP
     prior_map: str | None = None
-    bias: str = "navigation"
+    bias: str = DEFAULT_BIAS_ESTIMATOR
     footprint_blend: bool = True
     relief_memory: bool = True
     #: Replay a live recording with the step's own settings (dive.json ``recorded_with.run``)
