@@ -97,6 +97,8 @@ class OutOfOrderTimeError(SeasplineError, ValueError):
 
 __all__ = [
     "BatchError",
+    "BrokenRuleError",
+    "CaseTimeoutError",
     "DemError",
     "DiveFormatError",
     "DomainError",
@@ -145,3 +147,14 @@ class LiveConfigError(SeasplineError, ValueError):
 
 class WaterLinkedFormatError(SeasplineError, ValueError):
     """A line that is not a Water Linked report (bad JSON, missing or wrong-typed field)."""
+
+
+# The reliability harness's own signals: deliberately not SeasplineError, so the outcome rule
+# (a clear SeasplineError or OSError) can never take a hang or a broken rule for a clear error.
+class CaseTimeoutError(Exception):
+    """A case ran past its time limit (raised by the alarm of
+    :func:`seaspline.reliability.outcome.time_limit`)."""
+
+
+class BrokenRuleError(Exception):
+    """An input broke the outcome rule (atheris saves it as a crash)."""

@@ -20,6 +20,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
+from seaspline.errors import BrokenRuleError
+
 #: The targets that take one file's bytes (a folder target: the file the bytes replace).
 FILE_OF: dict[str, str | None] = {
     "dive": "samples.csv",
@@ -28,10 +30,6 @@ FILE_OF: dict[str, str | None] = {
     "waterlinked": None,
     "pd0": None,
 }
-
-
-class BrokenRuleError(Exception):
-    """An input broke the outcome rule (atheris saves it as a crash)."""
 
 
 class CoverageRun(NamedTuple):

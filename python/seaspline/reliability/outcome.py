@@ -11,7 +11,7 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Literal, NamedTuple
 
-from seaspline.errors import SeasplineError
+from seaspline.errors import CaseTimeoutError, SeasplineError
 
 #: ``ok`` a valid result; ``error`` a clear error; the rest break the rule.
 Kind = Literal["ok", "error", "crash", "hang", "violation"]
@@ -23,10 +23,6 @@ class Outcome(NamedTuple):
 
     kind: Kind
     detail: str
-
-
-class CaseTimeoutError(Exception):
-    """A case ran past its time limit (raised by the alarm of :func:`time_limit`)."""
 
 
 @contextmanager
