@@ -46,10 +46,10 @@ from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySet
 from seaspline.live.sources import DvlSource, NavInput
 from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
-from seaspline.replay.config import RunConfig, filter_settings_for, map_filter_settings
+from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import Box, square_box
-from seaspline.replay.pipeline import dem_covers, dem_estimator_for
 from seaspline.replay.step import PingInput, ReplayStep
+from seaspline.replay.step_factory import build_step
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
 log = logging.getLogger(__name__)
@@ -618,24 +618,15 @@ class LiveLoop:
                 return dem.extent_m
             return square_box(en[0], en[1], run.site_half_width_m)
 
-        box = online_box(start_en)
-        step = ReplayStep(
+        return build_step(
             run,
             settings,
             n_beams,
-            dem_estimator=dem_estimator_for(
-                run, map_filter_settings(run, settings, True), dem, dem_file, box, None
-            )
-            if dem is not None and dem_file is not None
-            else None,
-            new_registration=lambda: None,
+            dem=dem,
+            dem_file=None if dem_file is None else Path(dem_file),
+            box=online_box(start_en),
             online_box=online_box,
-            seed=None,
             first_heading_deg=heading_deg,
             t0_s=t_s,
             max_records=self.cfg.step_records,
-            # As the replay: a DEM map starts at the first ping over the DEM.
-            dem_covers=None if dem is None else dem_covers(dem, 0.5 * run.window_cp * 1000.0 / run.cp_per_km),
         )
-        step.box = box
-        return step

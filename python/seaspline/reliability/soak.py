@@ -7,7 +7,8 @@ synthetic bathymetry (:func:`seaspline.sim.terrain.synthetic_bathymetry`), back 
 for as long as asked, so the map's window moves, tiles are stored and re-entered; the DVL is
 the simulator's (:class:`seaspline.sim.dvl.DvlModel`: noise, dropouts, fish) and the map
 starts from the DEM. Every ``check_every`` pings: RSS (``/proc/self/status`` VmRSS), the
-smallest eigenvalue and the largest asymmetry of the window covariance, NaN in the state,
+smallest eigenvalue of the window covariance's control-point block (B is held on the navigation,
+as live holds it, so its own block is zero) and the covariance's largest asymmetry, NaN in the state,
 the covariance or the command. Per simulated hour: ping latency p50 and p99 (the step,
 timed around the call).
 """
@@ -30,8 +31,8 @@ from seaspline.io.dem import Dem, read_dem, write_dem
 from seaspline.io.dive import Noise
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import square_box
-from seaspline.replay.pipeline import dem_estimator_for
 from seaspline.replay.step import PingInput, ReplayStep
+from seaspline.replay.step_factory import build_step
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.terrain import synthetic_bathymetry
 
@@ -223,19 +224,19 @@ def _soak(
         for j, i in enumerate(idx):
             if step is None:
                 settings = filter_settings_for("dem", Noise(), ranges[j], s.cp_per_km)
-                step = ReplayStep(
+                # As live builds it: the DEM map holds B on the navigation by default.
+                step = build_step(
                     cfg,
                     settings,
                     4,
-                    dem_estimator=dem_estimator_for(cfg, settings, dem, dem_file, dem.extent_m, None),
-                    new_registration=lambda: None,
+                    dem=dem,
+                    dem_file=dem_file,
+                    box=dem.extent_m,
                     online_box=lambda en_: square_box(en_[0], en_[1], 250.0),
-                    seed=None,
                     first_heading_deg=float(heading[j]),
                     t0_s=float(t[j]),
                     max_records=s.step_records,
                 )
-                step.box = dem.extent_m
             c0, u0 = time.perf_counter(), time.process_time()
             cmd = step.step(
                 PingInput(
@@ -274,7 +275,9 @@ def _soak(
                 cov = np.asarray(step.f.covariance())
                 state = np.asarray(step.f.state())
                 nan_since += int(np.count_nonzero(~np.isfinite(cov)) + np.count_nonzero(~np.isfinite(state)))
-                sym = 0.5 * (cov + cov.T)
+                # The control points' block (the state's last three are B): with B held on the
+                # navigation, as live holds it, B's prior and walk are zero and so is its block.
+                sym = 0.5 * (cov + cov.T)[:-3, :-3]
                 stored = getattr(step.f, "map", None)
                 check = SoakCheck(
                     pings=n,

@@ -34,10 +34,11 @@ from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive
 from seaspline.io.map_store import map_from_snapshot, read_map_snapshot
 from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
-from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, square_box
+from seaspline.replay.maps import Box, WindowedMap, square_box
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
 from seaspline.replay.screen import PingScreen
-from seaspline.replay.step import FineLevel, PingInput, ReplayStep, StepRecord
+from seaspline.replay.step import FineLevel, PingInput, StepRecord
+from seaspline.replay.step_factory import build_step, dem_estimator_for
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -233,36 +234,6 @@ def check_dem_overlaps(dive: Dive, dem: Dem, dem_file: Path) -> None:
     )
 
 
-def dem_estimator_for(
-    cfg: RunConfig,
-    map_settings: FilterSettings,
-    dem: Dem,
-    dem_file: Path,
-    box: Box,
-    seed: dict[str, Any] | None,
-) -> Callable[[tuple[float, float]], DenseMap | WindowedMap]:
-    """The map a DEM-initialised step builds at its first ping's position (east, north m):
-    :func:`~seaspline.replay.maps.dem_map` with ``cfg``'s map kind, spacing and window (the
-    replay and the live loop both start their DEM maps here)."""
-
-    def build(start_en: tuple[float, float]) -> DenseMap | WindowedMap:
-        return dem_map(
-            cfg.map,
-            map_settings,
-            cfg.cp_per_km,
-            dem,
-            dem_file,
-            box,
-            start_en,
-            cfg.window_cp,
-            cfg.dem_smoothing,
-            cfg.map_origin_en,
-            seed,
-        )
-
-    return build
-
-
 def run_dive(
     dive: Dive,
     cfg: RunConfig,
@@ -311,9 +282,6 @@ def run_dive(
     pos_all = s.position_m
     box = default_site_box(cfg, dive, dem)
     registering = dem is not None and cfg.bias_estimator == "registration"
-    # With a DEM the filter holds B (zero prior, no walk) unless it estimates it ("filter");
-    # the registration then tells it B at every ping.
-    map_settings = map_filter_settings(cfg, settings, dem is not None)
 
     def new_registration() -> DemRegistration | None:
         if not registering:
@@ -344,24 +312,22 @@ def run_dive(
             if dem is not None and dem_file is not None
             else None,
         )
-    step = ReplayStep(
+    step = build_step(
         cfg,
         settings,
         body.shape[0],
-        dem_estimator=dem_estimator_for(cfg, map_settings, dem, Path(dem_file), box, seed)
-        if dem is not None and dem_file is not None
-        else None,
-        new_registration=new_registration,
+        dem=dem,
+        dem_file=None if dem_file is None else Path(dem_file),
+        box=box,
         online_box=lambda en: default_site_box(cfg, dive, dem, position_en=en),
-        seed=seed,
         first_heading_deg=_first_finite(s.heading_deg),
         t0_s=float(s.t_s[0]),
+        seed=seed,
+        new_registration=new_registration,
         fine=fine,
         screen=screen,
         score_only=score_only,
-        dem_covers=None if dem is None else dem_covers(dem, 0.5 * cfg.window_cp * 1000.0 / cfg.cp_per_km),
     )
-    step.box = box
     segment = s.segment_ids
     untied = meta.navigation != "absolute"
     altitude = s.altitude_m
@@ -481,17 +447,6 @@ def _registration_summary(reg: DemRegistration | None) -> dict[str, object] | No
         "correlation_m": reg.correlation_m,
         **reg.stats,
     }
-
-
-def dem_covers(dem: Dem, margin_m: float) -> Callable[[tuple[float, float]], bool]:
-    """Whether a position (east, north m) lies within the DEM's extent grown by ``margin_m``
-    (a map window there overlaps the DEM)."""
-    e0, n0, e1, n1 = dem.extent_m
-
-    def covers(en: tuple[float, float]) -> bool:
-        return e0 - margin_m <= en[0] <= e1 + margin_m and n0 - margin_m <= en[1] <= n1 + margin_m
-
-    return covers
 
 
 def _track_box(east_m: F64, north_m: F64, site_box: Box, margin_m: float) -> Box:
