@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 from seaspline.cli import main
+from seaspline.io.dive import read_columns
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
 UPDATE = os.environ.get("SEASPLINE_UPDATE_GOLDEN") == "1"
@@ -70,12 +71,6 @@ def _compare(name: str, got: dict[str, Any]) -> None:
     assert not diff, f"{name}: {len(diff)} values differ beyond rtol {RTOL} (golden, now): {diff}"
 
 
-def _read_commands(path: Path) -> dict[str, np.ndarray]:
-    table = np.genfromtxt(path, delimiter=",", names=True)
-    assert table.dtype.names is not None
-    return {name: np.asarray(table[name], dtype=np.float64) for name in table.dtype.names}
-
-
 def _compare_commands(name: str, got: dict[str, np.ndarray]) -> None:
     path = GOLDEN / name
     if UPDATE:
@@ -105,7 +100,7 @@ def test_demo_metrics_and_commands_equal_the_golden_run(tmp_path: Path) -> None:
         metrics = json.loads((run / "metrics.json").read_text())
         metrics.pop("latency_ms")  # wall-clock
         _compare(f"demo_soquel-4_{init}.json", metrics)
-        _compare_commands(f"demo_soquel-4_{init}_commands.npz", _read_commands(run / "commands.csv"))
+        _compare_commands(f"demo_soquel-4_{init}_commands.npz", read_columns(run / "commands.csv"))
 
 
 @pytest.mark.slow
@@ -124,7 +119,7 @@ def test_a_short_dive_equals_its_golden_run(tmp_path: Path) -> None:
     metrics = json.loads((run / "metrics.json").read_text())
     metrics.pop("latency_ms")  # wall-clock
     _compare("short_soquel-4_120s.json", metrics)
-    _compare_commands("short_soquel-4_120s_commands.npz", _read_commands(run / "commands.csv"))
+    _compare_commands("short_soquel-4_120s_commands.npz", read_columns(run / "commands.csv"))
 
 
 def _replay_short_dive(tmp_path: Path, label: str, env_extra: dict[str, str]) -> dict[str, np.ndarray]:
@@ -138,7 +133,7 @@ def _replay_short_dive(tmp_path: Path, label: str, env_extra: dict[str, str]) ->
     env = {**os.environ, **env_extra}
     done = subprocess.run([sys.executable, "-c", script, str(out)], env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
-    return _read_commands(out / "run" / "commands.csv")
+    return read_columns(out / "run" / "commands.csv")
 
 
 @pytest.mark.slow

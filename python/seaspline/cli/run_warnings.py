@@ -130,6 +130,10 @@ def assumed_heading(meta: DiveMeta) -> str | None:
     )
 
 
+#: How the navigation-reset line names the rule.
+NAV_RESET_WORDS = "what a navigation error can be (screen.nav_reset_m)"
+
+
 def navigation_reset(metrics: dict[str, Any]) -> str | None:
     """The line for a navigation that jumped beyond ``screen.nav_reset_m`` (the map restarted)
     or began off the DEM (``metrics.json`` ``faults.detected``)."""
@@ -148,10 +152,6 @@ def navigation_reset(metrics: dict[str, Any]) -> str | None:
     if not parts:
         return None
     return "; ".join(parts) + " (metrics.json faults: check the navigation)"
-
-
-#: How the navigation-reset line names the rule.
-NAV_RESET_WORDS = "what a navigation error can be (screen.nav_reset_m)"
 
 
 def degraded_run_warnings(metrics: dict[str, Any], result_dir: Path, meta: DiveMeta) -> list[str]:

@@ -109,8 +109,15 @@ def validated(settings: ScreenSettings) -> ScreenSettings:
 
     from seaspline.errors import SettingsError
 
-    positive = {"gap_s", "clock_jump_s", "stuck_s", "rate_tau_s", "nav_correction_tau_s", "nav_reset_m"}
-    positive.add("nav_reset_speed_m_s")
+    positive = {
+        "gap_s",
+        "clock_jump_s",
+        "stuck_s",
+        "rate_tau_s",
+        "nav_correction_tau_s",
+        "nav_reset_m",
+        "nav_reset_speed_m_s",
+    }
     counts = {"clock_reset_pings", "stuck_min_pings", "spike_window", "nav_reset_pings"}
     for f in fields(settings):
         v = getattr(settings, f.name)
@@ -345,9 +352,7 @@ class PingScreen:
             self.log.add(t, "nav_implausible", f"{miss_m:.0f} m")
             return None
         self.log.add(t, "nav_reset", f"{miss_m:.0f} m, {len(self._far)} pings agree")
-        self._far.clear()
-        self._reset_anchor = None
-        return True
+        return True  # the caller resets the motion state, these counts with it
 
     def _rebase(self, t: float, kind: str, detail: str) -> tuple[float, float]:
         """Put this ping one median ping interval after the last good one (the clock offset
