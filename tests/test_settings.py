@@ -15,7 +15,14 @@ import seaspline
 from seaspline import _core
 from seaspline.closedloop.loop import SurveyConfig, survey_filter_settings
 from seaspline.io.filter_file import load_filter, save_filter
-from seaspline.replay.config import PIPELINE_TUNABLE, RunConfig, screen_types, tunable_types, with_settings
+from seaspline.replay.config import (
+    PIPELINE_TUNABLE,
+    RunConfig,
+    screen_types,
+    survey_types,
+    tunable_types,
+    with_settings,
+)
 from seaspline.settings import U32_MAX, FilterSettings, apply_assignments, setting_types
 
 TYPE_NAMES = {"float": float, "optional_float": float, "int": int, "str": str}
@@ -56,7 +63,12 @@ def test_a_filter_reports_back_every_setting_it_was_given() -> None:
 
 def test_the_cli_accepts_every_filter_setting_and_the_replay_ones() -> None:
     names = set(tunable_types())
-    assert names == set(FilterSettings.names()) | set(PIPELINE_TUNABLE) | set(screen_types())
+    replay = set(PIPELINE_TUNABLE) | set(screen_types()) | set(survey_types())
+    assert names == set(FilterSettings.names()) | replay
+    cfg = with_settings(RunConfig(), ["survey.bin_m=4", "survey.dem_horizontal_sigma_m=2"])
+    assert (cfg.survey.bin_m, cfg.survey.dem_horizontal_sigma_m) == (4.0, 2.0)
+    with pytest.raises(seaspline.SettingsError, match=r"survey\.bin_m"):
+        with_settings(RunConfig(), ["survey.bin_m=-1"])
     assert not set(PIPELINE_TUNABLE) & set(FilterSettings.names())
     for f in dataclasses.fields(RunConfig):
         assert f.name not in FilterSettings.names(), f"RunConfig repeats the filter setting {f.name}"

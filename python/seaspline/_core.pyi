@@ -42,6 +42,7 @@ __all__ = [
     "UpdateReport",
     "__version__",
     "clamped_uniform_knots",
+    "command_from_normal",
     "dvl_local_command",
     "fit_lattice_heights",
     "fit_plane",
@@ -518,6 +519,18 @@ def dvl_local_command(
     ``position`` (3,), m; ``directions`` (k, 3) world-frame beam vectors; ``ranges_m`` (k,),
     m (NaN/<= 0: no lock). Not ``valid`` with fewer than 3 or collinear hits.
     """
+
+def command_from_normal(
+    normal: ArrayLike,
+    min_slope_deg: float = 3.0,
+    hold_heading_deg: float = 0.0,
+    heading_sigma_deg: float = ...,
+    tilt_sigma_deg: float = ...,
+) -> Command:
+    """The command for an upward ``normal`` (3,) (normalised here; its up component must be
+    positive): the spline command's conversion (heading uphill, tilt = asin(n_up), deg; below
+    ``min_slope_deg`` the heading is ``hold_heading_deg`` and ``heading_held`` is set). The
+    sigmas (deg; NaN: unknown) are carried as given."""
 
 def fit_plane(points: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Least-squares plane through ``points`` (k, 3), k >= 3: (upward unit normal (3,), centroid (3,), m)."""

@@ -759,14 +759,17 @@ def test_replay_restarts_the_map_in_each_dead_reckoned_segment(init: str, tmp_pa
         assert full.stats[key] == first.stats[key] + second.stats[key]
     assert full.init_time_s == first.init_time_s
     # Tied by absolute positions, the same samples make one map frame: no restart, and the
-    # second segment's commands now depend on the first's samples.
+    # second segment's map (its range predictions) now depends on the first's samples.
     tied = run_dive(
         Dive(dive.path, dataclasses.replace(dive.meta, navigation="absolute"), dive.samples, dive.dem_path),
         cfg,
     )
     assert tied.stats["segments"] == 2 and tied.stats["reinitialisations"] == 0
-    c = command_columns(tied.t_s[i0:], tied.records.spline[i0:])
-    assert not np.array_equal(c["heading_deg"], b["heading_deg"], equal_nan=True)
+    assert not np.array_equal(
+        np.array(tied.records.surface_predicted_range_m[i0:]),
+        np.array(second.records.surface_predicted_range_m),
+        equal_nan=True,
+    )
 
 
 def test_replay_keeps_the_last_map_when_the_last_segment_is_too_short_to_initialise(tmp_path: Path) -> None:

@@ -44,11 +44,22 @@ HEADING_SLACK_DEG = 0.5
 #: innovations show it (docs/reliability.md "Faults in the data", 2026-12-22). Their allowance.
 NAVIGATION_FAULTS = frozenset({"nav_jump_20m", "nav_drift_5m"})
 NAVIGATION_SLACK_FRACTION = 0.15
+#: A third of the beams lost is a third of the hits the survey-scale plane averages (its bins and
+#: its relief and length choices change with them): measured 2026-12-24, the largest 5 s change
+#: 12.51 -> 13.32 deg (+6.5 %) on this dive. Its allowance.
+DATA_LOSS_FAULTS = frozenset({"dropouts_30pct"})
+DATA_LOSS_SLACK_FRACTION = 0.10
 
 
 def _heading_goal_deg(clean: FaultScore, fault: str = "") -> float:
     m = clean.max_heading_change_5s_deg
-    fraction = NAVIGATION_SLACK_FRACTION if fault in NAVIGATION_FAULTS else HEADING_SLACK_FRACTION
+    fraction = (
+        NAVIGATION_SLACK_FRACTION
+        if fault in NAVIGATION_FAULTS
+        else DATA_LOSS_SLACK_FRACTION
+        if fault in DATA_LOSS_FAULTS
+        else HEADING_SLACK_FRACTION
+    )
     return m + max(fraction * m, HEADING_SLACK_DEG)
 
 

@@ -5,7 +5,9 @@
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
 use seaspline_core::geom::plane_normal;
-use seaspline_core::guidance::{dvl_local_command as dvl_local, plane_surface, NormalLowPass, SplineCommand};
+use seaspline_core::guidance::{
+    dvl_local_command as dvl_local, orientation_from_normal, plane_surface, NormalLowPass, SplineCommand,
+};
 
 use crate::convert::{as_vec3, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
@@ -94,6 +96,35 @@ pub fn dvl_local_command(
         return Err(invalid("ranges_m", format!("expected {} ranges like directions, got {}", d.shape[0], r.len())));
     }
     let cmd = dvl_local(&p, &as_vec3(&d.data), &r, min_slope_deg.to_radians(), hold_heading_deg.to_radians());
+    Ok(to_py(py, &cmd))
+}
+
+/// The command for an upward unit `normal` (3,) (it is normalised; its up component must be
+/// positive): the same conversion as the spline command and the DVL-local baseline (heading
+/// uphill, tilt = asin(n_up); below `min_slope_deg` the heading is `hold_heading_deg` and
+/// `heading_held` is set). `heading_sigma_deg` and `tilt_sigma_deg` are carried as given.
+#[pyfunction]
+#[pyo3(signature = (normal, min_slope_deg = 3.0, hold_heading_deg = 0.0, heading_sigma_deg = f64::NAN, tilt_sigma_deg = f64::NAN))]
+pub fn command_from_normal(
+    py: Python<'_>,
+    normal: &Bound<'_, PyAny>,
+    min_slope_deg: f64,
+    hold_heading_deg: f64,
+    heading_sigma_deg: f64,
+    tilt_sigma_deg: f64,
+) -> PyResult<PyCommand> {
+    let n = vec3_arg(normal, "normal")?;
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    if !(len.is_finite() && n[2] > 0.0) {
+        return Err(invalid("normal", format!("expected a finite upward normal, got {n:?}")));
+    }
+    let n = [n[0] / len, n[1] / len, n[2] / len];
+    let mut cmd = SplineCommand::invalid([f64::NAN; 2], f64::NAN, false);
+    cmd.orientation = orientation_from_normal(&n, min_slope_deg.to_radians(), hold_heading_deg.to_radians());
+    cmd.normal = n;
+    cmd.valid = true;
+    cmd.heading_sigma_rad = heading_sigma_deg.to_radians();
+    cmd.tilt_sigma_rad = tilt_sigma_deg.to_radians();
     Ok(to_py(py, &cmd))
 }
 

@@ -37,6 +37,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<guidance::PyCommand>()?;
     m.add_class::<guidance::PyNormalLowPass>()?;
     m.add_function(wrap_pyfunction!(guidance::dvl_local_command, m)?)?;
+    m.add_function(wrap_pyfunction!(guidance::command_from_normal, m)?)?;
     m.add_function(wrap_pyfunction!(guidance::fit_plane, m)?)?;
     m.add_function(wrap_pyfunction!(guidance::plane_spline, m)?)?;
     m.add("BEAM_USED", BeamStatus::Used as i8)?;

@@ -42,11 +42,18 @@ def sites() -> int:
 
 
 def simulate(
-    site: str | None, terrain: str | None, out: str, seed: int, duration_s: float, overwrite: bool = False
+    site: str | None,
+    terrain: str | None,
+    out: str,
+    seed: int,
+    duration_s: float,
+    overwrite: bool = False,
+    dem_variant: str = "good",
 ) -> int:
     """Simulate a pilot-driven survey into the dive folder ``out`` (an existing dive there only
     with ``overwrite``)."""
     from seaspline.sim.dive import SimConfig, simulate_dive
+    from seaspline.sim.sites import DemVariant
 
     if site is None and terrain is None:
         raise SettingsError("give --site NAME or --terrain FILE")
@@ -54,7 +61,9 @@ def simulate(
         get_site(site)
     if not duration_s > 0:
         raise SettingsError(f"--duration-s must be positive, got {duration_s}")
-    cfg = SimConfig(site=site or DEFAULT_SITE, seed=seed, duration_s=duration_s)
+    cfg = SimConfig(
+        site=site or DEFAULT_SITE, seed=seed, duration_s=duration_s, dem_variant=cast(DemVariant, dem_variant)
+    )
     with stage_progress("simulating") as report:
         path = simulate_dive(cfg, out, terrain_file=terrain, progress=report, overwrite=overwrite)
     print(f"dive written to {path}")
@@ -73,9 +82,10 @@ def run(
     window_cp: int = DEFAULT_WINDOW_CP,
     map: str | None = None,
     bias: str = DEFAULT_BIAS_ESTIMATOR,
-    footprint_blend: bool = True,
+    footprint_blend: bool | None = None,
     relief_memory: bool = True,
     as_recorded: bool = False,
+    survey_plane: bool = True,
 ) -> int:
     """Replay a dive causally and write the result folder ``out``."""
     from seaspline.cli.run_warnings import DegradedRunWarning, degraded_run_warnings
@@ -94,6 +104,7 @@ def run(
         prior_map=map,
         bias=bias,
         footprint_blend=footprint_blend,
+        survey_plane=survey_plane,
         relief_memory=relief_memory,
         as_recorded=as_recorded,
     )

@@ -13,7 +13,7 @@ from seaspline.cli import commands
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SeasplineError
 from seaspline.replay.config import BIAS_ESTIMATORS, DEFAULT_BIAS_ESTIMATOR, DEFAULT_WINDOW_CP, tunable_types
-from seaspline.sim.sites import DEFAULT_SITE, SITES
+from seaspline.sim.sites import DEFAULT_SITE, DEM_VARIANTS, SITES
 
 EPILOG = """\
 examples:
@@ -95,6 +95,15 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim.add_argument(
         "--duration-s", type=float, default=1800.0, help="dive length in seconds (default 1800)"
     )
+    p_sim.add_argument(
+        "--dem-variant",
+        choices=DEM_VARIANTS,
+        default="good",
+        help="the a-priori dem.tif: good (default: blurred truth, 1.8 m misregistration, 0.1 m noise), or "
+        "wrong where its error model says it is good: shifted (3 m more), blurred (over twice the site's "
+        "knot spacing), feature-missing (the route's most featured 20 m disc flattened); the dive itself "
+        "is the good one's",
+    )
     p_sim.set_defaults(func=commands.simulate)
     p_run = _sub(
         sub,
@@ -167,11 +176,21 @@ def build_parser() -> argparse.ArgumentParser:
         "matched against the DEM at its own resolution (docs/decisions.md 'Navigation-held bias')",
     )
     p_run.add_argument(
-        "--no-footprint-blend",
+        "--footprint-blend",
         dest="footprint_blend",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="tilt the camera toward the DVL-local plane where that predicts the ranges better than the "
+        "map (the 2 m footprint, at a cost at 10 m). Default: on where the map sets the command (online, "
+        "--no-survey-plane), off where the survey-scale plane does (docs/decisions.md 'Footprint blend', "
+        "'Survey-scale plane update')",
+    )
+    p_run.add_argument(
+        "--no-survey-plane",
+        dest="survey_plane",
         action="store_false",
-        help="keep the camera tilt on the map's normal everywhere (by default it follows the DVL-local "
-        "plane where that predicts the ranges better; docs/decisions.md 'Footprint blend')",
+        help="DEM init: command the map's plane over the 10 m disc instead of the DEM's survey-scale "
+        "plane updated by the binned hits (docs/decisions.md 'Survey-scale plane update')",
     )
     p_run.add_argument(
         "--no-relief-memory",

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from seaspline._core import HeightGrid
 from seaspline.errors import DemError
 from seaspline.io.atomic import atomic_path
 
@@ -43,6 +44,15 @@ class Dem:
             float(self.east_m.max()),
             float(self.north_m.max()),
         )
+
+
+def height_grid(dem: Dem) -> HeightGrid:
+    """The DEM as a bilinear :class:`~seaspline._core.HeightGrid` (north axis made increasing;
+    NaN off the grid and beside a hole)."""
+    north, up = dem.north_m, dem.up_m
+    if north[0] > north[-1]:  # raster order: north first
+        north, up = north[::-1], up[::-1]
+    return HeightGrid(dem.east_m, north, up)
 
 
 #: The largest elevation magnitude a DEM cell may hold, m (the deepest trench is 11 km).

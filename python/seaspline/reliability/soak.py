@@ -25,9 +25,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline._core import HeightGrid
 from seaspline.frames import beam_directions_world, beam_vectors_body
-from seaspline.io.dem import Dem, read_dem, write_dem
+from seaspline.io.dem import Dem, height_grid, read_dem, write_dem
 from seaspline.io.dive import Noise
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import square_box
@@ -191,10 +190,7 @@ def _soak(
     dem_file: Path,
     progress: Callable[[SoakCheck], None] | None,
 ) -> SoakReport:
-    north, up = dem.north_m, dem.up_m
-    if north[0] > north[-1]:  # raster order: north first
-        north, up = north[::-1], up[::-1]
-    grid = HeightGrid(dem.east_m, north, up)
+    grid = height_grid(dem)
     route = Route(lawnmower(s.area_m, s.line_spacing_m))
     dvl = DvlModel()
     body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)

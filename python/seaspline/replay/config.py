@@ -17,6 +17,7 @@ from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive, Noise
 from seaspline.replay.maps import MapKind
 from seaspline.replay.screen import ScreenSettings, validated
+from seaspline.replay.survey_plane import SurveyPlaneSettings
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
 Init = Literal["dem", "online"]
@@ -69,7 +70,9 @@ class RunConfig:
     footprint_radius_m: float | None = None
     #: The camera tilt follows the footprint where the DVL-local plane predicts the ranges
     #: better than the map (:mod:`seaspline.replay.footprint`); the heading stays the map's.
-    footprint_blend: bool = True
+    #: None: where the map sets the command (online, or without the survey plane), not where
+    #: the survey-scale plane does.
+    footprint_blend: bool | None = None
     #: The one-ping-ahead range prediction adds the residual relief of the last beams near each
     #: new hit (:mod:`seaspline.replay.relief`); the map's update and the command never see it.
     relief_memory: bool = True
@@ -104,6 +107,11 @@ class RunConfig:
     bias_estimator: BiasEstimator = DEFAULT_BIAS_ESTIMATOR
     #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
     screen: ScreenSettings = field(default_factory=ScreenSettings)
+    #: With a DEM, the command's normal is the DEM's survey-scale plane updated by the binned
+    #: hits (:mod:`seaspline.replay.survey_plane`) instead of the map's plane over the disc;
+    #: ``--set survey.NAME=V`` changes its settings.
+    survey_plane: bool = True
+    survey: SurveyPlaneSettings = field(default_factory=SurveyPlaneSettings)
 
 
 #: The survey scale, m: the radius of the command's plane with a DEM (the truth's
@@ -142,6 +150,12 @@ def run_config_from_dict(values: dict[str, Any]) -> RunConfig:
         if unknown_screen:
             raise SettingsError(f"unknown screen settings {', '.join(unknown_screen)}")
         kw["screen"] = validated(ScreenSettings(**kw["screen"]))
+    if isinstance(kw.get("survey"), dict):
+        survey_names = {f.name for f in dataclasses.fields(SurveyPlaneSettings)}
+        unknown_survey = sorted(set(kw["survey"]) - survey_names)
+        if unknown_survey:
+            raise SettingsError(f"unknown survey-plane settings {', '.join(unknown_survey)}")
+        kw["survey"] = SurveyPlaneSettings(**kw["survey"])
     return RunConfig(**kw)
 
 
@@ -165,6 +179,15 @@ def screen_types() -> dict[str, type]:
     }
 
 
+#: The prefix of the survey-scale plane's names for ``--set`` (``survey.bin_m=4``).
+SURVEY_PREFIX = "survey."
+
+
+def survey_types() -> dict[str, type]:
+    """``survey.NAME`` -> value type (float) for every :class:`SurveyPlaneSettings` field."""
+    return {SURVEY_PREFIX + f.name: float for f in dataclasses.fields(SurveyPlaneSettings)}
+
+
 #: RunConfig fields that ``--set NAME=VALUE`` may change (besides every filter setting).
 PIPELINE_TUNABLE: dict[str, type] = {
     "min_slope_deg": float,
@@ -180,8 +203,8 @@ PIPELINE_TUNABLE: dict[str, type] = {
 
 def tunable_types() -> dict[str, type]:
     """Every name ``--set`` accepts with its value type: the filter settings, the replay's,
-    then the input screen's."""
-    return {**setting_types(), **PIPELINE_TUNABLE, **screen_types()}
+    the input screen's, then the survey-scale plane's."""
+    return {**setting_types(), **PIPELINE_TUNABLE, **screen_types(), **survey_types()}
 
 
 def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
@@ -193,6 +216,7 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
     types = tunable_types()
     pipeline: dict[str, float] = {}
     screen: dict[str, Any] = {}
+    survey: dict[str, float] = {}
     overrides = dict(cfg.filter_overrides)
     for item in items:
         name, value = parse_assignment(item, types)
@@ -201,6 +225,11 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
             if not (math.isfinite(value) and value >= 0):
                 raise SettingsError(f"--set {item!r}: must be finite and non-negative")
             screen[name.removeprefix(SCREEN_PREFIX)] = value
+        elif name.startswith(SURVEY_PREFIX):
+            assert isinstance(value, float)
+            if not (math.isfinite(value) and value >= 0):
+                raise SettingsError(f"--set {item!r}: must be finite and non-negative")
+            survey[name.removeprefix(SURVEY_PREFIX)] = value
         elif name in PIPELINE_TUNABLE:
             assert isinstance(value, float)
             if not (math.isfinite(value) and value >= 0):
@@ -213,7 +242,10 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
     # Validate the filter changes now, against the core defaults, so a bad one fails before a replay.
     FilterSettings().replace(**overrides).validated()
     out = dataclasses.replace(
-        cfg, filter_overrides=overrides, screen=validated(dataclasses.replace(cfg.screen, **screen))
+        cfg,
+        filter_overrides=overrides,
+        screen=validated(dataclasses.replace(cfg.screen, **screen)),
+        survey=dataclasses.replace(cfg.survey, **survey),
     )
     for name, value in pipeline.items():
         setattr(out, name, value)

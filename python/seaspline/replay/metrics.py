@@ -260,6 +260,16 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "share_corrected": float(np.isfinite(lengths).sum() / max(int(pred_any.sum()), 1)),
         "length_m_median": float(np.nanmedian(lengths)) if np.isfinite(lengths).any() else None,
     }
+    survey = np.array(result.records.survey_plane, dtype=float).reshape(-1, 3)
+    set_by_plane = np.isfinite(survey[:, 0])
+    m["survey_plane"] = {
+        "on": bool(set_by_plane.any()),
+        # The share of the samples whose command the survey-scale plane set, and its state there.
+        "share_of_samples": float(set_by_plane.mean()) if len(survey) else 0.0,
+        "relief_sigma_m_median": float(np.median(survey[set_by_plane, 0])) if set_by_plane.any() else None,
+        "length_m_median": float(np.nanmedian(survey[set_by_plane, 1])) if set_by_plane.any() else None,
+        "bins_median": float(np.median(survey[set_by_plane, 2])) if set_by_plane.any() else None,
+    }
     truth_dir, ignored = usable_truth(dive.path, len(dive.samples))
     if truth_dir is not None:
         m["truth"] = truth_metrics(dive, result, columns, truth_dir)

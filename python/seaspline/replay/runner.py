@@ -44,7 +44,8 @@ class RunOptions:
     window_cp: int = DEFAULT_WINDOW_CP
     prior_map: str | None = None
     bias: str = DEFAULT_BIAS_ESTIMATOR
-    footprint_blend: bool = True
+    footprint_blend: bool | None = None
+    survey_plane: bool = True
     relief_memory: bool = True
     #: Replay a live recording with the step's own settings (dive.json ``recorded_with.run``)
     #: instead of the options above; ``--set`` still applies on top.
@@ -112,6 +113,7 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
             prior_map=opts.prior_map,
             bias_estimator=cast(BiasEstimator, opts.bias),
             footprint_blend=opts.footprint_blend,
+            survey_plane=opts.survey_plane,
             relief_memory=opts.relief_memory,
         ),
         opts.settings,

@@ -30,6 +30,7 @@ from seaspline._core import (
     IntersectionResult,
     NormalLowPass,
     SplineSurface,
+    command_from_normal,
     dvl_local_command,
     fit_plane,
 )
@@ -41,6 +42,7 @@ from seaspline.replay.predictors import SurveyScalePredictor, flat_prediction, p
 from seaspline.replay.registration import DemRegistration
 from seaspline.replay.relief import ReliefMemory, surface_normals, vertical_residual_m
 from seaspline.replay.screen import PingScreen
+from seaspline.replay.survey_plane import PlaneEstimate, SurveyPlane
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -79,6 +81,9 @@ class StepRecord:
     relief_sigma_m: list[float] = field(default_factory=list)
     #: The adaptive factor on the position noise after the update (NaN before the map starts).
     noise_scale: list[float] = field(default_factory=list)
+    #: The survey-scale plane per sample, [relief sigma (m), correlation length (m), bins in
+    #: the disc] (NaN where it did not set the command).
+    survey_plane: list[tuple[float, float, float]] = field(default_factory=list)
     #: The footprint blend per sample (None where it is off or there is no command).
     footprint: list[FootprintTilt | None] = field(default_factory=list)
     #: Each sample's time on the input screen's clock, s (a dropped ping: the last good time).
@@ -174,6 +179,7 @@ class ReplayStep:
         screen: PingScreen | None = None,
         score_only: bool = False,
         dem_covers: Callable[[tuple[float, float]], bool] | None = None,
+        survey_plane: tuple[SurveyPlane, Callable[[float, float], PlaneEstimate | None]] | None = None,
     ) -> None:
         self.cfg, self.settings, self.k_beams = cfg, settings, k_beams
         #: Whether the DEM lies under a position (east, north m): a DEM map starts only there.
@@ -191,11 +197,18 @@ class ReplayStep:
         self.registration = new_registration()
         self.box: Box = (math.nan, math.nan, math.nan, math.nan)
         self.rec = StepRecord()
-        self.blend = (
-            FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if cfg.footprint_blend else None
-        )
         self.lowpass = NormalLowPass(cfg.dvl_lowpass_tau_s)
         self.survey = SurveyScalePredictor(cfg.survey_lag_m)
+        #: The survey-scale update and the prior plane around a navigated position (east,
+        #: north m) it updates (None: the command is the map's plane).
+        self.survey_plane: SurveyPlane | None = None
+        self.survey_prior: Callable[[float, float], PlaneEstimate | None] | None = None
+        if survey_plane is not None:
+            self.survey_plane, self.survey_prior = survey_plane
+        # The blend tilts toward the 2 m footprint; by default only where the map sets the command
+        # (docs/decisions.md "Survey-scale plane update": it costs the survey scale).
+        blend = cfg.footprint_blend if cfg.footprint_blend is not None else survey_plane is None
+        self.blend = FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if blend else None
         self.swath_normals: list[F64] = []
         self.swath_hits: list[F64] = []
         # When the online swath's first DVL plane came: the swath is online_swath_s of bottom
@@ -291,6 +304,36 @@ class ReplayStep:
         dz = vertical_residual_m(measured[used], hit.range_m, surface_normals(surface, hit.uv), dirs[used])
         self.relief.remember(world_hits_m(origins[0], measured[used], dirs[used]), dz)
 
+    def _survey_command(
+        self, cmd: Command, t: float, pos: F64, dvl_pos: F64, dirs: F64, ranges: F64, f: Estimator
+    ) -> tuple[Command, tuple[float, float, float]]:
+        """The command from the survey-scale plane (:mod:`seaspline.replay.survey_plane`) in
+        place of the map's ``cmd``, where the map has one and the prior covers the position,
+        and the plane's record (:attr:`StepRecord.survey_plane`)."""
+        assert self.survey_plane is not None and self.survey_prior is not None
+        hits = world_hits_m(dvl_pos, ranges, dirs) - np.asarray(f.bias, dtype=float)[None, :]
+        self.survey_plane.add(t, hits)
+        if not cmd.valid:
+            return cmd, _NO_SURVEY_PLANE
+        e, n = float(pos[0]), float(pos[1])
+        prior = self.survey_prior(e, n)
+        if prior is None:
+            return cmd, _NO_SURVEY_PLANE
+        plane = self.survey_plane
+        est = plane.estimate(t, e, n, prior)
+        state = (plane.relief_sigma_m, plane.length_m, float(est.bins))
+        heading_sigma = est.heading_sigma_deg
+        # A heading the plane does not know holds, as the map's command does.
+        held = not heading_sigma <= self.settings.max_heading_sigma_deg
+        survey_cmd = command_from_normal(
+            est.normal,
+            90.0 if held else self.cfg.min_slope_deg,
+            self.last_heading,
+            heading_sigma,
+            est.tilt_sigma_deg,
+        )
+        return survey_cmd, state
+
     def _dropped(self, t0: float) -> None:
         """The records of a ping the screen dropped: no command, no prediction, no update."""
         rec, k = self.rec, self.k_beams
@@ -349,6 +392,8 @@ class ReplayStep:
             if self.blend is not None:
                 self.blend.reset()
             self.survey.reset()
+            if self.survey_plane is not None:
+                self.survey_plane.reset()
             if self.relief is not None:
                 self.relief.reset()
         f = self.f
@@ -486,6 +531,10 @@ class ReplayStep:
                 if score_only
                 else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m, t)
             )
+            survey_state = _NO_SURVEY_PLANE
+            if self.survey_plane is not None and self.survey_prior is not None:
+                cmd, survey_state = self._survey_command(cmd, t, pos, dvl_pos, dirs, ranges, f)
+            rec.survey_plane.append(survey_state)
             level_status = rep.status
             if self.g is not None:
                 level_status = self.g.update(dvl_pos, dirs, ranges).status
@@ -502,6 +551,7 @@ class ReplayStep:
             rec.relief_sigma_m.append(float("nan"))
             rec.noise_scale.append(float("nan"))
             rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
+            rec.survey_plane.append(_NO_SURVEY_PLANE)
             cmd = None
         rec.latency_s.append(time.perf_counter() - t0)
         rec.spline.append(cmd if cmd is not None else NO_COMMAND)
@@ -531,6 +581,9 @@ class ReplayStep:
         self._trim()
         return cmd
 
+
+#: The survey-scale plane's record where it did not set the command.
+_NO_SURVEY_PLANE = (math.nan, math.nan, math.nan)
 
 #: The command recorded where there is none (invalid).
 NO_COMMAND = dvl_local_command([0.0, 0.0, 0.0], np.zeros((0, 3)), np.zeros(0))

@@ -10,12 +10,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from seaspline.io.dem import Dem
+from seaspline.io.dem import Dem, height_grid
 from seaspline.replay.config import RunConfig, map_filter_settings
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map
 from seaspline.replay.registration import DemRegistration
 from seaspline.replay.screen import PingScreen
 from seaspline.replay.step import FineLevel, ReplayStep
+from seaspline.replay.survey_plane import DemPlanePrior, SurveyPlane, settings_for_dem
 from seaspline.settings import FilterSettings
 
 
@@ -91,6 +92,15 @@ def build_step(
             cfg, map_filter_settings(cfg, settings, True), dem, dem_file, box, seed
         )
         covers = dem_covers(dem, 0.5 * cfg.window_cp * 1000.0 / cfg.cp_per_km)
+    survey_plane = None
+    if dem is not None and cfg.survey_plane and not score_only:
+        grid = height_grid(dem)
+        survey_settings = settings_for_dem(cfg.survey, dem)
+        survey_plane = (
+            SurveyPlane(grid.height, survey_settings),
+            DemPlanePrior(grid, dem.resolution_m, survey_settings),
+        )
+
     step = ReplayStep(
         cfg,
         settings,
@@ -106,6 +116,7 @@ def build_step(
         screen=screen,
         score_only=score_only,
         dem_covers=covers,
+        survey_plane=survey_plane,
     )
     step.box = box
     return step

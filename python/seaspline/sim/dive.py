@@ -22,8 +22,8 @@ from seaspline.io.dive import Beam, DiveMeta, Noise, Samples, write_columns, wri
 from seaspline.io.output_folder import check_output_folder
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
-from seaspline.sim.prior import apriori_blur_m, apriori_dem
-from seaspline.sim.sites import get_site
+from seaspline.sim.prior import apriori_blur_m, apriori_dem, most_featured_point, wrong_dem
+from seaspline.sim.sites import DemVariant, get_site
 from seaspline.sim.terrain import Terrain, procedural_terrain, terrain_from_dem
 
 F64 = NDArray[np.float64]
@@ -53,6 +53,10 @@ class SimConfig:
     pilot_error_deg: float = 8.0
     dem_offset_m: tuple[float, float] = (1.5, -1.0)
     dem_noise_m: float = 0.1
+    #: "good", or a DEM wrong where its error model says it is good: "shifted" 3 m more,
+    #: "blurred" over twice the site's knot spacing, "feature-missing" (the route's most
+    #: featured 20 m disc flattened) (:func:`seaspline.sim.prior.wrong_dem`).
+    dem_variant: DemVariant = "good"
     beams: tuple[Beam, ...] = tuple(Beam(a, 30.0) for a in (45.0, 135.0, 225.0, 315.0))
     offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.3)
     #: The route (east, north), m, in place of the site's waypoints (or, with a terrain
@@ -225,6 +229,21 @@ def simulate_dive(
         report("a-priori DEM", 0.8)
         blur_m = apriori_blur_m(site.name if site is not None else "", dem_res)
         dem = apriori_dem(terrain, blur_m, dem_res, cfg.dem_offset_m, cfg.dem_noise_m, rng)
+        if cfg.dem_variant != "good":
+            # The good DEM's draw above is kept, so a variant's dive is the good one's dive.
+            knot_m = 1000.0 / (site.cp_per_km if site is not None else 50.0)
+            feature = most_featured_point(dem, en[:: max(1, int(5.0 / (cfg.speed_m_s * dt)))])
+            dem = wrong_dem(
+                cfg.dem_variant,
+                terrain,
+                blur_m,
+                dem_res,
+                cfg.dem_offset_m,
+                cfg.dem_noise_m,
+                rng,
+                knot_m,
+                feature,
+            )
         write_dem(dem, tmp_dir / "dem.tif")
 
         report("truth", 0.9)

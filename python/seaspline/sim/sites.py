@@ -5,9 +5,14 @@ A site is a recipe (seeded, not stored data): the simulator builds its truth ter
 a-priori DEM from these settings.
 """
 
-from typing import NamedTuple
+from typing import Literal, NamedTuple, get_args
 
 from seaspline.errors import UnknownSiteError
+
+#: The a-priori DEM a simulated dive gets (:func:`seaspline.sim.prior.wrong_dem`).
+DemVariant = Literal["good", "shifted", "blurred", "feature-missing"]
+#: ``seaspline simulate --dem-variant`` choices.
+DEM_VARIANTS: tuple[str, ...] = get_args(DemVariant)
 
 
 class Site(NamedTuple):
