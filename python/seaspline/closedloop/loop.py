@@ -317,14 +317,15 @@ def site_survey_setup(site_name: str, seed: int) -> tuple[Terrain, SplineSurface
     """A built-in site's survey: the truth terrain (the site's procedural terrain for ``seed``,
     0.25 m grid), the spline controller's prior (:func:`seaspline.sim.prior.apriori_surface`)
     and the route's waypoints (ENU m)."""
+    from seaspline.sim.dive import dem_route
     from seaspline.sim.prior import apriori_blur_m, apriori_surface
     from seaspline.sim.sites import get_site
-    from seaspline.sim.terrain import procedural_terrain
+    from seaspline.sim.terrain import site_terrain
 
     site = get_site(site_name)
-    terrain = procedural_terrain(site.name, site.extent_m, 0.25, np.random.default_rng(seed))
+    terrain = site_terrain(site, 0.25, np.random.default_rng(seed))
     prior = apriori_surface(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.cp_per_km)
-    return terrain, prior, list(site.waypoints)
+    return terrain, prior, list(site.waypoints) or dem_route(terrain)
 
 
 def terrain_survey_setup(

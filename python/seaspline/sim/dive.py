@@ -24,7 +24,7 @@ from seaspline.sim.dvl import DvlModel
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
 from seaspline.sim.prior import apriori_blur_m, apriori_dem, most_featured_point, wrong_dem
 from seaspline.sim.sites import DemVariant, get_site
-from seaspline.sim.terrain import Terrain, procedural_terrain, terrain_from_dem
+from seaspline.sim.terrain import Terrain, site_terrain, terrain_from_dem
 
 F64 = NDArray[np.float64]
 
@@ -147,8 +147,9 @@ def simulate_dive(
         dem_res, extent = dem_resolution_for(terrain), (e0, n0, e1, n1)
     else:
         assert site is not None
-        extent, waypoints = site.extent_m, list(site.waypoints)
-        terrain = procedural_terrain(site.name, extent, cfg.grid_spacing_m, rng)
+        extent = site.extent_m
+        terrain = site_terrain(site, cfg.grid_spacing_m, rng)
+        waypoints = list(site.waypoints) or dem_route(terrain)
         dem_res = site.dem_resolution_m
     if cfg.waypoints is not None:
         waypoints = [(float(e), float(n)) for e, n in cfg.waypoints]

@@ -25,8 +25,12 @@ class Site(NamedTuple):
     seed: int
     #: Survey extent (east0, north0, east1, north1), metres.
     extent_m: tuple[float, float, float, float]
-    #: The pilot's route (east, north), metres.
+    #: The pilot's route (east, north), metres (empty: three legs across the middle half).
     waypoints: tuple[tuple[float, float], ...]
+    #: A real survey's grid packaged in ``seaspline/sim/data`` (its source and licence:
+    #: ``sources.json`` there): the truth's large scale, refined and given local relief as a
+    #: ``--terrain`` file is; None = procedural terrain.
+    terrain_file: str | None = None
 
 
 SITES: dict[str, Site] = {
@@ -76,6 +80,26 @@ SITES: dict[str, Site] = {
             seed=13,
             extent_m=(0.0, 0.0, 250.0, 250.0),
             waypoints=((70, 80), (190, 90), (190, 120), (70, 130), (70, 160), (190, 170), (185, 200)),
+        ),
+        Site(
+            "navo-jd211",
+            "real: a near-flat 2 m NAVO multibeam patch (survey JD211), 500 m; 4 m a-priori DEM; 30 cp/km",
+            cp_per_km=30.0,
+            dem_resolution_m=4.0,
+            seed=21,
+            extent_m=(0.0, 0.0, 498.0, 498.0),
+            waypoints=(),
+            terrain_file="navo-jd211.tif",
+        ),
+        Site(
+            "noaa-f00788",
+            "real: NOAA survey F00788's 8 m grid, 400 m with 28 m of relief; 8 m a-priori DEM; 50 cp/km",
+            cp_per_km=50.0,
+            dem_resolution_m=8.0,
+            seed=22,
+            extent_m=(0.0, 0.0, 392.0, 392.0),
+            waypoints=(),
+            terrain_file="noaa-f00788.tif",
         ),
     )
 }

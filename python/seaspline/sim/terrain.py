@@ -16,7 +16,8 @@ from scipy.interpolate import RectBivariateSpline
 from scipy.ndimage import gaussian_filter, map_coordinates
 
 from seaspline.errors import UnknownSiteError
-from seaspline.io.dem import Dem
+from seaspline.io.dem import Dem, read_dem
+from seaspline.sim.sites import Site
 
 F64 = NDArray[np.float64]
 
@@ -176,6 +177,17 @@ def procedural_terrain(
     smooth = large_scale(site, e, n, rng)
     smooth = gaussian_filter(smooth, corner_rounding_m(site) / spacing_m, mode="nearest")
     return Terrain(e, n, add_relief(smooth, spacing_m, rng, site_rocks(site)), smooth)
+
+
+def site_terrain(site: Site, spacing_m: float, rng: np.random.Generator) -> Terrain:
+    """A built-in site's truth terrain: its packaged survey grid (:func:`terrain_from_dem`) or
+    its procedural terrain over its extent."""
+    if site.terrain_file is not None:
+        from importlib.resources import as_file, files
+
+        with as_file(files("seaspline.sim") / "data" / site.terrain_file) as path:
+            return terrain_from_dem(read_dem(path), spacing_m, rng)
+    return procedural_terrain(site.name, site.extent_m, spacing_m, rng)
 
 
 def terrain_from_dem(dem: Dem, spacing_m: float, rng: np.random.Generator) -> Terrain:
