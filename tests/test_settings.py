@@ -67,8 +67,9 @@ def test_the_cli_accepts_every_filter_setting_and_the_replay_ones() -> None:
     assert names == set(FilterSettings.names()) | replay
     cfg = with_settings(RunConfig(), ["survey.bin_m=4", "survey.dem_horizontal_sigma_m=2"])
     assert (cfg.survey.bin_m, cfg.survey.dem_horizontal_sigma_m) == (4.0, 2.0)
-    with pytest.raises(seaspline.SettingsError, match=r"survey\.bin_m"):
-        with_settings(RunConfig(), ["survey.bin_m=-1"])
+    for bad in ("survey.bin_m=-1", "survey.bin_m=0", "survey.radius_m=0", "survey.relief_rate=2"):
+        with pytest.raises(seaspline.SettingsError, match=bad.split("=")[0].replace(".", r"\.")):
+            with_settings(RunConfig(), [bad])
     assert not set(PIPELINE_TUNABLE) & set(FilterSettings.names())
     for f in dataclasses.fields(RunConfig):
         assert f.name not in FilterSettings.names(), f"RunConfig repeats the filter setting {f.name}"

@@ -183,6 +183,10 @@ def screen_types() -> dict[str, type]:
 SURVEY_PREFIX = "survey."
 
 
+#: The survey-scale plane's settings that must be positive (a bin, a disc, a relief sigma).
+SURVEY_POSITIVE = frozenset({"bin_m", "radius_m", "relief_floor_m", "relief_start_m"})
+
+
 def survey_types() -> dict[str, type]:
     """``survey.NAME`` -> value type (float) for every :class:`SurveyPlaneSettings` field."""
     return {SURVEY_PREFIX + f.name: float for f in dataclasses.fields(SurveyPlaneSettings)}
@@ -229,7 +233,12 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
             assert isinstance(value, float)
             if not (math.isfinite(value) and value >= 0):
                 raise SettingsError(f"--set {item!r}: must be finite and non-negative")
-            survey[name.removeprefix(SURVEY_PREFIX)] = value
+            short = name.removeprefix(SURVEY_PREFIX)
+            if short in SURVEY_POSITIVE and not value > 0:
+                raise SettingsError(f"--set {item!r}: must be positive")
+            if short == "relief_rate" and not value <= 1:
+                raise SettingsError(f"--set {item!r}: a rate of at most 1")
+            survey[short] = value
         elif name in PIPELINE_TUNABLE:
             assert isinstance(value, float)
             if not (math.isfinite(value) and value >= 0):
