@@ -9,10 +9,12 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 from scipy.interpolate import RegularGridInterpolator
 
 from seaspline.io.dem import Dem, height_grid
@@ -29,13 +31,20 @@ from seaspline.replay.survey_plane import (
 )
 from seaspline.sim.dive import SimConfig, simulate_dive
 from seaspline.sim.navigation import NavConfig
+from seaspline.sim.sites import DemVariant
+
+F64 = NDArray[np.float64]
 
 
-def _dem(cell_m: float, up: object, half_m: float = 100.0) -> Dem:
+#: Ground heights (m) at east, north arrays (m).
+Ground = Callable[[F64, F64], F64]
+
+
+def _dem(cell_m: float, up: Ground, half_m: float = 100.0) -> Dem:
     east = np.arange(-half_m, half_m + cell_m / 2, cell_m)
     north = np.arange(-half_m, half_m + cell_m / 2, cell_m)[::-1]  # a GeoTIFF's row order
     ee, nn = np.meshgrid(east, north)
-    return Dem(east, north, np.asarray(up(ee, nn), dtype=float))  # type: ignore[operator]
+    return Dem(east, north, np.asarray(up(ee, nn), dtype=np.float64))
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -44,9 +53,9 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     )
 
 
-def _normal(gx: float, gy: float) -> np.ndarray:
-    n = np.array([-gx, -gy, 1.0])
-    return n / np.linalg.norm(n)
+def _normal(gx: float, gy: float) -> F64:
+    n: F64 = np.array([-gx, -gy, 1.0])
+    return n / float(np.linalg.norm(n))
 
 
 def test_the_prior_is_the_plane_of_the_dems_bilinear_surface(rng: np.random.Generator) -> None:
@@ -96,7 +105,8 @@ def _beams(centre: np.ndarray, altitude_m: float) -> np.ndarray:
     """The four 30 deg Janus beams' footprints (4, 2) around a vehicle at ``centre`` (2,)."""
     r = altitude_m * math.tan(math.radians(30.0))
     az = np.radians([45.0, 135.0, 225.0, 315.0])
-    return centre + r * np.column_stack([np.sin(az), np.cos(az)])
+    foot: F64 = centre + r * np.column_stack([np.sin(az), np.cos(az)])
+    return foot
 
 
 def _fly(
@@ -203,8 +213,9 @@ def test_over_seeds_the_posterior_keeps_an_exact_prior_and_improves_a_shifted_on
     does not hold (docs/results.md)."""
     quiet = NavConfig(usbl_sigma_m=0.0, usbl_outlier_prob=0.0, velocity_sigma_m_s=0.0)
     gaps_exact, ratios_shifted = [], []
+    variants: tuple[DemVariant, ...] = ("good", "shifted")
     for seed in (1, 2, 3):
-        for variant in ("good", "shifted"):
+        for variant in variants:
             cfg = SimConfig(
                 site="clam-field-south",
                 seed=seed,
@@ -212,7 +223,7 @@ def test_over_seeds_the_posterior_keeps_an_exact_prior_and_improves_a_shifted_on
                 nav=quiet,
                 dem_offset_m=(0.0, 0.0),
                 dem_noise_m=0.0,
-                dem_variant=variant,  # type: ignore[arg-type]
+                dem_variant=variant,
             )
             dive = simulate_dive(cfg, tmp_path / f"{variant}-{seed}")
             spline, dem_plane = _r10(dive, tmp_path / f"run-{variant}-{seed}")
