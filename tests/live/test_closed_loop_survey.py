@@ -41,7 +41,8 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
     from seaspline.live.sim_vehicle import write_site_dem
 
     write_site_dem(SITE, site_survey_setup(SITE, SEED)[0], out / "dem.tif")
-    run = RunConfig(init="dem", cp_per_km=100.0)
+    # As `seaspline live` flies: the survey-scale plane with the footprint blend on top.
+    run = RunConfig(init="dem", cp_per_km=100.0, footprint_blend=True)
     live = LiveLoop(
         LiveConfig(
             dvl=DvlSource("waterlinked", host="127.0.0.1", port=sim.dvl_port),

@@ -78,7 +78,9 @@ def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_p
     # On the reef the one-ping-ahead score wants the finest, loosest map (it bends to the
     # rocks the last pings saw); the survey-scale score a coarse one tied to the DEM. Over a
     # 20-minute dive the command of the survey-scale pick must be the closer one to the 10 m
-    # terrain normal, and turn less (docs/decisions.md "Survey-scale choice").
+    # terrain normal, and turn less (docs/decisions.md "Survey-scale choice"). The map's own
+    # command, then: with a DEM the default command is the survey-scale plane, whose normal does
+    # not depend on the map's density (docs/decisions.md "Survey-scale plane update").
     reef = SimConfig(site="rocky-reef", seed=1, duration_s=1200.0)
     dive = read_dive(simulate_dive(reef, tmp_path / "reef"))
     picked = choose_spacing(dive, RunConfig(init="dem"))
@@ -90,7 +92,11 @@ def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_p
         ("next_ping", picked.candidates_cp_per_km[j], picked.candidates_sigma_z_m[j]),
     ):
         cfg = RunConfig(
-            init="dem", cp_per_km=cp, filter_overrides={"sigma_z_m": sigma_z}, footprint_blend=False
+            init="dem",
+            cp_per_km=cp,
+            filter_overrides={"sigma_z_m": sigma_z},
+            footprint_blend=False,
+            survey_plane=False,
         )
         metrics = write_result(tmp_path / name, dive, run_dive(dive, cfg))
         ten_m[name] = metrics["truth"]["perpendicularity_deg"]["within_10m"]["spline"]["median"]

@@ -461,7 +461,9 @@ def live(
         command=cast(CommandMode, command_mode),
         nav=nav_input.kind,
         record=Path(record) if record else None,
-        run=RunConfig(init="dem" if dem else "online", cp_per_km=cp_per_km, relief_memory=False),
+        run=RunConfig(
+            init="dem" if dem else "online", cp_per_km=cp_per_km, relief_memory=False, footprint_blend=True
+        ),
         duration_s=duration_s,
         enable_button=enable_button,
         file_speed=file_speed,

@@ -75,7 +75,11 @@ class LiveConfig:
     #: The pipeline's settings. The relief memory is off: it only predicts the next ping's
     #: ranges (a replay's metric), which the live loop does not report, and it would cost each
     #: ping about a millisecond before its command is sent.
-    run: RunConfig = field(default_factory=lambda: RunConfig(init="online", relief_memory=False))
+    #: The step's settings. The live loop keeps the footprint blend on with a DEM too (the
+    #: camera's images are the footprint's; docs/live.md), where ``seaspline run`` turns it off.
+    run: RunConfig = field(
+        default_factory=lambda: RunConfig(init="online", relief_memory=False, footprint_blend=True)
+    )
     safety: SafetySettings = field(default_factory=SafetySettings)
     command_rate_hz: float = 4.0
     #: Stop after this many seconds (None: until stopped).
