@@ -99,10 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--dem-variant",
         choices=DEM_VARIANTS,
         default="good",
-        help="the a-priori dem.tif: good (default: blurred truth, 1.8 m misregistration, 0.1 m noise), or "
-        "wrong where its error model says it is good: shifted (3 m more), blurred (over twice the site's "
-        "knot spacing), feature-missing (the route's most featured 20 m disc flattened); the dive itself "
-        "is the good one's",
+        help="which a-priori dem.tif the dive gets (the samples and the truth are the same for all four): "
+        "good (default: what a survey would deliver, the truth smoothed over one cell, misregistered "
+        "1.8 m, 0.1 m noise), or one that is wrong in a way the DEM itself does not show: shifted "
+        "(misregistered 3 m more), blurred (smoothed over twice the site's knot spacing, 20-67 m on the "
+        "built-in sites), feature-missing (the 20 m disc of the route where the ground is least planar "
+        "replaced by a plane); for testing that the run improves on a wrong prior",
     )
     p_sim.set_defaults(func=commands.simulate)
     p_run = _sub(
@@ -180,17 +182,19 @@ def build_parser() -> argparse.ArgumentParser:
         dest="footprint_blend",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="tilt the camera toward the DVL-local plane where that predicts the ranges better than the "
-        "map (the 2 m footprint, at a cost at 10 m). Default: on where the map sets the command (online, "
-        "--no-survey-plane), off where the survey-scale plane does (docs/decisions.md 'Footprint blend', "
-        "'Survey-scale plane update')",
+        help="tilt the camera toward the plane of each ping's own DVL beams where that predicts the ranges "
+        "better than the map: closer to the ground under the camera (2 m), further from the 10 m survey "
+        "scale. Default: off with a DEM (the survey-scale plane sets the command), on online and with "
+        "--no-survey-plane; --no-footprint-blend turns it off there too (docs/decisions.md 'Footprint "
+        "blend', 'Survey-scale plane update')",
     )
     p_run.add_argument(
         "--no-survey-plane",
         dest="survey_plane",
         action="store_false",
-        help="DEM init: command the map's plane over the 10 m disc instead of the DEM's survey-scale "
-        "plane updated by the binned hits (docs/decisions.md 'Survey-scale plane update')",
+        help="DEM init: command the spline map's plane over the 10 m disc (with the footprint blend, "
+        "unless --no-footprint-blend) instead of the default, the DEM's own 10 m plane corrected by "
+        "the DVL hits' heights above the DEM (docs/decisions.md 'Survey-scale plane update')",
     )
     p_run.add_argument(
         "--no-relief-memory",

@@ -262,6 +262,8 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     }
     survey = np.array(result.records.survey_plane, dtype=float).reshape(-1, 3)
     set_by_plane = np.isfinite(survey[:, 0])
+    # What the blend's default resolved to (run.json keeps what was asked: None = the default).
+    m["footprint_blend"] = {"on": any(fp is not None for fp in result.records.footprint)}
     m["survey_plane"] = {
         "on": bool(set_by_plane.any()),
         # The share of the samples whose command the survey-scale plane set, and its state there.
