@@ -159,6 +159,8 @@ class DemPlanePrior:
         inside = x * x + y * y <= r * r
         self.xy = np.column_stack([x[inside], y[inside]])
         self.a = np.column_stack([np.ones(len(self.xy)), self.xy])
+        # The normal matrix of a disc the DEM covers whole: the same for every position.
+        self.full_inv = np.linalg.inv(self.a.T @ self.a)
         self.samples_per_cell = (cell_m / step) ** 2
 
     def _fit(self, east_m: float, north_m: float) -> tuple[F64, F64] | None:
@@ -167,6 +169,8 @@ class DemPlanePrior:
         # Half the disc at least: a plane over a sliver of DEM is not the disc's.
         if ok.sum() < max(3, len(z) // 2):
             return None
+        if ok.all():
+            return self.full_inv @ (self.a.T @ z), self.full_inv
         a = self.a[ok]
         inv = np.linalg.inv(a.T @ a)
         return inv @ (a.T @ z[ok]), inv
