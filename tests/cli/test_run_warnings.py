@@ -124,10 +124,15 @@ def test_the_a50_bag_without_position_or_heading_warns_of_each_problem(tmp_path:
         "have a valid command",
         "--cp-per-km auto fell back",
         "the map predicts the ranges worse than the DVL plane",
-        "deg past the vertical",
     ):
         assert needle in joined, proc.stderr
     assert "(auto, fell back)" in proc.stdout
+    # The survey plane's command faces uphill; the map's, on a held heading, looks back past
+    # straight down on most of this bag (73 of 95 commands, 2026-12-24).
+    assert "deg past the vertical" not in joined, proc.stderr
+    map_cmd = _cli("run", "a50", "--out", "r-map", "--no-survey-plane", cwd=tmp_path)
+    assert map_cmd.returncode == 0, map_cmd.stderr
+    assert "deg past the vertical" in "\n".join(_warnings(map_cmd.stderr)), map_cmd.stderr
 
 
 @pytest.mark.skipif(not RIVER.exists(), reason=f"real PD0 log not found at {RIVER}")

@@ -23,6 +23,7 @@ from seaspline.replay import survey_plane
 from seaspline.replay.runner import RunOptions, replay_to_folder
 from seaspline.replay.survey_plane import (
     DemPlanePrior,
+    MapPlanePrior,
     PlaneEstimate,
     SurveyPlane,
     SurveyPlaneSettings,
@@ -161,7 +162,7 @@ def test_hits_correct_a_misregistered_dem_where_its_error_model_says_it_may_be_w
     assert err_post < 0.5 * err_prior
 
 
-def _rock_field(rng: np.random.Generator, gx: float, gy: float) -> object:
+def _rock_field(rng: np.random.Generator, gx: float, gy: float) -> Ground:
     """A true plane with 300 knot-scale rocks (0.5-1.5 m high, 1-3 m wide) on it."""
     centres = rng.uniform(-45, 45, size=(300, 2))
     heights = rng.uniform(0.5, 1.5, 300)
@@ -192,6 +193,57 @@ def test_a_rock_field_under_a_true_plane_does_not_become_shape(
     white, _, _ = _fly(SurveyPlaneSettings(), dem, ground, np.random.default_rng(8))
     err_white = np.array([_angle_deg(p.normal, truth) for p in white[600:]])
     assert err_white.max() > err.max() and np.percentile(err_white, 95) > np.percentile(err, 95)
+
+
+def _fly_online(
+    ground: Ground, rng: np.random.Generator, map_normal: F64
+) -> list[tuple[int, PlaneEstimate, PlaneEstimate]]:
+    """(ping, posterior, prior) along a lawnmower over ``ground`` without a DEM: the bins hold
+    the hits' heights, the prior is a map whose plane is ``map_normal`` everywhere."""
+    s = SurveyPlaneSettings()
+    plane, prior_at = SurveyPlane(None, s), MapPlanePrior(s)
+    out = []
+    for i, p in enumerate(_track(60.0, 0.1, 6.0, 5)):
+        foot = _beams(p, 3.0)
+        z = ground(foot[:, 0], foot[:, 1]) + rng.normal(0, 0.02, 4)
+        plane.add(0.2 * i, np.column_stack([foot, z]))
+        prior = prior_at(float(p[0]), float(p[1]), map_normal)
+        assert prior is not None
+        out.append((i, plane.estimate(0.2 * i, float(p[0]), float(p[1]), prior), prior))
+    return out
+
+
+def test_without_a_dem_the_hits_own_heights_correct_a_wrong_map_plane(rng: np.random.Generator) -> None:
+    """Online the prior is the map's plane (2.9 deg off here) and the bins hold heights, not
+    residuals above it. The posterior is the ground's plane, not the prior's slope plus the
+    data's (9 deg off: what an update of heights as if they were residuals gives). On a rock
+    field it is closer than the prior to the disc's own plane of the rocky ground (numpy
+    lstsq over a 0.5 m lattice)."""
+    gx, gy = 0.12, 0.04
+    wrong_map = _normal(gx + 0.05, gy)
+    truth = _normal(gx, gy)
+    # From the third line on, where the disc spans lines.
+    flown = _fly_online(lambda e, n: gx * e + gy * n, rng, wrong_map)[1200:]
+    err = [_angle_deg(post.normal, truth) for _, post, _ in flown]
+    assert min(_angle_deg(prior.normal, truth) for _, _, prior in flown) > 2.5
+    assert np.median(err) < 0.1 and max(err) < 0.5, (np.median(err), max(err))
+
+    ground = _rock_field(np.random.default_rng(7), gx, gy)
+    k = np.arange(-10.0, 10.01, 0.5)
+    xx, yy = (v.ravel() for v in np.meshgrid(k, k))
+    inside = xx * xx + yy * yy <= 100.0
+    xx, yy = xx[inside], yy[inside]
+    a = np.column_stack([np.ones(len(xx)), xx, yy])
+    track = _track(60.0, 0.1, 6.0, 5)
+    post_err, prior_err = [], []
+    for i, post, prior in _fly_online(ground, rng, wrong_map)[1200::10]:
+        x, y = track[i]
+        c = np.linalg.lstsq(a, ground(xx + x, yy + y), rcond=None)[0]
+        disc = _normal(float(c[1]), float(c[2]))
+        post_err.append(_angle_deg(post.normal, disc))
+        prior_err.append(_angle_deg(prior.normal, disc))
+    assert np.median(post_err) < 0.85 * np.median(prior_err), (np.median(post_err), np.median(prior_err))
+    assert MapPlanePrior(SurveyPlaneSettings())(0.0, 0.0, np.array([np.nan, 0.0, 1.0])) is None
 
 
 def _r10(dive_dir: Path, out: Path) -> tuple[float, float]:

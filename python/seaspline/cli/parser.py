@@ -184,17 +184,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="tilt the camera toward the plane of each ping's own DVL beams where that predicts the ranges "
         "better than the map: closer to the ground under the camera (2 m), further from the 10 m survey "
-        "scale. Default: off with a DEM (the survey-scale plane sets the command), on online and with "
-        "--no-survey-plane; --no-footprint-blend turns it off there too (docs/decisions.md 'Footprint "
+        "scale. Default: off (the survey-scale plane sets the command), on with --no-survey-plane; "
+        "--no-footprint-blend turns it off there too (docs/decisions.md 'Footprint "
         "blend', 'Survey-scale plane update')",
     )
     p_run.add_argument(
         "--no-survey-plane",
         dest="survey_plane",
         action="store_false",
-        help="DEM init: command the spline map's plane over the 10 m disc (with the footprint blend, "
-        "unless --no-footprint-blend) instead of the default, the DEM's own 10 m plane corrected by "
-        "the DVL hits' heights above the DEM (docs/decisions.md 'Survey-scale plane update')",
+        help="command the spline map's normal (with a DEM its plane over the 10 m disc; with the "
+        "footprint blend unless --no-footprint-blend) instead of the default survey-scale plane: with "
+        "a DEM the DEM's own 10 m plane corrected by the DVL hits' heights above it, online the map's "
+        "normal corrected by the hits' heights within 10 m (docs/decisions.md 'Survey-scale plane "
+        "update')",
     )
     p_run.add_argument(
         "--no-relief-memory",

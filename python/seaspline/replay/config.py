@@ -70,8 +70,8 @@ class RunConfig:
     footprint_radius_m: float | None = None
     #: The camera tilt follows the footprint where the DVL-local plane predicts the ranges
     #: better than the map (:mod:`seaspline.replay.footprint`); the heading stays the map's.
-    #: None: where the map sets the command (online, or without the survey plane), not where
-    #: the survey-scale plane does.
+    #: None: where the map sets the command (without the survey plane), not where the
+    #: survey-scale plane does.
     footprint_blend: bool | None = None
     #: The one-ping-ahead range prediction adds the residual relief of the last beams near each
     #: new hit (:mod:`seaspline.replay.relief`); the map's update and the command never see it.
@@ -107,9 +107,9 @@ class RunConfig:
     bias_estimator: BiasEstimator = DEFAULT_BIAS_ESTIMATOR
     #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
     screen: ScreenSettings = field(default_factory=ScreenSettings)
-    #: With a DEM, the command's normal is the DEM's survey-scale plane updated by the binned
-    #: hits (:mod:`seaspline.replay.survey_plane`) instead of the map's plane over the disc;
-    #: ``--set survey.NAME=V`` changes its settings.
+    #: The command's normal is the survey-scale plane updated by the binned hits
+    #: (:mod:`seaspline.replay.survey_plane`; with a DEM the DEM's plane is its prior, online the
+    #: map's normal) instead of the map's; ``--set survey.NAME=V`` changes its settings.
     survey_plane: bool = True
     survey: SurveyPlaneSettings = field(default_factory=SurveyPlaneSettings)
 
@@ -184,7 +184,7 @@ SURVEY_PREFIX = "survey."
 
 
 #: The survey-scale plane's settings that must be positive (a bin, a disc, a relief sigma).
-SURVEY_POSITIVE = frozenset({"bin_m", "radius_m", "relief_floor_m", "relief_start_m"})
+SURVEY_POSITIVE = frozenset({"bin_m", "radius_m", "relief_floor_m", "relief_start_m", "map_slope_sigma_deg"})
 
 
 def survey_types() -> dict[str, type]:

@@ -42,7 +42,7 @@ from seaspline.replay.predictors import SurveyScalePredictor, flat_prediction, p
 from seaspline.replay.registration import DemRegistration
 from seaspline.replay.relief import ReliefMemory, surface_normals, vertical_residual_m
 from seaspline.replay.screen import PingScreen
-from seaspline.replay.survey_plane import PlaneEstimate, SurveyPlane
+from seaspline.replay.survey_plane import PlanePrior, SurveyPlane
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -179,7 +179,7 @@ class ReplayStep:
         screen: PingScreen | None = None,
         score_only: bool = False,
         dem_covers: Callable[[tuple[float, float]], bool] | None = None,
-        survey_plane: tuple[SurveyPlane, Callable[[float, float], PlaneEstimate | None]] | None = None,
+        survey_plane: tuple[SurveyPlane, PlanePrior] | None = None,
     ) -> None:
         self.cfg, self.settings, self.k_beams = cfg, settings, k_beams
         #: Whether the DEM lies under a position (east, north m): a DEM map starts only there.
@@ -202,7 +202,7 @@ class ReplayStep:
         #: The survey-scale update and the prior plane around a navigated position (east,
         #: north m) it updates (None: the command is the map's plane).
         self.survey_plane: SurveyPlane | None = None
-        self.survey_prior: Callable[[float, float], PlaneEstimate | None] | None = None
+        self.survey_prior: PlanePrior | None = None
         if survey_plane is not None:
             self.survey_plane, self.survey_prior = survey_plane
         # The blend tilts toward the 2 m footprint; by default only where the map sets the command
@@ -316,7 +316,7 @@ class ReplayStep:
         if not cmd.valid:
             return cmd, _NO_SURVEY_PLANE
         e, n = float(pos[0]), float(pos[1])
-        prior = self.survey_prior(e, n)
+        prior = self.survey_prior(e, n, cmd.normal)
         if prior is None:
             return cmd, _NO_SURVEY_PLANE
         plane = self.survey_plane

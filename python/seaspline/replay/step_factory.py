@@ -16,7 +16,13 @@ from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map
 from seaspline.replay.registration import DemRegistration
 from seaspline.replay.screen import PingScreen
 from seaspline.replay.step import FineLevel, ReplayStep
-from seaspline.replay.survey_plane import DemPlanePrior, SurveyPlane, settings_for_dem
+from seaspline.replay.survey_plane import (
+    DemPlanePrior,
+    MapPlanePrior,
+    PlanePrior,
+    SurveyPlane,
+    settings_for_dem,
+)
 from seaspline.settings import FilterSettings
 
 
@@ -92,7 +98,7 @@ def build_step(
             cfg, map_filter_settings(cfg, settings, True), dem, dem_file, box, seed
         )
         covers = dem_covers(dem, 0.5 * cfg.window_cp * 1000.0 / cfg.cp_per_km)
-    survey_plane = None
+    survey_plane: tuple[SurveyPlane, PlanePrior] | None = None
     if dem is not None and cfg.survey_plane and not score_only:
         grid = height_grid(dem)
         survey_settings = settings_for_dem(cfg.survey, dem)
@@ -100,6 +106,8 @@ def build_step(
             SurveyPlane(grid.height, survey_settings),
             DemPlanePrior(grid, dem.resolution_m, survey_settings),
         )
+    elif cfg.survey_plane and not score_only:
+        survey_plane = (SurveyPlane(None, cfg.survey), MapPlanePrior(cfg.survey))
 
     step = ReplayStep(
         cfg,

@@ -1,6 +1,6 @@
 """The survey-scale plane: the prior's plane within 10 m of the vehicle, updated by the DVL's hits.
 
-The command's normal with a DEM (docs/decisions.md "Survey-scale plane update"). The spline
+The command's normal (docs/decisions.md "Survey-scale plane update"). The spline
 map holds the relief at its knots; at the 10 m scale its updates tilt the plane with the
 rocks the last pings saw, because the relief finer than the knots is taken as independent
 noise on every beam. Here the estimate is the plane itself, z = a + b x + c y (x, y east and
@@ -27,6 +27,10 @@ update of the prior's *error*:
   its chi-square value), bounded below by ``relief_floor_m``.
 - Bins older than ``keep_s`` are dropped: the navigation drifts, and an old pass may no
   longer lie where it was recorded.
+
+Without a DEM (online) the bins hold the hits' own heights and the prior is the map command's
+normal, slopes of sigma ``map_slope_sigma_deg`` (:class:`MapPlanePrior`); the update takes the
+prior's plane off the heights first, so what it fits is again the prior's error.
 """
 
 from __future__ import annotations
@@ -79,6 +83,8 @@ class SurveyPlaneSettings:
     hit_sigma_m: float = 0.1
     #: The DEM's cell, m, over which its error is correlated (0: the DEM's own resolution).
     dem_cell_m: float = 0.0
+    #: Without a DEM, the map's plane as the prior: its slopes' sigma, deg.
+    map_slope_sigma_deg: float = 3.0
 
 
 class PlaneEstimate(NamedTuple):
@@ -114,6 +120,11 @@ class PlaneEstimate(NamedTuple):
         u = np.array([b, c]) / g if g > 0.0 else np.array([1.0, 0.0])
         var = float(u @ self.cov[1:, 1:] @ u)
         return math.degrees(math.sqrt(max(var, 0.0)) / (1.0 + g * g))
+
+
+#: A prior: (east_m, north_m, the map command's upward normal (3,)) -> the plane there, or None
+#: where it has none.
+PlanePrior = Callable[[float, float, F64], PlaneEstimate | None]
 
 
 def dem_roughness_m(dem: Dem) -> float:
@@ -175,8 +186,9 @@ class DemPlanePrior:
         inv = np.linalg.inv(a.T @ a)
         return inv @ (a.T @ z[ok]), inv
 
-    def __call__(self, east_m: float, north_m: float) -> PlaneEstimate | None:
-        """The prior at (east_m, north_m); None where the DEM does not cover half the disc."""
+    def __call__(self, east_m: float, north_m: float, map_normal: F64 | None = None) -> PlaneEstimate | None:
+        """The prior at (east_m, north_m) (``map_normal`` unused); None where the DEM does not
+        cover half the disc."""
         s = self.settings
         fit = self._fit(east_m, north_m)
         if fit is None:
@@ -197,6 +209,28 @@ class DemPlanePrior:
         return PlaneEstimate(coef, cov, 0)
 
 
+class MapPlanePrior:
+    """Without a DEM: the map's own plane over the disc (its command's normal) as a weak prior,
+    slopes of sigma ``tan(map_slope_sigma_deg)``, so the bins decide wherever they span the
+    disc and the map fills in where they do not (a first pass's cross-track slope)."""
+
+    def __init__(self, settings: SurveyPlaneSettings) -> None:
+        self.settings = settings
+
+    def __call__(self, east_m: float, north_m: float, map_normal: F64) -> PlaneEstimate | None:
+        n = np.asarray(map_normal, dtype=float)
+        if not (np.all(np.isfinite(n)) and n[2] > 0.0):
+            return None
+        s2 = math.tan(math.radians(self.settings.map_slope_sigma_deg)) ** 2
+        coef = np.array([0.0, -n[0] / n[2], -n[1] / n[2]])
+        return PlaneEstimate(coef, np.diag([_OFFSET_SIGMA_M**2, s2, s2]), 0)
+
+
+def zero_height(xy_m: F64) -> F64:
+    """The online reference surface: heights above z = 0 (the hits' own heights)."""
+    return np.zeros(len(np.asarray(xy_m).reshape(-1, 2)))
+
+
 class SurveyPlane:
     """Bins the hits' heights above the prior surface and updates a prior plane with them
     (module docstring).
@@ -207,10 +241,14 @@ class SurveyPlane:
     """
 
     def __init__(
-        self, reference_height: Callable[[F64], F64], settings: SurveyPlaneSettings | None = None
+        self,
+        reference_height: Callable[[F64], F64] | None,
+        settings: SurveyPlaneSettings | None = None,
     ) -> None:
         self.settings = settings or SurveyPlaneSettings()
-        self.reference_height = reference_height
+        #: Without a reference surface the bins hold the hits' own heights.
+        self.absolute = reference_height is None
+        self.reference_height = reference_height or zero_height
         self.reset()
 
     def reset(self) -> None:
@@ -284,6 +322,10 @@ class SurveyPlane:
         n = len(rows)
         a = np.column_stack([np.ones(n), rows[:, 0], rows[:, 1]])
         z = rows[:, 2]
+        if self.absolute:
+            # Heights, not residuals above a surface that is the prior: the correction is what
+            # they say beyond the prior's plane.
+            z = z - a[:, 1:] @ prior.coef[1:]
         d2 = (rows[:, None, 0] - rows[None, :, 0]) ** 2 + (rows[:, None, 1] - rows[None, :, 1]) ** 2
         # The bins' error covariance less the relief: each bin's own noise, and the DEM's
         # error, correlated within a cell (it does not average down over the bins in it).
