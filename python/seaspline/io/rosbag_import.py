@@ -26,6 +26,7 @@ without any orientation the import is refused unless a heading is assumed.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import math
 import os
@@ -46,6 +47,7 @@ from seaspline.io import ros_msgs as rm
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
 from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
+from seaspline.io.mcap_check import check_mcap, mcap_files
 from seaspline.io.output_folder import check_output_folder
 from seaspline.live.waterlinked import A50_BEAMS, VelocityReport, parse_report
 
@@ -123,6 +125,8 @@ class RosbagImportSummary:
     gap_threshold_s: float
     gaps: tuple[tuple[float, float], ...]
     time_offsets_s: dict[str, float] = field(default_factory=dict)
+    #: One line per MCAP file: what its integrity check covered (:mod:`seaspline.io.mcap_check`).
+    integrity: tuple[str, ...] = ()
 
     def lines(self) -> list[str]:
         """The summary printed by ``seaspline import rosbag``."""
@@ -154,6 +158,7 @@ class RosbagImportSummary:
         )
         for start_s, duration in self.gaps:
             out.append(f"  gap at t = {start_s:.2f} s lasting {duration:.2f} s")
+        out.extend(f"integrity: {line}" for line in self.integrity)
         return out
 
 
@@ -409,6 +414,8 @@ def import_rosbag(
         raise RosbagError(f"{bag}: no such file or folder")
     check_output_folder(out, "dive", (path,), overwrite)
     offsets = dict(time_offsets_s or {})
+    # Before rosbags reads them: it checks no CRC, and a damaged record length makes it allocate.
+    integrity = tuple(check_mcap(f).line() for f in mcap_files(bag))
     with _bag_errors(bag), AnyReader([bag], default_typestore=rm.typestore()) as reader:
         conns = list(reader.connections)
         topics = {c.topic: (c.msgtype, c.msgcount) for c in conns}
@@ -436,7 +443,7 @@ def import_rosbag(
         nav = _read_nav(reader, nav_conn, offsets.get(nav_conn.topic, 0.0)) if nav_conn else None
         imu = _read_nav(reader, imu_conn, offsets.get(imu_conn.topic, 0.0)) if imu_conn else None
         storage = "ROS 1" if not reader.is2 else f"ROS 2 {_storage(bag)}"
-    return _write(
+    summary = _write(
         bag,
         out,
         storage,
@@ -451,6 +458,7 @@ def import_rosbag(
         assume_heading_deg,
         offset_body_m,
     )
+    return dataclasses.replace(summary, integrity=integrity)
 
 
 def _first_is_json(reader: Any, conn: Any) -> bool:
