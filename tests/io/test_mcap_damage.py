@@ -98,12 +98,12 @@ def test_a_bag_with_crcs_damaged_in_the_middle_is_refused_at_the_damage(
     bags: dict[str, Path], tmp_path: Path, case: int, capsys: pytest.CaptureFixture[str]
 ) -> None:
     bag = _damaged(bags["crc"], tmp_path / "bag", case)
-    with pytest.raises(RosbagError, match=r"damaged MCAP at byte \d+ of \d+.*nothing imported"):
+    with pytest.raises(RosbagError, match=r"damaged or truncated MCAP at byte \d+ of \d+.*nothing imported"):
         import_rosbag(bag, tmp_path / "out")
     assert not (tmp_path / "out").exists()
     assert main(["import", "rosbag", str(bag), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "damaged MCAP" in err and "Traceback" not in err, err
+    assert err.count("\n") == 1 and "damaged or truncated MCAP" in err and "Traceback" not in err, err
 
 
 @pytest.mark.parametrize("case", range(12))

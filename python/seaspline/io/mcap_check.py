@@ -89,8 +89,8 @@ def check_mcap(path: str | os.PathLike[str]) -> McapIntegrity:
         except (McapError, EOFError, ValueError, OverflowError, struct.error, UnicodeDecodeError) as exc:
             what = str(exc) or type(exc).__name__
             raise RosbagError(
-                f"{p}: damaged MCAP at byte {fh.tell()} of {size} ({type(exc).__name__}: {what}); "
-                "nothing imported"
+                f"{p}: cannot read the bag: damaged or truncated MCAP at byte {fh.tell()} of {size} "
+                f"({type(exc).__name__}: {what}); nothing imported"
             ) from None
     return McapIntegrity(p, records, messages, checked, chunks, data_crc, library)
 
