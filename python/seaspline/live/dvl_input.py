@@ -46,6 +46,9 @@ class DvlPing(NamedTuple):
     velocity_body_m_s: tuple[float, float, float] | None = None
     #: ... or already east/north, m/s (RDI, from bottom track).
     velocity_en_m_s: tuple[float, float] | None = None
+    #: When the DVL sent the report by its own clock (Unix s; Water Linked
+    #: ``time_of_transmission``), NaN when it does not say.
+    t_transmission_s: float = NAN
 
     @property
     def valid_beams(self) -> int:
@@ -98,13 +101,14 @@ class WaterLinkedInput:
         for rec in self.reader.reports(stop):
             r = rec.report
             if isinstance(r, VelocityReport):
-                tov = r.time_of_validity_us
+                tov, tot = r.time_of_validity_us, r.time_of_transmission_us
                 yield DvlPing(
                     rec.t_receive_s,
                     tov * 1e-6 if tov is not None else NAN,
                     tuple(float(x) for x in r.ranges_m),
                     r.altitude_m,
                     (r.vx_m_s, r.vy_m_s, r.vz_m_s) if r.velocity_valid else None,
+                    t_transmission_s=tot * 1e-6 if tot is not None else NAN,
                 )
             elif isinstance(r, DeadReckoningReport):
                 yield DvlPose(

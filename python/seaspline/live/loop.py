@@ -44,6 +44,7 @@ from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
 from seaspline.live.sources import DvlSource, NavInput
+from seaspline.live.time_alignment import PingClock
 from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for
@@ -103,6 +104,12 @@ class LiveConfig:
     #: no CRS), "local" (the DEM is in the local frame), or "E,N" (the local origin's easting
     #: and northing in the DEM's CRS, m).
     dem_origin: str = "auto"
+    #: ``nav="mavlink"``: place each ping with the pose at its time of validity
+    #: (:mod:`seaspline.live.time_alignment`); False takes the latest pose at its arrival.
+    time_align: bool = True
+    #: The DVL's latency when it gives neither a usable clock nor its transmission time
+    #: (json_v1 firmware, PD0), s: a measured offset (``live --dvl-latency-s``).
+    dvl_latency_s: float = 0.0
     #: The pipeline step keeps this many pings' records (its memory stays flat over a long
     #: dive; the recording keeps everything); None keeps all (tests comparing with a replay).
     step_records: int | None = 1000
@@ -131,6 +138,8 @@ class LiveSummary:
     latency_s: list[float] = field(default_factory=list)
     #: MAVLink messages that could not be decoded, and receive errors survived.
     mavlink_bad: int = 0
+    #: Pings placed in time by each rule (:mod:`seaspline.live.time_alignment`).
+    time_alignment: dict[str, int] = field(default_factory=dict)
     #: The pipeline step, set when the first ping is stepped (the status view reads its ping
     #: count while the loop runs).
     step: ReplayStep | None = None
@@ -192,6 +201,10 @@ class LiveLoop:
             self._usbl_crs = self.dem.crs if self.dem is not None else None
             self.usbl = UsblReader(cfg.usbl.transport, cfg.usbl.host, cfg.usbl.port)
         self.vehicle = VehicleState(enable_button=cfg.enable_button)
+        try:
+            self.ping_clock = PingClock(cfg.dvl_latency_s)
+        except ValueError as exc:
+            raise LiveConfigError(f"--dvl-latency-s: {exc}") from None
         self.lock = threading.Lock()
         self.link = MavlinkCommander(
             cfg.mavlink,
@@ -311,8 +324,10 @@ class LiveLoop:
             with self.lock:
                 self.vehicle.update(msg, time.monotonic())
 
-    def _pose(self) -> tuple[tuple[float, ...], float]:
-        """(east, north, up, heading, pitch, roll) and when it arrived (monotonic s)."""
+    def _pose(self, ping: DvlPing) -> tuple[tuple[float, ...], float]:
+        """(east, north, up, heading, pitch, roll) for ``ping`` and when the navigation arrived
+        (monotonic s). With MAVLink navigation, the pose at the ping's time of validity
+        (``time_align``), else the latest."""
         if self.cfg.nav == "dvl":
             p = self._dvl_pose
             if p is None:
@@ -328,7 +343,17 @@ class LiveLoop:
             nav_t = v.attitude_t_s if fresh else self._last_fix_t
             return (east, north, up, v.heading_deg, v.pitch_deg, v.roll_deg), nav_t
         pose = (v.east_m, v.north_m, v.up_m, v.heading_deg, v.pitch_deg, v.roll_deg)
-        return pose, min(v.attitude_t_s, v.position_t_s)
+        nav_t = min(v.attitude_t_s, v.position_t_s)
+        if self.cfg.time_align and all(map(math.isfinite, pose)):
+            t_boot, mode = self.ping_clock.validity_boot_s(
+                v.history, v.unix_minus_boot_s, ping.t_receive_s, ping.t_sensor_s, ping.t_transmission_s
+            )
+            self.summary.time_alignment[mode] = self.summary.time_alignment.get(mode, 0) + 1
+            if mode != "unaligned":
+                at = v.history.at(t_boot)
+                if all(map(math.isfinite, at.pose)):
+                    pose = at.pose
+        return pose, nav_t
 
     def _usbl_step(self, ping: DvlPing) -> None:
         """Dead-reckon to this ping with the DVL's velocity, then take the fixes that arrived."""
@@ -415,7 +440,7 @@ class LiveLoop:
                     if fox is not None:
                         fox.beams_body = body
                 with self.lock:
-                    pose, nav_t = self._pose()
+                    pose, nav_t = self._pose(ping)
                     v = self.vehicle
                     state = (v.heartbeat_t_s, v.armed, v.custom_mode)
                     pilot = v.pilot_yawed_since(pilot_checked)

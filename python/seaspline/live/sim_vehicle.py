@@ -4,13 +4,15 @@ every test and demo of ``seaspline live`` (docs/live.md "sim-vehicle").
 - Water Linked DVL: a TCP server (default port 16171) sending one ``json_v3`` velocity
   report per sample of the dive, the transducers' ``distance`` the simulated slant ranges
   (-1 and ``beam_valid`` false without a range), ``time_of_validity`` the simulated time in
-  Unix microseconds, and answering ``get_config``;
+  Unix microseconds, sent ``dvl_latency_s`` (0.3 s, as users measure an A50) after it with
+  that ``time_of_transmission``, and answering ``get_config``;
 - ArduSub over MAVLink: HEARTBEAT (MAV_TYPE_SUBMARINE, the simulated arming and mode, ALT_HOLD
-  at the start) at 1 Hz of simulated time, ATTITUDE and LOCAL_POSITION_NED before each DVL
-  report; every SET_ATTITUDE_TARGET, GIMBAL_MANAGER_SET_PITCHYAW (or MAV_CMD_DO_MOUNT_CONTROL)
-  and STATUSTEXT it receives is kept (``received``). As ArduSub: a SET_ATTITUDE_TARGET counts
-  only with the throttle-ignore bit, only armed in ALT_HOLD or SURFTRAK, and holds 5 s; mode
-  and arming change on request (SET_MODE, MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM).
+  at the start) and SYSTEM_TIME at 1 Hz of simulated time, ATTITUDE and LOCAL_POSITION_NED at
+  each sample's time (``time_boot_ms`` the simulated time); every SET_ATTITUDE_TARGET,
+  GIMBAL_MANAGER_SET_PITCHYAW (or MAV_CMD_DO_MOUNT_CONTROL) and STATUSTEXT it receives is kept
+  (``received``). As ArduSub: a SET_ATTITUDE_TARGET counts only with the throttle-ignore bit,
+  only armed in ALT_HOLD or SURFTRAK, and holds 5 s; mode and arming change on request
+  (SET_MODE, MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM).
 - The pilot's GCS (system 255): MANUAL_CONTROL every step, the yaw stick ``r`` and the
   buttons as the scheduled :class:`SimEvent` s say (how a test moves the stick).
 
@@ -33,6 +35,7 @@ messages: ``time_of_validity``, ``time_boot_ms``).
 
 from __future__ import annotations
 
+import heapq
 import json
 import math
 import os
@@ -65,6 +68,9 @@ mav = mavutil.mavlink
 F64 = NDArray[np.float64]
 #: 2026-01-01T00:00:00Z, the simulated clock's epoch.
 EPOCH_S = 1767225600.0
+#: A Water Linked A50's delay from a ping's time of validity to its report, s (what users
+#: measure; docs/live.md "Time alignment").
+DVL_LATENCY_S = 0.3
 
 
 EventKind = Literal[
@@ -112,9 +118,12 @@ def velocity_line(
     ranges_m: list[float],
     altitude_m: float,
     velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    latency_s: float = 0.005,
 ) -> bytes:
-    """A ``json_v3`` velocity report with these slant ranges (NaN: no echo) and velocity over
-    the bottom in the DVL frame (X forward, Y right, Z down; valid with bottom lock)."""
+    """A ``json_v3`` velocity report of the ping at ``t_s`` (``time_of_validity``, simulated s
+    from :data:`EPOCH_S`) with these slant ranges (NaN: no echo) and velocity over the bottom
+    in the DVL frame (X forward, Y right, Z down; valid with bottom lock), sent ``latency_s``
+    later (``time_of_transmission``)."""
     transducers = [
         {
             "id": i,
@@ -139,7 +148,7 @@ def velocity_line(
         "velocity_valid": any(t["beam_valid"] for t in transducers),
         "status": 0,
         "time_of_validity": us,
-        "time_of_transmission": us + 5000,
+        "time_of_transmission": us + round(latency_s * 1e6),
         "format": "json_v3",
         "type": "velocity",
     }
@@ -176,7 +185,11 @@ class SimVehicle:
         yaw_rate_deg_s: float = 30.0,
         seed: int = 0,
         events: tuple[SimEvent, ...] = (),
+        dvl_latency_s: float = DVL_LATENCY_S,
     ) -> None:
+        if not (math.isfinite(dvl_latency_s) and 0.0 <= dvl_latency_s < 10.0):
+            raise ValueError(f"DVL latency {dvl_latency_s} s: expected 0 <= latency < 10 s")
+        self.dvl_latency_s = dvl_latency_s
         self.dive = read_dive(dive_dir) if dive_dir is not None else None
         truth = Path(dive_dir) / "truth" / "truth_terrain.npz" if dive_dir is not None else None
         self.obey = obey and truth is not None and truth.exists()
@@ -220,6 +233,9 @@ class SimVehicle:
             mavlink, source_system=1, source_component=1, dialect="ardupilotmega"
         )
         self.received = Received()
+        #: DVL reports waiting for their time: (wall time due, order, bytes).
+        self._outbox: list[tuple[float, int, bytes]] = []
+        self._outbox_cv = threading.Condition()
         self._client: socket.socket | None = None
         self._stop = threading.Event()
         self._t_sim = 0.0
@@ -267,6 +283,27 @@ class SimVehicle:
                         "format": "json_v3",
                     }
                     self._send((json.dumps(reply) + "\n").encode())
+
+    def _send_later(self, wall_due_s: float, data: bytes) -> None:
+        """Send ``data`` to the DVL client at monotonic ``wall_due_s`` (the DVL's latency)."""
+        with self._outbox_cv:
+            heapq.heappush(self._outbox, (wall_due_s, len(self._outbox), data))
+            self._outbox_cv.notify()
+
+    def _sender(self) -> None:
+        """Sends the DVL reports of :meth:`_send_later` when they are due, in order."""
+        while not self._stop.is_set():
+            with self._outbox_cv:
+                if not self._outbox:
+                    self._outbox_cv.wait(0.1)
+                    continue
+                due, _, data = self._outbox[0]
+                wait = due - time.monotonic()
+                if wait > 0:
+                    self._outbox_cv.wait(min(wait, 0.1))
+                    continue
+                heapq.heappop(self._outbox)
+            self._send(data)
 
     def _send(self, data: bytes) -> None:
         if self._client is not None:
@@ -371,7 +408,9 @@ class SimVehicle:
                 self._foreign_until_s = e.t_s + e.value
 
     def _start(self) -> None:
-        threads = [threading.Thread(target=f, daemon=True) for f in (self._accept, self._mavlink_in)]
+        threads = [
+            threading.Thread(target=f, daemon=True) for f in (self._accept, self._mavlink_in, self._sender)
+        ]
         for th in threads:
             th.start()
 
@@ -426,6 +465,8 @@ class SimVehicle:
                 self.link.mav.srcSystem = 1
         if mavlink_up and t_s - self._last_beat >= 1.0:
             self._heartbeat()
+            # The autopilot's clock (its RTC set, as BlueOS sets it from the topside).
+            self.link.mav.system_time_send(round((EPOCH_S + t_s) * 1e6), int(t_s * 1000.0))
             if self.origin_ll is not None:
                 lat, lon = self.origin_ll
                 self.link.mav.gps_global_origin_send(round(lat * 1e7), round(lon * 1e7), 0)
@@ -463,7 +504,13 @@ class SimVehicle:
             garbage = self._rng.bytes(int(self._rng.integers(1, 200))).replace(b"\n", b"")
             self._send(garbage + b'\n{"type": "velocity", "vx": "not a number"}\n')
         elif not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
-            self._send(velocity_line(t_s + self.dvl_clock_offset_s, ranges_m, altitude_m, velocity))
+            line = velocity_line(
+                t_s + self.dvl_clock_offset_s, ranges_m, altitude_m, velocity, max(self.dvl_latency_s, 0.005)
+            )
+            if self.dvl_latency_s > 0.0:
+                self._send_later(self._wall0 + (t_s + self.dvl_latency_s) / self.speed, line)
+            else:
+                self._send(line)
 
     # -- the two ways to fly --------------------------------------------------------------
     def run(self, wait_for_client_s: float = 10.0) -> Received:

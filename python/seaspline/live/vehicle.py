@@ -7,6 +7,9 @@ need, converted once here into the project's frames (ENU metres, compass degrees
   (MAV_MODE_FLAG_SAFETY_ARMED) and the custom mode (ArduSub: 2 ALT_HOLD, 21 SURFTRAK);
 - ATTITUDE: roll, pitch, yaw (NED, radians) as roll / pitch / compass heading in degrees;
 - LOCAL_POSITION_NED (x north, y east, z down, from the EKF origin) as east / north / up;
+  both also into :attr:`VehicleState.history` at their ``time_boot_ms``
+  (:mod:`seaspline.live.time_alignment`);
+- SYSTEM_TIME: ``time_unix_usec - time_boot_ms`` (when the autopilot's clock is set);
 - GLOBAL_POSITION_INT and GPS_GLOBAL_ORIGIN: latitude / longitude (1e-7 deg), heights (mm);
 - VFR_HUD: ``alt`` (m; below the surface, negative) as depth;
 - NAMED_VALUE_FLOAT ``CamTilt``: ArduSub's camera tilt servo output, normalised to 0..1
@@ -21,8 +24,10 @@ need, converted once here into the project's frames (ENU metres, compass degrees
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
+
+from seaspline.live.time_alignment import PoseHistory
 
 NAN = math.nan
 ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
@@ -61,6 +66,10 @@ class VehicleState:
     enable_button: int | None = None
     enable_press_t_s: float = NAN
     _buttons: int = 0
+    #: Attitude and position on the autopilot's boot clock (the pose at a ping's validity).
+    history: PoseHistory = field(default_factory=PoseHistory)
+    #: SYSTEM_TIME's ``time_unix_usec - time_boot_ms``, s (NaN: none yet, or the clock unset).
+    unix_minus_boot_s: float = NAN
     #: Messages seen per type, and those that could not be used (wrong fields, NaN).
     counts: dict[str, int] | None = None
     rejected: int = 0
@@ -85,6 +94,8 @@ class VehicleState:
                 self.roll_deg, self.pitch_deg = math.degrees(r), math.degrees(p)
                 self.heading_deg = math.degrees(y) % 360.0
                 self.attitude_t_s = t_s
+                boot = int(msg.time_boot_ms) * 1e-3
+                self.history.add_attitude(boot, self.heading_deg, self.pitch_deg, self.roll_deg, t_s)
             elif kind == "LOCAL_POSITION_NED" and src == self.autopilot_system:
                 x, y, z = float(msg.x), float(msg.y), float(msg.z)
                 if not all(map(math.isfinite, (x, y, z))):
@@ -92,6 +103,10 @@ class VehicleState:
                     return
                 self.east_m, self.north_m, self.up_m = y, x, -z
                 self.position_t_s = t_s
+                self.history.add_position(int(msg.time_boot_ms) * 1e-3, y, x, -z, t_s)
+            elif kind == "SYSTEM_TIME" and src == self.autopilot_system:
+                if int(msg.time_unix_usec) > 0:
+                    self.unix_minus_boot_s = int(msg.time_unix_usec) * 1e-6 - int(msg.time_boot_ms) * 1e-3
             elif kind == "GLOBAL_POSITION_INT" and src == self.autopilot_system:
                 self.latitude_deg, self.longitude_deg = msg.lat * 1e-7, msg.lon * 1e-7
                 self.global_t_s = t_s
