@@ -6,6 +6,7 @@ line on stderr and exit status 2."""
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from pathlib import Path
@@ -421,6 +422,10 @@ def live(
     tilt_message: str,
     tilt_range: str,
     system_id: int,
+    dvl_offset: str = "0,0,0",
+    dvl_rotation: float | None = None,
+    dvl_latency_s: float = 0.0,
+    time_align: bool = True,
 ) -> int:
     """Run the live loop until Ctrl-C or the duration; print what it did."""
     import signal
@@ -452,6 +457,8 @@ def live(
         raise SettingsError(f"--tilt-range {tilt_range!r}: need -180 <= MIN < MAX <= 180")
     if not 1 <= system_id <= 255:
         raise SettingsError(f"--system-id must be 1-255, got {system_id}")
+    if not (math.isfinite(dvl_latency_s) and 0.0 <= dvl_latency_s < 10.0):
+        raise SettingsError(f"--dvl-latency-s must be 0 to 10 s, got {dvl_latency_s}")
     stop = threading.Event()
     nav_input = parse_nav_source(nav)
     cfg = LiveConfig(
@@ -473,6 +480,10 @@ def live(
         source_system=system_id,
         tilt_range_deg=(lo, hi),
         tilt_message=cast(TiltMessage, tilt_message),
+        dvl_offset_body_m=_offset_m("--dvl-offset", dvl_offset),
+        dvl_rotation_deg=dvl_rotation,
+        dvl_latency_s=dvl_latency_s,
+        time_align=time_align,
     )
     loop = LiveLoop(cfg)
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -491,6 +502,9 @@ def live(
     print(f"  {loop.dvl.input_line()}")
     for reason, n in sorted(summary.not_sent.items(), key=lambda kv: -kv[1]):
         print(f"  not sent {n:6d}: {reason}")
+    if summary.time_alignment:
+        placed = ", ".join(f"{n} by {mode}" for mode, n in sorted(summary.time_alignment.items()))
+        print(f"  pings placed at their time of validity: {placed}")
     if summary.latency_s:
         lat = np.asarray(summary.latency_s) * 1e3
         p50, p99 = np.median(lat), np.percentile(lat, 99)
@@ -498,6 +512,17 @@ def live(
     if cfg.record is not None:
         print(f"recording: {cfg.record} (seaspline run {cfg.record} --out RESULT replays it)")
     return 0
+
+
+def _offset_m(flag: str, text: str) -> tuple[float, float, float]:
+    """``X,Y,Z`` metres (forward, starboard, down), each finite and within 10 m."""
+    try:
+        x, y, z = (float(v) for v in text.split(","))
+    except ValueError:
+        raise SettingsError(f"{flag} {text!r}: expected X,Y,Z in metres (forward,starboard,down)") from None
+    if not all(math.isfinite(v) and abs(v) <= 10.0 for v in (x, y, z)):
+        raise SettingsError(f"{flag} {text!r}: each of X,Y,Z must be finite and within 10 m")
+    return (x, y, z)
 
 
 def sim_vehicle(
@@ -512,6 +537,9 @@ def sim_vehicle(
     serve_dive: str | None,
     serve_pd0: str | None,
     pd0_port: int,
+    dvl_latency_s: float = 0.3,
+    dvl_offset: str = "0,0,0",
+    dvl_rotation: float = 0.0,
 ) -> int:
     """Fly the simulated vehicle (or serve a dive or a PD0 log); print what it received and did."""
     from seaspline.closedloop.loop import SurveyConfig
@@ -534,7 +562,19 @@ def sim_vehicle(
             server.close()
         print(f"sim-vehicle: {server.sent_ensembles} ensembles sent")
         return 0
-    sim = SimVehicle(serve_dive, speed=speed, dvl_port=dvl_port, mavlink=mavlink)
+    if not (math.isfinite(dvl_latency_s) and 0.0 <= dvl_latency_s < 10.0):
+        raise SettingsError(f"--dvl-latency-s must be 0 to 10 s, got {dvl_latency_s}")
+    if not math.isfinite(dvl_rotation):
+        raise SettingsError(f"--dvl-rotation must be finite, got {dvl_rotation}")
+    sim = SimVehicle(
+        serve_dive,
+        speed=speed,
+        dvl_port=dvl_port,
+        mavlink=mavlink,
+        dvl_latency_s=dvl_latency_s,
+        dvl_offset_body_m=_offset_m("--dvl-offset", dvl_offset),
+        dvl_rotation_deg=dvl_rotation,
+    )
     where = f"DVL (Water Linked JSON) on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}"
     if serve_dive is not None:
         print(f"sim-vehicle: serving {serve_dive}; {where}; waiting for a DVL client")

@@ -540,6 +540,35 @@ def build_parser() -> argparse.ArgumentParser:
         "--system-id", type=int, default=1, help="this endpoint's MAVLink system id (default 1)"
     )
     p_live.add_argument(
+        "--dvl-offset",
+        default="0,0,0",
+        metavar="X,Y,Z",
+        help="the DVL's lever arm from the point the navigation gives, m forward,starboard,down "
+        "(default 0,0,0; recorded in dive.json so replays apply it)",
+    )
+    p_live.add_argument(
+        "--dvl-rotation",
+        type=float,
+        metavar="DEG",
+        help="the DVL's rotation about the vertical, deg clockwise from the bow (default: the DVL's "
+        "own mounting_rotation_offset from get_config, else 0)",
+    )
+    p_live.add_argument(
+        "--dvl-latency-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="a ping's delay from its time of validity to its arrival, for a DVL that reports neither "
+        "a synced clock nor its transmission time (json_v1, PD0; measure it once; default 0). An A50 "
+        "on v2+ needs none: docs/live.md 'Time alignment'",
+    )
+    p_live.add_argument(
+        "--no-time-align",
+        dest="time_align",
+        action="store_false",
+        help="place each ping with the latest pose at its arrival, not the pose at its time of validity",
+    )
+    p_live.add_argument(
         "--foxglove",
         nargs="?",
         type=int,
@@ -590,6 +619,29 @@ def build_parser() -> argparse.ArgumentParser:
         "serial-to-TCP server would, for live --dvl pd0:tcp:127.0.0.1:PORT --nav dvl",
     )
     p_simv.add_argument("--pd0-port", type=int, default=9002, help="PD0 TCP port (default 9002)")
+    p_simv.add_argument(
+        "--dvl-latency-s",
+        type=float,
+        default=0.3,
+        metavar="S",
+        help="send each DVL report this long after its time of validity, stamped so (default 0.3, as "
+        "users measure an A50)",
+    )
+    p_simv.add_argument(
+        "--dvl-offset",
+        default="0,0,0",
+        metavar="X,Y,Z",
+        help="fly with the DVL this far from the vehicle's reference point, m forward,starboard,down "
+        "(live needs the same --dvl-offset)",
+    )
+    p_simv.add_argument(
+        "--dvl-rotation",
+        type=float,
+        default=0.0,
+        metavar="DEG",
+        help="fly with the DVL turned this far clockwise from the bow; reported as its "
+        "mounting_rotation_offset, which live applies",
+    )
     p_simv.add_argument(
         "--serve-dive",
         metavar="DIVE",

@@ -57,6 +57,9 @@ class Observation:
     held_deg: float
     true_gradient: tuple[float, float]
     believed_attitude_deg: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    #: The DVL's lever arm in the world frame by the believed attitude (3,) m: ``nav_m`` less
+    #: it is the vehicle's navigated position (what a vehicle reports).
+    lever_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class CommandSource(Protocol):

@@ -40,6 +40,7 @@ from seaspline.frames import (
     beam_vectors_body,
     camera_axis,
     heading_from_vector,
+    lever_arm_world,
     wrap_deg,
 )
 from seaspline.replay.config import (
@@ -104,6 +105,8 @@ class SurveyConfig:
     initial_heading_offset_deg: float = 0.0
     #: The DVL's beams (azimuth from forward toward starboard, tilt from down; degrees).
     beams: tuple[tuple[float, float], ...] = ((45.0, 30.0), (135.0, 30.0), (225.0, 30.0), (315.0, 30.0))
+    #: The DVL's lever arm [forward, starboard, down] from the vehicle's reference point, m.
+    dvl_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def survey_filter_settings(cfg: SurveyConfig) -> FilterSettings:
@@ -207,7 +210,8 @@ def run_survey(
         )
         pitch, roll = attitude
         true_dirs = beam_directions_world(state.heading_deg, pitch, roll, body)
-        ranges = cfg.dvl.measure(grid, pos[None], true_dirs, rng)[0]
+        dvl_pos = pos + lever_arm_world(state.heading_deg, pitch, roll, cfg.dvl_offset_body_m)
+        ranges = cfg.dvl.measure(grid, dvl_pos, true_dirs, rng)[0]
         # What the vehicle believes: attitude from its AHRS.
         h_m, p_m, r_m = np.array(
             [state.heading_deg, pitch, roll]
@@ -215,7 +219,8 @@ def run_survey(
         dirs = beam_directions_world(h_m, p_m, r_m, body)[0]
         nav_err = a_nav * nav_err + math.sqrt(1 - a_nav**2) * cfg.nav_noise_m * rng.standard_normal(3)
         nav_err[2] = 0.0
-        nav = pos + nav_err
+        lever = lever_arm_world(h_m, p_m, r_m, cfg.dvl_offset_body_m).reshape(3)
+        nav = pos + nav_err + lever  # the DVL's navigated position
         grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
         obs = Observation(
             t,
@@ -226,6 +231,7 @@ def run_survey(
             held,
             (grad[0], grad[1]),
             (float(h_m), float(p_m), float(r_m)),
+            (float(lever[0]), float(lever[1]), float(lever[2])),
         )
         command, normal = source.step(obs, dt)
         held = command

@@ -79,6 +79,12 @@ class DvlInput(Protocol):
 
     def events(self, stop: Callable[[], bool]) -> Iterator[DvlPing | DvlPose]: ...
 
+    @property
+    def mounting_rotation_deg(self) -> float | None:
+        """The rotation the DVL reports it is mounted with, degrees clockwise from the bow
+        (None: it does not say)."""
+        ...
+
     def input_line(self) -> str:
         """What the input read, one line for the live summary (lines or ensembles, and what
         could not be used, by reason)."""
@@ -114,6 +120,16 @@ class WaterLinkedInput:
                 yield DvlPose(
                     rec.t_receive_s, r.y_m, r.x_m, -r.z_m, r.yaw_deg % 360.0, r.pitch_deg, r.roll_deg
                 )
+
+    @property
+    def mounting_rotation_deg(self) -> float | None:
+        """The DVL's ``mounting_rotation_offset`` from its ``get_config`` reply, degrees
+        clockwise from the bow (None until a reply with one arrived)."""
+        cfg = self.reader.config
+        value = cfg.get("mounting_rotation_offset") if isinstance(cfg, dict) else None
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+            return float(value)
+        return None
 
     def input_line(self) -> str:
         """Lines read, reports parsed, unusable lines by reason."""
@@ -200,6 +216,11 @@ class Pd0Input:
                 float(altitude[0]),
                 velocity_en_m_s=v_en if all(map(math.isfinite, v_en)) else None,
             )
+
+    @property
+    def mounting_rotation_deg(self) -> float | None:
+        """None: the beam geometry is the PD0's own (its fixed leader)."""
+        return None
 
     def input_line(self) -> str:
         """Ensembles read and the damage skipped."""

@@ -9,9 +9,11 @@ Time: the map runs on the DVL's own time stamp when the first ping carries one (
 clock may be unset, so it can be in a wrong year, but it increases), else on the receive
 time; a ping whose time does not increase is skipped and counted. Both times are recorded.
 
-Per DVL ping: the latest pose makes the ping (beams in the world frame), which is recorded
-first and then stepped by the same :class:`~seaspline.replay.step.ReplayStep` a replay uses,
-so ``seaspline run`` on the recording reproduces the live commands. The command is sent only
+Per DVL ping: the pose at the ping's time of validity (:mod:`seaspline.live.time_alignment`;
+the latest one without MAVLink navigation), the DVL's lever arm and its mounting rotation
+make the ping (beams in the world frame), which is recorded first and then stepped by the
+same :class:`~seaspline.replay.step.ReplayStep` a replay uses, so ``seaspline run`` on the
+recording reproduces the live commands. The command is sent only
 when :class:`~seaspline.live.safety.CommandGate` allows, slew-limited, at most
 ``command_rate_hz``; HEARTBEAT and the NAMED_VALUE_FLOAT status at 1 Hz, STATUSTEXT whenever
 the reason for not sending changes. After a pilot override, commanding resumes only when the
@@ -34,9 +36,9 @@ from typing import Any, Literal
 import numpy as np
 
 from seaspline.errors import LiveConfigError
-from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world
+from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, lever_arm_world
 from seaspline.io.dem import Dem, read_dem
-from seaspline.io.dive import Noise
+from seaspline.io.dive import Beam, Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.foxglove_live import FoxgloveLive
 from seaspline.live.mavlink_out import MavlinkCommander, TiltMessage
@@ -104,6 +106,12 @@ class LiveConfig:
     #: no CRS), "local" (the DEM is in the local frame), or "E,N" (the local origin's easting
     #: and northing in the DEM's CRS, m).
     dem_origin: str = "auto"
+    #: The DVL's lever arm [forward, starboard, down] from the navigated point, m.
+    dvl_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: The DVL's rotation about the vertical, degrees clockwise from the bow (its beams'
+    #: azimuths turn by it); None takes the DVL's own ``mounting_rotation_offset``
+    #: (``get_config``), 0 when it reports none.
+    dvl_rotation_deg: float | None = None
     #: ``nav="mavlink"``: place each ping with the pose at its time of validity
     #: (:mod:`seaspline.live.time_alignment`); False takes the latest pose at its arrival.
     time_align: bool = True
@@ -225,6 +233,15 @@ class LiveLoop:
         self.foxglove: FoxgloveLive | None = None
         self.dvl = self._open_dvl()
         self._dvl_pose: DvlPose | None = None
+        #: The DVL's rotation applied to its beams, degrees (set at the first ping).
+        self.mounting_rotation_deg = 0.0
+        off = cfg.dvl_offset_body_m
+        if len(off) != 3 or not all(map(math.isfinite, off)) or max(map(abs, off)) > 10.0:
+            raise LiveConfigError(
+                f"--dvl-offset {off}: expected forward,starboard,down in m, each within 10 m"
+            )
+        if cfg.dvl_rotation_deg is not None and not math.isfinite(cfg.dvl_rotation_deg):
+            raise LiveConfigError(f"--dvl-rotation {cfg.dvl_rotation_deg}: not finite")
 
     def _fixed_dem_offset(self) -> tuple[float, float] | None:
         """The local frame's origin in the DEM's coordinates, when known before the dive
@@ -278,6 +295,25 @@ class LiveLoop:
             return WaterLinkedInput(d.host, d.port, raw=self._raw)
         source = open_pd0_source(d.kind, host=d.host, port=d.port, device=d.device, baud=d.baud, path=d.path)
         return Pd0Input(source, pace=d.kind == "pd0-file", speed=self.cfg.file_speed, raw=self._raw)
+
+    def _mounted_beams(self, beams: tuple[Beam, ...]) -> tuple[Beam, ...]:
+        """The DVL's beams as mounted: azimuths turned by the configured rotation, else by the
+        one the DVL reports (``get_config``), else not at all."""
+        rotation = self.cfg.dvl_rotation_deg
+        source = "--dvl-rotation"
+        if rotation is None:
+            rotation, source = self.dvl.mounting_rotation_deg, "the DVL's mounting_rotation_offset"
+        if rotation is None:
+            if isinstance(self.dvl, WaterLinkedInput):
+                log.warning(
+                    "no mounting_rotation_offset from the DVL (no get_config reply before the first "
+                    "ping): its beams are taken as mounted X forward; give --dvl-rotation DEG if not"
+                )
+            return beams
+        if rotation:
+            log.info("DVL beams turned %.1f deg clockwise (%s)", rotation, source)
+        self.mounting_rotation_deg = rotation
+        return tuple(Beam((b.azimuth_deg + rotation) % 360.0, b.tilt_deg) for b in beams)
 
     def _raw(self, t_s: float, data: bytes) -> None:
         if self.raw is not None:
@@ -405,6 +441,7 @@ class LiveLoop:
         t_end = mono0 + cfg.duration_s if cfg.duration_s is not None else math.inf
         step: ReplayStep | None = None
         body: np.ndarray | None = None
+        beams: tuple[Beam, ...] = ()
         last_send = last_status = last_tlog_sync = -math.inf
         good_beams_t = math.nan
         pilot_checked = enable_checked = mono0
@@ -432,10 +469,10 @@ class LiveLoop:
                 if self.usbl is not None:
                     with self.lock:
                         self._usbl_step(ping)
-                beams = self.dvl.beams
-                if beams is None:
+                if self.dvl.beams is None:
                     continue
                 if body is None:
+                    beams = self._mounted_beams(self.dvl.beams)
                     body = beam_vectors_body([b.azimuth_deg for b in beams], [b.tilt_deg for b in beams])
                     if fox is not None:
                         fox.beams_body = body
@@ -503,10 +540,17 @@ class LiveLoop:
                             crs=self._usbl_crs,
                             navigation="absolute",
                             recorded_with=settings,
+                            offset_body_m=cfg.dvl_offset_body_m,
                         )
                     else:
                         crs = self.dem.crs if self.dem is not None and self._offset_en != (0.0, 0.0) else None
-                        self.recorder = DiveRecorder(cfg.record, beams, crs=crs, recorded_with=settings)
+                        self.recorder = DiveRecorder(
+                            cfg.record,
+                            beams,
+                            crs=crs,
+                            recorded_with=settings,
+                            offset_body_m=cfg.dvl_offset_body_m,
+                        )
                 if self.recorder is not None:
                     if not self.recorder.ping(
                         t_s,
@@ -527,7 +571,10 @@ class LiveLoop:
                 ping_in = PingInput(
                     t_s=t_s,
                     position_m=position,
-                    dvl_position_m=position.copy(),
+                    dvl_position_m=position
+                    + lever_arm_world(
+                        np.array([heading]), np.array([pitch]), np.array([roll]), cfg.dvl_offset_body_m
+                    )[0],
                     directions=beam_directions_world(
                         np.array([heading]), np.array([pitch]), np.array([roll]), body
                     )[0],

@@ -66,7 +66,10 @@ class DiveRecorder:
     folder : path
         The dive folder (created; continued when it holds a recording).
     beams : tuple of Beam
-        The DVL's beams, in range-column order.
+        The DVL's beams as mounted on the vehicle (its mounting rotation in the azimuths), in
+        range-column order.
+    offset_body_m : (3,) float
+        The DVL's lever arm [forward, starboard, down] from the navigated point, m.
     rate_hz : float, optional
         Nominal ping rate for dive.json.
     crs : str, optional
@@ -87,6 +90,7 @@ class DiveRecorder:
         crs: str | None = None,
         navigation: Navigation = "dead_reckoned",
         recorded_with: dict[str, Any] | None = None,
+        offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -107,7 +111,7 @@ class DiveRecorder:
             meta = DiveMeta(
                 site="live",
                 beams=beams,
-                offset_body_m=(0.0, 0.0, 0.0),
+                offset_body_m=offset_body_m,
                 rate_hz=rate_hz,
                 crs=crs,
                 noise=Noise(),

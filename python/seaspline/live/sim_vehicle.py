@@ -51,7 +51,13 @@ from numpy.typing import NDArray
 
 from seaspline._core import HeightGrid
 from seaspline.errors import Pd0Error
-from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, wrap_deg
+from seaspline.frames import (
+    beam_directions_world,
+    beam_vectors_body,
+    body_to_world,
+    lever_arm_world,
+    wrap_deg,
+)
 from seaspline.io.dive import read_dive
 from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
 from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES
@@ -186,10 +192,16 @@ class SimVehicle:
         seed: int = 0,
         events: tuple[SimEvent, ...] = (),
         dvl_latency_s: float = DVL_LATENCY_S,
+        dvl_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        dvl_rotation_deg: float = 0.0,
     ) -> None:
         if not (math.isfinite(dvl_latency_s) and 0.0 <= dvl_latency_s < 10.0):
             raise ValueError(f"DVL latency {dvl_latency_s} s: expected 0 <= latency < 10 s")
         self.dvl_latency_s = dvl_latency_s
+        #: The DVL's lever arm [forward, starboard, down] m and its rotation clockwise from the
+        #: bow, deg (reported as ``mounting_rotation_offset``): the ranges are cast from there.
+        self.dvl_offset_body_m = dvl_offset_body_m
+        self.dvl_rotation_deg = dvl_rotation_deg
         self.dive = read_dive(dive_dir) if dive_dir is not None else None
         truth = Path(dive_dir) / "truth" / "truth_terrain.npz" if dive_dir is not None else None
         self.obey = obey and truth is not None and truth.exists()
@@ -208,6 +220,8 @@ class SimVehicle:
         self.paused_wall_s = math.nan
         self._target: tuple[float, float] | None = None  # (sim time received, heading)
         self.tilt_deg: float | None = None  # the last gimbal pitch received, as depression
+        if dive_dir is not None and not self.obey and (any(dvl_offset_body_m) or dvl_rotation_deg):
+            raise ValueError("a DVL offset or rotation needs the dive's truth terrain to cast from (obey)")
         if self.dive is not None and len(self.dive.meta.beams) != 4:
             raise ValueError(
                 f"{dive_dir}: a Water Linked DVL has 4 beams, the dive has {len(self.dive.meta.beams)}"
@@ -277,7 +291,7 @@ class SimVehicle:
                         "error_message": "",
                         "result": {
                             "speed_of_sound": 1500,
-                            "mounting_rotation_offset": 0,
+                            "mounting_rotation_offset": self.dvl_rotation_deg,
                             "range_mode": "auto",
                         },
                         "format": "json_v3",
@@ -523,7 +537,8 @@ class SimVehicle:
         t0 = float(s.t_s[0])
         heading = float(s.heading_deg[0])
         body = beam_vectors_body(
-            [b.azimuth_deg for b in self.dive.meta.beams], [b.tilt_deg for b in self.dive.meta.beams]
+            [b.azimuth_deg + self.dvl_rotation_deg for b in self.dive.meta.beams],
+            [b.tilt_deg for b in self.dive.meta.beams],
         )
         noise = self.dive.meta.noise
         dvl = DvlModel(noise.dvl_range_m, noise.dvl_range_frac, 0.02, 0.005)
@@ -542,12 +557,10 @@ class SimVehicle:
             alt = float(s.altitude_m[i]) if s.altitude_m is not None else math.nan
             ranges = [float(r) for r in s.ranges_m[i]]
             if self._grid is not None:
-                dirs = beam_directions_world(
-                    np.array([heading]), s.pitch_deg[i : i + 1], s.roll_deg[i : i + 1], body
-                )
-                ranges = [
-                    float(r) for r in dvl.measure(self._grid, s.position_m[i : i + 1], dirs, self._rng)[0]
-                ]
+                h, p, r = np.array([heading]), s.pitch_deg[i : i + 1], s.roll_deg[i : i + 1]
+                dirs = beam_directions_world(h, p, r, body)
+                origin = s.position_m[i : i + 1] + lever_arm_world(h, p, r, self.dvl_offset_body_m)
+                ranges = [float(x) for x in dvl.measure(self._grid, origin, dirs, self._rng)[0]]
             self.publish(
                 t,
                 (float(s.east_m[i]), float(s.north_m[i]), float(s.up_m[i])),
@@ -578,7 +591,11 @@ class SimVehicle:
         from seaspline.closedloop.controllers import PilotSource
         from seaspline.closedloop.loop import run_survey, site_survey_setup, terrain_survey_setup
 
-        cfg = dataclasses.replace(cfg, beams=tuple((b.azimuth_deg, b.tilt_deg) for b in A50_BEAMS))
+        cfg = dataclasses.replace(
+            cfg,
+            beams=tuple(((b.azimuth_deg + self.dvl_rotation_deg) % 360.0, b.tilt_deg) for b in A50_BEAMS),
+            dvl_offset_body_m=self.dvl_offset_body_m,
+        )
         if terrain_file is not None:
             terrain, prior, waypoints, dem_res, crs = terrain_survey_setup(terrain_file, cfg.seed)
             if crs is not None:
@@ -609,7 +626,8 @@ class SimVehicle:
                 ranges = [float(r) for r in obs.ranges_m]
                 valid = [r for r in ranges if math.isfinite(r)]
                 altitude = cos_tilt * sum(valid) / len(valid) if valid else math.nan
-                e, n, u = (float(x) for x in obs.nav_m)
+                # The vehicle reports its own position; the DVL's is a lever arm away.
+                e, n, u = (float(x) - dx for x, dx in zip(obs.nav_m, obs.lever_m, strict=True))
                 sim.publish(obs.t_s, (e, n, u), obs.believed_attitude_deg, ranges, altitude)
                 pilot_deg, pilot_normal = self.pilot.step(obs, dt_s)
                 goal = sim.goal_heading(obs.t_s, pilot_deg)
