@@ -48,4 +48,4 @@ def test_a_2_gb_sparse_samples_file_is_rejected_in_bounded_memory(tmp_path: Path
 def test_damaged_dive_folders_follow_the_outcome_rule(tmp_path: Path) -> None:
     t = short_fuzz(tmp_path, "dive", 60, cli_every=30)
     assert (t.cases, t.cli_cases) == (60, 2)
-    assert t.crash + t.hang + t.violation == 0, broken(t)
+    assert t.failures == 0, broken(t)

@@ -26,7 +26,7 @@ from seaspline.reliability.targets import TARGETS
 def test_damaged_files_follow_the_outcome_rule(tmp_path: Path, target: str, n_cases: int) -> None:
     t = short_fuzz(tmp_path, target, n_cases)
     assert t.cases == n_cases
-    assert t.crash + t.hang + t.violation == 0, broken(t)
+    assert t.failures == 0, broken(t)
 
 
 @pytest.mark.parametrize(("target", "n_cases"), [("pd0", 40), ("rosbag", 10)])
@@ -36,7 +36,7 @@ def test_damaged_logs_follow_the_outcome_rule(tmp_path: Path, target: str, n_cas
     recording_or_skip(recording)
     t = short_fuzz(tmp_path, target, n_cases)
     assert t.cases == n_cases and t.cli_cases == 1
-    assert t.crash + t.hang + t.violation == 0, broken(t)
+    assert t.failures == 0, broken(t)
 
 
 def test_an_absurd_dem_value_is_named_with_its_cell(tmp_path: Path) -> None:

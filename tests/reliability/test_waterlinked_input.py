@@ -59,4 +59,4 @@ def test_any_field_set_to_any_json_value_gives_a_report_or_a_format_error(
 def test_damaged_lines_follow_the_outcome_rule(tmp_path: Path) -> None:
     t = short_fuzz(tmp_path, "waterlinked", 150)
     assert t.cases == 150
-    assert t.crash + t.hang + t.violation == 0, broken(t)
+    assert t.failures == 0, broken(t)

@@ -191,6 +191,13 @@ def _bag_errors(path: Path) -> Iterator[None]:
     except _reader_errors() as exc:
         what = " ".join(str(a) for a in exc.args) or type(exc).__name__
         raise RosbagError(f"{path}: cannot read the bag (truncated or damaged?): {what}") from None
+    except MemoryError:
+        # A damaged record length: the ROS 1 reader asks for up to 4 GiB at once, which fails
+        # where the address space is capped (the fuzz harness's cases, a limited container).
+        raise RosbagError(
+            f"{path}: cannot read the bag (truncated or damaged?): a record claims more memory than "
+            "this process may use"
+        ) from None
 
 
 def _deserialize(reader: Any, raw: bytes, conn: Any) -> Any:

@@ -183,18 +183,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         tallies = fuzz(out, args.minutes, args.seed, args.target, args.max_cases, args.cli_every)
+    from seaspline.reliability.memory import RSS_BOUND_MB
+
     print(
         f"{'target':<12} {'cases':>6} {'cli':>4} {'ok':>5} {'errors':>6} {'crash':>5} {'hang':>4} {'viol':>4}"
+        f" {'mem':>4} {'reader MB':>9} {'cli MB':>6}"
     )
     bad = 0
     for name, t in tallies.items():
         print(
             f"{name:<12} {t.cases:>6} {t.cli_cases:>4} {t.ok:>5} {t.errors:>6} {t.crash:>5} {t.hang:>4} "
-            f"{t.violation:>4}"
+            f"{t.violation:>4} {t.memory:>4} {t.reader_peak_rss_mb:>9.0f} {t.cli_peak_rss_mb:>6.0f}"
         )
         for sig, count in t.signatures.items():
             print(f"    {count:>4} x {sig}")
-        bad += t.crash + t.hang + t.violation
+        bad += t.failures
+    print(
+        f"peak RSS: a reader call's growth and a command's own, largest per target; "
+        f"bound {RSS_BOUND_MB:.0f} MB ('mem' counts the cases beyond it)"
+    )
     if args.big_file:
         from seaspline.reliability.memory import RSS_LIMIT_MB, big_inputs, check_big
 

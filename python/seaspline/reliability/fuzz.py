@@ -1,17 +1,23 @@
 """The fuzz loop: damaged copies of each target's seed through its reader (every case) and
-its command line (a fixed sample), for a time budget; failures are saved with a reproducer."""
+its command line (a fixed sample), for a time budget; failures are saved with a reproducer.
+Each reader case runs in a forked process of its own (:mod:`.case_process`) and each command in
+a subprocess, both with their peak RSS measured: beyond
+:data:`~seaspline.reliability.memory.RSS_BOUND_MB` the case is a ``memory`` failure."""
 
 from __future__ import annotations
 
 import json
+import math
 import random
 import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from seaspline.reliability.case_process import run_reader_case
 from seaspline.reliability.cli_check import check_cli
-from seaspline.reliability.outcome import FAILURES, Outcome, check_call
+from seaspline.reliability.memory import RSS_BOUND_MB
+from seaspline.reliability.outcome import FAILURES, Outcome
 from seaspline.reliability.targets import TARGETS, Target, damaged_copy
 
 
@@ -26,6 +32,10 @@ class Tally:
     crash: int = 0
     hang: int = 0
     violation: int = 0
+    memory: int = 0
+    #: The largest peak RSS growth of a reader call, and the largest peak RSS of a command, MB.
+    reader_peak_rss_mb: float = 0.0
+    cli_peak_rss_mb: float = 0.0
     #: Distinct failure signatures (first line of the detail) seen.
     signatures: dict[str, int] = field(default_factory=dict)
 
@@ -40,6 +50,18 @@ class Tally:
             sig = f"{outcome.kind}: {outcome.detail.splitlines()[0][:160]}"
             self.signatures[sig] = self.signatures.get(sig, 0) + 1
 
+    def add_peak(self, where: str, outcome: Outcome) -> None:
+        """Keep the largest peak RSS of ``where`` (``reader`` or a command)."""
+        if math.isnan(outcome.peak_rss_mb):
+            return
+        name = "reader_peak_rss_mb" if where == "reader" else "cli_peak_rss_mb"
+        setattr(self, name, max(getattr(self, name), outcome.peak_rss_mb))
+
+    @property
+    def failures(self) -> int:
+        """Cases that broke the rule (crash, hang, violation, memory)."""
+        return self.crash + self.hang + self.violation + self.memory
+
 
 def _names(target: Target, damaged: Path) -> tuple[str, ...]:
     """What an error message must contain: the damaged input's name (nothing for line parsers)."""
@@ -50,7 +72,16 @@ def _judge_expected(target: Target, outcome: Outcome) -> Outcome:
     if target.expected and outcome.kind == "error":
         cls = outcome.detail.split(":", 1)[0]
         if cls not in target.expected:
-            return Outcome("crash", f"{cls} is not one of {', '.join(target.expected)}: {outcome.detail}")
+            detail = f"{cls} is not one of {', '.join(target.expected)}: {outcome.detail}"
+            return Outcome("crash", detail, outcome.peak_rss_mb)
+    return outcome
+
+
+def _judge_memory(outcome: Outcome) -> Outcome:
+    """A reader call that kept the rule but grew its process beyond the bound is a failure."""
+    if outcome.kind in ("ok", "error") and outcome.peak_rss_mb > RSS_BOUND_MB:
+        what = f"peak RSS growth {outcome.peak_rss_mb:.0f} MB > {RSS_BOUND_MB:.0f} MB"
+        return Outcome("memory", f"{what} ({outcome.kind}: {outcome.detail[:200]})", outcome.peak_rss_mb)
     return outcome
 
 
@@ -63,10 +94,11 @@ def run_case(
     scratch = case_dir / "scratch"
     scratch.mkdir(exist_ok=True)
     out: list[tuple[str, str, Outcome]] = []
-    result = check_call(lambda: target.read(damaged, scratch), _names(target, damaged))
-    out.append(("reader", how, _judge_expected(target, result)))
+    result = run_reader_case(target.read, damaged, scratch, _names(target, damaged))
+    out.append(("reader", how, _judge_memory(_judge_expected(target, result))))
     if result.kind == "error" and (scratch / "dive").exists():
-        out[-1] = ("reader", how, Outcome("violation", f"partial output left: {result.detail}"))
+        left = Outcome("violation", f"partial output left: {result.detail}", result.peak_rss_mb)
+        out[-1] = ("reader", how, left)
     if with_cli and target.cli is not None:
         res = case_dir / "result"
         argv = target.cli(damaged, res, seeds_dir)
@@ -116,12 +148,14 @@ def fuzz(
                 else:
                     tally.cli_cases += 1
                 tally.add(outcome)
+                tally.add_peak(where, outcome)
                 if outcome.kind in FAILURES:
                     keep = out / "failures" / f"{n}-{k:06d}"
                     if not keep.exists():
                         shutil.copytree(case_dir / "input", keep / "input")
                     record = {"target": n, "case": k, "seed": seed, "where": where, "damage": how}
                     record |= {"kind": outcome.kind, "detail": outcome.detail}
+                    record |= {"peak_rss_mb": outcome.peak_rss_mb, "rss_bound_mb": RSS_BOUND_MB}
                     with open(keep / "outcome.jsonl", "a") as f:
                         f.write(json.dumps(record) + "\n")
             shutil.rmtree(case_dir, ignore_errors=True)

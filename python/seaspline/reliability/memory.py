@@ -1,4 +1,7 @@
-"""Memory bound: a 2 GB sparse garbage file (made with ``truncate``, no disk used) must be
+"""Memory bounds. Every fuzz case: a reader call may grow its process's RSS by at most
+:data:`RSS_BOUND_MB`, and a command's own peak RSS is at most :data:`RSS_BOUND_MB` (beyond: a
+failure of kind ``memory``; :mod:`seaspline.reliability.case_process`, :mod:`.cli_check`).
+And a 2 GB sparse garbage file (made with ``truncate``, no disk used) must be
 rejected without being read whole. Each reader runs in a subprocess that reports its peak
 RSS (``VmHWM`` of ``/proc/self/status``; ``resource.getrusage`` where there is no /proc: it
 counts the parent's size at fork, an upper bound)."""
@@ -12,6 +15,14 @@ from pathlib import Path
 from typing import NamedTuple
 
 from seaspline.reliability.seeds import dive
+
+#: The bound of every fuzz case (MB): a reader call's peak RSS growth, a command's peak RSS.
+RSS_BOUND_MB = 1024.0
+#: A reader case's address space may grow by this much (MB) before allocations fail: well past
+#: the bound (threads reserve address space they never touch), short of taking the machine.
+CASE_ADDRESS_SPACE_MB = 3072.0
+#: A command's address-space cap (MB): its imports alone reserve about 1 GB of it.
+CLI_ADDRESS_SPACE_MB = 4096.0
 
 BIG_BYTES = 2 * 1024**3
 RSS_LIMIT_MB = 500.0
@@ -46,6 +57,30 @@ kb = float(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SEL
 peak_mb = kb / 1024.0
 print(json.dumps({"result": result, "peak_rss_mb": peak_mb}))
 """
+
+
+def status_kb(field: str) -> float:
+    """A ``kB`` field of ``/proc/self/status`` (``VmRSS``, ``VmHWM``, ``VmSize``); 0 without /proc."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return float(line.split()[1])
+    except OSError:
+        pass
+    return 0.0
+
+
+def reset_peak_rss() -> float:
+    """Reset this process's peak RSS (``VmHWM``) to its current RSS (writing 5 to
+    ``/proc/self/clear_refs``, Linux 4.0+) and return that RSS, kB. Where the reset is not
+    allowed the peak stays the older one, so a growth measured from here is an upper bound."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+    return status_kb("VmRSS")
 
 
 class BigFileResult(NamedTuple):

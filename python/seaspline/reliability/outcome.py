@@ -1,9 +1,11 @@
 """The outcome rule: a damaged input gives either a valid result or a clear one-line
 :class:`~seaspline.errors.SeasplineError` (or ``OSError``) naming the file; never another
-exception, a hang, a traceback or a partial output."""
+exception, a hang, a traceback, a partial output or a peak memory beyond the bound
+(:data:`seaspline.reliability.memory.RSS_BOUND_MB`)."""
 
 from __future__ import annotations
 
+import math
 import signal
 import traceback
 from collections.abc import Callable, Iterator
@@ -13,9 +15,10 @@ from typing import Literal, NamedTuple
 
 from seaspline.errors import CaseTimeoutError, SeasplineError
 
-#: ``ok`` a valid result; ``error`` a clear error; the rest break the rule.
-Kind = Literal["ok", "error", "crash", "hang", "violation"]
-FAILURES: tuple[Kind, ...] = ("crash", "hang", "violation")
+#: ``ok`` a valid result; ``error`` a clear error; the rest break the rule (``memory``: beyond the
+#: memory bound, or out of memory at the case's address-space cap).
+Kind = Literal["ok", "error", "crash", "hang", "violation", "memory"]
+FAILURES: tuple[Kind, ...] = ("crash", "hang", "violation", "memory")
 
 
 class Outcome(NamedTuple):
@@ -23,6 +26,9 @@ class Outcome(NamedTuple):
 
     kind: Kind
     detail: str
+    #: The case's peak RSS (a reader call: its growth; a command: the process's), MB; NaN
+    #: when not measured (an in-process call).
+    peak_rss_mb: float = math.nan
 
 
 @contextmanager
@@ -46,6 +52,8 @@ def judge_error(exc: BaseException, names: tuple[str, ...]) -> Outcome:
     message contains one of ``names`` (the file; empty: no file to name) is ``error``."""
     if isinstance(exc, CaseTimeoutError):
         return Outcome("hang", str(exc))
+    if isinstance(exc, MemoryError):  # the case's address-space cap, or a huge allocation
+        return Outcome("memory", f"MemoryError: {exc}")
     text = str(exc)
     if not isinstance(exc, SeasplineError | OSError):
         tb = "".join(traceback.format_exception(exc))
