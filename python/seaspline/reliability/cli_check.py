@@ -45,19 +45,26 @@ else:
 """
 
 
-def _wrapped(command: list[str], peak_file: Path) -> list[str]:
+def _wrapped(command: list[str], peak_file: Path, cap_mb: float) -> list[str]:
     """``command`` (``python -m MODULE ...`` or ``python SCRIPT ...``) inside the wrapper."""
-    return [command[0], "-c", _PEAK, str(peak_file), str(CLI_ADDRESS_SPACE_MB), *command]
+    return [command[0], "-c", _PEAK, str(peak_file), str(cap_mb), *command]
 
 
-def check_cli(argv: list[str], out: Path, names: tuple[str, ...], timeout_s: float = 60.0) -> Outcome:
-    """Run ``seaspline argv`` (writing ``out``) and judge it by the outcome rule; the outcome's
-    ``peak_rss_mb`` is the command's peak RSS."""
+def check_cli(
+    argv: list[str],
+    out: Path,
+    names: tuple[str, ...],
+    timeout_s: float = 60.0,
+    address_space_mb: float = CLI_ADDRESS_SPACE_MB,
+) -> Outcome:
+    """Run ``seaspline argv`` (writing ``out``) with its address space capped at
+    ``address_space_mb`` and judge it by the outcome rule; the outcome's ``peak_rss_mb`` is the
+    command's peak RSS."""
     with tempfile.TemporaryDirectory(prefix="seaspline-peak-") as tmp:
         peak_file = Path(tmp) / "peak"
         try:
             proc = subprocess.run(
-                _wrapped([*SEASPLINE, *argv], peak_file),
+                _wrapped([*SEASPLINE, *argv], peak_file, address_space_mb),
                 capture_output=True,
                 text=True,
                 timeout=timeout_s,
@@ -72,7 +79,7 @@ def check_cli(argv: list[str], out: Path, names: tuple[str, ...], timeout_s: flo
     got = _judge(proc, out, names)
     err = proc.stderr.strip()
     if "MemoryError" in err or "memory allocation of" in err:
-        cap = f"out of memory at the {CLI_ADDRESS_SPACE_MB:.0f} MB address-space cap"
+        cap = f"out of memory at the {address_space_mb:.0f} MB address-space cap"
         return Outcome("memory", f"{cap}: {err[-300:]}", peak_mb)
     if peak_mb > RSS_BOUND_MB:
         what = f"peak RSS {peak_mb:.0f} MB > {RSS_BOUND_MB:.0f} MB ({got.kind})"
