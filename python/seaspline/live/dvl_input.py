@@ -15,6 +15,7 @@ frame; north only when the DVL was given a heading, docs/live.md).
 
 from __future__ import annotations
 
+import collections
 import math
 import statistics
 from collections.abc import Callable, Iterator
@@ -30,6 +31,9 @@ from seaspline.live.pd0_reader import ByteSource, Pd0Ensemble, Pd0Reader
 from seaspline.live.waterlinked import A50_BEAMS, DeadReckoningReport, VelocityReport
 
 NAN = math.nan
+#: PD0 dead reckoning's gap rule takes the median of the last this many ensemble intervals (the
+#: importer's takes the whole log's; the two agree on any log of up to this many ensembles).
+INTERVALS_KEPT = 1000
 RawSink = Callable[[float, bytes], None]
 
 
@@ -125,7 +129,7 @@ class Pd0Input:
     reckoning as the PD0 importer's (:mod:`seaspline.io.pd0`), causally: each ensemble moves
     by its velocity over the ground times the time since the previous one, holding the last
     good velocity without lock, and a step longer than the gap threshold (the importer's rule
-    on the intervals seen so far) starts a new segment without moving."""
+    on the last :data:`INTERVALS_KEPT` intervals) starts a new segment without moving."""
 
     raw_name = "dvl.pd0"
 
@@ -137,7 +141,9 @@ class Pd0Input:
         self._en = np.zeros(2)
         self._velocity = np.zeros(2)
         self._last_t = NAN
-        self._intervals: list[float] = []
+        # The last INTERVALS_KEPT intervals: a day's ensembles would grow the list (and the
+        # median taken at every ensemble) without bound.
+        self._intervals: collections.deque[float] = collections.deque(maxlen=INTERVALS_KEPT)
         self.segment = 0
 
     def _gap(self, dt_s: float) -> bool:

@@ -116,8 +116,9 @@ class TcpStream:
 
 class TcpLineReader(TcpStream):
     """Lines from a TCP server, reconnecting as needed (:class:`TcpStream`'s parameters, and
-    ``max_line_bytes``: longer lines are dropped, so memory stays bounded whatever the server
-    sends)."""
+    ``max_line_bytes``: longer lines are dropped whole and counted in ``stats.oversized_lines``,
+    so the buffer never holds more than ``max_line_bytes`` plus one 64 KiB chunk whatever the
+    server sends; 1 MiB by default, a Water Linked report is under 2 kB)."""
 
     def __init__(self, host: str, port: int, *, max_line_bytes: int = 1 << 20, **tcp: Any) -> None:
         super().__init__(host, port, **tcp)
@@ -148,6 +149,9 @@ class TcpLineReader(TcpStream):
                     break
                 if skipping:
                     skipping = False
+                elif len(buf) + nl - start > self.max_line_bytes:  # ends here, too long all the same
+                    self.stats.oversized_lines += 1
+                    buf.clear()
                 else:
                     buf += chunk[start:nl]
                     line = bytes(buf).rstrip(b"\r")

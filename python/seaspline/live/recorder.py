@@ -18,7 +18,6 @@ number (a new navigation frame, docs/formats.md), the old ones are kept.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import os
@@ -135,16 +134,21 @@ class DiveRecorder:
     def _continue(self, samples: Path) -> tuple[int, float]:
         """The next segment number and the last time of an existing recording (a cut last
         row, from a killed process, is completed by a newline and left for the reader)."""
-        text = samples.read_text(encoding="utf-8")
-        if not text.endswith("\n"):
+        with open(samples, "rb") as f:  # the last byte: is the last row cut?
+            f.seek(-1, os.SEEK_END)
+            cut = f.read(1) != b"\n"
+        if cut:
             with open(samples, "a", encoding="utf-8") as f:
                 f.write("\n")
-        rows = list(csv.reader(io.StringIO(text)))
-        header = rows[0]
-        seg_i, t_i = header.index(SEGMENT_COLUMN), header.index("t_s")
         last_seg, last_t = -1, -math.inf
-        for row in rows[1:]:
-            if len(row) == len(header):
+        # Row by row: a day's recording is hundreds of megabytes as a list of rows.
+        with open(samples, newline="", encoding="utf-8") as f:
+            rows = csv.reader(f)
+            header = next(rows)
+            seg_i, t_i = header.index(SEGMENT_COLUMN), header.index("t_s")
+            for row in rows:
+                if len(row) != len(header):
+                    continue
                 try:
                     last_seg, last_t = int(row[seg_i]), float(row[t_i])
                 except ValueError:
