@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 import warnings
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from rich.console import Console
 
@@ -20,6 +20,10 @@ from seaspline.io.atomic import atomic_dir
 from seaspline.io.output_folder import check_output_folder
 from seaspline.replay.config import DEFAULT_BIAS_ESTIMATOR, DEFAULT_WINDOW_CP
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
+
+if TYPE_CHECKING:
+    from seaspline.live.ardusub_vertical import VerticalMode
+    from seaspline.live.map_altitude import MapAltitude
 
 
 def _console() -> Console:
@@ -421,6 +425,10 @@ def live(
     tilt_message: str,
     tilt_range: str,
     system_id: int,
+    altitude_source: str = "off",
+    altitude: float | None = None,
+    min_altitude_m: float = 1.0,
+    altitude_lookahead_s: float | None = None,
 ) -> int:
     """Run the live loop until Ctrl-C or the duration; print what it did."""
     import signal
@@ -473,6 +481,7 @@ def live(
         source_system=system_id,
         tilt_range_deg=(lo, hi),
         tilt_message=cast(TiltMessage, tilt_message),
+        altitude=_altitude_source(altitude_source, altitude, min_altitude_m, altitude_lookahead_s),
     )
     loop = LiveLoop(cfg)
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -495,9 +504,27 @@ def live(
         lat = np.asarray(summary.latency_s) * 1e3
         p50, p99 = np.median(lat), np.percentile(lat, 99)
         print(f"  latency DVL in -> command out: p50 {p50:.2f} ms, p99 {p99:.2f} ms")
+    if cfg.altitude is not None:
+        print(f"  {cfg.altitude.summary_line()}")
     if cfg.record is not None:
         print(f"recording: {cfg.record} (seaspline run {cfg.record} --out RESULT replays it)")
     return 0
+
+
+def _altitude_source(
+    source: str, altitude_m: float | None, min_altitude_m: float, lookahead_s: float | None
+) -> MapAltitude | None:
+    """``live``'s terrain-following altitude (None: nothing to send)."""
+    from seaspline.live.map_altitude import DEFAULT_LOOKAHEAD_S, AltitudeSource, MapAltitude
+
+    if source == "off" and altitude_m is None:
+        return None
+    return MapAltitude(
+        source=cast(AltitudeSource, source),
+        lookahead_s=DEFAULT_LOOKAHEAD_S if lookahead_s is None else lookahead_s,
+        altitude_m=altitude_m,
+        min_altitude_m=min_altitude_m,
+    )
 
 
 def sim_vehicle(
@@ -512,6 +539,8 @@ def sim_vehicle(
     serve_dive: str | None,
     serve_pd0: str | None,
     pd0_port: int,
+    vertical: str = "off",
+    rangefinder: str = "dvl",
 ) -> int:
     """Fly the simulated vehicle (or serve a dive or a PD0 log); print what it received and did."""
     from seaspline.closedloop.loop import SurveyConfig
@@ -535,6 +564,10 @@ def sim_vehicle(
         print(f"sim-vehicle: {server.sent_ensembles} ensembles sent")
         return 0
     sim = SimVehicle(serve_dive, speed=speed, dvl_port=dvl_port, mavlink=mavlink)
+    if vertical != "off":
+        from seaspline.live.sim_vertical import RangefinderFeed, SimVertical
+
+        sim.set_vertical(SimVertical(cast(VerticalMode, vertical), cast(RangefinderFeed, rangefinder)))
     where = f"DVL (Water Linked JSON) on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}"
     if serve_dive is not None:
         print(f"sim-vehicle: serving {serve_dive}; {where}; waiting for a DVL client")

@@ -549,6 +549,36 @@ def build_parser() -> argparse.ArgumentParser:
         help="serve the map, pose, beams and command to Foxglove (WebSocket on 127.0.0.1:PORT, default "
         "8765; docs/live.md); a slow client drops messages, never delays a command",
     )
+    p_live.add_argument(
+        "--altitude-source",
+        choices=("off", "dvl", "map"),
+        default="off",
+        help="send ArduSub a DISTANCE_SENSOR (facing down, for SURFTRAK with RNGFND1_TYPE=10) every ping: "
+        "off (default: nothing), dvl (the DVL's raw altitude, as the BlueOS extension) or map (the map's "
+        "vertical range ahead, never more than the beams' shortest vertical range; the DVL's altitude, "
+        "counted, where the map has none). Turn the extension's own forwarding off (docs/live.md)",
+    )
+    p_live.add_argument(
+        "--altitude",
+        type=float,
+        metavar="M",
+        help="ALT_HOLD depth targets (SET_POSITION_TARGET_GLOBAL_INT) at M metres above the map ahead, "
+        "never closer than --min-altitude-m to the ground the beams see",
+    )
+    p_live.add_argument(
+        "--min-altitude-m",
+        type=float,
+        default=1.0,
+        help="--altitude's floor above the highest ground the DVL beams see, m (default 1.0)",
+    )
+    p_live.add_argument(
+        "--altitude-lookahead-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="read the map this far ahead along the velocity, s (default 0.94: ArduSub's 0.25 Hz "
+        "rangefinder filter plus 0.3 s)",
+    )
     p_live.set_defaults(func=commands.live)
     p_simv = _sub(
         sub,
@@ -594,6 +624,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--serve-dive",
         metavar="DIVE",
         help="instead: serve this simulated dive folder as recorded (open loop, A50 beams)",
+    )
+    p_simv.add_argument(
+        "--vertical",
+        choices=("off", "surftrak", "althold"),
+        default="off",
+        help="who flies the height: off (default: held at altitude over the 2 m-smoothed terrain), "
+        "surftrak (ArduSub's SURFTRAK, mode 21, on --rangefinder) or althold (ALT_HOLD following "
+        "SET_POSITION_TARGET_GLOBAL_INT depth targets)",
+    )
+    p_simv.add_argument(
+        "--rangefinder",
+        choices=("dvl", "mavlink"),
+        default="dvl",
+        help="SURFTRAK's range: the DVL's raw altitude (dvl, default: the BlueOS extension) or the "
+        "DISTANCE_SENSOR received over MAVLink (mavlink: from live --altitude-source)",
     )
     p_simv.set_defaults(func=commands.sim_vehicle)
     return parser

@@ -39,6 +39,7 @@ from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.foxglove_live import FoxgloveLive
+from seaspline.live.map_altitude import MapAltitude, send_altitude
 from seaspline.live.mavlink_out import MavlinkCommander, TiltMessage
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
@@ -106,6 +107,9 @@ class LiveConfig:
     #: The pipeline step keeps this many pings' records (its memory stays flat over a long
     #: dive; the recording keeps everything); None keeps all (tests comparing with a replay).
     step_records: int | None = 1000
+    #: Terrain-following altitude sent per ping (DISTANCE_SENSOR, ALT_HOLD depth targets;
+    #: seaspline.live.map_altitude); None sends nothing.
+    altitude: MapAltitude | None = None
 
 
 #: ``--nav dvl``: pings without any DVL navigation before the loop says why it commands nothing.
@@ -511,6 +515,8 @@ class LiveLoop:
                     previous_altitude_m=prev_altitude,
                 )
                 cmd = step.step(ping_in)
+                if cfg.altitude is not None:  # terrain-following altitude (seaspline.live.map_altitude)
+                    send_altitude(self.link, cfg.altitude, ping_in, ping.altitude_m, step.f)
                 prev_altitude = ping.altitude_m
                 fp = step.rec.footprint[-1]
                 if self.recorder is not None:

@@ -8,6 +8,10 @@
   so not sending is the release;
 - camera tilt: GIMBAL_MANAGER_SET_PITCHYAW (radians, yaw NaN: unchanged) or
   MAV_CMD_DO_MOUNT_CONTROL (degrees), clamped to the mount's range;
+- terrain-following altitude (:mod:`seaspline.live.map_altitude`): DISTANCE_SENSOR facing
+  down (MAV_SENSOR_ROTATION_PITCH_270, what SURFTRAK reads with RNGFND1_TYPE = 10), and
+  SET_POSITION_TARGET_GLOBAL_INT depth targets (ALT_HOLD takes ``alt`` when the Z-ignore bit
+  is clear, as metres up from the EKF origin, whatever the frame);
 - status for the pilot's GCS: NAMED_VALUE_FLOAT (names of at most 10 characters) and
   STATUSTEXT; HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER.
 """
@@ -26,7 +30,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 mavlink = mavutil.mavlink
-__all__ = ["YAW_ONLY_TYPE_MASK", "MavlinkCommander", "mavlink", "mavutil", "yaw_quaternion"]
+__all__ = [
+    "DEPTH_ONLY_TYPE_MASK",
+    "YAW_ONLY_TYPE_MASK",
+    "MavlinkCommander",
+    "mavlink",
+    "mavutil",
+    "yaw_quaternion",
+]
 
 #: Ignore the three body rates and the throttle: the mask ArduSub requires (bit 6 = 64).
 YAW_ONLY_TYPE_MASK = (
@@ -34,6 +45,20 @@ YAW_ONLY_TYPE_MASK = (
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
     | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+)
+#: SET_POSITION_TARGET_GLOBAL_INT using only the altitude: every ignore bit but Z (bit 2),
+#: so a mode that reads more (GUIDED) takes nothing from it (3579).
+DEPTH_ONLY_TYPE_MASK = (
+    mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 )
 TiltMessage = Literal["gimbal-manager", "mount-control"]
 
@@ -182,6 +207,55 @@ class MavlinkCommander:
                 mavlink.MAV_MOUNT_MODE_MAVLINK_TARGETING,
             )
         return pitch
+
+    def send_distance_sensor(
+        self,
+        range_m: float,
+        min_cm: int,
+        max_cm: int,
+        sensor_type: int = mavlink.MAV_DISTANCE_SENSOR_UNKNOWN,
+        covariance_cm2: int = 255,
+    ) -> int:
+        """DISTANCE_SENSOR facing down (PITCH_270), ``range_m`` in cm within [min_cm, max_cm];
+        covariance in cm^2 (255: unknown). Returns the distance sent, cm."""
+        if not math.isfinite(range_m):
+            raise ValueError(f"range must be finite, got {range_m}")
+        cm = max(min_cm, min(max_cm, round(range_m * 100.0)))
+        self.link.mav.distance_sensor_send(
+            self._boot_ms(),
+            min_cm,
+            max_cm,
+            cm,
+            sensor_type,
+            0,
+            mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+            max(0, min(255, covariance_cm2)),
+        )
+        return cm
+
+    def send_depth_target(self, up_m: float) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT with only ``alt`` = ``up_m`` (m up from the EKF
+        origin: ArduSub's ALT_HOLD sets its desired depth from it)."""
+        if not math.isfinite(up_m):
+            raise ValueError(f"depth target must be finite, got {up_m}")
+        self.link.mav.set_position_target_global_int_send(
+            self._boot_ms(),
+            self.target_system,
+            self.target_component,
+            mavlink.MAV_FRAME_GLOBAL_INT,
+            DEPTH_ONLY_TYPE_MASK,
+            0,
+            0,
+            float(up_m),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        )
 
     def named_float(self, name: str, value: float) -> None:
         """NAMED_VALUE_FLOAT for the pilot's GCS (``name`` at most 10 characters)."""
