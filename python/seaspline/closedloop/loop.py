@@ -147,6 +147,7 @@ def run_survey(
     camera: CameraConfig | None = None,
     source: CommandSource | None = None,
     tilt_command: Callable[[], float | None] | None = None,
+    vertical: Callable[[float, F64, float], float] | None = None,
 ) -> dict[str, Any]:
     """Run the closed loop over ``terrain``; ``prior`` initialises the spline controller's map.
     With ``camera``, renders every step and captures images. Returns per-step series,
@@ -155,6 +156,9 @@ def run_survey(
     ``source`` replaces ``cfg.controller``'s command source (``seaspline sim-vehicle`` puts
     the vehicle's MAVLink input there), and ``tilt_command``, when it returns a tilt (deg
     below the horizontal), sets the camera tilt directly instead of from the source's normal.
+    ``vertical(t_s, east_north_m, held_up_m)``, when given, returns the vehicle's height at
+    each step instead of the held one (2 m-smoothed terrain + ``cfg.altitude_m``, which it is
+    given): a vertical model (:mod:`seaspline.live.ardusub_vertical`) flies it.
     """
     report = progress or (lambda stage, frac: None)
     rng = np.random.default_rng(cfg.seed)
@@ -201,6 +205,8 @@ def run_survey(
         t = i * dt
         en = _route(waypoints, cfg.speed_m_s * t)
         up = float(terrain.sample(follow, en[None])[0]) + cfg.altitude_m
+        if vertical is not None:
+            up = vertical(t, en, up)
         pos = np.array([en[0], en[1], up])
         attitude = a_att * attitude + math.sqrt(1 - a_att**2) * cfg.attitude_motion_deg * rng.standard_normal(
             2

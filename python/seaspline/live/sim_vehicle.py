@@ -51,7 +51,7 @@ from seaspline.errors import Pd0Error
 from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, wrap_deg
 from seaspline.io.dive import read_dive
 from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
-from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES
+from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES, SURFTRAK
 from seaspline.live.waterlinked import A50_BEAMS, DEFAULT_PORT
 from seaspline.sim.dvl import DvlModel
 
@@ -59,6 +59,7 @@ if TYPE_CHECKING:
     from seaspline.closedloop.camera import CameraConfig
     from seaspline.closedloop.controllers import Observation
     from seaspline.closedloop.loop import SurveyConfig
+    from seaspline.live.sim_vertical import SimVertical
     from seaspline.sim.terrain import Terrain
 
 mav = mavutil.mavlink
@@ -230,6 +231,12 @@ class SimVehicle:
         #: (latitude, longitude deg), when the terrain has a CRS.
         self.origin_en = (0.0, 0.0)
         self.origin_ll: tuple[float, float] | None = None
+        #: The vertical mode flying the height (sim-vehicle --vertical; None: held).
+        self.vertical: SimVertical | None = None
+
+    def set_vertical(self, vertical: SimVertical) -> None:
+        """Fly the height with ``vertical`` (seaspline.live.sim_vertical), in its mode."""
+        self.vertical, self.custom_mode = vertical, SURFTRAK if vertical.mode == "surftrak" else ALT_HOLD
 
     # -- the DVL's TCP side -------------------------------------------------------------
     def _accept(self) -> None:
@@ -302,6 +309,8 @@ class SimVehicle:
                 self.custom_mode = int(m.custom_mode)
             elif kind == "STATUSTEXT":
                 self.received.status.append(str(m.text))
+            elif self.vertical is not None:  # DISTANCE_SENSOR, depth targets (sim_vertical)
+                self.vertical.handle_message(m, self.armed, self.custom_mode)
 
     def _command_long(self, m: Any) -> None:
         if m.command == mav.MAV_CMD_DO_MOUNT_CONTROL:
@@ -434,6 +443,9 @@ class SimVehicle:
                 # mount spanning -90..30 deg (the commander's default clamp).
                 n = 2.0 * (-self.tilt_deg + 90.0) / 120.0 - 1.0
                 self.link.mav.named_value_float_send(int(t_s * 1000.0), b"CamTilt", 1.0 - (n / 2.0 + 0.5))
+            if self.vertical is not None:  # ArduSub's RFTarget (GCS_MAVLink_Sub.cpp send_info)
+                rf = self.vertical.rangefinder_target_m
+                self.link.mav.named_value_float_send(int(t_s * 1000.0), b"RFTarget", rf)
             self._last_beat = t_s
         if mavlink_up:
             self._manual_control(t_s)
@@ -562,6 +574,8 @@ class SimVehicle:
                 ranges = [float(r) for r in obs.ranges_m]
                 valid = [r for r in ranges if math.isfinite(r)]
                 altitude = cos_tilt * sum(valid) / len(valid) if valid else math.nan
+                if sim.vertical is not None:  # the BlueOS extension's DISTANCE_SENSOR (--rangefinder dvl)
+                    sim.vertical.dvl_altitude(altitude)
                 e, n, u = (float(x) for x in obs.nav_m)
                 sim.publish(obs.t_s, (e, n, u), obs.believed_attitude_deg, ranges, altitude)
                 pilot_deg, pilot_normal = self.pilot.step(obs, dt_s)
@@ -578,6 +592,7 @@ class SimVehicle:
                 camera=camera,
                 source=_FromMavlink(),
                 tilt_command=lambda: sim.tilt_deg,
+                vertical=self.vertical.up_at if self.vertical is not None else None,
             )
         finally:
             time.sleep(0.3)
