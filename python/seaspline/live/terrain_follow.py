@@ -56,6 +56,9 @@ class FollowConfig:
     cp_per_km: float = 50.0
     dem_shift_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     guard_margin_m: float = 0.0
+    #: A wrong map, injected after the step: its surface read displaced by (east, north) and
+    #: this much deeper (up < 0), m; the DEM shift above is mostly learnt away by the map.
+    map_fault_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vertical: VerticalParams = field(default_factory=VerticalParams)
 
 
@@ -123,7 +126,10 @@ class _Probe:
             ping = PingInput(t, pos, pos.copy(), dirs, ranges, obs.heading_deg, math.nan)
             self.step_.step(ping)
         f = self.step_.f if self.step_ is not None else None
-        sample = self.source.ping(t, pos, dirs, ranges, raw, f.local_surface if f is not None else None)
+        surface = f.local_surface if f is not None else None
+        if surface is not None and any(self.cfg.map_fault_m):
+            surface = _FaultySurface(surface, self.cfg.map_fault_m)
+        sample = self.source.ping(t, pos, dirs, ranges, raw, surface)
         sent = sample.range_m
         if self.cfg.feed == "map" and math.isfinite(sent):
             self.sim.distance_sensor(round(sent * 100.0), MIN_DISTANCE_CM, MAX_DISTANCE_CM, 25)
@@ -146,6 +152,23 @@ class _Probe:
         )
         heading, normal = self.pilot.step(obs, dt_s)
         return float(heading), normal
+
+
+class _Hit:
+    def __init__(self, range_m: F64) -> None:
+        self.range_m = range_m
+
+
+class _FaultySurface:
+    """A map surface displaced by (east, north) and raised by up (negative: deeper), m, for
+    vertical rays (what :class:`MapAltitude` casts)."""
+
+    def __init__(self, surface: Any, fault_m: tuple[float, float, float]) -> None:
+        self.surface, self.fault = surface, np.asarray(fault_m, dtype=float)
+
+    def intersect(self, origins: F64, directions: F64, max_range_m: float = 1.0e4) -> _Hit:
+        o = np.asarray(origins, dtype=float) - np.array([self.fault[0], self.fault[1], self.fault[2]])
+        return _Hit(np.asarray(self.surface.intersect(o, directions, max_range_m=max_range_m).range_m))
 
 
 def follow_terrain(cfg: FollowConfig) -> dict[str, Any]:
@@ -204,6 +227,7 @@ def follow_terrain(cfg: FollowConfig) -> dict[str, Any]:
             "speed_m_s": cfg.speed_m_s,
             "lookahead_s": cfg.lookahead_s,
             "dem_shift_m": list(cfg.dem_shift_m),
+            "map_fault_m": list(cfg.map_fault_m),
             "guarded": probe.source.guarded,
             "fallbacks": probe.source.fallbacks,
             "sent_map": probe.source.sent_map,
@@ -248,12 +272,6 @@ def compare(
         )
         out[feed] = follow_terrain(cfg)["metrics"]
     return out
-
-
-def _min_guard(series: dict[str, F64]) -> float:
-    """The least beam-derived vertical range seen, m."""
-    g = series["guard_m"]
-    return float(np.nanmin(g)) if np.isfinite(g).any() else math.nan
 
 
 __all__ = ["FollowConfig", "altitude_metrics", "compare", "follow_terrain", "min_beam_vertical_m"]

@@ -1,0 +1,154 @@
+"""Terrain-following altitude (docs/live.md "Terrain-following altitude"): ArduSub's SURFTRAK
+and ALT_HOLD as modelled in seaspline.live.ardusub_vertical, fed in process by the map's
+guarded range, and one DISTANCE_SENSOR / depth target through pymavlink on loopback UDP."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from seaspline.live.ardusub_vertical import PITCH_270, ArduSubVertical, RangeStatus
+from seaspline.live.map_altitude import MapAltitude, min_beam_vertical_m
+from seaspline.live.mavlink_out import DEPTH_ONLY_TYPE_MASK, MavlinkCommander, mavutil
+from seaspline.live.safety import ALT_HOLD
+from seaspline.live.sim_vehicle import free_udp_port
+from seaspline.live.sim_vertical import SimVertical
+from seaspline.live.terrain_follow import FollowConfig, follow_terrain
+
+ROUGH = "rocky-reef"
+
+
+def _run(feed: str, **kw: object) -> dict[str, Any]:
+    cfg = FollowConfig(site=ROUGH, feed=feed, speed_m_s=0.3, duration_s=120.0, **kw)  # type: ignore[arg-type]
+    return follow_terrain(cfg)["metrics"]
+
+
+def test_surftrak_rangefinder_rules_as_coded() -> None:
+    v = ArduSubVertical("surftrak", up_m=-20.0)
+    # Wrong orientation: refused; no reading for 0.5 s: no data.
+    assert not v.distance_sensor(0.0, 300, 0, 5000, orientation=0)
+    v.advance(0.6)
+    assert v.rangefinder.status is RangeStatus.NO_DATA and v.rangefinder_target_m < 0
+    # Three good reads make it healthy; the first healthy reading sets the target (reset filter).
+    v.distance_sensor(0.6, 300, 0, 5000, PITCH_270)
+    v.advance(0.8)
+    assert v.rangefinder.valid_count >= 3 and v.state.alt_healthy
+    assert v.rangefinder_target_m == pytest.approx(3.0)
+    # A held reading keeps counting until the MAVLink timeout, then SURFTRAK keeps its target.
+    v.advance(1.2)
+    assert v.rangefinder.status is RangeStatus.NO_DATA and v.rangefinder_target_m == pytest.approx(3.0)
+    # A target below the rangefinder's minimum is refused (and resets), as set_rangefinder_target_cm.
+    assert not v.set_rangefinder_target_cm(5.0) and v.rangefinder_target_m < 0
+    # Above SURFTRAK_DEPTH no target is set.
+    w = ArduSubVertical("surftrak", up_m=-0.2)
+    for k in range(10):
+        w.distance_sensor(0.05 * k, 300, 0, 5000, PITCH_270)
+        w.advance(0.05 * (k + 1))
+    assert w.rangefinder_target_m < 0
+
+
+def test_surftrak_holds_the_range_over_a_step() -> None:
+    """The seabed rises 1 m: the vehicle climbs within the speed limit and settles at the target
+    (after an overshoot of about 0.75 m: the filtered range lags the vehicle's own climb, so the
+    terrain estimate rises with it)."""
+    v = ArduSubVertical("surftrak", up_m=-20.0, target_m=3.0)
+    ground, t = -23.0, 0.0
+    ups = []
+    while t < 60.0:
+        if t > 10.0:
+            ground = -22.0
+        v.distance_sensor(t, round((v.up_m - ground) * 100), 0, 5000, PITCH_270)
+        t += 0.2
+        v.advance(t)
+        ups.append(v.up_m)
+    speeds = np.abs(np.diff(ups)) / 0.2
+    assert v.up_m - ground == pytest.approx(3.0, abs=0.05)
+    assert speeds.max() <= v.p.max_speed_up_m_s + 1e-6
+
+
+def test_the_guard_never_lets_the_map_range_exceed_the_beams() -> None:
+    src = MapAltitude(source="map")
+    dirs = np.array([[0.27, 0.27, -0.92], [-0.27, 0.27, -0.92], [-0.27, -0.27, -0.92], [0.27, -0.27, -0.92]])
+    ranges = np.array([3.2, 2.0, np.nan, 3.3])
+
+    class Deep:  # a map 5 m below the vehicle
+        def intersect(self, o: object, d: object, max_range_m: float = 0.0) -> object:
+            return type("H", (), {"range_m": np.array([5.0])})()
+
+    s = src.ping(0.0, np.zeros(3), dirs, ranges, 2.8, Deep())
+    assert s.range_m == pytest.approx(min_beam_vertical_m(ranges, dirs)) and s.source == "map-guarded"
+    # No map: the DVL's altitude, flagged and counted.
+    s = src.ping(0.2, np.zeros(3), dirs, ranges, 2.8, None)
+    assert s.source == "dvl-fallback" and s.range_m == 2.8 and src.fallbacks == 1
+
+
+def test_map_fed_surftrak_never_exceeds_the_guard_over_a_rough_site() -> None:
+    m = _run("map")
+    assert m["guard_violations"] == 0 and m["fallbacks"] == 0
+    assert m["min_altitude_m"] > 2.0  # target 3 m (measured 2.76)
+
+
+@pytest.mark.parametrize("fault", [(3.0, 0.0, 0.0), (0.0, 0.0, -2.0), (3.0, 0.0, -2.0)])
+def test_a_wrong_map_cannot_take_surftrak_below_the_guard(fault: tuple[float, float, float]) -> None:
+    m = _run("map", map_fault_m=fault)
+    assert m["guard_violations"] == 0
+    assert m["min_altitude_m"] > 2.0  # measured 2.70-2.76 (the right map: 2.76)
+
+
+@pytest.mark.xfail(
+    strict=True, reason="measured 2026-12-24: map-fed RMS 0.48 m vs raw 0.12 m (docs/results.md)"
+)
+def test_map_fed_surftrak_halves_the_raw_altitude_error() -> None:
+    raw, mapped = _run("dvl"), _run("map")
+    assert mapped["rms_m"] <= 0.5 * raw["rms_m"]
+
+
+@pytest.mark.xfail(strict=True, reason="measured 2026-12-24: a map 2 m deep takes ALT_HOLD to 0.39-0.61 m")
+def test_a_map_2m_deep_cannot_take_althold_below_the_min_altitude() -> None:
+    m = _run("althold", map_fault_m=(0.0, 0.0, -2.0))
+    assert m["min_altitude_m"] >= 1.0
+
+
+def test_distance_sensor_and_depth_target_over_loopback_udp() -> None:
+    """The commander's messages, encoded by pymavlink, decoded by the simulated ArduSub."""
+    port = free_udp_port()
+    peer = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="ardupilotmega")
+    link = MavlinkCommander(f"udpout:127.0.0.1:{port}")
+    sim = SimVertical("surftrak", "mavlink")
+    alt = SimVertical("althold", "mavlink")
+    try:
+        got: list[object] = []
+        deadline = time.monotonic() + 10.0
+        while len(got) < 2 and time.monotonic() < deadline:
+            link.send_distance_sensor(2.734, 5, 5000)
+            link.send_depth_target(-31.5)
+            m = peer.recv_match(
+                type=["DISTANCE_SENSOR", "SET_POSITION_TARGET_GLOBAL_INT"], blocking=True, timeout=0.5
+            )
+            if m is not None and m.get_type() not in {g.get_type() for g in got}:  # type: ignore[attr-defined]
+                got.append(m)
+        assert len(got) == 2
+        for m in got:
+            sim.handle_message(m, True, 21)
+            alt.handle_message(m, True, ALT_HOLD)
+        ds = next(m for m in got if m.get_type() == "DISTANCE_SENSOR")  # type: ignore[attr-defined]
+        assert (ds.current_distance, ds.orientation, ds.min_distance, ds.max_distance) == (273, 25, 5, 5000)  # type: ignore[attr-defined]
+        tgt = next(m for m in got if m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT")  # type: ignore[attr-defined]
+        assert tgt.type_mask == DEPTH_ONLY_TYPE_MASK and not tgt.type_mask & 4  # type: ignore[attr-defined]
+        # SURFTRAK takes the range; ALT_HOLD takes the depth (another mode would not).
+        sim.up_at(0.0, np.zeros(2), -30.0)
+        sim.up_at(0.3, np.zeros(2), -30.0)
+        assert sim.model is not None and sim.model.rangefinder.distance_m == pytest.approx(2.73)
+        alt.up_at(0.0, np.zeros(2), -30.0)
+        alt.up_at(0.1, np.zeros(2), -30.0)
+        assert alt.model is not None and alt.model.ctrl.pos_desired_m == pytest.approx(-31.5)
+        ignored = SimVertical("althold", "mavlink")
+        ignored.handle_message(tgt, True, 21)
+        assert ignored.depth_targets_ignored == 1 and math.isfinite(ds.current_distance)  # type: ignore[attr-defined]
+    finally:
+        link.close()
+        peer.close()
