@@ -24,7 +24,8 @@ ROUGH = "rocky-reef"
 
 def _run(feed: str, **kw: object) -> dict[str, Any]:
     cfg = FollowConfig(site=ROUGH, feed=feed, speed_m_s=0.3, duration_s=120.0, **kw)  # type: ignore[arg-type]
-    return follow_terrain(cfg)["metrics"]
+    metrics: dict[str, Any] = follow_terrain(cfg)["metrics"]
+    return metrics
 
 
 def test_surftrak_rangefinder_rules_as_coded() -> None:
