@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import sys
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -567,12 +568,14 @@ def sim_vehicle(
     dvl_latency_s: float = 0.3,
     dvl_offset: str = "0,0,0",
     dvl_rotation: float = 0.0,
+    lock_loss: Sequence[str] = (),
+    bubbles_per_min: float = 0.0,
     vertical: str = "off",
     rangefinder: str = "dvl",
 ) -> int:
     """Fly the simulated vehicle (or serve a dive or a PD0 log); print what it received and did."""
     from seaspline.closedloop.loop import SurveyConfig
-    from seaspline.live.sim_vehicle import SimVehicle
+    from seaspline.live.sim_vehicle import SimEvent, SimVehicle
 
     if not (duration_s > 0 and speed > 0):
         raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")
@@ -595,6 +598,17 @@ def sim_vehicle(
         raise SettingsError(f"--dvl-latency-s must be 0 to 10 s, got {dvl_latency_s}")
     if not math.isfinite(dvl_rotation):
         raise SettingsError(f"--dvl-rotation must be finite, got {dvl_rotation}")
+    if not (math.isfinite(bubbles_per_min) and bubbles_per_min >= 0.0):
+        raise SettingsError(f"--bubbles-per-min must be >= 0, got {bubbles_per_min}")
+    events = []
+    for text in lock_loss:
+        try:
+            t, dur = (float(x) for x in text.split(":"))
+        except ValueError:
+            raise SettingsError(f"--lock-loss {text!r}: expected T:S (simulated seconds)") from None
+        if not (math.isfinite(t) and math.isfinite(dur) and t >= 0.0 and dur > 0.0):
+            raise SettingsError(f"--lock-loss {text!r}: T must be >= 0 and S > 0")
+        events.append(SimEvent(t, "lock_loss", dur))
     sim = SimVehicle(
         serve_dive,
         speed=speed,
@@ -603,6 +617,8 @@ def sim_vehicle(
         dvl_latency_s=dvl_latency_s,
         dvl_offset_body_m=_offset_m("--dvl-offset", dvl_offset),
         dvl_rotation_deg=dvl_rotation,
+        bubbles_per_min=bubbles_per_min,
+        events=tuple(events),
     )
     if vertical != "off":
         from seaspline.live.sim_vertical import RangefinderFeed, SimVertical

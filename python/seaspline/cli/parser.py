@@ -673,6 +673,22 @@ def build_parser() -> argparse.ArgumentParser:
         "mounting_rotation_offset, which live applies",
     )
     p_simv.add_argument(
+        "--lock-loss",
+        action="append",
+        default=[],
+        metavar="T:S",
+        help="no beam has bottom lock for S s from simulated time T (the tether across the beams); "
+        "repeat for more",
+    )
+    p_simv.add_argument(
+        "--bubbles-per-min",
+        type=float,
+        default=0.0,
+        metavar="N",
+        help="bubble clouds under the DVL at random, N a minute (each 0.5-2 s, dropping beams at "
+        "random; default 0)",
+    )
+    p_simv.add_argument(
         "--serve-dive",
         metavar="DIVE",
         help="instead: serve this simulated dive folder as recorded (open loop, A50 beams)",

@@ -7,9 +7,13 @@ Per DVL ping, after the step:
   (``ReplayStep.f.local_surface``, the survey-scale B-spline at the run's knot density, with
   its bias) below the point the vehicle reaches ``lookahead_s`` later at its horizontal
   velocity (the pings' own track, low-passed);
-- the **guard**: the smallest vertical range any valid beam of this ping measured (slant range
-  times the beam's downward component). The range sent is never more than the guard, so a
-  map that is too deep, or shifted, can never make SURFTRAK descend into ground the beams see;
+- the **guard**: SURFTRAK moves the vehicle until the range it is sent equals its target
+  (``RFTarget``), so sending ``r`` puts the vehicle ``target - r`` above where it is. The
+  range sent is never more than the smallest vertical range any valid beam of this ping
+  measured (slant range times the beam's downward component) plus ``target -
+  min_altitude_m``: however wrong the map (too deep, shifted), the vehicle never settles less
+  than ``min_altitude_m`` above ground the beams see. Until the target is known the margin is
+  0 (the range is never more than the beams' minimum);
 - with no map (not started, the vertical ray misses it, a range that is not finite or beyond
   the rangefinder's maximum) the DVL's own altitude goes instead, flagged and counted
   (``fallbacks``);
@@ -60,12 +64,14 @@ class AltitudeSample(NamedTuple):
     source: str
     #: The map's vertical range ahead, m (NaN: no map).
     map_range_m: float
-    #: The smallest beam-derived vertical range of this ping, m (NaN: no valid beam).
+    #: The largest range the guard lets this ping send, m (NaN: no valid beam).
     guard_m: float
     #: The DVL's own altitude, m.
     dvl_altitude_m: float
     #: The map's surface height ahead, m (NaN: no map).
     surface_up_m: float
+    #: The smallest beam-derived vertical range of this ping, m (NaN: no valid beam).
+    beams_min_m: float = math.nan
 
 
 def beam_vertical_ranges_m(ranges_m: F64, directions: F64) -> F64:
@@ -106,8 +112,8 @@ class MapAltitude:
     altitude_m: float | None = None
     min_altitude_m: float = 1.0
     max_range_m: float = MAX_DISTANCE_CM / 100.0
-    #: The guard allows the map's range this far beyond the beams' minimum, m (0: never more).
-    guard_margin_m: float = 0.0
+    #: The range SURFTRAK holds (ArduSub's ``RFTarget`` as received), m; NaN until known.
+    surftrak_target_m: float = math.nan
     #: Pings that sent the map's range, those the guard cut, those that fell back to the DVL's
     #: altitude, and those with nothing to send.
     sent_map: int = 0
@@ -133,6 +139,14 @@ class MapAltitude:
             raise LiveConfigError(
                 f"--altitude {self.altitude_m} is below --min-altitude-m {self.min_altitude_m}"
             )
+
+    @property
+    def guard_margin_m(self) -> float:
+        """How far the range sent may exceed the beams' minimum: ``surftrak_target_m -
+        min_altitude_m`` (0 until the target is known, or when it is below the minimum), m."""
+        if not math.isfinite(self.surftrak_target_m):
+            return 0.0
+        return max(0.0, self.surftrak_target_m - self.min_altitude_m)
 
     @property
     def active(self) -> bool:
@@ -181,12 +195,13 @@ class MapAltitude:
         starts)."""
         pos = np.asarray(dvl_position_m, dtype=float)
         vel = self._velocity(t_s, float(pos[0]), float(pos[1]))
-        guard = min_beam_vertical_m(ranges_m, directions)
+        beams_min = min_beam_vertical_m(ranges_m, directions)
+        guard = beams_min + self.guard_margin_m
         map_r, surface_up = self.map_range_m(surface, pos, vel)
         raw = dvl_altitude_m if math.isfinite(dvl_altitude_m) and dvl_altitude_m > 0 else math.nan
         if self.source == "map" and math.isfinite(map_r):
-            if math.isfinite(guard) and map_r > guard + self.guard_margin_m:
-                rng, why = guard + self.guard_margin_m, "map-guarded"
+            if math.isfinite(guard) and map_r > guard:
+                rng, why = guard, "map-guarded"
                 self.guarded += 1
             else:
                 rng, why = map_r, "map"
@@ -202,7 +217,7 @@ class MapAltitude:
         if self.source != "off" and not math.isfinite(rng):
             self.nothing += 1
             why = "none"
-        return AltitudeSample(t_s, rng, why, map_r, guard, dvl_altitude_m, surface_up)
+        return AltitudeSample(t_s, rng, why, map_r, guard, dvl_altitude_m, surface_up, beams_min)
 
     def depth_target_up_m(self, sample: AltitudeSample, dvl_up_m: float) -> float:
         """The ALT_HOLD target height (m up, the vehicle's local frame) for ``sample``: the map's
@@ -217,8 +232,8 @@ class MapAltitude:
         if not math.isfinite(ground):
             return math.nan
         target = ground + self.altitude_m
-        if math.isfinite(sample.guard_m):
-            floor = dvl_up_m - sample.guard_m + self.min_altitude_m
+        if math.isfinite(sample.beams_min_m):
+            floor = dvl_up_m - sample.beams_min_m + self.min_altitude_m
             if target < floor:
                 target = floor
                 self.depth_floored += 1
@@ -230,7 +245,7 @@ class MapAltitude:
         parts = [f"altitude ({self.source}, look-ahead {self.lookahead_s:.2f} s):"]
         if self.source == "map":
             parts.append(
-                f"{self.sent_map} map ranges ({self.guarded} cut to the beams' minimum), "
+                f"{self.sent_map} map ranges ({self.guarded} cut by the guard), "
                 f"{self.fallbacks} DVL altitude fallbacks (no valid map), {self.nothing} with nothing to send"
             )
         elif self.source == "dvl":

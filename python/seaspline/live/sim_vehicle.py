@@ -75,6 +75,16 @@ mav = mavutil.mavlink
 F64 = NDArray[np.float64]
 #: 2026-01-01T00:00:00Z, the simulated clock's epoch.
 EPOCH_S = 1767225600.0
+#: A beam further than this from the vertical loses bottom lock (grazing echo), deg: an
+#: assumption (the A50's beams are 22.5 deg from its axis; past about 25 deg of pitch or roll
+#: the outer beam loses the bottom).
+MAX_BEAM_ANGLE_DEG = 47.5
+#: The nose-up pitch of a ``pitch`` event, deg.
+PITCH_EVENT_DEG = 35.0
+#: A bubble cloud under the DVL lasts this long, s (uniform), and drops each beam of each
+#: ping in it with this probability.
+BUBBLE_S = (0.5, 2.0)
+BUBBLE_DROP = 0.6
 #: A Water Linked A50's delay from a ping's time of validity to its report, s (what users
 #: measure; docs/live.md "Time alignment").
 DVL_LATENCY_S = 0.3
@@ -89,6 +99,8 @@ EventKind = Literal[
     "dvl_pause",
     "dvl_drop",
     "dvl_garbage",
+    "lock_loss",
+    "pitch",
     "mavlink_pause",
     "foreign_heartbeat",
 ]
@@ -100,7 +112,10 @@ class SimEvent(NamedTuple):
     ``value`` s), ``button`` (joystick button ``value`` held for 1 s), ``nav_pause``
     and ``dvl_pause`` (no navigation / no DVL messages for ``value`` s), ``dvl_drop`` (the
     DVL closes its client's connection; the client may connect again), ``dvl_garbage``
-    (random bytes and broken JSON instead of reports for ``value`` s), ``mavlink_pause``
+    (random bytes and broken JSON instead of reports for ``value`` s), ``lock_loss`` (no beam
+    has bottom lock for ``value`` s: the tether across the beams, a cloud of bubbles), ``pitch``
+    (the vehicle pitches nose up by 35 deg for ``value`` s, a tether pull: :meth:`SimVehicle.run`
+    only; the beams past :data:`MAX_BEAM_ANGLE_DEG` lose lock), ``mavlink_pause``
     (nothing at all on MAVLink for ``value`` s) and ``foreign_heartbeat`` (a second vehicle,
     system 2, disarmed in MANUAL, heartbeats for ``value`` s)."""
 
@@ -195,6 +210,7 @@ class SimVehicle:
         dvl_latency_s: float = DVL_LATENCY_S,
         dvl_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
         dvl_rotation_deg: float = 0.0,
+        bubbles_per_min: float = 0.0,
     ) -> None:
         if not (math.isfinite(dvl_latency_s) and 0.0 <= dvl_latency_s < 10.0):
             raise ValueError(f"DVL latency {dvl_latency_s} s: expected 0 <= latency < 10 s")
@@ -203,6 +219,13 @@ class SimVehicle:
         #: bow, deg (reported as ``mounting_rotation_offset``): the ranges are cast from there.
         self.dvl_offset_body_m = dvl_offset_body_m
         self.dvl_rotation_deg = dvl_rotation_deg
+        if not (math.isfinite(bubbles_per_min) and bubbles_per_min >= 0.0):
+            raise ValueError(f"bubbles per minute {bubbles_per_min}: expected >= 0")
+        #: Bubble clouds under the DVL, at random (Poisson) this many a minute.
+        self.bubbles_per_min = bubbles_per_min
+        self._bubble_until_s = -math.inf
+        #: Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles.
+        self.lock_lost = {"beam_angle": 0, "lock_loss": 0, "bubbles": 0}
         self.dive = read_dive(dive_dir) if dive_dir is not None else None
         truth = Path(dive_dir) / "truth" / "truth_terrain.npz" if dive_dir is not None else None
         self.obey = obey and truth is not None and truth.exists()
@@ -238,6 +261,8 @@ class SimVehicle:
         self._nav_until_s = -math.inf
         self._dvl_until_s = -math.inf
         self._garbage_until_s = -math.inf
+        self._lock_until_s = -math.inf
+        self._pitch_until_s = -math.inf
         self._mavlink_until_s = -math.inf
         self._foreign_until_s = -math.inf
         #: The DVL's clock is this far off (its ``time_of_validity``), s.
@@ -425,6 +450,10 @@ class SimVehicle:
                     self._client = None
             elif e.kind == "dvl_garbage":
                 self._garbage_until_s = e.t_s + e.value
+            elif e.kind == "lock_loss":
+                self._lock_until_s = e.t_s + e.value
+            elif e.kind == "pitch":
+                self._pitch_until_s = e.t_s + e.value
             elif e.kind == "mavlink_pause":
                 self._mavlink_until_s = e.t_s + e.value
             elif e.kind == "foreign_heartbeat":
@@ -505,6 +534,7 @@ class SimVehicle:
         if mavlink_up:
             self._manual_control(t_s)
         heading, pitch, roll = attitude_deg
+        ranges_m, altitude_m = self._lock(t_s, attitude_deg, ranges_m, altitude_m)
         boot_ms = int(t_s * 1000.0)
         if t_s >= self._nav_until_s and mavlink_up:
             self.link.mav.attitude_send(
@@ -538,6 +568,40 @@ class SimVehicle:
             else:
                 self._send(line)
 
+    def _lock(
+        self, t_s: float, attitude_deg: tuple[float, float, float], ranges_m: list[float], altitude_m: float
+    ) -> tuple[list[float], float]:
+        """Bottom lock as it is lost: beams past :data:`MAX_BEAM_ANGLE_DEG` from the vertical at
+        this attitude, every beam during a ``lock_loss`` event, random beams in a bubble cloud.
+        The altitude is the valid beams' (NaN without)."""
+        h, p, r = (np.array([x]) for x in attitude_deg)
+        body = beam_vectors_body(
+            [b.azimuth_deg + self.dvl_rotation_deg for b in A50_BEAMS], [b.tilt_deg for b in A50_BEAMS]
+        )
+        down = -beam_directions_world(h, p, r, body)[0][:, 2]
+        out = list(ranges_m)
+        steep = down < math.cos(math.radians(MAX_BEAM_ANGLE_DEG))
+        if steep.any():
+            self.lock_lost["beam_angle"] += 1
+            out = [math.nan if steep[k] else x for k, x in enumerate(out)]
+        if t_s < self._lock_until_s:
+            self.lock_lost["lock_loss"] += 1
+            out = [math.nan] * len(out)
+        if self.bubbles_per_min > 0.0 and self._prev is not None:
+            dt = max(0.0, t_s - self._prev[0])
+            if t_s >= self._bubble_until_s and self._rng.random() < 1.0 - math.exp(
+                -dt * self.bubbles_per_min / 60.0
+            ):
+                self._bubble_until_s = t_s + float(self._rng.uniform(*BUBBLE_S))
+            if t_s < self._bubble_until_s:
+                self.lock_lost["bubbles"] += 1
+                out = [math.nan if self._rng.random() < BUBBLE_DROP else x for x in out]
+        if out == list(ranges_m) or all(map(math.isfinite, out)):
+            return out, altitude_m
+        ok = [(x, d) for x, d in zip(out, down, strict=True) if math.isfinite(x)]
+        altitude = sum(x * d for x, d in ok) / len(ok) if ok else math.nan
+        return out, altitude
+
     # -- the two ways to fly --------------------------------------------------------------
     def run(self, wait_for_client_s: float = 10.0) -> Received:
         """Serve the dive (after a DVL client connects, or ``wait_for_client_s``)."""
@@ -568,15 +632,16 @@ class SimVehicle:
             self.heading_log.append((t, heading, pilot))
             alt = float(s.altitude_m[i]) if s.altitude_m is not None else math.nan
             ranges = [float(r) for r in s.ranges_m[i]]
+            pitch = float(s.pitch_deg[i]) + (PITCH_EVENT_DEG if t < self._pitch_until_s else 0.0)
             if self._grid is not None:
-                h, p, r = np.array([heading]), s.pitch_deg[i : i + 1], s.roll_deg[i : i + 1]
+                h, p, r = np.array([heading]), np.array([pitch]), s.roll_deg[i : i + 1]
                 dirs = beam_directions_world(h, p, r, body)
                 origin = s.position_m[i : i + 1] + lever_arm_world(h, p, r, self.dvl_offset_body_m)
                 ranges = [float(x) for x in dvl.measure(self._grid, origin, dirs, self._rng)[0]]
             self.publish(
                 t,
                 (float(s.east_m[i]), float(s.north_m[i]), float(s.up_m[i])),
-                (heading, float(s.pitch_deg[i]), float(s.roll_deg[i])),
+                (heading, pitch, float(s.roll_deg[i])),
                 ranges,
                 alt,
             )

@@ -12,6 +12,7 @@ need, converted once here into the project's frames (ENU metres, compass degrees
 - SYSTEM_TIME: ``time_unix_usec - time_boot_ms`` (when the autopilot's clock is set);
 - GLOBAL_POSITION_INT and GPS_GLOBAL_ORIGIN: latitude / longitude (1e-7 deg), heights (mm);
 - VFR_HUD: ``alt`` (m; below the surface, negative) as depth;
+- NAMED_VALUE_FLOAT ``RFTarget``: SURFTRAK's range target, m (negative: none);
 - NAMED_VALUE_FLOAT ``CamTilt``: ArduSub's camera tilt servo output, normalised to 0..1
   (``1 - (norm / 2 + 0.5)`` of the mount-tilt channel, ``GCS_MAVLINK_Sub::send_info`` in
   ``ArduPilot/ardupilot`` at commit 000430d), kept as received (:func:`camtilt_pitch_deg`
@@ -62,6 +63,8 @@ class VehicleState:
     pilot_yaw_t_s: float = NAN
     camtilt: float = NAN
     camtilt_t_s: float = NAN
+    #: ArduSub's SURFTRAK range target (NAMED_VALUE_FLOAT ``RFTarget``), m; NaN: none.
+    rangefinder_target_m: float = NAN
     #: The joystick button (MANUAL_CONTROL ``buttons`` bit) that re-enables commanding.
     enable_button: int | None = None
     enable_press_t_s: float = NAN
@@ -119,8 +122,12 @@ class VehicleState:
                 self.depth_t_s = t_s
             elif kind == "NAMED_VALUE_FLOAT" and src == self.autopilot_system:
                 name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
-                if name.rstrip("\x00") == "CamTilt" and math.isfinite(float(msg.value)):
+                name = name.rstrip("\x00")
+                if name == "CamTilt" and math.isfinite(float(msg.value)):
                     self.camtilt, self.camtilt_t_s = float(msg.value), t_s
+                elif name == "RFTarget" and math.isfinite(float(msg.value)):
+                    # SURFTRAK's range target, m; negative when it has none.
+                    self.rangefinder_target_m = float(msg.value) if msg.value > 0 else NAN
             elif kind == "MANUAL_CONTROL" and src == self.gcs_system:
                 if abs(int(msg.r)) > self.yaw_deadband:
                     self.pilot_yaw_t_s = t_s
