@@ -49,6 +49,9 @@ DEFAULT_LOOKAHEAD_S = 1.0 / (2.0 * math.pi * RANGEFINDER_FILT_HZ) + 0.3
 #: max; the min is the A50's shortest range).
 MIN_DISTANCE_CM = 5
 MAX_DISTANCE_CM = 5000
+#: The map agrees with a ping when its slant ranges along the beams are, on average, within
+#: this of the measured ones, m (a map 2 m too deep, or shifted off a slope, does not).
+MAP_AGREEMENT_M = 0.5
 #: The horizontal velocity's low-pass, s (the pings' positions carry navigation noise).
 VELOCITY_TAU_S = 2.0
 
@@ -124,6 +127,7 @@ class MapAltitude:
     depth_targets: int = 0
     depth_floored: int = 0
     _last: tuple[float, float, float] | None = field(default=None, repr=False)
+
     _velocity_en: F64 = field(default_factory=lambda: np.zeros(2), repr=False)
 
     def __post_init__(self) -> None:
@@ -152,6 +156,20 @@ class MapAltitude:
     def active(self) -> bool:
         """Whether anything is sent (a range or depth targets)."""
         return self.source != "off" or self.altitude_m is not None
+
+    def _map_agrees(self, surface: object | None, pos: F64, ranges_m: F64, directions: F64) -> bool:
+        """The map's slant ranges along this ping's valid beams average within
+        :data:`MAP_AGREEMENT_M` of the measured ones (False without a map or a beam)."""
+        r = np.asarray(ranges_m, dtype=float)
+        ok = np.isfinite(r) & (r > 0)
+        if surface is None or not ok.any():
+            return False
+        d = np.asarray(directions, dtype=float)[ok]
+        hit = surface.intersect(np.repeat(pos[None, :], len(d), axis=0), d, max_range_m=self.max_range_m)  # type: ignore[attr-defined]
+        pred = np.asarray(hit.range_m, dtype=float)
+        if not np.isfinite(pred).all():
+            return False
+        return bool(abs(float(np.mean(r[ok] - pred))) <= MAP_AGREEMENT_M)
 
     def _velocity(self, t_s: float, east_m: float, north_m: float) -> F64:
         if self._last is not None:
@@ -196,7 +214,10 @@ class MapAltitude:
         pos = np.asarray(dvl_position_m, dtype=float)
         vel = self._velocity(t_s, float(pos[0]), float(pos[1]))
         beams_min = min_beam_vertical_m(ranges_m, directions)
-        guard = beams_min + self.guard_margin_m
+        agrees = self._map_agrees(surface, pos, ranges_m, directions)
+        # A map that agrees with this ping's beams is sent as it is (the guard's margin: the
+        # SURFTRAK target less the minimum altitude); one that does not, never beyond the beams.
+        guard = beams_min + (self.guard_margin_m if agrees else 0.0)
         map_r, surface_up = self.map_range_m(surface, pos, vel)
         raw = dvl_altitude_m if math.isfinite(dvl_altitude_m) and dvl_altitude_m > 0 else math.nan
         if self.source == "map" and math.isfinite(map_r):
