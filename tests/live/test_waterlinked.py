@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import math
 import socket
 import threading
 import time
@@ -307,3 +308,65 @@ def test_nav_dvl_on_json_v1_firmware_says_it_has_no_navigation(caplog: pytest.Lo
     assert summary.pings == 39 and summary.skipped_no_navigation == 39 and summary.recorded == 0
     warned = [r.getMessage() for r in caplog.records if "--nav dvl" in r.getMessage()]
     assert len(warned) == 1 and f"{NO_DVL_POSE_PINGS} pings" in warned[0] and "--nav mavlink" in warned[0]
+
+
+def test_nav_dvl_on_json_v1_integrates_its_velocity_with_the_mavlink_attitude(
+    caplog: pytest.LogCaptureFixture, tmp_path: Path
+) -> None:
+    """json_v1 firmware sends no position_local: with the vehicle's ATTITUDE over MAVLink
+    (heading 90, east), --nav dvl integrates the DVL's 0.1 m/s forward velocity, says so, and
+    records the pings moving east at that speed."""
+    from seaspline.io.dive import read_dive
+    from seaspline.live.loop import LiveConfig, LiveLoop
+    from seaspline.live.mavlink_out import mavutil
+    from seaspline.live.sim_vehicle import free_udp_port
+    from seaspline.live.sources import DvlSource
+
+    dvl_server = socket.create_server(("127.0.0.1", 0))
+    udp = free_udp_port()
+    stop = threading.Event()
+
+    def serve_dvl() -> None:
+        conn, _ = dvl_server.accept()
+        with conn:
+            for i in range(60):
+                if stop.is_set():
+                    return
+                conn.sendall(_v1_line(i) + b"\n")
+                time.sleep(0.05)
+
+    def serve_attitude() -> None:
+        link = mavutil.mavlink_connection(f"udpout:127.0.0.1:{udp}", source_system=1, source_component=1)
+        t0 = time.monotonic()
+        while not stop.is_set():
+            link.mav.attitude_send(int((time.monotonic() - t0) * 1000), 0.0, 0.0, math.radians(90.0), 0, 0, 0)
+            time.sleep(0.02)
+        link.close()
+
+    threads = [threading.Thread(target=f, daemon=True) for f in (serve_dvl, serve_attitude)]
+    for th in threads:
+        th.start()
+    loop = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=int(dvl_server.getsockname()[1])),
+            mavlink=f"udpin:127.0.0.1:{udp}",
+            nav="dvl",
+            duration_s=3.5,
+            record=tmp_path / "rec",
+        )
+    )
+    try:
+        with caplog.at_level("WARNING", logger="seaspline.live.loop"):
+            summary = loop.run()
+    finally:
+        stop.set()
+        dvl_server.close()
+    warned = [r.getMessage() for r in caplog.records if "--nav dvl" in r.getMessage()]
+    assert len(warned) == 1 and "integrating its velocity" in warned[0], warned
+    assert summary.dead_reckoned > 40 and summary.recorded == summary.dead_reckoned
+    s = read_dive(tmp_path / "rec").samples
+    # json_v1 has no time stamps: the receive time, about 0.05 s a line; east at 0.1 m/s.
+    moved = s.east_m[-1] - s.east_m[0]
+    dt = s.t_s[-1] - s.t_s[0]
+    assert moved == pytest.approx(0.1 * dt, rel=0.1) and np.abs(s.north_m).max() < 1e-6
+    assert np.allclose(s.heading_deg, 90.0)

@@ -37,6 +37,7 @@ import numpy as np
 
 from seaspline.errors import LiveConfigError
 from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, lever_arm_world
+from seaspline.io.dead_reckoning import GAP_MIN_S
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Beam, Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
@@ -150,6 +151,8 @@ class LiveSummary:
     latency_s: list[float] = field(default_factory=list)
     #: MAVLink messages that could not be decoded, and receive errors survived.
     mavlink_bad: int = 0
+    #: ``--nav dvl``: pings placed by integrating the DVL's velocity here (no DVL navigation).
+    dead_reckoned: int = 0
     #: Pings placed in time by each rule (:mod:`seaspline.live.time_alignment`).
     time_alignment: dict[str, int] = field(default_factory=dict)
     #: The pipeline step, set when the first ping is stepped (the status view reads its ping
@@ -237,6 +240,11 @@ class LiveLoop:
         self.foxglove: FoxgloveLive | None = None
         self.dvl = self._open_dvl()
         self._dvl_pose: DvlPose | None = None
+        # --nav dvl's own dead reckoning for a DVL without any (json_v1).
+        self._dr_started = False
+        self._dr_en = np.zeros(2)
+        self._dr_velocity_en = np.zeros(2)
+        self._dr_t_s = math.nan
         #: The DVL's rotation applied to its beams, degrees (set at the first ping).
         self.mounting_rotation_deg = 0.0
         off = cfg.dvl_offset_body_m
@@ -371,7 +379,7 @@ class LiveLoop:
         if self.cfg.nav == "dvl":
             p = self._dvl_pose
             if p is None:
-                return (math.nan,) * 6, math.nan
+                return self._dvl_dead_reckoning(ping)
             return (p.east_m, p.north_m, p.up_m, p.heading_deg, p.pitch_deg, p.roll_deg), p.t_receive_s
         v = self.vehicle
         if self.cfg.nav == "usbl":
@@ -394,6 +402,39 @@ class LiveLoop:
                 if all(map(math.isfinite, at.pose)):
                     pose = at.pose
         return pose, nav_t
+
+    def _dvl_dead_reckoning(self, ping: DvlPing) -> tuple[tuple[float, ...], float]:
+        """``--nav dvl`` from a DVL that sends no navigation of its own (a Water Linked A50 on
+        json_v1 firmware: no ``position_local``): its velocity over the bottom rotated by the
+        vehicle's MAVLink attitude and integrated, as the PD0 input integrates an RDI's (the
+        last velocity held without lock; a gap over GAP_MIN_S does not move); the height from
+        MAVLink (LOCAL_POSITION_NED, else VFR_HUD's depth, else 0). NaN until an ATTITUDE."""
+        v = self.vehicle
+        if ping.velocity_body_m_s is None and ping.velocity_en_m_s is None and not self._dr_started:
+            return (math.nan,) * 6, math.nan
+        if not math.isfinite(v.heading_deg):
+            return (math.nan,) * 6, math.nan
+        if not self._dr_started:
+            self._dr_started = True
+            log.warning(
+                "--nav dvl: the DVL sends no navigation of its own (json_v1 firmware has no "
+                "position_local): integrating its velocity with the vehicle's MAVLink attitude"
+            )
+        if ping.velocity_en_m_s is not None:
+            self._dr_velocity_en = np.asarray(ping.velocity_en_m_s, dtype=float)
+        elif ping.velocity_body_m_s is not None:
+            rot = body_to_world(np.array([v.heading_deg]), np.array([v.pitch_deg]), np.array([v.roll_deg]))[0]
+            self._dr_velocity_en = (rot @ np.asarray(ping.velocity_body_m_s, dtype=float))[:2]
+        t = ping.t_sensor_s if math.isfinite(ping.t_sensor_s) else ping.t_receive_s
+        if math.isfinite(self._dr_t_s) and 0.0 < t - self._dr_t_s < GAP_MIN_S:
+            self._dr_en = self._dr_en + self._dr_velocity_en * (t - self._dr_t_s)
+        if not (math.isfinite(self._dr_t_s) and t <= self._dr_t_s):
+            self._dr_t_s = t
+        depth_up = -v.depth_m if math.isfinite(v.depth_m) else 0.0
+        up = v.up_m if math.isfinite(v.position_t_s) else depth_up
+        e, n = (float(x) for x in self._dr_en)
+        self.summary.dead_reckoned += 1
+        return (e, n, up, v.heading_deg, v.pitch_deg, v.roll_deg), v.attitude_t_s
 
     def _usbl_step(self, ping: DvlPing) -> None:
         """Dead-reckon to this ping with the DVL's velocity, then take the fixes that arrived."""
@@ -502,11 +543,11 @@ class LiveLoop:
                         and self.summary.pings == NO_DVL_POSE_PINGS
                     ):
                         # A Water Linked DVL on json_v1 firmware sends velocity reports only: no
-                        # dead reckoning and no attitude to integrate them with.
+                        # dead reckoning, and no attitude over MAVLink to integrate them with.
                         log.warning(
                             "--nav dvl: %d pings and no navigation from the DVL (a Water Linked DVL on "
-                            "json_v1 firmware sends no position_local); navigate with --nav mavlink or "
-                            "--nav usbl:...",
+                            "json_v1 firmware sends no position_local) nor an ATTITUDE over MAVLink to "
+                            "integrate its velocity with; navigate with --nav mavlink or --nav usbl:...",
                             NO_DVL_POSE_PINGS,
                         )
                     continue
