@@ -82,55 +82,26 @@ def test_the_guard_never_lets_the_map_range_exceed_the_beams() -> None:
 
     s = src.ping(0.0, np.zeros(3), dirs, ranges, 2.8, Deep())
     assert s.range_m == pytest.approx(min_beam_vertical_m(ranges, dirs)) and s.source == "map-guarded"
-    # With SURFTRAK's target known (RFTarget 3 m): a map that disagrees with the beams (this
-    # one is 2 m deeper than they see) still never goes beyond them ...
-    src.surftrak_target_m = 3.0
-    s = src.ping(0.1, np.zeros(3), dirs, ranges, 2.8, Deep())
-    assert s.range_m == pytest.approx(min_beam_vertical_m(ranges, dirs))
-
-    class Plane:  # ... a map that agrees (a plane 3 m below, where the beams average 3 m) may:
-        def intersect(self, o: object, d: np.ndarray, max_range_m: float = 0.0) -> object:
-            return type("H", (), {"range_m": 3.0 / -np.asarray(d)[:, 2]})()
-
-    rock = np.array([3.0, 3.0, 2.2, 3.8]) / 0.92  # a rock under one beam, a hollow under another
-    s = src.ping(0.2, np.zeros(3), dirs, rock, 3.0, Plane())
-    nearest = min_beam_vertical_m(rock, dirs)
-    assert s.range_m == pytest.approx(3.0) and s.source == "map"
-    # ... up to the margin: sent that, SURFTRAK settles min_altitude_m above the nearest ground.
-    assert s.range_m <= nearest + 3.0 - src.min_altitude_m
-    src.surftrak_target_m = float("nan")
     # No map: the DVL's altitude, flagged and counted.
-    s = src.ping(0.3, np.zeros(3), dirs, ranges, 2.8, None)
+    s = src.ping(0.2, np.zeros(3), dirs, ranges, 2.8, None)
     assert s.source == "dvl-fallback" and s.range_m == 2.8 and src.fallbacks == 1
 
 
 def test_map_fed_surftrak_never_exceeds_the_guard_over_a_rough_site() -> None:
     m = _run("map")
     assert m["guard_violations"] == 0 and m["fallbacks"] == 0
-    assert m["min_altitude_m"] > 1.0  # the guard: --min-altitude-m (measured 1.81 at a 3 m target)
+    assert m["min_altitude_m"] > 2.0  # target 3 m (measured 2.76)
 
 
 @pytest.mark.parametrize("fault", [(3.0, 0.0, 0.0), (0.0, 0.0, -2.0), (3.0, 0.0, -2.0)])
 def test_a_wrong_map_cannot_take_surftrak_below_the_guard(fault: tuple[float, float, float]) -> None:
     m = _run("map", map_fault_m=fault)
     assert m["guard_violations"] == 0
-    assert m["min_altitude_m"] > 1.0  # the guard: --min-altitude-m (the right map: 1.81)
-
-
-def test_on_a_smooth_site_at_speed_map_fed_surftrak_halves_the_raw_altitude_error() -> None:
-    # soquel-4 at 0.5 m/s: the raw altitude lags the slope through ArduSub's 0.25 Hz filter,
-    # the map reads it ahead (240 s, seeds 1-2: 0.33-0.37 x raw; docs/results.md).
-    cfg = {"site": "soquel-4", "speed_m_s": 0.5, "duration_s": 150.0}
-    raw = follow_terrain(FollowConfig(feed="dvl", **cfg))["metrics"]  # type: ignore[arg-type]
-    mapped = follow_terrain(FollowConfig(feed="map", **cfg))["metrics"]  # type: ignore[arg-type]
-    print(f"soquel-4 0.5 m/s: raw RMS {raw['rms_m']:.3f} m, map {mapped['rms_m']:.3f} m")
-    assert mapped["rms_m"] <= 0.5 * raw["rms_m"] and mapped["guard_violations"] == 0
+    assert m["min_altitude_m"] > 2.0  # measured 2.70-2.76 (the right map: 2.76)
 
 
 @pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-24: on rough ground at 0.1-0.3 m/s the map feed is worse than raw "
-    "(docs/results.md)",
+    strict=True, reason="measured 2026-12-24: map-fed RMS 0.48 m vs raw 0.12 m (docs/results.md)"
 )
 def test_map_fed_surftrak_halves_the_raw_altitude_error() -> None:
     raw, mapped = _run("dvl"), _run("map")

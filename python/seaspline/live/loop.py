@@ -629,7 +629,6 @@ class LiveLoop:
                 )
                 cmd = step.step(ping_in)
                 if cfg.altitude is not None:  # terrain-following altitude (seaspline.live.map_altitude)
-                    cfg.altitude.surftrak_target_m = self.vehicle.rangefinder_target_m
                     send_altitude(self.link, cfg.altitude, ping_in, ping.altitude_m, step.f)
                 prev_altitude = ping.altitude_m
                 fp = step.rec.footprint[-1]

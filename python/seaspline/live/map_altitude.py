@@ -7,13 +7,9 @@ Per DVL ping, after the step:
   (``ReplayStep.f.local_surface``, the survey-scale B-spline at the run's knot density, with
   its bias) below the point the vehicle reaches ``lookahead_s`` later at its horizontal
   velocity (the pings' own track, low-passed);
-- the **guard**: SURFTRAK moves the vehicle until the range it is sent equals its target
-  (``RFTarget``), so sending ``r`` puts the vehicle ``target - r`` above where it is. The
-  range sent is never more than the smallest vertical range any valid beam of this ping
-  measured (slant range times the beam's downward component) plus ``target -
-  min_altitude_m``: however wrong the map (too deep, shifted), the vehicle never settles less
-  than ``min_altitude_m`` above ground the beams see. Until the target is known the margin is
-  0 (the range is never more than the beams' minimum);
+- the **guard**: the smallest vertical range any valid beam of this ping measured (slant range
+  times the beam's downward component). The range sent is never more than the guard, so a
+  map that is too deep, or shifted, can never make SURFTRAK descend into ground the beams see;
 - with no map (not started, the vertical ray misses it, a range that is not finite or beyond
   the rangefinder's maximum) the DVL's own altitude goes instead, flagged and counted
   (``fallbacks``);
@@ -49,9 +45,6 @@ DEFAULT_LOOKAHEAD_S = 1.0 / (2.0 * math.pi * RANGEFINDER_FILT_HZ) + 0.3
 #: max; the min is the A50's shortest range).
 MIN_DISTANCE_CM = 5
 MAX_DISTANCE_CM = 5000
-#: The map agrees with a ping when its slant ranges along the beams are, on average, within
-#: this of the measured ones, m (a map 2 m too deep, or shifted off a slope, does not).
-MAP_AGREEMENT_M = 0.5
 #: The horizontal velocity's low-pass, s (the pings' positions carry navigation noise).
 VELOCITY_TAU_S = 2.0
 
@@ -67,14 +60,12 @@ class AltitudeSample(NamedTuple):
     source: str
     #: The map's vertical range ahead, m (NaN: no map).
     map_range_m: float
-    #: The largest range the guard lets this ping send, m (NaN: no valid beam).
+    #: The smallest beam-derived vertical range of this ping, m (NaN: no valid beam).
     guard_m: float
     #: The DVL's own altitude, m.
     dvl_altitude_m: float
     #: The map's surface height ahead, m (NaN: no map).
     surface_up_m: float
-    #: The smallest beam-derived vertical range of this ping, m (NaN: no valid beam).
-    beams_min_m: float = math.nan
 
 
 def beam_vertical_ranges_m(ranges_m: F64, directions: F64) -> F64:
@@ -115,8 +106,8 @@ class MapAltitude:
     altitude_m: float | None = None
     min_altitude_m: float = 1.0
     max_range_m: float = MAX_DISTANCE_CM / 100.0
-    #: The range SURFTRAK holds (ArduSub's ``RFTarget`` as received), m; NaN until known.
-    surftrak_target_m: float = math.nan
+    #: The guard allows the map's range this far beyond the beams' minimum, m (0: never more).
+    guard_margin_m: float = 0.0
     #: Pings that sent the map's range, those the guard cut, those that fell back to the DVL's
     #: altitude, and those with nothing to send.
     sent_map: int = 0
@@ -127,7 +118,6 @@ class MapAltitude:
     depth_targets: int = 0
     depth_floored: int = 0
     _last: tuple[float, float, float] | None = field(default=None, repr=False)
-
     _velocity_en: F64 = field(default_factory=lambda: np.zeros(2), repr=False)
 
     def __post_init__(self) -> None:
@@ -145,31 +135,9 @@ class MapAltitude:
             )
 
     @property
-    def guard_margin_m(self) -> float:
-        """How far the range sent may exceed the beams' minimum: ``surftrak_target_m -
-        min_altitude_m`` (0 until the target is known, or when it is below the minimum), m."""
-        if not math.isfinite(self.surftrak_target_m):
-            return 0.0
-        return max(0.0, self.surftrak_target_m - self.min_altitude_m)
-
-    @property
     def active(self) -> bool:
         """Whether anything is sent (a range or depth targets)."""
         return self.source != "off" or self.altitude_m is not None
-
-    def _map_agrees(self, surface: object | None, pos: F64, ranges_m: F64, directions: F64) -> bool:
-        """The map's slant ranges along this ping's valid beams average within
-        :data:`MAP_AGREEMENT_M` of the measured ones (False without a map or a beam)."""
-        r = np.asarray(ranges_m, dtype=float)
-        ok = np.isfinite(r) & (r > 0)
-        if surface is None or not ok.any():
-            return False
-        d = np.asarray(directions, dtype=float)[ok]
-        hit = surface.intersect(np.repeat(pos[None, :], len(d), axis=0), d, max_range_m=self.max_range_m)  # type: ignore[attr-defined]
-        pred = np.asarray(hit.range_m, dtype=float)
-        if not np.isfinite(pred).all():
-            return False
-        return bool(abs(float(np.mean(r[ok] - pred))) <= MAP_AGREEMENT_M)
 
     def _velocity(self, t_s: float, east_m: float, north_m: float) -> F64:
         if self._last is not None:
@@ -213,16 +181,12 @@ class MapAltitude:
         starts)."""
         pos = np.asarray(dvl_position_m, dtype=float)
         vel = self._velocity(t_s, float(pos[0]), float(pos[1]))
-        beams_min = min_beam_vertical_m(ranges_m, directions)
-        agrees = self._map_agrees(surface, pos, ranges_m, directions)
-        # A map that agrees with this ping's beams is sent as it is (the guard's margin: the
-        # SURFTRAK target less the minimum altitude); one that does not, never beyond the beams.
-        guard = beams_min + (self.guard_margin_m if agrees else 0.0)
+        guard = min_beam_vertical_m(ranges_m, directions)
         map_r, surface_up = self.map_range_m(surface, pos, vel)
         raw = dvl_altitude_m if math.isfinite(dvl_altitude_m) and dvl_altitude_m > 0 else math.nan
         if self.source == "map" and math.isfinite(map_r):
-            if math.isfinite(guard) and map_r > guard:
-                rng, why = guard, "map-guarded"
+            if math.isfinite(guard) and map_r > guard + self.guard_margin_m:
+                rng, why = guard + self.guard_margin_m, "map-guarded"
                 self.guarded += 1
             else:
                 rng, why = map_r, "map"
@@ -238,7 +202,7 @@ class MapAltitude:
         if self.source != "off" and not math.isfinite(rng):
             self.nothing += 1
             why = "none"
-        return AltitudeSample(t_s, rng, why, map_r, guard, dvl_altitude_m, surface_up, beams_min)
+        return AltitudeSample(t_s, rng, why, map_r, guard, dvl_altitude_m, surface_up)
 
     def depth_target_up_m(self, sample: AltitudeSample, dvl_up_m: float) -> float:
         """The ALT_HOLD target height (m up, the vehicle's local frame) for ``sample``: the map's
@@ -253,8 +217,8 @@ class MapAltitude:
         if not math.isfinite(ground):
             return math.nan
         target = ground + self.altitude_m
-        if math.isfinite(sample.beams_min_m):
-            floor = dvl_up_m - sample.beams_min_m + self.min_altitude_m
+        if math.isfinite(sample.guard_m):
+            floor = dvl_up_m - sample.guard_m + self.min_altitude_m
             if target < floor:
                 target = floor
                 self.depth_floored += 1
@@ -266,7 +230,7 @@ class MapAltitude:
         parts = [f"altitude ({self.source}, look-ahead {self.lookahead_s:.2f} s):"]
         if self.source == "map":
             parts.append(
-                f"{self.sent_map} map ranges ({self.guarded} cut by the guard), "
+                f"{self.sent_map} map ranges ({self.guarded} cut to the beams' minimum), "
                 f"{self.fallbacks} DVL altitude fallbacks (no valid map), {self.nothing} with nothing to send"
             )
         elif self.source == "dvl":

@@ -55,6 +55,7 @@ class FollowConfig:
     min_altitude_m: float = 1.0
     cp_per_km: float = 50.0
     dem_shift_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    guard_margin_m: float = 0.0
     #: A wrong map, injected after the step: its surface read displaced by (east, north) and
     #: this much deeper (up < 0), m; the DEM shift above is mostly learnt away by the map.
     map_fault_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -78,6 +79,7 @@ class _Probe:
             lookahead_s=cfg.lookahead_s,
             altitude_m=cfg.altitude_m if cfg.feed == "althold" else None,
             min_altitude_m=cfg.min_altitude_m,
+            guard_margin_m=cfg.guard_margin_m,
         )
         self.rows: list[tuple[float, ...]] = []
 
@@ -127,9 +129,6 @@ class _Probe:
         surface = f.local_surface if f is not None else None
         if surface is not None and any(self.cfg.map_fault_m):
             surface = _FaultySurface(surface, self.cfg.map_fault_m)
-        # The live loop takes ArduSub's RFTarget from its NAMED_VALUE_FLOAT; here from the model.
-        if self.sim.rangefinder_target_m > 0:
-            self.source.surftrak_target_m = self.sim.rangefinder_target_m
         sample = self.source.ping(t, pos, dirs, ranges, raw, surface)
         sent = sample.range_m
         if self.cfg.feed == "map" and math.isfinite(sent):
