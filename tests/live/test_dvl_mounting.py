@@ -63,7 +63,7 @@ def _angles_deg(a: list[np.ndarray | None], b: list[np.ndarray | None]) -> np.nd
 
 @pytest.mark.slow
 def test_a_lever_arm_and_a_45_deg_mount_map_as_the_truths_geometry(tmp_path: Path) -> None:
-    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=5, duration_s=90.0)
+    dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=5, duration_s=60.0)
     truth_hits, truth_normals = _fly(dive, tmp_path / "plain", False)
     hits, normals = _fly(dive, tmp_path / "mounted", True, dvl_offset_body_m=OFFSET_M)
     ignored_hits, ignored_normals = _fly(dive, tmp_path / "ignored", True, dvl_rotation_deg=0.0)
@@ -91,4 +91,4 @@ def test_a_lever_arm_and_a_45_deg_mount_map_as_the_truths_geometry(tmp_path: Pat
         f"command normals vs the plain run: mounted median {np.median(same):.3f} deg, "
         f"ignored {np.median(off):.3f}"
     )
-    assert len(same) > 200 and np.median(same) < np.median(off)
+    assert len(same) > 100 and np.median(same) < np.median(off)

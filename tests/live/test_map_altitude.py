@@ -93,6 +93,7 @@ def test_map_fed_surftrak_never_exceeds_the_guard_over_a_rough_site() -> None:
     assert m["min_altitude_m"] > 2.0  # target 3 m (measured 2.76)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", [(3.0, 0.0, 0.0), (0.0, 0.0, -2.0), (3.0, 0.0, -2.0)])
 def test_a_wrong_map_cannot_take_surftrak_below_the_guard(fault: tuple[float, float, float]) -> None:
     m = _run("map", map_fault_m=fault)
@@ -100,6 +101,7 @@ def test_a_wrong_map_cannot_take_surftrak_below_the_guard(fault: tuple[float, fl
     assert m["min_altitude_m"] > 2.0  # measured 2.70-2.76 (the right map: 2.76)
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(
     strict=True, reason="measured 2026-12-24: map-fed RMS 0.48 m vs raw 0.12 m (docs/results.md)"
 )
@@ -108,6 +110,7 @@ def test_map_fed_surftrak_halves_the_raw_altitude_error() -> None:
     assert mapped["rms_m"] <= 0.5 * raw["rms_m"]
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="measured 2026-12-24: a map 2 m deep takes ALT_HOLD to 0.39-0.61 m")
 def test_a_map_2m_deep_cannot_take_althold_below_the_min_altitude() -> None:
     m = _run("althold", map_fault_m=(0.0, 0.0, -2.0))

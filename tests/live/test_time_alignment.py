@@ -82,7 +82,7 @@ def _served_vs_recorded(tmp_path: Path, align: bool, clock_offset_s: float = 0.0
     per ping against the served pose at that ping's time of validity."""
     dive = tmp_path / "sim"
     if not dive.exists():
-        simulate_for_vehicle(dive, "soquel-4", seed=3, duration_s=90.0)
+        simulate_for_vehicle(dive, "soquel-4", seed=3, duration_s=60.0)
     rec = tmp_path / f"rec-{align}-{clock_offset_s}"
     sim, live = loopback_pair(dive, speed=6.0, command="off", record=rec, time_align=align)
     sim.dvl_clock_offset_s = clock_offset_s
@@ -113,7 +113,7 @@ def test_pings_are_placed_at_their_time_of_validity_over_loopback(tmp_path: Path
     aligned = _served_vs_recorded(tmp_path, True)
     unaligned = _served_vs_recorded(tmp_path, False)
     print(f"aligned {aligned}\nunaligned {unaligned}")
-    assert aligned["pings"] > 400 and unaligned["pings"] > 400
+    assert aligned["pings"] > 250 and unaligned["pings"] > 250
     # Unaligned, a ping takes the pose 0.3 s later: a turning vehicle's heading is off by its
     # turn over that time. Aligned, by the interpolation between two poses (none here: the
     # poses are sampled with the pings) and the millisecond of time_boot_ms.

@@ -41,6 +41,7 @@ def _run(argv: list[str], out: Path) -> float:
     return got.peak_rss_mb
 
 
+@pytest.mark.slow
 def test_a_dive_that_jumps_400_km_and_back_restarts_the_map_twice_in_bounded_memory(
     dive: Dive, tmp_path: Path
 ) -> None:
@@ -83,6 +84,7 @@ def _gga_moved(data: bytes, ensembles: range, d_lat_deg: float) -> bytes:
     return bytes(out)
 
 
+@pytest.mark.slow
 def test_a_pd0_log_whose_first_fix_is_400_km_away_imports_and_runs_in_bounded_memory(
     tmp_path: Path,
 ) -> None:

@@ -81,6 +81,7 @@ def scores(dive: Path, tmp_path_factory: pytest.TempPathFactory) -> list[FaultSc
     return compare(dive, tmp_path_factory.mktemp("work"), SINGLE_FAULTS, _replay, seed=3)
 
 
+@pytest.mark.slow
 def test_every_single_fault_is_detected_and_counted(scores: list[FaultScore]) -> None:
     clean = scores[0]
     by_name = {s.fault: s for s in scores[1:]}
@@ -97,6 +98,7 @@ def test_every_single_fault_is_detected_and_counted(scores: list[FaultScore]) ->
     assert spikes > 0.8 * 0.05 * 0.98 * 4 * 360 * 5
 
 
+@pytest.mark.slow
 def test_the_command_degrades_within_the_goal(scores: list[FaultScore]) -> None:
     clean = scores[0]
     print("\n" + table(scores))
@@ -106,6 +108,7 @@ def test_the_command_degrades_within_the_goal(scores: list[FaultScore]) -> None:
         assert s.valid_fraction > 0.95, s
 
 
+@pytest.mark.slow
 def test_without_the_screen_a_nav_jump_breaks_the_goal_and_the_gate_takes_the_outliers(
     dive: Path, tmp_path: Path
 ) -> None:

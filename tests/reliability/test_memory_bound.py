@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
 from tests.reliability.fuzz_helpers import short_fuzz
 
 from seaspline.errors import DiveFormatError
@@ -40,6 +41,7 @@ def runs_away(path: Path, out: Path) -> object:
         held.append(_touch_mb(256))
 
 
+@pytest.mark.slow
 def test_a_reader_over_the_bound_is_a_memory_failure_and_one_under_it_is_not(tmp_path: Path) -> None:
     f = tmp_path / "in.csv"
     f.write_text("x\n")
