@@ -217,10 +217,20 @@ def import_log(
     assume_heading_deg: float | None = None,
     overwrite: bool = False,
 ) -> int:
-    """Import a vendor log (``format`` "pd0") or a ROS bag ("rosbag") as the dive folder ``out``
-    (an existing dive there only with ``overwrite``)."""
+    """Import a vendor log (``format`` "pd0", "waterlinked") or a ROS bag ("rosbag") as the dive
+    folder ``out`` (an existing dive there only with ``overwrite``)."""
     ros_options = (dvl_topic, nav_topic, imu_topic, time_offset, assume_heading_deg)
-    if format == "pd0":
+    if assume_heading_deg is not None and not abs(assume_heading_deg) < float("inf"):
+        raise SettingsError(f"--assume-heading-deg must be finite, got {assume_heading_deg}")
+    if format == "waterlinked":
+        from seaspline.io.waterlinked_import import import_waterlinked
+
+        if any(o is not None for o in ros_options[:4]):
+            raise SettingsError("--dvl-topic, --nav-topic, --imu-topic and --time-offset are rosbag options")
+        lines = import_waterlinked(
+            file, out, assume_heading_deg=assume_heading_deg, overwrite=overwrite
+        ).summary_lines()
+    elif format == "pd0":
         from seaspline.io.pd0 import import_pd0
 
         if any(o is not None for o in ros_options):
@@ -232,8 +242,6 @@ def import_log(
     else:
         from seaspline.io.rosbag_import import import_rosbag
 
-        if assume_heading_deg is not None and not abs(assume_heading_deg) < float("inf"):
-            raise SettingsError(f"--assume-heading-deg must be finite, got {assume_heading_deg}")
         lines = import_rosbag(
             file,
             out,

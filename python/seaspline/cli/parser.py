@@ -255,14 +255,19 @@ def build_parser() -> argparse.ArgumentParser:
         sub,
         "import",
         "import a vendor log or a ROS bag as a dive folder (format: pd0 = Teledyne RDI PD0; rosbag = "
-        "ROS 1 .bag, ROS 2 sqlite3 or MCAP bag, read without ROS)",
+        "ROS 1 .bag, ROS 2 sqlite3 or MCAP bag, read without ROS; waterlinked = a Water Linked DVL's "
+        "TCP JSON lines, json_v1 to v3.x, as captured or as live --record keeps them in raw/dvl.jsonl)",
         "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1\n"
         "  seaspline import rosbag ../shared/data/waterlinked/dvl.bag --out a50 --assume-heading-deg 0\n"
         "  seaspline import rosbag dive.mcap --out dive3 --dvl-topic /dvl/velocity_report "
-        "--nav-topic /odometry/filtered --time-offset /dvl/velocity_report=-0.05",
+        "--nav-topic /odometry/filtered --time-offset /dvl/velocity_report=-0.05\n"
+        "  seaspline import waterlinked dive1/raw/dvl.jsonl --out a50-raw",
     )
-    p_imp.add_argument("format", choices=["pd0", "rosbag"], help="log format")
-    p_imp.add_argument("file", help="the log file (rosbag: a .bag, a ROS 2 bag folder, a .db3 or .mcap)")
+    p_imp.add_argument("format", choices=["pd0", "rosbag", "waterlinked"], help="log format")
+    p_imp.add_argument(
+        "file",
+        help="the log file (rosbag: a .bag, a ROS 2 bag folder, a .db3 or .mcap; waterlinked: JSON lines)",
+    )
     p_imp.add_argument("--out", required=True, metavar="DIVE", help="dive folder to write")
     p_imp.add_argument(
         "--overwrite",
@@ -295,8 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     ros.add_argument(
         "--assume-heading-deg",
         type=float,
-        help="compass heading to use (pitch and roll 0) when the bag has no orientation; without it "
-        "such a bag is refused",
+        help="compass heading to use (pitch and roll 0) when the bag has no orientation, or the Water "
+        "Linked stream no position_local (json_v1); without it such a log is refused",
     )
     p_imp.set_defaults(func=commands.import_log)
     p_batch = _sub(
