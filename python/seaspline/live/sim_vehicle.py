@@ -36,6 +36,7 @@ messages: ``time_of_validity``, ``time_boot_ms``).
 from __future__ import annotations
 
 import heapq
+import itertools
 import json
 import math
 import os
@@ -276,6 +277,7 @@ class SimVehicle:
         #: DVL reports waiting for their time: (wall time due, order, bytes).
         self._outbox: list[tuple[float, int, bytes]] = []
         self._outbox_cv = threading.Condition()
+        self._outbox_order = itertools.count()  # equal times go out in the order queued
         self._client: socket.socket | None = None
         self._stop = threading.Event()
         self._t_sim = 0.0
@@ -333,7 +335,7 @@ class SimVehicle:
     def _send_later(self, wall_due_s: float, data: bytes) -> None:
         """Send ``data`` to the DVL client at monotonic ``wall_due_s`` (the DVL's latency)."""
         with self._outbox_cv:
-            heapq.heappush(self._outbox, (wall_due_s, len(self._outbox), data))
+            heapq.heappush(self._outbox, (wall_due_s, next(self._outbox_order), data))
             self._outbox_cv.notify()
 
     def _sender(self) -> None:
