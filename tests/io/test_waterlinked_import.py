@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -33,13 +34,14 @@ def _bag_lines() -> tuple[list[str], np.ndarray]:
     with AnyReader([BAG], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as r:
         conns = {c.topic: c for c in r.connections}
         for conn, _, raw in r.messages(connections=[conns["/dvl/json_data"]]):
-            lines.append(r.deserialize(raw, conn.msgtype).data)
+            msg: Any = r.deserialize(raw, conn.msgtype)
+            lines.append(msg.data)
         try:
             driver = [conns["/dvl/data"]]
         except KeyError:
             pytest.skip(f"{BAG} has no /dvl/data")
         for conn, _, raw in r.messages(connections=driver):
-            m = r.deserialize(raw, conn.msgtype)
+            m: Any = r.deserialize(raw, conn.msgtype)
             row = [math.nan] * 4
             for b in m.beams:
                 if b.valid and b.distance > 0:
