@@ -86,11 +86,11 @@ def test_lost_lock_holds_the_map_and_nothing_turns_faster(tmp_path: Path) -> Non
     followed = _range_deg(locked.step["t_s"], locked.step["heading_deg"], 101.0, 124.0)
     print(f"step heading range over the loss: {held:.2f} deg held, {followed:.2f} deg with lock")
     assert held < 0.6 * followed
-    # The gate stopped sending for want of beams (rule 4, 2 s of wall time: 16 s here at 8x)
-    # and sent again once lock was back.
+    # The gate stopped sending for want of beams (rule 4: 2 s on the pings' clock, simulated
+    # seconds here at 8x) and sent again once lock was back.
     assert lost.not_sent.get("fewer than 3 valid beams in the last 2 s", 0) > 0, lost.not_sent
     t_sent = lost.sent[:, 0]
-    assert not np.any((t_sent > 100.0 + 2.0 * 8.0 + 1.0) & (t_sent < 124.0)) and np.any(t_sent > 125.0)
+    assert not np.any((t_sent > 100.0 + 2.0 + 1.0) & (t_sent < 124.0)) and np.any(t_sent > 125.0)
     # Nothing turns faster: the sent commands within the slew limit, and their p95 turn over
     # 5 s within 1.5x that of the same dive with lock throughout.
     rate = np.abs(np.diff(np.degrees(np.unwrap(np.radians(lost.sent[:, 1]))))) / np.diff(t_sent)

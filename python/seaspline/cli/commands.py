@@ -520,6 +520,12 @@ def live(
     print(f"  {loop.dvl.input_line()}")
     for reason, n in sorted(summary.not_sent.items(), key=lambda kv: -kv[1]):
         print(f"  not sent {n:6d}: {reason}")
+    if loop.mounting_rotation_deg or any(cfg.dvl_offset_body_m):
+        off = ", ".join(f"{x:g}" for x in cfg.dvl_offset_body_m)
+        print(
+            f"  DVL mounting: beams turned {loop.mounting_rotation_deg:g} deg clockwise "
+            f"({loop.mounting_source}), lever arm {off} m forward, starboard, down"
+        )
     if summary.time_alignment:
         placed = ", ".join(f"{n} by {mode}" for mode, n in sorted(summary.time_alignment.items()))
         print(f"  pings placed at their time of validity: {placed}")
@@ -631,7 +637,7 @@ def sim_vehicle(
     if vertical != "off":
         from seaspline.live.sim_vertical import RangefinderFeed, SimVertical
 
-        sim.set_vertical(SimVertical(cast(VerticalMode, vertical), cast(RangefinderFeed, rangefinder)))
+        sim.set_vertical(SimVertical(cast("VerticalMode", vertical), cast(RangefinderFeed, rangefinder)))
     where = f"DVL (Water Linked JSON) on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}"
     if serve_dive is not None:
         print(f"sim-vehicle: serving {serve_dive}; {where}; waiting for a DVL client")

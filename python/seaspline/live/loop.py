@@ -245,8 +245,10 @@ class LiveLoop:
         self._dr_en = np.zeros(2)
         self._dr_velocity_en = np.zeros(2)
         self._dr_t_s = math.nan
-        #: The DVL's rotation applied to its beams, degrees (set at the first ping).
+        #: The DVL's rotation applied to its beams, degrees, and where it came from (set at the
+        #: first ping).
         self.mounting_rotation_deg = 0.0
+        self.mounting_source = "none"
         off = cfg.dvl_offset_body_m
         if len(off) != 3 or not all(map(math.isfinite, off)) or max(map(abs, off)) > 10.0:
             raise LiveConfigError(
@@ -324,7 +326,7 @@ class LiveLoop:
             return beams
         if rotation:
             log.info("DVL beams turned %.1f deg clockwise (%s)", rotation, source)
-        self.mounting_rotation_deg = rotation
+        self.mounting_rotation_deg, self.mounting_source = rotation, source
         return tuple(Beam((b.azimuth_deg + rotation) % 360.0, b.tilt_deg) for b in beams)
 
     def _raw(self, t_s: float, data: bytes) -> None:
@@ -488,7 +490,7 @@ class LiveLoop:
         body: np.ndarray | None = None
         beams: tuple[Beam, ...] = ()
         last_send = last_status = last_tlog_sync = -math.inf
-        good_beams_t = math.nan
+        good_beams_t_s = math.nan  # the last ping with min_beams valid beams, on the ping's clock
         pilot_checked = enable_checked = mono0
         prev_altitude = math.nan
         use_sensor_time: bool | None = None
@@ -509,8 +511,6 @@ class LiveLoop:
                 ping: DvlPing = event
                 self.summary.pings += 1
                 self.status.last_ping_s, self.status.valid_beams = now, ping.valid_beams
-                if ping.valid_beams >= cfg.safety.min_beams:
-                    good_beams_t = now
                 if self.usbl is not None:
                     with self.lock:
                         self._usbl_step(ping)
@@ -572,6 +572,8 @@ class LiveLoop:
                     self.summary.skipped_time += 1
                     continue
                 last_t_s = t_s
+                if ping.valid_beams >= cfg.safety.min_beams:
+                    good_beams_t_s = t_s
                 east, north, up, heading, pitch, roll = pose
                 if self.recorder is None and cfg.record is not None:
                     settings = {
@@ -642,7 +644,8 @@ class LiveLoop:
                         armed=state[1],
                         custom_mode=state[2],
                         dvl_t_s=now,
-                        dvl_good_t_s=good_beams_t,
+                        # Its age on the ping's clock (a sped-up simulation's 2 s are simulated).
+                        dvl_good_t_s=now - (t_s - good_beams_t_s),
                         nav_t_s=nav_t,
                         command_valid=cmd is not None and cmd.valid,
                         heading_held=cmd is not None and cmd.heading_held,

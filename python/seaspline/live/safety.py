@@ -9,7 +9,7 @@ returns yaw to the pilot 5 s after the last SET_ATTITUDE_TARGET (``mode_althold.
 2. it is armed;
 3. it is in ALT_HOLD (custom mode 2) or SURFTRAK (21), the modes that take the target;
 4. the DVL is fresh (< ``dvl_timeout_s``) and a ping within ``beam_window_s`` had at least
-   ``min_beams`` valid beams;
+   ``min_beams`` valid beams (that age measured on the pings' own clock by the live loop);
 5. the navigation is fresh (< ``nav_timeout_s``);
 6. the command is valid: not held (slope above the threshold), its heading sigma below
    ``max_heading_sigma_deg``;

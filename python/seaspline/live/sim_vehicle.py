@@ -38,6 +38,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import json
+import logging
 import math
 import os
 import socket
@@ -73,6 +74,7 @@ if TYPE_CHECKING:
     from seaspline.sim.terrain import Terrain
 
 mav = mavutil.mavlink
+log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 #: 2026-01-01T00:00:00Z, the simulated clock's epoch.
 EPOCH_S = 1767225600.0
@@ -473,6 +475,13 @@ class SimVehicle:
         while self._client is None and time.monotonic() < wait_end:
             self._heartbeat()
             time.sleep(0.05)
+        if self._client is None:
+            # A rehearsal whose live loop never connected must not look like one that worked.
+            log.warning(
+                "no DVL client connected within %.0f s: flying without one (the simulated pilot's "
+                "heading; nothing commands the vehicle)",
+                wait_for_client_s,
+            )
         time.sleep(0.2)  # let the get_config exchange happen
 
     def goal_heading(self, t_s: float, pilot_deg: float) -> float:
