@@ -19,6 +19,7 @@ from seaspline.errors import NoHeadingError, WaterLinkedFormatError
 from seaspline.io.dive import read_dive
 from seaspline.io.waterlinked_import import import_waterlinked
 from seaspline.live.sim_vehicle import EPOCH_S, velocity_line
+from seaspline.live.waterlinked import A50_BEAMS
 
 BAG = DATA / "waterlinked" / "dvl.bag"
 
@@ -97,8 +98,17 @@ def test_the_recorders_wrapper_and_json_v1_lines_give_the_same_ranges(tmp_path: 
 
 def test_position_local_is_the_navigation(tmp_path: Path) -> None:
     """A stream with the DVL's dead reckoning (v2+): positions interpolated at the pings by its
-    ts (x forward at reset = north, y east, z down; yaw the heading)."""
-    out = []
+    ts (x forward at reset = north, y east, z down; yaw the heading); the beams turned by the
+    stream's get_config reply, as live records it."""
+    reply = {
+        "type": "response",
+        "response_to": "get_config",
+        "success": True,
+        "error_message": "",
+        "result": {"speed_of_sound": 1500, "mounting_rotation_offset": 45, "range_mode": "auto"},
+        "format": "json_v3",
+    }
+    out = [json.dumps(reply).encode() + b"\n"]
     for i in range(50):
         t = 0.2 * i
         if i % 5 == 0:  # a dead-reckoning report every second, moving north-east
@@ -126,6 +136,9 @@ def test_position_local_is_the_navigation(tmp_path: Path) -> None:
     np.testing.assert_allclose(d.north_m[inside], 0.1 * (d.t_s[inside] - EPOCH_S), atol=1e-6)
     np.testing.assert_allclose(d.east_m[inside], 0.05 * (d.t_s[inside] - EPOCH_S), atol=1e-6)
     assert np.allclose(d.up_m, -20.0) and np.allclose(d.heading_deg, 30.0) and np.allclose(d.pitch_deg, -2.0)
+    beams = read_dive(tmp_path / "dive").meta.beams
+    assert s.mounting_rotation_deg == 45.0
+    assert [b.azimuth_deg for b in beams] == [(a.azimuth_deg + 45.0) % 360.0 for a in A50_BEAMS]
 
 
 def test_without_navigation_or_ranges_it_says_why(tmp_path: Path) -> None:

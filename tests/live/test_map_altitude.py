@@ -156,3 +156,44 @@ def test_distance_sensor_and_depth_target_over_loopback_udp() -> None:
     finally:
         link.close()
         peer.close()
+
+
+@pytest.mark.parametrize("vertical", ["surftrak", "althold"])
+def test_sim_vehicle_flies_its_vertical_modes_from_the_command_line(vertical: str, tmp_path: Any) -> None:
+    """``seaspline sim-vehicle --vertical ...`` end to end with a DVL client (a plain socket):
+    it runs and exits 0 (it once died on a name imported for typing only)."""
+    import socket
+    import threading
+
+    from seaspline.cli import main
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    result: dict[str, int] = {}
+    argv = [
+        "sim-vehicle",
+        "--site",
+        "soquel-4",
+        "--duration-s",
+        "3",
+        "--speed",
+        "20",
+        "--dvl-port",
+        str(port),
+    ]
+    argv += ["--mavlink", f"udpout:127.0.0.1:{free_udp_port()}", "--out", str(tmp_path / "out")]
+    argv += ["--vertical", vertical, "--rangefinder", "mavlink"]
+    th = threading.Thread(target=lambda: result.update(rc=main(argv)), daemon=True)
+    th.start()
+    deadline = time.monotonic() + 30.0
+    client = None
+    while client is None and time.monotonic() < deadline:
+        try:
+            client = socket.create_connection(("127.0.0.1", port), timeout=1.0)
+        except OSError:
+            time.sleep(0.1)
+    th.join(timeout=60.0)
+    if client is not None:
+        client.close()
+    assert result.get("rc") == 0

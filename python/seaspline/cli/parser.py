@@ -261,7 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
         "  seaspline import rosbag ../shared/data/waterlinked/dvl.bag --out a50 --assume-heading-deg 0\n"
         "  seaspline import rosbag dive.mcap --out dive3 --dvl-topic /dvl/velocity_report "
         "--nav-topic /odometry/filtered --time-offset /dvl/velocity_report=-0.05\n"
-        "  seaspline import waterlinked dive1/raw/dvl.jsonl --out a50-raw",
+        "  seaspline import waterlinked capture.jsonl --out a50-raw --assume-heading-deg 0  "
+        "(no position_local in the stream: json_v1, or sim-vehicle's)",
     )
     p_imp.add_argument("format", choices=["pd0", "rosbag", "waterlinked"], help="log format")
     p_imp.add_argument(

@@ -12,6 +12,8 @@ dvl.jsonl``) or as ``seaspline live --record`` keeps it (``raw/dvl.jsonl``: ``{"
 - Time, per ping, by the first the stream has for every ping: ``time_of_validity`` (the DVL's
   clock), the recorder's ``t_receive_s``, else the reports' own ``time`` (ms since the
   previous report) summed from 0. A ping whose time does not increase is dropped and counted.
+- Beams: the A50's, turned by the ``mounting_rotation_offset`` of a ``get_config`` reply in the
+  stream (``seaspline live`` asks for one on every connection; 0 without).
 - Navigation: the DVL's dead reckoning (``position_local``: x forward at its reset, taken as
   north, y east, z down; roll, pitch, yaw) interpolated to the pings (by ``ts`` against the
   validity times, else in stream order); without it (json_v1 firmware) the velocity over the
@@ -34,7 +36,7 @@ from seaspline.errors import NoHeadingError, WaterLinkedFormatError
 from seaspline.frames import body_to_world
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
-from seaspline.io.dive import DiveMeta, Navigation, Noise, Samples, write_dive
+from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
 from seaspline.io.output_folder import check_output_folder
 from seaspline.live.waterlinked import A50_BEAMS, DeadReckoningReport, VelocityReport, parse_report
 
@@ -58,6 +60,8 @@ class WaterLinkedImportSummary:
     formats: tuple[str, ...]
     time_source: str
     position_source: str
+    #: The beams' turn from the stream's get_config reply (``mounting_rotation_offset``), deg.
+    mounting_rotation_deg: float
     navigation: Navigation
     segments: int
     gap_threshold_s: float
@@ -71,6 +75,8 @@ class WaterLinkedImportSummary:
             f"{self.other_reports} other reports; unusable lines: {unusable}",
             f"  {self.samples} samples ({self.dropped_time} dropped: time not increasing)",
             f"  time: {self.time_source}",
+            f"  beams: the A50's, turned {self.mounting_rotation_deg:g} deg clockwise (the stream's "
+            "get_config mounting_rotation_offset; 0 when it has none)",
             f"  position: {self.position_source} ({self.navigation}; {self.segments} navigation "
             f"segment(s), gap threshold {self.gap_threshold_s:.1f} s)",
         ]
@@ -124,6 +130,7 @@ def import_waterlinked(
     pings: list[tuple[float, float, float, VelocityReport]] = []  # (tov, t_receive, t_sum, report)
     poses: list[tuple[float, int, DeadReckoningReport]] = []  # (ts, index of the next ping, report)
     other = 0
+    rotation_deg = 0.0  # the DVL's mounting_rotation_offset, from a get_config reply in the stream
     t_sum = 0.0
     for t_receive, text in lines:
         try:
@@ -141,6 +148,11 @@ def import_waterlinked(
             poses.append((report.ts_s, len(pings), report))
         else:
             other += 1
+            result = getattr(report, "result", None)
+            if getattr(report, "response_to", "") == "get_config" and isinstance(result, dict):
+                value = result.get("mounting_rotation_offset")
+                if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+                    rotation_deg = float(value)
     if not any(np.isfinite(r.ranges_m).any() for *_, r in pings):
         raise WaterLinkedFormatError(
             f"{p}: no velocity report with a range among {len(lines)} lines "
@@ -224,7 +236,7 @@ def import_waterlinked(
     dt = np.diff(t)
     meta = DiveMeta(
         site=p.stem,
-        beams=A50_BEAMS,
+        beams=tuple(Beam((b.azimuth_deg + rotation_deg) % 360.0, b.tilt_deg) for b in A50_BEAMS),
         rate_hz=float(1.0 / np.median(dt)) if len(dt) else None,
         noise=Noise(dvl_range_frac=0.01, dvl_range_m=0.02, position_m=1.0, attitude_deg=0.5),
         navigation=navigation,
@@ -244,6 +256,7 @@ def import_waterlinked(
         formats=tuple(sorted(formats)),
         time_source=time_source,
         position_source=position_source,
+        mounting_rotation_deg=rotation_deg,
         navigation=navigation,
         segments=int(segment[-1]) + 1,
         gap_threshold_s=gap_threshold_s(t),
