@@ -23,7 +23,9 @@ from seaspline.replay.pipeline import run_dive
 
 
 @pytest.mark.slow
-def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp_path: Path) -> None:
+def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     dive = simulate_for_vehicle(tmp_path / "sim", "soquel-4", seed=3, duration_s=120.0)
     sim, live = loopback_pair(dive, record=tmp_path / "rec", step_records=None)
     stop = threading.Event()
@@ -57,6 +59,7 @@ def test_sim_vehicle_and_live_loop_over_loopback_replay_to_the_live_commands(tmp
     recorded_with = rec.meta.extra["recorded_with"]["run"]
     assert run_config_from_dict(recorded_with) == live.cfg.run
     assert main(["run", str(tmp_path / "rec"), "--out", str(tmp_path / "audit"), "--as-recorded"]) == 0
+    assert "audit: commands.csv equals the recording's step_commands.csv" in capsys.readouterr().out
     want = read_columns(tmp_path / "audit" / "commands.csv")
     got = read_columns(tmp_path / "rec" / "step_commands.csv")
     assert list(got) == list(want)

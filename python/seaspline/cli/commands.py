@@ -134,6 +134,15 @@ def run(
     )
     if (perp_line := _perpendicularity_line(metrics)) is not None:
         print(perp_line)
+    recorded = d.path / "step_commands.csv"
+    if as_recorded and recorded.exists():
+        from seaspline.replay.audit import audit_replay
+
+        audit = audit_replay(recorded, Path(out) / "commands.csv")
+        if audit.equal:
+            print(audit.line())
+        else:
+            warnings.warn(audit.line(), DegradedRunWarning, stacklevel=1)
     for line in degraded_run_warnings(metrics, Path(out), d.meta):
         warnings.warn(line, DegradedRunWarning, stacklevel=1)
     print(f"figures and report: seaspline report {out}")
