@@ -68,11 +68,12 @@ def auto_fell_back(metrics: dict[str, Any]) -> str | None:
     return f"--cp-per-km auto fell back to {metrics['cp_per_km']:g} cp/km: {auto['fallback']}"
 
 
-def worse_prediction(ranges: dict[str, F64]) -> str | None:
+def worse_prediction(ranges: dict[str, F64], relief_memory: bool = True) -> str | None:
     """The line for a map whose causal range prediction is worse than the DVL plane's or a
     flat floor's; ``ranges`` holds ``ranges.npz``'s (n, K) arrays ``measured_m``,
     ``spline_m``, ``dvl_local_m`` and ``flat_m``, m. All are compared on the beams every one
-    of them predicted (the map starts later than the others)."""
+    of them predicted (the map starts later than the others). With the relief memory off (the
+    live loop's setting, which ``--as-recorded`` replays) the line says that is the likely why."""
     measured = ranges["measured_m"]
     ok = np.isfinite(measured) & (measured > 0)
     for key in ("spline_m", "dvl_local_m", "flat_m"):
@@ -91,9 +92,15 @@ def worse_prediction(ranges: dict[str, F64]) -> str | None:
     ]
     if not worse:
         return None
+    why = (
+        ""
+        if relief_memory
+        else " (the relief memory is off, as live runs it: the map alone holds no relief finer than its "
+        'knots, which the DVL plane sees; docs/decisions.md "Relief memory")'
+    )
     return (
         f"the map predicts the ranges worse than {' and '.join(worse)}: median error {spline:.3f} m "
-        f"on the {int(ok.sum())} beams all predicted"
+        f"on the {int(ok.sum())} beams all predicted{why}"
     )
 
 
@@ -163,7 +170,7 @@ def degraded_run_warnings(metrics: dict[str, Any], result_dir: Path, meta: DiveM
         assumed_heading(meta),
         few_valid(metrics),
         auto_fell_back(metrics),
-        worse_prediction(ranges),
+        worse_prediction(ranges, bool(metrics.get("relief_memory", {}).get("on", True))),
         tilt_past_vertical(read_columns(result_dir / "commands.csv")),
         navigation_reset(metrics),
     ]
