@@ -686,7 +686,10 @@ class LiveLoop:
                 st.heading_sigma_deg = cmd.heading_sigma_deg if cmd is not None else math.nan
                 st.sending, st.reason = send, reason or "commanding"
                 if self.recorder is not None:
-                    self.recorder.command(t_s, heading_out, tilt, not math.isnan(heading_out), reason)
+                    sent = not math.isnan(heading_out)
+                    # Allowed but not sent: between two commands at the command rate.
+                    why = f"between commands ({cfg.command_rate_hz:g} Hz)" if send and not sent else reason
+                    self.recorder.command(t_s, heading_out, tilt, sent, why)
                 if fox is not None:
                     # After the command is out (and its latency taken): a client never delays it.
                     fox.ping(
