@@ -26,7 +26,7 @@ def _fly(
     dive: Path, rec: Path, sim_geometry: bool, **live: Any
 ) -> tuple[np.ndarray, list[np.ndarray | None]]:
     sim, loop = loopback_pair(
-        dive, speed=8.0, obey=True, command="off", record=rec, step_records=None, **live
+        dive, speed=10.0, obey=True, command="off", record=rec, step_records=None, **live
     )
     if sim_geometry:
         sim.dvl_offset_body_m, sim.dvl_rotation_deg = OFFSET_M, ROTATION_DEG

@@ -38,7 +38,7 @@ class Flight(NamedTuple):
 
 def _fly(dive: Path, rec: Path, events: tuple[SimEvent, ...], bubbles: float) -> Flight:
     sim, loop = loopback_pair(
-        dive, speed=8.0, obey=True, command="heading", record=rec, events=events, step_records=None
+        dive, speed=12.0, obey=True, command="heading", record=rec, events=events, step_records=None
     )
     sim.bubbles_per_min = bubbles
     stop = threading.Event()
@@ -87,7 +87,7 @@ def test_lost_lock_holds_the_map_and_nothing_turns_faster(tmp_path: Path) -> Non
     print(f"step heading range over the loss: {held:.2f} deg held, {followed:.2f} deg with lock")
     assert held < 0.6 * followed
     # The gate stopped sending for want of beams (rule 4: 2 s on the pings' clock, simulated
-    # seconds here at 8x) and sent again once lock was back.
+    # seconds here at 12x) and sent again once lock was back.
     assert lost.not_sent.get("fewer than 3 valid beams in the last 2 s", 0) > 0, lost.not_sent
     t_sent = lost.sent[:, 0]
     assert not np.any((t_sent > 100.0 + 2.0 + 1.0) & (t_sent < 124.0)) and np.any(t_sent > 125.0)
