@@ -506,7 +506,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_live.add_argument("--cp-per-km", type=float, default=50.0, help="control points per km (default 50)")
     p_live.add_argument(
-        "--duration-s", type=float, help="stop after this many seconds (default: until Ctrl-C)"
+        "--duration-s",
+        type=float,
+        help="stop after this many seconds of wall time (default: until Ctrl-C; sim-vehicle's "
+        "--duration-s is simulated time, so at --speed 4 a 600 s dive ends after 150 s)",
     )
     p_live.add_argument(
         "--enable-button",
