@@ -29,6 +29,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -48,7 +49,7 @@ from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
 from seaspline.live.sources import DvlSource, NavInput
-from seaspline.live.time_alignment import PingClock
+from seaspline.live.time_alignment import AlignMode, PingClock
 from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for
@@ -153,8 +154,8 @@ class LiveSummary:
     mavlink_bad: int = 0
     #: ``--nav dvl``: pings placed by integrating the DVL's velocity here (no DVL navigation).
     dead_reckoned: int = 0
-    #: Pings placed in time by each rule (:mod:`seaspline.live.time_alignment`).
-    time_alignment: dict[str, int] = field(default_factory=dict)
+    #: Pings placed in time by each rule (:class:`~seaspline.live.time_alignment.PingClock`'s).
+    time_alignment: Mapping[AlignMode, int] = field(default_factory=dict)
     #: The pipeline step, set when the first ping is stepped (the status view reads its ping
     #: count while the loop runs).
     step: ReplayStep | None = None
@@ -230,6 +231,8 @@ class LiveLoop:
         self.gate = CommandGate(cfg.safety)
         self.slew = HeadingSlew(cfg.safety)
         self.summary = LiveSummary()
+        # The clock counts the pings it placed by rule; the summary shows that same dict.
+        self.summary.time_alignment = self.ping_clock.counts
         self.status = LiveStatus()
         self._stop = threading.Event()
         self._enable = threading.Event()
@@ -398,12 +401,22 @@ class LiveLoop:
             t_boot, mode = self.ping_clock.validity_boot_s(
                 v.history, v.unix_minus_boot_s, ping.t_receive_s, ping.t_sensor_s, ping.t_transmission_s
             )
-            self.summary.time_alignment[mode] = self.summary.time_alignment.get(mode, 0) + 1
             if mode != "unaligned":
                 at = v.history.at(t_boot)
                 if all(map(math.isfinite, at.pose)):
                     pose = at.pose
         return pose, nav_t
+
+    def _ping_velocity_en(self, ping: DvlPing, held: np.ndarray) -> np.ndarray:
+        """The ping's velocity over the bottom east/north, m/s: the DVL's own, or its body-frame
+        one turned by the vehicle's MAVLink attitude; ``held`` without either (or an attitude)."""
+        v = self.vehicle
+        if ping.velocity_en_m_s is not None:
+            return np.asarray(ping.velocity_en_m_s, dtype=float)
+        if ping.velocity_body_m_s is not None and math.isfinite(v.heading_deg):
+            rot = body_to_world(np.array([v.heading_deg]), np.array([v.pitch_deg]), np.array([v.roll_deg]))[0]
+            return np.asarray((rot @ np.asarray(ping.velocity_body_m_s, dtype=float))[:2])
+        return held
 
     def _dvl_dead_reckoning(self, ping: DvlPing) -> tuple[tuple[float, ...], float]:
         """``--nav dvl`` from a DVL that sends no navigation of its own (a Water Linked A50 on
@@ -422,11 +435,7 @@ class LiveLoop:
                 "--nav dvl: the DVL sends no navigation of its own (json_v1 firmware has no "
                 "position_local): integrating its velocity with the vehicle's MAVLink attitude"
             )
-        if ping.velocity_en_m_s is not None:
-            self._dr_velocity_en = np.asarray(ping.velocity_en_m_s, dtype=float)
-        elif ping.velocity_body_m_s is not None:
-            rot = body_to_world(np.array([v.heading_deg]), np.array([v.pitch_deg]), np.array([v.roll_deg]))[0]
-            self._dr_velocity_en = (rot @ np.asarray(ping.velocity_body_m_s, dtype=float))[:2]
+        self._dr_velocity_en = self._ping_velocity_en(ping, self._dr_velocity_en)
         t = ping.t_sensor_s if math.isfinite(ping.t_sensor_s) else ping.t_receive_s
         if math.isfinite(self._dr_t_s) and 0.0 < t - self._dr_t_s < GAP_MIN_S:
             self._dr_en = self._dr_en + self._dr_velocity_en * (t - self._dr_t_s)
@@ -441,13 +450,8 @@ class LiveLoop:
     def _usbl_step(self, ping: DvlPing) -> None:
         """Dead-reckon to this ping with the DVL's velocity, then take the fixes that arrived."""
         assert self.usbl is not None
-        v = self.vehicle
-        if ping.velocity_en_m_s is not None:
-            self._velocity_en = np.asarray(ping.velocity_en_m_s, dtype=float)
-        elif ping.velocity_body_m_s is not None and math.isfinite(v.heading_deg):
-            rot = body_to_world(np.array([v.heading_deg]), np.array([v.pitch_deg]), np.array([v.roll_deg]))[0]
-            self._velocity_en = (rot @ np.asarray(ping.velocity_body_m_s, dtype=float))[:2]
         # (without a velocity the last one is held, as the importers' dead reckoning does)
+        self._velocity_en = self._ping_velocity_en(ping, self._velocity_en)
         # On the DVL's own clock when it has one (a sped-up simulation, a late packet).
         t = ping.t_sensor_s if math.isfinite(ping.t_sensor_s) else ping.t_receive_s
         if self._fusion is not None and math.isfinite(self._dr_t):

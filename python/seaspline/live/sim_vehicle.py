@@ -222,6 +222,7 @@ class SimVehicle:
         #: bow, deg (reported as ``mounting_rotation_offset``): the ranges are cast from there.
         self.dvl_offset_body_m = dvl_offset_body_m
         self.dvl_rotation_deg = dvl_rotation_deg
+        self._body_cache: tuple[float, F64] | None = None
         if not (math.isfinite(bubbles_per_min) and bubbles_per_min >= 0.0):
             raise ValueError(f"bubbles per minute {bubbles_per_min}: expected >= 0")
         #: Bubble clouds under the DVL, at random (Poisson) this many a minute.
@@ -579,6 +580,16 @@ class SimVehicle:
             else:
                 self._send(line)
 
+    def _mounted_body(self) -> F64:
+        """The A50's beams (4, 3) in the body frame, turned by ``dvl_rotation_deg`` (kept while
+        the rotation does not change: it is needed on every report)."""
+        if self._body_cache is None or self._body_cache[0] != self.dvl_rotation_deg:
+            body = beam_vectors_body(
+                [b.azimuth_deg + self.dvl_rotation_deg for b in A50_BEAMS], [b.tilt_deg for b in A50_BEAMS]
+            )
+            self._body_cache = (self.dvl_rotation_deg, body)
+        return self._body_cache[1]
+
     def _lock(
         self, t_s: float, attitude_deg: tuple[float, float, float], ranges_m: list[float], altitude_m: float
     ) -> tuple[list[float], float]:
@@ -586,10 +597,7 @@ class SimVehicle:
         this attitude, every beam during a ``lock_loss`` event, random beams in a bubble cloud.
         The altitude is the valid beams' (NaN without)."""
         h, p, r = (np.array([x]) for x in attitude_deg)
-        body = beam_vectors_body(
-            [b.azimuth_deg + self.dvl_rotation_deg for b in A50_BEAMS], [b.tilt_deg for b in A50_BEAMS]
-        )
-        down = -beam_directions_world(h, p, r, body)[0][:, 2]
+        down = -beam_directions_world(h, p, r, self._mounted_body())[0][:, 2]
         out = list(ranges_m)
         steep = down < math.cos(math.radians(MAX_BEAM_ANGLE_DEG))
         if steep.any():
