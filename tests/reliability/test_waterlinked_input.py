@@ -48,7 +48,9 @@ def test_any_field_set_to_any_json_value_gives_a_report_or_a_format_error(
     obj = _seed_objects(tmp_path_factory.mktemp("wl"))[which]
     key = data.draw(st.sampled_from([*obj, key]))
     obj[key] = value
-    if which == 0 and data.draw(st.booleans()):
+    # (a transducer field too, unless the draw above replaced the transducers themselves: then
+    # the test's own indexing, or a list holding itself, would fail before the parser runs)
+    if which == 0 and key != "transducers" and data.draw(st.booleans()):
         obj["transducers"][data.draw(st.integers(0, 3))][
             data.draw(st.sampled_from(["id", "distance", "beam_valid"]))
         ] = value
