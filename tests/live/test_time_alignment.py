@@ -77,6 +77,34 @@ def test_ping_clock_takes_the_dvl_clock_then_its_latency_then_the_configured_one
         PingClock(latency_s=-0.1)
 
 
+def test_jittered_arrivals_are_placed_by_the_ping_delayed_least() -> None:
+    """A busy topside computer delays some pings' arrival (and some pose messages'): the
+    ``dvl-latency`` rule and the boot clock take the least-delayed, not the latest."""
+    rng = np.random.default_rng(11)
+    hist, clock = PoseHistory(), PingClock()
+    dvl_minus_boot_s = -9.4e7  # a DVL clock years off: the dvl-latency rule
+    errors = []
+    for i in range(400):
+        t_boot = 0.05 * i  # ATTITUDE at 20 Hz, each 1-40 ms late on arrival
+        hist.add_attitude(t_boot, 0.0, 0.0, 0.0, 1000.0 + t_boot + rng.uniform(0.001, 0.04))
+        if i % 4 == 3:  # a ping valid 0.3 s before its transmission, 1-60 ms late on arrival
+            tov = t_boot - 0.3
+            arrival = 1000.0 + t_boot + rng.uniform(0.001, 0.06)
+            t, mode = clock.validity_boot_s(
+                hist, math.nan, arrival, tov + dvl_minus_boot_s, t_boot + dvl_minus_boot_s
+            )
+            assert mode == "dvl-latency"
+            errors.append(t - tov)
+    # After the first seconds the error is the least delays' difference, not their spread.
+    late = np.abs(np.array(errors[20:]))
+    assert np.max(late) < 0.01, np.max(late)
+    # A DVL clock set back by 60 s (NTP at last): the offset restarts at once.
+    t, _ = clock.validity_boot_s(
+        hist, math.nan, 1000.0 + 20.0, 19.7 + dvl_minus_boot_s - 60.0, 20.0 + dvl_minus_boot_s - 60.0
+    )
+    assert t == pytest.approx(19.7, abs=0.05)
+
+
 def _served_vs_recorded(tmp_path: Path, align: bool, clock_offset_s: float = 0.0) -> dict[str, float]:
     """Serve a turning dive with the A50's 0.3 s latency; the recording's heading and position
     per ping against the served pose at that ping's time of validity."""
@@ -124,4 +152,4 @@ def test_pings_are_placed_at_their_time_of_validity_over_loopback(tmp_path: Path
     offset = _served_vs_recorded(tmp_path, True, clock_offset_s=3 * 365 * 86400.0)
     print(f"DVL clock off {offset}")
     assert offset.get("mode_dvl-clock", 0.0) == 0.0 and offset["mode_dvl-latency"] > 0.9 * offset["pings"]
-    assert offset["heading_p95"] < 0.3
+    assert offset["heading_p95"] < 0.1

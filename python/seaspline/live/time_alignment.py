@@ -10,13 +10,14 @@ onto that clock (:class:`PingClock`), by the first of:
 1. ``dvl-clock``: the DVL's own ``time_of_validity`` (Unix) through the autopilot's
    SYSTEM_TIME (``time_unix_usec`` against ``time_boot_ms``), when both clocks agree to within
    :data:`CLOCK_AGREEMENT_S` (an A50 whose clock was never set is years off; then 2.);
-2. ``dvl-latency``: the vehicle's boot time at the ping's arrival less the DVL's own
-   ``time_of_transmission - time_of_validity``;
+2. ``dvl-latency``: the DVL's ``time_of_validity`` plus the boot clock's offset from the
+   DVL's, taken as the smallest (boot time at arrival - ``time_of_transmission``) over the
+   history, so the ping delayed least sets it and the others' jitter does not;
 3. ``configured``: the boot time at arrival less ``latency_s`` (``live --dvl-latency-s``, a
    measured offset for a DVL that reports neither, such as json_v1 firmware or PD0).
 
-The boot time at arrival is that of the latest pose message plus the monotonic time since it
-arrived, at the boot clock's rate measured over the history (1 on a vehicle; a simulation
+The boot time at arrival is that of the pose message delayed least over the history plus the
+monotonic time since, at the boot clock's rate measured over the history (1 on a vehicle; a simulation
 run faster than real time runs its clock faster). The link's own delay, milliseconds on a
 tether, is not corrected.
 """
@@ -34,6 +35,8 @@ CLOCK_AGREEMENT_S = 5.0
 HISTORY_S = 20.0
 #: At most this many samples of each kind (memory flat whatever the message rate).
 HISTORY_SAMPLES = 4096
+#: A DVL clock that jumps back by more than this, s, restarts the ``dvl-latency`` offset.
+CLOCK_STEP_S = 1.0
 
 AlignMode = Literal["dvl-clock", "dvl-latency", "configured", "unaligned"]
 
@@ -125,19 +128,42 @@ class PoseHistory:
         self._add(self._position, (t_boot_s, east_m, north_m, up_m), t_receive_s)
 
     def boot_rate(self) -> float:
-        """Boot-clock seconds per monotonic second over the history (1 until it spans 1 s)."""
-        if len(self._clock) < 2:
+        """Boot-clock seconds per monotonic second over the history (1 until it spans 1 s):
+        the slope between the least-delayed pose message of its first half and that of its
+        second (the end samples' own delays would tilt it by their jitter over the span)."""
+        clock = self._clock
+        if len(clock) < 2:
             return 1.0
-        (b0, m0), (b1, m1) = self._clock[0], self._clock[-1]
+        (b0, m0), (b1, m1) = clock[0], clock[-1]
         if m1 - m0 < 1.0:
             return 1.0
-        return min(max((b1 - b0) / (m1 - m0), 0.01), 100.0)
+        crude = (b1 - b0) / (m1 - m0)
+        split = 0.5 * (m0 + m1)
+        first = [(b, m) for b, m in clock if m < split]
+        second = [(b, m) for b, m in clock if m >= split]
+        if first and second:
+            # The least-delayed is the one furthest ahead of the crude line.
+            b0, m0 = max(first, key=lambda bm: bm[0] - crude * (bm[1] - m1))
+            b1, m1 = max(second, key=lambda bm: bm[0] - crude * (bm[1] - m1))
+        rate = (b1 - b0) / (m1 - m0) if m1 - m0 > 0.5 else crude
+        return min(max(rate, 0.01), 100.0)
+
+    def clock_line(self) -> tuple[float, float, float]:
+        """The boot clock against the monotonic one, ``(boot_s, mono_s, rate)``: boot time
+        ``boot_s + rate * (t - mono_s)`` at monotonic ``t`` (NaN before any pose). Through the
+        pose message that arrived soonest after it was stamped: one delayed by the link or the
+        topside computer's scheduler would otherwise set the clock late."""
+        boot, mono = self.latest
+        rate = self.boot_rate()
+        # Each sample's boot time ahead of the latest's line; the least-delayed is the largest.
+        lead = max((b - boot) - rate * (m - mono) for b, m in self._clock) if self._clock else 0.0
+        return boot + max(lead, 0.0), mono, rate
 
     def boot_at(self, t_monotonic_s: float) -> float:
-        """The autopilot's boot time at monotonic ``t_monotonic_s``, s (NaN before any pose):
-        the latest pose's, advanced at the boot clock's rate."""
-        boot, mono = self.latest
-        return boot + self.boot_rate() * (t_monotonic_s - mono)
+        """The autopilot's boot time at monotonic ``t_monotonic_s``, s (NaN before any pose),
+        on :meth:`clock_line`."""
+        boot, mono, rate = self.clock_line()
+        return boot + rate * (t_monotonic_s - mono)
 
     def at(self, t_boot_s: float) -> PoseAt:
         """The pose at boot time ``t_boot_s``, interpolated (heading the short way round)."""
@@ -162,6 +188,31 @@ class PingClock:
         self.latency_s = latency_s
         #: Pings placed by each rule.
         self.counts: dict[AlignMode, int] = {}
+        #: (monotonic s at arrival, the DVL's time of transmission, Unix s) of recent pings,
+        #: for the ``dvl-latency`` rule's least-delayed offset.
+        self._arrivals: deque[tuple[float, float]] = deque(maxlen=HISTORY_SAMPLES)
+
+    def _dvl_to_boot_s(self, history: PoseHistory, t_receive_s: float, t_transmission_unix_s: float) -> float:
+        """The boot clock less the DVL's, s: over the last :data:`HISTORY_S` s, the smallest
+        (boot time at arrival - time of transmission), i.e. that of the ping delayed least on
+        its way (each arrival carries the link's and the scheduler's jitter, tens of ms on a
+        busy topside computer). The arrivals are put on the boot clock as it is known now, so
+        a rate learnt late (a sped-up simulation's) corrects the earlier ones. A DVL clock set
+        back by more than :data:`CLOCK_STEP_S` restarts it."""
+        boot, mono, rate = history.clock_line()
+        arrivals = self._arrivals
+        arrivals.append((t_receive_s, t_transmission_unix_s))
+        while (
+            arrivals
+            and boot + rate * (arrivals[0][0] - mono) < boot + rate * (t_receive_s - mono) - HISTORY_S
+        ):
+            arrivals.popleft()
+        offsets = [boot + rate * (m - mono) - tot for m, tot in arrivals]
+        if offsets[-1] > min(offsets) + CLOCK_STEP_S:
+            arrivals.clear()
+            arrivals.append((t_receive_s, t_transmission_unix_s))
+            return offsets[-1]
+        return min(offsets)
 
     def validity_boot_s(
         self,
@@ -189,7 +240,8 @@ class PingClock:
             and math.isfinite(t_transmission_unix_s)
             and 0.0 <= t_transmission_unix_s - t_validity_unix_s < 10.0
         ):
-            mode, t = "dvl-latency", boot_now - (t_transmission_unix_s - t_validity_unix_s)
+            offset = self._dvl_to_boot_s(history, t_receive_s, t_transmission_unix_s)
+            mode, t = "dvl-latency", t_validity_unix_s + offset
         else:
             mode, t = "configured", boot_now - self.latency_s
         self.counts[mode] = self.counts.get(mode, 0) + 1
