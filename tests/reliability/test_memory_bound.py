@@ -9,12 +9,14 @@ from pathlib import Path
 
 import pytest
 from tests.reliability.fuzz_helpers import short_fuzz
+from tests.shared_data import recording_or_skip
 
 from seaspline.errors import DiveFormatError
 from seaspline.reliability import cli_check
 from seaspline.reliability.case_process import run_reader_case
 from seaspline.reliability.fuzz import _judge_memory
 from seaspline.reliability.memory import RSS_BOUND_MB
+from seaspline.reliability.targets import TARGETS
 
 
 def _touch_mb(mb: int) -> bytearray:
@@ -72,6 +74,9 @@ def test_a_command_over_the_bound_is_a_memory_failure(tmp_path: Path) -> None:
 
 
 def test_the_fuzz_summary_gives_each_targets_largest_peak(tmp_path: Path) -> None:
+    recording = TARGETS["pd0"].recording
+    assert recording is not None
+    recording_or_skip(recording)  # the PD0 seed is a shared recording (a fresh clone has none)
     t = short_fuzz(tmp_path, "pd0", 6, cli_every=6)
     assert t.failures == 0
     summary = json.loads((tmp_path / "summary.json").read_text())["pd0"]

@@ -83,6 +83,57 @@ def min_beam_vertical_m(ranges_m: F64, directions: F64) -> float:
     return float(np.nanmin(v)) if np.isfinite(v).any() else math.nan
 
 
+class BeamRelief:
+    """The map's local error as the beams measure it: the vertical residuals (hit height less
+    the map's height at the hit) of the last ``capacity`` valid beams within ``window_s``, and
+    their locally linear, Gaussian-weighted least-squares value at a point (``length_m``).
+
+    A survey-scale map (knots metres apart) cannot hold the rocks of the next metre, and a map
+    that is wrong (misregistered, a datum off) is wrong by a smooth offset; both are in these
+    residuals. They are taken against the map as it is at the query (it is updated every
+    ping). The locally linear fit (not a weighted mean) keeps a point near the edge of the
+    hits, the look-ahead point under the vehicle's bow, from being pulled to the hits behind.
+    """
+
+    def __init__(self, capacity: int = 160, window_s: float = 8.0, length_m: float = 1.5) -> None:
+        self.capacity, self.window_s, self.length_m = capacity, window_s, length_m
+        self._rows = np.full((capacity, 4), np.nan)  # t_s, east_m, north_m, up_m of each hit
+        self._next = 0
+
+    def add(self, t_s: float, hits_m: F64) -> None:
+        """The valid beams' hit points ``hits_m`` (k, 3) of the ping at ``t_s``."""
+        hits = np.asarray(hits_m, dtype=float).reshape(-1, 3)
+        for e, n, up in hits[np.isfinite(hits).all(1)]:
+            self._rows[self._next] = (t_s, e, n, up)
+            self._next = (self._next + 1) % self.capacity
+
+    def at(self, t_s: float, east_north_m: F64, surface: object) -> tuple[float, int]:
+        """The residual against ``surface`` (a SplineSurface) at ``east_north_m`` (2,), m (up:
+        the ground is that much above the map), and the number of hits that weighed in (0:
+        NaN, fewer than 4 within 3 lengths in the window)."""
+        rows = self._rows[np.isfinite(self._rows[:, 0]) & (self._rows[:, 0] > t_s - self.window_s)]
+        dx = rows[:, 1:3] - np.asarray(east_north_m, dtype=float)[None, :]
+        d2 = (dx**2).sum(1)
+        near = d2 < (3.0 * self.length_m) ** 2
+        if near.sum() < 4:
+            return math.nan, 0
+        rows, dx, d2 = rows[near], dx[near], d2[near]
+        above = rows[:, 1:4] + np.array([0.0, 0.0, 50.0])
+        down = np.tile([0.0, 0.0, -1.0], (len(rows), 1))
+        hit = surface.intersect(above, down, max_range_m=100.0)  # type: ignore[attr-defined]
+        r: F64 = np.asarray(hit.range_m, dtype=np.float64)
+        ok = np.isfinite(r)
+        if ok.sum() < 4:
+            return math.nan, 0
+        dz = 50.0 - r[ok]  # the hit above the map's surface below it
+        w = np.exp(-0.5 * d2[ok] / self.length_m**2)
+        a = np.column_stack([np.ones(int(ok.sum())), dx[ok]])
+        # A small ridge on the slopes: hits along one line leave the cross-track slope free.
+        lhs = (a * w[:, None]).T @ a + np.diag([0.0, 1e-3, 1e-3]) * w.sum()
+        coef = np.linalg.solve(lhs, (a * w[:, None]).T @ dz)
+        return float(coef[0]), int(ok.sum())
+
+
 @dataclass
 class MapAltitude:
     """The altitude source of the module docstring, one :meth:`ping` per stepped DVL ping.
@@ -108,6 +159,8 @@ class MapAltitude:
     max_range_m: float = MAX_DISTANCE_CM / 100.0
     #: The guard allows the map's range this far beyond the beams' minimum, m (0: never more).
     guard_margin_m: float = 0.0
+    #: Correct the map's range by the beams' recent residuals (:class:`BeamRelief`).
+    beam_relief: bool = False
     #: Pings that sent the map's range, those the guard cut, those that fell back to the DVL's
     #: altitude, and those with nothing to send.
     sent_map: int = 0
@@ -118,6 +171,7 @@ class MapAltitude:
     depth_targets: int = 0
     depth_floored: int = 0
     _last: tuple[float, float, float] | None = field(default=None, repr=False)
+    _relief: BeamRelief = field(default_factory=BeamRelief, repr=False)
     _velocity_en: F64 = field(default_factory=lambda: np.zeros(2), repr=False)
 
     def __post_init__(self) -> None:
@@ -183,6 +237,14 @@ class MapAltitude:
         vel = self._velocity(t_s, float(pos[0]), float(pos[1]))
         guard = min_beam_vertical_m(ranges_m, directions)
         map_r, surface_up = self.map_range_m(surface, pos, vel)
+        if self.beam_relief:
+            r = np.asarray(ranges_m, dtype=float)
+            ok = np.isfinite(r) & (r > 0)
+            self._relief.add(t_s, pos[None, :] + r[ok, None] * np.asarray(directions, dtype=float)[ok])
+            if surface is not None and math.isfinite(map_r):
+                dz, _n = self._relief.at(t_s, pos[:2] + vel * self.lookahead_s, surface)
+                if math.isfinite(dz):
+                    map_r, surface_up = map_r - dz, surface_up + dz
         raw = dvl_altitude_m if math.isfinite(dvl_altitude_m) and dvl_altitude_m > 0 else math.nan
         if self.source == "map" and math.isfinite(map_r):
             if math.isfinite(guard) and map_r > guard + self.guard_margin_m:

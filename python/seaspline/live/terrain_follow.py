@@ -56,6 +56,7 @@ class FollowConfig:
     cp_per_km: float = 50.0
     dem_shift_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     guard_margin_m: float = 0.0
+    beam_relief: bool = False
     #: A wrong map, injected after the step: its surface read displaced by (east, north) and
     #: this much deeper (up < 0), m; the DEM shift above is mostly learnt away by the map.
     map_fault_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -80,6 +81,7 @@ class _Probe:
             altitude_m=cfg.altitude_m if cfg.feed == "althold" else None,
             min_altitude_m=cfg.min_altitude_m,
             guard_margin_m=cfg.guard_margin_m,
+            beam_relief=cfg.beam_relief,
         )
         self.rows: list[tuple[float, ...]] = []
 
