@@ -4,8 +4,8 @@ DEM's misregistration) and against the held B of the default (B = 0, so its erro
 truth itself). Prints B's horizontal error per dive, m, and the ratio of the medians.
 
 ``python -m benches registration DIVE [DIVE ...] [--walk W] [--memory-s S]``: each DIVE a
-simulated dive folder with ``truth/`` (``seaspline simulate``). docs/decisions.md "DEM
-registration" quotes its output.
+simulated dive folder with ``truth/`` (``seaspline simulate``).
+docs/decisions/10-dem-registration.md quotes its output.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ docs/results.md drawn from simulated replays' metrics.json.
 
 Two panels, one column per result folder (its name is the label): the spline command's median
 error within 2 m against the DVL-local plane's, the pilot's and the survey-heading bound
-(``truth.bounds_deg.at_survey_heading_2m``, docs/decisions.md "What the truth allows"), and
+(``truth.bounds_deg.at_survey_heading_2m``, docs/decisions/18-what-the-truth-allows.md), and
 within 10 m against the pilot's and the prior's (the DEM's own 10 m plane around the navigated
 position, metrics.json ``truth.perpendicularity_deg.within_10m.dem_plane_10m``, where the dive has
 a DEM). A red marker is a miss: within 2 m above min(DVL-local, pilot), within 10 m above the

@@ -70,7 +70,7 @@ if _TYPE_CHECKING:
 
 # The library's Python layers load on first use: the command line and the error types
 # then start without scipy, zarr and the simulator (`seaspline --help` 4.5 -> 0.95 s on the
-# CI machine, 2026-12-22; docs/decisions.md "Layout, settings and errors").
+# CI machine, 2026-12-22; docs/decisions/26-layout-settings-errors.md).
 _LAZY = {
     "Dive": "seaspline.io.dive",
     "FilterSettings": "seaspline.settings",

@@ -371,7 +371,7 @@ class SplineTerrainFilter:
 class SplineTerrainMap:
     """The unbounded map: the spline Kalman filter on a W x W window of control points that
     follows the vehicle over an unbounded lattice (spacing ``spacing_m``, control point (0, 0)
-    at ``origin_en``), the rest in 32 x 32 tiles (docs/decisions.md "Unbounded map")."""
+    at ``origin_en``), the rest in 32 x 32 tiles (docs/decisions/28-unbounded-map.md)."""
 
     def __new__(
         cls,

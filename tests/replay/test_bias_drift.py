@@ -1,7 +1,7 @@
 """The map must not slide: on the rough sites, with a DEM misregistered by a known offset and
 a known (simulated) navigation error, the default (B held on the navigation) and the DEM
 registration keep the horizontal bias B near its truth where the joint filter lets it run
-away (docs/decisions.md "Navigation-held bias", "DEM registration")."""
+away (docs/decisions/09-navigation-held-bias.md, docs/decisions/10-dem-registration.md)."""
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
 """The replay's noise is consistent with its innovations by default: on simulated dives whose
 true noise is known to be far below the stated one (the depth sensor is good to 2 cm, the
 stated position sigma is 0.3 m in every axis), the normalised innovation squared averages
-near 1 with the defaults, and far below 1 with the stated noise held (docs/decisions.md "Noise
-consistency")."""
+near 1 with the defaults, and far below 1 with the stated noise held
+(docs/decisions/12-noise-consistency.md)."""
 
 from __future__ import annotations
 

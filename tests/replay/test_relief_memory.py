@@ -1,8 +1,9 @@
-"""The relief memory (docs/decisions.md "Relief memory"): the residual relief of the last beams,
-kriged onto the next ping's hits. Checked against ray-plane ranges written out by hand, against
-a seafloor ray-cast on a fine grid, on white noise (where it must fall back to the surface), and
-on both real PD0 logs (the issue's target: the map's one-ping-ahead prediction at or below the
-previous ping's DVL plane), where it must leave every command as it was."""
+"""The relief memory (docs/decisions/13-survey-scale-choice.md "Relief memory"): the residual
+relief of the last beams, kriged onto the next ping's hits. Checked against ray-plane ranges
+written out by hand, against a seafloor ray-cast on a fine grid, on white noise (where it must
+fall back to the surface), and on both real PD0 logs (the issue's target: the map's
+one-ping-ahead prediction at or below the previous ping's DVL plane), where it must leave every
+command as it was."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``--cp-per-km auto`` (docs/decisions.md "Survey-scale choice", its "Two-level map"): the bank's
+"""``--cp-per-km auto`` (docs/decisions/13-survey-scale-choice.md, its "Two-level map"): the bank's
 one-ping-ahead pick (the prediction level) must choose finer knots where the terrain has
 relief at the knot scale (the rocky reef) than where it is smooth with sparse boulders (the
 sediment plain), the same way on other seeds of the same site; its survey-scale pick (the
@@ -78,9 +78,9 @@ def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_p
     # On the reef the one-ping-ahead score wants the finest, loosest map (it bends to the
     # rocks the last pings saw); the survey-scale score a coarse one tied to the DEM. Over a
     # 20-minute dive the command of the survey-scale pick must be the closer one to the 10 m
-    # terrain normal, and turn less (docs/decisions.md "Survey-scale choice"). The map's own
+    # terrain normal, and turn less (docs/decisions/13-survey-scale-choice.md). The map's own
     # command, then: with a DEM the default command is the survey-scale plane, whose normal does
-    # not depend on the map's density (docs/decisions.md "Survey-scale plane update").
+    # not depend on the map's density (docs/decisions/16-survey-scale-plane-update.md).
     reef = SimConfig(site="rocky-reef", seed=1, duration_s=1200.0)
     dive = read_dive(simulate_dive(reef, tmp_path / "reef"))
     picked = choose_spacing(dive, RunConfig(init="dem"))

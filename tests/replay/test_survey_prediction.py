@@ -1,6 +1,6 @@
-"""The survey-scale prediction (docs/decisions.md "Two-level map"): each ping's ranges from
-the map as it was ``lag_m`` of track earlier, the score of ``--cp-per-km auto``'s command
-level. Checked against the ray-plane range written out by hand."""
+"""The survey-scale prediction (docs/decisions/13-survey-scale-choice.md "Two-level map"): each
+ping's ranges from the map as it was ``lag_m`` of track earlier, the score of
+``--cp-per-km auto``'s command level. Checked against the ray-plane range written out by hand."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""What the truth allows (docs/decisions.md "What the truth allows"): the lower bound on the
+"""What the truth allows (docs/decisions/18-what-the-truth-allows.md): the lower bound on the
 2 m perpendicularity of a command whose heading is the survey-scale one, checked against a
 brute-force search over every camera axis in that heading's vertical plane, and the survey
 heading's smoothness against a terrain whose uphill direction turns at a known rate."""

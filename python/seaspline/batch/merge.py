@@ -10,7 +10,7 @@ apart), and per control point and coordinate takes the inverse-variance mean
 sum(P_k / var_k) / sum(1 / var_k) with variance 1 / sum(1 / var_k) over the dives that store
 the point. It is computed with dask arrays, one output tile (32 x 32 points) per chunk, from
 the stores' own per-tile chunks. Treating the dives as independent counts the a-priori DEM
-they share once per dive (docs/decisions.md "Merging a site's maps").
+they share once per dive (docs/decisions/35-merging-site-maps.md).
 
 The output is a map store (``seaspline-map-store/1``) with bias 0 and no gains, its window
 rebuilt from the merged tiles, that ``seaspline export-map`` and ``seaspline run --map`` read."""

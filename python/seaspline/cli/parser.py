@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
         "25-140 cp/km and, with a DEM, DEM height sigmas 0.1-3 m, and keeps the most parsimonious whose "
         "prediction of the ranges 10 m of track ahead is within 10%% or half a range sigma of the best; "
         "a finer level predicts the next ping where that wants finer knots "
-        "(docs/decisions.md 'Survey-scale choice')",
+        "(docs/decisions/13-survey-scale-choice.md)",
     )
     p_run.add_argument(
         "--init",
@@ -175,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="DEM init: how the navigation-to-map offset B is treated. navigation (default): held at "
         "zero, the control points absorb the DEM's misregistration and the map cannot slide; filter: "
         "estimated jointly with the map (the paper's; it slides on rough terrain); registration: "
-        "matched against the DEM at its own resolution (docs/decisions.md 'Navigation-held bias')",
+        "matched against the DEM at its own resolution (docs/decisions/09-navigation-held-bias.md)",
     )
     p_run.add_argument(
         "--footprint-blend",
@@ -185,8 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="tilt the camera toward the plane of each ping's own DVL beams where that predicts the ranges "
         "better than the map: closer to the ground under the camera (2 m), further from the 10 m survey "
         "scale. Default: off (the survey-scale plane sets the command), on with --no-survey-plane; "
-        "--no-footprint-blend turns it off there too (docs/decisions.md 'Footprint "
-        "blend', 'Survey-scale plane update')",
+        "--no-footprint-blend turns it off there too (docs/decisions/20-footprint-blend.md, "
+        "docs/decisions/16-survey-scale-plane-update.md)",
     )
     p_run.add_argument(
         "--no-survey-plane",
@@ -195,16 +195,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="command the spline map's normal (with a DEM its plane over the 10 m disc; with the "
         "footprint blend unless --no-footprint-blend) instead of the default survey-scale plane: with "
         "a DEM the DEM's own 10 m plane corrected by the DVL hits' heights above it, online the map's "
-        "normal corrected by the hits' heights within 10 m (docs/decisions.md 'Survey-scale plane "
-        "update')",
+        "normal corrected by the hits' heights within 10 m "
+        "(docs/decisions/16-survey-scale-plane-update.md)",
     )
     p_run.add_argument(
         "--no-relief-memory",
         dest="relief_memory",
         action="store_false",
         help="predict each ping's ranges (metrics.json prediction.spline) from the map's surface alone; "
-        "by default the residual relief of the last beams near each hit is added (docs/decisions.md "
-        "'Relief memory'). The map, the command and the filter are the same either way",
+        "by default the residual relief of the last beams near each hit is added "
+        "(docs/decisions/13-survey-scale-choice.md 'Relief memory'). The map, the command and the "
+        "filter are the same either way",
     )
     p_run.add_argument(
         "--as-recorded",
@@ -445,8 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
         dest="footprint_blend",
         action="store_false",
         help="tilt the spline controller's camera for the map's normal alone (by default it follows "
-        "the DVL-local plane where that predicts the ranges better, as in `run`; docs/decisions.md "
-        "'Footprint blend')",
+        "the DVL-local plane where that predicts the ranges better, as in `run`; "
+        "docs/decisions/20-footprint-blend.md)",
     )
     p_srv.set_defaults(func=commands.survey)
     p_rep = _sub(

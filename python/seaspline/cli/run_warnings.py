@@ -1,5 +1,5 @@
 """What ``seaspline run`` warns about after its summary line: a run that finished but whose
-commands should not be trusted as they stand (docs/decisions.md "Degraded-run warnings").
+commands should not be trusted as they stand (docs/decisions/38-degraded-run-warnings.md).
 
 Each check reads the result folder the run wrote (``metrics.json``'s numbers as returned by the
 run, ``commands.csv``, ``ranges.npz``) and the dive's ``dive.json``, and gives one line:
@@ -96,7 +96,7 @@ def worse_prediction(ranges: dict[str, F64], relief_memory: bool = True) -> str 
         ""
         if relief_memory
         else " (the relief memory is off, as live runs it: the map alone holds no relief finer than its "
-        'knots, which the DVL plane sees; docs/decisions.md "Relief memory")'
+        'knots, which the DVL plane sees; docs/decisions/13-survey-scale-choice.md "Relief memory")'
     )
     return (
         f"the map predicts the ranges worse than {' and '.join(worse)}: median error {spline:.3f} m "

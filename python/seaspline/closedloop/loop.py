@@ -89,8 +89,8 @@ class SurveyConfig:
     #: below the vehicle, m (the replay's with a DEM; 0 = the normal at the point).
     footprint_radius_m: float = SURVEY_RADIUS_M
     #: The spline controller's camera normal blended toward the DVL-local plane's where that
-    #: predicts the ranges better (the replay's footprint blend, docs/decisions.md
-    #: "Footprint blend"); its two time constants, s.
+    #: predicts the ranges better (the replay's footprint blend,
+    #: docs/decisions/20-footprint-blend.md); its two time constants, s.
     footprint_blend: bool = True
     footprint_tau_s: float = 2.0
     footprint_error_tau_s: float = 20.0

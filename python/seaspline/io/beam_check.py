@@ -4,7 +4,7 @@ Over a short stretch of track the bottom hits in the world frame lie on one smoo
 Beams put on the wrong side of the vehicle (a mirrored beam pair, a mounting rotation taken
 with the wrong sign) scatter the same ground as the vehicle turns and rolls. The check fits
 one quadratic surface to the hits of each window and compares the scatter about it for the
-dive's beams and for alternatives (docs/decisions.md "PD0 import": on both real PD0 logs it
+dive's beams and for alternatives (docs/decisions/22-pd0-import.md: on both real PD0 logs it
 separates beam 1 to port from beam 1 to starboard by 1.6x)."""
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ seen when its height variance given B differs from the prior's by more than 10% 
 beams; more: a relock), and it is the DEM's when it is still the DEM prior; that rule reaches
 further from the track (through the prior's correlation: up to 8 spacings on the river log).
 Elsewhere the map's heights are the fallback plane or the window's extrapolation, ground
-nobody saw (docs/decisions.md "Map export: where the ground was seen", 2026-12-24). The sigma
+nobody saw (docs/decisions/36-map-export-ground-seen.md, 2026-12-24). The sigma
 is an upper bound: each of the 4 x 4 control points' sigma, with its horizontal variance
 through the local slope, summed with the spline weights as if fully correlated, plus the
 bias's part; where only the DEM saw the ground, the map's miss of the DEM in quadrature (the

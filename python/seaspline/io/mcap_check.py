@@ -1,5 +1,5 @@
-"""The integrity of an MCAP file, checked before its messages are read (docs/decisions.md
-"Damaged MCAP bags").
+"""The integrity of an MCAP file, checked before its messages are read
+(docs/decisions/31-ros-bag-import.md "Damaged MCAP bags").
 
 rosbags reads MCAP chunks without checking their CRCs, and a record length damaged in the
 middle of a file makes it try to allocate that length (a ``MemoryError`` for 8e18 bytes). So

@@ -7,7 +7,7 @@ beam's velocity, positive toward the transducer, as b1 = a X + b Z, b2 = -a X + 
 b3 = -a Y + b Z, b4 = a Y + b Z (a, b the sine and cosine of the beam angle). Each row is the
 unit vector from the bottom back to the transducer, so the beams point the other way: beam 3
 forward (+Y, which RDI's heading refers to), beam 4 aft, beam 1 to port (-X) and beam 2 to
-starboard (+X). Both real logs in ``shared/data/pd0`` agree (docs/decisions.md "PD0 import").
+starboard (+X). Both real logs in ``shared/data/pd0`` agree (docs/decisions/22-pd0-import.md).
 Each beam is tilted by the beam angle from the instrument axis.
 
 Heading alignment (the fixed leader's EA, Workhorse manual: "corrects for physical misalignment

@@ -55,7 +55,7 @@ F64 = NDArray[np.float64]
 
 #: The unit vectors Water Linked's ROS 2 driver (Robotic-Decision-Making-Lab/waterlinked_dvl,
 #: ``waterlinked_dvl_driver.cpp``, commit e054d9c) puts in every Dvl message: (x, y, z) per
-#: beam, 22.5 deg from the horizontal (docs/decisions.md "Water Linked beam geometry").
+#: beam, 22.5 deg from the horizontal (docs/decisions/21-water-linked-beam-geometry.md).
 WL_ROS2_UNIT_VECTORS = np.array(
     [
         [-0.6532814824381883, 0.6532814824381883, 0.38268343236508984],
@@ -254,7 +254,7 @@ def _read_dvl(reader: Any, conn: Any, offset_s: float) -> DvlPings:
     msgtype = conn.msgtype
     t, ranges, vel, alt = [], [], [], []
     beams: tuple[Beam, ...] = A50_BEAMS
-    source = "Water Linked A50 (22.5 deg from the axis, docs/decisions.md)"
+    source = "Water Linked A50 (22.5 deg from the axis, docs/decisions/21-water-linked-beam-geometry.md)"
     not_velocity = 0
     first = True
     for _, t_ns, raw in reader.messages(connections=[conn]):

@@ -4,7 +4,7 @@ over the Foxglove WebSocket protocol (the ``foxglove-sdk`` server), loopback by 
 
 Nothing in the control loop waits on a client: ``log`` hands each message to the SDK's
 per-client queue of ``message_backlog_size`` messages, which drops the oldest when a client
-does not read (docs/decisions.md "Foxglove, live"); a channel nobody subscribes to is not even
+does not read (docs/decisions/33-foxglove-live.md); a channel nobody subscribes to is not even
 built. The map mesh, the one costly message, is built on a worker thread from a queue of one
 that drops.
 """

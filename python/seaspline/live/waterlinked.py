@@ -23,7 +23,7 @@ shows the numbering only as a drawing; the numbers were fitted to the real A50 r
 2059 reports: tilts 21.9-23.3 deg, azimuths 133.9, -136.1, -42.8, 46.3 deg), which agree with
 the azimuths of the ROS 2 driver ``Robotic-Decision-Making-Lab/waterlinked_dvl`` (commit
 e054d9c, ``waterlinked_dvl_driver.cpp``) but not with its unit vectors, which put the beams
-22.5 deg from the horizontal (docs/decisions.md "Water Linked beam geometry").
+22.5 deg from the horizontal (docs/decisions/21-water-linked-beam-geometry.md).
 """
 
 from __future__ import annotations

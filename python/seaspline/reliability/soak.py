@@ -194,7 +194,7 @@ def _soak(
     route = Route(lawnmower(s.area_m, s.line_spacing_m))
     dvl = DvlModel()
     body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
-    # As the live loop's: no relief memory (docs/decisions.md "Relief memory").
+    # As the live loop's: no relief memory (docs/decisions/13-survey-scale-choice.md "Relief memory").
     cfg = RunConfig(init="dem", cp_per_km=s.cp_per_km, relief_memory=False)
     n_total = round(s.hours * 3600.0 * s.rate_hz)
     per_hour = round(3600.0 * s.rate_hz)

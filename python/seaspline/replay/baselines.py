@@ -2,8 +2,7 @@
 
 A Bayesian update of a good prior should not lose to it, so every replay with a DEM scores
 these beside the spline, the DVL-local plane and the pilot (metrics.json
-``truth.perpendicularity_deg``, ``truth.prior_gain_deg``; docs/decisions.md "The prior as a
-baseline"):
+``truth.perpendicularity_deg``, ``truth.prior_gain_deg``; docs/decisions/15-prior-as-baseline.md):
 
 - ``dem_plane_2m``, ``dem_plane_10m``: the normal of the least-squares plane through the DEM's
   cells within 2 m and 10 m (horizontally) of the *navigated* position, the footprint and the

@@ -1,6 +1,6 @@
 """Replay settings: :class:`RunConfig` for the pipeline, and the filter settings a replay uses,
 derived from the dive and the initialisation (:func:`replay_filter_settings`, reasons in
-docs/decisions.md "Replay filter defaults") with the user's changes on top."""
+docs/decisions/08-replay-filter-defaults.md) with the user's changes on top."""
 
 from __future__ import annotations
 
@@ -24,13 +24,13 @@ Init = Literal["dem", "online"]
 BiasEstimator = Literal["navigation", "filter", "registration"]
 #: ``--bias`` choices, read from :data:`BiasEstimator` (one source for the CLI and the config).
 BIAS_ESTIMATORS: tuple[str, ...] = get_args(BiasEstimator)
-#: The default with a DEM (docs/decisions.md "Navigation-held bias").
+#: The default with a DEM (docs/decisions/09-navigation-held-bias.md).
 DEFAULT_BIAS_ESTIMATOR: BiasEstimator = "navigation"
 SettingValue = float | int | str | None
 
 
 #: Control points along the unbounded map's window side: the one default of ``--window-cp``,
-#: the replay, the live loop and the closed-loop survey (docs/decisions.md "Unbounded map").
+#: the replay, the live loop and the closed-loop survey (docs/decisions/28-unbounded-map.md).
 DEFAULT_WINDOW_CP = 12
 
 
@@ -47,8 +47,9 @@ class RunConfig:
     #: Choose ``cp_per_km`` from the dive's first minutes (:mod:`seaspline.replay.spacing`);
     #: ``cp_per_km`` is then only the fallback of an empty bank.
     cp_per_km_auto: bool = False
-    #: A two-level map's prediction level (docs/decisions.md "Two-level map"): its density,
-    #: cp/km (None: one level), and its DEM-prior height sigma, m (None: the settings').
+    #: A two-level map's prediction level (docs/decisions/13-survey-scale-choice.md "Two-level
+    #: map"): its density, cp/km (None: one level), and its DEM-prior height sigma, m (None: the
+    #: settings').
     #: ``--cp-per-km auto`` sets both where the one-ping-ahead prediction picks finer knots
     #: than the command level, unless ``two_level`` is off.
     two_level: bool = True
@@ -66,7 +67,7 @@ class RunConfig:
     #: the point below the vehicle, m; 0 = the normal at the point (the paper's). None = the
     #: survey scale, :data:`SURVEY_RADIUS_M`, with a DEM, and 0 online (there the map beyond
     #: the swath is the first plane's extrapolation). The camera's own footprint is the
-    #: footprint blend's (docs/decisions.md "Command at the survey scale").
+    #: footprint blend's (docs/decisions/13-survey-scale-choice.md "Command at the survey scale").
     footprint_radius_m: float | None = None
     #: The camera tilt follows the footprint where the DVL-local plane predicts the ranges
     #: better than the map (:mod:`seaspline.replay.footprint`); the heading stays the map's.
@@ -102,8 +103,8 @@ class RunConfig:
     #: the DEM's misregistration), "filter" (estimated jointly with the control points, the
     #: paper's eqs. 5-9; it slides on rough terrain) or "registration" (against the DEM at its
     #: own resolution, :mod:`seaspline.replay.registration`; the filter holds B). Online
-    #: initialisation has no DEM and always leaves B to the filter. docs/decisions.md
-    #: "Navigation-held bias" has the comparison.
+    #: initialisation has no DEM and always leaves B to the filter.
+    #: docs/decisions/09-navigation-held-bias.md has the comparison.
     bias_estimator: BiasEstimator = DEFAULT_BIAS_ESTIMATOR
     #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
     screen: ScreenSettings = field(default_factory=ScreenSettings)
@@ -117,19 +118,20 @@ class RunConfig:
 #: The survey scale, m: the radius of the command's plane with a DEM (the truth's
 #: survey-scale normal and heading in ``metrics.json`` are over the same 10 m).
 SURVEY_RADIUS_M = 10.0
-#: The command holds a heading whose one-sigma exceeds this, deg (docs/decisions.md "Command
-#: at the survey scale"); the replay's, the live loop's and the closed loop's.
+#: The command holds a heading whose one-sigma exceeds this, deg
+#: (docs/decisions/13-survey-scale-choice.md "Command at the survey scale"); the replay's, the
+#: live loop's and the closed loop's.
 MAX_HEADING_SIGMA_DEG = 30.0
 #: The command's heading follows a change of the map under the vehicle at most this fast,
-#: deg/s (docs/decisions.md "Heading at the terrain's pace"); the replay's, the live loop's
+#: deg/s (docs/decisions/14-heading-at-terrain-pace.md); the replay's, the live loop's
 #: and the closed loop's.
 MAX_HEADING_LEARNING_DEG_S = 1.0
 #: The relief and the navigation error are taken as correlated over this many knot spacings
 #: of new ground: a ping closer than that to the last one adds that share of a look
-#: (docs/decisions.md "Adaptive relief noise", "Noise consistency").
+#: (docs/decisions/11-adaptive-relief-noise.md, docs/decisions/12-noise-consistency.md).
 CORRELATION_SPACINGS = 0.25
-#: The adaptive noise scale may bring the stated noise down to this fraction (docs/decisions.md
-#: "Noise consistency": on by default since 2026-12-22).
+#: The adaptive noise scale may bring the stated noise down to this fraction
+#: (docs/decisions/12-noise-consistency.md: on by default since 2026-12-22).
 NOISE_SCALE_MIN = 0.1
 
 
@@ -262,7 +264,7 @@ def with_settings(cfg: RunConfig, items: Iterable[str]) -> RunConfig:
 
 
 def replay_filter_settings(init: Init, dive: Dive, cp_per_km: float = 50.0) -> FilterSettings:
-    """The filter settings a replay starts from (docs/decisions.md "Replay filter defaults").
+    """The filter settings a replay starts from (docs/decisions/08-replay-filter-defaults.md).
 
     DEM init gives the map's shape sigma_z 3 m and sigma_xy 2 m (a-priori DEMs miss and
     displace features such as corners by metres) and lets the bias absorb the
@@ -294,17 +296,18 @@ def filter_settings_for(
         position_sigma_m=0.3,
         prior_correlation_spacings=1.0 if dem else 2.0,
         # Relief finer than the knots: adaptive, at least 0.1 m, tempered over a quarter knot
-        # spacing (docs/decisions.md "Adaptive relief noise").
+        # spacing (docs/decisions/11-adaptive-relief-noise.md).
         relief_sigma_m=0.1,
         noise_adapt_rate=0.002,
         relief_correlation_m=CORRELATION_SPACINGS * spacing_m,
         # The stated noise scaled down to what the innovations show (NIS near 1), and the
         # navigation's share tempered over the same quarter spacing, so that a consistent
-        # noise does not make the map follow each ping's navigation error (docs/decisions.md
-        # "Noise consistency", 2026-12-22).
+        # noise does not make the map follow each ping's navigation error
+        # (docs/decisions/12-noise-consistency.md, 2026-12-22).
         noise_scale_min=NOISE_SCALE_MIN,
         navigation_correlation_m=CORRELATION_SPACINGS * spacing_m,
-        # A heading the map does not know holds (docs/decisions.md "Command at the survey scale"),
+        # A heading the map does not know holds (docs/decisions/13-survey-scale-choice.md "Command
+        # at the survey scale"),
         # and one the map changes under the vehicle follows slowly ("Heading at the terrain's pace").
         max_heading_sigma_deg=MAX_HEADING_SIGMA_DEG,
         max_heading_learning_deg_s=MAX_HEADING_LEARNING_DEG_S,
@@ -319,7 +322,7 @@ def resolve_filter_settings(cfg: RunConfig, dive: Dive) -> FilterSettings:
 def map_filter_settings(cfg: RunConfig, settings: FilterSettings, has_dem: bool) -> FilterSettings:
     """The filter settings a map is built with: with a DEM and ``cfg.bias_estimator``
     "navigation" or "registration" the filter holds B (zero prior, no random walk); otherwise
-    ``settings`` (docs/decisions.md "Navigation-held bias")."""
+    ``settings`` (docs/decisions/09-navigation-held-bias.md)."""
     if has_dem and cfg.bias_estimator != "filter":
         return settings.replace(sigma_bias_m=0.0, bias_walk_m_per_sqrt_s=0.0)
     return settings

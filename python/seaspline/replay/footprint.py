@@ -1,5 +1,5 @@
 """The camera's tilt at the footprint's scale where the map cannot represent the terrain
-(docs/decisions.md "Footprint blend").
+(docs/decisions/20-footprint-blend.md).
 
 The map's normal is smooth and survey-scale; the DVL-local plane of each ping is the
 terrain right under the camera but noisy. Which describes the footprint better is measured,

@@ -1,6 +1,6 @@
 """The terrain estimators a replay can run, with the same calls: the unbounded
 :class:`~seaspline.SplineTerrainMap` (the default: a window that follows the vehicle over a
-tiled lattice, docs/decisions.md "Unbounded map") or the dense
+tiled lattice, docs/decisions/28-unbounded-map.md) or the dense
 :class:`~seaspline.SplineTerrainFilter` over a site box (the paper's formulation, the
 reference for small maps).
 

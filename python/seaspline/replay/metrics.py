@@ -172,7 +172,7 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     m: dict[str, Any] = {
         "init": result.config.init,
         "cp_per_km": result.config.cp_per_km,
-        # The map's levels (docs/decisions.md "Survey-scale choice"): the command level gives
+        # The map's levels (docs/decisions/13-survey-scale-choice.md): the command level gives
         # the command, the saved map and the filter figures; the prediction level (None: one
         # level) the one-ping-ahead prediction. Its sigma_z_m is null where the bank did not
         # choose one (online, or a --set sigma_z_m that both levels share).
@@ -372,7 +372,7 @@ def _prior_axes(dive: Dive, result: Any) -> dict[str, F64]:
 
 
 def survey_scale_bounds(result: Any, t_true_s: F64, normal_2m: F64, normal_10m: F64) -> dict[str, Any]:
-    """What the truth itself allows a command (docs/decisions.md "What the truth allows").
+    """What the truth itself allows a command (docs/decisions/18-what-the-truth-allows.md).
 
     ``survey_heading_truth``: the smoothness of the truth's own survey-scale uphill heading
     (the bearing up the plane fitted within 10 m, where that plane is steeper than 3 deg),

@@ -41,8 +41,9 @@ class SurveyScalePredictor:
 
     The one-ping-ahead prediction rewards a map that fits the rocks the previous pings just
     measured (successive footprints overlap); this one scores what the command needs, the
-    terrain a few knot spacings ahead (docs/decisions.md "Two-level map"). Snapshots of the
-    map's surface are kept every ``snapshot_m`` of track, over the last ``lag_m`` plus one.
+    terrain a few knot spacings ahead (docs/decisions/13-survey-scale-choice.md "Two-level
+    map"). Snapshots of the map's surface are kept every ``snapshot_m`` of track, over the last
+    ``lag_m`` plus one.
 
     Parameters
     ----------

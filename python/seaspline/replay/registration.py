@@ -4,7 +4,7 @@ offset, with the vertical offset marginalised exactly per grid cell (a Rao-Black
 point-mass filter; Bergman, Ljung & Gustafsson 1999, "Terrain navigation using Bayesian
 statistics", IEEE Control Systems 19(3)).
 
-Why it exists (docs/decisions.md "DEM registration"): in the paper's joint filter B and the
+Why it exists (docs/decisions/10-dem-registration.md): in the paper's joint filter B and the
 control points share every innovation, and on terrain the knots cannot resolve, the
 unresolved relief pushes B along directions the map then follows (measured: B 10-28 m off
 on the rough sites with the map error unchanged). Here the spline map lives in the DEM's
@@ -171,7 +171,7 @@ class DemRegistration:
             # ground, B returns to the prior over a few memory time constants). Each cell's
             # vertical variance is not faded: the vertical offset (datum, tide) drifts slowly,
             # which the walk covers, and re-opening it re-opens the along-slope ambiguity
-            # (docs/decisions.md "DEM registration").
+            # (docs/decisions/10-dem-registration.md).
             lam = float(np.exp(-dt_s / self.settings.memory_s))
             self._logw = lam * self._logw + (1.0 - lam) * self._log_prior()
         q = self.settings.walk_m_per_sqrt_s**2 * dt_s

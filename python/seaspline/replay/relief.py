@@ -1,5 +1,5 @@
 """The relief the map's knots cannot hold, kept where the last beams hit, for the next ping's
-range prediction (docs/decisions.md "Relief memory").
+range prediction (docs/decisions/13-survey-scale-choice.md "Relief memory").
 
 A cubic spline at a knot spacing of metres is a low-pass of the seafloor: each beam's residual
 after the update is relief finer than the knots (and range noise). That relief is the same

@@ -126,7 +126,7 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
 #: ``--dense`` warns before the work when its filters' covariances exceed this, bytes: on the
 #: river log's 500 m box, 50 cp/km (28 MB) took 4.2 s and 145 MB, 100 cp/km (450 MB) 26 s and
 #: 0.86 GB, auto (140 cp/km with a 100 cp/km command level, 2.2 GB) 76 s and 2.7 GB; without
-#: --dense 3.9 s and 0.10 GB (2026-12-24, docs/decisions.md "Degraded-run warnings").
+#: --dense 3.9 s and 0.10 GB (2026-12-24, docs/decisions/38-degraded-run-warnings.md).
 DENSE_WARN_BYTES = 200e6
 
 

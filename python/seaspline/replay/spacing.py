@@ -8,7 +8,7 @@ ranges predicted by the map as it was ``RunConfig.survey_lag_m`` of track earlie
 (:class:`~seaspline.replay.predictors.SurveyScalePredictor`), ground that map had not seen.
 The one-ping-ahead prediction is not the score: successive footprints overlap, so it rewards
 a map that bends to the rocks just measured, and that map's normal is the worst at the
-survey scale the command needs (docs/decisions.md "Survey-scale choice"). The choice is the
+survey scale the command needs (docs/decisions/13-survey-scale-choice.md). The choice is the
 most parsimonious candidate whose error is within ``tolerance`` of the best or within half
 the DVL's range sigma of it: the coarsest density, then the smallest sigma (a map must earn
 its freedom by more than the sensor can resolve). The one-ping-ahead errors are kept as

@@ -62,7 +62,7 @@ class StepRecord:
     dvl_lowpass: list[tuple[float, float, float, bool]] = field(default_factory=list)
     latency_s: list[float] = field(default_factory=list)
     #: The map's one-ping-ahead prediction (k,) per ping, m: the predicting level's surface
-    #: with the relief memory's correction (docs/decisions.md "Relief memory").
+    #: with the relief memory's correction (docs/decisions/13-survey-scale-choice.md "Relief memory").
     predicted_range_m: list[F64] = field(default_factory=list)
     #: The same level's surface alone (k,) per ping, m.
     surface_predicted_range_m: list[F64] = field(default_factory=list)
@@ -92,10 +92,11 @@ class StepRecord:
 
 @dataclass(frozen=True)
 class FineLevel:
-    """The prediction level of a two-level map (docs/decisions.md "Two-level map"): a second,
-    finer map over the same pings at its own density and settings. It predicts each ping's
-    ranges before the ping is used (``StepRecord.predicted_range_m``); the command level keeps
-    the command, the footprint blend, the saved map and the filter's statistics.
+    """The prediction level of a two-level map (docs/decisions/13-survey-scale-choice.md
+    "Two-level map"): a second, finer map over the same pings at its own density and settings.
+    It predicts each ping's ranges before the ping is used (``StepRecord.predicted_range_m``);
+    the command level keeps the command, the footprint blend, the saved map and the filter's
+    statistics.
 
     ``settings`` are the map's (B held with a DEM, as the command level's); ``dem_estimator``
     builds its DEM-initialised map at a start position (None: online, from the same plane as
@@ -206,7 +207,7 @@ class ReplayStep:
         if survey_plane is not None:
             self.survey_plane, self.survey_prior = survey_plane
         # The blend tilts toward the 2 m footprint; by default only where the map sets the command
-        # (docs/decisions.md "Survey-scale plane update": it costs the survey scale).
+        # (docs/decisions/16-survey-scale-plane-update.md: it costs the survey scale).
         blend = cfg.footprint_blend if cfg.footprint_blend is not None else survey_plane is None
         self.blend = FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if blend else None
         self.swath_normals: list[F64] = []

@@ -1,6 +1,6 @@
 """The survey-scale plane: the prior's plane within 10 m of the vehicle, updated by the DVL's hits.
 
-The command's normal (docs/decisions.md "Survey-scale plane update"). The spline
+The command's normal (docs/decisions/16-survey-scale-plane-update.md). The spline
 map holds the relief at its knots; at the 10 m scale its updates tilt the plane with the
 rocks the last pings saw, because the relief finer than the knots is taken as independent
 noise on every beam. Here the estimate is the plane itself, z = a + b x + c y (x, y east and

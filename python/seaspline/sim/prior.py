@@ -5,7 +5,7 @@ survey team would have before the dive (a multibeam DEM that misses the small re
 also has (coarser cells, a horizontal misregistration, noise) and is written into simulated
 dive folders; :func:`apriori_surface` fits the blurred terrain directly as the closed-loop
 survey's map prior. :func:`wrong_dem` makes the variants whose prior is wrong where its error
-model says it is good (docs/decisions.md "Survey-scale plane update").
+model says it is good (docs/decisions/16-survey-scale-plane-update.md).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def apriori_lowpass(terrain: Terrain, blur_m: float, edge_mode: str = "nearest")
     """The large-scale terrain (``terrain.smooth_m`` Gaussian-blurred over ``blur_m``), shaped
     like ``terrain.up_m``. ``edge_mode`` is scipy.ndimage's boundary rule: the dive
     simulator's DEM uses "nearest", the survey prior "reflect"; they differ only within a
-    blur width of the edge (docs/decisions.md "A-priori map")."""
+    blur width of the edge (docs/decisions/24-a-priori-map.md)."""
     return np.asarray(gaussian_filter(terrain.smooth_m, blur_m / terrain.spacing_m, mode=edge_mode))
 
 

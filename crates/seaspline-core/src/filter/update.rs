@@ -8,7 +8,7 @@
 //!   n.R = n.C x + n.eps. R - S(u, v) lies along n by construction of the projection, so
 //!   the 3-D model's tangential rows observe a zero that carries no information about the
 //!   terrain, and shrink the covariance for nothing; the 1-D model keeps the filter
-//!   statistically consistent (see docs/decisions.md) and costs a third.
+//!   statistically consistent (see docs/decisions/05-measurement-model.md) and costs a third.
 //!
 //! Cost per beam: the gain is O(N (p+1)^2); the covariance downdate P -= M M^T touches N^2
 //! entries. All beams of one ping are folded into a single rank-k downdate pass (identical

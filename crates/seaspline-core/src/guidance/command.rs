@@ -124,7 +124,7 @@ pub fn orientation_from_normal(n: &Vec3, min_slope_rad: f64, hold_heading_rad: f
 /// while it is held back the whole turn is at most the larger of the two.
 /// Radians, the result in [0, 2 pi). A map that changes under the vehicle, or a closest point
 /// that jumps, is not a reason to step the vehicle: the terrain did not turn
-/// (docs/decisions.md "Heading at the terrain's pace").
+/// (docs/decisions/14-heading-at-terrain-pace.md).
 pub fn limit_learned_turn(last_rad: f64, then_rad: f64, carried_rad: f64, now_rad: f64, max_step_rad: f64) -> f64 {
     if max_step_rad.is_nan() || max_step_rad == f64::INFINITY {
         return now_rad;

@@ -14,7 +14,7 @@
 //!   covariance among themselves and with B; those leaving are written to their tile (mean
 //!   and marginal variances); those entering come from their tile with their marginal
 //!   variances, and entering points still at their prior get the prior's correlation among
-//!   themselves (docs/decisions.md "Unbounded map"). Cost per ping depends on W only.
+//!   themselves (docs/decisions/28-unbounded-map.md). Cost per ping depends on W only.
 
 pub mod fit;
 pub mod lattice;

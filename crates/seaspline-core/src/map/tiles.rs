@@ -7,7 +7,7 @@
 //! moves, through their correlation, and G carries that regression along (for a point the
 //! beams pinned down G is about -I: P + B stays where the beams saw it). Besides that, its
 //! variances given B and its source: 121 bytes. Its other cross-covariances are dropped when
-//! it leaves the window (docs/decisions.md "Unbounded map").
+//! it leaves the window (docs/decisions/28-unbounded-map.md).
 
 use std::collections::HashMap;
 
