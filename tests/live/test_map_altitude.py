@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from seaspline.live.ardusub_vertical import PITCH_270, ArduSubVertical, RangeStatus
-from seaspline.live.map_altitude import MapAltitude, min_beam_vertical_m
+from seaspline.live.map_altitude import BeamRelief, MapAltitude, min_beam_vertical_m
 from seaspline.live.mavlink_out import DEPTH_ONLY_TYPE_MASK, MavlinkCommander, mavutil
 from seaspline.live.safety import ALT_HOLD
 from seaspline.live.sim_vehicle import free_udp_port
@@ -87,6 +87,28 @@ def test_the_guard_never_lets_the_map_range_exceed_the_beams() -> None:
     assert s.source == "dvl-fallback" and s.range_m == 2.8 and src.fallbacks == 1
 
 
+def test_beam_relief_recovers_a_map_offset_and_slope_and_forgets_old_hits() -> None:
+    """Hits 1 m above a planar map, on ground tilted across the track: the residual at a point
+    inside the hits is the plane's (brute force: the plane's height less the map's), and hits
+    older than the window are not used."""
+    from seaspline._core import SplineSurface
+
+    x = np.linspace(-50.0, 50.0, 101)
+    ee, _ = np.meshgrid(x, x)
+    surface = SplineSurface.fit_dem(x, x, -10.0 + 0.1 * ee, 50.0)
+    relief = BeamRelief(window_s=8.0)
+    rng = np.random.default_rng(5)
+    for i in range(40):
+        hits = np.column_stack([0.06 * i + rng.uniform(-1.2, 1.2, 4), rng.uniform(-1.2, 1.2, 4), np.zeros(4)])
+        hits[:, 2] = -9.0 + 0.1 * hits[:, 0] + 0.2 * hits[:, 1]
+        relief.add(0.2 * i, hits)
+    for north in (0.0, 0.5, -0.7):
+        dz, n = relief.at(8.0, np.array([2.0, north]), surface)
+        assert n >= 100 and dz == pytest.approx(1.0 + 0.2 * north, abs=2e-3)
+    assert math.isnan(relief.at(30.0, np.array([2.0, 0.0]), surface)[0])  # all older than 8 s
+    assert math.isnan(relief.at(8.0, np.array([40.0, 0.0]), surface)[0])  # nothing near
+
+
 def test_map_fed_surftrak_never_exceeds_the_guard_over_a_rough_site() -> None:
     m = _run("map")
     assert m["guard_violations"] == 0 and m["fallbacks"] == 0
@@ -103,18 +125,24 @@ def test_a_wrong_map_cannot_take_surftrak_below_the_guard(fault: tuple[float, fl
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    strict=True, reason="measured 2026-12-24: map-fed RMS 0.48 m vs raw 0.12 m (docs/results.md)"
+    strict=True,
+    reason="measured 2026-12-25: map-fed RMS 0.47 m vs raw 0.12 m, the guard cutting 586 of 600 "
+    "pings (docs/results.md)",
 )
 def test_map_fed_surftrak_halves_the_raw_altitude_error() -> None:
     raw, mapped = _run("dvl"), _run("map")
     assert mapped["rms_m"] <= 0.5 * raw["rms_m"]
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured 2026-12-24: a map 2 m deep takes ALT_HOLD to 0.39-0.61 m")
-def test_a_map_2m_deep_cannot_take_althold_below_the_min_altitude() -> None:
-    m = _run("althold", map_fault_m=(0.0, 0.0, -2.0))
-    assert m["min_altitude_m"] >= 1.0
+@pytest.mark.parametrize("fault", [(0.0, 0.0, -2.0), (3.0, 0.0, -2.0)])
+def test_a_wrong_map_cannot_take_althold_below_the_min_altitude(fault: tuple[float, float, float]) -> None:
+    """ALT_HOLD on a map 2 m too deep (and shifted 3 m): the beams' residuals put it back on the
+    ground (measured 2026-12-25: 2.35 m least altitude, as on the right map); read as it is, the
+    floor over the beams' ground alone let the vehicle down to 0.39-0.61 m."""
+    m = _run("althold", map_fault_m=fault)
+    assert m["min_altitude_m"] >= 1.0 and m["rms_m"] < 0.5
+    plain = _run("althold", map_fault_m=fault, beam_relief=False)
+    assert plain["min_altitude_m"] < m["min_altitude_m"] - 0.5
 
 
 def test_distance_sensor_and_depth_target_over_loopback_udp() -> None:

@@ -452,6 +452,7 @@ def live(
     altitude: float | None = None,
     min_altitude_m: float = 1.0,
     altitude_lookahead_s: float | None = None,
+    altitude_beam_relief: bool = True,
 ) -> int:
     """Run the live loop until Ctrl-C or the duration; print what it did."""
     import signal
@@ -510,7 +511,9 @@ def live(
         dvl_rotation_deg=dvl_rotation,
         dvl_latency_s=dvl_latency_s,
         time_align=time_align,
-        altitude=_altitude_source(altitude_source, altitude, min_altitude_m, altitude_lookahead_s),
+        altitude=_altitude_source(
+            altitude_source, altitude, min_altitude_m, altitude_lookahead_s, altitude_beam_relief
+        ),
     )
     loop = LiveLoop(cfg)
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -561,7 +564,11 @@ def _offset_m(flag: str, text: str) -> tuple[float, float, float]:
 
 
 def _altitude_source(
-    source: str, altitude_m: float | None, min_altitude_m: float, lookahead_s: float | None
+    source: str,
+    altitude_m: float | None,
+    min_altitude_m: float,
+    lookahead_s: float | None,
+    beam_relief: bool = True,
 ) -> MapAltitude | None:
     """``live``'s terrain-following altitude (None: nothing to send)."""
     from seaspline.live.map_altitude import DEFAULT_LOOKAHEAD_S, AltitudeSource, MapAltitude
@@ -573,6 +580,7 @@ def _altitude_source(
         lookahead_s=DEFAULT_LOOKAHEAD_S if lookahead_s is None else lookahead_s,
         altitude_m=altitude_m,
         min_altitude_m=min_altitude_m,
+        beam_relief=beam_relief,
     )
 
 

@@ -594,7 +594,8 @@ def build_parser() -> argparse.ArgumentParser:
         default="off",
         help="send ArduSub a DISTANCE_SENSOR (facing down, for SURFTRAK with RNGFND1_TYPE=10) every ping: "
         "off (default: nothing), dvl (the DVL's raw altitude, as the BlueOS extension) or map (the map's "
-        "vertical range ahead, never more than the beams' shortest vertical range; the DVL's altitude, "
+        "vertical range ahead, corrected by the recent beams, never more than the beams' shortest vertical "
+        "range; the DVL's altitude, "
         "counted, where the map has none). Turn the extension's own forwarding off (docs/live.md)",
     )
     p_live.add_argument(
@@ -617,6 +618,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="read the map this far ahead along the velocity, s (default 0.94: ArduSub's 0.25 Hz "
         "rangefinder filter plus 0.3 s)",
+    )
+    p_live.add_argument(
+        "--no-altitude-beam-relief",
+        dest="altitude_beam_relief",
+        action="store_false",
+        help="read the map's range and surface as they are; by default they are corrected by the map's "
+        "local error as the last 8 s of beams measured it (a map too deep or shifted is put back on the "
+        "ground the beams see; docs/live.md)",
     )
     p_live.set_defaults(func=commands.live)
     p_simv = _sub(

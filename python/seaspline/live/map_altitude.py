@@ -6,7 +6,9 @@ Per DVL ping, after the step:
 - the **map's range**: the vertical distance from the DVL to the step's map surface
   (``ReplayStep.f.local_surface``, the survey-scale B-spline at the run's knot density, with
   its bias) below the point the vehicle reaches ``lookahead_s`` later at its horizontal
-  velocity (the pings' own track, low-passed);
+  velocity (the pings' own track, low-passed), corrected by the map's local error as the
+  last 8 s of beams measured it (:class:`BeamRelief`): a map that is too deep or shifted is
+  put back on the ground the beams see, and the rocks of the last metres are kept;
 - the **guard**: the smallest vertical range any valid beam of this ping measured (slant range
   times the beam's downward component). The range sent is never more than the guard, so a
   map that is too deep, or shifted, can never make SURFTRAK descend into ground the beams see;
@@ -125,7 +127,7 @@ class BeamRelief:
         ok = np.isfinite(r)
         if ok.sum() < 4:
             return math.nan, 0
-        dz = 50.0 - r[ok]  # the hit above the map's surface below it
+        dz = r[ok] - 50.0  # the hit above the map's surface below it
         w = np.exp(-0.5 * d2[ok] / self.length_m**2)
         a = np.column_stack([np.ones(int(ok.sum())), dx[ok]])
         # A small ridge on the slopes: hits along one line leave the cross-track slope free.
@@ -159,8 +161,9 @@ class MapAltitude:
     max_range_m: float = MAX_DISTANCE_CM / 100.0
     #: The guard allows the map's range this far beyond the beams' minimum, m (0: never more).
     guard_margin_m: float = 0.0
-    #: Correct the map's range by the beams' recent residuals (:class:`BeamRelief`).
-    beam_relief: bool = False
+    #: Correct the map's range and surface by the beams' recent residuals (:class:`BeamRelief`;
+    #: ``live --no-altitude-beam-relief`` turns it off).
+    beam_relief: bool = True
     #: Pings that sent the map's range, those the guard cut, those that fell back to the DVL's
     #: altitude, and those with nothing to send.
     sent_map: int = 0
@@ -221,6 +224,16 @@ class MapAltitude:
             return math.nan, math.nan
         return r, float(p[2] - r)
 
+    def _ground_ahead(self, t_s: float, surface: object | None, pos: F64, vel: F64) -> tuple[float, float]:
+        """The vertical range to the map ``lookahead_s`` ahead and its ground height there, m,
+        both corrected by the beams' relief when it is on (NaN: no map there)."""
+        map_r, surface_up = self.map_range_m(surface, pos, vel)
+        if self.beam_relief and surface is not None and math.isfinite(map_r):
+            dz, _n = self._relief.at(t_s, pos[:2] + vel * self.lookahead_s, surface)
+            if math.isfinite(dz):
+                map_r, surface_up = map_r - dz, surface_up + dz
+        return map_r, surface_up
+
     def ping(
         self,
         t_s: float,
@@ -236,15 +249,11 @@ class MapAltitude:
         pos = np.asarray(dvl_position_m, dtype=float)
         vel = self._velocity(t_s, float(pos[0]), float(pos[1]))
         guard = min_beam_vertical_m(ranges_m, directions)
-        map_r, surface_up = self.map_range_m(surface, pos, vel)
         if self.beam_relief:
             r = np.asarray(ranges_m, dtype=float)
             ok = np.isfinite(r) & (r > 0)
             self._relief.add(t_s, pos[None, :] + r[ok, None] * np.asarray(directions, dtype=float)[ok])
-            if surface is not None and math.isfinite(map_r):
-                dz, _n = self._relief.at(t_s, pos[:2] + vel * self.lookahead_s, surface)
-                if math.isfinite(dz):
-                    map_r, surface_up = map_r - dz, surface_up + dz
+        map_r, surface_up = self._ground_ahead(t_s, surface, pos, vel)
         raw = dvl_altitude_m if math.isfinite(dvl_altitude_m) and dvl_altitude_m > 0 else math.nan
         if self.source == "map" and math.isfinite(map_r):
             if math.isfinite(guard) and map_r > guard + self.guard_margin_m:
@@ -289,7 +298,8 @@ class MapAltitude:
 
     def summary_line(self) -> str:
         """One line for the live summary."""
-        parts = [f"altitude ({self.source}, look-ahead {self.lookahead_s:.2f} s):"]
+        relief = ", beam relief" if self.beam_relief else ""
+        parts = [f"altitude ({self.source}, look-ahead {self.lookahead_s:.2f} s{relief}):"]
         if self.source == "map":
             parts.append(
                 f"{self.sent_map} map ranges ({self.guarded} cut to the beams' minimum), "

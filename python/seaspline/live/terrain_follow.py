@@ -56,7 +56,7 @@ class FollowConfig:
     cp_per_km: float = 50.0
     dem_shift_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     guard_margin_m: float = 0.0
-    beam_relief: bool = False
+    beam_relief: bool = True
     #: A wrong map, injected after the step: its surface read displaced by (east, north) and
     #: this much deeper (up < 0), m; the DEM shift above is mostly learnt away by the map.
     map_fault_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
