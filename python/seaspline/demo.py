@@ -12,9 +12,10 @@ from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from seaspline.choices import Init
 from seaspline.io.dive import read_dive
 from seaspline.io.results import write_result
-from seaspline.replay.config import Init, RunConfig
+from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
 from seaspline.report.html import write_report
 from seaspline.sim.dive import SimConfig, simulate_dive

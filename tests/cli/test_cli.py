@@ -160,8 +160,8 @@ def test_replay_in_a_worker_process_equals_the_replay_here(tmp_path: Path) -> No
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from seaspline.choices import Init
     from seaspline.demo import replay_to_folder
-    from seaspline.replay.config import Init
 
     assert (
         main(["simulate", "--site", "clam-field-south", "--out", str(tmp_path / "d"), "--duration-s", "60"])

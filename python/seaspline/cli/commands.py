@@ -24,7 +24,7 @@ from seaspline.replay.config import DEFAULT_BIAS_ESTIMATOR, DEFAULT_WINDOW_CP
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
 
 if TYPE_CHECKING:
-    from seaspline.live.ardusub_vertical import VerticalMode
+    from seaspline.choices import VerticalMode
     from seaspline.live.map_altitude import MapAltitude
 
 
@@ -336,8 +336,9 @@ def survey(
     """Fly the closed-loop survey on a built-in site and compare the controllers."""
     from rich.table import Table
 
+    from seaspline.choices import Controller
     from seaspline.closedloop.control import PdGains
-    from seaspline.closedloop.controllers import CONTROLLERS, Controller
+    from seaspline.closedloop.controllers import CONTROLLERS
     from seaspline.closedloop.loop import SurveyConfig, survey_site
     from seaspline.closedloop.outputs import METRIC_KEYS
 
@@ -461,8 +462,8 @@ def live(
 
     import numpy as np
 
-    from seaspline.live.loop import CommandMode, LiveConfig, LiveLoop
-    from seaspline.live.mavlink_out import TiltMessage
+    from seaspline.choices import CommandMode, TiltMessage
+    from seaspline.live.loop import LiveConfig, LiveLoop
     from seaspline.live.sources import parse_dvl_source, parse_nav_source
     from seaspline.replay.config import RunConfig
 
@@ -571,7 +572,8 @@ def _altitude_source(
     beam_relief: bool = True,
 ) -> MapAltitude | None:
     """``live``'s terrain-following altitude (None: nothing to send)."""
-    from seaspline.live.map_altitude import DEFAULT_LOOKAHEAD_S, AltitudeSource, MapAltitude
+    from seaspline.choices import AltitudeSource
+    from seaspline.live.map_altitude import DEFAULT_LOOKAHEAD_S, MapAltitude
 
     if source == "off" and altitude_m is None:
         return None
@@ -652,7 +654,8 @@ def sim_vehicle(
         events=tuple(events),
     )
     if vertical != "off":
-        from seaspline.live.sim_vertical import RangefinderFeed, SimVertical
+        from seaspline.choices import RangefinderFeed
+        from seaspline.live.sim_vertical import SimVertical
 
         sim.set_vertical(SimVertical(cast("VerticalMode", vertical), cast(RangefinderFeed, rangefinder)))
     where = f"DVL (Water Linked JSON) on 127.0.0.1:{sim.dvl_port}, MAVLink {mavlink}"

@@ -7,8 +7,18 @@ import argparse
 import sys
 import warnings
 from collections.abc import Callable, Sequence
+from typing import get_args
 
 from seaspline import __version__
+from seaspline.choices import (
+    AltitudeSource,
+    CommandMode,
+    Controller,
+    Init,
+    RangefinderFeed,
+    TiltMessage,
+    VerticalMode,
+)
 from seaspline.cli import commands
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SeasplineError
@@ -128,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_run.add_argument(
         "--init",
-        choices=["auto", "dem", "online"],
+        choices=["auto", *get_args(Init)],
         default="auto",
         help="how the map starts: dem (from the a-priori DEM), online (from the first pings), or "
         "auto (the default): dem when the dive has a DEM (dem.tif/dem.asc) or --dem is given, else "
@@ -334,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_brun.add_argument(
         "--init",
-        choices=["auto", "dem", "online"],
+        choices=["auto", *get_args(Init)],
         default="auto",
         help="initialisation of every task, as `seaspline run --init` (default auto: dem for each dive "
         "with a DEM, online for the others, PD0 logs and bags)",
@@ -403,7 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_srv.add_argument(
         "--controller",
-        choices=["spline", "dvl", "dvl-world", "pilot", "all"],
+        choices=[*get_args(Controller), "all"],
         default="all",
         help="heading command source: spline (the paper's method), dvl (DVL-local plane of "
         "low-passed beam ranges, the paper's fig. 2 baseline), dvl-world (DVL-local normal "
@@ -498,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_live.add_argument(
         "--command",
         dest="command_mode",
-        choices=("off", "heading", "heading+tilt"),
+        choices=get_args(CommandMode),
         default="off",
         help="what to send: off (default: advisory, compute and log only), heading, heading+tilt",
     )
@@ -536,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_live.add_argument("--no-status", action="store_true", help="no status view (also when not a terminal)")
     p_live.add_argument(
         "--tilt-message",
-        choices=("gimbal-manager", "mount-control"),
+        choices=get_args(TiltMessage),
         default="gimbal-manager",
         help="camera tilt as GIMBAL_MANAGER_SET_PITCHYAW (default) or MAV_CMD_DO_MOUNT_CONTROL",
     )
@@ -590,7 +600,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_live.add_argument(
         "--altitude-source",
-        choices=("off", "dvl", "map"),
+        choices=get_args(AltitudeSource),
         default="off",
         help="send ArduSub a DISTANCE_SENSOR (facing down, for SURFTRAK with RNGFND1_TYPE=10) every ping: "
         "off (default: nothing), dvl (the DVL's raw altitude, as the BlueOS extension) or map (the map's "
@@ -714,7 +724,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_simv.add_argument(
         "--vertical",
-        choices=("off", "surftrak", "althold"),
+        choices=("off", *get_args(VerticalMode)),
         default="off",
         help="who flies the height: off (default: held at altitude over the 2 m-smoothed terrain), "
         "surftrak (ArduSub's SURFTRAK, mode 21, on --rangefinder) or althold (ALT_HOLD following "
@@ -722,7 +732,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_simv.add_argument(
         "--rangefinder",
-        choices=("dvl", "mavlink"),
+        choices=get_args(RangefinderFeed),
         default="dvl",
         help="SURFTRAK's range: the DVL's raw altitude (dvl, default: the BlueOS extension) or the "
         "DISTANCE_SENSOR received over MAVLink (mavlink: from live --altitude-source)",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +32,6 @@ from seaspline.replay.predictors import plane_prediction
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
-Controller = Literal["spline", "dvl", "dvl-world", "pilot"]
 #: What each controller steers by.
 CONTROLLERS: dict[str, str] = {
     "spline": "the spline map's normal at the vehicle's projection (the paper's method)",

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter
 
 from seaspline._core import HeightGrid, SplineSurface
+from seaspline.choices import Controller
 from seaspline.closedloop.camera import (
     CameraConfig,
     Capture,
@@ -34,7 +35,7 @@ from seaspline.closedloop.camera import (
     tilt_for_heading_deg,
 )
 from seaspline.closedloop.control import HeadingPD, PdGains, YawParams, YawState, step_yaw
-from seaspline.closedloop.controllers import CommandSource, Controller, Observation, make_source
+from seaspline.closedloop.controllers import CommandSource, Observation, make_source
 from seaspline.frames import (
     beam_directions_world,
     beam_vectors_body,

@@ -56,7 +56,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import Literal
+
+from seaspline.choices import VerticalMode
 
 #: MAV_SENSOR_ROTATION_PITCH_270: facing down, the orientation SURFTRAK's rangefinder has.
 PITCH_270 = 25
@@ -72,8 +73,6 @@ MAVLINK_RANGEFINDER_TIMEOUT_S = 0.5
 SURFTRAK_DEPTH_M = -0.5
 #: ``read_rangefinder`` runs at 20 Hz (its filter is applied with dt 0.05 s).
 RANGEFINDER_READ_S = 0.05
-
-VerticalMode = Literal["surftrak", "althold"]
 
 
 class RangeStatus(Enum):

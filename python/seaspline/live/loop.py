@@ -36,6 +36,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from seaspline.choices import CommandMode, TiltMessage
 from seaspline.errors import LiveConfigError
 from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, lever_arm_world
 from seaspline.io.dead_reckoning import GAP_MIN_S
@@ -44,7 +45,7 @@ from seaspline.io.dive import Beam, Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.foxglove_live import FoxgloveLive
 from seaspline.live.map_altitude import MapAltitude, send_altitude
-from seaspline.live.mavlink_out import MavlinkCommander, TiltMessage
+from seaspline.live.mavlink_out import MavlinkCommander
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
@@ -59,7 +60,6 @@ from seaspline.replay.step_factory import build_step
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
 log = logging.getLogger(__name__)
-CommandMode = Literal["off", "heading", "heading+tilt"]
 NavSource = Literal["mavlink", "dvl", "usbl"]
 #: With ``--nav usbl``: the navigation is stale this long after the last fix, s.
 USBL_HOLD_S = 10.0

@@ -28,18 +28,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from seaspline.choices import AltitudeSource
 from seaspline.errors import LiveConfigError
 from seaspline.live.ardusub_vertical import RANGEFINDER_FILT_HZ
 from seaspline.live.mavlink_out import MavlinkCommander, mavlink
 from seaspline.replay.step import PingInput
 
 F64 = NDArray[np.float64]
-AltitudeSource = Literal["off", "dvl", "map"]
 #: The look-ahead by default: the time constant of ArduSub's rangefinder low-pass (0.64 s at
 #: RANGEFINDER_WPNAV_FILT_HZ 0.25) plus 0.3 s of link and control, s.
 DEFAULT_LOOKAHEAD_S = 1.0 / (2.0 * math.pi * RANGEFINDER_FILT_HZ) + 0.3

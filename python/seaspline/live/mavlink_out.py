@@ -21,7 +21,9 @@ from __future__ import annotations
 import math
 import os
 import time
-from typing import Any, Literal
+from typing import Any
+
+from seaspline.choices import TiltMessage
 
 # GIMBAL_MANAGER_SET_PITCHYAW is a MAVLink 2 message: pymavlink picks the v2 dialects when
 # this is set before a connection is made.
@@ -60,7 +62,6 @@ DEPTH_ONLY_TYPE_MASK = (
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 )
-TiltMessage = Literal["gimbal-manager", "mount-control"]
 
 
 def yaw_quaternion(heading_deg: float) -> list[float]:

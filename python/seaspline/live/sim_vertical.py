@@ -13,17 +13,17 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from seaspline.choices import RangefinderFeed, VerticalMode
 from seaspline.errors import SettingsError
-from seaspline.live.ardusub_vertical import PITCH_270, ArduSubVertical, VerticalMode, VerticalParams
+from seaspline.live.ardusub_vertical import PITCH_270, ArduSubVertical, VerticalParams
 from seaspline.live.safety import ALT_HOLD
 
 F64 = NDArray[np.float64]
-RangefinderFeed = Literal["dvl", "mavlink"]
 #: The BlueOS extension's DISTANCE_SENSOR limits, cm (``mavlink2resthelper.py``).
 BLUEOS_MIN_CM, BLUEOS_MAX_CM = 0, 5000
 

@@ -13,6 +13,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 from numpy.typing import ArrayLike
 
+from seaspline.choices import Init
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive, Noise
 from seaspline.replay.maps import MapKind
@@ -20,7 +21,6 @@ from seaspline.replay.screen import ScreenSettings, validated
 from seaspline.replay.survey_plane import SurveyPlaneSettings
 from seaspline.settings import FilterSettings, parse_assignment, setting_types
 
-Init = Literal["dem", "online"]
 BiasEstimator = Literal["navigation", "filter", "registration"]
 #: ``--bias`` choices, read from :data:`BiasEstimator` (one source for the CLI and the config).
 BIAS_ESTIMATORS: tuple[str, ...] = get_args(BiasEstimator)

@@ -11,13 +11,13 @@ from pathlib import Path
 from typing import Any, cast
 
 from seaspline._core import n_ctrl_for_extent
+from seaspline.choices import Init
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive
 from seaspline.replay.config import (
     DEFAULT_BIAS_ESTIMATOR,
     DEFAULT_WINDOW_CP,
     BiasEstimator,
-    Init,
     RunConfig,
     with_settings,
 )
