@@ -14,9 +14,9 @@ from typing import Any, NamedTuple
 
 from seaspline.choices import Init
 from seaspline.io.dive import read_dive
-from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
+from seaspline.replay.results import write_result
 from seaspline.report.html import write_report
 from seaspline.sim.dive import SimConfig, simulate_dive
 from seaspline.sim.sites import get_site

@@ -21,9 +21,9 @@ from scipy.spatial.transform import Rotation
 from seaspline.cli.parser import main
 from seaspline.io.dive import Dive, read_dive
 from seaspline.io.map_store import load_map
-from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
+from seaspline.replay.results import write_result
 from seaspline.sim.dive import SimConfig, simulate_dive
 
 LAYOUT = Path(__file__).resolve().parents[2] / "docs" / "foxglove-layout.json"

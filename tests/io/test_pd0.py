@@ -129,8 +129,8 @@ def test_gps_import_track_matches_the_fixes(tmp_path: Path) -> None:
 
 @needs_data
 def test_dead_reckoning_import_and_replay(tmp_path: Path) -> None:
-    from seaspline.io.results import write_result
     from seaspline.replay.pipeline import RunConfig, run_dive
+    from seaspline.replay.results import write_result
 
     summary = import_pd0(PD0 / "RDI_withBT.000", tmp_path / "wh")
     assert summary.position_source.startswith("dead reckoning")
@@ -728,8 +728,8 @@ def _two_segment_dive(tmp_path: Path, init: str) -> Dive:
 
 @pytest.mark.parametrize("init", ["online", "dem"])
 def test_replay_restarts_the_map_in_each_dead_reckoned_segment(init: str, tmp_path: Path) -> None:
-    from seaspline.io.results import command_columns
     from seaspline.replay.pipeline import RunConfig, run_dive
+    from seaspline.replay.results import command_columns
 
     dive = _two_segment_dive(tmp_path, init)
     assert dive.meta.navigation == "dead_reckoned"

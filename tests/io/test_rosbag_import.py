@@ -334,9 +334,9 @@ def test_real_bag_definition_matches_the_shipped_msg() -> None:
 
 @needs_bags
 def test_real_bag_imported_dive_replays(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from seaspline.io.results import write_result
     from seaspline.replay.config import RunConfig
     from seaspline.replay.pipeline import run_dive
+    from seaspline.replay.results import write_result
 
     bag = DATA / "waterlinked" / "dvl.bag"
     assert (

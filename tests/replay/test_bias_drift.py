@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from seaspline.io.dive import read_dive
-from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
+from seaspline.replay.results import write_result
 from seaspline.sim.dive import SimConfig, simulate_dive
 
 

@@ -13,10 +13,10 @@ import pytest
 from seaspline.choices import Init
 from seaspline.cli import main
 from seaspline.io.dive import read_dive
-from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.maps import MapKind
 from seaspline.replay.pipeline import run_dive
+from seaspline.replay.results import write_result
 from seaspline.sim.sites import get_site
 
 pytestmark = pytest.mark.slow

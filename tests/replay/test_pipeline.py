@@ -11,8 +11,8 @@ import pytest
 
 from seaspline.io.atomic import atomic_open
 from seaspline.io.dive import Dive, read_dive
-from seaspline.io.results import command_columns, write_result
 from seaspline.replay.pipeline import PipelineError, RunConfig, run_dive
+from seaspline.replay.results import command_columns, write_result
 from seaspline.sim import SimConfig, simulate_dive
 
 

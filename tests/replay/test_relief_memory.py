@@ -17,9 +17,9 @@ from tests.shared_data import DATA
 
 from seaspline._core import HeightGrid, SplineSurface, plane_spline
 from seaspline.io.dive import Dive, read_dive
-from seaspline.io.results import command_columns
 from seaspline.replay.pipeline import RunConfig, run_dive
 from seaspline.replay.relief import ReliefMemory, surface_normals, vertical_residual_m
+from seaspline.replay.results import command_columns
 from seaspline.sim import SimConfig, simulate_dive
 
 BOX = [-60.0, -60.0, 60.0, 60.0]

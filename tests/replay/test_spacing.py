@@ -14,9 +14,9 @@ import pytest
 
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive, read_dive
-from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive
+from seaspline.replay.results import write_result
 from seaspline.replay.runner import RunOptions, run_config
 from seaspline.replay.screen import RecordingScreen, ReplayedScreen
 from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, CANDIDATES_SIGMA_Z_M, bottom_window, choose_spacing

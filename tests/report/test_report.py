@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from seaspline.io.dive import read_dive
-from seaspline.io.results import write_result
 from seaspline.replay.pipeline import RunConfig, run_dive
+from seaspline.replay.results import write_result
 from seaspline.report.html import write_report
 from seaspline.sim import SimConfig, simulate_dive
 

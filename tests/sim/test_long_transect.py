@@ -15,10 +15,10 @@ from numpy.typing import NDArray
 
 from seaspline.io.dem import read_dem, write_dem
 from seaspline.io.dive import Dive, read_dive
-from seaspline.io.results import write_result
 from seaspline.replay.config import RunConfig
 from seaspline.replay.metrics import angle_deg, truth_normals
 from seaspline.replay.pipeline import RunResult, run_dive
+from seaspline.replay.results import write_result
 from seaspline.sim import SimConfig, simulate_dive
 from seaspline.sim.terrain import SEAFLOOR_BETA, spectral_field, synthetic_bathymetry
 

@@ -29,8 +29,8 @@ import numpy as np
 
 from seaspline._core import Command
 from seaspline.io.dive import POSE_COLUMNS, SEGMENT_COLUMN, Beam, DiveMeta, Navigation, Noise, write_meta
-from seaspline.io.results import command_columns
 from seaspline.replay.footprint import FootprintTilt
+from seaspline.replay.results import command_columns
 
 EXTRA_COLUMNS = ("altitude_m", "t_receive_s", "t_sensor_s")
 #: ``step_commands.csv``: the replay's ``commands.csv`` columns, footprint weight included.

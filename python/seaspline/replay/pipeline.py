@@ -77,7 +77,7 @@ def map_history_grid(east_m: F64, north_m: F64, spacing_m: float, margin_m: floa
 @dataclass
 class RunResult:
     """Everything a replay produced (written to a result folder by
-    :func:`seaspline.io.results.write_result`)."""
+    :func:`seaspline.replay.results.write_result`)."""
 
     #: The settings the replay ran with: with ``--cp-per-km auto``, the density and DEM sigma
     #: it chose (``requested`` keeps what was asked).

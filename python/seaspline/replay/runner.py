@@ -186,8 +186,8 @@ def replay_to_folder(
 ) -> dict[str, Any]:
     """Replay ``dive`` with ``opts`` and write the result folder ``out`` (docs/formats.md
     "Result folder"); returns its metrics (metrics.json)."""
-    from seaspline.io.results import write_result
     from seaspline.replay.pipeline import run_dive
+    from seaspline.replay.results import write_result
 
     cfg = run_config(dive, opts)
     dem = opts.dem or (recorded_dem(dive) if opts.as_recorded else None)
