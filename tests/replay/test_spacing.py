@@ -30,7 +30,7 @@ def _clam(tmp: Path, duration_s: float) -> Dive:
 
 def _next_ping_choice(site: str, seed: int, tmp: Path) -> float:
     dive = read_dive(simulate_dive(SimConfig(site=site, seed=seed, duration_s=200.0), tmp / f"{site}-{seed}"))
-    picked = choose_spacing(dive, RunConfig(init="dem"))
+    picked = choose_spacing(dive, RunConfig(init="dem"), run_dive)
     return picked.candidates_cp_per_km[picked.next_ping_pick]
 
 
@@ -83,7 +83,7 @@ def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_p
     # not depend on the map's density (docs/decisions/16-survey-scale-plane-update.md).
     reef = SimConfig(site="rocky-reef", seed=1, duration_s=1200.0)
     dive = read_dive(simulate_dive(reef, tmp_path / "reef"))
-    picked = choose_spacing(dive, RunConfig(init="dem"))
+    picked = choose_spacing(dive, RunConfig(init="dem"), run_dive)
     j = picked.next_ping_pick
     assert picked.candidates_cp_per_km[j] > picked.cp_per_km, picked
     ten_m, turn = {}, {}
@@ -109,7 +109,7 @@ def test_the_survey_scale_pick_commands_closer_to_the_survey_scale_terrain(tmp_p
 def test_without_track_to_score_the_bank_falls_back_and_says_so(tmp_path: Path) -> None:
     # 8 s of dive: the vehicle moves less than the 10 m the survey-scale prediction needs.
     dive = _clam(tmp_path, 8.0)
-    picked = choose_spacing(dive, RunConfig(init="dem", cp_per_km=30.0))
+    picked = choose_spacing(dive, RunConfig(init="dem", cp_per_km=30.0), run_dive)
     assert picked.fallback is not None and "10 m" in picked.fallback
     assert all(n == 0 for n in picked.beams)
 
@@ -176,10 +176,10 @@ def test_a_dive_that_begins_without_bottom_lock_is_scored_from_its_first_lock(tm
     t = dive.samples.t_s
     first = int(np.searchsorted(t, t[0] + 120.0))
     dive.samples.ranges_m[:first] = np.nan
-    picked = choose_spacing(dive, RunConfig(init="online"))
+    picked = choose_spacing(dive, RunConfig(init="online"), run_dive)
     assert picked.fallback is None and min(picked.beams) > 0, picked
     assert picked.window_start_s == pytest.approx(t[first] - t[0])
-    cut = choose_spacing(dive.rows(slice(first, None)), RunConfig(init="online"))
+    cut = choose_spacing(dive.rows(slice(first, None)), RunConfig(init="online"), run_dive)
     assert picked.median_abs_error_m == cut.median_abs_error_m
     assert picked.cp_per_km == cut.cp_per_km and cut.window_start_s == 0.0
 

@@ -37,6 +37,7 @@ from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filt
 from seaspline.replay.maps import Box, WindowedMap, square_box
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
 from seaspline.replay.screen import PingScreen
+from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
 from seaspline.replay.step import FineLevel, PingInput, StepRecord
 from seaspline.replay.step_factory import build_step, dem_estimator_for
 from seaspline.settings import FilterSettings
@@ -264,14 +265,12 @@ def run_dive(
     if seed is not None and cfg.prior_map and not score_only:
         check_prior_map(dive, cfg, seed, Path(cfg.prior_map))
     if cfg.cp_per_km_auto:
-        from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
-
         report("knot spacing", 0.0)
         densities = CANDIDATES_CP_PER_KM
         if seed is not None:
             # A stored map fixes the lattice: only the DEM sigma is left to choose.
             densities = (1000.0 / float(seed["spacing_m"]),)
-        picked = choose_spacing(dive, cfg, dem_path, candidates_cp_per_km=densities)
+        picked = choose_spacing(dive, cfg, run_dive, dem_path, candidates_cp_per_km=densities)
         cfg = picked.applied_to(cfg)
         choice = picked.as_json()
     settings = resolve_filter_settings(cfg, dive)

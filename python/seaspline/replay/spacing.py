@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from seaspline.io.dive import Dive
 from seaspline.replay.config import RunConfig
 from seaspline.replay.metrics import prediction_errors
 from seaspline.replay.screen import PingScreen, RecordingScreen, ReplayedScreen
+
+if TYPE_CHECKING:
+    from seaspline.replay.pipeline import RunResult
 
 #: Candidate densities, control points per km (knot spacings 40 m down to 7.1 m).
 CANDIDATES_CP_PER_KM: tuple[float, ...] = (25.0, 35.0, 50.0, 70.0, 100.0, 140.0)
@@ -147,6 +150,15 @@ def bottom_window(dive: Dive, window_s: float) -> tuple[Dive, float, float]:
     return head, t0 - float(t[finite][0]), length_s
 
 
+class ReplayFn(Protocol):
+    """What the bank replays each candidate with (:func:`seaspline.replay.pipeline.run_dive`;
+    passed in, so the bank does not import the pipeline that calls it)."""
+
+    def __call__(
+        self, dive: Dive, cfg: RunConfig, *, dem_path: Path | None, screen: PingScreen, score_only: bool
+    ) -> RunResult: ...
+
+
 def parsimonious_pick(
     errors: list[float], order: list[tuple[float, float]], tolerance: float, floor_m: float
 ) -> int | None:
@@ -165,6 +177,7 @@ def parsimonious_pick(
 def choose_spacing(
     dive: Dive,
     cfg: RunConfig,
+    replay: ReplayFn,
     dem_path: Path | None = None,
     window_s: float = WINDOW_S,
     candidates_cp_per_km: tuple[float, ...] = CANDIDATES_CP_PER_KM,
@@ -172,7 +185,7 @@ def choose_spacing(
     tolerance: float = TOLERANCE,
     noise_fraction: float = NOISE_FRACTION,
 ) -> SpacingChoice:
-    """Replay the first ``window_s`` s of ``dive`` for each candidate (``cfg`` otherwise) and
+    """Replay (``replay``) the first ``window_s`` s of ``dive`` for each candidate (``cfg`` otherwise) and
     return the coarsest density, then the smallest DEM-prior sigma, whose median survey-scale
     prediction error exceeds the smallest by at most max(``tolerance`` x smallest,
     ``noise_fraction`` x range sigma); a candidate that predicts no beam 10 m ahead is not
@@ -180,7 +193,6 @@ def choose_spacing(
     and ``fallback`` says why). The sigmas are tried only with DEM initialisation and when
     ``sigma_z_m`` is not set."""
     from seaspline.replay.config import resolve_filter_settings
-    from seaspline.replay.pipeline import run_dive
 
     head, start_s, length_s = bottom_window(dive, window_s)
     vary_sigma = cfg.init == "dem" and "sigma_z_m" not in cfg.filter_overrides
@@ -210,7 +222,7 @@ def choose_spacing(
             # The first candidate, or one after a candidate that stopped before the end.
             recorded = screen = RecordingScreen(cfg.screen)
         try:
-            res = run_dive(head, trial, dem_path=dem_path, screen=screen, score_only=True)
+            res = replay(head, trial, dem_path=dem_path, screen=screen, score_only=True)
         except PipelineError:
             # No map in the window (e.g. the online initialisation did not complete).
             survey.append(float("nan"))
