@@ -44,6 +44,7 @@ from seaspline.frames import (
     lever_arm_world,
     wrap_deg,
 )
+from seaspline.io.dive import DEFAULT_BEAMS
 from seaspline.replay.config import (
     DEFAULT_WINDOW_CP,
     MAX_HEADING_LEARNING_DEG_S,
@@ -105,7 +106,7 @@ class SurveyConfig:
     #: Start this far (deg) off the uphill heading (a step for the loop to settle).
     initial_heading_offset_deg: float = 0.0
     #: The DVL's beams (azimuth from forward toward starboard, tilt from down; degrees).
-    beams: tuple[tuple[float, float], ...] = ((45.0, 30.0), (135.0, 30.0), (225.0, 30.0), (315.0, 30.0))
+    beams: tuple[tuple[float, float], ...] = DEFAULT_BEAMS
     #: The DVL's lever arm [forward, starboard, down] from the vehicle's reference point, m.
     dvl_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 

@@ -26,6 +26,8 @@ F64 = NDArray[np.float64]
 FORMAT = "seaspline-dive/1"
 POSE_COLUMNS = ("t_s", "east_m", "north_m", "up_m", "heading_deg", "pitch_deg", "roll_deg")
 OPTIONAL_COLUMNS = ("altitude_m", "pilot_heading_deg", "pilot_tilt_deg")
+#: The simulated DVL and the dive format's default: four beams in an X, 30 deg from down
+#: ((azimuth from forward toward starboard, tilt from down), degrees), the one table of it.
 DEFAULT_BEAMS = ((45.0, 30.0), (135.0, 30.0), (225.0, 30.0), (315.0, 30.0))
 #: The optional integer column: the navigation segment of each sample (0-based, non-decreasing).
 SEGMENT_COLUMN = "segment"

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from seaspline.frames import beam_directions_world, beam_vectors_body
 from seaspline.io.dem import Dem, height_grid, read_dem, write_dem
-from seaspline.io.dive import Noise
+from seaspline.io.dive import DEFAULT_BEAMS, Noise
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import square_box
 from seaspline.replay.step import PingInput, ReplayStep
@@ -193,7 +193,7 @@ def _soak(
     grid = height_grid(dem)
     route = Route(lawnmower(s.area_m, s.line_spacing_m))
     dvl = DvlModel()
-    body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
+    body = beam_vectors_body([a for a, _ in DEFAULT_BEAMS], [t for _, t in DEFAULT_BEAMS])
     # As the live loop's: no relief memory (docs/decisions/13-survey-scale-choice.md "Relief memory").
     cfg = RunConfig(init="dem", cp_per_km=s.cp_per_km, relief_memory=False)
     n_total = round(s.hours * 3600.0 * s.rate_hz)

@@ -18,7 +18,7 @@ from seaspline._core import HeightGrid
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector, lever_arm_world
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.dem import read_dem, write_dem
-from seaspline.io.dive import Beam, DiveMeta, Noise, Samples, write_columns, write_dive
+from seaspline.io.dive import DEFAULT_BEAMS, Beam, DiveMeta, Noise, Samples, write_columns, write_dive
 from seaspline.io.output_folder import check_output_folder
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
@@ -57,7 +57,7 @@ class SimConfig:
     #: "blurred" over twice the site's knot spacing, "feature-missing" (the route's most
     #: featured 20 m disc flattened) (:func:`seaspline.sim.prior.wrong_dem`).
     dem_variant: DemVariant = "good"
-    beams: tuple[Beam, ...] = tuple(Beam(a, 30.0) for a in (45.0, 135.0, 225.0, 315.0))
+    beams: tuple[Beam, ...] = tuple(Beam(a, t) for a, t in DEFAULT_BEAMS)
     offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.3)
     #: The route (east, north), m, in place of the site's waypoints (or, with a terrain
     #: file, the built-in layout over its extent); flown at ``speed_m_s``, back along itself
