@@ -614,7 +614,7 @@ def sim_vehicle(
         raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")
     site = _site_or_terrain(site, terrain)
     if serve_pd0 is not None:
-        from seaspline.live.sim_vehicle import Pd0Server
+        from seaspline.live.sim_pd0_server import Pd0Server
 
         server = Pd0Server(serve_pd0, port=pd0_port, speed=speed)
         print(
