@@ -16,7 +16,9 @@ import numpy as np
 from seaspline.io.dive import read_dive
 from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.safety import SafetySettings
-from seaspline.live.sim_vehicle import SimVehicle, free_udp_port, simulate_for_vehicle
+from seaspline.live.sim_site import simulate_for_vehicle
+from seaspline.live.sim_sockets import free_udp_port
+from seaspline.live.sim_vehicle import SimVehicle
 from seaspline.live.sources import DvlSource
 from seaspline.replay.config import RunConfig
 from seaspline.replay.pipeline import run_dive

@@ -63,6 +63,9 @@ from seaspline.io.dive import read_dive
 from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
 from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES, SURFTRAK
 from seaspline.live.sim_pd0_server import Pd0Server as Pd0Server
+from seaspline.live.sim_site import simulate_for_vehicle as simulate_for_vehicle
+from seaspline.live.sim_site import write_site_dem as write_site_dem
+from seaspline.live.sim_site import write_survey_dem
 from seaspline.live.sim_sockets import accept_client
 from seaspline.live.sim_sockets import free_udp_port as free_udp_port
 from seaspline.live.waterlinked import A50_BEAMS, DEFAULT_PORT
@@ -73,7 +76,6 @@ if TYPE_CHECKING:
     from seaspline.closedloop.controllers import Observation
     from seaspline.closedloop.loop import SurveyConfig
     from seaspline.live.sim_vertical import SimVertical
-    from seaspline.sim.terrain import Terrain
 
 mav = mavutil.mavlink
 log = logging.getLogger(__name__)
@@ -780,45 +782,3 @@ class SimVehicle:
         if self._client is not None:
             self._client.close()
         self.server.close()
-
-
-def write_site_dem(site: str, terrain: Terrain, path: Path) -> Path:
-    """The a-priori DEM of a built-in survey site for ``live --dem``, in the vehicle's local
-    frame (no CRS): :func:`write_survey_dem` at the site's blur and DEM resolution."""
-    from seaspline.sim.prior import apriori_blur_m
-    from seaspline.sim.sites import get_site
-
-    s = get_site(site)
-    return write_survey_dem(
-        terrain, apriori_blur_m(s.name, s.dem_resolution_m), s.dem_resolution_m, None, path
-    )
-
-
-def write_survey_dem(
-    terrain: Terrain, blur_m: float, resolution_m: float, crs: str | None, path: Path
-) -> Path:
-    """The a-priori DEM a team would have of ``terrain``: the survey prior's low-pass of the
-    truth over ``blur_m`` at ``resolution_m``, in ``crs`` (None: the local frame), written
-    atomically as a GeoTIFF."""
-    import dataclasses
-
-    from seaspline.io.dem import write_dem
-    from seaspline.sim.prior import apriori_dem
-
-    dem = apriori_dem(terrain, blur_m, resolution_m, (0.0, 0.0), 0.0, np.random.default_rng(0))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_dem(dataclasses.replace(dem, crs=crs), path)
-    return path
-
-
-def simulate_for_vehicle(out: Path, site: str, seed: int, duration_s: float) -> Path:
-    """A simulated dive with the A50's beams (what ``sim-vehicle`` serves)."""
-    from seaspline.live.waterlinked import A50_BEAMS
-    from seaspline.sim.dive import SimConfig, simulate_dive
-
-    return simulate_dive(
-        SimConfig(
-            site=site, seed=seed, duration_s=duration_s, beams=A50_BEAMS, offset_body_m=(0.0, 0.0, 0.0)
-        ),
-        out,
-    )
