@@ -1,11 +1,9 @@
 """``seaspline sim-vehicle``: a simulated dive served through the real protocols, the peer of
 every test and demo of ``seaspline live`` (docs/live.md "sim-vehicle").
 
-- Water Linked DVL: a TCP server (default port 16171) sending one ``json_v3`` velocity
-  report per sample of the dive, the transducers' ``distance`` the simulated slant ranges
-  (-1 and ``beam_valid`` false without a range), ``time_of_validity`` the simulated time in
-  Unix microseconds, sent ``dvl_latency_s`` (0.3 s, as users measure an A50) after it with
-  that ``time_of_transmission``, and answering ``get_config``;
+- Water Linked DVL (:mod:`seaspline.live.sim_waterlinked`): a TCP server (default port
+  16171) sending one ``json_v3`` velocity report per sample of the dive, ``dvl_latency_s``
+  after its ``time_of_validity``, and answering ``get_config``;
 - ArduSub over MAVLink: HEARTBEAT (MAV_TYPE_SUBMARINE, the simulated arming and mode, ALT_HOLD
   at the start) and SYSTEM_TIME at 1 Hz of simulated time, ATTITUDE and LOCAL_POSITION_NED at
   each sample's time (``time_boot_ms`` the simulated time); every SET_ATTITUDE_TARGET,
@@ -35,9 +33,6 @@ messages: ``time_of_validity``, ``time_boot_ms``).
 
 from __future__ import annotations
 
-import heapq
-import itertools
-import json
 import logging
 import math
 import os
@@ -62,12 +57,14 @@ from seaspline.frames import (
 from seaspline.io.dive import read_dive
 from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
 from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES, SURFTRAK
+from seaspline.live.sim_clock import EPOCH_S as EPOCH_S
 from seaspline.live.sim_pd0_server import Pd0Server as Pd0Server
 from seaspline.live.sim_site import simulate_for_vehicle as simulate_for_vehicle
 from seaspline.live.sim_site import write_site_dem as write_site_dem
 from seaspline.live.sim_site import write_survey_dem
-from seaspline.live.sim_sockets import accept_client
 from seaspline.live.sim_sockets import free_udp_port as free_udp_port
+from seaspline.live.sim_waterlinked import DVL_LATENCY_S, WaterLinkedServer, garbage_lines
+from seaspline.live.sim_waterlinked import velocity_line as velocity_line
 from seaspline.live.waterlinked import A50_BEAMS, DEFAULT_PORT
 from seaspline.sim.dvl import DvlModel
 
@@ -80,8 +77,6 @@ if TYPE_CHECKING:
 mav = mavutil.mavlink
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
-#: 2026-01-01T00:00:00Z, the simulated clock's epoch.
-EPOCH_S = 1767225600.0
 #: A beam further than this from the vertical loses bottom lock (grazing echo), deg: an
 #: assumption (the A50's beams are 22.5 deg from its axis; past about 25 deg of pitch or roll
 #: the outer beam loses the bottom).
@@ -92,9 +87,6 @@ PITCH_EVENT_DEG = 35.0
 #: ping in it with this probability.
 BUBBLE_S = (0.5, 2.0)
 BUBBLE_DROP = 0.6
-#: A Water Linked A50's delay from a ping's time of validity to its report, s (what users
-#: measure; docs/live.md "Time alignment").
-DVL_LATENCY_S = 0.3
 
 
 EventKind = Literal[
@@ -140,48 +132,6 @@ class Received:
     attitude_target_wall_s: list[float] = field(default_factory=list)
     gimbal_pitch_deg: list[tuple[float, float]] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
-
-
-def velocity_line(
-    t_s: float,
-    ranges_m: list[float],
-    altitude_m: float,
-    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    latency_s: float = 0.005,
-) -> bytes:
-    """A ``json_v3`` velocity report of the ping at ``t_s`` (``time_of_validity``, simulated s
-    from :data:`EPOCH_S`) with these slant ranges (NaN: no echo) and velocity over the bottom
-    in the DVL frame (X forward, Y right, Z down; valid with bottom lock), sent ``latency_s``
-    later (``time_of_transmission``)."""
-    transducers = [
-        {
-            "id": i,
-            "velocity": 0.0,
-            "distance": r if math.isfinite(r) else -1.0,
-            "rssi": -30.0,
-            "nsd": -90.0,
-            "beam_valid": math.isfinite(r),
-        }
-        for i, r in enumerate(ranges_m)
-    ]
-    us = round((EPOCH_S + t_s) * 1e6)
-    obj: dict[str, Any] = {
-        "time": 200.0,
-        "vx": velocity_m_s[0],
-        "vy": velocity_m_s[1],
-        "vz": velocity_m_s[2],
-        "fom": 0.002,
-        "covariance": [[1e-6, 0.0, 0.0], [0.0, 1e-6, 0.0], [0.0, 0.0, 1e-6]],
-        "altitude": altitude_m if math.isfinite(altitude_m) else -1.0,
-        "transducers": transducers,
-        "velocity_valid": any(t["beam_valid"] for t in transducers),
-        "status": 0,
-        "time_of_validity": us,
-        "time_of_transmission": us + round(latency_s * 1e6),
-        "format": "json_v3",
-        "type": "velocity",
-    }
-    return (json.dumps(obj) + "\n").encode()
 
 
 class SimVehicle:
@@ -275,18 +225,12 @@ class SimVehicle:
         self._foreign_until_s = -math.inf
         #: The DVL's clock is this far off (its ``time_of_validity``), s.
         self.dvl_clock_offset_s = 0.0
-        self.server = socket.create_server(("127.0.0.1", dvl_port))
-        self.dvl_port = int(self.server.getsockname()[1])
+        self._stop = threading.Event()
+        self._dvl_server = WaterLinkedServer(dvl_port, self._stop, lambda: self.dvl_rotation_deg)
         self.link: Any = mavutil.mavlink_connection(
             mavlink, source_system=1, source_component=1, dialect="ardupilotmega"
         )
         self.received = Received()
-        #: DVL reports waiting for their time: (wall time due, order, bytes).
-        self._outbox: list[tuple[float, int, bytes]] = []
-        self._outbox_cv = threading.Condition()
-        self._outbox_order = itertools.count()  # equal times go out in the order queued
-        self._client: socket.socket | None = None
-        self._stop = threading.Event()
         self._t_sim = 0.0
         self._wall0 = math.nan
         self._last_beat = -math.inf
@@ -298,74 +242,20 @@ class SimVehicle:
         #: The vertical mode flying the height (sim-vehicle --vertical; None: held).
         self.vertical: SimVertical | None = None
 
+    # -- the parts' state, kept as SimVehicle's own attributes ----------------------------
+    @property
+    def dvl_port(self) -> int:
+        """The DVL's TCP port on 127.0.0.1."""
+        return self._dvl_server.port
+
+    @property
+    def server(self) -> socket.socket:
+        """The DVL's TCP server socket."""
+        return self._dvl_server.server
+
     def set_vertical(self, vertical: SimVertical) -> None:
         """Fly the height with ``vertical`` (seaspline.live.sim_vertical), in its mode."""
         self.vertical, self.custom_mode = vertical, SURFTRAK if vertical.mode == "surftrak" else ALT_HOLD
-
-    # -- the DVL's TCP side -------------------------------------------------------------
-    def _accept(self) -> None:
-        while (conn := accept_client(self.server, self._stop)) is not None:
-            conn.settimeout(0.2)
-            self._client = conn
-            threading.Thread(target=self._commands, args=(conn,), daemon=True).start()
-
-    def _commands(self, conn: socket.socket) -> None:
-        """Answer the DVL commands a client sends (get_config)."""
-        buf = b""
-        while not self._stop.is_set():
-            try:
-                chunk = conn.recv(4096)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            if not chunk:
-                return
-            buf += chunk
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                if b"get_config" in line:
-                    reply = {
-                        "type": "response",
-                        "response_to": "get_config",
-                        "success": True,
-                        "error_message": "",
-                        "result": {
-                            "speed_of_sound": 1500,
-                            "mounting_rotation_offset": self.dvl_rotation_deg,
-                            "range_mode": "auto",
-                        },
-                        "format": "json_v3",
-                    }
-                    self._send((json.dumps(reply) + "\n").encode())
-
-    def _send_later(self, wall_due_s: float, data: bytes) -> None:
-        """Send ``data`` to the DVL client at monotonic ``wall_due_s`` (the DVL's latency)."""
-        with self._outbox_cv:
-            heapq.heappush(self._outbox, (wall_due_s, next(self._outbox_order), data))
-            self._outbox_cv.notify()
-
-    def _sender(self) -> None:
-        """Sends the DVL reports of :meth:`_send_later` when they are due, in order."""
-        while not self._stop.is_set():
-            with self._outbox_cv:
-                if not self._outbox:
-                    self._outbox_cv.wait(0.1)
-                    continue
-                due, _, data = self._outbox[0]
-                wait = due - time.monotonic()
-                if wait > 0:
-                    self._outbox_cv.wait(min(wait, 0.1))
-                    continue
-                heapq.heappop(self._outbox)
-            self._send(data)
-
-    def _send(self, data: bytes) -> None:
-        if self._client is not None:
-            try:
-                self._client.sendall(data)
-            except OSError:
-                self._client = None
 
     # -- the autopilot's MAVLink side -----------------------------------------------------
     def _mavlink_in(self) -> None:
@@ -454,9 +344,7 @@ class SimVehicle:
             elif e.kind == "dvl_pause":
                 self._dvl_until_s = e.t_s + e.value
             elif e.kind == "dvl_drop":
-                if self._client is not None:
-                    self._client.close()
-                    self._client = None
+                self._dvl_server.drop_client()
             elif e.kind == "dvl_garbage":
                 self._garbage_until_s = e.t_s + e.value
             elif e.kind == "lock_loss":
@@ -470,17 +358,18 @@ class SimVehicle:
 
     def _start(self) -> None:
         threads = [
-            threading.Thread(target=f, daemon=True) for f in (self._accept, self._mavlink_in, self._sender)
+            threading.Thread(target=f, daemon=True)
+            for f in (self._dvl_server.serve_clients, self._mavlink_in, self._dvl_server.send_due)
         ]
         for th in threads:
             th.start()
 
     def _wait_for_client(self, wait_for_client_s: float) -> None:
         wait_end = time.monotonic() + wait_for_client_s
-        while self._client is None and time.monotonic() < wait_end:
+        while not self._dvl_server.connected and time.monotonic() < wait_end:
             self._heartbeat()
             time.sleep(0.05)
-        if self._client is None:
+        if not self._dvl_server.connected:
             # A rehearsal whose live loop never connected must not look like one that worked.
             log.warning(
                 "no DVL client connected within %.0f s: flying without one (the simulated pilot's "
@@ -573,16 +462,15 @@ class SimVehicle:
             velocity = (vx, vy, vz)
         self._prev = (t_s, pos)
         if t_s < self._garbage_until_s:
-            garbage = self._rng.bytes(int(self._rng.integers(1, 200))).replace(b"\n", b"")
-            self._send(garbage + b'\n{"type": "velocity", "vx": "not a number"}\n')
+            self._dvl_server.send(garbage_lines(self._rng))
         elif not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
             line = velocity_line(
                 t_s + self.dvl_clock_offset_s, ranges_m, altitude_m, velocity, max(self.dvl_latency_s, 0.005)
             )
             if self.dvl_latency_s > 0.0:
-                self._send_later(self._wall0 + (t_s + self.dvl_latency_s) / self.speed, line)
+                self._dvl_server.send_later(self._wall0 + (t_s + self.dvl_latency_s) / self.speed, line)
             else:
-                self._send(line)
+                self._dvl_server.send(line)
 
     def _mounted_body(self) -> F64:
         """The A50's beams (4, 3) in the body frame, turned by ``dvl_rotation_deg`` (kept while
@@ -779,6 +667,4 @@ class SimVehicle:
     def close(self) -> None:
         """Stop serving."""
         self._stop.set()
-        if self._client is not None:
-            self._client.close()
-        self.server.close()
+        self._dvl_server.close()
