@@ -4,13 +4,10 @@ every test and demo of ``seaspline live`` (docs/live.md "sim-vehicle").
 - Water Linked DVL (:mod:`seaspline.live.sim_waterlinked`): a TCP server (default port
   16171) sending one ``json_v3`` velocity report per sample of the dive, ``dvl_latency_s``
   after its ``time_of_validity``, and answering ``get_config``;
-- ArduSub over MAVLink: HEARTBEAT (MAV_TYPE_SUBMARINE, the simulated arming and mode, ALT_HOLD
-  at the start) and SYSTEM_TIME at 1 Hz of simulated time, ATTITUDE and LOCAL_POSITION_NED at
-  each sample's time (``time_boot_ms`` the simulated time); every SET_ATTITUDE_TARGET,
-  GIMBAL_MANAGER_SET_PITCHYAW (or MAV_CMD_DO_MOUNT_CONTROL) and STATUSTEXT it receives is kept
-  (``received``). As ArduSub: a SET_ATTITUDE_TARGET counts only with the throttle-ignore bit,
-  only armed in ALT_HOLD or SURFTRAK, and holds 5 s; mode and arming change on request
-  (SET_MODE, MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM).
+- ArduSub over MAVLink (:mod:`seaspline.live.sim_ardusub`): HEARTBEAT and SYSTEM_TIME at 1 Hz
+  of simulated time, ATTITUDE and LOCAL_POSITION_NED at each sample's time; the attitude
+  targets, gimbal pitches and status texts it receives are kept (``received``) and taken by
+  ArduSub's rules;
 - The pilot's GCS (system 255): MANUAL_CONTROL every step, the yaw stick ``r`` and the
   buttons as the scheduled :class:`SimEvent` s say (how a test moves the stick).
 
@@ -39,7 +36,6 @@ import os
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
@@ -55,8 +51,8 @@ from seaspline.frames import (
     wrap_deg,
 )
 from seaspline.io.dive import read_dive
-from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
-from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES, SURFTRAK
+from seaspline.live.safety import ALT_HOLD, SURFTRAK
+from seaspline.live.sim_ardusub import Received, SimArduSub
 from seaspline.live.sim_clock import EPOCH_S as EPOCH_S
 from seaspline.live.sim_pd0_server import Pd0Server as Pd0Server
 from seaspline.live.sim_site import simulate_for_vehicle as simulate_for_vehicle
@@ -74,7 +70,6 @@ if TYPE_CHECKING:
     from seaspline.closedloop.loop import SurveyConfig
     from seaspline.live.sim_vertical import SimVertical
 
-mav = mavutil.mavlink
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
 #: A beam further than this from the vertical loses bottom lock (grazing echo), deg: an
@@ -121,17 +116,6 @@ class SimEvent(NamedTuple):
     t_s: float
     kind: EventKind
     value: float
-
-
-@dataclass
-class Received:
-    """Messages the simulated vehicle got, with the simulated time they arrived."""
-
-    attitude_targets: list[tuple[float, float, int]] = field(default_factory=list)
-    #: The monotonic wall time each attitude target arrived, s.
-    attitude_target_wall_s: list[float] = field(default_factory=list)
-    gimbal_pitch_deg: list[tuple[float, float]] = field(default_factory=list)
-    status: list[str] = field(default_factory=list)
 
 
 class SimVehicle:
@@ -200,8 +184,6 @@ class SimVehicle:
         #: monotonic wall time it happened.
         self.pause_dvl_at_s = math.inf
         self.paused_wall_s = math.nan
-        self._target: tuple[float, float] | None = None  # (sim time received, heading)
-        self.tilt_deg: float | None = None  # the last gimbal pitch received, as depression
         if dive_dir is not None and not self.obey and (any(dvl_offset_body_m) or dvl_rotation_deg):
             raise ValueError("a DVL offset or rotation needs the dive's truth terrain to cast from (obey)")
         if self.dive is not None and len(self.dive.meta.beams) != 4:
@@ -211,8 +193,6 @@ class SimVehicle:
         self.speed = speed
         self.events = sorted(events)
         self._next_event = 0
-        self.custom_mode = ALT_HOLD
-        self.armed = True
         self._yaw_until_s = -math.inf
         self._buttons = 0
         self._buttons_until_s = -math.inf
@@ -227,20 +207,9 @@ class SimVehicle:
         self.dvl_clock_offset_s = 0.0
         self._stop = threading.Event()
         self._dvl_server = WaterLinkedServer(dvl_port, self._stop, lambda: self.dvl_rotation_deg)
-        self.link: Any = mavutil.mavlink_connection(
-            mavlink, source_system=1, source_component=1, dialect="ardupilotmega"
-        )
-        self.received = Received()
-        self._t_sim = 0.0
+        self._ardusub = SimArduSub(mavlink, self._stop)
         self._wall0 = math.nan
-        self._last_beat = -math.inf
         self._prev: tuple[float, np.ndarray] | None = None  # (t, position) of the last step
-        #: The local frame's origin in the terrain's CRS (east, north m) and as WGS 84
-        #: (latitude, longitude deg), when the terrain has a CRS.
-        self.origin_en = (0.0, 0.0)
-        self.origin_ll: tuple[float, float] | None = None
-        #: The vertical mode flying the height (sim-vehicle --vertical; None: held).
-        self.vertical: SimVertical | None = None
 
     # -- the parts' state, kept as SimVehicle's own attributes ----------------------------
     @property
@@ -253,76 +222,78 @@ class SimVehicle:
         """The DVL's TCP server socket."""
         return self._dvl_server.server
 
+    @property
+    def link(self) -> Any:
+        """The vehicle's MAVLink connection (pymavlink)."""
+        return self._ardusub.link
+
+    @property
+    def received(self) -> Received:
+        """Messages the simulated vehicle got, with the simulated time they arrived."""
+        return self._ardusub.received
+
+    @property
+    def _t_sim(self) -> float:
+        # The simulated time of the step being flown (tests/live/test_usbl.py waits on it).
+        return self._ardusub.t_s
+
+    @property
+    def custom_mode(self) -> int:
+        """ArduSub's custom mode number (ALT_HOLD at the start)."""
+        return self._ardusub.custom_mode
+
+    @custom_mode.setter
+    def custom_mode(self, mode: int) -> None:
+        self._ardusub.custom_mode = mode
+
+    @property
+    def armed(self) -> bool:
+        """The autopilot is armed (at the start too)."""
+        return self._ardusub.armed
+
+    @armed.setter
+    def armed(self, armed: bool) -> None:
+        self._ardusub.armed = armed
+
+    @property
+    def tilt_deg(self) -> float | None:
+        """The last gimbal pitch received, as depression."""
+        return self._ardusub.tilt_deg
+
+    @tilt_deg.setter
+    def tilt_deg(self, tilt_deg: float | None) -> None:
+        self._ardusub.tilt_deg = tilt_deg
+
+    @property
+    def origin_en(self) -> tuple[float, float]:
+        """The local frame's origin in the terrain's CRS (east, north m)."""
+        return self._ardusub.origin_en
+
+    @origin_en.setter
+    def origin_en(self, origin_en: tuple[float, float]) -> None:
+        self._ardusub.origin_en = origin_en
+
+    @property
+    def origin_ll(self) -> tuple[float, float] | None:
+        """The local frame's origin as WGS 84 (latitude, longitude deg), when the terrain has a CRS."""
+        return self._ardusub.origin_ll
+
+    @origin_ll.setter
+    def origin_ll(self, origin_ll: tuple[float, float] | None) -> None:
+        self._ardusub.origin_ll = origin_ll
+
+    @property
+    def vertical(self) -> SimVertical | None:
+        """The vertical mode flying the height (sim-vehicle --vertical; None: held)."""
+        return self._ardusub.vertical
+
+    @vertical.setter
+    def vertical(self, vertical: SimVertical | None) -> None:
+        self._ardusub.vertical = vertical
+
     def set_vertical(self, vertical: SimVertical) -> None:
         """Fly the height with ``vertical`` (seaspline.live.sim_vertical), in its mode."""
         self.vertical, self.custom_mode = vertical, SURFTRAK if vertical.mode == "surftrak" else ALT_HOLD
-
-    # -- the autopilot's MAVLink side -----------------------------------------------------
-    def _mavlink_in(self) -> None:
-        while not self._stop.is_set():
-            try:
-                m = self.link.recv_match(blocking=True, timeout=0.2)
-            except Exception:  # garbage on the link never stops the simulated autopilot
-                continue
-            if m is None:
-                continue
-            kind = m.get_type()
-            if kind == "SET_ATTITUDE_TARGET" and m.type_mask & mav.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
-                w, _, _, z = m.q
-                yaw = math.degrees(2.0 * math.atan2(z, w)) % 360.0
-                self.received.attitude_targets.append((self._t_sim, yaw, int(m.type_mask)))
-                self.received.attitude_target_wall_s.append(time.monotonic())
-                # ArduSub takes the target only armed and in a mode that applies it.
-                if self.armed and self.custom_mode in COMMANDED_MODES:
-                    self._target = (self._t_sim, yaw)
-            elif kind == "GIMBAL_MANAGER_SET_PITCHYAW":
-                self.received.gimbal_pitch_deg.append((self._t_sim, math.degrees(m.pitch)))
-                self.tilt_deg = -math.degrees(m.pitch)
-            elif kind == "COMMAND_LONG":
-                self._command_long(m)
-            elif kind == "SET_MODE" and m.target_system == 1:
-                self.custom_mode = int(m.custom_mode)
-            elif kind == "STATUSTEXT":
-                self.received.status.append(str(m.text))
-            elif self.vertical is not None:  # DISTANCE_SENSOR, depth targets (sim_vertical)
-                self.vertical.handle_message(m, self.armed, self.custom_mode)
-
-    def _command_long(self, m: Any) -> None:
-        if m.command == mav.MAV_CMD_DO_MOUNT_CONTROL:
-            self.received.gimbal_pitch_deg.append((self._t_sim, float(m.param1)))
-            self.tilt_deg = -float(m.param1)
-        elif m.command == mav.MAV_CMD_DO_SET_MODE:
-            self.custom_mode = int(m.param2)
-        elif m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = bool(m.param1)
-
-    def set_origin(self, crs: str, east_m: float, north_m: float) -> None:
-        """Centre the local frame (LOCAL_POSITION_NED) on ``east_m, north_m`` of ``crs`` and
-        report that point as GPS_GLOBAL_ORIGIN."""
-        from pyproj import Transformer
-
-        lon, lat = Transformer.from_crs(crs, "EPSG:4326", always_xy=True).transform(east_m, north_m)
-        self.origin_en, self.origin_ll = (east_m, north_m), (float(lat), float(lon))
-
-    def _heartbeat(self) -> None:
-        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        self.link.mav.heartbeat_send(
-            mav.MAV_TYPE_SUBMARINE,
-            mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base,
-            self.custom_mode,
-            mav.MAV_STATE_ACTIVE,
-        )
-
-    def _manual_control(self, t_s: float) -> None:
-        """The pilot's GCS: MANUAL_CONTROL from system 255 (yaw stick, buttons)."""
-        r = 600 if t_s < self._yaw_until_s else 0
-        buttons = self._buttons if t_s < self._buttons_until_s else 0
-        self.link.mav.srcSystem = 255
-        try:
-            self.link.mav.manual_control_send(1, 0, 0, 500, r, buttons)
-        finally:
-            self.link.mav.srcSystem = 1
 
     # -- one simulated step -----------------------------------------------------------------
     def _apply_events(self, t_s: float) -> None:
@@ -359,7 +330,7 @@ class SimVehicle:
     def _start(self) -> None:
         threads = [
             threading.Thread(target=f, daemon=True)
-            for f in (self._dvl_server.serve_clients, self._mavlink_in, self._dvl_server.send_due)
+            for f in (self._dvl_server.serve_clients, self._ardusub.receive, self._dvl_server.send_due)
         ]
         for th in threads:
             th.start()
@@ -367,7 +338,7 @@ class SimVehicle:
     def _wait_for_client(self, wait_for_client_s: float) -> None:
         wait_end = time.monotonic() + wait_for_client_s
         while not self._dvl_server.connected and time.monotonic() < wait_end:
-            self._heartbeat()
+            self._ardusub.heartbeat()
             time.sleep(0.05)
         if not self._dvl_server.connected:
             # A rehearsal whose live loop never connected must not look like one that worked.
@@ -378,16 +349,15 @@ class SimVehicle:
             )
         time.sleep(0.2)  # let the get_config exchange happen
 
+    def set_origin(self, crs: str, east_m: float, north_m: float) -> None:
+        """Centre the local frame (LOCAL_POSITION_NED) on ``east_m, north_m`` of ``crs`` and
+        report that point as GPS_GLOBAL_ORIGIN."""
+        self._ardusub.set_origin(crs, east_m, north_m)
+
     def goal_heading(self, t_s: float, pilot_deg: float) -> float:
         """ArduSub's rule: a target with the throttle-ignore bit holds for 5 s (armed, in a
         commanded mode), else the pilot's heading."""
-        fresh = (
-            self._target is not None
-            and t_s - self._target[0] < 5.0
-            and self.armed
-            and self.custom_mode in COMMANDED_MODES
-        )
-        return self._target[1] if fresh and self._target is not None else pilot_deg
+        return self._ardusub.goal_heading(t_s, pilot_deg)
 
     def publish(
         self,
@@ -399,7 +369,7 @@ class SimVehicle:
     ) -> None:
         """At simulated ``t_s`` (paced to ``speed``): events, HEARTBEAT at 1 Hz, the pilot's
         MANUAL_CONTROL, ATTITUDE and LOCAL_POSITION_NED (unless paused), then the DVL report."""
-        self._t_sim = t_s
+        self._ardusub.t_s = t_s
         if not math.isfinite(self._wall0):
             self._wall0 = time.monotonic() - t_s / self.speed
         delay = self._wall0 + t_s / self.speed - time.monotonic()
@@ -407,47 +377,15 @@ class SimVehicle:
             time.sleep(delay)
         self._apply_events(t_s)
         mavlink_up = t_s >= self._mavlink_until_s
-        if t_s < self._foreign_until_s and t_s - self._last_beat >= 1.0:
-            # Another vehicle on the link: its HEARTBEATs must not be taken for ours.
-            self.link.mav.srcSystem = 2
-            try:
-                self.link.mav.heartbeat_send(
-                    mav.MAV_TYPE_SUBMARINE,
-                    mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    19,
-                    3,
-                )
-            finally:
-                self.link.mav.srcSystem = 1
-        if mavlink_up and t_s - self._last_beat >= 1.0:
-            self._heartbeat()
-            # The autopilot's clock (its RTC set, as BlueOS sets it from the topside).
-            self.link.mav.system_time_send(round((EPOCH_S + t_s) * 1e6), int(t_s * 1000.0))
-            if self.origin_ll is not None:
-                lat, lon = self.origin_ll
-                self.link.mav.gps_global_origin_send(round(lat * 1e7), round(lon * 1e7), 0)
-            if self.tilt_deg is not None:
-                # ArduSub's CamTilt: the tilt servo's output, normalised to 0..1, for a
-                # mount spanning -90..30 deg (the commander's default clamp).
-                n = 2.0 * (-self.tilt_deg + 90.0) / 120.0 - 1.0
-                self.link.mav.named_value_float_send(int(t_s * 1000.0), b"CamTilt", 1.0 - (n / 2.0 + 0.5))
-            if self.vertical is not None:  # ArduSub's RFTarget (GCS_MAVLink_Sub.cpp send_info)
-                rf = self.vertical.rangefinder_target_m
-                self.link.mav.named_value_float_send(int(t_s * 1000.0), b"RFTarget", rf)
-            self._last_beat = t_s
+        self._ardusub.send_1hz(t_s, mavlink_up, foreign=t_s < self._foreign_until_s)
         if mavlink_up:
-            self._manual_control(t_s)
+            r = 600 if t_s < self._yaw_until_s else 0
+            buttons = self._buttons if t_s < self._buttons_until_s else 0
+            self._ardusub.manual_control(r, buttons)
         heading, pitch, roll = attitude_deg
         ranges_m, altitude_m = self._lock(t_s, attitude_deg, ranges_m, altitude_m)
-        boot_ms = int(t_s * 1000.0)
         if t_s >= self._nav_until_s and mavlink_up:
-            self.link.mav.attitude_send(
-                boot_ms, math.radians(roll), math.radians(pitch), math.radians(heading), 0.0, 0.0, 0.0
-            )
-            east, north, up = position_enu_m
-            east, north = east - self.origin_en[0], north - self.origin_en[1]
-            self.link.mav.local_position_ned_send(boot_ms, north, east, -up, 0.0, 0.0, 0.0)
+            self._ardusub.send_navigation(t_s, position_enu_m, attitude_deg)
         time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
         if t_s >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
             self.paused_wall_s = time.monotonic()
