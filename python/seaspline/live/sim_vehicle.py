@@ -37,7 +37,7 @@ import socket
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,6 +54,8 @@ from seaspline.io.dive import read_dive
 from seaspline.live.safety import ALT_HOLD, SURFTRAK
 from seaspline.live.sim_ardusub import Received, SimArduSub
 from seaspline.live.sim_clock import EPOCH_S as EPOCH_S
+from seaspline.live.sim_events import PITCH_EVENT_DEG, EventSchedule
+from seaspline.live.sim_events import SimEvent as SimEvent
 from seaspline.live.sim_pd0_server import Pd0Server as Pd0Server
 from seaspline.live.sim_site import simulate_for_vehicle as simulate_for_vehicle
 from seaspline.live.sim_site import write_site_dem as write_site_dem
@@ -76,46 +78,10 @@ F64 = NDArray[np.float64]
 #: assumption (the A50's beams are 22.5 deg from its axis; past about 25 deg of pitch or roll
 #: the outer beam loses the bottom).
 MAX_BEAM_ANGLE_DEG = 47.5
-#: The nose-up pitch of a ``pitch`` event, deg.
-PITCH_EVENT_DEG = 35.0
 #: A bubble cloud under the DVL lasts this long, s (uniform), and drops each beam of each
 #: ping in it with this probability.
 BUBBLE_S = (0.5, 2.0)
 BUBBLE_DROP = 0.6
-
-
-EventKind = Literal[
-    "mode",
-    "armed",
-    "pilot_yaw",
-    "button",
-    "nav_pause",
-    "dvl_pause",
-    "dvl_drop",
-    "dvl_garbage",
-    "lock_loss",
-    "pitch",
-    "mavlink_pause",
-    "foreign_heartbeat",
-]
-
-
-class SimEvent(NamedTuple):
-    """Something that happens at simulated time ``t_s``: ``mode`` (ArduSub custom mode number,
-    e.g. 19 MANUAL), ``armed`` (1 or 0), ``pilot_yaw`` (the yaw stick at ``r`` = 600 for
-    ``value`` s), ``button`` (joystick button ``value`` held for 1 s), ``nav_pause``
-    and ``dvl_pause`` (no navigation / no DVL messages for ``value`` s), ``dvl_drop`` (the
-    DVL closes its client's connection; the client may connect again), ``dvl_garbage``
-    (random bytes and broken JSON instead of reports for ``value`` s), ``lock_loss`` (no beam
-    has bottom lock for ``value`` s: the tether across the beams, a cloud of bubbles), ``pitch``
-    (the vehicle pitches nose up by 35 deg for ``value`` s, a tether pull: :meth:`SimVehicle.run`
-    only; the beams past :data:`MAX_BEAM_ANGLE_DEG` lose lock), ``mavlink_pause``
-    (nothing at all on MAVLink for ``value`` s) and ``foreign_heartbeat`` (a second vehicle,
-    system 2, disarmed in MANUAL, heartbeats for ``value`` s)."""
-
-    t_s: float
-    kind: EventKind
-    value: float
 
 
 class SimVehicle:
@@ -191,18 +157,7 @@ class SimVehicle:
                 f"{dive_dir}: a Water Linked DVL has 4 beams, the dive has {len(self.dive.meta.beams)}"
             )
         self.speed = speed
-        self.events = sorted(events)
-        self._next_event = 0
-        self._yaw_until_s = -math.inf
-        self._buttons = 0
-        self._buttons_until_s = -math.inf
-        self._nav_until_s = -math.inf
-        self._dvl_until_s = -math.inf
-        self._garbage_until_s = -math.inf
-        self._lock_until_s = -math.inf
-        self._pitch_until_s = -math.inf
-        self._mavlink_until_s = -math.inf
-        self._foreign_until_s = -math.inf
+        self._schedule = EventSchedule(events)
         #: The DVL's clock is this far off (its ``time_of_validity``), s.
         self.dvl_clock_offset_s = 0.0
         self._stop = threading.Event()
@@ -221,6 +176,11 @@ class SimVehicle:
     def server(self) -> socket.socket:
         """The DVL's TCP server socket."""
         return self._dvl_server.server
+
+    @property
+    def events(self) -> list[SimEvent]:
+        """The scheduled events, in time order."""
+        return self._schedule.events
 
     @property
     def link(self) -> Any:
@@ -296,37 +256,6 @@ class SimVehicle:
         self.vertical, self.custom_mode = vertical, SURFTRAK if vertical.mode == "surftrak" else ALT_HOLD
 
     # -- one simulated step -----------------------------------------------------------------
-    def _apply_events(self, t_s: float) -> None:
-        while self._next_event < len(self.events) and self.events[self._next_event].t_s <= t_s:
-            e = self.events[self._next_event]
-            self._next_event += 1
-            if e.kind == "mode":
-                self.custom_mode = int(e.value)
-            elif e.kind == "armed":
-                self.armed = bool(e.value)
-            elif e.kind == "pilot_yaw":
-                self._yaw_until_s = e.t_s + e.value
-            elif e.kind == "button":
-                # Held for a second, as a pilot presses a button (several MANUAL_CONTROLs).
-                self._buttons = 1 << int(e.value)
-                self._buttons_until_s = e.t_s + 1.0
-            elif e.kind == "nav_pause":
-                self._nav_until_s = e.t_s + e.value
-            elif e.kind == "dvl_pause":
-                self._dvl_until_s = e.t_s + e.value
-            elif e.kind == "dvl_drop":
-                self._dvl_server.drop_client()
-            elif e.kind == "dvl_garbage":
-                self._garbage_until_s = e.t_s + e.value
-            elif e.kind == "lock_loss":
-                self._lock_until_s = e.t_s + e.value
-            elif e.kind == "pitch":
-                self._pitch_until_s = e.t_s + e.value
-            elif e.kind == "mavlink_pause":
-                self._mavlink_until_s = e.t_s + e.value
-            elif e.kind == "foreign_heartbeat":
-                self._foreign_until_s = e.t_s + e.value
-
     def _start(self) -> None:
         threads = [
             threading.Thread(target=f, daemon=True)
@@ -375,16 +304,15 @@ class SimVehicle:
         delay = self._wall0 + t_s / self.speed - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        self._apply_events(t_s)
-        mavlink_up = t_s >= self._mavlink_until_s
-        self._ardusub.send_1hz(t_s, mavlink_up, foreign=t_s < self._foreign_until_s)
+        schedule = self._schedule
+        schedule.apply(t_s, self._ardusub, self._dvl_server)
+        mavlink_up = t_s >= schedule.mavlink_until_s
+        self._ardusub.send_1hz(t_s, mavlink_up, foreign=t_s < schedule.foreign_until_s)
         if mavlink_up:
-            r = 600 if t_s < self._yaw_until_s else 0
-            buttons = self._buttons if t_s < self._buttons_until_s else 0
-            self._ardusub.manual_control(r, buttons)
+            self._ardusub.manual_control(*schedule.pilot_stick(t_s))
         heading, pitch, roll = attitude_deg
         ranges_m, altitude_m = self._lock(t_s, attitude_deg, ranges_m, altitude_m)
-        if t_s >= self._nav_until_s and mavlink_up:
+        if t_s >= schedule.nav_until_s and mavlink_up:
             self._ardusub.send_navigation(t_s, position_enu_m, attitude_deg)
         time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
         if t_s >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
@@ -399,9 +327,9 @@ class SimVehicle:
             vx, vy, vz = (float(x) for x in rot.T @ v_world)
             velocity = (vx, vy, vz)
         self._prev = (t_s, pos)
-        if t_s < self._garbage_until_s:
+        if t_s < schedule.garbage_until_s:
             self._dvl_server.send(garbage_lines(self._rng))
-        elif not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
+        elif not self.dvl_paused.is_set() and t_s >= schedule.dvl_until_s:
             line = velocity_line(
                 t_s + self.dvl_clock_offset_s, ranges_m, altitude_m, velocity, max(self.dvl_latency_s, 0.005)
             )
@@ -433,7 +361,7 @@ class SimVehicle:
         if steep.any():
             self.lock_lost["beam_angle"] += 1
             out = [math.nan if steep[k] else x for k, x in enumerate(out)]
-        if t_s < self._lock_until_s:
+        if t_s < self._schedule.lock_until_s:
             self.lock_lost["lock_loss"] += 1
             out = [math.nan] * len(out)
         if self.bubbles_per_min > 0.0 and self._prev is not None:
@@ -481,7 +409,7 @@ class SimVehicle:
             self.heading_log.append((t, heading, pilot))
             alt = float(s.altitude_m[i]) if s.altitude_m is not None else math.nan
             ranges = [float(r) for r in s.ranges_m[i]]
-            pitch = float(s.pitch_deg[i]) + (PITCH_EVENT_DEG if t < self._pitch_until_s else 0.0)
+            pitch = float(s.pitch_deg[i]) + (PITCH_EVENT_DEG if t < self._schedule.pitch_until_s else 0.0)
             if self._grid is not None:
                 h, p, r = np.array([heading]), np.array([pitch]), s.roll_deg[i : i + 1]
                 dirs = beam_directions_world(h, p, r, body)
