@@ -44,7 +44,7 @@ class SimEvent(NamedTuple):
     has bottom lock for ``value`` s: the tether across the beams, a cloud of bubbles), ``pitch``
     (the vehicle pitches nose up by 35 deg for ``value`` s, a tether pull:
     :meth:`seaspline.live.sim_vehicle.SimVehicle.run` only; the beams past
-    :data:`seaspline.live.sim_vehicle.MAX_BEAM_ANGLE_DEG` lose lock), ``mavlink_pause``
+    :data:`seaspline.live.sim_bottom_lock.MAX_BEAM_ANGLE_DEG` lose lock), ``mavlink_pause``
     (nothing at all on MAVLink for ``value`` s) and ``foreign_heartbeat`` (a second vehicle,
     system 2, disarmed in MANUAL, heartbeats for ``value`` s)."""
 

@@ -53,6 +53,8 @@ from seaspline.frames import (
 from seaspline.io.dive import read_dive
 from seaspline.live.safety import ALT_HOLD, SURFTRAK
 from seaspline.live.sim_ardusub import Received, SimArduSub
+from seaspline.live.sim_bottom_lock import MAX_BEAM_ANGLE_DEG as MAX_BEAM_ANGLE_DEG
+from seaspline.live.sim_bottom_lock import BottomLock
 from seaspline.live.sim_clock import EPOCH_S as EPOCH_S
 from seaspline.live.sim_events import PITCH_EVENT_DEG, EventSchedule
 from seaspline.live.sim_events import SimEvent as SimEvent
@@ -74,14 +76,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
-#: A beam further than this from the vertical loses bottom lock (grazing echo), deg: an
-#: assumption (the A50's beams are 22.5 deg from its axis; past about 25 deg of pitch or roll
-#: the outer beam loses the bottom).
-MAX_BEAM_ANGLE_DEG = 47.5
-#: A bubble cloud under the DVL lasts this long, s (uniform), and drops each beam of each
-#: ping in it with this probability.
-BUBBLE_S = (0.5, 2.0)
-BUBBLE_DROP = 0.6
 
 
 class SimVehicle:
@@ -126,19 +120,12 @@ class SimVehicle:
         #: bow, deg (reported as ``mounting_rotation_offset``): the ranges are cast from there.
         self.dvl_offset_body_m = dvl_offset_body_m
         self.dvl_rotation_deg = dvl_rotation_deg
-        self._body_cache: tuple[float, F64] | None = None
-        if not (math.isfinite(bubbles_per_min) and bubbles_per_min >= 0.0):
-            raise ValueError(f"bubbles per minute {bubbles_per_min}: expected >= 0")
-        #: Bubble clouds under the DVL, at random (Poisson) this many a minute.
-        self.bubbles_per_min = bubbles_per_min
-        self._bubble_until_s = -math.inf
-        #: Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles.
-        self.lock_lost = {"beam_angle": 0, "lock_loss": 0, "bubbles": 0}
+        self._rng = np.random.default_rng(seed)
+        self._bottom_lock = BottomLock(self._rng, bubbles_per_min)
         self.dive = read_dive(dive_dir) if dive_dir is not None else None
         truth = Path(dive_dir) / "truth" / "truth_terrain.npz" if dive_dir is not None else None
         self.obey = obey and truth is not None and truth.exists()
         self.yaw_rate_deg_s = yaw_rate_deg_s
-        self._rng = np.random.default_rng(seed)
         self._grid: HeightGrid | None = None
         if self.obey and truth is not None:
             z = np.load(truth)
@@ -181,6 +168,20 @@ class SimVehicle:
     def events(self) -> list[SimEvent]:
         """The scheduled events, in time order."""
         return self._schedule.events
+
+    @property
+    def bubbles_per_min(self) -> float:
+        """Bubble clouds under the DVL, at random (Poisson) this many a minute."""
+        return self._bottom_lock.bubbles_per_min
+
+    @bubbles_per_min.setter
+    def bubbles_per_min(self, bubbles_per_min: float) -> None:
+        self._bottom_lock.bubbles_per_min = bubbles_per_min
+
+    @property
+    def lock_lost(self) -> dict[str, int]:
+        """Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles."""
+        return self._bottom_lock.lost
 
     @property
     def link(self) -> Any:
@@ -311,7 +312,15 @@ class SimVehicle:
         if mavlink_up:
             self._ardusub.manual_control(*schedule.pilot_stick(t_s))
         heading, pitch, roll = attitude_deg
-        ranges_m, altitude_m = self._lock(t_s, attitude_deg, ranges_m, altitude_m)
+        ranges_m, altitude_m = self._bottom_lock.apply(
+            t_s,
+            attitude_deg,
+            ranges_m,
+            altitude_m,
+            rotation_deg=self.dvl_rotation_deg,
+            prev_t_s=self._prev[0] if self._prev is not None else None,
+            lock_loss=t_s < schedule.lock_until_s,
+        )
         if t_s >= schedule.nav_until_s and mavlink_up:
             self._ardusub.send_navigation(t_s, position_enu_m, attitude_deg)
         time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
@@ -337,47 +346,6 @@ class SimVehicle:
                 self._dvl_server.send_later(self._wall0 + (t_s + self.dvl_latency_s) / self.speed, line)
             else:
                 self._dvl_server.send(line)
-
-    def _mounted_body(self) -> F64:
-        """The A50's beams (4, 3) in the body frame, turned by ``dvl_rotation_deg`` (kept while
-        the rotation does not change: it is needed on every report)."""
-        if self._body_cache is None or self._body_cache[0] != self.dvl_rotation_deg:
-            body = beam_vectors_body(
-                [b.azimuth_deg + self.dvl_rotation_deg for b in A50_BEAMS], [b.tilt_deg for b in A50_BEAMS]
-            )
-            self._body_cache = (self.dvl_rotation_deg, body)
-        return self._body_cache[1]
-
-    def _lock(
-        self, t_s: float, attitude_deg: tuple[float, float, float], ranges_m: list[float], altitude_m: float
-    ) -> tuple[list[float], float]:
-        """Bottom lock as it is lost: beams past :data:`MAX_BEAM_ANGLE_DEG` from the vertical at
-        this attitude, every beam during a ``lock_loss`` event, random beams in a bubble cloud.
-        The altitude is the valid beams' (NaN without)."""
-        h, p, r = (np.array([x]) for x in attitude_deg)
-        down = -beam_directions_world(h, p, r, self._mounted_body())[0][:, 2]
-        out = list(ranges_m)
-        steep = down < math.cos(math.radians(MAX_BEAM_ANGLE_DEG))
-        if steep.any():
-            self.lock_lost["beam_angle"] += 1
-            out = [math.nan if steep[k] else x for k, x in enumerate(out)]
-        if t_s < self._schedule.lock_until_s:
-            self.lock_lost["lock_loss"] += 1
-            out = [math.nan] * len(out)
-        if self.bubbles_per_min > 0.0 and self._prev is not None:
-            dt = max(0.0, t_s - self._prev[0])
-            if t_s >= self._bubble_until_s and self._rng.random() < 1.0 - math.exp(
-                -dt * self.bubbles_per_min / 60.0
-            ):
-                self._bubble_until_s = t_s + float(self._rng.uniform(*BUBBLE_S))
-            if t_s < self._bubble_until_s:
-                self.lock_lost["bubbles"] += 1
-                out = [math.nan if self._rng.random() < BUBBLE_DROP else x for x in out]
-        if out == list(ranges_m) or all(map(math.isfinite, out)):
-            return out, altitude_m
-        ok = [(x, d) for x, d in zip(out, down, strict=True) if math.isfinite(x)]
-        altitude = sum(x * d for x, d in ok) / len(ok) if ok else math.nan
-        return out, altitude
 
     # -- the two ways to fly --------------------------------------------------------------
     def run(self, wait_for_client_s: float = 10.0) -> Received:
