@@ -608,7 +608,8 @@ def sim_vehicle(
 ) -> int:
     """Fly the simulated vehicle (or serve a dive or a PD0 log); print what it received and did."""
     from seaspline.closedloop.loop import SurveyConfig
-    from seaspline.live.sim_vehicle import SimEvent, SimVehicle
+    from seaspline.live.sim_events import SimEvent
+    from seaspline.live.sim_vehicle import SimVehicle
 
     if not (duration_s > 0 and speed > 0):
         raise SettingsError(f"--duration-s and --speed must be positive, got {duration_s}, {speed}")

@@ -1,15 +1,20 @@
 """``seaspline sim-vehicle``: a simulated dive served through the real protocols, the peer of
 every test and demo of ``seaspline live`` (docs/live.md "sim-vehicle").
 
+:class:`SimVehicle` flies and paces the simulated clock; its parts speak the protocols:
+
 - Water Linked DVL (:mod:`seaspline.live.sim_waterlinked`): a TCP server (default port
   16171) sending one ``json_v3`` velocity report per sample of the dive, ``dvl_latency_s``
-  after its ``time_of_validity``, and answering ``get_config``;
+  after its ``time_of_validity``, and answering ``get_config``; its bottom lock
+  (:mod:`seaspline.live.sim_bottom_lock`) lost at steep beams, in ``lock_loss`` events and in
+  bubbles;
 - ArduSub over MAVLink (:mod:`seaspline.live.sim_ardusub`): HEARTBEAT and SYSTEM_TIME at 1 Hz
   of simulated time, ATTITUDE and LOCAL_POSITION_NED at each sample's time; the attitude
   targets, gimbal pitches and status texts it receives are kept (``received``) and taken by
   ArduSub's rules;
 - The pilot's GCS (system 255): MANUAL_CONTROL every step, the yaw stick ``r`` and the
-  buttons as the scheduled :class:`SimEvent` s say (how a test moves the stick).
+  buttons as the scheduled :class:`SimEvent` s say (how a test moves the stick; the events
+  and the faults they script: :mod:`seaspline.live.sim_events`).
 
 Two ways to fly:
 
@@ -26,6 +31,11 @@ Two ways to fly:
 
 ``speed`` runs either that many times faster than real time (the simulated clock is in the
 messages: ``time_of_validity``, ``time_boot_ms``).
+
+Beside it: the DEMs it flies over and the dives it serves (:mod:`seaspline.live.sim_site`),
+``--serve-pd0`` (:mod:`seaspline.live.sim_pd0_server`) and loopback sockets
+(:mod:`seaspline.live.sim_sockets`). The names the tests import from here are re-exported from
+those modules.
 """
 
 from __future__ import annotations
@@ -153,108 +163,19 @@ class SimVehicle:
         self._wall0 = math.nan
         self._prev: tuple[float, np.ndarray] | None = None  # (t, position) of the last step
 
-    # -- the parts' state, kept as SimVehicle's own attributes ----------------------------
-    @property
-    def dvl_port(self) -> int:
-        """The DVL's TCP port on 127.0.0.1."""
-        return self._dvl_server.port
-
-    @property
-    def server(self) -> socket.socket:
-        """The DVL's TCP server socket."""
-        return self._dvl_server.server
-
-    @property
-    def events(self) -> list[SimEvent]:
-        """The scheduled events, in time order."""
-        return self._schedule.events
-
-    @property
-    def bubbles_per_min(self) -> float:
-        """Bubble clouds under the DVL, at random (Poisson) this many a minute."""
-        return self._bottom_lock.bubbles_per_min
-
-    @bubbles_per_min.setter
-    def bubbles_per_min(self, bubbles_per_min: float) -> None:
-        self._bottom_lock.bubbles_per_min = bubbles_per_min
-
-    @property
-    def lock_lost(self) -> dict[str, int]:
-        """Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles."""
-        return self._bottom_lock.lost
-
-    @property
-    def link(self) -> Any:
-        """The vehicle's MAVLink connection (pymavlink)."""
-        return self._ardusub.link
-
-    @property
-    def received(self) -> Received:
-        """Messages the simulated vehicle got, with the simulated time they arrived."""
-        return self._ardusub.received
-
-    @property
-    def _t_sim(self) -> float:
-        # The simulated time of the step being flown (tests/live/test_usbl.py waits on it).
-        return self._ardusub.t_s
-
-    @property
-    def custom_mode(self) -> int:
-        """ArduSub's custom mode number (ALT_HOLD at the start)."""
-        return self._ardusub.custom_mode
-
-    @custom_mode.setter
-    def custom_mode(self, mode: int) -> None:
-        self._ardusub.custom_mode = mode
-
-    @property
-    def armed(self) -> bool:
-        """The autopilot is armed (at the start too)."""
-        return self._ardusub.armed
-
-    @armed.setter
-    def armed(self, armed: bool) -> None:
-        self._ardusub.armed = armed
-
-    @property
-    def tilt_deg(self) -> float | None:
-        """The last gimbal pitch received, as depression."""
-        return self._ardusub.tilt_deg
-
-    @tilt_deg.setter
-    def tilt_deg(self, tilt_deg: float | None) -> None:
-        self._ardusub.tilt_deg = tilt_deg
-
-    @property
-    def origin_en(self) -> tuple[float, float]:
-        """The local frame's origin in the terrain's CRS (east, north m)."""
-        return self._ardusub.origin_en
-
-    @origin_en.setter
-    def origin_en(self, origin_en: tuple[float, float]) -> None:
-        self._ardusub.origin_en = origin_en
-
-    @property
-    def origin_ll(self) -> tuple[float, float] | None:
-        """The local frame's origin as WGS 84 (latitude, longitude deg), when the terrain has a CRS."""
-        return self._ardusub.origin_ll
-
-    @origin_ll.setter
-    def origin_ll(self, origin_ll: tuple[float, float] | None) -> None:
-        self._ardusub.origin_ll = origin_ll
-
-    @property
-    def vertical(self) -> SimVertical | None:
-        """The vertical mode flying the height (sim-vehicle --vertical; None: held)."""
-        return self._ardusub.vertical
-
-    @vertical.setter
-    def vertical(self, vertical: SimVertical | None) -> None:
-        self._ardusub.vertical = vertical
-
     def set_vertical(self, vertical: SimVertical) -> None:
         """Fly the height with ``vertical`` (seaspline.live.sim_vertical), in its mode."""
         self.vertical, self.custom_mode = vertical, SURFTRAK if vertical.mode == "surftrak" else ALT_HOLD
+
+    def set_origin(self, crs: str, east_m: float, north_m: float) -> None:
+        """Centre the local frame (LOCAL_POSITION_NED) on ``east_m, north_m`` of ``crs`` and
+        report that point as GPS_GLOBAL_ORIGIN."""
+        self._ardusub.set_origin(crs, east_m, north_m)
+
+    def goal_heading(self, t_s: float, pilot_deg: float) -> float:
+        """ArduSub's rule: a target with the throttle-ignore bit holds for 5 s (armed, in a
+        commanded mode), else the pilot's heading."""
+        return self._ardusub.goal_heading(t_s, pilot_deg)
 
     # -- one simulated step -----------------------------------------------------------------
     def _start(self) -> None:
@@ -278,16 +199,6 @@ class SimVehicle:
                 wait_for_client_s,
             )
         time.sleep(0.2)  # let the get_config exchange happen
-
-    def set_origin(self, crs: str, east_m: float, north_m: float) -> None:
-        """Centre the local frame (LOCAL_POSITION_NED) on ``east_m, north_m`` of ``crs`` and
-        report that point as GPS_GLOBAL_ORIGIN."""
-        self._ardusub.set_origin(crs, east_m, north_m)
-
-    def goal_heading(self, t_s: float, pilot_deg: float) -> float:
-        """ArduSub's rule: a target with the throttle-ignore bit holds for 5 s (armed, in a
-        commanded mode), else the pilot's heading."""
-        return self._ardusub.goal_heading(t_s, pilot_deg)
 
     def publish(
         self,
@@ -502,3 +413,102 @@ class SimVehicle:
         """Stop serving."""
         self._stop.set()
         self._dvl_server.close()
+
+    # -- the parts' state, as SimVehicle's own attributes (the tests and the CLI use them) --
+    @property
+    def dvl_port(self) -> int:
+        """The DVL's TCP port on 127.0.0.1."""
+        return self._dvl_server.port
+
+    @property
+    def server(self) -> socket.socket:
+        """The DVL's TCP server socket."""
+        return self._dvl_server.server
+
+    @property
+    def events(self) -> list[SimEvent]:
+        """The scheduled events, in time order."""
+        return self._schedule.events
+
+    @property
+    def bubbles_per_min(self) -> float:
+        """Bubble clouds under the DVL, at random (Poisson) this many a minute."""
+        return self._bottom_lock.bubbles_per_min
+
+    @bubbles_per_min.setter
+    def bubbles_per_min(self, bubbles_per_min: float) -> None:
+        self._bottom_lock.bubbles_per_min = bubbles_per_min
+
+    @property
+    def lock_lost(self) -> dict[str, int]:
+        """Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles."""
+        return self._bottom_lock.lost
+
+    @property
+    def link(self) -> Any:
+        """The vehicle's MAVLink connection (pymavlink)."""
+        return self._ardusub.link
+
+    @property
+    def received(self) -> Received:
+        """Messages the simulated vehicle got, with the simulated time they arrived."""
+        return self._ardusub.received
+
+    @property
+    def _t_sim(self) -> float:
+        # The simulated time of the step being flown (tests/live/test_usbl.py waits on it).
+        return self._ardusub.t_s
+
+    @property
+    def custom_mode(self) -> int:
+        """ArduSub's custom mode number (ALT_HOLD at the start)."""
+        return self._ardusub.custom_mode
+
+    @custom_mode.setter
+    def custom_mode(self, mode: int) -> None:
+        self._ardusub.custom_mode = mode
+
+    @property
+    def armed(self) -> bool:
+        """The autopilot is armed (at the start too)."""
+        return self._ardusub.armed
+
+    @armed.setter
+    def armed(self, armed: bool) -> None:
+        self._ardusub.armed = armed
+
+    @property
+    def tilt_deg(self) -> float | None:
+        """The last gimbal pitch received, as depression."""
+        return self._ardusub.tilt_deg
+
+    @tilt_deg.setter
+    def tilt_deg(self, tilt_deg: float | None) -> None:
+        self._ardusub.tilt_deg = tilt_deg
+
+    @property
+    def origin_en(self) -> tuple[float, float]:
+        """The local frame's origin in the terrain's CRS (east, north m)."""
+        return self._ardusub.origin_en
+
+    @origin_en.setter
+    def origin_en(self, origin_en: tuple[float, float]) -> None:
+        self._ardusub.origin_en = origin_en
+
+    @property
+    def origin_ll(self) -> tuple[float, float] | None:
+        """The local frame's origin as WGS 84 (latitude, longitude deg), when the terrain has a CRS."""
+        return self._ardusub.origin_ll
+
+    @origin_ll.setter
+    def origin_ll(self, origin_ll: tuple[float, float] | None) -> None:
+        self._ardusub.origin_ll = origin_ll
+
+    @property
+    def vertical(self) -> SimVertical | None:
+        """The vertical mode flying the height (sim-vehicle --vertical; None: held)."""
+        return self._ardusub.vertical
+
+    @vertical.setter
+    def vertical(self, vertical: SimVertical | None) -> None:
+        self._ardusub.vertical = vertical
