@@ -1,20 +1,20 @@
 """``seaspline sim-vehicle``: a simulated dive served through the real protocols, the peer of
 every test and demo of ``seaspline live`` (docs/live.md "sim-vehicle").
 
-- Water Linked DVL: a TCP server (default port 16171) sending one ``json_v3`` velocity
-  report per sample of the dive, the transducers' ``distance`` the simulated slant ranges
-  (-1 and ``beam_valid`` false without a range), ``time_of_validity`` the simulated time in
-  Unix microseconds, sent ``dvl_latency_s`` (0.3 s, as users measure an A50) after it with
-  that ``time_of_transmission``, and answering ``get_config``;
-- ArduSub over MAVLink: HEARTBEAT (MAV_TYPE_SUBMARINE, the simulated arming and mode, ALT_HOLD
-  at the start) and SYSTEM_TIME at 1 Hz of simulated time, ATTITUDE and LOCAL_POSITION_NED at
-  each sample's time (``time_boot_ms`` the simulated time); every SET_ATTITUDE_TARGET,
-  GIMBAL_MANAGER_SET_PITCHYAW (or MAV_CMD_DO_MOUNT_CONTROL) and STATUSTEXT it receives is kept
-  (``received``). As ArduSub: a SET_ATTITUDE_TARGET counts only with the throttle-ignore bit,
-  only armed in ALT_HOLD or SURFTRAK, and holds 5 s; mode and arming change on request
-  (SET_MODE, MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM).
+:class:`SimVehicle` flies and paces the simulated clock; its parts speak the protocols:
+
+- Water Linked DVL (:mod:`seaspline.live.sim_waterlinked`): a TCP server (default port
+  16171) sending one ``json_v3`` velocity report per sample of the dive, ``dvl_latency_s``
+  after its ``time_of_validity``, and answering ``get_config``; its bottom lock
+  (:mod:`seaspline.live.sim_bottom_lock`) lost at steep beams, in ``lock_loss`` events and in
+  bubbles;
+- ArduSub over MAVLink (:mod:`seaspline.live.sim_ardusub`): HEARTBEAT and SYSTEM_TIME at 1 Hz
+  of simulated time, ATTITUDE and LOCAL_POSITION_NED at each sample's time; the attitude
+  targets, gimbal pitches and status texts it receives are kept (``received``) and taken by
+  ArduSub's rules;
 - The pilot's GCS (system 255): MANUAL_CONTROL every step, the yaw stick ``r`` and the
-  buttons as the scheduled :class:`SimEvent` s say (how a test moves the stick).
+  buttons as the scheduled :class:`SimEvent` s say (how a test moves the stick; the events
+  and the faults they script: :mod:`seaspline.live.sim_events`).
 
 Two ways to fly:
 
@@ -31,28 +31,28 @@ Two ways to fly:
 
 ``speed`` runs either that many times faster than real time (the simulated clock is in the
 messages: ``time_of_validity``, ``time_boot_ms``).
+
+Beside it: the DEMs it flies over and the dives it serves (:mod:`seaspline.live.sim_site`),
+``--serve-pd0`` (:mod:`seaspline.live.sim_pd0_server`) and loopback sockets
+(:mod:`seaspline.live.sim_sockets`). The names the tests import from here are re-exported from
+those modules.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
-import json
 import logging
 import math
 import os
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from seaspline._core import HeightGrid
-from seaspline.errors import Pd0Error
 from seaspline.frames import (
     beam_directions_world,
     beam_vectors_body,
@@ -61,8 +61,20 @@ from seaspline.frames import (
     wrap_deg,
 )
 from seaspline.io.dive import read_dive
-from seaspline.live.mavlink_out import mavutil  # MAVLink 2 (set up there)
-from seaspline.live.safety import ALT_HOLD, COMMANDED_MODES, SURFTRAK
+from seaspline.live.safety import ALT_HOLD, SURFTRAK
+from seaspline.live.sim_ardusub import Received, SimArduSub
+from seaspline.live.sim_bottom_lock import MAX_BEAM_ANGLE_DEG as MAX_BEAM_ANGLE_DEG
+from seaspline.live.sim_bottom_lock import BottomLock
+from seaspline.live.sim_clock import EPOCH_S as EPOCH_S
+from seaspline.live.sim_events import PITCH_EVENT_DEG, EventSchedule
+from seaspline.live.sim_events import SimEvent as SimEvent
+from seaspline.live.sim_pd0_server import Pd0Server as Pd0Server
+from seaspline.live.sim_site import simulate_for_vehicle as simulate_for_vehicle
+from seaspline.live.sim_site import write_site_dem as write_site_dem
+from seaspline.live.sim_site import write_survey_dem
+from seaspline.live.sim_sockets import free_udp_port as free_udp_port
+from seaspline.live.sim_waterlinked import DVL_LATENCY_S, WaterLinkedServer, garbage_lines
+from seaspline.live.sim_waterlinked import velocity_line as velocity_line
 from seaspline.live.waterlinked import A50_BEAMS, DEFAULT_PORT
 from seaspline.sim.dvl import DvlModel
 
@@ -71,113 +83,9 @@ if TYPE_CHECKING:
     from seaspline.closedloop.controllers import Observation
     from seaspline.closedloop.loop import SurveyConfig
     from seaspline.live.sim_vertical import SimVertical
-    from seaspline.sim.terrain import Terrain
 
-mav = mavutil.mavlink
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
-#: 2026-01-01T00:00:00Z, the simulated clock's epoch.
-EPOCH_S = 1767225600.0
-#: A beam further than this from the vertical loses bottom lock (grazing echo), deg: an
-#: assumption (the A50's beams are 22.5 deg from its axis; past about 25 deg of pitch or roll
-#: the outer beam loses the bottom).
-MAX_BEAM_ANGLE_DEG = 47.5
-#: The nose-up pitch of a ``pitch`` event, deg.
-PITCH_EVENT_DEG = 35.0
-#: A bubble cloud under the DVL lasts this long, s (uniform), and drops each beam of each
-#: ping in it with this probability.
-BUBBLE_S = (0.5, 2.0)
-BUBBLE_DROP = 0.6
-#: A Water Linked A50's delay from a ping's time of validity to its report, s (what users
-#: measure; docs/live.md "Time alignment").
-DVL_LATENCY_S = 0.3
-
-
-EventKind = Literal[
-    "mode",
-    "armed",
-    "pilot_yaw",
-    "button",
-    "nav_pause",
-    "dvl_pause",
-    "dvl_drop",
-    "dvl_garbage",
-    "lock_loss",
-    "pitch",
-    "mavlink_pause",
-    "foreign_heartbeat",
-]
-
-
-class SimEvent(NamedTuple):
-    """Something that happens at simulated time ``t_s``: ``mode`` (ArduSub custom mode number,
-    e.g. 19 MANUAL), ``armed`` (1 or 0), ``pilot_yaw`` (the yaw stick at ``r`` = 600 for
-    ``value`` s), ``button`` (joystick button ``value`` held for 1 s), ``nav_pause``
-    and ``dvl_pause`` (no navigation / no DVL messages for ``value`` s), ``dvl_drop`` (the
-    DVL closes its client's connection; the client may connect again), ``dvl_garbage``
-    (random bytes and broken JSON instead of reports for ``value`` s), ``lock_loss`` (no beam
-    has bottom lock for ``value`` s: the tether across the beams, a cloud of bubbles), ``pitch``
-    (the vehicle pitches nose up by 35 deg for ``value`` s, a tether pull: :meth:`SimVehicle.run`
-    only; the beams past :data:`MAX_BEAM_ANGLE_DEG` lose lock), ``mavlink_pause``
-    (nothing at all on MAVLink for ``value`` s) and ``foreign_heartbeat`` (a second vehicle,
-    system 2, disarmed in MANUAL, heartbeats for ``value`` s)."""
-
-    t_s: float
-    kind: EventKind
-    value: float
-
-
-@dataclass
-class Received:
-    """Messages the simulated vehicle got, with the simulated time they arrived."""
-
-    attitude_targets: list[tuple[float, float, int]] = field(default_factory=list)
-    #: The monotonic wall time each attitude target arrived, s.
-    attitude_target_wall_s: list[float] = field(default_factory=list)
-    gimbal_pitch_deg: list[tuple[float, float]] = field(default_factory=list)
-    status: list[str] = field(default_factory=list)
-
-
-def velocity_line(
-    t_s: float,
-    ranges_m: list[float],
-    altitude_m: float,
-    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    latency_s: float = 0.005,
-) -> bytes:
-    """A ``json_v3`` velocity report of the ping at ``t_s`` (``time_of_validity``, simulated s
-    from :data:`EPOCH_S`) with these slant ranges (NaN: no echo) and velocity over the bottom
-    in the DVL frame (X forward, Y right, Z down; valid with bottom lock), sent ``latency_s``
-    later (``time_of_transmission``)."""
-    transducers = [
-        {
-            "id": i,
-            "velocity": 0.0,
-            "distance": r if math.isfinite(r) else -1.0,
-            "rssi": -30.0,
-            "nsd": -90.0,
-            "beam_valid": math.isfinite(r),
-        }
-        for i, r in enumerate(ranges_m)
-    ]
-    us = round((EPOCH_S + t_s) * 1e6)
-    obj: dict[str, Any] = {
-        "time": 200.0,
-        "vx": velocity_m_s[0],
-        "vy": velocity_m_s[1],
-        "vz": velocity_m_s[2],
-        "fom": 0.002,
-        "covariance": [[1e-6, 0.0, 0.0], [0.0, 1e-6, 0.0], [0.0, 0.0, 1e-6]],
-        "altitude": altitude_m if math.isfinite(altitude_m) else -1.0,
-        "transducers": transducers,
-        "velocity_valid": any(t["beam_valid"] for t in transducers),
-        "status": 0,
-        "time_of_validity": us,
-        "time_of_transmission": us + round(latency_s * 1e6),
-        "format": "json_v3",
-        "type": "velocity",
-    }
-    return (json.dumps(obj) + "\n").encode()
 
 
 class SimVehicle:
@@ -222,19 +130,12 @@ class SimVehicle:
         #: bow, deg (reported as ``mounting_rotation_offset``): the ranges are cast from there.
         self.dvl_offset_body_m = dvl_offset_body_m
         self.dvl_rotation_deg = dvl_rotation_deg
-        self._body_cache: tuple[float, F64] | None = None
-        if not (math.isfinite(bubbles_per_min) and bubbles_per_min >= 0.0):
-            raise ValueError(f"bubbles per minute {bubbles_per_min}: expected >= 0")
-        #: Bubble clouds under the DVL, at random (Poisson) this many a minute.
-        self.bubbles_per_min = bubbles_per_min
-        self._bubble_until_s = -math.inf
-        #: Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles.
-        self.lock_lost = {"beam_angle": 0, "lock_loss": 0, "bubbles": 0}
+        self._rng = np.random.default_rng(seed)
+        self._bottom_lock = BottomLock(self._rng, bubbles_per_min)
         self.dive = read_dive(dive_dir) if dive_dir is not None else None
         truth = Path(dive_dir) / "truth" / "truth_terrain.npz" if dive_dir is not None else None
         self.obey = obey and truth is not None and truth.exists()
         self.yaw_rate_deg_s = yaw_rate_deg_s
-        self._rng = np.random.default_rng(seed)
         self._grid: HeightGrid | None = None
         if self.obey and truth is not None:
             z = np.load(truth)
@@ -246,8 +147,6 @@ class SimVehicle:
         #: monotonic wall time it happened.
         self.pause_dvl_at_s = math.inf
         self.paused_wall_s = math.nan
-        self._target: tuple[float, float] | None = None  # (sim time received, heading)
-        self.tilt_deg: float | None = None  # the last gimbal pitch received, as depression
         if dive_dir is not None and not self.obey and (any(dvl_offset_body_m) or dvl_rotation_deg):
             raise ValueError("a DVL offset or rotation needs the dive's truth terrain to cast from (obey)")
         if self.dive is not None and len(self.dive.meta.beams) != 4:
@@ -255,228 +154,44 @@ class SimVehicle:
                 f"{dive_dir}: a Water Linked DVL has 4 beams, the dive has {len(self.dive.meta.beams)}"
             )
         self.speed = speed
-        self.events = sorted(events)
-        self._next_event = 0
-        self.custom_mode = ALT_HOLD
-        self.armed = True
-        self._yaw_until_s = -math.inf
-        self._buttons = 0
-        self._buttons_until_s = -math.inf
-        self._nav_until_s = -math.inf
-        self._dvl_until_s = -math.inf
-        self._garbage_until_s = -math.inf
-        self._lock_until_s = -math.inf
-        self._pitch_until_s = -math.inf
-        self._mavlink_until_s = -math.inf
-        self._foreign_until_s = -math.inf
+        self._schedule = EventSchedule(events)
         #: The DVL's clock is this far off (its ``time_of_validity``), s.
         self.dvl_clock_offset_s = 0.0
-        self.server = socket.create_server(("127.0.0.1", dvl_port))
-        self.dvl_port = int(self.server.getsockname()[1])
-        self.link: Any = mavutil.mavlink_connection(
-            mavlink, source_system=1, source_component=1, dialect="ardupilotmega"
-        )
-        self.received = Received()
-        #: DVL reports waiting for their time: (wall time due, order, bytes).
-        self._outbox: list[tuple[float, int, bytes]] = []
-        self._outbox_cv = threading.Condition()
-        self._outbox_order = itertools.count()  # equal times go out in the order queued
-        self._client: socket.socket | None = None
         self._stop = threading.Event()
-        self._t_sim = 0.0
+        self._dvl_server = WaterLinkedServer(dvl_port, self._stop, lambda: self.dvl_rotation_deg)
+        self._ardusub = SimArduSub(mavlink, self._stop)
         self._wall0 = math.nan
-        self._last_beat = -math.inf
         self._prev: tuple[float, np.ndarray] | None = None  # (t, position) of the last step
-        #: The local frame's origin in the terrain's CRS (east, north m) and as WGS 84
-        #: (latitude, longitude deg), when the terrain has a CRS.
-        self.origin_en = (0.0, 0.0)
-        self.origin_ll: tuple[float, float] | None = None
-        #: The vertical mode flying the height (sim-vehicle --vertical; None: held).
-        self.vertical: SimVertical | None = None
 
     def set_vertical(self, vertical: SimVertical) -> None:
         """Fly the height with ``vertical`` (seaspline.live.sim_vertical), in its mode."""
         self.vertical, self.custom_mode = vertical, SURFTRAK if vertical.mode == "surftrak" else ALT_HOLD
 
-    # -- the DVL's TCP side -------------------------------------------------------------
-    def _accept(self) -> None:
-        while (conn := accept_client(self.server, self._stop)) is not None:
-            conn.settimeout(0.2)
-            self._client = conn
-            threading.Thread(target=self._commands, args=(conn,), daemon=True).start()
-
-    def _commands(self, conn: socket.socket) -> None:
-        """Answer the DVL commands a client sends (get_config)."""
-        buf = b""
-        while not self._stop.is_set():
-            try:
-                chunk = conn.recv(4096)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            if not chunk:
-                return
-            buf += chunk
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                if b"get_config" in line:
-                    reply = {
-                        "type": "response",
-                        "response_to": "get_config",
-                        "success": True,
-                        "error_message": "",
-                        "result": {
-                            "speed_of_sound": 1500,
-                            "mounting_rotation_offset": self.dvl_rotation_deg,
-                            "range_mode": "auto",
-                        },
-                        "format": "json_v3",
-                    }
-                    self._send((json.dumps(reply) + "\n").encode())
-
-    def _send_later(self, wall_due_s: float, data: bytes) -> None:
-        """Send ``data`` to the DVL client at monotonic ``wall_due_s`` (the DVL's latency)."""
-        with self._outbox_cv:
-            heapq.heappush(self._outbox, (wall_due_s, next(self._outbox_order), data))
-            self._outbox_cv.notify()
-
-    def _sender(self) -> None:
-        """Sends the DVL reports of :meth:`_send_later` when they are due, in order."""
-        while not self._stop.is_set():
-            with self._outbox_cv:
-                if not self._outbox:
-                    self._outbox_cv.wait(0.1)
-                    continue
-                due, _, data = self._outbox[0]
-                wait = due - time.monotonic()
-                if wait > 0:
-                    self._outbox_cv.wait(min(wait, 0.1))
-                    continue
-                heapq.heappop(self._outbox)
-            self._send(data)
-
-    def _send(self, data: bytes) -> None:
-        if self._client is not None:
-            try:
-                self._client.sendall(data)
-            except OSError:
-                self._client = None
-
-    # -- the autopilot's MAVLink side -----------------------------------------------------
-    def _mavlink_in(self) -> None:
-        while not self._stop.is_set():
-            try:
-                m = self.link.recv_match(blocking=True, timeout=0.2)
-            except Exception:  # garbage on the link never stops the simulated autopilot
-                continue
-            if m is None:
-                continue
-            kind = m.get_type()
-            if kind == "SET_ATTITUDE_TARGET" and m.type_mask & mav.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
-                w, _, _, z = m.q
-                yaw = math.degrees(2.0 * math.atan2(z, w)) % 360.0
-                self.received.attitude_targets.append((self._t_sim, yaw, int(m.type_mask)))
-                self.received.attitude_target_wall_s.append(time.monotonic())
-                # ArduSub takes the target only armed and in a mode that applies it.
-                if self.armed and self.custom_mode in COMMANDED_MODES:
-                    self._target = (self._t_sim, yaw)
-            elif kind == "GIMBAL_MANAGER_SET_PITCHYAW":
-                self.received.gimbal_pitch_deg.append((self._t_sim, math.degrees(m.pitch)))
-                self.tilt_deg = -math.degrees(m.pitch)
-            elif kind == "COMMAND_LONG":
-                self._command_long(m)
-            elif kind == "SET_MODE" and m.target_system == 1:
-                self.custom_mode = int(m.custom_mode)
-            elif kind == "STATUSTEXT":
-                self.received.status.append(str(m.text))
-            elif self.vertical is not None:  # DISTANCE_SENSOR, depth targets (sim_vertical)
-                self.vertical.handle_message(m, self.armed, self.custom_mode)
-
-    def _command_long(self, m: Any) -> None:
-        if m.command == mav.MAV_CMD_DO_MOUNT_CONTROL:
-            self.received.gimbal_pitch_deg.append((self._t_sim, float(m.param1)))
-            self.tilt_deg = -float(m.param1)
-        elif m.command == mav.MAV_CMD_DO_SET_MODE:
-            self.custom_mode = int(m.param2)
-        elif m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = bool(m.param1)
-
     def set_origin(self, crs: str, east_m: float, north_m: float) -> None:
         """Centre the local frame (LOCAL_POSITION_NED) on ``east_m, north_m`` of ``crs`` and
         report that point as GPS_GLOBAL_ORIGIN."""
-        from pyproj import Transformer
+        self._ardusub.set_origin(crs, east_m, north_m)
 
-        lon, lat = Transformer.from_crs(crs, "EPSG:4326", always_xy=True).transform(east_m, north_m)
-        self.origin_en, self.origin_ll = (east_m, north_m), (float(lat), float(lon))
-
-    def _heartbeat(self) -> None:
-        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        self.link.mav.heartbeat_send(
-            mav.MAV_TYPE_SUBMARINE,
-            mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base,
-            self.custom_mode,
-            mav.MAV_STATE_ACTIVE,
-        )
-
-    def _manual_control(self, t_s: float) -> None:
-        """The pilot's GCS: MANUAL_CONTROL from system 255 (yaw stick, buttons)."""
-        r = 600 if t_s < self._yaw_until_s else 0
-        buttons = self._buttons if t_s < self._buttons_until_s else 0
-        self.link.mav.srcSystem = 255
-        try:
-            self.link.mav.manual_control_send(1, 0, 0, 500, r, buttons)
-        finally:
-            self.link.mav.srcSystem = 1
+    def goal_heading(self, t_s: float, pilot_deg: float) -> float:
+        """ArduSub's rule: a target with the throttle-ignore bit holds for 5 s (armed, in a
+        commanded mode), else the pilot's heading."""
+        return self._ardusub.goal_heading(t_s, pilot_deg)
 
     # -- one simulated step -----------------------------------------------------------------
-    def _apply_events(self, t_s: float) -> None:
-        while self._next_event < len(self.events) and self.events[self._next_event].t_s <= t_s:
-            e = self.events[self._next_event]
-            self._next_event += 1
-            if e.kind == "mode":
-                self.custom_mode = int(e.value)
-            elif e.kind == "armed":
-                self.armed = bool(e.value)
-            elif e.kind == "pilot_yaw":
-                self._yaw_until_s = e.t_s + e.value
-            elif e.kind == "button":
-                # Held for a second, as a pilot presses a button (several MANUAL_CONTROLs).
-                self._buttons = 1 << int(e.value)
-                self._buttons_until_s = e.t_s + 1.0
-            elif e.kind == "nav_pause":
-                self._nav_until_s = e.t_s + e.value
-            elif e.kind == "dvl_pause":
-                self._dvl_until_s = e.t_s + e.value
-            elif e.kind == "dvl_drop":
-                if self._client is not None:
-                    self._client.close()
-                    self._client = None
-            elif e.kind == "dvl_garbage":
-                self._garbage_until_s = e.t_s + e.value
-            elif e.kind == "lock_loss":
-                self._lock_until_s = e.t_s + e.value
-            elif e.kind == "pitch":
-                self._pitch_until_s = e.t_s + e.value
-            elif e.kind == "mavlink_pause":
-                self._mavlink_until_s = e.t_s + e.value
-            elif e.kind == "foreign_heartbeat":
-                self._foreign_until_s = e.t_s + e.value
-
     def _start(self) -> None:
         threads = [
-            threading.Thread(target=f, daemon=True) for f in (self._accept, self._mavlink_in, self._sender)
+            threading.Thread(target=f, daemon=True)
+            for f in (self._dvl_server.serve_clients, self._ardusub.receive, self._dvl_server.send_due)
         ]
         for th in threads:
             th.start()
 
     def _wait_for_client(self, wait_for_client_s: float) -> None:
         wait_end = time.monotonic() + wait_for_client_s
-        while self._client is None and time.monotonic() < wait_end:
-            self._heartbeat()
+        while not self._dvl_server.connected and time.monotonic() < wait_end:
+            self._ardusub.heartbeat()
             time.sleep(0.05)
-        if self._client is None:
+        if not self._dvl_server.connected:
             # A rehearsal whose live loop never connected must not look like one that worked.
             log.warning(
                 "no DVL client connected within %.0f s: flying without one (the simulated pilot's "
@@ -484,17 +199,6 @@ class SimVehicle:
                 wait_for_client_s,
             )
         time.sleep(0.2)  # let the get_config exchange happen
-
-    def goal_heading(self, t_s: float, pilot_deg: float) -> float:
-        """ArduSub's rule: a target with the throttle-ignore bit holds for 5 s (armed, in a
-        commanded mode), else the pilot's heading."""
-        fresh = (
-            self._target is not None
-            and t_s - self._target[0] < 5.0
-            and self.armed
-            and self.custom_mode in COMMANDED_MODES
-        )
-        return self._target[1] if fresh and self._target is not None else pilot_deg
 
     def publish(
         self,
@@ -506,55 +210,30 @@ class SimVehicle:
     ) -> None:
         """At simulated ``t_s`` (paced to ``speed``): events, HEARTBEAT at 1 Hz, the pilot's
         MANUAL_CONTROL, ATTITUDE and LOCAL_POSITION_NED (unless paused), then the DVL report."""
-        self._t_sim = t_s
+        self._ardusub.t_s = t_s
         if not math.isfinite(self._wall0):
             self._wall0 = time.monotonic() - t_s / self.speed
         delay = self._wall0 + t_s / self.speed - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        self._apply_events(t_s)
-        mavlink_up = t_s >= self._mavlink_until_s
-        if t_s < self._foreign_until_s and t_s - self._last_beat >= 1.0:
-            # Another vehicle on the link: its HEARTBEATs must not be taken for ours.
-            self.link.mav.srcSystem = 2
-            try:
-                self.link.mav.heartbeat_send(
-                    mav.MAV_TYPE_SUBMARINE,
-                    mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    19,
-                    3,
-                )
-            finally:
-                self.link.mav.srcSystem = 1
-        if mavlink_up and t_s - self._last_beat >= 1.0:
-            self._heartbeat()
-            # The autopilot's clock (its RTC set, as BlueOS sets it from the topside).
-            self.link.mav.system_time_send(round((EPOCH_S + t_s) * 1e6), int(t_s * 1000.0))
-            if self.origin_ll is not None:
-                lat, lon = self.origin_ll
-                self.link.mav.gps_global_origin_send(round(lat * 1e7), round(lon * 1e7), 0)
-            if self.tilt_deg is not None:
-                # ArduSub's CamTilt: the tilt servo's output, normalised to 0..1, for a
-                # mount spanning -90..30 deg (the commander's default clamp).
-                n = 2.0 * (-self.tilt_deg + 90.0) / 120.0 - 1.0
-                self.link.mav.named_value_float_send(int(t_s * 1000.0), b"CamTilt", 1.0 - (n / 2.0 + 0.5))
-            if self.vertical is not None:  # ArduSub's RFTarget (GCS_MAVLink_Sub.cpp send_info)
-                rf = self.vertical.rangefinder_target_m
-                self.link.mav.named_value_float_send(int(t_s * 1000.0), b"RFTarget", rf)
-            self._last_beat = t_s
+        schedule = self._schedule
+        schedule.apply(t_s, self._ardusub, self._dvl_server)
+        mavlink_up = t_s >= schedule.mavlink_until_s
+        self._ardusub.send_1hz(t_s, mavlink_up, foreign=t_s < schedule.foreign_until_s)
         if mavlink_up:
-            self._manual_control(t_s)
+            self._ardusub.manual_control(*schedule.pilot_stick(t_s))
         heading, pitch, roll = attitude_deg
-        ranges_m, altitude_m = self._lock(t_s, attitude_deg, ranges_m, altitude_m)
-        boot_ms = int(t_s * 1000.0)
-        if t_s >= self._nav_until_s and mavlink_up:
-            self.link.mav.attitude_send(
-                boot_ms, math.radians(roll), math.radians(pitch), math.radians(heading), 0.0, 0.0, 0.0
-            )
-            east, north, up = position_enu_m
-            east, north = east - self.origin_en[0], north - self.origin_en[1]
-            self.link.mav.local_position_ned_send(boot_ms, north, east, -up, 0.0, 0.0, 0.0)
+        ranges_m, altitude_m = self._bottom_lock.apply(
+            t_s,
+            attitude_deg,
+            ranges_m,
+            altitude_m,
+            rotation_deg=self.dvl_rotation_deg,
+            prev_t_s=self._prev[0] if self._prev is not None else None,
+            lock_loss=t_s < schedule.lock_until_s,
+        )
+        if t_s >= schedule.nav_until_s and mavlink_up:
+            self._ardusub.send_navigation(t_s, position_enu_m, attitude_deg)
         time.sleep(0.002 / self.speed)  # the navigation arrives before the ping, as on a vehicle
         if t_s >= self.pause_dvl_at_s and not self.dvl_paused.is_set():
             self.paused_wall_s = time.monotonic()
@@ -568,58 +247,16 @@ class SimVehicle:
             vx, vy, vz = (float(x) for x in rot.T @ v_world)
             velocity = (vx, vy, vz)
         self._prev = (t_s, pos)
-        if t_s < self._garbage_until_s:
-            garbage = self._rng.bytes(int(self._rng.integers(1, 200))).replace(b"\n", b"")
-            self._send(garbage + b'\n{"type": "velocity", "vx": "not a number"}\n')
-        elif not self.dvl_paused.is_set() and t_s >= self._dvl_until_s:
+        if t_s < schedule.garbage_until_s:
+            self._dvl_server.send(garbage_lines(self._rng))
+        elif not self.dvl_paused.is_set() and t_s >= schedule.dvl_until_s:
             line = velocity_line(
                 t_s + self.dvl_clock_offset_s, ranges_m, altitude_m, velocity, max(self.dvl_latency_s, 0.005)
             )
             if self.dvl_latency_s > 0.0:
-                self._send_later(self._wall0 + (t_s + self.dvl_latency_s) / self.speed, line)
+                self._dvl_server.send_later(self._wall0 + (t_s + self.dvl_latency_s) / self.speed, line)
             else:
-                self._send(line)
-
-    def _mounted_body(self) -> F64:
-        """The A50's beams (4, 3) in the body frame, turned by ``dvl_rotation_deg`` (kept while
-        the rotation does not change: it is needed on every report)."""
-        if self._body_cache is None or self._body_cache[0] != self.dvl_rotation_deg:
-            body = beam_vectors_body(
-                [b.azimuth_deg + self.dvl_rotation_deg for b in A50_BEAMS], [b.tilt_deg for b in A50_BEAMS]
-            )
-            self._body_cache = (self.dvl_rotation_deg, body)
-        return self._body_cache[1]
-
-    def _lock(
-        self, t_s: float, attitude_deg: tuple[float, float, float], ranges_m: list[float], altitude_m: float
-    ) -> tuple[list[float], float]:
-        """Bottom lock as it is lost: beams past :data:`MAX_BEAM_ANGLE_DEG` from the vertical at
-        this attitude, every beam during a ``lock_loss`` event, random beams in a bubble cloud.
-        The altitude is the valid beams' (NaN without)."""
-        h, p, r = (np.array([x]) for x in attitude_deg)
-        down = -beam_directions_world(h, p, r, self._mounted_body())[0][:, 2]
-        out = list(ranges_m)
-        steep = down < math.cos(math.radians(MAX_BEAM_ANGLE_DEG))
-        if steep.any():
-            self.lock_lost["beam_angle"] += 1
-            out = [math.nan if steep[k] else x for k, x in enumerate(out)]
-        if t_s < self._lock_until_s:
-            self.lock_lost["lock_loss"] += 1
-            out = [math.nan] * len(out)
-        if self.bubbles_per_min > 0.0 and self._prev is not None:
-            dt = max(0.0, t_s - self._prev[0])
-            if t_s >= self._bubble_until_s and self._rng.random() < 1.0 - math.exp(
-                -dt * self.bubbles_per_min / 60.0
-            ):
-                self._bubble_until_s = t_s + float(self._rng.uniform(*BUBBLE_S))
-            if t_s < self._bubble_until_s:
-                self.lock_lost["bubbles"] += 1
-                out = [math.nan if self._rng.random() < BUBBLE_DROP else x for x in out]
-        if out == list(ranges_m) or all(map(math.isfinite, out)):
-            return out, altitude_m
-        ok = [(x, d) for x, d in zip(out, down, strict=True) if math.isfinite(x)]
-        altitude = sum(x * d for x, d in ok) / len(ok) if ok else math.nan
-        return out, altitude
+                self._dvl_server.send(line)
 
     # -- the two ways to fly --------------------------------------------------------------
     def run(self, wait_for_client_s: float = 10.0) -> Received:
@@ -651,7 +288,7 @@ class SimVehicle:
             self.heading_log.append((t, heading, pilot))
             alt = float(s.altitude_m[i]) if s.altitude_m is not None else math.nan
             ranges = [float(r) for r in s.ranges_m[i]]
-            pitch = float(s.pitch_deg[i]) + (PITCH_EVENT_DEG if t < self._pitch_until_s else 0.0)
+            pitch = float(s.pitch_deg[i]) + (PITCH_EVENT_DEG if t < self._schedule.pitch_until_s else 0.0)
             if self._grid is not None:
                 h, p, r = np.array([heading]), np.array([pitch]), s.roll_deg[i : i + 1]
                 dirs = beam_directions_world(h, p, r, body)
@@ -775,129 +412,103 @@ class SimVehicle:
     def close(self) -> None:
         """Stop serving."""
         self._stop.set()
-        if self._client is not None:
-            self._client.close()
-        self.server.close()
+        self._dvl_server.close()
 
+    # -- the parts' state, as SimVehicle's own attributes (the tests and the CLI use them) --
+    @property
+    def dvl_port(self) -> int:
+        """The DVL's TCP port on 127.0.0.1."""
+        return self._dvl_server.port
 
-def write_site_dem(site: str, terrain: Terrain, path: Path) -> Path:
-    """The a-priori DEM of a built-in survey site for ``live --dem``, in the vehicle's local
-    frame (no CRS): :func:`write_survey_dem` at the site's blur and DEM resolution."""
-    from seaspline.sim.prior import apriori_blur_m
-    from seaspline.sim.sites import get_site
+    @property
+    def server(self) -> socket.socket:
+        """The DVL's TCP server socket."""
+        return self._dvl_server.server
 
-    s = get_site(site)
-    return write_survey_dem(
-        terrain, apriori_blur_m(s.name, s.dem_resolution_m), s.dem_resolution_m, None, path
-    )
+    @property
+    def events(self) -> list[SimEvent]:
+        """The scheduled events, in time order."""
+        return self._schedule.events
 
+    @property
+    def bubbles_per_min(self) -> float:
+        """Bubble clouds under the DVL, at random (Poisson) this many a minute."""
+        return self._bottom_lock.bubbles_per_min
 
-def write_survey_dem(
-    terrain: Terrain, blur_m: float, resolution_m: float, crs: str | None, path: Path
-) -> Path:
-    """The a-priori DEM a team would have of ``terrain``: the survey prior's low-pass of the
-    truth over ``blur_m`` at ``resolution_m``, in ``crs`` (None: the local frame), written
-    atomically as a GeoTIFF."""
-    import dataclasses
+    @bubbles_per_min.setter
+    def bubbles_per_min(self, bubbles_per_min: float) -> None:
+        self._bottom_lock.bubbles_per_min = bubbles_per_min
 
-    from seaspline.io.dem import write_dem
-    from seaspline.sim.prior import apriori_dem
+    @property
+    def lock_lost(self) -> dict[str, int]:
+        """Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles."""
+        return self._bottom_lock.lost
 
-    dem = apriori_dem(terrain, blur_m, resolution_m, (0.0, 0.0), 0.0, np.random.default_rng(0))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_dem(dataclasses.replace(dem, crs=crs), path)
-    return path
+    @property
+    def link(self) -> Any:
+        """The vehicle's MAVLink connection (pymavlink)."""
+        return self._ardusub.link
 
+    @property
+    def received(self) -> Received:
+        """Messages the simulated vehicle got, with the simulated time they arrived."""
+        return self._ardusub.received
 
-def accept_client(server: socket.socket, stop: threading.Event) -> socket.socket | None:
-    """The next client of ``server``, polling ``stop`` every 0.2 s (None once stopped or closed)."""
-    server.settimeout(0.2)
-    while not stop.is_set():
-        try:
-            conn, _ = server.accept()
-        except TimeoutError:
-            continue
-        except OSError:
-            return None
-        return conn
-    return None
+    @property
+    def _t_sim(self) -> float:
+        # The simulated time of the step being flown (tests/live/test_usbl.py waits on it).
+        return self._ardusub.t_s
 
+    @property
+    def custom_mode(self) -> int:
+        """ArduSub's custom mode number (ALT_HOLD at the start)."""
+        return self._ardusub.custom_mode
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 free at the time of asking (for a loopback MAVLink link)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    @custom_mode.setter
+    def custom_mode(self, mode: int) -> None:
+        self._ardusub.custom_mode = mode
 
+    @property
+    def armed(self) -> bool:
+        """The autopilot is armed (at the start too)."""
+        return self._ardusub.armed
 
-def simulate_for_vehicle(out: Path, site: str, seed: int, duration_s: float) -> Path:
-    """A simulated dive with the A50's beams (what ``sim-vehicle`` serves)."""
-    from seaspline.live.waterlinked import A50_BEAMS
-    from seaspline.sim.dive import SimConfig, simulate_dive
+    @armed.setter
+    def armed(self, armed: bool) -> None:
+        self._ardusub.armed = armed
 
-    return simulate_dive(
-        SimConfig(
-            site=site, seed=seed, duration_s=duration_s, beams=A50_BEAMS, offset_body_m=(0.0, 0.0, 0.0)
-        ),
-        out,
-    )
+    @property
+    def tilt_deg(self) -> float | None:
+        """The last gimbal pitch received, as depression."""
+        return self._ardusub.tilt_deg
 
+    @tilt_deg.setter
+    def tilt_deg(self, tilt_deg: float | None) -> None:
+        self._ardusub.tilt_deg = tilt_deg
 
-class Pd0Server:
-    """A PD0 log served over TCP as an RDI DVL (or a serial-to-TCP server) sends it: each
-    ensemble's bytes at its own clock's time from the first (divided by ``speed``), to one
-    client at a time, from the start for each new client; the peer of
-    ``seaspline live --dvl pd0:tcp:HOST:PORT``."""
+    @property
+    def origin_en(self) -> tuple[float, float]:
+        """The local frame's origin in the terrain's CRS (east, north m)."""
+        return self._ardusub.origin_en
 
-    def __init__(self, path: str | os.PathLike[str], port: int = 0, speed: float = 1.0) -> None:
-        from seaspline._core import read_pd0
-        from seaspline.io.pd0 import rtc_unix_s
+    @origin_en.setter
+    def origin_en(self, origin_en: tuple[float, float]) -> None:
+        self._ardusub.origin_en = origin_en
 
-        data = Path(path).read_bytes()
-        # Split at ensemble boundaries (header id 0x7F7F, length field, 2-byte checksum);
-        # whatever lies between ensembles is sent with the next one.
-        self.parts: list[tuple[float, bytes]] = []
-        start = i = 0
-        while i + 4 <= len(data):
-            if data[i] == 0x7F and data[i + 1] == 0x7F:
-                end = i + int.from_bytes(data[i + 2 : i + 4], "little") + 2
-                d = read_pd0(data[i:end]) if end <= len(data) else None
-                if d is not None and len(d["number"]) == 1:
-                    t = float(rtc_unix_s(d["rtc"])[0])
-                    self.parts.append((t, data[start:end]))
-                    start = i = end
-                    continue
-            i += 1
-        if start < len(data):
-            self.parts.append((self.parts[-1][0] if self.parts else 0.0, data[start:]))
-        if not self.parts:
-            raise Pd0Error(f"{path}: no PD0 ensemble to serve")
-        self.speed = speed
-        self.server = socket.create_server(("127.0.0.1", port))
-        self.port = int(self.server.getsockname()[1])
-        self._stop = threading.Event()
-        self.sent_ensembles = 0
+    @property
+    def origin_ll(self) -> tuple[float, float] | None:
+        """The local frame's origin as WGS 84 (latitude, longitude deg), when the terrain has a CRS."""
+        return self._ardusub.origin_ll
 
-    def serve(self, clients: int = 1) -> None:
-        """Serve the log to ``clients`` clients, one after the other."""
-        served = 0
-        while served < clients and (conn := accept_client(self.server, self._stop)) is not None:
-            with conn:
-                wall0, t0 = time.monotonic(), next((t for t, _ in self.parts if math.isfinite(t)), 0.0)
-                for t, chunk in self.parts:
-                    if self._stop.is_set():
-                        return
-                    delay = wall0 + (t - t0) / self.speed - time.monotonic() if math.isfinite(t) else 0.0
-                    if delay > 0:
-                        time.sleep(delay)
-                    try:
-                        conn.sendall(chunk)
-                    except OSError:
-                        break
-                    self.sent_ensembles += 1
-            served += 1
+    @origin_ll.setter
+    def origin_ll(self, origin_ll: tuple[float, float] | None) -> None:
+        self._ardusub.origin_ll = origin_ll
 
-    def close(self) -> None:
-        """Stop serving."""
-        self._stop.set()
-        self.server.close()
+    @property
+    def vertical(self) -> SimVertical | None:
+        """The vertical mode flying the height (sim-vehicle --vertical; None: held)."""
+        return self._ardusub.vertical
+
+    @vertical.setter
+    def vertical(self, vertical: SimVertical | None) -> None:
+        self._ardusub.vertical = vertical
