@@ -107,8 +107,8 @@ def test_an_earlier_output_of_the_same_kind_is_replaced_whole(
 def _recording(folder: Path) -> Path:
     """A live recording as `seaspline live --record` leaves it: dive.json and samples.csv, the
     raw DVL and MAVLink streams, the commands."""
+    from seaspline.io.waterlinked import A50_BEAMS
     from seaspline.live.recorder import DiveRecorder, RawRecorder
-    from seaspline.live.waterlinked import A50_BEAMS
 
     rec, raw = DiveRecorder(folder, A50_BEAMS, rate_hz=4.0), RawRecorder(folder / "raw" / "dvl.jsonl")
     for i in range(3):

@@ -26,7 +26,7 @@ from seaspline.frames import attitude_from_ros_quaternion, ros_quaternion_from_a
 from seaspline.io import ros_msgs as rm
 from seaspline.io.dive import Dive, read_dive
 from seaspline.io.rosbag_import import import_rosbag
-from seaspline.live.waterlinked import VelocityReport, parse_report
+from seaspline.io.waterlinked import VelocityReport, parse_report
 from seaspline.sim.dive import SimConfig, simulate_dive
 
 BAGS = sorted((DATA / "waterlinked").glob("*.bag"))
@@ -358,7 +358,7 @@ def test_real_bag_imported_dive_replays(tmp_path: Path, capsys: pytest.CaptureFi
 
 def test_waterlinked_ros2_driver_vectors_are_replaced_by_the_a50_geometry(tmp_path: Path) -> None:
     from seaspline.io.rosbag_import import WL_ROS2_UNIT_VECTORS
-    from seaspline.live.waterlinked import A50_BEAMS
+    from seaspline.io.waterlinked import A50_BEAMS
 
     store = rm.typestore()
     msgs = []

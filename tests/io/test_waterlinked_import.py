@@ -17,9 +17,9 @@ from tests.shared_data import DATA
 from seaspline.cli import main
 from seaspline.errors import NoHeadingError, WaterLinkedFormatError
 from seaspline.io.dive import read_dive
+from seaspline.io.waterlinked import A50_BEAMS
 from seaspline.io.waterlinked_import import import_waterlinked
 from seaspline.live.sim_vehicle import EPOCH_S, velocity_line
-from seaspline.live.waterlinked import A50_BEAMS
 
 BAG = DATA / "waterlinked" / "dvl.bag"
 

@@ -15,6 +15,7 @@ import pytest
 from tests.live.loopback import loopback_pair
 
 from seaspline.io.dive import read_columns
+from seaspline.io.waterlinked import A50_BEAMS
 from seaspline.live.sim_vehicle import (
     EPOCH_S,
     MAX_BEAM_ANGLE_DEG,
@@ -22,7 +23,6 @@ from seaspline.live.sim_vehicle import (
     SimVehicle,
     simulate_for_vehicle,
 )
-from seaspline.live.waterlinked import A50_BEAMS
 
 LOSSES = (SimEvent(40.0, "lock_loss", 4.0), SimEvent(70.0, "pitch", 3.0), SimEvent(100.0, "lock_loss", 24.0))
 

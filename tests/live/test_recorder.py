@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from seaspline.io.dive import read_dive
+from seaspline.io.waterlinked import A50_BEAMS
 from seaspline.live.recorder import DiveRecorder, RawRecorder
-from seaspline.live.waterlinked import A50_BEAMS
 
 
 def _ping(rec: DiveRecorder, t: float) -> bool:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from seaspline.errors import LiveConfigError
+from seaspline.io.waterlinked import beam_directions_world
 from seaspline.live.sources import DvlSource, parse_dvl_source
-from seaspline.live.waterlinked import beam_directions_world
 
 
 @pytest.mark.parametrize(

@@ -22,13 +22,13 @@ from tests.shared_data import DATA
 
 from seaspline.errors import WaterLinkedFormatError
 from seaspline.frames import beam_vectors_body
-from seaspline.live.dvl_reader import Received, WaterLinkedReader
-from seaspline.live.waterlinked import (
+from seaspline.io.waterlinked import (
     A50_BEAMS,
     DeadReckoningReport,
     VelocityReport,
     parse_report,
 )
+from seaspline.live.dvl_reader import Received, WaterLinkedReader
 
 BAGS = sorted((DATA / "waterlinked").glob("*.bag"))
 needs_bags = pytest.mark.skipif(

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from tests.reliability.fuzz_helpers import broken, short_fuzz
 
 from seaspline.errors import WaterLinkedFormatError
-from seaspline.live.waterlinked import parse_report
+from seaspline.io.waterlinked import parse_report
 from seaspline.reliability.seeds import waterlinked_lines
 
 json_values = st.recursive(

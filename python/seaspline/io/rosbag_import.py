@@ -7,11 +7,11 @@ DVL topics, by message type (auto-detection prefers them in this order):
   stamp = validity time; ``range[4]`` slant ranges along ``beam_unit_vec[4]`` (DVL frame: z
   along the DVL's axis, x forward); a range is used when ``beam_ranges_valid`` and it is
   positive and finite. The Water Linked ROS 2 driver's constant unit vectors (22.5 deg from
-  the horizontal) are recognised and replaced by :data:`~seaspline.live.waterlinked.A50_BEAMS`.
+  the horizontal) are recognised and replaced by :data:`~seaspline.io.waterlinked.A50_BEAMS`.
 - ``waterlinked_a50_ros_driver/msg/DVL`` (the Water Linked ROS 1 driver): header stamp;
   ``beams[i].distance`` where ``beams[i].valid`` and positive; A50 beam geometry.
 - ``std_msgs/msg/String`` holding the Water Linked TCP JSON lines, parsed by
-  :func:`seaspline.live.waterlinked.parse_report` (the live reader's parser); the bag's
+  :func:`seaspline.io.waterlinked.parse_report` (the live reader's parser); the bag's
   record time (the JSON has no usable clock: the A50's may be unset).
 
 Navigation, REP-103/105 (ENU world, FLU body, quaternions; converted in :mod:`seaspline.frames`):
@@ -49,7 +49,7 @@ from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, nav
 from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
 from seaspline.io.mcap_check import check_mcap, mcap_files
 from seaspline.io.output_folder import check_output_folder
-from seaspline.live.waterlinked import A50_BEAMS, VelocityReport, parse_report
+from seaspline.io.waterlinked import A50_BEAMS, VelocityReport, parse_report
 
 F64 = NDArray[np.float64]
 

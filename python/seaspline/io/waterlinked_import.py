@@ -4,7 +4,7 @@ waterlinked FILE``; docs/formats.md "Water Linked JSON").
 The file holds one JSON report per line, either as the DVL sent it (``nc 192.168.2.95 16171 >
 dvl.jsonl``) or as ``seaspline live --record`` keeps it (``raw/dvl.jsonl``: ``{"t_receive_s":
 ..., "line": "..."}``). Every protocol version is read by the live loop's own parser
-(:func:`seaspline.live.waterlinked.parse_report`): ``json_v1`` (velocity reports without a
+(:func:`seaspline.io.waterlinked.parse_report`): ``json_v1`` (velocity reports without a
 ``type``, no time stamps, no dead reckoning) to ``json_v3.x``.
 
 - Pings: the velocity reports (``velocity``; ``velocity_water`` has no bottom ranges and is
@@ -38,7 +38,7 @@ from seaspline.io.atomic import atomic_dir
 from seaspline.io.dead_reckoning import gap_threshold_s, integrate_velocity, navigation_segments
 from seaspline.io.dive import Beam, DiveMeta, Navigation, Noise, Samples, write_dive
 from seaspline.io.output_folder import check_output_folder
-from seaspline.live.waterlinked import A50_BEAMS, DeadReckoningReport, VelocityReport, parse_report
+from seaspline.io.waterlinked import A50_BEAMS, DeadReckoningReport, VelocityReport, parse_report
 
 F64 = NDArray[np.float64]
 #: At most this many bytes a line (the live reader's limit); a longer one is refused.

@@ -26,9 +26,9 @@ import numpy as np
 from seaspline.io.dead_reckoning import GAP_MEDIAN_FACTOR, GAP_MIN_S
 from seaspline.io.dive import Beam
 from seaspline.io.pd0 import janus_beams, vehicle_attitude, vertical_altitude_m
+from seaspline.io.waterlinked import A50_BEAMS, DeadReckoningReport, VelocityReport
 from seaspline.live.dvl_reader import WaterLinkedReader
 from seaspline.live.pd0_reader import ByteSource, Pd0Ensemble, Pd0Reader
-from seaspline.live.waterlinked import A50_BEAMS, DeadReckoningReport, VelocityReport
 
 NAN = math.nan
 #: PD0 dead reckoning's gap rule takes the median of the last this many ensemble intervals (the

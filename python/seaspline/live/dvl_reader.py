@@ -15,8 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from seaspline.errors import WaterLinkedFormatError
-from seaspline.live.lines import TcpLineReader
-from seaspline.live.waterlinked import (
+from seaspline.io.waterlinked import (
     DEFAULT_PORT,
     CommandResponse,
     DeadReckoningReport,
@@ -24,6 +23,7 @@ from seaspline.live.waterlinked import (
     command_line,
     parse_report,
 )
+from seaspline.live.lines import TcpLineReader
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.frames import beam_directions_world, beam_vectors_body
-from seaspline.live.waterlinked import A50_BEAMS
+from seaspline.io.waterlinked import A50_BEAMS
 
 F64 = NDArray[np.float64]
 #: A beam further than this from the vertical loses bottom lock (grazing echo), deg: an

@@ -48,7 +48,7 @@ def write_survey_dem(
 
 def simulate_for_vehicle(out: Path, site: str, seed: int, duration_s: float) -> Path:
     """A simulated dive with the A50's beams (what ``sim-vehicle`` serves)."""
-    from seaspline.live.waterlinked import A50_BEAMS
+    from seaspline.io.waterlinked import A50_BEAMS
     from seaspline.sim.dive import SimConfig, simulate_dive
 
     return simulate_dive(

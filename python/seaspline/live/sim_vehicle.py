@@ -61,6 +61,7 @@ from seaspline.frames import (
     wrap_deg,
 )
 from seaspline.io.dive import read_dive
+from seaspline.io.waterlinked import A50_BEAMS, DEFAULT_PORT
 from seaspline.live.safety import ALT_HOLD, SURFTRAK
 from seaspline.live.sim_ardusub import Received, SimArduSub
 from seaspline.live.sim_bottom_lock import MAX_BEAM_ANGLE_DEG as MAX_BEAM_ANGLE_DEG
@@ -75,7 +76,6 @@ from seaspline.live.sim_site import write_survey_dem
 from seaspline.live.sim_sockets import free_udp_port as free_udp_port
 from seaspline.live.sim_waterlinked import DVL_LATENCY_S, WaterLinkedServer, garbage_lines
 from seaspline.live.sim_waterlinked import velocity_line as velocity_line
-from seaspline.live.waterlinked import A50_BEAMS, DEFAULT_PORT
 from seaspline.sim.dvl import DvlModel
 
 if TYPE_CHECKING:

@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Literal, NamedTuple
 
 from seaspline.errors import LiveConfigError
-from seaspline.live.waterlinked import DEFAULT_PORT
+from seaspline.io.waterlinked import DEFAULT_PORT
 
 DvlKind = Literal["waterlinked", "pd0-tcp", "pd0-serial", "pd0-file"]
 

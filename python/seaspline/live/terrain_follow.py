@@ -179,8 +179,8 @@ def follow_terrain(cfg: FollowConfig) -> dict[str, Any]:
     follow_up_m (its 2 m-smoothed large-scale shape)) and ``metrics`` (:func:`altitude_metrics`)."""
     from seaspline.closedloop.loop import SurveyConfig, run_survey, site_survey_setup
     from seaspline.io.dem import Dem, read_dem
+    from seaspline.io.waterlinked import A50_BEAMS
     from seaspline.live.sim_site import write_site_dem
-    from seaspline.live.waterlinked import A50_BEAMS
 
     if cfg.feed not in ("dvl", "map", "althold"):
         raise SettingsError(f"feed {cfg.feed!r}: expected dvl, map or althold")

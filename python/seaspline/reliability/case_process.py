@@ -34,7 +34,7 @@ PRELOAD = [
     "seaspline.io.map_store",
     "seaspline.io.filter_file",
     "seaspline.io.rosbag_import",
-    "seaspline.live.waterlinked",
+    "seaspline.io.waterlinked",
     "seaspline._core",
     "rasterio",
     "rasterio.errors",

@@ -93,7 +93,7 @@ def _read_filter(path: Path, out: Path) -> object:
 
 def _read_waterlinked(path: Path, out: Path) -> object:
     """Every line of the file through ``parse_report``; the first error stops."""
-    from seaspline.live.waterlinked import parse_report
+    from seaspline.io.waterlinked import parse_report
 
     return [parse_report(line) for line in path.read_bytes().splitlines() if line.strip()]
 
