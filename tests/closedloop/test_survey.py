@@ -51,6 +51,19 @@ def test_planar_slope_loop_converges_to_the_analytic_heading_and_tilt(controller
     assert out["metrics"]["incidence_steps_deg_median"] < 1.0
 
 
+def test_the_dvl_loop_flies_a_dvl_with_three_or_five_beams() -> None:
+    """``survey --controller dvl`` with a DVL of other than four beams: its low-pass has one state
+    per beam (the controller once had four built in and failed on any other count), and on a
+    plane it still finds the plane's heading."""
+    t = planar(60.0, 15.0)
+    for azimuths in ((0.0, 120.0, 240.0), (0.0, 72.0, 144.0, 216.0, 288.0)):
+        cfg = SurveyConfig(controller="dvl", duration_s=120.0, beams=tuple((a, 30.0) for a in azimuths))
+        s = run_survey(cfg, t, [(30.0, 30.0), (90.0, 40.0)], prior_for(t))["series"]
+        late = s["t_s"] > 80.0
+        heading_err = (s["heading_deg"][late] - 60.0 + 180) % 360 - 180
+        assert abs(heading_err.mean()) < 2.0, azimuths
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_dvl_local_loop_turns_more_than_the_spline_loop_on_rocky_corners(seed: int) -> None:
     # Measured 2026-12-24 (seed 2): heading rate RMS 0.57 vs 0.96 deg/s, thruster effort 3.2 vs

@@ -206,6 +206,7 @@ def make_source(
     controller: str,
     prior: SplineSurface,
     filter_settings: FilterSettings,
+    *,
     tau_s: float,
     min_slope_deg: float,
     pilot_lag_s: float,
@@ -215,10 +216,12 @@ def make_source(
     window_cp: int = DEFAULT_WINDOW_CP,
     footprint_radius_m: float = 0.0,
     blend: FootprintBlend | None = None,
+    n_beams: int = 4,
 ) -> CommandSource:
     """The command source named ``controller`` (a key of :data:`CONTROLLERS`); the spline's
     command plane has ``footprint_radius_m`` (m, 0 = the normal at the point) and its camera
-    normal the footprint ``blend`` (None: the map's alone)."""
+    normal the footprint ``blend`` (None: the map's alone); the DVL's low-pass has one state
+    per beam of the ``n_beams``."""
     if controller == "spline":
         f: SplineTerrainFilter | SplineTerrainMap = (
             SplineTerrainFilter(prior, filter_settings)
@@ -227,7 +230,7 @@ def make_source(
         )
         return SplineSource(f, min_slope_deg, footprint_radius_m, blend, filter_settings.max_range_m)
     if controller == "dvl":
-        return DvlBeamSource(tau_s, 4, min_slope_deg)
+        return DvlBeamSource(tau_s, n_beams, min_slope_deg)
     if controller == "dvl-world":
         return DvlWorldSource(tau_s, min_slope_deg)
     if controller == "pilot":

@@ -159,6 +159,7 @@ def _dem_plane(dem: Dem) -> tuple[F64, F64]:
 def dem_map(
     kind: MapKind,
     settings: FilterSettings,
+    *,
     cp_per_km: float,
     dem: Dem,
     dem_file: Path,

@@ -42,15 +42,15 @@ def dem_estimator_for(
         return dem_map(
             cfg.map,
             map_settings,
-            cfg.cp_per_km,
-            dem,
-            dem_file,
-            box,
-            start_en,
-            cfg.window_cp,
-            cfg.dem_smoothing,
-            cfg.map_origin_en,
-            seed,
+            cp_per_km=cfg.cp_per_km,
+            dem=dem,
+            dem_file=dem_file,
+            box=box,
+            start_en=start_en,
+            window_cp=cfg.window_cp,
+            smoothing=cfg.dem_smoothing,
+            origin_en=cfg.map_origin_en,
+            seed=seed,
         )
 
     return build
