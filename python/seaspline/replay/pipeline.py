@@ -75,7 +75,7 @@ def map_history_grid(east_m: F64, north_m: F64, spacing_m: float, margin_m: floa
     return ee, nn
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RunResult:
     """Everything a replay produced (written to a result folder by
     :func:`seaspline.replay.results.write_result`)."""
@@ -398,27 +398,27 @@ def run_dive(
     else:
         surface, initial, windowed = f.final_surface(box), f.initial, None
     return RunResult(
-        cfg,
-        settings,
-        s.t_s.copy(),
-        rec,
-        surface,
-        initial,
-        f.bias.copy(),
-        np.diag(cov).copy(),
-        f.state(),
-        init_time,
-        stats,
-        windowed,
-        _registration_summary(step.registration),
-        MapHistory(np.asarray(hist_t), hist_e, hist_n, np.asarray(hist_up), np.asarray(hist_sig))
+        config=cfg,
+        filter=settings,
+        t_s=s.t_s.copy(),
+        records=rec,
+        surface=surface,
+        initial_surface=initial,
+        bias_m=f.bias.copy(),
+        covariance_diag=np.diag(cov).copy(),
+        state=f.state(),
+        init_time_s=init_time,
+        stats=stats,
+        map=windowed,
+        registration=_registration_summary(step.registration),
+        map_history=MapHistory(np.asarray(hist_t), hist_e, hist_n, np.asarray(hist_up), np.asarray(hist_sig))
         if hist_t
         else None,
-        step.screen.log.summary(),
-        _filled(np.asarray(rec.t_s, dtype=float)),
-        choice,
-        requested,
-        Path(dem_file).resolve() if dem is not None and dem_file is not None else None,
+        faults=step.screen.log.summary(),
+        screen_t_s=_filled(np.asarray(rec.t_s, dtype=float)),
+        spacing_choice=choice,
+        requested=requested,
+        dem_path=Path(dem_file).resolve() if dem is not None and dem_file is not None else None,
     )
 
 
