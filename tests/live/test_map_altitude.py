@@ -11,7 +11,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from seaspline.live.ardusub_vertical import PITCH_270, ArduSubVertical, RangeStatus
+from seaspline.live.ardusub_vertical import (
+    PITCH_270,
+    ArduSubVertical,
+    RangeStatus,
+    VerticalController,
+    VerticalParams,
+)
 from seaspline.live.map_altitude import BeamRelief, MapAltitude, min_beam_vertical_m
 from seaspline.live.mavlink_out import DEPTH_ONLY_TYPE_MASK, MavlinkCommander, mavutil
 from seaspline.live.safety import ALT_HOLD
@@ -54,8 +60,9 @@ def test_surftrak_rangefinder_rules_as_coded() -> None:
 
 def test_surftrak_holds_the_range_over_a_step() -> None:
     """The seabed rises 1 m: the vehicle climbs within the speed limit and settles at the target
-    (after an overshoot of about 0.75 m: the filtered range lags the vehicle's own climb, so the
-    terrain estimate rises with it)."""
+    (after an overshoot: the filtered range lags the vehicle's own climb, so the terrain estimate
+    rises with it; measured 2026-12-25 0.24 m, 0.77 m while the acceleration limit was wrongly
+    applied, see test_the_vertical_controller_reaches_its_acceleration_limit)."""
     v = ArduSubVertical("surftrak", up_m=-20.0, target_m=3.0)
     ground, t = -23.0, 0.0
     ups = []
@@ -69,6 +76,24 @@ def test_surftrak_holds_the_range_over_a_step() -> None:
     speeds = np.abs(np.diff(ups)) / 0.2
     assert v.up_m - ground == pytest.approx(3.0, abs=0.05)
     assert speeds.max() <= v.p.max_speed_up_m_s + 1e-6
+
+
+@pytest.mark.parametrize("dt_s", [0.02, 0.005])
+def test_the_vertical_controller_reaches_its_acceleration_limit(dt_s: float) -> None:
+    """A 5 m depth step: the vehicle's acceleration comes near ``max_accel_m_s2`` and never
+    over it, whatever the controller's step (the limit once applied to the demand relative to
+    the lagging vehicle's velocity, bounding it by max_accel * dt / velocity_tau: 0.067 m/s^2
+    at 1 m/s^2, 0.02 s, 0.3 s, and 0.017 m/s^2 at 0.005 s)."""
+    p = VerticalParams(control_dt_s=dt_s)
+    c = VerticalController(p, up_m=-20.0)
+    c.pos_desired_m = -15.0
+    vel = []
+    for _ in range(round(10.0 / dt_s)):
+        c.step(dt_s)
+        vel.append(c.vel_m_s)
+    accel = np.diff(vel) / dt_s
+    assert 0.7 * p.max_accel_m_s2 < accel.max() <= p.max_accel_m_s2 + 1e-9  # measured 0.81-0.82
+    assert max(vel) == pytest.approx(p.max_speed_up_m_s, abs=1e-6)
 
 
 def test_the_guard_never_lets_the_map_range_exceed_the_beams() -> None:

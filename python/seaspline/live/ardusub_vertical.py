@@ -43,9 +43,10 @@ Read in ``ArduPilot/ardupilot`` (the index's versions of each file, 2026-12-24):
   (``shape_pos_vel_accel``); the position target is the desired position plus that offset.
 
 Modelled, not coded in ArduPilot: the position controller's response. The target is tracked
-by a square-root controller (the position P gain ``pos_p_1_s``, the acceleration limit) within
-the speed limits, and the vehicle's vertical velocity follows the demand with a first-order lag
-``velocity_tau_s`` (thrust and drag). ArduSub's own speed limits are PILOT_SPEED_UP/DN (500
+by a square-root controller (the position P gain ``pos_p_1_s``) whose velocity demand is kept
+within the speed limits and changes no faster than the acceleration limit, and the vehicle's
+vertical velocity follows the demand with a first-order lag ``velocity_tau_s`` (thrust and
+drag). ArduSub's own speed limits are PILOT_SPEED_UP/DN (500
 cm/s by default), more than a BlueROV2's vertical thrusters give; the defaults here, 0.5 m/s
 and 1 m/s^2, are a plausible BlueROV2 in survey trim. Not modelled: the pilot's throttle
 (``pilot_in_control``), the surface and bottom detectors (``at_surface``, ``at_bottom``).
@@ -212,6 +213,9 @@ class VerticalController:
         self.p = params
         self.up_m = up_m
         self.vel_m_s = 0.0
+        #: The velocity demanded of the vehicle (speed- and acceleration-limited); the
+        #: vehicle's ``vel_m_s`` follows it with the lag ``velocity_tau_s``.
+        self.vel_demand_m_s = 0.0
         self.pos_desired_m = up_m
         self.terrain_m = 0.0
         self.terrain_vel_m_s = 0.0
@@ -243,8 +247,11 @@ class VerticalController:
         self.terrain_vel_m_s = self._shape(self.terrain_target_m - self.terrain_m, self.terrain_vel_m_s, dt_s)
         self.terrain_m += self.terrain_vel_m_s * dt_s
         target = self.pos_desired_m + self.terrain_m
-        demand = self._shape(target - self.up_m, self.vel_m_s, dt_s, self.terrain_vel_m_s)
-        self.vel_m_s += (demand - self.vel_m_s) * min(1.0, dt_s / self.p.velocity_tau_s)
+        # The acceleration limit applies to the demand's own change (shaping it from the
+        # vehicle's velocity, then lagging the vehicle behind it, bounded the vehicle's
+        # acceleration by max_accel * dt / velocity_tau: 0.067 m/s^2 at 1 m/s^2, 0.02 s, 0.3 s).
+        self.vel_demand_m_s = self._shape(target - self.up_m, self.vel_demand_m_s, dt_s, self.terrain_vel_m_s)
+        self.vel_m_s += (self.vel_demand_m_s - self.vel_m_s) * min(1.0, dt_s / self.p.velocity_tau_s)
         self.up_m += self.vel_m_s * dt_s
 
 
