@@ -61,8 +61,9 @@ def test_surftrak_rangefinder_rules_as_coded() -> None:
 def test_surftrak_holds_the_range_over_a_step() -> None:
     """The seabed rises 1 m: the vehicle climbs within the speed limit and settles at the target
     (after an overshoot: the filtered range lags the vehicle's own climb, so the terrain estimate
-    rises with it; measured 2026-12-25 0.24 m, 0.77 m while the acceleration limit was wrongly
-    applied, see test_the_vertical_controller_reaches_its_acceleration_limit)."""
+    rises with it; measured 2026-12-25 0.48 m with the log-fitted 0.8 /s and 1.9 s lag, 0.24 m
+    with the earlier 1.0 /s and 0.3 s, 0.77 m while the acceleration limit was wrongly applied:
+    see test_the_vertical_controller_reaches_its_acceleration_limit)."""
     v = ArduSubVertical("surftrak", up_m=-20.0, target_m=3.0)
     ground, t = -23.0, 0.0
     ups = []
@@ -84,7 +85,7 @@ def test_the_vertical_controller_reaches_its_acceleration_limit(dt_s: float) -> 
     over it, whatever the controller's step (the limit once applied to the demand relative to
     the lagging vehicle's velocity, bounding it by max_accel * dt / velocity_tau: 0.067 m/s^2
     at 1 m/s^2, 0.02 s, 0.3 s, and 0.017 m/s^2 at 0.005 s)."""
-    p = VerticalParams(control_dt_s=dt_s)
+    p = VerticalParams(control_dt_s=dt_s, velocity_tau_s=0.3)  # a lag the limit shows through
     c = VerticalController(p, up_m=-20.0)
     c.pos_desired_m = -15.0
     vel = []
@@ -137,7 +138,7 @@ def test_beam_relief_recovers_a_map_offset_and_slope_and_forgets_old_hits() -> N
 def test_map_fed_surftrak_never_exceeds_the_guard_over_a_rough_site() -> None:
     m = _run("map")
     assert m["guard_violations"] == 0 and m["fallbacks"] == 0
-    assert m["min_altitude_m"] > 2.0  # target 3 m (measured 2.76)
+    assert m["min_altitude_m"] > 2.0  # target 3 m (measured 2026-12-25 2.80; 2.70 before the log fit)
 
 
 @pytest.mark.slow
@@ -145,14 +146,14 @@ def test_map_fed_surftrak_never_exceeds_the_guard_over_a_rough_site() -> None:
 def test_a_wrong_map_cannot_take_surftrak_below_the_guard(fault: tuple[float, float, float]) -> None:
     m = _run("map", map_fault_m=fault)
     assert m["guard_violations"] == 0
-    assert m["min_altitude_m"] > 2.0  # measured 2.70-2.76 (the right map: 2.76)
+    assert m["min_altitude_m"] > 2.0  # measured 2026-12-25 2.80 each, as the right map (2.70 before)
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="measured 2026-12-25: map-fed RMS 0.47 m vs raw 0.12 m, the guard cutting 586 of 600 "
-    "pings (docs/results.md)",
+    reason="measured 2026-12-25 with the log-fitted vertical model: map-fed RMS 0.48 m vs raw 0.15 m, "
+    "the guard cutting 583 of 600 pings (before the fit 0.47 vs 0.12 m, 586; docs/results.md)",
 )
 def test_map_fed_surftrak_halves_the_raw_altitude_error() -> None:
     raw, mapped = _run("dvl"), _run("map")
@@ -162,8 +163,10 @@ def test_map_fed_surftrak_halves_the_raw_altitude_error() -> None:
 @pytest.mark.parametrize("fault", [(0.0, 0.0, -2.0), (3.0, 0.0, -2.0)])
 def test_a_wrong_map_cannot_take_althold_below_the_min_altitude(fault: tuple[float, float, float]) -> None:
     """ALT_HOLD on a map 2 m too deep (and shifted 3 m): the beams' residuals put it back on the
-    ground (measured 2026-12-25: 2.35 m least altitude, as on the right map); read as it is, the
-    floor over the beams' ground alone let the vehicle down to 0.39-0.61 m."""
+    ground (measured 2026-12-25 with the log-fitted vertical model: 2.39 m least altitude, as on
+    the right map; 2.35 m before the fit); read as it is, the floor over the beams' ground alone
+    let the vehicle down to 0.83 m (0.39-0.61 m before the fit, 0.92-0.95 m with the acceleration
+    fix alone)."""
     m = _run("althold", map_fault_m=fault)
     assert m["min_altitude_m"] >= 1.0 and m["rms_m"] < 0.5
     plain = _run("althold", map_fault_m=fault, beam_relief=False)

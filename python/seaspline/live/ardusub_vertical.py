@@ -97,12 +97,24 @@ class VerticalParams:
     rangefinder_min_m: float = 0.2
     rangefinder_max_m: float = 50.0
     surftrak_depth_m: float = SURFTRAK_DEPTH_M
+    #: The speed and acceleration limits are assumed: the Pier 59 log below never came near
+    #: them (at most 0.11 m/s and 0.14 m/s^2 vertically), so it cannot identify them.
     max_speed_up_m_s: float = 0.5
     max_speed_dn_m_s: float = 0.5
     max_accel_m_s2: float = 1.0
-    #: PSC_POSZ_P, 1/s.
-    pos_p_1_s: float = 1.0
-    velocity_tau_s: float = 0.3
+    #: The position gain, 1/s, and the vehicle's velocity lag, s: fitted on 2026-12-25 to a
+    #: real BlueROV2 in SURFTRAK (shared/data/ardusub/bluerov2_pier59_surftrak_guided_00000029.BIN,
+    #: 604.7-669.4 s; :mod:`seaspline.live.ardusub_log_replay`, docs/results.md "ArduSub's
+    #: vertical model against a real BlueROV2 log"): Nelder-Mead on the replay's depth RMS gave
+    #: 0.78-0.82 /s and 1.91-1.96 s (RMS 3.5-4.0 mm; these rounded values 4.1 mm; the halves
+    #: fitted apart 0.79-0.84 /s, 1.99-2.10 s). They are effective values: the log's own
+    #: PSC_POSZ_P is 1.0 (its target velocity less the terrain offset's is exactly 1.0 x the
+    #: position error) and its velocity trails the target velocity by 0.9 s, but ArduSub's
+    #: jerk-limited terrain shaping (PSC_JERK_Z 8, PILOT_ACCEL_Z 500 in that dive: gains 0.8
+    #: and 1.6 /s) is not modelled, and these two stand in for both. Before: 1.0 /s and 0.3 s,
+    #: assumed (replay RMS 28.7 mm; the log's depth itself has a 29.9 mm standard deviation).
+    pos_p_1_s: float = 0.8
+    velocity_tau_s: float = 1.9
     #: The controller's step, s (ArduSub runs at 400 Hz; 50 Hz resolves these dynamics).
     control_dt_s: float = 0.02
 
