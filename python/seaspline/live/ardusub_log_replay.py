@@ -41,6 +41,8 @@ class Replay(NamedTuple):
     log_target_m: F64
     #: Readings fed.
     readings: int
+    #: What the model would have sent as STATUSTEXT (the log's are ``DataflashLog.texts``).
+    texts: list[str]
 
     def depth_rms_m(self) -> float:
         """RMS of the model's height less the log's, m."""
@@ -117,6 +119,7 @@ def replay_surftrak(
         model_target_m=target,
         log_target_m=c.range_target_m[keep],
         readings=readings,
+        texts=list(model.texts),
     )
 
 
