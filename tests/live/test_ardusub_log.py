@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from tests.shared_data import recording_or_skip
 
-from seaspline.live.ardusub_log_replay import SURFTRAK, fit_params, replay_surftrak
+from seaspline.live.ardusub_log_replay import SURFTRAK, fit_params, log_measurements, replay_surftrak
 from seaspline.live.ardusub_vertical import VerticalParams
 from seaspline.live.dataflash_log import DataflashLog, mode_segments, read_dataflash
 
@@ -40,6 +40,20 @@ def test_the_reader_counts_what_the_data_readme_says(log: DataflashLog) -> None:
     assert log.ctun.t_s.size == 1999 and log.pscd is not None and log.psot is not None
     t0, t1 = _surftrak(log)
     assert t0 == pytest.approx(604.714, abs=1e-3) and t1 - t0 == pytest.approx(64.73, abs=0.01)
+
+
+def test_what_the_vehicle_did_in_surftrak(log: DataflashLog) -> None:
+    """The log's own numbers (measured 2026-12-25): PSC_POSZ_P 1.000 (the target velocity less
+    the terrain offset's is the position error times it), the velocity 0.9 s behind the target
+    velocity, the height 3.3 s behind the seafloor; 0.036 m/s and 0.072 m/s^2 at most, far
+    inside the model's assumed 0.5 m/s and 1 m/s^2, which this segment cannot identify."""
+    m = log_measurements(log, *_surftrak(log))
+    assert m["pos_p_1_s"] == pytest.approx(1.0, abs=0.01)
+    assert m["velocity_lag_s"] == pytest.approx(0.9, abs=0.15)
+    assert m["seafloor_to_height_lag_s"] == pytest.approx(3.3, abs=0.5)
+    assert m["max_speed_m_s"] < 0.1 * VerticalParams().max_speed_up_m_s
+    assert m["max_accel_m_s2"] < 0.1 * VerticalParams().max_accel_m_s2
+    assert m["rfnd_record_hz"] == pytest.approx(20.0, abs=0.05)
 
 
 def test_surftrak_model_tracks_the_logged_depth(log: DataflashLog) -> None:

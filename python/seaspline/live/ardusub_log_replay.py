@@ -5,10 +5,15 @@ no tilt correction, as ArduSub's own. The model starts at the segment's start at
 altitude and climb rate, and each logged reading becomes a DISTANCE_SENSOR of the model's own
 height over that seafloor, at the reading's time; the model's height, terrain offset and
 rangefinder target are sampled at the CTUN times and compared with the logged ones.
+
+``python -m seaspline.live.ardusub_log_replay LOG.BIN`` prints the numbers of docs/results.md:
+the log's summary, what the vehicle did (:func:`log_measurements`), and the replays at the
+defaults, at the parameters before the fit and fitted afresh.
 """
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 from typing import NamedTuple
 
@@ -16,9 +21,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.live.ardusub_vertical import PITCH_270, ArduSubVertical, VerticalParams
-from seaspline.live.dataflash_log import DataflashLog
+from seaspline.live.dataflash_log import DataflashLog, mode_segments, read_dataflash, summary
 
-__all__ = ["SURFTRAK", "Replay", "fit_params", "replay_surftrak", "seafloor_up_m"]
+__all__ = [
+    "SURFTRAK",
+    "Replay",
+    "fit_params",
+    "lag_s",
+    "log_measurements",
+    "replay_surftrak",
+    "seafloor_up_m",
+]
 
 F64 = NDArray[np.float64]
 
@@ -153,3 +166,92 @@ def fit_params(
     )
     best = replace(base, **{n: float(v) for n, v in zip(names, np.exp(res.x), strict=True)})
     return best, float(res.fun)
+
+
+def lag_s(t_s: F64, x: F64, y: F64, max_lag_s: float = 6.0) -> tuple[float, float]:
+    """How long ``y`` trails ``x`` (both sampled at ``t_s``, evenly): the lag of the greatest
+    correlation, s, and that correlation."""
+    dt = float(np.median(np.diff(t_s)))
+    x, y = x - x.mean(), y - y.mean()
+    corr = [float(np.corrcoef(x[: x.size - n], y[n:])[0, 1]) for n in range(round(max_lag_s / dt))]
+    best = int(np.argmax(corr))
+    return best * dt, corr[best]
+
+
+def log_measurements(log: DataflashLog, t0_s: float, t1_s: float) -> dict[str, float]:
+    """What the logged vehicle did between ``t0_s`` and ``t1_s``: the greatest vertical speed
+    (m/s, PSCD) and acceleration (m/s^2, PSCD's), the rangefinder's record rate and how often
+    its reading changed (Hz), the position gain (the target velocity less the desired and the
+    terrain offset's velocities, over the position error; PSCD and PSOT), how long the
+    velocity trails the target velocity and the height the seafloor under it (s)."""
+    out: dict[str, float] = {}
+    r = log.rangefinder
+    k = (r.t_s >= t0_s) & (r.t_s <= t1_s)
+    out["rfnd_record_hz"] = float((k.sum() - 1) / (r.t_s[k][-1] - r.t_s[k][0]))
+    changes = np.flatnonzero(np.abs(np.diff(r.distance_m[k])) > 1e-6)
+    out["rfnd_change_hz"] = float(changes.size / (r.t_s[k][-1] - r.t_s[k][0]))
+    c = log.ctun
+    kc = (c.t_s >= t0_s) & (c.t_s <= t1_s)
+    t_floor, floor = seafloor_up_m(log)
+    out["seafloor_to_height_lag_s"], out["seafloor_to_height_r"] = lag_s(
+        c.t_s[kc], np.interp(c.t_s[kc], t_floor, floor), c.alt_m[kc]
+    )
+    if log.pscd is not None:
+        d = log.pscd
+        kd = (d.t_s >= t0_s) & (d.t_s <= t1_s)
+        out["max_speed_m_s"] = float(np.abs(d.vel_m_s[kd]).max())
+        out["max_accel_m_s2"] = float(np.abs(d.acc_m_s2[kd]).max())
+        out["velocity_lag_s"], out["velocity_lag_r"] = lag_s(
+            d.t_s[kd], d.target_vel_m_s[kd], d.vel_m_s[kd], 3.0
+        )
+        if log.psot is not None:
+            error = d.target_m[kd] - d.pos_m[kd]
+            feed_forward = d.desired_vel_m_s[kd] + np.interp(d.t_s[kd], log.psot.t_s, log.psot.vel_m_s)
+            own = d.target_vel_m_s[kd] - feed_forward
+            out["pos_p_1_s"] = float(np.sum(own * error) / np.sum(error * error))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the log's calibration numbers (module docstring)."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m seaspline.live.ardusub_log_replay LOG.BIN", file=sys.stderr)
+        return 2
+    log = read_dataflash(args[0])
+    print(summary(log))
+    before = replace(VerticalParams(), pos_p_1_s=1.0, velocity_tau_s=0.3)
+    for mode, t0, t1 in mode_segments(log):
+        if t1 - t0 < 10.0:
+            continue
+        m = log_measurements(log, t0, t1)
+        print(f"mode {mode} {t0:.1f}-{t1:.1f} s: " + ", ".join(f"{k} {v:.3f}" for k, v in m.items()))
+        if mode not in (SURFTRAK, 4):  # GUIDED (4) above terrain: replayed as SURFTRAK, for comparison
+            continue
+        t_floor, floor = seafloor_up_m(log)
+        for name, p in (("the defaults", VerticalParams()), ("1.0 /s, 0.3 s (before the fit)", before)):
+            rp = replay_surftrak(log, t0, t1, p)
+            lag, _ = lag_s(rp.t_s, np.interp(rp.t_s, t_floor, floor), rp.model_up_m)
+            rms_mm = 1e3 * rp.depth_rms_m()
+            print(f"  replayed as SURFTRAK at {name}: depth RMS {rms_mm:.1f} mm, lag {lag:.1f} s")
+    for _, t0, t1 in mode_segments(log, SURFTRAK):
+        fitted, rms_fit = fit_params(log, t0, t1)
+        print(
+            f"SURFTRAK {t0:.1f}-{t1:.1f} s fitted from the defaults: pos_p_1_s {fitted.pos_p_1_s:.3f}, "
+            f"velocity_tau_s {fitted.velocity_tau_s:.3f}, depth RMS {1e3 * rms_fit:.1f} mm"
+        )
+        mid = 0.5 * (t0 + t1)
+        for (a0, a1), (b0, b1) in (((t0, mid), (mid, t1)), ((mid, t1), (t0, mid))):
+            half, rms_half = fit_params(log, a0, a1)
+            other = replay_surftrak(log, b0, b1, half).depth_rms_m()
+            old = replay_surftrak(log, b0, b1, before).depth_rms_m()
+            print(
+                f"  fitted on {a0:.1f}-{a1:.1f} s: {half.pos_p_1_s:.3f} /s, {half.velocity_tau_s:.3f} s, "
+                f"{1e3 * rms_half:.1f} mm; on {b0:.1f}-{b1:.1f} s {1e3 * other:.1f} mm "
+                f"(before the fit {1e3 * old:.1f} mm)"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
