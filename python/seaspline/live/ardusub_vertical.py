@@ -47,9 +47,15 @@ by a square-root controller (the position P gain ``pos_p_1_s``) whose velocity d
 within the speed limits and changes no faster than the acceleration limit, and the vehicle's
 vertical velocity follows the demand with a first-order lag ``velocity_tau_s`` (thrust and
 drag). ArduSub's own speed limits are PILOT_SPEED_UP/DN (500
-cm/s by default), more than a BlueROV2's vertical thrusters give; the defaults here, 0.5 m/s
-and 1 m/s^2, are a plausible BlueROV2 in survey trim. Not modelled: the pilot's throttle
-(``pilot_in_control``), the surface and bottom detectors (``at_surface``, ``at_bottom``).
+cm/s by default), more than a BlueROV2's vertical thrusters give; the speed and acceleration
+defaults here, 0.5 m/s and 1 m/s^2, are assumed (a plausible BlueROV2 in survey trim): the one
+real log at hand never came near them. The position gain and the velocity lag, 0.8 /s and
+1.9 s, are fitted (2026-12-25) to that log, a BlueROV2 in SURFTRAK off Pier 59
+(:mod:`seaspline.live.ardusub_log_replay`; docs/results.md "ArduSub's vertical model against a
+real BlueROV2 log"): effective values, standing in too for AC_PosControl's jerk-limited shaping
+of the terrain offset (``shape_pos_vel_accel`` with PSC_JERK_Z), which is not modelled. Not
+modelled either: the pilot's throttle (``pilot_in_control``), the surface and bottom detectors
+(``at_surface``, ``at_bottom``).
 """
 
 from __future__ import annotations
