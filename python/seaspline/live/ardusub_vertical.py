@@ -113,7 +113,7 @@ class VerticalParams:
     #: 604.7-669.4 s; :mod:`seaspline.live.ardusub_log_replay`, docs/results.md "ArduSub's
     #: vertical model against a real BlueROV2 log"): Nelder-Mead on the replay's depth RMS gave
     #: 0.78-0.82 /s and 1.91-1.96 s (RMS 3.5-4.0 mm; these rounded values 4.1 mm; the halves
-    #: fitted apart 0.79-0.84 /s, 1.99-2.10 s). They are effective values: the log's own
+    #: fitted apart 0.80-0.84 /s, 1.99-2.14 s). They are effective values: the log's own
     #: PSC_POSZ_P is 1.0 (its target velocity less the terrain offset's is exactly 1.0 x the
     #: position error) and its velocity trails the target velocity by 0.9 s, but ArduSub's
     #: jerk-limited terrain shaping (PSC_JERK_Z 8, PILOT_ACCEL_Z 500 in that dive: gains 0.8
