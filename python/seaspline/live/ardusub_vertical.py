@@ -43,12 +43,19 @@ Read in ``ArduPilot/ardupilot`` (the index's versions of each file, 2026-12-24):
   (``shape_pos_vel_accel``); the position target is the desired position plus that offset.
 
 Modelled, not coded in ArduPilot: the position controller's response. The target is tracked
-by a square-root controller (the position P gain ``pos_p_1_s``, the acceleration limit) within
-the speed limits, and the vehicle's vertical velocity follows the demand with a first-order lag
-``velocity_tau_s`` (thrust and drag). ArduSub's own speed limits are PILOT_SPEED_UP/DN (500
-cm/s by default), more than a BlueROV2's vertical thrusters give; the defaults here, 0.5 m/s
-and 1 m/s^2, are a plausible BlueROV2 in survey trim. Not modelled: the pilot's throttle
-(``pilot_in_control``), the surface and bottom detectors (``at_surface``, ``at_bottom``).
+by a square-root controller (the position P gain ``pos_p_1_s``) whose velocity demand is kept
+within the speed limits and changes no faster than the acceleration limit, and the vehicle's
+vertical velocity follows the demand with a first-order lag ``velocity_tau_s`` (thrust and
+drag). ArduSub's own speed limits are PILOT_SPEED_UP/DN (500
+cm/s by default), more than a BlueROV2's vertical thrusters give; the speed and acceleration
+defaults here, 0.5 m/s and 1 m/s^2, are assumed (a plausible BlueROV2 in survey trim): the one
+real log at hand never came near them. The position gain and the velocity lag, 0.8 /s and
+1.9 s, are fitted (2026-12-25) to that log, a BlueROV2 in SURFTRAK off Pier 59
+(:mod:`seaspline.live.ardusub_log_replay`; docs/results.md "ArduSub's vertical model against a
+real BlueROV2 log"): effective values, standing in too for AC_PosControl's jerk-limited shaping
+of the terrain offset (``shape_pos_vel_accel`` with PSC_JERK_Z), which is not modelled. Not
+modelled either: the pilot's throttle (``pilot_in_control``), the surface and bottom detectors
+(``at_surface``, ``at_bottom``).
 """
 
 from __future__ import annotations
@@ -96,12 +103,24 @@ class VerticalParams:
     rangefinder_min_m: float = 0.2
     rangefinder_max_m: float = 50.0
     surftrak_depth_m: float = SURFTRAK_DEPTH_M
+    #: The speed and acceleration limits are assumed: the Pier 59 log below never came near
+    #: them (at most 0.11 m/s and 0.14 m/s^2 vertically), so it cannot identify them.
     max_speed_up_m_s: float = 0.5
     max_speed_dn_m_s: float = 0.5
     max_accel_m_s2: float = 1.0
-    #: PSC_POSZ_P, 1/s.
-    pos_p_1_s: float = 1.0
-    velocity_tau_s: float = 0.3
+    #: The position gain, 1/s, and the vehicle's velocity lag, s: fitted on 2026-12-25 to a
+    #: real BlueROV2 in SURFTRAK (shared/data/ardusub/bluerov2_pier59_surftrak_guided_00000029.BIN,
+    #: 604.7-669.4 s; :mod:`seaspline.live.ardusub_log_replay`, docs/results.md "ArduSub's
+    #: vertical model against a real BlueROV2 log"): Nelder-Mead on the replay's depth RMS gave
+    #: 0.78-0.82 /s and 1.91-1.96 s (RMS 3.5-4.0 mm; these rounded values 4.1 mm; the halves
+    #: fitted apart 0.80-0.84 /s, 1.99-2.14 s). They are effective values: the log's own
+    #: PSC_POSZ_P is 1.0 (its target velocity less the terrain offset's is exactly 1.0 x the
+    #: position error) and its velocity trails the target velocity by 0.9 s, but ArduSub's
+    #: jerk-limited terrain shaping (PSC_JERK_Z 8, PILOT_ACCEL_Z 500 in that dive: gains 0.8
+    #: and 1.6 /s) is not modelled, and these two stand in for both. Before: 1.0 /s and 0.3 s,
+    #: assumed (replay RMS 28.7 mm; the log's depth itself has a 29.9 mm standard deviation).
+    pos_p_1_s: float = 0.8
+    velocity_tau_s: float = 1.9
     #: The controller's step, s (ArduSub runs at 400 Hz; 50 Hz resolves these dynamics).
     control_dt_s: float = 0.02
 
@@ -212,6 +231,9 @@ class VerticalController:
         self.p = params
         self.up_m = up_m
         self.vel_m_s = 0.0
+        #: The velocity demanded of the vehicle (speed- and acceleration-limited); the
+        #: vehicle's ``vel_m_s`` follows it with the lag ``velocity_tau_s``.
+        self.vel_demand_m_s = 0.0
         self.pos_desired_m = up_m
         self.terrain_m = 0.0
         self.terrain_vel_m_s = 0.0
@@ -243,8 +265,11 @@ class VerticalController:
         self.terrain_vel_m_s = self._shape(self.terrain_target_m - self.terrain_m, self.terrain_vel_m_s, dt_s)
         self.terrain_m += self.terrain_vel_m_s * dt_s
         target = self.pos_desired_m + self.terrain_m
-        demand = self._shape(target - self.up_m, self.vel_m_s, dt_s, self.terrain_vel_m_s)
-        self.vel_m_s += (demand - self.vel_m_s) * min(1.0, dt_s / self.p.velocity_tau_s)
+        # The acceleration limit applies to the demand's own change (shaping it from the
+        # vehicle's velocity, then lagging the vehicle behind it, bounded the vehicle's
+        # acceleration by max_accel * dt / velocity_tau: 0.067 m/s^2 at 1 m/s^2, 0.02 s, 0.3 s).
+        self.vel_demand_m_s = self._shape(target - self.up_m, self.vel_demand_m_s, dt_s, self.terrain_vel_m_s)
+        self.vel_m_s += (self.vel_demand_m_s - self.vel_m_s) * min(1.0, dt_s / self.p.velocity_tau_s)
         self.up_m += self.vel_m_s * dt_s
 
 
