@@ -26,4 +26,8 @@ def test_coverage_guided_inputs_follow_the_outcome_rule(tmp_path: Path, target: 
     r = run(target, 1500, tmp_path, seed=7)
     assert r.returncode == 0 and not r.crash_files, (tmp_path / f"{target}.log").read_text()[-3000:]
     m = re.search(r"cov: (\d+)", r.last_status)
-    assert r.last_status.startswith("#1500") and m is not None and int(m.group(1)) >= 15, r.last_status
+    # libFuzzer ends with "#N DONE", N the executions: the 1500 asked, or a few more (it once
+    # said #1502 on CI, 2026-12-25), never fewer.
+    done = re.match(r"#(\d+)\s+DONE", r.last_status)
+    assert done is not None and int(done.group(1)) >= 1500, r.last_status
+    assert m is not None and int(m.group(1)) >= 15, r.last_status
