@@ -1,6 +1,6 @@
 """The design decisions can be found: docs/decisions/ holds one file per decision, its README.md
 indexes every one of them, and every mention of a decision file in the code and the docs names a
-file that exists. The single decisions file they were split from (issue 37) is mentioned nowhere.
+file that exists. The single decisions file they replace (2026-12-25) is mentioned nowhere.
 
 Reads text files only (no seaspline import, no subprocess but ``git ls-files``); the repository
 root is found from this file's path."""
