@@ -24,6 +24,10 @@ AltitudeSource = Literal["off", "dvl", "map"]
 VerticalMode = Literal["surftrak", "althold"]
 #: What feeds the simulated SURFTRAK's rangefinder (``sim-vehicle --rangefinder``).
 RangefinderFeed = Literal["dvl", "mavlink"]
+#: A simulated dive's navigation (``simulate --nav``): USBL-aided, or DVL dead reckoning.
+SimNavigation = Literal["usbl", "dvl"]
+#: A simulated dive's route (``simulate --route``).
+SimRoute = Literal["site", "lawnmower"]
 
 __all__ = [
     "AltitudeSource",
@@ -31,6 +35,8 @@ __all__ = [
     "Controller",
     "Init",
     "RangefinderFeed",
+    "SimNavigation",
+    "SimRoute",
     "TiltMessage",
     "VerticalMode",
 ]

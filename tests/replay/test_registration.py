@@ -14,11 +14,11 @@ from seaspline.sim.terrain import spectral_field
 F64 = NDArray[np.float64]
 
 
-def _dem(featured: bool, rng: np.random.Generator) -> Dem:
+def _dem(featured: bool, rng: np.random.Generator, slope: float = 0.05) -> Dem:
     e = np.arange(0.0, 300.0, 1.0)
     n = np.arange(0.0, 300.0, 1.0)
     ee, _ = np.meshgrid(e, n)
-    z = -50.0 + 0.05 * ee
+    z = -50.0 + slope * ee
     if featured:
         z = z + 1.5 * spectral_field(z.shape, 1.0, rng, beta=2.5, corner_wavelength_m=20.0)
     return Dem(e, n, z)
@@ -136,3 +136,71 @@ def test_fading_memory_follows_a_changed_offset() -> None:
         errors[memory_s] = float(np.linalg.norm(reg.estimate().bias_m[:2] - np.array([-1.5, 0.5])))
     assert errors[60.0] < 0.5, errors
     assert errors[float("inf")] > 1.0, errors
+
+
+def test_a_planted_5_m_misregistration_is_recovered_within_1_m() -> None:
+    """A 5 m offset (2.5 of the prior's 2 m sigmas) on featured terrain."""
+    rng = np.random.default_rng(11)
+    dem = _dem(True, rng)
+    offset = np.array([4.0, -3.0, 0.2])
+    reg = _run(dem, offset, 0.1, rng, pings=2000)
+    assert np.linalg.norm(reg.estimate().bias_m[:2] - offset[:2]) < 1.0, reg.estimate().bias_m
+
+
+def _drifting_run(
+    dem: Dem, drift_percent: float, model_percent: float, rng: np.random.Generator, pings: int = 4000
+) -> tuple[DemRegistration, list[float], list[float]]:
+    """Fly the lawnmower with a dead reckoning drifting by ``drift_percent`` of the distance in
+    a random fixed direction from a start offset drawn from the 2 m prior; the registration
+    is told ``model_percent``. Returns it with the per-ping error and NEES per dof."""
+    reg = DemRegistration(
+        dem,
+        RegistrationSettings(
+            sigma_h_m=2.0, sigma_z_m=1.0, walk_m_per_sqrt_s=0.0, drift_percent=model_percent
+        ),
+    )
+    start = 2.0 * rng.standard_normal(2)
+    angle = rng.uniform(0.0, 2.0 * np.pi)
+    direction = np.array([np.cos(angle), np.sin(angle)])
+    errors, nees = [], []
+    for k in range(pings):
+        offset = start + drift_percent / 100.0 * 0.5 * k * direction  # 0.5 m per ping
+        en = _track(k) + SPREAD
+        z = reg._dem(en[:, 0], en[:, 1]) + 0.1 * rng.standard_normal(4)
+        reg.predict(0.2)
+        reg.update(np.column_stack([en + offset, z]), _track(k) + offset)
+        est = reg.estimate()
+        d = est.bias_m[:2] - offset
+        errors.append(float(np.linalg.norm(d)))
+        nees.append(float(d @ np.linalg.solve(est.covariance_m2[:2, :2], d)) / 2.0)
+    return reg, errors, nees
+
+
+def test_under_dead_reckoning_it_follows_the_drift_where_the_terrain_is_featured() -> None:
+    """A 2 % drift over 2 km of lawnmower (40 m of drift): told the drift, the estimate stays
+    within 1 m after its first minutes; with the bounded (USBL) prior it is pulled back
+    toward zero and ends metres off."""
+    ends = {}
+    for model in (2.0, 0.0):
+        rng = np.random.default_rng(12)
+        _, errors, _ = _drifting_run(_dem(True, rng), 2.0, model, rng)
+        ends[model] = errors
+    assert np.max(ends[2.0][600:]) < 1.0, np.max(ends[2.0][600:])
+    assert ends[0.0][-1] > 3.0, ends[0.0][-1]
+
+
+def test_on_a_flat_plain_under_dead_reckoning_it_stays_with_a_prior_that_widens_with_the_drift() -> None:
+    """Nothing horizontal to match: the estimate stays at the prior's mean, its sigma is the
+    drift model's own (the start prior plus the drift over the track flown), and the NEES per
+    dof over seeds is in 0.5-2. (On a sloping plane the along-slope offset trades against the
+    vertical one; docs/decisions/42-bias-under-dead-reckoning.md has what that does.)"""
+    nees_end = []
+    for seed in range(6):
+        rng = np.random.default_rng(100 + seed)
+        reg, _, nees = _drifting_run(_dem(False, rng, slope=0.0), 1.0, 1.0, rng, pings=1500)
+        nees_end.append(nees[-1])
+        want = reg.prior_sigma_h_m()
+        assert abs(reg.estimate().sigma_h_m / want - 1.0) < 0.25, (reg.estimate().sigma_h_m, want)
+        assert np.linalg.norm(reg.estimate().bias_m[:2]) < 0.5 * want, reg.estimate().bias_m
+    assert reg.stats["regridded"] >= 1
+    assert 0.5 <= float(np.mean(nees_end)) <= 2.0, nees_end

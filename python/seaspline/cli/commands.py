@@ -24,7 +24,7 @@ from seaspline.replay.config import DEFAULT_BIAS_ESTIMATOR, DEFAULT_WINDOW_CP
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
 
 if TYPE_CHECKING:
-    from seaspline.choices import VerticalMode
+    from seaspline.choices import SimNavigation, SimRoute, VerticalMode
     from seaspline.live.map_altitude import MapAltitude
 
 
@@ -55,6 +55,9 @@ def simulate(
     duration_s: float,
     overwrite: bool = False,
     dem_variant: str = "good",
+    nav: str = "usbl",
+    nav_drift: float = 1.0,
+    route: str = "site",
 ) -> int:
     """Simulate a pilot-driven survey into the dive folder ``out`` (an existing dive there only
     with ``overwrite``)."""
@@ -67,8 +70,16 @@ def simulate(
         get_site(site)
     if not duration_s > 0:
         raise SettingsError(f"--duration-s must be positive, got {duration_s}")
+    if not (math.isfinite(nav_drift) and nav_drift >= 0.0):
+        raise SettingsError(f"--nav-drift must be a percentage >= 0, got {nav_drift}")
     cfg = SimConfig(
-        site=site or DEFAULT_SITE, seed=seed, duration_s=duration_s, dem_variant=cast(DemVariant, dem_variant)
+        site=site or DEFAULT_SITE,
+        seed=seed,
+        duration_s=duration_s,
+        dem_variant=cast(DemVariant, dem_variant),
+        navigation=cast("SimNavigation", nav),
+        nav_drift_percent=nav_drift,
+        route=cast("SimRoute", route),
     )
     with stage_progress("simulating") as report:
         path = simulate_dive(cfg, out, terrain_file=terrain, progress=report, overwrite=overwrite)
@@ -88,6 +99,7 @@ def run(
     window_cp: int = DEFAULT_WINDOW_CP,
     map: str | None = None,
     bias: str = DEFAULT_BIAS_ESTIMATOR,
+    nav_drift_percent: float | None = None,
     footprint_blend: bool | None = None,
     relief_memory: bool = True,
     as_recorded: bool = False,
@@ -109,6 +121,7 @@ def run(
         window_cp=window_cp,
         prior_map=map,
         bias=bias,
+        nav_drift_percent=nav_drift_percent,
         footprint_blend=footprint_blend,
         survey_plane=survey_plane,
         relief_memory=relief_memory,

@@ -16,6 +16,8 @@ from seaspline.choices import (
     Controller,
     Init,
     RangefinderFeed,
+    SimNavigation,
+    SimRoute,
     TiltMessage,
     VerticalMode,
 )
@@ -116,6 +118,28 @@ def build_parser() -> argparse.ArgumentParser:
         "built-in sites), feature-missing (the 20 m disc of the route where the ground is least planar "
         "replaced by a plane); for testing that the run improves on a wrong prior",
     )
+    p_sim.add_argument(
+        "--nav",
+        choices=get_args(SimNavigation),
+        default="usbl",
+        help="the vehicle's navigation: usbl (default: USBL fixes fused with the DVL's velocity, metres "
+        "of error that do not grow) or dvl (a DVL-aided dead reckoning without USBL from one start fix, "
+        "drifting by --nav-drift %% of the distance run; dive.json says navigation dead_reckoned)",
+    )
+    p_sim.add_argument(
+        "--nav-drift",
+        type=float,
+        default=1.0,
+        metavar="PCT",
+        help="with --nav dvl: the dead reckoning's drift, %% of the distance run (default 1)",
+    )
+    p_sim.add_argument(
+        "--route",
+        choices=get_args(SimRoute),
+        default="site",
+        help="site (default: the site's survey legs, out and back) or lawnmower (four lines and three "
+        "tie lines across them, 12 crossings, sized to --duration-s)",
+    )
     p_sim.set_defaults(func=commands.simulate)
     p_run = _sub(
         sub,
@@ -186,6 +210,15 @@ def build_parser() -> argparse.ArgumentParser:
         "zero, the control points absorb the DEM's misregistration and the map cannot slide; filter: "
         "estimated jointly with the map (the paper's; it slides on rough terrain); registration: "
         "matched against the DEM at its own resolution (docs/decisions/09-navigation-held-bias.md)",
+    )
+    p_run.add_argument(
+        "--nav-drift",
+        dest="nav_drift_percent",
+        type=float,
+        metavar="PCT",
+        help="with --bias registration: the navigation's drift, %% of the distance run, so B's prior "
+        "widens as a dead reckoning's error grows (default: dive.json navigation_drift_percent, else 0: "
+        "a USBL-aided navigation whose error does not grow)",
     )
     p_run.add_argument(
         "--footprint-blend",

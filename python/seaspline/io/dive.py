@@ -72,6 +72,9 @@ class DiveMeta:
     site_box_m: tuple[float, float, float, float] | None = None
     #: How the positions were made; None = not stated (dive.json without ``navigation``).
     navigation: Navigation | None = None
+    #: A dead-reckoned navigation's drift: its horizontal error's growth, percent of the
+    #: distance run (dive.json ``navigation_drift_percent``); None = not stated.
+    navigation_drift_percent: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -225,7 +228,21 @@ def read_meta(path: str | os.PathLike[str]) -> DiveMeta:
         raise DiveFormatError(
             p, f"navigation must be one of {', '.join(get_args(Navigation))} or absent, got {nav!r}"
         )
-    known = {"format", "site", "crs", "rate_hz", "dvl", "noise", "site_box_m", "navigation"}
+    drift_raw = raw.get("navigation_drift_percent")
+    drift = None if drift_raw is None else _float(drift_raw, p, "navigation_drift_percent")
+    if drift is not None and not (np.isfinite(drift) and drift >= 0.0):
+        raise DiveFormatError(p, f"navigation_drift_percent must be finite and >= 0, got {drift_raw!r}")
+    known = {
+        "format",
+        "site",
+        "crs",
+        "rate_hz",
+        "dvl",
+        "noise",
+        "site_box_m",
+        "navigation",
+        "navigation_drift_percent",
+    }
     return DiveMeta(
         site=str(raw.get("site", "")),
         beams=tuple(beams),
@@ -235,6 +252,7 @@ def read_meta(path: str | os.PathLike[str]) -> DiveMeta:
         noise=noise,
         site_box_m=site_box,
         navigation=nav,
+        navigation_drift_percent=drift,
         extra={k: v for k, v in raw.items() if k not in known},
     )
 
@@ -433,6 +451,8 @@ def write_meta(path: str | os.PathLike[str], meta: DiveMeta) -> None:
         out["site_box_m"] = list(meta.site_box_m)
     if meta.navigation is not None:
         out["navigation"] = meta.navigation
+    if meta.navigation_drift_percent is not None:
+        out["navigation_drift_percent"] = meta.navigation_drift_percent
     out.update(meta.extra)
     with atomic_open(path) as f:
         json.dump(out, f, indent=2)

@@ -106,6 +106,9 @@ class RunConfig:
     #: initialisation has no DEM and always leaves B to the filter.
     #: docs/decisions/09-navigation-held-bias.md has the comparison.
     bias_estimator: BiasEstimator = DEFAULT_BIAS_ESTIMATOR
+    #: A dead-reckoned navigation's drift, percent of the distance run, for the registration's
+    #: prior (``--nav-drift``); None: the dive's ``navigation_drift_percent`` (0 when absent).
+    nav_drift_percent: float | None = None
     #: Thresholds of the input screen (:mod:`seaspline.replay.screen`); ``--set screen.NAME=V``.
     screen: ScreenSettings = field(default_factory=ScreenSettings)
     #: The command's normal is the survey-scale plane updated by the binned hits
@@ -204,6 +207,7 @@ PIPELINE_TUNABLE: dict[str, type] = {
     "survey_lag_m": float,
     "online_swath_s": float,
     "dem_smoothing": float,
+    "nav_drift_percent": float,
 }
 
 

@@ -272,6 +272,7 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "length_m_median": float(np.nanmedian(survey[set_by_plane, 1])) if set_by_plane.any() else None,
         "bins_median": float(np.median(survey[set_by_plane, 2])) if set_by_plane.any() else None,
     }
+    m["crossings"] = crossings_summary(dive, result)
     truth_dir, ignored = usable_truth(dive.path, len(dive.samples))
     if truth_dir is not None:
         m["truth"] = truth_metrics(dive, result, columns, truth_dir)
@@ -340,7 +341,53 @@ def truth_metrics(
                 "max": float(err[ok].max()),
                 "final": float(err[ok][-1]),
             }
+        cov = np.asarray(result.records.bias_cov_en_m2, dtype=float).reshape(-1, 3)
+        if cov.shape[0] == len(s.t_s) and np.isfinite(cov).all(axis=1).any():
+            nees = bias_nees(bias[:, :2] - target, cov)
+            ok = np.isfinite(nees)
+            # Per degree of freedom (2): 1 when the sigma is honest.
+            out["bias_nees_per_dof"] = {
+                "mean": float(nees[ok].mean() / 2),
+                "median": float(np.median(nees[ok]) / 2),
+            }
     return out
+
+
+def bias_nees(error_en_m: F64, cov_en_m2: F64) -> F64:
+    """B's normalised estimation error squared (n,), 2 dof (mean 2 when consistent; metrics.json
+    gives it per degree of freedom, 1 when consistent): ``error_en_m`` (n, 2), m, against
+    the covariance (n, 3) as (ee, en, nn), m^2; NaN where either is."""
+    ee, en, nn = cov_en_m2[:, 0], cov_en_m2[:, 1], cov_en_m2[:, 2]
+    det = ee * nn - en * en
+    x, y = error_en_m[:, 0], error_en_m[:, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out: F64 = (nn * x * x - 2 * en * x * y + ee * y * y) / det
+    return np.where(det > 0, out, np.nan)
+
+
+def crossings_summary(dive: Dive, result: Any) -> dict[str, Any]:
+    """Map self-consistency (:mod:`seaspline.replay.crossings`): the height disagreement
+    between passes of the beam hits as navigated and with each ping's B taken out (the same
+    where B is held at zero)."""
+    from seaspline.frames import world_hits_m
+    from seaspline.replay.crossings import MIN_GAP_S, PAIR_RADIUS_M, crossing_disagreement
+
+    s = dive.samples
+    _, dvl_pos, dirs = dive.beam_geometry()
+    ranges = np.where(s.ranges_m > 0, s.ranges_m, np.nan)
+    hits = world_hits_m(dvl_pos, ranges, dirs)
+    bias = np.asarray(result.records.bias_m, dtype=float)
+    with_bias = (
+        crossing_disagreement(s.t_s, hits, np.nan_to_num(bias, nan=0.0)).as_json()
+        if bias.shape == (len(s.t_s), 3)
+        else None
+    )
+    return {
+        "radius_m": PAIR_RADIUS_M,
+        "min_gap_s": MIN_GAP_S,
+        "as_navigated": crossing_disagreement(s.t_s, hits).as_json(),
+        "with_bias": with_bias,
+    }
 
 
 def _prior_axes(dive: Dive, result: Any) -> dict[str, F64]:

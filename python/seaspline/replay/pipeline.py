@@ -31,7 +31,7 @@ from seaspline._core import (
 )
 from seaspline.errors import PipelineError
 from seaspline.io.dem import Dem, read_dem
-from seaspline.io.dive import Dive
+from seaspline.io.dive import Dive, DiveMeta
 from seaspline.io.map_store import map_from_snapshot, read_map_snapshot
 from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
 from seaspline.replay.maps import Box, WindowedMap, square_box
@@ -292,6 +292,7 @@ def run_dive(
                 sigma_h_m=max(settings.sigma_bias_m, 0.1),
                 sigma_z_m=max(settings.sigma_bias_m, 0.1),
                 walk_m_per_sqrt_s=settings.bias_walk_m_per_sqrt_s,
+                drift_percent=nav_drift_percent(cfg, meta),
             ),
         )
 
@@ -432,6 +433,14 @@ def _first_finite(x: F64) -> float:
     """The first finite value of ``x`` (0.0 if there is none)."""
     ok = np.flatnonzero(np.isfinite(x))
     return float(x[ok[0]]) if len(ok) else 0.0
+
+
+def nav_drift_percent(cfg: RunConfig, meta: DiveMeta) -> float:
+    """The navigation's drift for the registration's prior, % of the distance run: the run's
+    ``nav_drift_percent``, else the dive's ``navigation_drift_percent``, else 0 (bounded)."""
+    if cfg.nav_drift_percent is not None:
+        return cfg.nav_drift_percent
+    return meta.navigation_drift_percent or 0.0
 
 
 def _registration_summary(reg: DemRegistration | None) -> dict[str, object] | None:

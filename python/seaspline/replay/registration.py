@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import gaussian_filter
+from scipy.ndimage import gaussian_filter, map_coordinates
 
 from seaspline.io.dem import Dem
 
@@ -79,6 +79,15 @@ class RegistrationSettings:
     #: Fading memory: the horizontal log-likelihood relaxes toward the prior's with this
     #: time constant, s (inf: never), so that B can follow the navigation's error.
     memory_s: float = 120.0
+    #: A dead-reckoned navigation's drift, percent of the distance run (0: USBL-aided, its
+    #: error bounded). The prior's horizontal sigma grows with the track flown,
+    #: sqrt(sigma_h^2 + (drift x track)^2 / 2) per axis (a drift of known size in an unknown,
+    #: slowly turning direction), and B may move by the drift over the distance flown in
+    #: ``memory_s`` (docs/decisions/42-bias-under-dead-reckoning.md).
+    drift_percent: float = 0.0
+    #: Most grid steps from the centre to an edge; beyond it the grid is coarsened to cover
+    #: four posterior sigmas (with a drift; :meth:`DemRegistration._fit_grid`).
+    max_half_cells: int = 40
 
 
 @dataclass(frozen=True)
@@ -129,7 +138,7 @@ class DemRegistration:
         self._next_correlation_m = s.correlation_window_m / 10.0
         step = s.step_m if s.step_m is not None else float(np.clip(cell_m / 4.0, 0.25, 1.0))
         half = max(1, int(np.ceil(s.half_width_sigmas * max(s.sigma_h_m, step) / step)))
-        self.step_m = step
+        self.step_m = self._step0_m = step
         offsets = np.arange(-half, half + 1) * step
         self._oe, self._on = np.meshgrid(offsets, offsets)  # (g, g), east varies along axis 1
         self._centre = np.zeros(2)
@@ -140,8 +149,9 @@ class DemRegistration:
         self._sigma_beams = 0
         self._pending_var = 0.0
         self._last_en: F64 | None = None
+        self._last_dt_s = 0.2
         #: Counters: pings used, beams used, beam-cell outliers at the estimate, grid shifts.
-        self.stats = {"pings": 0, "beams": 0, "outliers": 0, "recentred": 0, "off_dem": 0}
+        self.stats = {"pings": 0, "beams": 0, "outliers": 0, "recentred": 0, "off_dem": 0, "regridded": 0}
 
     # --- DEM sampling ------------------------------------------------------------------
     def _dem(self, east_m: F64, north_m: F64) -> F64:
@@ -161,6 +171,46 @@ class DemRegistration:
         return np.where(inside, h, np.nan)
 
     # --- filter ------------------------------------------------------------------------
+    def prior_sigma_h_m(self) -> float:
+        """The navigation prior's horizontal sigma per axis after the track flown so far, m."""
+        s = self.settings
+        drift_m = s.drift_percent / 100.0 * self._track_m
+        return float(np.sqrt(s.sigma_h_m**2 + 0.5 * drift_m**2))
+
+    def _fit_grid(self) -> None:
+        """Size the grid to four posterior sigmas (at least the start's extent): more cells at
+        the start's step up to ``max_half_cells``, then coarser steps; back to finer steps
+        when the posterior narrows again. The weights, vertical means and variances are
+        carried over by bilinear interpolation (new cells: the lowest weight, the mean
+        vertical offset, the prior vertical variance). On ground with no horizontal features
+        the posterior is the widening prior, so the grid follows it; where the terrain pins B
+        it stays fine."""
+        s = self.settings
+        half = self._logw.shape[0] // 2
+        cov = self.estimate().covariance_m2[:2, :2]
+        post_m = float(np.sqrt(np.linalg.eigvalsh(cov)[-1]))
+        want_m = s.half_width_sigmas * max(post_m, s.sigma_h_m)
+        have_m = half * self.step_m
+        coarse = self.step_m > 1.01 * self._step0_m
+        if not (want_m > 1.05 * have_m or (coarse and want_m < 0.5 * have_m)):
+            return
+        new_half = max(1, int(np.ceil(want_m / self._step0_m)))
+        new_step = self._step0_m
+        if new_half > s.max_half_cells:
+            new_half, new_step = s.max_half_cells, want_m / s.max_half_cells
+        offsets = np.arange(-new_half, new_half + 1) * new_step
+        oe, on = np.meshgrid(offsets, offsets)
+        # Fractional indices of the new cells in the old grid (axis 0 north, axis 1 east).
+        coords = np.stack([on / self.step_m + half, oe / self.step_m + half])
+        w = np.exp(self._logw - self._logw.max())
+        mz_fill = float(np.average(self._mz, weights=w))
+        floor = float(self._logw.min())
+        self._logw = map_coordinates(self._logw, coords, order=1, mode="constant", cval=floor)
+        self._mz = map_coordinates(self._mz, coords, order=1, mode="constant", cval=mz_fill)
+        self._vz = map_coordinates(self._vz, coords, order=1, mode="constant", cval=float(s.sigma_z_m**2))
+        self._oe, self._on, self.step_m = oe, on, new_step
+        self.stats["regridded"] += 1
+
     def predict(self, dt_s: float) -> None:
         """Drift over ``dt_s`` seconds: the vertical variance grows at once; the horizontal
         spread is applied as a Gaussian blur of the grid once it reaches a third of a step."""
@@ -176,7 +226,13 @@ class DemRegistration:
             self._logw = lam * self._logw + (1.0 - lam) * self._log_prior()
         q = self.settings.walk_m_per_sqrt_s**2 * dt_s
         self._vz += q
-        self._pending_var += q
+        self._last_dt_s = dt_s if dt_s > 0 else self._last_dt_s
+        self._add_horizontal_variance(q)
+
+    def _add_horizontal_variance(self, q_m2: float) -> None:
+        """Spread the horizontal offset by ``q_m2`` per axis (a Gaussian blur of the grid once
+        the pending spread reaches a third of a step)."""
+        self._pending_var += q_m2
         if self._pending_var >= (self.step_m / 3.0) ** 2:
             sig = np.sqrt(self._pending_var) / self.step_m
             w = np.exp(self._logw - self._logw.max())
@@ -204,6 +260,13 @@ class DemRegistration:
             alpha = min(1.0, moved_m / self.correlation_m)
         self._track_m += moved_m
         self._last_en = pos.copy()
+        if self.settings.drift_percent > 0.0 and moved_m > 0.0:
+            # The drift as a random walk in distance: its variance over the track flown in one
+            # memory time (at the speed of this ping) matches a drift of fixed direction.
+            frac = self.settings.drift_percent / 100.0
+            speed = moved_m / max(self._last_dt_s, 1e-3)
+            horizon_m = max(speed * self.settings.memory_s, moved_m)
+            self._add_horizontal_variance(0.5 * frac * frac * horizon_m * moved_m)
         if len(q) == 0 or alpha <= 0.0:
             return False
         be = self._centre[0] + self._oe
@@ -262,6 +325,8 @@ class DemRegistration:
         self.stats["pings"] += 1
         self.stats["beams"] += used
         self._recentre()
+        if self.settings.drift_percent > 0.0:
+            self._fit_grid()
         return True
 
     def _measure_correlation(self) -> None:
@@ -327,7 +392,7 @@ class DemRegistration:
         """The prior's log-density on the grid as it stands (zero mean, ``sigma_h_m``)."""
         be = self._centre[0] + self._oe
         bn = self._centre[1] + self._on
-        out: F64 = -0.5 * (be**2 + bn**2) / max(self.settings.sigma_h_m, 1e-9) ** 2
+        out: F64 = -0.5 * (be**2 + bn**2) / max(self.prior_sigma_h_m(), 1e-9) ** 2
         return out
 
     def estimate(self) -> RegistrationEstimate:
@@ -341,6 +406,9 @@ class DemRegistration:
         dx = x - mean[:, None]
         cov = (dx * w.ravel()) @ dx.T
         cov[2, 2] += float(np.sum(w * self._vz))
+        # A grid's own resolution: a posterior within one cell is not known better than it.
+        cov[0, 0] += self.step_m**2 / 12.0
+        cov[1, 1] += self.step_m**2 / 12.0
         return RegistrationEstimate(mean, cov)
 
 

@@ -5,6 +5,7 @@ come through here, so the same options give byte-identical result files."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +45,8 @@ class RunOptions:
     window_cp: int = DEFAULT_WINDOW_CP
     prior_map: str | None = None
     bias: str = DEFAULT_BIAS_ESTIMATOR
+    #: ``--nav-drift``: the navigation's drift, % of the distance run (None: the dive's).
+    nav_drift_percent: float | None = None
     footprint_blend: bool | None = None
     survey_plane: bool = True
     relief_memory: bool = True
@@ -112,6 +115,7 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
             window_cp=opts.window_cp,
             prior_map=opts.prior_map,
             bias_estimator=cast(BiasEstimator, opts.bias),
+            nav_drift_percent=opts.nav_drift_percent,
             footprint_blend=opts.footprint_blend,
             survey_plane=opts.survey_plane,
             relief_memory=opts.relief_memory,
@@ -120,6 +124,9 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
     )
     if not cfg.cp_per_km > 0:
         raise SettingsError(f"--cp-per-km must be positive, got {cfg.cp_per_km}")
+    drift = cfg.nav_drift_percent
+    if drift is not None and not (math.isfinite(drift) and drift >= 0.0):
+        raise SettingsError(f"--nav-drift must be a percentage >= 0, got {drift}")
     return cfg
 
 

@@ -77,6 +77,9 @@ class StepRecord:
     beam_status: list[NDArray[np.int8]] = field(default_factory=list)
     #: The map's bias B after the update, m (NaN before the map starts).
     bias_m: list[F64] = field(default_factory=list)
+    #: The DEM registration's horizontal covariance of B per sample, (east-east, east-north,
+    #: north-north) m^2 (NaN without the registration or before the map starts).
+    bias_cov_en_m2: list[tuple[float, float, float]] = field(default_factory=list)
     #: The filter's relief sigma after the update, m (NaN before the map starts).
     relief_sigma_m: list[float] = field(default_factory=list)
     #: The adaptive factor on the position noise after the update (NaN before the map starts).
@@ -305,6 +308,13 @@ class ReplayStep:
         dz = vertical_residual_m(measured[used], hit.range_m, surface_normals(surface, hit.uv), dirs[used])
         self.relief.remember(world_hits_m(origins[0], measured[used], dirs[used]), dz)
 
+    def _bias_cov(self) -> tuple[float, float, float]:
+        """The registration's horizontal covariance of B (ee, en, nn), m^2; NaN without it."""
+        if self.registration is None:
+            return _NO_BIAS_COV
+        c = self.registration.estimate().covariance_m2
+        return (float(c[0, 0]), float(c[0, 1]), float(c[1, 1]))
+
     def _survey_command(
         self, cmd: Command, t: float, pos: F64, dvl_pos: F64, dirs: F64, ranges: F64, f: Estimator
     ) -> tuple[Command, tuple[float, float, float]]:
@@ -350,6 +360,7 @@ class ReplayStep:
         rec.bias_m.append(
             np.asarray(self.f.bias, dtype=float).copy() if self.f is not None else np.full(3, np.nan)
         )
+        rec.bias_cov_en_m2.append(self._bias_cov() if self.f is not None else _NO_BIAS_COV)
         rec.relief_sigma_m.append(self.f.relief_sigma_m if self.f is not None else math.nan)
         rec.noise_scale.append(self.f.noise_scale if self.f is not None else math.nan)
         rec.spline.append(NO_COMMAND)
@@ -544,11 +555,13 @@ class ReplayStep:
                     self.g if self.g is not None else f, origins, dirs, measured, level_status
                 )
             rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
+            rec.bias_cov_en_m2.append(self._bias_cov())
             rec.relief_sigma_m.append(f.relief_sigma_m)
             rec.noise_scale.append(f.noise_scale)
             self.survey.keep(lambda: f.local_surface)
         else:
             rec.bias_m.append(np.full(3, np.nan))
+            rec.bias_cov_en_m2.append(_NO_BIAS_COV)
             rec.relief_sigma_m.append(float("nan"))
             rec.noise_scale.append(float("nan"))
             rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
@@ -585,6 +598,7 @@ class ReplayStep:
 
 #: The survey-scale plane's record where it did not set the command.
 _NO_SURVEY_PLANE = (math.nan, math.nan, math.nan)
+_NO_BIAS_COV = (math.nan, math.nan, math.nan)
 
 #: The command recorded where there is none (invalid).
 NO_COMMAND = dvl_local_command([0.0, 0.0, 0.0], np.zeros((0, 3)), np.zeros(0))

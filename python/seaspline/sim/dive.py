@@ -15,13 +15,14 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter
 
 from seaspline._core import HeightGrid
+from seaspline.choices import SimNavigation, SimRoute
 from seaspline.frames import beam_directions_world, beam_vectors_body, heading_from_vector, lever_arm_world
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.dem import read_dem, write_dem
 from seaspline.io.dive import DEFAULT_BEAMS, Beam, DiveMeta, Noise, Samples, write_columns, write_dive
 from seaspline.io.output_folder import check_output_folder
 from seaspline.sim.dvl import DvlModel
-from seaspline.sim.navigation import NavConfig, complementary_filter, usbl_fixes
+from seaspline.sim.navigation import NavConfig, complementary_filter, dead_reckoning, usbl_fixes
 from seaspline.sim.prior import apriori_blur_m, apriori_dem, most_featured_point, wrong_dem
 from seaspline.sim.sites import DemVariant, get_site
 from seaspline.sim.terrain import Terrain, site_terrain, terrain_from_dem
@@ -67,6 +68,17 @@ class SimConfig:
     #: (else along the track); "track": the vehicle faces its direction of travel, as an AUV
     #: does. Either way lagged by ``pilot_lag_s``, with ``pilot_error_deg`` of slow error.
     heading_mode: Literal["pilot", "track"] = "pilot"
+    #: "usbl": USBL fixes fused with the DVL velocity (the paper's ROV, ``nav``); "dvl": a
+    #: DVL-aided dead reckoning without USBL, started from one fix of ``dr_start_sigma_m``,
+    #: drifting by ``nav_drift_percent`` % of the distance run
+    #: (:func:`seaspline.sim.navigation.dead_reckoning`).
+    navigation: SimNavigation = "usbl"
+    nav_drift_percent: float = 1.0
+    dr_start_sigma_m: float = 0.5
+    #: "site": the site's waypoints (its legs flown out and back); "lawnmower": four parallel
+    #: lines and three tie lines across them (12 crossings), sized to the dive's length and
+    #: centred on the site's route (:func:`lawnmower_route`). Ignored when ``waypoints`` is set.
+    route: SimRoute = "site"
 
 
 def _track(waypoints: list[tuple[float, float]], t_s: F64, speed: float) -> tuple[F64, F64]:
@@ -114,6 +126,35 @@ def dem_route(terrain: Terrain) -> list[tuple[float, float]]:
     ]
 
 
+def lawnmower_route(
+    centre_en_m: tuple[float, float], length_m: float, extent_m: tuple[float, float, float, float]
+) -> list[tuple[float, float]]:
+    """A survey with line crossings (east, north m): four east-west lines a third of the side
+    apart, then three north-south tie lines a quarter apart, each across all four lines and
+    5 m past the outer ones (12 crossings); the side chosen so the route is ``length_m`` long
+    (8.75 sides + 35 m), and no larger than the extent less a 20 m margin (then the route is
+    flown again, back along itself)."""
+    e0, n0, e1, n1 = extent_m
+    side = min((length_m - 35.0) / 8.75, e1 - e0 - 40.0, n1 - n0 - 40.0)
+    if side <= 0.0:
+        raise ValueError(f"the extent {extent_m} or the length {length_m} m leaves no room for a lawnmower")
+    ce = float(np.clip(centre_en_m[0], e0 + 20.0 + side / 2, e1 - 20.0 - side / 2))
+    cn = float(np.clip(centre_en_m[1], n0 + 20.0 + side / 2, n1 - 20.0 - side / 2))
+    west, east, south, north = ce - side / 2, ce + side / 2, cn - side / 2, cn + side / 2
+    route: list[tuple[float, float]] = []
+    for i in range(4):
+        n = south + i * side / 3
+        ends = [(west, n), (east, n)]
+        route.extend(ends if i % 2 == 0 else ends[::-1])
+    # The fourth line ends at the west side, on the north; the tie lines overshoot by 5 m.
+    route.append((west, north + 5.0))
+    for j in range(3):
+        e = west + (j + 1) * side / 4
+        ends = [(e, north + 5.0), (e, south - 5.0)]
+        route.extend(ends if j % 2 == 0 else ends[::-1])
+    return route
+
+
 def dem_resolution_for(terrain: Terrain) -> float:
     """The a-priori DEM's cell size (m) for a user DEM's terrain: 8 grid cells, at least 5 m."""
     return max(5.0, terrain.spacing_m * 8)
@@ -153,6 +194,10 @@ def simulate_dive(
         dem_res = site.dem_resolution_m
     if cfg.waypoints is not None:
         waypoints = [(float(e), float(n)) for e, n in cfg.waypoints]
+    elif cfg.route == "lawnmower":
+        w = np.asarray(waypoints, dtype=float)
+        centre = (float(w[:, 0].min() + w[:, 0].max()) / 2, float(w[:, 1].min() + w[:, 1].max()) / 2)
+        waypoints = lawnmower_route(centre, cfg.speed_m_s * cfg.duration_s, extent)
     report("vehicle", 0.3)
     dt = 1.0 / cfg.rate_hz
     t = np.arange(0.0, cfg.duration_s, dt)
@@ -196,9 +241,14 @@ def simulate_dive(
     report("navigation", 0.7)
     vel = np.gradient(en, dt, axis=0)
     vel_meas = vel + cfg.nav.velocity_sigma_m_s * rng.standard_normal(vel.shape)
-    t_fix, fixes = usbl_fixes(t, en, cfg.nav, rng)
-    start = en[0] + cfg.nav.usbl_sigma_m * rng.standard_normal(2)
-    fused = complementary_filter(t, vel_meas, t_fix, fixes, cfg.nav, start)
+    if cfg.navigation == "usbl":
+        t_fix, fixes = usbl_fixes(t, en, cfg.nav, rng)
+        start = en[0] + cfg.nav.usbl_sigma_m * rng.standard_normal(2)
+        fused = complementary_filter(t, vel_meas, t_fix, fixes, cfg.nav, start)
+    else:
+        t_fix = np.empty(0)
+        start = en[0] + cfg.dr_start_sigma_m * rng.standard_normal(2)
+        fused = dead_reckoning(t, vel_meas, start, cfg.nav_drift_percent, rng)
     att = cfg.noise.attitude_deg
     samples = Samples(
         t_s=t,
@@ -222,6 +272,8 @@ def simulate_dive(
         crs=None,
         noise=cfg.noise,
         site_box_m=(float(box[0]), float(box[1]), float(box[2]), float(box[3])),
+        navigation=None if cfg.navigation == "usbl" else "dead_reckoned",
+        navigation_drift_percent=None if cfg.navigation == "usbl" else cfg.nav_drift_percent,
     )
     # Written whole: a simulation killed at any moment leaves the earlier dive or none.
     with atomic_dir(out_dir) as tmp_dir:

@@ -84,3 +84,36 @@ def complementary_filter(
             k_fix += 1
         out[i] = f.x
     return out
+
+
+#: How fast the direction of a dead reckoning's velocity error turns, rad / sqrt(s): 30 deg
+#: per sqrt(hour), so the error grows close to linearly with the distance run over a dive.
+DRIFT_TURN_RAD_PER_SQRT_S = np.radians(30.0) / 60.0
+
+
+def dead_reckoning(
+    t_s: F64,
+    velocity_en_m_s: F64,
+    start_en_m: F64,
+    drift_percent: float,
+    rng: np.random.Generator,
+) -> F64:
+    """East/north (n, 2), m, of a DVL-aided dead reckoning without USBL: the measured velocity
+    (n, 2), m/s, integrated (trapezoidal) from ``start_en_m`` (2,), plus a velocity error of
+    ``drift_percent`` % of the speed whose direction starts uniform and turns slowly
+    (:data:`DRIFT_TURN_RAD_PER_SQRT_S`): heading and scale-factor errors of a DVL-aided
+    inertial navigation, so the position error grows by about ``drift_percent`` % of the
+    distance run."""
+    if not (np.isfinite(drift_percent) and drift_percent >= 0.0):
+        raise ValueError(f"drift_percent must be finite and >= 0, got {drift_percent}")
+    dt = np.diff(t_s)
+    angle = rng.uniform(0.0, 2.0 * np.pi) + np.concatenate(
+        [[0.0], np.cumsum(DRIFT_TURN_RAD_PER_SQRT_S * np.sqrt(dt) * rng.standard_normal(len(dt)))]
+    )
+    speed = np.hypot(velocity_en_m_s[:, 0], velocity_en_m_s[:, 1])
+    error = (drift_percent / 100.0) * speed[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
+    v = velocity_en_m_s + error
+    steps = 0.5 * (v[1:] + v[:-1]) * dt[:, None]
+    run = np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+    out: F64 = np.asarray(start_en_m, dtype=float)[None, :] + run
+    return out
