@@ -27,8 +27,8 @@ from seaspline.frames import world_hits_m
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import read_dive
 from seaspline.replay.crossings import CrossingDisagreement, crossing_disagreement
-from seaspline.replay.metrics import dem_bias_truth_m, read_truth_samples
-from seaspline.replay.registration import DemRegistration, RegistrationSettings
+from seaspline.replay.metrics import bias_nees, dem_bias_truth_m, read_truth_samples
+from seaspline.replay.registration import DemRegistration, RegistrationSettings, register_pings
 
 F64 = NDArray[np.float64]
 
@@ -61,19 +61,11 @@ def registration_errors(
     if drift_percent is None:
         drift_percent = dive.meta.navigation_drift_percent or 0.0
     reg = DemRegistration(read_dem(dem_path), dataclasses.replace(settings, drift_percent=drift_percent))
-    n = len(s.t_s)
-    err, nees = np.full(n, np.nan), np.full(n, np.nan)
-    bias = np.full((n, 3), np.nan)
-    hits = np.stack([world_hits_m(dvl_pos[i], s.ranges_m[i], dirs[i]) for i in range(n)])
-    for i in range(n):
-        if i > 0:
-            reg.predict(float(s.t_s[i] - s.t_s[i - 1]))
-        reg.update(hits[i], s.position_m[i][:2])
-        est = reg.estimate()
-        d = est.bias_m[:2] - target[i]
-        bias[i] = est.bias_m
-        err[i] = float(np.linalg.norm(d))
-        nees[i] = float(d @ np.linalg.solve(est.covariance_m2[:2, :2], d)) / 2.0
+    hits = world_hits_m(dvl_pos, np.where(s.ranges_m > 0, s.ranges_m, np.nan), dirs)
+    track = register_pings(reg, s.t_s, hits, s.position_m[:, :2])
+    err = np.linalg.norm(track.bias_m[:, :2] - target, axis=1)
+    nees = bias_nees(track.bias_m[:, :2] - target, track.cov_en_m2) / 2.0
+    bias = track.bias_m
     return RegistrationRun(
         s.t_s,
         err,

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -410,6 +411,36 @@ class DemRegistration:
         cov[0, 0] += self.step_m**2 / 12.0
         cov[1, 1] += self.step_m**2 / 12.0
         return RegistrationEstimate(mean, cov)
+
+
+class RegistrationTrack(NamedTuple):
+    """The registration's estimate after each ping: B (n, 3), m, and its horizontal covariance
+    (n, 3) as (east-east, east-north, north-north), m^2."""
+
+    bias_m: F64
+    cov_en_m2: F64
+
+
+def register_pings(
+    reg: DemRegistration, t_s: ArrayLike, hits_m: ArrayLike, position_en_m: ArrayLike
+) -> RegistrationTrack:
+    """Feed ``reg`` every ping in turn, without a map: ``t_s`` (n,), s; ``hits_m`` (n, k, 3)
+    the beam hits in the navigation frame, m; ``position_en_m`` (n, 2) the navigated
+    east/north, m. What ``run --bias registration`` does ping by ping, alone."""
+    t = np.asarray(t_s, dtype=float)
+    q = np.asarray(hits_m, dtype=float)
+    pos = np.asarray(position_en_m, dtype=float)
+    n = len(t)
+    bias, cov = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+    for i in range(n):
+        if i > 0:
+            reg.predict(float(t[i] - t[i - 1]))
+        reg.update(q[i], pos[i])
+        est = reg.estimate()
+        bias[i] = est.bias_m
+        c = est.covariance_m2
+        cov[i] = (c[0, 0], c[0, 1], c[1, 1])
+    return RegistrationTrack(bias, cov)
 
 
 def _shift(a: F64, shift: NDArray[np.int_], fill: float) -> F64:
