@@ -84,8 +84,10 @@ class RegistrationSettings:
     #: error bounded). The prior's horizontal sigma grows with the track flown,
     #: sqrt(sigma_h^2 + (drift x track)^2 / 2) per axis (a drift of known size in an unknown,
     #: slowly turning direction), and B may move by the drift over the distance flown in
-    #: ``memory_s`` (docs/decisions/42-bias-under-dead-reckoning.md).
+    #: ``drift_horizon_s`` (docs/decisions/42-bias-under-dead-reckoning.md).
     drift_percent: float = 0.0
+    #: The time over which the drift is spread as a random walk in distance, s (finite, > 0).
+    drift_horizon_s: float = 120.0
     #: Most grid steps from the centre to an edge; beyond it the grid is coarsened to cover
     #: four posterior sigmas (with a drift; :meth:`DemRegistration._fit_grid`).
     max_half_cells: int = 40
@@ -117,6 +119,10 @@ class DemRegistration:
 
     def __init__(self, dem: Dem, settings: RegistrationSettings | None = None) -> None:
         self.settings = s = settings or RegistrationSettings()
+        if not (np.isfinite(s.drift_percent) and s.drift_percent >= 0.0):
+            raise ValueError(f"drift_percent must be finite and >= 0, got {s.drift_percent}")
+        if not (np.isfinite(s.drift_horizon_s) and s.drift_horizon_s > 0.0):
+            raise ValueError(f"drift_horizon_s must be finite and > 0, got {s.drift_horizon_s}")
         e, n, z = np.asarray(dem.east_m, float), np.asarray(dem.north_m, float), np.asarray(dem.up_m, float)
         if e[1] < e[0]:
             e, z = e[::-1], z[:, ::-1]
@@ -262,11 +268,11 @@ class DemRegistration:
         self._track_m += moved_m
         self._last_en = pos.copy()
         if self.settings.drift_percent > 0.0 and moved_m > 0.0:
-            # The drift as a random walk in distance: its variance over the track flown in one
-            # memory time (at the speed of this ping) matches a drift of fixed direction.
+            # The drift as a random walk in distance: its variance over the track flown in
+            # drift_horizon_s (at the speed of this ping) matches a drift of fixed direction.
             frac = self.settings.drift_percent / 100.0
             speed = moved_m / max(self._last_dt_s, 1e-3)
-            horizon_m = max(speed * self.settings.memory_s, moved_m)
+            horizon_m = max(speed * self.settings.drift_horizon_s, moved_m)
             self._add_horizontal_variance(0.5 * frac * frac * horizon_m * moved_m)
         if len(q) == 0 or alpha <= 0.0:
             return False

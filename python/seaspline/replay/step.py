@@ -322,11 +322,14 @@ class ReplayStep:
         place of the map's ``cmd``, where the map has one and the prior covers the position,
         and the plane's record (:attr:`StepRecord.survey_plane`)."""
         assert self.survey_plane is not None and self.survey_prior is not None
-        hits = world_hits_m(dvl_pos, ranges, dirs) - np.asarray(f.bias, dtype=float)[None, :]
+        bias = np.asarray(f.bias, dtype=float)
+        hits = world_hits_m(dvl_pos, ranges, dirs) - bias[None, :]
         self.survey_plane.add(t, hits)
         if not cmd.valid:
             return cmd, _NO_SURVEY_PLANE
-        e, n = float(pos[0]), float(pos[1])
+        # The hits and the DEM's plane are in the map's frame: so is the disc's centre (the
+        # navigated position less B; with B held at zero, the navigated position itself).
+        e, n = float(pos[0] - bias[0]), float(pos[1] - bias[1])
         prior = self.survey_prior(e, n, cmd.normal)
         if prior is None:
             return cmd, _NO_SURVEY_PLANE
