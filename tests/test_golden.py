@@ -9,8 +9,9 @@ AVX-512 CPU than on an AVX2 one, and the last-digit differences propagate throug
 Measured 2026-12-24 on this project's AMD EPYC (AVX-512) by replaying the demo with and
 without ``NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL"``: metrics differ by at most 3e-13
 relative, commands by at most 1.9e-10 deg in heading and 9e-13 in a normal component; a
-refactor that moves a result moves it by many orders more. ``.ci/run`` runs this file twice,
-with numpy's AVX-512 dispatch on and off (the survey's golden only with it on, for time), and
+refactor that moves a result moves it by many orders more. ``.ci/run`` runs this file with
+numpy's AVX-512 dispatch on, and the short replay's golden and the bit-equality test again
+with it off (the demo's and the survey's goldens only with it on, for time), and
 ``test_flags_and_times_are_bit_equal_across_instruction_sets`` shows that what is compared
 exactly really is bit-equal across the two."""
 
