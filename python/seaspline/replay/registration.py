@@ -149,6 +149,7 @@ class DemRegistration:
         offsets = np.arange(-half, half + 1) * step
         self._oe, self._on = np.meshgrid(offsets, offsets)  # (g, g), east varies along axis 1
         self._centre = np.zeros(2)
+        self._estimate: RegistrationEstimate | None = None
         self._logw = self._log_prior()
         self._mz = np.zeros_like(self._logw)
         self._vz = np.full_like(self._logw, s.sigma_z_m**2)
@@ -216,6 +217,7 @@ class DemRegistration:
         self._mz = map_coordinates(self._mz, coords, order=1, mode="constant", cval=mz_fill)
         self._vz = map_coordinates(self._vz, coords, order=1, mode="constant", cval=float(s.sigma_z_m**2))
         self._oe, self._on, self.step_m = oe, on, new_step
+        self._estimate = None
         self.stats["regridded"] += 1
 
     def predict(self, dt_s: float) -> None:
@@ -223,6 +225,7 @@ class DemRegistration:
         spread is applied as a Gaussian blur of the grid once it reaches a third of a step."""
         if not (np.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"dt_s must be finite and >= 0, got {dt_s}")
+        self._estimate = None
         if np.isfinite(self.settings.memory_s) and dt_s > 0:
             # The horizontal log-likelihood relaxes toward the prior's (hovering with no new
             # ground, B returns to the prior over a few memory time constants). Each cell's
@@ -249,6 +252,7 @@ class DemRegistration:
             self._mz = np.where(ok, mzb / np.where(ok, wb, 1.0), self._mz)
             self._logw = np.log(np.maximum(wb, 1e-300))
             self._pending_var = 0.0
+            self._estimate = None
 
     def update(self, hits_m: ArrayLike, position_en_m: ArrayLike) -> bool:
         """Use one ping: ``hits_m`` (k, 3) beam hits in the navigation frame, m (rows with
@@ -310,6 +314,7 @@ class DemRegistration:
         if used == 0:
             return False
         self._logw, self._mz, self._vz = logw - logw.max(), mz, vz
+        self._estimate = None
         # Residual variance at the estimate: E[innov^2] = v_c + sigma^2 (untempered sigma).
         # Averaged over all beams so far, the start value counting as SIGMA_START_BEAMS of
         # them, until there are 1/rate (the start value is a guess: forgetting it at the slow
@@ -393,6 +398,7 @@ class DemRegistration:
         self._mz = _shift(self._mz, shift, mz_fill)
         self._vz = _shift(self._vz, shift, vz_fill)
         self._centre = self._centre + shift * self.step_m
+        self._estimate = None
         self.stats["recentred"] += 1
 
     def _log_prior(self) -> F64:
@@ -403,7 +409,13 @@ class DemRegistration:
         return out
 
     def estimate(self) -> RegistrationEstimate:
-        """The posterior mean and covariance of B = (east, north, up), m."""
+        """The posterior mean and covariance of B = (east, north, up), m (computed once per
+        change of the grid: the step asks for it several times per ping)."""
+        if self._estimate is None:
+            self._estimate = self._compute_estimate()
+        return self._estimate
+
+    def _compute_estimate(self) -> RegistrationEstimate:
         w = np.exp(self._logw - self._logw.max())
         w /= w.sum()
         be = self._centre[0] + self._oe
