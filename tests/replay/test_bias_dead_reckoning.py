@@ -8,7 +8,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from seaspline.errors import SettingsError
 from seaspline.frames import world_hits_m
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import read_dive
@@ -50,3 +52,23 @@ def test_the_registration_halves_the_crossing_disagreement_of_a_dvl_only_lawnmow
     assert float(np.median(ratios)) <= 0.5, ratios
     # The reef's DEM cell is 2 m.
     assert max(errors) <= 2.0, errors
+
+
+def test_auto_registers_b_where_the_navigation_drifts_and_holds_it_where_it_does_not(tmp_path: Path) -> None:
+    import dataclasses
+
+    from seaspline.replay.runner import RunOptions, run_config
+
+    usbl = read_dive(simulate_dive(SimConfig(site="sediment-plain", duration_s=30.0), tmp_path / "usbl"))
+    dr_cfg = SimConfig(site="sediment-plain", duration_s=30.0, navigation="dvl", nav_drift_percent=0.5)
+    dr = read_dive(simulate_dive(dr_cfg, tmp_path / "dr"))
+    assert run_config(usbl, RunOptions()).bias_estimator == "navigation"
+    assert run_config(dr, RunOptions()).bias_estimator == "registration"
+    assert run_config(usbl, RunOptions(nav_drift_percent=1.0)).bias_estimator == "registration"
+    assert run_config(usbl, RunOptions(settings=("nav_drift_percent=1",))).bias_estimator == "registration"
+    assert run_config(dr, RunOptions(nav_drift_percent=0.0)).bias_estimator == "navigation"
+    assert run_config(dr, RunOptions(bias="navigation")).bias_estimator == "navigation"
+    with pytest.raises(SettingsError, match="--bias"):
+        run_config(dr, RunOptions(bias="sideways"))
+    with pytest.raises(SettingsError, match="--nav-drift"):
+        run_config(dr, dataclasses.replace(RunOptions(), nav_drift_percent=-1.0))

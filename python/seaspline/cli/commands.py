@@ -20,7 +20,7 @@ from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SettingsError
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.output_folder import check_output_folder
-from seaspline.replay.config import DEFAULT_BIAS_ESTIMATOR, DEFAULT_WINDOW_CP
+from seaspline.replay.config import DEFAULT_WINDOW_CP
 from seaspline.sim.sites import DEFAULT_SITE, SITES, get_site
 
 if TYPE_CHECKING:
@@ -98,7 +98,7 @@ def run(
     dense: bool = False,
     window_cp: int = DEFAULT_WINDOW_CP,
     map: str | None = None,
-    bias: str = DEFAULT_BIAS_ESTIMATOR,
+    bias: str = "auto",
     nav_drift_percent: float | None = None,
     footprint_blend: bool | None = None,
     relief_memory: bool = True,

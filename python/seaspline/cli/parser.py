@@ -24,7 +24,7 @@ from seaspline.choices import (
 from seaspline.cli import commands
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.errors import SeasplineError
-from seaspline.replay.config import BIAS_ESTIMATORS, DEFAULT_BIAS_ESTIMATOR, DEFAULT_WINDOW_CP, tunable_types
+from seaspline.replay.config import BIAS_CHOICES, DEFAULT_WINDOW_CP, tunable_types
 from seaspline.sim.sites import DEFAULT_SITE, DEM_VARIANTS, SITES
 
 EPILOG = """\
@@ -204,12 +204,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_run.add_argument(
         "--bias",
-        choices=BIAS_ESTIMATORS,
-        default=DEFAULT_BIAS_ESTIMATOR,
-        help="DEM init: how the navigation-to-map offset B is treated. navigation (default): held at "
-        "zero, the control points absorb the DEM's misregistration and the map cannot slide; filter: "
-        "estimated jointly with the map (the paper's; it slides on rough terrain); registration: "
-        "matched against the DEM at its own resolution (docs/decisions/09-navigation-held-bias.md)",
+        choices=BIAS_CHOICES,
+        default="auto",
+        help="DEM init: how the navigation-to-map offset B is treated. auto (default): registration when "
+        "the navigation drifts (dive.json navigation_drift_percent or --nav-drift above 0: a dead "
+        "reckoning without USBL), else navigation (docs/decisions/42-bias-under-dead-reckoning.md); "
+        "navigation: held at zero, the control points absorb the DEM's misregistration and the map cannot "
+        "slide; filter: estimated jointly with the map (the paper's; it slides on rough terrain); "
+        "registration: matched against the DEM at its own resolution "
+        "(docs/decisions/09-navigation-held-bias.md, docs/decisions/10-dem-registration.md)",
     )
     p_run.add_argument(
         "--nav-drift",

@@ -8,7 +8,7 @@ import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Literal, get_args
+from typing import Any, Literal, cast, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -24,8 +24,25 @@ from seaspline.settings import FilterSettings, parse_assignment, setting_types
 BiasEstimator = Literal["navigation", "filter", "registration"]
 #: ``--bias`` choices, read from :data:`BiasEstimator` (one source for the CLI and the config).
 BIAS_ESTIMATORS: tuple[str, ...] = get_args(BiasEstimator)
-#: The default with a DEM (docs/decisions/09-navigation-held-bias.md).
+#: The default with a DEM (docs/decisions/09-navigation-held-bias.md) where the navigation's
+#: error does not grow.
 DEFAULT_BIAS_ESTIMATOR: BiasEstimator = "navigation"
+#: ``run --bias`` choices: ``auto`` (the default) resolves per dive (:func:`resolve_bias_estimator`).
+BIAS_CHOICES: tuple[str, ...] = ("auto", *BIAS_ESTIMATORS)
+
+
+def resolve_bias_estimator(choice: str, drift_percent: float | None) -> BiasEstimator:
+    """``run --bias`` resolved: ``auto`` is ``registration`` for a navigation that drifts
+    (``drift_percent`` > 0: the run's ``--nav-drift``, else dive.json's
+    ``navigation_drift_percent``), else ``navigation`` (docs/decisions/42-bias-under-dead-reckoning.md);
+    the others as given."""
+    if choice == "auto":
+        return "registration" if drift_percent is not None and drift_percent > 0.0 else DEFAULT_BIAS_ESTIMATOR
+    if choice not in BIAS_ESTIMATORS:
+        raise SettingsError(f"--bias must be one of {', '.join(BIAS_CHOICES)}, got {choice!r}")
+    return cast(BiasEstimator, choice)
+
+
 SettingValue = float | int | str | None
 
 

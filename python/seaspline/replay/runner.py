@@ -5,6 +5,7 @@ come through here, so the same options give byte-identical result files."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,10 +17,9 @@ from seaspline.choices import Init
 from seaspline.errors import SettingsError
 from seaspline.io.dive import Dive
 from seaspline.replay.config import (
-    DEFAULT_BIAS_ESTIMATOR,
     DEFAULT_WINDOW_CP,
-    BiasEstimator,
     RunConfig,
+    resolve_bias_estimator,
     with_settings,
 )
 from seaspline.sim.sites import SITES
@@ -44,7 +44,7 @@ class RunOptions:
     dense: bool = False
     window_cp: int = DEFAULT_WINDOW_CP
     prior_map: str | None = None
-    bias: str = DEFAULT_BIAS_ESTIMATOR
+    bias: str = "auto"
     #: ``--nav-drift``: the navigation's drift, % of the distance run (None: the dive's).
     nav_drift_percent: float | None = None
     footprint_blend: bool | None = None
@@ -114,7 +114,7 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
             map="dense" if opts.dense else "unbounded",
             window_cp=opts.window_cp,
             prior_map=opts.prior_map,
-            bias_estimator=cast(BiasEstimator, opts.bias),
+            bias_estimator=resolve_bias_estimator(opts.bias, None),
             nav_drift_percent=opts.nav_drift_percent,
             footprint_blend=opts.footprint_blend,
             survey_plane=opts.survey_plane,
@@ -127,6 +127,10 @@ def run_config(dive: Dive, opts: RunOptions) -> RunConfig:
     drift = cfg.nav_drift_percent
     if drift is not None and not (math.isfinite(drift) and drift >= 0.0):
         raise SettingsError(f"--nav-drift must be a percentage >= 0, got {drift}")
+    if opts.bias == "auto":
+        # After --set, which may set nav_drift_percent too.
+        stated = drift if drift is not None else dive.meta.navigation_drift_percent
+        cfg = dataclasses.replace(cfg, bias_estimator=resolve_bias_estimator("auto", stated))
     return cfg
 
 
