@@ -30,6 +30,7 @@ from tests.reliability.kill_harness import (
 from seaspline.io.dive import read_dive
 
 RESULT_FILES = {
+    "bias.csv",
     "commands.csv",
     "dvl_commands.csv",
     "dvl_lowpass_commands.csv",

@@ -83,6 +83,7 @@ def test_result_folder_is_complete_and_atomic(dive: Dive, tmp_path: Path) -> Non
         "commands.csv",
         "dvl_commands.csv",
         "dvl_lowpass_commands.csv",
+        "bias.csv",
         "map.npz",
         "metrics.json",
         "run.json",

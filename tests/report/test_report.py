@@ -73,6 +73,19 @@ def test_what_the_figures_draw_shows_the_track_and_the_spline(report: Path) -> N
                 assert x0 <= s.east_m.min() and s.east_m.max() <= x1, (name, x0, x1)
                 assert y0 <= s.north_m.min() and s.north_m.max() <= y1, (name, y0, y1)
                 np.testing.assert_array_less([x1 - x0, y1 - y0], track + 2 * margin + 1.0)
+        # B against its truth: the dashed line is the navigation error less the DEM's
+        # misregistration (truth.json), computed here from the files.
+        import json
+
+        from seaspline.replay.metrics import read_truth_samples
+
+        truth_dir = results[0].dive.path / "truth"
+        ts = read_truth_samples(truth_dir)
+        offset = json.loads((truth_dir / "truth.json").read_text())["dem_offset_m"]
+        ax_east = drawn["bias.png"].axes[0]
+        (truth_line,) = [a for a in ax_east.get_lines() if a.get_label() == "truth"]
+        np.testing.assert_allclose(truth_line.get_ydata(), s.east_m - ts["east_m"] - offset[0], atol=1e-9)
+        assert "passes disagree at crossings" in report.read_text()
         for ax3 in drawn["fig9_updated.png"].axes:
             (track_line,) = [
                 a for a in ax3.get_lines() if isinstance(a, Line2D) and a.get_label() == "vehicle track"

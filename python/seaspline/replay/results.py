@@ -1,6 +1,6 @@
 """The result folder written by ``seaspline run`` (docs/formats.md): ``commands.csv``,
-``dvl_commands.csv`` (+ ``dvl_lowpass_commands.csv``), ``map.npz``, ``metrics.json``,
-``run.json``. Every file is written atomically."""
+``dvl_commands.csv`` (+ ``dvl_lowpass_commands.csv``), ``bias.csv``, ``map.npz``,
+``metrics.json``, ``run.json``. Every file is written atomically."""
 
 from __future__ import annotations
 
@@ -128,6 +128,27 @@ def _json_safe(x: Any, infinity: str | None = None) -> Any:
     return x
 
 
+def bias_columns(result: RunResult) -> dict[str, F64]:
+    """``bias.csv``: B per sample (east, north, up), m, and the registration's horizontal
+    covariance (ee, en, nn), m^2 (NaN without the registration, or before the map starts)."""
+    n = len(result.t_s)
+    bias = np.asarray(result.records.bias_m, dtype=float).reshape(-1, 3)
+    cov = np.asarray(result.records.bias_cov_en_m2, dtype=float).reshape(-1, 3)
+    if bias.shape[0] != n:
+        bias = np.full((n, 3), np.nan)
+    if cov.shape[0] != n:
+        cov = np.full((n, 3), np.nan)
+    return {
+        "t_s": np.asarray(result.t_s, dtype=float),
+        "bias_east_m": bias[:, 0],
+        "bias_north_m": bias[:, 1],
+        "bias_up_m": bias[:, 2],
+        "cov_ee_m2": cov[:, 0],
+        "cov_en_m2": cov[:, 1],
+        "cov_nn_m2": cov[:, 2],
+    }
+
+
 def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
     """Write the result folder; returns the metrics."""
     out.mkdir(parents=True, exist_ok=True)
@@ -139,6 +160,7 @@ def write_result(out: Path, dive: Dive, result: RunResult) -> dict[str, Any]:
     write_columns(out / "commands.csv", cols["spline"])
     write_columns(out / "dvl_commands.csv", cols["dvl"])
     write_columns(out / "dvl_lowpass_commands.csv", cols["dvl_lowpass"])
+    write_columns(out / "bias.csv", bias_columns(result))
     h = result.map_history
     if h is not None:
         with atomic_path(out / "map_history.npz", suffix=".npz") as tmp:

@@ -29,6 +29,7 @@ from seaspline.io.truth import usable_truth
 from seaspline.replay.metrics import (
     PERPENDICULARITY_NOTE,
     angle_deg,
+    dem_bias_truth_m,
     read_truth_samples,
     spline_heights,
     truth_normals,
@@ -336,6 +337,41 @@ def _draw(results: list[LoadedResult], figs: list[Plot]) -> None:
         )
         ax.legend(fontsize=7)
         figs.append(Plot("Perpendicularity error over time", "perpendicularity.png", fig))
+        bias_fig = _bias_figure(results, truth, ts)
+        if bias_fig is not None:
+            figs.append(Plot("The bias B against its truth", "bias.png", bias_fig))
+
+
+def _bias_figure(results: list[LoadedResult], truth: Path, ts: dict[str, F64]) -> Any:
+    """B's east and north per result against its truth (the navigation error less the DEM's
+    misregistration with a DEM, zero online), with the registration's 2-sigma band; None when
+    no result recorded B (``bias.csv``, since 2026-12-25) or the dive's samples are not the
+    truth's."""
+    import matplotlib.pyplot as plt
+
+    s = results[0].dive.samples
+    if len(ts["t_s"]) != len(s):
+        return None
+    nav_error = np.column_stack([s.east_m - ts["east_m"], s.north_m - ts["north_m"]])
+    loaded = [(r, read_columns(r.path / "bias.csv")) for r in results if (r.path / "bias.csv").exists()]
+    if not loaded:
+        return None
+    fig, axes = plt.subplots(2, 1, figsize=(10, 4.4), sharex=True)
+    for r, b in loaded:
+        target = dem_bias_truth_m(nav_error, truth) if r.init == "dem" else np.zeros_like(nav_error)
+        for ax, axis, cov in zip(axes, ("east", "north"), ("cov_ee_m2", "cov_nn_m2"), strict=True):
+            k = 0 if axis == "east" else 1
+            est = b[f"bias_{axis}_m"]
+            (line,) = ax.plot(b["t_s"], est, lw=1.0, label=f"B ({r.metrics.get('bias_estimator', r.init)})")
+            sigma = np.sqrt(b[cov])
+            if np.isfinite(sigma).any():
+                ax.fill_between(b["t_s"], est - 2 * sigma, est + 2 * sigma, color=line.get_color(), alpha=0.2)
+            ax.plot(s.t_s, target[:, k], "k--", lw=0.8, label="truth" if r is loaded[0][0] else None)
+            ax.set_ylabel(f"B {axis} (m)")
+    axes[0].set_title("B against its truth (band: the registration's 2 sigma)")
+    axes[0].legend(fontsize=7)
+    axes[1].set_xlabel("time (s)")
+    return fig
 
 
 def _fmt(x: Any) -> str:
@@ -373,6 +409,17 @@ def metrics_table(results: list[LoadedResult]) -> str:
                 f"<td>{_fmt(sm.get('p95_change_5s_deg'))}</td><td>{_fmt(p2.get('median'))}</td>"
                 f"<td>{_fmt(p2.get('p95'))}</td><td>{_fmt(p10.get('median'))}</td><td>{_fmt(p10.get('p95'))}</td></tr>"
             )
+    for r in results:
+        c = r.metrics.get("crossings")
+        if not c:
+            continue
+        nav, fixed = c.get("as_navigated") or {}, c.get("with_bias") or {}
+        rows.append(
+            f"<tr><td>{html.escape(f'passes disagree at crossings, m ({r.init} init)')}</td>"
+            f"<td colspan='6'>as navigated: median {_fmt(nav.get('median_m'))}, p95 {_fmt(nav.get('p95_m'))}"
+            f" ({nav.get('pairs', 0)} pairs); with B taken out: median {_fmt(fixed.get('median_m'))},"
+            f" p95 {_fmt(fixed.get('p95_m'))}</td></tr>"
+        )
     head = (
         "<tr><th>command</th><th>max |dheading| in 5 s</th><th>p95 |dheading| in 5 s</th>"
         "<th>perp. 2 m median</th><th>perp. 2 m p95</th>"
