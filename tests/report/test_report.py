@@ -84,7 +84,8 @@ def test_what_the_figures_draw_shows_the_track_and_the_spline(report: Path) -> N
         offset = json.loads((truth_dir / "truth.json").read_text())["dem_offset_m"]
         ax_east = drawn["bias.png"].axes[0]
         (truth_line,) = [a for a in ax_east.get_lines() if a.get_label() == "truth"]
-        np.testing.assert_allclose(truth_line.get_ydata(), s.east_m - ts["east_m"] - offset[0], atol=1e-9)
+        drawn_east = np.asarray(truth_line.get_ydata(), dtype=float)
+        np.testing.assert_allclose(drawn_east, s.east_m - ts["east_m"] - offset[0], atol=1e-9)
         assert "passes disagree at crossings" in report.read_text()
         for ax3 in drawn["fig9_updated.png"].axes:
             (track_line,) = [
