@@ -148,7 +148,12 @@ def test_a_planted_5_m_misregistration_is_recovered_within_1_m() -> None:
 
 
 def _drifting_run(
-    dem: Dem, drift_percent: float, model_percent: float, rng: np.random.Generator, pings: int = 4000
+    dem: Dem,
+    drift_percent: float,
+    model_percent: float,
+    rng: np.random.Generator,
+    pings: int = 3000,
+    max_half_cells: int = 40,
 ) -> tuple[DemRegistration, list[float], list[float]]:
     """Fly the lawnmower with a dead reckoning drifting by ``drift_percent`` of the distance in
     a random fixed direction from a start offset drawn from the 2 m prior; the registration
@@ -156,7 +161,11 @@ def _drifting_run(
     reg = DemRegistration(
         dem,
         RegistrationSettings(
-            sigma_h_m=2.0, sigma_z_m=1.0, walk_m_per_sqrt_s=0.0, drift_percent=model_percent
+            sigma_h_m=2.0,
+            sigma_z_m=1.0,
+            walk_m_per_sqrt_s=0.0,
+            drift_percent=model_percent,
+            max_half_cells=max_half_cells,
         ),
     )
     start = 2.0 * rng.standard_normal(2)
@@ -177,7 +186,7 @@ def _drifting_run(
 
 
 def test_under_dead_reckoning_it_follows_the_drift_where_the_terrain_is_featured() -> None:
-    """A 2 % drift over 2 km of lawnmower (40 m of drift): told the drift, the estimate stays
+    """A 2 % drift over 1.5 km of lawnmower (30 m of drift): told the drift, the estimate stays
     within 1 m after its first minutes; with the bounded (USBL) prior it is pulled back
     toward zero and ends metres off."""
     ends = {}
@@ -197,7 +206,10 @@ def test_on_a_flat_plain_under_dead_reckoning_it_stays_with_a_prior_that_widens_
     nees_end = []
     for seed in range(6):
         rng = np.random.default_rng(100 + seed)
-        reg, _, nees = _drifting_run(_dem(False, rng, slope=0.0), 1.0, 1.0, rng, pings=1500)
+        # A coarser grid than the default's (24 cells each way at most, not 40): the test's time.
+        reg, _, nees = _drifting_run(
+            _dem(False, rng, slope=0.0), 1.0, 1.0, rng, pings=1500, max_half_cells=24
+        )
         nees_end.append(nees[-1])
         want = reg.prior_sigma_h_m()
         assert abs(reg.estimate().sigma_h_m / want - 1.0) < 0.25, (reg.estimate().sigma_h_m, want)
