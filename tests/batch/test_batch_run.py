@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tests.shared_data import DATA
 
 from seaspline.batch.archive import find_dives, parse_sweep, settings_grid
 from seaspline.batch.run import REPORT_FILE, run_batch
@@ -23,7 +24,7 @@ from seaspline.cli import main
 from seaspline.errors import BatchError
 
 SWEEP = ["sigma_z_m=2,3"]
-PD0_LOG = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pd0" / "RDI_withBT.000"
+PD0_LOG = DATA / "pd0" / "RDI_withBT.000"
 A50_BAG = PD0_LOG.parents[1] / "waterlinked" / "dvl_slow_rectangle.bag"
 
 

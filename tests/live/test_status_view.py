@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from rich.console import Console
+from tests.shared_data import DATA
 
 from seaspline.live.loop import LiveConfig, LiveLoop
 from seaspline.live.safety import Decision, LinkState
@@ -18,7 +19,7 @@ from seaspline.live.sim_vehicle import free_udp_port
 from seaspline.live.sources import DvlSource
 from seaspline.live.status_view import run_with_status_view, status_table
 
-WORKHORSE = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "pd0" / "RDI_withBT.000"
+WORKHORSE = DATA / "pd0" / "RDI_withBT.000"
 
 
 def _text(loop: LiveLoop) -> str:
