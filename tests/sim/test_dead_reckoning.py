@@ -52,13 +52,27 @@ def test_the_lawnmower_crosses_its_lines_twelve_times_and_has_the_length_asked()
     assert crossings == 12
     length = float(np.sum(np.hypot(*np.diff(route, axis=0).T)))
     assert abs(length - 700.0) < 1.0, length
-    with pytest.raises(ValueError, match="no room"):
+    with pytest.raises(ValueError, match="a side of at least"):
         lawnmower_route((10.0, 10.0), 700.0, (0.0, 0.0, 30.0, 30.0))
+    with pytest.raises(ValueError, match="a side of at least"):
+        lawnmower_route((125.0, 125.0), 100.0, (0.0, 0.0, 250.0, 250.0))
+
+
+def test_a_lawnmower_too_short_for_the_dive_is_refused_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from seaspline.cli import main
+
+    argv = ["simulate", "--site", "rocky-reef", "--out", str(tmp_path / "d"), "--route", "lawnmower"]
+    assert main([*argv, "--duration-s", "60"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--route lawnmower needs --duration-s of at least 613" in err[0], err
+    assert not (tmp_path / "d").exists()
 
 
 def test_a_simulated_dvl_only_dive_says_so_and_drifts(tmp_path: Path) -> None:
     cfg = SimConfig(
-        site="rocky-reef", duration_s=600.0, navigation="dvl", nav_drift_percent=2.0, route="lawnmower"
+        site="rocky-reef", duration_s=700.0, navigation="dvl", nav_drift_percent=2.0, route="lawnmower"
     )
     out = simulate_dive(cfg, tmp_path / "dive")
     dive = read_dive(out)

@@ -61,7 +61,7 @@ def simulate(
 ) -> int:
     """Simulate a pilot-driven survey into the dive folder ``out`` (an existing dive there only
     with ``overwrite``)."""
-    from seaspline.sim.dive import SimConfig, simulate_dive
+    from seaspline.sim.dive import LAWNMOWER_MIN_LENGTH_M, SimConfig, simulate_dive
     from seaspline.sim.sites import DemVariant
 
     if site is None and terrain is None:
@@ -72,6 +72,12 @@ def simulate(
         raise SettingsError(f"--duration-s must be positive, got {duration_s}")
     if not (math.isfinite(nav_drift) and nav_drift >= 0.0):
         raise SettingsError(f"--nav-drift must be a percentage >= 0, got {nav_drift}")
+    speed = SimConfig.speed_m_s
+    if route == "lawnmower" and speed * duration_s < LAWNMOWER_MIN_LENGTH_M:
+        raise SettingsError(
+            f"--route lawnmower needs --duration-s of at least {math.ceil(LAWNMOWER_MIN_LENGTH_M / speed)} "
+            f"(a {LAWNMOWER_MIN_LENGTH_M:g} m route at {speed:g} m/s), got {duration_s:g}"
+        )
     cfg = SimConfig(
         site=site or DEFAULT_SITE,
         seed=seed,

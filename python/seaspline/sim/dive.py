@@ -126,6 +126,11 @@ def dem_route(terrain: Terrain) -> list[tuple[float, float]]:
     ]
 
 
+#: The smallest lawnmower side, m (its lines 3.3 m apart), and the route length that gives it.
+LAWNMOWER_MIN_SIDE_M = 10.0
+LAWNMOWER_MIN_LENGTH_M = 35.0 + 8.75 * LAWNMOWER_MIN_SIDE_M
+
+
 def lawnmower_route(
     centre_en_m: tuple[float, float], length_m: float, extent_m: tuple[float, float, float, float]
 ) -> list[tuple[float, float]]:
@@ -136,8 +141,12 @@ def lawnmower_route(
     flown again, back along itself)."""
     e0, n0, e1, n1 = extent_m
     side = min((length_m - 35.0) / 8.75, e1 - e0 - 40.0, n1 - n0 - 40.0)
-    if side <= 0.0:
-        raise ValueError(f"the extent {extent_m} or the length {length_m} m leaves no room for a lawnmower")
+    if side < LAWNMOWER_MIN_SIDE_M:
+        raise ValueError(
+            f"a lawnmower needs a side of at least {LAWNMOWER_MIN_SIDE_M:g} m: a route of "
+            f"{LAWNMOWER_MIN_LENGTH_M:g} m and an extent {2 * 20 + LAWNMOWER_MIN_SIDE_M:g} m wide; got "
+            f"{length_m:g} m in {extent_m}"
+        )
     ce = float(np.clip(centre_en_m[0], e0 + 20.0 + side / 2, e1 - 20.0 - side / 2))
     cn = float(np.clip(centre_en_m[1], n0 + 20.0 + side / 2, n1 - 20.0 - side / 2))
     west, east, south, north = ce - side / 2, ce + side / 2, cn - side / 2, cn + side / 2
