@@ -23,7 +23,6 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline.frames import world_hits_m
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import read_dive
 from seaspline.replay.crossings import CrossingDisagreement, crossing_disagreement
@@ -51,7 +50,6 @@ def registration_errors(
     """The registration fed ``dive_dir``'s pings; ``drift_percent`` None: the dive's own."""
     dive = read_dive(dive_dir)
     s = dive.samples
-    _, dvl_pos, dirs = dive.beam_geometry()
     truth = read_truth_samples(dive_dir / "truth")
     nav_error = np.column_stack([s.east_m - truth["east_m"], s.north_m - truth["north_m"]])
     target = dem_bias_truth_m(nav_error, dive_dir / "truth")
@@ -61,7 +59,7 @@ def registration_errors(
     if drift_percent is None:
         drift_percent = dive.meta.navigation_drift_percent or 0.0
     reg = DemRegistration(read_dem(dem_path), dataclasses.replace(settings, drift_percent=drift_percent))
-    hits = world_hits_m(dvl_pos, np.where(s.ranges_m > 0, s.ranges_m, np.nan), dirs)
+    hits = dive.beam_hits_m()
     track = register_pings(reg, s.t_s, hits, s.position_m[:, :2])
     err = np.linalg.norm(track.bias_m[:, :2] - target, axis=1)
     nees = bias_nees(track.bias_m[:, :2] - target, track.cov_en_m2) / 2.0

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from seaspline.errors import SettingsError
-from seaspline.frames import world_hits_m
 from seaspline.io.dem import read_dem
 from seaspline.io.dive import read_dive
 from seaspline.replay.crossings import crossing_disagreement
@@ -34,8 +33,7 @@ def test_the_registration_halves_the_crossing_disagreement_of_a_dvl_only_lawnmow
         dive = read_dive(simulate_dive(cfg, tmp_path / f"dive{seed}"))
         s = dive.samples
         assert dive.dem_path is not None and dive.meta.navigation_drift_percent == 3.0
-        _, dvl_pos, dirs = dive.beam_geometry()
-        hits = world_hits_m(dvl_pos, np.where(s.ranges_m > 0, s.ranges_m, np.nan), dirs)
+        hits = dive.beam_hits_m()
         reg = DemRegistration(
             read_dem(dive.dem_path),
             RegistrationSettings(walk_m_per_sqrt_s=0.002, drift_percent=dive.meta.navigation_drift_percent),

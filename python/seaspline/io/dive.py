@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.errors import DiveFormatError
-from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
+from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world, world_hits_m
 from seaspline.io.atomic import atomic_open
 
 F64 = NDArray[np.float64]
@@ -161,6 +161,14 @@ class Dive:
         return BeamGeometry(
             body, s.position_m + lever, beam_directions_world(s.heading_deg, s.pitch_deg, s.roll_deg, body)
         )
+
+    def beam_hits_m(self) -> F64:
+        """Each ping's beam hits in the navigation frame (n, k, 3), m: the DVL's position plus
+        each range along its beam (:meth:`beam_geometry`); NaN where the range is missing or
+        not positive."""
+        _, origin, dirs = self.beam_geometry()
+        ranges = self.samples.ranges_m
+        return world_hits_m(origin, np.where(ranges > 0, ranges, np.nan), dirs)
 
     def rows(self, rows: slice) -> Dive:
         """The dive cut to ``rows`` of every sample column (same folder, meta and DEM)."""

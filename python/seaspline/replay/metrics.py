@@ -369,13 +369,10 @@ def crossings_summary(dive: Dive, result: Any) -> dict[str, Any]:
     """Map self-consistency (:mod:`seaspline.replay.crossings`): the height disagreement
     between passes of the beam hits as navigated and with each ping's B taken out (the same
     where B is held at zero)."""
-    from seaspline.frames import world_hits_m
     from seaspline.replay.crossings import MIN_GAP_S, PAIR_RADIUS_M, crossing_disagreement
 
     s = dive.samples
-    _, dvl_pos, dirs = dive.beam_geometry()
-    ranges = np.where(s.ranges_m > 0, s.ranges_m, np.nan)
-    hits = world_hits_m(dvl_pos, ranges, dirs)
+    hits = dive.beam_hits_m()
     bias = np.asarray(result.records.bias_m, dtype=float)
     with_bias = (
         crossing_disagreement(s.t_s, hits, np.nan_to_num(bias, nan=0.0)).as_json()

@@ -105,6 +105,12 @@ class RegistrationEstimate:
         """Largest horizontal standard deviation, m."""
         return float(np.sqrt(np.linalg.eigvalsh(self.covariance_m2[:2, :2])[-1]))
 
+    @property
+    def cov_en_m2(self) -> tuple[float, float, float]:
+        """The horizontal covariance as (east-east, east-north, north-north), m^2."""
+        c = self.covariance_m2
+        return (float(c[0, 0]), float(c[0, 1]), float(c[1, 1]))
+
 
 class DemRegistration:
     """Point-mass estimate of the navigation-to-DEM offset B = navigation - DEM frame.
@@ -195,9 +201,7 @@ class DemRegistration:
         it stays fine."""
         s = self.settings
         half = self._logw.shape[0] // 2
-        cov = self.estimate().covariance_m2[:2, :2]
-        post_m = float(np.sqrt(np.linalg.eigvalsh(cov)[-1]))
-        want_m = s.half_width_sigmas * max(post_m, s.sigma_h_m)
+        want_m = s.half_width_sigmas * max(self.estimate().sigma_h_m, s.sigma_h_m)
         have_m = half * self.step_m
         coarse = self.step_m > 1.01 * self._step0_m
         if not (want_m > 1.05 * have_m or (coarse and want_m < 0.5 * have_m)):
@@ -456,8 +460,7 @@ def register_pings(
         reg.update(q[i], pos[i])
         est = reg.estimate()
         bias[i] = est.bias_m
-        c = est.covariance_m2
-        cov[i] = (c[0, 0], c[0, 1], c[1, 1])
+        cov[i] = est.cov_en_m2
     return RegistrationTrack(bias, cov)
 
 

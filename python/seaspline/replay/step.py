@@ -310,10 +310,7 @@ class ReplayStep:
 
     def _bias_cov(self) -> tuple[float, float, float]:
         """The registration's horizontal covariance of B (ee, en, nn), m^2; NaN without it."""
-        if self.registration is None:
-            return _NO_BIAS_COV
-        c = self.registration.estimate().covariance_m2
-        return (float(c[0, 0]), float(c[0, 1]), float(c[1, 1]))
+        return _NO_BIAS_COV if self.registration is None else self.registration.estimate().cov_en_m2
 
     def _survey_command(
         self, cmd: Command, t: float, pos: F64, dvl_pos: F64, dirs: F64, ranges: F64, f: Estimator
