@@ -5,10 +5,15 @@ spline command, the DVL-local command and the footprint blend come out, each app
 :class:`StepRecord`. :func:`seaspline.replay.pipeline.run_dive` feeds it a dive's samples;
 the live loop feeds it pings as they arrive, so a recording replays to the live commands.
 
-Per ping: (new map frame: restart) -> predict this ping's ranges (map, previous DVL plane,
-flat) -> time update -> DVL-local command -> online initialisation (first swath) or, with a
-DEM registration, its update -> map update -> command -> footprint blend -> low-passed
-DVL-local command.
+Per ping, each phase a method of :class:`ReplayStep`: ``step`` screens the ping
+(:mod:`seaspline.replay.screen`), then ``_step`` runs the rest in order:
+``_restart_frame`` (a new map frame) -> ``_follow_track`` (the track's box) ->
+``_predict_ranges`` (this ping's ranges predicted by the map, the relief memory, the
+previous DVL plane, a flat floor and the survey scale, before the ping is used) -> the
+maps' time update -> ``_dvl_local`` (the DVL-local command) -> ``_initialise_online``
+(the first swath, without a DEM) -> ``_register`` (the DEM registration's B) ->
+``_update`` (the map's update and the command) -> ``_blend`` (the footprint blend) ->
+``_dvl_baselines`` (the DVL-local command and its low-pass).
 """
 
 from __future__ import annotations
@@ -382,35 +387,67 @@ class ReplayStep:
             del column[: max(len(column) - n, 0)]
 
     def _step(self, ping: PingInput, t0: float) -> Command | None:
-        cfg, settings, rec, k_beams = self.cfg, self.settings, self.rec, self.k_beams
-        t = ping.t_s
-        rec.t_s.append(t)
+        """The phases of one screened ping, in order (the module docstring names them)."""
+        self.rec.t_s.append(ping.t_s)
         first = not self._started
         if first:
             self._started = True
             self._start_frame(ping)
         elif ping.new_frame:
-            # A new dead-reckoned frame: restart the map as at the first sample.
-            if self.f is not None:
-                self.done_stats = {k: self.done_stats.get(k, 0) + int(v) for k, v in self.f.stats.items()}
-                self.last_done = self.f
-            self.reinitialisations += 1
-            self._start_frame(ping)
-            self.registration = self.new_registration()
-            if self.f is None:
-                self.box = self.online_box((float(ping.position_m[0]), float(ping.position_m[1])))
-            self.swath_normals, self.swath_hits = [], []
-            self.prev_hit_uv, self.last_plane = None, None
-            if self.blend is not None:
-                self.blend.reset()
-            self.survey.reset()
-            if self.survey_plane is not None:
-                self.survey_plane.reset()
-            if self.relief is not None:
-                self.relief.reset()
-        f = self.f
-        pos, dvl_pos, dirs, ranges = ping.position_m, ping.dvl_position_m, ping.directions, ping.ranges_m
-        e, n = float(pos[0]), float(pos[1])
+            self._restart_frame(ping)
+        self._follow_track(ping)
+        in_frame = not first and not ping.new_frame
+        dt = ping.t_s - self.last_t if self.last_t is not None else 0.0
+        origins = np.repeat(ping.dvl_position_m[None, :], self.k_beams, 0)
+        pred = self._predict_ranges(ping, origins, in_frame)
+        if self.f is not None and in_frame:
+            self.f.predict(dt)
+            if self.g is not None:
+                self.g.predict(dt)
+        dvl_cmd = self._dvl_local(ping)
+        if self.f is None:
+            self._initialise_online(ping, dvl_cmd)
+        if self.f is not None and self.registration is not None:
+            self._register(ping, dt, in_frame)
+        measured = np.where(ping.ranges_m > 0, ping.ranges_m, np.nan)
+        cmd: Command | None = None
+        if self.f is not None:
+            cmd = self._update(ping, origins, measured)
+        else:
+            self._no_map()
+        self.rec.latency_s.append(time.perf_counter() - t0)
+        self.rec.spline.append(cmd if cmd is not None else NO_COMMAND)
+        self._blend(ping, cmd, dvl_cmd, pred, measured)
+        if cmd is not None and cmd.valid:
+            self.last_heading = cmd.heading_deg
+        self._dvl_baselines(ping, dvl_cmd)
+        self.last_t = ping.t_s
+        self._trim()
+        return cmd
+
+    def _restart_frame(self, ping: PingInput) -> None:
+        """A new dead-reckoned frame: restart the map as at the first sample."""
+        if self.f is not None:
+            self.done_stats = {k: self.done_stats.get(k, 0) + int(v) for k, v in self.f.stats.items()}
+            self.last_done = self.f
+        self.reinitialisations += 1
+        self._start_frame(ping)
+        self.registration = self.new_registration()
+        if self.f is None:
+            self.box = self.online_box((float(ping.position_m[0]), float(ping.position_m[1])))
+        self.swath_normals, self.swath_hits = [], []
+        self.prev_hit_uv, self.last_plane = None, None
+        if self.blend is not None:
+            self.blend.reset()
+        self.survey.reset()
+        if self.survey_plane is not None:
+            self.survey_plane.reset()
+        if self.relief is not None:
+            self.relief.reset()
+
+    def _follow_track(self, ping: PingInput) -> None:
+        """Grow the screened track's box (:attr:`track_box_m`) by this ping's position."""
+        e, n = float(ping.position_m[0]), float(ping.position_m[1])
         if self.track_box_m is None or self._navigation_reset:
             # The map before a reset keeps its own box (the result may fall back to it).
             self.last_done_track_box_m = self.track_box_m
@@ -418,11 +455,14 @@ class ReplayStep:
         else:
             e0, n0, e1, n1 = self.track_box_m
             self.track_box_m = (min(e0, e), min(n0, n), max(e1, e), max(n1, n))
-        in_frame = not first and not ping.new_frame
-        dt = t - self.last_t if self.last_t is not None else 0.0
-        # Prediction of this ping's ranges before it is used (map, previous DVL plane, flat).
+
+    def _predict_ranges(self, ping: PingInput, origins: F64, in_frame: bool) -> F64:
+        """Record this ping's ranges as each predictor saw them before the ping is used (map,
+        relief memory, previous DVL plane, flat floor, survey scale); returns the command
+        level's own prediction (k,) m, which the footprint blend scores."""
+        rec, settings, f, k_beams = self.rec, self.settings, self.f, self.k_beams
+        dvl_pos, dirs = ping.dvl_position_m, ping.directions
         pred = np.full(k_beams, np.nan)
-        origins = np.repeat(dvl_pos[None, :], k_beams, 0)
         if f is not None:
             f_surface = f.local_surface
             hit = f_surface.intersect(
@@ -463,137 +503,164 @@ class ReplayStep:
             nan_k if score_only else flat_prediction(ping.previous_altitude_m, dirs)
         )
         rec.survey_predicted_range_m.append(
-            self.survey.predict(pos, dvl_pos, dirs, settings.max_range_m)
+            self.survey.predict(ping.position_m, dvl_pos, dirs, settings.max_range_m)
             if f is not None and in_frame
             else nan_k
         )
-        if f is not None and in_frame:
-            f.predict(dt)
-            if self.g is not None:
-                self.g.predict(dt)
+        return pred
+
+    def _dvl_local(self, ping: PingInput) -> Command:
+        """This ping's DVL-local command; its plane is the next ping's plane predictor."""
+        dvl_pos, dirs, ranges = ping.dvl_position_m, ping.directions, ping.ranges_m
         # Score only: the DVL-local plane is needed just for the online initialisation.
         dvl_cmd = (
             NO_COMMAND
-            if score_only and f is not None
-            else dvl_local_command(dvl_pos, dirs, ranges, cfg.min_slope_deg, self.last_heading)
+            if self.score_only and self.f is not None
+            else dvl_local_command(dvl_pos, dirs, ranges, self.cfg.min_slope_deg, self.last_heading)
         )
-        ok = np.isfinite(ranges) & (ranges > 0)
-        measured = np.where(ranges > 0, ranges, np.nan)
-        if dvl_cmd.valid and not score_only:
+        if dvl_cmd.valid and not self.score_only:
+            ok = np.isfinite(ranges) & (ranges > 0)
             self.last_plane = fit_plane(dvl_pos + ranges[ok, None] * dirs[ok])
-        if f is None:
-            # Online initialisation: collect the first swath's DVL-local normals and hits.
-            if dvl_cmd.valid:
-                if self.swath_last_t is not None and t - self.swath_last_t > cfg.online_swath_s:
-                    # A lock lost for longer than a swath: what came before is a stray ping.
-                    self.swath_normals, self.swath_hits, self.swath_start_t = [], [], None
-                self.swath_normals.append(dvl_cmd.normal)
-                self.swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
-                if self.swath_start_t is None:
-                    self.swath_start_t = t
-                self.swath_last_t = t
-            if (
-                self.swath_start_t is not None
-                and t - self.swath_start_t >= cfg.online_swath_s
-                and len(self.swath_normals) >= MIN_SWATH_PLANES
-            ):
-                normal = np.mean(self.swath_normals, axis=0)
-                normal /= np.linalg.norm(normal)
-                centre = np.mean(self.swath_hits, axis=0)
-                start_en = (float(pos[0]), float(pos[1]))
+        return dvl_cmd
 
-                def level(level_settings: FilterSettings, cp_per_km: float, seed: SeedMap) -> Estimator:
-                    return plane_map(
-                        cfg.map,
-                        level_settings,
-                        cp_per_km,
-                        normal,
-                        centre,
-                        self.box,
-                        start_en,
-                        cfg.window_cp,
-                        cfg.map_origin_en,
-                        seed,
-                    )
+    def _initialise_online(self, ping: PingInput, dvl_cmd: Command) -> None:
+        """Online initialisation: collect the first swath's DVL-local normals and hits, and
+        start the map from their mean plane once the swath is long enough."""
+        cfg, t = self.cfg, ping.t_s
+        dvl_pos, dirs, ranges = ping.dvl_position_m, ping.directions, ping.ranges_m
+        if dvl_cmd.valid:
+            if self.swath_last_t is not None and t - self.swath_last_t > cfg.online_swath_s:
+                # A lock lost for longer than a swath: what came before is a stray ping.
+                self.swath_normals, self.swath_hits, self.swath_start_t = [], [], None
+            ok = np.isfinite(ranges) & (ranges > 0)
+            self.swath_normals.append(dvl_cmd.normal)
+            self.swath_hits.extend(dvl_pos + ranges[ok, None] * dirs[ok])
+            if self.swath_start_t is None:
+                self.swath_start_t = t
+            self.swath_last_t = t
+        if (
+            self.swath_start_t is None
+            or t - self.swath_start_t < cfg.online_swath_s
+            or len(self.swath_normals) < MIN_SWATH_PLANES
+        ):
+            return
+        normal = np.mean(self.swath_normals, axis=0)
+        normal /= np.linalg.norm(normal)
+        centre = np.mean(self.swath_hits, axis=0)
+        start_en = (float(ping.position_m[0]), float(ping.position_m[1]))
 
-                f = self.f = level(settings, cfg.cp_per_km, self.seed)
-                if self.fine is not None:
-                    # The prediction level starts from the same plane (the stored map is the
-                    # command level's lattice).
-                    self.g = level(self.fine.settings, self.fine.cp_per_km, None)
-                if np.isnan(self.init_time):
-                    self.init_time = t
-        if f is not None and self.registration is not None:
-            if in_frame:
-                self.registration.predict(dt)
-            self.registration.update(world_hits_m(dvl_pos, ranges, dirs), pos[:2])
-            f.set_bias(self.registration.estimate().bias_m)
-            if self.g is not None:
-                self.g.set_bias(self.registration.estimate().bias_m)
-        cmd: Command | None
-        if f is not None:
-            rep = f.update(dvl_pos, dirs, ranges)
-            rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
-            rec.beam_status.append(rep.status)
-            radius_m = command_radius_m(cfg, self.dem_estimator is not None)
-            # Made even when only scoring, where the projection alone is needed: an unbounded
-            # map's window follows the vehicle there (the plane and the heading limit are not).
-            cmd = (
-                f.command(pos, ping.heading_deg, cfg.min_slope_deg)
-                if score_only
-                else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m, t)
+        def level(level_settings: FilterSettings, cp_per_km: float, seed: SeedMap) -> Estimator:
+            return plane_map(
+                cfg.map,
+                level_settings,
+                cp_per_km,
+                normal,
+                centre,
+                self.box,
+                start_en,
+                cfg.window_cp,
+                cfg.map_origin_en,
+                seed,
             )
-            survey_state = _NO_SURVEY_PLANE
-            if self.survey_plane is not None and self.survey_prior is not None:
-                cmd, survey_state = self._survey_command(cmd, t, pos, dvl_pos, dirs, ranges, f)
-            rec.survey_plane.append(survey_state)
-            level_status = rep.status
-            if self.g is not None:
-                level_status = self.g.update(dvl_pos, dirs, ranges).status
-            if self.relief is not None:
-                self._remember_relief(
-                    self.g if self.g is not None else f, origins, dirs, measured, level_status
-                )
-            rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
-            rec.bias_cov_en_m2.append(self._bias_cov())
-            rec.relief_sigma_m.append(f.relief_sigma_m)
-            rec.noise_scale.append(f.noise_scale)
-            self.survey.keep(lambda: f.local_surface)
-        else:
-            rec.bias_m.append(np.full(3, np.nan))
-            rec.bias_cov_en_m2.append(_NO_BIAS_COV)
-            rec.relief_sigma_m.append(float("nan"))
-            rec.noise_scale.append(float("nan"))
-            rec.beam_status.append(np.full(k_beams, BEAM_SKIPPED, dtype=np.int8))
-            rec.survey_plane.append(_NO_SURVEY_PLANE)
-            cmd = None
-        rec.latency_s.append(time.perf_counter() - t0)
-        rec.spline.append(cmd if cmd is not None else NO_COMMAND)
-        if self.blend is not None and cmd is not None and cmd.valid and not score_only:
-            dvl_now = rec.dvl_predicted_range_m[-1]
-            rec.footprint.append(
-                self.blend.update(
-                    t,
-                    cmd.normal,
-                    cmd.heading_deg,
-                    dvl_cmd.normal if dvl_cmd.valid else None,
-                    pred - measured,
-                    dvl_now - measured,
-                )
-            )
-        else:
+
+        self.f = level(self.settings, cfg.cp_per_km, self.seed)
+        if self.fine is not None:
+            # The prediction level starts from the same plane (the stored map is the
+            # command level's lattice).
+            self.g = level(self.fine.settings, self.fine.cp_per_km, None)
+        if np.isnan(self.init_time):
+            self.init_time = t
+
+    def _register(self, ping: PingInput, dt: float, in_frame: bool) -> None:
+        """The DEM registration's update with this ping's hits; its B goes to the map(s)."""
+        assert self.f is not None and self.registration is not None
+        if in_frame:
+            self.registration.predict(dt)
+        hits = world_hits_m(ping.dvl_position_m, ping.ranges_m, ping.directions)
+        self.registration.update(hits, ping.position_m[:2])
+        self.f.set_bias(self.registration.estimate().bias_m)
+        if self.g is not None:
+            self.g.set_bias(self.registration.estimate().bias_m)
+
+    def _update(self, ping: PingInput, origins: F64, measured: F64) -> Command:
+        """The map's measurement update with this ping's ranges and the command it gives (the
+        survey-scale plane's where there is one), recorded."""
+        cfg, rec = self.cfg, self.rec
+        f = self.f
+        assert f is not None
+        t, pos, dvl_pos, dirs, ranges = (
+            ping.t_s,
+            ping.position_m,
+            ping.dvl_position_m,
+            ping.directions,
+            ping.ranges_m,
+        )
+        rep = f.update(dvl_pos, dirs, ranges)
+        rec.nis.extend(rep.nis[rep.status == BEAM_USED].tolist())
+        rec.beam_status.append(rep.status)
+        radius_m = command_radius_m(cfg, self.dem_estimator is not None)
+        # Made even when only scoring, where the projection alone is needed: an unbounded
+        # map's window follows the vehicle there (the plane and the heading limit are not).
+        cmd = (
+            f.command(pos, ping.heading_deg, cfg.min_slope_deg)
+            if self.score_only
+            else f.command(pos, ping.heading_deg, cfg.min_slope_deg, radius_m, t)
+        )
+        survey_state = _NO_SURVEY_PLANE
+        if self.survey_plane is not None and self.survey_prior is not None:
+            cmd, survey_state = self._survey_command(cmd, t, pos, dvl_pos, dirs, ranges, f)
+        rec.survey_plane.append(survey_state)
+        level_status = rep.status
+        if self.g is not None:
+            level_status = self.g.update(dvl_pos, dirs, ranges).status
+        if self.relief is not None:
+            self._remember_relief(self.g if self.g is not None else f, origins, dirs, measured, level_status)
+        rec.bias_m.append(np.asarray(f.bias, dtype=float).copy())
+        rec.bias_cov_en_m2.append(self._bias_cov())
+        rec.relief_sigma_m.append(f.relief_sigma_m)
+        rec.noise_scale.append(f.noise_scale)
+        self.survey.keep(lambda: f.local_surface)
+        return cmd
+
+    def _no_map(self) -> None:
+        """The records of a ping before the map starts (no update, no command)."""
+        rec = self.rec
+        rec.bias_m.append(np.full(3, np.nan))
+        rec.bias_cov_en_m2.append(_NO_BIAS_COV)
+        rec.relief_sigma_m.append(float("nan"))
+        rec.noise_scale.append(float("nan"))
+        rec.beam_status.append(np.full(self.k_beams, BEAM_SKIPPED, dtype=np.int8))
+        rec.survey_plane.append(_NO_SURVEY_PLANE)
+
+    def _blend(
+        self, ping: PingInput, cmd: Command | None, dvl_cmd: Command, pred: F64, measured: F64
+    ) -> None:
+        """The footprint blend's update from both predictors' errors on this ping's ranges."""
+        rec = self.rec
+        if self.blend is None or cmd is None or not cmd.valid or self.score_only:
             rec.footprint.append(None)
-        if cmd is not None and cmd.valid:
-            self.last_heading = cmd.heading_deg
+            return
+        dvl_now = rec.dvl_predicted_range_m[-1]
+        rec.footprint.append(
+            self.blend.update(
+                ping.t_s,
+                cmd.normal,
+                cmd.heading_deg,
+                dvl_cmd.normal if dvl_cmd.valid else None,
+                pred - measured,
+                dvl_now - measured,
+            )
+        )
+
+    def _dvl_baselines(self, ping: PingInput, dvl_cmd: Command) -> None:
+        """Record the DVL-local command and its world-frame low-pass (the baselines)."""
+        rec = self.rec
         rec.dvl.append(dvl_cmd)
-        if dvl_cmd.valid and not score_only:
-            nl = self.lowpass.update(t, dvl_cmd.normal)
+        if dvl_cmd.valid and not self.score_only:
+            nl = self.lowpass.update(ping.t_s, dvl_cmd.normal)
             rec.dvl_lowpass.append((float(nl[0]), float(nl[1]), float(nl[2]), True))
         else:
             rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
-        self.last_t = t
-        self._trim()
-        return cmd
 
 
 #: The survey-scale plane's record where it did not set the command.
