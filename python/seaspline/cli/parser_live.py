@@ -8,6 +8,9 @@ from typing import get_args
 from seaspline.choices import AltitudeSource, CommandMode, RangefinderFeed, TiltMessage, VerticalMode
 from seaspline.cli import commands
 from seaspline.cli.arguments import Subparsers, add_subcommand
+from seaspline.io.waterlinked import DEFAULT_PORT as WATERLINKED_PORT
+from seaspline.live.sim_waterlinked import DVL_LATENCY_S
+from seaspline.replay.config import RunConfig
 from seaspline.sim.sites import DEFAULT_SITE
 
 
@@ -43,8 +46,8 @@ def _add_live_io(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--dvl",
         required=True,
-        help="waterlinked:HOST[:PORT] (default port 16171), pd0:tcp:HOST:PORT, pd0:serial:DEVICE:BAUD "
-        "or pd0:file:PATH (a PD0 log replayed at its own pace)",
+        help=f"waterlinked:HOST[:PORT] (default port {WATERLINKED_PORT}), pd0:tcp:HOST:PORT, "
+        "pd0:serial:DEVICE:BAUD or pd0:file:PATH (a PD0 log replayed at its own pace)",
     )
     p.add_argument(
         "--nav",
@@ -69,7 +72,12 @@ def _add_live_io(p: argparse.ArgumentParser) -> None:
 
 def _add_live_session(p: argparse.ArgumentParser) -> None:
     """``live``'s map, its run and its input's pace."""
-    p.add_argument("--cp-per-km", type=float, default=50.0, help="control points per km (default 50)")
+    p.add_argument(
+        "--cp-per-km",
+        type=float,
+        default=RunConfig.cp_per_km,
+        help=f"control points per km (default {RunConfig.cp_per_km:g})",
+    )
     p.add_argument(
         "--duration-s",
         type=float,
@@ -230,7 +238,12 @@ def _add_sim_vehicle_flight(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
     p.add_argument("--duration-s", type=float, default=600.0, help="dive length, simulated s (default 600)")
     p.add_argument("--speed", type=float, default=1.0, help="times faster than real time (default 1)")
-    p.add_argument("--dvl-port", type=int, default=16171, help="Water Linked TCP port (default 16171)")
+    p.add_argument(
+        "--dvl-port",
+        type=int,
+        default=WATERLINKED_PORT,
+        help=f"Water Linked TCP port (default {WATERLINKED_PORT})",
+    )
     p.add_argument(
         "--mavlink",
         default="udpout:127.0.0.1:14550",
@@ -249,10 +262,10 @@ def _add_sim_vehicle_dvl(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--dvl-latency-s",
         type=float,
-        default=0.3,
+        default=DVL_LATENCY_S,
         metavar="S",
-        help="send each DVL report this long after its time of validity, stamped so (default 0.3, as "
-        "users measure an A50)",
+        help="send each DVL report this long after its time of validity, stamped so (default "
+        f"{DVL_LATENCY_S:g}, as users measure an A50)",
     )
     p.add_argument(
         "--dvl-offset",

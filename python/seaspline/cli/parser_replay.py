@@ -10,6 +10,7 @@ from seaspline.choices import Init
 from seaspline.cli import commands
 from seaspline.cli.arguments import Subparsers, add_subcommand, parse_cp_per_km
 from seaspline.replay.config import BIAS_CHOICES, DEFAULT_WINDOW_CP, tunable_types
+from seaspline.replay.runner import RunOptions
 
 
 def add_run(sub: Subparsers) -> None:
@@ -41,7 +42,7 @@ def _add_run_map_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--cp-per-km",
         type=parse_cp_per_km,
-        default="auto",
+        default=RunOptions.cp_per_km,
         help="control points per km, or auto (the default): a bank over the first 3 minutes tries "
         "25-140 cp/km and, with a DEM, DEM height sigmas 0.1-3 m, and keeps the most parsimonious whose "
         "prediction of the ranges 10 m of track ahead is within 10%% or half a range sigma of the best; "
@@ -51,7 +52,7 @@ def _add_run_map_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--init",
         choices=["auto", *get_args(Init)],
-        default="auto",
+        default=RunOptions.init,
         help="how the map starts: dem (from the a-priori DEM), online (from the first pings), or "
         "auto (the default): dem when the dive has a DEM (dem.tif/dem.asc) or --dem is given, else "
         "online (PD0 logs and bags)",
@@ -97,7 +98,7 @@ def _add_run_bias_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--bias",
         choices=BIAS_CHOICES,
-        default="auto",
+        default=RunOptions.bias,
         help="DEM init: how the navigation-to-map offset B is treated. auto (default): registration when "
         "the navigation drifts (dive.json navigation_drift_percent or --nav-drift above 0: a dead "
         "reckoning without USBL), else navigation (docs/decisions/42-bias-under-dead-reckoning.md); "
@@ -123,7 +124,7 @@ def _add_run_command_options(p: argparse.ArgumentParser) -> None:
         "--footprint-blend",
         dest="footprint_blend",
         action=argparse.BooleanOptionalAction,
-        default=None,
+        default=RunOptions.footprint_blend,
         help="tilt the camera toward the plane of each ping's own DVL beams where that predicts the ranges "
         "better than the map: closer to the ground under the camera (2 m), further from the 10 m survey "
         "scale. Default: off (the survey-scale plane sets the command), on with --no-survey-plane; "
@@ -202,14 +203,14 @@ def _add_batch_run(bsub: Subparsers) -> None:
     p.add_argument(
         "--init",
         choices=["auto", *get_args(Init)],
-        default="auto",
+        default=RunOptions.init,
         help="initialisation of every task, as `seaspline run --init` (default auto: dem for each dive "
         "with a DEM, online for the others, PD0 logs and bags)",
     )
     p.add_argument(
         "--cp-per-km",
         type=parse_cp_per_km,
-        default="auto",
+        default=RunOptions.cp_per_km,
         help="knot density of every task, as `seaspline run --cp-per-km` (default auto: each dive "
         "chooses its own; give a number for maps you will merge with `batch merge-maps`, which "
         "needs one lattice)",

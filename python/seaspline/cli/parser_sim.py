@@ -9,6 +9,7 @@ from seaspline.choices import Controller, SimNavigation, SimRoute
 from seaspline.cli import commands
 from seaspline.cli.arguments import Subparsers, add_subcommand, parse_camera_px
 from seaspline.closedloop.camera import CameraConfig
+from seaspline.closedloop.control import PdGains
 from seaspline.sim.sites import DEFAULT_SITE, DEM_VARIANTS, SITES
 
 
@@ -102,14 +103,17 @@ def add_survey(sub: Subparsers) -> None:
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--duration-s", type=float, default=600.0, help="survey length in seconds (default 600)")
     p.add_argument(
-        "--kp", type=float, default=None, help="heading PD proportional gain, N m per deg (default 2.4)"
+        "--kp",
+        type=float,
+        default=None,
+        help=f"heading PD proportional gain, N m per deg (default {PdGains.kp_nm_per_deg:g})",
     )
     p.add_argument(
         "--kd",
         type=float,
         default=None,
-        help="heading PD derivative gain, N m per deg/s (default 12; with --kd 0 the dvl loop "
-        "oscillates as in paper fig. 2)",
+        help=f"heading PD derivative gain, N m per deg/s (default {PdGains.kd_nm_per_deg_s:g}; with --kd 0 "
+        "the dvl loop oscillates as in paper fig. 2)",
     )
     p.add_argument(
         "--dvl-tau-s", type=float, default=5.0, help="DVL-local low-pass time constant, s (default 5)"
