@@ -6,6 +6,8 @@
 //! - [`fit`]: prior control-point heights from a DEM window, on the lattice's knots.
 //! - [`tiles`]: the control points outside the window (mean and marginal variances), in
 //!   32 x 32 tiles created on demand with prior heights from a [`prior::HeightPrior`].
+//! - [`prior`]: where a new tile's prior heights come from ([`HeightPrior`], [`PlanePrior`])
+//!   and the prior correlation [`kernel`] of control points.
 //! - This module: [`SplineTerrainMap`]. The window holds the paper's full state
 //!   [vec(Px); vec(Py); vec(Pz); B] with its dense covariance and is updated by the dense
 //!   [`SplineTerrainFilter`] exactly (eqs. 5-9, both measurement models, gating, relock).
@@ -15,23 +17,49 @@
 //!   and marginal variances); those entering come from their tile with their marginal
 //!   variances, and entering points still at their prior get the prior's correlation among
 //!   themselves (docs/decisions/28-unbounded-map.md). Cost per ping depends on W only.
+//!
+//! The map's implementation is split by concept into private sibling files (their public
+//! items are re-exported here):
+//!
+//! - `mod.rs` (this file): the API: [`SplineTerrainMap`], [`MapError`], [`MapStats`] and the
+//!   public methods (construction, update, command, height, surface, flush, seeding), with
+//!   the window's following logic.
+//! - `window.rs`: window assembly: the old window read during a move, creating tiles from
+//!   the prior, assembling the new window's state, covariance and floor, building its
+//!   filter, and centring a window on a lattice coordinate.
+//! - `bias.rs`: the bias-coupling algebra: Cov(B) and its inverse, a point's gain on B and
+//!   its variance given B, re-coupling entering points to B, and tiles freed from B as a
+//!   seed ([`bias_block`], [`seed_from`]).
+//! - `snapshot.rs`: [`MapSnapshot`] and [`SplineTerrainMap::snapshot`] /
+//!   [`SplineTerrainMap::restore`].
+//! - `extrapolation.rs`: the inverse-variance weighted plane through a window's heights,
+//!   continued where no prior covers an entering point.
+//! - `tests.rs`: the map's tests.
 
+mod bias;
+mod extrapolation;
 pub mod fit;
 pub mod lattice;
 pub mod prior;
+mod snapshot;
 pub mod tiles;
+mod window;
 
 use std::fmt;
 
+pub use bias::{bias_block, seed_from};
 pub use fit::lattice_heights;
 pub use lattice::{Lattice, LatticeError, DEGREE};
 pub use prior::{kernel, HeightPrior, PlanePrior};
+pub use snapshot::MapSnapshot;
 pub use tiles::{locate, CpSource, Tile, TileStore, TILE_CP};
 
-use crate::filter::{BeamReport, FilterConfig, FilterContinuation, FilterError, FilterStats, SplineTerrainFilter};
+use crate::filter::{BeamReport, FilterConfig, FilterError, FilterStats, SplineTerrainFilter};
 use crate::geom::{beam_hits, Vec3};
 use crate::guidance::{SplineCommand, SplineCommander};
 use crate::spline::{SplineSurface, SurfaceError};
+use bias::{bias_gain, bias_precision, conditional_var};
+use window::{assemble, build_filter, centred, ensure_tile, Window};
 
 /// What is wrong with a map's construction or input.
 #[derive(Debug, Clone, PartialEq)]
@@ -104,27 +132,6 @@ pub struct MapStats {
     pub hits_outside_window: u64,
 }
 
-/// Everything needed to rebuild a map exactly (see [`SplineTerrainMap::snapshot`]).
-#[derive(Debug, Clone)]
-pub struct MapSnapshot {
-    pub lattice: Lattice,
-    pub config: FilterConfig,
-    pub window_cp: usize,
-    pub fallback: PlanePrior,
-    /// Window's first control point (global indices).
-    pub window_origin: [i64; 2],
-    /// Window state (3 W^2 + 3) and covariance ((3 W^2 + 3)^2, row-major).
-    pub state: Vec<f64>,
-    pub covariance: Vec<f64>,
-    /// Control points the window's filter was built on (its cold-start grid), W^2.
-    pub build_ctrl: Vec<Vec3>,
-    pub continuation: FilterContinuation,
-    pub command_uv: Option<[f64; 2]>,
-    pub command_heading_rad: Option<f64>,
-    pub stats: MapStats,
-    pub tiles: TileStore,
-}
-
 /// The spline terrain map over an unbounded lattice (see the module documentation).
 pub struct SplineTerrainMap {
     lattice: Lattice,
@@ -159,13 +166,6 @@ impl fmt::Debug for SplineTerrainMap {
 /// Largest |global control-point index| of a window (2^40): index arithmetic cannot overflow
 /// and lattice coordinates keep a fraction in f64.
 pub const MAX_INDEX: i64 = 1 << 40;
-
-/// The window's first index so that lattice coordinate `f` is at its centre; None beyond
-/// [`MAX_INDEX`] (or NaN).
-#[inline]
-fn centred(f: f64, w: usize) -> Option<i64> {
-    (f.abs() <= MAX_INDEX as f64).then(|| f.round() as i64 - ((w - 1) / 2) as i64)
-}
 
 impl SplineTerrainMap {
     /// A map on `lattice` whose window (W = `window_cp`) starts centred on `centre_en`
@@ -599,436 +599,6 @@ impl SplineTerrainMap {
         self.flush();
         seed_from(&self.tiles, &self.filter.bias(), &bias_block(self.filter.covariance(), self.filter.n_states()))
     }
-
-    /// Everything needed to continue this map exactly elsewhere (tiles include the window's
-    /// points as of the last window move or [`Self::flush`]).
-    pub fn snapshot(&self) -> MapSnapshot {
-        let (command_uv, command_heading_rad) = self.commander.warm_state();
-        MapSnapshot {
-            lattice: self.lattice,
-            config: self.config,
-            window_cp: self.window_cp,
-            fallback: self.fallback,
-            window_origin: [self.i0, self.j0],
-            state: self.filter.state().to_vec(),
-            covariance: self.filter.covariance().to_vec(),
-            build_ctrl: self.build_ctrl.clone(),
-            continuation: self.filter.continuation(),
-            command_uv,
-            command_heading_rad,
-            stats: self.stats,
-            tiles: self.tiles.clone(),
-        }
-    }
-
-    /// A map from a [`MapSnapshot`], continuing exactly where it was taken; `prior` serves
-    /// tiles created from now on.
-    pub fn restore(snapshot: MapSnapshot, prior: Box<dyn HeightPrior>) -> Result<Self, MapError> {
-        let s = snapshot;
-        s.config.validate()?;
-        if s.window_cp < 6 {
-            return Err(MapError::Window { window_cp: s.window_cp });
-        }
-        // Saturating: a damaged window_cp must not overflow.
-        let n_cp = s.window_cp.saturating_mul(s.window_cp);
-        if s.build_ctrl.len() != n_cp {
-            return Err(MapError::Restore { what: "build_ctrl", expected: n_cp, got: s.build_ctrl.len() });
-        }
-        let [i0, j0] = s.window_origin;
-        if let Some(&o) = s.window_origin.iter().find(|o| o.unsigned_abs() > MAX_INDEX as u64) {
-            return Err(MapError::OutOfLattice { name: "window_origin", value: o as f64 });
-        }
-        let surface = s.lattice.surface(i0, j0, s.window_cp, s.window_cp, s.build_ctrl.clone())?;
-        let mut filter = SplineTerrainFilter::from_state(surface, s.config, s.state, s.covariance)?;
-        let n = filter.n_states();
-        if s.continuation.floor.len() != n {
-            return Err(MapError::Restore { what: "floor", expected: n, got: s.continuation.floor.len() });
-        }
-        filter.set_continuation(s.continuation);
-        let mut commander = SplineCommander::new(&filter);
-        commander.set_warm_state(s.command_uv, s.command_heading_rad);
-        Ok(Self {
-            lattice: s.lattice,
-            config: s.config,
-            window_cp: s.window_cp,
-            i0,
-            j0,
-            filter,
-            commander,
-            build_ctrl: s.build_ctrl,
-            tiles: s.tiles,
-            prior,
-            fallback: s.fallback,
-            stats: s.stats,
-        })
-    }
-}
-
-/// The old window, read while the new one is assembled.
-struct Window<'a> {
-    i0: i64,
-    j0: i64,
-    w: usize,
-    filter: &'a SplineTerrainFilter,
-}
-
-impl Window<'_> {
-    /// Window index of global (i, j), if inside.
-    fn index(&self, i: i64, j: i64) -> Option<usize> {
-        let (a, b) = (i - self.i0, j - self.j0);
-        let w = self.w as i64;
-        (a >= 0 && a < w && b >= 0 && b < w).then(|| (a + w * b) as usize)
-    }
-}
-
-/// Create the tile of global control point (i, j) from the prior if it does not exist.
-#[allow(clippy::too_many_arguments)]
-fn ensure_tile(
-    lattice: &Lattice,
-    config: &FilterConfig,
-    i: i64,
-    j: i64,
-    tiles: &mut TileStore,
-    prior: &mut dyn HeightPrior,
-    fallback: &PlanePrior,
-    stats: &mut MapStats,
-) {
-    let (key, _) = locate(i, j);
-    if tiles.tiles.contains_key(&key) {
-        return;
-    }
-    let t = TILE_CP as i64;
-    let n = TILE_CP * TILE_CP;
-    let (mut east, mut north) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for b in 0..t {
-        for a in 0..t {
-            let [e, nn] = lattice.to_world((key.0 * t + a) as f64, (key.1 * t + b) as f64);
-            east.push(e);
-            north.push(nn);
-        }
-    }
-    let mut up = vec![f64::NAN; n];
-    prior.heights(&east, &north, &mut up);
-    let mut plane = vec![0.0; n];
-    let mut fallback_plane = *fallback;
-    fallback_plane.heights(&east, &north, &mut plane);
-    let mut tile = Tile::new();
-    let (vxy, vz) = (config.sigma_xy_m.powi(2), config.sigma_z_m.powi(2));
-    for k in 0..n {
-        let (z, source) = if up[k].is_finite() { (up[k], CpSource::Prior) } else { (plane[k], CpSource::Fallback) };
-        tile.mean[k] = [east[k], north[k], z];
-        tile.var[k] = [vxy, vxy, vz];
-        tile.source[k] = source;
-    }
-    tiles.tiles.insert(key, tile);
-    stats.tiles_created += 1;
-}
-
-/// State, covariance and diagonal floor of the window starting at `origin`: carried over from
-/// `old` where it overlaps (the leaving points are written to their tiles first), else from
-/// the tiles (created from the prior as needed).
-#[allow(clippy::too_many_arguments)]
-fn assemble(
-    lattice: &Lattice,
-    config: &FilterConfig,
-    w: usize,
-    origin: (i64, i64),
-    old: Option<&Window<'_>>,
-    tiles: &mut TileStore,
-    prior: &mut dyn HeightPrior,
-    fallback: &PlanePrior,
-    stats: &mut MapStats,
-) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let n_cp = w * w;
-    let n = 3 * n_cp + 3;
-    let (i0, j0) = origin;
-    let new_index = |i: i64, j: i64| {
-        let (a, b) = (i - i0, j - j0);
-        let wi = w as i64;
-        (a >= 0 && a < wi && b >= 0 && b < wi).then(|| (a + wi * b) as usize)
-    };
-    // Leaving points go back to their tiles.
-    if let Some(o) = old {
-        let (ox, ocov) = (o.filter.state(), o.filter.covariance());
-        let (on_cp, on) = (o.w * o.w, o.filter.n_states());
-        let bias = o.filter.bias();
-        let inv_bb = bias_precision(ocov, on, 3 * on_cp);
-        for ok in 0..on_cp {
-            let (i, j) = (o.i0 + (ok % o.w) as i64, o.j0 + (ok / o.w) as i64);
-            if new_index(i, j).is_none() {
-                ensure_tile(lattice, config, i, j, tiles, prior, fallback, stats);
-                let mean = [ox[ok], ox[on_cp + ok], ox[2 * on_cp + ok]];
-                let gain = bias_gain(ocov, on, on_cp, ok, &inv_bb);
-                let var = conditional_var(ocov, on, on_cp, ok, &gain);
-                tiles.set_estimate(i, j, mean, gain, &bias, var);
-            }
-        }
-    }
-    let bias_now = old.map(|o| o.filter.bias()).unwrap_or([0.0; 3]);
-    let mut x = vec![0.0; n];
-    let mut cov = vec![0.0; n * n];
-    let mut floor = vec![0.0; n];
-    let mut retained: Vec<(usize, usize)> = Vec::new();
-    let mut fresh: Vec<usize> = Vec::new();
-    // Entering points estimated earlier, with their gain on the bias.
-    let mut coupled: Vec<(usize, [[f64; 3]; 3])> = Vec::new();
-    // Where no prior covers an entering point, the old window's estimate is continued: the
-    // inverse-variance weighted plane through its control-point heights.
-    let extrapolate = old.and_then(window_plane);
-    for k in 0..n_cp {
-        let (i, j) = (i0 + (k % w) as i64, j0 + (k / w) as i64);
-        if let Some(ok) = old.and_then(|o| o.index(i, j)) {
-            retained.push((k, ok));
-            continue;
-        }
-        ensure_tile(lattice, config, i, j, tiles, prior, fallback, stats);
-        let (mut mean, var, source) = tiles.get(i, j, &bias_now).expect("tile just ensured");
-        if source == CpSource::Estimated && old.is_some() {
-            coupled.push((k, tiles.gain(i, j).unwrap_or([[0.0; 3]; 3])));
-        }
-        if let (CpSource::Fallback, Some([a, b, c])) = (source, extrapolate) {
-            mean[2] = a + b * i as f64 + c * j as f64;
-        }
-        for d in 0..3 {
-            let s = d * n_cp + k;
-            x[s] = mean[d];
-            cov[s * n + s] = var[d];
-            floor[s] = 1e-12 * var[d].max(1e-12);
-        }
-        if source != CpSource::Estimated {
-            fresh.push(k);
-        }
-    }
-    // Points still at their prior correlate as the prior says.
-    let corr = config.prior_correlation_spacings;
-    for (d, sig) in [config.sigma_xy_m, config.sigma_xy_m, config.sigma_z_m].iter().enumerate() {
-        let var = sig * sig;
-        if var == 0.0 {
-            continue;
-        }
-        for &k in &fresh {
-            let (a, b) = ((k % w) as f64, (k / w) as f64);
-            for &k2 in &fresh {
-                if k2 == k {
-                    continue;
-                }
-                let (a2, b2) = ((k2 % w) as f64, (k2 / w) as f64);
-                cov[(d * n_cp + k) * n + d * n_cp + k2] = var * kernel(a - a2, b - b2, corr);
-            }
-        }
-    }
-    let b0 = 3 * n_cp;
-    match old {
-        Some(o) => {
-            let (ox, ocov, ofloor) = (o.filter.state(), o.filter.covariance(), o.filter.continuation().floor);
-            let (on_cp, on) = (o.w * o.w, o.filter.n_states());
-            let ob0 = 3 * on_cp;
-            // New state index -> old state index, for the retained points and B.
-            let mut map_idx: Vec<(usize, usize)> = Vec::with_capacity(3 * retained.len() + 3);
-            for d in 0..3 {
-                for &(k, ok) in &retained {
-                    map_idx.push((d * n_cp + k, d * on_cp + ok));
-                }
-            }
-            for d in 0..3 {
-                map_idx.push((b0 + d, ob0 + d));
-            }
-            for &(s, os) in &map_idx {
-                x[s] = ox[os];
-                floor[s] = ofloor.get(os).copied().unwrap_or(1e-12 * ocov[os * on + os].max(1e-12));
-                let orow = &ocov[os * on..(os + 1) * on];
-                let row = &mut cov[s * n..(s + 1) * n];
-                for &(s2, os2) in &map_idx {
-                    row[s2] = orow[os2];
-                }
-            }
-        }
-        None => {
-            let vb = config.sigma_bias_m * config.sigma_bias_m;
-            for d in 0..3 {
-                let s = b0 + d;
-                cov[s * n + s] = vb;
-                floor[s] = 1e-12 * vb.max(1e-12);
-            }
-        }
-    }
-    couple_to_bias(&mut cov, n, n_cp, &coupled);
-    (x, cov, floor)
-}
-
-/// Restore the bias coupling of entering points estimated earlier: their model is
-/// P = mean + G B + e with e independent of everything else (variance: the stored conditional
-/// variance, already on the diagonal), so Cov(P, s) = G Cov(B, s) for every other state s
-/// (B itself and the retained points) and Cov(P_k, P_l) = G_k Cov(B) G_l^T between them. The
-/// result is the covariance of that linear model, so it stays positive semi-definite.
-fn couple_to_bias(cov: &mut [f64], n: usize, n_cp: usize, coupled: &[(usize, [[f64; 3]; 3])]) {
-    if coupled.is_empty() {
-        return;
-    }
-    let b0 = 3 * n_cp;
-    let mut is_coupled = vec![false; n];
-    for &(k, _) in coupled {
-        for d in 0..3 {
-            is_coupled[d * n_cp + k] = true;
-        }
-    }
-    // Cov(s, B) of every state before the coupled rows are written (theirs are zero).
-    let cb: Vec<[f64; 3]> = (0..n).map(|r| [0, 1, 2].map(|e| cov[r * n + b0 + e])).collect();
-    let cbb = [cb[b0], cb[b0 + 1], cb[b0 + 2]];
-    for &(k, g) in coupled {
-        for d in 0..3 {
-            let s = d * n_cp + k;
-            for r in 0..n {
-                if is_coupled[r] {
-                    continue;
-                }
-                let v = g[d][0] * cb[r][0] + g[d][1] * cb[r][1] + g[d][2] * cb[r][2];
-                cov[s * n + r] = v;
-                cov[r * n + s] = v;
-            }
-        }
-    }
-    for &(k, gk) in coupled {
-        // G_k Cov(B), 3 x 3.
-        let gc: [[f64; 3]; 3] = [0, 1, 2].map(|d| [0, 1, 2].map(|e| (0..3).map(|f| gk[d][f] * cbb[f][e]).sum()));
-        for &(l, gl) in coupled {
-            for d in 0..3 {
-                for d2 in 0..3 {
-                    let v: f64 = (0..3).map(|e| gc[d][e] * gl[d2][e]).sum();
-                    let (s, s2) = (d * n_cp + k, d2 * n_cp + l);
-                    let extra = if s == s2 { cov[s * n + s] } else { 0.0 };
-                    cov[s * n + s2] = v + extra;
-                }
-            }
-        }
-    }
-}
-
-/// Variance of each coordinate of window point k given B: Var(P) - G Cov(B, P), floored at 0.
-fn conditional_var(cov: &[f64], n: usize, n_cp: usize, k: usize, g: &[[f64; 3]; 3]) -> [f64; 3] {
-    let b0 = 3 * n_cp;
-    [0, 1, 2].map(|d| {
-        let s = d * n_cp + k;
-        let explained: f64 = (0..3).map(|e| g[d][e] * cov[s * n + b0 + e]).sum();
-        (cov[s * n + s] - explained).max(0.0)
-    })
-}
-
-/// Cov(B) (3 x 3) of an n x n covariance whose last three states are B.
-pub fn bias_block(cov: &[f64], n: usize) -> [[f64; 3]; 3] {
-    let b0 = n - 3;
-    [0, 1, 2].map(|r| [0, 1, 2].map(|c| cov[(b0 + r) * n + b0 + c]))
-}
-
-/// Tiles whose estimated points are evaluated at `bias` (with bias covariance `cov_bb`) and
-/// freed from it: P = mean + G B, variance += (G Cov(B) G^T) per coordinate, gain zero.
-pub fn seed_from(tiles: &TileStore, bias: &[f64; 3], cov_bb: &[[f64; 3]; 3]) -> TileStore {
-    let mut out = tiles.clone();
-    for t in out.tiles.values_mut() {
-        for k in 0..t.mean.len() {
-            let g = t.gain[k];
-            for d in 0..3 {
-                t.mean[k][d] += g[d][0] * bias[0] + g[d][1] * bias[1] + g[d][2] * bias[2];
-                let mut v = 0.0;
-                for e in 0..3 {
-                    for f in 0..3 {
-                        v += g[d][e] * cov_bb[e][f] * g[d][f];
-                    }
-                }
-                t.var[k][d] += v;
-            }
-            t.gain[k] = [[0.0; 3]; 3];
-        }
-    }
-    out
-}
-
-/// Cov(B)^-1 (3 x 3) from the covariance (n x n, row-major) with B at states b0 .. b0 + 2;
-/// zero when Cov(B) is singular (a bias held fixed).
-fn bias_precision(cov: &[f64], n: usize, b0: usize) -> [[f64; 3]; 3] {
-    let m: [[f64; 3]; 3] = [0, 1, 2].map(|r| [0, 1, 2].map(|c| cov[(b0 + r) * n + b0 + c]));
-    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    let scale = m[0][0].abs().max(m[1][1].abs()).max(m[2][2].abs());
-    if !(det.abs() > 1e-12 * scale.powi(3)) {
-        return [[0.0; 3]; 3];
-    }
-    let cof = |r: usize, c: usize| {
-        let (r1, r2) = ((r + 1) % 3, (r + 2) % 3);
-        let (c1, c2) = ((c + 1) % 3, (c + 2) % 3);
-        m[r1][c1] * m[r2][c2] - m[r1][c2] * m[r2][c1]
-    };
-    // Inverse = adjugate / det; adj[r][c] = cofactor[c][r].
-    [0, 1, 2].map(|r| [0, 1, 2].map(|c| cof(c, r) / det))
-}
-
-/// G = Cov(P_k, B) Cov(B)^-1 for window control point k (rows: east, north, up of P_k).
-fn bias_gain(cov: &[f64], n: usize, n_cp: usize, k: usize, inv_bb: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let b0 = 3 * n_cp;
-    [0, 1, 2].map(|d| {
-        let row = &cov[(d * n_cp + k) * n + b0..(d * n_cp + k) * n + b0 + 3];
-        [0, 1, 2].map(|c| row[0] * inv_bb[0][c] + row[1] * inv_bb[1][c] + row[2] * inv_bb[2][c])
-    })
-}
-
-/// Coefficients (a, b, c) of z = a + b i + c j (global lattice indices) fitted to the
-/// window's control-point heights P_z, weighted by the inverse of their variances; None when
-/// the fit is degenerate.
-fn window_plane(o: &Window<'_>) -> Option<[f64; 3]> {
-    let (x, cov) = (o.filter.state(), o.filter.covariance());
-    let (n_cp, n) = (o.w * o.w, o.filter.n_states());
-    let mut ata = [[0.0f64; 3]; 3];
-    let mut atb = [0.0f64; 3];
-    // Centred indices keep the normal equations well conditioned.
-    let c = (o.w as f64 - 1.0) / 2.0;
-    for k in 0..n_cp {
-        let s = 2 * n_cp + k;
-        let wt = 1.0 / cov[s * n + s].max(1e-12);
-        let row = [1.0, (k % o.w) as f64 - c, (k / o.w) as f64 - c];
-        for r in 0..3 {
-            atb[r] += wt * row[r] * x[s];
-            for q in 0..3 {
-                ata[r][q] += wt * row[r] * row[q];
-            }
-        }
-    }
-    let det3 = |m: &[[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let det = det3(&ata);
-    if !(det.abs() > 1e-300) {
-        return None;
-    }
-    // Cramer's rule.
-    let coef = |col: usize| {
-        let mut m = ata;
-        for r in 0..3 {
-            m[r][col] = atb[r];
-        }
-        det3(&m) / det
-    };
-    let (a, b, cc) = (coef(0), coef(1), coef(2));
-    // Back to global indices: z = a + b (i - i0 - c) + cc (j - j0 - c).
-    Some([a - b * (o.i0 as f64 + c) - cc * (o.j0 as f64 + c), b, cc])
-}
-
-/// The window's filter from its state and covariance, and the control points it was built
-/// on (P + B; its cold-start grid samples them).
-fn build_filter(
-    lattice: &Lattice,
-    config: FilterConfig,
-    w: usize,
-    origin: (i64, i64),
-    x: Vec<f64>,
-    cov: Vec<f64>,
-) -> Result<(SplineTerrainFilter, Vec<Vec3>), MapError> {
-    let n_cp = w * w;
-    let b = [x[3 * n_cp], x[3 * n_cp + 1], x[3 * n_cp + 2]];
-    let ctrl: Vec<Vec3> = (0..n_cp).map(|k| [x[k] + b[0], x[n_cp + k] + b[1], x[2 * n_cp + k] + b[2]]).collect();
-    let surface = lattice.surface(origin.0, origin.1, w, w, ctrl.clone())?;
-    let filter = SplineTerrainFilter::from_state(surface, config, x, cov)?;
-    Ok((filter, ctrl))
 }
 
 #[cfg(test)]
