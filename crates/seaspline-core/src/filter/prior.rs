@@ -67,7 +67,5 @@ mod tests {
         let tiny = FilterConfig { prior_correlation_spacings: 1e-200, ..Default::default() };
         let diagonal = FilterConfig { prior_correlation_spacings: 0.0, ..Default::default() };
         assert_eq!(prior_covariance(4, 3, &tiny), prior_covariance(4, 3, &diagonal));
-        assert_eq!(crate::map::kernel(0.0, 0.0, 1e-200), 1.0);
-        assert_eq!(crate::map::kernel(1.0, 0.0, 1e-200), 0.0);
     }
 }

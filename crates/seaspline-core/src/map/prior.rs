@@ -59,3 +59,14 @@ pub fn kernel(di: f64, dj: f64, corr: f64) -> f64 {
         0.0
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::kernel;
+
+    #[test]
+    fn a_correlation_length_whose_square_underflows_is_a_diagonal_kernel() {
+        assert_eq!(kernel(0.0, 0.0, 1e-200), 1.0);
+        assert_eq!(kernel(1.0, 0.0, 1e-200), 0.0);
+    }
+}
