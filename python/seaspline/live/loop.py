@@ -32,20 +32,19 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
 
 import numpy as np
 
 from seaspline.choices import CommandMode, TiltMessage
 from seaspline.errors import LiveConfigError
-from seaspline.frames import beam_directions_world, beam_vectors_body, body_to_world, lever_arm_world
-from seaspline.io.dead_reckoning import GAP_MIN_S
+from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Beam, Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.foxglove_live import FoxgloveLive
 from seaspline.live.map_altitude import MapAltitude, send_altitude
 from seaspline.live.mavlink_out import MavlinkCommander
+from seaspline.live.navigation import LiveNavigation, NavSource
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
@@ -60,9 +59,6 @@ from seaspline.replay.step_factory import build_step
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
 log = logging.getLogger(__name__)
-NavSource = Literal["mavlink", "dvl", "usbl"]
-#: With ``--nav usbl``: the navigation is stale this long after the last fix, s.
-USBL_HOLD_S = 10.0
 
 
 @dataclass
@@ -203,24 +199,28 @@ class LiveLoop:
             raise LiveConfigError("--nav usbl needs its source (usbl:udp:[HOST:]PORT or usbl:tcp:HOST:PORT)")
         self._offset_en = self._fixed_dem_offset()
         self.usbl: UsblReader | None = None
-        self._fusion: ComplementaryFilter | None = None
-        self._usbl_crs: str | None = None
-        self._to_crs: Any = None
-        self._last_fix_t = math.nan
-        self._dr_t = math.nan
-        self._velocity_en = np.zeros(2)
+        usbl_crs: str | None = None
         if cfg.usbl is not None:
             if self.dem is not None and self.dem.crs is None:
                 raise LiveConfigError(
                     f"--nav usbl places the vehicle on the earth: the DEM {cfg.dem} needs a CRS"
                 )
-            self._usbl_crs = self.dem.crs if self.dem is not None else None
+            usbl_crs = self.dem.crs if self.dem is not None else None
             self.usbl = UsblReader(cfg.usbl.transport, cfg.usbl.host, cfg.usbl.port)
         self.vehicle = VehicleState(enable_button=cfg.enable_button)
         try:
             self.ping_clock = PingClock(cfg.dvl_latency_s)
         except ValueError as exc:
             raise LiveConfigError(f"--dvl-latency-s: {exc}") from None
+        self.nav = LiveNavigation(
+            cfg.nav,
+            self.vehicle,
+            self.ping_clock,
+            time_align=cfg.time_align,
+            usbl=self.usbl,
+            usbl_fusion=cfg.usbl_fusion,
+            usbl_crs=usbl_crs,
+        )
         self.lock = threading.Lock()
         self.link = MavlinkCommander(
             cfg.mavlink,
@@ -242,12 +242,6 @@ class LiveLoop:
         self.raw: RawRecorder | None = None
         self.foxglove: FoxgloveLive | None = None
         self.dvl = self._open_dvl()
-        self._dvl_pose: DvlPose | None = None
-        # --nav dvl's own dead reckoning for a DVL without any (json_v1).
-        self._dr_started = False
-        self._dr_en = np.zeros(2)
-        self._dr_velocity_en = np.zeros(2)
-        self._dr_t_s = math.nan
         #: The DVL's rotation applied to its beams, degrees, and where it came from (set at the
         #: first ping).
         self.mounting_rotation_deg = 0.0
@@ -259,6 +253,11 @@ class LiveLoop:
             )
         if cfg.dvl_rotation_deg is not None and not math.isfinite(cfg.dvl_rotation_deg):
             raise LiveConfigError(f"--dvl-rotation {cfg.dvl_rotation_deg}: not finite")
+
+    @property
+    def _fusion(self) -> ComplementaryFilter | None:
+        """``--nav usbl``'s fusion of the fixes and the DVL's velocity (None before a fix)."""
+        return self.nav.fusion
 
     def _fixed_dem_offset(self) -> tuple[float, float] | None:
         """The local frame's origin in the DEM's coordinates, when known before the dive
@@ -377,101 +376,6 @@ class LiveLoop:
             with self.lock:
                 self.vehicle.update(msg, time.monotonic())
 
-    def _pose(self, ping: DvlPing) -> tuple[tuple[float, ...], float]:
-        """(east, north, up, heading, pitch, roll) for ``ping`` and when the navigation arrived
-        (monotonic s). With MAVLink navigation, the pose at the ping's time of validity
-        (``time_align``), else the latest."""
-        if self.cfg.nav == "dvl":
-            p = self._dvl_pose
-            if p is None:
-                return self._dvl_dead_reckoning(ping)
-            return (p.east_m, p.north_m, p.up_m, p.heading_deg, p.pitch_deg, p.roll_deg), p.t_receive_s
-        v = self.vehicle
-        if self.cfg.nav == "usbl":
-            if self._fusion is None:
-                return (math.nan,) * 6, math.nan
-            east, north = (float(x) for x in self._fusion.x)
-            up = v.up_m if math.isfinite(v.position_t_s) else -v.depth_m
-            fresh = time.monotonic() - self._last_fix_t < USBL_HOLD_S
-            nav_t = v.attitude_t_s if fresh else self._last_fix_t
-            return (east, north, up, v.heading_deg, v.pitch_deg, v.roll_deg), nav_t
-        pose = (v.east_m, v.north_m, v.up_m, v.heading_deg, v.pitch_deg, v.roll_deg)
-        nav_t = min(v.attitude_t_s, v.position_t_s)
-        if self.cfg.time_align and all(map(math.isfinite, pose)):
-            t_boot, mode = self.ping_clock.validity_boot_s(
-                v.history, v.unix_minus_boot_s, ping.t_receive_s, ping.t_sensor_s, ping.t_transmission_s
-            )
-            if mode != "unaligned":
-                at = v.history.at(t_boot)
-                if all(map(math.isfinite, at.pose)):
-                    pose = at.pose
-        return pose, nav_t
-
-    def _ping_velocity_en(self, ping: DvlPing, held: np.ndarray) -> np.ndarray:
-        """The ping's velocity over the bottom east/north, m/s: the DVL's own, or its body-frame
-        one turned by the vehicle's MAVLink attitude; ``held`` without either (or an attitude)."""
-        v = self.vehicle
-        if ping.velocity_en_m_s is not None:
-            return np.asarray(ping.velocity_en_m_s, dtype=float)
-        if ping.velocity_body_m_s is not None and math.isfinite(v.heading_deg):
-            rot = body_to_world(np.array([v.heading_deg]), np.array([v.pitch_deg]), np.array([v.roll_deg]))[0]
-            return np.asarray((rot @ np.asarray(ping.velocity_body_m_s, dtype=float))[:2])
-        return held
-
-    def _dvl_dead_reckoning(self, ping: DvlPing) -> tuple[tuple[float, ...], float]:
-        """``--nav dvl`` from a DVL that sends no navigation of its own (a Water Linked A50 on
-        json_v1 firmware: no ``position_local``): its velocity over the bottom rotated by the
-        vehicle's MAVLink attitude and integrated, as the PD0 input integrates an RDI's (the
-        last velocity held without lock; a gap over GAP_MIN_S does not move); the height from
-        MAVLink (LOCAL_POSITION_NED, else VFR_HUD's depth, else 0). NaN until an ATTITUDE."""
-        v = self.vehicle
-        if ping.velocity_body_m_s is None and ping.velocity_en_m_s is None and not self._dr_started:
-            return (math.nan,) * 6, math.nan
-        if not math.isfinite(v.heading_deg):
-            return (math.nan,) * 6, math.nan
-        if not self._dr_started:
-            self._dr_started = True
-            log.warning(
-                "--nav dvl: the DVL sends no navigation of its own (json_v1 firmware has no "
-                "position_local): integrating its velocity with the vehicle's MAVLink attitude"
-            )
-        self._dr_velocity_en = self._ping_velocity_en(ping, self._dr_velocity_en)
-        t = ping.t_sensor_s if math.isfinite(ping.t_sensor_s) else ping.t_receive_s
-        if math.isfinite(self._dr_t_s) and 0.0 < t - self._dr_t_s < GAP_MIN_S:
-            self._dr_en = self._dr_en + self._dr_velocity_en * (t - self._dr_t_s)
-        if not (math.isfinite(self._dr_t_s) and t <= self._dr_t_s):
-            self._dr_t_s = t
-        depth_up = -v.depth_m if math.isfinite(v.depth_m) else 0.0
-        up = v.up_m if math.isfinite(v.position_t_s) else depth_up
-        e, n = (float(x) for x in self._dr_en)
-        self.summary.dead_reckoned += 1
-        return (e, n, up, v.heading_deg, v.pitch_deg, v.roll_deg), v.attitude_t_s
-
-    def _usbl_step(self, ping: DvlPing) -> None:
-        """Dead-reckon to this ping with the DVL's velocity, then take the fixes that arrived."""
-        assert self.usbl is not None
-        # (without a velocity the last one is held, as the importers' dead reckoning does)
-        self._velocity_en = self._ping_velocity_en(ping, self._velocity_en)
-        # On the DVL's own clock when it has one (a sped-up simulation, a late packet).
-        t = ping.t_sensor_s if math.isfinite(ping.t_sensor_s) else ping.t_receive_s
-        if self._fusion is not None and math.isfinite(self._dr_t):
-            self._fusion.advance(self._velocity_en, max(0.0, t - self._dr_t))
-        self._dr_t = t
-        for fix in self.usbl.take():
-            if self._to_crs is None:
-                from pyproj import Transformer
-
-                from seaspline.io.dem import utm_crs_for
-
-                self._usbl_crs = self._usbl_crs or utm_crs_for(fix.longitude_deg, fix.latitude_deg)
-                self._to_crs = Transformer.from_crs("EPSG:4326", self._usbl_crs, always_xy=True)
-            en = np.array(self._to_crs.transform(fix.longitude_deg, fix.latitude_deg), dtype=float)
-            if self._fusion is None:
-                self._fusion = ComplementaryFilter(self.cfg.usbl_fusion, en)
-            else:
-                self._fusion.fix(en)
-            self._last_fix_t = fix.t_receive_s
-
     def run(self, stop: threading.Event | None = None) -> LiveSummary:
         """Run the loop; returns what it did."""
         cfg = self.cfg
@@ -510,14 +414,14 @@ class LiveLoop:
                     self.link.sync_tlog(fsync=True)
                     last_tlog_sync = now
                 if isinstance(event, DvlPose):
-                    self._dvl_pose = event
+                    self.nav.dvl_pose = event
                     continue
                 ping: DvlPing = event
                 self.summary.pings += 1
                 self.status.last_ping_s, self.status.valid_beams = now, ping.valid_beams
                 if self.usbl is not None:
                     with self.lock:
-                        self._usbl_step(ping)
+                        self.nav.usbl_step(ping)
                 if self.dvl.beams is None:
                     continue
                 if body is None:
@@ -526,7 +430,8 @@ class LiveLoop:
                     if fox is not None:
                         fox.beams_body = body
                 with self.lock:
-                    pose, nav_t = self._pose(ping)
+                    pose, nav_t = self.nav.pose(ping)
+                    self.summary.dead_reckoned = self.nav.dead_reckoned
                     v = self.vehicle
                     state = (v.heartbeat_t_s, v.armed, v.custom_mode)
                     pilot = v.pilot_yawed_since(pilot_checked)
@@ -543,7 +448,7 @@ class LiveLoop:
                     self.summary.skipped_no_navigation += 1
                     if (
                         cfg.nav == "dvl"
-                        and self._dvl_pose is None
+                        and self.nav.dvl_pose is None
                         and self.summary.pings == NO_DVL_POSE_PINGS
                     ):
                         # A Water Linked DVL on json_v1 firmware sends velocity reports only: no
@@ -588,7 +493,7 @@ class LiveLoop:
                         self.recorder = DiveRecorder(
                             cfg.record,
                             beams,
-                            crs=self._usbl_crs,
+                            crs=self.nav.usbl_crs,
                             navigation="absolute",
                             recorded_with=settings,
                             offset_body_m=cfg.dvl_offset_body_m,
