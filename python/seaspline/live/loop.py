@@ -37,11 +37,11 @@ import numpy as np
 
 from seaspline.choices import CommandMode, TiltMessage
 from seaspline.errors import LiveConfigError
-from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world
 from seaspline.io.dem import Dem, read_dem
-from seaspline.io.dive import Beam, Noise
+from seaspline.io.dive import Noise
 from seaspline.live.dvl_input import DvlInput, DvlPing, DvlPose, Pd0Input, WaterLinkedInput
 from seaspline.live.foxglove_live import FoxgloveLive
+from seaspline.live.georeference import Georeference, check_mounting
 from seaspline.live.map_altitude import MapAltitude, send_altitude
 from seaspline.live.mavlink_out import MavlinkCommander
 from seaspline.live.navigation import LiveNavigation, NavSource
@@ -54,7 +54,7 @@ from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import Box, square_box
-from seaspline.replay.step import PingInput, ReplayStep
+from seaspline.replay.step import ReplayStep
 from seaspline.replay.step_factory import build_step
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
@@ -197,7 +197,13 @@ class LiveLoop:
             raise LiveConfigError(f"--nav {cfg.nav!r}: expected mavlink, dvl or usbl:...")
         if (cfg.nav == "usbl") != (cfg.usbl is not None):
             raise LiveConfigError("--nav usbl needs its source (usbl:udp:[HOST:]PORT or usbl:tcp:HOST:PORT)")
-        self._offset_en = self._fixed_dem_offset()
+        self.geo = Georeference(
+            self.dem,
+            dem_origin=cfg.dem_origin,
+            nav=cfg.nav,
+            dvl_offset_body_m=cfg.dvl_offset_body_m,
+            dvl_rotation_deg=cfg.dvl_rotation_deg,
+        )
         self.usbl: UsblReader | None = None
         usbl_crs: str | None = None
         if cfg.usbl is not None:
@@ -242,64 +248,22 @@ class LiveLoop:
         self.raw: RawRecorder | None = None
         self.foxglove: FoxgloveLive | None = None
         self.dvl = self._open_dvl()
-        #: The DVL's rotation applied to its beams, degrees, and where it came from (set at the
-        #: first ping).
-        self.mounting_rotation_deg = 0.0
-        self.mounting_source = "none"
-        off = cfg.dvl_offset_body_m
-        if len(off) != 3 or not all(map(math.isfinite, off)) or max(map(abs, off)) > 10.0:
-            raise LiveConfigError(
-                f"--dvl-offset {off}: expected forward,starboard,down in m, each within 10 m"
-            )
-        if cfg.dvl_rotation_deg is not None and not math.isfinite(cfg.dvl_rotation_deg):
-            raise LiveConfigError(f"--dvl-rotation {cfg.dvl_rotation_deg}: not finite")
+        check_mounting(cfg.dvl_offset_body_m, cfg.dvl_rotation_deg)
+
+    @property
+    def mounting_rotation_deg(self) -> float:
+        """The DVL's rotation applied to its beams, degrees (set at the first ping)."""
+        return self.geo.mounting_rotation_deg
+
+    @property
+    def mounting_source(self) -> str:
+        """Where :attr:`mounting_rotation_deg` came from ("none" before the first ping)."""
+        return self.geo.mounting_source
 
     @property
     def _fusion(self) -> ComplementaryFilter | None:
         """``--nav usbl``'s fusion of the fixes and the DVL's velocity (None before a fix)."""
         return self.nav.fusion
-
-    def _fixed_dem_offset(self) -> tuple[float, float] | None:
-        """The local frame's origin in the DEM's coordinates, when known before the dive
-        (None: from the EKF origin, at the first ping)."""
-        origin = self.cfg.dem_origin
-        if self.cfg.nav == "usbl":
-            return (0.0, 0.0)  # the fixes are projected into the DEM's CRS directly
-        if self.dem is None or origin == "local" or (origin == "auto" and self.dem.crs is None):
-            return (0.0, 0.0)
-        if origin == "auto":
-            if self.cfg.nav != "mavlink":
-                raise LiveConfigError(
-                    "--dem-origin auto needs the vehicle's EKF origin (--nav mavlink); with --nav dvl "
-                    "give --dem-origin E,N (the local origin in the DEM's CRS) or local"
-                )
-            return None
-        try:
-            e, n = (float(x) for x in origin.split(","))
-        except ValueError:
-            raise LiveConfigError(f"--dem-origin {origin!r}: expected auto, local or E,N (metres)") from None
-        if not (math.isfinite(e) and math.isfinite(n)):
-            raise LiveConfigError(f"--dem-origin {origin!r}: not finite")
-        return (e, n)
-
-    def _origin_offset(self) -> tuple[float, float] | None:
-        """The EKF origin (GPS_GLOBAL_ORIGIN) projected into the DEM's CRS, once received."""
-        v = self.vehicle
-        if self.dem is None or not math.isfinite(v.origin_latitude_deg):
-            return None
-        from pyproj import Transformer
-
-        tr = Transformer.from_crs("EPSG:4326", self.dem.crs, always_xy=True)
-        e, n = tr.transform(v.origin_longitude_deg, v.origin_latitude_deg)
-        log.info(
-            "EKF origin %.7f, %.7f is %.2f E, %.2f N in %s",
-            v.origin_latitude_deg,
-            v.origin_longitude_deg,
-            e,
-            n,
-            self.dem.crs,
-        )
-        return (float(e), float(n))
 
     def enable(self) -> None:
         """Re-enable commanding after a pilot override (thread- and signal-safe)."""
@@ -311,25 +275,6 @@ class LiveLoop:
             return WaterLinkedInput(d.host, d.port, raw=self._raw)
         source = open_pd0_source(d.kind, host=d.host, port=d.port, device=d.device, baud=d.baud, path=d.path)
         return Pd0Input(source, pace=d.kind == "pd0-file", speed=self.cfg.file_speed, raw=self._raw)
-
-    def _mounted_beams(self, beams: tuple[Beam, ...]) -> tuple[Beam, ...]:
-        """The DVL's beams as mounted: azimuths turned by the configured rotation, else by the
-        one the DVL reports (``get_config``), else not at all."""
-        rotation = self.cfg.dvl_rotation_deg
-        source = "--dvl-rotation"
-        if rotation is None:
-            rotation, source = self.dvl.mounting_rotation_deg, "the DVL's mounting_rotation_offset"
-        if rotation is None:
-            if isinstance(self.dvl, WaterLinkedInput):
-                log.warning(
-                    "no mounting_rotation_offset from the DVL (no get_config reply before the first "
-                    "ping): its beams are taken as mounted X forward; give --dvl-rotation DEG if not"
-                )
-            return beams
-        if rotation:
-            log.info("DVL beams turned %.1f deg clockwise (%s)", rotation, source)
-        self.mounting_rotation_deg, self.mounting_source = rotation, source
-        return tuple(Beam((b.azimuth_deg + rotation) % 360.0, b.tilt_deg) for b in beams)
 
     def _raw(self, t_s: float, data: bytes) -> None:
         if self.raw is not None:
@@ -395,8 +340,6 @@ class LiveLoop:
         self.status.started_s = mono0
         t_end = mono0 + cfg.duration_s if cfg.duration_s is not None else math.inf
         step: ReplayStep | None = None
-        body: np.ndarray | None = None
-        beams: tuple[Beam, ...] = ()
         last_send = last_status = last_tlog_sync = -math.inf
         good_beams_t_s = math.nan  # the last ping with min_beams valid beams, on the ping's clock
         pilot_checked = enable_checked = mono0
@@ -424,9 +367,8 @@ class LiveLoop:
                         self.nav.usbl_step(ping)
                 if self.dvl.beams is None:
                     continue
-                if body is None:
-                    beams = self._mounted_beams(self.dvl.beams)
-                    body = beam_vectors_body([b.azimuth_deg for b in beams], [b.tilt_deg for b in beams])
+                if self.geo.body is None:
+                    body = self.geo.mount(self.dvl, self.dvl.beams)
                     if fox is not None:
                         fox.beams_body = body
                 with self.lock:
@@ -460,14 +402,14 @@ class LiveLoop:
                             NO_DVL_POSE_PINGS,
                         )
                     continue
-                if self._offset_en is None:
+                if self.geo.offset_en is None:
                     with self.lock:
-                        self._offset_en = self._origin_offset()
-                    if self._offset_en is None:
+                        located = self.geo.locate_origin(self.vehicle)
+                    if not located:
                         self.summary.skipped_no_navigation += 1
                         self.status.reason = "waiting for GPS_GLOBAL_ORIGIN to place the DEM"
                         continue
-                pose = (pose[0] + self._offset_en[0], pose[1] + self._offset_en[1], *pose[2:])
+                pose = self.geo.in_dem(pose)
                 ranges = np.asarray(ping.ranges_m, dtype=float)
                 if step is None and not np.isfinite(ranges).any():
                     continue
@@ -484,6 +426,7 @@ class LiveLoop:
                 if ping.valid_beams >= cfg.safety.min_beams:
                     good_beams_t_s = t_s
                 east, north, up, heading, pitch, roll = pose
+                beams = self.geo.beams
                 if self.recorder is None and cfg.record is not None:
                     settings = {
                         "run": dataclasses.asdict(cfg.run),
@@ -499,11 +442,10 @@ class LiveLoop:
                             offset_body_m=cfg.dvl_offset_body_m,
                         )
                     else:
-                        crs = self.dem.crs if self.dem is not None and self._offset_en != (0.0, 0.0) else None
                         self.recorder = DiveRecorder(
                             cfg.record,
                             beams,
-                            crs=crs,
+                            crs=self.geo.recorded_crs(),
                             recorded_with=settings,
                             offset_body_m=cfg.dvl_offset_body_m,
                         )
@@ -523,21 +465,7 @@ class LiveLoop:
                     step = self._new_step(ranges, (east, north), heading, t_s, len(beams))
                     # Published at once: the status view counts its pings while the loop runs.
                     self.summary.step = step
-                position = np.array([east, north, up])
-                ping_in = PingInput(
-                    t_s=t_s,
-                    position_m=position,
-                    dvl_position_m=position
-                    + lever_arm_world(
-                        np.array([heading]), np.array([pitch]), np.array([roll]), cfg.dvl_offset_body_m
-                    )[0],
-                    directions=beam_directions_world(
-                        np.array([heading]), np.array([pitch]), np.array([roll]), body
-                    )[0],
-                    ranges_m=ranges,
-                    heading_deg=heading,
-                    previous_altitude_m=prev_altitude,
-                )
+                ping_in = self.geo.ping_input(t_s, pose, ranges, prev_altitude)
                 cmd = step.step(ping_in)
                 if cfg.altitude is not None:  # terrain-following altitude (seaspline.live.map_altitude)
                     send_altitude(self.link, cfg.altitude, ping_in, ping.altitude_m, step.f)
@@ -603,7 +531,7 @@ class LiveLoop:
                     # After the command is out (and its latency taken): a client never delays it.
                     fox.ping(
                         t_s,
-                        position,
+                        ping_in.position_m,
                         (heading, pitch, roll),
                         ping_in.directions,
                         ranges,
