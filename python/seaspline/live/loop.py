@@ -10,8 +10,9 @@ clock may be unset, so it can be in a wrong year, but it increases), else on the
 time; a ping whose time does not increase is skipped and counted. Both times are recorded.
 
 Per DVL ping: the pose at the ping's time of validity (:mod:`seaspline.live.time_alignment`;
-the latest one without MAVLink navigation), the DVL's lever arm and its mounting rotation
-make the ping (beams in the world frame), which is recorded first and then stepped by the
+the latest one without MAVLink navigation; :mod:`seaspline.live.navigation`), the DVL's lever
+arm and its mounting rotation make the ping (beams in the world frame, in the DEM's frame when
+there is one; :mod:`seaspline.live.georeference`), which is recorded first and then stepped by the
 same :class:`~seaspline.replay.step.ReplayStep` a replay uses, so ``seaspline run`` on the
 recording reproduces the live commands. The command is sent only
 when :class:`~seaspline.live.safety.CommandGate` allows, slew-limited, at most
@@ -32,9 +33,11 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
+from seaspline._core import Command
 from seaspline.choices import CommandMode, TiltMessage
 from seaspline.errors import LiveConfigError
 from seaspline.io.dem import Dem, read_dem
@@ -44,7 +47,7 @@ from seaspline.live.foxglove_live import FoxgloveLive
 from seaspline.live.georeference import Georeference, check_mounting
 from seaspline.live.map_altitude import MapAltitude, send_altitude
 from seaspline.live.mavlink_out import MavlinkCommander
-from seaspline.live.navigation import LiveNavigation, NavSource
+from seaspline.live.navigation import LiveNavigation, NavSource, Pose
 from seaspline.live.pd0_reader import open_pd0_source
 from seaspline.live.recorder import DiveRecorder, RawRecorder
 from seaspline.live.safety import CommandGate, HeadingSlew, LinkState, SafetySettings
@@ -54,7 +57,7 @@ from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
 from seaspline.replay.config import RunConfig, filter_settings_for
 from seaspline.replay.maps import Box, square_box
-from seaspline.replay.step import ReplayStep
+from seaspline.replay.step import PingInput, ReplayStep
 from seaspline.replay.step_factory import build_step
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
@@ -178,6 +181,64 @@ class LiveStatus:
     bad_input: int = 0
 
 
+class _Seen(NamedTuple):
+    """The vehicle as one ping found it (read under the loop's lock)."""
+
+    pose: Pose
+    #: When the navigation arrived (monotonic s).
+    nav_t_s: float
+    heartbeat_t_s: float
+    armed: bool
+    custom_mode: int
+    pilot_yaw: bool
+
+
+class _Stepped(NamedTuple):
+    """A stepped ping: its time on the map's clock, the step's input and command, the tilt."""
+
+    t_s: float
+    ping_in: PingInput
+    cmd: Command | None
+    tilt_deg: float
+
+
+class _Commanded(NamedTuple):
+    """What the gate decided for a stepped ping and what was sent."""
+
+    send: bool
+    reason: str
+    #: The heading sent, NaN when none was.
+    heading_out: float
+
+
+@dataclass
+class _Run:
+    """One :meth:`LiveLoop.run`'s state from ping to ping."""
+
+    stop: threading.Event
+    receiver: threading.Thread
+    watchdog: threading.Thread
+    mono0: float
+    unix0: float
+    t_end: float
+    step: ReplayStep | None = None
+    #: When the pilot's yaw input and the enable button were last looked at (monotonic s).
+    controls_checked_s: float = math.nan
+    #: The last command sent, on the ping's clock; the last status and tlog sync, monotonic.
+    last_send: float = -math.inf
+    last_status: float = -math.inf
+    last_tlog_sync: float = -math.inf
+    #: The last ping with min_beams valid beams, on the ping's clock.
+    good_beams_t_s: float = math.nan
+    prev_altitude: float = math.nan
+    #: The map's time base (the first placed ping decides) and its last ping's time.
+    use_sensor_time: bool | None = None
+    last_t_s: float = -math.inf
+
+    def stopped(self) -> bool:
+        return self.stop.is_set() or time.monotonic() > self.t_end
+
+
 class LiveLoop:
     """Runs until ``stop()`` or the duration; see the module docstring."""
 
@@ -204,15 +265,7 @@ class LiveLoop:
             dvl_offset_body_m=cfg.dvl_offset_body_m,
             dvl_rotation_deg=cfg.dvl_rotation_deg,
         )
-        self.usbl: UsblReader | None = None
-        usbl_crs: str | None = None
-        if cfg.usbl is not None:
-            if self.dem is not None and self.dem.crs is None:
-                raise LiveConfigError(
-                    f"--nav usbl places the vehicle on the earth: the DEM {cfg.dem} needs a CRS"
-                )
-            usbl_crs = self.dem.crs if self.dem is not None else None
-            self.usbl = UsblReader(cfg.usbl.transport, cfg.usbl.host, cfg.usbl.port)
+        self.usbl, usbl_crs = self._open_usbl()
         self.vehicle = VehicleState(enable_button=cfg.enable_button)
         try:
             self.ping_clock = PingClock(cfg.dvl_latency_s)
@@ -269,6 +322,19 @@ class LiveLoop:
         """Re-enable commanding after a pilot override (thread- and signal-safe)."""
         self._enable.set()
 
+    def _open_usbl(self) -> tuple[UsblReader | None, str | None]:
+        """``--nav usbl``'s fix reader and the CRS the fixes are projected into (the DEM's; None:
+        the first fix's UTM zone)."""
+        cfg = self.cfg
+        if cfg.usbl is None:
+            return None, None
+        if self.dem is not None and self.dem.crs is None:
+            raise LiveConfigError(
+                f"--nav usbl places the vehicle on the earth: the DEM {cfg.dem} needs a CRS"
+            )
+        usbl_crs = self.dem.crs if self.dem is not None else None
+        return UsblReader(cfg.usbl.transport, cfg.usbl.host, cfg.usbl.port), usbl_crs
+
     def _open_dvl(self) -> DvlInput:
         d = self.cfg.dvl
         if d.kind == "waterlinked":
@@ -323,8 +389,21 @@ class LiveLoop:
 
     def run(self, stop: threading.Event | None = None) -> LiveSummary:
         """Run the loop; returns what it did."""
+        r = self._start(stop or threading.Event())
+        try:
+            for event in self.dvl.events(r.stopped):
+                self._sync_tlog(r, event.t_receive_s)
+                if isinstance(event, DvlPose):
+                    self.nav.dvl_pose = event
+                else:
+                    self._ping(r, event)
+        finally:
+            self._shutdown(r)
+        return self.summary
+
+    def _start(self, stop: threading.Event) -> _Run:
+        """The recording's raw streams, the MAVLink receive and watchdog threads, Foxglove."""
         cfg = self.cfg
-        stop = stop or threading.Event()
         if cfg.record is not None:
             (cfg.record / "raw").mkdir(parents=True, exist_ok=True)
             self.link.record_tlog(cfg.record / "raw" / "mavlink.tlog")
@@ -333,237 +412,299 @@ class LiveLoop:
         receiver.start()
         watchdog = threading.Thread(target=self._watchdog, daemon=True)
         watchdog.start()
-        fox: FoxgloveLive | None = None
         if cfg.foxglove_port is not None:
-            fox = self.foxglove = FoxgloveLive(cfg.foxglove_port)
+            self.foxglove = FoxgloveLive(cfg.foxglove_port)
         mono0, unix0 = time.monotonic(), time.time()
         self.status.started_s = mono0
         t_end = mono0 + cfg.duration_s if cfg.duration_s is not None else math.inf
-        step: ReplayStep | None = None
-        last_send = last_status = last_tlog_sync = -math.inf
-        good_beams_t_s = math.nan  # the last ping with min_beams valid beams, on the ping's clock
-        pilot_checked = enable_checked = mono0
-        prev_altitude = math.nan
-        use_sensor_time: bool | None = None
-        last_t_s = -math.inf
+        return _Run(stop, receiver, watchdog, mono0, unix0, t_end, controls_checked_s=mono0)
 
-        def stopped() -> bool:
-            return stop.is_set() or time.monotonic() > t_end
+    def _sync_tlog(self, r: _Run, now: float) -> None:
+        """The tlog to disk once a second (of DVL events)."""
+        if now - r.last_tlog_sync >= 1.0:
+            self.link.sync_tlog(fsync=True)
+            r.last_tlog_sync = now
 
-        try:
-            for event in self.dvl.events(stopped):
-                now = event.t_receive_s
-                if now - last_tlog_sync >= 1.0:
-                    self.link.sync_tlog(fsync=True)
-                    last_tlog_sync = now
-                if isinstance(event, DvlPose):
-                    self.nav.dvl_pose = event
-                    continue
-                ping: DvlPing = event
-                self.summary.pings += 1
-                self.status.last_ping_s, self.status.valid_beams = now, ping.valid_beams
-                if self.usbl is not None:
-                    with self.lock:
-                        self.nav.usbl_step(ping)
-                if self.dvl.beams is None:
-                    continue
-                if self.geo.body is None:
-                    body = self.geo.mount(self.dvl, self.dvl.beams)
-                    if fox is not None:
-                        fox.beams_body = body
-                with self.lock:
-                    pose, nav_t = self.nav.pose(ping)
-                    self.summary.dead_reckoned = self.nav.dead_reckoned
-                    v = self.vehicle
-                    state = (v.heartbeat_t_s, v.armed, v.custom_mode)
-                    pilot = v.pilot_yawed_since(pilot_checked)
-                    enable = v.enable_pressed_since(enable_checked)
-                pilot_checked = enable_checked = now
-                if enable or self._enable.is_set():
-                    self._enable.clear()
-                    if self.gate.released_by_pilot:
-                        self.gate.enable()
-                        self.link.status("seaspline: re-enabled by the operator")
-                self.status.nav_t_s, self.status.heartbeat_t_s = nav_t, state[0]
-                self.status.armed, self.status.custom_mode = state[1], state[2]
-                if not all(map(math.isfinite, pose)):
-                    self.summary.skipped_no_navigation += 1
-                    if (
-                        cfg.nav == "dvl"
-                        and self.nav.dvl_pose is None
-                        and self.summary.pings == NO_DVL_POSE_PINGS
-                    ):
-                        # A Water Linked DVL on json_v1 firmware sends velocity reports only: no
-                        # dead reckoning, and no attitude over MAVLink to integrate them with.
-                        log.warning(
-                            "--nav dvl: %d pings and no navigation from the DVL (a Water Linked DVL on "
-                            "json_v1 firmware sends no position_local) nor an ATTITUDE over MAVLink to "
-                            "integrate its velocity with; navigate with --nav mavlink or --nav usbl:...",
-                            NO_DVL_POSE_PINGS,
-                        )
-                    continue
-                if self.geo.offset_en is None:
-                    with self.lock:
-                        located = self.geo.locate_origin(self.vehicle)
-                    if not located:
-                        self.summary.skipped_no_navigation += 1
-                        self.status.reason = "waiting for GPS_GLOBAL_ORIGIN to place the DEM"
-                        continue
-                pose = self.geo.in_dem(pose)
-                ranges = np.asarray(ping.ranges_m, dtype=float)
-                if step is None and not np.isfinite(ranges).any():
-                    continue
-                # The map runs on the DVL's own time when it has one (the first ping decides, for
-                # the whole run: time bases are never mixed), else on the receive time.
-                t_sensor = ping.t_sensor_s
-                if use_sensor_time is None:
-                    use_sensor_time = math.isfinite(t_sensor)
-                t_s = t_sensor if use_sensor_time else unix0 + (now - mono0)
-                if not math.isfinite(t_s) or t_s <= last_t_s:
-                    self.summary.skipped_time += 1
-                    continue
-                last_t_s = t_s
-                if ping.valid_beams >= cfg.safety.min_beams:
-                    good_beams_t_s = t_s
-                east, north, up, heading, pitch, roll = pose
-                beams = self.geo.beams
-                if self.recorder is None and cfg.record is not None:
-                    settings = {
-                        "run": dataclasses.asdict(cfg.run),
-                        "dem": None if cfg.dem is None else str(Path(cfg.dem).resolve()),
-                    }
-                    if self.usbl is not None:
-                        self.recorder = DiveRecorder(
-                            cfg.record,
-                            beams,
-                            crs=self.nav.usbl_crs,
-                            navigation="absolute",
-                            recorded_with=settings,
-                            offset_body_m=cfg.dvl_offset_body_m,
-                        )
-                    else:
-                        self.recorder = DiveRecorder(
-                            cfg.record,
-                            beams,
-                            crs=self.geo.recorded_crs(),
-                            recorded_with=settings,
-                            offset_body_m=cfg.dvl_offset_body_m,
-                        )
-                if self.recorder is not None:
-                    if not self.recorder.ping(
-                        t_s,
-                        (east, north, up),
-                        (heading, pitch, roll),
-                        list(ranges),
-                        ping.altitude_m,
-                        now,
-                        t_sensor,
-                    ):
-                        continue
-                    self.summary.recorded += 1
-                if step is None:
-                    step = self._new_step(ranges, (east, north), heading, t_s, len(beams))
-                    # Published at once: the status view counts its pings while the loop runs.
-                    self.summary.step = step
-                ping_in = self.geo.ping_input(t_s, pose, ranges, prev_altitude)
-                cmd = step.step(ping_in)
-                if cfg.altitude is not None:  # terrain-following altitude (seaspline.live.map_altitude)
-                    send_altitude(self.link, cfg.altitude, ping_in, ping.altitude_m, step.f)
-                prev_altitude = ping.altitude_m
-                fp = step.rec.footprint[-1]
-                if self.recorder is not None:
-                    self.recorder.step_command(t_s, step.rec.spline[-1], fp)
-                tilt = fp.tilt_deg if fp is not None else (cmd.tilt_deg if cmd is not None else math.nan)
-                decision = self.gate.decide(
-                    LinkState(
-                        now_s=now,
-                        heartbeat_t_s=state[0],
-                        armed=state[1],
-                        custom_mode=state[2],
-                        dvl_t_s=now,
-                        # Its age on the ping's clock (a sped-up simulation's 2 s are simulated).
-                        dvl_good_t_s=now - (t_s - good_beams_t_s),
-                        nav_t_s=nav_t,
-                        command_valid=cmd is not None and cmd.valid,
-                        heading_held=cmd is not None and cmd.heading_held,
-                        heading_sigma_deg=cmd.heading_sigma_deg if cmd is not None else math.nan,
-                        pilot_yaw_input=pilot,
-                    )
+    def _shutdown(self, r: _Run) -> None:
+        """Stop the threads, close the inputs, the link and the recording."""
+        self._stop.set()
+        r.receiver.join(timeout=1.0)
+        r.watchdog.join(timeout=1.0)
+        self.dvl.close()
+        if self.foxglove is not None:
+            self.foxglove.close()
+        if self.usbl is not None:
+            self.usbl.close()
+        self.link.close()
+        if self.recorder is not None:
+            self.recorder.close()
+        if self.raw is not None:
+            self.raw.close()
+
+    def _ping(self, r: _Run, ping: DvlPing) -> None:
+        """One DVL ping: placed, recorded, stepped, commanded and reported, or skipped (counted)."""
+        now = ping.t_receive_s
+        if not self._receive_ping(ping, now):
+            return
+        seen = self._read_vehicle(r, ping, now)
+        pose = self._pose_in_map(seen.pose)
+        if pose is None:
+            return
+        ranges = np.asarray(ping.ranges_m, dtype=float)
+        if r.step is None and not np.isfinite(ranges).any():
+            return  # the step starts on a ping with a range
+        t_s = self._ping_time(r, ping, now)
+        if t_s is None or not self._record(t_s, pose, ranges, ping, now):
+            return
+        stepped = self._step(r, t_s, pose, ranges, ping)
+        commanded = self._command(r, now, seen, stepped, heading_deg=pose[3])
+        self._report(r, now, stepped, commanded)
+        self._publish(r, ping, pose, stepped, commanded)
+
+    def _receive_ping(self, ping: DvlPing, now: float) -> bool:
+        """Count the ping, advance the USBL fusion to it; whether the DVL's beams are known (the
+        beams mounted at the first)."""
+        self.summary.pings += 1
+        self.status.last_ping_s, self.status.valid_beams = now, ping.valid_beams
+        if self.usbl is not None:
+            with self.lock:
+                self.nav.usbl_step(ping)
+        if self.dvl.beams is None:
+            return False
+        if self.geo.body is None:
+            body = self.geo.mount(self.dvl, self.dvl.beams)
+            if self.foxglove is not None:
+                self.foxglove.beams_body = body
+        return True
+
+    def _read_vehicle(self, r: _Run, ping: DvlPing, now: float) -> _Seen:
+        """The ping's pose and the vehicle's state; an operator's re-enable taken."""
+        with self.lock:
+            pose, nav_t = self.nav.pose(ping)
+            self.summary.dead_reckoned = self.nav.dead_reckoned
+            v = self.vehicle
+            seen = _Seen(
+                pose,
+                nav_t,
+                v.heartbeat_t_s,
+                v.armed,
+                v.custom_mode,
+                v.pilot_yawed_since(r.controls_checked_s),
+            )
+            enable = v.enable_pressed_since(r.controls_checked_s)
+        r.controls_checked_s = now
+        if enable or self._enable.is_set():
+            self._enable.clear()
+            if self.gate.released_by_pilot:
+                self.gate.enable()
+                self.link.status("seaspline: re-enabled by the operator")
+        self.status.nav_t_s, self.status.heartbeat_t_s = nav_t, seen.heartbeat_t_s
+        self.status.armed, self.status.custom_mode = seen.armed, seen.custom_mode
+        return seen
+
+    def _pose_in_map(self, pose: Pose) -> Pose | None:
+        """``pose`` in the map's frame (the DEM's); None, counted, without navigation or before
+        the DEM can be placed."""
+        if not all(map(math.isfinite, pose)):
+            self.summary.skipped_no_navigation += 1
+            if (
+                self.cfg.nav == "dvl"
+                and self.nav.dvl_pose is None
+                and self.summary.pings == NO_DVL_POSE_PINGS
+            ):
+                # A Water Linked DVL on json_v1 firmware sends velocity reports only: no
+                # dead reckoning, and no attitude over MAVLink to integrate them with.
+                log.warning(
+                    "--nav dvl: %d pings and no navigation from the DVL (a Water Linked DVL on "
+                    "json_v1 firmware sends no position_local) nor an ATTITUDE over MAVLink to "
+                    "integrate its velocity with; navigate with --nav mavlink or --nav usbl:...",
+                    NO_DVL_POSE_PINGS,
                 )
-                send = decision.send and cfg.command != "off"
-                reason = (
-                    "advisory (--command off)" if decision.send and cfg.command == "off" else decision.reason
-                )
-                heading_out = math.nan
-                # The command's rate and slew run on the ping's own time (the vehicle's clock, so
-                # a sped-up simulation commands as often per simulated second as a real dive).
-                if send and cmd is not None and t_s - last_send >= 1.0 / cfg.command_rate_hz:
-                    heading_out = self.slew.step(t_s, cmd.heading_deg, heading)
-                    self.link.send_heading(heading_out)
-                    if cfg.command == "heading+tilt" and math.isfinite(tilt):
-                        self.link.send_tilt(tilt)
-                    last_send = t_s
-                    self.summary.commands_sent += 1
-                elif not send:
-                    self.slew.reset()
-                    self.summary.not_sent[reason] = self.summary.not_sent.get(reason, 0) + 1
-                self._say(reason)
-                if now - last_status >= 1.0 and cmd is not None and cmd.valid:
-                    self.link.named_float("SSHdg", cmd.heading_deg)
-                    self.link.named_float("SSTilt", tilt)
-                    self.link.named_float("SSSlope", cmd.slope_deg)
-                    self.link.named_float("SSSigHdg", cmd.heading_sigma_deg)
-                    last_status = now
-                self.summary.latency_s.append(time.monotonic() - now)
-                if len(self.summary.latency_s) >= 2 * LATENCY_KEPT:
-                    del self.summary.latency_s[:LATENCY_KEPT]
-                st = self.status
-                st.heading_deg = cmd.heading_deg if cmd is not None and cmd.valid else math.nan
-                st.tilt_deg = tilt
-                st.heading_sigma_deg = cmd.heading_sigma_deg if cmd is not None else math.nan
-                st.sending, st.reason = send, reason or "commanding"
-                if self.recorder is not None:
-                    sent = not math.isnan(heading_out)
-                    # Allowed but not sent: between two commands at the command rate.
-                    why = f"between commands ({cfg.command_rate_hz:g} Hz)" if send and not sent else reason
-                    self.recorder.command(t_s, heading_out, tilt, sent, why)
-                if fox is not None:
-                    # After the command is out (and its latency taken): a client never delays it.
-                    fox.ping(
-                        t_s,
-                        ping_in.position_m,
-                        (heading, pitch, roll),
-                        ping_in.directions,
-                        ranges,
-                        altitude_m=ping.altitude_m,
-                    )
-                    ok = cmd is not None and cmd.valid
-                    fox.command(
-                        t_s,
-                        cmd.heading_deg if cmd is not None and ok else math.nan,
-                        tilt if ok else math.nan,
-                        cmd.heading_sigma_deg if cmd is not None else math.nan,
-                        cmd.normal if cmd is not None and ok else None,
-                        not math.isnan(heading_out),
-                        reason,
-                        tilt_sigma_deg=cmd.tilt_sigma_deg if cmd is not None else math.nan,
-                    )
-                    fox.map_surface(t_s, step.f)
-        finally:
-            self._stop.set()
-            receiver.join(timeout=1.0)
-            watchdog.join(timeout=1.0)
-            self.dvl.close()
-            if fox is not None:
-                fox.close()
-            if self.usbl is not None:
-                self.usbl.close()
-            self.link.close()
-            if self.recorder is not None:
-                self.recorder.close()
-            if self.raw is not None:
-                self.raw.close()
-        return self.summary
+            return None
+        if self.geo.offset_en is None:
+            with self.lock:
+                located = self.geo.locate_origin(self.vehicle)
+            if not located:
+                self.summary.skipped_no_navigation += 1
+                self.status.reason = "waiting for GPS_GLOBAL_ORIGIN to place the DEM"
+                return None
+        return self.geo.in_dem(pose)
+
+    def _ping_time(self, r: _Run, ping: DvlPing, now: float) -> float | None:
+        """The ping's time on the map's clock: the DVL's own when it has one (the first ping
+        decides, for the whole run: time bases are never mixed), else the receive time. None,
+        counted, when it does not increase."""
+        t_sensor = ping.t_sensor_s
+        if r.use_sensor_time is None:
+            r.use_sensor_time = math.isfinite(t_sensor)
+        t_s = t_sensor if r.use_sensor_time else r.unix0 + (now - r.mono0)
+        if not math.isfinite(t_s) or t_s <= r.last_t_s:
+            self.summary.skipped_time += 1
+            return None
+        r.last_t_s = t_s
+        if ping.valid_beams >= self.cfg.safety.min_beams:
+            r.good_beams_t_s = t_s
+        return t_s
+
+    def _record(self, t_s: float, pose: Pose, ranges: np.ndarray, ping: DvlPing, now: float) -> bool:
+        """The ping to the recording (opened at the first), before it is stepped; False when the
+        recorder refuses it."""
+        if self.recorder is None and self.cfg.record is not None:
+            self.recorder = self._open_recorder(self.cfg.record)
+        if self.recorder is None:
+            return True
+        east, north, up, heading, pitch, roll = pose
+        if not self.recorder.ping(
+            t_s,
+            (east, north, up),
+            (heading, pitch, roll),
+            list(ranges),
+            ping.altitude_m,
+            now,
+            ping.t_sensor_s,
+        ):
+            return False
+        self.summary.recorded += 1
+        return True
+
+    def _open_recorder(self, folder: Path) -> DiveRecorder:
+        cfg = self.cfg
+        settings = {
+            "run": dataclasses.asdict(cfg.run),
+            "dem": None if cfg.dem is None else str(Path(cfg.dem).resolve()),
+        }
+        beams = self.geo.beams
+        if self.usbl is not None:
+            return DiveRecorder(
+                folder,
+                beams,
+                crs=self.nav.usbl_crs,
+                navigation="absolute",
+                recorded_with=settings,
+                offset_body_m=cfg.dvl_offset_body_m,
+            )
+        return DiveRecorder(
+            folder,
+            beams,
+            crs=self.geo.recorded_crs(),
+            recorded_with=settings,
+            offset_body_m=cfg.dvl_offset_body_m,
+        )
+
+    def _step(self, r: _Run, t_s: float, pose: Pose, ranges: np.ndarray, ping: DvlPing) -> _Stepped:
+        """The pipeline's step on the ping (made at the first), the map's altitude sent, the
+        step's command recorded."""
+        if r.step is None:
+            r.step = self._new_step(ranges, (pose[0], pose[1]), pose[3], t_s, len(self.geo.beams))
+            # Published at once: the status view counts its pings while the loop runs.
+            self.summary.step = r.step
+        step = r.step
+        ping_in = self.geo.ping_input(t_s, pose, ranges, r.prev_altitude)
+        cmd = step.step(ping_in)
+        if self.cfg.altitude is not None:  # terrain-following altitude (seaspline.live.map_altitude)
+            send_altitude(self.link, self.cfg.altitude, ping_in, ping.altitude_m, step.f)
+        r.prev_altitude = ping.altitude_m
+        fp = step.rec.footprint[-1]
+        if self.recorder is not None:
+            self.recorder.step_command(t_s, step.rec.spline[-1], fp)
+        tilt = fp.tilt_deg if fp is not None else (cmd.tilt_deg if cmd is not None else math.nan)
+        return _Stepped(t_s, ping_in, cmd, tilt)
+
+    def _command(self, r: _Run, now: float, seen: _Seen, stepped: _Stepped, heading_deg: float) -> _Commanded:
+        """The gate's decision; the heading (and tilt) sent when allowed, at most at the command
+        rate and slew-limited; STATUSTEXT when the reason changes, the status at 1 Hz."""
+        cfg, t_s, cmd = self.cfg, stepped.t_s, stepped.cmd
+        decision = self.gate.decide(
+            LinkState(
+                now_s=now,
+                heartbeat_t_s=seen.heartbeat_t_s,
+                armed=seen.armed,
+                custom_mode=seen.custom_mode,
+                dvl_t_s=now,
+                # Its age on the ping's clock (a sped-up simulation's 2 s are simulated).
+                dvl_good_t_s=now - (t_s - r.good_beams_t_s),
+                nav_t_s=seen.nav_t_s,
+                command_valid=cmd is not None and cmd.valid,
+                heading_held=cmd is not None and cmd.heading_held,
+                heading_sigma_deg=cmd.heading_sigma_deg if cmd is not None else math.nan,
+                pilot_yaw_input=seen.pilot_yaw,
+            )
+        )
+        send = decision.send and cfg.command != "off"
+        reason = "advisory (--command off)" if decision.send and cfg.command == "off" else decision.reason
+        heading_out = math.nan
+        # The command's rate and slew run on the ping's own time (the vehicle's clock, so
+        # a sped-up simulation commands as often per simulated second as a real dive).
+        if send and cmd is not None and t_s - r.last_send >= 1.0 / cfg.command_rate_hz:
+            heading_out = self.slew.step(t_s, cmd.heading_deg, heading_deg)
+            self.link.send_heading(heading_out)
+            if cfg.command == "heading+tilt" and math.isfinite(stepped.tilt_deg):
+                self.link.send_tilt(stepped.tilt_deg)
+            r.last_send = t_s
+            self.summary.commands_sent += 1
+        elif not send:
+            self.slew.reset()
+            self.summary.not_sent[reason] = self.summary.not_sent.get(reason, 0) + 1
+        self._say(reason)
+        self._send_status(r, now, stepped)
+        return _Commanded(send, reason, heading_out)
+
+    def _send_status(self, r: _Run, now: float, stepped: _Stepped) -> None:
+        """The valid command as NAMED_VALUE_FLOAT, at most once a second."""
+        cmd = stepped.cmd
+        if now - r.last_status >= 1.0 and cmd is not None and cmd.valid:
+            self.link.named_float("SSHdg", cmd.heading_deg)
+            self.link.named_float("SSTilt", stepped.tilt_deg)
+            self.link.named_float("SSSlope", cmd.slope_deg)
+            self.link.named_float("SSSigHdg", cmd.heading_sigma_deg)
+            r.last_status = now
+
+    def _report(self, r: _Run, now: float, stepped: _Stepped, commanded: _Commanded) -> None:
+        """The ping's latency, the status view's state, the command to the recording."""
+        cmd, tilt = stepped.cmd, stepped.tilt_deg
+        send, reason, heading_out = commanded
+        self.summary.latency_s.append(time.monotonic() - now)
+        if len(self.summary.latency_s) >= 2 * LATENCY_KEPT:
+            del self.summary.latency_s[:LATENCY_KEPT]
+        st = self.status
+        st.heading_deg = cmd.heading_deg if cmd is not None and cmd.valid else math.nan
+        st.tilt_deg = tilt
+        st.heading_sigma_deg = cmd.heading_sigma_deg if cmd is not None else math.nan
+        st.sending, st.reason = send, reason or "commanding"
+        if self.recorder is not None:
+            sent = not math.isnan(heading_out)
+            # Allowed but not sent: between two commands at the command rate.
+            why = f"between commands ({self.cfg.command_rate_hz:g} Hz)" if send and not sent else reason
+            self.recorder.command(stepped.t_s, heading_out, tilt, sent, why)
+
+    def _publish(self, r: _Run, ping: DvlPing, pose: Pose, stepped: _Stepped, commanded: _Commanded) -> None:
+        """The ping, the command and the map to Foxglove, after the command is out (and its
+        latency taken): a client never delays it."""
+        fox = self.foxglove
+        if fox is None:
+            return
+        assert r.step is not None
+        t_s, ping_in, cmd, tilt = stepped
+        fox.ping(
+            t_s,
+            ping_in.position_m,
+            (pose[3], pose[4], pose[5]),
+            ping_in.directions,
+            ping_in.ranges_m,
+            altitude_m=ping.altitude_m,
+        )
+        ok = cmd is not None and cmd.valid
+        fox.command(
+            t_s,
+            cmd.heading_deg if cmd is not None and ok else math.nan,
+            tilt if ok else math.nan,
+            cmd.heading_sigma_deg if cmd is not None else math.nan,
+            cmd.normal if cmd is not None and ok else None,
+            not math.isnan(commanded.heading_out),
+            commanded.reason,
+            tilt_sigma_deg=cmd.tilt_sigma_deg if cmd is not None else math.nan,
+        )
+        fox.map_surface(t_s, r.step.f)
 
     def _new_step(
         self, ranges: np.ndarray, start_en: tuple[float, float], heading_deg: float, t_s: float, n_beams: int
