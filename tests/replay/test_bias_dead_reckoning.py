@@ -19,6 +19,7 @@ from seaspline.replay.registration import DemRegistration, RegistrationSettings,
 from seaspline.sim.dive import SimConfig, simulate_dive
 
 
+@pytest.mark.slow
 def test_the_registration_halves_the_crossing_disagreement_of_a_dvl_only_lawnmower(tmp_path: Path) -> None:
     ratios, errors = [], []
     for seed in (1, 2, 3):
