@@ -28,10 +28,9 @@ from numpy.typing import NDArray
 from seaspline.frames import beam_directions_world, beam_vectors_body
 from seaspline.io.dem import Dem, height_grid, read_dem, write_dem
 from seaspline.io.dive import DEFAULT_BEAMS, Noise
-from seaspline.replay.config import RunConfig, filter_settings_for
-from seaspline.replay.maps import square_box
+from seaspline.replay.config import RunConfig
 from seaspline.replay.step import PingInput, ReplayStep
-from seaspline.replay.step_factory import build_step
+from seaspline.replay.step_factory import build_live_step
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.terrain import synthetic_bathymetry
 
@@ -194,8 +193,9 @@ def _soak(
     route = Route(lawnmower(s.area_m, s.line_spacing_m))
     dvl = DvlModel()
     body = beam_vectors_body([a for a, _ in DEFAULT_BEAMS], [t for _, t in DEFAULT_BEAMS])
-    # As the live loop's: no relief memory (docs/decisions/13-survey-scale-choice.md "Relief memory").
-    cfg = RunConfig(init="dem", cp_per_km=s.cp_per_km, relief_memory=False)
+    # As `seaspline live --dem` flies: no relief memory (docs/decisions/13-survey-scale-choice.md
+    # "Relief memory"), the footprint blend on.
+    cfg = RunConfig(init="dem", cp_per_km=s.cp_per_km, relief_memory=False, footprint_blend=True)
     n_total = round(s.hours * 3600.0 * s.rate_hz)
     per_hour = round(3600.0 * s.rate_hz)
     block = 1000
@@ -219,16 +219,14 @@ def _soak(
         nav = pos + rng.normal(0.0, 0.05, pos.shape)
         for j, i in enumerate(idx):
             if step is None:
-                settings = filter_settings_for("dem", Noise(), ranges[j], s.cp_per_km)
-                # As live builds it: the DEM map holds B on the navigation by default.
-                step = build_step(
+                # Built as live builds it (the DEM map holds B on the navigation by default).
+                step = build_live_step(
                     cfg,
-                    settings,
-                    4,
+                    Noise(),
+                    ranges[j],
                     dem=dem,
                     dem_file=dem_file,
-                    box=dem.extent_m,
-                    online_box=lambda en_: square_box(en_[0], en_[1], 250.0),
+                    start_en=(float(en[j, 0]), float(en[j, 1])),
                     first_heading_deg=float(heading[j]),
                     t0_s=float(t[j]),
                     max_records=s.step_records,
