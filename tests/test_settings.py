@@ -13,11 +13,13 @@ import pytest
 
 import seaspline
 from seaspline import _core
-from seaspline.closedloop.loop import SurveyConfig, survey_filter_settings
+from seaspline.closedloop.loop import SurveyConfig, survey_run_config
+from seaspline.io.dive import Noise
 from seaspline.io.filter_file import load_filter, save_filter
 from seaspline.replay.config import (
     PIPELINE_TUNABLE,
     RunConfig,
+    filter_settings_for,
     screen_types,
     survey_types,
     tunable_types,
@@ -134,10 +136,12 @@ def test_an_integer_setting_states_the_cores_u32_bound() -> None:
 
 
 def test_the_survey_passes_its_overrides_through() -> None:
-    s = survey_filter_settings(SurveyConfig(filter_overrides={"sigma_z_m": 5.0, "relock_pings": 2}))
+    run = survey_run_config(SurveyConfig(filter_overrides={"sigma_z_m": 5.0, "relock_pings": 2}))
+    # The live step's settings from the first ping, with the overrides on top (as --set).
+    s = filter_settings_for(run.init, Noise(), [3.5] * 4, run.cp_per_km).replace(**run.filter_overrides)
     assert s.sigma_z_m == 5.0 and s.relock_pings == 2 and s.sigma_xy_m == 2.0
     with pytest.raises(seaspline.SettingsError):
-        survey_filter_settings(SurveyConfig(filter_overrides={"sigma_q": 1.0}))
+        survey_run_config(SurveyConfig(filter_overrides={"sigma_q": 1.0}))
 
 
 def test_a_saved_filter_restores_every_setting(tmp_path: Path) -> None:

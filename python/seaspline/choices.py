@@ -12,7 +12,7 @@ from typing import Literal
 #: How the map starts (``run --init``; ``auto`` picks one of these).
 Init = Literal["dem", "online"]
 #: The closed loop's heading command source (``survey --controller``; ``all``: each in turn).
-Controller = Literal["spline", "dvl", "dvl-world", "pilot"]
+Controller = Literal["spline", "paper", "dvl", "dvl-world", "pilot"]
 #: What ``live`` commands (``live --command``).
 CommandMode = Literal["off", "heading", "heading+tilt"]
 #: The MAVLink message that points the camera (``live --tilt-message``).

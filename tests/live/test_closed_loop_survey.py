@@ -74,17 +74,18 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
     assert summary.commands_sent > 0.3 * summary.pings
     assert all(mask & 64 for _, _, mask in sim.received.attitude_targets)
     # The same survey in process: the spline controller, and the pilot alone.
-    terrain, prior, waypoints = site_survey_setup(SITE, SEED)
+    terrain, dem, waypoints = site_survey_setup(SITE, SEED)
     camera = CameraConfig()
     ref = {}
     for c in ("spline", "pilot"):
-        run_c = dataclasses.replace(cfg, controller=c)
-        ref[c] = run_survey(run_c, terrain, waypoints, prior, camera=camera)["metrics"]
+        # The in-process spline controller is the live step at the live loop's density.
+        run_c = dataclasses.replace(cfg, controller=c, cp_per_km=run.cp_per_km)
+        ref[c] = run_survey(run_c, terrain, waypoints, dem, camera=camera)["metrics"]
     live_inc = live_m["incidence_deg_median"]
-    # Not worse by more than 0.25 deg. The live loop's map is the replay's (100 cp/km from the
-    # DEM, its tilt in the commanded heading's plane), not the in-process controller's, so the
-    # two differ (0.88 live vs 1.06 in process seen), and the live run's command timing is the
-    # machine's: 1.215 against 1.061 with the other live tests on the second core (2026-12-25).
+    # Not worse by more than 0.25 deg. Both fly the live step over the same DEM; the live run
+    # adds the A50's beams, the relief memory, the command's rate and slew, the tilt in the
+    # commanded heading's plane and the machine's timing (1.215 against 1.061 in process was
+    # seen with the other live tests on the second core, 2026-12-25).
     assert live_inc < ref["spline"]["incidence_deg_median"] + 0.25, (live_inc, ref)
     assert live_inc < ref["pilot"]["incidence_deg_median"], (live_inc, ref)
     # The recording replays to the live commands.

@@ -75,3 +75,52 @@ def test_the_built_step_holds_b_by_default_and_estimates_it_with_the_filter(
     # Held: a zero prior and no walk leave only round-off (1e-26 m here).
     assert np.linalg.norm(held) < 1e-9, held
     assert np.linalg.norm(estimated) > 1e-3, estimated
+
+
+def test_live_and_the_surveys_spline_controller_fly_the_same_step(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
+    """`seaspline live --dem` and `seaspline survey --controller spline` build their step in one
+    place (build_live_step): from equal settings, DEM and pings their commands are equal bit
+    for bit (the survey once flew a map of its own with other settings)."""
+    from seaspline.closedloop.controllers import Observation, StepSource
+    from seaspline.live.loop import LiveConfig, LiveLoop
+    from seaspline.live.sim_sockets import free_udp_port
+    from seaspline.live.sources import DvlSource
+
+    east = north = np.arange(0.0, 101.0, 2.0)
+    ee, nn = np.meshgrid(east, north)
+    dem = Dem(east, north, -50.0 + 0.2 * ee + 2.0 * np.sin(nn / 15.0), None)
+    dem_file = tmp_path / "dem.tif"
+    write_dem(dem, dem_file)
+    run = RunConfig(init="dem", cp_per_km=50.0, relief_memory=False, footprint_blend=True)
+    live = LiveLoop(
+        LiveConfig(
+            dvl=DvlSource("waterlinked", host="127.0.0.1", port=1),
+            mavlink=f"udpin:127.0.0.1:{free_udp_port()}",
+            run=run,
+            dem=dem_file,
+        )
+    )
+    survey = StepSource(run, Noise(), dem)
+    body = beam_vectors_body([45.0, 135.0, 225.0, 315.0], [30.0] * 4)
+    dirs = beam_directions_world(np.array([30.0]), np.array([0.0]), np.array([0.0]), body)[0]
+    live_step = None
+    got_live, got_survey = [], []
+    for i in range(200):
+        east_m, north_m = 30.0 + 0.1 * i, 40.0 + 0.17 * i
+        ground_m = -50.0 + 0.2 * east_m + 2.0 * np.sin(north_m / 15.0)
+        pos = np.array([east_m, north_m, ground_m + 4.0])
+        # About 4 m over the ground (the slant ranges of a locally flat floor, with noise).
+        ranges = 4.0 / -dirs[:, 2] + rng.normal(0.0, 0.03, 4)
+        ping = PingInput(0.2 * i, pos, pos, dirs, ranges, 30.0, float("nan"))
+        if live_step is None:
+            live_step = live._new_step(ranges, (pos[0], pos[1]), 30.0, ping.t_s, 4)
+        cmd = live_step.step(ping)
+        got_live.append(cmd.heading_deg if cmd is not None and cmd.valid else None)
+        heading, _ = survey.step(Observation(ping, 30.0, (0.0, 0.0)), 0.2)
+        got_survey.append(heading if survey.step_ is not None and survey.step_.rec.spline[-1].valid else None)
+    assert live_step is not None and survey.step_ is not None
+    assert survey.step_.settings == live_step.settings and survey.step_.cfg == live_step.cfg
+    assert sum(h is not None for h in got_live) > 150
+    assert got_survey == got_live

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter
 
-from seaspline._core import HeightGrid, SplineSurface
+from seaspline._core import HeightGrid
 from seaspline.choices import Controller
 from seaspline.closedloop.camera import (
     CameraConfig,
@@ -44,16 +44,17 @@ from seaspline.frames import (
     lever_arm_world,
     wrap_deg,
 )
-from seaspline.io.dive import DEFAULT_BEAMS
+from seaspline.io.dem import Dem
+from seaspline.io.dive import DEFAULT_BEAMS, Noise
 from seaspline.replay.config import (
     DEFAULT_WINDOW_CP,
     MAX_HEADING_LEARNING_DEG_S,
     MAX_HEADING_SIGMA_DEG,
-    SURVEY_RADIUS_M,
+    RunConfig,
 )
-from seaspline.replay.footprint import FootprintBlend
 from seaspline.replay.maps import MapKind
 from seaspline.replay.metrics import angle_deg
+from seaspline.replay.step import PingInput
 from seaspline.settings import FilterSettings
 from seaspline.sim.dvl import DvlModel
 from seaspline.sim.terrain import Terrain
@@ -63,8 +64,9 @@ F64 = NDArray[np.float64]
 
 @dataclass
 class SurveyConfig:
-    """Closed-loop settings. The spline map's knots (its control points per km) are those of
-    the ``prior`` surface given to :func:`run_survey`."""
+    """Closed-loop settings. The spline controller is the live loop's step
+    (:class:`~seaspline.closedloop.controllers.StepSource`) over the a-priori DEM given to
+    :func:`run_survey`."""
 
     controller: Controller = "spline"
     seed: int = 1
@@ -82,21 +84,22 @@ class SurveyConfig:
     attitude_noise_deg: float = 0.1
     pilot_lag_s: float = 15.0
     dvl: DvlModel = field(default_factory=DvlModel)
+    #: The spline controller's map density, control points per km (None: the built-in
+    #: site's, 50 over a ``--terrain`` DEM or in :func:`run_survey` called directly).
+    cp_per_km: float | None = None
     #: The spline controller's map: "unbounded" (a window of ``window_cp`` x ``window_cp``
-    #: control points following the vehicle, tiles fitted from the prior) or "dense" (one
-    #: filter over the prior surface).
+    #: control points following the vehicle, tiles fitted from the a-priori DEM) or "dense"
+    #: (one filter over the DEM's extent).
     map: MapKind = "unbounded"
     window_cp: int = DEFAULT_WINDOW_CP
-    #: The spline controller's command plane: the map's over this radius around the point
-    #: below the vehicle, m (the replay's with a DEM; 0 = the normal at the point).
-    footprint_radius_m: float = SURVEY_RADIUS_M
     #: The spline controller's camera normal blended toward the DVL-local plane's where that
-    #: predicts the ranges better (the replay's footprint blend,
+    #: predicts the ranges better (the live loop's footprint blend,
     #: docs/decisions/20-footprint-blend.md); its two time constants, s.
     footprint_blend: bool = True
     footprint_tau_s: float = 2.0
     footprint_error_tau_s: float = 20.0
-    #: Filter settings changed from those :func:`survey_filter_settings` derives.
+    #: Filter settings changed from those the live step derives from the DVL's noise and its
+    #: first ping (:func:`seaspline.replay.config.filter_settings_for`), as ``--set``.
     filter_overrides: dict[str, float | int | str | None] = field(default_factory=dict)
     yaw: YawParams = field(default_factory=YawParams)
     gains: PdGains = field(default_factory=PdGains)
@@ -111,8 +114,28 @@ class SurveyConfig:
     dvl_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
-def survey_filter_settings(cfg: SurveyConfig) -> FilterSettings:
-    """The spline controller's filter settings: these, with ``cfg.filter_overrides`` applied.
+def survey_run_config(cfg: SurveyConfig) -> RunConfig:
+    """The spline controller's step settings: ``seaspline live --dem``'s (a DEM start, no
+    relief memory, the footprint blend as ``cfg`` says), with ``cfg``'s map, density and
+    ``filter_overrides`` (refused here, before the loop runs, when one is not a filter
+    setting: :class:`~seaspline.errors.SettingsError`)."""
+    FilterSettings().replace(**cfg.filter_overrides)
+    return RunConfig(
+        init="dem",
+        cp_per_km=cfg.cp_per_km if cfg.cp_per_km is not None else 50.0,
+        relief_memory=False,
+        footprint_blend=cfg.footprint_blend,
+        footprint_tau_s=cfg.footprint_tau_s,
+        footprint_error_tau_s=cfg.footprint_error_tau_s,
+        min_slope_deg=cfg.min_slope_deg,
+        map=cfg.map,
+        window_cp=cfg.window_cp,
+        filter_overrides=dict(cfg.filter_overrides),
+    )
+
+
+def paper_filter_settings(cfg: SurveyConfig) -> FilterSettings:
+    """The ``paper`` controller's filter settings: these, with ``cfg.filter_overrides`` applied.
 
     The map's prior about the a-priori DEM: a multibeam DEM is good to about a metre
     vertically (sigma_z 1 m); corners it smooths away are displaced by metres (sigma_xy 2 m);
@@ -133,6 +156,16 @@ def survey_filter_settings(cfg: SurveyConfig) -> FilterSettings:
     ).replace(**cfg.filter_overrides)
 
 
+def survey_noise(cfg: SurveyConfig) -> Noise:
+    """The simulated sensors' noise as the step's noise model (one sigma)."""
+    return Noise(
+        dvl_range_frac=cfg.dvl.range_sigma_frac,
+        dvl_range_m=cfg.dvl.range_sigma_m,
+        position_m=cfg.nav_noise_m,
+        attitude_deg=cfg.attitude_noise_deg,
+    )
+
+
 def _route(waypoints: list[tuple[float, float]], s_m: float) -> F64:
     w = np.asarray(waypoints, dtype=float)
     seg = np.diff(w, axis=0)
@@ -147,14 +180,15 @@ def run_survey(
     cfg: SurveyConfig,
     terrain: Terrain,
     waypoints: list[tuple[float, float]],
-    prior: SplineSurface,
+    dem: Dem,
     progress: Callable[[str, float], None] | None = None,
     camera: CameraConfig | None = None,
     source: CommandSource | None = None,
     tilt_command: Callable[[], float | None] | None = None,
     vertical: Callable[[float, F64, float], float] | None = None,
 ) -> dict[str, Any]:
-    """Run the closed loop over ``terrain``; ``prior`` initialises the spline controller's map.
+    """Run the closed loop over ``terrain``; the spline controller's map starts from the
+    a-priori ``dem`` (:func:`survey_dem`).
     With ``camera``, renders every step and captures images. Returns per-step series,
     captures and summary metrics.
 
@@ -184,17 +218,15 @@ def run_survey(
     )
     source = source or make_source(
         cfg.controller,
-        prior,
-        survey_filter_settings(cfg),
+        dem,
+        survey_run_config(cfg),
+        noise=survey_noise(cfg),
+        paper_settings=paper_filter_settings(cfg),
+        start_en=(float(en0[0]), float(en0[1])),
         tau_s=cfg.dvl_tau_s,
         min_slope_deg=cfg.min_slope_deg,
         pilot_lag_s=cfg.pilot_lag_s,
         start_heading_deg=state.heading_deg,
-        map_kind=cfg.map,
-        start_en=(float(en0[0]), float(en0[1])),
-        window_cp=cfg.window_cp,
-        footprint_radius_m=cfg.footprint_radius_m,
-        blend=FootprintBlend(cfg.footprint_tau_s, cfg.footprint_error_tau_s) if cfg.footprint_blend else None,
         n_beams=len(cfg.beams),
     )
     nav_err = np.zeros(3)
@@ -231,17 +263,9 @@ def run_survey(
         lever = lever_arm_world(h_m, p_m, r_m, cfg.dvl_offset_body_m).reshape(3)
         nav = pos + nav_err + lever  # the DVL's navigated position
         grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
-        obs = Observation(
-            t,
-            nav,
-            dirs,
-            ranges,
-            state.heading_deg,
-            held,
-            (grad[0], grad[1]),
-            (float(h_m), float(p_m), float(r_m)),
-            (float(lever[0]), float(lever[1]), float(lever[2])),
-        )
+        # The vehicle's navigated position is the DVL's less the lever arm; no altitude record.
+        ping = PingInput(t, nav - lever, nav, dirs, ranges, state.heading_deg, math.nan)
+        obs = Observation(ping, held, (grad[0], grad[1]), (float(h_m), float(p_m), float(r_m)))
         command, normal = source.step(obs, dt)
         held = command
         tau = 0.0
@@ -328,38 +352,39 @@ class SiteSurvey(NamedTuple):
     page: Path
 
 
-def site_survey_setup(site_name: str, seed: int) -> tuple[Terrain, SplineSurface, list[tuple[float, float]]]:
+def site_survey_setup(site_name: str, seed: int) -> tuple[Terrain, Dem, list[tuple[float, float]]]:
     """A built-in site's survey: the truth terrain (the site's procedural terrain for ``seed``,
-    0.25 m grid), the spline controller's prior (:func:`seaspline.sim.prior.apriori_surface`)
-    and the route's waypoints (ENU m)."""
+    0.25 m grid), its a-priori DEM (:func:`seaspline.sim.prior.survey_dem` at the site's blur
+    and resolution; what ``sim-vehicle`` writes for ``live --dem``) and the route's waypoints
+    (ENU m)."""
     from seaspline.sim.dive import dem_route
-    from seaspline.sim.prior import apriori_blur_m, apriori_surface
+    from seaspline.sim.prior import apriori_blur_m, survey_dem
     from seaspline.sim.sites import get_site
     from seaspline.sim.terrain import site_terrain
 
     site = get_site(site_name)
     terrain = site_terrain(site, 0.25, np.random.default_rng(seed))
-    prior = apriori_surface(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.cp_per_km)
-    return terrain, prior, list(site.waypoints) or dem_route(terrain)
+    dem = survey_dem(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.dem_resolution_m)
+    return terrain, dem, list(site.waypoints) or dem_route(terrain)
 
 
 def terrain_survey_setup(
-    terrain_file: str | os.PathLike[str], seed: int, cp_per_km: float = 50.0, grid_spacing_m: float = 0.25
-) -> tuple[Terrain, SplineSurface, list[tuple[float, float]], float, str | None]:
+    terrain_file: str | os.PathLike[str], seed: int, grid_spacing_m: float = 0.25
+) -> tuple[Terrain, Dem, list[tuple[float, float]], float, str | None]:
     """A survey over any DEM (``--terrain``): the truth terrain (the DEM refined to
-    ``grid_spacing_m`` with local relief, as ``seaspline simulate --terrain``), the spline
-    controller's prior at ``cp_per_km``, the route (:func:`seaspline.sim.dive.dem_route`), the
-    a-priori DEM's resolution (m) and the DEM's CRS."""
+    ``grid_spacing_m`` with local relief, as ``seaspline simulate --terrain``), its a-priori
+    DEM (:func:`seaspline.sim.prior.survey_dem` over one cell), the route
+    (:func:`seaspline.sim.dive.dem_route`), the a-priori DEM's resolution (m) and the DEM's
+    CRS."""
     from seaspline.io.dem import read_dem
     from seaspline.sim.dive import dem_resolution_for, dem_route
-    from seaspline.sim.prior import apriori_surface
+    from seaspline.sim.prior import survey_dem
     from seaspline.sim.terrain import terrain_from_dem
 
-    dem = read_dem(terrain_file)
-    terrain = terrain_from_dem(dem, grid_spacing_m, np.random.default_rng(seed))
+    given = read_dem(terrain_file)
+    terrain = terrain_from_dem(given, grid_spacing_m, np.random.default_rng(seed))
     dem_res = dem_resolution_for(terrain)
-    prior = apriori_surface(terrain, dem_res, cp_per_km)
-    return terrain, prior, dem_route(terrain), dem_res, dem.crs
+    return terrain, survey_dem(terrain, dem_res, dem_res, given.crs), dem_route(terrain), dem_res, given.crs
 
 
 def survey_site(
@@ -375,21 +400,25 @@ def survey_site(
     ``out/<controller>/`` and the comparison page ``out/survey.html`` (:mod:`seaspline.closedloop.outputs`).
 
     The truth terrain is the site's procedural terrain for ``cfg.seed`` (0.25 m grid) and the
-    spline controller's prior is :func:`seaspline.sim.prior.apriori_surface`. ``progress(title)``
+    spline controller's map starts from its a-priori DEM (:func:`site_survey_setup`, at the
+    site's density unless ``cfg.cp_per_km``). ``progress(title)``
     gives a context manager yielding ``report(stage, fraction)`` per controller.
     """
     from seaspline.closedloop.outputs import write_comparison, write_controller
+    from seaspline.sim.sites import get_site
 
     base = cfg or SurveyConfig()
     if terrain_file is not None:
-        terrain, prior, waypoints, _, _ = terrain_survey_setup(terrain_file, base.seed)
+        terrain, dem, waypoints, _, _ = terrain_survey_setup(terrain_file, base.seed)
     else:
-        terrain, prior, waypoints = site_survey_setup(site_name, base.seed)
+        terrain, dem, waypoints = site_survey_setup(site_name, base.seed)
+        if base.cp_per_km is None:
+            base = dataclasses.replace(base, cp_per_km=get_site(site_name).cp_per_km)
     metrics: dict[str, dict[str, Any]] = {}
     for c in controllers:
         run_cfg = dataclasses.replace(base, controller=c)
         ctx = progress(f"survey ({c})") if progress is not None else nullcontext(None)
         with ctx as report:
-            result = run_survey(run_cfg, terrain, waypoints, prior, progress=report, camera=camera)
+            result = run_survey(run_cfg, terrain, waypoints, dem, progress=report, camera=camera)
         metrics[c] = write_controller(out / c, result)
     return SiteSurvey(metrics, write_comparison(out, metrics))

@@ -55,10 +55,9 @@ from seaspline.live.sources import DvlSource, NavInput
 from seaspline.live.time_alignment import AlignMode, PingClock
 from seaspline.live.usbl import UsblReader
 from seaspline.live.vehicle import VehicleState
-from seaspline.replay.config import RunConfig, filter_settings_for
-from seaspline.replay.maps import Box, square_box
+from seaspline.replay.config import RunConfig
 from seaspline.replay.step import PingInput, ReplayStep
-from seaspline.replay.step_factory import build_step
+from seaspline.replay.step_factory import build_live_step
 from seaspline.sim.navigation import ComplementaryFilter, NavConfig
 
 log = logging.getLogger(__name__)
@@ -710,29 +709,18 @@ class LiveLoop:
         self, ranges: np.ndarray, start_en: tuple[float, float], heading_deg: float, t_s: float, n_beams: int
     ) -> ReplayStep:
         """The step, with the settings a replay of the recording derives (first ping's ranges;
-        with a DEM, as ``seaspline run REC --init dem --dem FILE``)."""
-        run = self.cfg.run
-        settings = filter_settings_for(run.init, Noise(), ranges, run.cp_per_km).replace(
-            **run.filter_overrides
-        )
-        dem, dem_file = self.dem, self.cfg.dem
-
-        def online_box(en: tuple[float, float]) -> Box:
-            # As the replay's default_site_box for a recording (it has no site box of its own).
-            if run.site_box_m is not None:
-                return run.site_box_m
-            if dem is not None:
-                return dem.extent_m
-            return square_box(en[0], en[1], run.site_half_width_m)
-
-        return build_step(
-            run,
-            settings,
-            n_beams,
-            dem=dem,
+        with a DEM, as ``seaspline run REC --init dem --dem FILE``): the closed-loop survey's
+        ``spline`` controller builds the same (:func:`~seaspline.replay.step_factory.build_live_step`)."""
+        if len(ranges) != n_beams:
+            raise LiveConfigError(f"the DVL reports {len(ranges)} ranges for {n_beams} beams")
+        dem_file = self.cfg.dem
+        return build_live_step(
+            self.cfg.run,
+            Noise(),
+            ranges,
+            dem=self.dem,
             dem_file=None if dem_file is None else Path(dem_file),
-            box=online_box(start_en),
-            online_box=online_box,
+            start_en=start_en,
             first_heading_deg=heading_deg,
             t0_s=t_s,
             max_records=self.cfg.step_records,

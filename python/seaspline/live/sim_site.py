@@ -11,8 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 if TYPE_CHECKING:
     from seaspline.sim.terrain import Terrain
 
@@ -35,14 +33,11 @@ def write_survey_dem(
     """The a-priori DEM a team would have of ``terrain``: the survey prior's low-pass of the
     truth over ``blur_m`` at ``resolution_m``, in ``crs`` (None: the local frame), written
     atomically as a GeoTIFF."""
-    import dataclasses
-
     from seaspline.io.dem import write_dem
-    from seaspline.sim.prior import apriori_dem
+    from seaspline.sim.prior import survey_dem
 
-    dem = apriori_dem(terrain, blur_m, resolution_m, (0.0, 0.0), 0.0, np.random.default_rng(0))
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_dem(dataclasses.replace(dem, crs=crs), path)
+    write_dem(survey_dem(terrain, blur_m, resolution_m, crs), path)
     return path
 
 

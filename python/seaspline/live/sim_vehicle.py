@@ -47,7 +47,7 @@ import socket
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Generic, TypeVar, cast, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -86,6 +86,36 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 F64 = NDArray[np.float64]
+
+
+T = TypeVar("T")
+
+
+class _Part(Generic[T]):
+    """An attribute of one of :class:`SimVehicle`'s parts (``part``, an attribute of the
+    vehicle), read (and, unless ``read_only``, written) as the vehicle's own."""
+
+    def __init__(self, part: str, doc: str, *, attr: str | None = None, read_only: bool = False) -> None:
+        self.part, self.attr, self.read_only, self.__doc__ = part, attr, read_only, doc
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.attr = self.attr or name
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> _Part[T]: ...
+    @overload
+    def __get__(self, obj: object, owner: type | None = None) -> T: ...
+    def __get__(self, obj: object | None, owner: type | None = None) -> T | _Part[T]:
+        if obj is None:
+            return self
+        assert self.attr is not None
+        return cast(T, getattr(getattr(obj, self.part), self.attr))
+
+    def __set__(self, obj: object, value: T) -> None:
+        if self.read_only:
+            raise AttributeError(f"{self.attr} is read-only")
+        assert self.attr is not None
+        setattr(getattr(obj, self.part), self.attr, value)
 
 
 class SimVehicle:
@@ -330,7 +360,7 @@ class SimVehicle:
             dvl_offset_body_m=self.dvl_offset_body_m,
         )
         if terrain_file is not None:
-            terrain, prior, waypoints, dem_res, crs = terrain_survey_setup(terrain_file, cfg.seed)
+            terrain, dem, waypoints, dem_res, crs = terrain_survey_setup(terrain_file, cfg.seed)
             if crs is not None:
                 self.set_origin(
                     crs,
@@ -340,7 +370,7 @@ class SimVehicle:
             if out is not None:
                 write_survey_dem(terrain, dem_res, dem_res, crs, Path(out) / "dem.tif")
         else:
-            terrain, prior, waypoints = site_survey_setup(site, cfg.seed)
+            terrain, dem, waypoints = site_survey_setup(site, cfg.seed)
             if out is not None:
                 write_site_dem(site, terrain, Path(out) / "dem.tif")
         self._start()
@@ -355,18 +385,18 @@ class SimVehicle:
 
             def step(self, obs: Observation, dt_s: float) -> tuple[float, F64 | None]:
                 if self.pilot is None:
-                    self.pilot = PilotSource(obs.heading_deg, cfg.pilot_lag_s, cfg.min_slope_deg)
-                ranges = [float(r) for r in obs.ranges_m]
+                    self.pilot = PilotSource(obs.ping.heading_deg, cfg.pilot_lag_s, cfg.min_slope_deg)
+                ranges = [float(r) for r in obs.ping.ranges_m]
                 valid = [r for r in ranges if math.isfinite(r)]
                 altitude = cos_tilt * sum(valid) / len(valid) if valid else math.nan
                 if sim.vertical is not None:  # the BlueOS extension's DISTANCE_SENSOR (--rangefinder dvl)
                     sim.vertical.dvl_altitude(altitude)
                 # The vehicle reports its own position; the DVL's is a lever arm away.
-                e, n, u = (float(x) - dx for x, dx in zip(obs.nav_m, obs.lever_m, strict=True))
-                sim.publish(obs.t_s, (e, n, u), obs.believed_attitude_deg, ranges, altitude)
+                e, n, u = (float(x) for x in obs.ping.position_m)
+                sim.publish(obs.ping.t_s, (e, n, u), obs.believed_attitude_deg, ranges, altitude)
                 pilot_deg, pilot_normal = self.pilot.step(obs, dt_s)
-                goal = sim.goal_heading(obs.t_s, pilot_deg)
-                sim.heading_log.append((obs.t_s, obs.heading_deg, pilot_deg))
+                goal = sim.goal_heading(obs.ping.t_s, pilot_deg)
+                sim.heading_log.append((obs.ping.t_s, obs.ping.heading_deg, pilot_deg))
                 return goal, pilot_normal
 
         try:
@@ -374,7 +404,7 @@ class SimVehicle:
                 cfg,
                 terrain,
                 waypoints,
-                prior,
+                dem,
                 camera=camera,
                 source=_FromMavlink(),
                 tilt_command=lambda: sim.tilt_deg,
@@ -415,100 +445,38 @@ class SimVehicle:
         self._dvl_server.close()
 
     # -- the parts' state, as SimVehicle's own attributes (the tests and the CLI use them) --
-    @property
-    def dvl_port(self) -> int:
-        """The DVL's TCP port on 127.0.0.1."""
-        return self._dvl_server.port
-
-    @property
-    def server(self) -> socket.socket:
-        """The DVL's TCP server socket."""
-        return self._dvl_server.server
-
-    @property
-    def events(self) -> list[SimEvent]:
-        """The scheduled events, in time order."""
-        return self._schedule.events
-
-    @property
-    def bubbles_per_min(self) -> float:
-        """Bubble clouds under the DVL, at random (Poisson) this many a minute."""
-        return self._bottom_lock.bubbles_per_min
-
-    @bubbles_per_min.setter
-    def bubbles_per_min(self, bubbles_per_min: float) -> None:
-        self._bottom_lock.bubbles_per_min = bubbles_per_min
-
-    @property
-    def lock_lost(self) -> dict[str, int]:
-        """Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles."""
-        return self._bottom_lock.lost
-
-    @property
-    def link(self) -> Any:
-        """The vehicle's MAVLink connection (pymavlink)."""
-        return self._ardusub.link
-
-    @property
-    def received(self) -> Received:
-        """Messages the simulated vehicle got, with the simulated time they arrived."""
-        return self._ardusub.received
-
-    @property
-    def _t_sim(self) -> float:
-        # The simulated time of the step being flown (tests/live/test_usbl.py waits on it).
-        return self._ardusub.t_s
-
-    @property
-    def custom_mode(self) -> int:
-        """ArduSub's custom mode number (ALT_HOLD at the start)."""
-        return self._ardusub.custom_mode
-
-    @custom_mode.setter
-    def custom_mode(self, mode: int) -> None:
-        self._ardusub.custom_mode = mode
-
-    @property
-    def armed(self) -> bool:
-        """The autopilot is armed (at the start too)."""
-        return self._ardusub.armed
-
-    @armed.setter
-    def armed(self, armed: bool) -> None:
-        self._ardusub.armed = armed
-
-    @property
-    def tilt_deg(self) -> float | None:
-        """The last gimbal pitch received, as depression."""
-        return self._ardusub.tilt_deg
-
-    @tilt_deg.setter
-    def tilt_deg(self, tilt_deg: float | None) -> None:
-        self._ardusub.tilt_deg = tilt_deg
-
-    @property
-    def origin_en(self) -> tuple[float, float]:
-        """The local frame's origin in the terrain's CRS (east, north m)."""
-        return self._ardusub.origin_en
-
-    @origin_en.setter
-    def origin_en(self, origin_en: tuple[float, float]) -> None:
-        self._ardusub.origin_en = origin_en
-
-    @property
-    def origin_ll(self) -> tuple[float, float] | None:
-        """The local frame's origin as WGS 84 (latitude, longitude deg), when the terrain has a CRS."""
-        return self._ardusub.origin_ll
-
-    @origin_ll.setter
-    def origin_ll(self, origin_ll: tuple[float, float] | None) -> None:
-        self._ardusub.origin_ll = origin_ll
-
-    @property
-    def vertical(self) -> SimVertical | None:
-        """The vertical mode flying the height (sim-vehicle --vertical; None: held)."""
-        return self._ardusub.vertical
-
-    @vertical.setter
-    def vertical(self, vertical: SimVertical | None) -> None:
-        self._ardusub.vertical = vertical
+    dvl_port = _Part[int]("_dvl_server", "The DVL's TCP port on 127.0.0.1.", attr="port", read_only=True)
+    server = _Part[socket.socket]("_dvl_server", "The DVL's TCP server socket.", read_only=True)
+    events = _Part[list[SimEvent]]("_schedule", "The scheduled events, in time order.", read_only=True)
+    bubbles_per_min = _Part[float](
+        "_bottom_lock", "Bubble clouds under the DVL, at random (Poisson) this many a minute."
+    )
+    lock_lost = _Part[dict[str, int]](
+        "_bottom_lock",
+        "Pings sent with beams lost: by the beam angle, the lock_loss events, the bubbles.",
+        attr="lost",
+        read_only=True,
+    )
+    link = _Part[Any]("_ardusub", "The vehicle's MAVLink connection (pymavlink).", read_only=True)
+    received = _Part[Received](
+        "_ardusub",
+        "Messages the simulated vehicle got, with the simulated time they arrived.",
+        read_only=True,
+    )
+    # The simulated time of the step being flown (tests/live/test_usbl.py waits on it).
+    _t_sim = _Part[float](
+        "_ardusub", "The simulated time of the step being flown, s.", attr="t_s", read_only=True
+    )
+    custom_mode = _Part[int]("_ardusub", "ArduSub's custom mode number (ALT_HOLD at the start).")
+    armed = _Part[bool]("_ardusub", "The autopilot is armed (at the start too).")
+    tilt_deg = _Part["float | None"]("_ardusub", "The last gimbal pitch received, as depression.")
+    origin_en = _Part[tuple[float, float]](
+        "_ardusub", "The local frame's origin in the terrain's CRS (east, north m)."
+    )
+    origin_ll = _Part["tuple[float, float] | None"](
+        "_ardusub",
+        "The local frame's origin as WGS 84 (latitude, longitude deg), when the terrain has a CRS.",
+    )
+    vertical = _Part["SimVertical | None"](
+        "_ardusub", "The vertical mode flying the height (sim-vehicle --vertical; None: held)."
+    )

@@ -87,22 +87,17 @@ class _Probe:
 
     def _new_step(self, ranges: F64, en: tuple[float, float], heading: float, t_s: float) -> Any:
         from seaspline.io.dive import Noise
-        from seaspline.replay.config import RunConfig, filter_settings_for
-        from seaspline.replay.step_factory import build_step
+        from seaspline.replay.config import RunConfig
+        from seaspline.replay.step_factory import build_live_step
 
         run = RunConfig(init="dem", cp_per_km=self.cfg.cp_per_km, relief_memory=False, footprint_blend=True)
-        settings = filter_settings_for(run.init, Noise(), ranges, run.cp_per_km).replace(
-            **run.filter_overrides
-        )
-        dem = self.dem
-        return build_step(
+        return build_live_step(
             run,
-            settings,
-            len(ranges),
-            dem=dem,
+            Noise(),
+            ranges,
+            dem=self.dem,
             dem_file=self.dem_path,
-            box=dem.extent_m,
-            online_box=lambda _en: dem.extent_m,
+            start_en=en,
             first_heading_deg=heading,
             t0_s=t_s,
             max_records=1000,
@@ -110,22 +105,22 @@ class _Probe:
 
     def step(self, obs: Any, dt_s: float) -> tuple[float, F64 | None]:
         from seaspline.closedloop.controllers import PilotSource
-        from seaspline.replay.step import PingInput
 
         if self.pilot is None:
-            self.pilot = PilotSource(obs.heading_deg, self.pilot_lag_s, 3.0)
-        t = float(obs.t_s)
-        ranges = np.asarray(obs.ranges_m, dtype=float)
-        dirs = np.asarray(obs.directions, dtype=float)
-        pos = np.asarray(obs.nav_m, dtype=float)
+            self.pilot = PilotSource(obs.ping.heading_deg, self.pilot_lag_s, 3.0)
+        t = float(obs.ping.t_s)
+        ranges = np.asarray(obs.ping.ranges_m, dtype=float)
+        dirs = np.asarray(obs.ping.directions, dtype=float)
+        pos = np.asarray(obs.ping.dvl_position_m, dtype=float)
         valid = ranges[np.isfinite(ranges)]
         # The DVL's altitude as the sim-vehicle's Water Linked report gives it.
         raw = math.cos(math.radians(22.5)) * float(valid.mean()) if len(valid) else math.nan
         self.sim.dvl_altitude(raw)
         if self.step_ is None and np.isfinite(ranges).any():
-            self.step_ = self._new_step(ranges, (float(pos[0]), float(pos[1])), obs.heading_deg, t)
+            self.step_ = self._new_step(ranges, (float(pos[0]), float(pos[1])), obs.ping.heading_deg, t)
         if self.step_ is not None:
-            ping = PingInput(t, pos, pos.copy(), dirs, ranges, obs.heading_deg, math.nan)
+            # The terrain follower's map is the DVL's: the step runs at the DVL's position.
+            ping = obs.ping._replace(t_s=t, position_m=pos, dvl_position_m=pos.copy())
             self.step_.step(ping)
         f = self.step_.f if self.step_ is not None else None
         surface = f.local_surface if f is not None else None
@@ -192,7 +187,7 @@ def follow_terrain(cfg: FollowConfig) -> dict[str, Any]:
         controller="pilot",
         beams=tuple((b.azimuth_deg, b.tilt_deg) for b in A50_BEAMS),
     )
-    terrain, prior, waypoints = site_survey_setup(cfg.site, cfg.seed)
+    terrain, dem, waypoints = site_survey_setup(cfg.site, cfg.seed)
     sim = SimVertical(
         "althold" if cfg.feed == "althold" else "surftrak",
         "mavlink" if cfg.feed == "map" else "dvl",
@@ -208,7 +203,7 @@ def follow_terrain(cfg: FollowConfig) -> dict[str, Any]:
             de, dn, du = cfg.dem_shift_m
             write_dem(Dem(d.east_m + de, d.north_m + dn, d.up_m + du, d.crs), path)
         probe = _Probe(cfg, path, sim, survey.pilot_lag_s)
-        result = run_survey(survey, terrain, waypoints, prior, source=probe, vertical=sim.up_at)
+        result = run_survey(survey, terrain, waypoints, dem, source=probe, vertical=sim.up_at)
     rows = np.array(probe.rows, dtype=float)
     names = ("t_s", "up_m", "sent_m", "guard_m", "map_range_m", "dvl_altitude_m", "target_up_m", "rftarget_m")
     series = {k: rows[:, i] for i, k in enumerate(names)}

@@ -34,12 +34,12 @@ from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive, DiveMeta
 from seaspline.io.map_store import map_from_snapshot, read_map_snapshot
 from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
-from seaspline.replay.maps import Box, WindowedMap, square_box
+from seaspline.replay.maps import Box, WindowedMap
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
 from seaspline.replay.screen import PingScreen
 from seaspline.replay.spacing import CANDIDATES_CP_PER_KM, choose_spacing
 from seaspline.replay.step import FineLevel, PingInput, StepRecord
-from seaspline.replay.step_factory import build_step, dem_estimator_for
+from seaspline.replay.step_factory import build_step, default_site_box, dem_estimator_for
 from seaspline.settings import FilterSettings
 
 F64 = NDArray[np.float64]
@@ -115,33 +115,6 @@ class RunResult:
     requested: RunConfig | None = None
     #: The DEM the map was initialised from (None for an online initialisation).
     dem_path: Path | None = None
-
-
-def default_site_box(
-    cfg: RunConfig,
-    dive: Dive,
-    dem: Dem | None,
-    start: int = 0,
-    position_en: tuple[float, float] | None = None,
-) -> tuple[float, float, float, float]:
-    """--site-box, else dive.json's site_box_m, else the DEM extent (DEM init), else a square
-    of site_half_width_m around ``position_en`` or the position of sample ``start`` (the
-    first of the map frame; online: the future track is unknown)."""
-    if cfg.site_box_m is not None:
-        return cfg.site_box_m
-    if dive.meta.site_box_m is not None:
-        return dive.meta.site_box_m
-    if cfg.init == "dem" and dem is not None:
-        return dem.extent_m
-    if position_en is not None:
-        e, n = position_en
-    else:
-        ok = np.flatnonzero(
-            np.isfinite(dive.samples.east_m[start:]) & np.isfinite(dive.samples.north_m[start:])
-        )
-        i = start + (int(ok[0]) if len(ok) else 0)
-        e, n = float(dive.samples.east_m[i]), float(dive.samples.north_m[i])
-    return square_box(e, n, cfg.site_half_width_m)
 
 
 def _map_crs(store: Path) -> tuple[bool, str | None]:

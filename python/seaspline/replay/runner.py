@@ -172,8 +172,8 @@ def dense_cost(dive: Dive, opts: RunOptions) -> DenseCost:
     """What ``opts`` (with ``dense``) would build for ``dive``, from the site box and the
     densities the run may use, before any work (a DEM is read only for its extent)."""
     from seaspline.io.dem import read_dem
-    from seaspline.replay.pipeline import default_site_box
     from seaspline.replay.spacing import CANDIDATES_CP_PER_KM
+    from seaspline.replay.step_factory import default_site_box
 
     cfg = run_config(dive, opts)
     dem_file = opts.dem or dive.dem_path

@@ -2,7 +2,8 @@
 ``seaspline live`` and the soak alike, so each flies what the others fly: the DEM map with the
 settings :func:`~seaspline.replay.config.map_filter_settings` derives from the step's (with a
 DEM the filter holds B on the navigation unless ``--bias filter``), the DEM map started only at
-a ping over the DEM, and the step's site box."""
+a ping over the DEM, and the step's site box. :func:`build_live_step` is the step of a vehicle
+in the water (``seaspline live``, the closed-loop survey), built at its first ping."""
 
 from __future__ import annotations
 
@@ -10,9 +11,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike
+
 from seaspline.io.dem import Dem, height_grid
-from seaspline.replay.config import RunConfig, map_filter_settings
-from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map
+from seaspline.io.dive import Dive, Noise
+from seaspline.replay.config import RunConfig, filter_settings_for, map_filter_settings
+from seaspline.replay.maps import Box, DenseMap, WindowedMap, dem_map, square_box
 from seaspline.replay.registration import DemRegistration
 from seaspline.replay.screen import PingScreen
 from seaspline.replay.step import FineLevel, ReplayStep
@@ -54,6 +59,33 @@ def dem_estimator_for(
         )
 
     return build
+
+
+def default_site_box(
+    cfg: RunConfig,
+    dive: Dive,
+    dem: Dem | None,
+    start: int = 0,
+    position_en: tuple[float, float] | None = None,
+) -> tuple[float, float, float, float]:
+    """--site-box, else dive.json's site_box_m, else the DEM extent (DEM init), else a square
+    of site_half_width_m around ``position_en`` or the position of sample ``start`` (the
+    first of the map frame; online: the future track is unknown)."""
+    if cfg.site_box_m is not None:
+        return cfg.site_box_m
+    if dive.meta.site_box_m is not None:
+        return dive.meta.site_box_m
+    if cfg.init == "dem" and dem is not None:
+        return dem.extent_m
+    if position_en is not None:
+        e, n = position_en
+    else:
+        ok = np.flatnonzero(
+            np.isfinite(dive.samples.east_m[start:]) & np.isfinite(dive.samples.north_m[start:])
+        )
+        i = start + (int(ok[0]) if len(ok) else 0)
+        e, n = float(dive.samples.east_m[i]), float(dive.samples.north_m[i])
+    return square_box(e, n, cfg.site_half_width_m)
 
 
 def dem_covers(dem: Dem, margin_m: float) -> Callable[[tuple[float, float]], bool]:
@@ -128,3 +160,48 @@ def build_step(
     )
     step.box = box
     return step
+
+
+def build_live_step(
+    run: RunConfig,
+    noise: Noise,
+    first_ranges_m: ArrayLike,
+    *,
+    dem: Dem | None,
+    dem_file: Path | None,
+    start_en: tuple[float, float],
+    first_heading_deg: float,
+    t0_s: float,
+    max_records: int | None,
+) -> ReplayStep:
+    """The step of a vehicle in the water (``seaspline live`` and the closed-loop survey's
+    ``spline`` controller), built at its first ping with a range: the filter settings
+    :func:`~seaspline.replay.config.filter_settings_for` derives from ``noise`` (the DVL's)
+    and that ping's ranges (m), with ``run.filter_overrides``; with a ``dem`` (read from
+    ``dem_file``) the map starts from it (as ``seaspline run REC --init dem --dem FILE``), else
+    online. The site box is ``run.site_box_m``, else the DEM's extent, else a square of
+    ``run.site_half_width_m`` around the first position (east, north m)."""
+    settings = filter_settings_for(run.init, noise, first_ranges_m, run.cp_per_km).replace(
+        **run.filter_overrides
+    )
+
+    def online_box(en: tuple[float, float]) -> Box:
+        # As default_site_box for a recording (it has no site box of its own).
+        if run.site_box_m is not None:
+            return run.site_box_m
+        if dem is not None:
+            return dem.extent_m
+        return square_box(en[0], en[1], run.site_half_width_m)
+
+    return build_step(
+        run,
+        settings,
+        int(np.asarray(first_ranges_m).shape[0]),
+        dem=dem,
+        dem_file=dem_file,
+        box=online_box(start_en),
+        online_box=online_box,
+        first_heading_deg=first_heading_deg,
+        t0_s=t0_s,
+        max_records=max_records,
+    )

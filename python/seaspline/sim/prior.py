@@ -1,20 +1,21 @@
 """The a-priori map of a simulated site: the one place that turns truth terrain into what a
 survey team would have before the dive (a multibeam DEM that misses the small relief).
 
-:func:`apriori_lowpass` is the blur both uses share; :func:`apriori_dem` adds what a real DEM
-also has (coarser cells, a horizontal misregistration, noise) and is written into simulated
-dive folders; :func:`apriori_surface` fits the blurred terrain directly as the closed-loop
-survey's map prior. :func:`wrong_dem` makes the variants whose prior is wrong where its error
-model says it is good (docs/decisions/16-survey-scale-plane-update.md).
+:func:`apriori_lowpass` is the blur; :func:`apriori_dem` adds what a real DEM also has
+(coarser cells, a horizontal misregistration, noise) and is written into simulated dive
+folders; :func:`survey_dem` is the closed-loop survey's (registered, noise-free; what
+``sim-vehicle`` writes for ``live --dem``). :func:`wrong_dem` makes the variants whose prior
+is wrong where its error model says it is good (docs/decisions/16-survey-scale-plane-update.md).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter
 
-from seaspline._core import SplineSurface
 from seaspline.io.dem import Dem
 from seaspline.sim.sites import DemVariant
 from seaspline.sim.terrain import Terrain
@@ -33,12 +34,10 @@ def apriori_blur_m(site: str, dem_resolution_m: float) -> float:
     return 12.0 if site == "soquel-4" else dem_resolution_m
 
 
-def apriori_lowpass(terrain: Terrain, blur_m: float, edge_mode: str = "nearest") -> F64:
-    """The large-scale terrain (``terrain.smooth_m`` Gaussian-blurred over ``blur_m``), shaped
-    like ``terrain.up_m``. ``edge_mode`` is scipy.ndimage's boundary rule: the dive
-    simulator's DEM uses "nearest", the survey prior "reflect"; they differ only within a
-    blur width of the edge (docs/decisions/24-a-priori-map.md)."""
-    return np.asarray(gaussian_filter(terrain.smooth_m, blur_m / terrain.spacing_m, mode=edge_mode))
+def apriori_lowpass(terrain: Terrain, blur_m: float) -> F64:
+    """The large-scale terrain (``terrain.smooth_m`` Gaussian-blurred over ``blur_m``, the
+    nearest value repeated past the edge), shaped like ``terrain.up_m``."""
+    return np.asarray(gaussian_filter(terrain.smooth_m, blur_m / terrain.spacing_m, mode="nearest"))
 
 
 def apriori_dem(
@@ -52,7 +51,7 @@ def apriori_dem(
     """A DEM as a survey team would have it: :func:`apriori_lowpass` resampled at cell centres
     every ``dem_resolution_m``, misregistered by ``offset_m`` (east, north; the DEM shows the
     terrain that lies ``offset_m`` away) and with white height noise of ``noise_m``."""
-    low = apriori_lowpass(terrain, blur_m, "nearest")
+    low = apriori_lowpass(terrain, blur_m)
     de = np.arange(terrain.east_m[0] + dem_resolution_m / 2, terrain.east_m[-1], dem_resolution_m)
     dn = np.arange(terrain.north_m[0] + dem_resolution_m / 2, terrain.north_m[-1], dem_resolution_m)
     dee, dnn = np.meshgrid(de, dn)
@@ -62,11 +61,12 @@ def apriori_dem(
     return Dem(de, dn, dem_z)
 
 
-def apriori_surface(terrain: Terrain, blur_m: float, cp_per_km: float, stride: int = 8) -> SplineSurface:
-    """The closed-loop survey's map prior: :func:`apriori_lowpass` (reflecting edges) on every
-    ``stride``-th grid node, fitted at ``cp_per_km``."""
-    low = apriori_lowpass(terrain, blur_m, "reflect")[::stride, ::stride]
-    return SplineSurface.fit_dem(terrain.east_m[::stride], terrain.north_m[::stride], low, cp_per_km)
+def survey_dem(terrain: Terrain, blur_m: float, dem_resolution_m: float, crs: str | None = None) -> Dem:
+    """The a-priori DEM of a closed-loop survey (what ``live --dem`` reads): :func:`apriori_dem`
+    of ``terrain`` over ``blur_m`` at ``dem_resolution_m``, registered and noise-free, in
+    ``crs`` (None: the local frame)."""
+    dem = apriori_dem(terrain, blur_m, dem_resolution_m, (0.0, 0.0), 0.0, np.random.default_rng(0))
+    return dataclasses.replace(dem, crs=crs)
 
 
 def wrong_dem(
