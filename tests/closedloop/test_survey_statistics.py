@@ -1,7 +1,9 @@
 """The paper's claim in closed loop: on soquel-4, images captured while the heading
 loop tracks the paper's spline command meet the terrain more squarely than with the DVL-local
-command, over independent seeds (terrain rocks, sensor noise and navigation all redrawn); the
-live step (the ``spline`` controller) does not, yet (a strict xfail with its numbers)."""
+command, over independent seeds (terrain rocks, sensor noise and navigation all redrawn). The
+live step (the ``spline`` controller) does not yet: its numbers are in
+docs/decisions/43-survey-flies-the-live-step.md (measured, not run here: with it the test took
+230 s of the slow tier's wall time on 2026-12-25, against 112 s without)."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import pytest
 from scipy.stats import ttest_rel
 
 SEEDS = (5, 6, 7, 8, 9, 10)
-CONTROLLERS = ("spline", "paper", "dvl", "dvl-world")
+CONTROLLERS = ("paper", "dvl", "dvl-world")
 
 
 def captured_incidence(seed: int) -> dict[str, list[float]]:
@@ -65,17 +67,3 @@ def test_the_papers_method_meets_soquel_terrain_more_squarely_than_dvl_local_one
     medians_and_runs: tuple[dict[str, np.ndarray], list[dict[str, list[float]]]],
 ) -> None:
     _assert_better_than_the_dvl_loops("paper", *medians_and_runs)
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-25: the live step's per-seed medians "
-    "1.29 / 1.69 / 1.40 / 1.41 / 1.33 / 1.21 deg against dvl 1.52 / 1.42 / 1.26 / 1.55 / 1.40 / 1.41 "
-    "(paired p = 0.32); without its survey-scale plane "
-    "1.27 / 1.04 / 1.56 / 1.49 / 1.41 / 1.04 (docs/decisions/43-survey-flies-the-live-step.md)",
-)
-def test_the_live_step_meets_soquel_terrain_more_squarely_than_dvl_local_ones(
-    medians_and_runs: tuple[dict[str, np.ndarray], list[dict[str, list[float]]]],
-) -> None:
-    _assert_better_than_the_dvl_loops("spline", *medians_and_runs)

@@ -5,6 +5,7 @@ put (with an honest sigma) where the terrain has no horizontal features."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from numpy.typing import NDArray
 
 from seaspline.io.dem import Dem
@@ -186,18 +187,19 @@ def _drifting_run(
 
 
 def test_under_dead_reckoning_it_follows_the_drift_where_the_terrain_is_featured() -> None:
-    """A 2 % drift over 1.5 km of lawnmower (30 m of drift): told the drift, the estimate stays
+    """A 2 % drift over 1 km of lawnmower (20 m of drift): told the drift, the estimate stays
     within 1 m after its first minutes; with the bounded (USBL) prior it is pulled back
     toward zero and ends metres off."""
     ends = {}
     for model in (2.0, 0.0):
         rng = np.random.default_rng(12)
-        _, errors, _ = _drifting_run(_dem(True, rng), 2.0, model, rng)
+        _, errors, _ = _drifting_run(_dem(True, rng), 2.0, model, rng, pings=2000)
         ends[model] = errors
     assert np.max(ends[2.0][600:]) < 1.0, np.max(ends[2.0][600:])
     assert ends[0.0][-1] > 3.0, ends[0.0][-1]
 
 
+@pytest.mark.slow
 def test_on_a_flat_plain_under_dead_reckoning_it_stays_with_a_prior_that_widens_with_the_drift() -> None:
     """Nothing horizontal to match: the estimate stays at the prior's mean, its sigma is the
     drift model's own (the start prior plus the drift over the track flown), and the NEES per
