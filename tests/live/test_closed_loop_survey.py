@@ -38,9 +38,10 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
     out = tmp_path / "simv"
     # The sim writes the site's DEM before it waits for a client; write it here first so the
     # live loop can open it at construction.
-    from seaspline.live.sim_vehicle import write_site_dem
+    from seaspline.live.sim_site import write_a_priori_dem
 
-    write_site_dem(SITE, site_survey_setup(SITE, SEED)[0], out / "dem.tif")
+    terrain, dem, waypoints = site_survey_setup(SITE, SEED)
+    write_a_priori_dem(dem, out / "dem.tif")
     # As `seaspline live` flies: the survey-scale plane with the footprint blend on top.
     run = RunConfig(init="dem", cp_per_km=100.0, footprint_blend=True)
     live = LiveLoop(
@@ -74,7 +75,6 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
     assert summary.commands_sent > 0.3 * summary.pings
     assert all(mask & 64 for _, _, mask in sim.received.attitude_targets)
     # The same survey in process: the spline controller, and the pilot alone.
-    terrain, dem, waypoints = site_survey_setup(SITE, SEED)
     camera = CameraConfig()
     ref = {}
     for c in ("spline", "pilot"):

@@ -122,7 +122,7 @@ def survey_run_config(cfg: SurveyConfig) -> RunConfig:
     FilterSettings().replace(**cfg.filter_overrides)
     return RunConfig(
         init="dem",
-        cp_per_km=cfg.cp_per_km if cfg.cp_per_km is not None else 50.0,
+        cp_per_km=cfg.cp_per_km if cfg.cp_per_km is not None else RunConfig.cp_per_km,
         relief_memory=False,
         footprint_blend=cfg.footprint_blend,
         footprint_tau_s=cfg.footprint_tau_s,

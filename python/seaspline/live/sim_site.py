@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from seaspline.io.dem import Dem
     from seaspline.sim.terrain import Terrain
 
 
@@ -33,11 +34,18 @@ def write_survey_dem(
     """The a-priori DEM a team would have of ``terrain``: the survey prior's low-pass of the
     truth over ``blur_m`` at ``resolution_m``, in ``crs`` (None: the local frame), written
     atomically as a GeoTIFF."""
-    from seaspline.io.dem import write_dem
     from seaspline.sim.prior import survey_dem
 
+    return write_a_priori_dem(survey_dem(terrain, blur_m, resolution_m, crs), path)
+
+
+def write_a_priori_dem(dem: Dem, path: Path) -> Path:
+    """Write an a-priori DEM already made (:func:`seaspline.sim.prior.survey_dem`, as the
+    survey setups return it) atomically as a GeoTIFF at ``path``, its folder made."""
+    from seaspline.io.dem import write_dem
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_dem(survey_dem(terrain, blur_m, resolution_m, crs), path)
+    write_dem(dem, path)
     return path
 
 

@@ -71,8 +71,8 @@ from seaspline.live.sim_events import PITCH_EVENT_DEG, EventSchedule
 from seaspline.live.sim_events import SimEvent as SimEvent
 from seaspline.live.sim_pd0_server import Pd0Server as Pd0Server
 from seaspline.live.sim_site import simulate_for_vehicle as simulate_for_vehicle
+from seaspline.live.sim_site import write_a_priori_dem
 from seaspline.live.sim_site import write_site_dem as write_site_dem
-from seaspline.live.sim_site import write_survey_dem
 from seaspline.live.sim_sockets import free_udp_port as free_udp_port
 from seaspline.live.sim_waterlinked import DVL_LATENCY_S, WaterLinkedServer, garbage_lines
 from seaspline.live.sim_waterlinked import velocity_line as velocity_line
@@ -360,19 +360,18 @@ class SimVehicle:
             dvl_offset_body_m=self.dvl_offset_body_m,
         )
         if terrain_file is not None:
-            terrain, dem, waypoints, dem_res, crs = terrain_survey_setup(terrain_file, cfg.seed)
+            terrain, dem, waypoints, _, crs = terrain_survey_setup(terrain_file, cfg.seed)
             if crs is not None:
                 self.set_origin(
                     crs,
                     0.5 * (terrain.east_m[0] + terrain.east_m[-1]),
                     0.5 * (terrain.north_m[0] + terrain.north_m[-1]),
                 )
-            if out is not None:
-                write_survey_dem(terrain, dem_res, dem_res, crs, Path(out) / "dem.tif")
         else:
             terrain, dem, waypoints = site_survey_setup(site, cfg.seed)
-            if out is not None:
-                write_site_dem(site, terrain, Path(out) / "dem.tif")
+        if out is not None:
+            # The DEM `live --dem` reads: the one the setup made for the survey.
+            write_a_priori_dem(dem, Path(out) / "dem.tif")
         self._start()
         self._wait_for_client(wait_for_client_s)
         sim = self

@@ -175,7 +175,7 @@ def follow_terrain(cfg: FollowConfig) -> dict[str, Any]:
     from seaspline.closedloop.loop import SurveyConfig, run_survey, site_survey_setup
     from seaspline.io.dem import Dem, read_dem
     from seaspline.io.waterlinked import A50_BEAMS
-    from seaspline.live.sim_site import write_site_dem
+    from seaspline.live.sim_site import write_a_priori_dem
 
     if cfg.feed not in ("dvl", "map", "althold"):
         raise SettingsError(f"feed {cfg.feed!r}: expected dvl, map or althold")
@@ -195,7 +195,7 @@ def follow_terrain(cfg: FollowConfig) -> dict[str, Any]:
         params=cfg.vertical,
     )
     with tempfile.TemporaryDirectory(prefix="seaspline-follow-") as tmp:
-        path = write_site_dem(cfg.site, terrain, Path(tmp) / "dem.tif")
+        path = write_a_priori_dem(dem, Path(tmp) / "dem.tif")
         if any(cfg.dem_shift_m):
             from seaspline.io.dem import write_dem
 
