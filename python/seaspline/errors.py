@@ -41,6 +41,20 @@ class DiveFormatError(SeasplineError):
         self.path, self.line, self.column = str(path), line, column
 
 
+class SensorFormatError(SeasplineError):
+    """A sensor store (dive.json ``sensors`` and its array files, ``seaspline.io.sensors``) that
+    is missing, malformed or inconsistent; the message names the file and the offending value."""
+
+    def __init__(self, path: str | os.PathLike[str], message: str) -> None:
+        super().__init__(f"{path}: {message}")
+        self.path = str(path)
+
+
+class MultibeamError(SeasplineError):
+    """A multibeam log (XTF, GSF) that cannot be imported: unreadable, damaged or truncated,
+    without bathymetry pings or navigation; the message names the file."""
+
+
 class DemError(SeasplineError):
     """A DEM raster that cannot be read or has no usable cells."""
 
@@ -111,6 +125,7 @@ __all__ = [
     "LiveConfigError",
     "MapStoreError",
     "McapExportError",
+    "MultibeamError",
     "NoHeadingError",
     "OutOfOrderTimeError",
     "OutputFolderError",
@@ -119,6 +134,7 @@ __all__ = [
     "ReportError",
     "RosbagError",
     "SeasplineError",
+    "SensorFormatError",
     "SettingsError",
     "SharedDataNotFoundError",
     "UnknownSiteError",

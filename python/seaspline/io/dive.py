@@ -12,8 +12,9 @@ import os
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 from pathlib import Path
-from typing import Any, Literal, NamedTuple, get_args
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +22,9 @@ from numpy.typing import NDArray
 from seaspline.errors import DiveFormatError
 from seaspline.frames import beam_directions_world, beam_vectors_body, lever_arm_world, world_hits_m
 from seaspline.io.atomic import atomic_open
+
+if TYPE_CHECKING:
+    from seaspline.io.sensors import Sensor
 
 F64 = NDArray[np.float64]
 FORMAT = "seaspline-dive/1"
@@ -150,6 +154,15 @@ class Dive:
     meta: DiveMeta
     samples: Samples
     dem_path: Path | None
+
+    @cached_property
+    def sensors(self) -> list[Sensor]:
+        """The dive's range sensors (``dive.json`` ``sensors``, kept in ``meta.extra``;
+        docs/formats.md "Sensor store"), validated on first use; [] without them. Each
+        sensor's pings are read when first asked for (``Sensor.data``)."""
+        from seaspline.io.sensors import sensors_from_meta
+
+        return sensors_from_meta(self.path, self.meta.extra.get("sensors"))
 
     def beam_geometry(self) -> BeamGeometry:
         """Where each ping's beams start and point (world ENU): the DVL's position, the
