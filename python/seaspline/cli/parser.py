@@ -13,6 +13,7 @@ import warnings
 from collections.abc import Callable, Sequence
 
 from seaspline import __version__
+from seaspline.blas_threads import limit_blas_threads
 from seaspline.cli.parser_io import add_export, add_export_map, add_import
 from seaspline.cli.parser_live import add_live, add_sim_vehicle
 from seaspline.cli.parser_replay import add_batch, add_report, add_run
@@ -90,6 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     kwargs = {k: v for k, v in vars(args).items() if k not in ("func", "command", "batch_action")}
     try:
+        limit_blas_threads()
         # catch_warnings restores showwarning, not formatwarning: put it back by hand.
         default_format = warnings.formatwarning
         warnings.formatwarning = _one_line_warnings(args.command)
