@@ -21,13 +21,17 @@ from seaspline.io.atomic import atomic_dir
 from seaspline.io.dem import read_dem, write_dem
 from seaspline.io.dive import DEFAULT_BEAMS, Beam, DiveMeta, Noise, Samples, write_columns, write_dive
 from seaspline.io.output_folder import check_output_folder
+from seaspline.io.sensors import add_sensor_entries, write_sensor
 from seaspline.sim.dvl import DvlModel
+from seaspline.sim.multibeam import MultibeamConfig, simulate_multibeam
 from seaspline.sim.navigation import NavConfig, complementary_filter, dead_reckoning, usbl_fixes
 from seaspline.sim.prior import apriori_blur_m, apriori_dem, most_featured_point, wrong_dem
 from seaspline.sim.sites import DemVariant, get_site
 from seaspline.sim.terrain import Terrain, site_terrain, terrain_from_dem
 
 F64 = NDArray[np.float64]
+#: The multibeam's random stream (with the seed): drawn apart from the DVL dive's.
+MULTIBEAM_STREAM = 38
 
 
 @dataclass
@@ -79,6 +83,8 @@ class SimConfig:
     #: lines and three tie lines across them (12 crossings), sized to the dive's length and
     #: centred on the site's route (:func:`lawnmower_route`). Ignored when ``waypoints`` is set.
     route: SimRoute = "site"
+    #: A multibeam beside the DVL (None: the DVL alone), stored as the dive's sensor ``mb0``.
+    multibeam: MultibeamConfig | None = None
 
 
 def _track(waypoints: list[tuple[float, float]], t_s: F64, speed: float) -> tuple[F64, F64]:
@@ -284,9 +290,20 @@ def simulate_dive(
         navigation=None if cfg.navigation == "usbl" else "dead_reckoned",
         navigation_drift_percent=None if cfg.navigation == "usbl" else cfg.nav_drift_percent,
     )
+    multibeam = None
+    if cfg.multibeam is not None:
+        report("multibeam", 0.75)
+        # Its own stream: the dive without the multibeam is the same dive.
+        mb_rng = np.random.default_rng([cfg.seed, MULTIBEAM_STREAM])
+        recorded = (samples.position_m, samples.heading_deg, samples.pitch_deg, samples.roll_deg)
+        true_pose = (pos_true, heading_true, pitch_true, roll_true)
+        multibeam = simulate_multibeam(cfg.multibeam, grid, t, true_pose, recorded, mb_rng)
+        add_sensor_entries(meta.extra, [cfg.multibeam.meta()])
     # Written whole: a simulation killed at any moment leaves the earlier dive or none.
     with atomic_dir(out_dir) as tmp_dir:
         write_dive(tmp_dir, meta, samples)
+        if multibeam is not None and cfg.multibeam is not None:
+            write_sensor(tmp_dir, cfg.multibeam.meta(), multibeam)
 
         report("a-priori DEM", 0.8)
         blur_m = apriori_blur_m(site.name if site is not None else "", dem_res)
