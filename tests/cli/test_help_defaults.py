@@ -26,6 +26,7 @@ from seaspline.live.sim_vehicle import SimVehicle
 from seaspline.replay.config import RunConfig
 from seaspline.replay.runner import RunOptions
 from seaspline.sim.dive import SimConfig
+from seaspline.sim.multibeam import MultibeamConfig
 from seaspline.sim.sites import DEFAULT_SITE
 
 
@@ -158,6 +159,7 @@ _HELP_ONLY = {
     "seaspline live --foxglove": f"{FOXGLOVE_PORT}",
     "seaspline live --altitude-lookahead-s": f"{DEFAULT_LOOKAHEAD_S:.2f}",
     "seaspline sim-vehicle --site": DEFAULT_SITE,
+    "seaspline simulate --multibeam": f"{MultibeamConfig.swath_deg:g}",
 }
 
 #: "(default X)", "; default X" or ", default X", X up to ")", ";", ": " or ", ".

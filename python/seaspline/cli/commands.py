@@ -58,10 +58,12 @@ def simulate(
     nav: str = "usbl",
     nav_drift: float = 1.0,
     route: str = "site",
+    multibeam: str | None = None,
 ) -> int:
     """Simulate a pilot-driven survey into the dive folder ``out`` (an existing dive there only
     with ``overwrite``)."""
     from seaspline.sim.dive import LAWNMOWER_MIN_LENGTH_M, SimConfig, simulate_dive
+    from seaspline.sim.multibeam import parse_multibeam
     from seaspline.sim.sites import DemVariant
 
     if site is None and terrain is None:
@@ -86,6 +88,7 @@ def simulate(
         navigation=cast("SimNavigation", nav),
         nav_drift_percent=nav_drift,
         route=cast("SimRoute", route),
+        multibeam=None if multibeam is None else parse_multibeam(multibeam),
     )
     with stage_progress("simulating") as report:
         path = simulate_dive(cfg, out, terrain_file=terrain, progress=report, overwrite=overwrite)

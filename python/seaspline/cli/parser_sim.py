@@ -72,6 +72,15 @@ def add_simulate(sub: Subparsers) -> None:
         help="site (default: the site's survey legs, out and back) or lawnmower (four lines and three "
         "tie lines across them, 12 crossings, sized to --duration-s)",
     )
+    p.add_argument(
+        "--multibeam",
+        metavar="N_BEAMS[,SWATH_DEG]",
+        help="add a multibeam echosounder beside the DVL: N_BEAMS rays spread evenly across track over "
+        "SWATH_DEG (default 130), pinging with the samples, ray-cast exactly against the truth with its "
+        "own noise (2 cm + 0.1%% of the range, 0.1 deg pointing); stored as the dive's sensor mb0 "
+        "(docs/formats.md 'Sensor store'). The DVL dive is the same with or without it. "
+        "Example: --multibeam 256,130",
+    )
     p.set_defaults(func=commands.simulate)
 
 

@@ -70,6 +70,30 @@ class MultibeamConfig:
         )
 
 
+def parse_multibeam(spec: str) -> MultibeamConfig:
+    """``simulate --multibeam``'s ``N_BEAMS[,SWATH_DEG]`` as a :class:`MultibeamConfig`.
+
+    Raises
+    ------
+    SettingsError
+        When it is not one or two numbers, or they are out of range (the message quotes it).
+    """
+    parts = [p.strip() for p in spec.split(",")]
+    try:
+        if len(parts) not in (1, 2):
+            raise ValueError
+        n_beams = int(parts[0])
+        swath = float(parts[1]) if len(parts) == 2 else MultibeamConfig.swath_deg
+    except ValueError:
+        raise SettingsError(
+            f"--multibeam {spec!r}: give N_BEAMS or N_BEAMS,SWATH_DEG, e.g. 256 or 256,130"
+        ) from None
+    try:
+        return MultibeamConfig(n_beams=n_beams, swath_deg=swath)
+    except SettingsError as exc:
+        raise SettingsError(f"--multibeam {spec!r}: {exc}") from None
+
+
 def _perturbed(directions: F64, sigma_rad: float, rng: np.random.Generator) -> F64:
     """``directions`` (..., 3) each turned by a small random angle (sigma per axis across the
     ray), renormalised."""
