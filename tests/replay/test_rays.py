@@ -1,0 +1,50 @@
+"""A range sensor's pings in the replay (seaspline.replay.rays): the previous-swath baseline
+against brute-force ray intersection."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import brentq
+
+from seaspline.io.sensors import RaySet
+
+
+def _ground(x: np.ndarray) -> np.ndarray:
+    # Varies across track (x) only, so the previous swath carried along track is exact.
+    return -10.0 + 0.8 * np.sin(x / 3.0) + 0.1 * x
+
+
+def _fan(y_m: float, n: int, swath_deg: float = 120.0) -> RaySet:
+    origin = np.array([0.3, y_m, 0.0])
+    a = np.radians(np.linspace(-swath_deg / 2, swath_deg / 2, n))
+    d = np.column_stack([np.sin(a), np.zeros(n), -np.cos(a)])
+    ranges = np.array(
+        [brentq(lambda t, v=v: origin[2] + t * v[2] - _ground(origin[0] + t * v[0]), 0, 100) for v in d]
+    )
+    return RaySet(0.0, origin, d, ranges, np.full(n, 0.02), "mb0")
+
+
+def test_the_previous_swath_predicts_ground_that_does_not_change_along_track() -> None:
+    from seaspline.replay.rays import swath_prediction
+
+    prev, cur = _fan(0.0, 400), _fan(0.7, 97, 110.0)
+    pred = swath_prediction(prev, cur)
+    # Linear interpolation between soundings 3-17 cm apart (nadir to the swath's edge) on a
+    # 0.8 m / 3 m sine: h'' dx^2 / 8 < 0.4 mm of height, 1.3 mm of range at the edge's grazing
+    # incidence (1.25 mm seen).
+    np.testing.assert_allclose(pred, cur.ranges_m, atol=2e-3)
+    assert float(np.median(np.abs(pred - cur.ranges_m))) < 2e-4
+    # A tilted swath line is found by its principal axis, whichever way the track runs.
+    rot = np.array([[0.6, -0.8, 0.0], [0.8, 0.6, 0.0], [0.0, 0.0, 1.0]])
+    turned = [r._replace(origin_m=rot @ r.origin_m, directions=r.directions @ rot.T) for r in (prev, cur)]
+    np.testing.assert_allclose(swath_prediction(*turned), pred, atol=1e-9)
+
+
+def test_without_two_soundings_or_for_rays_pointing_up_there_is_no_prediction() -> None:
+    from seaspline.replay.rays import swath_prediction
+
+    prev, cur = _fan(0.0, 50), _fan(0.5, 9)
+    one = prev._replace(ranges_m=np.where(np.arange(50) == 3, prev.ranges_m, np.nan))
+    assert np.isnan(swath_prediction(one, cur)).all()
+    up = cur._replace(directions=cur.directions * np.array([1.0, 1.0, -1.0]))
+    assert np.isnan(swath_prediction(prev, up)).all()
