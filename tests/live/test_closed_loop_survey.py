@@ -1,10 +1,11 @@
 """The closed loop behind the real protocols: ``sim-vehicle`` flies ``seaspline survey``'s
-vehicle over soquel-4 at 4x real time, taking its heading from the SET_ATTITUDE_TARGETs the
+vehicle over soquel-4 at 8x real time, taking its heading from the SET_ATTITUDE_TARGETs the
 live loop sends over loopback MAVLink and its camera tilt from the gimbal commands; the live
 loop maps the Water Linked JSON it serves, from the site's DEM. The captured images must be as
 perpendicular as the in-process ``survey --controller spline`` (median incidence at most
-0.25 deg above it; same site, seed, duration) and more so than the pilot-only run; the recording must
-replay to the live commands."""
+0.25 deg above it; same site, seed, duration) and more so than the pilot-only run; the
+recording must replay to the live commands. At 8x (74 s; 111 s at 4x), 2026-12-25: 1.242 deg
+live, 1.132 in process, 1.371 for the pilot; 750 of 1500 pings commanded."""
 
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ SITE, SEED, DURATION_S = "soquel-4", 1, 300.0
 def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tmp_path: Path) -> None:
     cfg = SurveyConfig(seed=SEED, duration_s=DURATION_S)
     udp = free_udp_port()
-    sim = SimVehicle(speed=4.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
+    sim = SimVehicle(speed=8.0, dvl_port=0, mavlink=f"udpout:127.0.0.1:{udp}")
     out = tmp_path / "simv"
     # The sim writes the site's DEM before it waits for a client; write it here first so the
     # live loop can open it at construction.
@@ -82,6 +83,13 @@ def test_live_loop_steers_sim_vehicle_as_well_as_the_in_process_spline_survey(tm
         run_c = dataclasses.replace(cfg, controller=c, cp_per_km=run.cp_per_km)
         ref[c] = run_survey(run_c, terrain, waypoints, dem, camera=camera)["metrics"]
     live_inc = live_m["incidence_deg_median"]
+    print(
+        "INCIDENCE",
+        live_inc,
+        {k: v["incidence_deg_median"] for k, v in ref.items()},
+        summary.commands_sent,
+        summary.pings,
+    )
     # Not worse by more than 0.25 deg. Both fly the live step over the same DEM; the live run
     # adds the A50's beams, the relief memory, the command's rate and slew, the tilt in the
     # commanded heading's plane and the machine's timing (1.215 against 1.061 in process was
