@@ -247,13 +247,36 @@ def import_log(
     time_offset: list[str] | None = None,
     assume_heading_deg: float | None = None,
     overwrite: bool = False,
+    max_pings: int | None = None,
+    sound_speed: float | None = None,
 ) -> int:
-    """Import a vendor log (``format`` "pd0", "waterlinked") or a ROS bag ("rosbag") as the dive
-    folder ``out`` (an existing dive there only with ``overwrite``)."""
+    """Import a vendor log (``format`` "pd0", "waterlinked", "multibeam") or a ROS bag ("rosbag")
+    as the dive folder ``out`` (an existing dive there only with ``overwrite``)."""
     ros_options = (dvl_topic, nav_topic, imu_topic, time_offset, assume_heading_deg)
     if assume_heading_deg is not None and not abs(assume_heading_deg) < float("inf"):
         raise SettingsError(f"--assume-heading-deg must be finite, got {assume_heading_deg}")
-    if format == "waterlinked":
+    if format != "multibeam" and (max_pings is not None or sound_speed is not None):
+        raise SettingsError("--max-pings and --sound-speed are multibeam options")
+    if format == "multibeam":
+        from seaspline.io.multibeam import import_multibeam
+
+        if any(o is not None for o in ros_options):
+            raise SettingsError(
+                "--dvl-topic, --nav-topic, --imu-topic, --time-offset and "
+                "--assume-heading-deg are rosbag options"
+            )
+        if sound_speed is not None and not abs(sound_speed) < float("inf"):
+            raise SettingsError(f"--sound-speed must be finite, got {sound_speed}")
+        with stage_progress("import multibeam") as report:
+            lines = import_multibeam(
+                file,
+                out,
+                max_pings=max_pings,
+                sound_speed_m_s=sound_speed,
+                overwrite=overwrite,
+                progress=report,
+            ).lines()
+    elif format == "waterlinked":
         from seaspline.io.waterlinked_import import import_waterlinked
 
         if any(o is not None for o in ros_options[:4]):

@@ -58,15 +58,19 @@ def add_import(sub: Subparsers) -> None:
         "import",
         "import a vendor log or a ROS bag as a dive folder (format: pd0 = Teledyne RDI PD0; rosbag = "
         "ROS 1 .bag, ROS 2 sqlite3 or MCAP bag, read without ROS; waterlinked = a Water Linked DVL's "
-        "TCP JSON lines, json_v1 to v3.x, as captured or as live --record keeps them in raw/dvl.jsonl)",
+        "TCP JSON lines, json_v1 to v3.x, as captured or as live --record keeps them in raw/dvl.jsonl; "
+        "multibeam = a multibeam echosounder's log, XTF with R2Sonic BTH0 bathymetry or GSF, its pings "
+        "written as ray sets in the dive's sensor store and the vessel's pose at each ping in samples.csv)",
         "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1\n"
         "  seaspline import rosbag ../shared/data/waterlinked/dvl.bag --out a50 --assume-heading-deg 0\n"
         "  seaspline import rosbag dive.mcap --out dive3 --dvl-topic /dvl/velocity_report "
         "--nav-topic /odometry/filtered --time-offset /dvl/velocity_report=-0.05\n"
         "  seaspline import waterlinked capture.jsonl --out a50-raw --assume-heading-deg 0  "
-        "(no position_local in the stream: json_v1, or sim-vehicle's)",
+        "(no position_local in the stream: json_v1, or sim-vehicle's)\n"
+        "  seaspline import multibeam ../shared/data/multibeam/r2sonic2026_sfbay_0009.xtf --out sfbay "
+        "--max-pings 200",
     )
-    p.add_argument("format", choices=["pd0", "rosbag", "waterlinked"], help="log format")
+    p.add_argument("format", choices=["pd0", "rosbag", "waterlinked", "multibeam"], help="log format")
     p.add_argument(
         "file",
         help="the log file (rosbag: a .bag, a ROS 2 bag folder, a .db3 or .mcap; waterlinked: JSON lines)",
@@ -105,5 +109,21 @@ def add_import(sub: Subparsers) -> None:
         type=float,
         help="compass heading to use (pitch and roll 0) when the bag has no orientation, or the Water "
         "Linked stream no position_local (json_v1); without it such a log is refused",
+    )
+    mb = p.add_argument_group(
+        'multibeam options (docs/formats.md "Sensor store"; the format is read from the file: XTF or GSF)'
+    )
+    mb.add_argument(
+        "--max-pings",
+        type=int,
+        metavar="N",
+        help="import the first N bathymetry pings only (a quick look at a long log)",
+    )
+    mb.add_argument(
+        "--sound-speed",
+        type=float,
+        metavar="M_S",
+        help="XTF: the sound speed (m/s) that turns two-way times into ranges, instead of the one each "
+        "ping records (R2Sonic's, at the transducer); refused for GSF, whose soundings are the file's own",
     )
     p.set_defaults(func=commands.import_log)
