@@ -146,7 +146,7 @@ def rays(log: MultibeamLog, crs: str) -> tuple[SensorData, F64, F64, F64]:
     ranges = np.where(ok, ranges, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         directions = np.where(ok[..., None], chord / ranges[..., None], np.nan)
-    # Unit to rounding: renormalise what the division left (|d| - 1 ~ 1e-16).
+    # Unit to rounding (|d| - 1 ~ 1e-16, well inside the store's 1e-6).
     data = SensorData(SENSOR_ID, log.t_unix_s, origin, directions, ranges, log.noise.sigma_m(ranges))
     return data, east, north, heading
 
