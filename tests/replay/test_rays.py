@@ -3,15 +3,17 @@ against brute-force ray intersection."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.optimize import brentq
 
 from seaspline.io.sensors import RaySet
 
 
-def _ground(x: np.ndarray) -> np.ndarray:
+def _ground(x: float) -> float:
     # Varies across track (x) only, so the previous swath carried along track is exact.
-    return -10.0 + 0.8 * np.sin(x / 3.0) + 0.1 * x
+    return -10.0 + 0.8 * math.sin(x / 3.0) + 0.1 * x
 
 
 def _fan(y_m: float, n: int, swath_deg: float = 120.0) -> RaySet:
@@ -36,8 +38,8 @@ def test_the_previous_swath_predicts_ground_that_does_not_change_along_track() -
     assert float(np.median(np.abs(pred - cur.ranges_m))) < 2e-4
     # A tilted swath line is found by its principal axis, whichever way the track runs.
     rot = np.array([[0.6, -0.8, 0.0], [0.8, 0.6, 0.0], [0.0, 0.0, 1.0]])
-    turned = [r._replace(origin_m=rot @ r.origin_m, directions=r.directions @ rot.T) for r in (prev, cur)]
-    np.testing.assert_allclose(swath_prediction(*turned), pred, atol=1e-9)
+    p2, c2 = (r._replace(origin_m=rot @ r.origin_m, directions=r.directions @ rot.T) for r in (prev, cur))
+    np.testing.assert_allclose(swath_prediction(p2, c2), pred, atol=1e-9)
 
 
 def test_without_two_soundings_or_for_rays_pointing_up_there_is_no_prediction() -> None:
