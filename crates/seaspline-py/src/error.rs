@@ -81,6 +81,7 @@ pub fn filter(e: FilterError) -> PyErr {
         FilterError::UnknownSetting { .. } => InvalidInputError::new_err(e.to_string()),
         FilterError::NonFinite { name, .. } | FilterError::Size { name, .. } => invalid(name, e),
         FilterError::Beams { .. } => invalid("ranges_m", e),
+        FilterError::Rays { name, .. } => invalid(name, e),
         FilterError::TimeStep { .. } => invalid("dt_s", e),
         FilterError::Covariance { .. } => FilterError_::new_err(e.to_string()),
     }

@@ -474,6 +474,8 @@ impl PyMap {
         let st = |k: &str| -> PyResult<u64> { stats_d.get_item(k)?.extract() };
         let continuation = FilterContinuation {
             beam_uv: buv.data.chunks(2).map(opt_uv).collect(),
+            // Not in a snapshot: the batch update's rays start cold after a restore.
+            ray_uv: Vec::new(),
             rejected_run: get(snapshot, "rejected_run")?.extract()?,
             floor: vector(&get(snapshot, "floor")?, "floor")?,
             stats: FilterStats {

@@ -416,6 +416,8 @@ pub enum FilterError {
     Covariance { index: usize, value: f64 },
     /// Directions and ranges of different lengths.
     Beams { directions: usize, ranges: usize },
+    /// A per-ray input (`name`) of the batch update with `got` entries for `rays` rays.
+    Rays { name: &'static str, rays: usize, got: usize },
     /// Time step negative or not finite.
     TimeStep { dt_s: f64 },
 }
@@ -454,6 +456,9 @@ impl fmt::Display for FilterError {
             }
             Self::Beams { directions, ranges } => {
                 write!(f, "got {directions} beam directions but {ranges} ranges")
+            }
+            Self::Rays { name, rays, got } => {
+                write!(f, "{name} must have one entry per ray ({rays} rays), got {got}")
             }
             Self::TimeStep { dt_s } => write!(f, "dt_s must be finite and >= 0, got {dt_s}"),
         }

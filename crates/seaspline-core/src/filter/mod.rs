@@ -5,7 +5,9 @@
 //!
 //! - [`config`]: the settings, each declared once, and [`FilterError`];
 //! - [`prior`]: the prior mean and covariance built from the settings;
-//! - `update.rs`: the measurement update with one ping (eqs. 6-9);
+//! - `update.rs`: the measurement update with one ping (eqs. 6-9), beam after beam;
+//! - `batch.rs`: every ray of one ping (a multibeam swath) in one update, in the information
+//!   form over the touched states;
 //! - `relock.rs`: re-learning the map where the gate has locked the beams out;
 //! - this file: the filter's state, its accessors and the time update.
 //!
@@ -13,6 +15,7 @@
 //! [`SplineTerrainFilter::surface`], [`SplineTerrainFilter::covariance_block`] and
 //! [`SplineTerrainFilter::index`]; nothing here depends on it.
 
+mod batch;
 pub mod config;
 pub mod prior;
 mod relock;
@@ -74,6 +77,8 @@ pub struct FilterStats {
 pub struct FilterContinuation {
     /// Per beam, the (u, v) of its last projected hit (Newton warm start).
     pub beam_uv: Vec<Option<[f64; 2]>>,
+    /// Per ray of the batch update, the (u, v) of its last projected hit (its warm start).
+    pub ray_uv: Vec<Option<[f64; 2]>>,
     /// Consecutive pings in which the gate locked out half the beams or more (`update.rs`).
     pub rejected_run: u32,
     /// Per state, the covariance diagonal floor.
@@ -101,6 +106,8 @@ pub struct SplineTerrainFilter {
     /// Diagonal floor per state (a tiny fraction of the prior variance).
     floor: Vec<f64>,
     beam_uv: Vec<Option<[f64; 2]>>,
+    /// Per ray of the batch update (`batch.rs`), its last (u, v).
+    ray_uv: Vec<Option<[f64; 2]>>,
     /// Cold-start candidate grid, sampled from the surface the filter was built with.
     candidates: Candidates,
     project: ProjectOptions,
@@ -121,6 +128,8 @@ pub struct SplineTerrainFilter {
     /// This ping's tempering of the position noise, in (0, 1].
     nav_alpha: f64,
     last_position: Option<Vec3>,
+    /// The batch update's scratch (`batch.rs`).
+    batch: batch::BatchScratch,
 }
 
 impl SplineTerrainFilter {
@@ -174,6 +183,7 @@ impl SplineTerrainFilter {
             cov,
             floor,
             beam_uv: Vec::new(),
+            ray_uv: Vec::new(),
             candidates,
             project,
             stats: FilterStats::default(),
@@ -187,6 +197,7 @@ impl SplineTerrainFilter {
             noise_scale: 1.0,
             nav_alpha: 1.0,
             last_position: None,
+            batch: batch::BatchScratch::default(),
         };
         f.refresh_surface();
         Ok(f)
@@ -308,12 +319,13 @@ impl SplineTerrainFilter {
     }
 
     /// What the filter carries between pings besides its state and covariance: per-beam
-    /// warm starts, the relock counter, the diagonal floor, the counters, the relief variance
+    /// and per-ray warm starts, the relock counter, the diagonal floor, the counters, the relief variance
     /// and the last position. A filter rebuilt
     /// with [`Self::from_state`] and given this back continues exactly as the original.
     pub fn continuation(&self) -> FilterContinuation {
         FilterContinuation {
             beam_uv: self.beam_uv.clone(),
+            ray_uv: self.ray_uv.clone(),
             rejected_run: self.rejected_run,
             floor: self.floor.clone(),
             stats: self.stats,
@@ -327,6 +339,7 @@ impl SplineTerrainFilter {
     /// (else it is left as built).
     pub fn set_continuation(&mut self, c: FilterContinuation) {
         self.beam_uv = c.beam_uv;
+        self.ray_uv = c.ray_uv;
         self.rejected_run = c.rejected_run;
         if c.floor.len() == self.n {
             self.floor = c.floor;

@@ -38,7 +38,7 @@ const MIN_RELIEF_SIGMA_M: f64 = 1e-3;
 /// A correlated noise's share of new ground this ping: the horizontal distance moved since
 /// `last` over the correlation length `ell_m`, in [MIN_RELIEF_ALPHA, 1]; 1 without a last
 /// position or with `ell_m` 0 (white noise).
-fn tempering(last: Option<Vec3>, position: &Vec3, ell_m: f64) -> f64 {
+pub(super) fn tempering(last: Option<Vec3>, position: &Vec3, ell_m: f64) -> f64 {
     match last {
         Some(last) if ell_m > 0.0 => {
             let moved = ((position[0] - last[0]).powi(2) + (position[1] - last[1]).powi(2)).sqrt();
@@ -273,29 +273,7 @@ impl SplineTerrainFilter {
         // Gate, NIS and the relief estimate use the untempered variance (what y^2 averages).
         let var_n = if relief_t == relief && pos_extra == 0.0 { var_n } else { var_n - relief_t + relief - pos_extra };
         let nis = yn * yn / var_n;
-        if self.config.noise_adapt_rate > 0.0 {
-            // Robust covariance matching on the median: with the noise right, |y| / sqrt(S) is
-            // half-normal with median 0.6745, so the relief sigma steps up by a factor
-            // exp(rate) after a larger normalised innovation and down after a smaller one
-            // (a stochastic-approximation median tracker). Unlike matching the mean of y^2, a
-            // tail of large innovations (a map lagging a channel, fish) cannot inflate it.
-            let rate = self.config.noise_adapt_rate;
-            let hi = self.config.relief_sigma_max_m;
-            // An upper bound below the smallest step-from sigma wins (clamp needs lo <= hi).
-            let lo = self.config.relief_sigma_m.min(hi).max(MIN_RELIEF_SIGMA_M).min(hi);
-            let step = if yn.abs() > HALF_NORMAL_MEDIAN * var_n.sqrt() { rate } else { -rate };
-            // One noise level over two terms: below the relief floor the position noise is
-            // scaled down (a navigation better than stated), and restored before the relief
-            // rises again.
-            let scale_lo = self.config.noise_scale_min.min(1.0);
-            let at_floor = self.relief_var.sqrt() <= lo * (1.0 + 1e-12);
-            if (step < 0.0 && at_floor) || (step > 0.0 && self.noise_scale < 1.0) {
-                self.noise_scale = (self.noise_scale * step.exp()).clamp(scale_lo, 1.0);
-            } else {
-                let sigma = (self.relief_var.sqrt().max(lo) * step.exp()).clamp(lo, hi);
-                self.relief_var = sigma * sigma;
-            }
-        }
+        self.adapt_noise(yn, var_n);
         let report = BeamReport { status: BeamStatus::Used, uv: pr.uv, innovation: innov, nis };
         if !(nis <= self.config.gate_chi2) {
             self.pht = pht;
@@ -350,6 +328,34 @@ impl SplineTerrainFilter {
         self.pairs = pairs;
         self.refresh_surface();
         report
+    }
+
+    /// One step of the adaptive noise estimate (`noise_adapt_rate` > 0) after a beam whose
+    /// normal innovation is `yn` with untempered predicted variance `var_n`.
+    pub(super) fn adapt_noise(&mut self, yn: f64, var_n: f64) {
+        if self.config.noise_adapt_rate > 0.0 {
+            // Robust covariance matching on the median: with the noise right, |y| / sqrt(S) is
+            // half-normal with median 0.6745, so the relief sigma steps up by a factor
+            // exp(rate) after a larger normalised innovation and down after a smaller one
+            // (a stochastic-approximation median tracker). Unlike matching the mean of y^2, a
+            // tail of large innovations (a map lagging a channel, fish) cannot inflate it.
+            let rate = self.config.noise_adapt_rate;
+            let hi = self.config.relief_sigma_max_m;
+            // An upper bound below the smallest step-from sigma wins (clamp needs lo <= hi).
+            let lo = self.config.relief_sigma_m.min(hi).max(MIN_RELIEF_SIGMA_M).min(hi);
+            let step = if yn.abs() > HALF_NORMAL_MEDIAN * var_n.sqrt() { rate } else { -rate };
+            // One noise level over two terms: below the relief floor the position noise is
+            // scaled down (a navigation better than stated), and restored before the relief
+            // rises again.
+            let scale_lo = self.config.noise_scale_min.min(1.0);
+            let at_floor = self.relief_var.sqrt() <= lo * (1.0 + 1e-12);
+            if (step < 0.0 && at_floor) || (step > 0.0 && self.noise_scale < 1.0) {
+                self.noise_scale = (self.noise_scale * step.exp()).clamp(scale_lo, 1.0);
+            } else {
+                let sigma = (self.relief_var.sqrt().max(lo) * step.exp()).clamp(lo, hi);
+                self.relief_var = sigma * sigma;
+            }
+        }
     }
 
     /// Apply the pending rank-k downdate P -= sum_q M_q M_q^T in one pass over P.

@@ -302,12 +302,12 @@ impl SplineTerrainMap {
         fi >= lo_i && fi <= hi_i && fj >= lo_j && fj <= hi_j
     }
 
-    /// Move the window so that `position` is at its centre when it, or any of `hits`, is
-    /// outside the window's safe region. Returns whether it moved.
-    fn follow(&mut self, position: &Vec3, hits: &[Vec3]) -> Result<bool, MapError> {
+    /// Move the window so that `position` is at its centre when it, or any of the points
+    /// `hits()` yields, is outside the window's safe region. Returns whether it moved.
+    fn follow<I: Iterator<Item = Vec3>>(&mut self, position: &Vec3, hits: impl Fn() -> I) -> Result<bool, MapError> {
         let [fi, fj] = self.map_lattice(position[0], position[1]);
         let hits_in = |m: &Self| {
-            hits.iter().all(|h| {
+            hits().all(|h| {
                 let [hi, hj] = m.map_lattice(h[0], h[1]);
                 m.inside_domain(hi, hj)
             })
@@ -322,8 +322,7 @@ impl SplineTerrainMap {
             self.move_window(ni, nj)?;
         }
         if !hits_in(self) {
-            let out = hits
-                .iter()
+            let out = hits()
                 .filter(|h| {
                     let [hi, hj] = self.map_lattice(h[0], h[1]);
                     !self.inside_domain(hi, hj)
@@ -402,9 +401,40 @@ impl SplineTerrainMap {
     ) -> Result<(), MapError> {
         if position.iter().all(|v| v.is_finite()) && directions.len() == ranges_m.len() {
             let hits = beam_hits(position, directions, ranges_m, self.config.max_range_m);
-            self.follow(position, &hits)?;
+            self.follow(position, || hits.iter().copied())?;
         }
         Ok(self.filter.update_into(position, directions, ranges_m, reports)?)
+    }
+
+    /// Measurement update with every ray of one ping in one update, as
+    /// [`SplineTerrainFilter::update_rays_batch`] (`sigma_m` per ray, or empty); the window
+    /// first follows the sensor and the rays' hits as [`Self::update`] does. Input the filter
+    /// refuses (lengths, non-finite origin or directions) does not move the window.
+    pub fn update_rays_batch(
+        &mut self,
+        origin: &Vec3,
+        directions: &[Vec3],
+        ranges_m: &[f64],
+        sigma_m: &[f64],
+        reports: &mut Vec<BeamReport>,
+    ) -> Result<(), MapError> {
+        let valid = origin.iter().all(|v| v.is_finite())
+            && directions.len() == ranges_m.len()
+            && (sigma_m.is_empty() || sigma_m.len() == directions.len())
+            && directions.iter().all(|d| d.iter().all(|v| v.is_finite()));
+        if valid {
+            // The hits of `beam_hits` (rays with a usable range and a direction), unallocated.
+            let max_range = self.config.max_range_m;
+            let hits = || {
+                directions.iter().zip(ranges_m).filter_map(move |(d, &r)| {
+                    let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    (r.is_finite() && r > 0.0 && r <= max_range && l > 0.0)
+                        .then(|| [origin[0] + r * d[0] / l, origin[1] + r * d[1] / l, origin[2] + r * d[2] / l])
+                })
+            };
+            self.follow(origin, hits)?;
+        }
+        Ok(self.filter.update_rays_batch(origin, directions, ranges_m, sigma_m, reports)?)
     }
 
     /// Orientation command at the vehicle `position`, as [`SplineCommander::command`]; the
@@ -429,7 +459,7 @@ impl SplineTerrainMap {
         t_s: f64,
     ) -> Result<SplineCommand, MapError> {
         if position.iter().all(|v| v.is_finite()) {
-            self.follow(position, &[])?;
+            self.follow(position, std::iter::empty)?;
         }
         Ok(self.commander.command_over(
             &self.filter,
@@ -603,3 +633,6 @@ impl SplineTerrainMap {
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod batch_tests;
