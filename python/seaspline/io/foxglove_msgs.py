@@ -31,6 +31,15 @@ FOXGLOVE_CHANNELS = {
     "/dvl/beams": "foxglove.SceneUpdate",
     "/command": "seaspline.Command (JSON)",
 }
+#: A range sensor's soundings (dive.json ``sensors``; written only for a dive that has one):
+#: ``foxglove.PointCloud``, one message per ping.
+SOUNDINGS_TOPIC = "/sensors/{sensor_id}/soundings"
+SOUNDINGS_SCHEMA = "foxglove.PointCloud"
+#: The fields of a soundings cloud: float32 x, y, z (m, from the cloud's pose: the ping's
+#: transducer, so that float32 keeps sub-millimetre precision whatever the CRS's false
+#: easting), range and its one-sigma (m), and the beam's index in the ping (uint16).
+SOUNDINGS_FIELDS = (("x", 0), ("y", 4), ("z", 8), ("range_m", 12), ("sigma_m", 16), ("beam", 20))
+SOUNDINGS_STRIDE = 24
 #: ROS 2 channels (topic -> message type), ``cdr`` with ``ros2msg`` schemas.
 ROS2_CHANNELS = {
     "/ros/vehicle/pose": rm.POSE_STAMPED,
@@ -249,6 +258,53 @@ def beam_lines(t_ns: int, dvl_position_m: ArrayLike, ranges_m: ArrayLike, direct
     )
     return fm.SceneUpdate(
         entities=[fm.SceneEntity(timestamp=stamp(t_ns), frame_id="world", id="beams", lines=[line])]
+    )
+
+
+def soundings_topic(sensor_id: str) -> str:
+    """The topic of a range sensor's soundings (:data:`SOUNDINGS_TOPIC`)."""
+    return SOUNDINGS_TOPIC.format(sensor_id=sensor_id)
+
+
+def soundings_cloud(
+    t_ns: int, origin_m: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike, sigma_m: ArrayLike
+) -> Any:
+    """``/sensors/<id>/soundings``: one ping's soundings, origin + range x direction, as a
+    ``foxglove.PointCloud`` in ``world`` whose pose is the transducer at ``origin_m`` (3,)
+    (float64) and whose points are float32 offsets from it (:data:`SOUNDINGS_FIELDS`); the
+    beams with a finite range of ``ranges_m`` (k,) along ``directions`` (k, 3), in beam order."""
+    from foxglove import messages as fm
+
+    o = np.asarray(origin_m, dtype=float)
+    r = np.asarray(ranges_m, dtype=float)
+    d = np.asarray(directions, dtype=float)
+    sig = np.asarray(sigma_m, dtype=float)
+    keep = np.flatnonzero(np.isfinite(r))
+    rec = np.zeros(
+        len(keep),
+        dtype=np.dtype(
+            {
+                "names": [name for name, _ in SOUNDINGS_FIELDS],
+                "formats": ["<f4"] * 5 + ["<u2"],
+                "offsets": [off for _, off in SOUNDINGS_FIELDS],
+                "itemsize": SOUNDINGS_STRIDE,
+            }
+        ),
+    )
+    offset = r[keep, None] * d[keep]
+    rec["x"], rec["y"], rec["z"] = offset[:, 0], offset[:, 1], offset[:, 2]
+    rec["range_m"], rec["sigma_m"], rec["beam"] = r[keep], sig[keep], keep
+    f32, u16 = fm.PackedElementFieldNumericType.Float32, fm.PackedElementFieldNumericType.Uint16
+    return fm.PointCloud(
+        timestamp=stamp(t_ns),
+        frame_id="world",
+        pose=fm.Pose(position=vec(o), orientation=quat(IDENTITY_Q)),
+        point_stride=SOUNDINGS_STRIDE,
+        fields=[
+            fm.PackedElementField(name=name, offset=off, type=u16 if name == "beam" else f32)
+            for name, off in SOUNDINGS_FIELDS
+        ],
+        data=rec.tobytes(),
     )
 
 

@@ -3,7 +3,9 @@ elevation (up, m), band 2 its one-sigma (m), NODATA (-9999) where neither the di
 DEM saw the ground, in the dive's CRS (none for a simulated dive without one).
 
 A cell holds data when its centre lies on a valid cell of the run's DEM (run.json ``dem``), or
-within half a control-point spacing of a beam hit of the dive (run.json ``dive``). For a map
+within half a control-point spacing of a beam hit of the dive (run.json ``dive``), or of a
+sounding of a range sensor of the dive (dive.json ``sensors``) whose rays the replay used
+(metrics.json ``sensors.<id>.used`` > 0; a result whose replay read no sensor, none). For a map
 store without its dive (a merged one) the control points decide instead: the nearest one was
 seen when its height variance given B differs from the prior's by more than 10% (less: the
 beams; more: a relock), and it is the DEM's when it is still the DEM prior; that rule reaches
@@ -99,9 +101,10 @@ def _dem_at(dem: Dem, east: F64, north: F64) -> F64:
     return out
 
 
-def _beam_hits_en(run: dict[str, Any] | None) -> F64 | None:
-    """(east, north) (k, 2), m, of every valid beam hit of the dive a result names; None when
-    the dive cannot be read."""
+def _beam_hits_en(run: dict[str, Any] | None, result: Path) -> F64 | None:
+    """(east, north) (k, 2), m, of every valid beam hit of the dive a result names, and of the
+    soundings of its range sensors that the replay used (:func:`_sensors_used`); None when the
+    dive cannot be read."""
     from seaspline.errors import SeasplineError
     from seaspline.io.dive import read_dive
 
@@ -115,7 +118,32 @@ def _beam_hits_en(run: dict[str, Any] | None) -> F64 | None:
     r = dive.samples.ranges_m
     hits = geo.dvl_position_m[:, None, :2] + r[..., None] * geo.directions[..., :2]
     ok = np.isfinite(hits).all(axis=-1) & (r > 0)
-    return np.asarray(hits[ok], dtype=float)
+    out = [np.asarray(hits[ok], dtype=float)]
+    for sensor_id in _sensors_used(result):
+        try:
+            sensor = next(s for s in dive.sensors if s.meta.id == sensor_id)
+            points = sensor.data.points_m()[..., :2].reshape(-1, 2)
+        except (StopIteration, SeasplineError, OSError):
+            continue
+        out.append(np.asarray(points[np.isfinite(points).all(axis=-1)], dtype=float))
+    return np.concatenate(out)
+
+
+def _sensors_used(result: Path) -> list[str]:
+    """The range sensors (dive.json ``sensors``) whose rays the replay put into the map: those
+    with ``used`` > 0 in the result's metrics.json ``sensors`` (a replay that read no sensor
+    writes none, and then the sensor's soundings saw nothing of this map)."""
+    try:
+        tallies = json.loads((result / "metrics.json").read_text()).get("sensors")
+    except (OSError, ValueError, AttributeError):
+        return []
+    if not isinstance(tallies, dict):
+        return []
+    return [
+        str(k)
+        for k, v in tallies.items()
+        if isinstance(v, dict) and isinstance(v.get("used"), int | float) and v["used"] > 0
+    ]
 
 
 def _near(points_en: F64, east: F64, north: F64, radius_m: float) -> NDArray[np.bool_]:
@@ -228,7 +256,7 @@ def export_geotiff(
                 f"east {tiles[0]:.1f}..{tiles[2]:.1f}, north {tiles[1]:.1f}..{tiles[3]:.1f} m"
             )
     bias = np.asarray(snap["state"], dtype=float)[-3:]
-    hits = _beam_hits_en(run)
+    hits = _beam_hits_en(run, result)
     # The run's DEM (a moved or deleted one: the control points' sources instead).
     dem_file = run.get("dem") if run is not None else None
     use_dem_file = isinstance(dem_file, str) and Path(dem_file).is_file()

@@ -10,6 +10,14 @@ dive.json ``source.t0_unix_s`` (imported bags) or 0.
 Survey images (``images.csv`` and ``images/*.png`` in the result folder, as a ``seaspline
 survey`` controller folder has them) go to ``/camera/image`` as ``foxglove.CompressedImage``.
 
+A dive's range sensors (dive.json ``sensors``: a multibeam) go to ``/sensors/<id>/soundings`` as
+``foxglove.PointCloud``, one message per ping at the ping's time (the samples' clock, the same
+offset): the soundings origin + range x direction in ``world``, as float32 offsets from the
+cloud's pose, the transducer (:func:`seaspline.io.foxglove_msgs.soundings_cloud`). One per
+ping rather than one per second keeps each ping's own time and origin (a ping is one
+transducer position; Foxglove's 3-D panel accumulates them with its decay time), at about
+100 bytes of message overhead on a 128-beam ping's 3 kB. A DVL-only dive gets no such channel.
+
 The map is published as a triangle mesh coloured by its one-sigma height: every snapshot of
 the result's ``map_history.npz`` (the unbounded map every 15 s of the dive, on a grid of at
 most 40 x 40 over the track) at its time, then the final ``map.zarr`` at the last sample's
@@ -30,13 +38,14 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline.errors import DiveFormatError, McapExportError
+from seaspline.errors import DiveFormatError, McapExportError, SensorFormatError
 from seaspline.frames import camera_axis
 from seaspline.frames import ros_quaternion_from_attitude as ros_q
 from seaspline.io import foxglove_msgs as fx
 from seaspline.io.atomic import atomic_path
 from seaspline.io.dive import Dive, read_columns, read_dive
 from seaspline.io.foxglove_msgs import COMMAND_SCHEMA, FOXGLOVE_CHANNELS, MESH_MAX_SIDE, ROS2_CHANNELS
+from seaspline.io.sensors import SensorData
 
 F64 = NDArray[np.float64]
 #: The channel tables and the mesh's size live in :mod:`seaspline.io.foxglove_msgs` (shared
@@ -48,6 +57,7 @@ __all__ = [
     "MESH_MAX_SIDE",
     "ROS2_CHANNELS",
     "McapSummary",
+    "dive_sensors",
     "export_mcap",
     "map_mesh",
     "survey_images",
@@ -130,6 +140,15 @@ def survey_images(result: Path) -> list[tuple[float, Path]]:
     return [(float(t), f) for t, f in zip(t_s, files, strict=True)]
 
 
+def dive_sensors(dive: Dive, result: Path) -> list[SensorData]:
+    """The pings of each range sensor of ``dive`` (read and checked now, before the file is
+    opened); a damaged sensor store is one :class:`McapExportError` line."""
+    try:
+        return [sensor.data for sensor in dive.sensors]
+    except SensorFormatError as exc:
+        raise McapExportError(f"the dive of {result}: {exc}") from None
+
+
 #: foxglove-sdk reports a message it could not write to the MCAP file (a full disk) only as a
 #: warning of this logger; the log call itself returns.
 _SINK_LOGGER = "foxglove.log_sink_set"
@@ -191,7 +210,7 @@ def export_mcap(
     ``dive``); atomically. Returns the message count per channel."""
     import foxglove
     from foxglove import messages as fm
-    from foxglove.channels import CompressedImageChannel
+    from foxglove.channels import CompressedImageChannel, PointCloudChannel
 
     res = Path(result)
     d = _dive_of(res, Path(dive) if dive is not None else None)
@@ -203,6 +222,7 @@ def export_mcap(
         )
     ee, nn, zz, sig = map_mesh(res, s.east_m, s.north_m)
     images = survey_images(res)
+    sensors = dive_sensors(d, res)
     t0_s = (
         float(d.meta.extra.get("source", {}).get("t0_unix_s", 0.0))
         if isinstance(d.meta.extra.get("source"), dict)
@@ -282,6 +302,19 @@ def export_mcap(
                     fx.ros_dvl_cdr(ch, ti, s.ranges_m[i], beams_body, altitude), log_time=ti
                 )
                 count("/ros/dvl")
+            for data in sensors:
+                topic = fx.soundings_topic(data.sensor_id)
+                cloud_ch = PointCloudChannel(topic, context=ctx)
+                ping_ns = np.round((t0_s + data.t_s) * 1e9).astype(np.int64)
+                for j in range(len(data)):
+                    tj = int(ping_ns[j])
+                    cloud_ch.log(
+                        fx.soundings_cloud(
+                            tj, data.origin_m[j], data.directions[j], data.ranges_m[j], data.sigma_m[j]
+                        ),
+                        log_time=tj,
+                    )
+                    count(topic)
             if images:
                 image_ch = CompressedImageChannel(IMAGE_CHANNEL, context=ctx)
                 for t_img_s, png in images:
