@@ -327,6 +327,19 @@ class SplineTerrainFilter:
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
         """Measurement update with one ping: transducer ``position`` (3,), m; beam ``directions``
         (k, 3) world-frame unit vectors; slant ``ranges_m`` (k,), m (NaN/<= 0: no bottom lock)."""
+    def update_rays_batch(
+        self,
+        origin: ArrayLike,
+        directions: ArrayLike,
+        ranges_m: ArrayLike,
+        sigma_m: ArrayLike | None = None,
+    ) -> UpdateReport:
+        """Every ray of one ping (a multibeam swath) in one update: sensor ``origin`` (3,), m;
+        ray ``directions`` (k, 3), world frame; ``ranges_m`` (k,), m (NaN/<= 0/beyond
+        ``max_range_m``: skipped); ``sigma_m`` (k,) each ray's 1-sigma range noise, m (NaN/<= 0,
+        or None for all: the settings' ``range_sigma_m``). The rays are projected onto the
+        surface as the ping found it and gated against that prior innovation, then used
+        together; equal to ``update`` for the same linearisation, no relock."""
     def command(
         self,
         position: ArrayLike,
@@ -406,6 +419,15 @@ class SplineTerrainMap:
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
         """Measurement update with one ping (as ``SplineTerrainFilter.update``); the window first
         follows the vehicle ``position`` (3,), m, and the ping's beam hits."""
+    def update_rays_batch(
+        self,
+        origin: ArrayLike,
+        directions: ArrayLike,
+        ranges_m: ArrayLike,
+        sigma_m: ArrayLike | None = None,
+    ) -> UpdateReport:
+        """Every ray of one ping in one update (as ``SplineTerrainFilter.update_rays_batch``);
+        the window first follows the sensor ``origin`` (3,), m, and the rays' hits."""
     def command(
         self,
         position: ArrayLike,

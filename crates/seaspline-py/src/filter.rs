@@ -9,7 +9,7 @@ use seaspline_core::filter::{prior_state, BeamReport, FilterStats, SplineTerrain
 use seaspline_core::guidance::SplineCommander;
 
 use crate::config::{config_dict, filter_config};
-use crate::convert::{f64_array, finite_non_negative, ping_args, vec3_arg, vector};
+use crate::convert::{as_vec3, f64_array, finite_non_negative, ping_args, require_finite, rows, vec3_arg, vector};
 use crate::error::{self, invalid};
 use crate::guidance::{to_py, PyCommand};
 use crate::spline::PySplineSurface;
@@ -54,6 +54,29 @@ pub fn stats_dict<'py>(py: Python<'py>, s: &FilterStats) -> PyResult<Bound<'py, 
     d.set_item("diagonal_floored", s.diagonal_floored)?;
     d.set_item("relocks", s.relocks)?;
     Ok(d)
+}
+
+/// A ray set as the batch update takes it: origin, directions, ranges, per-ray sigmas.
+pub type RaySet = ([f64; 3], Vec<[f64; 3]>, Vec<f64>, Vec<f64>);
+
+/// The batch update's arguments: `origin` (3,) finite, `directions` (k, 3) finite, `ranges_m`
+/// (k,) (NaN allowed: no lock) and `sigma_m` (k,) or None (the settings' range noise); the
+/// lengths are checked by the core.
+pub fn ray_set_args(
+    origin: &Bound<'_, PyAny>,
+    directions: &Bound<'_, PyAny>,
+    ranges_m: &Bound<'_, PyAny>,
+    sigma_m: Option<&Bound<'_, PyAny>>,
+) -> PyResult<RaySet> {
+    let o = vec3_arg(origin, "origin")?;
+    let d = rows(directions, "directions", 3)?;
+    require_finite(&d.data, "directions", 3)?;
+    let r = vector(ranges_m, "ranges_m")?;
+    let s = match sigma_m {
+        Some(s) if !s.is_none() => vector(s, "sigma_m")?,
+        _ => Vec::new(),
+    };
+    Ok((o, as_vec3(&d.data), r, s))
 }
 
 pub fn reports<'py>(py: Python<'py>, reps: &[BeamReport]) -> PyResult<PyUpdateReport> {
@@ -157,6 +180,29 @@ impl PyFilter {
         let pos = p;
         let inner = &mut self.inner;
         let reps = py.detach(|| inner.update(&pos, &dirs, &r)).map_err(error::filter)?;
+        reports(py, &reps)
+    }
+
+    /// Measurement update with every ray of one ping (a multibeam swath) in one update:
+    /// sensor `origin` (3,), ray `directions` (k, 3) in the world frame, `ranges_m` (k,)
+    /// (NaN/<=0/beyond `max_range_m`: skipped), `sigma_m` (k,) each ray's 1-sigma range noise
+    /// (NaN/<=0, or None for all: the settings' `range_sigma_m`). All rays are projected onto
+    /// the surface as the ping found it and gated against that prior innovation (the gate of
+    /// `update`), then the accepted ones are used together (information form over the touched
+    /// states). Equal to `update` for the same linearisation; no relock.
+    #[pyo3(signature = (origin, directions, ranges_m, sigma_m = None))]
+    fn update_rays_batch(
+        &mut self,
+        py: Python<'_>,
+        origin: &Bound<'_, PyAny>,
+        directions: &Bound<'_, PyAny>,
+        ranges_m: &Bound<'_, PyAny>,
+        sigma_m: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyUpdateReport> {
+        let (o, dirs, r, s) = ray_set_args(origin, directions, ranges_m, sigma_m)?;
+        let inner = &mut self.inner;
+        let mut reps = Vec::with_capacity(dirs.len());
+        py.detach(|| inner.update_rays_batch(&o, &dirs, &r, &s, &mut reps)).map_err(error::filter)?;
         reports(py, &reps)
     }
 

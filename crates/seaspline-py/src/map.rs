@@ -19,7 +19,7 @@ use crate::convert::{
     as_vec3, f64_array, finite_non_negative, grid_args, map_batch, ping_args, rows, vec3_arg, vector,
 };
 use crate::error::{self, invalid};
-use crate::filter::{reports, stats_dict, PyUpdateReport};
+use crate::filter::{ray_set_args, reports, stats_dict, PyUpdateReport};
 use crate::guidance::{to_py, PyCommand};
 use crate::spline::PySplineSurface;
 
@@ -238,6 +238,25 @@ impl PyMap {
     ) -> PyResult<PyUpdateReport> {
         let (p, dirs, r) = ping_args(position, directions, ranges_m)?;
         let reps = self.inner.update(&p, &dirs, &r).map_err(map_err)?;
+        self.take_error()?;
+        reports(py, &reps)
+    }
+
+    /// Measurement update with every ray of one ping in one update (as
+    /// `SplineTerrainFilter.update_rays_batch`); the window first follows the sensor and the
+    /// rays' hits, as in `update`.
+    #[pyo3(signature = (origin, directions, ranges_m, sigma_m = None))]
+    fn update_rays_batch(
+        &mut self,
+        py: Python<'_>,
+        origin: &Bound<'_, PyAny>,
+        directions: &Bound<'_, PyAny>,
+        ranges_m: &Bound<'_, PyAny>,
+        sigma_m: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyUpdateReport> {
+        let (o, dirs, r, s) = ray_set_args(origin, directions, ranges_m, sigma_m)?;
+        let mut reps = Vec::with_capacity(dirs.len());
+        self.inner.update_rays_batch(&o, &dirs, &r, &s, &mut reps).map_err(map_err)?;
         self.take_error()?;
         reports(py, &reps)
     }
