@@ -2,7 +2,7 @@
 (3 x 3 plane fits, a few dozen survey bins, 120 x 160 phase correlations), where OpenBLAS's
 thread pool costs more than it gains and, on a shared 2-core machine, oversubscribes the cores.
 
-Measured 2026-12-25 on the 2-core CI VM: a 120 s
+Measured 2026-12-25 on the 2-core CI VM (docs/decisions/44-one-blas-thread.md): a 120 s
 closed-loop survey with the camera 35.6 s -> 16.0 s, one phase correlation 21.7 -> 5.5 ms, the
 fast test tier 448 -> 277 s (two pytest workers).
 
