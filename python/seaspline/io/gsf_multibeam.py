@@ -227,7 +227,7 @@ def read_gsf_multibeam(
 
     want = n_pings_file if max_pings is None else min(max_pings, n_pings_file)
     pings: list[dict[str, Any]] = []
-    attitude: list[F64] = []
+    attitude: list[tuple[float, float, float, float, float]] = []
     params: dict[str, str] = {}
     svp: tuple[F64, F64] | None = None
     ignored = 0
@@ -250,8 +250,14 @@ def read_gsf_multibeam(
                 elif rid == ATTITUDE:
                     a = rec.attitude
                     m = int(a.num_measurements)
-                    t = [a.attitude_time[i].tv_sec + a.attitude_time[i].tv_nsec * 1e-9 for i in range(m)]
-                    attitude.append(np.column_stack([t, a.pitch[:m], a.roll[:m], a.heave[:m], a.heading[:m]]))
+                    # Rows as tuples (a record holds one measurement on the shared file: 73695 of
+                    # them; a numpy stack per record was 40 % of the read).
+                    times, pitch, roll = a.attitude_time, a.pitch, a.roll
+                    heave, heading = a.heave, a.heading
+                    attitude.extend(
+                        (times[i].tv_sec + times[i].tv_nsec * 1e-9, pitch[i], roll[i], heave[i], heading[i])
+                        for i in range(m)
+                    )
                 elif rid == PROCESSING and not params:
                     params = _parameters(rec)
                 elif rid == SVP and svp is None:
@@ -303,7 +309,7 @@ def _log(
     p: Path,
     scan: GsfScan,
     pings: list[dict[str, Any]],
-    attitude: list[F64],
+    attitude: list[tuple[float, float, float, float, float]],
     params: dict[str, str],
     svp: tuple[F64, F64] | None,
     ignored: int,
@@ -338,7 +344,7 @@ def _log(
     arm = np.einsum("nij,j->ni", rot, lever)
     origin_level = np.column_stack([arm[:, 1], arm[:, 0], -arm[:, 2]])  # ENU at heading 0 -> fwd, stbd, down
     t = np.array([q["t"] for q in pings])
-    att = np.concatenate(attitude) if attitude else np.empty((0, 5))
+    att = np.array(attitude, dtype=float).reshape(-1, 5)
     check = _raytrace_check(pings, att, svp, lever[2])
     track = _track_check(lat, lon, heading)
     source: dict[str, Any] = {

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from seaspline.errors import MultibeamError
+from seaspline.errors import DiveFormatError, MultibeamError, SensorFormatError
 from seaspline.frames import body_to_world
 from seaspline.io.atomic import atomic_dir
 from seaspline.io.dive import DiveMeta, Noise, Samples, write_dive
@@ -163,6 +163,16 @@ def write_multibeam_dive(
         raise MultibeamError(f"{source_path}: no bathymetry ping with a sounding")
     crs = local_crs(log.lat_deg, log.lon_deg)
     data, east, north, heading = rays(log, crs)
+    # A reader hands over what it could not rule out; anything the store would refuse is the
+    # input's fault and named as such (not the temporary file being written).
+    bad = ~(np.isfinite(east) & np.isfinite(north) & np.isfinite(heading) & np.isfinite(log.t_unix_s))
+    bad |= ~np.isfinite(data.origin_m).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise MultibeamError(
+            f"{source_path}: ping {i} cannot be placed (latitude {log.lat_deg[i]}, longitude "
+            f"{log.lon_deg[i]}, heading {log.heading_deg[i]} deg give east {east[i]}, north {north[i]})"
+        )
     t0 = float(log.t_unix_s[0])
     t = log.t_unix_s - t0
     data = SensorData(SENSOR_ID, t, data.origin_m, data.directions, data.ranges_m, data.sigma_m)
@@ -206,9 +216,12 @@ def write_multibeam_dive(
     add_sensor_entries(meta.extra, [sensor])
     if progress is not None:
         progress("writing", 0.95)
-    with atomic_dir(out) as tmp:
-        write_dive(tmp, meta, samples)
-        write_sensor(tmp, sensor, data)
+    try:
+        with atomic_dir(out) as tmp:
+            write_dive(tmp, meta, samples)
+            write_sensor(tmp, sensor, data)
+    except (SensorFormatError, DiveFormatError) as exc:
+        raise MultibeamError(f"{source_path}: its pings do not make a valid dive ({exc})") from None
     return crs, data
 
 

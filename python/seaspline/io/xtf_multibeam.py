@@ -68,6 +68,8 @@ HEADER_BYTES = 1024
 PACKET_START = struct.Struct("<HBBHHHI")
 NAVIGATION, ATTITUDE, R2SONIC_BATHY = 107, 3, 65
 PING_HEADER_BYTES = 256
+#: A ping time further than this outside the navigation records' span is a damaged one, s.
+MAX_OUTSIDE_NAV_S = 60.0
 #: ENU -> NED (its own inverse): NED is the body's axes (forward, starboard, down) at rest.
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 #: R2Sonic 2026 class: 1.25 cm range resolution, 0.1 % of range, 0.1 deg pointing (nominal).
@@ -236,6 +238,30 @@ def walk(path: Path, max_pings: int | None = None, progress: Progress | None = N
     )
 
 
+def longest_increasing(values: F64) -> NDArray[np.int64]:
+    """Indices (ascending) of a longest strictly increasing subsequence of ``values`` (the
+    earliest such at ties), O(n log n) (patience sorting)."""
+    import bisect
+
+    tails: list[float] = []  # the smallest last value of an increasing run of each length
+    tail_at: list[int] = []
+    before = np.full(len(values), -1, dtype=np.int64)
+    for i, v in enumerate(values.tolist()):
+        j = bisect.bisect_left(tails, v)
+        if j == len(tails):
+            tails.append(v)
+            tail_at.append(i)
+        else:
+            tails[j], tail_at[j] = v, i
+        before[i] = tail_at[j - 1] if j else -1
+    out: list[int] = []
+    i = tail_at[-1] if tail_at else -1
+    while i >= 0:
+        out.append(i)
+        i = int(before[i])
+    return np.array(out[::-1], dtype=np.int64)
+
+
 def _interp_series(t: F64, series_t: F64, values: F64, what: str, path: Path) -> F64:
     ok = np.isfinite(series_t) & np.isfinite(values)
     st, sv = series_t[ok], values[ok]
@@ -261,21 +287,42 @@ def read_xtf_multibeam(
         what = f"; {w.bad_pings} BTH0 packets could not be decoded" if w.bad_pings else ""
         where = f" before the damage ({w.damage})" if w.damage else ""
         raise MultibeamError(f"{p}: no R2Sonic BTH0 bathymetry ping (XTF packet type 65){where}{what}")
+    # A record whose values cannot be a position or an attitude (a damaged float: latitude
+    # 1.3e40 was found by the fuzzer, and made the projection's origin NaN) is dropped.
+    nav_ok = np.isfinite(w.nav).all(axis=1) & (np.abs(w.nav[:, 1]) <= 90.0) & (np.abs(w.nav[:, 2]) <= 180.0)
+    att_ok = (
+        np.isfinite(w.att[:, [0, 1, 2, 4]]).all(axis=1)
+        & (np.abs(w.att[:, 1]) <= 90.0)
+        & (np.abs(w.att[:, 2]) <= 180.0)
+        & (w.att[:, 4] >= -360.0)
+        & (w.att[:, 4] <= 360.0)
+    )
+    nav, att = w.nav[nav_ok], w.att[att_ok]
+    if len(nav) < 2:
+        raise MultibeamError(f"{p}: fewer than 2 usable navigation records; the pings cannot be placed")
     t = np.array([b.t_unix_s for b in w.pings])
+    # A ping's time must be finite and within MAX_OUTSIDE_NAV_S of the navigation's span
+    # (beyond, it is a damaged time, not a recording gap); then the fewest pings are dropped
+    # that leave the times increasing (the longest increasing run of them). Comparing each
+    # ping with its predecessor only, as before, kept t = [.., 1.02, 1.08, 2.20, 1.18, ..] (a
+    # bit-flipped time, found by the fuzzer) out of order, and the sensor store refused it.
     keep = np.isfinite(t) & (t > 0)
-    keep[1:] &= np.diff(t) > 0  # a time that does not increase is dropped
+    keep &= (t >= nav[:, 0].min() - MAX_OUTSIDE_NAV_S) & (t <= nav[:, 0].max() + MAX_OUTSIDE_NAV_S)
+    candidates = np.flatnonzero(keep)
+    keep[:] = False
+    keep[candidates[longest_increasing(t[candidates])]] = True
     pings = [b for b, k in zip(w.pings, keep, strict=True) if k]
     t = t[keep]
     if not pings:
         raise MultibeamError(f"{p}: no BTH0 ping with a usable time")
-    lat = _interp_series(t, w.nav[:, 0], w.nav[:, 1], "navigation", p)
-    lon = _interp_series(t, w.nav[:, 0], w.nav[:, 2], "navigation", p)
-    pitch = _interp_series(t, w.att[:, 0], w.att[:, 1], "attitude", p)
-    roll = _interp_series(t, w.att[:, 0], w.att[:, 2], "attitude", p)
-    heading = np.mod(
-        _interp_series(t, w.att[:, 0], np.degrees(np.unwrap(np.radians(w.att[:, 4]))), "attitude", p), 360
-    )
-    outside = (t < np.nanmin(w.nav[:, 0]) - 1.0) | (t > np.nanmax(w.nav[:, 0]) + 1.0)
+    lat = _interp_series(t, nav[:, 0], nav[:, 1], "navigation", p)
+    lon = _interp_series(t, nav[:, 0], nav[:, 2], "navigation", p)
+    pitch = _interp_series(t, att[:, 0], att[:, 1], "attitude", p)
+    roll = _interp_series(t, att[:, 0], att[:, 2], "attitude", p)
+    order = np.argsort(att[:, 0], kind="stable")  # unwrapped in time order, as interpolated
+    heading_unwrapped = np.degrees(np.unwrap(np.radians(att[order, 4])))
+    heading = np.mod(_interp_series(t, att[order, 0], heading_unwrapped, "attitude", p), 360)
+    outside = (t < np.min(nav[:, 0]) - 1.0) | (t > np.max(nav[:, 0]) + 1.0)
     n, k = len(pings), max(len(b.two_way_s) for b in pings)
     sound = np.full((n, k, 3), np.nan)
     speeds = np.array([b.sound_speed_m_s for b in pings])
@@ -305,8 +352,9 @@ def read_xtf_multibeam(
         "mount_tilt_deg": float(np.degrees(np.median([b.mount_tilt_rad for b in pings]))),
         "lever_arms": "none in the file (header offsets "
         f"nav {w.header['nav_offset_m']}, MRU {w.header['mru_offset_m']}): transducer at the navigated point",
-        "navigation_records": len(w.nav),
-        "attitude_records": len(w.att),
+        "navigation_records": len(nav),
+        "attitude_records": len(att),
+        "records_implausible": {"navigation": int((~nav_ok).sum()), "attitude": int((~att_ok).sum())},
         "pings_outside_navigation": int(outside.sum()),
         "bth0_undecodable": w.bad_pings,
         "damage": w.damage,
@@ -316,9 +364,14 @@ def read_xtf_multibeam(
         f"(107 navigation, 3 attitude, 65 R2Sonic BTH0)",
         f"pings read: {n} (undecodable BTH0: {w.bad_pings}, dropped for time: {int((~keep).sum())}); "
         f"soundings: {int(np.isfinite(sound[..., 2]).sum())} of {sum(len(b.two_way_s) for b in pings)} beams",
-        f"sound speed: {source['sound_speed']}; navigation {len(w.nav)} and attitude {len(w.att)} records "
+        f"sound speed: {source['sound_speed']}; navigation {len(nav)} and attitude {len(att)} records "
         "interpolated to each ping",
     ]
+    if not (nav_ok.all() and att_ok.all()):
+        lines.append(
+            f"dropped as implausible (latitude beyond 90 deg, pitch beyond 90 deg, ...): "
+            f"{int((~nav_ok).sum())} navigation and {int((~att_ok).sum())} attitude records"
+        )
     if outside.any():
         lines.append(
             f"{int(outside.sum())} pings more than 1 s outside the navigation's times (held at its ends)"

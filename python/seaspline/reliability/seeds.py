@@ -15,6 +15,14 @@ PD0_SEED_BYTES = 16384
 #: The third-party recordings the pd0 and rosbag seeds copy, relative to the shared data folder.
 PD0_RECORDING = "pd0/RDI_withBT.000"
 ROSBAG_RECORDING = "waterlinked/dvl_fast_rectangle.bag"
+XTF_RECORDING = "multibeam/r2sonic2026_sfbay_0009.xtf"
+GSF_RECORDING = "multibeam/em302_ex1811_0059.gsf"
+#: The XTF seed: the file header and its first 64 KiB of packets (27 BTH0 pings with their
+#: navigation and attitude, and a cut one).
+XTF_SEED_BYTES = 65536
+#: The GSF seed ends after this many swath pings (its first ping record starts at byte
+#: 2,073,568, after 73,695 attitude records and the SVP).
+GSF_SEED_PINGS = 3
 
 
 def shared_data() -> Path:
@@ -134,4 +142,41 @@ def rosbag(folder: Path) -> Path:
     """A copy of the shared Water Linked A50 bag ``dvl_fast_rectangle.bag`` (ROS 1)."""
     path = folder / "seed.bag"
     shutil.copyfile(shared_recording(ROSBAG_RECORDING), path)
+    return path
+
+
+def xtf(folder: Path) -> Path:
+    """The first 64 KiB of the shared R2Sonic XTF log (whole packets and a cut ping)."""
+    path = folder / "seed.xtf"
+    path.write_bytes(shared_recording(XTF_RECORDING).read_bytes()[:XTF_SEED_BYTES])
+    return path
+
+
+def gsf_first_ping(data: bytes) -> int:
+    """The byte offset of the first swath ping record of a GSF file's ``data`` (its framing:
+    big-endian u32 size, u32 id with the checksum flag in bit 31); len(data) when none."""
+    import struct
+
+    off = 0
+    while off + 8 <= len(data):
+        size, raw_id = struct.unpack_from(">II", data, off)
+        if raw_id & 0x3FFFFF == 2:
+            return off
+        off += (12 if raw_id & 0x80000000 else 8) + size
+    return len(data)
+
+
+def gsf(folder: Path) -> Path:
+    """The shared EM302 GSF log up to the end of its third swath ping (2.16 MB: the header,
+    processing parameters, attitude and SVP records, and three 28 kB pings)."""
+    import struct
+
+    data = shared_recording(GSF_RECORDING).read_bytes()
+    off, pings = gsf_first_ping(data), 0
+    while off + 8 <= len(data) and pings < GSF_SEED_PINGS:
+        size, raw_id = struct.unpack_from(">II", data, off)
+        pings += raw_id & 0x3FFFFF == 2
+        off += (12 if raw_id & 0x80000000 else 8) + size
+    path = folder / "seed.gsf"
+    path.write_bytes(data[:off])
     return path

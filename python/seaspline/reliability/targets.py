@@ -38,6 +38,11 @@ class Target:
     recording
         The third-party recording the seed is cut from, relative to the shared data folder
         (:func:`seaspline.reliability.seeds.shared_data`); None for a seed made from nothing.
+    damage_from
+        Where in a one-file seed's bytes the damage starts (the bytes before are kept): a
+        function of the seed's bytes; None for anywhere. For a file whose head is most of
+        it (a GSF's attitude records before its pings), so that the damage reaches the records
+        the reader decodes hardest.
     """
 
     name: str
@@ -48,6 +53,7 @@ class Target:
     binary: bool = False
     expected: tuple[str, ...] = ()
     recording: str | None = None
+    damage_from: Callable[[bytes], int] | None = None
 
 
 def damaged_copy(target: Target, seed: Path, case_dir: Path, rng: random.Random) -> tuple[Path, str]:
@@ -62,9 +68,11 @@ def damaged_copy(target: Target, seed: Path, case_dir: Path, rng: random.Random)
     else:
         shutil.copyfile(seed, copy)
         rel, victim = seed.name, copy
-    data, how = mutate(victim.read_bytes(), rng, binary=target.binary)
-    victim.write_bytes(data)
-    return copy, f"{rel}: {how}"
+    data = victim.read_bytes()
+    start = 0 if target.damage_from is None or seed.is_dir() else min(target.damage_from(data), len(data))
+    tail, how = mutate(data[start:], rng, binary=target.binary)
+    victim.write_bytes(data[:start] + tail)
+    return copy, f"{rel}: {how}" + (f" (from byte {start})" if start else "")
 
 
 def _read_dive(path: Path, out: Path) -> object:
@@ -116,6 +124,17 @@ def _read_pd0(path: Path, out: Path) -> object:
     if n_stream != len(whole["number"]):
         raise RuntimeError(f"Pd0Stream gave {n_stream} ensembles, read_pd0 {len(whole['number'])}")
     return whole
+
+
+def _read_multibeam(path: Path, out: Path) -> object:
+    """``seaspline import multibeam``'s import (XTF or GSF by the first bytes) into a dive."""
+    from seaspline.io.multibeam import import_multibeam
+
+    return import_multibeam(path, out / "dive")
+
+
+def _multibeam_cli(path: Path, out: Path, seeds_dir: Path) -> list[str]:
+    return ["import", "multibeam", str(path), "--out", str(out)]
 
 
 def _read_rosbag(path: Path, out: Path) -> object:
@@ -195,6 +214,33 @@ TARGETS: dict[str, Target] = {
             ],
             binary=True,
             recording=seeds.ROSBAG_RECORDING,
+        ),
+        Target(
+            "xtf",
+            seeds.xtf,
+            _read_multibeam,
+            cli=_multibeam_cli,
+            binary=True,
+            recording=seeds.XTF_RECORDING,
+        ),
+        # libgsf (C) reads these: each case is a process of its own (case_process), so a crash in
+        # it is a case's "crash", not the harness's.
+        Target(
+            "gsf",
+            seeds.gsf,
+            _read_multibeam,
+            cli=_multibeam_cli,
+            binary=True,
+            recording=seeds.GSF_RECORDING,
+        ),
+        Target(
+            "gsf_pings",
+            seeds.gsf,
+            _read_multibeam,
+            cli=_multibeam_cli,
+            binary=True,
+            recording=seeds.GSF_RECORDING,
+            damage_from=seeds.gsf_first_ping,
         ),
     )
 }
