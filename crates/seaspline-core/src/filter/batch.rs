@@ -6,7 +6,8 @@
 //! the previous ray's of this ping, else the cold-start grid), which fixes its measurement row
 //! C (eq. 6) and its innovation. Each ray is gated against that prior innovation with the
 //! sequential update's gate (the normal innovation's NIS against `gate_chi2`, with the
-//! untempered noise), and the accepted rays are then used together.
+//! untempered noise; all rays' n^T C P C^T n at once, as rowdot(H_n P_TT, H_n)), and the
+//! accepted rays are then used together (the normal model reuses the gate's rows).
 //!
 //! **Update** (super-observations over the touched states). Only the t states under the
 //! accepted rays (their (p+1)^2 control points in each coordinate the row uses, and B) appear
@@ -23,11 +24,12 @@
 //! it to 1e-9 for random geometry, noise and gating (measured: ~1e-13 in the mean, ~1e-14 in
 //! the covariance), and against the textbook P H^T (H P H^T + R)^-1.
 //!
-//! **Cost.** The rays: one projection each plus ((p+1)^2 d)^2 for the gate. The algebra,
-//! through faer's BLAS-3 kernels: the QR in 2 m t^2, S in r t^2, M in N t r and the downdate
-//! in N^2 r / 2 (one triangle) — against the sequential update's N^2 per ray (N^2 m for the
-//! folded downdate plus N m^2 / 2 for the pending corrections). A 512-ray swath at N = 435
-//! touches t ~ 100-200 states (docs/benchmarks.md "Batch ray update").
+//! **Cost.** The rays: one projection each. The algebra, through faer's BLAS-3 kernels: the
+//! gate in m t^2, the QR in 2 m t^2, S in r t^2, M in N t r and the downdate in N^2 r / 2 (one
+//! triangle) — against the sequential update's N^2 per ray (N^2 m for the folded downdate plus
+//! N m^2 / 2 for the pending corrections). A 512-ray, 35 m swath at N = 435 touches t = 80
+//! states and gives r = 39 super-observations; it costs 1.5-1.7 ms from Python, 0.2 ms of it
+//! the projections (docs/benchmarks.md "Batch ray update").
 //!
 //! **Symmetry and PSD.** The downdate writes the lower triangle once (faer's triangular
 //! matmul) and mirrors it, so P stays exactly symmetric. M M^T = P_T U^T S^-1 U P_T^T is an
@@ -81,7 +83,8 @@ pub(super) struct RayLin {
     pub(super) noise: [[f64; 3]; 3],
     /// Normal innovation n . (R - S), metres.
     pub(super) yn: f64,
-    /// Its predicted variance with the untempered noise (the gate's), m^2.
+    /// Its predicted variance with the untempered noise (the gate's), m^2; the noise part
+    /// n^T Sigma_eps n alone until the ray is gated.
     pub(super) var_n: f64,
     pub(super) nis: f64,
 }
@@ -130,6 +133,9 @@ pub(super) struct BatchScratch {
     c: Vec<f64>,
     m: Vec<f64>,
     stack: Option<MemBuffer>,
+    /// Set by the gate: `hw` holds H_n (m x t) of the m gated rays over `touched`, with P_T
+    /// and P_TT gathered, for the normal model's update to reuse.
+    gate_rows: Option<usize>,
 }
 
 impl Clone for BatchScratch {
@@ -259,17 +265,108 @@ impl SplineTerrainFilter {
         if self.ray_uv.len() < directions.len() {
             self.ray_uv.resize(directions.len(), None);
         }
-        let mut rays = std::mem::take(&mut self.batch.rays);
-        let mut pairs = std::mem::take(&mut self.batch.pairs);
-        rays.clear();
+        let mut s = std::mem::take(&mut self.batch);
+        s.rays.clear();
         let mut last_uv: Option<[f64; 2]> = None;
         for (i, (dir, &range)) in directions.iter().zip(ranges_m).enumerate() {
             let sigma = sigma_m.get(i).copied().unwrap_or(f64::NAN);
-            let ray = self.linearise_ray(i, origin, dir, range, sigma, &mut last_uv, &mut pairs);
-            rays.push(ray);
+            let ray = self.linearise_ray(i, origin, dir, range, sigma, &mut last_uv);
+            s.rays.push(ray);
         }
-        self.batch.rays = rays;
-        self.batch.pairs = pairs;
+        let mut rays = std::mem::take(&mut s.rays);
+        self.gate_rays(&mut rays, &mut s);
+        s.rays = rays;
+        self.batch = s;
+    }
+
+    /// Gate every projected ray on the normal component of its prior innovation:
+    /// var_n = h_n P h_n^T + n^T Sigma_eps n (untempered) with h_n = n^T C, the same for both
+    /// models, all rays at once: Y = H_n P_TT (m x t, one BLAS-3 product), var_n = rowdot(Y, H_n).
+    fn gate_rays(&self, rays: &mut [RayLin], s: &mut BatchScratch) {
+        let candidate = |r: &RayLin| r.status == BeamStatus::Used;
+        let m = rays.iter().filter(|r| candidate(r)).count();
+        if m == 0 {
+            return;
+        }
+        let t = self.touch(rays, candidate, |r| r.normal, s);
+        self.gather(s, t);
+        grow(&mut s.hw, m * t);
+        let hw = &mut s.hw[..m * t];
+        hw.iter_mut().for_each(|v| *v = 0.0);
+        for (row, ray) in rays.iter().filter(|r| candidate(r)).enumerate() {
+            self.ray_pairs(ray, &ray.normal, &mut s.pairs);
+            for &(idx, w) in &s.pairs {
+                hw[row + s.mark[idx] as usize * m] += w;
+            }
+        }
+        grow(&mut s.ua, m * t);
+        {
+            let hm = MatRef::from_column_major_slice(&s.hw[..m * t], m, t);
+            let am = MatRef::from_column_major_slice(&s.a[..t * t], t, t);
+            let ym = MatMut::from_column_major_slice_mut(&mut s.ua[..m * t], m, t);
+            matmul(ym, Accum::Replace, hm, am, 1.0, Par::Seq);
+        }
+        // rowdot(Y, H_n), a column at a time.
+        grow(&mut s.yw, m);
+        let hph = &mut s.yw[..m];
+        hph.iter_mut().for_each(|v| *v = 0.0);
+        for (hc, yc) in s.hw[..m * t].chunks_exact(m).zip(s.ua[..m * t].chunks_exact(m)) {
+            for ((o, &h), &y) in hph.iter_mut().zip(hc).zip(yc) {
+                *o += h * y;
+            }
+        }
+        for (row, ray) in rays.iter_mut().filter(|r| candidate(r)).enumerate() {
+            ray.var_n += hph[row];
+            ray.nis = ray.yn * ray.yn / ray.var_n;
+            if !(ray.nis <= self.config.gate_chi2) {
+                ray.status = BeamStatus::Rejected;
+            }
+        }
+        s.gate_rows = Some(m);
+    }
+
+    /// Mark the states that the rows of the rays `keep` selects touch (coefficients `coef`
+    /// on the three coordinates; exact zeros touch nothing), numbered in increasing order
+    /// into `s.touched` and `s.mark`; returns their count t.
+    fn touch(
+        &self,
+        rays: &[RayLin],
+        keep: impl Fn(&RayLin) -> bool,
+        coef: impl Fn(&RayLin) -> Vec3,
+        s: &mut BatchScratch,
+    ) -> usize {
+        let n = self.n;
+        grow(&mut s.mark, n);
+        s.mark[..n].iter_mut().for_each(|m| *m = u32::MAX);
+        s.touched.clear();
+        for ray in rays.iter().filter(|r| keep(r)) {
+            self.ray_pairs(ray, &coef(ray), &mut s.pairs);
+            for &(idx, _) in &s.pairs {
+                if s.mark[idx] == u32::MAX {
+                    s.mark[idx] = 0;
+                    s.touched.push(idx);
+                }
+            }
+        }
+        s.touched.sort_unstable();
+        for (col, &idx) in s.touched.iter().enumerate() {
+            s.mark[idx] = col as u32;
+        }
+        s.touched.len()
+    }
+
+    /// P_T = P[:, T] (N x t: row T[j] of the symmetric P is its column) and A = P_TT.
+    fn gather(&self, s: &mut BatchScratch, t: usize) {
+        let n = self.n;
+        grow(&mut s.pt, n * t);
+        grow(&mut s.a, t * t);
+        for (j, &idx) in s.touched.iter().enumerate() {
+            let row = &self.cov[idx * n..(idx + 1) * n];
+            s.pt[j * n..(j + 1) * n].copy_from_slice(row);
+            for (i, &ii) in s.touched.iter().enumerate() {
+                s.a[i + j * t] = row[ii];
+            }
+        }
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -281,7 +378,6 @@ impl SplineTerrainFilter {
         range: f64,
         sigma: f64,
         last_uv: &mut Option<[f64; 2]>,
-        pairs: &mut Vec<(usize, f64)>,
     ) -> RayLin {
         if !(range.is_finite() && range > 0.0 && range <= self.config.max_range_m) {
             return RayLin::skipped(BeamStatus::Skipped);
@@ -348,21 +444,7 @@ impl SplineTerrainFilter {
             var_n: f64::NAN,
             nis: f64::NAN,
         };
-        // Gate on the normal component against the prior: n^T (C P C^T + Sigma_eps) n, the
-        // same variance for both models.
-        self.ray_pairs(&ray, &nrm, pairs);
-        let n = self.n;
-        let mut hph = 0.0;
-        for &(ra, wa) in pairs.iter() {
-            let row = &self.cov[ra * n..(ra + 1) * n];
-            let s: f64 = pairs.iter().map(|&(rb, wb)| wb * row[rb]).sum();
-            hph += wa * s;
-        }
-        ray.var_n = hph + noise_gate;
-        ray.nis = ray.yn * ray.yn / ray.var_n;
-        if !(ray.nis <= self.config.gate_chi2) {
-            ray.status = BeamStatus::Rejected;
-        }
+        ray.var_n = noise_gate;
         ray
     }
 
@@ -390,34 +472,60 @@ impl SplineTerrainFilter {
     /// One update with every `Used` ray of `rays` (their rows, innovations and noise as
     /// linearised), in the information form over the touched states (module documentation).
     fn apply_batch(&mut self, rays: &[RayLin], s: &mut BatchScratch) {
-        let n = self.n;
         let model = self.config.model;
-        // The touched states T, in increasing order.
-        grow(&mut s.mark, n);
-        s.mark[..n].iter_mut().for_each(|m| *m = u32::MAX);
-        s.touched.clear();
-        let mut m_rows = 0;
-        for ray in rays.iter().filter(|r| r.status == BeamStatus::Used) {
-            let (rows, m) = model_rows(model, ray);
-            m_rows += m;
-            // Point: the whitened rows mix the coordinates, so all three are touched.
-            let a = if m == 1 { rows[0] } else { [1.0; 3] };
-            self.ray_pairs(ray, &a, &mut s.pairs);
-            for &(idx, _) in &s.pairs {
-                if s.mark[idx] == u32::MAX {
-                    s.mark[idx] = 0;
-                    s.touched.push(idx);
-                }
-            }
-        }
+        // The touched states T (Point: the whitened rows mix the coordinates, so all three).
+        let used = |r: &RayLin| r.status == BeamStatus::Used;
+        let m_rows: usize = rays.iter().filter(|r| used(r)).map(|r| model_rows(model, r).1).sum();
+        let gated = rays.iter().filter(|r| matches!(r.status, BeamStatus::Used | BeamStatus::Rejected)).count();
+        let reuse = model == MeasurementModel::Normal && s.gate_rows == Some(gated);
+        s.gate_rows = None;
         if m_rows == 0 {
             return;
         }
-        s.touched.sort_unstable();
-        for (col, &idx) in s.touched.iter().enumerate() {
-            s.mark[idx] = col as u32;
+        if reuse {
+            // The gate's rows H_n over its T (a state only a gated-out ray touched is a zero
+            // column, which the QR skips): keep the used rays' rows, whitened, in place.
+            let t = s.touched.len();
+            grow(&mut s.yw, m_rows);
+            let mut r_new = 0;
+            let mut keep = std::mem::take(&mut s.pairs);
+            keep.clear();
+            for ray in rays.iter().filter(|r| matches!(r.status, BeamStatus::Used | BeamStatus::Rejected)) {
+                if ray.status == BeamStatus::Used {
+                    let nrm = ray.normal;
+                    let mut var = 0.0;
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            var += nrm[a] * ray.noise[a][b] * nrm[b];
+                        }
+                    }
+                    let wi = 1.0 / var.max(1e-300).sqrt();
+                    keep.push((1, wi));
+                    s.yw[r_new] = ray.yn * wi;
+                    r_new += 1;
+                } else {
+                    keep.push((0, 0.0));
+                }
+            }
+            // Compact column by column: a row's new place is never after its old one.
+            for j in 0..t {
+                let mut r2 = 0;
+                for (r1, &(k, wi)) in keep.iter().enumerate() {
+                    if k == 1 {
+                        s.hw[r2 + j * m_rows] = s.hw[r1 + j * gated] * wi;
+                        r2 += 1;
+                    }
+                }
+            }
+            s.pairs = keep;
+            self.batch_update(m_rows, t, s);
+            return;
         }
-        let t = s.touched.len();
+        let t = match model {
+            MeasurementModel::Normal => self.touch(rays, used, |r| r.normal, s),
+            MeasurementModel::Point => self.touch(rays, used, |_| [1.0; 3], s),
+        };
+        self.gather(s, t);
         // Whitened rows: Normal, h / sigma_n; Point, L_eps^-1 (rows of I), per ray.
         grow(&mut s.hw, m_rows * t);
         grow(&mut s.yw, m_rows);
@@ -453,6 +561,13 @@ impl SplineTerrainFilter {
                 row += 1;
             }
         }
+        self.batch_update(m_rows, t, s);
+    }
+
+    /// The update with the whitened rows `s.hw` (m x t over `s.touched`) and innovations
+    /// `s.yw`, P_T and P_TT gathered in `s` (module documentation).
+    fn batch_update(&mut self, m_rows: usize, t: usize, s: &mut BatchScratch) {
+        let n = self.n;
         // H_w = Q [U; 0] (Householder QR, rank-revealing: faer skips a column whose residual
         // is below rounding) and z = (Q^T y_w)[..r]: r super-observations z = U x_T + w with
         // w ~ N(0, I) carry exactly the ping's information (U^T U = J, U^T z = g), and
@@ -495,15 +610,6 @@ impl SplineTerrainFilter {
         for c in 0..t {
             for k in 0..r {
                 s.u[k + c * r] = if c >= k { s.hw[k + c * m_rows] } else { 0.0 };
-            }
-        }
-        // P_T = P[:, T] (N x t: row T[j] of the symmetric P is its column) and A = P_TT.
-        grow(&mut s.pt, n * t);
-        grow(&mut s.a, t * t);
-        for (j, &idx) in s.touched.iter().enumerate() {
-            s.pt[j * n..(j + 1) * n].copy_from_slice(&self.cov[idx * n..(idx + 1) * n]);
-            for (i, &ii) in s.touched.iter().enumerate() {
-                s.a[i + j * t] = self.cov[idx * n + ii];
             }
         }
         // S = I + U A U^T = L_S L_S^T (r x r; eigenvalues >= 1).
@@ -676,15 +782,22 @@ impl SplineTerrainFilter {
 }
 
 /// Copy the lower triangle of the column-major n x n `a` onto its upper triangle (for the
-/// row-major symmetric storage either reading is the same matrix).
+/// row-major symmetric storage either reading is the same matrix). Columns i of the upper
+/// triangle are written eight at a time from the cache line of column j that holds them.
 fn mirror_lower(a: &mut [f64], n: usize) {
-    const B: usize = 32;
-    for jb in (0..n).step_by(B) {
-        for ib in (jb..n).step_by(B) {
-            for j in jb..(jb + B).min(n) {
-                for i in ib.max(j + 1)..(ib + B).min(n) {
-                    a[j + i * n] = a[i + j * n];
-                }
+    const B: usize = 8;
+    for ib in (0..n).step_by(B) {
+        let ie = (ib + B).min(n);
+        let (head, tail) = a.split_at_mut(ib * n);
+        for j in 0..ib {
+            let src = &head[j * n + ib..j * n + ie];
+            for (q, &v) in src.iter().enumerate() {
+                tail[q * n + j] = v;
+            }
+        }
+        for j in ib..ie {
+            for i in j + 1..ie {
+                tail[(i - ib) * n + j] = tail[(j - ib) * n + i];
             }
         }
     }

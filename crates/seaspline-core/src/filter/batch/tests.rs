@@ -447,3 +447,19 @@ fn a_per_ray_sigma_equal_to_the_setting_is_the_setting() {
     c.update_rays_batch(&origin, &dirs, &ranges, &[0.5; 16], &mut rep).unwrap();
     assert!(max_diff(c.state(), f0.state()) < max_diff(a.state(), f0.state()));
 }
+
+#[test]
+fn the_mirror_copies_the_lower_triangle_exactly() {
+    for n in [0, 1, 5, 8, 9, 17, 64, 435] {
+        let a: Vec<f64> = (0..n * n).map(|k| (k as f64 * 0.37).sin()).collect();
+        let mut b = a.clone();
+        super::mirror_lower(&mut b, n);
+        for j in 0..n {
+            for i in 0..n {
+                // Column-major: (i, j) at i + j n; the lower triangle is i >= j.
+                let want = if i >= j { a[i + j * n] } else { a[j + i * n] };
+                assert_eq!(b[i + j * n].to_bits(), want.to_bits(), "n={n} ({i}, {j})");
+            }
+        }
+    }
+}
