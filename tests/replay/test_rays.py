@@ -50,3 +50,42 @@ def test_without_two_soundings_or_for_rays_pointing_up_there_is_no_prediction() 
     assert np.isnan(swath_prediction(one, cur)).all()
     up = cur._replace(directions=cur.directions * np.array([1.0, 1.0, -1.0]))
     assert np.isnan(swath_prediction(prev, up)).all()
+
+
+def test_super_rays_are_runs_of_soundings_within_a_cell_on_the_ground() -> None:
+    from seaspline.replay.rays import bin_rays
+
+    # A flat floor 10 m down with a 6 m step up beyond x = 4 m (a wall across the swath).
+    n = 201
+    a = np.radians(np.linspace(-60, 60, n))
+    d = np.column_stack([np.sin(a), np.zeros(n), -np.cos(a)])
+    floor_t = 10.0 / np.cos(a)
+    x_floor = floor_t * d[:, 0]
+    step_t = 4.0 / np.cos(a)
+    ranges = np.where(x_floor > 4.0, step_t, floor_t)
+    rays = RaySet(0.0, np.zeros(3), d, ranges, np.full(n, 0.03), "mb0")
+    out = bin_rays(rays, 2.0)
+    pts = out.points_m()
+    # Every super-ray's point is on the ground: the floor (z -10) or the step's top (z -4),
+    # never in between (a horizontal cell across the wall would average the two).
+    on_floor, on_top = np.abs(pts[:, 2] + 10.0) < 1e-9, np.abs(pts[:, 2] + 4.0) < 1e-9
+    assert np.all(on_floor | on_top), pts
+    assert on_floor.any() and on_top.any()
+    # Runs of at most 2 m: about one per 2 m of ground, each far fewer than the rays.
+    steps = np.linalg.norm(np.diff(rays.points_m(), axis=0), axis=1)
+    ground_m = float(np.sum(steps[steps < 2.0]))  # the floor and the top, not the jump
+    assert ground_m / 2.0 - 1 <= len(out.ranges_m) <= ground_m / 2.0 + 3, (len(out.ranges_m), ground_m)
+    # The mean of m equal variances: sigma / sqrt(m), with the m of each run.
+    counts = np.round((0.03 / out.sigma_m) ** 2)
+    assert counts.sum() == n
+    np.testing.assert_allclose(out.sigma_m, 0.03 / np.sqrt(counts))
+    np.testing.assert_allclose(np.linalg.norm(out.directions, axis=1), 1.0)
+
+
+def test_no_cell_leaves_the_rays_as_they_are() -> None:
+    from seaspline.replay.rays import bin_rays
+
+    rays = _fan(0.0, 20)
+    assert bin_rays(rays, 0.0) is rays
+    empty = bin_rays(rays._replace(ranges_m=np.full(20, np.nan)), 1.0)
+    assert len(empty.ranges_m) == 0 and empty.directions.shape == (0, 3)

@@ -49,6 +49,12 @@ class _Delegating:
     def update(self, position: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike) -> UpdateReport:
         return self.core.update(position, directions, ranges_m)
 
+    def update_rays(
+        self, origin: ArrayLike, directions: ArrayLike, ranges_m: ArrayLike, sigma_m: ArrayLike
+    ) -> UpdateReport:
+        """All rays of one range-sensor ping in one batch update (per-ray sigma, m)."""
+        return self.core.update_rays_batch(origin, directions, ranges_m, sigma_m)
+
     def command(
         self,
         position: ArrayLike,

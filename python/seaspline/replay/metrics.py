@@ -169,6 +169,8 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     t = result.screen_t_s if getattr(result, "screen_t_s", None) is not None else result.t_s
     sp = columns["spline"]
     slope_mask = (sp["valid"] > 0) & (sp["slope_deg"] > 3.0)
+    # Per range sensor beside the DVL (a multibeam), what its pings did: seaspline.replay.rays.
+    sensors: dict[str, dict[str, Any]] = dict(getattr(result, "sensors", None) or {})
     m: dict[str, Any] = {
         "init": result.config.init,
         "cp_per_km": result.config.cp_per_km,
@@ -223,7 +225,8 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
     nis = np.array(result.records.nis)
     m["filter"] = {
         "nis_mean": float(nis.mean()) if len(nis) else float("nan"),
-        "beams_used": int(result.stats["used"]),
+        # The DVL's: the core's counter less the other range sensors' rays.
+        "beams_used": int(result.stats["used"]) - sum(int(v["used"]) for v in sensors.values()),
         "beams_rejected": int((status == BEAM_REJECTED).sum()),
         "beams_skipped": int((status == BEAM_SKIPPED).sum()),
         "projections_not_converged": int((status == BEAM_PROJECTION_FAILED).sum()),
@@ -234,6 +237,8 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         "final_bias_m": [float(v) for v in result.bias_m],
     }
     m["faults"] = faults_summary(result, s.ranges_m, status)
+    if sensors:
+        m["sensors"] = sensors
     m["latency_ms"] = {
         "p50": float(np.percentile(lat, 50) * 1e3),
         "p99": float(np.percentile(lat, 99) * 1e3),

@@ -17,8 +17,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,7 @@ from seaspline.errors import PipelineError
 from seaspline.io.dem import Dem, read_dem
 from seaspline.io.dive import Dive, DiveMeta
 from seaspline.io.map_store import map_from_snapshot, read_map_snapshot
+from seaspline.io.sensors import RaySet
 from seaspline.replay.config import RunConfig, map_filter_settings, resolve_filter_settings
 from seaspline.replay.maps import Box, WindowedMap
 from seaspline.replay.registration import DemRegistration, RegistrationSettings
@@ -115,6 +116,9 @@ class RunResult:
     requested: RunConfig | None = None
     #: The DEM the map was initialised from (None for an online initialisation).
     dem_path: Path | None = None
+    #: Per range sensor of the dive (dive.json ``sensors``), what its pings did
+    #: (:meth:`seaspline.replay.rays.SensorTally.summary`); empty for a DVL-only dive.
+    sensors: dict[str, dict[str, object]] = field(default_factory=dict)
 
 
 def _map_crs(store: Path) -> tuple[bool, str | None]:
@@ -309,7 +313,13 @@ def run_dive(
     hist_up: list[NDArray[np.float32]] = []
     hist_sig: list[NDArray[np.float32]] = []
     next_history_s = -math.inf
+    sensor_pings = _sensor_pings(dive) if not score_only else iter(())
+    pending = next(sensor_pings, None)
     for i in range(n):
+        # The range sensors' pings up to this sample's time go in before it (its command sees them).
+        while pending is not None and not pending.t_s > s.t_s[i]:
+            step.add_rays(pending)
+            pending = next(sensor_pings, None)
         step.step(
             PingInput(
                 t_s=float(s.t_s[i]),
@@ -393,7 +403,16 @@ def run_dive(
         spacing_choice=choice,
         requested=requested,
         dem_path=Path(dem_file).resolve() if dem is not None and dem_file is not None else None,
+        sensors={k: v.summary() for k, v in step.sensors.items()},
     )
+
+
+def _sensor_pings(dive: Dive) -> Iterator[RaySet]:
+    """The pings of every range sensor of ``dive`` in time order (a sensor's own order where
+    times are equal)."""
+    data = [sensor.data for sensor in dive.sensors]
+    order = sorted((float(t), k, j) for k, d in enumerate(data) for j, t in enumerate(d.t_s))
+    return (data[k].ping(j) for _, k, j in order)
 
 
 def _filled(t_s: F64) -> F64:
