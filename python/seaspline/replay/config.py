@@ -335,9 +335,25 @@ def filter_settings_for(
     )
 
 
+#: A dive's range sensors reach this far beyond their longest sounding before a ray is out of
+#: range (the map's ``max_range_m`` is the DVL's otherwise: 200 m).
+SENSOR_RANGE_MARGIN = 1.25
+
+
 def resolve_filter_settings(cfg: RunConfig, dive: Dive) -> FilterSettings:
-    """:func:`replay_filter_settings` with ``cfg.filter_overrides`` applied."""
-    return replay_filter_settings(cfg.init, dive, cfg.cp_per_km).replace(**cfg.filter_overrides)
+    """:func:`replay_filter_settings` with ``cfg.filter_overrides`` applied. A dive whose range
+    sensors sound farther than ``max_range_m`` (a deep-water multibeam: 1.5-3.5 km) gets
+    ``max_range_m`` 1.25 x its longest sounding, unless ``--set max_range_m`` says otherwise:
+    at the DVL's 200 m every ray of such a sensor would be out of range."""
+    settings = replay_filter_settings(cfg.init, dive, cfg.cp_per_km).replace(**cfg.filter_overrides)
+    if "max_range_m" not in cfg.filter_overrides and dive.sensors:
+        longest = max(
+            (float(np.nanmax(r)) for r in (s.data.ranges_m for s in dive.sensors) if np.isfinite(r).any()),
+            default=0.0,
+        )
+        if longest > settings.max_range_m:
+            settings = settings.replace(max_range_m=SENSOR_RANGE_MARGIN * longest)
+    return settings
 
 
 def map_filter_settings(cfg: RunConfig, settings: FilterSettings, has_dem: bool) -> FilterSettings:

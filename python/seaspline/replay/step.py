@@ -288,21 +288,25 @@ class ReplayStep:
         level = self.g if self.g is not None else f
         pred = level.local_surface.intersect(origins, rays.directions, max_range_m=self.settings.max_range_m)
         tally.predicted(rays, pred.range_m, self.settings.max_range_m)
-        rays = self._consistent_rays(rays, f)
+        used_rays = self._consistent_rays(rays, f)
         # One super-ray per relief correlation cell (rays.bin_rays), each level at its own.
-        binned = bin_rays(rays, self.settings.relief_correlation_m)
+        binned = bin_rays(used_rays, self.settings.relief_correlation_m)
+        window = f.map.window_origin if isinstance(f, WindowedMap) else None
         rep = f.update_rays(binned.origin_m, binned.directions, binned.ranges_m, binned.sigma_m)
+        if isinstance(f, WindowedMap) and f.map.window_origin != window:
+            # The window followed the swath: the DVL's warm start is in the old window's (u, v).
+            self.prev_hit_uv = None
         status = np.asarray(rep.status)
         tally.used += int(np.sum(status == BEAM_USED))
         tally.rejected += int(np.sum(status == BEAM_REJECTED))
         tally.skipped += int(np.sum((status != BEAM_USED) & (status != BEAM_REJECTED)))
         tally.super_rays += len(binned.ranges_m)
         if self.g is not None and self.fine is not None:
-            fine = bin_rays(rays, self.fine.settings.relief_correlation_m)
+            fine = bin_rays(used_rays, self.fine.settings.relief_correlation_m)
             self.g.update_rays(fine.origin_m, fine.directions, fine.ranges_m, fine.sigma_m)
         if self.survey_plane is not None:
             # The survey-scale plane bins every sounding, as it bins the DVL's hits (map frame).
-            hits = rays.points_m() - np.asarray(f.bias, dtype=float)[None, :]
+            hits = used_rays.points_m() - np.asarray(f.bias, dtype=float)[None, :]
             self.survey_plane.add(rays.t_s, hits)
         tally.previous = rays
 
