@@ -1,4 +1,4 @@
-"""``python -m benches {surface,filter,simulate,map,live,batch,registration,targets}``: run a suite
+"""``python -m benches {surface,filter,simulate,map,live,batch,registration,raybatch,targets}``: run a suite
 and print ratios (``targets``: the perpendicularity targets of result folders, drawn)."""
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from benches import batch as batch_bench
 from benches import filter as filter_bench
 from benches import live as live_bench
 from benches import map as map_bench
+from benches import raybatch as raybatch_bench
 from benches import registration as registration_bench
 from benches import simulate as simulate_bench
 from benches import surface
@@ -20,12 +21,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
     parser.add_argument(
         "suite",
-        choices=["surface", "filter", "simulate", "map", "live", "batch", "registration", "targets"],
+        choices=["surface", "filter", "simulate", "map", "live", "batch", "registration", "raybatch", "targets"],
         help="which benchmark suite to run",
     )
     if sys.argv[1:2] == ["registration"]:
         # Its own options (dives, --walk, --memory-s, --help).
         registration_bench.main(sys.argv[2:])
+        return
+    if sys.argv[1:2] == ["raybatch"]:
+        # Its own options (--quick): a 512-ray ping, batch against the sequential update.
+        raybatch_bench.main(sys.argv[2:])
         return
     if sys.argv[1:2] == ["targets"]:
         targets_figure.main(sys.argv[2:])
