@@ -21,7 +21,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benches", description=__doc__)
     parser.add_argument(
         "suite",
-        choices=["surface", "filter", "simulate", "map", "live", "batch", "registration", "raybatch", "targets"],
+        choices=[
+            "surface",
+            "filter",
+            "simulate",
+            "map",
+            "live",
+            "batch",
+            "registration",
+            "raybatch",
+            "targets",
+        ],
         help="which benchmark suite to run",
     )
     if sys.argv[1:2] == ["registration"]:

@@ -122,8 +122,8 @@ def _packets(data: bytes) -> list[tuple[int, int]]:
 
 @pytest.mark.slow
 def test_multibeam_fuzz_campaign(tmp_path: Path) -> None:
-    """The long campaign (28 s on the shared VM with 150 XTF cases; now 120): 120 XTF cases, 8 GSF cases damaged
-    anywhere and 8 from the first ping on, the command line for every 25th."""
+    """The long campaign (28 s on the shared VM with 150 XTF cases; now 120): 120 XTF cases, 8
+    GSF cases damaged anywhere and 8 from the first ping on, the command line for every 25th."""
     recording_or_skip(TARGETS["gsf"].recording or "")
     for target, n in (("xtf", 120), ("gsf", 8), ("gsf_pings", 8)):
         t = short_fuzz(tmp_path / target, target, n, cli_every=25)
