@@ -61,7 +61,7 @@ def test_the_multibeam_halves_the_maps_height_error(runs: dict[str, dict[str, ob
 
 def test_a_three_beam_dvl_and_a_multibeam_run_together(tmp_path: Path) -> None:
     three = (Beam(0.0, 30.0), Beam(120.0, 30.0), Beam(240.0, 30.0))
-    cfg = SimConfig(site="rocky-reef", seed=4, duration_s=30.0, beams=three, multibeam=MultibeamConfig(16))
+    cfg = SimConfig(site="rocky-reef", seed=4, duration_s=15.0, beams=three, multibeam=MultibeamConfig(16))
     dive = read_dive(simulate_dive(cfg, tmp_path / "d"))
     m = write_result(tmp_path / "r", dive, run_dive(dive, RunConfig(init="dem")))
     assert m["sensors"]["mb0"]["used"] > 0 and m["filter"]["beams_used"] > 0

@@ -121,8 +121,8 @@ def test_interrupted_write_leaves_nothing(tmp_path: Path) -> None:
 def test_run_json_records_what_was_asked_and_what_auto_chose(dive: Dive, tmp_path: Path) -> None:
     from seaspline.replay.runner import RunOptions, replay_to_folder
 
-    def run(name: str, opts: RunOptions) -> tuple[dict[str, Any], dict[str, Any]]:
-        metrics = replay_to_folder(dive, tmp_path / name, opts)
+    def run(name: str, opts: RunOptions, rows: int | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+        metrics = replay_to_folder(dive if rows is None else dive.rows(slice(0, rows)), tmp_path / name, opts)
         return json.loads((tmp_path / name / "run.json").read_text()), metrics
 
     # `seaspline run DIVE --out R`: auto density, no --set.
@@ -138,11 +138,12 @@ def test_run_json_records_what_was_asked_and_what_auto_chose(dive: Dive, tmp_pat
     assert asked["config"]["filter_overrides"] == {"sigma_z_m": 2.0} and asked["filter"]["sigma_z_m"] == 2.0
     assert asked["auto"]["sigma_z_m"] is None and asked["auto"]["cp_per_km"] == metrics["cp_per_km"]
     # A fixed density: nothing chosen.
-    asked, _ = run("fixed", RunOptions(cp_per_km=40.0))
+    # (The dive's first minute: what run.json records does not depend on the dive's length.)
+    asked, _ = run("fixed", RunOptions(cp_per_km=40.0), rows=300)
     assert asked["auto"] is None and asked["config"]["cp_per_km"] == 40.0
     assert asked["config"]["cp_per_km_auto"] is False
     # An infinite setting is recorded as such, not as null (which means "not set").
-    asked, _ = run("no-gate", RunOptions(cp_per_km=40.0, settings=("gate_chi2=inf",)))
+    asked, _ = run("no-gate", RunOptions(cp_per_km=40.0, settings=("gate_chi2=inf",)), rows=300)
     assert (
         asked["config"]["filter_overrides"] == {"gate_chi2": "inf"} and asked["filter"]["gate_chi2"] == "inf"
     )

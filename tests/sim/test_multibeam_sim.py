@@ -23,7 +23,7 @@ MB = MultibeamConfig(n_beams=64, swath_deg=120.0)
 @pytest.fixture(scope="module")
 def dives(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("mb")
-    cfg = SimConfig(site="rocky-reef", seed=3, duration_s=30.0)
+    cfg = SimConfig(site="rocky-reef", seed=3, duration_s=15.0)
     plain = simulate_dive(cfg, root / "plain")
     with_mb = simulate_dive(dataclasses.replace(cfg, multibeam=MB), root / "mb")
     return plain, with_mb

@@ -162,6 +162,12 @@ def faults_summary(result: Any, ranges_m: F64, status: NDArray[np.int8]) -> dict
     return out
 
 
+def _finite_median(x: F64) -> float | None:
+    """The median of the finite values of ``x``; None when there are none."""
+    finite = x[np.isfinite(x)]
+    return float(np.median(finite)) if len(finite) else None
+
+
 def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]]) -> dict[str, Any]:
     """All metrics of one replay. ``columns`` maps 'spline', 'dvl', 'dvl_lowpass' to the
     command columns written to CSV."""
@@ -274,7 +280,8 @@ def compute_metrics(dive: Dive, result: Any, columns: dict[str, dict[str, F64]])
         # The share of the samples whose command the survey-scale plane set, and its state there.
         "share_of_samples": float(set_by_plane.mean()) if len(survey) else 0.0,
         "relief_sigma_m_median": float(np.median(survey[set_by_plane, 0])) if set_by_plane.any() else None,
-        "length_m_median": float(np.nanmedian(survey[set_by_plane, 1])) if set_by_plane.any() else None,
+        # None where no length was chosen yet on any of them (fewer than three bins each).
+        "length_m_median": _finite_median(survey[set_by_plane, 1]),
         "bins_median": float(np.median(survey[set_by_plane, 2])) if set_by_plane.any() else None,
     }
     m["crossings"] = crossings_summary(dive, result)
