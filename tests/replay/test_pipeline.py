@@ -118,6 +118,8 @@ def test_interrupted_write_leaves_nothing(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+# The first minute's runs have the whole dive's truth beside them, which the replay says it ignores.
+@pytest.mark.filterwarnings("ignore::seaspline.io.truth.TruthWarning")
 def test_run_json_records_what_was_asked_and_what_auto_chose(dive: Dive, tmp_path: Path) -> None:
     from seaspline.replay.runner import RunOptions, replay_to_folder
 
