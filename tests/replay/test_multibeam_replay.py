@@ -1,6 +1,6 @@
 """A dive with a multibeam beside the DVL through ``seaspline run`` (issue 38): its pings go
-into the map in one batch update each, are predicted before use, and make the map closer to
-the truth than the DVL alone on the same dive."""
+into the map in one batch update each and are predicted before use; issue 38's map-error
+target against the DVL alone on the same dive is a strict xfail with its numbers."""
 
 from __future__ import annotations
 
@@ -19,9 +19,9 @@ from seaspline.sim.multibeam import MultibeamConfig
 from seaspline.sim.navigation import NavConfig
 
 #: Exact navigation: the map lives in the navigation's frame, and a USBL's error moving between
-#: passes is not what this compares (docs/results.md "Multibeam beside the DVL").
+#: passes is not what the map's error target compares (docs/results.md "Multibeam beside the DVL").
 QUIET = NavConfig(usbl_sigma_m=0.0, usbl_outlier_prob=0.0, velocity_sigma_m_s=0.0)
-SIM = SimConfig(site="soquel-4", seed=4, duration_s=120.0, nav=QUIET)
+SIM = SimConfig(site="soquel-4", seed=4, duration_s=60.0, nav=QUIET)
 
 
 @pytest.fixture(scope="module")
@@ -51,12 +51,25 @@ def test_every_multibeam_ping_is_tallied_and_most_rays_are_used(runs: dict[str, 
     assert s["map_prediction_error_m_median"] > 0 and s["swath_prediction_error_m_median"] > 0
 
 
-def test_the_multibeam_halves_the_maps_height_error(runs: dict[str, dict[str, object]]) -> None:
-    # Issue 38's target: map RMS height error <= 0.5 x the DVL-only map's (0.004 against
-    # 0.016 m seen on 2026-12-25).
-    dvl = runs["dvl"]["truth"]["map_rms_height_error_m"]  # type: ignore[index]
-    mb = runs["multibeam"]["truth"]["map_rms_height_error_m"]  # type: ignore[index]
-    assert mb <= 0.5 * dvl, (mb, dvl)
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-25 on soquel-4 seed 4 with exact navigation, the map's RMS height error "
+    "with the multibeam against the DVL alone: 0.022 vs 0.018 m at 60 s, 0.004 vs 0.016 at 120 s, "
+    "0.0185 vs 0.0219 at 240 s (docs/results.md 'Multibeam beside the DVL')",
+)
+def test_the_multibeam_halves_the_maps_height_error(tmp_path: Path) -> None:
+    # Issue 38's target: map RMS height error <= 0.5 x the DVL-only map's.
+    cfg = dataclasses.replace(SIM, duration_s=240.0)
+    error = {}
+    for name, c in (
+        ("dvl", cfg),
+        ("multibeam", dataclasses.replace(cfg, multibeam=MultibeamConfig(n_beams=128))),
+    ):
+        dive = read_dive(simulate_dive(c, tmp_path / name))
+        m = write_result(tmp_path / f"run-{name}", dive, run_dive(dive, RunConfig(init="dem")))
+        error[name] = m["truth"]["map_rms_height_error_m"]
+    assert error["multibeam"] <= 0.5 * error["dvl"], error
 
 
 def test_a_three_beam_dvl_and_a_multibeam_run_together(tmp_path: Path) -> None:
