@@ -1,4 +1,4 @@
-"""Batch ray update benchmark (issue 38): a 512-ray multibeam ping at the default window
+"""Batch ray update benchmark: a 512-ray multibeam ping at the default window
 (12 x 12 control points at 10 m, N = 435) through ``SplineTerrainMap.update_rays_batch``,
 against the same pings through the sequential ``SplineTerrainMap.update`` (the peer, timed in
 the same run on a copy of the same map); then the batch's per-ping cost against the map's

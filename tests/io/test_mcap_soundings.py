@@ -1,4 +1,4 @@
-"""A range sensor's soundings in ``seaspline export mcap`` (issue 38 "Export"), read back with the
+"""A range sensor's soundings in ``seaspline export mcap``, read back with the
 independent ``mcap`` reader and the protobuf schema the file embeds (``mcap-protobuf-support``),
 not with the writer's code: one ``foxglove.PointCloud`` per ping on ``/sensors/mb0/soundings``
 whose points (the cloud's pose plus its float32 offsets) are ``SensorData.points_m()``, as many

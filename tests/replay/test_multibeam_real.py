@@ -1,4 +1,4 @@
-"""Real multibeam logs through ``seaspline run`` (issue 38): each ping's rays predicted by the
+"""Real multibeam logs through ``seaspline run``: each ping's rays predicted by the
 map before the ping is used, against the previous ping's own swath (``sensors.<id>`` of
 metrics.json; docs/results.md "Multibeam beside the DVL")."""
 

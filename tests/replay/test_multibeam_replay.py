@@ -1,6 +1,6 @@
-"""A dive with a multibeam beside the DVL through ``seaspline run`` (issue 38): its pings go
-into the map in one batch update each and are predicted before use; issue 38's map-error
-target against the DVL alone on the same dive is a strict xfail with its numbers."""
+"""A dive with a multibeam beside the DVL through ``seaspline run``: its pings go
+into the map in one batch update each and are predicted before use; the map-error
+target (<= 0.5x) against the DVL alone on the same dive is a strict xfail with its numbers."""
 
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def test_every_multibeam_ping_is_tallied_and_most_rays_are_used(runs: dict[str, 
     "0.0185 vs 0.0219 at 240 s (docs/results.md 'Multibeam beside the DVL')",
 )
 def test_the_multibeam_halves_the_maps_height_error(tmp_path: Path) -> None:
-    # Issue 38's target: map RMS height error <= 0.5 x the DVL-only map's.
+    # The target: map RMS height error <= 0.5 x the DVL-only map's.
     cfg = dataclasses.replace(SIM, duration_s=240.0)
     error = {}
     for name, c in (

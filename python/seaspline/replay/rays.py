@@ -1,4 +1,4 @@
-"""A range sensor's pings in the step (issue 38's measurement seam): each ping of a dive's
+"""A range sensor's pings in the step (the measurement seam, 2026-12-25): each ping of a dive's
 sensor (a multibeam's swath, :class:`~seaspline.io.sensors.RaySet`) is predicted by the map
 before it is used, then goes into the map in one batch update; the DVL's own phases (the
 DVL-local plane, the online swath, the footprint blend, the relock) stay the DVL's.

@@ -1,5 +1,5 @@
 //! The batch update: every ray of one ping (a multibeam swath: hundreds of rays) in one
-//! measurement update (issue 38; docs/decisions/45-batch-ray-update.md).
+//! measurement update (docs/decisions/45-batch-ray-update.md).
 //!
 //! **Linearisation.** Each ray's hit R = origin + range * direction is projected onto the
 //! surface as the ping found it (warm start: the ray's own (u, v) from the previous batch, else
