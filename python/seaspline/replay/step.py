@@ -285,10 +285,14 @@ class ReplayStep:
             tally.previous = rays
             return
         origins = np.repeat(np.asarray(rays.origin_m, dtype=float)[None, :], k, 0)
-        level = self.g if self.g is not None else f
-        pred = level.local_surface.intersect(origins, rays.directions, max_range_m=self.settings.max_range_m)
-        tally.predicted(rays, pred.range_m, self.settings.max_range_m)
-        used_rays = self._consistent_rays(rays, f)
+        max_range_m = self.settings.max_range_m
+        hit = f.local_surface.intersect(origins, rays.directions, max_range_m=max_range_m)
+        # The prediction on record is the prediction level's, as for the DVL's beams.
+        pred = hit
+        if self.g is not None:
+            pred = self.g.local_surface.intersect(origins, rays.directions, max_range_m=max_range_m)
+        tally.predicted(rays, pred.range_m, max_range_m)
+        used_rays = self._consistent_rays(rays, f, hit)
         # One super-ray per relief correlation cell (rays.bin_rays), each level at its own.
         binned = bin_rays(used_rays, self.settings.relief_correlation_m)
         window = f.map.window_origin if isinstance(f, WindowedMap) else None
@@ -581,18 +585,16 @@ class ReplayStep:
             self.last_plane = fit_plane(dvl_pos + ranges[ok, None] * dirs[ok])
         return dvl_cmd
 
-    def _consistent_rays(self, rays: RaySet, f: Estimator) -> RaySet:
-        """The rays whose range the map predicts within 3 sigma: the map's height sigma at its
-        predicted hit, the relief and the ray's own, over the ray's incidence on the surface.
-        A swath's far rays can hit ground the map places far off (the foot of a wall): their
-        closest point on the map is not where they crossed it, and a few such rays raised the
-        map on canyon-wall by 19 m (2026-12-25; map RMS height error 11.0 m without this
-        check, 1.0 m with it against 1.4 m for the DVL alone). A map without height sigmas (the
-        dense one) keeps every ray the map intersects."""
-        k = len(rays.ranges_m)
-        origins = np.repeat(np.asarray(rays.origin_m, dtype=float)[None, :], k, 0)
+    def _consistent_rays(self, rays: RaySet, f: Estimator, hit: IntersectionResult) -> RaySet:
+        """The rays whose range the map ``f`` predicts (``hit``: its intersection of the rays)
+        within 3 sigma: the map's height sigma at its predicted hit, the relief and the ray's
+        own, over the ray's incidence on the surface. A swath's far rays can hit ground the map
+        places far off (the foot of a wall): their closest point on the map is not where they
+        crossed it. On canyon-wall (seed 5, 2026-12-25) the map's RMS height error is 11.0 m
+        without this check and 6.5 m with it, against 1.4 m for the DVL alone (docs/results.md
+        "Multibeam beside the DVL"). A map without height sigmas (the dense one) keeps every
+        ray the map intersects."""
         surface = f.local_surface
-        hit = surface.intersect(origins, rays.directions, max_range_m=self.settings.max_range_m)
         keep = np.isfinite(hit.range_m)
         if isinstance(f, WindowedMap) and keep.any():
             normal = surface_normals(surface, hit.uv)
