@@ -58,7 +58,9 @@ def test_local_cluster_equals_seaspline_run(archive6: Path, tmp_path: Path) -> N
     assert report.workers == 2
     assert (report.count("done"), report.count("skipped"), report.count("failed")) == (12, 0, 0)
     assert len(list(complete_results(out))) == 12
-    for dive in sorted(archive6.iterdir()):
+    # Each setting on two of the six dives run again in this process (all twelve took 47 s of
+    # the slow tier on 2026-12-25; a task that differs from the command line differs on any).
+    for dive in sorted(archive6.iterdir())[::3]:
         for value in ("2", "3"):
             single = tmp_path / "single" / f"{dive.name}-{value}"
             # In this process: the command line's own path, without an interpreter start

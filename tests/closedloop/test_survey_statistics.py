@@ -3,7 +3,11 @@ loop tracks the paper's spline command meet the terrain more squarely than with 
 command, over independent seeds (terrain rocks, sensor noise and navigation all redrawn). The
 live step (the ``spline`` controller) does not yet: its numbers are in
 docs/decisions/43-survey-flies-the-live-step.md (measured, not run here: with it the test took
-230 s of the slow tier's wall time on 2026-12-25, against 112 s without)."""
+230 s of the slow tier's wall time on 2026-12-25, against 112 s without).
+
+The surveys are 200 s long (2026-12-25): paired one-sided p against dvl / dvl-world 0.014 /
+0.0056 at 200 s and 0.029 / 0.0029 at 300 s (pooled medians 1.13 vs 1.36 / 1.42 deg at 200 s,
+1.24 vs 1.43 / 1.59 at 300 s), so the shorter survey tests the claim as hard for 2/3 the time."""
 
 from __future__ import annotations
 
@@ -19,7 +23,7 @@ CONTROLLERS = ("paper", "dvl", "dvl-world")
 
 
 def captured_incidence(seed: int) -> dict[str, list[float]]:
-    """Per-image incidence (deg) of a 300 s soquel-4 survey for each controller."""
+    """Per-image incidence (deg) of a 200 s soquel-4 survey for each controller."""
     from seaspline.closedloop.camera import CameraConfig
     from seaspline.closedloop.loop import SurveyConfig, run_survey
     from seaspline.sim.prior import apriori_blur_m, survey_dem
@@ -31,7 +35,7 @@ def captured_incidence(seed: int) -> dict[str, list[float]]:
     dem = survey_dem(terrain, apriori_blur_m(site.name, site.dem_resolution_m), site.dem_resolution_m)
     out = {}
     for c in CONTROLLERS:
-        cfg = SurveyConfig(controller=c, seed=seed, duration_s=300.0, cp_per_km=site.cp_per_km)  # type: ignore[arg-type]
+        cfg = SurveyConfig(controller=c, seed=seed, duration_s=200.0, cp_per_km=site.cp_per_km)  # type: ignore[arg-type]
         res = run_survey(cfg, terrain, list(site.waypoints), dem, camera=CameraConfig(width=80, height=60))
         out[c] = [k.incidence_deg for k in res["captures"] if np.isfinite(k.incidence_deg)]
     return out

@@ -1,6 +1,7 @@
-"""The unbounded map against the dense filter where both fit (10-minute dives on both built-in
+"""The unbounded map against the dense filter where both fit (5-minute dives on both built-in
 sites, hold-out seed 2, both initialisations): at the same knot spacing the median
-perpendicularity agrees within 0.1 deg and the map's RMS height error within 10%."""
+perpendicularity agrees within 0.1 deg and the map's RMS height error within 10%. (10-minute
+dives until 2026-12-25; the 5-minute ones pass the same bounds in 44 s instead of 67 s.)"""
 
 from __future__ import annotations
 
@@ -42,7 +43,7 @@ def _perp(m: dict[str, Any]) -> float:
 def test_windowed_and_dense_agree_where_both_fit(site: str, tmp_path: Path) -> None:
     s = get_site(site)
     dive = tmp_path / "dive"
-    assert main(["simulate", "--site", site, "--seed", "2", "--duration-s", "600", "--out", str(dive)]) == 0
+    assert main(["simulate", "--site", site, "--seed", "2", "--duration-s", "300", "--out", str(dive)]) == 0
     extent = s.extent_m[2] - s.extent_m[0]
     for init in ("dem", "online"):
         dense = replay(dive, init, "dense", s.cp_per_km, tmp_path / f"d_{init}")

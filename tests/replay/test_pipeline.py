@@ -127,8 +127,9 @@ def test_run_json_records_what_was_asked_and_what_auto_chose(dive: Dive, tmp_pat
         metrics = replay_to_folder(dive if rows is None else dive.rows(slice(0, rows)), tmp_path / name, opts)
         return json.loads((tmp_path / name / "run.json").read_text()), metrics
 
-    # `seaspline run DIVE --out R`: auto density, no --set.
-    asked, metrics = run("default", RunOptions())
+    # `seaspline run DIVE --out R`: auto density, no --set (the dive's first two minutes: the
+    # bank chooses on them as on the whole).
+    asked, metrics = run("default", RunOptions(), rows=600)
     assert asked["config"]["cp_per_km_auto"] is True and asked["config"]["filter_overrides"] == {}
     chose = asked["auto"]
     assert chose["cp_per_km"] == metrics["cp_per_km"] == metrics["cp_per_km_auto"]["cp_per_km"]
@@ -136,7 +137,7 @@ def test_run_json_records_what_was_asked_and_what_auto_chose(dive: Dive, tmp_pat
     assert asked["config"]["init"] == "dem" and chose["sigma_z_m"] is not None
     assert chose["sigma_z_m"] == asked["filter"]["sigma_z_m"] == metrics["cp_per_km_auto"]["sigma_z_m"]
     # A user's sigma is recorded as theirs, and auto leaves it alone.
-    asked, metrics = run("set", RunOptions(settings=("sigma_z_m=2",)))
+    asked, metrics = run("set", RunOptions(settings=("sigma_z_m=2",)), rows=600)
     assert asked["config"]["filter_overrides"] == {"sigma_z_m": 2.0} and asked["filter"]["sigma_z_m"] == 2.0
     assert asked["auto"]["sigma_z_m"] is None and asked["auto"]["cp_per_km"] == metrics["cp_per_km"]
     # A fixed density: nothing chosen.
@@ -215,7 +216,9 @@ def test_a_first_fix_400_km_away_restarts_the_map_in_bounded_memory(dive: Dive, 
 
     jumped = tmp_path / "dive"
     shutil.copytree(dive.path, jumped)
-    lines = (jumped / "samples.csv").read_text().splitlines()
+    # The dive's first two minutes: the jump is at its first sample.
+    rows = 600
+    lines = (jumped / "samples.csv").read_text().splitlines()[: rows + 1]
     header = lines[0].split(",")
     first = lines[1].split(",")
     for col in ("east_m", "north_m"):
@@ -236,7 +239,7 @@ def test_a_first_fix_400_km_away_restarts_the_map_in_bounded_memory(dive: Dive, 
     detected = metrics["faults"]["detected"]
     assert detected["nav_reset"]["count"] == 1 and detected["nav_implausible"]["count"] == 4
     cp = np.load(out / "map.npz")["control_points"]
-    e, n = dive.samples.east_m, dive.samples.north_m
+    e, n = dive.samples.east_m[:rows], dive.samples.north_m[:rows]
     assert cp[..., 0].max() - cp[..., 0].min() < 2.0 * (np.ptp(e) + 500.0)
     assert cp[..., 1].max() - cp[..., 1].min() < 2.0 * (np.ptp(n) + 500.0)
     assert metrics["filter"]["commands_valid"] > 0.9 * len(e)
