@@ -45,14 +45,24 @@ def replay_to_folder(
     return write_result(Path(out), dive, run_dive(dive, cfg))
 
 
-def run_demo(site_name: str, out: Path, progress: Progress | None = None) -> DemoResult:
-    """Simulate ``site_name`` (its built-in seed) into ``out/dive``, replay it into
-    ``out/run_dem`` and ``out/run_online``, and write ``out/report.html``."""
+def run_demo(
+    site_name: str,
+    out: Path,
+    progress: Progress | None = None,
+    *,
+    duration_s: float = SimConfig.duration_s,
+) -> DemoResult:
+    """Simulate ``site_name`` (its built-in seed) for ``duration_s`` seconds (default 30
+    minutes) into ``out/dive``, replay it into ``out/run_dem`` and ``out/run_online``, and write
+    ``out/report.html``."""
     stage = progress or (lambda title: nullcontext(None))
     site = get_site(site_name)
     with stage(f"simulating {site.name}") as report:
         dive_dir = simulate_dive(
-            SimConfig(site=site.name, seed=site.seed), out / "dive", progress=report, overwrite=True
+            SimConfig(site=site.name, seed=site.seed, duration_s=duration_s),
+            out / "dive",
+            progress=report,
+            overwrite=True,
         )
     dive = read_dive(dive_dir)
     metrics: dict[str, dict[str, Any]] = {}

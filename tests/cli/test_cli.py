@@ -64,7 +64,7 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_pat
 
 def test_simulate_run_report_end_to_end(tmp_path: Path) -> None:
     assert (
-        main(["simulate", "--site", "clam-field-south", "--out", str(tmp_path / "d"), "--duration-s", "120"])
+        main(["simulate", "--site", "clam-field-south", "--out", str(tmp_path / "d"), "--duration-s", "60"])
         == 0
     )
     assert main(["run", str(tmp_path / "d"), "--out", str(tmp_path / "r"), "--init", "online"]) == 0
@@ -211,3 +211,29 @@ def test_the_demo_footnote_measures_against_the_true_planes_normal(
     note = [line for line in capsys.readouterr().out.splitlines() if line.startswith("(all angles")]
     assert len(note) == 1 and "normal of the plane fitted to the true terrain" in note[0], note
     assert "terrain's plane" not in note[0]
+
+
+def test_a_short_demo_is_the_same_demo_cut_short(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``demo --duration-s`` reaches the simulation (the report is the same job's); under a
+    minute is refused before anything is written."""
+    import seaspline.demo
+    from seaspline.demo import DemoResult
+
+    asked: dict[str, object] = {}
+    one = {"cp_per_km": 50.0, "smoothness": {}, "truth": {}}
+
+    def fake(*args: object, **kwargs: object) -> DemoResult:
+        asked.update(kwargs)
+        return DemoResult({"dem": one, "online": one}, tmp_path / "report.html", 10)
+
+    monkeypatch.setattr(seaspline.demo, "run_demo", fake)
+    assert main(["demo", "--out", str(tmp_path / "a")]) == 0
+    assert asked["duration_s"] == 1800.0
+    assert main(["demo", "--out", str(tmp_path / "b"), "--duration-s", "300"]) == 0
+    assert asked["duration_s"] == 300.0
+    asked.clear()
+    assert main(["demo", "--out", str(tmp_path / "c"), "--duration-s", "30"]) == 2
+    assert not asked and "at least 60 s" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()

@@ -427,7 +427,7 @@ def survey(
     return 0
 
 
-def demo(site: str, out: str) -> int:
+def demo(site: str, out: str, duration_s: float) -> int:
     """Simulate the site, replay it with both initialisations, print the table, write the report."""
     from rich.table import Table
 
@@ -435,7 +435,11 @@ def demo(site: str, out: str) -> int:
     from seaspline.replay.metrics import PERPENDICULARITY_NOTE
 
     s = get_site(site)
-    done = run_demo(s.name, Path(out), progress=stage_progress)
+    if not (math.isfinite(duration_s) and duration_s >= 60.0):
+        raise SettingsError(
+            f"--duration-s must be at least 60 s (the online map needs a minute), got {duration_s}"
+        )
+    done = run_demo(s.name, Path(out), progress=stage_progress, duration_s=duration_s)
     cps = ", ".join(f"{m['cp_per_km']:g} cp/km {init}" for init, m in done.metrics.items())
     table = Table(title=f"seaspline demo: {s.name} ({done.samples} samples; chosen from the dive: {cps})")
     for col in (

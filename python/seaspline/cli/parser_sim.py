@@ -10,6 +10,7 @@ from seaspline.cli import commands
 from seaspline.cli.arguments import Subparsers, add_subcommand, parse_camera_px
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.closedloop.control import PdGains
+from seaspline.sim.dive import SimConfig
 from seaspline.sim.sites import DEFAULT_SITE, DEM_VARIANTS, SITES
 
 
@@ -163,5 +164,12 @@ def add_demo(sub: Subparsers) -> None:
     p.add_argument("--site", default=DEFAULT_SITE, help=f"built-in site (default {DEFAULT_SITE})")
     p.add_argument(
         "--out", default="seaspline-demo", metavar="DIR", help="output folder (default seaspline-demo)"
+    )
+    p.add_argument(
+        "--duration-s",
+        type=float,
+        default=SimConfig.duration_s,
+        help=f"the simulated survey's length in seconds (default {SimConfig.duration_s:g}: 30 minutes, "
+        "about a minute to run on 2 cores; 300 gives a quick look in a fifth of that)",
     )
     p.set_defaults(func=commands.demo)
