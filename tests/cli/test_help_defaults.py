@@ -160,6 +160,7 @@ _HELP_ONLY = {
     "seaspline live --altitude-lookahead-s": f"{DEFAULT_LOOKAHEAD_S:.2f}",
     "seaspline sim-vehicle --site": DEFAULT_SITE,
     "seaspline simulate --multibeam": f"{MultibeamConfig.swath_deg:g}",
+    "seaspline survey --multibeam": f"{MultibeamConfig.swath_deg:g}",
 }
 
 #: "(default X)", "; default X" or ", default X", X up to ")", ";", ": " or ", ".

@@ -377,6 +377,7 @@ def survey(
     footprint_blend: bool = True,
     camera: tuple[int, int] = (CameraConfig.width, CameraConfig.height),
     hfov_deg: float = CameraConfig.hfov_deg,
+    multibeam: str | None = None,
 ) -> int:
     """Fly the closed-loop survey on a built-in site and compare the controllers."""
     from rich.table import Table
@@ -400,9 +401,17 @@ def survey(
     if not 1.0 <= hfov_deg <= 150.0:
         raise SettingsError(f"--hfov-deg must be in [1, 150] deg, got {hfov_deg}")
     controllers = [cast(Controller, c) for c in (CONTROLLERS if controller == "all" else [controller])]
+    from seaspline.sim.multibeam import parse_multibeam
+
+    mb = None if multibeam is None else parse_multibeam(multibeam)
     check_output_folder(out, "survey", (terrain,))
     cfg = SurveyConfig(
-        seed=seed, duration_s=duration_s, dvl_tau_s=dvl_tau_s, gains=gains, footprint_blend=footprint_blend
+        seed=seed,
+        duration_s=duration_s,
+        dvl_tau_s=dvl_tau_s,
+        gains=gains,
+        footprint_blend=footprint_blend,
+        multibeam=mb,
     )
     with atomic_dir(out) as tmp:
         done = survey_site(

@@ -150,6 +150,14 @@ def add_survey(sub: Subparsers) -> None:
         "the DVL-local plane where that predicts the ranges better, as in `run`; "
         "docs/decisions/20-footprint-blend.md)",
     )
+    p.add_argument(
+        "--multibeam",
+        metavar="N_BEAMS[,SWATH_DEG]",
+        help="fly a multibeam echosounder beside the DVL, as `simulate --multibeam` does: N_BEAMS rays "
+        "across track over SWATH_DEG (default 130), one ping per step, ray-cast against the truth with "
+        "its own noise; the spline controller fuses its rays into the DVL's map and metrics.json counts "
+        "them under sensors (the other controllers steer by the DVL alone). Example: --multibeam 256",
+    )
     p.set_defaults(func=commands.survey)
 
 

@@ -12,7 +12,7 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +30,7 @@ from seaspline.errors import SettingsError
 from seaspline.frames import heading_from_normal, heading_from_vector, wrap_deg
 from seaspline.io.dem import Dem, read_dem, write_dem
 from seaspline.io.dive import Noise
+from seaspline.io.sensors import RaySet
 from seaspline.replay.config import SURVEY_RADIUS_M, RunConfig
 from seaspline.replay.footprint import FootprintBlend
 from seaspline.replay.predictors import plane_prediction
@@ -56,12 +57,15 @@ class Observation:
     directions from the AHRS (k, 3), ranges (k,) m, the vehicle's heading), the previous
     command (deg), the true terrain gradient (d up / d east, d up / d north) for the pilot
     only, and the attitude the AHRS reports (heading, pitch, roll deg; what a vehicle would
-    send)."""
+    send), and the range sensors' pings since the last step (a multibeam's: one
+    :class:`~seaspline.io.sensors.RaySet` each, in time order; the spline controller fuses
+    them, the others steer by the DVL alone)."""
 
     ping: PingInput
     held_deg: float
     true_gradient: tuple[float, float]
     believed_attitude_deg: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    rays: tuple[RaySet, ...] = ()
 
 
 class CommandSource(Protocol):
@@ -116,11 +120,22 @@ class StepSource:
                 t0_s=ping.t_s,
                 max_records=self.max_records,
             )
+        # A range sensor's pings go in before the DVL's ping of the same step, as in the
+        # replay (its command sees them).
+        for rays in obs.rays:
+            self.step_.add_rays(rays)
         cmd = self.step_.step(ping)
         if cmd is None or not cmd.valid:
             return obs.held_deg, None
         fp = self.step_.rec.footprint[-1]
         return cmd.heading_deg, np.asarray(fp.normal if fp is not None else cmd.normal, dtype=float)
+
+    def sensors(self) -> dict[str, dict[str, Any]]:
+        """Per range sensor, what its pings did (``metrics.json`` ``sensors``, as ``run``'s:
+        :meth:`~seaspline.replay.rays.SensorTally.summary`); empty without one."""
+        if self.step_ is None:
+            return {}
+        return {k: tally.summary() for k, tally in self.step_.sensors.items()}
 
 
 class PaperSource:

@@ -46,6 +46,7 @@ from seaspline.frames import (
 )
 from seaspline.io.dem import Dem
 from seaspline.io.dive import DEFAULT_BEAMS, Noise
+from seaspline.io.sensors import RaySet
 from seaspline.replay.config import (
     DEFAULT_WINDOW_CP,
     MAX_HEADING_LEARNING_DEG_S,
@@ -57,6 +58,7 @@ from seaspline.replay.metrics import angle_deg
 from seaspline.replay.step import PingInput
 from seaspline.settings import FilterSettings
 from seaspline.sim.dvl import DvlModel
+from seaspline.sim.multibeam import MultibeamConfig, simulate_multibeam
 from seaspline.sim.terrain import Terrain
 
 F64 = NDArray[np.float64]
@@ -112,6 +114,11 @@ class SurveyConfig:
     beams: tuple[tuple[float, float], ...] = DEFAULT_BEAMS
     #: The DVL's lever arm [forward, starboard, down] from the vehicle's reference point, m.
     dvl_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: A multibeam echosounder beside the DVL (``survey --multibeam``): one ping per step,
+    #: ray-cast from the true pose and stored in the believed one, as ``simulate --multibeam``
+    #: does; the spline controller fuses its rays into the same map as the DVL's
+    #: (:meth:`~seaspline.replay.step.ReplayStep.add_rays`), the others do not use it.
+    multibeam: MultibeamConfig | None = None
 
 
 def survey_run_config(cfg: SurveyConfig) -> RunConfig:
@@ -231,6 +238,8 @@ def run_survey(
     )
     nav_err = np.zeros(3)
     a_nav = math.exp(-dt / 60.0)
+    # The multibeam draws from its own stream: the DVL's survey is the same with or without it.
+    mb_rng = np.random.default_rng([cfg.seed, 0x6D62])
     held = state.heading_deg
     tilt = 90.0  # straight down until a controller has a normal
     trigger = CaptureTrigger(camera) if camera is not None else None
@@ -265,7 +274,19 @@ def run_survey(
         grad = [float(terrain.sample(gx, en[None])[0]), float(terrain.sample(gy, en[None])[0])]
         # The vehicle's navigated position is the DVL's less the lever arm; no altitude record.
         ping = PingInput(t, nav - lever, nav, dirs, ranges, state.heading_deg, math.nan)
-        obs = Observation(ping, held, (grad[0], grad[1]), (float(h_m), float(p_m), float(r_m)))
+        rays: tuple[RaySet, ...] = ()
+        if cfg.multibeam is not None:
+            rays = (
+                _multibeam_ping(
+                    cfg.multibeam,
+                    grid,
+                    t,
+                    (pos, state.heading_deg, pitch, roll),
+                    (nav - lever, float(h_m), float(p_m), float(r_m)),
+                    mb_rng,
+                ),
+            )
+        obs = Observation(ping, held, (grad[0], grad[1]), (float(h_m), float(p_m), float(r_m)), rays)
         command, normal = source.step(obs, dt)
         held = command
         tau = 0.0
@@ -324,6 +345,9 @@ def run_survey(
         "incidence_steps_deg_median": float(np.median(inc)),
         "incidence_steps_deg_p95": float(np.percentile(inc, 95)),
     }
+    sensors = getattr(source, "sensors", None)
+    if callable(sensors) and sensors():
+        metrics["sensors"] = sensors()
     if camera is not None:
         img_inc = np.array([c.incidence_deg for c in captures])
         img_inc = img_inc[np.isfinite(img_inc)]
@@ -343,6 +367,30 @@ def run_survey(
         )
     report("survey", 1.0)
     return {"metrics": metrics, "series": series, "captures": captures}
+
+
+def _multibeam_ping(
+    mb: MultibeamConfig,
+    grid: HeightGrid,
+    t_s: float,
+    true_pose: tuple[F64, float, float, float],
+    believed_pose: tuple[F64, float, float, float],
+    rng: np.random.Generator,
+) -> RaySet:
+    """One multibeam ping at ``t_s``: ray-cast from the true pose (position (3,) ENU m,
+    heading, pitch, roll deg), stored in the believed one (:func:`simulate_multibeam`)."""
+
+    def one(pose: tuple[F64, float, float, float]) -> tuple[F64, F64, F64, F64]:
+        position, heading, pitch, roll = pose
+        return (
+            np.asarray(position, dtype=float).reshape(1, 3),
+            np.array([heading]),
+            np.array([pitch]),
+            np.array([roll]),
+        )
+
+    data = simulate_multibeam(mb, grid, np.array([t_s]), one(true_pose), one(believed_pose), rng)
+    return data.ping(0)
 
 
 class SiteSurvey(NamedTuple):
