@@ -59,7 +59,8 @@ def add_import(sub: Subparsers) -> None:
         "import a vendor log or a ROS bag as a dive folder (format: pd0 = Teledyne RDI PD0; rosbag = "
         "ROS 1 .bag, ROS 2 sqlite3 or MCAP bag, read without ROS; waterlinked = a Water Linked DVL's "
         "TCP JSON lines, json_v1 to v3.x, as captured or as live --record keeps them in raw/dvl.jsonl; "
-        "multibeam = a multibeam echosounder's log, XTF with R2Sonic BTH0 bathymetry or GSF, its pings "
+        "multibeam = a multibeam echosounder's log, XTF with R2Sonic BTH0 bathymetry, GSF or Kongsberg "
+        ".all (XYZ 88; needs `pip install --no-deps themachinethatgoesping==0.35.1 tqdm`), its pings "
         "written as ray sets in the dive's sensor store and the vessel's pose at each ping in samples.csv)",
         "seaspline import pd0 ../shared/data/pd0/winriver02_transect.PD0 --out river1\n"
         "  seaspline import rosbag ../shared/data/waterlinked/dvl.bag --out a50 --assume-heading-deg 0\n"
@@ -68,7 +69,8 @@ def add_import(sub: Subparsers) -> None:
         "  seaspline import waterlinked capture.jsonl --out a50-raw --assume-heading-deg 0  "
         "(no position_local in the stream: json_v1, or sim-vehicle's)\n"
         "  seaspline import multibeam ../shared/data/multibeam/r2sonic2026_sfbay_0009.xtf --out sfbay "
-        "--max-pings 200",
+        "--max-pings 200\n"
+        "  seaspline import multibeam tests/data/kongsberg/0077_20221109_123655_Belgica.all --out belgica",
     )
     p.add_argument("format", choices=["pd0", "rosbag", "waterlinked", "multibeam"], help="log format")
     p.add_argument(

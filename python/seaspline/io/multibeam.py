@@ -1,9 +1,10 @@
-"""``seaspline import multibeam``: a multibeam log (XTF with R2Sonic BTH0, GSF) written as a dive
-folder whose ``samples.csv`` holds the vessel's pose at each ping (its DVL columns all NaN)
-and whose sensor store (:mod:`seaspline.io.sensors`) holds the pings as ray sets.
+"""``seaspline import multibeam``: a multibeam log (XTF with R2Sonic BTH0, GSF, Kongsberg .all)
+written as a dive folder whose ``samples.csv`` holds the vessel's pose at each ping (its DVL
+columns all NaN) and whose sensor store (:mod:`seaspline.io.sensors`) holds the pings as ray
+sets.
 
-The readers (:mod:`seaspline.io.xtf_multibeam`, :mod:`seaspline.io.gsf_multibeam`) give a
-:class:`MultibeamLog`: per ping the navigated point's latitude and longitude, the vessel's
+The readers (:mod:`seaspline.io.xtf_multibeam`, :mod:`seaspline.io.gsf_multibeam`,
+:mod:`seaspline.io.kongsberg_all`) give a :class:`MultibeamLog`: per ping the navigated point's latitude and longitude, the vessel's
 attitude, and the transducer and its soundings in the *level vessel frame* (forward along the
 heading, starboard, down; levelled; metres from the navigated point, which sits at the sea
 surface, ``up_m`` 0). This module places them in the world:
@@ -233,7 +234,7 @@ def import_multibeam(
     overwrite: bool = False,
     progress: Progress | None = None,
 ) -> MultibeamSummary:
-    """Import an XTF (R2Sonic BTH0) or GSF multibeam log as the dive folder ``out`` (the
+    """Import an XTF (R2Sonic BTH0), GSF or Kongsberg .all multibeam log as the dive folder ``out`` (the
     format from the file's first bytes; an existing dive only with ``overwrite``)."""
     p = Path(path)
     if max_pings is not None and max_pings < 1:
@@ -250,14 +251,20 @@ def import_multibeam(
 
         log = read_xtf_multibeam(p, max_pings=max_pings, sound_speed_m_s=sound_speed_m_s, progress=progress)
     else:
-        from seaspline.io.gsf_multibeam import read_gsf_multibeam
-
         if sound_speed_m_s is not None:
+            name = "GSF" if kind == "gsf" else ".all"
             raise MultibeamError(
-                f"{p}: --sound-speed applies to XTF (two-way times); a GSF's soundings are the file's own, "
-                "ray-traced by its processing"
+                f"{p}: --sound-speed applies to XTF (two-way times); a {name}'s soundings are the "
+                "file's own, ray-traced by its processing"
             )
-        log = read_gsf_multibeam(p, max_pings=max_pings, progress=progress)
+        if kind == "gsf":
+            from seaspline.io.gsf_multibeam import read_gsf_multibeam
+
+            log = read_gsf_multibeam(p, max_pings=max_pings, progress=progress)
+        else:
+            from seaspline.io.kongsberg_all import read_all_multibeam
+
+            log = read_all_multibeam(p, max_pings=max_pings, progress=progress)
     crs, data = write_multibeam_dive(log, p, out, progress)
     seconds = time.perf_counter() - started
     return MultibeamSummary(
@@ -271,8 +278,9 @@ def import_multibeam(
 
 
 def sniff(path: Path) -> str:
-    """``xtf`` or ``gsf`` from the first bytes of ``path`` (XTF: byte 0 is 123; GSF: a header
-    record, id 1, whose text starts ``GSF-v``)."""
+    """``xtf``, ``gsf`` or ``all`` from the first bytes of ``path`` (XTF: byte 0 is 123; GSF: a
+    header record, id 1, whose text starts ``GSF-v``; Kongsberg .all: a datagram, its u32 length
+    then STX 0x02 and a type byte)."""
     try:
         with open(path, "rb") as f:
             head = f.read(32)
@@ -284,7 +292,12 @@ def sniff(path: Path) -> str:
         return "xtf"
     if len(head) >= 13 and head[4:8] == b"\x00\x00\x00\x01" and head[8:13] == b"GSF-v":
         return "gsf"
+    from seaspline.io.kongsberg_all import looks_like_all
+
+    if looks_like_all(head):
+        return "all"
     raise MultibeamError(
         f"{path}: not a multibeam log seaspline reads ({len(head)} bytes start {head[:8]!r}); "
-        "XTF (first byte 123) and GSF (a 'GSF-v' header record) are"
+        "XTF (first byte 123), GSF (a 'GSF-v' header record) and Kongsberg .all (a datagram: length, "
+        "STX 0x02, type) are"
     )
