@@ -10,8 +10,7 @@ from seaspline.cli import commands
 from seaspline.cli.arguments import Subparsers, add_subcommand, parse_camera_px
 from seaspline.closedloop.camera import CameraConfig
 from seaspline.closedloop.control import PdGains
-from seaspline.sim.dive import SimConfig
-from seaspline.sim.sites import DEFAULT_SITE, DEM_VARIANTS, SITES
+from seaspline.sim.sites import DEFAULT_DURATION_S, DEFAULT_SITE, DEM_VARIANTS, SITES
 
 
 def add_sites(sub: Subparsers) -> None:
@@ -39,7 +38,12 @@ def add_simulate(sub: Subparsers) -> None:
         "live_commands.csv, is refused even with it)",
     )
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    p.add_argument("--duration-s", type=float, default=1800.0, help="dive length in seconds (default 1800)")
+    p.add_argument(
+        "--duration-s",
+        type=float,
+        default=DEFAULT_DURATION_S,
+        help=f"dive length in seconds (default {DEFAULT_DURATION_S:g})",
+    )
     p.add_argument(
         "--dem-variant",
         choices=DEM_VARIANTS,
@@ -176,8 +180,8 @@ def add_demo(sub: Subparsers) -> None:
     p.add_argument(
         "--duration-s",
         type=float,
-        default=SimConfig.duration_s,
-        help=f"the simulated survey's length in seconds (default {SimConfig.duration_s:g}: 30 minutes, "
+        default=DEFAULT_DURATION_S,
+        help=f"the simulated survey's length in seconds (default {DEFAULT_DURATION_S:g}: 30 minutes, "
         "about a minute to run on 2 cores; 300 gives a quick look in a fifth of that)",
     )
     p.set_defaults(func=commands.demo)

@@ -26,7 +26,7 @@ from seaspline.sim.dvl import DvlModel
 from seaspline.sim.multibeam import MultibeamConfig, simulate_multibeam
 from seaspline.sim.navigation import NavConfig, complementary_filter, dead_reckoning, usbl_fixes
 from seaspline.sim.prior import apriori_blur_m, apriori_dem, most_featured_point, wrong_dem
-from seaspline.sim.sites import DemVariant, get_site
+from seaspline.sim.sites import DEFAULT_DURATION_S, DemVariant, get_site
 from seaspline.sim.terrain import Terrain, site_terrain, terrain_from_dem
 
 F64 = NDArray[np.float64]
@@ -40,7 +40,7 @@ class SimConfig:
 
     site: str = "soquel-4"
     seed: int = 1
-    duration_s: float = 1800.0
+    duration_s: float = DEFAULT_DURATION_S
     rate_hz: float = 5.0
     speed_m_s: float = 0.2
     altitude_m: float = 3.0

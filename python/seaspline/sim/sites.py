@@ -105,6 +105,8 @@ SITES: dict[str, Site] = {
 }
 
 DEFAULT_SITE = "soquel-4"
+#: A simulated survey's length, s (``simulate`` and ``demo``: 30 minutes).
+DEFAULT_DURATION_S = 1800.0
 
 
 def get_site(name: str) -> Site:
