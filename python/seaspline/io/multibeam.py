@@ -4,10 +4,10 @@ columns all NaN) and whose sensor store (:mod:`seaspline.io.sensors`) holds the 
 sets.
 
 The readers (:mod:`seaspline.io.xtf_multibeam`, :mod:`seaspline.io.gsf_multibeam`,
-:mod:`seaspline.io.kongsberg_all`) give a :class:`MultibeamLog`: per ping the navigated point's latitude and longitude, the vessel's
-attitude, and the transducer and its soundings in the *level vessel frame* (forward along the
-heading, starboard, down; levelled; metres from the navigated point, which sits at the sea
-surface, ``up_m`` 0). This module places them in the world:
+:mod:`seaspline.io.kongsberg_all`) give a :class:`MultibeamLog`: per ping the navigated
+point's latitude and longitude, the vessel's attitude, and the transducer and its soundings in
+the *level vessel frame* (forward along the heading, starboard, down; levelled; metres from the
+navigated point, which sits at the sea surface, ``up_m`` 0). This module places them in the world:
 
 - the CRS is a local transverse Mercator centred on the log's median position
   (``+proj=tmerc``, scale 1 on its meridian; dive.json ``crs``), so that distances and
