@@ -297,11 +297,12 @@ def export_mcap(
                 count("/command")
                 ch.ros["/ros/vehicle/pose"].log(fx.ros_pose_cdr(ch, ti, p, q_vehicle[i]), log_time=ti)
                 count("/ros/vehicle/pose")
-                altitude = float(s.altitude_m[i]) if s.altitude_m is not None else np.nan
-                ch.ros["/ros/dvl"].log(
-                    fx.ros_dvl_cdr(ch, ti, s.ranges_m[i], beams_body, altitude), log_time=ti
-                )
-                count("/ros/dvl")
+                if len(beams_body) <= 4:  # marine_acoustic_msgs/Dvl holds 4 beams
+                    altitude = float(s.altitude_m[i]) if s.altitude_m is not None else np.nan
+                    ch.ros["/ros/dvl"].log(
+                        fx.ros_dvl_cdr(ch, ti, s.ranges_m[i], beams_body, altitude), log_time=ti
+                    )
+                    count("/ros/dvl")
             for data in sensors:
                 topic = fx.soundings_topic(data.sensor_id)
                 cloud_ch = PointCloudChannel(topic, context=ctx)

@@ -159,10 +159,17 @@ def dvl(
     velocity_m_s: Vec = (math.nan, math.nan, math.nan),
     altitude_m: float = math.nan,
 ) -> Any:
-    """A ``marine_acoustic_msgs/msg/Dvl``: ranges (4,), m, NaN = no range (written as -1 with
-    ``beam_ranges_valid`` true, as Water Linked's ROS 2 driver does); unit vectors (4, 3) in the
-    DVL frame; velocity (3,), m/s, NaN = not valid (``num_good_beams`` then counts only ranges)."""
+    """A ``marine_acoustic_msgs/msg/Dvl``: ranges (k,), m, NaN = no range (written as -1 with
+    ``beam_ranges_valid`` true, as Water Linked's ROS 2 driver does); unit vectors (k, 3) in the
+    DVL frame; velocity (3,), m/s, NaN = not valid (``num_good_beams`` then counts only ranges).
+    The message holds exactly 4 beams: a DVL of 3 has its fourth written as no range along a zero
+    vector; more than 4 is a ValueError (the caller leaves the message out)."""
     r = np.asarray(ranges_m, dtype=float)
+    u = np.asarray(beam_unit_vec, dtype=float).reshape(-1, 3)
+    if len(r) > 4 or len(u) != len(r):
+        raise ValueError(f"marine_acoustic_msgs/Dvl holds 4 beams, got {len(r)} ranges and {len(u)} vectors")
+    r = np.concatenate([r, np.full(4 - len(r), np.nan)])
+    u = np.concatenate([u, np.zeros((4 - len(u), 3))])
     good = np.isfinite(r)
     v = np.asarray(velocity_m_s, dtype=float)
     return _t(store, DVL_MARINE)(
@@ -178,7 +185,7 @@ def dvl(
         sound_speed=1500.0,
         beam_ranges_valid=True,
         beam_velocities_valid=bool(np.isfinite(v).all()),
-        beam_unit_vec=[vector3(store, u) for u in np.asarray(beam_unit_vec, dtype=float)],
+        beam_unit_vec=[vector3(store, row) for row in u],
         range=np.where(good, r, -1.0),
         range_covar=np.full(4, -1.0, dtype=np.float32),
         beam_quality=np.zeros(4, dtype=np.float32),

@@ -223,7 +223,8 @@ class FoxgloveLive:
         if ros_pose.has_sinks():
             ros_pose.log(fx.ros_pose_cdr(ch, t_ns, p, self._q_vehicle()), log_time=t_ns)
         ros_dvl = ch.ros["/ros/dvl"]
-        if self.beams_body is not None and ros_dvl.has_sinks():
+        # marine_acoustic_msgs/Dvl holds 4 beams (a DVL of more has its beams on /dvl/beams only).
+        if self.beams_body is not None and len(self.beams_body) <= 4 and ros_dvl.has_sinks():
             ros_dvl.log(fx.ros_dvl_cdr(ch, t_ns, ranges_m, self.beams_body, altitude_m), log_time=t_ns)
 
     def command(
