@@ -140,7 +140,8 @@ def test_failed_task_reported_others_complete(archive6: Path, tmp_path: Path) ->
     lines[40] = ",".join(cells)
     samples.write_text("".join(lines))
     out = tmp_path / "batch"
-    p = seaspline("batch", "run", str(archive), "--out", str(out), "--workers", "1")
+    # A fixed density: this tests the failure report, not the bank (12.5 s with it, 2026-12-25).
+    p = seaspline("batch", "run", str(archive), "--out", str(out), "--workers", "1", "--cp-per-km", "50")
     assert p.returncode == 1, p.stderr
     report = json.loads((out / REPORT_FILE).read_text())
     status = {o["key"]: (o["status"], o["error"]) for o in report["outcomes"]}

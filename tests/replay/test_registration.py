@@ -117,6 +117,7 @@ def test_the_residual_correlation_length_is_measured_from_the_residuals() -> Non
     assert lengths[60.0] >= 5.0 * lengths[0.0], lengths
 
 
+@pytest.mark.slow  # 12.8 s: 2 x 3000 pings; a shorter run does not let 60 s of memory forget
 def test_fading_memory_follows_a_changed_offset() -> None:
     """The navigation error changes by 3 m mid-run (a USBL-aided navigation settling): with
     the fading memory the estimate follows within a few memory time constants; without it,
