@@ -318,6 +318,9 @@ def truth_metrics(
     if gain:
         out["prior_gain_deg"] = gain
     out.update(survey_scale_bounds(result, ts["t_s"], normals[2.0], normals[10.0]))
+    ahead = command_ahead(dive, result, columns, truth_dir, en_true)
+    if ahead:
+        out["command_ahead_2s_deg"] = ahead
     z = np.load(truth_dir / "truth_terrain.npz")
     grid = HeightGrid(z["east_m"], z["north_m"], z["up_m"])
     smooth = HeightGrid(z["east_m"], z["north_m"], z["smooth_m"]) if "smooth_m" in z else grid
@@ -363,6 +366,29 @@ def truth_metrics(
                 "median": float(np.median(nees[ok]) / 2),
             }
     return out
+
+
+def command_ahead(
+    dive: Dive, result: Any, columns: dict[str, dict[str, F64]], truth_dir: Path, en_true: F64
+) -> dict[str, Any]:
+    """The command ahead (:mod:`seaspline.replay.ahead`) against the true 2 m plane at the
+    point ahead (the navigation's error moved with it: the truth there is where the vehicle
+    really will be): the map's normal there (``spline``) and the present command held for the
+    two seconds (``hold``), in degrees; empty without records of it."""
+    ahead = np.asarray(result.records.ahead, dtype=float).reshape(-1, 5)
+    s = dive.samples
+    if ahead.shape[0] != len(s.t_s) or not np.isfinite(ahead[:, 2]).any():
+        return {}
+    ok = np.isfinite(ahead).all(axis=1)
+    shift = ahead[ok, :2] - np.column_stack([s.east_m, s.north_m])[ok]
+    true_ahead = truth_normals(truth_dir, en_true[ok] + shift, (2.0,))[2.0]
+    c = columns["spline"]
+    held = np.column_stack([c["normal_east"], c["normal_north"], c["normal_up"]])[ok]
+    return {
+        "spline": summary(angle_deg(ahead[ok, 2:], true_ahead)),
+        "hold": summary(angle_deg(held, true_ahead)),
+        "samples": int(ok.sum()),
+    }
 
 
 def bias_nees(error_en_m: F64, cov_en_m2: F64) -> F64:

@@ -45,6 +45,7 @@ from seaspline._core import (
 )
 from seaspline.frames import world_hits_m
 from seaspline.io.sensors import RaySet
+from seaspline.replay.ahead import NO_AHEAD, LookAhead
 from seaspline.replay.config import RunConfig, command_radius_m
 from seaspline.replay.footprint import FootprintBlend, FootprintTilt
 from seaspline.replay.maps import Box, DenseMap, WindowedMap, plane_map
@@ -100,6 +101,9 @@ class StepRecord:
     survey_plane: list[tuple[float, float, float]] = field(default_factory=list)
     #: The footprint blend per sample (None where it is off or there is no command).
     footprint: list[FootprintTilt | None] = field(default_factory=list)
+    #: The command ahead per sample (:mod:`seaspline.replay.ahead`): the point the vehicle
+    #: reaches in 2 s (east, north m) and the map's normal there (NaN where there is none).
+    ahead: list[tuple[float, float, float, float, float]] = field(default_factory=list)
     #: Each sample's time on the input screen's clock, s (a dropped ping: the last good time).
     t_s: list[float] = field(default_factory=list)
 
@@ -214,6 +218,7 @@ class ReplayStep:
         self.rec = StepRecord()
         self.lowpass = NormalLowPass(cfg.dvl_lowpass_tau_s)
         self.survey = SurveyScalePredictor(cfg.survey_lag_m)
+        self.look_ahead = LookAhead()
         #: The survey-scale update and the prior plane around a navigated position (east,
         #: north m) it updates (None: the command is the map's plane).
         self.survey_plane: SurveyPlane | None = None
@@ -433,6 +438,7 @@ class ReplayStep:
         rec.dvl.append(NO_COMMAND)
         rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
         rec.footprint.append(None)
+        rec.ahead.append(NO_AHEAD)
         rec.latency_s.append(time.perf_counter() - t0)
         self._trim()
 
@@ -502,6 +508,7 @@ class ReplayStep:
         if self.blend is not None:
             self.blend.reset()
         self.survey.reset()
+        self.look_ahead.reset()
         if self.survey_plane is not None:
             self.survey_plane.reset()
         if self.relief is not None:
@@ -728,6 +735,11 @@ class ReplayStep:
         rec.relief_sigma_m.append(f.relief_sigma_m)
         rec.noise_scale.append(f.noise_scale)
         self.survey.keep(lambda: f.local_surface)
+        rec.ahead.append(
+            NO_AHEAD
+            if self.score_only
+            else self.look_ahead.normal(f.local_surface, t, pos, self.settings.max_range_m)
+        )
         return cmd
 
     def _no_map(self) -> None:
@@ -739,6 +751,7 @@ class ReplayStep:
         rec.noise_scale.append(float("nan"))
         rec.beam_status.append(np.full(self.k_beams, BEAM_SKIPPED, dtype=np.int8))
         rec.survey_plane.append(_NO_SURVEY_PLANE)
+        rec.ahead.append(NO_AHEAD)
 
     def _blend(
         self, ping: PingInput, cmd: Command | None, dvl_cmd: Command, pred: F64, measured: F64
