@@ -5,10 +5,10 @@ whose points (the cloud's pose plus its float32 offsets) are ``SensorData.points
 as the finite soundings, at the pings' times; a DVL-only dive's file has no such channel and
 every other message byte for byte the same. And ``export-map`` of a result with a sensor dive.
 
-The replay of a multibeam dive cannot run in this tree yet (the compiled core has no
-``update_rays_batch``), so the result is the DVL-only dive's replay, exported with the
-multibeam dive (whose ``samples.csv`` is byte-identical: the simulator draws the multibeam
-from its own random stream)."""
+The result is the DVL-only dive's replay, exported with the multibeam dive (whose
+``samples.csv`` is byte-identical: the simulator draws the multibeam from its own random
+stream), so that a difference in any other message is the export's, not the map's; the export
+of a replay that used two sensors is tests/replay/test_two_sensors.py's."""
 
 from __future__ import annotations
 
@@ -151,7 +151,8 @@ def test_map_export_of_a_result_with_a_sensor_dive(exported: Exported, tmp_path:
     """The GeoTIFF of the result exported with the multibeam dive as its run's dive: the same as
     the DVL-only dive's while the replay used no sensor (metrics.json has no ``sensors``), and
     with the soundings counted as ground seen once metrics.json says the sensor's rays were
-    used (written here by hand: the replay cannot put them in yet)."""
+    used (written here by hand, over the DVL-only replay: the export reads that count, not the
+    map)."""
     result = tmp_path / "result"
     shutil.copytree(exported.result, result)
     run = json.loads((result / "run.json").read_text())
