@@ -53,8 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.errors import MultibeamError
-from seaspline.frames import body_to_world
-from seaspline.io.multibeam import MultibeamLog, Progress
+from seaspline.io.multibeam import MultibeamLog, Progress, lever_arm_level
 from seaspline.io.sensors import SensorNoise
 
 F64 = NDArray[np.float64]
@@ -340,9 +339,7 @@ def _log(
     offset = _numbers(params.get("APPLIED_TRANSDUCER_OFFSET"), 3) or (0.0, 0.0, 0.0)
     draft = _numbers(params.get("APPLIED_DRAFT"), 1)
     lever = (offset[0], offset[1], draft[0] if draft else offset[2])
-    rot = body_to_world(np.zeros(n), pitch, roll)  # the body turned by pitch and roll: ENU
-    arm = np.einsum("nij,j->ni", rot, lever)
-    origin_level = np.column_stack([arm[:, 1], arm[:, 0], -arm[:, 2]])  # ENU at heading 0 -> fwd, stbd, down
+    origin_level = lever_arm_level(pitch, roll, lever)
     t = np.array([q["t"] for q in pings])
     att = np.array(attitude, dtype=float).reshape(-1, 5)
     check = _raytrace_check(pings, att, svp, lever[2])

@@ -55,8 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from seaspline.errors import MultibeamError
-from seaspline.frames import body_to_world
-from seaspline.io.multibeam import MultibeamLog, Progress
+from seaspline.io.multibeam import MultibeamLog, Progress, lever_arm_level
 from seaspline.io.sensors import SensorNoise
 
 F64 = NDArray[np.float64]
@@ -252,11 +251,9 @@ def _log(
             col += m
         if progress is not None and i % 50 == 0:
             progress("reading", 0.9 * i / n)
-    rot = body_to_world(np.zeros(n), pitch, roll)  # the body turned by pitch and roll: ENU at heading 0
-    arm = np.einsum("nij,j->ni", rot, np.asarray(lever))
-    origin_level = np.column_stack(
-        [arm[:, 1], arm[:, 0], tx_depth]
-    )  # forward, starboard; depth the datagram's
+    # Forward and starboard from the lever arm; the depth is the datagram's own.
+    origin_level = lever_arm_level(pitch, roll, lever)
+    origin_level[:, 2] = tx_depth
     for i, hs in enumerate(heads):
         col = 0
         for h in hs:

@@ -125,6 +125,15 @@ def project(crs: str, lat_deg: F64, lon_deg: F64) -> tuple[F64, F64, F64]:
     return np.asarray(e, dtype=float), np.asarray(n, dtype=float), np.asarray(conv, dtype=float)
 
 
+def lever_arm_level(pitch_deg: F64, roll_deg: F64, lever_arm_body_m: tuple[float, float, float]) -> F64:
+    """A body-frame lever arm (forward, starboard, down; m) in the level vessel frame of each
+    ping (n, 3): turned by the ping's pitch and roll (n,), deg."""
+    n = len(pitch_deg)
+    rot = body_to_world(np.zeros(n), pitch_deg, roll_deg)  # heading 0: ENU = starboard, forward, up
+    arm = np.einsum("nij,j->ni", rot, np.asarray(lever_arm_body_m, dtype=float))
+    return np.column_stack([arm[:, 1], arm[:, 0], -arm[:, 2]])
+
+
 def level_to_world(heading_grid_deg: F64, v_level: F64) -> F64:
     """Level-vessel-frame vectors (n, ..., 3) turned to ENU by the grid heading (n,)."""
     rot = body_to_world(heading_grid_deg, np.zeros_like(heading_grid_deg), np.zeros_like(heading_grid_deg))
