@@ -439,6 +439,7 @@ class ReplayStep:
         rec.dvl_lowpass.append((np.nan, np.nan, np.nan, False))
         rec.footprint.append(None)
         rec.ahead.append(NO_AHEAD)
+        rec.survey_plane.append(_NO_SURVEY_PLANE)
         rec.latency_s.append(time.perf_counter() - t0)
         self._trim()
 
