@@ -51,6 +51,7 @@ from seaspline.replay.config import (
     DEFAULT_WINDOW_CP,
     MAX_HEADING_LEARNING_DEG_S,
     MAX_HEADING_SIGMA_DEG,
+    RANGE_SENSOR_SETTINGS,
     RunConfig,
 )
 from seaspline.replay.maps import MapKind
@@ -125,8 +126,15 @@ def survey_run_config(cfg: SurveyConfig) -> RunConfig:
     """The spline controller's step settings: ``seaspline live --dem``'s (a DEM start, no
     relief memory, the footprint blend as ``cfg`` says), with ``cfg``'s map, density and
     ``filter_overrides`` (refused here, before the loop runs, when one is not a filter
-    setting: :class:`~seaspline.errors.SettingsError`)."""
+    setting: :class:`~seaspline.errors.SettingsError`); with a multibeam, the replay's
+    :data:`~seaspline.replay.config.RANGE_SENSOR_SETTINGS` under them."""
     FilterSettings().replace(**cfg.filter_overrides)
+    # A multibeam beside the DVL changes the settings as in the replay (RANGE_SENSOR_SETTINGS).
+    overrides = (
+        {**RANGE_SENSOR_SETTINGS, **cfg.filter_overrides}
+        if cfg.multibeam is not None
+        else cfg.filter_overrides
+    )
     return RunConfig(
         init="dem",
         cp_per_km=cfg.cp_per_km if cfg.cp_per_km is not None else RunConfig.cp_per_km,
@@ -137,7 +145,7 @@ def survey_run_config(cfg: SurveyConfig) -> RunConfig:
         min_slope_deg=cfg.min_slope_deg,
         map=cfg.map,
         window_cp=cfg.window_cp,
-        filter_overrides=dict(cfg.filter_overrides),
+        filter_overrides=dict(overrides),
     )
 
 

@@ -338,14 +338,24 @@ def filter_settings_for(
 #: A dive's range sensors reach this far beyond their longest sounding before a ray is out of
 #: range (the map's ``max_range_m`` is the DVL's otherwise: 200 m).
 SENSOR_RANGE_MARGIN = 1.25
+#: Filter settings that change when a range sensor (a multibeam) maps beside the DVL, unless
+#: ``--set`` names them: no relock (docs/decisions/46-no-relock-with-a-range-sensor.md; the
+#: swath's rays follow a depth change the map missed, and a relock's raised variance let them
+#: carry the map metres off on canyon-wall).
+RANGE_SENSOR_SETTINGS: dict[str, float | int | str | None] = {"relock_pings": 0}
 
 
 def resolve_filter_settings(cfg: RunConfig, dive: Dive) -> FilterSettings:
-    """:func:`replay_filter_settings` with ``cfg.filter_overrides`` applied. A dive whose range
+    """:func:`replay_filter_settings` with ``cfg.filter_overrides`` applied. A dive with range
+    sensors gets :data:`RANGE_SENSOR_SETTINGS` where ``--set`` does not name them; one whose
     sensors sound farther than ``max_range_m`` (a deep-water multibeam: 1.5-3.5 km) gets
     ``max_range_m`` 1.25 x its longest sounding, unless ``--set max_range_m`` says otherwise:
     at the DVL's 200 m every ray of such a sensor would be out of range."""
     settings = replay_filter_settings(cfg.init, dive, cfg.cp_per_km).replace(**cfg.filter_overrides)
+    if dive.sensors:
+        settings = settings.replace(
+            **{k: v for k, v in RANGE_SENSOR_SETTINGS.items() if k not in cfg.filter_overrides}
+        )
     if "max_range_m" not in cfg.filter_overrides and dive.sensors:
         longest = max(
             (float(np.nanmax(r)) for r in (s.data.ranges_m for s in dive.sensors) if np.isfinite(r).any()),
