@@ -78,10 +78,13 @@ def test_the_dvl_loop_flies_a_dvl_with_three_or_five_beams() -> None:
         assert abs(heading_err.mean()) < 2.0, azimuths
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize(
+    "seed", [pytest.param(1, marks=pytest.mark.slow), 2, pytest.param(3, marks=pytest.mark.slow)]
+)
 def test_dvl_local_loop_turns_more_than_the_spline_loop_on_rocky_corners(seed: int) -> None:
     # Measured 2026-12-24 (seed 2): heading rate RMS 0.57 vs 0.96 deg/s, thruster effort 3.2 vs
-    # 8.2 N m; asserted with a margin on each of three seeds.
+    # 8.2 N m; asserted with a margin on each of three seeds (seed 2 in the fast tier, the
+    # other two in the slow one: 8 s each on the CI machine).
     rng = np.random.default_rng(seed + 2)
     t = procedural_terrain("soquel-4", (0.0, 0.0, 250.0, 250.0), 0.25, rng)
     prior = prior_for(t)

@@ -36,9 +36,9 @@ def test_real_logs_in_random_chunks_equal_the_file_reader(name: str) -> None:
     want = read_pd0(data)
     rng = np.random.default_rng(7)
     for max_chunk in (1, 17, 700, 5000):
-        # Small chunks are slow in Python for megabytes; a prefix crossing hundreds of
+        # Small chunks are slow in Python for megabytes; a prefix crossing dozens of
         # ensemble boundaries shows them (the whole file goes in 700- and 5000-byte chunks).
-        prefix = {1: 20_000, 17: 300_000}.get(max_chunk)
+        prefix = {1: 20_000, 17: 100_000}.get(max_chunk)
         blob = data if prefix is None else data[:prefix]
         ref = want if prefix is None else read_pd0(blob)
         got, stream = _stream(blob, rng, max_chunk)

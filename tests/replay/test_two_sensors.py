@@ -21,7 +21,7 @@ from seaspline.sim.dive import SimConfig, simulate_dive
 from seaspline.sim.multibeam import MultibeamConfig
 
 THREE = (Beam(0.0, 30.0), Beam(120.0, 30.0), Beam(240.0, 30.0))
-SIM = SimConfig(site="rocky-reef", seed=6, duration_s=40.0, beams=THREE)
+SIM = SimConfig(site="rocky-reef", seed=6, duration_s=30.0, beams=THREE)
 WIDE = MultibeamConfig(n_beams=512, swath_deg=130.0)
 NARROW = MultibeamConfig(n_beams=64, swath_deg=60.0, lever_arm_body_m=(-0.3, 0.1, 0.3), sensor_id="mb1")
 

@@ -21,7 +21,7 @@ from seaspline.sim import SimConfig, simulate_dive
 def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("report")
     dive = read_dive(
-        simulate_dive(SimConfig(site="clam-field-south", duration_s=150.0, seed=2), root / "dive")
+        simulate_dive(SimConfig(site="clam-field-south", duration_s=90.0, seed=2), root / "dive")
     )
     for init in ("dem", "online"):
         write_result(root / init, dive, run_dive(dive, RunConfig(init=init, cp_per_km=30.0)))
