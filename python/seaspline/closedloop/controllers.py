@@ -133,9 +133,7 @@ class StepSource:
     def sensors(self) -> dict[str, dict[str, Any]]:
         """Per range sensor, what its pings did (``metrics.json`` ``sensors``, as ``run``'s:
         :meth:`~seaspline.replay.rays.SensorTally.summary`); empty without one."""
-        if self.step_ is None:
-            return {}
-        return {k: tally.summary() for k, tally in self.step_.sensors.items()}
+        return {} if self.step_ is None else self.step_.sensor_summaries()
 
 
 class PaperSource:

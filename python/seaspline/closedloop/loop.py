@@ -35,7 +35,7 @@ from seaspline.closedloop.camera import (
     tilt_for_heading_deg,
 )
 from seaspline.closedloop.control import HeadingPD, PdGains, YawParams, YawState, step_yaw
-from seaspline.closedloop.controllers import CommandSource, Observation, make_source
+from seaspline.closedloop.controllers import CommandSource, Observation, StepSource, make_source
 from seaspline.frames import (
     beam_directions_world,
     beam_vectors_body,
@@ -353,9 +353,9 @@ def run_survey(
         "incidence_steps_deg_median": float(np.median(inc)),
         "incidence_steps_deg_p95": float(np.percentile(inc, 95)),
     }
-    sensors = getattr(source, "sensors", None)
-    if callable(sensors) and sensors():
-        metrics["sensors"] = sensors()
+    tallies = source.sensors() if isinstance(source, StepSource) else {}
+    if tallies:
+        metrics["sensors"] = tallies
     if camera is not None:
         img_inc = np.array([c.incidence_deg for c in captures])
         img_inc = img_inc[np.isfinite(img_inc)]

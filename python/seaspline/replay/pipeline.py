@@ -403,7 +403,7 @@ def run_dive(
         spacing_choice=choice,
         requested=requested,
         dem_path=Path(dem_file).resolve() if dem is not None and dem_file is not None else None,
-        sensors={k: v.summary() for k, v in step.sensors.items()},
+        sensors=step.sensor_summaries(),
     )
 
 

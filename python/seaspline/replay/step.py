@@ -26,7 +26,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -267,6 +267,11 @@ class ReplayStep:
         self.last_done_track_box_m: tuple[float, float, float, float] | None = None
         #: Per range sensor (its id), what its pings did (:meth:`add_rays`).
         self.sensors: dict[str, SensorTally] = {}
+
+    def sensor_summaries(self) -> dict[str, dict[str, Any]]:
+        """Per range sensor, what its pings did (``metrics.json`` ``sensors``:
+        :meth:`~seaspline.replay.rays.SensorTally.summary`); empty without one."""
+        return {k: tally.summary() for k, tally in self.sensors.items()}
 
     def add_rays(self, rays: RaySet) -> None:
         """A range sensor's ping (``rays``, in the navigation frame of the DVL's pings): its
