@@ -233,9 +233,10 @@ def _log(
     heads = [[_head(ping, ident) for ping in groups[t]] for t in times]
     k = max(sum(len(h["depth"]) for h in hs) for hs in heads)
     sound = np.full((n, k, 3), np.nan)
+    # The 78 datagram's c t / 2 per beam, beside its sounding (NaN without one).
+    half_range = np.full((n, k), np.nan)
     lat, lon = np.empty(n), np.empty(n)
     heading, pitch, roll, tx_depth = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    rel_err: list[F64] = []
     beams_total = 0
     for i, hs in enumerate(heads):
         first = hs[0]
@@ -248,25 +249,19 @@ def _log(
             beams_total += m
             pts = np.column_stack([h["along"], h["across"], h["tx_depth"] + h["depth"]])
             sound[i, col : col + m][h["valid"]] = pts[h["valid"]]
+            if h["half_range_m"] is not None:
+                half_range[i, col : col + m] = h["half_range_m"]
             col += m
         if progress is not None and i % 50 == 0:
             progress("reading", 0.9 * i / n)
     # Forward and starboard from the lever arm; the depth is the datagram's own.
     origin_level = lever_arm_level(pitch, roll, lever)
     origin_level[:, 2] = tx_depth
-    for i, hs in enumerate(heads):
-        col = 0
-        for h in hs:
-            m = len(h["depth"])
-            half = h["half_range_m"]
-            if half is not None:
-                chord = np.linalg.norm(sound[i, col : col + m] - origin_level[i], axis=1)
-                ok = np.isfinite(chord) & np.isfinite(half) & (half > 0)
-                rel_err.append((chord[ok] - half[ok]) / half[ok])
-            col += m
+    chord = np.linalg.norm(sound - origin_level[:, None, :], axis=-1)
+    ok = np.isfinite(chord) & (half_range > 0)
     check: dict[str, Any] = {"beams": 0, "why": "no raw range and angle 78 datagram"}
-    if rel_err and len(np.concatenate(rel_err)):
-        e = np.concatenate(rel_err)
+    if ok.any():
+        e = (chord[ok] - half_range[ok]) / half_range[ok]
         check = {
             "beams": len(e),
             "what": "(chord - c t / 2) / (c t / 2): c the sound speed at the transducer, t the 78 datagram's "
