@@ -492,14 +492,7 @@ impl SplineTerrainFilter {
             keep.clear();
             for ray in rays.iter().filter(|r| matches!(r.status, BeamStatus::Used | BeamStatus::Rejected)) {
                 if ray.status == BeamStatus::Used {
-                    let nrm = ray.normal;
-                    let mut var = 0.0;
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            var += nrm[a] * ray.noise[a][b] * nrm[b];
-                        }
-                    }
-                    let wi = 1.0 / var.max(1e-300).sqrt();
+                    let wi = normal_whitening(ray);
                     keep.push((1, wi));
                     s.yw[r_new] = ray.yn * wi;
                     r_new += 1;
@@ -535,15 +528,8 @@ impl SplineTerrainFilter {
         for ray in rays.iter().filter(|r| r.status == BeamStatus::Used) {
             let (coefs, m, y): ([Vec3; 3], usize, Vec3) = match model {
                 MeasurementModel::Normal => {
-                    let nrm = ray.normal;
-                    let mut var = 0.0;
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            var += nrm[a] * ray.noise[a][b] * nrm[b];
-                        }
-                    }
-                    let w = 1.0 / var.max(1e-300).sqrt();
-                    ([nrm.map(|v| v * w), [0.0; 3], [0.0; 3]], 1, [ray.yn * w, 0.0, 0.0])
+                    let w = normal_whitening(ray);
+                    ([ray.normal.map(|v| v * w), [0.0; 3], [0.0; 3]], 1, [ray.yn * w, 0.0, 0.0])
                 }
                 MeasurementModel::Point => {
                     let li = chol3_inv(&ray.noise);
@@ -779,6 +765,19 @@ impl SplineTerrainFilter {
         }
         self.refresh_surface();
     }
+}
+
+/// The normal model's whitening of a ray's row: 1 / sqrt(n^T Sigma_eps n), its noise as
+/// linearised (tempered) along its normal.
+fn normal_whitening(ray: &RayLin) -> f64 {
+    let nrm = ray.normal;
+    let mut var = 0.0;
+    for a in 0..3 {
+        for b in 0..3 {
+            var += nrm[a] * ray.noise[a][b] * nrm[b];
+        }
+    }
+    1.0 / var.max(1e-300).sqrt()
 }
 
 /// Copy the lower triangle of the column-major n x n `a` onto its upper triangle (for the
